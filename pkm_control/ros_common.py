@@ -1,0 +1,190 @@
+"""ROS plumbing shared by the nodes: machine parameters, descriptors, QoS.
+
+The nodes are thin adapters; this module keeps the parameter conventions
+identical across them so that one YAML file configures the whole machine.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from pkm_control.kinematics import Geometry, GeometryError
+from pkm_control.machine import PRESETS, Machine, machine_for_geometry, preset_machine
+
+__all__ = [
+    'STATUS_QOS', 'STREAM_QOS', 'GEOMETRY_PARAMETERS', 'float_descriptor',
+    'int_descriptor', 'declare_float', 'declare_machine', 'declare_joint_names',
+    'declare_joint_limits', 'check_joint_limit', 'config_file', 'param_value',
+]
+
+# Verdicts and states: every message matters and late joiners get the last.
+STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                        history=HistoryPolicy.KEEP_LAST)
+# Control streams at up to 1 kHz: the newest sample is the one that counts.
+STREAM_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE,
+                        history=HistoryPolicy.KEEP_LAST)
+
+# name -> (Geometry field, unit, description)
+GEOMETRY_PARAMETERS = {
+    'alpha1': ('alpha1', 'rad', 'direction of rail 1 from the base x axis'),
+    'alpha2': ('alpha2', 'rad', 'direction of rail 2 from the base x axis'),
+    'base_length': ('base_length', 'm', 'L0, distance between the rail origins A and B'),
+    'strut_length': ('strut_length', 'm', 'L, length of both struts'),
+    'joint_range': ('joint_range', 'm', 'Drho, slider stroke; rho_i in [0, Drho]'),
+}
+
+
+def float_descriptor(description: str, low: float = -math.inf, high: float = math.inf,
+                     read_only: bool = False) -> ParameterDescriptor:
+    """A double parameter descriptor, with a range where both ends are finite."""
+    descriptor = ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE,
+                                     description=description, read_only=read_only)
+    if math.isfinite(low) and math.isfinite(high):
+        descriptor.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                              to_value=float(high))]
+    elif math.isfinite(low) or math.isfinite(high):
+        descriptor.additional_constraints = (
+            f'>= {low}' if math.isfinite(low) else f'<= {high}')
+    return descriptor
+
+
+def int_descriptor(description: str, low: int, high: int, step: int = 1,
+                   read_only: bool = False) -> ParameterDescriptor:
+    """An integer parameter descriptor with a range."""
+    return ParameterDescriptor(
+        type=ParameterType.PARAMETER_INTEGER, description=description, read_only=read_only,
+        integer_range=[IntegerRange(from_value=low, to_value=high, step=step)])
+
+
+def param_value(node, name):
+    """A parameter's value; integers given for double parameters become floats."""
+    value = node.get_parameter(name).value
+    return float(value) if isinstance(value, int) and not isinstance(value, bool) else value
+
+
+def declare_float(node, name: str, default: float, description: str,
+                  low: float = -math.inf, high: float = math.inf,
+                  read_only: bool = False) -> float:
+    """Declare a double parameter that also accepts an integer from YAML or -p.
+
+    ``-p rate:=5`` arrives as an integer; declaring with dynamic typing and
+    converting here spares users the ``5.0`` trap.
+    """
+    # Ranges only apply to typed descriptors, so the bound is checked here
+    # and stated in the description.
+    bounds = f' [{low}, {high}]' if math.isfinite(low) or math.isfinite(high) else ''
+    descriptor = ParameterDescriptor(description=description + bounds, read_only=read_only,
+                                     dynamic_typing=True)
+    node.declare_parameter(name, float(default), descriptor)
+    value = param_value(node, name)
+    if not isinstance(value, float) or not math.isfinite(value) or not low <= value <= high:
+        raise ValueError(f'parameter {name} must be a number in [{low}, {high}], got {value!r}')
+    return value
+
+
+def declare_machine(node, read_only: bool = True) -> Machine:
+    """Declare ``architecture`` and the geometry parameters; build the machine.
+
+    ``architecture`` is one of the presets or ``custom``.  The geometry
+    parameters default to the preset's synthesised values, so a YAML file
+    or ``-p`` overrides only what it names; ``custom`` needs all of them.
+
+    :raises GeometryError: naming the parameter and its bound.
+    """
+    node.declare_parameter(
+        'architecture', 'orthoglide',
+        ParameterDescriptor(type=ParameterType.PARAMETER_STRING, read_only=True,
+                            description='machine preset: ' + ', '.join(sorted(PRESETS))
+                            + ', or custom (geometry given in full)'))
+    architecture = node.get_parameter('architecture').value
+    if architecture != 'custom' and architecture not in PRESETS:
+        raise GeometryError(f'architecture must be one of {", ".join(sorted(PRESETS))} '
+                            f'or custom, got {architecture!r}')
+    base = preset_machine(architecture) if architecture != 'custom' else None
+    values = {}
+    for name, (field, unit, text) in GEOMETRY_PARAMETERS.items():
+        default = getattr(base.geometry, field) if base else math.nan
+        descriptor = ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE,
+                                         description=f'{text} ({unit})', read_only=read_only,
+                                         dynamic_typing=True)
+        descriptor.type = ParameterType.PARAMETER_NOT_SET
+        node.declare_parameter(name, default, descriptor)
+        value = param_value(node, name)
+        if not isinstance(value, float) or math.isnan(value):
+            raise GeometryError(f'parameter {name} ({unit}) must be given for architecture '
+                                f'{architecture}, got {value!r}')
+        values[field] = value
+    modes = base.geometry if base else None
+    node.declare_parameter(
+        'working_mode', list(modes.working_mode) if modes else [1, 1],
+        ParameterDescriptor(type=ParameterType.PARAMETER_INTEGER_ARRAY, read_only=read_only,
+                            description='IK branch per leg: +1 means (P - C_i).u_i > 0'))
+    node.declare_parameter(
+        'assembly_mode', modes.assembly_mode if modes else 1,
+        int_descriptor('DK branch: sign((D - C) x (P - C)), +1 or -1', -1, 1, 2, read_only))
+    geometry = Geometry(working_mode=tuple(node.get_parameter('working_mode').value),
+                        assembly_mode=node.get_parameter('assembly_mode').value, **values)
+    if base is not None and geometry == base.geometry:
+        return base
+    return machine_for_geometry(geometry, name=architecture)
+
+
+def declare_joint_names(node) -> list:
+    """Declare ``joint_names`` (two slider names, as in JointState messages)."""
+    node.declare_parameter(
+        'joint_names', ['rho1', 'rho2'],
+        ParameterDescriptor(type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+                            description='names of the two sliders in JointState and '
+                                        'JointTrajectory messages'))
+    names = list(node.get_parameter('joint_names').value)
+    if len(names) != 2 or len(set(names)) != 2 or not all(names):
+        raise ValueError(f'parameter joint_names must be two distinct names, got {names!r}')
+    return names
+
+
+def declare_joint_limits(node, read_only: bool = False):
+    """Declare the per-slider velocity, acceleration and jerk limits.
+
+    :return: dict name -> [slider 1, slider 2] in m/s, m/s^2, m/s^3.
+    """
+    limits = {}
+    for name, default, unit in (('max_joint_velocity', 0.5, 'm/s'),
+                                ('max_joint_acceleration', 2.0, 'm/s^2'),
+                                ('max_joint_jerk', 20.0, 'm/s^3')):
+        node.declare_parameter(
+            name, [default, default],
+            ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE_ARRAY, read_only=read_only,
+                                description=f'per-slider limit ({unit}), two values > 0'))
+        values = [float(v) for v in node.get_parameter(name).value]
+        check_joint_limit(name, values)
+        limits[name] = values
+    return limits
+
+
+def check_joint_limit(name: str, values) -> None:
+    """Raise ValueError naming ``name`` unless ``values`` are two finite numbers > 0."""
+    if len(values) != 2 or not all(math.isfinite(v) and v > 0.0 for v in values):
+        raise ValueError(f'parameter {name} must be two finite values > 0, got {list(values)!r}')
+
+
+def config_file(name: str) -> str:
+    """Path of ``config/<name>`` whether installed (share/) or run from the source tree."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    candidates = [os.path.join(os.path.dirname(here), 'config', name)]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(os.path.join(get_package_share_directory('pkm_control'),
+                                       'config', name))
+    except Exception:  # noqa: BLE001 - not installed as an ament package
+        pass
+    for path in candidates:
+        if os.path.isfile(path):
+            return path
+    raise FileNotFoundError(f'config file {name} not found in {candidates}')

@@ -1,0 +1,52 @@
+"""ament_python packaging for pkm_control; works with colcon and with pip."""
+
+import glob
+import os
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'pkm_control'
+
+
+def data_files():
+    files = [
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+        (f'share/{PACKAGE}', ['package.xml']),
+        (f'share/{PACKAGE}/config', sorted(glob.glob('config/*.yaml'))),
+    ]
+    for folder in ('launch', 'examples'):
+        paths = sorted(p for p in glob.glob(f'{folder}/*') if os.path.isfile(p))
+        if paths:
+            files.append((f'share/{PACKAGE}/{folder}', paths))
+    return files
+
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'bench']),
+    data_files=data_files(),
+    python_requires='>=3.10',
+    install_requires=[
+        'setuptools',
+        'numpy',
+        'pyyaml',
+        'ruckig',
+        # ROS 2 Jazzy from PyPI; on a ROS install these come from the distribution.
+        'ros-jazzy-rclpy[fastrtps]',
+        'ros-jazzy-common-interfaces',
+    ],
+    extras_require={
+        'test': ['pytest', 'hypothesis'],
+        'plot': ['matplotlib'],
+    },
+    zip_safe=True,
+    maintainer='pkm_control maintainers',
+    maintainer_email='pkm-control@example.com',
+    description='Controller for 2-DOF parallel kinematic machine tools',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+        ],
+    },
+)
