@@ -245,8 +245,9 @@ def slider_positions(geom: Geometry, joints):
     """
     rho, single = _as_points(joints)
     u = rail_directions(geom)
-    c = rho[:, :1] * u[0]
-    d = rho[:, 1:] * u[1]
+    with np.errstate(invalid='ignore'):  # inf * 0 for a non-finite input is NaN
+        c = rho[:, :1] * u[0]
+        d = rho[:, 1:] * u[1]
     d[:, 0] += geom.base_length
     if single:
         return c[0], d[0]
