@@ -1,0 +1,291 @@
+"""pkm-bringup: start the node set for one machine and supervise it.
+
+Starts ``sim_axes_node``, ``trajectory_node`` and ``ik_node`` as separate
+processes with the machine's parameter file, waits until each one talks
+(``joint_states``, ``trajectory_status``, ``tool_state``), prints one line
+per node when it is ready, streams the nodes' warnings and errors, and
+shuts every node down cleanly on Ctrl-C, on SIGTERM, or as soon as one of
+them dies (saying which and how).  With ``--run FILE`` it sends a tool path
+with ``pkm-send`` once everything is ready and exits with the sender's exit
+code when the path is done.
+
+    pkm-bringup --architecture orthoglide
+    pkm-bringup --params-file my_machine.yaml --namespace cell1
+    pkm-bringup --architecture biglide2 --run examples/demo_part.nc
+    pkm-bringup --no-sim          # real drives publish joint_states instead
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from pkm_control.machine import preset_names
+
+# Start order: the axes first, so that the others find feedback at once.
+NODES = (
+    ('sim_axes_node', 'pkm_control.sim_axes_node'),
+    ('trajectory_node', 'pkm_control.trajectory_node'),
+    ('ik_node', 'pkm_control.ik_node'),
+)
+# A node is ready when this topic carries its first message.
+READY_TOPIC = {
+    'sim_axes_node': ('joint_states', 'sensor_msgs.msg', 'JointState'),
+    'trajectory_node': ('trajectory_status', 'diagnostic_msgs.msg', 'DiagnosticStatus'),
+    'ik_node': ('tool_state', 'geometry_msgs.msg', 'PointStamped'),
+}
+SEVERE_MARKERS = ('[WARN]', '[ERROR]', '[FATAL]', 'Traceback', 'Error:', 'Exception')
+
+EXIT_OK = 0
+EXIT_NODE_DIED = 1
+EXIT_USAGE = 2
+EXIT_NOT_READY = 6
+
+
+class NodeProcess:
+    """One node in its own process, its output kept and its warnings echoed."""
+
+    def __init__(self, name, module, ros_args, log_dir, echo):
+        self.name = name
+        self.log_path = os.path.join(log_dir, f'{name}.log')
+        self.tail = collections.deque(maxlen=20)
+        self._echo = echo
+        cmd = [sys.executable, '-m', module, '--ros-args', *ros_args]
+        env = dict(os.environ, PYTHONUNBUFFERED='1')
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env=env, text=True,
+                                     start_new_session=True)  # Ctrl-C reaches us, not them
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        in_traceback = False
+        with open(self.log_path, 'w') as log:
+            for line in self.proc.stdout:
+                log.write(line)
+                log.flush()
+                line = line.rstrip('\n')
+                self.tail.append(line)
+                in_traceback = in_traceback or line.startswith('Traceback')
+                if in_traceback or any(marker in line for marker in SEVERE_MARKERS):
+                    self._echo(f'[{self.name}] {line}')
+
+    @property
+    def returncode(self):
+        return self.proc.poll()
+
+    def describe_exit(self) -> str:
+        code = self.proc.returncode
+        if code is None:
+            return 'still running'
+        if code < 0:
+            return f'killed by {signal.Signals(-code).name}'
+        return f'exited with code {code}'
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """SIGINT (the nodes shut down cleanly on it), SIGKILL after ``timeout``."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._reader.join(timeout=1.0)
+
+
+def parse_args(argv):
+    parser = argparse.ArgumentParser(
+        prog='pkm-bringup', description='Start and supervise the pkm_control node set.')
+    parser.add_argument('--architecture', choices=preset_names(), default='orthoglide',
+                        help='machine preset (default orthoglide); selects config/<name>.yaml')
+    parser.add_argument('--params-file', help='parameter file (default: the preset\'s '
+                        'config/<architecture>.yaml)')
+    parser.add_argument('--namespace', default='', help='ROS namespace of the node set')
+    parser.add_argument('--no-sim', action='store_true',
+                        help='do not start sim_axes_node (real drives provide joint_states)')
+    parser.add_argument('--ideal-axes', action='store_true',
+                        help='simulated axes without lag (feedback equals command)')
+    parser.add_argument('--run', metavar='FILE', help='send this tool path (CSV or G-code) '
+                        'with pkm-send once ready, then shut down')
+    parser.add_argument('--send-args', default='',
+                        help='extra pkm-send options for --run, as one string')
+    parser.add_argument('--ready-timeout', type=float, default=30.0,
+                        help='seconds to wait for every node to talk (default 30)')
+    parser.add_argument('--log-dir', help='folder for the nodes\' full output '
+                        '(default: under ROS_LOG_DIR or a temporary folder)')
+    return parser.parse_args(argv)
+
+
+def namespace_arg(namespace: str):
+    namespace = namespace.strip('/')
+    return ['-r', f'__ns:=/{namespace}'] if namespace else []
+
+
+class Supervisor:
+    """Starts the nodes, watches them, and takes them down together."""
+
+    def __init__(self, args):
+        from pkm_control.ros_common import config_file
+        self.args = args
+        self.params_file = args.params_file or config_file(f'{args.architecture}.yaml')
+        if not os.path.isfile(self.params_file):
+            raise FileNotFoundError(f'--params-file {self.params_file}: no such file')
+        base = args.log_dir or os.environ.get('ROS_LOG_DIR') or '/tmp'
+        self.log_dir = args.log_dir or os.path.join(base, f'pkm_bringup_{os.getpid()}')
+        os.makedirs(self.log_dir, exist_ok=True)
+        self.nodes = []
+        self._print_lock = threading.Lock()
+        self._stopping = False
+
+    def say(self, text: str) -> None:
+        with self._print_lock:
+            print(text, file=sys.stderr, flush=True)
+
+    def start(self) -> None:
+        ros_args = ['--params-file', self.params_file, *namespace_arg(self.args.namespace)]
+        if self.args.params_file is None:
+            # The preset's file names its architecture; say it again so that
+            # a copied file cannot silently start another machine.
+            ros_args += ['-p', f'architecture:={self.args.architecture}']
+        for name, module in NODES:
+            if name == 'sim_axes_node' and self.args.no_sim:
+                continue
+            extra = ['-p', 'ideal:=true'] if name == 'sim_axes_node' and self.args.ideal_axes \
+                else []
+            self.nodes.append(NodeProcess(name, module, ros_args + extra, self.log_dir, self.say))
+        self.say(f'[bringup] started {", ".join(n.name for n in self.nodes)} with '
+                 f'{self.params_file} (logs in {self.log_dir})')
+
+    def dead_node(self):
+        for node in self.nodes:
+            if node.returncode is not None:
+                return node
+        return None
+
+    def report_death(self, node) -> None:
+        self.say(f'[bringup] {node.name} {node.describe_exit()}; shutting the others down')
+        for line in list(node.tail)[-8:]:
+            self.say(f'[bringup]   {node.name}: {line}')
+
+    def wait_ready(self) -> bool:
+        """True once every started node has published its ready topic."""
+        import importlib
+
+        import rclpy
+        from rclpy.node import Node
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        rclpy.init(args=['--ros-args', *namespace_arg(self.args.namespace)])
+        watcher = Node('pkm_bringup_watch')
+        pending = {n.name: n for n in self.nodes}
+        started = time.monotonic()
+        subscriptions = []
+
+        def ready(name):
+            def callback(_msg):
+                node = pending.pop(name, None)
+                if node is not None:
+                    self.say(f'[bringup] ready: {name} (pid {node.proc.pid}, '
+                             f'{time.monotonic() - started:.1f} s)')
+            return callback
+
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        for name in list(pending):
+            topic, module, type_name = READY_TOPIC[name]
+            msg_type = getattr(importlib.import_module(module), type_name)
+            subscriptions.append(watcher.create_subscription(
+                msg_type, topic, ready(name), qos if name == 'trajectory_node' else 10))
+        try:
+            deadline = started + self.args.ready_timeout
+            while pending and time.monotonic() < deadline and not self._stopping:
+                rclpy.spin_once(watcher, timeout_sec=0.1)
+                dead = self.dead_node()
+                if dead is not None:
+                    self.report_death(dead)
+                    return False
+            if pending:
+                if not self._stopping:
+                    self.say(f'[bringup] not ready after {self.args.ready_timeout:.0f} s: '
+                             f'{", ".join(pending)} (see {self.log_dir})')
+                return False
+            return True
+        finally:
+            watcher.destroy_node()
+            rclpy.shutdown()
+
+    def run_sender(self) -> int:
+        cmd = [sys.executable, '-m', 'pkm_control.send', self.args.run]
+        if self.args.namespace:
+            cmd += ['--namespace', self.args.namespace]
+        cmd += self.args.send_args.split()
+        self.say(f'[bringup] sending {self.args.run}')
+        sender = subprocess.Popen(cmd)
+        while sender.poll() is None:
+            if self._stopping:
+                sender.send_signal(signal.SIGINT)
+                sender.wait()
+                break
+            dead = self.dead_node()
+            if dead is not None:
+                self.report_death(dead)
+                sender.send_signal(signal.SIGINT)
+                sender.wait()
+                return EXIT_NODE_DIED
+            time.sleep(0.05)
+        return sender.returncode
+
+    def supervise(self) -> int:
+        self.say('[bringup] all nodes ready; Ctrl-C stops them')
+        while not self._stopping:
+            dead = self.dead_node()
+            if dead is not None:
+                self.report_death(dead)
+                return EXIT_NODE_DIED
+            time.sleep(0.1)
+        return EXIT_OK
+
+    def request_stop(self, *_):
+        self._stopping = True
+
+    def shutdown(self) -> None:
+        for node in reversed(self.nodes):  # the commanders first, the axes last
+            node.stop()
+        for node in self.nodes:
+            if node.returncode not in (0, None, -signal.SIGINT):
+                self.say(f'[bringup] {node.name} {node.describe_exit()}')
+        self.say('[bringup] all nodes stopped')
+
+
+def main(argv=None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        supervisor = Supervisor(args)
+    except FileNotFoundError as error:
+        print(f'pkm-bringup: {error}', file=sys.stderr)
+        return EXIT_USAGE
+    signal.signal(signal.SIGINT, supervisor.request_stop)
+    signal.signal(signal.SIGTERM, supervisor.request_stop)
+    supervisor.start()
+    code = EXIT_NOT_READY
+    try:
+        if supervisor.wait_ready():
+            code = supervisor.run_sender() if args.run else supervisor.supervise()
+        elif supervisor.dead_node() is not None:
+            code = EXIT_NODE_DIED
+        elif supervisor._stopping:
+            code = EXIT_OK
+    finally:
+        supervisor.shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
