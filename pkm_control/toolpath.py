@@ -628,10 +628,11 @@ class PolylineTracker:
         """Advance to ``point``; return (station, distance) in m."""
         if len(self.vertices) == 1:
             return 0.0, float(math.hypot(*(np.asarray(point) - self.vertices[0])))
-        # Vertices up to and including the first one beyond the window.
-        last = int(np.searchsorted(self.stations, self.stations[self.segment] + self.window,
-                                   side='right')) + 1
-        last = min(max(last, self.segment + 2), len(self.vertices))
+        # Segments that start within the window ahead of the current
+        # station, and always the next one, so that the end of a segment
+        # is never a dead end.
+        beyond = int(np.searchsorted(self.stations, self.station + self.window, side='right'))
+        last = min(max(beyond + 1, self.segment + 3), len(self.vertices))
         part = self.vertices[self.segment:last]
         distance, station = distance_to_polyline([point], part)
         station = float(station[0]) + float(self.stations[self.segment])

@@ -347,3 +347,30 @@ def test_tracker_follows_a_zigzag_without_jumping_to_the_next_pass():
     assert station == pytest.approx(0.151)
     # It never goes back: the nearest point ahead is behind it on pass 2.
     assert tracker.update([0.08, 0.0])[0] == pytest.approx(0.151)
+
+
+def test_tracker_goes_round_a_square_through_points_short_of_each_corner():
+    square = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1], [0.0, 0.0]])
+    tracker = PolylineTracker(square, window=0.05)
+    # 3 mm steps, 0.2 mm inside: no point lands exactly on a corner.
+    expected = np.arange(0.0, 0.4, 0.003)
+    for station in expected:
+        side = min(int(station / 0.1), 3)
+        along = station - 0.1 * side
+        direction = (square[side + 1] - square[side]) / 0.1
+        normal = np.array([-direction[1], direction[0]])
+        got, distance = tracker.update(square[side] + along * direction + 2e-4 * normal)
+        # Near a corner the inside point is nearer the other side; away from
+        # the corners the station and the 0.2 mm offset are exact.
+        if 0.0003 < along < 0.0997:
+            assert got == pytest.approx(station, abs=1e-12)
+            assert distance == pytest.approx(2e-4)
+    assert tracker.update(square[-1])[0] == pytest.approx(0.4)
+
+
+def test_every_chord_of_an_arc_maps_to_the_arc_line():
+    path = parse_gcode('G0 X10 Y0\nG3 X0 Y10 I-10 J0 F600\nG1 X-5\n')
+    assert path.lines[0] == 1 and path.lines[-1] == 3
+    assert set(path.lines[1:-1]) == {2} and len(path.lines) > 10
+    # The guard's segment k ends at pose k: every arc chord is line 2.
+    assert {path.line_of_pose(k) for k in range(1, len(path) - 1)} == {2}
