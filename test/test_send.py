@@ -1,0 +1,352 @@
+"""pkm-send against a fake IK node, over real DDS.
+
+The fake (an rclpy node named ``ik_node`` in the test process, in a
+namespace of its own) has a ``feed_rate`` parameter (so the standard
+parameter service is the real one), answers every tool_path on
+guard_status, and for an accepted path plays a motion: tool_state points
+along the commanded path displaced by a known offset, trajectory_status
+moving -> idle with known following errors, and known lambda values.
+pkm-send runs as a separate process (``python -m pkm_control.send``); the
+tests check its exit code, the file line it names, and that its summary
+reports the figures the fake injected.
+"""
+
+import itertools
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from ros_harness import REPO, RosClient
+
+pytest.importorskip('rclpy')
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue  # noqa: E402
+from geometry_msgs.msg import PointStamped  # noqa: E402
+from nav_msgs.msg import Path  # noqa: E402
+from rcl_interfaces.msg import SetParametersResult  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from pkm_control.ros_common import STATUS_QOS  # noqa: E402
+from pkm_control.send import LAMBDA_TOPIC  # noqa: E402
+
+_namespaces = itertools.count()
+
+OFFSET = 2e-4               # m, lateral offset of the fake's tool points
+FOLLOWING_ERRORS = (1e-5, 3e-5, 2e-5)
+LAMBDAS = ((1.10, 0.90), (1.25, 0.80), (1.05, 0.95))  # (lambda1, lambda2)
+START = (0.15, 0.10)        # fake tool position before the path (m, {w})
+
+# A program whose pose k is easy to count: linear moves only.
+GCODE = """%
+(test program: a 100 mm square, poses 0..4 on lines 4..8)
+G21 G90
+G0 X200 Y150
+G1 X300 F600
+Y250
+X200
+Y150
+%
+"""
+GCODE_POSE_LINES = [4, 5, 6, 7, 8]
+GCODE_LENGTH = 0.4
+
+CSV = """# header comment
+x, y
+
+0.20, 0.15
+0.30, 0.15  # second point
+0.30, 0.25
+"""
+CSV_POSE_LINES = [4, 5, 6]
+
+
+def kv(values):
+    return [KeyValue(key=k, value=v) for k, v in values.items()]
+
+
+class FakeIkNode(Node):
+    """Answers tool_path like the IK node and plays the motion of an accepted path."""
+
+    def __init__(self, context, namespace, mode, reject_segment=0, refuse_feed_above=1.0):
+        super().__init__('ik_node', namespace=namespace, context=context)
+        self.mode = mode
+        self.reject_segment = reject_segment
+        self.refuse_feed_above = refuse_feed_above
+        self.sequence = 0
+        self.paths = []
+        self.feeds_set = []
+        self.declare_parameter('feed_rate', 0.05)
+        self.add_on_set_parameters_callback(self._on_set)
+        self.guard = self.create_publisher(DiagnosticStatus, 'guard_status', STATUS_QOS)
+        self.status = self.create_publisher(DiagnosticStatus, 'trajectory_status', STATUS_QOS)
+        self.tool = self.create_publisher(PointStamped, 'tool_state', 10)
+        self.metrics = self.create_publisher(Float64MultiArray, LAMBDA_TOPIC, 10)
+        self.create_subscription(Path, 'tool_path', self._on_path, 10)
+        self.position = np.array(START)
+        self.samples = []
+        self.step = 0
+        self.state = 'idle'
+        self.create_timer(0.01, self._tick)
+        # A stale verdict from an earlier request: transient local, so
+        # pkm-send receives it on connecting and must not take it for its own.
+        self.sequence = 1
+        stale = 'rejected' if mode == 'accept' else 'accepted'
+        self._verdict(stale, 'OUTSIDE_WORK_AREA' if stale == 'rejected' else 'OK',
+                      'stale verdict of an earlier request', segment=1)
+
+    def _on_set(self, params):
+        for param in params:
+            if param.name == 'feed_rate':
+                if not 0.0 < param.value <= self.refuse_feed_above:
+                    return SetParametersResult(
+                        successful=False,
+                        reason=f'feed_rate must be in (0, {self.refuse_feed_above}] m/s, '
+                               f'got {param.value}')
+                self.feeds_set.append(param.value)
+        return SetParametersResult(successful=True)
+
+    def _verdict(self, verdict, code, message, **extra):
+        values = {'verdict': verdict, 'code': code, 'request': 'tool_path',
+                  'sequence': str(self.sequence), 'index': '-1', 'segment': '-1',
+                  'x': 'nan', 'y': 'nan'}
+        values.update({k: (repr(float(v)) if isinstance(v, float) else str(v))
+                       for k, v in extra.items()})
+        self.guard.publish(DiagnosticStatus(level=DiagnosticStatus.OK if verdict == 'accepted'
+                                            else DiagnosticStatus.ERROR,
+                                            name='ik_node', message=message, values=kv(values)))
+
+    def _publish_status(self, state, progress, following, fault=''):
+        self.status.publish(DiagnosticStatus(name='trajectory_node', message=state, values=kv({
+            'state': state, 'progress': repr(progress), 'following_error': repr(following),
+            'tracking_lag': '0.0', 'last_fault': fault})))
+
+    def _on_path(self, msg):
+        self.sequence += 1
+        poses = np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses])
+        self.paths.append((msg.header.frame_id, poses))
+        if self.mode == 'silent':
+            return
+        if self.mode == 'reject':
+            point = poses[self.reject_segment]
+            self._verdict('rejected', 'LAMBDA_ABOVE_MAX',
+                          f'segment to pose {self.reject_segment}: lambda1 3.2 > 3.0',
+                          index=7, segment=self.reject_segment, x=float(point[0]),
+                          y=float(point[1]))
+            return
+        feed = self.get_parameter('feed_rate').value
+        self._verdict('accepted', 'OK', 'path admitted', feed_rate=float(feed),
+                      feed_limited='false', duration=1.0, path_length=0.5,
+                      lambda_min_seen=0.8, lambda_max_seen=1.25)
+        # Tool points every ~4 mm along start -> poses, displaced OFFSET
+        # to the left of their segment; the last point exactly at the end.
+        vertices = np.vstack([self.position, poses])
+        samples = []
+        for a, b in zip(vertices[:-1], vertices[1:]):
+            length = math.hypot(*(b - a))
+            normal = np.array([-(b - a)[1], (b - a)[0]]) / length
+            for t in np.linspace(0.0, 1.0, max(2, int(length / 0.004)), endpoint=False):
+                samples.append(a + t * (b - a) + OFFSET * normal)
+        samples.append(vertices[-1])
+        self.samples = samples
+        self.step = 0
+        self.state = 'moving' if self.mode == 'accept' else 'faulting'
+
+    def _tick(self):
+        if self.state in ('moving', 'faulting') and self.samples:
+            if self.step == 0:
+                self._publish_status('moving', 0.0, 0.0)
+            self.position = self.samples[min(self.step, len(self.samples) - 1)]
+            progress = self.step / (len(self.samples) - 1)
+            self.metrics.publish(Float64MultiArray(data=list(LAMBDAS[self.step % 3]) + [0.5, 0.5]))
+            if self.step % 5 == 0:
+                self._publish_status('moving', progress, FOLLOWING_ERRORS[self.step // 5 % 3])
+            if self.state == 'faulting' and self.step >= len(self.samples) // 3:
+                self._publish_status('fault', progress, 0.002,
+                                     'following error 0.002 m > max_following_error 0.001 m')
+                self.state = 'fault'
+                self.samples = []
+            elif self.step >= len(self.samples) - 1:
+                self._publish_status('idle', 1.0, 0.0)
+                self.state = 'idle'
+                self.samples = []
+            self.step += 1
+        msg = PointStamped()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.point.x, msg.point.y = float(self.position[0]), float(self.position[1])
+        self.tool.publish(msg)
+
+
+@pytest.fixture
+def ros():
+    client = RosClient('send_test_client')
+    yield client
+    client.close()
+
+
+@pytest.fixture
+def fake(ros):
+    nodes = []
+
+    def start(mode, **kwargs):
+        namespace = f'/send_test_{os.getpid()}_{next(_namespaces)}'
+        node = FakeIkNode(ros.context, namespace, mode, **kwargs)
+        nodes.append(node)
+        ros.executor.add_node(node)
+        return node
+    yield start
+    for node in nodes:
+        ros.executor.remove_node(node)
+        node.destroy_node()
+
+
+def pkm_send(*args, timeout=60.0):
+    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
+    proc = subprocess.run([sys.executable, '-m', 'pkm_control.send', *args], env=env,
+                          cwd=REPO, capture_output=True, text=True, timeout=timeout)
+    return proc
+
+
+def write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+def result_of(proc):
+    assert proc.stdout.strip(), proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+# ---------------------------------------------------------------- no DDS
+
+def test_file_error_exits_2_with_the_line_and_word(tmp_path):
+    program = write(tmp_path, 'bad.nc', 'G21\nG0 X0 Y0\nG1 X10 Z-1 F100\n')
+    proc = pkm_send(program, '--json')
+    assert proc.returncode == 2, proc.stderr
+    assert f'{program}:3:' in proc.stderr and 'Z-1' in proc.stderr
+    result = result_of(proc)
+    assert result['result'] == 'error' and result['line'] == 3 and result['word'] == 'Z-1'
+
+
+def test_usage_error_exits_2(tmp_path):
+    program = write(tmp_path, 'p.csv', '0,0\n0.1,0\n')
+    assert pkm_send(program, '--feed', '-1').returncode == 2
+    assert pkm_send().returncode == 2
+
+
+# ------------------------------------------------------- against the fake
+
+def test_rejection_prints_code_reason_and_the_gcode_line(tmp_path, fake):
+    node = fake('reject', reject_segment=2)
+    program = write(tmp_path, 'square.nc', GCODE)
+    proc = pkm_send(program, '--namespace', node.get_namespace(), '--json')
+    assert proc.returncode == 3, proc.stderr
+    assert 'LAMBDA_ABOVE_MAX' in proc.stderr and 'lambda1 3.2 > 3.0' in proc.stderr
+    # Segment 2 ends at pose 2, written on line 6 of the file.
+    assert f'{program}:6: Y250' in proc.stderr
+    result = result_of(proc)
+    assert result['result'] == 'rejected' and result['code'] == 'LAMBDA_ABOVE_MAX'
+    assert result['line'] == GCODE_POSE_LINES[2] and result['segment'] == 2
+    # The sent poses are the program's points in metres, frame '' ({w}).
+    frame, poses = node.paths[-1]
+    assert frame == ''
+    np.testing.assert_allclose(poses, [[0.2, 0.15], [0.3, 0.15], [0.3, 0.25], [0.2, 0.25],
+                                       [0.2, 0.15]], atol=1e-12)
+    # F600 mm/min programmed: the fake's feed_rate was set to 0.01 m/s first.
+    assert node.feeds_set == [pytest.approx(0.01)]
+
+
+def test_rejection_of_the_approach_names_the_first_motion(tmp_path, fake):
+    node = fake('reject', reject_segment=0)
+    program = write(tmp_path, 'path.csv', CSV)
+    proc = pkm_send(program, '--namespace', node.get_namespace(), '--json')
+    assert proc.returncode == 3, proc.stderr
+    assert result_of(proc)['line'] == CSV_POSE_LINES[0]
+    assert 'approach' in proc.stderr
+    assert node.feeds_set == []  # a CSV programs no feed
+
+
+def test_accepted_path_runs_to_the_end_and_the_summary_reports_what_happened(tmp_path, fake):
+    node = fake('accept')
+    program = write(tmp_path, 'square.nc', GCODE)
+    plot = str(tmp_path / 'run.png')
+    proc = pkm_send(program, '--namespace', node.get_namespace(), '--json', '--plot', plot)
+    assert proc.returncode == 0, proc.stderr
+    result = result_of(proc)
+    assert result['result'] == 'done', result
+    summary = result['summary']
+    # Contour error: the fake displaced its tool points by OFFSET from the
+    # commanded path (approach from START included).
+    assert summary['contour_error_max'] == pytest.approx(OFFSET, rel=0.02)
+    assert 0.5 * OFFSET < summary['contour_error_rms'] <= OFFSET * 1.02
+    assert summary['following_error_max'] == pytest.approx(max(FOLLOWING_ERRORS))
+    assert summary['lambda_min'] == pytest.approx(min(l2 for _, l2 in LAMBDAS))
+    assert summary['lambda_max'] == pytest.approx(max(l1 for l1, _ in LAMBDAS))
+    assert summary['path_length'] == pytest.approx(GCODE_LENGTH)
+    start_to_first = math.hypot(0.2 - START[0], 0.15 - START[1])
+    assert summary['approach_length'] == pytest.approx(start_to_first)
+    assert summary['final_position_error'] < 1e-9
+    assert summary['feed_rate'] == pytest.approx(0.01)
+    assert summary['samples'] > 100
+    assert 0.0 < summary['time'] < 30.0
+    # The stale rejection the fake published before pkm-send connected
+    # was ignored: pkm-send followed the path.
+    with open(plot, 'rb') as handle:
+        assert handle.read(8) == b'\x89PNG\r\n\x1a\n'
+
+
+def test_feed_option_overrides_the_file_and_human_summary(tmp_path, fake):
+    node = fake('accept')
+    program = write(tmp_path, 'square.nc', GCODE)
+    proc = pkm_send(program, '--namespace', node.get_namespace(), '--feed', '0.02')
+    assert proc.returncode == 0, proc.stderr
+    assert node.feeds_set == [pytest.approx(0.02)]
+    assert 'contour error' in proc.stdout and 'lambda met' in proc.stdout
+    assert '[' in proc.stderr and '/0.' in proc.stderr  # a progress line was shown
+
+
+def test_refused_feed_exits_3_with_the_nodes_reason(tmp_path, fake):
+    node = fake('accept', refuse_feed_above=0.5)
+    program = write(tmp_path, 'square.nc', GCODE)
+    proc = pkm_send(program, '--namespace', node.get_namespace(), '--feed', '0.9', '--json')
+    assert proc.returncode == 3, proc.stderr
+    result = result_of(proc)
+    assert result['code'] == 'FEED_REFUSED' and '(0, 0.5]' in result['reason']
+    assert node.paths == []  # nothing was sent
+
+
+def test_trajectory_fault_exits_4_with_the_fault(tmp_path, fake):
+    node = fake('fault')
+    program = write(tmp_path, 'path.csv', CSV)
+    proc = pkm_send(program, '--namespace', node.get_namespace(), '--json', '--quiet')
+    assert proc.returncode == 4, proc.stderr
+    result = result_of(proc)
+    assert result['code'] == 'TRAJECTORY_FAULT' and 'max_following_error' in result['reason']
+    assert result['summary']['samples'] > 0
+
+
+def test_no_verdict_times_out_with_5(tmp_path, fake):
+    node = fake('silent')
+    program = write(tmp_path, 'path.csv', CSV)
+    proc = pkm_send(program, '--namespace', node.get_namespace(), '--json',
+                    '--connect-timeout', '2')
+    assert proc.returncode == 5, proc.stderr
+    assert result_of(proc)['code'] == 'NO_VERDICT'
+    assert len(node.paths) == 1
+
+
+def test_no_node_set_times_out_with_5(tmp_path):
+    program = write(tmp_path, 'path.csv', CSV)
+    proc = pkm_send(program, '--namespace', f'/nobody_{os.getpid()}', '--json',
+                    '--connect-timeout', '1')
+    assert proc.returncode == 5
+    assert result_of(proc)['code'] == 'NO_IK_NODE'
