@@ -350,3 +350,28 @@ def test_no_node_set_times_out_with_5(tmp_path):
                     '--connect-timeout', '1')
     assert proc.returncode == 5
     assert result_of(proc)['code'] == 'NO_IK_NODE'
+
+
+def test_record_writes_an_mcap_that_standard_readers_decode(tmp_path, fake):
+    reader = pytest.importorskip('mcap_ros2.reader', reason='optional extra: pip install .[record]')
+    node = fake('accept')
+    program = write(tmp_path, 'square.nc', GCODE)
+    bag = str(tmp_path / 'run.mcap')
+    proc = pkm_send(program, '--namespace', node.get_namespace(), '--quiet', '--record', bag)
+    assert proc.returncode == 0, proc.stderr
+    by_topic = {}
+    for item in reader.read_ros2_messages(bag):
+        by_topic.setdefault(item.channel.topic, []).append(item)
+    ns = node.get_namespace()
+    paths = by_topic[f'{ns}/tool_path']
+    assert len(paths) == 1 and paths[0].schema.name == 'nav_msgs/msg/Path'
+    np.testing.assert_allclose(
+        [(p.pose.position.x, p.pose.position.y) for p in paths[0].ros_msg.poses],
+        [(0.2, 0.15), (0.3, 0.15), (0.3, 0.25), (0.2, 0.25), (0.2, 0.15)], atol=1e-12)
+    verdicts = [{kv.key: kv.value for kv in m.ros_msg.values}
+                for m in by_topic[f'{ns}/guard_status']]
+    assert any(v['verdict'] == 'accepted' for v in verdicts)
+    states = [{kv.key: kv.value for kv in m.ros_msg.values}['state']
+              for m in by_topic[f'{ns}/trajectory_status']]
+    assert 'moving' in states and states[-1] == 'idle'
+    assert len(by_topic[f'{ns}/tool_state']) > 50
