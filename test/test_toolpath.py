@@ -374,3 +374,11 @@ def test_every_chord_of_an_arc_maps_to_the_arc_line():
     assert set(path.lines[1:-1]) == {2} and len(path.lines) > 10
     # The guard's segment k ends at pose k: every arc chord is line 2.
     assert {path.line_of_pose(k) for k in range(1, len(path) - 1)} == {2}
+
+
+@pytest.mark.parametrize('name', ['square.csv', 'sample.nc'])
+def test_examples_lie_inside_the_work_area_of_every_preset(name):
+    from pkm_control.machine import preset_machine, preset_names
+    path = read_toolpath(os.path.join(EXAMPLES, name))
+    for machine in map(preset_machine, preset_names()):
+        assert machine.work_area.contains(path.points, tolerance=0.0).all(), machine.name
