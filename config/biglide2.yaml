@@ -19,4 +19,26 @@ trajectory_node:
   ros__parameters: {}
 
 sim_axes_node:
-  ros__parameters: {}
+  ros__parameters:
+    # Simulated slider drives (pkm_control/sim_axes.py). Floats written as
+    # floats: a typed double array refuses [1, 1].
+    rate: 1000.0                 # joint_states (Hz)
+    status_rate: 10.0            # periodic sim_axes_status (Hz)
+    drive_model: second_order    # second_order | first_order | ideal
+    bandwidth: 125.0             # rad/s: w_n (second order) or 1/tau (first order), 20 Hz
+    damping: 0.8                 # zeta of the second-order position loop
+    velocity_feedforward: 1.0    # fraction of the commanded velocity fed forward
+    # Drive saturation, well above the planning limits in /** so that
+    # planned motion stays clear of it.
+    drive_max_velocity: [1.0, 1.0]          # m/s
+    drive_max_acceleration: [20.0, 20.0]    # m/s^2
+    encoder_resolution: 1.0e-7   # m (0.1 um linear scale)
+    noise_stddev: 0.0            # m, Gaussian, seeded by random_seed
+    random_seed: 0
+    integration_step: 0.0005     # s, fixed model step (<= 1 / rate)
+    command_timeout: 0.1         # s: older commands are stale, the drives hold
+    # Not listed, so that -p can set them (a plain -p does not override an
+    # entry of this node-specific section; -p sim_axes_node:NAME:=VALUE does):
+    # start_position (m, default IK of the work area centre) and the faults
+    # fault_frozen_feedback, fault_feedback_dropped, fault_stalled_joint,
+    # fault_feedback_delay (s), fault_drop_fraction, also settable at runtime.
