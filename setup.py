@@ -47,6 +47,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'pkm-design = pkm_control.design_cli:main',
             'pkm-send = pkm_control.send:main',
         ],
     },

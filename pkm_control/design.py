@@ -56,7 +56,7 @@ __all__ = [
     'Verification', 'SweepPoint',
     'amplification_at_joints', 'bound_violation', 'base_length_candidates',
     'feasible_joint_range', 'synthesize', 'workspace_boundary', 'singularity_margins',
-    'box_keeps_bounds', 'largest_rectangle', 'largest_square', 'envelope',
+    'box_keeps_bounds', 'isotropic_point', 'largest_rectangle', 'largest_square', 'envelope',
     'verify_rectangle', 'work_area', 'design_for_area', 'sweep_symmetric', 'sweep_grid',
 ]
 
@@ -394,18 +394,31 @@ def base_length_candidates(alpha1, alpha2, lambda_min=1.0 / 3.0, lambda_max=3.0,
     """
     _check_bounds(lambda_min, lambda_max)
     length = float(strut_length)
-    zero = np.zeros((1, 2))
+    rails = np.array([[math.cos(alpha1), math.sin(alpha1)],
+                      [math.cos(alpha2), math.sin(alpha2)]])
+    w1, w2 = (int(m) for m in working_mode)
+    s = int(assembly_mode)
 
     def excesses(base_lengths):
-        over = np.empty(len(base_lengths))
-        under = np.empty(len(base_lengths))
-        valid = np.empty(len(base_lengths), dtype=bool)
-        for i, base in enumerate(base_lengths):
-            g = Geometry(alpha1, alpha2, base, length, length, working_mode, assembly_mode)
-            lam1, lam2, ok = amplification_at_joints(g, zero)
-            over[i] = math.log(lam1[0] / lambda_max) if ok[0] else math.nan
-            under[i] = math.log(lambda_min / lam2[0]) if ok[0] else math.nan
-            valid[i] = ok[0]
+        """log(lambda1/lambda_max), log(lambda_min/lambda2), valid at rho = (0, 0).
+
+        C = A = (0, 0), D = B = (L0, 0), so P = (L0/2, s h), h = sqrt(L^2 - L0^2/4)
+        (kinematics.direct_kinematics written out for many L0 at once).
+        """
+        base = np.asarray(base_lengths, dtype=float)
+        h = s * np.sqrt(np.maximum(length * length - 0.25 * base * base, 0.0))
+        a00, a01 = 0.5 * base, h          # P - C
+        a10, a11 = -0.5 * base, h         # P - D
+        b1 = a00 * rails[0, 0] + a01 * rails[0, 1]
+        b2 = a10 * rails[1, 0] + a11 * rails[1, 1]
+        det = a00 * a11 - a01 * a10
+        with np.errstate(divide='ignore', invalid='ignore'):
+            lam1, lam2 = kin.singular_values_2x2(a11 * b1 / det, -a01 * b2 / det,
+                                                 -a10 * b1 / det, a00 * b2 / det)
+            valid = ((base < 2.0 * length) & (w1 * b1 > 0.0) & (w2 * b2 > 0.0)
+                     & (det * s > 0.0) & (lam2 > 0.0) & np.isfinite(lam1))
+            over = np.where(valid, np.log(lam1 / lambda_max), np.nan)
+            under = np.where(valid, np.log(lambda_min / lam2), np.nan)
         return over, under, valid
 
     grid = np.linspace(0.0, 2.0 * length, samples + 1)[1:-1]
@@ -421,14 +434,14 @@ def base_length_candidates(alpha1, alpha2, lambda_min=1.0 / 3.0, lambda_max=3.0,
             index = 0 if which == 'lambda_max' else 1
 
             def beyond(base, index=index, rising=rising):
-                o, u, ok = excesses([base])
-                value = (o if index == 0 else u)[0]
+                over_b, under_b, ok = excesses([base])
+                value = (over_b if index == 0 else under_b)[0]
                 return (value > 0.0) == rising if ok[0] else True
 
             lo, hi = _bisect(beyond, grid[i], grid[i + 1], iterations=200)
             root = lo if rising else hi
-            o, u, ok = excesses([root])
-            other = u[0] if index == 0 else o[0]
+            over_r, under_r, ok = excesses([root])
+            other = under_r[0] if index == 0 else over_r[0]
             if ok[0] and other <= DESIGN_TOLERANCE:
                 bound_value = lambda_max if which == 'lambda_max' else lambda_min
                 found.append((root, Binding('L0', which, bound_value, (0.0, 0.0),
@@ -666,6 +679,44 @@ def singularity_margins(geom: Geometry, samples=129):
         return math.nan, math.nan
     parallel, serial = kin.singularity_distances(geom, points, joints)
     return float(parallel.min()), float(serial.min())
+
+
+def isotropic_point(geom: Geometry, samples=81, levels=30):
+    """Configuration of the joint box whose amplification is closest to lambda1 = lambda2 = 1.
+
+    Minimises max(|ln lambda1|, |ln lambda2|) over a grid of the box, then
+    refines by zooming.  For the orthoglide this is its isotropic
+    configuration rho1 = rho2 = L0/sqrt(2) - L (lambda1 = lambda2 = 1).
+
+    :return: (P (m, base frame), rho (m), lambda1, lambda2).
+    """
+    d = geom.joint_range
+
+    def cost(joints):
+        lam1, lam2, valid = amplification_at_joints(geom, joints)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            value = np.maximum(np.abs(np.log(lam1)), np.abs(np.log(lam2)))
+        return np.where(valid, value, np.inf)
+
+    t = np.linspace(0.0, d, samples)
+    r1, r2 = np.meshgrid(t, t, indexing='ij')
+    joints = np.stack([r1.ravel(), r2.ravel()], 1)
+    i = int(np.argmin(cost(joints)))
+    best = joints[i]
+    half = t[1] - t[0]
+    offsets = np.linspace(-1.0, 1.0, 9)
+    o1, o2 = (a.ravel() for a in np.meshgrid(offsets, offsets, indexing='ij'))
+    best_cost = cost(best[None, :])[0]
+    for _ in range(levels):
+        cand = np.clip(best + half * np.stack([o1, o2], 1), 0.0, d)
+        values = cost(cand)
+        j = int(np.argmin(values))
+        if values[j] <= best_cost:
+            best, best_cost = cand[j], values[j]
+        half *= 0.5
+    lam1, lam2, _ = amplification_at_joints(geom, best[None, :])
+    point, _ = kin.direct_kinematics(geom, best)
+    return point, best, float(lam1[0]), float(lam2[0])
 
 
 def box_keeps_bounds(geom: Geometry, lambda_min=1.0 / 3.0, lambda_max=3.0,
@@ -1217,35 +1268,51 @@ def work_area(geometry: Geometry, lambda_min=1.0 / 3.0, lambda_max=3.0) -> WorkA
     return _work_area_cached(geometry, float(lambda_min), float(lambda_max))
 
 
+class _UnitDesign(NamedTuple):
+    synthesis: Synthesis
+    rectangle: Rectangle
+    envelope: Envelope
+    parallel_distance_min: float
+    serial_distance_min: float
+
+
 @functools.lru_cache(maxsize=256)
-def _design_cached(alpha1, alpha2, target_area, lambda_min, lambda_max, working_mode,
-                   assembly_mode, shape):
-    square = shape == 'square'
+def _unit_design(alpha1, alpha2, lambda_min, lambda_max, working_mode, assembly_mode, shape):
+    """The design at L = 1, independent of the target area."""
     synthesis = synthesize(alpha1, alpha2, lambda_min, lambda_max, working_mode,
                            assembly_mode, 1.0, shape)
     unit = synthesis.geometry
-    rect = _best_rectangle_fast(unit, square=square)
-    unit_env = envelope(unit)
+    rect = _best_rectangle_fast(unit, square=shape == 'square')
+    parallel, serial = singularity_margins(unit)
+    return _UnitDesign(synthesis, rect, envelope(unit), parallel, serial)
+
+
+@functools.lru_cache(maxsize=256)
+def _design_cached(alpha1, alpha2, target_area, lambda_min, lambda_max, working_mode,
+                   assembly_mode, shape):
+    unit_design = _unit_design(alpha1, alpha2, lambda_min, lambda_max, working_mode,
+                               assembly_mode, shape)
+    synthesis, rect = unit_design.synthesis, unit_design.rectangle
+    unit = synthesis.geometry
     scale = math.sqrt(target_area / rect.area)
     geom = unit.scaled(scale)
     rect_scaled = rect.scaled(scale)
-    parallel, serial = singularity_margins(unit)
     return DesignResult(
         geometry=geom,
         work_area=_prepare_work_area(geom, rect_scaled, lambda_min, lambda_max),
         rectangle=rect_scaled,
-        envelope=unit_env.scaled(scale),
+        envelope=unit_design.envelope.scaled(scale),
         l0_binding=synthesis.l0_binding.scaled(scale),
         drho_binding=synthesis.drho_binding.scaled(scale),
         unit_geometry=unit,
         unit_area=rect.area,
-        unit_envelope=unit_env.area,
+        unit_envelope=unit_design.envelope.area,
         target_area=target_area,
         shape=shape,
         lambda_min=lambda_min,
         lambda_max=lambda_max,
-        parallel_distance_min=parallel,
-        serial_distance_min=serial)
+        parallel_distance_min=unit_design.parallel_distance_min,
+        serial_distance_min=unit_design.serial_distance_min)
 
 
 def design_for_area(alpha1, alpha2, target_area=1.0, lambda_min=1.0 / 3.0, lambda_max=3.0,
