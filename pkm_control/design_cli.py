@@ -106,7 +106,8 @@ def _describe_design(result, indent='            '):
     return lines
 
 
-def print_tables(data, file=sys.stdout):
+def print_tables(data, file=None):
+    file = sys.stdout if file is None else file
     header = f'{"mechanism":<11} {"quantity":<14} {"paper":>9} {"ours":>10} {"error":>10}'
     print('Table 1: dimensions and work area per unit strut length (L = 1)', file=file)
     print(header, file=file)
@@ -167,7 +168,8 @@ def custom_design(args):
     return design.design_for_area(alpha1, alpha2, area, **kwargs)
 
 
-def print_custom(result, file=sys.stdout):
+def print_custom(result, file=None):
+    file = sys.stdout if file is None else file
     g, u = result.geometry, result.unit_geometry
     print(f'Design for alpha = ({math.degrees(g.alpha1):.3f}, {math.degrees(g.alpha2):.3f}) deg, '
           f'working mode {g.working_mode}, assembly mode {g.assembly_mode:+d}, '
@@ -204,7 +206,8 @@ def _point_dict(point):
     return d
 
 
-def print_sweep(results, elapsed, args, file=sys.stdout):
+def print_sweep(results, elapsed, args, file=None):
+    file = sys.stdout if file is None else file
     shape = 'square' if args.square else 'rectangle'
     print(f'Rail-angle sweep for a {args.area:.6g} m^2 {shape} work area, '
           f'{args.lambda_min:.4g} <= lambda <= {args.lambda_max:.4g} '
