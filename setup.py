@@ -49,6 +49,7 @@ setup(
         'console_scripts': [
             'pkm-design = pkm_control.design_cli:main',
             'pkm-send = pkm_control.send:main',
+            'sim_axes_node = pkm_control.sim_axes_node:main',
         ],
     },
 )
