@@ -5,7 +5,8 @@ Prints wall-clock seconds (one process, one core) for:
   (what `pkm-design` computes);
 - one preset (design_for_area, what machine.preset_machine and every node
   pay at start-up), and work_area() of a hand-built geometry;
-- the symmetric and the grid angle sweeps (the `pkm-design sweep` defaults);
+- the symmetric and the grid angle sweeps (the `pkm-design sweep` defaults),
+  each with its refinement between grid angles;
 - an independent cross-check of the exact inscribed-rectangle search: a
   600 x 600 raster of the workspace at the chosen orientation, and a dense
   orientation scan, so that a tighter rectangle elsewhere would show.
@@ -78,13 +79,23 @@ def main():
     print(f'Symmetric sweep, {args.steps} angles x 2 assembly modes: {seconds:.1f} s '
           f'({len(points)} designs; most compact alpha1 = {math.degrees(best.alpha1):.1f} deg, '
           f'envelope {best.envelope_area:.3f} m^2)')
+    refined, seconds_r = timed(design.refine_sweep_point, best, math.pi / (args.steps - 1), True)
+    print(f'  refinement between grid angles: {seconds_r:.1f} s (alpha1 = '
+          f'{math.degrees(refined.alpha1):.2f} deg, envelope {refined.envelope_area:.3f} m^2)')
+    seconds += seconds_r
     points, seconds2 = timed(design.sweep_grid, steps=args.grid_steps)
     best = min(points, key=lambda p: p.envelope_area)
+    refined, seconds_r = timed(design.refine_sweep_point, best, math.pi / (args.grid_steps - 1),
+                               False)
+    seconds2 += seconds_r
     print(f'Grid sweep, {args.grid_steps} x {args.grid_steps} (half by symmetry) x 2 modes: '
           f'{seconds2:.1f} s ({len(points)} designs; most compact alpha = '
           f'({math.degrees(best.alpha1):.1f}, {math.degrees(best.alpha2):.1f}) deg, '
           f'envelope {best.envelope_area:.3f} m^2)')
-    print(f'Full angle sweep: {seconds + seconds2:.1f} s')
+    print(f'  with refinement between grid angles ({seconds_r:.1f} s): alpha = '
+          f'({math.degrees(refined.alpha1):.2f}, {math.degrees(refined.alpha2):.2f}) deg, '
+          f'envelope {refined.envelope_area:.3f} m^2')
+    print(f'Full angle sweep (both, refined): {seconds + seconds2:.1f} s')
 
 
 if __name__ == '__main__':

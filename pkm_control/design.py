@@ -58,6 +58,7 @@ __all__ = [
     'feasible_joint_range', 'synthesize', 'workspace_boundary', 'singularity_margins',
     'box_keeps_bounds', 'isotropic_point', 'largest_rectangle', 'largest_square', 'envelope',
     'verify_rectangle', 'work_area', 'design_for_area', 'sweep_symmetric', 'sweep_grid',
+    'refine_sweep_point',
 ]
 
 # Relative tolerance on lambda within which the synthesis counts a bound as
@@ -1352,9 +1353,10 @@ def design_for_area(alpha1, alpha2, target_area=1.0, lambda_min=1.0 / 3.0, lambd
 # --------------------------------------------------------------------------
 # Angle sweeps
 
-def _sweep_design(alpha1, alpha2, target_area, lambda_min, lambda_max, working_mode, square):
+def _sweep_design(alpha1, alpha2, target_area, lambda_min, lambda_max, working_mode, square,
+                  modes=(1, -1)):
     best = None
-    for mode in (1, -1):
+    for mode in modes:
         try:
             synthesis = synthesize(alpha1, alpha2, lambda_min, lambda_max, working_mode, mode,
                                    1.0, 'square' if square else 'rectangle')
@@ -1409,3 +1411,49 @@ def sweep_grid(steps=19, target_area=1.0, lambda_min=1.0 / 3.0, lambda_max=3.0,
             if point is not None:
                 out.append(point)
     return out
+
+
+def refine_sweep_point(point, step, symmetric, target_area=1.0, lambda_min=1.0 / 3.0,
+                       lambda_max=3.0, working_mode=(1, 1), square=False, levels=6):
+    """Refine a sweep's most compact design between the grid angles.
+
+    Symmetric machines: golden-section search of the envelope over alpha1
+    in [alpha1 - step, alpha1 + step]; general: a shrinking 3 x 3 pattern
+    search over (alpha1, alpha2), in the point's assembly mode.  Designs
+    that do not exist count as infinitely large.
+
+    :param point: The sweep's best :class:`SweepPoint`.
+    :param step: The sweep's angle step (rad).
+    :return: The best :class:`SweepPoint` found (``point`` if none is better).
+    """
+    cache = {}
+
+    def evaluate(a1, a2):
+        key = (round(a1, 12), round(a2, 12))
+        if key not in cache:
+            cache[key] = _sweep_design(a1, a2, target_area, lambda_min, lambda_max,
+                                       working_mode, square, (point.assembly_mode,))
+        return cache[key]
+
+    def size(p):
+        return math.inf if p is None else p.envelope_area
+
+    best = point
+    if symmetric:
+        def negative_envelope(a1):
+            return -size(evaluate(a1, math.pi - a1))
+        _golden_max(negative_envelope, point.alpha1 - step, point.alpha1 + step, 2 * levels)
+    else:
+        centre, half = (point.alpha1, point.alpha2), step
+        for _ in range(levels):
+            for d1 in (-half, 0.0, half):
+                for d2 in (-half, 0.0, half):
+                    candidate = evaluate(centre[0] + d1, centre[1] + d2)
+                    if size(candidate) < size(best):
+                        best = candidate
+            centre = (best.alpha1, best.alpha2)
+            half *= 0.5
+    for candidate in cache.values():
+        if size(candidate) < size(best):
+            best = candidate
+    return best

@@ -198,6 +198,16 @@ def run_sweep(args):
     return out, time.perf_counter() - started
 
 
+def refined_best(results, kind, args):
+    """The sweep's most compact design, refined between the grid angles."""
+    points = results[kind]
+    best = min(points, key=lambda p: p.envelope_area)
+    steps = args.steps if kind == 'symmetric' else args.grid_steps
+    return design.refine_sweep_point(
+        best, math.pi / (steps - 1), kind == 'symmetric', args.area, args.lambda_min,
+        args.lambda_max, square=args.square)
+
+
 def _point_dict(point):
     d = point._asdict()
     d['alpha1_deg'] = math.degrees(point.alpha1)
@@ -228,13 +238,20 @@ def print_sweep(results, elapsed, args, file=None):
                   f'{p.joint_range:7.3f} {p.unit_area:7.4f} {p.envelope_area:9.3f} '
                   f'{math.degrees(p.rectangle_angle):6.1f} {p.aspect:6.2f}', file=file)
         best = min(points, key=lambda p: p.envelope_area)
-        refined = design.design_for_area(best.alpha1, best.alpha2, args.area,
-                                         args.lambda_min, args.lambda_max, (1, 1),
-                                         best.assembly_mode, shape)
-        print(f'  most compact ({kind}): alpha = ({math.degrees(best.alpha1):.1f}, '
-              f'{math.degrees(best.alpha2):.1f}) deg, refined envelope '
-              f'{refined.envelope.area:.3f} m^2 (orthoglide {refs["orthoglide"]:.3f})',
+        print(f'  most compact of the {kind} sweep: alpha = ({math.degrees(best.alpha1):.1f}, '
+              f'{math.degrees(best.alpha2):.1f}) deg, envelope {best.envelope_area:.3f} m^2',
               file=file)
+        refined = refined_best(results, kind, args)
+        final = design.design_for_area(refined.alpha1, refined.alpha2, args.area,
+                                       args.lambda_min, args.lambda_max, (1, 1),
+                                       refined.assembly_mode, shape)
+        g = final.geometry
+        print(f'  refined between grid angles: alpha = ({math.degrees(g.alpha1):.2f}, '
+              f'{math.degrees(g.alpha2):.2f}) deg, assembly mode {g.assembly_mode:+d}, '
+              f'L0 = {g.base_length:.3f} m, L = {g.strut_length:.3f} m, '
+              f'Drho = {g.joint_range:.3f} m, envelope {final.envelope.area:.3f} m^2 '
+              f'({100 * (final.envelope.area / refs["orthoglide"] - 1):+.1f} % vs the '
+              f'orthoglide)', file=file)
 
 
 def make_parser():
@@ -316,9 +333,12 @@ def main(args=None):
                 parser.error('--steps and --grid-steps must be >= 2')
             results, elapsed = run_sweep(ns)
             if ns.json:
-                print(json.dumps({kind: [_point_dict(p) for p in points]
-                                  for kind, points in results.items()} | {'seconds': elapsed},
-                                 indent=2))
+                data = {kind: {'designs': [_point_dict(p) for p in points],
+                               'most_compact': _point_dict(refined_best(results, kind, ns))
+                               if points else None}
+                        for kind, points in results.items()}
+                data['seconds'] = elapsed
+                print(json.dumps(data, indent=2))
             else:
                 print_sweep(results, elapsed, ns)
             if ns.plot:

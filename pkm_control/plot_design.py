@@ -140,7 +140,7 @@ def plot_design(result, path, title='design'):
     fig, ax = plt.subplots(figsize=(10, 6.5))
     _draw(ax, g, result.work_area, result.lambda_min, result.lambda_max, full_title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches='tight')
     plt.close(fig)
     return path
 
@@ -188,6 +188,6 @@ def plot_sweep(results, path):
         ax.set_title(f'{kind} sweep', fontsize=10)
         ax.grid(True, lw=0.3, alpha=0.5)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches='tight')
     plt.close(fig)
     return path
