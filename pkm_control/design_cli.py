@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 
@@ -87,7 +88,7 @@ def tables_data():
 
 
 def _fmt_row(name, row):
-    return (f'{name:<11} {row["quantity"]:<14} {row["paper"]:>9.4g} {row["ours"]:>10.5f} '
+    return (f'{name:<11} {row["quantity"]:<14} {row["paper"]:>9.3f} {row["ours"]:>10.5f} '
             f'{100.0 * row["relative_error"]:>+8.2f} %')
 
 
@@ -354,6 +355,10 @@ def main(args=None):
     except (design.DesignError, ValueError) as error:
         print(f'pkm-design: error: {error}', file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # Output piped into head & co.: stop quietly.
+        sys.stdout = open(os.devnull, 'w')
+        return 0
     except ImportError as error:
         print(f'pkm-design: error: {error}; plotting needs matplotlib '
               f'(pip install .[plot])', file=sys.stderr)
