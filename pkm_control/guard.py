@@ -1,0 +1,1186 @@
+"""The guard: admit a tool target or a polyline tool path as a whole, or reject it.
+
+Plain numpy and Ruckig, no ROS.  A motion is the straight move from the
+current tool position (the *start*) to a target, or the polyline start ->
+pose 0 -> pose 1 -> ...; segment k ends at path pose k (a target is
+segment 0).  Everything here is in the workpiece frame {w} of the
+machine's :class:`~pkm_control.kinematics.WorkArea` unless said otherwise.
+
+:meth:`Guard.plan` checks the whole motion before anything may move and
+either rejects it with a :class:`Verdict` carrying a stable :class:`Code`,
+a reason naming the quantity and its bound, and the first offending
+sample; or admits it and returns the time-parameterised joint trajectory
+(:class:`JointSamples`: times, slider positions and velocities).  Errors
+are values: nothing here raises on bad input.
+
+Conservative sampling
+---------------------
+Samples are spaced at most ``sample_spacing`` along every segment, and
+each interval between neighbouring samples is *certified*: the measures
+are shown to stay within their bounds everywhere in between, not only at
+the samples.  The bounds on how fast they can change come from the
+strut angles theta_i (P = C_i + L e(theta_i)), with
+c_i = |cos(theta_i - alpha_i)| = |B_ii| / L the serial distance of leg i:
+
+1. Moving the tool by ds along any path turns strut i by at most
+   |dtheta_i| <= ds / (L c_i)  (solve dP = drho_i u_i + L dtheta_i e_i^perp).
+2. Hence |dc_i| <= |dtheta_i| <= ds / (L c_i), i.e. d(c_i^2)/ds >= -2/L, and the
+   serial distance c = min_i c_i obeys, a path length sigma from a sample,
+   c(sigma) >= c_lo = sqrt(c0^2 - 2 sigma / L).
+3. The parallel distance |sin(theta_1 - theta_2)| changes by at most
+   |dtheta_1| + |dtheta_2| <= 2 ds / (L c); integrated with (2):
+   drop <= 2 (c0 - c_lo).
+4. A slider moves by |drho_i| <= ds / c_i; integrated: <= L (c0 - c_lo).
+   Along a straight segment also |rho_i''| = b^2 L^2 / r^3 <= 1 / (L c^3)
+   (r = L c_i, from the closed-form IK), so between two samples h apart
+   rho_i stays within h^2 / (8 L c_lo^3) of the chord between them; the
+   guard uses whichever of the two bounds certifies.
+5. J^-1 = B^-1 A has rows e_i^T / c_i, so it depends on the strut angles
+   only; d(e_i / c_i)/dtheta_i has norm 1 / c_i^2, so ||dJ^-1|| <=
+   sqrt(2) ds / (L c^3) and (Weyl) its singular values mu = 1/lambda move
+   by at most sqrt(2) (1 / c_lo - 1 / c0).
+6. The work area is a convex rectangle and segments are straight, so a
+   segment is inside when its samples are.
+
+Every point of an interval of length h lies within sigma = h/2 of one of
+its ends, plus ``chord_tolerance`` for the trajectory node's interpolation
+between setpoints (which keeps the tool within that distance of the
+checked segment).  An interval whose ends do not clear the bounds by these
+amounts is subdivided (up to ``REFINE_DEPTH`` times by ``REFINE_FACTOR``)
+until it is certified, a sample really violates a bound, or it cannot be
+certified, which rejects it too.
+
+Timing
+------
+Each segment gets a jerk-limited rest-to-rest tool-speed profile (Ruckig
+offline ``calculate`` on the path coordinate: exact stop at every corner)
+with the feed, ``max_tool_acceleration`` and ``max_tool_jerk``.  The joint
+rates follow exactly from the path derivatives of the closed-form IK:
+rho_dot = rho' s_dot, rho_ddot = rho'' s_dot^2 + rho' s_ddot,
+rho_dddot = rho''' s_dot^3 + 3 rho'' s_dot s_ddot + rho' s_dddot, with rho' =
+J^-1 t.  They are evaluated on a dense grid of every phase; where a joint
+limit would be exceeded the segment's profile is slowed by the time
+scaling that brings the worst ratio back to 1 (velocity ~ 1/k,
+acceleration ~ 1/k^2, jerk ~ 1/k^3, exact for Ruckig's time-optimal
+profile), with ``LIMIT_MARGIN`` for what lies between grid points.  The
+setpoints are then placed at the profile's phase boundaries and refined
+until the cubic Hermite interpolation of (position, velocity) between
+them, mapped through the direct kinematics, stays within
+``chord_tolerance`` of the planned tool point (checked at three interior
+points of every interval).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from typing import Optional
+
+import numpy as np
+
+from pkm_control import kinematics as kin
+from pkm_control.kinematics import PointStatus
+
+__all__ = ['Code', 'CODE_DESCRIPTIONS', 'GuardConfig', 'JointSamples', 'Verdict', 'Guard',
+           'resolve_frame', 'ToolState', 'hermite_range', 'REFINE_DEPTH', 'REFINE_FACTOR',
+           'LIMIT_MARGIN']
+
+# Certification refinement: an uncertified interval is cut into
+# REFINE_FACTOR pieces, at most REFINE_DEPTH times (1 mm -> 0.5 nm, below the
+# kinematics' joint-range tolerance of 1e-9 L).
+REFINE_FACTOR = 8
+REFINE_DEPTH = 7
+# Joint-rate limits are verified on grid points; the feed is scaled to leave
+# this relative margin for the rates between them (they change by far less
+# than 1 % between grid points spaced sample_spacing apart).
+LIMIT_MARGIN = 0.01
+# Grid points per profile phase for the joint-rate verification (at least).
+PHASE_POINTS = 16
+# Segments shorter than this fraction of L are dropped as duplicate vertices.
+MIN_SEGMENT = 1e-9
+# Chord refinement rounds and the interior fractions the chord is checked at.
+CHORD_ROUNDS = 12
+CHORD_FRACTIONS = np.array([0.25, 0.5, 0.75])
+
+_SQRT2 = math.sqrt(2.0)
+
+
+class Code(str, enum.Enum):
+    """Stable verdict codes (the value is the UPPER_SNAKE string)."""
+
+    OK = 'OK'
+    MISSING_COORDINATE = 'MISSING_COORDINATE'
+    NON_FINITE = 'NON_FINITE'
+    UNKNOWN_FRAME = 'UNKNOWN_FRAME'
+    EMPTY_PATH = 'EMPTY_PATH'
+    DEGENERATE_PATH = 'DEGENERATE_PATH'
+    INVALID_FEED_RATE = 'INVALID_FEED_RATE'
+    TOO_MANY_SAMPLES = 'TOO_MANY_SAMPLES'
+    OUTSIDE_WORK_AREA = 'OUTSIDE_WORK_AREA'
+    NO_IK_SOLUTION = 'NO_IK_SOLUTION'
+    OUTSIDE_JOINT_RANGE = 'OUTSIDE_JOINT_RANGE'
+    OTHER_ASSEMBLY_MODE = 'OTHER_ASSEMBLY_MODE'
+    NEAR_SERIAL_SINGULARITY = 'NEAR_SERIAL_SINGULARITY'
+    NEAR_PARALLEL_SINGULARITY = 'NEAR_PARALLEL_SINGULARITY'
+    LAMBDA_ABOVE_MAX = 'LAMBDA_ABOVE_MAX'
+    LAMBDA_BELOW_MIN = 'LAMBDA_BELOW_MIN'
+    TIMING_FAILED = 'TIMING_FAILED'
+    # Produced by the node, listed here so that one table holds every code.
+    NO_FEEDBACK = 'NO_FEEDBACK'
+    BUSY = 'BUSY'
+
+    def __str__(self):
+        return self.value
+
+
+CODE_DESCRIPTIONS = {
+    Code.OK: 'admitted; the trajectory is in the verdict (feed_limited says whether '
+             'joint limits lowered the feed)',
+    Code.MISSING_COORDINATE: 'a point is missing or does not have two coordinates',
+    Code.NON_FINITE: 'a coordinate (or the start) is NaN or infinite',
+    Code.UNKNOWN_FRAME: 'frame_id is neither the workpiece frame (or empty) nor the base frame',
+    Code.EMPTY_PATH: 'the path has no poses',
+    Code.DEGENERATE_PATH: 'the motion has no length: every pose is at the start',
+    Code.INVALID_FEED_RATE: 'the feed rate is not a finite number > 0',
+    Code.TOO_MANY_SAMPLES: 'the check needs more than max_samples samples, or the '
+                           'trajectory more than max_setpoints setpoints',
+    Code.OUTSIDE_WORK_AREA: 'a sample lies outside the work area [0, width] x [0, height]',
+    Code.NO_IK_SOLUTION: 'a sample is farther than the strut length from a rail',
+    Code.OUTSIDE_JOINT_RANGE: 'a sample needs a slider outside [0, joint_range]',
+    Code.OTHER_ASSEMBLY_MODE: 'a sample is reachable only in the other assembly mode',
+    Code.NEAR_SERIAL_SINGULARITY: 'serial distance below serial_margin (at a sample, or '
+                                  'not certified between samples)',
+    Code.NEAR_PARALLEL_SINGULARITY: 'parallel distance below parallel_margin (at a '
+                                    'sample, or not certified between samples)',
+    Code.LAMBDA_ABOVE_MAX: 'lambda1 above lambda_max (at a sample, or not certified '
+                           'between samples)',
+    Code.LAMBDA_BELOW_MIN: 'lambda2 below lambda_min (at a sample, or not certified '
+                           'between samples)',
+    Code.TIMING_FAILED: 'Ruckig or the setpoint refinement failed (reason says how)',
+    Code.NO_FEEDBACK: 'no recent joint_states with both joint names, or their direct '
+                      'kinematics failed: the start is unknown',
+    Code.BUSY: 'a motion is running; nothing was published',
+}
+
+# Per-sample checks in the order they are reported when several fail at once.
+_SAMPLE_CODES = (Code.OUTSIDE_WORK_AREA, Code.NO_IK_SOLUTION, Code.OUTSIDE_JOINT_RANGE,
+                 Code.OTHER_ASSEMBLY_MODE, Code.NEAR_SERIAL_SINGULARITY,
+                 Code.NEAR_PARALLEL_SINGULARITY, Code.LAMBDA_ABOVE_MAX, Code.LAMBDA_BELOW_MIN)
+# Certification failures possible for samples that pass every point check.
+_CERT_CODES = (Code.OUTSIDE_JOINT_RANGE, Code.NEAR_SERIAL_SINGULARITY,
+               Code.NEAR_PARALLEL_SINGULARITY, Code.LAMBDA_ABOVE_MAX, Code.LAMBDA_BELOW_MIN)
+
+
+def _check_positive(name, value, unit):
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+        raise ValueError(f'{name} must be a finite number > 0 {unit}, got {value!r}')
+
+
+@dataclasses.dataclass(frozen=True)
+class GuardConfig:
+    """Bounds, margins, sampling and limits of the guard (validated on creation).
+
+    :param lambda_min: Lower bound on lambda2 along the motion, in (0, lambda_max).
+    :param lambda_max: Upper bound on lambda1 along the motion.
+    :param parallel_margin: Least parallel distance |det A| / L^2 (= |sin| of the
+        strut angle), in [0, 1).
+    :param serial_margin: Least serial distance min_i |B_ii| / L, in [0, 1).
+    :param sample_spacing: Largest check-sample spacing along a segment (m), > 0.
+    :param chord_tolerance: Largest distance (m) between the interpolated
+        setpoints' tool point and the planned one, > 0.
+    :param feed_rate: Tool speed along the path (m/s), > 0.
+    :param max_tool_acceleration: Tool acceleration limit along the path (m/s^2).
+    :param max_tool_jerk: Tool jerk limit along the path (m/s^3).
+    :param max_joint_velocity: Per-slider limits (m/s), two values > 0.
+    :param max_joint_acceleration: Per-slider limits (m/s^2).
+    :param max_joint_jerk: Per-slider limits (m/s^3).
+    :param max_samples: Most check samples a motion may need.
+    :param max_setpoints: Most setpoints a trajectory may have.
+    :raises ValueError: naming the field and its bound.
+    """
+
+    lambda_min: float = 1.0 / 3.0
+    lambda_max: float = 3.0
+    parallel_margin: float = 0.1
+    serial_margin: float = 0.1
+    sample_spacing: float = 1e-3
+    chord_tolerance: float = 1e-6
+    feed_rate: float = 0.05
+    max_tool_acceleration: float = 0.5
+    max_tool_jerk: float = 5.0
+    max_joint_velocity: tuple = (0.5, 0.5)
+    max_joint_acceleration: tuple = (2.0, 2.0)
+    max_joint_jerk: tuple = (20.0, 20.0)
+    max_samples: int = 500_000
+    max_setpoints: int = 50_000
+
+    def __post_init__(self):
+        for name in ('lambda_min', 'lambda_max', 'parallel_margin', 'serial_margin',
+                     'sample_spacing', 'chord_tolerance', 'feed_rate',
+                     'max_tool_acceleration', 'max_tool_jerk'):
+            value = getattr(self, name)
+            if isinstance(value, int) and not isinstance(value, bool):
+                object.__setattr__(self, name, float(value))
+        for name, unit in (('lambda_min', ''), ('lambda_max', ''), ('sample_spacing', 'm'),
+                           ('chord_tolerance', 'm'), ('feed_rate', 'm/s'),
+                           ('max_tool_acceleration', 'm/s^2'), ('max_tool_jerk', 'm/s^3')):
+            _check_positive(name, getattr(self, name), unit)
+        if not self.lambda_min < self.lambda_max:
+            raise ValueError(f'lambda_min ({self.lambda_min!r}) must be < lambda_max '
+                             f'({self.lambda_max!r})')
+        for name in ('parallel_margin', 'serial_margin'):
+            value = getattr(self, name)
+            if not (isinstance(value, float) and 0.0 <= value < 1.0):
+                raise ValueError(f'{name} must be in [0, 1), got {value!r}')
+        for name, unit in (('max_joint_velocity', 'm/s'), ('max_joint_acceleration', 'm/s^2'),
+                           ('max_joint_jerk', 'm/s^3')):
+            values = tuple(float(v) for v in getattr(self, name))
+            if len(values) != 2 or not all(math.isfinite(v) and v > 0.0 for v in values):
+                raise ValueError(f'{name} must be two finite values > 0 {unit}, '
+                                 f'got {list(values)!r}')
+            object.__setattr__(self, name, values)
+        for name in ('max_samples', 'max_setpoints'):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 2):
+                raise ValueError(f'{name} must be an integer >= 2, got {value!r}')
+
+    def replace(self, **changes) -> 'GuardConfig':
+        """A copy with some fields changed, validated again."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclasses.dataclass(frozen=True)
+class JointSamples:
+    """An admitted motion as setpoints (N >= 2), strictly increasing in time.
+
+    :param times: Time from start (s), (N,), times[0] = 0.
+    :param positions: Slider positions rho (m), (N, 2).
+    :param velocities: Slider velocities (m/s), (N, 2); zero at the start,
+        at every corner and at the end.
+    :param accelerations: Slider accelerations (m/s^2), (N, 2), of the planned
+        motion (not published: the trajectory node interpolates position and
+        velocity).
+    :param tool_points: Planned tool points in {w} (m), (N, 2).
+    :param segments: Index of the path pose ending each setpoint's segment, (N,).
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    tool_points: np.ndarray
+    segments: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class Verdict:
+    """The guard's answer to one target or path.
+
+    ``index`` counts check samples along the whole motion (0 is the start;
+    segment k adds ceil(length_k / sample_spacing) equally spaced samples
+    ending at its pose); for an offence found by refinement between two
+    samples it is the sample after it, and ``x``, ``y`` are the exact
+    offending point.  Input errors (no sample involved) have index -1 and
+    ``segment`` the offending pose (-1 if none).  The measures are over the
+    check samples of the admitted motion; for a rejection, over the samples
+    up to and including the offending one (NaN where there were none).
+    """
+
+    code: Code
+    reason: str
+    request: str = 'tool_path'
+    index: int = -1
+    segment: int = -1
+    x: float = math.nan
+    y: float = math.nan
+    lambda_min_seen: float = math.nan
+    lambda_max_seen: float = math.nan
+    parallel_distance_min: float = math.nan
+    serial_distance_min: float = math.nan
+    feed_rate: float = math.nan
+    feed_rate_requested: float = math.nan
+    feed_limited: bool = False
+    limiting: str = ''
+    peak_speed: float = math.nan
+    duration: float = math.nan
+    path_length: float = math.nan
+    check_samples: int = 0
+    chord_error_max: float = math.nan
+    trajectory: Optional[JointSamples] = None
+
+    @property
+    def accepted(self) -> bool:
+        return self.code == Code.OK
+
+    def key_values(self) -> dict:
+        """The diagnostic key/value pairs (strings) of the system contract."""
+        def number(value):
+            return repr(float(value))
+        return {
+            'verdict': 'accepted' if self.accepted else 'rejected',
+            'code': self.code.value,
+            'request': self.request,
+            'index': str(int(self.index)),
+            'segment': str(int(self.segment)),
+            'x': number(self.x),
+            'y': number(self.y),
+            'lambda_min_seen': number(self.lambda_min_seen),
+            'lambda_max_seen': number(self.lambda_max_seen),
+            'parallel_distance_min': number(self.parallel_distance_min),
+            'serial_distance_min': number(self.serial_distance_min),
+            'feed_rate': number(self.feed_rate),
+            'feed_rate_requested': number(self.feed_rate_requested),
+            'feed_limited': 'true' if self.feed_limited else 'false',
+            'limiting': self.limiting,
+            'peak_speed': number(self.peak_speed),
+            'duration': number(self.duration),
+            'path_length': number(self.path_length),
+            'check_samples': str(int(self.check_samples)),
+            'setpoints': str(0 if self.trajectory is None else len(self.trajectory.times)),
+            'chord_error_max': number(self.chord_error_max),
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class ToolState:
+    """Direct kinematics of measured joints and the measures there.
+
+    ``status`` is a :class:`~pkm_control.kinematics.PointStatus`; the
+    point and the measures are NaN when there is no DK solution.
+    """
+
+    status: int
+    point: np.ndarray          # {w} (m)
+    point_base: np.ndarray     # {b} (m)
+    lambda1: float
+    lambda2: float
+    parallel_distance: float
+    serial_distance: float
+    in_work_area: bool
+
+
+def resolve_frame(points, frame_id: str, workpiece_frame: str, base_frame: str, work_area):
+    """Points in the workpiece frame, or a rejection for an unknown frame.
+
+    :param points: (N, 2) coordinates in frame ``frame_id`` (m).
+    :param frame_id: The message's frame; '' means the workpiece frame.
+    :return: (points_w, None) or (None, Verdict with code UNKNOWN_FRAME).
+    """
+    if frame_id in ('', workpiece_frame):
+        return np.asarray(points, dtype=float), None
+    if frame_id == base_frame:
+        return work_area.to_workpiece(np.asarray(points, dtype=float)), None
+    return None, Verdict(Code.UNKNOWN_FRAME,
+                         f'frame_id {frame_id!r} is neither the workpiece frame '
+                         f'{workpiece_frame!r} (or empty) nor the base frame {base_frame!r}')
+
+
+class _Measures:
+    """Per-point measures, columns of one (N, 7) array for cheap gathering."""
+
+    # columns: serial c, parallel, lambda1, lambda2, rho1, rho2, status
+    @staticmethod
+    def of(ev: kin.Evaluation) -> np.ndarray:
+        return np.column_stack([ev.serial_distance, ev.parallel_distance, ev.lambda1,
+                                ev.lambda2, ev.joints[:, 0], ev.joints[:, 1],
+                                ev.status.astype(float)])
+
+
+class Guard:
+    """Checks and times motions of one machine.
+
+    :param machine: A :class:`~pkm_control.machine.Machine` (geometry and work area).
+    :param config: The :class:`GuardConfig`.
+    """
+
+    def __init__(self, machine, config: GuardConfig):
+        import ruckig  # deferred: the check alone does not need it
+        self._ruckig = ruckig
+        self.machine = machine
+        self.config = config
+        self.geometry = machine.geometry
+        self.work_area = machine.work_area
+        self._otg = ruckig.Ruckig(1)
+        self._input = ruckig.InputParameter(1)
+        self._trajectory = ruckig.Trajectory(1)
+
+    # ------------------------------------------------------------------ state
+    def tool_state(self, joints) -> ToolState:
+        """Direct kinematics of slider positions ``joints`` (m) and the measures there."""
+        joints = np.asarray(joints, dtype=float).reshape(2)
+        point_b, status = kin.direct_kinematics(self.geometry, joints)
+        nan = math.nan
+        if status not in (PointStatus.OK, PointStatus.OUTSIDE_JOINT_RANGE):
+            return ToolState(int(status), np.full(2, nan), np.full(2, nan), nan, nan, nan,
+                             nan, False)
+        ev = kin.evaluate(self.geometry, point_b[None, :])
+        point_w = self.work_area.to_workpiece(point_b)
+        return ToolState(int(status), point_w, point_b, float(ev.lambda1[0]),
+                         float(ev.lambda2[0]), float(ev.parallel_distance[0]),
+                         float(ev.serial_distance[0]),
+                         bool(self.work_area.contains(point_w[None, :])[0]))
+
+    # ---------------------------------------------------------------- planning
+    def plan_target(self, start, target, feed_rate: Optional[float] = None) -> Verdict:
+        """Check and time the straight move from ``start`` to ``target`` ({w}, m)."""
+        target = _as_point_list([target]) if target is not None else None
+        return self.plan(start, target, feed_rate, request='tool_target')
+
+    def plan_path(self, start, poses, feed_rate: Optional[float] = None) -> Verdict:
+        """Check and time the polyline start -> poses[0] -> poses[1] ... ({w}, m)."""
+        return self.plan(start, _as_point_list(poses), feed_rate, request='tool_path')
+
+    def check_work_area(self) -> Verdict:
+        """Check (without timing) the work area's perimeter and both diagonals.
+
+        The reachable workspace is the image of the joint box, a region
+        without holes, so a rectangle whose boundary is admitted lies in it;
+        the diagonals are checked as well.  Used by the node at start-up and
+        before a geometry change.
+
+        :return: A :class:`Verdict` with request 'work_area' (OK: no trajectory).
+        """
+        w, h = self.work_area.width, self.work_area.height
+        loop = [[w, 0.0], [w, h], [0.0, h], [0.0, 0.0], [w, h], [0.0, h], [w, 0.0]]
+        return self.plan([0.0, 0.0], _as_point_list(loop), request='work_area', timed=False)
+
+    def check_input(self, vertices, feed_rate=None, request='tool_path') -> Optional[Verdict]:
+        """The input checks alone (no start needed): a rejection, or None.
+
+        MISSING_COORDINATE, EMPTY_PATH, NON_FINITE (naming the pose) and
+        INVALID_FEED_RATE, in this order.
+        """
+        feed = self.config.feed_rate if feed_rate is None else feed_rate
+
+        def reject(code, reason, **fields):
+            return Verdict(Code(code), reason, request=request, feed_rate_requested=_float(feed),
+                           **fields)
+        if vertices is None:
+            return reject(Code.MISSING_COORDINATE, 'poses: every pose must have two '
+                          'coordinates (x, y)')
+        vertices = np.asarray(vertices, dtype=float)
+        if vertices.size == 0:
+            return reject(Code.EMPTY_PATH, 'poses: the path has no poses')
+        if vertices.ndim != 2 or vertices.shape[1] != 2:
+            return reject(Code.MISSING_COORDINATE, f'poses: expected (x, y) per pose, got an '
+                          f'array of shape {vertices.shape}')
+        bad = np.flatnonzero(~np.isfinite(vertices).all(axis=1))
+        if len(bad):
+            j = int(bad[0])
+            what = 'target' if request == 'tool_target' else f'pose {j}'
+            return reject(Code.NON_FINITE, f'{what}: coordinates {vertices[j].tolist()} are '
+                          f'not finite', segment=j, x=vertices[j, 0], y=vertices[j, 1])
+        if not (isinstance(feed, (int, float)) and not isinstance(feed, bool)
+                and math.isfinite(feed) and feed > 0.0):
+            return reject(Code.INVALID_FEED_RATE,
+                          f'feed_rate must be a finite number > 0 m/s, got {feed!r}')
+        return None
+
+    def plan(self, start, vertices, feed_rate=None, request='tool_path',
+             timed: bool = True) -> Verdict:
+        """Check the motion as a whole; time it if it is admitted.
+
+        :param start: The current tool point (2,) in {w} (m).
+        :param vertices: The poses (N, 2) in {w} (m).
+        :param feed_rate: Tool speed (m/s); None means ``config.feed_rate``.
+        :param request: 'tool_target' or 'tool_path' (copied into the verdict).
+        :param timed: False to check only (an admitted verdict then has no
+            trajectory).
+        :return: A :class:`Verdict`; ``verdict.trajectory`` when admitted.
+        """
+        cfg = self.config
+        feed = cfg.feed_rate if feed_rate is None else feed_rate
+
+        def reject(code, reason, **fields):
+            return Verdict(Code(code), reason, request=request, feed_rate_requested=_float(feed),
+                           **fields)
+
+        vertices = _as_point_list(vertices)
+        rejected = self.check_input(vertices, feed, request)
+        if rejected is not None:
+            return rejected
+        start_arr = _as_point_list([start]) if start is not None else None
+        if start_arr is None:
+            return reject(Code.MISSING_COORDINATE, 'start: the current tool position must '
+                          'have two coordinates (x, y)')
+        if not np.isfinite(start_arr).all():
+            return reject(Code.NON_FINITE, f'start: the current tool position '
+                          f'{start_arr[0].tolist()} is not finite', index=0)
+        feed = float(feed)
+
+        path = _Polyline(start_arr[0], vertices, MIN_SEGMENT * self.geometry.strut_length)
+        if path.count == 0:
+            what = 'the target is' if request == 'tool_target' else 'every pose is'
+            return reject(Code.DEGENERATE_PATH,
+                          f'{what} at the start ({start_arr[0, 0]:.6f}, {start_arr[0, 1]:.6f}) m '
+                          f'(within {path.min_length:.1e} m): nothing to move')
+
+        per_segment = np.maximum(1, np.ceil(path.lengths / cfg.sample_spacing)).astype(np.int64)
+        total = 1 + int(per_segment.sum())
+        if total > cfg.max_samples:
+            return reject(Code.TOO_MANY_SAMPLES,
+                          f'the motion ({path.lengths.sum():.4f} m) needs {total} check samples '
+                          f'at sample_spacing {cfg.sample_spacing} m, more than max_samples '
+                          f'{cfg.max_samples}', path_length=float(path.lengths.sum()))
+
+        offence, grid = self._check(path, per_segment)
+        measures = grid['measures']
+        last = len(measures) if offence is None else offence['index'] + 1
+        seen = _seen(measures[:last])
+        common = dict(path_length=float(path.lengths.sum()), check_samples=total, **seen)
+        if offence is not None:
+            return reject(offence['code'], offence['reason'], index=offence['index'],
+                          segment=int(path.poses[offence['segment']]),
+                          x=float(offence['point'][0]), y=float(offence['point'][1]), **common)
+        if not timed:
+            return Verdict(Code.OK, f'admitted ({total} samples checked, not timed)',
+                           request=request, feed_rate_requested=feed, **common)
+        try:
+            timing = self._time(path, feed)
+        except _TimingError as error:
+            return reject(error.code, str(error), **common)
+        return Verdict(Code.OK, timing['message'], request=request, index=-1, segment=-1,
+                       feed_rate=timing['feed_used'], feed_rate_requested=feed,
+                       feed_limited=timing['feed_limited'], limiting=timing['limiting'],
+                       peak_speed=timing['peak_speed'],
+                       duration=float(timing['samples'].times[-1]),
+                       chord_error_max=timing['chord_error'], trajectory=timing['samples'],
+                       **common)
+
+    # ------------------------------------------------------------------ check
+    def _evaluate(self, points_w):
+        ev = kin.evaluate(self.geometry, self.work_area.to_base(points_w))
+        return _Measures.of(ev)
+
+    def _sample_codes(self, points_w, m) -> np.ndarray:
+        """Index into _SAMPLE_CODES + 1 of the first failing check per point (0 = OK)."""
+        cfg = self.config
+        status = m[:, 6]
+        failing = [
+            ~self.work_area.contains(points_w),
+            status == PointStatus.NO_IK_SOLUTION,
+            status == PointStatus.OUTSIDE_JOINT_RANGE,
+            status == PointStatus.OTHER_ASSEMBLY_MODE,
+            ~(m[:, 0] >= cfg.serial_margin) | ~(m[:, 0] > 0.0),
+            ~(m[:, 1] >= cfg.parallel_margin) | ~(m[:, 1] > 0.0),
+            ~(m[:, 2] <= cfg.lambda_max),
+            ~(m[:, 3] >= cfg.lambda_min),
+        ]
+        codes = np.zeros(len(m), dtype=np.int64)
+        for k in range(len(failing) - 1, -1, -1):
+            codes[failing[k]] = k + 1
+        return codes
+
+    def _joints_by_curvature(self, ma, mb, spacing) -> np.ndarray:
+        """True where the sliders provably stay in range between two samples.
+
+        |rho_i''| <= 1 / (L c^3) along a straight segment, so rho_i stays
+        within K h^2 / 8 of the chord between the two samples; with the
+        serial bound of the module docstring for c over the interval.  Much
+        tighter than the first-order bound where a segment touches a joint
+        limit tangentially (as the design's work area does).
+        """
+        geom = self.geometry
+        length = geom.strut_length
+        with np.errstate(invalid='ignore', divide='ignore'):
+            c_sq = np.minimum(ma[:, 0], mb[:, 0]) ** 2 - spacing / length
+            c_lo = np.sqrt(np.maximum(c_sq, 0.0))
+            bump = spacing * spacing / (8.0 * length * c_lo ** 3)
+            tol = kin.JOINT_RANGE_TOLERANCE * length
+            ok = c_sq > 0.0
+            for col in (4, 5):
+                ok &= np.minimum(ma[:, col], mb[:, col]) - bump >= -tol
+                ok &= np.maximum(ma[:, col], mb[:, col]) + bump <= geom.joint_range + tol
+        return ok
+
+    def _certify(self, m, half, chord, joints_ok=None) -> np.ndarray:
+        """Index into _CERT_CODES + 1 of the first measure not certified (0 = certified).
+
+        ``m`` are the measures at an interval end, ``half`` (m) the path
+        length from it that must be covered (half the interval) and
+        ``chord`` (m) the interpolation's distance from the path on top of
+        it; see the module docstring.  The joint range is certified along
+        the path only: the setpoints' interpolation is checked against it
+        exactly (cubic extrema) when they are made.  ``joints_ok`` marks
+        intervals whose joint range is already certified otherwise.
+        """
+        cfg = self.config
+        geom = self.geometry
+        length = geom.strut_length
+        c = m[:, 0]
+        with np.errstate(invalid='ignore', divide='ignore'):
+            path_lo_sq = c * c - 2.0 * half / length
+            slide = length * (c - np.sqrt(np.maximum(path_lo_sq, 0.0)))
+            tol = kin.JOINT_RANGE_TOLERANCE * length
+            first_order = ((path_lo_sq > 0.0)
+                           & (m[:, 4] - slide >= -tol)
+                           & (m[:, 4] + slide <= geom.joint_range + tol)
+                           & (m[:, 5] - slide >= -tol)
+                           & (m[:, 5] + slide <= geom.joint_range + tol))
+            joints_ok = first_order if joints_ok is None else first_order | joints_ok
+            c_lo_sq = c * c - 2.0 * (half + chord) / length
+            c_lo = np.sqrt(np.maximum(c_lo_sq, 0.0))
+            drop = c - c_lo
+            serial_ok = (c_lo_sq > 0.0) & (c_lo >= cfg.serial_margin)
+            parallel_lo = m[:, 1] - 2.0 * drop
+            parallel_ok = (parallel_lo >= cfg.parallel_margin) & (parallel_lo > 0.0)
+            dmu = _SQRT2 * (1.0 / c_lo - 1.0 / c)
+            lambda_max_ok = 1.0 / m[:, 2] - dmu >= 1.0 / cfg.lambda_max
+            lambda_min_ok = 1.0 / m[:, 3] + dmu <= 1.0 / cfg.lambda_min
+        failing = [~joints_ok, ~serial_ok, ~(serial_ok & parallel_ok),
+                   ~(serial_ok & lambda_max_ok), ~(serial_ok & lambda_min_ok)]
+        codes = np.zeros(len(m), dtype=np.int64)
+        for k in range(len(failing) - 1, -1, -1):
+            codes[failing[k]] = k + 1
+        return codes
+
+    def _check(self, path, per_segment):
+        """First offence along the motion (dict) or None, and the grid samples."""
+        cfg = self.config
+        seg = np.repeat(np.arange(path.count), per_segment)
+        first = np.concatenate([[0], np.cumsum(per_segment)[:-1]])
+        step = np.arange(len(seg)) - first[seg] + 1
+        frac = step / per_segment[seg]
+        u = np.concatenate([[0.0], path.offsets[seg] + frac * path.lengths[seg]])
+        seg = np.concatenate([[0], seg])
+        points = path.points_at(u, seg)
+        m = self._evaluate(points)
+        codes = self._sample_codes(points, m)
+        grid = {'measures': m}
+
+        best = None  # (u, offence dict)
+        bad = np.flatnonzero(codes)
+        if len(bad):
+            i = int(bad[0])
+            best = (u[i], self._offence(_SAMPLE_CODES[codes[i] - 1], i, seg[i], points[i],
+                                        m[i], path))
+        # Intervals between grid samples, all inside one segment by construction.
+        a = np.arange(len(u) - 1)
+        limit = best[0] if best else math.inf
+        keep = (codes[a] == 0) & (codes[a + 1] == 0) & (u[a] < limit)
+        a = a[keep]
+        ints = {'ua': u[a], 'ub': u[a + 1], 'seg': seg[a + 1], 'end': a + 1,
+                'ma': m[a], 'mb': m[a + 1]}
+        for depth in range(REFINE_DEPTH + 1):
+            half = 0.5 * (ints['ub'] - ints['ua'])
+            curved = self._joints_by_curvature(ints['ma'], ints['mb'], 2.0 * half)
+            cert_a = self._certify(ints['ma'], half, cfg.chord_tolerance, curved)
+            cert_b = self._certify(ints['mb'], half, cfg.chord_tolerance, curved)
+            failed = (cert_a > 0) | (cert_b > 0)
+            ints = {key: value[failed] for key, value in ints.items()}
+            cert_a, cert_b, half = cert_a[failed], cert_b[failed], half[failed]
+            if not len(ints['ua']):
+                break
+            # Hopeless: an end fails even for a vanishing spacing (the chord
+            # tolerance alone), or the spacing is already far below it, or
+            # the depth is used up.  Such an interval offends where it fails.
+            limit_a = self._certify(ints['ma'], 0.0, cfg.chord_tolerance)
+            limit_b = self._certify(ints['mb'], 0.0, cfg.chord_tolerance)
+            at_limit = (limit_a > 0) | (limit_b > 0)
+            hopeless = at_limit | (depth == REFINE_DEPTH)
+            # The end that fails (at the limit if that is why it is hopeless).
+            use_a = np.where(at_limit, limit_a > 0, cert_a > 0)
+            cert = np.where(at_limit, np.where(use_a, limit_a, limit_b),
+                            np.where(use_a, cert_a, cert_b))
+            where = np.where(use_a, ints['ua'], ints['ub'])
+            candidates = np.flatnonzero(hopeless & (where < limit))
+            if len(candidates):
+                j = int(candidates[np.argmin(where[candidates])])
+                index = int(ints['end'][j])
+                if where[j] == u[index - 1]:  # the failing end is a grid sample itself
+                    index -= 1
+                point = path.points_at(where[j:j + 1], ints['seg'][j:j + 1])[0]
+                best = (where[j], self._uncertified(
+                    _CERT_CODES[int(cert[j]) - 1], index, ints['seg'][j], point,
+                    ints['ma'][j] if use_a[j] else ints['mb'][j],
+                    0.0 if at_limit[j] else 2.0 * half[j], path))
+                limit = best[0]
+            keep = ~hopeless & (ints['ua'] < limit)
+            ints = {key: value[keep] for key, value in ints.items()}
+            if not len(ints['ua']):
+                break
+            # Cut each interval into REFINE_FACTOR pieces and evaluate the new points.
+            n = len(ints['ua'])
+            k = np.arange(1, REFINE_FACTOR) / REFINE_FACTOR
+            new_u = (ints['ua'][:, None] + k[None, :] * (ints['ub'] - ints['ua'])[:, None])
+            new_seg = np.repeat(ints['seg'], REFINE_FACTOR - 1)
+            new_points = path.points_at(new_u.ravel(), new_seg)
+            new_m = self._evaluate(new_points)
+            new_codes = self._sample_codes(new_points, new_m)
+            bad = np.flatnonzero(new_codes)
+            if len(bad):
+                j = bad[np.argmin(new_u.ravel()[bad])]
+                if new_u.ravel()[j] < limit:
+                    parent = j // (REFINE_FACTOR - 1)
+                    best = (new_u.ravel()[j], self._offence(
+                        _SAMPLE_CODES[new_codes[j] - 1], int(ints['end'][parent]), new_seg[j],
+                        new_points[j], new_m[j], path))
+                    limit = best[0]
+            # Sub-intervals: ends are (a, new..., b) of each parent.
+            all_u = np.concatenate([ints['ua'][:, None], new_u, ints['ub'][:, None]], axis=1)
+            all_m = np.concatenate([ints['ma'][:, None, :],
+                                    new_m.reshape(n, REFINE_FACTOR - 1, -1),
+                                    ints['mb'][:, None, :]], axis=1)
+            all_c = np.concatenate([np.zeros((n, 1), np.int64),
+                                    new_codes.reshape(n, REFINE_FACTOR - 1),
+                                    np.zeros((n, 1), np.int64)], axis=1)
+            ok = (all_c[:, :-1] == 0) & (all_c[:, 1:] == 0) & (all_u[:, :-1] < limit)
+            ints = {
+                'ua': all_u[:, :-1][ok], 'ub': all_u[:, 1:][ok],
+                'seg': np.repeat(ints['seg'], REFINE_FACTOR).reshape(n, -1)[ok],
+                'end': np.repeat(ints['end'], REFINE_FACTOR).reshape(n, -1)[ok],
+                'ma': all_m[:, :-1][ok], 'mb': all_m[:, 1:][ok],
+            }
+        return (best[1] if best else None), grid
+
+    def _where(self, index, seg, point, path):
+        if index == 0:
+            return (f'sample 0, the start of the motion (current tool position '
+                    f'x={point[0]:.6f}, y={point[1]:.6f} m)')
+        pose = int(path.poses[seg])
+        return (f'sample {index} on segment {pose} (x={point[0]:.6f}, y={point[1]:.6f} m, '
+                f'workpiece frame)')
+
+    def _offence(self, code, index, seg, point, m, path):
+        cfg = self.config
+        geom = self.geometry
+        where = self._where(index, seg, point, path)
+        area = self.work_area
+        detail = {
+            Code.OUTSIDE_WORK_AREA: f'is outside the work area [0, {area.width:.6f}] x '
+                                    f'[0, {area.height:.6f}] m',
+            Code.NO_IK_SOLUTION: f'has no inverse kinematics solution (farther than the '
+                                 f'strut length L = {geom.strut_length:.6f} m from a rail)',
+            Code.OUTSIDE_JOINT_RANGE: f'needs rho = ({m[4]:.6f}, {m[5]:.6f}) m, outside the '
+                                      f'joint range [0, {geom.joint_range:.6f}] m',
+            Code.OTHER_ASSEMBLY_MODE: 'is reachable only in the other assembly mode '
+                                      f'(assembly_mode {geom.assembly_mode:+d})',
+            Code.NEAR_SERIAL_SINGULARITY: f'has serial distance {m[0]:.6f}, below '
+                                          f'serial_margin {cfg.serial_margin}',
+            Code.NEAR_PARALLEL_SINGULARITY: f'has parallel distance {m[1]:.6f}, below '
+                                            f'parallel_margin {cfg.parallel_margin}',
+            Code.LAMBDA_ABOVE_MAX: f'has lambda1 = {m[2]:.6f}, above lambda_max '
+                                   f'{cfg.lambda_max:.6f}',
+            Code.LAMBDA_BELOW_MIN: f'has lambda2 = {m[3]:.6f}, below lambda_min '
+                                   f'{cfg.lambda_min:.6f}',
+        }[code]
+        return {'code': code, 'reason': f'{where} {detail}', 'index': int(index),
+                'segment': int(seg), 'point': point}
+
+    def _uncertified(self, code, index, seg, point, m, spacing, path):
+        cfg = self.config
+        what = {
+            Code.OUTSIDE_JOINT_RANGE: f'a slider could leave the joint range [0, '
+                                      f'{self.geometry.joint_range:.6f}] m',
+            Code.NEAR_SERIAL_SINGULARITY: f'the serial distance ({m[0]:.6f} here) could fall '
+                                          f'below serial_margin {cfg.serial_margin}',
+            Code.NEAR_PARALLEL_SINGULARITY: f'the parallel distance ({m[1]:.6f} here) could '
+                                            f'fall below parallel_margin '
+                                            f'{cfg.parallel_margin}',
+            Code.LAMBDA_ABOVE_MAX: f'lambda1 ({m[2]:.6f} here) could exceed lambda_max '
+                                   f'{cfg.lambda_max:.6f}',
+            Code.LAMBDA_BELOW_MIN: f'lambda2 ({m[3]:.6f} here) could fall below lambda_min '
+                                   f'{cfg.lambda_min:.6f}',
+        }[code]
+        where = self._where(index, seg, point, path)
+        if spacing > 0.0:
+            within = (f'between samples {spacing:.2e} m apart (plus chord_tolerance '
+                      f'{cfg.chord_tolerance} m)')
+        else:
+            within = (f'within chord_tolerance {cfg.chord_tolerance} m of the path, '
+                      f'however finely sampled')
+        return {'code': code, 'index': int(index), 'segment': int(seg), 'point': point,
+                'reason': f'near {where}: {what} {within}; the motion runs too close to '
+                          f'the bound to be certified'}
+
+    # ----------------------------------------------------------------- timing
+    def _profile(self, length, velocity, acceleration, jerk):
+        """Rest-to-rest jerk-limited profile over ``length`` (m) as phase arrays."""
+        rk = self._ruckig
+        inp = self._input
+        inp.current_position = [0.0]
+        inp.current_velocity = [0.0]
+        inp.current_acceleration = [0.0]
+        inp.target_position = [float(length)]
+        inp.target_velocity = [0.0]
+        inp.target_acceleration = [0.0]
+        inp.max_velocity = [float(velocity)]
+        inp.max_acceleration = [float(acceleration)]
+        inp.max_jerk = [float(jerk)]
+        try:
+            result = self._otg.calculate(inp, self._trajectory)
+        except (rk.RuckigError, ValueError) as error:
+            raise _TimingError(Code.TIMING_FAILED,
+                               f'Ruckig could not time a {length:.6f} m segment at '
+                               f'{velocity:.6g} m/s, {acceleration:.6g} m/s^2, {jerk:.6g} '
+                               f'm/s^3: {_first_line(error)}') from None
+        if result not in (rk.Result.Working, rk.Result.Finished):
+            raise _TimingError(Code.TIMING_FAILED,
+                               f'Ruckig returned {result} for a {length:.6f} m segment')
+        profile = self._trajectory.profiles[0][0]
+        if profile.brake.duration > 0.0:  # pragma: no cover - rest start never brakes
+            raise _TimingError(Code.TIMING_FAILED, 'unexpected Ruckig brake profile')
+        return _Profile(np.array(profile.t), np.array(profile.j), np.array(profile.a[:7]),
+                        np.array(profile.v[:7]), np.array(profile.p[:7]), float(length))
+
+    def _path_derivatives(self, points_w, tangent_w):
+        """rho and its first three derivatives along the unit direction ({w}), (N, 2) each.
+
+        From rho_i = (P - A_i).u_i - w_i sqrt(L^2 - X_i^2), X_i = (P - A_i) x u_i,
+        with dP/ds = t: rho' = t.u_i + w_i X_i b_i / r_i, rho'' = w_i b_i^2 L^2 / r_i^3,
+        rho''' = 3 w_i b_i^3 L^2 X_i / r_i^5, where b_i = t x u_i, r_i = sqrt(L^2 - X_i^2).
+        """
+        geom = self.geometry
+        p = self.work_area.to_base(points_w)
+        t = self.work_area.rotation @ np.asarray(tangent_w, dtype=float)
+        u = kin.rail_directions(geom)
+        length_sq = geom.strut_length ** 2
+        out = [np.empty((len(p), 2)) for _ in range(4)]
+        for i, origin in enumerate((0.0, geom.base_length)):
+            w = geom.working_mode[i]
+            rel_x = p[:, 0] - origin
+            rel_y = p[:, 1]
+            along = rel_x * u[i, 0] + rel_y * u[i, 1]
+            across = rel_x * u[i, 1] - rel_y * u[i, 0]
+            b = t[0] * u[i, 1] - t[1] * u[i, 0]
+            r = np.sqrt(length_sq - across * across)
+            out[0][:, i] = along - w * r
+            out[1][:, i] = (t @ u[i]) + w * across * b / r
+            out[2][:, i] = w * b * b * length_sq / r ** 3
+            out[3][:, i] = 3.0 * w * b ** 3 * length_sq * across / r ** 5
+        return out
+
+    def _joint_rates(self, path, k, prof, tau_phase, phase):
+        """Tool points, joint positions, velocities, accelerations, jerks at profile times."""
+        s, sd, sdd, sddd = prof.state(tau_phase, phase)
+        points = path.start_of(k) + s[:, None] * path.tangents[k]
+        rho, d1, d2, d3 = self._path_derivatives(points, path.tangents[k])
+        vel = d1 * sd[:, None]
+        acc = d2 * (sd * sd)[:, None] + d1 * sdd[:, None]
+        jerk = (d3 * (sd ** 3)[:, None] + 3.0 * d2 * (sd * sdd)[:, None]
+                + d1 * sddd[:, None])
+        return points, rho, vel, acc, jerk
+
+    def _time(self, path, feed):
+        cfg = self.config
+        limits = (np.array(cfg.max_joint_velocity), np.array(cfg.max_joint_acceleration),
+                  np.array(cfg.max_joint_jerk))
+        names = ('max_joint_velocity', 'max_joint_acceleration', 'max_joint_jerk')
+        profiles, scales, binding = [], [], []
+        peak_speed = 0.0
+        for k in range(path.count):
+            prof = self._profile(path.lengths[k], feed, cfg.max_tool_acceleration,
+                                 cfg.max_tool_jerk)
+            tau, phase = prof.grid(cfg.sample_spacing)
+            _, _, vel, acc, jerk = self._joint_rates(path, k, prof, tau, phase)
+            ratios = np.array([
+                (np.abs(vel) / limits[0]).max(axis=0),
+                np.sqrt((np.abs(acc) / limits[1]).max(axis=0)),
+                np.cbrt((np.abs(jerk) / limits[2]).max(axis=0)),
+            ])  # (limit, joint)
+            if not np.isfinite(ratios).all():
+                raise _TimingError(Code.TIMING_FAILED,
+                                   f'joint rates on segment {path.poses[k]} are not finite')
+            worst = np.unravel_index(np.argmax(ratios), ratios.shape)
+            scale = float(ratios[worst]) * (1.0 + LIMIT_MARGIN)
+            speed = float(prof.state(tau, phase)[1].max())
+            if scale > 1.0:
+                prof = prof.slowed(scale)
+                binding.append((k, names[worst[0]], int(worst[1]), scale))
+            else:
+                scale = 1.0
+            peak_speed = max(peak_speed, speed / scale)
+            profiles.append(prof)
+            scales.append(scale)
+
+        samples, chord_error = self._setpoints(path, profiles)
+        feeds = [feed / s for s in scales]
+        feed_used = min(feeds)
+        limited = bool(binding)
+        if limited:
+            k, name, joint, scale = max(binding, key=lambda b: b[3])
+            limiting = f'{name}[{joint}]'
+            message = (f'accepted: feed limited by {name} of slider {joint + 1} to '
+                       f'{feed / scale:.6g} m/s on segment {path.poses[k]} (requested '
+                       f'{feed:.6g} m/s; {len(binding)} of {path.count} segments slowed)')
+        else:
+            limiting = ''
+            message = f'accepted at feed {feed:.6g} m/s'
+        message += (f', {path.lengths.sum():.6f} m in {samples.times[-1]:.3f} s, '
+                    f'{len(samples.times)} setpoints')
+        return {'samples': samples, 'feed_used': feed_used, 'feed_limited': limited,
+                'peak_speed': peak_speed,
+                'limiting': limiting, 'message': message, 'chord_error': chord_error}
+
+    def _setpoints(self, path, profiles):
+        """Setpoints at every phase boundary, refined for the chord tolerance."""
+        cfg = self.config
+        tol = cfg.chord_tolerance
+        chunks = []
+        chord_error = 0.0
+        total = 0
+        for k, prof in enumerate(profiles):
+            # Start: each non-empty phase cut in two.
+            edges = prof.boundaries()
+            times = np.unique(np.concatenate([edges, 0.5 * (edges[:-1] + edges[1:])]))
+            for _ in range(CHORD_ROUNDS):
+                err, outside = self._chord_errors(path, k, prof, times)
+                worst = float(err.max()) if len(err) else 0.0
+                if worst <= tol and not outside.any():
+                    break
+                bad = (err > tol) | outside
+                # Hermite error ~ dt^4: cut a failing interval into enough pieces.
+                pieces = np.clip(np.ceil(1.2 * (err[bad] / tol) ** 0.25), 2, 64).astype(int)
+                extra = [np.linspace(times[i], times[i + 1], n + 1)[1:-1]
+                         for i, n in zip(np.flatnonzero(bad), pieces)]
+                times = np.unique(np.concatenate([times, *extra]))
+                if total + len(times) > cfg.max_setpoints:
+                    raise _TimingError(Code.TOO_MANY_SAMPLES,
+                                       f'the trajectory needs more than max_setpoints '
+                                       f'{cfg.max_setpoints} setpoints for chord_tolerance '
+                                       f'{tol} m')
+            else:
+                raise _TimingError(Code.TIMING_FAILED,
+                                   f'setpoints on segment {path.poses[k]} did not reach '
+                                   f'chord_tolerance {tol} m (worst {worst:.3e} m) or keep '
+                                   f'their interpolation in the joint range in '
+                                   f'{CHORD_ROUNDS} rounds')
+            chord_error = max(chord_error, worst)
+            total += len(times)
+            if total > cfg.max_setpoints:
+                raise _TimingError(Code.TOO_MANY_SAMPLES,
+                                   f'the trajectory needs more than max_setpoints '
+                                   f'{cfg.max_setpoints} setpoints')
+            chunks.append(times)
+
+        all_t, all_p, all_v, all_a, all_w, all_s = [], [], [], [], [], []
+        offset = 0.0
+        for k, (prof, times) in enumerate(zip(profiles, chunks)):
+            tau, phase = prof.locate(times)
+            points, rho, vel, acc, _ = self._joint_rates(path, k, prof, tau, phase)
+            if k > 0:  # the corner is the previous segment's last setpoint
+                times, points, rho, vel, acc = (times[1:], points[1:], rho[1:], vel[1:],
+                                                acc[1:])
+            all_t.append(times + offset)
+            all_p.append(rho)
+            all_v.append(vel)
+            all_a.append(acc)
+            all_w.append(points)
+            all_s.append(np.full(len(times), int(path.poses[k])))
+            offset += prof.duration
+        velocities = np.concatenate(all_v)
+        velocities[0] = 0.0
+        velocities[-1] = 0.0
+        samples = JointSamples(np.concatenate(all_t), np.concatenate(all_p), velocities,
+                               np.concatenate(all_a), np.concatenate(all_w),
+                               np.concatenate(all_s))
+        return samples, chord_error
+
+    def _chord_errors(self, path, k, prof, times):
+        """Per setpoint interval: the largest distance (m) between the
+        Hermite-interpolated tool point and the planned one, at
+        CHORD_FRACTIONS of the interval; and whether the interpolated
+        sliders leave the joint range (exact cubic extrema)."""
+        tau, phase = prof.locate(times)
+        _, rho, vel, _, _ = self._joint_rates(path, k, prof, tau, phase)
+        dt = np.diff(times)
+        f = CHORD_FRACTIONS
+        h00 = 2 * f ** 3 - 3 * f ** 2 + 1
+        h10 = f ** 3 - 2 * f ** 2 + f
+        h01 = -2 * f ** 3 + 3 * f ** 2
+        h11 = f ** 3 - f ** 2
+        q = (h00[None, :, None] * rho[:-1, None, :]
+             + h10[None, :, None] * (dt[:, None, None] * vel[:-1, None, :])
+             + h01[None, :, None] * rho[1:, None, :]
+             + h11[None, :, None] * (dt[:, None, None] * vel[1:, None, :]))
+        inner = (times[:-1, None] + f[None, :] * dt[:, None]).ravel()
+        tau_i, phase_i = prof.locate(inner)
+        s = prof.state(tau_i, phase_i)[0]
+        planned_w = path.start_of(k) + s[:, None] * path.tangents[k]
+        actual_b, status = kin.direct_kinematics(self.geometry, q.reshape(-1, 2))
+        err = np.linalg.norm(self.work_area.to_base(planned_w) - actual_b, axis=1)
+        err[~np.isfinite(err)] = np.inf
+        low, high = hermite_range(dt, rho, vel)
+        span = self.geometry.joint_range
+        range_tol = kin.JOINT_RANGE_TOLERANCE * min(span, self.geometry.strut_length)
+        outside = ((low < -range_tol) | (high > span + range_tol)).any(axis=1)
+        return err.reshape(len(dt), len(f)).max(axis=1), outside
+
+
+def hermite_range(dt, q, v):
+    """Exact extrema of cubic Hermite interpolation between knots.
+
+    :param dt: Interval durations (s), (N - 1,).
+    :param q: Knot positions, (N, J).
+    :param v: Knot velocities, (N, J).
+    :return: (low, high), each (N - 1, J): the least and largest value of
+        each interval's cubic, its ends included.
+    """
+    dt = np.asarray(dt, dtype=float)[:, None]
+    q0, q1 = q[:-1], q[1:]
+    m0, m1 = dt * v[:-1], dt * v[1:]
+    # H(f) = a f^3 + b f^2 + m0 f + q0 on f in [0, 1].
+    a = 2.0 * (q0 - q1) + m0 + m1
+    b = 3.0 * (q1 - q0) - 2.0 * m0 - m1
+    low, high = np.minimum(q0, q1), np.maximum(q0, q1)
+    # H'(f) = 3a f^2 + 2b f + m0 = 0.
+    qa, qb, qc = 3.0 * a, 2.0 * b, m0
+    with np.errstate(invalid='ignore', divide='ignore'):
+        disc = qb * qb - 4.0 * qa * qc
+        root = np.sqrt(np.maximum(disc, 0.0))
+        quadratic = np.abs(qa) > 1e-300
+        candidates = [np.where(quadratic, (-qb - root) / (2.0 * qa), -qc / qb),
+                      np.where(quadratic, (-qb + root) / (2.0 * qa), np.nan)]
+    for f in candidates:
+        inside = np.isfinite(f) & (f > 0.0) & (f < 1.0) & (disc >= 0.0)
+        f = np.where(inside, f, 0.0)
+        value = ((a * f + b) * f + m0) * f + q0
+        low = np.where(inside, np.minimum(low, value), low)
+        high = np.where(inside, np.maximum(high, value), high)
+    return low, high
+
+
+class _TimingError(Exception):
+    def __init__(self, code, reason):
+        super().__init__(reason)
+        self.code = code
+
+
+class _Polyline:
+    """The motion's segments after dropping zero-length ones ({w}, m)."""
+
+    def __init__(self, start, vertices, min_length):
+        self.min_length = min_length
+        current = np.asarray(start, dtype=float)
+        starts, ends, poses = [], [], []
+        for j, vertex in enumerate(vertices):
+            if math.hypot(*(vertex - current)) > min_length:
+                starts.append(current)
+                ends.append(vertex)
+                poses.append(j)
+                current = vertex
+        self.count = len(poses)
+        self.poses = np.array(poses, dtype=np.int64)
+        self.starts = np.array(starts).reshape(-1, 2)
+        ends = np.array(ends).reshape(-1, 2)
+        delta = ends - self.starts
+        self.lengths = np.hypot(delta[:, 0], delta[:, 1])
+        self.tangents = delta / np.where(self.lengths > 0, self.lengths, 1.0)[:, None]
+        self.ends = ends
+        self.offsets = np.concatenate([[0.0], np.cumsum(self.lengths)[:-1]])
+
+    def start_of(self, k):
+        return self.starts[k]
+
+    def points_at(self, u, seg):
+        """Points at path coordinate ``u`` (m from the start) on segments ``seg``."""
+        local = np.clip(u - self.offsets[seg], 0.0, self.lengths[seg])
+        points = self.starts[seg] + local[:, None] * self.tangents[seg]
+        # Ends exactly at the vertices, so that a vertex is checked as given.
+        at_end = local >= self.lengths[seg]
+        points[at_end] = self.ends[seg[at_end]]
+        return points
+
+
+@dataclasses.dataclass(frozen=True)
+class _Profile:
+    """A 7-phase jerk-limited profile of the path coordinate s (m).
+
+    ``durations``, ``jerks`` per phase; ``acc``, ``vel``, ``pos`` at each
+    phase start (Ruckig's Profile t, j, a, v, p).
+    """
+
+    durations: np.ndarray
+    jerks: np.ndarray
+    acc: np.ndarray
+    vel: np.ndarray
+    pos: np.ndarray
+    length: float
+
+    @property
+    def duration(self) -> float:
+        return float(self.durations.sum())
+
+    def boundaries(self) -> np.ndarray:
+        edges = np.concatenate([[0.0], np.cumsum(self.durations)])
+        return np.unique(edges)
+
+    def slowed(self, scale: float) -> '_Profile':
+        """The same motion ``scale`` (> 1) times slower: v/k, a/k^2, j/k^3."""
+        return _Profile(self.durations * scale, self.jerks / scale ** 3, self.acc / scale ** 2,
+                        self.vel / scale, self.pos, self.length)
+
+    def locate(self, times):
+        """(time into phase, phase index) for times from the segment start."""
+        edges = np.concatenate([[0.0], np.cumsum(self.durations)])
+        times = np.clip(times, 0.0, edges[-1])
+        phase = np.clip(np.searchsorted(edges, times, side='right') - 1, 0, 6)
+        return times - edges[phase], phase
+
+    def grid(self, spacing):
+        """Dense (tau, phase) over every non-empty phase, both ends included."""
+        taus, phases = [], []
+        for k in range(7):
+            if self.durations[k] <= 0.0:
+                continue
+            travel = abs(self._pos(k, self.durations[k]) - self.pos[k])
+            n = max(PHASE_POINTS, int(math.ceil(travel / spacing)) + 1)
+            taus.append(np.linspace(0.0, self.durations[k], n))
+            phases.append(np.full(n, k))
+        return np.concatenate(taus), np.concatenate(phases)
+
+    def _pos(self, k, tau):
+        return (self.pos[k] + self.vel[k] * tau + 0.5 * self.acc[k] * tau ** 2
+                + self.jerks[k] * tau ** 3 / 6.0)
+
+    def state(self, tau, phase):
+        """(s, s_dot, s_ddot, s_dddot) at ``tau`` into ``phase``; s clipped to [0, length]."""
+        j = self.jerks[phase]
+        a = self.acc[phase]
+        v = self.vel[phase]
+        s = self.pos[phase] + v * tau + 0.5 * a * tau ** 2 + j * tau ** 3 / 6.0
+        sd = v + a * tau + 0.5 * j * tau ** 2
+        sdd = a + j * tau
+        return np.clip(s, 0.0, self.length), sd, sdd, j
+
+
+def _as_point_list(values):
+    """(N, 2) float array, or None when a point does not have two coordinates."""
+    if values is None:
+        return None
+    if isinstance(values, np.ndarray) and values.dtype.kind in 'fiu':
+        array = values.astype(float)
+        return array if array.ndim == 2 and array.shape[1] == 2 else (
+            np.empty((0, 2)) if array.size == 0 else None)
+    try:
+        array = np.array([[float(c) for c in point] for point in values], dtype=float)
+    except (TypeError, ValueError):
+        return None
+    if array.ndim != 2 or array.shape[1] != 2:
+        if array.size == 0:
+            return np.empty((0, 2))
+        return None
+    return array
+
+
+def _first_line(error):
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    return lines[0] if lines else type(error).__name__
+
+
+def _float(value):
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _seen(m):
+    ok = np.isfinite(m[:, 2]) & np.isfinite(m[:, 3])
+    if not ok.any():
+        return {}
+    m = m[ok]
+    return {'lambda_min_seen': float(m[:, 3].min()), 'lambda_max_seen': float(m[:, 2].max()),
+            'parallel_distance_min': float(m[:, 1].min()),
+            'serial_distance_min': float(m[:, 0].min())}
