@@ -50,6 +50,7 @@ setup(
             'pkm-design = pkm_control.design_cli:main',
             'pkm-send = pkm_control.send:main',
             'sim_axes_node = pkm_control.sim_axes_node:main',
+            'ik_node = pkm_control.ik_node:main',
         ],
     },
 )

@@ -13,7 +13,24 @@
     max_joint_jerk: [20.0, 20.0]
 
 ik_node:
-  ros__parameters: {}
+  ros__parameters:
+    # The guard (pkm_control/guard.py). The paper's design puts lambda on its
+    # bounds inside the work area (corners; for biglide2 the whole line
+    # rho1 = rho2 has lambda1 = 3), and the guard must certify the bounds
+    # between samples and within chord_tolerance of the path, so the start
+    # values leave 0.1 % headroom over the design's 1/3 and 3.
+    lambda_min: 0.333
+    lambda_max: 3.003
+    parallel_margin: 0.1         # |sin| of the strut angle; the design keeps >= 0.38
+    serial_margin: 0.1           # |cos| of a strut to its rail; the design keeps >= 0.42
+    sample_spacing: 0.001        # m, check samples along every segment
+    chord_tolerance: 1.0e-6      # m, setpoint interpolation vs the planned path
+    feed_rate: 0.05              # m/s (3 m/min); pkm-send sets it per path
+    max_tool_acceleration: 0.5   # m/s^2, along the path
+    max_tool_jerk: 5.0           # m/s^3, along the path
+    workpiece_frame: workpiece
+    base_frame: pkm_base
+    feedback_timeout: 1.0        # s
 
 trajectory_node:
   ros__parameters: {}
