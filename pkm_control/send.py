@@ -16,10 +16,25 @@ of the measured tool point, direct kinematics of the measured joints as the
 IK node publishes it on ``tool_state``, to the commanded polyline), the
 largest following error and the lambda range met.
 
-Exit codes: 0 done, 2 usage or file error, 3 rejected (by the guard or a
-refused feed), 4 fault (trajectory fault, stopped, or replaced before the
-end), 5 timeout (no node, no verdict, or the motion took too long),
-130 interrupted (Ctrl-C stops the motion through ``trajectory_node/stop``).
+Lambda comes from ``tool_state/metrics`` (std_msgs/Float64MultiArray,
+[lambda1, lambda2, parallel_distance, serial_distance]), the state,
+progress and following error (its running ``following_error_max`` too)
+from ``trajectory_status``.  The path is done when trajectory_status has
+gone ``moving`` after the verdict and then ``idle``.
+
+Verdict matching: guard_status is transient local, so on connecting
+pkm-send receives the last verdicts of earlier requests.  It waits for the
+publisher to match and for that history to arrive, takes the highest
+``sequence`` seen as the baseline, and accepts only a ``tool_path`` verdict
+with a larger ``sequence`` that arrives after it sent its path.
+
+Exit codes: 0 done; 2 usage or file error; 3 rejected (by the guard, or the
+IK node refused the feed); 4 fault (trajectory fault, setpoints refused, a
+stop or another accepted request before the end, or the trajectory node
+holding / in fault before anything was sent); 5 timeout (no IK node, no
+verdict, or the motion took longer than ``--timeout``, after which the
+motion is stopped); 130 interrupted (Ctrl-C or SIGTERM during the motion
+asks ``trajectory_node/stop`` for the jerk-limited stop).
 
 The parts without ROS (verdict decoding, line mapping, the run summary, the
 progress line) are plain functions, tested without DDS.
@@ -31,6 +46,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import time
 from typing import Optional
@@ -170,9 +186,12 @@ class RunRecord:
         progress = values.get('progress')
         if isinstance(progress, (int, float)):
             self.progress = float(progress)
-        following = values.get('following_error')
-        if isinstance(following, (int, float)) and math.isfinite(following):
-            self.following.append(abs(float(following)))
+        # following_error_max is the trajectory node's running maximum since
+        # this trajectory started: it holds the peaks between two messages.
+        for key in ('following_error', 'following_error_max'):
+            following = values.get(key)
+            if isinstance(following, (int, float)) and math.isfinite(following):
+                self.following.append(abs(float(following)))
 
     def speed(self, span: float = 0.25) -> float:
         """Tool speed (m/s) over the last ``span`` seconds of tool points."""
@@ -336,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
         description='Send a tool path (CSV of x,y in metres, or G-code) to a running '
                     'pkm_control node set and follow it to the end.',
         epilog='exit codes: 0 done, 2 usage or file error, 3 rejected, 4 fault, '
-               '5 timeout, 130 interrupted')
+               '5 timeout, 130 interrupted (Ctrl-C stops the motion)')
     parser.add_argument('file', metavar='FILE', help='tool path: .csv or G-code '
                         '(.nc .ngc .gcode .gc .g .tap .cnc)')
     parser.add_argument('--format', choices=('csv', 'gcode'),
@@ -352,8 +371,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help='limit for the motion (s; default: twice the planned duration '
                              f'+ 10 s, or {DEFAULT_MOTION_TIMEOUT:.0f} s)')
     parser.add_argument('--connect-timeout', type=float, default=10.0, metavar='S',
-                        help='limit for finding the IK node and for its verdict (s, '
+                        help='limit for finding the IK node and setting the feed (s, '
                              'default 10)')
+    parser.add_argument('--verdict-timeout', type=float, default=30.0, metavar='S',
+                        help='limit for the guard\'s verdict after sending (s, default 30: '
+                             'a long program takes the guard a while to check)')
     parser.add_argument('--quiet', action='store_true',
                         help='no progress bar and no information lines on stderr')
     parser.add_argument('--json', action='store_true',
@@ -370,7 +392,7 @@ def _check_args(parser, args) -> None:
         parser.error(f'--feed must be > 0 m/s, got {args.feed}')
     if not (math.isfinite(args.chord_tolerance) and args.chord_tolerance > 0.0):
         parser.error(f'--chord-tolerance must be > 0 m, got {args.chord_tolerance}')
-    for name in ('timeout', 'connect_timeout'):
+    for name in ('timeout', 'connect_timeout', 'verdict_timeout'):
         value = getattr(args, name)
         if value is not None and not (math.isfinite(value) and value > 0.0):
             parser.error(f'--{name.replace("_", "-")} must be > 0 s, got {value}')
@@ -600,6 +622,7 @@ class _Session:
         self.node.create_subscription(PointStamped, 'tool_state', self._on_tool_state, stream)
         self._subscribe_lambda(stream)
         self.accepted = False
+        self.refused_before = None
         self.recorder = None
         if options.record:
             self.recorder = self._start_recorder(options.record)
@@ -677,6 +700,18 @@ class _Session:
         baseline = max((v.get('sequence', 0) for _, v, _ in self.verdicts
                         if isinstance(v.get('sequence'), int)), default=0)
         stale = len(self.verdicts)
+        # A trajectory node that holds or is in fault refuses setpoints: the
+        # path would be accepted and never run.
+        latest = self.trajectory[-1][1] if self.trajectory else {}
+        if latest.get('state') in ('fault', 'holding', 'stopping'):
+            why = latest.get('last_fault') if latest.get('state') == 'fault' else ''
+            return self._fail(result, EXIT_FAULT, 'TRAJECTORY_NOT_READY',
+                              f'{ns}/trajectory_node is {latest["state"]}'
+                              + (f' ({why})' if why else '')
+                              + f': call {ns}/trajectory_node/reset first; nothing was sent')
+        if not self.trajectory:
+            out.info(f'no {ns}/trajectory_status yet: is the trajectory node running?')
+        self.refused_before = latest.get('setpoints_refused')
 
         if feed is not None:
             code = self._set_feed(feed, deadline, result)
@@ -703,11 +738,10 @@ class _Session:
                 return values, msg
             return None
 
-        if not self.spin_until(lambda: our_verdict() is not None,
-                               max(deadline - time.monotonic(), 1.0)):
+        if not self.spin_until(lambda: our_verdict() is not None, options.verdict_timeout):
             return self._fail(result, EXIT_TIMEOUT, 'NO_VERDICT',
                               f'no verdict on {ns}/guard_status within '
-                              f'{options.connect_timeout:g} s of sending the path')
+                              f'{options.verdict_timeout:g} s of sending the path')
         values, msg = our_verdict()
         result['verdict'] = values
         if values.get('verdict') != 'accepted':
@@ -821,6 +855,12 @@ class _Session:
                     record.started_at = t
                 if started or state == 'fault':
                     record.add_trajectory_status(values)
+                refused = values.get('setpoints_refused')
+                if isinstance(refused, int) and isinstance(self.refused_before, int) \
+                        and refused > self.refused_before:
+                    outcome = (EXIT_FAULT, 'SETPOINTS_REFUSED', 'the trajectory node refused '
+                               f'the setpoints: {values.get("last_refusal", "") or "?"}')
+                    break
                 if state == 'fault':
                     outcome = (EXIT_FAULT, 'TRAJECTORY_FAULT',
                                f'trajectory fault: {values.get("last_fault", "") or "?"}')
@@ -882,12 +922,17 @@ class _Session:
             self.node.destroy_client(client)
 
 
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def _run_ros(path, feed, options, out, result, ros_args) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     # No rclpy signal handler: Ctrl-C must leave the context alive so that
     # the stop request can still go out.
     rclpy.init(args=['pkm-send', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
     session = None
     try:
         session = _Session(path, options, out)

@@ -15,9 +15,9 @@ import itertools
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -33,6 +33,7 @@ from nav_msgs.msg import Path  # noqa: E402
 from rcl_interfaces.msg import SetParametersResult  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 
 from pkm_control.ros_common import STATUS_QOS  # noqa: E402
 from pkm_control.send import LAMBDA_TOPIC  # noqa: E402
@@ -75,9 +76,14 @@ def kv(values):
 class FakeIkNode(Node):
     """Answers tool_path like the IK node and plays the motion of an accepted path."""
 
-    def __init__(self, context, namespace, mode, reject_segment=0, refuse_feed_above=1.0):
+    def __init__(self, context, namespace, mode, reject_segment=0, refuse_feed_above=1.0,
+                 trajectory_state=None, spacing=0.004):
         super().__init__('ik_node', namespace=namespace, context=context)
         self.mode = mode
+        self.trajectory_state = trajectory_state
+        self.spacing = spacing
+        self.stops = []
+        self.create_service(Trigger, 'trajectory_node/stop', self._on_stop)
         self.reject_segment = reject_segment
         self.refuse_feed_above = refuse_feed_above
         self.sequence = 0
@@ -101,6 +107,15 @@ class FakeIkNode(Node):
         stale = 'rejected' if mode == 'accept' else 'accepted'
         self._verdict(stale, 'OUTSIDE_WORK_AREA' if stale == 'rejected' else 'OK',
                       'stale verdict of an earlier request', segment=1)
+
+    def _on_stop(self, request, response):
+        self.stops.append(time.monotonic())
+        self.samples = []
+        self.state = 'holding'
+        self._publish_status('holding', 0.5, 0.0)
+        response.success = True
+        response.message = 'stopping'
+        return response
 
     def _on_set(self, params):
         for param in params:
@@ -152,7 +167,7 @@ class FakeIkNode(Node):
         for a, b in zip(vertices[:-1], vertices[1:]):
             length = math.hypot(*(b - a))
             normal = np.array([-(b - a)[1], (b - a)[0]]) / length
-            for t in np.linspace(0.0, 1.0, max(2, int(length / 0.004)), endpoint=False):
+            for t in np.linspace(0.0, 1.0, max(2, int(length / self.spacing)), endpoint=False):
                 samples.append(a + t * (b - a) + OFFSET * normal)
         samples.append(vertices[-1])
         self.samples = samples
@@ -160,6 +175,9 @@ class FakeIkNode(Node):
         self.state = 'moving' if self.mode == 'accept' else 'faulting'
 
     def _tick(self):
+        self.ticks = getattr(self, 'ticks', 0) + 1
+        if self.trajectory_state and self.ticks % 10 == 0:
+            self._publish_status(self.trajectory_state, 0.0, 0.0, 'feedback lost')
         if self.state in ('moving', 'faulting') and self.samples:
             if self.step == 0:
                 self._publish_status('moving', 0.0, 0.0)
@@ -338,7 +356,7 @@ def test_no_verdict_times_out_with_5(tmp_path, fake):
     node = fake('silent')
     program = write(tmp_path, 'path.csv', CSV)
     proc = pkm_send(program, '--namespace', node.get_namespace(), '--json',
-                    '--connect-timeout', '2')
+                    '--verdict-timeout', '1')
     assert proc.returncode == 5, proc.stderr
     assert result_of(proc)['code'] == 'NO_VERDICT'
     assert len(node.paths) == 1
@@ -375,3 +393,60 @@ def test_record_writes_an_mcap_that_standard_readers_decode(tmp_path, fake):
               for m in by_topic[f'{ns}/trajectory_status']]
     assert 'moving' in states and states[-1] == 'idle'
     assert len(by_topic[f'{ns}/tool_state']) > 50
+
+
+@pytest.mark.parametrize('state', ['holding', 'fault'])
+def test_trajectory_node_holding_or_in_fault_fails_before_sending(tmp_path, fake, state):
+    node = fake('accept', trajectory_state=state)
+    program = write(tmp_path, 'path.csv', CSV)
+    proc = pkm_send(program, '--namespace', node.get_namespace(), '--json')
+    assert proc.returncode == 4, proc.stderr
+    result = result_of(proc)
+    assert result['code'] == 'TRAJECTORY_NOT_READY' and 'reset' in result['reason']
+    assert node.paths == []
+
+
+def test_ctrl_c_during_the_motion_calls_stop_and_exits_130(tmp_path, fake):
+    node = fake('accept', spacing=0.0005)  # about 10 s of motion
+    program = write(tmp_path, 'square.nc', GCODE)
+    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
+    proc = subprocess.Popen([sys.executable, '-m', 'pkm_control.send', program, '--namespace',
+                             node.get_namespace()], env=env, cwd=REPO, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        for line in proc.stderr:
+            if 'accepted' in line:
+                break
+        deadline = time.monotonic() + 10.0
+        while node.state != 'moving' and time.monotonic() < deadline:
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert len(node.stops) == 1 and 'stop' in err
+
+
+def test_a_stop_by_someone_else_mid_path_exits_4(tmp_path, fake):
+    node = fake('accept', spacing=0.0005)
+    program = write(tmp_path, 'square.nc', GCODE)
+    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
+    proc = subprocess.Popen([sys.executable, '-m', 'pkm_control.send', program, '--namespace',
+                             node.get_namespace(), '--json'], env=env, cwd=REPO, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 20.0
+        while node.step < 50 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        node._on_stop(Trigger.Request(), Trigger.Response())  # as a ~/stop call would
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 4, err
+    result = json.loads(out.strip().splitlines()[-1])
+    assert result['code'] == 'STOPPED' and result['summary']['samples'] >= 40
