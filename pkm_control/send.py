@@ -78,6 +78,9 @@ DEFAULT_MOTION_TIMEOUT = 600.0
 # Settle time (s) after the guard_status publisher matched, for its
 # transient-local history to arrive before the sequence baseline is taken.
 HISTORY_SETTLE = 0.3
+# Longest wait (s) for the first tool_state and trajectory_status before
+# sending; without them the approach and the trajectory state are unknown.
+STATE_WAIT = 2.0
 
 
 # ------------------------------------------------------------ no ROS here
@@ -275,7 +278,9 @@ def _format_length(value: float) -> str:
 def format_summary(summary: dict) -> str:
     """The summary as the lines pkm-send prints."""
     def um(value):
-        return 'n/a' if not math.isfinite(value) else f'{value * 1e6:.1f} um'
+        if not math.isfinite(value):
+            return 'n/a'
+        return f'{value * 1e6:.1f} um' if value < 1e-3 else f'{value * 1e3:.3f} mm'
 
     def num(value, fmt='.3f'):
         return 'n/a' if not isinstance(value, (int, float)) or not math.isfinite(value) \
@@ -694,9 +699,11 @@ class _Session:
         # Transient-local history arrives right after the match; wait for it
         # (and for a tool point: the approach starts there) before taking
         # the sequence baseline.
+        # trajectory_status comes at 10 Hz: one is due within the same wait.
         settle_end = time.monotonic() + HISTORY_SETTLE
-        self.spin_until(lambda: time.monotonic() >= settle_end and self.tool_points,
-                        max(HISTORY_SETTLE, min(1.0, deadline - time.monotonic())))
+        self.spin_until(lambda: time.monotonic() >= settle_end and self.tool_points
+                        and self.trajectory,
+                        max(HISTORY_SETTLE, min(STATE_WAIT, deadline - time.monotonic())))
         baseline = max((v.get('sequence', 0) for _, v, _ in self.verdicts
                         if isinstance(v.get('sequence'), int)), default=0)
         stale = len(self.verdicts)
