@@ -1,0 +1,750 @@
+"""The trajectory follower as a library: limits, streaming, faults, refusals.
+
+Time is passed in explicitly and the axes are played by the test (feedback
+= the command, stamped with its time, unless a test breaks it); nothing
+here touches ROS.  Expected figures come from the limits, the setpoint and
+the timeouts the test sets, never from a previous run.
+
+Limits are checked on the command stream itself, differentiated by its
+stamps with divided differences: the k-th divided difference of a function
+equals a weighted mean of its k-th derivative over the samples' span, so
+for a stream that obeys |v| <= V, |a| <= A, |j| <= J the differences obey
+the same bounds exactly, up to floating-point round-off.  The stated
+tolerance is that round-off (LIMIT_TOLERANCE, relative) and nothing more.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from ruckig import ControlInterface, InputParameter, Ruckig, RuckigError, Synchronization, \
+    Trajectory
+
+from pkm_control import trajectory as trajectory_module
+from pkm_control.kinematics import Geometry, direct_kinematics
+from pkm_control.trajectory import (FollowerConfig, JointLimits, SetpointTrajectory,
+                                    TrajectoryFollower, brake_extrema, validate_setpoint)
+
+# Orthoglide of the paper (L = 1.06 m), built by hand (brief): Drho = 1.176 m.
+GEOMETRY = Geometry(math.pi / 4, 3 * math.pi / 4, 10 / math.sqrt(26) * 1.06, 1.06,
+                    4 / math.sqrt(13) * 1.06)
+DRHO = GEOMETRY.joint_range
+LIMITS = JointLimits((0.5, 0.4), (2.0, 1.5), (20.0, 15.0))
+NAMES = ('rho1', 'rho2')
+PERIOD = 0.002
+# Relative tolerance on the differentiated stream: round-off only.  The
+# third divided difference of positions ~1 m stored with 1e-16 relative
+# error at a 2 ms period is ~1e-7 m/s^3; Ruckig's own profile arithmetic is
+# of the same order.  1e-6 of the limit is far above both and far below any
+# real violation.
+LIMIT_TOLERANCE = 1e-6
+START = (0.5, 0.6)
+
+
+def make(**overrides):
+    config = dict(joint_range=DRHO, limits=LIMITS, control_period=PERIOD, joint_names=NAMES,
+                  geometry=GEOMETRY)
+    config.update(overrides)
+    return TrajectoryFollower(FollowerConfig(**config))
+
+
+class Axes:
+    """Drives the follower on a fixed clock; plays perfect axes (echo) by default.
+
+    ``feedback`` may be replaced per test: a callable (follower, now,
+    command) that reports what the axes measure, or None for silence.
+    """
+
+    def __init__(self, follower, start=START, now=0.0, period=None):
+        self.follower = follower
+        self.now = now
+        self.period = period or follower.config.control_period
+        self.commands = []
+        self.feedback = self.echo
+        assert follower.feedback(now, NAMES, start, (0.0, 0.0), stamp=now).ok
+        self.step()
+
+    @staticmethod
+    def echo(follower, now, command):
+        follower.feedback(now, NAMES, command.position, command.velocity, stamp=command.time)
+
+    def step(self, now=None):
+        self.now = self.now + self.period if now is None else now
+        command = self.follower.tick(self.now)
+        if command is not None:
+            self.commands.append(command)
+            if self.feedback is not None:
+                self.feedback(self.follower, self.now, command)
+        return command
+
+    def run(self, duration=None, until=None, limit=60.0):
+        """Step for ``duration`` s, or until ``until()`` is true (fails after ``limit`` s)."""
+        end = self.now + (duration if duration is not None else limit)
+        while self.now < end - 1e-12:
+            self.step()
+            if until is not None and until():
+                return self.now
+        assert until is None, f'condition not met within {limit} s'
+        return self.now
+
+    def submit(self, times, positions, velocities, names=NAMES, start_time=None):
+        return self.follower.submit(self.now, names, times, positions, velocities, start_time)
+
+
+def stream(commands):
+    """(times, positions (N, 2), velocities (N, 2)) of a command list."""
+    times = np.array([c.time for c in commands])
+    return (times, np.array([c.position for c in commands]),
+            np.array([c.velocity for c in commands]))
+
+
+def divided_derivatives(times, positions):
+    """First, second and third derivatives estimated by divided differences."""
+    t = times[:, None]
+    d1 = np.diff(positions, axis=0) / np.diff(t, axis=0)
+    d2 = np.diff(d1, axis=0) / (t[2:] - t[:-2])
+    d3 = np.diff(d2, axis=0) / (t[3:] - t[:-3])
+    return d1, 2.0 * d2, 6.0 * d3
+
+
+def assert_within_limits(commands, limits=LIMITS, what=''):
+    times, positions, velocities = stream(commands)
+    assert (np.diff(times) > 0).all(), 'command times must increase'
+    v, a, j = divided_derivatives(times, positions)
+    for name, values, bound in (('velocity', v, limits.max_velocity),
+                                ('acceleration', a, limits.max_acceleration),
+                                ('jerk', j, limits.max_jerk),
+                                ('commanded velocity', velocities, limits.max_velocity)):
+        worst = np.abs(values).max(axis=0)
+        for joint in range(2):
+            assert worst[joint] <= bound[joint] * (1.0 + LIMIT_TOLERANCE), (
+                f'{what}: {name} of {NAMES[joint]} reaches {worst[joint]!r}, '
+                f'limit {bound[joint]}')
+    return v, a, j
+
+
+def peak_use(commands, limits=LIMITS):
+    """Largest |derivative| / limit reached, per derivative (shows a test saturates)."""
+    times, positions, _ = stream(commands)
+    v, a, j = divided_derivatives(times, positions)
+    return [float(np.max(np.abs(x) / np.array(bound)))
+            for x, bound in ((v, limits.max_velocity), (a, limits.max_acceleration),
+                             (j, limits.max_jerk))]
+
+
+def line(start, end, duration, samples=2):
+    """A straight joint-space setpoint at constant speed that ends at rest (infeasible
+    when short: a velocity step at both ends)."""
+    times = np.linspace(0.0, duration, samples)
+    s = times / duration
+    positions = np.outer(1 - s, start) + np.outer(s, end)
+    velocity = (np.asarray(end) - np.asarray(start)) / duration
+    velocities = np.tile(velocity, (samples, 1))
+    velocities[0] = 0.0
+    velocities[-1] = 0.0
+    return times, positions, velocities
+
+
+def smooth_move(start, end, duration, step=0.01):
+    """Rest-to-rest quintic (smoothstep) in joint space, sampled every ``step`` s."""
+    times = np.arange(0.0, duration + 1e-12, step)
+    times[-1] = duration
+    s = times / duration
+    shape = s ** 3 * (10 - 15 * s + 6 * s * s)
+    rate = 30 * s * s * (1 - s) ** 2 / duration
+    delta = np.asarray(end) - np.asarray(start)
+    return times, np.asarray(start) + np.outer(shape, delta), np.outer(rate, delta)
+
+
+def wave(duration, fraction, step, centre=START):
+    """A smooth two-joint wave using ``fraction`` of the limits, rest to rest."""
+    amplitude = 0.1
+    omega = fraction * min(LIMITS.max_velocity[1] / amplitude,
+                           math.sqrt(LIMITS.max_acceleration[1] / amplitude),
+                           (LIMITS.max_jerk[1] / amplitude) ** (1 / 3))
+    ramp = 1.0
+
+    def envelope(x):
+        x = np.clip(x, 0.0, 1.0)
+        return x ** 3 * (10 - 15 * x + 6 * x * x)
+
+    def f(t):
+        return envelope(t / ramp) * envelope((duration - t) / ramp) * np.sin(omega * t) * amplitude
+
+    times = np.arange(0.0, duration + 1e-12, step)
+    times[-1] = duration
+    q = f(times)
+    dq = (f(times + 1e-7) - f(times - 1e-7)) / 2e-7
+    dq[0] = dq[-1] = 0.0
+    return (times, np.stack([centre[0] + q, centre[1] - 0.7 * q], axis=1),
+            np.stack([dq, -0.7 * dq], axis=1))
+
+
+# ------------------------------------------------------------------ setpoints
+def test_hermite_reproduces_a_cubic_exactly():
+    # Cubic Hermite interpolation is exact for cubics: sampling the knots of
+    # p(t) = c0 + c1 t + c2 t^2 + c3 t^3 must give p, p' and p'' everywhere.
+    c = np.array([[0.3, 0.2, -0.1, 0.05], [0.7, -0.1, 0.04, -0.02]])
+
+    def p(t):
+        return c[:, 0] + c[:, 1] * t + c[:, 2] * t ** 2 + c[:, 3] * t ** 3
+
+    def dp(t):
+        return c[:, 1] + 2 * c[:, 2] * t + 3 * c[:, 3] * t ** 2
+
+    def ddp(t):
+        return 2 * c[:, 2] + 6 * c[:, 3] * t
+
+    times = [0.0, 0.3, 0.35, 1.0, 2.0]
+    setpoint = SetpointTrajectory(times, [p(t) for t in times], [dp(t) for t in times])
+    for t in np.linspace(0.0, 1.999, 97):
+        pos, vel, acc = setpoint.sample(float(t))
+        assert np.allclose(pos, p(t), atol=1e-12)
+        assert np.allclose(vel, dp(t), atol=1e-11)
+        assert np.allclose(acc, ddp(t), atol=1e-9)
+
+
+def test_sample_before_start_and_after_end():
+    setpoint = SetpointTrajectory([0.0, 1.0], [(0.1, 0.2), (0.3, 0.4)], [(0.05, 0.0), (0, 0)])
+    assert setpoint.sample(-1.0) == ((0.1, 0.2), (0.05, 0.0), (0.0, 0.0))
+    assert setpoint.sample(5.0) == ((0.3, 0.4), (0.0, 0.0), (0.0, 0.0))
+
+
+CONFIG = FollowerConfig(joint_range=DRHO, limits=LIMITS, control_period=PERIOD)
+GOOD = dict(names=NAMES, times=[0.0, 1.0], positions=[(0.5, 0.6), (0.6, 0.6)],
+            velocities=[(0.0, 0.0), (0.0, 0.0)])
+
+
+@pytest.mark.parametrize('change, code, words', [
+    (dict(names=('rho1', 'rho3')), 'JOINT_NAMES', ['rho1', 'rho2']),
+    (dict(names=('rho1', 'rho1')), 'JOINT_NAMES', ['rho1']),
+    (dict(names=('rho1',)), 'JOINT_NAMES', ['rho2']),
+    (dict(times=[], positions=[], velocities=[]), 'NO_POINTS', ['points']),
+    (dict(positions=[(0.5,), (0.6, 0.6)]), 'POINT_LENGTH', ['points[0].positions']),
+    (dict(velocities=[(0.0, 0.0), (0.0, 0.0, 0.0)]), 'POINT_LENGTH', ['points[1].velocities']),
+    (dict(velocities=[(0.0, 0.0)]), 'POINT_LENGTH', ['velocities']),
+    (dict(positions=[(0.5, 0.6), (math.nan, 0.6)]), 'NON_FINITE', ['points[1].positions']),
+    (dict(velocities=[(0.0, math.inf), (0.0, 0.0)]), 'NON_FINITE', ['points[0].velocities']),
+    (dict(times=[0.0, math.nan]), 'NON_FINITE', ['time_from_start']),
+    (dict(times=[0.1, 1.0]), 'FIRST_TIME_NOT_ZERO', ['points[0].time_from_start', '0']),
+    (dict(times=[0.0, 0.0]), 'TIME_NOT_INCREASING', ['points[1]']),
+    (dict(times=[0.0, 1.0, 0.5], positions=[(0.5, 0.6)] * 3, velocities=[(0, 0)] * 3),
+     'TIME_NOT_INCREASING', ['points[2]']),
+    (dict(positions=[(0.5, 0.6), (-0.001, 0.6)]), 'OUTSIDE_JOINT_RANGE',
+     ['rho1', 'points[1]', f'{DRHO:.6g}']),
+    (dict(positions=[(0.5, 0.6), (0.5, DRHO + 0.001)]), 'OUTSIDE_JOINT_RANGE',
+     ['rho2', f'{DRHO:.6g}']),
+    # Knots inside, the Hermite curve between them outside: 2 mm from the
+    # end at 0.4 m/s both ways over 1 s overshoots by ~0.1 m.
+    (dict(positions=[(0.5, DRHO - 0.002), (0.5, DRHO - 0.002)],
+          velocities=[(0.0, 0.4), (0.0, 0.0)]),
+     'OUTSIDE_JOINT_RANGE', ['rho2', 'between points[0] and points[1]']),
+    (dict(velocities=[(0.0, 0.0), (0.1, 0.0)]), 'NOT_AT_REST_AT_END', ['points[1].velocities']),
+])
+def test_bad_setpoints_are_refused_with_a_reason(change, code, words):
+    request = dict(GOOD, **change)
+    setpoint, verdict = validate_setpoint(CONFIG, request['names'], request['times'],
+                                          request['positions'], request['velocities'])
+    assert setpoint is None
+    assert verdict.code == code, verdict
+    for word in words:
+        assert word in verdict.reason, (word, verdict.reason)
+
+
+def test_a_good_setpoint_is_accepted_in_any_name_order():
+    setpoint, verdict = validate_setpoint(CONFIG, ('rho2', 'rho1'), [0.0, 1.0],
+                                          [(0.6, 0.5), (0.6, 0.7)], [(0, 0), (0, 0)])
+    assert verdict.ok, verdict
+    # Internal order is (rho1, rho2): the second knot moves rho1 to 0.7.
+    assert setpoint.positions[1] == (0.7, 0.6)
+
+
+def test_refused_setpoints_leave_the_motion_running():
+    axes = Axes(make())
+    assert axes.submit(*smooth_move(START, (0.8, 0.8), 2.0)).ok
+    axes.run(0.5)
+    progress = axes.follower.progress
+    verdict = axes.submit([0.0, 1.0], [(0.5, 0.6), (2.0, 0.6)], [(0, 0), (0, 0)])
+    assert verdict.code == 'OUTSIDE_JOINT_RANGE'
+    assert axes.follower.state == 'moving'
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=3.0)
+    assert progress < axes.follower.progress == 1.0
+    assert axes.commands[-1].position == pytest.approx((0.8, 0.8), abs=1e-9)
+    values = dict(axes.follower.status(axes.now).values)
+    assert values['setpoints_refused'] == '1' and values['setpoints_accepted'] == '1'
+    assert values['last_refusal'].startswith('OUTSIDE_JOINT_RANGE: rho1 = 2 m')
+
+
+# ------------------------------------------------------------------ limits
+def test_limits_at_start_on_an_infeasible_jump():
+    # Two knots 0.4 m apart in 10 ms: the command must saturate every limit.
+    axes = Axes(make())
+    assert axes.submit(*line(START, (0.9, 0.2), 0.01)).ok
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=5.0)
+    assert_within_limits(axes.commands, what='start')
+    assert min(peak_use(axes.commands)) > 0.99  # the limits were actually reached
+    assert axes.commands[-1].position == pytest.approx((0.9, 0.2), abs=1e-9)
+
+
+def test_limits_on_stop_at_full_speed():
+    axes = Axes(make())
+    assert axes.submit(*line(START, (1.1, 0.6), 0.1)).ok
+    axes.run(until=lambda: abs(axes.commands[-1].velocity[0]) >= 0.999 * 0.5, limit=3.0)
+    assert axes.follower.stop(axes.now).ok
+    assert axes.follower.state == 'stopping'
+    stopped_at = len(axes.commands)
+    axes.run(until=lambda: axes.follower.state == 'holding', limit=2.0)
+    assert_within_limits(axes.commands, what='stop')
+    # Braking from 0.5 m/s at 2 m/s^2 takes at least 0.25 s, and the brake
+    # used the full deceleration.
+    assert (len(axes.commands) - stopped_at) * PERIOD >= 0.25
+    assert peak_use(axes.commands[stopped_at - 3:])[1] > 0.99
+    held = axes.commands[-1].position
+    axes.run(0.2)
+    assert axes.commands[-1].position == held and axes.commands[-1].velocity == (0.0, 0.0)
+
+
+def test_limits_on_replacement_in_the_opposite_direction():
+    axes = Axes(make())
+    assert axes.submit(*line(START, (1.1, 0.1), 0.2)).ok
+    axes.run(0.5)
+    moving = axes.commands[-1]
+    assert moving.velocity[0] > 0.4
+    # The new trajectory starts from rest at a point 5 cm away from the
+    # command (a sender that planned from a stale state) and goes back.
+    assert axes.submit(*line((0.7, 0.5), (0.3, 0.7), 0.3)).ok
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=5.0)
+    assert_within_limits(axes.commands, what='replacement')
+    assert axes.commands[-1].position == pytest.approx((0.3, 0.7), abs=1e-9)
+
+
+def test_limits_on_a_feedback_fault_at_full_speed():
+    axes = Axes(make(feedback_timeout=0.05))
+    assert axes.submit(*line(START, (1.1, 0.6), 0.1)).ok
+    axes.run(until=lambda: abs(axes.commands[-1].velocity[0]) >= 0.999 * 0.5, limit=3.0)
+    axes.feedback = None  # the axes fall silent
+    silent_from = axes.now
+    axes.run(until=lambda: axes.follower.state == 'fault', limit=1.0)
+    assert axes.follower.fault_code == 'FEEDBACK_TIMEOUT'
+    assert 0.05 < axes.now - silent_from <= 0.05 + 2 * PERIOD
+    axes.run(until=lambda: axes.follower.at_rest(), limit=2.0)
+    assert_within_limits(axes.commands, what='feedback fault')
+
+
+def test_limits_with_an_irregular_caller():
+    # Late and skipped ticks (a loaded executor): the missed cycles are
+    # computed, every sample keeps its own time, and the limits hold.
+    rng = np.random.default_rng(7)
+    axes = Axes(make())
+    assert axes.submit(*wave(4.0, 0.8, 0.01)).ok
+    now = axes.now
+    while axes.follower.state == 'moving':
+        now += PERIOD + float(rng.choice([0.0, 0.0, 0.0, 0.3, 1.0, 2.6]) * PERIOD)
+        axes.step(now)
+    times = np.array([c.time for c in axes.commands])
+    cycles = np.array([c.cycle for c in axes.commands])
+    assert np.allclose(times, axes.follower.origin + cycles * PERIOD, rtol=0, atol=1e-12)
+    assert axes.follower.catch_up_cycles > 100
+    assert_within_limits(axes.commands, what='irregular caller')
+
+
+# ------------------------------------------------------------------ streaming
+def nearest_setpoint_times(setpoint, times, positions, window=0.2, dense=0.0002):
+    """For each command (time, position), the setpoint time within +-window
+    whose position is nearest (brute force over a dense grid: independent of
+    the follower's own matcher; the window keeps a wave's earlier passes out)."""
+    grid = np.arange(0.0, setpoint.duration + dense, dense)
+    reference = np.array([setpoint.sample(float(t))[0] for t in grid])
+    found = []
+    for t, position in zip(times, positions):
+        near = (grid >= t - window) & (grid <= t + window)
+        distances = np.linalg.norm(reference[near] - position, axis=1)
+        found.append(grid[near][np.argmin(distances)])
+    return np.array(found)
+
+
+def circle(duration, fraction, radius, step, centre=START):
+    """A circle in joint space at up to ``fraction`` of rho2's velocity limit,
+    rest to rest (quintic angle profile), sampled every ``step`` s.  It never
+    retraces itself within 0.2 s, so the nearest point is unambiguous."""
+    peak_rate = fraction * LIMITS.max_velocity[1] / radius   # rad/s
+    sweep = peak_rate * duration / 1.875                      # smoothstep peak = 1.875 / T
+    times = np.arange(0.0, duration + 1e-12, step)
+    times[-1] = duration
+    s = times / duration
+    angle = sweep * s ** 3 * (10 - 15 * s + 6 * s * s)
+    rate = sweep * 30 * s * s * (1 - s) ** 2 / duration
+    positions = np.stack([centre[0] + radius * (np.cos(angle) - 1.0),
+                          centre[1] + radius * np.sin(angle)], axis=1)
+    velocities = np.stack([-radius * np.sin(angle) * rate, radius * np.cos(angle) * rate], axis=1)
+    return times, positions, velocities
+
+
+@pytest.mark.parametrize('fraction, radius', [(0.5, 0.15), (0.9, 0.1)])
+@pytest.mark.parametrize('step', [0.001, 0.01, 0.05])
+def test_streaming_without_stops_and_with_bounded_lag(step, fraction, radius):
+    # (0.9, 0.1 m): 0.36 m/s and a centripetal 1.3 m/s^2, 87 % of rho2's
+    # acceleration limit: a dense, demanding but feasible setpoint.
+    axes = Axes(make())
+    times, positions, velocities = circle(4.0, fraction, radius, step)
+    assert axes.submit(times, positions, velocities).ok
+    start = axes.now
+    setpoint = SetpointTrajectory(times, positions, velocities)
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=6.0)
+    commands = axes.commands[1:]
+    assert_within_limits(commands, what='streaming')
+    t = np.array([c.time for c in commands]) - start
+    q = np.array([c.position for c in commands])
+    v = np.array([c.velocity for c in commands])
+    ref_q = np.array([setpoint.sample(float(x))[0] for x in t])
+    ref_v = np.array([setpoint.sample(float(x))[1] for x in t])
+    moving = np.linalg.norm(ref_v, axis=1) > 0.02  # m/s
+    # No stop between samples: wherever the setpoint moves, the command moves
+    # at nearly its speed (a stop-and-go follower would dip to 0 at every knot).
+    speed_ratio = np.linalg.norm(v[moving], axis=1) / np.linalg.norm(ref_v[moving], axis=1)
+    assert 0.9 < speed_ratio.min() and speed_ratio.max() < 1.1
+    # Lag, measured independently of the follower: the command's time minus
+    # the setpoint time of the nearest setpoint position.
+    lag = t[moving] - nearest_setpoint_times(setpoint, t[moving], q[moving])
+    # Bounds: Ruckig reaches each target exactly on time, but its plan between
+    # now and then is not the setpoint's cubic, so the command is off by up
+    # to ~0.1 mm (lookahead 0.05 s); at 2 cm/s that reads as ~4 ms.
+    assert np.abs(lag).max() <= 0.005, np.abs(lag).max()  # s
+    fast = np.linalg.norm(ref_v[moving], axis=1) > 0.1    # m/s
+    assert np.abs(lag[fast]).max() <= 0.002, np.abs(lag[fast]).max()  # s
+    assert np.abs(q - ref_q).max() < 2e-4  # m, position error at equal time
+    # The follower's own measures agree with the independent one (its lag
+    # also counts the slow ends, where a 0.1 um offset is a long time).
+    assert axes.follower.tracking_lag_max <= 0.05
+    assert axes.follower.tracking_deviation_max < 2e-3  # m, Cartesian
+    assert axes.follower.progress == 1.0
+
+
+def test_an_infeasible_setpoint_lags_and_the_lag_is_measured():
+    # Twice the velocity limit of rho1 on a 0.6 m straight line (1 m/s for
+    # 0.6 s): the command can only run the time-optimal rest-to-rest motion,
+    # d / v + v / a + a / j = 1.2 + 0.25 + 0.1 = 1.55 s.
+    axes = Axes(make(), start=(0.2, 0.6))
+    times, positions, velocities = line((0.2, 0.6), (0.8, 0.6), 0.6, samples=61)
+    assert axes.submit(times, positions, velocities).ok
+    start = axes.now
+    reported = []
+    axes.run(until=lambda: reported.append((axes.commands[-1], axes.follower.tracking_lag))
+             or axes.follower.state == 'idle', limit=4.0)
+    assert_within_limits(axes.commands, what='infeasible')
+    assert 1.55 <= axes.now - start <= 1.55 + 0.05
+    # Independent lag: the knots are at 0.2 + t m and from the second one on
+    # the Hermite curve is that line, so a command at x > 0.21 m is where the
+    # setpoint was at time x - 0.2.
+    checked = 0
+    for command, lag in reported:
+        t = command.time - start
+        if t < 0.6 and command.position[0] > 0.21:
+            expected = t - (command.position[0] - 0.2)
+            assert lag == pytest.approx(expected, abs=0.002), t
+            checked += 1
+    assert checked > 200
+    # At the setpoint's end the time-optimal ramp has covered
+    # v (v/a + a/j) / 2 + v (0.6 - 0.35) = 0.2125 m: the lag is ~0.39 s.
+    at_end = [lag for command, lag in reported if command.time - start >= 0.6][0]
+    assert at_end == pytest.approx(0.6 - 0.2125, abs=0.01)
+    assert axes.follower.tracking_lag_max >= at_end
+
+
+# ------------------------------------------------------------------ watchdog
+def test_watchdog_fault_reset_and_resume():
+    axes = Axes(make(feedback_timeout=0.1))
+    assert axes.submit(*smooth_move(START, (0.9, 0.9), 2.0)).ok
+    axes.run(0.5)
+    axes.feedback = None
+    silent_from = axes.now
+    axes.run(until=lambda: axes.follower.state == 'fault', limit=1.0)
+    assert 0.1 < axes.now - silent_from <= 0.1 + 2 * PERIOD
+    assert axes.follower.last_fault.startswith('FEEDBACK_TIMEOUT: no fresh joint_states')
+    axes.run(until=axes.follower.at_rest, limit=2.0)
+    # Nothing moves again until reset: the command holds, setpoints refused.
+    verdict = axes.submit(*smooth_move(axes.commands[-1].position, (0.9, 0.9), 1.0))
+    assert verdict.code == 'FAULT'
+    verdict = axes.follower.reset(axes.now)
+    assert verdict.code == 'FEEDBACK_TIMEOUT'
+    held = axes.commands[-1].position
+    axes.run(0.3)
+    assert axes.commands[-1].position == held
+    # Feedback back: reset succeeds, and a new trajectory completes.
+    axes.feedback = Axes.echo
+    axes.run(2 * PERIOD)
+    assert axes.follower.reset(axes.now).ok
+    assert axes.follower.state == 'idle'
+    assert axes.submit(*smooth_move(held, (0.9, 0.9), 1.0)).ok
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=3.0)
+    assert axes.commands[-1].position == pytest.approx((0.9, 0.9), abs=1e-9)
+    assert_within_limits(axes.commands, what='watchdog')
+
+
+def test_frozen_stamps_count_as_no_feedback():
+    axes = Axes(make(feedback_timeout=0.08))
+    frozen = axes.commands[-1].time
+
+    def same_stamp(follower, now, command):
+        follower.feedback(now, NAMES, command.position, command.velocity, stamp=frozen)
+
+    axes.feedback = same_stamp
+    start = axes.now
+    axes.run(until=lambda: axes.follower.state == 'fault', limit=1.0)
+    assert axes.follower.fault_code == 'FEEDBACK_TIMEOUT'
+    assert 0.08 < axes.now - start <= 0.08 + 2 * PERIOD
+
+
+def test_our_own_stall_is_not_a_feedback_loss():
+    axes = Axes(make(feedback_timeout=0.05))
+    axes.run(0.1)
+    # The caller stalls 0.5 s (feedback sat unread in its queue): the first
+    # tick after the stall must not fault; the queued sample arrives next.
+    axes.feedback = None
+    axes.step(axes.now + 0.5)
+    assert axes.follower.state == 'idle'
+    last = axes.commands[-1]
+    axes.follower.feedback(axes.now, NAMES, last.position, last.velocity, stamp=last.time)
+    axes.feedback = Axes.echo
+    axes.run(0.2)
+    assert axes.follower.state == 'idle'
+    assert axes.follower.skipped_time > 0.4
+
+
+# ------------------------------------------------------------------ following error
+def test_following_error_uses_the_command_at_the_measurement_time():
+    # Axes that report 5 cycles late but stamp correctly: no following error.
+    axes = Axes(make())
+    delayed = []
+
+    def late(follower, now, command):
+        delayed.append(command)
+        if len(delayed) > 5:
+            old = delayed[-6]
+            follower.feedback(now, NAMES, old.position, old.velocity, stamp=old.time)
+
+    axes.feedback = late
+    assert axes.submit(*smooth_move(START, (0.9, 0.9), 1.5)).ok
+    axes.run(1.0)
+    assert axes.follower.state == 'moving'
+    assert axes.follower.following_error_max < 1e-12
+    # Compared with the newest command the error would be ~5 cycles of motion.
+    assert abs(delayed[-1].position[0] - delayed[-6].position[0]) > 1e-3
+
+
+def test_frozen_axes_fault_on_following_error_then_reset_resumes():
+    axes = Axes(make(max_following_error=0.005))
+    assert axes.submit(*smooth_move(START, (0.9, 0.9), 2.0)).ok
+    axes.run(0.8)
+    stuck = axes.commands[-1].position
+
+    def frozen(follower, now, command):
+        follower.feedback(now, NAMES, stuck, (0.0, 0.0), stamp=command.time)
+
+    axes.feedback = frozen
+    axes.run(until=lambda: axes.follower.state == 'fault', limit=1.0)
+    assert axes.follower.fault_code == 'FOLLOWING_ERROR'
+    assert 0.005 < axes.follower.following_error < 0.005 + 0.5 * PERIOD * 1.01
+    assert 'max_following_error 0.005 m' in axes.follower.last_fault
+    axes.run(until=axes.follower.at_rest, limit=2.0)
+    assert_within_limits(axes.commands, what='following-error fault')
+    assert axes.follower.state == 'fault'
+    # Reset: the command starts again from where the axes are.
+    assert axes.follower.reset(axes.now).ok
+    axes.feedback = Axes.echo
+    axes.step()
+    assert axes.commands[-1].position == pytest.approx(stuck, abs=1e-15)
+    assert axes.submit(*smooth_move(stuck, (0.9, 0.9), 1.0)).ok
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=3.0)
+    assert axes.commands[-1].position == pytest.approx((0.9, 0.9), abs=1e-9)
+
+
+# ------------------------------------------------------------------ stop, range, errors
+def test_stop_holds_and_refuses_until_reset():
+    axes = Axes(make())
+    assert axes.follower.stop(axes.now).ok
+    assert axes.follower.state == 'holding'
+    assert axes.submit(*smooth_move(START, (0.9, 0.9), 1.0)).code == 'STOPPED'
+    assert axes.follower.reset(axes.now).ok and axes.follower.state == 'idle'
+    assert axes.submit(*smooth_move(START, (0.9, 0.9), 1.0)).ok
+    axes.run(0.3)
+    assert axes.follower.reset(axes.now).reason.startswith('nothing to reset')
+    assert axes.follower.stop(axes.now).reason == 'stopping'
+    assert axes.follower.reset(axes.now).code == 'STILL_STOPPING'
+
+
+def test_no_command_and_no_setpoint_before_feedback():
+    follower = make()
+    assert follower.tick(0.0) is None
+    verdict = follower.submit(0.0, NAMES, *smooth_move(START, (0.9, 0.9), 1.0))
+    assert verdict.code == 'NO_FEEDBACK'
+
+
+def test_feedback_outside_the_range_is_a_fault():
+    follower = make()
+    follower.feedback(0.0, NAMES, (DRHO + 0.01, 0.5), (0.0, 0.0))
+    assert follower.fault_code == 'FEEDBACK_OUT_OF_RANGE'
+    assert follower.reset(0.001).code == 'OUTSIDE_JOINT_RANGE'
+
+
+def test_axes_that_cannot_stop_inside_the_range_are_a_fault_and_braked():
+    # First seen 2 cm from the end at 0.4 m/s outwards: stopping takes
+    # 0.4^2 / (2 * 2) + ... > 4 cm, so the range will be left.
+    follower = make()
+    follower.feedback(0.0, NAMES, (DRHO - 0.02, 0.5), (0.4, 0.0))
+    assert follower.fault_code == 'JOINT_RANGE'
+    assert 'rho1 could not stop inside the joint range' in follower.last_fault
+    axes = Axes.__new__(Axes)
+    axes.follower, axes.now, axes.period, axes.commands = follower, 0.0, PERIOD, []
+    axes.feedback = Axes.echo
+    axes.run(until=follower.at_rest, limit=1.0)
+    final = axes.commands[-1].position[0]
+    assert DRHO < final < DRHO + 0.05
+
+
+def _overshooting_replacement(tolerance):
+    """rho1 at 0.31 m/s towards its end; the replacement (a line with a velocity
+    step, planned from 5 cm behind) ends exactly at Drho.  Ruckig's plan to
+    intercept it overshoots the end by ~0.4 mm (found by a random search)."""
+    start = (0.824, 0.95)
+    axes = Axes(make(joint_range_tolerance=tolerance), start=start)
+    assert axes.submit(*smooth_move(start, (DRHO - 0.004, 0.67), 1.08)).ok
+    axes.run(0.254)
+    here = axes.commands[-1].position
+    assert axes.submit(*line((here[0] - 0.05, here[1]), (DRHO, 0.81), 1.05)).ok
+    axes.run(until=lambda: axes.follower.state != 'moving', limit=5.0)
+    axes.run(until=axes.follower.at_rest, limit=5.0)
+    assert_within_limits(axes.commands, what='range')
+    return axes, max(c.position[0] for c in axes.commands)
+
+
+def test_tracking_that_would_leave_the_range_is_a_fault_instead():
+    # With a tolerance this large the check does not bind here: the plan goes
+    # past the end (the scenario is real) ...
+    axes, highest = _overshooting_replacement(tolerance=0.1)
+    assert highest > DRHO + 1e-4
+    assert axes.follower.state == 'idle'
+    # ... and with the default tolerance the follower brakes before that and
+    # faults, and no command passes the end by more than the tolerance.
+    axes, highest = _overshooting_replacement(tolerance=1e-4)
+    assert axes.follower.fault_code == 'JOINT_RANGE'
+    assert 'rho1 could not stop inside the joint range' in axes.follower.last_fault
+    assert highest <= DRHO + 1e-4
+
+
+def _failing_ruckig(monkeypatch, follower, failures):
+    """Make the follower's Ruckig update raise on its next ``failures`` calls."""
+    real = follower._otg
+    calls = []
+
+    def update(inp, out):
+        calls.append(1)
+        if len(calls) <= failures:
+            raise RuckigError('[ruckig] simulated error in step 2')
+        return real.update(inp, out)
+
+    proxy = type('Proxy', (), {'update': staticmethod(update),
+                               'calculate': staticmethod(real.calculate)})()
+    monkeypatch.setattr(follower, '_otg', proxy)
+
+
+def test_a_ruckig_error_is_retried_without_synchronisation(monkeypatch):
+    axes = Axes(make())
+    assert axes.submit(*line(START, (1.1, 0.3), 0.1)).ok
+    axes.run(0.3)
+    _failing_ruckig(monkeypatch, axes.follower, failures=1)
+    axes.step()
+    assert axes.follower.state == 'moving'
+    assert axes.follower.ruckig_recoveries == 1
+    assert 'simulated error' in dict(axes.follower.status(axes.now).values)['last_ruckig_error']
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=3.0)
+    assert_within_limits(axes.commands, what='ruckig retry')
+    assert axes.commands[-1].position == pytest.approx((1.1, 0.3), abs=1e-9)
+
+
+def test_a_ruckig_error_twice_is_a_fault_not_a_crash(monkeypatch):
+    axes = Axes(make())
+    assert axes.submit(*line(START, (1.1, 0.3), 0.1)).ok
+    axes.run(0.3)
+    _failing_ruckig(monkeypatch, axes.follower, failures=2)
+    axes.step()
+    assert axes.follower.fault_code == 'RUCKIG_ERROR'
+    assert 'simulated error in step 2' in axes.follower.last_fault
+    axes.run(until=axes.follower.at_rest, limit=2.0)
+    assert_within_limits(axes.commands, what='ruckig error')
+    status = axes.follower.status(axes.now)
+    assert status.level == 2 and dict(status.values)['state'] == 'fault'
+    assert status.message.startswith('RUCKIG_ERROR')
+
+
+def test_limits_change_only_at_rest():
+    axes = Axes(make())
+    slower = JointLimits((0.2, 0.2), (1.0, 1.0), (10.0, 10.0))
+    assert axes.submit(*line(START, (0.9, 0.9), 0.1)).ok
+    axes.run(0.2)
+    assert axes.follower.set_limits(slower).code == 'MOVING'
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=5.0)
+    assert axes.follower.set_limits(slower).ok
+    first = len(axes.commands)
+    assert axes.submit(*line((0.9, 0.9), (0.5, 0.5), 0.1)).ok
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=5.0)
+    assert_within_limits(axes.commands[first:], limits=slower, what='new limits')
+    assert peak_use(axes.commands[first:], slower)[0] > 0.99
+
+
+def test_config_bounds_are_named():
+    with pytest.raises(ValueError, match='lookahead'):
+        FollowerConfig(joint_range=DRHO, limits=LIMITS, control_period=0.002, lookahead=0.003)
+    with pytest.raises(ValueError, match='max_jerk'):
+        JointLimits((1, 1), (1, 1), (1, 0))
+    assert make().set_options(max_following_error=-1.0).code == 'OUT_OF_RANGE'
+
+
+# ------------------------------------------------------------------ helpers vs references
+def test_brake_extrema_match_dense_sampling():
+    otg = Ruckig(2, 0.001)
+    inp = InputParameter(2)
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [0.5, 0.5], [2.0, 2.0], [20.0, 20.0]
+    inp.control_interface = ControlInterface.Velocity
+    inp.synchronization = Synchronization.No
+    inp.target_velocity = inp.target_acceleration = [0.0, 0.0]
+    trajectory = Trajectory(2)
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        # Some states beyond the limits too (measured seeds): brake pre-phases.
+        inp.current_position = list(rng.uniform(0.0, 1.0, 2))
+        inp.current_velocity = list(rng.uniform(-0.6, 0.6, 2))
+        inp.current_acceleration = list(rng.uniform(-2.5, 2.5, 2))
+        otg.calculate(inp, trajectory)
+        grid = np.linspace(0.0, trajectory.duration, 4001)
+        sampled = np.array([trajectory.at_time(float(t))[0] for t in grid])
+        for dof, (low, high) in enumerate(brake_extrema(trajectory)):
+            # Exact extrema lie outside the sampled range by at most the
+            # grid's resolution (speed * step ~ 1e-4 * 0.5 and a parabola tip).
+            assert low <= sampled[:, dof].min() + 1e-12
+            assert high >= sampled[:, dof].max() - 1e-12
+            assert sampled[:, dof].min() - low < 1e-6
+            assert high - sampled[:, dof].max() < 1e-6
+
+
+def test_tool_point_matches_direct_kinematics():
+    rng = np.random.default_rng(5)
+    joints = rng.uniform(0.0, DRHO, (50, 2))
+    expected, _ = direct_kinematics(GEOMETRY, joints)
+    for rho, point in zip(joints, expected):
+        assert trajectory_module._tool_point(GEOMETRY, *rho) == pytest.approx(point, abs=1e-9)
+
+
+def test_trimmed_targets_are_accepted_by_ruckig():
+    otg = Ruckig(1, 0.002)
+    inp = InputParameter(1)
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [0.5], [2.0], [20.0]
+    rng = np.random.default_rng(11)
+    for _ in range(500):
+        v, a = rng.uniform(-0.8, 0.8), rng.uniform(-4.0, 4.0)
+        tv, ta = trajectory_module._reachable_target(v, a, 0.5, 2.0, 20.0)
+        inp.current_position, inp.target_position = [0.0], [float(rng.uniform(-1, 1))]
+        inp.target_velocity, inp.target_acceleration = [tv], [ta]
+        otg.calculate(inp, Trajectory(1))  # raises RuckigError if not reachable
+        if abs(v) < 0.4 and abs(a) < 0.5:
+            assert (tv, ta) == (v, a)
