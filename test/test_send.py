@@ -77,7 +77,7 @@ class FakeIkNode(Node):
     """Answers tool_path like the IK node and plays the motion of an accepted path."""
 
     def __init__(self, context, namespace, mode, reject_segment=0, refuse_feed_above=1.0,
-                 trajectory_state=None, spacing=0.004):
+                 trajectory_state='idle', spacing=0.004):
         super().__init__('ik_node', namespace=namespace, context=context)
         self.mode = mode
         self.trajectory_state = trajectory_state
@@ -175,9 +175,11 @@ class FakeIkNode(Node):
         self.state = 'moving' if self.mode == 'accept' else 'faulting'
 
     def _tick(self):
+        # Like the trajectory node: its state at 10 Hz, besides every change.
         self.ticks = getattr(self, 'ticks', 0) + 1
-        if self.trajectory_state and self.ticks % 10 == 0:
-            self._publish_status(self.trajectory_state, 0.0, 0.0, 'feedback lost')
+        if self.ticks % 10 == 0 and not self.samples:
+            state = self.trajectory_state if self.state == 'idle' else self.state
+            self._publish_status(state, 0.0, 0.0, 'feedback lost' if state == 'fault' else '')
         if self.state in ('moving', 'faulting') and self.samples:
             if self.step == 0:
                 self._publish_status('moving', 0.0, 0.0)
