@@ -30,7 +30,8 @@ ik_node:
     max_tool_jerk: 5.0           # m/s^3, along the path
     workpiece_frame: workpiece
     base_frame: pkm_base
-    feedback_timeout: 1.0        # s
+    feedback_timeout: 1.0        # s: older joint_states are no position
+    start_tolerance: 1.0e-5      # m: a start this close outside is snapped in
 
 trajectory_node:
   ros__parameters: {}

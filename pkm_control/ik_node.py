@@ -20,6 +20,11 @@ stamp of the joint_states it comes from) and ``tool_state/metrics``
 serial_distance], the labels in layout.dim[0].label), both at most
 ``tool_state_rate`` and only when new feedback came; ``/diagnostics`` at 1 Hz.
 
+The start is the direct kinematics of the measured joints, snapped onto
+the joint range and the work area when it lies outside by no more than
+``start_tolerance`` (encoder quantisation at a corner); farther out, the
+guard rejects the motion at sample 0.
+
 A request is BUSY (nothing published) while a motion it published is
 running: until its planned end, and for as long after as
 ``trajectory_status`` says moving or stopping; a trajectory_status of
@@ -54,7 +59,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pkm_control.guard import Code, Guard, GuardConfig, Verdict, resolve_frame
-from pkm_control.kinematics import Geometry, GeometryError, PointStatus
+from pkm_control.kinematics import Geometry, GeometryError
 from pkm_control.machine import Machine
 from pkm_control.ros_common import (GEOMETRY_PARAMETERS, STATUS_QOS, STREAM_QOS,
                                     check_joint_limit, declare_float, declare_joint_limits,
@@ -145,6 +150,10 @@ class IkNode(Node):
         self.feedback_timeout = declare_float(
             self, 'feedback_timeout', 1.0, 'joint_states older than this (s) do not count as '
             'the current position', 0.01, 60.0)
+        self.start_tolerance = declare_float(
+            self, 'start_tolerance', 1e-5, 'a measured start this close (m) outside the joint '
+            'range or the work area is snapped onto it (encoder quantisation at a corner)',
+            0.0, 1e-3)
 
         self.sequence = 0
         self.counts = {'accepted': 0, 'rejected': 0}
@@ -305,13 +314,34 @@ class IkNode(Node):
                     f'than feedback_timeout {self.feedback_timeout:g} s)')
             return Verdict(Code.NO_FEEDBACK, f'{request} refused: {what}: the current tool '
                            f'position is unknown', request=request)
-        state = self.guard.tool_state(feedback[1])
-        if state.status not in (PointStatus.OK,):
-            return Verdict(Code.NO_FEEDBACK,
-                           f'{request} refused: the measured joints {feedback[1].tolist()} m '
-                           f'have no valid direct kinematics ({PointStatus(state.status).name})',
+        start = self._start(feedback[1])
+        if not np.isfinite(start).all():
+            return Verdict(Code.NO_FEEDBACK, f'{request} refused: the measured joints '
+                           f'{feedback[1].tolist()} m have no direct kinematics solution',
                            request=request)
-        return self.guard.plan(state.point, points, request=request)
+        return self.guard.plan(start, points, request=request)
+
+    def _start(self, joints):
+        """The start of a motion: DK of the measured joints, snapped into the joint
+        range and the work area when it is outside by at most start_tolerance.
+
+        Encoder quantisation and noise put a machine that stopped on the
+        boundary (a work area corner) a hair outside; without the snap it
+        could never leave.  A start farther out goes to the guard as it is,
+        which rejects it at sample 0 naming the bound.  NaN if there is no
+        DK solution.
+        """
+        tol = self.start_tolerance
+        span = self.machine.geometry.joint_range
+        joints = np.asarray(joints, dtype=float)
+        if (joints >= -tol).all() and (joints <= span + tol).all():
+            joints = np.clip(joints, 0.0, span)
+        point = self.guard.tool_state(joints).point
+        area = self.machine.work_area
+        snapped = np.clip(point, 0.0, [area.width, area.height])
+        if np.isfinite(point).all() and math.dist(point, snapped) <= tol:
+            point = snapped
+        return point
 
     def _answer(self, verdict: Verdict):
         if verdict.accepted:
@@ -360,7 +390,7 @@ class IkNode(Node):
         names = [p.name for p in parameters]
         relevant = [n for n in names if n in GUARD_FLOATS or n in GUARD_INTS
                     or n in LIMIT_PARAMETERS or n in GEOMETRY_PARAMETERS
-                    or n in MODE_PARAMETERS or n == 'feedback_timeout']
+                    or n in MODE_PARAMETERS or n in ('feedback_timeout', 'start_tolerance')]
         if relevant and self.busy():
             return SetParametersResult(successful=False,
                                        reason=f'{", ".join(relevant)}: refused because '
@@ -417,6 +447,7 @@ class IkNode(Node):
                              f'lambda_max ({fields["lambda_max"]!r})')
         config = GuardConfig(**fields)
         number('feedback_timeout', 0.01, 60.0, False, 's')
+        number('start_tolerance', 0.0, 1e-3, False, 'm')
         machine = self.machine
         geometry_names = [n for n in changed if n in GEOMETRY_PARAMETERS or n in MODE_PARAMETERS]
         if geometry_names or rebuild:
@@ -443,6 +474,7 @@ class IkNode(Node):
     def _after_set_parameters(self, parameters):
         machine, config = self._candidate([], rebuild=True)
         self.feedback_timeout = param_value(self, 'feedback_timeout')
+        self.start_tolerance = param_value(self, 'start_tolerance')
         changed_machine = machine != self.machine
         if changed_machine or config != self.guard.config:
             self.machine = machine

@@ -57,13 +57,15 @@ class Rig:
         self.set_client = node.create_client(SetParameters, 'ik_node/set_parameters')
         self.get_client = node.create_client(GetParameters, 'ik_node/get_parameters')
         self.feeding = False
+        self.joints = JOINTS
         node.create_timer(0.05, self._feed)
         self.process = NodeProcess('ik_node', ros_args=[
             '--params-file', 'config/orthoglide.yaml'], name='ik_node')
 
     def _feed(self):
         if self.feeding:
-            msg = JointState(name=['rho2', 'rho1'], position=[JOINTS[1], JOINTS[0]])
+            joints = self.joints
+            msg = JointState(name=['rho2', 'rho1'], position=[joints[1], joints[0]])
             msg.header.stamp = self.client.node.get_clock().now().to_msg()
             self.joint_pub.publish(msg)
 
@@ -287,3 +289,38 @@ def test_refused_parameter_keeps_its_value_and_says_why(rig):
     assert not answer.successful and 'cannot reach its work area' in answer.reason
     assert rig.get_parameter('strut_length') == length
     assert rig.process.alive()
+
+
+def test_start_a_hair_outside_is_snapped_farther_out_is_rejected_at_sample_0(rig):
+    rig.trajectory_status('holding')
+    drho = MACHINE.geometry.joint_range
+    # The design's work area touches the joint limit at its corner (w, h):
+    # feedback quantised a few nm beyond it must still let the machine leave.
+    corner = ik_of([AREA.width, AREA.height])
+    assert drho - corner.max() < 1e-6
+    rig.joints = np.minimum(corner, drho) + 3e-9
+    assert wait_for(lambda: rig.tool_states and abs(rig.tool_states[-1].point.x - AREA.width)
+                    < 1e-6, TIMEOUT)
+    # Without the snap the start itself is refused ...
+    assert rig.set_parameter('start_tolerance', 0.0).successful
+    sequence = _sequence(rig)
+    rig.send_target(*CENTRE_W)
+    values, msg = rig.verdict(sequence + 1)
+    assert values['verdict'] == 'rejected' and values['index'] == '0', msg.message
+    # ... with it (the default) the machine leaves the corner.
+    assert rig.set_parameter('start_tolerance', 1e-5).successful
+    rig.send_target(*CENTRE_W)
+    values, msg = rig.verdict(sequence + 2)
+    assert values['verdict'] == 'accepted', msg.message
+    rig.trajectory_status('holding')
+    # 5 mm beyond the joint range: no snap, the guard names the start.
+    rig.joints = np.array([drho + 0.005, JOINTS[1]])
+    assert wait_for(lambda: rig.set_parameter('start_tolerance', 1e-5).successful, TIMEOUT,
+                    interval=0.3)
+    sequence = _sequence(rig)
+    rig.send_target(*CENTRE_W)
+    values, msg = rig.verdict(sequence + 1)
+    assert values['verdict'] == 'rejected' and values['index'] == '0', msg.message
+    assert values['code'] in ('OUTSIDE_WORK_AREA', 'OUTSIDE_JOINT_RANGE')
+    assert 'start of the motion' in msg.message
+    rig.joints = JOINTS
