@@ -795,45 +795,53 @@ class Guard:
                           f'the bound to be certified'}
 
     # ----------------------------------------------------------------- timing
-    def _profile(self, length, velocity, acceleration, jerk):
-        """Rest-to-rest jerk-limited profile over ``length`` (m) as phase arrays."""
+    def _profiles(self, lengths, velocity, acceleration, jerk) -> '_Profiles':
+        """Rest-to-rest jerk-limited profiles over ``lengths`` (m), one Ruckig call each."""
         rk = self._ruckig
         inp = self._input
         inp.current_position = [0.0]
         inp.current_velocity = [0.0]
         inp.current_acceleration = [0.0]
-        inp.target_position = [float(length)]
         inp.target_velocity = [0.0]
         inp.target_acceleration = [0.0]
         inp.max_velocity = [float(velocity)]
         inp.max_acceleration = [float(acceleration)]
         inp.max_jerk = [float(jerk)]
-        try:
-            result = self._otg.calculate(inp, self._trajectory)
-        except (rk.RuckigError, ValueError) as error:
-            raise _TimingError(Code.TIMING_FAILED,
-                               f'Ruckig could not time a {length:.6f} m segment at '
-                               f'{velocity:.6g} m/s, {acceleration:.6g} m/s^2, {jerk:.6g} '
-                               f'm/s^3: {_first_line(error)}') from None
-        if result not in (rk.Result.Working, rk.Result.Finished):
-            raise _TimingError(Code.TIMING_FAILED,
-                               f'Ruckig returned {result} for a {length:.6f} m segment')
-        profile = self._trajectory.profiles[0][0]
-        if profile.brake.duration > 0.0:  # pragma: no cover - rest start never brakes
-            raise _TimingError(Code.TIMING_FAILED, 'unexpected Ruckig brake profile')
-        return _Profile(np.array(profile.t), np.array(profile.j), np.array(profile.a[:7]),
-                        np.array(profile.v[:7]), np.array(profile.p[:7]), float(length))
+        phases = np.empty((5, len(lengths), 7))  # t, j, a, v, p
+        for k, length in enumerate(lengths):
+            inp.target_position = [float(length)]
+            try:
+                result = self._otg.calculate(inp, self._trajectory)
+            except (rk.RuckigError, ValueError) as error:
+                raise _TimingError(Code.TIMING_FAILED,
+                                   f'Ruckig could not time a {length:.6f} m segment at '
+                                   f'{velocity:.6g} m/s, {acceleration:.6g} m/s^2, {jerk:.6g} '
+                                   f'm/s^3: {_first_line(error)}') from None
+            if result not in (rk.Result.Working, rk.Result.Finished):
+                raise _TimingError(Code.TIMING_FAILED,
+                                   f'Ruckig returned {result} for a {length:.6f} m segment')
+            profile = self._trajectory.profiles[0][0]
+            if profile.brake.duration > 0.0:  # pragma: no cover - rest start never brakes
+                raise _TimingError(Code.TIMING_FAILED, 'unexpected Ruckig brake profile')
+            phases[0, k] = profile.t
+            phases[1, k] = profile.j
+            phases[2, k] = profile.a[:7]
+            phases[3, k] = profile.v[:7]
+            phases[4, k] = profile.p[:7]
+        return _Profiles(*phases, np.asarray(lengths, dtype=float))
 
     def _path_derivatives(self, points_w, tangent_w):
-        """rho and its first three derivatives along the unit direction ({w}), (N, 2) each.
+        """rho and its first three derivatives along unit directions ({w}), (N, 2) each.
 
+        ``tangent_w`` is one direction (2,) or one per point (N, 2).
         From rho_i = (P - A_i).u_i - w_i sqrt(L^2 - X_i^2), X_i = (P - A_i) x u_i,
         with dP/ds = t: rho' = t.u_i + w_i X_i b_i / r_i, rho'' = w_i b_i^2 L^2 / r_i^3,
         rho''' = 3 w_i b_i^3 L^2 X_i / r_i^5, where b_i = t x u_i, r_i = sqrt(L^2 - X_i^2).
         """
         geom = self.geometry
         p = self.work_area.to_base(points_w)
-        t = self.work_area.rotation @ np.asarray(tangent_w, dtype=float)
+        tangents = np.broadcast_to(np.asarray(tangent_w, dtype=float), p.shape)
+        t = tangents @ self.work_area.rotation.T
         u = kin.rail_directions(geom)
         length_sq = geom.strut_length ** 2
         out = [np.empty((len(p), 2)) for _ in range(4)]
@@ -841,171 +849,169 @@ class Guard:
             w = geom.working_mode[i]
             rel_x = p[:, 0] - origin
             rel_y = p[:, 1]
-            along = rel_x * u[i, 0] + rel_y * u[i, 1]
             across = rel_x * u[i, 1] - rel_y * u[i, 0]
-            b = t[0] * u[i, 1] - t[1] * u[i, 0]
+            b = t[:, 0] * u[i, 1] - t[:, 1] * u[i, 0]
             r = np.sqrt(length_sq - across * across)
-            out[0][:, i] = along - w * r
-            out[1][:, i] = (t @ u[i]) + w * across * b / r
+            out[0][:, i] = rel_x * u[i, 0] + rel_y * u[i, 1] - w * r
+            out[1][:, i] = t @ u[i] + w * across * b / r
             out[2][:, i] = w * b * b * length_sq / r ** 3
             out[3][:, i] = 3.0 * w * b ** 3 * length_sq * across / r ** 5
         return out
 
-    def _joint_rates(self, path, k, prof, tau_phase, phase):
-        """Tool points, joint positions, velocities, accelerations, jerks at profile times."""
-        s, sd, sdd, sddd = prof.state(tau_phase, phase)
-        points = path.start_of(k) + s[:, None] * path.tangents[k]
-        rho, d1, d2, d3 = self._path_derivatives(points, path.tangents[k])
+    def _joint_rates(self, path, prof, seg, times=None, phase=None):
+        """Tool points, joint positions, velocities, accelerations, jerks and tool
+        speeds at ``times`` (s from the start of segment ``seg``, per point), or
+        at ``times`` into ``phase`` when the phase is given."""
+        if phase is None:
+            s, sd, sdd, sddd = prof.state(seg, times)
+        else:
+            s, sd, sdd, sddd = prof.state_in(seg, phase, times)
+        points = path.starts[seg] + s[:, None] * path.tangents[seg]
+        rho, d1, d2, d3 = self._path_derivatives(points, path.tangents[seg])
         vel = d1 * sd[:, None]
         acc = d2 * (sd * sd)[:, None] + d1 * sdd[:, None]
         jerk = (d3 * (sd ** 3)[:, None] + 3.0 * d2 * (sd * sdd)[:, None]
                 + d1 * sddd[:, None])
-        return points, rho, vel, acc, jerk
+        return points, rho, vel, acc, jerk, sd
 
     def _time(self, path, feed):
         cfg = self.config
-        limits = (np.array(cfg.max_joint_velocity), np.array(cfg.max_joint_acceleration),
-                  np.array(cfg.max_joint_jerk))
+        limits = np.array([cfg.max_joint_velocity, cfg.max_joint_acceleration,
+                           cfg.max_joint_jerk])  # (limit, joint)
         names = ('max_joint_velocity', 'max_joint_acceleration', 'max_joint_jerk')
-        profiles, scales, binding = [], [], []
-        peak_speed = 0.0
-        for k in range(path.count):
-            prof = self._profile(path.lengths[k], feed, cfg.max_tool_acceleration,
-                                 cfg.max_tool_jerk)
-            tau, phase = prof.grid(cfg.sample_spacing)
-            _, _, vel, acc, jerk = self._joint_rates(path, k, prof, tau, phase)
-            ratios = np.array([
-                (np.abs(vel) / limits[0]).max(axis=0),
-                np.sqrt((np.abs(acc) / limits[1]).max(axis=0)),
-                np.cbrt((np.abs(jerk) / limits[2]).max(axis=0)),
-            ])  # (limit, joint)
-            if not np.isfinite(ratios).all():
-                raise _TimingError(Code.TIMING_FAILED,
-                                   f'joint rates on segment {path.poses[k]} are not finite')
-            worst = np.unravel_index(np.argmax(ratios), ratios.shape)
-            scale = float(ratios[worst]) * (1.0 + LIMIT_MARGIN)
-            speed = float(prof.state(tau, phase)[1].max())
-            if scale > 1.0:
-                prof = prof.slowed(scale)
-                binding.append((k, names[worst[0]], int(worst[1]), scale))
-            else:
-                scale = 1.0
-            peak_speed = max(peak_speed, speed / scale)
-            profiles.append(prof)
-            scales.append(scale)
+        prof = self._profiles(path.lengths, feed, cfg.max_tool_acceleration, cfg.max_tool_jerk)
+        seg, phase, tau = prof.grid(cfg.sample_spacing)
+        _, _, vel, acc, jerk, speed = self._joint_rates(path, prof, seg, tau, phase)
+        starts = np.flatnonzero(np.concatenate([[True], seg[1:] != seg[:-1]]))
+        with np.errstate(invalid='ignore'):
+            ratios = np.stack([
+                np.maximum.reduceat(np.abs(vel) / limits[0], starts),
+                np.sqrt(np.maximum.reduceat(np.abs(acc) / limits[1], starts)),
+                np.cbrt(np.maximum.reduceat(np.abs(jerk) / limits[2], starts)),
+            ], axis=1)  # (segment, limit, joint)
+        if not np.isfinite(ratios).all():
+            k = int(np.flatnonzero(~np.isfinite(ratios).all(axis=(1, 2)))[0])
+            raise _TimingError(Code.TIMING_FAILED,
+                               f'joint rates on segment {path.poses[k]} are not finite')
+        flat = ratios.reshape(len(ratios), -1)
+        worst = flat.argmax(axis=1)
+        scales = flat[np.arange(len(flat)), worst] * (1.0 + LIMIT_MARGIN)
+        slowed = scales > 1.0
+        scales = np.where(slowed, scales, 1.0)
+        peak_speed = float((np.maximum.reduceat(speed, starts) / scales).max())
+        prof = prof.slowed(scales)
 
-        samples, chord_error = self._setpoints(path, profiles)
-        feeds = [feed / s for s in scales]
-        feed_used = min(feeds)
-        limited = bool(binding)
-        if limited:
-            k, name, joint, scale = max(binding, key=lambda b: b[3])
+        samples, chord_error = self._setpoints(path, prof)
+        feed_used = float(feed / scales.max())
+        if slowed.any():
+            k = int(np.argmax(scales))
+            limit, joint = divmod(int(worst[k]), 2)
+            name = names[limit]
             limiting = f'{name}[{joint}]'
             message = (f'accepted: feed limited by {name} of slider {joint + 1} to '
-                       f'{feed / scale:.6g} m/s on segment {path.poses[k]} (requested '
-                       f'{feed:.6g} m/s; {len(binding)} of {path.count} segments slowed)')
+                       f'{feed / scales[k]:.6g} m/s on segment {path.poses[k]} (requested '
+                       f'{feed:.6g} m/s; {int(slowed.sum())} of {path.count} segments slowed)')
         else:
             limiting = ''
             message = f'accepted at feed {feed:.6g} m/s'
         message += (f', {path.lengths.sum():.6f} m in {samples.times[-1]:.3f} s, '
                     f'{len(samples.times)} setpoints')
-        return {'samples': samples, 'feed_used': feed_used, 'feed_limited': limited,
-                'peak_speed': peak_speed,
-                'limiting': limiting, 'message': message, 'chord_error': chord_error}
+        return {'samples': samples, 'feed_used': feed_used, 'feed_limited': bool(slowed.any()),
+                'peak_speed': peak_speed, 'limiting': limiting, 'message': message,
+                'chord_error': chord_error}
 
-    def _setpoints(self, path, profiles):
-        """Setpoints at every phase boundary, refined for the chord tolerance."""
+    def _setpoints(self, path, prof):
+        """Setpoints at every phase boundary, refined for the chord tolerance and
+        the joint range; all segments at once, sorted by (segment, time)."""
         cfg = self.config
         tol = cfg.chord_tolerance
-        chunks = []
-        chord_error = 0.0
-        total = 0
-        for k, prof in enumerate(profiles):
-            # Start: each non-empty phase cut in two.
-            edges = prof.boundaries()
-            times = np.unique(np.concatenate([edges, 0.5 * (edges[:-1] + edges[1:])]))
-            for _ in range(CHORD_ROUNDS):
-                err, outside = self._chord_errors(path, k, prof, times)
-                worst = float(err.max()) if len(err) else 0.0
-                if worst <= tol and not outside.any():
-                    break
-                bad = (err > tol) | outside
-                # Hermite error ~ dt^4: cut a failing interval into enough pieces.
-                pieces = np.clip(np.ceil(1.2 * (err[bad] / tol) ** 0.25), 2, 64).astype(int)
-                extra = [np.linspace(times[i], times[i + 1], n + 1)[1:-1]
-                         for i, n in zip(np.flatnonzero(bad), pieces)]
-                times = np.unique(np.concatenate([times, *extra]))
-                if total + len(times) > cfg.max_setpoints:
-                    raise _TimingError(Code.TOO_MANY_SAMPLES,
-                                       f'the trajectory needs more than max_setpoints '
-                                       f'{cfg.max_setpoints} setpoints for chord_tolerance '
-                                       f'{tol} m')
-            else:
-                raise _TimingError(Code.TIMING_FAILED,
-                                   f'setpoints on segment {path.poses[k]} did not reach '
-                                   f'chord_tolerance {tol} m (worst {worst:.3e} m) or keep '
-                                   f'their interpolation in the joint range in '
-                                   f'{CHORD_ROUNDS} rounds')
-            chord_error = max(chord_error, worst)
-            total += len(times)
-            if total > cfg.max_setpoints:
+        edges = prof.edges  # (K, 8)
+        mids = 0.5 * (edges[:, :-1] + edges[:, 1:])
+        seg = np.repeat(np.arange(path.count), 15)
+        times = np.concatenate([edges, mids], axis=1).ravel()
+        seg, times = _sorted_unique(seg, times)
+        for _ in range(CHORD_ROUNDS):
+            first, err, outside = self._chord_errors(path, prof, seg, times)
+            bad = (err > tol) | outside
+            if not bad.any():
+                break
+            # Hermite error ~ dt^4: cut a failing interval into enough pieces.
+            with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+                pieces = np.ceil(1.2 * (err[bad] / tol) ** 0.25)
+            pieces = np.clip(np.nan_to_num(pieces, nan=2.0, posinf=64.0), 2, 64).astype(np.int64)
+            i = first[bad]
+            parent = np.repeat(np.arange(len(i)), pieces - 1)
+            step = (np.arange(len(parent))
+                    - np.repeat(np.cumsum(pieces - 1) - (pieces - 1), pieces - 1) + 1)
+            span = (times[i + 1] - times[i])[parent]
+            new_t = times[i][parent] + (step / pieces[parent]) * span
+            seg, times = _sorted_unique(np.concatenate([seg, seg[i][parent]]),
+                                        np.concatenate([times, new_t]))
+            if len(times) - (path.count - 1) > cfg.max_setpoints:
                 raise _TimingError(Code.TOO_MANY_SAMPLES,
                                    f'the trajectory needs more than max_setpoints '
-                                   f'{cfg.max_setpoints} setpoints')
-            chunks.append(times)
-
-        all_t, all_p, all_v, all_a, all_w, all_s = [], [], [], [], [], []
-        offset = 0.0
-        for k, (prof, times) in enumerate(zip(profiles, chunks)):
-            tau, phase = prof.locate(times)
-            points, rho, vel, acc, _ = self._joint_rates(path, k, prof, tau, phase)
-            if k > 0:  # the corner is the previous segment's last setpoint
-                times, points, rho, vel, acc = (times[1:], points[1:], rho[1:], vel[1:],
-                                                acc[1:])
-            all_t.append(times + offset)
-            all_p.append(rho)
-            all_v.append(vel)
-            all_a.append(acc)
-            all_w.append(points)
-            all_s.append(np.full(len(times), int(path.poses[k])))
-            offset += prof.duration
-        velocities = np.concatenate(all_v)
-        velocities[0] = 0.0
-        velocities[-1] = 0.0
-        samples = JointSamples(np.concatenate(all_t), np.concatenate(all_p), velocities,
-                               np.concatenate(all_a), np.concatenate(all_w),
-                               np.concatenate(all_s))
+                                   f'{cfg.max_setpoints} setpoints for chord_tolerance '
+                                   f'{tol} m')
+        else:
+            raise _TimingError(Code.TIMING_FAILED,
+                               f'setpoints did not reach chord_tolerance {tol} m (worst '
+                               f'{float(err.max()):.3e} m) or keep their interpolation in the '
+                               f'joint range in {CHORD_ROUNDS} rounds')
+        chord_error = float(err.max()) if len(err) else 0.0
+        # The corner is the previous segment's last setpoint: drop the repeat.
+        seg_start = np.concatenate([[True], seg[1:] != seg[:-1]])
+        keep = ~(seg_start & (seg > 0))
+        if keep.sum() > cfg.max_setpoints:
+            raise _TimingError(Code.TOO_MANY_SAMPLES,
+                               f'the trajectory needs more than max_setpoints '
+                               f'{cfg.max_setpoints} setpoints')
+        points, rho, vel, acc, _, _ = self._joint_rates(path, prof, seg, times)
+        seg_end = np.concatenate([seg[1:] != seg[:-1], [True]])
+        vel[seg_start | seg_end] = 0.0  # exact stop at the start, every corner and the end
+        offsets = np.concatenate([[0.0], np.cumsum(prof.durations.sum(axis=1))[:-1]])
+        samples = JointSamples((times + offsets[seg])[keep], rho[keep], vel[keep], acc[keep],
+                               points[keep], path.poses[seg][keep])
         return samples, chord_error
 
-    def _chord_errors(self, path, k, prof, times):
-        """Per setpoint interval: the largest distance (m) between the
-        Hermite-interpolated tool point and the planned one, at
-        CHORD_FRACTIONS of the interval; and whether the interpolated
-        sliders leave the joint range (exact cubic extrema)."""
-        tau, phase = prof.locate(times)
-        _, rho, vel, _, _ = self._joint_rates(path, k, prof, tau, phase)
-        dt = np.diff(times)
+    def _chord_errors(self, path, prof, seg, times):
+        """Per setpoint interval (inside one segment): its first setpoint's index;
+        the largest distance (m) between the Hermite-interpolated tool point
+        and the planned one, at CHORD_FRACTIONS of the interval; and whether
+        the interpolated sliders leave the joint range (exact cubic extrema)."""
+        _, rho, vel, _, _, _ = self._joint_rates(path, prof, seg, times)
+        first = np.flatnonzero(seg[:-1] == seg[1:])
+        dt = times[first + 1] - times[first]
+        q0, q1 = rho[first], rho[first + 1]
+        v0, v1 = vel[first], vel[first + 1]
         f = CHORD_FRACTIONS
         h00 = 2 * f ** 3 - 3 * f ** 2 + 1
         h10 = f ** 3 - 2 * f ** 2 + f
         h01 = -2 * f ** 3 + 3 * f ** 2
         h11 = f ** 3 - f ** 2
-        q = (h00[None, :, None] * rho[:-1, None, :]
-             + h10[None, :, None] * (dt[:, None, None] * vel[:-1, None, :])
-             + h01[None, :, None] * rho[1:, None, :]
-             + h11[None, :, None] * (dt[:, None, None] * vel[1:, None, :]))
-        inner = (times[:-1, None] + f[None, :] * dt[:, None]).ravel()
-        tau_i, phase_i = prof.locate(inner)
-        s = prof.state(tau_i, phase_i)[0]
-        planned_w = path.start_of(k) + s[:, None] * path.tangents[k]
-        actual_b, status = kin.direct_kinematics(self.geometry, q.reshape(-1, 2))
+        q = (h00[None, :, None] * q0[:, None, :]
+             + h10[None, :, None] * (dt[:, None, None] * v0[:, None, :])
+             + h01[None, :, None] * q1[:, None, :]
+             + h11[None, :, None] * (dt[:, None, None] * v1[:, None, :]))
+        inner = (times[first, None] + f[None, :] * dt[:, None]).ravel()
+        inner_seg = np.repeat(seg[first], len(f))
+        s = prof.state(inner_seg, inner)[0]
+        planned_w = path.starts[inner_seg] + s[:, None] * path.tangents[inner_seg]
+        actual_b, _ = kin.direct_kinematics(self.geometry, q.reshape(-1, 2))
         err = np.linalg.norm(self.work_area.to_base(planned_w) - actual_b, axis=1)
         err[~np.isfinite(err)] = np.inf
-        low, high = hermite_range(dt, rho, vel)
+        low, high = _hermite_range_pairs(dt, q0, q1, v0, v1)
         span = self.geometry.joint_range
         range_tol = kin.JOINT_RANGE_TOLERANCE * min(span, self.geometry.strut_length)
         outside = ((low < -range_tol) | (high > span + range_tol)).any(axis=1)
-        return err.reshape(len(dt), len(f)).max(axis=1), outside
+        return first, err.reshape(len(dt), len(f)).max(axis=1), outside
+
+
+def _sorted_unique(seg, times):
+    """(segment, time) pairs sorted by segment then time, exact repeats dropped."""
+    order = np.lexsort((times, seg))
+    seg, times = seg[order], times[order]
+    keep = np.concatenate([[True], (seg[1:] != seg[:-1]) | (times[1:] > times[:-1])])
+    return seg[keep], times[keep]
 
 
 def hermite_range(dt, q, v):
@@ -1017,9 +1023,13 @@ def hermite_range(dt, q, v):
     :return: (low, high), each (N - 1, J): the least and largest value of
         each interval's cubic, its ends included.
     """
+    q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+    return _hermite_range_pairs(dt, q[:-1], q[1:], v[:-1], v[1:])
+
+
+def _hermite_range_pairs(dt, q0, q1, v0, v1):
     dt = np.asarray(dt, dtype=float)[:, None]
-    q0, q1 = q[:-1], q[1:]
-    m0, m1 = dt * v[:-1], dt * v[1:]
+    m0, m1 = dt * v0, dt * v1
     # H(f) = a f^3 + b f^2 + m0 f + q0 on f in [0, 1].
     a = 2.0 * (q0 - q1) + m0 + m1
     b = 3.0 * (q1 - q0) - 2.0 * m0 - m1
@@ -1070,9 +1080,6 @@ class _Polyline:
         self.ends = ends
         self.offsets = np.concatenate([[0.0], np.cumsum(self.lengths)[:-1]])
 
-    def start_of(self, k):
-        return self.starts[k]
-
     def points_at(self, u, seg):
         """Points at path coordinate ``u`` (m from the start) on segments ``seg``."""
         local = np.clip(u - self.offsets[seg], 0.0, self.lengths[seg])
@@ -1084,11 +1091,12 @@ class _Polyline:
 
 
 @dataclasses.dataclass(frozen=True)
-class _Profile:
-    """A 7-phase jerk-limited profile of the path coordinate s (m).
+class _Profiles:
+    """7-phase jerk-limited profiles of the path coordinate s (m), one per segment.
 
-    ``durations``, ``jerks`` per phase; ``acc``, ``vel``, ``pos`` at each
-    phase start (Ruckig's Profile t, j, a, v, p).
+    ``durations``, ``jerks`` per phase, (K, 7); ``acc``, ``vel``, ``pos`` at
+    each phase start (Ruckig's Profile t, j, a, v, p), (K, 7); ``lengths`` (K,).
+    Times are from each segment's start.
     """
 
     durations: np.ndarray
@@ -1096,53 +1104,58 @@ class _Profile:
     acc: np.ndarray
     vel: np.ndarray
     pos: np.ndarray
-    length: float
+    lengths: np.ndarray
 
     @property
-    def duration(self) -> float:
-        return float(self.durations.sum())
+    def edges(self) -> np.ndarray:
+        """Phase boundary times (K, 8), from 0 to each segment's duration."""
+        return np.concatenate([np.zeros((len(self.durations), 1)),
+                               np.cumsum(self.durations, axis=1)], axis=1)
 
-    def boundaries(self) -> np.ndarray:
-        edges = np.concatenate([[0.0], np.cumsum(self.durations)])
-        return np.unique(edges)
+    def slowed(self, scale) -> '_Profiles':
+        """The same motions ``scale`` (>= 1, per segment) times slower: v/k, a/k^2, j/k^3."""
+        k = np.asarray(scale, dtype=float)[:, None]
+        return _Profiles(self.durations * k, self.jerks / k ** 3, self.acc / k ** 2,
+                         self.vel / k, self.pos, self.lengths)
 
-    def slowed(self, scale: float) -> '_Profile':
-        """The same motion ``scale`` (> 1) times slower: v/k, a/k^2, j/k^3."""
-        return _Profile(self.durations * scale, self.jerks / scale ** 3, self.acc / scale ** 2,
-                        self.vel / scale, self.pos, self.length)
-
-    def locate(self, times):
-        """(time into phase, phase index) for times from the segment start."""
-        edges = np.concatenate([[0.0], np.cumsum(self.durations)])
-        times = np.clip(times, 0.0, edges[-1])
-        phase = np.clip(np.searchsorted(edges, times, side='right') - 1, 0, 6)
-        return times - edges[phase], phase
+    def locate(self, seg, times):
+        """(time into phase, phase index) for times on segments ``seg``."""
+        edges = self.edges[seg]
+        times = np.clip(times, 0.0, edges[:, -1])
+        # The last boundary at or before the time (a zero-length phase is skipped).
+        phase = np.minimum((times[:, None] >= edges[:, 1:7]).sum(axis=1), 6)
+        return times - edges[np.arange(len(seg)), phase], phase
 
     def grid(self, spacing):
-        """Dense (tau, phase) over every non-empty phase, both ends included."""
-        taus, phases = [], []
-        for k in range(7):
-            if self.durations[k] <= 0.0:
-                continue
-            travel = abs(self._pos(k, self.durations[k]) - self.pos[k])
-            n = max(PHASE_POINTS, int(math.ceil(travel / spacing)) + 1)
-            taus.append(np.linspace(0.0, self.durations[k], n))
-            phases.append(np.full(n, k))
-        return np.concatenate(taus), np.concatenate(phases)
+        """Dense (seg, phase, time into phase) over every non-empty phase, both ends
+        included (so each phase's own jerk is checked at its ends), at least
+        PHASE_POINTS per phase and at most ``spacing`` (m) of travel apart."""
+        k, p = np.nonzero(self.durations > 0.0)
+        tau = self.durations[k, p]
+        travel = np.abs(self._pos(k, p, tau) - self.pos[k, p])
+        n = np.maximum(PHASE_POINTS, np.ceil(travel / spacing).astype(np.int64) + 1)
+        group = np.repeat(np.arange(len(n)), n)
+        index = np.arange(len(group)) - np.repeat(np.cumsum(n) - n, n)
+        return k[group], p[group], tau[group] * index / (n[group] - 1)
 
-    def _pos(self, k, tau):
-        return (self.pos[k] + self.vel[k] * tau + 0.5 * self.acc[k] * tau ** 2
-                + self.jerks[k] * tau ** 3 / 6.0)
+    def _pos(self, k, p, tau):
+        return (self.pos[k, p] + self.vel[k, p] * tau + 0.5 * self.acc[k, p] * tau ** 2
+                + self.jerks[k, p] * tau ** 3 / 6.0)
 
-    def state(self, tau, phase):
-        """(s, s_dot, s_ddot, s_dddot) at ``tau`` into ``phase``; s clipped to [0, length]."""
-        j = self.jerks[phase]
-        a = self.acc[phase]
-        v = self.vel[phase]
-        s = self.pos[phase] + v * tau + 0.5 * a * tau ** 2 + j * tau ** 3 / 6.0
+    def state(self, seg, times):
+        """(s, s_dot, s_ddot, s_dddot) at ``times`` on segments ``seg``; s in [0, length]."""
+        tau, phase = self.locate(seg, times)
+        return self.state_in(seg, phase, tau)
+
+    def state_in(self, seg, phase, tau):
+        """The same at ``tau`` into ``phase``."""
+        j = self.jerks[seg, phase]
+        a = self.acc[seg, phase]
+        v = self.vel[seg, phase]
+        s = self.pos[seg, phase] + v * tau + 0.5 * a * tau ** 2 + j * tau ** 3 / 6.0
         sd = v + a * tau + 0.5 * j * tau ** 2
         sdd = a + j * tau
-        return np.clip(s, 0.0, self.length), sd, sdd, j
+        return np.clip(s, 0.0, self.lengths[seg]), sd, sdd, j
 
 
 def _as_point_list(values):
