@@ -45,10 +45,15 @@ c_i = |cos(theta_i - alpha_i)| = |B_ii| / L the serial distance of leg i:
 Every point of an interval of length h lies within sigma = h/2 of one of
 its ends, plus ``chord_tolerance`` for the trajectory node's interpolation
 between setpoints (which keeps the tool within that distance of the
-checked segment).  An interval whose ends do not clear the bounds by these
-amounts is subdivided (up to ``REFINE_DEPTH`` times by ``REFINE_FACTOR``)
-until it is certified, a sample really violates a bound, or it cannot be
-certified, which rejects it too.
+checked segment; the sliders' range is instead checked on that
+interpolation exactly, see Timing).  So a sample must clear its bound by
+the change (2)-(5) allow over sigma.  An interval whose ends do not is
+subdivided (up to ``REFINE_DEPTH`` times by ``REFINE_FACTOR``) until it is
+certified, a sample really violates a bound, or it cannot be certified
+(an end closer to a bound than the chord tolerance alone allows), which
+rejects it too: the guard never admits what it could not prove.  The
+lambda bounds therefore need a little headroom where a design puts lambda
+exactly on them (the YAML start values: 0.1 %).
 
 Timing
 ------
@@ -67,7 +72,9 @@ setpoints are then placed at the profile's phase boundaries and refined
 until the cubic Hermite interpolation of (position, velocity) between
 them, mapped through the direct kinematics, stays within
 ``chord_tolerance`` of the planned tool point (checked at three interior
-points of every interval).
+points of every interval), and the interpolated sliders stay in
+[0, joint_range] (exact extrema of each cubic, as the trajectory node
+checks them).  All segments are timed at once (numpy over segments).
 """
 
 from __future__ import annotations
