@@ -94,9 +94,12 @@ STAMP_FUTURE_TOLERANCE = 0.005
 MATCH_RESOLUTION = 1e-7
 # Time constant (s) with which an enlarged lookahead returns to its setting.
 LOOKAHEAD_RELAX = 0.1
-# Longest gap (s) made up by extra control cycles in one tick; a longer
-# stall of the caller is skipped (the command clock is re-anchored).
-MAX_CATCH_UP_TIME = 0.05
+# Longest gap (s) made up by extra control cycles in one tick.  Catching
+# up keeps the stream true to its stamps (a late sample is a lost sample,
+# the trajectory between them within the limits); only a longer stall of
+# the caller is skipped: the command clock re-anchored, the setpoint paused
+# (the stamps then jump while the positions do not).
+MAX_CATCH_UP_TIME = 0.5
 
 
 class Verdict(NamedTuple):
@@ -521,6 +524,7 @@ class TrajectoryFollower:
         self.setpoints_refused = 0
         self.last_refusal = ''
         self.catch_up_cycles = 0
+        self.last_tick_cycles = 0
         self.skipped_time = 0.0
         self.ruckig_errors = 0
         self.ruckig_recoveries = 0
@@ -777,9 +781,10 @@ class TrajectoryFollower:
 
         Normally one cycle per call.  If the caller was late by whole
         periods, the missed cycles are computed too (the command clock stays
-        locked to ``now`` and each sample's time matches its cycle); gaps
-        longer than MAX_CATCH_UP_TIME are skipped.  None before the first
-        feedback, or when no cycle is due yet.
+        locked to ``now`` and each sample's time matches its cycle); beyond
+        MAX_CATCH_UP_TIME the rest of the gap is skipped and the setpoint
+        paused by as much.  None before the first feedback, or when no cycle
+        is due yet.
         """
         if not self._seeded:
             self._last_tick = now
@@ -791,13 +796,22 @@ class TrajectoryFollower:
         cycles = due - self._cycle
         if cycles <= 0:
             return None
-        limit = max(1, int(MAX_CATCH_UP_TIME / self._dt))
+        limit = max(1, int(round(MAX_CATCH_UP_TIME / self._dt)))
         if cycles > limit:
-            skipped = cycles - limit
-            self._origin += skipped * self._dt
-            self.skipped_time += skipped * self._dt
+            # A very long stall of the caller: pause.  The setpoint's clock
+            # pauses too, so the stall delays the motion rather than making
+            # it lag.
+            skipped = (cycles - limit) * self._dt
+            self._origin += skipped
+            self.skipped_time += skipped
+            if self._setpoint is not None:
+                self._setpoint.start_time += skipped
+            # Stamps before the stall no longer map onto cycles.
+            self._history.clear()
+            self._history_first = self._cycle + 1
             cycles = limit
         self.catch_up_cycles += cycles - 1
+        self.last_tick_cycles = cycles
         # The watchdog counts only time during which this process was
         # running: after our own stall the feedback may be queued unread.
         stalled = previous_tick is None or now - previous_tick > 0.5 * self.config.feedback_timeout

@@ -498,17 +498,38 @@ def test_frozen_stamps_count_as_no_feedback():
 def test_our_own_stall_is_not_a_feedback_loss():
     axes = Axes(make(feedback_timeout=0.05))
     axes.run(0.1)
-    # The caller stalls 0.5 s (feedback sat unread in its queue): the first
+    # The caller stalls 1 s (feedback sat unread in its queue): the first
     # tick after the stall must not fault; the queued sample arrives next.
     axes.feedback = None
-    axes.step(axes.now + 0.5)
+    axes.step(axes.now + 1.0)
     assert axes.follower.state == 'idle'
     last = axes.commands[-1]
     axes.follower.feedback(axes.now, NAMES, last.position, last.velocity, stamp=last.time)
     axes.feedback = Axes.echo
     axes.run(0.2)
     assert axes.follower.state == 'idle'
-    assert axes.follower.skipped_time > 0.4
+    # 0.5 s caught up (MAX_CATCH_UP_TIME), the rest skipped.
+    assert axes.follower.skipped_time == pytest.approx(0.5, abs=PERIOD)
+
+
+def test_a_stall_in_motion_is_caught_up_true_to_the_stamps():
+    # 0.2 s without a tick while moving: the missed cycles are computed, the
+    # next sample is 0.2 s of motion later and says so in its time; the
+    # stream stays within the limits and the motion ends on time.
+    axes = Axes(make(feedback_timeout=0.5))
+    times, positions, velocities = smooth_move(START, (0.9, 0.9), 2.0)
+    assert axes.submit(times, positions, velocities).ok
+    start = axes.now
+    axes.run(0.6)
+    before = axes.commands[-1]
+    axes.step(axes.now + 0.2)
+    after = axes.commands[-1]
+    assert after.time - before.time == pytest.approx(0.2, abs=1e-9)
+    assert after.cycle - before.cycle == 100
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=3.0)
+    assert_within_limits(axes.commands, what='stall')
+    assert axes.now - start == pytest.approx(2.0, abs=0.01)
+    assert axes.follower.skipped_time == 0.0
 
 
 # ------------------------------------------------------------------ following error
