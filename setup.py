@@ -51,6 +51,7 @@ setup(
             'pkm-send = pkm_control.send:main',
             'sim_axes_node = pkm_control.sim_axes_node:main',
             'ik_node = pkm_control.ik_node:main',
+            'trajectory_node = pkm_control.trajectory_node:main',
         ],
     },
 )

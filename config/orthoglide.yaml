@@ -34,7 +34,16 @@ ik_node:
     start_tolerance: 1.0e-5      # m: a start this close outside is snapped in
 
 trajectory_node:
-  ros__parameters: {}
+  ros__parameters:
+    # Jerk-limited slider commands (pkm_control/trajectory.py); the limits
+    # are the shared max_joint_* above.  Floats written as floats.
+    control_rate: 500.0          # joint_commands (Hz); holds 1000.0 too
+    status_rate: 10.0            # periodic trajectory_status (Hz)
+    lookahead: 0.05              # s: setpoint sampled this far ahead, Ruckig given this long
+    max_lookahead: 0.5           # s: intercept lookahead while the setpoint outruns the limits
+    feedback_timeout: 0.1        # s without fresh joint_states -> fault stop
+    max_following_error: 0.01    # m, |measured - commanded| per slider -> fault stop
+    joint_range_tolerance: 0.0001  # m a command may pass an end of [0, Drho]
 
 sim_axes_node:
   ros__parameters:

@@ -1,0 +1,316 @@
+"""trajectory_node as a separate process over real DDS topics.
+
+One node process (the orthoglide preset's parameter file) serves every test
+in this module, in test order.  The test client plays the axes: it echoes
+every joint_commands sample back as joint_states with the same stamp (ideal
+drives), until a test silences it.  Waits are on conditions with timeouts;
+the feedback timeout is raised to 0.5 s so that a loaded machine does not
+fault the node by accident, and time bounds are generous.
+
+Limits are checked on the received command stream, differentiated by its
+stamps (divided differences; a lost sample only widens a span, which keeps
+the bound valid), with the same round-off tolerance as the library tests.
+"""
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from ros_harness import NodeProcess, RosClient, wait_for
+
+rclpy = pytest.importorskip('rclpy')
+
+from builtin_interfaces.msg import Duration  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
+
+from pkm_control.machine import preset_machine  # noqa: E402
+from pkm_control.ros_common import STATUS_QOS, STREAM_QOS, config_file  # noqa: E402
+
+NAMES = ['rho1', 'rho2']
+LIMITS = {'velocity': 0.5, 'acceleration': 2.0, 'jerk': 20.0}  # config/orthoglide.yaml
+PERIOD_NS = 2_000_000      # control_rate 500 Hz
+FEEDBACK_TIMEOUT = 0.5     # s
+LIMIT_TOLERANCE = 1e-6     # relative, round-off only (see test_trajectory.py)
+START = (0.5, 0.6)
+
+
+class Rig:
+    """The node process, the echoing test client, recorders and helpers."""
+
+    def __init__(self):
+        self.drho = preset_machine('orthoglide').geometry.joint_range
+        self.node = NodeProcess('trajectory_node', ros_args=[
+            '--params-file', config_file('orthoglide.yaml'),
+            # Node-prefixed: a plain -p does not override the YAML's node section.
+            '-p', f'trajectory_node:feedback_timeout:={FEEDBACK_TIMEOUT}'])
+        self.client = RosClient('trajectory_test')
+        node = self.client.node
+        self.lock = threading.Lock()
+        self.commands = []
+        self.echo = True
+        self.state_publisher = node.create_publisher(JointState, 'joint_states', STREAM_QOS)
+        node.create_subscription(JointState, 'joint_commands', self._on_command, STREAM_QOS)
+        self.statuses = self.client.recorder(DiagnosticStatus, 'trajectory_status', STATUS_QOS)
+        self.diagnostics = self.client.recorder(DiagnosticArray, '/diagnostics', 10)
+        self.setpoints = node.create_publisher(JointTrajectory, 'joint_setpoints', 10)
+        self.stop_client = node.create_client(Trigger, 'trajectory_node/stop')
+        self.reset_client = node.create_client(Trigger, 'trajectory_node/reset')
+        self.set_client = node.create_client(SetParameters, 'trajectory_node/set_parameters')
+
+    def _on_command(self, msg):
+        with self.lock:
+            self.commands.append(msg)
+            echo = self.echo
+        if echo:
+            self.state_publisher.publish(JointState(header=msg.header, name=list(msg.name),
+                                                    position=list(msg.position),
+                                                    velocity=list(msg.velocity)))
+
+    def publish_state(self, positions):
+        msg = JointState(name=NAMES, position=list(positions), velocity=[0.0, 0.0])
+        msg.header.stamp = self.client.node.get_clock().now().to_msg()
+        self.state_publisher.publish(msg)
+
+    def command_count(self):
+        with self.lock:
+            return len(self.commands)
+
+    def commands_since(self, index):
+        with self.lock:
+            return list(self.commands[index:])
+
+    def last_command(self):
+        with self.lock:
+            return self.commands[-1]
+
+    def status(self):
+        """The newest trajectory_status as (level, message, values dict)."""
+        msg = self.statuses[-1]
+        return msg.level[0] if isinstance(msg.level, bytes) else msg.level, msg.message, \
+            {kv.key: kv.value for kv in msg.values}
+
+    def state(self):
+        return self.status()[2]['state'] if self.statuses else None
+
+    def wait_state(self, state, timeout=10.0):
+        return wait_for(lambda: self.state() == state, timeout)
+
+    def wait_event(self, code, since, timeout=5.0):
+        """Wait for a WARN trajectory_status naming ``code`` after message ``since``."""
+        def seen():
+            return any(code in s.message and s.level in (b'\x01', 1)
+                       for s in self.statuses[since:])
+        return wait_for(seen, timeout)
+
+    def wait_status(self, predicate, timeout=10.0):
+        return wait_for(lambda: bool(self.statuses) and predicate(*self.status()), timeout)
+
+    def send(self, times, positions, velocities, names=NAMES):
+        msg = JointTrajectory(joint_names=list(names))
+        for t, p, v in zip(times, positions, velocities):
+            point = JointTrajectoryPoint(positions=[float(x) for x in p],
+                                         velocities=[float(x) for x in v])
+            sec = int(math.floor(t))
+            point.time_from_start = Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))
+            msg.points.append(point)
+        self.setpoints.publish(msg)
+
+    def call(self, client, request, timeout=10.0):
+        assert client.wait_for_service(timeout_sec=timeout), client.srv_name
+        future = client.call_async(request)
+        assert wait_for(future.done, timeout), f'no response from {client.srv_name}'
+        return future.result()
+
+    def trigger(self, client):
+        return self.call(client, Trigger.Request())
+
+    def set_parameter(self, name, value):
+        if isinstance(value, (list, tuple)):
+            pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                double_array_value=[float(v) for v in value])
+        else:
+            pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+        request = SetParameters.Request(parameters=[ParameterMsg(name=name, value=pv)])
+        return self.call(self.set_client, request).results[0]
+
+    def close(self):
+        self.client.close()
+        return self.node.stop()
+
+
+@pytest.fixture(scope='module')
+def rig():
+    rig = Rig()
+    try:
+        assert wait_for(lambda: rig.state_publisher.get_subscription_count() > 0
+                        and rig.setpoints.get_subscription_count() > 0, 30.0), \
+            'trajectory_node not discovered\n' + rig.node.output()
+        # The axes report where they are until the node starts commanding.
+        assert wait_for(lambda: rig.publish_state(START) or rig.command_count() > 0,
+                        15.0, interval=0.05), 'no joint_commands\n' + rig.node.output()
+        yield rig
+    finally:
+        code = rig.close()
+        assert code == 0, f'exit code {code}\n{rig.node.output()}'
+
+
+def smooth_move(start, end, duration, samples=51):
+    t = np.linspace(0.0, duration, samples)
+    s = t / duration
+    shape = s ** 3 * (10 - 15 * s + 6 * s * s)
+    rate = 30 * s * s * (1 - s) ** 2 / duration
+    delta = np.subtract(end, start)
+    return t, np.asarray(start) + np.outer(shape, delta), np.outer(rate, delta)
+
+
+def jump(start, end, duration=0.01):
+    """Two knots far apart, at rest: needs every limit (an infeasible setpoint)."""
+    return [0.0, duration], [start, end], [(0.0, 0.0), (0.0, 0.0)]
+
+
+def assert_stream_within_limits(messages, what):
+    stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                       for m in messages], dtype=np.int64)
+    steps = np.diff(stamps)
+    assert (steps > 0).all(), f'{what}: stamps must increase'
+    # Stamps are whole control periods apart (integer arithmetic in the node).
+    assert (steps % PERIOD_NS == 0).all(), f'{what}: stamp steps {np.unique(steps)[:5]}'
+    assert all(list(m.name) == NAMES for m in messages)
+    t = ((stamps - stamps[0]) * 1e-9)[:, None]
+    q = np.array([m.position for m in messages])
+    velocity = np.array([m.velocity for m in messages])
+    d1 = np.diff(q, axis=0) / np.diff(t, axis=0)
+    d2 = 2.0 * np.diff(d1, axis=0) / (t[2:] - t[:-2])
+    d3 = 3.0 * np.diff(d2, axis=0) / (t[3:] - t[:-3])
+    for name, values in (('velocity', d1), ('acceleration', d2), ('jerk', d3),
+                         ('velocity', velocity)):
+        worst = float(np.abs(values).max())
+        assert worst <= LIMITS[name] * (1.0 + LIMIT_TOLERANCE), f'{what}: {name} {worst!r}'
+    return [float(np.abs(x).max()) / LIMITS[n]
+            for x, n in ((d1, 'velocity'), (d2, 'acceleration'), (d3, 'jerk'))]
+
+
+def test_status_and_diagnostics_describe_the_node(rig):
+    assert rig.wait_state('idle')
+    level, message, values = rig.status()
+    assert level == 0 and message == 'idle'
+    for key in ('progress', 'following_error', 'tracking_lag', 'last_fault',
+                'tracking_deviation', 'contour_error', 'feedback_age'):
+        assert key in values
+    assert values['architecture'] == 'orthoglide' and values['feedback_ok'] == 'true'
+    assert wait_for(lambda: any(s.name == 'trajectory_node' for a in rig.diagnostics
+                                for s in a.status), 5.0)
+    # Holding still where the axes are.
+    assert tuple(rig.last_command().position) == pytest.approx(START, abs=1e-12)
+
+
+def test_motion_at_the_limits_start_to_end(rig):
+    first = rig.command_count()
+    rig.send(*jump(START, (0.9, 0.3)))
+    assert rig.wait_state('moving', 5.0)
+    assert rig.wait_state('idle', 10.0)
+    commands = rig.commands_since(first)
+    use = assert_stream_within_limits(commands, 'jump')
+    assert min(use) > 0.99  # every limit reached
+    assert tuple(rig.last_command().position) == pytest.approx((0.9, 0.3), abs=1e-9)
+    assert float(rig.status()[2]['progress']) == 1.0
+
+
+def test_stop_then_reset_over_services(rig):
+    here = tuple(rig.last_command().position)
+    rig.send(*smooth_move(here, (0.3, 0.9), 3.0))
+    assert rig.wait_state('moving', 5.0)
+    assert wait_for(lambda: abs(rig.last_command().velocity[0]) > 0.1, 5.0)  # up to speed
+    first = rig.command_count()
+    response = rig.trigger(rig.stop_client)
+    assert response.success, response.message
+    assert rig.wait_state('holding', 5.0)
+    assert_stream_within_limits(rig.commands_since(first - 3), 'stop')
+    held = tuple(rig.last_command().position)
+    assert held != pytest.approx((0.3, 0.9), abs=1e-3)   # it did stop on the way
+    # Holding: setpoints refused until reset, with the reason in the status.
+    count = len(rig.statuses)
+    rig.send(*smooth_move(held, (0.3, 0.9), 1.0))
+    assert rig.wait_event('STOPPED', count)
+    assert rig.state() == 'holding'
+    response = rig.trigger(rig.reset_client)
+    assert response.success and response.message == 'idle', response.message
+    assert rig.wait_state('idle')
+    rig.send(*smooth_move(held, (0.3, 0.9), 1.0))
+    assert rig.wait_state('moving', 5.0) and rig.wait_state('idle', 10.0)
+    assert tuple(rig.last_command().position) == pytest.approx((0.3, 0.9), abs=1e-9)
+
+
+def test_bad_setpoints_are_refused_and_the_node_keeps_running(rig):
+    here = tuple(rig.last_command().position)
+    cases = [
+        (dict(names=['rho1', 'rho3']), 'JOINT_NAMES'),
+        (dict(positions=[here, (here[0], rig.drho + 0.01)]), 'OUTSIDE_JOINT_RANGE'),
+        (dict(positions=[here, (math.nan, here[1])]), 'NON_FINITE'),
+        (dict(times=[0.0, 0.0]), 'TIME_NOT_INCREASING'),
+        (dict(velocities=[(0.0,), (0.0, 0.0)]), 'POINT_LENGTH'),
+    ]
+    for change, code in cases:
+        request = dict(times=[0.0, 1.0], positions=[here, (0.6, 0.6)],
+                       velocities=[(0.0, 0.0), (0.0, 0.0)], names=NAMES)
+        request.update(change)
+        count = len(rig.statuses)
+        rig.send(request['times'], request['positions'], request['velocities'],
+                 request['names'])
+        assert rig.wait_event(code, count), code
+        assert rig.node.alive()
+    assert rig.status()[2]['state'] == 'idle'
+    assert tuple(rig.last_command().position) == pytest.approx(here, abs=1e-12)  # no motion
+    rig.send(*smooth_move(here, (0.6, 0.6), 0.8))
+    assert rig.wait_state('moving', 5.0) and rig.wait_state('idle', 10.0)
+
+
+def test_parameters_are_checked_at_run_time(rig):
+    result = rig.set_parameter('max_following_error', -1.0)
+    assert not result.successful and 'max_following_error' in result.reason
+    result = rig.set_parameter('max_joint_jerk', [20.0, 0.0])
+    assert not result.successful and 'max_joint_jerk' in result.reason
+    assert rig.set_parameter('lookahead', 0.04).successful
+    assert rig.set_parameter('lookahead', 0.05).successful
+
+
+def test_watchdog_fault_when_feedback_stops_then_reset(rig):
+    here = tuple(rig.last_command().position)
+    rig.send(*smooth_move(here, (0.9, 0.9), 3.0))
+    assert rig.wait_state('moving', 5.0)
+    assert wait_for(lambda: abs(rig.last_command().velocity[0]) > 0.05, 5.0)
+    first = rig.command_count()
+    with rig.lock:
+        rig.echo = False
+    silent = time.monotonic()
+    assert rig.wait_state('fault', 10.0)
+    assert time.monotonic() - silent >= FEEDBACK_TIMEOUT
+    level, message, values = rig.status()
+    assert level == 2 and values['fault_code'] == 'FEEDBACK_TIMEOUT', message
+    assert values['last_fault'].startswith('FEEDBACK_TIMEOUT')
+    # Jerk-limited stop, then the command holds (the node keeps publishing).
+    assert wait_for(lambda: rig.last_command().velocity[0] == 0.0
+                    and rig.last_command().velocity[1] == 0.0, 5.0)
+    assert_stream_within_limits(rig.commands_since(first), 'watchdog')
+    response = rig.trigger(rig.reset_client)
+    assert not response.success and 'FEEDBACK_TIMEOUT' in response.message
+    # Feedback back: reset leaves the fault and motion resumes.
+    with rig.lock:
+        rig.echo = True
+    assert wait_for(lambda: rig.status()[2]['feedback_ok'] == 'true', 5.0)
+    response = rig.trigger(rig.reset_client)
+    assert response.success, response.message
+    assert rig.wait_state('idle')
+    held = tuple(rig.last_command().position)
+    rig.send(*smooth_move(held, (0.9, 0.9), 1.0))
+    assert rig.wait_state('moving', 5.0) and rig.wait_state('idle', 10.0)
+    assert tuple(rig.last_command().position) == pytest.approx((0.9, 0.9), abs=1e-9)
