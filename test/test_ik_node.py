@@ -140,9 +140,18 @@ def rig():
         assert rig.close() == 0, rig.process.output()
 
 
-def accepted_count(rig):
-    return sum(1 for msg in rig.verdicts
-               if any(kv.key == 'verdict' and kv.value == 'accepted' for kv in msg.values))
+def make_idle(rig):
+    """Report a stop until the node takes a parameter again (it is idle then).
+
+    Every request in these tests waits for its own verdict, so nothing can
+    start a motion after this returns.
+    """
+    feed = rig.get_parameter('feed_rate')
+
+    def idle():
+        rig.trajectory_status('holding')
+        return rig.set_parameter('feed_rate', feed).successful
+    assert wait_for(idle, TIMEOUT, interval=0.2), rig.process.output()
 
 
 def test_no_feedback_is_rejected_and_publishes_nothing(rig):
@@ -193,22 +202,14 @@ def test_target_lands_where_ik_says_and_busy_until_stopped(rig):
     refused = rig.set_parameter('feed_rate', 0.02)
     assert not refused.successful and 'motion is running' in refused.reason
     # The trajectory node reports a stop (holding): the motion is over.
-    rig.trajectory_status('holding')
+    make_idle(rig)
     base_point = AREA.to_base(CENTRE_W + np.array([-0.15, 0.1]))
-    assert wait_for(lambda: (rig.send_target(*base_point, frame='pkm_base') or True)
-                    and _accepted_after(rig, 3), TIMEOUT, interval=0.3)
+    rig.send_target(*base_point, frame='pkm_base')
+    values, msg = rig.verdict(4)
+    assert values['verdict'] == 'accepted', msg.message
     assert wait_for(lambda: len(rig.setpoints) == 2, TIMEOUT)
     joints, _ = kin.inverse_kinematics(MACHINE.geometry, base_point)
     assert np.allclose(rig.setpoints[1].points[-1].positions, joints, atol=1e-9)
-    rig.trajectory_status('holding')
-
-
-def _accepted_after(rig, sequence):
-    for msg in list(rig.verdicts):
-        values = {kv.key: kv.value for kv in msg.values}
-        if int(values.get('sequence', 0)) > sequence and values['verdict'] == 'accepted':
-            return True
-    return False
 
 
 def _sequence(rig):
@@ -217,7 +218,7 @@ def _sequence(rig):
 
 
 def test_rejections_publish_no_setpoint(rig):
-    rig.trajectory_status('holding')
+    make_idle(rig)
     before = len(rig.setpoints)
     sequence = _sequence(rig)
     outside = [AREA.width + 0.05, CENTRE_W[1]]
@@ -243,14 +244,12 @@ def test_rejections_publish_no_setpoint(rig):
     assert wait_for(lambda: len(rig.setpoints) > before, TIMEOUT)
     assert len(rig.setpoints) == before + 1
     assert np.allclose(rig.setpoints[-1].points[-1].positions, ik_of(target), atol=1e-9)
-    rig.trajectory_status('holding')
 
 
 def test_path_uses_the_feed_rate_parameter(rig):
-    rig.trajectory_status('holding')
-    answers = []
-    assert wait_for(lambda: answers.append(rig.set_parameter('feed_rate', 0.1))
-                    or answers[-1].successful, TIMEOUT, interval=0.3), answers[-1].reason
+    make_idle(rig)
+    answer = rig.set_parameter('feed_rate', 0.1)
+    assert answer.successful, answer.reason
     assert rig.get_parameter('feed_rate') == 0.1
     sequence = _sequence(rig)
     before = len(rig.setpoints)
@@ -268,13 +267,10 @@ def test_path_uses_the_feed_rate_parameter(rig):
         corner = ik_of(pose)
         hit = [p for p in traj.points if np.allclose(p.positions, corner, atol=1e-9)]
         assert len(hit) == 1 and np.allclose(hit[0].velocities, 0.0, atol=1e-12)
-    rig.trajectory_status('holding')
 
 
 def test_refused_parameter_keeps_its_value_and_says_why(rig):
-    rig.trajectory_status('holding')
-    assert wait_for(lambda: rig.set_parameter('feed_rate', 0.05).successful, TIMEOUT,
-                    interval=0.3)
+    make_idle(rig)
     old = rig.get_parameter('lambda_min')
     answer = rig.set_parameter('lambda_min', 5.0)
     assert not answer.successful
@@ -292,7 +288,7 @@ def test_refused_parameter_keeps_its_value_and_says_why(rig):
 
 
 def test_start_a_hair_outside_is_snapped_farther_out_is_rejected_at_sample_0(rig):
-    rig.trajectory_status('holding')
+    make_idle(rig)
     drho = MACHINE.geometry.joint_range
     # The design's work area touches the joint limit at its corner (w, h):
     # feedback quantised a few nm beyond it must still let the machine leave.
@@ -312,11 +308,11 @@ def test_start_a_hair_outside_is_snapped_farther_out_is_rejected_at_sample_0(rig
     rig.send_target(*CENTRE_W)
     values, msg = rig.verdict(sequence + 2)
     assert values['verdict'] == 'accepted', msg.message
-    rig.trajectory_status('holding')
+    make_idle(rig)
     # 5 mm beyond the joint range: no snap, the guard names the start.
     rig.joints = np.array([drho + 0.005, JOINTS[1]])
-    assert wait_for(lambda: rig.set_parameter('start_tolerance', 1e-5).successful, TIMEOUT,
-                    interval=0.3)
+    assert wait_for(lambda: rig.tool_states
+                    and abs(rig.tool_states[-1].point.x - AREA.width) > 1e-4, TIMEOUT)
     sequence = _sequence(rig)
     rig.send_target(*CENTRE_W)
     values, msg = rig.verdict(sequence + 1)
