@@ -39,6 +39,8 @@ setup(
     extras_require={
         'test': ['pytest', 'hypothesis'],
         'plot': ['matplotlib'],
+        # pkm-send --record: MCAP files that ROS tools (ros2 bag, Foxglove) open.
+        'record': ['mcap-ros2-support'],
     },
     zip_safe=True,
     maintainer='pkm_control maintainers',
@@ -52,6 +54,7 @@ setup(
             'sim_axes_node = pkm_control.sim_axes_node:main',
             'ik_node = pkm_control.ik_node:main',
             'trajectory_node = pkm_control.trajectory_node:main',
+            'pkm-bringup = pkm_control.bringup:main',
         ],
     },
 )
