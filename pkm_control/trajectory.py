@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import bisect
 import collections
+import itertools
 import dataclasses
 import math
 from typing import NamedTuple, Optional, Sequence
@@ -68,7 +69,7 @@ from ruckig import (ControlInterface, InputParameter, OutputParameter, Result, R
 
 __all__ = [
     'STATES', 'Verdict', 'JointLimits', 'FollowerConfig', 'SetpointTrajectory',
-    'validate_setpoint', 'brake_extrema', 'Command', 'FollowerStatus', 'TrajectoryFollower',
+    'validate_setpoint', 'brake_extrema', 'brake_distance_bound', 'Command', 'FollowerStatus', 'TrajectoryFollower',
     'format_value',
 ]
 
@@ -222,9 +223,11 @@ class SetpointTrajectory:
     """
 
     def __init__(self, times, positions, velocities, start_time=None):
-        self.times = [float(t) for t in times]
-        self.positions = [(float(p[0]), float(p[1])) for p in positions]
-        self.velocities = [(float(v[0]), float(v[1])) for v in velocities]
+        import numpy as np
+        # Plain floats: sampling runs per control cycle, numpy scalars are slow.
+        self.times = np.asarray(times, dtype=float).tolist()
+        self.positions = [tuple(row) for row in np.asarray(positions, dtype=float).tolist()]
+        self.velocities = [tuple(row) for row in np.asarray(velocities, dtype=float).tolist()]
         self.start_time = start_time
         self._segment = 0
 
@@ -350,14 +353,16 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
     if len(positions) != n or len(velocities) != n:
         return None, Verdict('POINT_LENGTH', f'{n} times but {len(positions)} positions and '
                                              f'{len(velocities)} velocities lists')
-    for i in range(n):
-        for field, values in (('positions', positions[i]), ('velocities', velocities[i])):
-            if len(values) != 2:
-                return None, Verdict('POINT_LENGTH', f'points[{i}].{field} has {len(values)} '
-                                                     f'values, needs one per joint (2)')
+    arrays = []
+    for field, rows in (('positions', positions), ('velocities', velocities)):
+        flat = list(itertools.chain.from_iterable(rows))
+        if len(flat) != 2 * n or any(len(row) != 2 for row in rows):
+            i = next(i for i, row in enumerate(rows) if len(row) != 2)
+            return None, Verdict('POINT_LENGTH', f'points[{i}].{field} has {len(rows[i])} '
+                                                 f'values, needs one per joint (2)')
+        arrays.append(np.array(flat, dtype=float).reshape(n, 2)[:, order])
     t = np.asarray(times, dtype=float)
-    p = np.asarray(positions, dtype=float)[:, order]
-    v = np.asarray(velocities, dtype=float)[:, order]
+    p, v = arrays
     for field, array in (('time_from_start', t), ('positions', p), ('velocities', v)):
         bad = ~np.isfinite(array)
         if bad.any():
@@ -438,6 +443,21 @@ def brake_extrema(trajectory: Trajectory):
             lo, hi = _segment_extrema(lo, hi, t[i], p[i], v[i], a[i], j[i])
         extrema.append((lo, hi))
     return extrema
+
+
+def brake_distance_bound(velocity, acceleration, max_acceleration, max_jerk):
+    """An upper bound (m) on how far a time-optimal brake to rest moves.
+
+    The speed never exceeds v' = |v| + a^2 / (2 j) (the acceleration is
+    first brought to zero at most), and the brake lasts at most
+    |a| / j + v' / a_max + a_max / j (ramp a to zero, then a full
+    deceleration with its jerk ramps); the distance is below their product.
+    Used to skip the exact check far from the range ends.
+    """
+    peak = abs(velocity) + acceleration * acceleration / (2.0 * max_jerk)
+    duration = (abs(acceleration) / max_jerk + peak / max_acceleration
+                + max_acceleration / max_jerk)
+    return peak * duration
 
 
 class Command(NamedTuple):
@@ -965,6 +985,15 @@ class TrajectoryFollower:
     def _check_brake_envelope(self, position, velocity, acceleration,
                               what: str = 'the next command') -> Verdict:
         """OK if the jerk-limited brake from this state stays in the joint range."""
+        span = self.config.joint_range
+        limits = self.config.limits
+        for j in range(2):
+            reach = brake_distance_bound(velocity[j], acceleration[j],
+                                         limits.max_acceleration[j], limits.max_jerk[j])
+            if not reach < position[j] < span - reach:
+                break
+        else:
+            return OK  # far from both ends: no brake can get there
         probe = self._probe
         probe.current_position = position
         probe.current_velocity = velocity
@@ -1029,18 +1058,19 @@ class TrajectoryFollower:
         command = self._inp.current_position
         elapsed = min(t - setpoint.start_time, setpoint.duration)
         # Progress: the setpoint time whose position best matches the
-        # command, never going back; Gauss-Newton from two guesses, the
-        # previous match one cycle on and "on time", the later one on ties
-        # (a stationary stretch matches everywhere; where the setpoint crawls,
-        # offsets below MATCH_RESOLUTION would read as large lags).
+        # command, never going back; Gauss-Newton from the previous match one
+        # cycle on and, if that did not advance (a crawling or stationary
+        # stretch gives no gradient), also from "on time", keeping the later
+        # one on ties (offsets below MATCH_RESOLUTION would read as large
+        # lags where the setpoint crawls).
         low, high = self._progress_time, max(elapsed, 0.0)
-        sigma, matched, best = low, None, math.inf
-        for guess in (min(low + self._dt, high), high):
-            candidate, position = self._match(setpoint, command, guess, low, high)
+        sigma, matched = self._match(setpoint, command, min(low + self._dt, high), low, high)
+        if sigma < min(low + 0.5 * self._dt, high):
+            best = math.hypot(command[0] - matched[0], command[1] - matched[1])
+            candidate, position = self._match(setpoint, command, high, low, high)
             distance = math.hypot(command[0] - position[0], command[1] - position[1])
-            if distance < best - MATCH_RESOLUTION or (distance <= best + MATCH_RESOLUTION
-                                                       and candidate > sigma):
-                sigma, matched, best = candidate, position, distance
+            if distance <= best + MATCH_RESOLUTION:
+                sigma, matched = candidate, position
         self._progress_time = sigma
         duration = setpoint.duration
         self.progress = sigma / duration if duration > 0.0 else 1.0
@@ -1066,10 +1096,12 @@ class TrajectoryFollower:
             position, velocity, _ = setpoint.sample(sigma)
             speed_sq = velocity[0] * velocity[0] + velocity[1] * velocity[1]
             if speed_sq < 1e-18:
-                break
+                return sigma, position
             step = ((command[0] - position[0]) * velocity[0]
                     + (command[1] - position[1]) * velocity[1]) / speed_sq
-            sigma = min(max(sigma + step, low), high)
+            previous, sigma = sigma, min(max(sigma + step, low), high)
+            if abs(sigma - previous) < 1e-7:  # s: converged (or clamped)
+                break
         position, _, _ = setpoint.sample(sigma)
         return sigma, position
 

@@ -748,6 +748,27 @@ def test_brake_extrema_match_dense_sampling():
             assert high - sampled[:, dof].max() < 1e-6
 
 
+def test_brake_distance_bound_covers_the_exact_brake():
+    otg = Ruckig(1, 0.001)
+    inp = InputParameter(1)
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [0.5], [2.0], [20.0]
+    inp.control_interface = ControlInterface.Velocity
+    inp.target_velocity = inp.target_acceleration = [0.0]
+    trajectory = Trajectory(1)
+    rng = np.random.default_rng(13)
+    tightest = math.inf
+    for _ in range(2000):
+        v, a = float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-2.0, 2.0))
+        inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [v], [a]
+        otg.calculate(inp, trajectory)
+        (low, high), = brake_extrema(trajectory)
+        bound = trajectory_module.brake_distance_bound(v, a, 2.0, 20.0)
+        assert max(-low, high) <= bound + 1e-12, (v, a)
+        if max(-low, high) > 1e-3:
+            tightest = min(tightest, bound / max(-low, high))
+    assert tightest < 3.0  # a bound, but not a useless one
+
+
 def test_tool_point_matches_direct_kinematics():
     rng = np.random.default_rng(5)
     joints = rng.uniform(0.0, DRHO, (50, 2))
