@@ -15,7 +15,9 @@ Run: ``trajectory_node --ros-args --params-file config/orthoglide.yaml``.
 
 from __future__ import annotations
 
+import collections
 import sys
+import time
 
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
@@ -105,6 +107,13 @@ class TrajectoryNode(Node):
         self._status_period_ns = int(round(1e9 / self.status_rate))
         self._next_status_ns = 0
         self._next_diagnostics_ns = 0
+        # Loop timing over the last second, summarised with /diagnostics:
+        # timer periods (wall clock) and CPU time per tick (this thread).
+        window = int(round(self.control_rate * DIAGNOSTICS_PERIOD))
+        self._tick_periods = collections.deque(maxlen=window)
+        self._tick_times = collections.deque(maxlen=window)
+        self._last_tick_ns = None
+        self._timing = []
         self.create_timer(self.period_ns * 1e-9, self._tick)
         self.get_logger().info(f'machine {self.machine.describe()}')
         self.get_logger().info(
@@ -132,6 +141,15 @@ class TrajectoryNode(Node):
 
     # ----------------------------------------------------------- streams
     def _tick(self) -> None:
+        started = time.monotonic_ns()
+        cpu = time.thread_time_ns()
+        if self._last_tick_ns is not None:
+            self._tick_periods.append(started - self._last_tick_ns)
+        self._last_tick_ns = started
+        self._control()
+        self._tick_times.append(time.thread_time_ns() - cpu)
+
+    def _control(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
         now = (now_ns - self._t0_ns) * 1e-9
         command = self.follower.tick(now)
@@ -150,6 +168,7 @@ class TrajectoryNode(Node):
             self._publish_status(now_ns=now_ns)
         if now_ns >= self._next_diagnostics_ns:
             self._next_diagnostics_ns = now_ns + int(DIAGNOSTICS_PERIOD * 1e9)
+            self._timing = self._timing_values()
             array = DiagnosticArray(status=[self._status_message(now)])
             array.header.stamp = self.get_clock().now().to_msg()
             self.diagnostics_publisher.publish(array)
@@ -242,9 +261,25 @@ class TrajectoryNode(Node):
         msg.level = bytes([status.level if level is None else level])
         msg.message = status.message if message is None else message
         values = [('architecture', self.machine.name),
-                  ('control_rate', repr(float(self.control_rate)))] + status.values
+                  ('control_rate', repr(float(self.control_rate)))] + status.values \
+            + self._timing
         msg.values = [KeyValue(key=key, value=value) for key, value in values]
         return msg
+
+    def _timing_values(self):
+        """measured_rate (Hz), timer period and tick CPU time (s) p50/p99/max."""
+        values = []
+        periods = sorted(self._tick_periods)
+        if periods:
+            values.append(('measured_rate', repr(1e9 * len(periods) / sum(periods))))
+        for name, samples in (('period', periods), ('tick_time', sorted(self._tick_times))):
+            if samples:
+                for label, q in (('p50', 0.5), ('p99', 0.99)):
+                    values.append((f'{name}_{label}',
+                                   repr(samples[min(len(samples) - 1, int(q * len(samples)))]
+                                        * 1e-9)))
+                values.append((f'{name}_max', repr(samples[-1] * 1e-9)))
+        return values
 
     def _publish_status(self, level=None, message=None, now_ns=None) -> None:
         now_ns = self.get_clock().now().nanoseconds if now_ns is None else now_ns

@@ -1,0 +1,204 @@
+"""Achieved control rate, period jitter and CPU per tick of trajectory_node.
+
+Starts sim_axes_node, ik_node and trajectory_node (orthoglide preset's
+parameter file; trajectory_node at each ``--rates`` value) as separate
+processes, sends a circular tool path to ik_node so that the trajectory
+node tracks a real setpoint with the simulated drives closing the loop, and
+for ``--seconds`` records:
+
+- the node's own loop timing (``/diagnostics``, one summary per second):
+  timer period p50 / p99 / max, compute time per tick p50 / p99 / max;
+- joint_commands as received by this client: rate and inter-arrival p50 /
+  p99 / max (timer jitter plus transport);
+- the node process's CPU time (/proc/<pid>/stat) divided by the control
+  cycles it ran (from trajectory_status ``cycles``): CPU per tick, and the
+  share of one core.
+
+    .venv/bin/python bench/trajectory_rate.py [--rates 500 1000] [--seconds 6]
+
+The machine is shared: figures vary with the load (printed with them).
+"""
+
+import argparse
+import math
+import os
+import random
+import statistics
+import sys
+import threading
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+sys.path.insert(0, os.path.join(REPO, 'test'))
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(101, 200)))
+if not os.environ.get('ROS_LOG_DIR'):
+    import tempfile
+    os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='pkm_bench_ros_log_')
+
+from ros_harness import NodeProcess, RosClient, wait_for  # noqa: E402
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from nav_msgs.msg import Path  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from pkm_control.machine import preset_machine  # noqa: E402
+from pkm_control.ros_common import STATUS_QOS, STREAM_QOS, config_file  # noqa: E402
+
+CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
+
+
+def cpu_seconds(pid):
+    with open(f'/proc/{pid}/stat') as handle:
+        fields = handle.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS  # utime + stime
+
+
+def percentile(values, q):
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+
+def circle_path(stamp, centre=(0.5, 0.5), radius=0.3, samples=24, loops=2):
+    msg = Path()
+    msg.header.stamp = stamp
+    for k in range(samples * loops + 1):
+        angle = 2.0 * math.pi * k / samples
+        pose = PoseStamped()
+        pose.header = msg.header
+        pose.pose.position.x = centre[0] + radius * math.cos(angle)
+        pose.pose.position.y = centre[1] + radius * math.sin(angle)
+        pose.pose.orientation.w = 1.0
+        msg.poses.append(pose)
+    return msg
+
+
+class Bench:
+    def __init__(self, rate):
+        params = config_file('orthoglide.yaml')
+        self.nodes = [
+            NodeProcess('sim_axes_node', ros_args=['--params-file', params]),
+            NodeProcess('ik_node', ros_args=['--params-file', params]),
+            NodeProcess('trajectory_node', ros_args=[
+                '--params-file', params, '-p', f'trajectory_node:control_rate:={float(rate)}']),
+        ]
+        self.trajectory = self.nodes[2]
+        self.client = RosClient('trajectory_rate_bench')
+        node = self.client.node
+        self.lock = threading.Lock()
+        self.arrivals = []
+        self.recording = False
+        node.create_subscription(JointState, 'joint_commands', self._on_command, STREAM_QOS)
+        self.status = self.client.recorder(DiagnosticStatus, 'trajectory_status', STATUS_QOS)
+        self.guard = self.client.recorder(DiagnosticStatus, 'guard_status', STATUS_QOS)
+        self.diagnostics = []
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self.paths = node.create_publisher(Path, 'tool_path', 10)
+
+    def _on_command(self, msg):
+        if self.recording:
+            with self.lock:
+                self.arrivals.append(time.monotonic())
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            if status.name == 'trajectory_node' and self.recording:
+                self.diagnostics.append({kv.key: kv.value for kv in status.values})
+
+    def values(self):
+        return {kv.key: kv.value for kv in self.status[-1].values} if self.status else {}
+
+    def run(self, seconds):
+        ready = wait_for(lambda: self.values().get('feedback_ok') == 'true'
+                         and self.paths.get_subscription_count() > 0, 60.0)
+        if not ready:
+            raise RuntimeError('nodes not ready:\n' + '\n'.join(n.output()[-1500:]
+                                                                 for n in self.nodes))
+        self.paths.publish(circle_path(self.client.node.get_clock().now().to_msg()))
+        if not wait_for(lambda: self.values().get('state') == 'moving', 30.0):
+            verdicts = [s.message for s in self.guard]
+            raise RuntimeError(f'no motion; guard said {verdicts}; '
+                               f'trajectory_status {self.values()}')
+        moving_from = time.monotonic()
+        pid = self.trajectory.proc.pid
+        cpu_start, cycles_start = cpu_seconds(pid), int(self.values()['cycles'])
+        self.recording = True
+        start = time.monotonic()
+        time.sleep(seconds)
+        self.recording = False
+        elapsed = time.monotonic() - start
+        cpu_end, cycles_end = cpu_seconds(pid), int(self.values()['cycles'])
+        still_moving = self.values().get('state') == 'moving'
+        with self.lock:
+            arrivals = list(self.arrivals)
+        gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+        windows = [d for d in self.diagnostics if 'period_p50' in d]
+        cycles = cycles_end - cycles_start
+        return {
+            'elapsed': elapsed, 'moving_whole_window': still_moving,
+            'moving_for': time.monotonic() - moving_from,
+            'received_rate': len(arrivals) / elapsed,
+            'arrival_p50': percentile(gaps, 0.5), 'arrival_p99': percentile(gaps, 0.99),
+            'arrival_max': max(gaps),
+            'node_rate': statistics.mean(float(d['measured_rate']) for d in windows),
+            'period_p50': statistics.median(float(d['period_p50']) for d in windows),
+            'period_p99': max(float(d['period_p99']) for d in windows),
+            'period_max': max(float(d['period_max']) for d in windows),
+            'tick_p50': statistics.median(float(d['tick_time_p50']) for d in windows),
+            'tick_p99': max(float(d['tick_time_p99']) for d in windows),
+            'tick_max': max(float(d['tick_time_max']) for d in windows),
+            'cycles_rate': cycles / elapsed,
+            'cpu_per_cycle': (cpu_end - cpu_start) / cycles,
+            'cpu_share': (cpu_end - cpu_start) / elapsed,
+            'windows': len(windows),
+            'catch_up_cycles': int(self.values()['catch_up_cycles']),
+            'skipped_time': float(self.values()['skipped_time']),
+            'following_error_max': float(self.values()['following_error_max']),
+            'contour_error_max': float(self.values()['contour_error_max']),
+        }
+
+    def close(self):
+        self.client.close()
+        for node in reversed(self.nodes):
+            node.stop()
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--rates', type=float, nargs='+', default=[500.0, 1000.0])
+    parser.add_argument('--seconds', type=float, default=6.0)
+    options = parser.parse_args()
+    machine = preset_machine('orthoglide')
+    print(f'machine {machine.describe()}')
+    print(f'{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start; '
+          f'sim_axes_node + ik_node + trajectory_node; tool path: 24-gon r = 0.3 m, twice')
+    for rate in options.rates:
+        bench = Bench(rate)
+        try:
+            r = bench.run(options.seconds)
+        finally:
+            bench.close()
+        us = 1e6
+        print(f'\ncontrol_rate {rate:g} Hz ({r["elapsed"]:.1f} s, {r["windows"]} 1-s windows, '
+              f'tracking the whole window: {r["moving_whole_window"]}, load '
+              f'{os.getloadavg()[0]:.2f})')
+        print(f'  achieved: {r["cycles_rate"]:.1f} control cycles/s, timer {r["node_rate"]:.1f} '
+              f'ticks/s, {r["received_rate"]:.1f} joint_commands/s received')
+        print(f'  timer period  p50 {r["period_p50"] * us:8.1f} us  p99 {r["period_p99"] * us:8.1f}'
+              f' us  max {r["period_max"] * us:8.1f} us   (nominal {us / rate:.1f} us)')
+        print(f'  arrivals      p50 {r["arrival_p50"] * us:8.1f} us  p99 '
+              f'{r["arrival_p99"] * us:8.1f} us  max {r["arrival_max"] * us:8.1f} us   '
+              f'(at this client, with transport)')
+        print(f'  tick CPU      p50 {r["tick_p50"] * us:8.1f} us  p99 {r["tick_p99"] * us:8.1f}'
+              f' us  max {r["tick_max"] * us:8.1f} us')
+        print(f'  CPU {r["cpu_per_cycle"] * us:.1f} us per cycle (process total incl. '
+              f'subscriptions and status), {100 * r["cpu_share"]:.1f} % of one core')
+        print(f'  catch-up cycles so far {r["catch_up_cycles"]}, skipped {r["skipped_time"]:g} s,'
+              f' following error max {r["following_error_max"] * 1e6:.1f} um, contour error '
+              f'max {r["contour_error_max"] * 1e6:.1f} um')
+
+
+if __name__ == '__main__':
+    main()
