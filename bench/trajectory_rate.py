@@ -2,17 +2,21 @@
 
 Starts sim_axes_node, ik_node and trajectory_node (orthoglide preset's
 parameter file; trajectory_node at each ``--rates`` value) as separate
-processes, sends a circular tool path to ik_node so that the trajectory
-node tracks a real setpoint with the simulated drives closing the loop, and
-for ``--seconds`` records:
+processes, sends a tool path (a 24-gon, twice round) to ik_node so that
+the trajectory node tracks a real setpoint with the simulated drives
+closing the loop, and for ``--seconds`` records:
 
+- control cycles per second (from the stamps of the received commands:
+  whole periods, catch-up cycles included), timer ticks per second and
+  commands received per second;
 - the node's own loop timing (``/diagnostics``, one summary per second):
-  timer period p50 / p99 / max, compute time per tick p50 / p99 / max;
-- joint_commands as received by this client: rate and inter-arrival p50 /
-  p99 / max (timer jitter plus transport);
-- the node process's CPU time (/proc/<pid>/stat) divided by the control
-  cycles it ran (from trajectory_status ``cycles``): CPU per tick, and the
-  share of one core.
+  timer period p50 / median window, p99 and max / worst window, and the
+  thread CPU time per tick;
+- joint_commands as received by this client: inter-arrival p50 / p99 / max
+  (timer jitter plus transport);
+- the node process's CPU time (/proc/<pid>/stat) per control cycle (from
+  trajectory_status ``cycles``, +-2 %: sampled at 10 Hz) and as a share of
+  one core: everything, joint_states intake at the sim's 1 kHz included.
 
     .venv/bin/python bench/trajectory_rate.py [--rates 500 1000] [--seconds 6]
 
@@ -40,7 +44,7 @@ if not os.environ.get('ROS_LOG_DIR'):
 from ros_harness import NodeProcess, RosClient, wait_for  # noqa: E402
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import PoseStamped  # noqa: E402
+from geometry_msgs.msg import PointStamped, PoseStamped  # noqa: E402
 from nav_msgs.msg import Path  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
@@ -89,6 +93,8 @@ class Bench:
         node = self.client.node
         self.lock = threading.Lock()
         self.arrivals = []
+        self.stamps = []
+        self.period_ns = int(round(1e9 / rate))
         self.recording = False
         node.create_subscription(JointState, 'joint_commands', self._on_command, STREAM_QOS)
         self.status = self.client.recorder(DiagnosticStatus, 'trajectory_status', STATUS_QOS)
@@ -96,11 +102,14 @@ class Bench:
         self.diagnostics = []
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
         self.paths = node.create_publisher(Path, 'tool_path', 10)
+        # ik_node talks on tool_state once it knows where the tool is.
+        self.tool_states = self.client.recorder(PointStamped, 'tool_state', STREAM_QOS)
 
     def _on_command(self, msg):
         if self.recording:
             with self.lock:
                 self.arrivals.append(time.monotonic())
+                self.stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
 
     def _on_diagnostics(self, msg):
         for status in msg.status:
@@ -112,7 +121,8 @@ class Bench:
 
     def run(self, seconds):
         ready = wait_for(lambda: self.values().get('feedback_ok') == 'true'
-                         and self.paths.get_subscription_count() > 0, 60.0)
+                         and self.paths.get_subscription_count() > 0
+                         and len(self.tool_states) > 0, 60.0)
         if not ready:
             raise RuntimeError('nodes not ready:\n' + '\n'.join(n.output()[-1500:]
                                                                  for n in self.nodes))
@@ -132,7 +142,11 @@ class Bench:
         cpu_end, cycles_end = cpu_seconds(pid), int(self.values()['cycles'])
         still_moving = self.values().get('state') == 'moving'
         with self.lock:
-            arrivals = list(self.arrivals)
+            arrivals, stamps = list(self.arrivals), list(self.stamps)
+        # Cycles between the first and last received sample, from their stamps
+        # (exact multiples of the period), per second of arrival time.
+        stamp_cycles = (stamps[-1] - stamps[0]) / self.period_ns
+        cycle_rate = stamp_cycles / (arrivals[-1] - arrivals[0])
         gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
         windows = [d for d in self.diagnostics if 'period_p50' in d]
         cycles = cycles_end - cycles_start
@@ -149,7 +163,7 @@ class Bench:
             'tick_p50': statistics.median(float(d['tick_time_p50']) for d in windows),
             'tick_p99': max(float(d['tick_time_p99']) for d in windows),
             'tick_max': max(float(d['tick_time_max']) for d in windows),
-            'cycles_rate': cycles / elapsed,
+            'cycles_rate': cycle_rate,
             'cpu_per_cycle': (cpu_end - cpu_start) / cycles,
             'cpu_share': (cpu_end - cpu_start) / elapsed,
             'windows': len(windows),
