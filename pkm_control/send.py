@@ -381,6 +381,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--verdict-timeout', type=float, default=30.0, metavar='S',
                         help='limit for the guard\'s verdict after sending (s, default 30: '
                              'a long program takes the guard a while to check)')
+    parser.add_argument('--reset', action='store_true',
+                        help='if the trajectory node is holding (after a stop) or in fault, '
+                             'call its ~/reset first (it refuses while the cause remains)')
     parser.add_argument('--quiet', action='store_true',
                         help='no progress bar and no information lines on stderr')
     parser.add_argument('--json', action='store_true',
@@ -710,12 +713,18 @@ class _Session:
         # A trajectory node that holds or is in fault refuses setpoints: the
         # path would be accepted and never run.
         latest = self.trajectory[-1][1] if self.trajectory else {}
+        if options.reset and latest.get('state') in ('fault', 'holding'):
+            code = self._reset(latest['state'], deadline, result)
+            if code is not None:
+                return code
+            latest = self.trajectory[-1][1]
         if latest.get('state') in ('fault', 'holding', 'stopping'):
             why = latest.get('last_fault') if latest.get('state') == 'fault' else ''
             return self._fail(result, EXIT_FAULT, 'TRAJECTORY_NOT_READY',
                               f'{ns}/trajectory_node is {latest["state"]}'
                               + (f' ({why})' if why else '')
-                              + f': call {ns}/trajectory_node/reset first; nothing was sent')
+                              + f': call {ns}/trajectory_node/reset first (pkm-send --reset); '
+                              'nothing was sent')
         if not self.trajectory:
             out.info(f'no {ns}/trajectory_status yet: is the trajectory node running?')
         self.refused_before = latest.get('setpoints_refused')
@@ -913,6 +922,35 @@ class _Session:
         if error_code is not None:
             return self._fail(result, code, error_code, reason)
         return code
+
+    def _reset(self, state: str, deadline: float, result: dict) -> Optional[int]:
+        """``--reset``: leave holding or fault through trajectory_node/reset."""
+        from std_srvs.srv import Trigger
+        ns = self.node.get_namespace().rstrip('/')
+        client = self.node.create_client(Trigger, 'trajectory_node/reset')
+        try:
+            if not client.wait_for_service(timeout_sec=max(0.1, deadline - time.monotonic())):
+                return self._fail(result, EXIT_TIMEOUT, 'NO_RESET_SERVICE',
+                                  f'{ns}/trajectory_node/reset is not available')
+            future = client.call_async(Trigger.Request())
+            if not self.spin_until(future.done, max(0.1, deadline - time.monotonic())):
+                return self._fail(result, EXIT_TIMEOUT, 'NO_RESET_SERVICE',
+                                  f'{ns}/trajectory_node/reset did not answer')
+            answer = future.result()
+            if not answer.success:
+                return self._fail(result, EXIT_FAULT, 'RESET_REFUSED',
+                                  f'{ns}/trajectory_node was {state} and refused the reset: '
+                                  f'{answer.message}; nothing was sent')
+            self.out.info(f'reset {ns}/trajectory_node ({state}): {answer.message}')
+            seen = len(self.trajectory)
+            if not self.spin_until(lambda: any(v.get('state') == 'idle'
+                                               for _, v in self.trajectory[seen:]),
+                                   max(0.1, deadline - time.monotonic())):
+                return self._fail(result, EXIT_TIMEOUT, 'RESET_NOT_IDLE',
+                                  f'{ns}/trajectory_node did not report idle after the reset')
+            return None
+        finally:
+            self.node.destroy_client(client)
 
     def stop_motion(self) -> None:
         """Ask the trajectory node for its jerk-limited stop (best effort, 2 s)."""
