@@ -1,0 +1,308 @@
+"""End to end: the three nodes as separate processes over real DDS.
+
+Each test starts its own node set (``pkm-bringup`` or the nodes one by one,
+as a user would) in this run's ROS domain (test/conftest.py), drives it with
+``pkm-send`` or with tool targets, and checks what the simulated axes did.
+
+Bounds used below, stated once:
+- contour error (DK of the measured joints to the commanded polyline):
+  CONTOUR_ERROR_BOUND;
+- following error (per slider, commanded minus measured) stays below the
+  trajectory node's max_following_error fault threshold (config, 10 mm);
+- lambda met stays within the guard's bounds of the YAML files;
+- the final tool position is within FINAL_POSITION_BOUND of the program's
+  last point.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+import pytest
+
+from ros_harness import REPO, NodeProcess, RosClient, wait_for
+
+MACHINES = ('orthoglide', 'biglide1', 'biglide2')
+DEMO = os.path.join(REPO, 'examples', 'demo_part.nc')
+SQUARE = os.path.join(REPO, 'examples', 'square.csv')
+CONTOUR_ERROR_BOUND = 2e-4     # m
+FINAL_POSITION_BOUND = 1e-5    # m
+FOLLOWING_ERROR_FAULT = 0.01   # m, trajectory_node max_following_error in config/
+LAMBDA_BOUNDS = (0.333, 3.003)  # ik_node lambda_min / lambda_max in config/
+READY_TIMEOUT = 60.0
+
+
+def env():
+    return dict(os.environ, PYTHONUNBUFFERED='1',
+                PYTHONPATH=REPO + os.pathsep + os.environ.get('PYTHONPATH', ''))
+
+
+class Bringup:
+    """pkm-bringup in the background, its stderr kept in a file."""
+
+    def __init__(self, *args):
+        self.err = tempfile.NamedTemporaryFile('w+', prefix='bringup_', suffix='.log',
+                                               delete=False)
+        self.proc = subprocess.Popen([sys.executable, '-m', 'pkm_control.bringup', *args],
+                                     stdout=subprocess.DEVNULL, stderr=self.err, env=env(),
+                                     cwd=REPO)
+
+    def text(self):
+        with open(self.err.name) as handle:
+            return handle.read()
+
+    def wait_ready(self):
+        assert wait_for(lambda: 'all nodes ready' in self.text() or self.proc.poll() is not None,
+                        READY_TIMEOUT, interval=0.1), self.text()
+        assert self.proc.poll() is None, self.text()
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+
+def send(path, *options, timeout=300):
+    """pkm-send as a process; returns (exit code, parsed --json result, stderr)."""
+    done = subprocess.run([sys.executable, '-m', 'pkm_control.send', path, '--json', '--quiet',
+                           *options], capture_output=True, text=True, env=env(), cwd=REPO,
+                          timeout=timeout)
+    try:
+        result = json.loads(done.stdout)
+    except json.JSONDecodeError:
+        result = None
+    return done.returncode, result, done.stderr
+
+
+def start_send(path, *options):
+    return subprocess.Popen([sys.executable, '-m', 'pkm_control.send', path, '--json', '--quiet',
+                             *options], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env(), cwd=REPO)
+
+
+def values(status):
+    return {kv.key: kv.value for kv in status.values}
+
+
+@pytest.fixture
+def client():
+    ros = RosClient('e2e_client')
+    yield ros
+    ros.close()
+
+
+def status_qos():
+    from pkm_control.ros_common import STATUS_QOS
+    return STATUS_QOS
+
+
+def deep_qos(depth=1000):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.mark.parametrize('machine', MACHINES)
+def test_demo_program_runs_to_completion_within_bounds(machine):
+    code = subprocess.run(
+        [sys.executable, '-m', 'pkm_control.bringup', '--architecture', machine, '--run', DEMO,
+         '--ready-timeout', str(READY_TIMEOUT), '--send-args', '--json --quiet'],
+        capture_output=True, text=True, env=env(), cwd=REPO, timeout=600)
+    assert code.returncode == 0, code.stderr[-4000:]
+    result = json.loads(code.stdout)
+    summary = result['summary']
+    assert result['result'] == 'done'
+    assert summary['contour_error_max'] < CONTOUR_ERROR_BOUND
+    assert summary['following_error_max'] < FOLLOWING_ERROR_FAULT
+    assert LAMBDA_BOUNDS[0] <= summary['lambda_min'] <= summary['lambda_max'] <= LAMBDA_BOUNDS[1]
+    assert summary['final_position_error'] < FINAL_POSITION_BOUND
+    # Every node came up and went down cleanly.
+    for node in ('sim_axes_node', 'trajectory_node', 'ik_node'):
+        assert f'ready: {node}' in code.stderr
+    assert 'Traceback' not in code.stderr
+
+
+def joint_positions(messages):
+    return np.array([[dict(zip(m.name, m.position))[n] for n in ('rho1', 'rho2')]
+                     for m in list(messages)])
+
+
+def set_parameter(client, node_name, name, value):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    service = client.node.create_client(SetParameters, f'{node_name}/set_parameters')
+    assert service.wait_for_service(timeout_sec=20.0)
+    request = SetParameters.Request(parameters=[Parameter(
+        name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                        double_value=float(value)))])
+    future = service.call_async(request)
+    assert wait_for(future.done, 20.0)
+    return future.result().results[0]
+
+
+def test_a_bad_program_is_rejected_before_any_motion(client):
+    from sensor_msgs.msg import JointState
+    bringup = Bringup('--architecture', 'orthoglide')
+    try:
+        bringup.wait_ready()
+        states = client.recorder(JointState, 'joint_states', 100)
+        assert wait_for(lambda: len(states) > 50, 20.0)
+        with tempfile.TemporaryDirectory() as folder:
+            # Line 4 leaves the 1 m x 1 m work area; the rest is fine.
+            outside = os.path.join(folder, 'outside.nc')
+            with open(outside, 'w') as handle:
+                handle.write('G21 G90\nG0 X200 Y200 F6000\nG1 X800\nG1 Y1200\nG1 X200\n')
+            code, result, stderr = send(outside)
+            assert code == 3, stderr
+            assert result['code'] == 'OUTSIDE_WORK_AREA'
+            assert 'outside.nc:4' in stderr and 'Y1200' in stderr
+
+            # A path inside the work area that crosses a lowered lambda bound.
+            assert set_parameter(client, 'ik_node', 'lambda_max', 1.2).successful
+            corner = os.path.join(folder, 'corner.csv')
+            with open(corner, 'w') as handle:
+                handle.write('x,y\n0.5,0.5\n0.98,0.98\n')
+            code, result, stderr = send(corner)
+            assert code == 3, stderr
+            assert result['code'] == 'LAMBDA_ABOVE_MAX'
+        moved = joint_positions(states)
+        assert len(moved) > 100
+        # Not one encoder count (0.1 um) of motion while both were refused.
+        assert np.ptp(moved, axis=0).max() <= 1e-7 + 1e-12
+    finally:
+        assert bringup.stop() == 0, bringup.text()
+
+
+def test_stop_mid_path_comes_to_rest_within_limits_and_a_new_program_runs(client):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import Trigger
+    bringup = Bringup('--architecture', 'orthoglide')
+    try:
+        bringup.wait_ready()
+        statuses = client.recorder(DiagnosticStatus, 'trajectory_status', status_qos())
+        commands = client.recorder(JointState, 'joint_commands', deep_qos(20000))
+        sender = start_send(DEMO)
+        assert wait_for(lambda: any(values(s).get('state') == 'moving'
+                                    and float(values(s).get('progress', 0)) > 0.05
+                                    for s in list(statuses)), 60.0)
+        stop = client.node.create_client(Trigger, 'trajectory_node/stop')
+        assert stop.wait_for_service(timeout_sec=10.0)
+        stopped_at = len(commands)
+        future = stop.call_async(Trigger.Request())
+        assert wait_for(future.done, 10.0) and future.result().success
+        assert wait_for(lambda: values(statuses[-1]).get('state') == 'holding', 20.0)
+        out, err = sender.communicate(timeout=60)
+        assert sender.returncode == 4, err
+
+        tail = list(commands)[max(stopped_at - 5, 0):]
+        stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in tail])
+        velocity = np.array([m.velocity for m in tail])
+        assert np.abs(velocity[-1]).max() < 1e-9  # at rest
+        # Commanded acceleration from consecutive command velocities, where
+        # no message was lost (a gap would average over a longer interval).
+        dt = np.diff(stamps)
+        regular = (dt > 0) & (dt < 1.5 * np.median(dt))
+        acceleration = np.diff(velocity, axis=0)[regular] / dt[regular, None]
+        assert np.abs(acceleration).max() <= 2.0 * 1.05  # max_joint_acceleration, config/
+
+        # The stop holds until reset, as an operator's stop should.
+        code, result, stderr = send(SQUARE, '--feed', '0.1', '--reset')
+        assert code == 0, stderr
+        assert result['summary']['final_position_error'] < FINAL_POSITION_BOUND
+    finally:
+        assert bringup.stop() == 0, bringup.text()
+
+
+def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(client):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from sensor_msgs.msg import JointState
+    params = ['--params-file', os.path.join(REPO, 'config', 'orthoglide.yaml')]
+    sim = NodeProcess('sim_axes_node', params)
+    trajectory = NodeProcess('trajectory_node', params)
+    ik = NodeProcess('ik_node', params)
+    try:
+        statuses = client.recorder(DiagnosticStatus, 'trajectory_status', status_qos())
+        commands = client.recorder(JointState, 'joint_commands', deep_qos(20000))
+        assert wait_for(lambda: any(values(s).get('state') == 'idle' for s in list(statuses)),
+                        READY_TIMEOUT)
+        sender = start_send(DEMO, '--connect-timeout', '30')
+        assert wait_for(lambda: any(values(s).get('state') == 'moving'
+                                    and float(values(s).get('progress', 0)) > 0.02
+                                    for s in list(statuses)), 60.0), sender.stderr
+        sim.kill()
+        killed = time.monotonic()
+        assert wait_for(lambda: values(statuses[-1]).get('state') == 'fault', 10.0)
+        # Received within the 0.1 s feedback timeout plus DDS and load slack.
+        assert time.monotonic() - killed < 0.1 + 2.0
+        assert 'FEEDBACK_TIMEOUT' in values(statuses[-1]).get('last_fault', '') + \
+            statuses[-1].message
+        out, err = sender.communicate(timeout=60)
+        assert sender.returncode == 4, err
+        # After the fault stop the commands stand still.
+        time.sleep(1.0)
+        count = len(commands)
+        assert wait_for(lambda: len(commands) > count + 20, 10.0)
+        last = list(commands)[-20:]
+        assert all(abs(v) < 1e-12 for m in last for v in m.velocity)
+        assert np.ptp(np.array([m.position for m in last]), axis=0).max() < 1e-12
+        assert trajectory.alive() and ik.alive()
+    finally:
+        for node in (ik, trajectory, sim):
+            node.stop()
+
+
+def test_bringup_reports_a_node_that_dies_and_stops_the_others():
+    bringup = Bringup('--architecture', 'biglide2')
+    try:
+        bringup.wait_ready()
+        pid = int(re.search(r'ready: sim_axes_node \(pid (\d+)', bringup.text()).group(1))
+        os.kill(pid, signal.SIGKILL)
+        bringup.proc.wait(30)
+        text = bringup.text()
+        assert bringup.proc.returncode == 1, text
+        assert 'sim_axes_node killed by SIGKILL' in text
+        assert 'all nodes stopped' in text
+    finally:
+        bringup.stop()
+
+
+def test_a_hundred_targets_back_to_back_are_each_answered(client):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from geometry_msgs.msg import PointStamped
+    bringup = Bringup('--architecture', 'orthoglide')
+    try:
+        bringup.wait_ready()
+        verdicts = client.recorder(DiagnosticStatus, 'guard_status', deep_qos())
+        publisher = client.node.create_publisher(PointStamped, 'tool_target', deep_qos())
+        assert wait_for(lambda: publisher.get_subscription_count() > 0, 20.0)
+        time.sleep(0.5)  # let the transient-local history of earlier verdicts arrive
+        before = len(verdicts)
+        rng = np.random.default_rng(3)
+        for x, y in rng.uniform(0.1, 0.9, size=(100, 2)):
+            msg = PointStamped()
+            msg.header.frame_id = 'workpiece'
+            msg.point.x, msg.point.y = float(x), float(y)
+            publisher.publish(msg)
+        assert wait_for(lambda: len(verdicts) - before >= 100, 60.0), len(verdicts) - before
+        answers = [values(v) for v in list(verdicts)[before:]]
+        assert len(answers) == 100
+        assert all(a['request'] == 'tool_target' for a in answers)
+        assert len({a['sequence'] for a in answers}) == 100
+        assert all(a['verdict'] in ('accepted', 'rejected') for a in answers)
+        assert any(a['verdict'] == 'accepted' for a in answers)
+    finally:
+        assert bringup.stop() == 0, bringup.text()
