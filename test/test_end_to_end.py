@@ -37,6 +37,7 @@ SQUARE = os.path.join(REPO, 'examples', 'square.csv')
 CONTOUR_ERROR_BOUND = 2e-4     # m
 FINAL_POSITION_BOUND = 1e-5    # m
 FOLLOWING_ERROR_FAULT = 0.01   # m, trajectory_node max_following_error in config/
+FEEDBACK_TIMEOUT = 0.25        # s, trajectory_node feedback_timeout in config/
 LAMBDA_BOUNDS = (0.333, 3.003)  # ik_node lambda_min / lambda_max in config/
 READY_TIMEOUT = 60.0
 
@@ -246,8 +247,8 @@ def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(c
         sim.kill()
         killed = time.monotonic()
         assert wait_for(lambda: values(statuses[-1]).get('state') == 'fault', 10.0)
-        # Received within the 0.1 s feedback timeout plus DDS and load slack.
-        assert time.monotonic() - killed < 0.1 + 2.0
+        # Seen within the feedback timeout plus DDS and load slack.
+        assert time.monotonic() - killed < FEEDBACK_TIMEOUT + 2.0
         assert 'FEEDBACK_TIMEOUT' in values(statuses[-1]).get('last_fault', '') + \
             statuses[-1].message
         out, err = sender.communicate(timeout=60)
