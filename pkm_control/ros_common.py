@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
@@ -19,7 +20,7 @@ from pkm_control.machine import PRESETS, Machine, machine_for_geometry, preset_m
 __all__ = [
     'STATUS_QOS', 'STREAM_QOS', 'GEOMETRY_PARAMETERS', 'float_descriptor',
     'int_descriptor', 'declare_float', 'declare_machine', 'declare_joint_names',
-    'declare_joint_limits', 'check_joint_limit', 'config_file', 'param_value',
+    'declare_joint_limits', 'check_joint_limit', 'config_file', 'param_value', 'run_node',
 ]
 
 # Verdicts and states: every message matters and late joiners get the last.
@@ -188,3 +189,38 @@ def config_file(name: str) -> str:
         if os.path.isfile(path):
             return path
     raise FileNotFoundError(f'config file {name} not found in {candidates}')
+
+
+def run_node(node_class, node_name: str, args=None) -> int:
+    """Spin one node on a SingleThreadedExecutor until SIGINT/SIGTERM; exit code.
+
+    A bad parameter or geometry (ValueError, ParameterException) ends the
+    node with a one-line error naming it and code 1.  A callback that was
+    running when the signal shut the context down may fail to publish; that
+    is the shutdown, not an error.
+    """
+    import rclpy
+    from rclpy.exceptions import ParameterException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = node_class()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterException) as error:
+        print(f'{node_name}: error: {error}', file=sys.stderr)
+        code = 1
+    except Exception:  # noqa: BLE001 - see the docstring
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -20,12 +20,9 @@ import math
 import sys
 import time
 
-import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -33,7 +30,7 @@ from std_srvs.srv import Trigger
 
 from pkm_control import kinematics
 from pkm_control.ros_common import (STATUS_QOS, STREAM_QOS, declare_float, declare_joint_names,
-                                    declare_machine, int_descriptor, param_value)
+                                    declare_machine, int_descriptor, param_value, run_node)
 from pkm_control.sim_axes import (MODELS, PARAMETER_BOUNDS, DriveConfig, Faults, SimAxes,
                                   SimAxesError, format_value, match_joint_command)
 
@@ -340,24 +337,7 @@ class SimAxesNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = SimAxesNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as error:  # SimAxesError, GeometryError
-        print(f'{NODE_NAME}: error: {error}', file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(SimAxesNode, NODE_NAME, args)
 
 
 if __name__ == '__main__':

@@ -19,12 +19,9 @@ import collections
 import sys
 import time
 
-import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -32,7 +29,8 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pkm_control.ros_common import (STATUS_QOS, STREAM_QOS, check_joint_limit, declare_float,
-                                    declare_joint_limits, declare_joint_names, declare_machine)
+                                    declare_joint_limits, declare_joint_names, declare_machine,
+                                    run_node)
 from pkm_control.trajectory import FollowerConfig, JointLimits, TrajectoryFollower
 
 NODE_NAME = 'trajectory_node'
@@ -289,24 +287,7 @@ class TrajectoryNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = TrajectoryNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as error:  # GeometryError, limits, ranges
-        print(f'{NODE_NAME}: error: {error}', file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(TrajectoryNode, NODE_NAME, args)
 
 
 if __name__ == '__main__':
