@@ -1,0 +1,512 @@
+"""Corner blending of polyline tool paths (the G64 P idea), plain numpy, no ROS.
+
+A polyline start -> pose 0 -> pose 1 ... is turned into the path that is
+actually executed: a sequence of *pieces*, straight lines and blend curves.
+Everything is in the workpiece frame {w} (m); path coordinates are arc
+lengths (m).
+
+Blends
+------
+At an interior vertex V where the direction turns by theta (0 < |theta| <=
+``max_angle``), the corner is replaced by a quintic Bezier curve b0..b5 from
+A = V - T_a t_in to B = V + T_b t_out, tangent to both segments:
+
+    b1 = V - T_a (1 - c_a) t_in,   b2 = V - T_a (1 - 2 c_a) t_in + (5/4) kappa_a (c_a T_a)^2 n_in
+    b4 = V + T_b (1 - c_b) t_out,  b3 = V + T_b (1 - 2 c_b) t_out + (5/4) kappa_b (c_b T_b)^2 n_out
+
+(n = the left normal; 5 c T = (T_a + T_b) (theta/2) / tan(theta/2), the
+length of a circular arc with these tangents, so that |dP/du| is close to
+the arc length).  The curve has exactly the curvature kappa_a at A and
+kappa_b at B, so where two pieces meet the curvature is continuous (G2):
+the tool acceleration, hence the joint acceleration, does not jump and the
+joint jerk stays finite (a circular-arc blend would make it infinite where
+it meets a line).
+
+* T_a = T_b = min(half of each adjacent segment, the length for which a
+  zero-end-curvature blend lies ``tolerance`` from V, closed form in
+  :func:`zero_end_deviation`).  Blends never overlap.
+* Next to a straight piece the end curvature is 0.  Where the blends of two
+  neighbouring vertices turning the same way use up the whole segment
+  between them (the chords of a G-code arc), they meet at its midpoint with
+  the average of their mean curvatures (turning / length): the chords of an
+  arc become a curve of almost constant curvature instead of a chain of
+  curvature bumps.
+* A blend with one such curved end and a free straight side turns like a
+  curvature ramp from 0, whose turning is centred 2/3 along it: its free
+  side gets twice the length of the curved one (still at most half of its
+  segment), so the curvature runs linearly into the arc.
+
+Checked on every blend, with a fallback to zero end curvature (and the
+symmetric T) for a blend that fails, for which they hold by construction:
+
+* cross(P', P''), a degree-7 polynomial, has Bernstein coefficients of the
+  sign of the turn, and every control point of the hodograph P' lies
+  ahead along the corner's bisector: the curvature never changes sign and
+  the heading turns monotonically by theta < pi.  Such a convex arc lies
+  in the triangle of its chord and its end tangents, i.e. in (A, V, B):
+  a convex work area that holds A, V and B holds the blend;
+* the distance from V to the curve, at the closest of ``SHAPE_POINTS``
+  samples refined by Newton (a point of the curve, so never less than the
+  true distance), is <= ``tolerance``.  For a convex arc tangent to both
+  segments no point is farther from the polyline than that closest point
+  is from V (the arc from A to it lies in the triangle it forms with its end
+  tangents, whose farthest point from line AV is that point), so the whole
+  blend stays within ``tolerance`` of the programmed polyline.
+
+Corners turning by more than ``max_angle``, every vertex when ``tolerance``
+is 0, and the end of the path are *stops* (the tool is at rest there);
+vertices turning by less than ``COLLINEAR_ANGLE`` need no blend and no stop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+__all__ = ['LINE', 'BLEND', 'COLLINEAR_ANGLE', 'SHAPE_POINTS', 'BlendedPath',
+           'blend_polyline', 'zero_end_deviation']
+
+LINE = 0
+BLEND = 1
+# Direction changes below this (rad) are round-off of a straight line.
+COLLINEAR_ANGLE = 1e-12
+# Points per blend for the deviation and the sampled curvature.
+SHAPE_POINTS = 65
+# Relative margin kept below blend_tolerance.
+TOLERANCE_MARGIN = 1e-9
+# Two blends whose half lengths add up to the segment within this fraction
+# of it meet at its midpoint (no straight piece between them).
+TIGHT = 1e-9
+# Arc length: cells per blend and Gauss-Legendre nodes per cell; Newton steps
+# for the inverse (quadratic convergence from the cell's linear guess).
+ARC_CELLS = 16
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
+_GL_X = 0.5 * (_GL_X + 1.0)
+_GL_W = 0.5 * _GL_W
+NEWTON_STEPS = 2
+# Bernstein -> monomial for degree 5: P(u) = sum_m u^m sum_i M[m, i] b_i.
+_M5 = np.array([[math.comb(5, i) * math.comb(5 - i, m - i) * (-1) ** (m - i) if m >= i
+                 else 0 for i in range(6)] for m in range(6)], dtype=float)
+
+
+def _arc_ratio(theta):
+    """(|theta|/2) / tan(|theta|/2): a circular arc's length over its two tangent lengths."""
+    half = 0.5 * np.abs(np.asarray(theta, dtype=float))
+    with np.errstate(invalid='ignore', divide='ignore'):
+        return np.where(half > 1e-8, half / np.tan(np.maximum(half, 1e-300)), 1.0 - half ** 2 / 3)
+
+
+def _shape_factor(theta):
+    """c of a symmetric blend (module docstring) for turning angles |theta| (rad)."""
+    return 0.4 * _arc_ratio(theta)
+
+
+def zero_end_deviation(theta):
+    """Distance from V to a zero-end-curvature blend, per unit T.
+
+    The blend is symmetric about the corner's bisector; its point there is
+    B(1/2) = V + T (16 - 25 c) / 32 (t_out - t_in), and |t_out - t_in| =
+    2 sin(|theta| / 2).
+    """
+    c = _shape_factor(theta)
+    return (16.0 - 25.0 * c) / 16.0 * np.sin(0.5 * np.abs(np.asarray(theta, dtype=float)))
+
+
+def _left(v):
+    return np.stack([-v[..., 1], v[..., 0]], axis=-1)
+
+
+def _cross(a, b):
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def _controls(half_a, half_b, t_in, t_out, theta, kappa_a, kappa_b):
+    """Control points (N, 6, 2) relative to the corner (T = half_a on the
+    incoming segment, half_b on the outgoing one).  The end speeds |dP/du| =
+    5 c T are both the estimated arc length (T_a + T_b) (theta/2) / tan(theta/2)."""
+    arc = (_arc_ratio(theta) * (half_a + half_b))[:, None] / 5.0
+    ta, tb = half_a[:, None], half_b[:, None]
+    ca, cb = arc / ta, arc / tb
+    n_in, n_out = _left(t_in), _left(t_out)
+    b = np.empty((len(half_a), 6, 2))
+    b[:, 0] = -ta * t_in
+    b[:, 1] = -ta * (1.0 - ca) * t_in
+    b[:, 2] = -ta * (1.0 - 2.0 * ca) * t_in + (1.25 * kappa_a[:, None] * (ca * ta) ** 2) * n_in
+    b[:, 3] = tb * (1.0 - 2.0 * cb) * t_out + (1.25 * kappa_b[:, None] * (cb * tb) ** 2) * n_out
+    b[:, 4] = tb * (1.0 - cb) * t_out
+    b[:, 5] = tb * t_out
+    return b
+
+
+def _poly(coeffs, u, order=0):
+    """Derivative ``order`` of the monomial polynomial (N, 6, 2) at u (N, ...)."""
+    u = np.asarray(u, dtype=float)
+    shape = u.shape
+    u = u.reshape(len(coeffs), -1)
+    result = np.zeros(u.shape + (2,))
+    for m in range(5, order - 1, -1):
+        factor = math.perm(m, order)
+        result = result * u[..., None] + factor * coeffs[:, None, m, :]
+    return result.reshape(shape + (2,))
+
+
+def _speed(coeffs, u):
+    d = _poly(coeffs, u, 1)
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+def _arc_length(coeffs, u0, u1):
+    """Arc length between parameters u0 and u1 (N,), 8-node Gauss-Legendre."""
+    nodes = u0[:, None] + (u1 - u0)[:, None] * _GL_X[None, :]
+    return (u1 - u0) * (_speed(coeffs, nodes) @ _GL_W)
+
+
+def _check_blends(b, t_in, t_out, sign, tolerance):
+    """Which blends satisfy the module docstring's conditions, and their
+    sampled deviation, sampled and bounded curvature (all (N,))."""
+    n = len(b)
+    d = 5.0 * np.diff(b, axis=1)            # hodograph P' control points (N, 5, 2)
+    e = 20.0 * np.diff(b, n=2, axis=1)      # P'' control points (N, 4, 2)
+    # cross(P', P'') as a degree-7 Bernstein polynomial: B^4_i B^3_j =
+    # C(4,i) C(3,j) / C(7,i+j) B^7_{i+j}; non-negative coefficients (times the
+    # turning sign) prove a curvature of one sign everywhere.
+    coef = np.zeros((n, 8))
+    for i in range(5):
+        for j in range(4):
+            coef[:, i + j] += (math.comb(4, i) * math.comb(3, j) / math.comb(7, i + j)
+                               * _cross(d[:, i], e[:, j]))
+    scale = np.abs(coef).max(axis=1)
+    convex = (coef * sign[:, None] >= -1e-12 * scale[:, None]).all(axis=1)
+    bisector = t_in + t_out
+    bisector /= np.linalg.norm(bisector, axis=1)[:, None]
+    along = np.einsum('nkj,nj->nk', d, bisector)
+    forward = along.min(axis=1) > 0.0
+    coeffs = np.einsum('mi,nij->nmj', _M5, b)
+    u = np.broadcast_to(np.linspace(0.0, 1.0, SHAPE_POINTS), (n, SHAPE_POINTS))
+    points = _poly(coeffs, u)
+    distance = np.hypot(points[..., 0], points[..., 1])
+    # The closest sample, refined by Newton on P . P' = 0 near it: the distance
+    # of a point of the curve, so never below the true distance.
+    rows = np.arange(n)
+    best = distance.argmin(axis=1)
+    lo = np.linspace(0.0, 1.0, SHAPE_POINTS)[np.maximum(best - 1, 0)]
+    hi = np.linspace(0.0, 1.0, SHAPE_POINTS)[np.minimum(best + 1, SHAPE_POINTS - 1)]
+    x = u[rows, best][:, None]
+    for _ in range(8):
+        p0, p1, p2 = _poly(coeffs, x), _poly(coeffs, x, 1), _poly(coeffs, x, 2)
+        f = np.einsum('nij,nij->ni', p0, p1)
+        df = np.einsum('nij,nij->ni', p1, p1) + np.einsum('nij,nij->ni', p0, p2)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            x = np.clip(np.nan_to_num(x - f / df), lo[:, None], hi[:, None])
+    refined = _poly(coeffs, x)[:, 0]
+    deviation = np.minimum(distance[rows, best], np.hypot(refined[:, 0], refined[:, 1]))
+    d1, d2 = _poly(coeffs, u, 1), _poly(coeffs, u, 2)
+    speed = np.hypot(d1[..., 0], d1[..., 1])
+    kappa_max = (np.abs(_cross(d1, d2)) / speed ** 3).max(axis=1)
+    second = np.linalg.norm(e, axis=2).max(axis=1)
+    with np.errstate(divide='ignore'):
+        kappa_bound = np.where(forward, second / np.maximum(along.min(axis=1), 0.0) ** 2,
+                               np.inf)
+    ok = convex & forward & (deviation <= tolerance)
+    return ok, deviation, kappa_max, kappa_bound, coeffs
+
+
+def _junction_curvatures(curved, mean):
+    """Signed curvature where blends meet: on segments marked ``curved`` the
+    average of the two blends' mean curvatures (turning / length), 0 elsewhere.
+
+    Along the chords of an arc every blend's mean is the same, so the
+    junctions get it and the blends run at almost constant curvature.  (A
+    least-squares fit of end curvatures to the means alternates along a
+    chain that starts at a straight end; the local average does not.)
+    """
+    junction = np.zeros(len(curved))
+    k = np.flatnonzero(curved)
+    junction[k] = 0.5 * (mean[k - 1] + mean[k])
+    return junction
+
+
+@dataclasses.dataclass
+class BlendedPath:
+    """The executed path as pieces (P of them), in {w} (m).
+
+    :param kind: LINE or BLEND per piece.
+    :param poses: Index of the path pose whose vertex (a blend) or incoming
+        segment (a line) holds the piece.
+    :param starts: Start point of each piece (P, 2).
+    :param ends: End point (P, 2).
+    :param tangents: A line's direction (a blend's incoming one), (P, 2).
+    :param lengths: Arc length (m).
+    :param offsets: Path coordinate of each piece's start (m).
+    :param stop: Whether the tool is at rest at the piece's end.
+    :param corners: A blend's corner V (NaN for lines).
+    :param coeffs: Monomial coefficients of P(u) - V, (P, 6, 2).
+    :param controls: Bezier control points relative to V, (P, 6, 2).
+    :param tables: Arc length at u = k / ARC_CELLS, (P, ARC_CELLS + 1).
+    :param deviations: Sampled distance from V to the blend (m).
+    :param kappa_max: Sampled largest |curvature| (1/m); 0 for lines.
+    :param kappa_bound: A proven bound on it, max |P''| / min |P'|^2 from
+        the control points (1/m); 0 for lines.
+    :param blend_count: Corners blended.
+    :param stop_count: Stops, the end of the path included.
+    """
+
+    kind: np.ndarray
+    poses: np.ndarray
+    starts: np.ndarray
+    ends: np.ndarray
+    tangents: np.ndarray
+    lengths: np.ndarray
+    offsets: np.ndarray
+    stop: np.ndarray
+    corners: np.ndarray
+    coeffs: np.ndarray
+    controls: np.ndarray
+    tables: np.ndarray
+    deviations: np.ndarray
+    kappa_max: np.ndarray
+    kappa_bound: np.ndarray
+    blend_count: int
+    stop_count: int
+
+    @property
+    def count(self) -> int:
+        return len(self.kind)
+
+    @property
+    def total_length(self) -> float:
+        return float(self.lengths.sum())
+
+    # -------------------------------------------------------------- geometry
+    def _parameter(self, piece, local):
+        """Bezier parameter u of arc length ``local`` (m) on blend pieces."""
+        table = self.tables[piece]
+        coeffs = self.coeffs[piece]
+        cell = np.clip((table[:, 1:] <= local[:, None]).sum(axis=1), 0, ARC_CELLS - 1)
+        rows = np.arange(len(piece))
+        low, high = table[rows, cell], table[rows, cell + 1]
+        with np.errstate(invalid='ignore', divide='ignore'):
+            frac = np.clip(np.nan_to_num((local - low) / (high - low)), 0.0, 1.0)
+        u = (cell + frac) / ARC_CELLS
+        for _ in range(NEWTON_STEPS):
+            u0 = np.floor(np.clip(u, 0.0, 1.0) * ARC_CELLS).clip(0, ARC_CELLS - 1)
+            s = table[rows, u0.astype(np.int64)] + _arc_length(coeffs, u0 / ARC_CELLS, u)
+            u = np.clip(u - (s - local) / _speed(coeffs, u[:, None])[:, 0], 0.0, 1.0)
+        return u
+
+    def geometry(self, piece, local):
+        """Points, unit tangents, curvature (1/m, signed, + = left turn) and its
+        arc-length derivative (1/m^2) at arc length ``local`` (m) from the start
+        of pieces ``piece``; the ends of a piece exactly at its end points."""
+        piece = np.asarray(piece, dtype=np.int64)
+        lengths = self.lengths[piece]
+        local = np.clip(np.asarray(local, dtype=float), 0.0, lengths)
+        n = len(piece)
+        kappa = np.zeros(n)
+        kappa_s = np.zeros(n)
+        line = self.kind[piece] == LINE
+        if line.all():  # the common case, and every one with exact stops
+            points = self.starts[piece] + local[:, None] * self.tangents[piece]
+            at_end = local >= lengths
+            points[at_end] = self.ends[piece[at_end]]
+            return points, self.tangents[piece], kappa, kappa_s
+        points = np.empty((n, 2))
+        tangents = np.empty((n, 2))
+        if line.any():
+            p = piece[line]
+            points[line] = self.starts[p] + local[line, None] * self.tangents[p]
+            tangents[line] = self.tangents[p]
+        blend = ~line
+        if blend.any():
+            p = piece[blend]
+            u = self._parameter(p, local[blend])
+            coeffs = self.coeffs[p]
+            d0 = _poly(coeffs, u[:, None])[:, 0]
+            d1 = _poly(coeffs, u[:, None], 1)[:, 0]
+            d2 = _poly(coeffs, u[:, None], 2)[:, 0]
+            d3 = _poly(coeffs, u[:, None], 3)[:, 0]
+            speed = np.hypot(d1[:, 0], d1[:, 1])
+            c12 = _cross(d1, d2)
+            points[blend] = self.corners[p] + d0
+            tangents[blend] = d1 / speed[:, None]
+            kappa[blend] = c12 / speed ** 3
+            dk_du = (_cross(d1, d3) / speed ** 3
+                     - 3.0 * c12 * np.einsum('ij,ij->i', d1, d2) / speed ** 5)
+            kappa_s[blend] = dk_du / speed
+        at_start = local <= 0.0
+        at_end = local >= lengths
+        points[at_start] = self.starts[piece[at_start]]
+        points[at_end] = self.ends[piece[at_end]]
+        return points, tangents, kappa, kappa_s
+
+    def points_at(self, u, piece):
+        """Points at path coordinate ``u`` (m from the start) on pieces ``piece``."""
+        piece = np.asarray(piece, dtype=np.int64)
+        return self.geometry(piece, np.asarray(u, dtype=float) - self.offsets[piece])[0]
+
+    def piece_at(self, u, first=None, last=None):
+        """The piece holding path coordinate ``u``; a piece boundary belongs to
+        the piece that ends there; optionally clipped to [first, last]."""
+        piece = np.searchsorted(self.offsets, u, side='left') - 1
+        piece = np.clip(piece, 0, self.count - 1)
+        if first is not None:
+            piece = np.clip(piece, first, last)
+        return piece
+
+
+def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> BlendedPath:
+    """The executed path of a polyline (segments with positive length).
+
+    :param starts: Segment starts (n, 2), {w} (m).
+    :param ends: Segment ends (n, 2); ends[k] = starts[k + 1].
+    :param poses: Path pose index of each segment's end (n,).
+    :param tolerance: Largest distance (m) of a blend from its corner, >= 0;
+        0 stops at every vertex.
+    :param max_angle: Corners turning by more than this (rad) stop.
+    :return: A :class:`BlendedPath`.
+    """
+    starts = np.asarray(starts, dtype=float).reshape(-1, 2)
+    ends = np.asarray(ends, dtype=float).reshape(-1, 2)
+    poses = np.asarray(poses, dtype=np.int64)
+    n = len(starts)
+    delta = ends - starts
+    lengths = np.hypot(delta[:, 0], delta[:, 1])
+    tangents = delta / lengths[:, None]
+    # Vertex j joins segment j and j + 1.
+    theta = np.arctan2(_cross(tangents[:-1], tangents[1:]),
+                       np.einsum('ij,ij->i', tangents[:-1], tangents[1:]))
+    if tolerance > 0.0:
+        straight = np.abs(theta) < COLLINEAR_ANGLE
+        blended = ~straight & (np.abs(theta) <= max_angle)
+    else:
+        straight = blended = np.zeros(n - 1, dtype=bool)
+    vb = np.flatnonzero(blended)
+    # A hair inside the tolerance, so that round-off of the absolute
+    # coordinates cannot put a blend over it.
+    tolerance = tolerance * (1.0 - TOLERANCE_MARGIN)
+    half_a = np.zeros(n - 1)    # blend length used on segment j (before vertex j)
+    half_b = np.zeros(n - 1)    # and on segment j + 1
+    b = np.zeros((0, 6, 2))
+    if len(vb):
+        th = theta[vb]
+        limit = tolerance / zero_end_deviation(th)
+        base = np.minimum(np.minimum(0.5 * lengths[vb], 0.5 * lengths[vb + 1]), limit)
+        # Tight segments k (between vertices k - 1 and k, both blended, used up):
+        # the blends meet at the midpoint.
+        k = np.arange(1, n - 1)
+        symmetric = np.zeros(n - 1)
+        symmetric[vb] = base
+        tight = np.zeros(n, dtype=bool)
+        tight[k] = (blended[k - 1] & blended[k]
+                    & (symmetric[k - 1] + symmetric[k] >= lengths[k] * (1.0 - TIGHT)))
+        same = np.zeros(n, dtype=bool)
+        same[k] = np.sign(theta[k - 1]) == np.sign(theta[k])
+        curved = tight & same
+
+        def layout(curved):
+            """Blend lengths on each side and the junction curvatures."""
+            ha, hb = symmetric.copy(), symmetric.copy()
+            t_idx = np.flatnonzero(tight)
+            hb[t_idx - 1] = 0.5 * lengths[t_idx]
+            ha[t_idx] = 0.5 * lengths[t_idx]
+            # One curved end and one free (straight) side: a curvature ramp from
+            # 0 to the junction's value turns about its centroid, 2/3 along, so
+            # the free side gets twice the length (at most half its segment).
+            free_in = vb[curved[vb + 1] & ~tight[vb]]
+            ha[free_in] = np.minimum(2.0 * hb[free_in], 0.5 * lengths[free_in])
+            free_out = vb[curved[vb] & ~tight[vb + 1]]
+            hb[free_out] = np.minimum(2.0 * ha[free_out], 0.5 * lengths[free_out + 1])
+            mean = np.zeros(n - 1)  # mean curvature of each blend: turning / length
+            mean[vb] = th / (ha[vb] + hb[vb])
+            return ha, hb, _junction_curvatures(curved, mean)
+
+        for _ in range(n + 1):
+            half_a, half_b, junction = layout(curved)
+            b = _controls(half_a[vb], half_b[vb], tangents[vb], tangents[vb + 1], th,
+                          junction[vb], junction[vb + 1])
+            ok, deviation, kmax, kbound, coeffs = _check_blends(
+                b, tangents[vb], tangents[vb + 1], np.sign(th), tolerance)
+            bad = vb[~ok]
+            curved_bad = bad[curved[bad] | curved[bad + 1]]
+            if not len(curved_bad):
+                break
+            curved[curved_bad] = False
+            curved[curved_bad + 1] = False
+        if not ok.all():
+            # Zero-end symmetric blends: only round-off can put the deviation
+            # over the closed form; shrink those a hair (no longer tight: their
+            # shared ends had curvature 0 already, and a short line appears).
+            bad = vb[~ok]
+            shrink = 0.999 * np.minimum(1.0, tolerance / np.maximum(deviation[~ok], 1e-300))
+            half_a[bad] *= shrink
+            half_b[bad] *= shrink
+            b = _controls(half_a[vb], half_b[vb], tangents[vb], tangents[vb + 1], th,
+                          junction[vb], junction[vb + 1])
+            ok, deviation, kmax, kbound, coeffs = _check_blends(
+                b, tangents[vb], tangents[vb + 1], np.sign(th), tolerance)
+            if not ok.all():  # pragma: no cover - the zero-end shape always qualifies
+                raise RuntimeError('blend construction failed a check')
+    # Assemble the pieces in path order: slot 2j the straight rest of segment
+    # j (if any is left), slot 2j + 1 the blend at vertex j (if blended).
+    blend_of = np.zeros(n - 1, dtype=np.int64)
+    blend_of[vb] = np.arange(len(vb))
+    head = np.concatenate([[0.0], np.where(blended, half_b, 0.0)])
+    tail = np.concatenate([np.where(blended, half_a, 0.0), [0.0]])
+    begin = starts + head[:, None] * tangents
+    finish = ends - tail[:, None] * tangents
+    slots = 2 * n - 1
+    present = np.zeros(slots, dtype=bool)
+    present[0::2] = lengths - head - tail > TIGHT * lengths
+    present[1::2] = blended
+    kind = np.full(slots, LINE, dtype=np.int8)
+    kind[1::2] = BLEND
+    segment = np.arange(slots) // 2
+    start = np.empty((slots, 2))
+    end = np.empty((slots, 2))
+    start[0::2], end[0::2] = begin, finish
+    if len(vb):
+        start[2 * vb + 1] = ends[vb] + b[:, 0]
+        end[2 * vb + 1] = ends[vb] + b[:, 5]
+    length = np.zeros(slots)
+    length[0::2] = np.hypot(*(finish - begin).T)
+    stop = np.zeros(slots, dtype=bool)
+    stop[0::2] = np.concatenate([~(blended | straight), [True]])
+    blend_index = np.zeros(slots, dtype=np.int64)
+    blend_index[1::2] = blend_of
+    kind, segment, start, end, length, stop, blend_index = (
+        x[present] for x in (kind, segment, start, end, length, stop, blend_index))
+    count = len(kind)
+    # Where two blends meet, one point: the later blend starts where the earlier ends.
+    meet = np.flatnonzero((kind[1:] == BLEND) & (kind[:-1] == BLEND)) + 1
+    start[meet] = end[meet - 1]
+    corner = np.full((count, 2), np.nan)
+    coeffs_all = np.zeros((count, 6, 2))
+    control = np.zeros((count, 6, 2))
+    table = np.zeros((count, ARC_CELLS + 1))
+    dev = np.zeros(count)
+    kmax_all = np.zeros(count)
+    kbound_all = np.zeros(count)
+    is_blend = np.flatnonzero(kind == BLEND)
+    if len(is_blend):
+        i = blend_index[is_blend]
+        corner[is_blend] = ends[vb[i]]
+        coeffs_all[is_blend] = coeffs[i]
+        control[is_blend] = b[i]
+        edges = np.linspace(0.0, 1.0, ARC_CELLS + 1)
+        cells = _arc_length(np.repeat(coeffs[i], ARC_CELLS, axis=0),
+                            np.tile(edges[:-1], len(i)), np.tile(edges[1:], len(i)))
+        table[is_blend, 1:] = np.cumsum(cells.reshape(len(i), ARC_CELLS), axis=1)
+        length[is_blend] = table[is_blend, -1]
+        dev[is_blend] = deviation[i]
+        kmax_all[is_blend] = kmax[i]
+        kbound_all[is_blend] = kbound[i]
+    stop[-1] = True
+    offset = np.concatenate([[0.0], np.cumsum(length)[:-1]])
+    return BlendedPath(kind=kind, poses=poses[segment], starts=start,
+                       ends=end, tangents=tangents[segment],
+                       lengths=length, offsets=offset, stop=stop, corners=corner,
+                       coeffs=coeffs_all, controls=control, tables=table, deviations=dev,
+                       kappa_max=kmax_all, kappa_bound=kbound_all, blend_count=int(len(vb)),
+                       stop_count=int(stop.sum()))
