@@ -15,12 +15,14 @@ are values: nothing here raises on bad input.
 
 Conservative sampling
 ---------------------
-Samples are spaced at most ``sample_spacing`` along every segment, and
-each interval between neighbouring samples is *certified*: the measures
-are shown to stay within their bounds everywhere in between, not only at
-the samples.  The bounds on how fast they can change come from the
-strut angles theta_i (P = C_i + L e(theta_i)), with
-c_i = |cos(theta_i - alpha_i)| = |B_ii| / L the serial distance of leg i:
+Samples are spaced at most ``sample_spacing`` along every piece of the
+executed path (see Blending: the segments, or the straight pieces and the
+blend curves that replace the corners), and each interval between
+neighbouring samples is *certified*: the measures are shown to stay within
+their bounds everywhere in between, not only at the samples.  The bounds on
+how fast they can change come from the strut angles theta_i (P = C_i + L
+e(theta_i)), with c_i = |cos(theta_i - alpha_i)| = |B_ii| / L the serial
+distance of leg i; sigma and ds are path lengths (arc lengths on a blend):
 
 1. Moving the tool by ds along any path turns strut i by at most
    |dtheta_i| <= ds / (L c_i)  (solve dP = drho_i u_i + L dtheta_i e_i^perp).
@@ -31,21 +33,29 @@ c_i = |cos(theta_i - alpha_i)| = |B_ii| / L the serial distance of leg i:
    |dtheta_1| + |dtheta_2| <= 2 ds / (L c); integrated with (2):
    drop <= 2 (c0 - c_lo).
 4. A slider moves by |drho_i| <= ds / c_i; integrated: <= L (c0 - c_lo).
-   Along a straight segment also |rho_i''| = b^2 L^2 / r^3 <= 1 / (L c^3)
-   (r = L c_i, from the closed-form IK), so between two samples h apart
-   rho_i stays within h^2 / (8 L c_lo^3) of the chord between them; the
-   guard uses whichever of the two bounds certifies.
+   Along a path of curvature kappa also |rho_i''| <= 1 / (L c^3) + kappa / c
+   (the straight-line term b^2 L^2 / r^3 with r = L c_i, from the closed-form
+   IK, plus grad(rho_i) . kappa n with |grad rho_i| = 1 / c_i), so between two
+   samples h apart rho_i stays within h^2 / 8 times that bound of the chord
+   between them (kappa: the blend's proven curvature bound, 0 on a line);
+   the guard uses whichever of the two bounds certifies.
 5. J^-1 = B^-1 A has rows e_i^T / c_i, so it depends on the strut angles
    only; d(e_i / c_i)/dtheta_i has norm 1 / c_i^2, so ||dJ^-1|| <=
    sqrt(2) ds / (L c^3) and (Weyl) its singular values mu = 1/lambda move
    by at most sqrt(2) (1 / c_lo - 1 / c0).
-6. The work area is a convex rectangle and segments are straight, so a
-   segment is inside when its samples are.
+6. The work area is a convex rectangle.  A straight piece is inside when
+   its samples are.  A blend lies in the triangle of its corner V and its
+   two ends (pkm_control.blending), so it is inside when they are: its
+   ends are samples, and its corner is checked too (a corner outside the
+   work area is rejected even if its blend would cut inside it: the
+   program asks for that point).  So a blend never leaves the work area
+   when the programmed corner lies in it; it can, unlike the polyline,
+   cross a lambda or margin bound, which the certification along it finds.
 
 Every point of an interval of length h lies within sigma = h/2 of one of
 its ends, plus ``chord_tolerance`` for the trajectory node's interpolation
 between setpoints (which keeps the tool within that distance of the
-checked segment; the sliders' range is instead checked on that
+checked path; the sliders' range is instead checked on that
 interpolation exactly, see Timing).  So a sample must clear its bound by
 the change (2)-(5) allow over sigma.  An interval whose ends do not is
 subdivided (up to ``REFINE_DEPTH`` times by ``REFINE_FACTOR``) until it is
@@ -55,26 +65,50 @@ rejects it too: the guard never admits what it could not prove.  The
 lambda bounds therefore need a little headroom where a design puts lambda
 exactly on them (the YAML start values: 0.1 %).
 
+Blending
+--------
+With ``blend_tolerance`` = 0 (the default) the tool stops exactly at every
+vertex.  With ``blend_tolerance`` > 0 every corner turning by at most
+``blend_max_angle`` is replaced by a G2 blend curve that stays within
+``blend_tolerance`` of the corner and of the polyline and uses at most
+half of each adjacent segment (:mod:`pkm_control.blending`); collinear
+vertices need none; sharper corners and the end of the path stay exact
+stops.  The verdict's ``index`` counts samples along the executed path
+and ``segment`` names the pose whose vertex (a blend) or incoming segment
+(a line) holds the offender.
+
 Timing
 ------
-Each segment gets a jerk-limited rest-to-rest tool-speed profile (Ruckig
-offline ``calculate`` on the path coordinate: exact stop at every corner)
-with the feed, ``max_tool_acceleration`` and ``max_tool_jerk``.  The joint
-rates follow exactly from the path derivatives of the closed-form IK:
-rho_dot = rho' s_dot, rho_ddot = rho'' s_dot^2 + rho' s_ddot,
-rho_dddot = rho''' s_dot^3 + 3 rho'' s_dot s_ddot + rho' s_dddot, with rho' =
-J^-1 t.  They are evaluated on a dense grid of every phase; where a joint
-limit would be exceeded the segment's profile is slowed by the time
-scaling that brings the worst ratio back to 1 (velocity ~ 1/k,
-acceleration ~ 1/k^2, jerk ~ 1/k^3, exact for Ruckig's time-optimal
-profile), with ``LIMIT_MARGIN`` for what lies between grid points.  The
-setpoints are then placed at the profile's phase boundaries and refined
-until the cubic Hermite interpolation of (position, velocity) between
-them, mapped through the direct kinematics, stays within
-``chord_tolerance`` of the planned tool point (checked at three interior
-points of every interval), and the interpolated sliders stay in
-[0, joint_range] (exact extrema of each cubic, as the trajectory node
-checks them).  All segments are timed at once (numpy over segments).
+The tool speed along the path is planned between stops (the start, the
+end, unblended corners) in *zones*: runs of pieces whose speed caps agree
+within ``ZONE_TOLERANCE`` (a line: the feed; a blend: the feed and
+sqrt(max_tool_acceleration / kappa_max), so that the normal acceleration
+stays within the limit).  Zones meet at knots with zero path acceleration,
+whose speeds come from a forward and a backward pass (a jerk-limited speed
+change from v0 to v1 needs the distance (v0 + v1) / 2 times |v1 - v0| / a
++ a / j, or times 2 sqrt(|v1 - v0| / j) below a^2 / j); each zone is one
+jerk-limited Ruckig profile (offline ``calculate``) from its start to its
+end speed with its cap, ``max_tool_acceleration`` and ``max_tool_jerk``
+along the path.  With exact stops every zone is a segment and its profile
+a rest-to-rest one.  The joint rates follow exactly from the path
+derivatives of the closed-form IK: rho_dot = rho' s_dot, rho_ddot = rho''
+s_dot^2 + rho' s_ddot, rho_dddot = rho''' s_dot^3 + 3 rho'' s_dot s_ddot +
+rho' s_dddot, with rho' = J^-1 t and the curvature and its derivative in
+rho'' and rho'''.  They are evaluated on a dense grid of every phase and
+of every blend; where a joint limit would be exceeded the pieces concerned
+are slowed by the time scaling that brings their worst ratio back to 1
+(velocity ~ 1/k, acceleration ~ 1/k^2, jerk ~ 1/k^3, applied to their cap
+and limits: exact for Ruckig's time-optimal profile of a lone zone), with
+``LIMIT_MARGIN`` for what lies between grid points, and planned again;
+after ``TIMING_ROUNDS`` rounds a motion between two stops that still
+exceeds a limit is slowed as a whole by that time scaling, which is exact.
+The setpoints are then placed at the profile's phase boundaries and the
+pieces' ends and refined until the cubic Hermite interpolation of
+(position, velocity) between them, mapped through the direct kinematics,
+stays within ``chord_tolerance`` of the planned tool point (checked at
+three interior points of every interval), and the interpolated sliders
+stay in [0, joint_range] (exact extrema of each cubic, as the trajectory
+node checks them).  All zones are timed at once (numpy over zones).
 """
 
 from __future__ import annotations
@@ -87,11 +121,12 @@ from typing import Optional
 import numpy as np
 
 from pkm_control import kinematics as kin
+from pkm_control.blending import BLEND, blend_polyline
 from pkm_control.kinematics import PointStatus
 
 __all__ = ['Code', 'CODE_DESCRIPTIONS', 'GuardConfig', 'JointSamples', 'Verdict', 'Guard',
            'resolve_frame', 'ToolState', 'hermite_range', 'REFINE_DEPTH', 'REFINE_FACTOR',
-           'LIMIT_MARGIN']
+           'LIMIT_MARGIN', 'BLEND_MAX_ANGLE_LIMIT']
 
 # Certification refinement: an uncertified interval is cut into
 # REFINE_FACTOR pieces, at most REFINE_DEPTH times (1 mm -> 0.5 nm, below the
@@ -102,10 +137,33 @@ REFINE_DEPTH = 7
 # this relative margin for the rates between them (they change by far less
 # than 1 % between grid points spaced sample_spacing apart).
 LIMIT_MARGIN = 0.01
-# Grid points per profile phase for the joint-rate verification (at least).
+# Grid points per profile phase for the joint-rate verification (at least),
+# and per blend (its curvature, hence the joint rates, change along it).
 PHASE_POINTS = 16
+BLEND_POINTS = 33
+# Rounds of local slowing before a motion between stops is slowed as a whole.
+TIMING_ROUNDS = 6
+# Consecutive pieces whose speed caps agree within this fraction share one
+# zone (one profile at the lowest cap): fewer knots at zero acceleration.
+ZONE_TOLERANCE = 0.03
+# The blend speed cap keeps kappa v^2 this far below max_tool_acceleration
+# (kappa_max is sampled on SHAPE_POINTS points of the blend).
+KAPPA_MARGIN = 0.01
+# The passes aim for this fraction of a zone's length, so that Ruckig's
+# profile between the knot speeds surely exists.
+PASS_SLACK = 1e-6
+# Zones shorter than this (m) are crossed at constant speed: Ruckig cannot
+# time such a sliver between two different speeds reliably.
+TINY_ZONE = 1e-7
+# Largest blend_max_angle (rad): blending a near reversal makes no sense.
+BLEND_MAX_ANGLE_LIMIT = 3.0
 # Segments shorter than this fraction of L are dropped as duplicate vertices.
 MIN_SEGMENT = 1e-9
+# Bisection steps for the time at a path coordinate: 2^-44 of a phase
+# (below 1e-12 s for phases up to 17 s).
+TIME_BISECTIONS = 44
+# Setpoints of one zone closer in time than this (s) are one.
+MIN_SETPOINT_STEP = 1e-9
 # Chord refinement rounds and the interior fractions the chord is checked at.
 CHORD_ROUNDS = 12
 CHORD_FRACTIONS = np.array([0.25, 0.5, 0.75])
@@ -204,6 +262,10 @@ class GuardConfig:
     :param max_joint_jerk: Per-slider limits (m/s^3).
     :param max_samples: Most check samples a motion may need.
     :param max_setpoints: Most setpoints a trajectory may have.
+    :param blend_tolerance: Largest distance (m) of a corner blend from the
+        corner, >= 0; 0 stops exactly at every vertex.
+    :param blend_max_angle: Corners turning by more than this (rad, in [0,
+        BLEND_MAX_ANGLE_LIMIT]) stop exactly even when blending.
     :raises ValueError: naming the field and its bound.
     """
 
@@ -221,11 +283,14 @@ class GuardConfig:
     max_joint_jerk: tuple = (20.0, 20.0)
     max_samples: int = 500_000
     max_setpoints: int = 50_000
+    blend_tolerance: float = 0.0
+    blend_max_angle: float = math.pi / 3.0
 
     def __post_init__(self):
         for name in ('lambda_min', 'lambda_max', 'parallel_margin', 'serial_margin',
                      'sample_spacing', 'chord_tolerance', 'feed_rate',
-                     'max_tool_acceleration', 'max_tool_jerk'):
+                     'max_tool_acceleration', 'max_tool_jerk', 'blend_tolerance',
+                     'blend_max_angle'):
             value = getattr(self, name)
             if isinstance(value, int) and not isinstance(value, bool):
                 object.__setattr__(self, name, float(value))
@@ -240,6 +305,13 @@ class GuardConfig:
             value = getattr(self, name)
             if not (isinstance(value, float) and 0.0 <= value < 1.0):
                 raise ValueError(f'{name} must be in [0, 1), got {value!r}')
+        value = self.blend_tolerance
+        if not (isinstance(value, float) and math.isfinite(value) and value >= 0.0):
+            raise ValueError(f'blend_tolerance must be a finite number >= 0 m, got {value!r}')
+        value = self.blend_max_angle
+        if not (isinstance(value, float) and 0.0 <= value <= BLEND_MAX_ANGLE_LIMIT):
+            raise ValueError(f'blend_max_angle must be in [0, {BLEND_MAX_ANGLE_LIMIT}] rad, '
+                             f'got {value!r}')
         for name, unit in (('max_joint_velocity', 'm/s'), ('max_joint_acceleration', 'm/s^2'),
                            ('max_joint_jerk', 'm/s^3')):
             values = tuple(float(v) for v in getattr(self, name))
@@ -264,12 +336,13 @@ class JointSamples:
     :param times: Time from start (s), (N,), times[0] = 0.
     :param positions: Slider positions rho (m), (N, 2).
     :param velocities: Slider velocities (m/s), (N, 2); zero at the start,
-        at every corner and at the end.
+        at every stop (every corner with exact stops) and at the end.
     :param accelerations: Slider accelerations (m/s^2), (N, 2), of the planned
         motion (not published: the trajectory node interpolates position and
         velocity).
     :param tool_points: Planned tool points in {w} (m), (N, 2).
-    :param segments: Index of the path pose ending each setpoint's segment, (N,).
+    :param segments: Index of the path pose whose vertex (a blend) or incoming
+        segment holds each setpoint's tool point, (N,).
     """
 
     times: np.ndarray
@@ -284,14 +357,20 @@ class JointSamples:
 class Verdict:
     """The guard's answer to one target or path.
 
-    ``index`` counts check samples along the whole motion (0 is the start;
-    segment k adds ceil(length_k / sample_spacing) equally spaced samples
-    ending at its pose); for an offence found by refinement between two
-    samples it is the sample after it, and ``x``, ``y`` are the exact
-    offending point.  Input errors (no sample involved) have index -1 and
-    ``segment`` the offending pose (-1 if none).  The measures are over the
-    check samples of the admitted motion; for a rejection, over the samples
-    up to and including the offending one (NaN where there were none).
+    ``index`` counts check samples along the whole executed motion (0 is
+    the start; each piece adds ceil(length / sample_spacing) samples equally
+    spaced in arc length and ending at its end; with exact stops the pieces
+    are the segments, ending at their poses); for an offence found by
+    refinement between two samples it is the sample after it, and ``x``,
+    ``y`` are the exact offending point; for a blended corner outside the
+    work area it is the blend's first sample and ``x``, ``y`` the corner.
+    ``segment`` is the index of the path pose whose vertex (a blend) or
+    incoming segment holds the offender.  Input errors (no sample involved)
+    have index -1 and ``segment`` the offending pose (-1 if none).  The
+    measures are over the check samples of the admitted motion; for a
+    rejection, over the samples up to and including the offending one (NaN
+    where there were none).  ``blended_corners`` and ``exact_stops`` (the
+    end included) describe the executed path.
     """
 
     code: Code
@@ -314,6 +393,8 @@ class Verdict:
     path_length: float = math.nan
     check_samples: int = 0
     chord_error_max: float = math.nan
+    blended_corners: int = 0
+    exact_stops: int = 0
     trajectory: Optional[JointSamples] = None
 
     @property
@@ -346,6 +427,8 @@ class Verdict:
             'check_samples': str(int(self.check_samples)),
             'setpoints': str(0 if self.trajectory is None else len(self.trajectory.times)),
             'chord_error_max': number(self.chord_error_max),
+            'blended_corners': str(int(self.blended_corners)),
+            'exact_stops': str(int(self.exact_stops)),
         }
 
 
@@ -450,7 +533,8 @@ class Guard:
         """
         w, h = self.work_area.width, self.work_area.height
         loop = [[w, 0.0], [w, h], [0.0, h], [0.0, 0.0], [w, h], [0.0, h], [w, 0.0]]
-        return self.plan([0.0, 0.0], _as_point_list(loop), request='work_area', timed=False)
+        return self.plan([0.0, 0.0], _as_point_list(loop), request='work_area', timed=False,
+                         blend=False)
 
     def check_input(self, vertices, feed_rate=None, request='tool_path') -> Optional[Verdict]:
         """The input checks alone (no start needed): a rejection, or None.
@@ -485,7 +569,7 @@ class Guard:
         return None
 
     def plan(self, start, vertices, feed_rate=None, request='tool_path',
-             timed: bool = True) -> Verdict:
+             timed: bool = True, blend: bool = True) -> Verdict:
         """Check the motion as a whole; time it if it is admitted.
 
         :param start: The current tool point (2,) in {w} (m).
@@ -494,6 +578,8 @@ class Guard:
         :param request: 'tool_target' or 'tool_path' (copied into the verdict).
         :param timed: False to check only (an admitted verdict then has no
             trajectory).
+        :param blend: False to check the polyline itself (exact stops)
+            whatever ``config.blend_tolerance`` says.
         :return: A :class:`Verdict`; ``verdict.trajectory`` when admitted.
         """
         cfg = self.config
@@ -516,26 +602,30 @@ class Guard:
                           f'{start_arr[0].tolist()} is not finite', index=0)
         feed = float(feed)
 
-        path = _Polyline(start_arr[0], vertices, MIN_SEGMENT * self.geometry.strut_length)
-        if path.count == 0:
+        min_length = MIN_SEGMENT * self.geometry.strut_length
+        starts, ends, poses = _segments(start_arr[0], vertices, min_length)
+        if len(poses) == 0:
             what = 'the target is' if request == 'tool_target' else 'every pose is'
             return reject(Code.DEGENERATE_PATH,
                           f'{what} at the start ({start_arr[0, 0]:.6f}, {start_arr[0, 1]:.6f}) m '
-                          f'(within {path.min_length:.1e} m): nothing to move')
+                          f'(within {min_length:.1e} m): nothing to move')
+        path = blend_polyline(starts, ends, poses, cfg.blend_tolerance if blend else 0.0,
+                              cfg.blend_max_angle)
 
-        per_segment = np.maximum(1, np.ceil(path.lengths / cfg.sample_spacing)).astype(np.int64)
-        total = 1 + int(per_segment.sum())
+        per_piece = np.maximum(1, np.ceil(path.lengths / cfg.sample_spacing)).astype(np.int64)
+        total = 1 + int(per_piece.sum())
         if total > cfg.max_samples:
             return reject(Code.TOO_MANY_SAMPLES,
-                          f'the motion ({path.lengths.sum():.4f} m) needs {total} check samples '
+                          f'the motion ({path.total_length:.4f} m) needs {total} check samples '
                           f'at sample_spacing {cfg.sample_spacing} m, more than max_samples '
-                          f'{cfg.max_samples}', path_length=float(path.lengths.sum()))
+                          f'{cfg.max_samples}', path_length=path.total_length)
 
-        offence, grid = self._check(path, per_segment)
+        offence, grid = self._check(path, per_piece)
         measures = grid['measures']
         last = len(measures) if offence is None else offence['index'] + 1
         seen = _seen(measures[:last])
-        common = dict(path_length=float(path.lengths.sum()), check_samples=total, **seen)
+        common = dict(path_length=path.total_length, check_samples=total,
+                      blended_corners=path.blend_count, exact_stops=path.stop_count, **seen)
         if offence is not None:
             return reject(offence['code'], offence['reason'], index=offence['index'],
                           segment=int(path.poses[offence['segment']]),
@@ -579,21 +669,22 @@ class Guard:
             codes[failing[k]] = k + 1
         return codes
 
-    def _joints_by_curvature(self, ma, mb, spacing) -> np.ndarray:
+    def _joints_by_curvature(self, ma, mb, spacing, kappa=0.0) -> np.ndarray:
         """True where the sliders provably stay in range between two samples.
 
-        |rho_i''| <= 1 / (L c^3) along a straight segment, so rho_i stays
-        within K h^2 / 8 of the chord between the two samples; with the
-        serial bound of the module docstring for c over the interval.  Much
-        tighter than the first-order bound where a segment touches a joint
-        limit tangentially (as the design's work area does).
+        |rho_i''| <= K = 1 / (L c^3) + kappa / c along a path of curvature at
+        most kappa (0 on a straight piece), so rho_i stays within K h^2 / 8
+        of the chord between the two samples; with the serial bound of the
+        module docstring for c over the interval.  Much tighter than the
+        first-order bound where a segment touches a joint limit tangentially
+        (as the design's work area does).
         """
         geom = self.geometry
         length = geom.strut_length
         with np.errstate(invalid='ignore', divide='ignore'):
             c_sq = np.minimum(ma[:, 0], mb[:, 0]) ** 2 - spacing / length
             c_lo = np.sqrt(np.maximum(c_sq, 0.0))
-            bump = spacing * spacing / (8.0 * length * c_lo ** 3)
+            bump = spacing * spacing / 8.0 * (1.0 / (length * c_lo ** 3) + kappa / c_lo)
             tol = kin.JOINT_RANGE_TOLERANCE * length
             ok = c_sq > 0.0
             for col in (4, 5):
@@ -642,13 +733,17 @@ class Guard:
             codes[failing[k]] = k + 1
         return codes
 
-    def _check(self, path, per_segment):
-        """First offence along the motion (dict) or None, and the grid samples."""
+    def _check(self, path, per_piece):
+        """First offence along the motion (dict) or None, and the grid samples.
+
+        ``path`` is the executed path (:class:`~pkm_control.blending.BlendedPath`);
+        ``per_piece`` the number of grid samples each piece adds.
+        """
         cfg = self.config
-        seg = np.repeat(np.arange(path.count), per_segment)
-        first = np.concatenate([[0], np.cumsum(per_segment)[:-1]])
+        seg = np.repeat(np.arange(path.count), per_piece)
+        first = np.concatenate([[0], np.cumsum(per_piece)[:-1]])
         step = np.arange(len(seg)) - first[seg] + 1
-        frac = step / per_segment[seg]
+        frac = step / per_piece[seg]
         u = np.concatenate([[0.0], path.offsets[seg] + frac * path.lengths[seg]])
         seg = np.concatenate([[0], seg])
         points = path.points_at(u, seg)
@@ -662,7 +757,13 @@ class Guard:
             i = int(bad[0])
             best = (u[i], self._offence(_SAMPLE_CODES[codes[i] - 1], i, seg[i], points[i],
                                         m[i], path))
-        # Intervals between grid samples, all inside one segment by construction.
+        # A blend is certified inside the (convex) work area by its corner.
+        blends = np.flatnonzero(path.kind == BLEND)
+        outside = blends[~self.work_area.contains(path.corners[blends])]
+        if len(outside) and (best is None or path.offsets[outside[0]] < best[0]):
+            p = int(outside[0])
+            best = (path.offsets[p], self._corner_offence(int(first[p]) + 1, p, path))
+        # Intervals between grid samples, all inside one piece by construction.
         a = np.arange(len(u) - 1)
         limit = best[0] if best else math.inf
         keep = (codes[a] == 0) & (codes[a + 1] == 0) & (u[a] < limit)
@@ -671,7 +772,8 @@ class Guard:
                 'ma': m[a], 'mb': m[a + 1]}
         for depth in range(REFINE_DEPTH + 1):
             half = 0.5 * (ints['ub'] - ints['ua'])
-            curved = self._joints_by_curvature(ints['ma'], ints['mb'], 2.0 * half)
+            curved = self._joints_by_curvature(ints['ma'], ints['mb'], 2.0 * half,
+                                               path.kappa_bound[ints['seg']])
             cert_a = self._certify(ints['ma'], half, cfg.chord_tolerance, curved)
             cert_b = self._certify(ints['mb'], half, cfg.chord_tolerance, curved)
             failed = (cert_a > 0) | (cert_b > 0)
@@ -775,6 +877,17 @@ class Guard:
         return {'code': code, 'reason': f'{where} {detail}', 'index': int(index),
                 'segment': int(seg), 'point': point}
 
+    def _corner_offence(self, index, piece, path):
+        area = self.work_area
+        corner = path.corners[piece]
+        pose = int(path.poses[piece])
+        return {'code': Code.OUTSIDE_WORK_AREA, 'index': int(index), 'segment': int(piece),
+                'point': corner,
+                'reason': f'the corner at pose {pose} (x={corner[0]:.6f}, y={corner[1]:.6f} m, '
+                          f'workpiece frame) is outside the work area [0, {area.width:.6f}] x '
+                          f'[0, {area.height:.6f}] m; its blend (from sample {index} on) is '
+                          f'certified inside the work area only when the corner is'}
+
     def _uncertified(self, code, index, seg, point, m, spacing, path):
         cfg = self.config
         what = {
@@ -802,53 +915,133 @@ class Guard:
                           f'the bound to be certified'}
 
     # ----------------------------------------------------------------- timing
-    def _profiles(self, lengths, velocity, acceleration, jerk) -> '_Profiles':
-        """Rest-to-rest jerk-limited profiles over ``lengths`` (m), one Ruckig call each."""
+    def _profiles(self, zones) -> '_Profiles':
+        """One jerk-limited profile per zone (Ruckig ``calculate``): from its start
+        to its end speed, both at zero path acceleration, within its limits."""
         rk = self._ruckig
         inp = self._input
         inp.current_position = [0.0]
-        inp.current_velocity = [0.0]
         inp.current_acceleration = [0.0]
-        inp.target_velocity = [0.0]
         inp.target_acceleration = [0.0]
-        inp.max_velocity = [float(velocity)]
-        inp.max_acceleration = [float(acceleration)]
-        inp.max_jerk = [float(jerk)]
-        phases = np.empty((5, len(lengths), 7))  # t, j, a, v, p
-        for k, length in enumerate(lengths):
-            inp.target_position = [float(length)]
+        phases = np.zeros((5, len(zones.lengths), 7))  # t, j, a, v, p
+        for k in range(len(zones.lengths)):
+            length = float(zones.lengths[k])
+            if length < TINY_ZONE and zones.v_start[k] > 0.0:
+                phases[0, k, 3] = length / zones.v_start[k]  # the passes made v_end = v_start
+                phases[3, k] = zones.v_start[k]
+                phases[4, k, 4:] = length
+                continue
+            velocity, acceleration, jerk = (float(zones.caps[k]), float(zones.accelerations[k]),
+                                            float(zones.jerks[k]))
+            inp.current_velocity = [float(zones.v_start[k])]
+            inp.target_velocity = [float(zones.v_end[k])]
+            inp.target_position = [length]
+            inp.max_velocity = [velocity]
+            inp.max_acceleration = [acceleration]
+            inp.max_jerk = [jerk]
             try:
                 result = self._otg.calculate(inp, self._trajectory)
             except (rk.RuckigError, ValueError) as error:
                 raise _TimingError(Code.TIMING_FAILED,
-                                   f'Ruckig could not time a {length:.6f} m segment at '
+                                   f'Ruckig could not time a {length:.6f} m stretch at '
                                    f'{velocity:.6g} m/s, {acceleration:.6g} m/s^2, {jerk:.6g} '
                                    f'm/s^3: {_first_line(error)}') from None
             if result not in (rk.Result.Working, rk.Result.Finished):
                 raise _TimingError(Code.TIMING_FAILED,
-                                   f'Ruckig returned {result} for a {length:.6f} m segment')
+                                   f'Ruckig returned {result} for a {length:.6f} m stretch')
             profile = self._trajectory.profiles[0][0]
-            if profile.brake.duration > 0.0:  # pragma: no cover - rest start never brakes
+            if profile.brake.duration > 0.0:  # pragma: no cover - starts within the limits
                 raise _TimingError(Code.TIMING_FAILED, 'unexpected Ruckig brake profile')
             phases[0, k] = profile.t
             phases[1, k] = profile.j
             phases[2, k] = profile.a[:7]
             phases[3, k] = profile.v[:7]
             phases[4, k] = profile.p[:7]
-        return _Profiles(*phases, np.asarray(lengths, dtype=float))
+        prof = _Profiles(*phases, np.asarray(zones.lengths, dtype=float))
+        low = prof.speed_range()[0]
+        backwards = np.flatnonzero(low < -1e-9 * np.maximum(zones.caps, 1e-300))
+        if len(backwards):  # the passes leave room: a profile never reverses
+            k = int(backwards[0])
+            raise _TimingError(Code.TIMING_FAILED,
+                               f'the speed profile of a {zones.lengths[k]:.6f} m stretch would '
+                               f'run backwards ({low[k]:.3e} m/s)')
+        return prof
 
-    def _path_derivatives(self, points_w, tangent_w):
-        """rho and its first three derivatives along unit directions ({w}), (N, 2) each.
+    def _zones(self, path, caps, accelerations, jerks) -> '_Zones':
+        """Zones of the module docstring and their knot speeds (forward and
+        backward passes); per piece: speed cap (m/s), path acceleration and
+        jerk limits."""
+        count = path.count
+        first, last = [], []
+        p = 0
+        tiny = MIN_SEGMENT * self.geometry.strut_length
+        if path.stop.all():  # exact stops: one zone per piece
+            first = last = np.arange(count)
+            p = count
+        while p < count:
+            start = p
+            low = high = caps[p]
+            while not path.stop[p] and p + 1 < count:
+                cap = caps[p + 1]
+                new_low, new_high = min(low, cap), max(high, cap)
+                # A tiny piece joins unless it would lower the zone's cap.
+                if (new_high <= new_low * (1.0 + ZONE_TOLERANCE)
+                        or (path.lengths[p + 1] < tiny and cap >= low)):
+                    p += 1
+                    low, high = new_low, new_high
+                else:
+                    break
+            first.append(start)
+            last.append(p)
+            p += 1
+        first = np.array(first, dtype=np.int64)
+        last = np.array(last, dtype=np.int64)
+        zone_of = np.repeat(np.arange(len(first)), last - first + 1)
+        z_caps = np.minimum.reduceat(caps, first)
+        z_acc = np.minimum.reduceat(accelerations, first)
+        z_jerk = np.minimum.reduceat(jerks, first)
+        lengths = np.add.reduceat(path.lengths, first)
+        end_stop = path.stop[last]
+        start_stop = np.concatenate([[True], end_stop[:-1]])
+        spans = np.concatenate([[0], np.cumsum(end_stop[:-1])])
+        zones_n = len(first)
+        # Knot speeds: at most the lower of the two caps, 0 at stops.
+        knots = np.zeros(zones_n + 1)
+        knots[1:-1] = np.where(end_stop[:-1], 0.0, np.minimum(z_caps[:-1], z_caps[1:]))
+        room = np.where(lengths < TINY_ZONE, 0.0, lengths * (1.0 - PASS_SLACK))
+        for z in np.flatnonzero(~end_stop):  # a knot at a stop stays at 0
+            knots[z + 1] = min(knots[z + 1], _reach(knots[z], room[z], z_acc[z], z_jerk[z]))
+        for z in np.flatnonzero(~start_stop)[::-1]:
+            knots[z] = min(knots[z], _reach(knots[z + 1], room[z], z_acc[z], z_jerk[z]))
+        return _Zones(first=first, last=last, zone_of=zone_of, offsets=path.offsets[first],
+                      lengths=lengths, caps=z_caps, accelerations=z_acc, jerks=z_jerk,
+                      v_start=knots[:-1].copy(), v_end=knots[1:].copy(),
+                      start_stop=start_stop, end_stop=end_stop, spans=spans)
 
-        ``tangent_w`` is one direction (2,) or one per point (N, 2).
-        From rho_i = (P - A_i).u_i - w_i sqrt(L^2 - X_i^2), X_i = (P - A_i) x u_i,
-        with dP/ds = t: rho' = t.u_i + w_i X_i b_i / r_i, rho'' = w_i b_i^2 L^2 / r_i^3,
-        rho''' = 3 w_i b_i^3 L^2 X_i / r_i^5, where b_i = t x u_i, r_i = sqrt(L^2 - X_i^2).
+    def _path_derivatives(self, points_w, tangent_w, curvature=None, curvature_rate=None):
+        """rho and its first three arc-length derivatives along a path ({w}), (N, 2) each.
+
+        ``tangent_w`` is the unit tangent, one (2,) or one per point (N, 2);
+        ``curvature`` (1/m, + = left turn) and ``curvature_rate`` (1/m^2) per
+        point, or None for a straight line.  With dP/ds = t, d2P/ds2 = kappa n,
+        d3P/ds3 = kappa' n - kappa^2 t and, per leg, rho_i = (P - A_i).u_i -
+        w_i r_i, X_i = (P - A_i) x u_i, r_i = sqrt(L^2 - X_i^2):
+        rho' = t.u + w X X' / r, rho'' = P''.u + w (L^2 X'^2 / r^3 + X X'' / r),
+        rho''' = P'''.u + w (3 L^2 X X'^3 / r^5 + 3 L^2 X' X'' / r^3 + X X''' / r)
+        (X' = t x u etc.); on a line rho'' = w b^2 L^2 / r^3 and rho''' =
+        3 w b^3 L^2 X / r^5 with b = t x u.
         """
         geom = self.geometry
         p = self.work_area.to_base(points_w)
+        rotation = self.work_area.rotation
         tangents = np.broadcast_to(np.asarray(tangent_w, dtype=float), p.shape)
-        t = tangents @ self.work_area.rotation.T
+        t = tangents @ rotation.T
+        straight = curvature is None
+        if not straight:
+            kappa = np.asarray(curvature, dtype=float)[:, None]
+            normal = np.stack([-t[:, 1], t[:, 0]], axis=1)  # rotations keep the left normal
+            second = kappa * normal
+            third = np.asarray(curvature_rate, dtype=float)[:, None] * normal - kappa ** 2 * t
         u = kin.rail_directions(geom)
         length_sq = geom.strut_length ** 2
         out = [np.empty((len(p), 2)) for _ in range(4)]
@@ -856,89 +1049,162 @@ class Guard:
             w = geom.working_mode[i]
             rel_x = p[:, 0] - origin
             rel_y = p[:, 1]
-            across = rel_x * u[i, 1] - rel_y * u[i, 0]
-            b = t[:, 0] * u[i, 1] - t[:, 1] * u[i, 0]
+            g = np.array([u[i, 1], -u[i, 0]])
+            across = rel_x * g[0] + rel_y * g[1]
+            x1 = t @ g
             r = np.sqrt(length_sq - across * across)
             out[0][:, i] = rel_x * u[i, 0] + rel_y * u[i, 1] - w * r
-            out[1][:, i] = t @ u[i] + w * across * b / r
-            out[2][:, i] = w * b * b * length_sq / r ** 3
-            out[3][:, i] = 3.0 * w * b ** 3 * length_sq * across / r ** 5
+            out[1][:, i] = t @ u[i] + w * across * x1 / r
+            out[2][:, i] = w * length_sq * x1 * x1 / r ** 3
+            out[3][:, i] = 3.0 * w * length_sq * across * x1 ** 3 / r ** 5
+            if not straight:
+                x2, x3 = second @ g, third @ g
+                out[2][:, i] += second @ u[i] + w * across * x2 / r
+                out[3][:, i] += (third @ u[i] + w * (3.0 * length_sq * x1 * x2 / r ** 3
+                                                     + across * x3 / r))
         return out
 
-    def _joint_rates(self, path, prof, seg, times=None, phase=None):
-        """Tool points, joint positions, velocities, accelerations, jerks and tool
-        speeds at ``times`` (s from the start of segment ``seg``, per point), or
-        at ``times`` into ``phase`` when the phase is given."""
+    def _zone_geometry(self, path, zones, zone, s):
+        """Pieces, points, tangents, curvatures and their rates at ``s`` (m from
+        the start of zone ``zone``)."""
+        u = zones.offsets[zone] + s
+        piece = path.piece_at(u, zones.first[zone], zones.last[zone])
+        points, tangents, kappa, kappa_s = path.geometry(piece, u - path.offsets[piece])
+        return piece, points, tangents, kappa, kappa_s
+
+    def _joint_rates(self, path, zones, prof, zone, times=None, phase=None):
+        """Tool points, joint positions, velocities, accelerations, jerks, tool
+        speeds and pieces at ``times`` (s from the start of zone ``zone``, per
+        point), or at ``times`` into ``phase`` when the phase is given."""
         if phase is None:
-            s, sd, sdd, sddd = prof.state(seg, times)
+            s, sd, sdd, sddd = prof.state(zone, times)
         else:
-            s, sd, sdd, sddd = prof.state_in(seg, phase, times)
-        points = path.starts[seg] + s[:, None] * path.tangents[seg]
-        rho, d1, d2, d3 = self._path_derivatives(points, path.tangents[seg])
+            s, sd, sdd, sddd = prof.state_in(zone, phase, times)
+        piece, points, tangents, kappa, kappa_s = self._zone_geometry(path, zones, zone, s)
+        if kappa.any() or kappa_s.any():
+            rho, d1, d2, d3 = self._path_derivatives(points, tangents, kappa, kappa_s)
+        else:
+            rho, d1, d2, d3 = self._path_derivatives(points, tangents)
         vel = d1 * sd[:, None]
         acc = d2 * (sd * sd)[:, None] + d1 * sdd[:, None]
         jerk = (d3 * (sd ** 3)[:, None] + 3.0 * d2 * (sd * sdd)[:, None]
                 + d1 * sddd[:, None])
-        return points, rho, vel, acc, jerk, sd
+        return points, rho, vel, acc, jerk, sd, piece
+
+    def _piece_ratios(self, path, zones, prof, limits):
+        """Per piece, the worst joint-limit ratio on the verification grid (as a
+        time-scaling factor: |v|/v_max, sqrt(|a|/a_max), cbrt(|j|/j_max)) and
+        which (limit * 2 + joint)."""
+        cfg = self.config
+        zone, phase, tau = prof.grid(cfg.sample_spacing)
+        rates = [self._joint_rates(path, zones, prof, zone, tau, phase)]
+        blends = np.flatnonzero(path.kind == BLEND)
+        if len(blends):
+            local = np.linspace(0.0, 1.0, BLEND_POINTS)[None, :] * path.lengths[blends][:, None]
+            z = zones.zone_of[blends]
+            s = (path.offsets[blends] - zones.offsets[z])[:, None] + local
+            z = np.repeat(z, BLEND_POINTS)
+            rates.append(self._joint_rates(path, zones, prof, z, prof.time_at(z, s.ravel())))
+        vel, acc, jerk, piece = (np.concatenate([r[i] for r in rates]) for i in (2, 3, 4, 6))
+        with np.errstate(invalid='ignore'):
+            point = np.concatenate([np.abs(vel) / limits[0], np.sqrt(np.abs(acc) / limits[1]),
+                                    np.cbrt(np.abs(jerk) / limits[2])], axis=1)
+        if not np.isfinite(point).all():
+            p = int(piece[np.flatnonzero(~np.isfinite(point).all(axis=1))[0]])
+            raise _TimingError(Code.TIMING_FAILED,
+                               f'joint rates on segment {path.poses[p]} are not finite')
+        which = point.argmax(axis=1)
+        worst = point[np.arange(len(point)), which]
+        ratio = np.zeros(path.count)
+        np.maximum.at(ratio, piece, worst)
+        hit = worst == ratio[piece]
+        limit = np.zeros(path.count, dtype=np.int64)
+        limit[piece[hit]] = which[hit]
+        return ratio, limit
 
     def _time(self, path, feed):
         cfg = self.config
         limits = np.array([cfg.max_joint_velocity, cfg.max_joint_acceleration,
                            cfg.max_joint_jerk])  # (limit, joint)
         names = ('max_joint_velocity', 'max_joint_acceleration', 'max_joint_jerk')
-        prof = self._profiles(path.lengths, feed, cfg.max_tool_acceleration, cfg.max_tool_jerk)
-        seg, phase, tau = prof.grid(cfg.sample_spacing)
-        _, _, vel, acc, jerk, speed = self._joint_rates(path, prof, seg, tau, phase)
-        starts = np.flatnonzero(np.concatenate([[True], seg[1:] != seg[:-1]]))
-        with np.errstate(invalid='ignore'):
-            ratios = np.stack([
-                np.maximum.reduceat(np.abs(vel) / limits[0], starts),
-                np.sqrt(np.maximum.reduceat(np.abs(acc) / limits[1], starts)),
-                np.cbrt(np.maximum.reduceat(np.abs(jerk) / limits[2], starts)),
-            ], axis=1)  # (segment, limit, joint)
-        if not np.isfinite(ratios).all():
-            k = int(np.flatnonzero(~np.isfinite(ratios).all(axis=(1, 2)))[0])
-            raise _TimingError(Code.TIMING_FAILED,
-                               f'joint rates on segment {path.poses[k]} are not finite')
-        flat = ratios.reshape(len(ratios), -1)
-        worst = flat.argmax(axis=1)
-        scales = flat[np.arange(len(flat)), worst] * (1.0 + LIMIT_MARGIN)
-        slowed = scales > 1.0
-        scales = np.where(slowed, scales, 1.0)
-        peak_speed = float((np.maximum.reduceat(speed, starts) / scales).max())
-        prof = prof.slowed(scales)
+        blend = path.kind == BLEND
+        with np.errstate(divide='ignore'):
+            curve_cap = np.sqrt(cfg.max_tool_acceleration
+                                / (path.kappa_max * (1.0 + KAPPA_MARGIN)))
+        base = np.where(blend, np.minimum(feed, curve_cap), feed)
+        scale = np.ones(path.count)   # time scaling per piece for the joint limits
+        limit = np.zeros(path.count, dtype=np.int64)
+        spans = np.concatenate([[0], np.cumsum(path.stop[:-1])])
+        for rounds in range(TIMING_ROUNDS + 1):
+            zones = self._zones(path, base / scale, cfg.max_tool_acceleration / scale ** 2,
+                                cfg.max_tool_jerk / scale ** 3)
+            prof = self._profiles(zones)
+            ratio, worst = self._piece_ratios(path, zones, prof, limits)
+            factor = ratio * (1.0 + LIMIT_MARGIN)
+            over = factor > 1.0 + 1e-9
+            if not over.any():
+                break
+            limit[over] = worst[over]
+            if rounds == TIMING_ROUNDS:
+                # The exact fallback: slow each offending motion between stops as a whole.
+                span_factor = np.ones(int(spans[-1]) + 1)
+                np.maximum.at(span_factor, spans[over], factor[over])
+                prof = prof.slowed(span_factor[zones.spans])
+                for span in np.flatnonzero(span_factor > 1.0):
+                    # Pieces slowed only with their span: by its worst limit.
+                    members = spans == span
+                    worst_piece = np.flatnonzero(members)[np.argmax(factor[members])]
+                    limit[members & (scale <= 1.0 + 1e-9)] = limit[worst_piece]
+                scale *= span_factor[spans]
+                break
+            scale[over] *= factor[over]
 
-        samples, chord_error = self._setpoints(path, prof)
-        feed_used = float(feed / scales.max())
+        samples, chord_error = self._setpoints(path, zones, prof)
+        slowed = scale > 1.0 + 1e-9
+        speeds = base / scale
+        feed_used = float(speeds[slowed].min()) if slowed.any() else float(feed)
+        peak_speed = float(prof.speed_range()[1].max())
         if slowed.any():
-            k = int(np.argmax(scales))
-            limit, joint = divmod(int(worst[k]), 2)
-            name = names[limit]
+            k = int(np.flatnonzero(slowed)[np.argmin(speeds[slowed])])
+            which, joint = divmod(int(limit[k]), 2)
+            name = names[which]
             limiting = f'{name}[{joint}]'
+            segments = len(np.unique(path.poses[slowed]))
             message = (f'accepted: feed limited by {name} of slider {joint + 1} to '
-                       f'{feed / scales[k]:.6g} m/s on segment {path.poses[k]} (requested '
-                       f'{feed:.6g} m/s; {int(slowed.sum())} of {path.count} segments slowed)')
+                       f'{speeds[k]:.6g} m/s on segment {path.poses[k]} (requested '
+                       f'{feed:.6g} m/s; {segments} of {len(np.unique(path.poses))} segments '
+                       f'slowed)')
         else:
             limiting = ''
             message = f'accepted at feed {feed:.6g} m/s'
-        message += (f', {path.lengths.sum():.6f} m in {samples.times[-1]:.3f} s, '
+        message += (f', {path.total_length:.6f} m in {samples.times[-1]:.3f} s, '
                     f'{len(samples.times)} setpoints')
+        if path.blend_count:
+            message += (f', {path.blend_count} corners blended within '
+                        f'{cfg.blend_tolerance:g} m, {path.stop_count - 1} exact stops')
         return {'samples': samples, 'feed_used': feed_used, 'feed_limited': bool(slowed.any()),
                 'peak_speed': peak_speed, 'limiting': limiting, 'message': message,
                 'chord_error': chord_error}
 
-    def _setpoints(self, path, prof):
-        """Setpoints at every phase boundary, refined for the chord tolerance and
-        the joint range; all segments at once, sorted by (segment, time)."""
+    def _setpoints(self, path, zones, prof):
+        """Setpoints at every phase boundary and piece end, refined for the chord
+        tolerance and the joint range; all zones at once, sorted by (zone, time)."""
         cfg = self.config
         tol = cfg.chord_tolerance
-        edges = prof.edges  # (K, 8)
+        count = len(zones.lengths)
+        edges = prof.edges  # (Z, 8)
         mids = 0.5 * (edges[:, :-1] + edges[:, 1:])
-        seg = np.repeat(np.arange(path.count), 15)
+        zone = np.repeat(np.arange(count), 15)
         times = np.concatenate([edges, mids], axis=1).ravel()
-        seg, times = _sorted_unique(seg, times)
+        inner = np.flatnonzero(np.arange(path.count) > zones.first[zones.zone_of])
+        if len(inner):
+            z = zones.zone_of[inner]
+            zone = np.concatenate([zone, z])
+            times = np.concatenate([times, prof.time_at(z, path.offsets[inner]
+                                                        - zones.offsets[z])])
+        zone, times = _sorted_unique(zone, times)
         for _ in range(CHORD_ROUNDS):
-            first, err, outside = self._chord_errors(path, prof, seg, times)
+            first, err, outside = self._chord_errors(path, zones, prof, zone, times)
             bad = (err > tol) | outside
             if not bad.any():
                 break
@@ -952,9 +1218,9 @@ class Guard:
                     - np.repeat(np.cumsum(pieces - 1) - (pieces - 1), pieces - 1) + 1)
             span = (times[i + 1] - times[i])[parent]
             new_t = times[i][parent] + (step / pieces[parent]) * span
-            seg, times = _sorted_unique(np.concatenate([seg, seg[i][parent]]),
-                                        np.concatenate([times, new_t]))
-            if len(times) - (path.count - 1) > cfg.max_setpoints:
+            zone, times = _sorted_unique(np.concatenate([zone, zone[i][parent]]),
+                                         np.concatenate([times, new_t]))
+            if len(times) - (count - 1) > cfg.max_setpoints:
                 raise _TimingError(Code.TOO_MANY_SAMPLES,
                                    f'the trajectory needs more than max_setpoints '
                                    f'{cfg.max_setpoints} setpoints for chord_tolerance '
@@ -965,28 +1231,29 @@ class Guard:
                                f'{float(err.max()):.3e} m) or keep their interpolation in the '
                                f'joint range in {CHORD_ROUNDS} rounds')
         chord_error = float(err.max()) if len(err) else 0.0
-        # The corner is the previous segment's last setpoint: drop the repeat.
-        seg_start = np.concatenate([[True], seg[1:] != seg[:-1]])
-        keep = ~(seg_start & (seg > 0))
+        # A zone's first setpoint is the previous zone's last one: drop the repeat.
+        zone_start = np.concatenate([[True], zone[1:] != zone[:-1]])
+        keep = ~(zone_start & (zone > 0))
         if keep.sum() > cfg.max_setpoints:
             raise _TimingError(Code.TOO_MANY_SAMPLES,
                                f'the trajectory needs more than max_setpoints '
                                f'{cfg.max_setpoints} setpoints')
-        points, rho, vel, acc, _, _ = self._joint_rates(path, prof, seg, times)
-        seg_end = np.concatenate([seg[1:] != seg[:-1], [True]])
-        vel[seg_start | seg_end] = 0.0  # exact stop at the start, every corner and the end
+        points, rho, vel, acc, _, _, piece = self._joint_rates(path, zones, prof, zone, times)
+        zone_end = np.concatenate([zone[1:] != zone[:-1], [True]])
+        # Exactly at rest at the start, every stop and the end.
+        vel[(zone_start & zones.start_stop[zone]) | (zone_end & zones.end_stop[zone])] = 0.0
         offsets = np.concatenate([[0.0], np.cumsum(prof.durations.sum(axis=1))[:-1]])
-        samples = JointSamples((times + offsets[seg])[keep], rho[keep], vel[keep], acc[keep],
-                               points[keep], path.poses[seg][keep])
+        samples = JointSamples((times + offsets[zone])[keep], rho[keep], vel[keep], acc[keep],
+                               points[keep], path.poses[piece][keep])
         return samples, chord_error
 
-    def _chord_errors(self, path, prof, seg, times):
-        """Per setpoint interval (inside one segment): its first setpoint's index;
+    def _chord_errors(self, path, zones, prof, zone, times):
+        """Per setpoint interval (inside one zone): its first setpoint's index;
         the largest distance (m) between the Hermite-interpolated tool point
         and the planned one, at CHORD_FRACTIONS of the interval; and whether
         the interpolated sliders leave the joint range (exact cubic extrema)."""
-        _, rho, vel, _, _, _ = self._joint_rates(path, prof, seg, times)
-        first = np.flatnonzero(seg[:-1] == seg[1:])
+        _, rho, vel, _, _, _, _ = self._joint_rates(path, zones, prof, zone, times)
+        first = np.flatnonzero(zone[:-1] == zone[1:])
         dt = times[first + 1] - times[first]
         q0, q1 = rho[first], rho[first + 1]
         v0, v1 = vel[first], vel[first + 1]
@@ -1000,9 +1267,9 @@ class Guard:
              + h01[None, :, None] * q1[:, None, :]
              + h11[None, :, None] * (dt[:, None, None] * v1[:, None, :]))
         inner = (times[first, None] + f[None, :] * dt[:, None]).ravel()
-        inner_seg = np.repeat(seg[first], len(f))
-        s = prof.state(inner_seg, inner)[0]
-        planned_w = path.starts[inner_seg] + s[:, None] * path.tangents[inner_seg]
+        inner_zone = np.repeat(zone[first], len(f))
+        s = prof.state(inner_zone, inner)[0]
+        planned_w = self._zone_geometry(path, zones, inner_zone, s)[1]
         actual_b, _ = kin.direct_kinematics(self.geometry, q.reshape(-1, 2))
         err = np.linalg.norm(self.work_area.to_base(planned_w) - actual_b, axis=1)
         err[~np.isfinite(err)] = np.inf
@@ -1013,11 +1280,68 @@ class Guard:
         return first, err.reshape(len(dt), len(f)).max(axis=1), outside
 
 
+def _reach(speed, length, acceleration, jerk):
+    """Largest speed v1 >= ``speed`` (m/s) whose jerk-limited change from
+    ``speed`` (zero acceleration at both ends) fits in ``length`` (m); by
+    symmetry also the largest speed from which ``speed`` can be reached.
+
+    The change takes |dv| / a + a / j (2 sqrt(|dv| / j) below dv = a^2 / j)
+    at the mean speed (v0 + v1) / 2.
+    """
+    v, a, j = float(speed), float(acceleration), float(jerk)
+    if not length > 0.0:
+        return v
+    # Below a^2 / j: (2 v + dv) sqrt(dv / j) = length, i.e. j x^3 + 2 v x = length
+    # with x = sqrt(dv / j); Newton from an upper bound of the root (convex).
+    x = (length / j) ** (1.0 / 3.0)
+    if v > 0.0:
+        x = min(x, length / (2.0 * v))
+    for _ in range(60):
+        step = (j * x ** 3 + 2.0 * v * x - length) / (3.0 * j * x * x + 2.0 * v)
+        x -= step
+        if step <= 1e-15 * x:
+            break
+    dv = j * x * x
+    if dv > a * a / j:
+        # (v + dv / 2)(dv / a + a / j) = length: dv^2 / (2a) + B dv + C = 0.
+        b = v / a + a / (2.0 * j)
+        c = v * a / j - length
+        dv = a * (-b + math.sqrt(b * b - 2.0 * c / a))
+    return v + dv
+
+
+@dataclasses.dataclass
+class _Zones:
+    """Zones of the timing (Z of them): pieces ``first``..``last``; ``zone_of``
+    per piece; path coordinate ``offsets`` and ``lengths`` (m); speed ``caps``
+    (m/s), path ``accelerations`` and ``jerks`` limits; knot speeds
+    ``v_start``, ``v_end``; whether each starts or ends at a stop; the
+    motion between stops (span) each belongs to."""
+
+    first: np.ndarray
+    last: np.ndarray
+    zone_of: np.ndarray
+    offsets: np.ndarray
+    lengths: np.ndarray
+    caps: np.ndarray
+    accelerations: np.ndarray
+    jerks: np.ndarray
+    v_start: np.ndarray
+    v_end: np.ndarray
+    start_stop: np.ndarray
+    end_stop: np.ndarray
+    spans: np.ndarray
+
+
 def _sorted_unique(seg, times):
-    """(segment, time) pairs sorted by segment then time, exact repeats dropped."""
+    """(zone, time) pairs sorted by zone then time; a time within
+    MIN_SETPOINT_STEP of the one before it in its zone is dropped (a piece's
+    end that falls on a phase boundary: once offset by the zone's start
+    time they would be the same)."""
     order = np.lexsort((times, seg))
     seg, times = seg[order], times[order]
-    keep = np.concatenate([[True], (seg[1:] != seg[:-1]) | (times[1:] > times[:-1])])
+    keep = np.concatenate([[True], (seg[1:] != seg[:-1])
+                           | (times[1:] > times[:-1] + MIN_SETPOINT_STEP)])
     return seg[keep], times[keep]
 
 
@@ -1064,46 +1388,28 @@ class _TimingError(Exception):
         self.code = code
 
 
-class _Polyline:
-    """The motion's segments after dropping zero-length ones ({w}, m)."""
-
-    def __init__(self, start, vertices, min_length):
-        self.min_length = min_length
-        current = np.asarray(start, dtype=float)
-        starts, ends, poses = [], [], []
-        for j, vertex in enumerate(vertices):
-            if math.hypot(*(vertex - current)) > min_length:
-                starts.append(current)
-                ends.append(vertex)
-                poses.append(j)
-                current = vertex
-        self.count = len(poses)
-        self.poses = np.array(poses, dtype=np.int64)
-        self.starts = np.array(starts).reshape(-1, 2)
-        ends = np.array(ends).reshape(-1, 2)
-        delta = ends - self.starts
-        self.lengths = np.hypot(delta[:, 0], delta[:, 1])
-        self.tangents = delta / np.where(self.lengths > 0, self.lengths, 1.0)[:, None]
-        self.ends = ends
-        self.offsets = np.concatenate([[0.0], np.cumsum(self.lengths)[:-1]])
-
-    def points_at(self, u, seg):
-        """Points at path coordinate ``u`` (m from the start) on segments ``seg``."""
-        local = np.clip(u - self.offsets[seg], 0.0, self.lengths[seg])
-        points = self.starts[seg] + local[:, None] * self.tangents[seg]
-        # Ends exactly at the vertices, so that a vertex is checked as given.
-        at_end = local >= self.lengths[seg]
-        points[at_end] = self.ends[seg[at_end]]
-        return points
+def _segments(start, vertices, min_length):
+    """The motion's segments (starts, ends (n, 2), ending poses (n,)) after
+    dropping those not longer than ``min_length`` ({w}, m)."""
+    current = np.asarray(start, dtype=float)
+    starts, ends, poses = [], [], []
+    for j, vertex in enumerate(vertices):
+        if math.hypot(*(vertex - current)) > min_length:
+            starts.append(current)
+            ends.append(vertex)
+            poses.append(j)
+            current = vertex
+    return (np.array(starts).reshape(-1, 2), np.array(ends).reshape(-1, 2),
+            np.array(poses, dtype=np.int64))
 
 
 @dataclasses.dataclass(frozen=True)
 class _Profiles:
-    """7-phase jerk-limited profiles of the path coordinate s (m), one per segment.
+    """7-phase jerk-limited profiles of the path coordinate s (m), one per zone.
 
     ``durations``, ``jerks`` per phase, (K, 7); ``acc``, ``vel``, ``pos`` at
     each phase start (Ruckig's Profile t, j, a, v, p), (K, 7); ``lengths`` (K,).
-    Times are from each segment's start.
+    Times and s are from each zone's start.
     """
 
     durations: np.ndarray
@@ -1163,6 +1469,35 @@ class _Profiles:
         sd = v + a * tau + 0.5 * j * tau ** 2
         sdd = a + j * tau
         return np.clip(s, 0.0, self.lengths[seg]), sd, sdd, j
+
+    def time_at(self, seg, s):
+        """Times (s from the zone's start) at which the profiles of zones ``seg``
+        reach path coordinate ``s`` (m); s(t) never decreases, so bisection
+        (TIME_BISECTIONS steps) inside the phase that holds s."""
+        seg = np.asarray(seg, dtype=np.int64)
+        rows = np.arange(len(seg))
+        s = np.clip(np.asarray(s, dtype=float), 0.0, self.lengths[seg])
+        phase = np.minimum((s[:, None] >= self.pos[seg, 1:7]).sum(axis=1), 6)
+        low = np.zeros(len(seg))
+        high = self.durations[seg, phase].copy()
+        for _ in range(TIME_BISECTIONS):
+            mid = 0.5 * (low + high)
+            below = self._pos(seg, phase, mid) < s
+            low = np.where(below, mid, low)
+            high = np.where(below, high, mid)
+        return self.edges[seg, phase] + 0.5 * (low + high)
+
+    def speed_range(self):
+        """Least and largest speed (m/s) of each profile, (K,) each."""
+        v0, a0, j = self.vel, self.acc, self.jerks
+        tau = self.durations
+        v1 = v0 + a0 * tau + 0.5 * j * tau ** 2
+        with np.errstate(divide='ignore', invalid='ignore'):
+            t_ext = np.where(j != 0.0, -a0 / j, -1.0)
+        inside = (t_ext > 0.0) & (t_ext < tau)
+        v_ext = np.where(inside, v0 + a0 * t_ext + 0.5 * j * t_ext ** 2, v0)
+        values = np.concatenate([v0, v1, v_ext], axis=1)
+        return values.min(axis=1), values.max(axis=1)
 
 
 def _as_point_list(values):

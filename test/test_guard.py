@@ -16,11 +16,14 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+from pkm_control import guard as guard_module
 from pkm_control import kinematics as kin
+from pkm_control.blending import blend_polyline
 from pkm_control.guard import (CODE_DESCRIPTIONS, Code, Guard, GuardConfig, Verdict,
                                resolve_frame)
 from pkm_control.kinematics import Geometry, PointStatus, WorkArea
 from pkm_control.machine import Machine
+from pkm_control.toolpath import parse_gcode
 
 SQRT = math.sqrt
 
@@ -497,6 +500,272 @@ def test_certification_bounds_hold_along_random_lines():
     assert checked > 300
 
 
+# ------------------------------------------------------------------- blending
+#
+# Facts from the issue and the module docstrings: a blend stays within
+# blend_tolerance of its corner and of the polyline, uses at most half of
+# each adjacent segment, keeps the tangent (and the curvature: the joint
+# acceleration may not jump) continuous; blend_tolerance 0 stops at every
+# vertex; the guard certifies the curve that is executed.  The curves are
+# sampled through BlendedPath.points_at (positions only); tangents and
+# curvatures are estimated from those positions here.
+
+BLEND = GuardConfig(blend_tolerance=2e-5)
+
+
+def blended(start, poses, tolerance, max_angle=math.pi / 3):
+    """The executed path of start -> poses (segments as the guard makes them)."""
+    points = np.vstack([start, poses])
+    return blend_polyline(points[:-1], points[1:], np.arange(len(poses)), tolerance,
+                          max_angle)
+
+
+def sample_piece(path, p, count=2001):
+    """Points along piece p, equally spaced in its arc length."""
+    u = path.offsets[p] + np.linspace(0.0, path.lengths[p], count)
+    return path.points_at(u, np.full(count, p))
+
+
+def tool_speeds(machine, traj):
+    """|J rho_dot| at the setpoints (m/s), from the kinematics core."""
+    base = machine.work_area.to_base(traj.tool_points)
+    jac = kin.jacobian(machine.geometry, base, traj.positions)
+    return np.linalg.norm(np.einsum('nij,nj->ni', jac, traj.velocities), axis=1)
+
+
+def circle_through(a, b, c):
+    """Curvature of the circle through three points (1/m)."""
+    ab, bc, ca = np.linalg.norm(b - a), np.linalg.norm(c - b), np.linalg.norm(a - c)
+    cross = (b - a)[0] * (c - a)[1] - (b - a)[1] * (c - a)[0]
+    return 2.0 * abs(cross) / (ab * bc * ca)
+
+
+def test_blends_stay_within_the_tolerance_and_keep_tangent_and_curvature():
+    tol = 2e-5
+    start = np.array([0.05, 0.05])
+    turns = [10.0, -45.0, 59.0, 0.0, 30.0, 90.0, -20.0]  # deg; 0 = collinear, 90 > max
+    lengths = [0.1, 0.004, 0.05, 0.03, 0.03, 0.05, 0.05, 0.05]
+    heading, point, poses = 0.0, start, []
+    for k, length in enumerate(lengths):
+        point = point + length * np.array([math.cos(heading), math.sin(heading)])
+        poses.append(point)
+        if k < len(turns):
+            heading += math.radians(turns[k])
+    # ... then, tangent to it, a quarter circle of radius 50 mm as the chords the
+    # G-code reader makes, and a straight line tangent to its end.
+    mm = 1e3 * point
+    left = 50.0 * np.array([-math.sin(heading), math.cos(heading)])
+    end = mm + left + 50.0 * np.array([math.cos(heading), math.sin(heading)])
+    after = end + 50.0 * left / 50.0
+    arc = parse_gcode(f'G21 G90 G1 X{mm[0]:.9f} Y{mm[1]:.9f}\n'
+                      f'G3 X{end[0]:.9f} Y{end[1]:.9f} I{left[0]:.9f} J{left[1]:.9f}\n'
+                      f'G1 X{after[0]:.9f} Y{after[1]:.9f}')
+    poses = np.vstack([poses, np.asarray(arc.points)[1:]])
+    polyline = np.vstack([start, poses])
+    path = blended(start, poses, tol)
+    ends_at = [int(p) for p in path.poses[path.stop]]
+    # Corners sharper than blend_max_angle stop; collinear vertices need no blend.
+    assert ends_at == [5, len(poses) - 1]
+    # Every interior vertex but the stop and the collinear one is blended.
+    assert path.blend_count == len(poses) - 3
+    segment_lengths = np.linalg.norm(np.diff(polyline, axis=0), axis=1)
+    for p in np.flatnonzero(path.kind == 1):
+        j = int(path.poses[p])
+        corner = polyline[j + 1]
+        curve = sample_piece(path, p)
+        assert np.allclose(curve[0], path.starts[p]) and np.allclose(curve[-1], path.ends[p])
+        # Within the tolerance of the corner and of the programmed polyline.
+        assert np.linalg.norm(curve - corner, axis=1).min() <= tol
+        assert distance_to_polyline(curve, polyline).max() <= tol * (1 + 1e-9)
+        # The ends lie on the two segments, at most half of each from the corner.
+        for end, seg in ((curve[0], j), (curve[-1], j + 1)):
+            assert distance_to_polyline(end[None], polyline[seg:seg + 2])[0] < 1e-15
+            assert np.linalg.norm(end - corner) <= 0.5 * segment_lengths[seg] * (1 + 1e-12)
+    # Tangent and curvature continuous where pieces meet, except at the stops
+    # (a circular-arc blend would jump from 0 to its full curvature).
+    h = 1e-7
+    total = path.offsets[-1] + path.lengths[-1]
+    for p in range(1, path.count):
+        b = path.offsets[p]
+        u = np.array([b - 2 * h, b - h, b, b + h, b + 2 * h])
+        q = path.points_at(u, path.piece_at(u))
+        t_in = (q[2] - q[1]) / np.linalg.norm(q[2] - q[1])
+        t_out = (q[3] - q[2]) / np.linalg.norm(q[3] - q[2])
+        k_in, k_out = circle_through(*q[:3]), circle_through(*q[2:])
+        if path.stop[p - 1]:
+            assert np.linalg.norm(t_out - t_in) > 1.0  # the 90 degree corner
+        else:
+            full = max(circle_through(*sample_piece(path, n, 3)) for n in (p - 1, p))
+            # Secants h apart differ by about kappa h; a kink by its angle.
+            assert np.linalg.norm(t_out - t_in) < 2 * h * full + 1e-8, p
+            assert abs(k_in - k_out) < 0.01 * full + 0.05, (p, k_in, k_out, full)
+    assert total == pytest.approx(path.total_length)
+    # The chords of the arc become a curve of almost constant curvature 1/r.
+    arc_blends = [p for p in np.flatnonzero(path.kind == 1) if path.poses[p] >= len(lengths) + 2]
+    middle = arc_blends[len(arc_blends) // 2]
+    q = sample_piece(path, middle, 5)
+    assert circle_through(q[0], q[2], q[4]) == pytest.approx(1 / 0.05, rel=2e-3)
+
+
+def test_blend_tolerance_zero_stops_at_every_vertex_a_tolerance_does_not():
+    start = np.array([0.1, 0.1])
+    poses = np.array([[0.3, 0.1], [0.5, 0.12], [0.52, 0.3]])  # 5.7 and 78 deg turns
+    exact = Guard(ORTHO, GuardConfig(blend_tolerance=0.0)).plan_path(start, poses)
+    smooth = Guard(ORTHO, BLEND).plan_path(start, poses)
+    assert exact.accepted and smooth.accepted, (exact.reason, smooth.reason)
+    assert exact.blended_corners == 0 and exact.exact_stops == 3
+    assert smooth.blended_corners == 1 and smooth.exact_stops == 2
+    for verdict, at_rest in ((exact, [True, True, True]), (smooth, [False, True, True])):
+        traj = verdict.trajectory
+        speed = tool_speeds(ORTHO, traj)
+        for pose, rest in zip(poses, at_rest):
+            near = np.linalg.norm(traj.tool_points - pose, axis=1)
+            if rest:  # a setpoint exactly at the vertex, at rest
+                i = int(np.argmin(near))
+                assert near[i] < 1e-12 and np.abs(traj.velocities[i]).max() < 1e-12
+            else:  # nothing passes through the corner, and nothing near it stops
+                assert near.min() > 0.0
+                assert speed[near < 0.002].min() > 0.5 * BLEND.feed_rate
+    assert smooth.duration < exact.duration
+
+
+def test_an_arc_of_many_chords_runs_without_stopping():
+    # A quarter circle of radius 0.2 m at 10 um chord tolerance: 79 chords of
+    # 4 mm.  The curvature cap sqrt(0.5 / 5) = 0.32 m/s is above the feed and
+    # nothing else binds, so the tool runs at the feed between one
+    # jerk-limited start and stop: length / v + v / a + a / j at most.
+    program = parse_gcode('G21 G90 G1 X100 Y300\nG2 X300 Y500 I200 J0')
+    points = np.asarray(program.points)
+    polyline_length = np.linalg.norm(np.diff(points, axis=0), axis=1).sum()
+    assert len(points) > 70
+    config = GuardConfig(feed_rate=0.1, blend_tolerance=2e-5)
+    verdict = Guard(ORTHO, config).plan_path(points[0], points[1:])
+    assert verdict.accepted and not verdict.feed_limited, verdict.reason
+    assert verdict.blended_corners == len(points) - 2 and verdict.exact_stops == 1
+    traj = verdict.trajectory
+    speed = tool_speeds(ORTHO, traj)
+    assert (speed[1:-1] > 0.0).all()
+    near_vertex = distance_to_polyline(traj.tool_points, points[1:-1]) < 2e-3
+    assert speed[near_vertex & (traj.times > 1.0) & (traj.times < verdict.duration - 1.0)].min() \
+        > 0.99 * config.feed_rate
+    a, j, v = config.max_tool_acceleration, config.max_tool_jerk, config.feed_rate
+    assert polyline_length / v < verdict.duration <= (polyline_length / v + v / a + a / j) * 1.01
+    # The same chords with exact stops take several times as long.
+    exact = Guard(ORTHO, config.replace(blend_tolerance=0.0)).plan_path(points[0], points[1:])
+    assert exact.duration > 3 * verdict.duration
+
+
+@pytest.mark.parametrize('rounds', [None, 0])
+def test_blended_arc_keeps_the_joint_limits(rounds, monkeypatch):
+    # rounds 0: no local slowing, only the exact fallback (the motion between
+    # two stops slowed as a whole).
+    if rounds is not None:
+        monkeypatch.setattr(guard_module, 'TIMING_ROUNDS', rounds)
+    program = parse_gcode('G21 G90 G1 X100 Y300\nG2 X300 Y500 I200 J0\nG1 X500')
+    points = np.asarray(program.points)
+    config = GuardConfig(feed_rate=0.3, blend_tolerance=2e-5, max_joint_velocity=(0.2, 0.2),
+                         max_joint_acceleration=(0.3, 0.3), max_joint_jerk=(1.0, 1.0))
+    verdict = Guard(ORTHO, config).plan_path(points[0], points[1:])
+    assert verdict.accepted and verdict.feed_limited, verdict.reason
+    assert verdict.limiting.startswith('max_joint_') and 'feed limited by' in verdict.reason
+    traj = verdict.trajectory
+    dt = np.diff(traj.times)[:, None]
+    for rate, limit in ((traj.velocities, config.max_joint_velocity),
+                        (traj.accelerations, config.max_joint_acceleration)):
+        assert (np.abs(rate) <= np.array(limit)).all()
+    assert (np.abs(np.diff(traj.velocities, axis=0)) / dt
+            <= np.array(config.max_joint_acceleration) * (1 + 1e-9)).all()
+    assert (np.abs(np.diff(traj.accelerations, axis=0)) / dt
+            <= np.array(config.max_joint_jerk) * (1 + 1e-9)).all()
+    assert (tool_speeds(ORTHO, traj)[1:-1] > 0.0).all()
+
+
+def test_a_corner_on_the_work_area_edge_is_blended_inward_one_outside_is_rejected():
+    # The work area is convex and a blend lies in the triangle of its corner
+    # and its ends, so a blend can only leave it where the corner does: a
+    # corner on the edge is cut inward; a corner outside is rejected even
+    # where its blend alone would stay inside (the program asks for it).
+    tol = 1e-3
+    config = GuardConfig(blend_tolerance=tol)
+    start, after = np.array([0.1, 0.06]), np.array([0.5, 0.06])
+    on_edge = np.array([0.3, 0.0])
+    verdict = Guard(ORTHO, config).plan_path(start, [on_edge, after])
+    assert verdict.accepted and verdict.blended_corners == 1, verdict.reason
+    joints = hermite(verdict.trajectory, 40)
+    tool_w = ORTHO.work_area.to_workpiece(kin.direct_kinematics(ORTHO.geometry, joints)[0])
+    assert tool_w[:, 1].min() > 0.0  # strictly inside: the corner is cut
+    assert np.linalg.norm(tool_w - on_edge, axis=1).min() <= tol + config.chord_tolerance
+    outside = np.array([0.3, -2e-4])
+    path = blended(start, [outside, after], tol)
+    curve = sample_piece(path, int(np.flatnonzero(path.kind == 1)[0]))
+    assert curve[:, 1].min() > 0.0  # the blend alone would be inside ...
+    verdict = Guard(ORTHO, config).plan_path(start, [outside, after])
+    assert verdict.code == Code.OUTSIDE_WORK_AREA and verdict.segment == 0, verdict.reason
+    assert (verdict.x, verdict.y) == (outside[0], outside[1]) and 'corner' in verdict.reason
+    assert verdict.index == math.ceil(path.lengths[0] / config.sample_spacing) + 1
+
+
+def lambda_ridge_corner(inside):
+    """A 40 deg corner of biglide2 pointing into the band lambda1 > 2.9 around
+    rho1 = rho2 (lambda1 = 3 on it), ``inside`` (m) across the band's edge,
+    with 20 mm legs that leave the band within 0.6 mm of the corner."""
+    machine = BIGLIDE2
+    on_ridge = workpiece(machine, [0.26, 0.26])
+    lam = lambda x: kin.evaluate(machine.geometry, machine.work_area.to_base(  # noqa: E731
+        [[x, on_ridge[1]]])).lambda1[0]
+    low, high = on_ridge[0] - 0.5, on_ridge[0]  # bisection for the band's left edge
+    assert lam(low) < 2.9 < lam(high)
+    for _ in range(60):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if lam(mid) < 2.9 else (low, mid)
+    corner = np.array([high + inside, on_ridge[1]])
+    leg = 0.02 * np.array([-math.sin(math.radians(20)), math.cos(math.radians(20))])
+    return machine, corner + leg, [corner, corner + leg * [1, -1]]
+
+
+def test_the_guard_checks_the_blend_not_the_corner_it_replaces():
+    machine, start, poses = lambda_ridge_corner(inside=2e-4)
+    config = GuardConfig(lambda_max=2.9)
+    # The corner itself is beyond lambda_max: exact stops are rejected there.
+    exact = Guard(machine, config).plan_path(start, poses)
+    assert exact.code == Code.LAMBDA_ABOVE_MAX, exact.reason
+    assert np.hypot(exact.x - poses[0][0], exact.y - poses[0][1]) < 6e-4
+    # A 2 mm blend cuts the tip off, 1 mm from the corner: admitted, and the
+    # interpolated motion stays below lambda_max.
+    wide = Guard(machine, config.replace(blend_tolerance=2e-3)).plan_path(start, poses)
+    assert wide.accepted and wide.blended_corners == 1, wide.reason
+    joints = hermite(wide.trajectory, 40)
+    ev = kin.evaluate(machine.geometry, kin.direct_kinematics(machine.geometry, joints)[0])
+    assert ev.lambda1.max() <= 2.9
+    # A 0.1 mm blend still crosses the bound: rejected on the blend itself
+    # (off the polyline, within the tolerance), the straight pieces are fine.
+    narrow = Guard(machine, config.replace(blend_tolerance=1e-4)).plan_path(start, poses)
+    assert narrow.code == Code.LAMBDA_ABOVE_MAX and narrow.segment == 0, narrow.reason
+    off = distance_to_polyline(np.array([[narrow.x, narrow.y]]), np.vstack([start, poses]))[0]
+    assert 1e-7 < off <= 1e-4
+    found = kin.evaluate(machine.geometry, machine.work_area.to_base([[narrow.x, narrow.y]]))
+    assert found.lambda1[0] > 2.9 - 1e-4  # at the bound (or beyond it)
+
+
+def test_path_derivatives_along_a_blend_match_finite_differences_of_ik():
+    guard = Guard(ORTHO, GuardConfig())
+    path = blended([0.1, 0.2], [[0.3, 0.25], [0.45, 0.45]], 2e-3)
+    p = int(np.flatnonzero(path.kind == 1)[0])
+    s = np.linspace(0.0, path.lengths[p], 4001)
+    points, tangents, kappa, kappa_s = path.geometry(np.full(len(s), p), s)
+    h = s[1] - s[0]
+    # s is the arc length: unit speed along the curve.
+    assert np.allclose(np.linalg.norm(np.gradient(points, h, axis=0), axis=1)[1:-1], 1.0,
+                       atol=1e-6)
+    rho, d1, d2, d3 = guard._path_derivatives(points, tangents, kappa, kappa_s)
+    ik = kin.inverse_kinematics(ORTHO.geometry, ORTHO.work_area.to_base(points))[0]
+    assert np.allclose(rho, ik, atol=1e-12)
+    assert np.allclose(np.gradient(ik, h, axis=0)[2:-2], d1[2:-2], atol=1e-6)
+    assert np.allclose(np.gradient(d1, h, axis=0)[2:-2], d2[2:-2], atol=1e-3)
+    assert np.allclose(np.gradient(d2, h, axis=0)[2:-2], d3[2:-2], rtol=1e-3, atol=1e-1)
+    assert np.abs(d2).max() > 10 * np.abs(guard._path_derivatives(points, tangents)[2]).max()
+
+
 # ------------------------------------------------------------- property test
 
 MACHINES = {
@@ -515,7 +784,9 @@ def motions(draw):
     every kind of rejection occur.  Bounds are drawn so that they bind
     inside the workspace, and spacings as coarse as 2 m leave only the
     vertices as grid samples: then only the certification between samples
-    keeps the admitted motion inside the bounds.
+    keeps the admitted motion inside the bounds.  Half of the motions are
+    blended, with tolerances from machining values to ones as large as the
+    segments, so that blends of every shape meet the bounds.
     """
     name = draw(st.sampled_from(sorted(MACHINES)))
     machine, base = MACHINES[name]
@@ -539,30 +810,50 @@ def motions(draw):
             return np.array([low + (high - low) * draw(unit) for _ in range(2)])
         start = point(0.0, 0.6)
     poses = np.array([point() for _ in range(draw(st.integers(1, 4)))])
+    if draw(st.integers(0, 3)) == 0:  # the chords of an arc, as G2/G3 give them
+        radius = 0.01 + 0.12 * draw(unit)
+        angles = 2 * math.pi * draw(unit) + np.linspace(0.0, (draw(unit) - 0.5) * 6.0,
+                                                        draw(st.integers(3, 40)))
+        arc = start + radius * np.column_stack([np.cos(angles) - math.cos(angles[0]),
+                                                np.sin(angles) - math.sin(angles[0])])
+        poses = arc[1:]
     def bound(usual, low, high):  # the usual value, or one that binds somewhere
         return usual if draw(st.booleans()) else low + (high - low) * draw(unit)
+    blend = draw(st.sampled_from([0.0, 0.0, 2e-5, 1e-3, 0.05, 0.2]))
     config = GuardConfig(
         sample_spacing=draw(st.sampled_from([1e-3, 0.02, 0.5, 2.0])),
         feed_rate=0.01 + 0.49 * draw(unit),
         lambda_max=bound(base.get('lambda_max', 3.0), 1.3, 3.0),
         lambda_min=bound(1 / 3, 1 / 3, 0.8),
-        serial_margin=bound(0.1, 0.1, 0.95), parallel_margin=bound(0.1, 0.1, 0.95))
+        serial_margin=bound(0.1, 0.1, 0.95), parallel_margin=bound(0.1, 0.1, 0.95),
+        blend_tolerance=blend, blend_max_angle=draw(st.sampled_from([math.pi / 3, 2.5])))
     return machine, config, start, poses
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(motions())
 def test_property_admitted_trajectories_stay_inside_the_bounds(motion):
     machine, config, start, poses = motion
     verdict = Guard(machine, config).plan_path(start, poses)
     polyline = np.vstack([start, poses])
-    event(f'{machine.name}: {verdict.code.value}')
+    blend = config.blend_tolerance
+    event(f'{machine.name}: {verdict.code.value}'
+          f'{" with blends" if verdict.blended_corners else ""}')
     if not verdict.accepted:
         assert isinstance(verdict, Verdict) and verdict.code in set(Code)
-        if verdict.index >= 0:  # the offending point is on the path
-            assert distance_to_polyline(np.array([[verdict.x, verdict.y]]), polyline)[0] < 1e-9
+        if verdict.index >= 0:  # the offending point is on the path (or its corner)
+            offender = np.array([[verdict.x, verdict.y]])
+            assert distance_to_polyline(offender, polyline)[0] <= blend + 1e-9
         return
     traj = verdict.trajectory
+    # The joint limits at the setpoints, and (mean value theorem) between them.
+    dt = np.diff(traj.times)[:, None]
+    assert (np.abs(traj.velocities) <= np.array(config.max_joint_velocity)).all()
+    assert (np.abs(traj.accelerations) <= np.array(config.max_joint_acceleration)).all()
+    assert (np.abs(np.diff(traj.velocities, axis=0)) / dt
+            <= np.array(config.max_joint_acceleration) * (1 + 1e-9)).all()
+    assert (np.abs(np.diff(traj.accelerations, axis=0)) / dt
+            <= np.array(config.max_joint_jerk) * (1 + 1e-9)).all()
     # Finer than the guard's check: at least 4 interpolated points per check spacing.
     step = np.linalg.norm(np.diff(traj.tool_points, axis=0), axis=1).max()
     per = max(8, int(math.ceil(4 * step / config.sample_spacing)))
@@ -578,4 +869,5 @@ def test_property_admitted_trajectories_stay_inside_the_bounds(motion):
     tol = kin.JOINT_RANGE_TOLERANCE * machine.geometry.strut_length
     assert (joints >= -tol).all() and (joints <= machine.geometry.joint_range + tol).all()
     tool_w = machine.work_area.to_workpiece(tool_b)
-    assert distance_to_polyline(tool_w, polyline).max() <= config.chord_tolerance
+    assert distance_to_polyline(tool_w, polyline).max() <= blend + config.chord_tolerance
+    assert machine.work_area.contains(tool_w, tolerance=config.chord_tolerance + 1e-9).all()
