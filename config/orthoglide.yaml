@@ -28,6 +28,8 @@ ik_node:
     feed_rate: 0.05              # m/s (3 m/min); pkm-send sets it per path
     max_tool_acceleration: 0.5   # m/s^2, along the path
     max_tool_jerk: 5.0           # m/s^3, along the path
+    blend_tolerance: 2.0e-5      # m: corners blended within 20 um (like G64 P0.02); 0 = exact stops
+    blend_max_angle: 1.0472      # rad (60 deg): corners turning more still stop exactly
     workpiece_frame: workpiece
     base_frame: pkm_base
     feedback_timeout: 1.0        # s: older joint_states are no position

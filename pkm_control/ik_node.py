@@ -34,6 +34,13 @@ configuration inconsistent (the reason names the parameter and the bound).
 A geometry change keeps the work area (the workpiece does not move) and is
 refused if the new geometry cannot reach all of it.
 
+Corners: with ``blend_tolerance`` 0 (the default) the tool stops exactly at
+every vertex of a path; with ``blend_tolerance`` > 0 (the YAML files: 20 um)
+corners turning by at most ``blend_max_angle`` are blended within that
+distance and the speed runs on through them, and the guard checks and
+times the blended path that is executed (``guard_status`` adds
+``blended_corners`` and ``exact_stops``).
+
 Run: ``ik_node --ros-args --params-file config/orthoglide.yaml``.
 """
 
@@ -58,7 +65,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pkm_control.guard import Code, Guard, GuardConfig, Verdict, resolve_frame
+from pkm_control.guard import (BLEND_MAX_ANGLE_LIMIT, Code, Guard, GuardConfig, Verdict,
+                               resolve_frame)
 from pkm_control.kinematics import Geometry, GeometryError
 from pkm_control.machine import Machine
 from pkm_control.ros_common import (GEOMETRY_PARAMETERS, STATUS_QOS, STREAM_QOS,
@@ -104,6 +112,11 @@ GUARD_FLOATS = {
     'max_tool_acceleration': (0.0, 1000.0, True, 'm/s^2', 'tool acceleration limit along '
                               'the path'),
     'max_tool_jerk': (0.0, 1e6, True, 'm/s^3', 'tool jerk limit along the path'),
+    'blend_tolerance': (0.0, 0.01, False, 'm', 'largest distance of a corner blend from its '
+                        'corner and from the path (like G64 P); 0 stops exactly at every '
+                        'vertex'),
+    'blend_max_angle': (0.0, BLEND_MAX_ANGLE_LIMIT, False, 'rad', 'corners turning by more '
+                        'than this stop exactly even when blending'),
 }
 GUARD_INTS = {
     'max_samples': (2, 50_000_000, 'most check samples one motion may need'),
@@ -186,14 +199,17 @@ class IkNode(Node):
         log = self.get_logger()
         log.info(f'machine {self.machine.describe()}')
         cfg = self.guard.config
+        blending = (f'corners blended within {cfg.blend_tolerance:g} m up to '
+                    f'{math.degrees(cfg.blend_max_angle):.4g} deg' if cfg.blend_tolerance > 0.0
+                    else 'exact stop at every vertex')
         log.info(f'guard: lambda in [{cfg.lambda_min:.6g}, {cfg.lambda_max:.6g}], margins '
                  f'parallel {cfg.parallel_margin:g} serial {cfg.serial_margin:g}, spacing '
                  f'{cfg.sample_spacing:g} m, chord {cfg.chord_tolerance:g} m, feed '
                  f'{cfg.feed_rate:g} m/s, tool a {cfg.max_tool_acceleration:g} m/s^2 j '
                  f'{cfg.max_tool_jerk:g} m/s^3, joint v {list(cfg.max_joint_velocity)} a '
-                 f'{list(cfg.max_joint_acceleration)} j {list(cfg.max_joint_jerk)}; frames '
-                 f'{self.workpiece_frame!r} (workpiece), {self.base_frame!r} (base); '
-                 f'joints {self.joint_names}')
+                 f'{list(cfg.max_joint_acceleration)} j {list(cfg.max_joint_jerk)}, '
+                 f'{blending}; frames {self.workpiece_frame!r} (workpiece), '
+                 f'{self.base_frame!r} (base); joints {self.joint_names}')
         self._check_work_area()
 
     def _declare_string(self, name, default, description):

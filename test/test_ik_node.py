@@ -269,6 +269,35 @@ def test_path_uses_the_feed_rate_parameter(rig):
         assert len(hit) == 1 and np.allclose(hit[0].velocities, 0.0, atol=1e-12)
 
 
+def test_blend_tolerance_blends_small_corners_zero_stops_exactly(rig):
+    poses = [CENTRE_W + [0.1, 0.0], CENTRE_W + [0.2, 0.035]]  # a 19 deg corner
+    corner = ik_of(poses[0])
+    for tolerance, blended in ((None, True), (0.0, False)):
+        make_idle(rig)
+        if tolerance is not None:
+            answer = rig.set_parameter('blend_tolerance', tolerance)
+            assert answer.successful, answer.reason
+        sequence = _sequence(rig)
+        before = len(rig.setpoints)
+        rig.send_path(poses)
+        values, msg = rig.verdict(sequence + 1)
+        assert values['verdict'] == 'accepted', msg.message
+        assert values['blended_corners'] == ('1' if blended else '0'), msg.message
+        assert wait_for(lambda: len(rig.setpoints) == before + 1, TIMEOUT)
+        traj = rig.setpoints[-1]
+        at_corner = [p for p in traj.points if np.allclose(p.positions, corner, atol=1e-9)]
+        if blended:  # the YAML value, 20 um: nothing passes through the corner itself
+            assert rig.get_parameter('blend_tolerance') == 2e-5 and not at_corner
+        else:
+            assert len(at_corner) == 1 and np.allclose(at_corner[0].velocities, 0.0,
+                                                       atol=1e-12)
+    make_idle(rig)
+    answer = rig.set_parameter('blend_tolerance', -1e-5)
+    assert not answer.successful and 'blend_tolerance' in answer.reason
+    assert rig.get_parameter('blend_tolerance') == 0.0
+    assert rig.set_parameter('blend_tolerance', 2e-5).successful
+
+
 def test_refused_parameter_keeps_its_value_and_says_why(rig):
     make_idle(rig)
     old = rig.get_parameter('lambda_min')
