@@ -41,13 +41,17 @@ distance and the speed runs on through them, and the guard checks and
 times the blended path that is executed (``guard_status`` adds
 ``blended_corners`` and ``exact_stops``).
 
+Shutdown: SIGINT and SIGTERM end the node with exit code 0 (see ``main``).
+
 Run: ``ik_node --ros-args --params-file config/orthoglide.yaml``.
 """
 
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
 
 import numpy as np
@@ -61,6 +65,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -544,8 +549,21 @@ class IkNode(Node):
         self.diagnostics_publisher.publish(array)
 
 
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(args=None):
-    rclpy.init(args=args)
+    # No rclpy signal handler: it shuts the context down from the signal,
+    # so a callback already running (the tool_state timer's publish) or the
+    # executor's next wait set met an invalid context and the node died
+    # with RCLError and exit code 1.  Python's own SIGINT (and SIGTERM here)
+    # raise KeyboardInterrupt in the main thread instead, between callbacks
+    # or inside one, and the context is shut down below, after the node.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, _raise_interrupt)
     node = None
     code = 0
     try:

@@ -137,7 +137,9 @@ def rig():
         rig.ready()
         yield rig
     finally:
+        # SIGINT: a clean exit, also while tool_state is being published.
         assert rig.close() == 0, rig.process.output()
+        assert 'Traceback' not in rig.process.output(), rig.process.output()
 
 
 def make_idle(rig):
