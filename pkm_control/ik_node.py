@@ -81,6 +81,9 @@ from pkm_control.ros_common import (GEOMETRY_PARAMETERS, STATUS_QOS, STREAM_QOS,
 
 NODE_NAME = 'ik_node'
 DIAGNOSTICS_PERIOD = 1.0  # s
+# Longest wait for work in the spin loop (s): how late a stop request is seen
+# at worst (the tool_state timer usually wakes it sooner).
+SPIN_TIMEOUT = 0.1
 METRICS_LABEL = 'lambda1 lambda2 parallel_distance serial_distance'
 # Setpoints: every message counts and none is replayed to a late joiner
 # (an old trajectory must never start when the trajectory node restarts).
@@ -549,28 +552,33 @@ class IkNode(Node):
         self.diagnostics_publisher.publish(array)
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(args=None):
-    # No rclpy signal handler: it shuts the context down from the signal,
-    # so a callback already running (the tool_state timer's publish) or the
-    # executor's next wait set met an invalid context and the node died
-    # with RCLError and exit code 1.  Python's own SIGINT (and SIGTERM here)
-    # raise KeyboardInterrupt in the main thread instead, between callbacks
-    # or inside one, and the context is shut down below, after the node.
+    # No rclpy signal handler: it shuts the context down from the signal, so
+    # a callback already running (the tool_state timer's publish) or the
+    # executor's next wait set met an invalid context and the node died with
+    # RCLError and exit code 1.  Raising KeyboardInterrupt from the signal is
+    # no better: it can land inside rclpy's C++ message conversion, which
+    # turns it into a RuntimeError.  So SIGINT and SIGTERM only ask the spin
+    # loop to stop (within a timer period); the node is destroyed and the
+    # context shut down after it, and a second SIGINT interrupts at once.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    if threading.current_thread() is threading.main_thread():
+    stop = threading.Event()
+
+    def request_stop(signum, frame):
+        stop.set()
         signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGTERM, _raise_interrupt)
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, request_stop)
+        signal.signal(signal.SIGTERM, request_stop)
     node = None
     code = 0
     try:
         node = IkNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as error:  # GeometryError, bad parameters
