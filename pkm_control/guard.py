@@ -1160,18 +1160,20 @@ class Guard:
             scale[over] *= factor[over]
 
         samples, chord_error = self._setpoints(path, zones, prof)
+        # As with exact stops, the feed used is the requested one over the
+        # largest time scaling the joint limits needed (on a blend that also
+        # runs slower for its curvature, the speed there is lower still).
         slowed = scale > 1.0 + 1e-9
-        speeds = base / scale
-        feed_used = float(speeds[slowed].min()) if slowed.any() else float(feed)
+        feed_used = float(feed / scale.max())
         peak_speed = float(prof.speed_range()[1].max())
         if slowed.any():
-            k = int(np.flatnonzero(slowed)[np.argmin(speeds[slowed])])
+            k = int(np.argmax(scale))
             which, joint = divmod(int(limit[k]), 2)
             name = names[which]
             limiting = f'{name}[{joint}]'
             segments = len(np.unique(path.poses[slowed]))
             message = (f'accepted: feed limited by {name} of slider {joint + 1} to '
-                       f'{speeds[k]:.6g} m/s on segment {path.poses[k]} (requested '
+                       f'{feed_used:.6g} m/s on segment {path.poses[k]} (requested '
                        f'{feed:.6g} m/s; {segments} of {len(np.unique(path.poses))} segments '
                        f'slowed)')
         else:
@@ -1180,8 +1182,11 @@ class Guard:
         message += (f', {path.total_length:.6f} m in {samples.times[-1]:.3f} s, '
                     f'{len(samples.times)} setpoints')
         if path.blend_count:
+            corner_speeds = (base / scale)[blend]
+            slowest = int(np.flatnonzero(blend)[np.argmin(corner_speeds)])
             message += (f', {path.blend_count} corners blended within '
-                        f'{cfg.blend_tolerance:g} m, {path.stop_count - 1} exact stops')
+                        f'{cfg.blend_tolerance:g} m (slowest {corner_speeds.min():.3g} m/s at '
+                        f'segment {path.poses[slowest]}), {path.stop_count - 1} exact stops')
         return {'samples': samples, 'feed_used': feed_used, 'feed_limited': bool(slowed.any()),
                 'peak_speed': peak_speed, 'limiting': limiting, 'message': message,
                 'chord_error': chord_error}
