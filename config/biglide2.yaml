@@ -52,7 +52,8 @@ sim_axes_node:
   ros__parameters:
     # Simulated slider drives (pkm_control/sim_axes.py). Floats written as
     # floats: a typed double array refuses [1, 1].
-    rate: 1000.0                 # joint_states (Hz)
+    rate: 500.0                  # joint_states (Hz): the control rate; 1 kHz (the
+                                 # default) costs each subscriber ~20 % of a core in Python
     status_rate: 10.0            # periodic sim_axes_status (Hz)
     drive_model: second_order    # second_order | first_order | ideal
     bandwidth: 125.0             # rad/s: w_n (second order) or 1/tau (first order), 20 Hz
