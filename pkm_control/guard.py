@@ -152,6 +152,9 @@ KAPPA_MARGIN = 0.01
 # The passes aim for this fraction of a zone's length, so that Ruckig's
 # profile between the knot speeds surely exists.
 PASS_SLACK = 1e-6
+# Factors on a zone's acceleration and jerk limits tried in turn when Ruckig
+# fails (the passes leave PASS_SLACK for them).
+RUCKIG_RETRIES = (1.0, 1.0 - 1e-9, 1.0 - 1e-8, 1.0 - 1e-7)
 # Zones shorter than this (m) are crossed at constant speed: Ruckig cannot
 # time such a sliver between two different speeds reliably.
 TINY_ZONE = 1e-7
@@ -937,18 +940,25 @@ class Guard:
             inp.target_velocity = [float(zones.v_end[k])]
             inp.target_position = [length]
             inp.max_velocity = [velocity]
-            inp.max_acceleration = [acceleration]
-            inp.max_jerk = [jerk]
-            try:
-                result = self._otg.calculate(inp, self._trajectory)
-            except (rk.RuckigError, ValueError) as error:
-                raise _TimingError(Code.TIMING_FAILED,
-                                   f'Ruckig could not time a {length:.6f} m stretch at '
-                                   f'{velocity:.6g} m/s, {acceleration:.6g} m/s^2, {jerk:.6g} '
-                                   f'm/s^3: {_first_line(error)}') from None
-            if result not in (rk.Result.Working, rk.Result.Finished):
-                raise _TimingError(Code.TIMING_FAILED,
-                                   f'Ruckig returned {result} for a {length:.6f} m stretch')
+            for attempt, shrink in enumerate(RUCKIG_RETRIES):
+                # A time-scaled zone keeps a^3 / j^2 (what decides whether a
+                # rest-to-rest profile reaches a_max), so a segment that sits
+                # on that case boundary stays there, where Ruckig can fail by
+                # an ulp; slightly lower a and j (within PASS_SLACK) move it off.
+                inp.max_acceleration = [acceleration * shrink]
+                inp.max_jerk = [jerk * shrink]
+                try:
+                    result = self._otg.calculate(inp, self._trajectory)
+                    error = f'Ruckig returned {result}'
+                except (rk.RuckigError, ValueError) as exc:
+                    result, error = None, _first_line(exc)
+                if result in (rk.Result.Working, rk.Result.Finished):
+                    break
+                if attempt == len(RUCKIG_RETRIES) - 1:
+                    raise _TimingError(Code.TIMING_FAILED,
+                                       f'Ruckig could not time a {length:.6f} m stretch at '
+                                       f'{velocity:.6g} m/s, {acceleration:.6g} m/s^2, '
+                                       f'{jerk:.6g} m/s^3: {error}')
             profile = self._trajectory.profiles[0][0]
             if profile.brake.duration > 0.0:  # pragma: no cover - starts within the limits
                 raise _TimingError(Code.TIMING_FAILED, 'unexpected Ruckig brake profile')

@@ -444,6 +444,19 @@ def test_feed_is_limited_by_the_joint_limits(limit_name, limits):
     assert verdict.key_values()['feed_limited'] == 'true'
 
 
+def test_a_segment_on_a_ruckig_case_boundary_is_timed():
+    # 2 a^3 / j^2 = 0.04 m: a 40 mm rest-to-rest profile just reaches a_max.
+    # Slowing it for the joint jerk keeps a^3 / j^2, so it stays on that case
+    # boundary, where Ruckig on its own fails by an ulp.
+    config = GuardConfig(feed_rate=0.25, max_tool_acceleration=2.0, max_tool_jerk=20.0,
+                         max_joint_jerk=(10.0, 10.0))
+    verdict = Guard(ORTHO, config).plan_path([0.1, 0.3], [[0.14, 0.3], [0.14, 0.34]])
+    assert verdict.accepted and verdict.feed_limited, verdict.reason
+    traj = verdict.trajectory
+    dt = np.diff(traj.times)[:, None]
+    assert (np.abs(np.diff(traj.accelerations, axis=0)) / dt <= 10.0 * (1 + 1e-9)).all()
+
+
 def test_path_derivatives_match_finite_differences_of_ik():
     guard = Guard(ORTHO, GuardConfig())
     area = ORTHO.work_area
