@@ -833,7 +833,13 @@ def motions(draw):
     def bound(usual, low, high):  # the usual value, or one that binds somewhere
         return usual if draw(st.booleans()) else low + (high - low) * draw(unit)
     blend = draw(st.sampled_from([0.0, 0.0, 2e-5, 1e-3, 0.05, 0.2]))
+    tool_limits = draw(st.sampled_from([(0.5, 5.0), (2.0, 20.0), (0.05, 1.0)]))
+    joint = draw(st.sampled_from([1.0, 1.0, 0.2, 0.03]))  # scales the joint limits
     config = GuardConfig(
+        max_tool_acceleration=tool_limits[0], max_tool_jerk=tool_limits[1],
+        max_joint_velocity=(0.5 * joint, 0.5 * joint),
+        max_joint_acceleration=(2.0 * joint, 2.0 * joint),
+        max_joint_jerk=(20.0 * joint, 20.0 * joint),
         sample_spacing=draw(st.sampled_from([1e-3, 0.02, 0.5, 2.0])),
         feed_rate=0.01 + 0.49 * draw(unit),
         lambda_max=bound(base.get('lambda_max', 3.0), 1.3, 3.0),
@@ -854,6 +860,7 @@ def test_property_admitted_trajectories_stay_inside_the_bounds(motion):
           f'{" with blends" if verdict.blended_corners else ""}')
     if not verdict.accepted:
         assert isinstance(verdict, Verdict) and verdict.code in set(Code)
+        assert verdict.code != Code.TIMING_FAILED, verdict.reason  # a checked motion is timed
         if verdict.index >= 0:  # the offending point is on the path (or its corner)
             offender = np.array([[verdict.x, verdict.y]])
             assert distance_to_polyline(offender, polyline)[0] <= blend + 1e-9
