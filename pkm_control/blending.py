@@ -22,9 +22,11 @@ the tool acceleration, hence the joint acceleration, does not jump and the
 joint jerk stays finite (a circular-arc blend would make it infinite where
 it meets a line).
 
-* T_a = T_b = min(half of each adjacent segment, the length for which a
-  zero-end-curvature blend lies ``tolerance`` from V, closed form in
-  :func:`zero_end_deviation`).  Blends never overlap.
+* T_a = min(half the incoming segment, T_tol), T_b = min(half the outgoing
+  one, T_tol), with T_tol the length for which a symmetric zero-end blend
+  lies ``tolerance`` from V (closed form in :func:`zero_end_deviation`).
+  Blends never overlap, and those of a chord polygon (chords of slowly
+  varying length) meet at every chord's midpoint.
 * Next to a straight piece the end curvature is 0.  Where the blends of two
   neighbouring vertices turning the same way use up the whole segment
   between them (the chords of a G-code arc), they meet at its midpoint with
@@ -36,11 +38,13 @@ it meets a line).
   side gets twice the length of the curved one (still at most half of its
   segment), so the curvature runs linearly into the arc.
 
-Checked on every blend, with a fallback to zero end curvature (and the
-symmetric T) for a blend that fails, for which they hold by construction:
+Checked on every blend, with a fallback to zero end curvature and then to
+a symmetric T <= T_tol for a blend that fails, for which they hold by
+construction:
 
 * cross(P', P''), a degree-7 polynomial, has Bernstein coefficients of the
-  sign of the turn, and every control point of the hodograph P' lies
+  sign of the turn (up to the round-off of the control points), and every
+  control point of the hodograph P' lies
   ahead along the corner's bisector: the curvature never changes sign and
   the heading turns monotonically by theta < pi.  Such a convex arc lies
   in the triangle of its chord and its end tangents, i.e. in (A, V, B):
@@ -177,8 +181,10 @@ def _check_blends(b, t_in, t_out, sign, tolerance):
         for j in range(4):
             coef[:, i + j] += (math.comb(4, i) * math.comb(3, j) / math.comb(7, i + j)
                                * _cross(d[:, i], e[:, j]))
-    scale = np.abs(coef).max(axis=1)
-    convex = (coef * sign[:, None] >= -1e-12 * scale[:, None]).all(axis=1)
+    # Up to round-off: a zero-end blend's first and last coefficients are 0,
+    # computed from control points known to ~1e-16 of their size.
+    noise = 1e-12 * np.abs(d).max(axis=(1, 2)) * 20.0 * np.abs(b).max(axis=(1, 2))
+    convex = (coef * sign[:, None] >= -noise[:, None]).all(axis=1)
     bisector = t_in + t_out
     bisector /= np.linalg.norm(bisector, axis=1)[:, None]
     along = np.einsum('nkj,nj->nk', d, bisector)
@@ -392,22 +398,23 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
     if len(vb):
         th = theta[vb]
         limit = tolerance / zero_end_deviation(th)
-        base = np.minimum(np.minimum(0.5 * lengths[vb], 0.5 * lengths[vb + 1]), limit)
+        base_a = np.zeros(n - 1)
+        base_b = np.zeros(n - 1)
+        base_a[vb] = np.minimum(0.5 * lengths[vb], limit)
+        base_b[vb] = np.minimum(0.5 * lengths[vb + 1], limit)
         # Tight segments k (between vertices k - 1 and k, both blended, used up):
         # the blends meet at the midpoint.
         k = np.arange(1, n - 1)
-        symmetric = np.zeros(n - 1)
-        symmetric[vb] = base
         tight = np.zeros(n, dtype=bool)
         tight[k] = (blended[k - 1] & blended[k]
-                    & (symmetric[k - 1] + symmetric[k] >= lengths[k] * (1.0 - TIGHT)))
+                    & (base_b[k - 1] + base_a[k] >= lengths[k] * (1.0 - TIGHT)))
         same = np.zeros(n, dtype=bool)
         same[k] = np.sign(theta[k - 1]) == np.sign(theta[k])
         curved = tight & same
 
         def layout(curved):
             """Blend lengths on each side and the junction curvatures."""
-            ha, hb = symmetric.copy(), symmetric.copy()
+            ha, hb = base_a.copy(), base_b.copy()
             t_idx = np.flatnonzero(tight)
             hb[t_idx - 1] = 0.5 * lengths[t_idx]
             ha[t_idx] = 0.5 * lengths[t_idx]
@@ -434,20 +441,26 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
                 break
             curved[curved_bad] = False
             curved[curved_bad + 1] = False
-        if not ok.all():
-            # Zero-end symmetric blends: only round-off can put the deviation
-            # over the closed form; shrink those a hair (no longer tight: their
-            # shared ends had curvature 0 already, and a short line appears).
+        for shrink in (False, True):
+            if ok.all():
+                break
+            # Failing blends have zero end curvature by now (and so do their
+            # neighbours where they meet).  Make them symmetric within the
+            # closed form: their control points then lie on the two segments
+            # in order (convex); a zero-end shape scales with its sides, so
+            # round-off over the tolerance goes with a shrink in the ratio.
+            # Their segments are no longer used up: a short line appears.
             bad = vb[~ok]
-            shrink = 0.999 * np.minimum(1.0, tolerance / np.maximum(deviation[~ok], 1e-300))
-            half_a[bad] *= shrink
-            half_b[bad] *= shrink
+            side = np.minimum(np.minimum(half_a[bad], half_b[bad]), limit[~ok])
+            if shrink:
+                side *= np.minimum(1.0, 0.999 * tolerance / np.maximum(deviation[~ok], 1e-300))
+            half_a[bad] = half_b[bad] = side
             b = _controls(half_a[vb], half_b[vb], tangents[vb], tangents[vb + 1], th,
                           junction[vb], junction[vb + 1])
             ok, deviation, kmax, kbound, coeffs = _check_blends(
                 b, tangents[vb], tangents[vb + 1], np.sign(th), tolerance)
-            if not ok.all():  # pragma: no cover - the zero-end shape always qualifies
-                raise RuntimeError('blend construction failed a check')
+        if not ok.all():  # pragma: no cover - the symmetric zero-end shape qualifies
+            raise RuntimeError('blend construction failed a check')
     # Assemble the pieces in path order: slot 2j the straight rest of segment
     # j (if any is left), slot 2j + 1 the blend at vertex j (if blended).
     blend_of = np.zeros(n - 1, dtype=np.int64)

@@ -157,7 +157,7 @@ PASS_SLACK = 1e-6
 RUCKIG_RETRIES = (1.0, 1.0 - 1e-9, 1.0 - 1e-8, 1.0 - 1e-7)
 # Zones shorter than this (m) are crossed at constant speed: Ruckig cannot
 # time such a sliver between two different speeds reliably.
-TINY_ZONE = 1e-7
+TINY_ZONE = 1e-6
 # Largest blend_max_angle (rad): blending a near reversal makes no sense.
 BLEND_MAX_ANGLE_LIMIT = 3.0
 # Segments shorter than this fraction of L are dropped as duplicate vertices.
