@@ -138,6 +138,10 @@ def _now():
     return time.monotonic()
 
 
+REQUEST_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+
+
 class IkNode(Node):
     """The guard as a ROS node; see the module docstring."""
 
@@ -193,8 +197,10 @@ class IkNode(Node):
         self.metrics_publisher = self.create_publisher(Float64MultiArray, 'tool_state/metrics',
                                                        STREAM_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(PointStamped, 'tool_target', self._on_target, 10)
-        self.create_subscription(Path, 'tool_path', self._on_path, 10)
+        # Every request must get its answer: a queue deep enough for a burst
+        # of targets sent back to back while one is being checked.
+        self.create_subscription(PointStamped, 'tool_target', self._on_target, REQUEST_QOS)
+        self.create_subscription(Path, 'tool_path', self._on_path, REQUEST_QOS)
         self.create_subscription(JointState, 'joint_states', self._on_joint_states,
                                  FEEDBACK_QOS)
         self.create_subscription(DiagnosticStatus, 'trajectory_status',
