@@ -668,6 +668,21 @@ def test_an_arc_of_many_chords_runs_without_stopping():
     assert exact.duration > 3 * verdict.duration
 
 
+def test_a_spiral_of_chords_runs_without_stopping():
+    # Chords of slowly changing length: neighbouring blends still meet at the
+    # chords' midpoints, no sliver of straight line between them.
+    turns = np.linspace(0.0, 6 * math.pi, 401)
+    radius = 0.05 + 0.2 * turns / turns[-1]
+    points = 0.3 + np.column_stack([radius * np.cos(turns), radius * np.sin(turns)])
+    config = GuardConfig(feed_rate=0.1, blend_tolerance=1e-4)  # chords up to 12 mm
+    verdict = Guard(ORTHO, config).plan_path(points[0], points[1:])
+    assert verdict.accepted, verdict.reason
+    assert verdict.blended_corners == len(points) - 2 and verdict.exact_stops == 1
+    path = blended(points[0], points[1:], 1e-4)
+    assert (path.kind[1:-1] == 1).all()  # blend after blend between the two end lines
+    assert (tool_speeds(ORTHO, verdict.trajectory)[1:-1] > 0.0).all()
+
+
 @pytest.mark.parametrize('rounds', [None, 0])
 def test_blended_arc_keeps_the_joint_limits(rounds, monkeypatch):
     # rounds 0: no local slowing, only the exact fallback (the motion between
@@ -827,8 +842,9 @@ def motions(draw):
         radius = 0.01 + 0.12 * draw(unit)
         angles = 2 * math.pi * draw(unit) + np.linspace(0.0, (draw(unit) - 0.5) * 6.0,
                                                         draw(st.integers(3, 40)))
-        arc = start + radius * np.column_stack([np.cos(angles) - math.cos(angles[0]),
-                                                np.sin(angles) - math.sin(angles[0])])
+        radii = radius * (1.0 + (draw(unit) - 0.5) * np.linspace(0.0, 1.0, len(angles)))
+        arc = start + np.column_stack([radii * np.cos(angles) - radius * math.cos(angles[0]),
+                                       radii * np.sin(angles) - radius * math.sin(angles[0])])
         poses = arc[1:]
     def bound(usual, low, high):  # the usual value, or one that binds somewhere
         return usual if draw(st.booleans()) else low + (high - low) * draw(unit)
