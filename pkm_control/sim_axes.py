@@ -32,10 +32,16 @@ Hard end stops at [0, Drho]: a command beyond is clamped (and flagged and
 counted); a slider that overshoots onto a stop is stopped there (velocity
 zeroed, contact counted).
 
-Stale commands: a command older than ``command_timeout`` (s, model time) is
-stale; the drive then drops the velocity feed-forward and holds the last
-commanded position (it settles on it and stays).  Before the first command
-it holds its start position.
+Between commands the reference is held (zero-order hold), or, with
+``command_extrapolation`` = h > 0 (s), moved on at the command's velocity
+for at most h after the command arrived, r(t) = r_k + v_k min(t - t_k, h):
+the linear interpolation a drive in cyclic synchronous mode does between
+its controller's setpoints, so that a controller cycle that comes late
+costs no following error.  Stale commands: a command older than
+``command_timeout`` (s, model time) is stale; the drive then drops the
+velocity feed-forward and holds the last commanded position (extrapolated
+as above: it settles on it and stays).  Before the first command it holds
+its start position.
 
 Feedback (what a JointState would carry): the position quantised to
 ``encoder_resolution`` (m) after adding Gaussian noise of standard deviation
@@ -101,6 +107,9 @@ PARAMETER_BOUNDS = {
     'integration_step': (1.0e-5, 1.0e-2, 's', 'fixed integration time step of the model'),
     'command_timeout': (1.0e-3, 10.0, 's',
                         'a command older than this is stale: the drive holds its position'),
+    'command_extrapolation': (0.0, 1.0, 's',
+                              'the reference moves on at the command velocity for at most '
+                              'this long after a command; 0 = hold between commands'),
     'max_catch_up': (1.0e-3, 10.0, 's',
                      'longest time integrated in one call; a longer gap is skipped'),
     'feedback_delay': (0.0, MAX_FEEDBACK_DELAY, 's', 'fault: age of the feedback values'),
@@ -152,6 +161,8 @@ class DriveConfig:
     :param random_seed: Seed of the noise and the message-drop generators.
     :param integration_step: Fixed model time step (s).
     :param command_timeout: Age (s) after which a command is stale.
+    :param command_extrapolation: Longest time (s) the reference moves on at
+        the last command's velocity; 0 holds it between commands.
     :param max_catch_up: Longest gap (s) integrated in one call; beyond it
         the model time jumps (counted as a time skip).
     """
@@ -169,6 +180,7 @@ class DriveConfig:
     integration_step: float = 5.0e-4
     command_timeout: float = 0.1
     max_catch_up: float = 1.0
+    command_extrapolation: float = 0.0
 
     def __post_init__(self):
         try:
@@ -182,7 +194,8 @@ class DriveConfig:
         if self.model not in MODELS:
             raise SimAxesError('model', f'must be one of {", ".join(MODELS)}, got {self.model!r}')
         for name in ('bandwidth', 'damping', 'velocity_feedforward', 'encoder_resolution',
-                     'noise_stddev', 'integration_step', 'command_timeout', 'max_catch_up'):
+                     'noise_stddev', 'integration_step', 'command_timeout', 'max_catch_up',
+                     'command_extrapolation'):
             object.__setattr__(self, name, _check_bounded(name, getattr(self, name)))
         for name in ('max_velocity', 'max_acceleration'):
             object.__setattr__(self, name, _check_pair(name, getattr(self, name), name))
@@ -508,11 +521,17 @@ class SimAxes:
         self._steps += 1
         stale = self._is_stale(self.time)
         model = self.config.model
+        extrapolate = 0.0
+        if self.config.command_extrapolation > 0.0 and self._command_time is not None:
+            extrapolate = min(self.time - self._command_time, self.config.command_extrapolation)
         for i in range(2):
             if i == self._faults.stalled_axis:
                 self._velocity[i] = 0.0
                 continue
             reference = self._reference[i]
+            if extrapolate > 0.0:
+                reference = min(max(reference + self._reference_velocity[i] * extrapolate,
+                                    0.0), self.config.joint_range)
             reference_velocity = 0.0 if stale else self._reference_velocity[i]
             if model == 'ideal':
                 self._position[i] = reference

@@ -46,6 +46,7 @@ _MODEL_FLOATS = {
     'noise_stddev': 'noise_stddev',
     'integration_step': 'integration_step',
     'max_catch_up': 'max_catch_up',
+    'command_extrapolation': 'command_extrapolation',
 }
 _DEFAULTS = DriveConfig(joint_range=1.0)
 

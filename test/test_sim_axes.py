@@ -367,6 +367,58 @@ def test_stale_commands_hold_the_last_commanded_position():
     assert sim2.position[0] == pytest.approx(0.6 + 2 * zeta * 0.2 / wn, abs=1e-9)
 
 
+def test_extrapolation_moves_the_reference_on_for_at_most_its_horizon():
+    horizon, timeout = 0.05, 0.2
+    sim = make(start=(0.5, 0.5), model='ideal', command_extrapolation=horizon,
+               command_timeout=timeout)
+    assert sim.set_command((0.5, 0.5), (0.2, -0.1)).ok
+    run(sim, 0.02)
+    assert sim.position[0] == pytest.approx(0.5 + 0.2 * 0.02, abs=1e-12)
+    assert sim.position[1] == pytest.approx(0.5 - 0.1 * 0.02, abs=1e-12)
+    run(sim, 0.1)  # past the horizon, not yet stale: the reference stopped moving
+    assert sim.position[0] == pytest.approx(0.5 + 0.2 * horizon, abs=1e-12)
+    run(sim, timeout)  # stale: held there, no velocity
+    assert sim.command_state() == 'stale'
+    assert sim.position[0] == pytest.approx(0.5 + 0.2 * horizon, abs=1e-12)
+    assert sim.velocity == (0.0, 0.0)
+
+
+def test_extrapolation_stops_at_the_end_stops():
+    sim = make(start=(DRHO - 0.001, 0.5), model='ideal', command_extrapolation=0.1)
+    sim.set_command((DRHO - 0.001, 0.5), (0.5, 0.0))
+    run(sim, 0.05)
+    assert sim.position[0] == DRHO
+
+
+@pytest.mark.parametrize('horizon', [0.0, 0.05])
+def test_a_late_command_costs_following_error_only_without_extrapolation(horizon):
+    # A ramp at rate R commanded every millisecond, with or without one 30 ms
+    # gap (a late controller cycle).  With velocity feed-forward the loop
+    # follows the ramp itself up to the step's own hold (R dt / 2), so what
+    # the gap adds is the gap's.
+    rate, gap = 0.3, (0.200, 0.230)
+
+    def worst_error(with_gap):
+        sim = make(start=(0.2, 0.5), model='second_order', bandwidth=125.0, damping=0.8,
+                   command_extrapolation=horizon, **LINEAR)
+        worst, t = 0.0, 0.0
+        while t < 0.4:
+            if not (with_gap and gap[0] <= t < gap[1]):
+                sim.set_command((0.2 + rate * t, 0.5), (rate, 0.0))
+            t += 1.0e-3
+            sim.advance(t)
+            if t > 0.1:  # after the start transient
+                worst = max(worst, abs(sim.position[0] - (0.2 + rate * sim.time)))
+        return worst
+
+    added = worst_error(True) - worst_error(False)
+    if horizon >= gap[1] - gap[0]:
+        assert added < 1e-6
+    else:
+        # Held for the gap, the reference falls behind by up to R * gap.
+        assert added > 0.3 * rate * (gap[1] - gap[0])
+
+
 def test_ideal_mode_stale_drops_the_velocity():
     sim = make(model='ideal', command_timeout=0.01)
     sim.set_command((0.4, 0.6), (0.1, 0.1))
