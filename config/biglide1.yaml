@@ -68,6 +68,9 @@ sim_axes_node:
     random_seed: 0
     integration_step: 0.0005     # s, fixed model step (<= 1 / rate)
     command_timeout: 0.1         # s: older commands are stale, the drives hold
+    command_extrapolation: 0.05  # s: between setpoints the drives move on at the commanded
+                                 # velocity (cyclic synchronous interpolation), so that a
+                                 # late trajectory_node cycle costs no following error
     # Not listed, so that -p can set them (a plain -p does not override an
     # entry of this node-specific section; -p sim_axes_node:NAME:=VALUE does):
     # start_position (m, default IK of the work area centre) and the faults
