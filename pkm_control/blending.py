@@ -85,8 +85,8 @@ TOLERANCE_MARGIN = 1e-9
 TIGHT = 1e-9
 # Arc length: cells per blend and Gauss-Legendre nodes per cell; Newton steps
 # for the inverse (quadratic convergence from the cell's linear guess).
-ARC_CELLS = 16
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
+ARC_CELLS = 32
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
 _GL_X = 0.5 * (_GL_X + 1.0)
 _GL_W = 0.5 * _GL_W
 NEWTON_STEPS = 2
@@ -162,7 +162,8 @@ def _speed(coeffs, u):
 
 
 def _arc_length(coeffs, u0, u1):
-    """Arc length between parameters u0 and u1 (N,), 8-node Gauss-Legendre."""
+    """Arc length between parameters u0 and u1 (N,), 4-node Gauss-Legendre
+    (within one of ARC_CELLS cells: ~5e-15 of the length)."""
     nodes = u0[:, None] + (u1 - u0)[:, None] * _GL_X[None, :]
     return (u1 - u0) * (_speed(coeffs, nodes) @ _GL_W)
 
@@ -327,25 +328,42 @@ class BlendedPath:
         blend = ~line
         if blend.any():
             p = piece[blend]
-            u = self._parameter(p, local[blend])
-            coeffs = self.coeffs[p]
-            d0 = _poly(coeffs, u[:, None])[:, 0]
-            d1 = _poly(coeffs, u[:, None], 1)[:, 0]
-            d2 = _poly(coeffs, u[:, None], 2)[:, 0]
-            d3 = _poly(coeffs, u[:, None], 3)[:, 0]
-            speed = np.hypot(d1[:, 0], d1[:, 1])
-            c12 = _cross(d1, d2)
-            points[blend] = self.corners[p] + d0
-            tangents[blend] = d1 / speed[:, None]
-            kappa[blend] = c12 / speed ** 3
-            dk_du = (_cross(d1, d3) / speed ** 3
-                     - 3.0 * c12 * np.einsum('ij,ij->i', d1, d2) / speed ** 5)
-            kappa_s[blend] = dk_du / speed
+            (points[blend], tangents[blend], kappa[blend],
+             kappa_s[blend]) = self._blend_at(p, self._parameter(p, local[blend]))
         at_start = local <= 0.0
         at_end = local >= lengths
         points[at_start] = self.starts[piece[at_start]]
         points[at_end] = self.ends[piece[at_end]]
         return points, tangents, kappa, kappa_s
+
+    def _blend_at(self, piece, u):
+        """Points, tangents, curvatures and their arc-length rates at Bezier
+        parameters ``u`` of blend pieces ``piece``."""
+        coeffs = self.coeffs[piece]
+        d0 = _poly(coeffs, u[:, None])[:, 0]
+        d1 = _poly(coeffs, u[:, None], 1)[:, 0]
+        d2 = _poly(coeffs, u[:, None], 2)[:, 0]
+        d3 = _poly(coeffs, u[:, None], 3)[:, 0]
+        speed = np.hypot(d1[:, 0], d1[:, 1])
+        c12 = _cross(d1, d2)
+        dk_du = (_cross(d1, d3) / speed ** 3
+                 - 3.0 * c12 * np.einsum('ij,ij->i', d1, d2) / speed ** 5)
+        return self.corners[piece] + d0, d1 / speed[:, None], c12 / speed ** 3, dk_du / speed
+
+    def table_geometry(self, pieces):
+        """The same at the arc-length table's parameters u = k / ARC_CELLS of
+        blend pieces ``pieces`` (no inversion needed): (piece, arc length from
+        its start, points, tangents, curvatures, rates), ARC_CELLS + 1 each."""
+        pieces = np.asarray(pieces, dtype=np.int64)
+        piece = np.repeat(pieces, ARC_CELLS + 1)
+        u = np.tile(np.linspace(0.0, 1.0, ARC_CELLS + 1), len(pieces))
+        points, tangents, kappa, kappa_s = self._blend_at(piece, u)
+        local = self.tables[pieces].ravel()
+        first = np.arange(len(piece)) % (ARC_CELLS + 1) == 0
+        last = np.arange(len(piece)) % (ARC_CELLS + 1) == ARC_CELLS
+        points[first] = self.starts[piece[first]]
+        points[last] = self.ends[piece[last]]
+        return piece, local, points, tangents, kappa, kappa_s
 
     def points_at(self, u, piece):
         """Points at path coordinate ``u`` (m from the start) on pieces ``piece``."""

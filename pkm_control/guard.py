@@ -121,7 +121,7 @@ from typing import Optional
 import numpy as np
 
 from pkm_control import kinematics as kin
-from pkm_control.blending import BLEND, blend_polyline
+from pkm_control.blending import ARC_CELLS, BLEND, blend_polyline
 from pkm_control.kinematics import PointStatus
 
 __all__ = ['Code', 'CODE_DESCRIPTIONS', 'GuardConfig', 'JointSamples', 'Verdict', 'Guard',
@@ -140,7 +140,7 @@ LIMIT_MARGIN = 0.01
 # Grid points per profile phase for the joint-rate verification (at least),
 # and per blend (its curvature, hence the joint rates, change along it).
 PHASE_POINTS = 16
-BLEND_POINTS = 33
+BLEND_POINTS = ARC_CELLS + 1
 # Rounds of local slowing before a motion between stops is slowed as a whole.
 TIMING_ROUNDS = 6
 # Consecutive pieces whose speed caps agree within this fraction share one
@@ -162,9 +162,10 @@ TINY_ZONE = 1e-6
 BLEND_MAX_ANGLE_LIMIT = 3.0
 # Segments shorter than this fraction of L are dropped as duplicate vertices.
 MIN_SEGMENT = 1e-9
-# Bisection steps for the time at a path coordinate: 2^-44 of a phase
-# (below 1e-12 s for phases up to 17 s).
-TIME_BISECTIONS = 44
+# The time at a path coordinate: bisection to 2^-12 of a phase, then Newton
+# steps in that bracket (quadratic: far below 1e-12 s).
+TIME_BISECTIONS = 12
+TIME_NEWTON = 4
 # Setpoints of one zone closer in time than this (s) are one.
 MIN_SETPOINT_STEP = 1e-9
 # Chord refinement rounds and the interior fractions the chord is checked at.
@@ -1082,15 +1083,19 @@ class Guard:
         points, tangents, kappa, kappa_s = path.geometry(piece, u - path.offsets[piece])
         return piece, points, tangents, kappa, kappa_s
 
-    def _joint_rates(self, path, zones, prof, zone, times=None, phase=None):
+    def _joint_rates(self, path, zones, prof, zone, times=None, phase=None, geometry=None):
         """Tool points, joint positions, velocities, accelerations, jerks, tool
         speeds and pieces at ``times`` (s from the start of zone ``zone``, per
-        point), or at ``times`` into ``phase`` when the phase is given."""
+        point), or at ``times`` into ``phase`` when the phase is given;
+        ``geometry`` (pieces, points, tangents, curvatures, rates) when the
+        points are known already."""
         if phase is None:
             s, sd, sdd, sddd = prof.state(zone, times)
         else:
             s, sd, sdd, sddd = prof.state_in(zone, phase, times)
-        piece, points, tangents, kappa, kappa_s = self._zone_geometry(path, zones, zone, s)
+        if geometry is None:
+            geometry = self._zone_geometry(path, zones, zone, s)
+        piece, points, tangents, kappa, kappa_s = geometry
         if kappa.any() or kappa_s.any():
             rho, d1, d2, d3 = self._path_derivatives(points, tangents, kappa, kappa_s)
         else:
@@ -1110,11 +1115,13 @@ class Guard:
         rates = [self._joint_rates(path, zones, prof, zone, tau, phase)]
         blends = np.flatnonzero(path.kind == BLEND)
         if len(blends):
-            local = np.linspace(0.0, 1.0, BLEND_POINTS)[None, :] * path.lengths[blends][:, None]
-            z = zones.zone_of[blends]
-            s = (path.offsets[blends] - zones.offsets[z])[:, None] + local
-            z = np.repeat(z, BLEND_POINTS)
-            rates.append(self._joint_rates(path, zones, prof, z, prof.time_at(z, s.ravel())))
+            # At the blends' arc-length table (BLEND_POINTS per blend): known
+            # points, no inversion.
+            piece, local, points, tangents, kappa, kappa_s = path.table_geometry(blends)
+            z = zones.zone_of[piece]
+            s = path.offsets[piece] - zones.offsets[z] + local
+            rates.append(self._joint_rates(path, zones, prof, z, prof.time_at(z, s),
+                                           geometry=(piece, points, tangents, kappa, kappa_s)))
         vel, acc, jerk, piece = (np.concatenate([r[i] for r in rates]) for i in (2, 3, 4, 6))
         with np.errstate(invalid='ignore'):
             point = np.concatenate([np.abs(vel) / limits[0], np.sqrt(np.abs(acc) / limits[1]),
@@ -1488,7 +1495,7 @@ class _Profiles:
     def time_at(self, seg, s):
         """Times (s from the zone's start) at which the profiles of zones ``seg``
         reach path coordinate ``s`` (m); s(t) never decreases, so bisection
-        (TIME_BISECTIONS steps) inside the phase that holds s."""
+        inside the phase that holds s, then Newton in the bracket."""
         seg = np.asarray(seg, dtype=np.int64)
         rows = np.arange(len(seg))
         s = np.clip(np.asarray(s, dtype=float), 0.0, self.lengths[seg])
@@ -1500,7 +1507,14 @@ class _Profiles:
             below = self._pos(seg, phase, mid) < s
             low = np.where(below, mid, low)
             high = np.where(below, high, mid)
-        return self.edges[seg, phase] + 0.5 * (low + high)
+        tau = 0.5 * (low + high)
+        for _ in range(TIME_NEWTON):  # inside the bracket, where the speed is > 0
+            speed = (self.vel[seg, phase] + self.acc[seg, phase] * tau
+                     + 0.5 * self.jerks[seg, phase] * tau ** 2)
+            with np.errstate(divide='ignore', invalid='ignore'):
+                step = np.where(speed > 0.0, (self._pos(seg, phase, tau) - s) / speed, 0.0)
+            tau = np.clip(tau - step, low, high)
+        return self.edges[seg, phase] + tau
 
     def speed_range(self):
         """Least and largest speed (m/s) of each profile, (K,) each."""
