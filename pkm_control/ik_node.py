@@ -49,23 +49,17 @@ Run: ``ik_node --ros-args --params-file config/orthoglide.yaml``.
 from __future__ import annotations
 
 import math
-import signal
 import sys
-import threading
 import time
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -77,13 +71,10 @@ from pkm_control.machine import Machine
 from pkm_control.ros_common import (GEOMETRY_PARAMETERS, STATUS_QOS, STREAM_QOS,
                                     check_joint_limit, declare_float, declare_joint_limits,
                                     declare_joint_names, declare_machine, int_descriptor,
-                                    param_value)
+                                    param_value, run_node)
 
 NODE_NAME = 'ik_node'
 DIAGNOSTICS_PERIOD = 1.0  # s
-# Longest wait for work in the spin loop (s): how late a stop request is seen
-# at worst (the tool_state timer usually wakes it sooner).
-SPIN_TIMEOUT = 0.1
 METRICS_LABEL = 'lambda1 lambda2 parallel_distance serial_distance'
 # Setpoints: every message counts and none is replayed to a late joiner
 # (an old trajectory must never start when the trajectory node restarts).
@@ -559,42 +550,7 @@ class IkNode(Node):
 
 
 def main(args=None):
-    # No rclpy signal handler: it shuts the context down from the signal, so
-    # a callback already running (the tool_state timer's publish) or the
-    # executor's next wait set met an invalid context and the node died with
-    # RCLError and exit code 1.  Raising KeyboardInterrupt from the signal is
-    # no better: it can land inside rclpy's C++ message conversion, which
-    # turns it into a RuntimeError.  So SIGINT and SIGTERM only ask the spin
-    # loop to stop (within a timer period); the node is destroyed and the
-    # context shut down after it, and a second SIGINT interrupts at once.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-
-    def request_stop(signum, frame):
-        stop.set()
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, request_stop)
-        signal.signal(signal.SIGTERM, request_stop)
-    node = None
-    code = 0
-    try:
-        node = IkNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as error:  # GeometryError, bad parameters
-        print(f'{NODE_NAME}: error: {error}', file=sys.stderr)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(IkNode, NODE_NAME, args)
 
 
 if __name__ == '__main__':

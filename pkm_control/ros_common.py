@@ -6,6 +6,7 @@ identical across them so that one YAML file configures the whole machine.
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import sys
@@ -20,7 +21,7 @@ from pkm_control.machine import PRESETS, Machine, machine_for_geometry, preset_m
 __all__ = [
     'STATUS_QOS', 'STREAM_QOS', 'GEOMETRY_PARAMETERS', 'float_descriptor',
     'int_descriptor', 'declare_float', 'declare_machine', 'declare_joint_names',
-    'declare_joint_limits', 'check_joint_limit', 'config_file', 'param_value', 'run_node',
+    'declare_joint_limits', 'check_joint_limit', 'config_file', 'param_value', 'run_node', 'freeze_heap',
 ]
 
 # Verdicts and states: every message matters and late joiners get the last.
@@ -191,36 +192,73 @@ def config_file(name: str) -> str:
     raise FileNotFoundError(f'config file {name} not found in {candidates}')
 
 
+# Longest wait of the spin loop: how soon a stop request is seen (s).
+SPIN_TIMEOUT = 0.1
+
+
+def freeze_heap() -> None:
+    """Move everything allocated so far out of the garbage collector's sight.
+
+    A full collection scans every tracked object: with rclpy, numpy and the
+    message modules loaded that took 15-50 ms in these nodes, a stall of the
+    control loop.  Objects made at start-up live as long as the node, so
+    freezing them after the node is built leaves the collector only what
+    the control loop allocates.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(node_class, node_name: str, args=None) -> int:
     """Spin one node on a SingleThreadedExecutor until SIGINT/SIGTERM; exit code.
 
-    A bad parameter or geometry (ValueError, ParameterException) ends the
-    node with a one-line error naming it and code 1.  A callback that was
-    running when the signal shut the context down may fail to publish; that
-    is the shutdown, not an error.
+    No rclpy signal handler: it shuts the context down from the signal, so a
+    callback already running (a timer's publish) or the executor's next wait
+    set meets an invalid context and the node dies with RCLError.  Raising
+    KeyboardInterrupt from the signal is no better: it can land inside
+    rclpy's C++ message conversion.  So SIGINT and SIGTERM only ask the spin
+    loop to stop (within SPIN_TIMEOUT); the node is destroyed and the context
+    shut down after it, and a second SIGINT interrupts at once.  A bad
+    parameter or geometry (ValueError, ParameterException) ends the node with
+    a one-line error naming it and code 1.
     """
+    import signal
+    import threading
+
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def request_stop(signum, frame):
+        stop.set()
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, request_stop)
+        signal.signal(signal.SIGTERM, request_stop)
     node = None
     code = 0
     try:
         node = node_class()
+        freeze_heap()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as error:
         print(f'{node_name}: error: {error}', file=sys.stderr)
         code = 1
-    except Exception:  # noqa: BLE001 - see the docstring
-        if rclpy.ok():
-            raise
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        # Frozen objects are never collected; hand them back so that the
+        # interpreter frees them at exit (nanobind reports leaks otherwise).
+        gc.unfreeze()
     return code
