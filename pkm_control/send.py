@@ -80,7 +80,7 @@ DEFAULT_MOTION_TIMEOUT = 600.0
 HISTORY_SETTLE = 0.3
 # Longest wait (s) for the first tool_state and trajectory_status before
 # sending; without them the approach and the trajectory state are unknown.
-STATE_WAIT = 2.0
+STATE_WAIT = 5.0
 
 
 # ------------------------------------------------------------ no ROS here
@@ -625,8 +625,10 @@ class _Session:
         self.lambdas = []           # (monotonic time, lambda1, lambda2)
         self.guard_subscription = self.node.create_subscription(
             DiagnosticStatus, 'guard_status', self._on_guard, STATUS_QOS)
+        # Transient local like the publisher: the trajectory node's current
+        # state arrives on the match, not only with its next 10 Hz status.
         self.node.create_subscription(DiagnosticStatus, 'trajectory_status',
-                                      self._on_trajectory, events)
+                                      self._on_trajectory, STATUS_QOS)
         self.node.create_subscription(PointStamped, 'tool_state', self._on_tool_state, stream)
         self._subscribe_lambda(stream)
         self.accepted = False
