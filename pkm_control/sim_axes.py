@@ -72,6 +72,8 @@ import math
 import random
 from typing import NamedTuple, Optional, Sequence, Tuple
 
+from pkm_control.outcome import Outcome, format_value
+
 __all__ = [
     'MODELS', 'MAX_FEEDBACK_DELAY', 'END_STOP_TOLERANCE', 'OK', 'WARN', 'ERROR',
     'PARAMETER_BOUNDS', 'SimAxesError', 'DriveConfig', 'Faults', 'CommandResult',
@@ -248,15 +250,8 @@ class Faults:
         return names
 
 
-class CommandResult(NamedTuple):
-    """Outcome of a command: ``code`` 'OK' or a stable UPPER_SNAKE code, and why."""
-
-    code: str
-    reason: str = ''
-
-    @property
-    def ok(self) -> bool:
-        return self.code == 'OK'
+# Outcome of a command: ``code`` 'OK' or a stable UPPER_SNAKE code, and why.
+CommandResult = Outcome
 
 
 class Feedback(NamedTuple):
@@ -273,15 +268,6 @@ class Status(NamedTuple):
     level: int
     message: str
     values: list
-
-
-def format_value(value) -> str:
-    """A KeyValue string: booleans 'true'/'false', floats as repr, others str."""
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
 
 
 def match_joint_command(joint_names: Sequence[str], names: Sequence[str],

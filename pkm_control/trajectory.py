@@ -67,6 +67,8 @@ from typing import NamedTuple, Optional, Sequence
 from ruckig import (ControlInterface, InputParameter, OutputParameter, Result, Ruckig,
                     RuckigError, Synchronization, Trajectory)
 
+from pkm_control.outcome import OK, Outcome, format_value
+
 __all__ = [
     'STATES', 'Verdict', 'JointLimits', 'FollowerConfig', 'SetpointTrajectory',
     'validate_setpoint', 'brake_extrema', 'brake_distance_bound', 'Command', 'FollowerStatus', 'TrajectoryFollower',
@@ -103,27 +105,9 @@ LOOKAHEAD_RELAX = 0.1
 MAX_CATCH_UP_TIME = 0.5
 
 
-class Verdict(NamedTuple):
-    """Outcome of a request: ``code`` 'OK' or a stable UPPER_SNAKE code, and why."""
+# Outcome of a request: ``code`` 'OK' or a stable UPPER_SNAKE code, and why.
+Verdict = Outcome
 
-    code: str
-    reason: str = ''
-
-    @property
-    def ok(self) -> bool:
-        return self.code == 'OK'
-
-
-OK = Verdict('OK')
-
-
-def format_value(value) -> str:
-    """A KeyValue string: booleans 'true'/'false', floats as repr, others str."""
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
 
 
 @dataclasses.dataclass(frozen=True)
