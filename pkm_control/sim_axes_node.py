@@ -139,6 +139,7 @@ class SimAxesNode(Node):
 
         self._t0_monotonic_ns = time.monotonic_ns()
         self._t0_stamp_ns = self.get_clock().now().nanoseconds
+        self._last_command_due = None   # model time (s) of the latest command
         self.state_publisher = self.create_publisher(JointState, 'joint_states', STREAM_QOS)
         self.status_publisher = self.create_publisher(DiagnosticStatus, 'sim_axes_status',
                                                       STATUS_QOS)
@@ -272,11 +273,31 @@ class SimAxesNode(Node):
     def _model_now(self) -> float:
         return (time.monotonic_ns() - self._t0_monotonic_ns) * 1e-9
 
+    def _due_time(self, msg: JointState, now: float) -> float:
+        """Model time (s) at which a command takes effect.
+
+        A real drive receives each cyclic command when it is due; this
+        process may read it late (a stall of its own on a loaded machine),
+        and integrating up to the reading time would turn that stall into
+        following error that real drives would not have.  So a stamped
+        command takes effect at its stamp (the time the trajectory node
+        computed it for), never in the future and never more than
+        ``command_timeout`` in the past; an unstamped one when read.
+        """
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if stamp_ns == 0:
+            return now
+        due = (stamp_ns - self._t0_stamp_ns) * 1e-9
+        return min(max(due, now - self.sim.config.command_timeout), now)
+
     def _on_command(self, msg: JointState) -> None:
         result, positions, velocities = match_joint_command(
             self.joint_names, msg.name, msg.position, msg.velocity)
         if result.ok:
-            result = self.sim.set_command(positions, velocities, now=self._model_now())
+            due = self._due_time(msg, self._model_now())
+            result = self.sim.set_command(positions, velocities, now=due)
+            if result.ok:
+                self._last_command_due = max(due, self._last_command_due or due)
         else:
             self.sim.note_rejection(result)
         if not result.ok:
@@ -287,7 +308,16 @@ class SimAxesNode(Node):
         # No new step since the last message (a late tick's follower):
         # sending the sample again would repeat a stamp.  Commands advance
         # the model too, so compare times rather than count steps here.
-        self.sim.advance(self._model_now())
+        now = self._model_now()
+        horizon = now
+        last = self._last_command_due
+        if last is not None and now - last <= self.sim.config.command_timeout:
+            # Commands are flowing: run at most one tick past the latest, so
+            # that commands still queued behind a stall of this process are
+            # applied at their own times (see _due_time).  Once they stop for
+            # command_timeout the model runs on with the clock and holds.
+            horizon = min(now, last + 1.0 / self.rate)
+        self.sim.advance(horizon)
         if self.sim.time <= self._published_time:
             return
         self._published_time = self.sim.time
