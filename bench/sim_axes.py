@@ -8,7 +8,7 @@ its own process, records joint_states for ``--seconds``, and prints the
 achieved rate, the inter-arrival jitter (p50, p99, max) and the node's CPU
 use.
 
-    .venv/bin/python bench/sim_axes.py [--node] [--seconds 5]
+    .venv/bin/python bench/sim_axes.py [--node] [--seconds 5] [--rate 1000]
 """
 
 import argparse
@@ -45,7 +45,7 @@ def bench_library(model_time=2.0):
               f'{100 * share:4.1f} %')
 
 
-def bench_node(seconds):
+def bench_node(seconds, rate):
     import rclpy  # noqa: F401 - fail early without ROS
     from sensor_msgs.msg import JointState
 
@@ -56,7 +56,9 @@ def bench_node(seconds):
     from pkm_control.ros_common import STREAM_QOS, config_file
 
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    node = NodeProcess('sim_axes_node', ros_args=['--params-file', config_file('orthoglide.yaml')])
+    # The node's own section of the YAML is only overridden node-qualified.
+    node = NodeProcess('sim_axes_node', ros_args=['--params-file', config_file('orthoglide.yaml'),
+                                                  '-p', f'sim_axes_node:rate:={float(rate)}'])
     client = RosClient('sim_axes_bench')
     arrivals = []
     client.node.create_subscription(JointState, 'joint_states',
@@ -77,7 +79,7 @@ def bench_node(seconds):
         elapsed, cpu1, window = time.monotonic() - t0, cpu(), arrivals[first:]
         gaps = sorted((b - a) * 1e3 for a, b in zip(window, window[1:]))
         print(f'node: {len(window) / elapsed:.1f} Hz received over {elapsed:.1f} s '
-              f'(configured 1000), inter-arrival p50 {statistics.median(gaps):.3f} ms, '
+              f'(configured {rate:g}), inter-arrival p50 {statistics.median(gaps):.3f} ms, '
               f'p99 {gaps[int(0.99 * len(gaps))]:.3f} ms, max {gaps[-1]:.3f} ms, '
               f'node CPU {100 * (cpu1 - cpu0) / elapsed:.1f} % of a core')
     finally:
@@ -89,10 +91,12 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--node', action='store_true', help='also run the node over DDS')
     parser.add_argument('--seconds', type=float, default=5.0)
+    parser.add_argument('--rate', type=float, default=1000.0,
+                        help='joint_states rate for --node (Hz, default 1000)')
     args = parser.parse_args()
     bench_library()
     if args.node:
-        bench_node(args.seconds)
+        bench_node(args.seconds, args.rate)
 
 
 if __name__ == '__main__':
