@@ -90,14 +90,20 @@ class NodeProcess:
 
     def stop(self, timeout: float = 5.0) -> None:
         """SIGINT (the nodes shut down cleanly on it), SIGKILL after ``timeout``."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc, timeout)
         self._reader.join(timeout=1.0)
+
+
+def stop_process(proc: subprocess.Popen, timeout: float) -> int:
+    """SIGINT ``proc``, SIGKILL it if it is still running after ``timeout`` s; exit code."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
 
 
 def parse_args(argv):
