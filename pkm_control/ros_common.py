@@ -179,7 +179,10 @@ def check_joint_limit(name: str, values) -> None:
 def config_file(name: str) -> str:
     """Path of ``config/<name>`` whether installed (share/) or run from the source tree."""
     here = os.path.dirname(os.path.abspath(__file__))
-    candidates = [os.path.join(os.path.dirname(here), 'config', name)]
+    # The source tree (editable installs), pip's data_files under the
+    # environment's prefix, then the ament index (colcon / a ROS install).
+    candidates = [os.path.join(os.path.dirname(here), 'config', name),
+                  os.path.join(sys.prefix, 'share', 'pkm_control', 'config', name)]
     try:
         from ament_index_python.packages import get_package_share_directory
         candidates.append(os.path.join(get_package_share_directory('pkm_control'),
