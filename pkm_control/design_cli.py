@@ -110,23 +110,21 @@ def _describe_design(result, indent='            '):
 def print_tables(data, file=None):
     file = sys.stdout if file is None else file
     header = f'{"mechanism":<11} {"quantity":<14} {"paper":>9} {"ours":>10} {"error":>10}'
-    print('Table 1: dimensions and work area per unit strut length (L = 1)', file=file)
-    print(header, file=file)
-    for name in MACHINES:
-        for i, row in enumerate(data['table1'][name]):
-            print(_fmt_row(name if i == 0 else '', row), file=file)
-    print('', file=file)
-    print('Table 2: dimensions for a 1 m^2 work area (lengths in m, envelope in m^2)', file=file)
-    print(header, file=file)
-    for name in MACHINES:
-        for i, row in enumerate(data['table2'][name]):
-            print(_fmt_row(name if i == 0 else '', row), file=file)
-    print('', file=file)
-    print('biglide2 with a square work area of 1 m^2 (paper section 3.3)', file=file)
-    print(header, file=file)
-    for i, row in enumerate(data['square_variant']['rows']):
-        print(_fmt_row('biglide2' if i == 0 else '', row), file=file)
-    print('', file=file)
+
+    def table(title, rows_by_name):
+        print(title, file=file)
+        print(header, file=file)
+        for name, rows in rows_by_name:
+            for i, row in enumerate(rows):
+                print(_fmt_row(name if i == 0 else '', row), file=file)
+        print('', file=file)
+
+    table('Table 1: dimensions and work area per unit strut length (L = 1)',
+          [(name, data['table1'][name]) for name in MACHINES])
+    table('Table 2: dimensions for a 1 m^2 work area (lengths in m, envelope in m^2)',
+          [(name, data['table2'][name]) for name in MACHINES])
+    table('biglide2 with a square work area of 1 m^2 (paper section 3.3)',
+          [('biglide2', data['square_variant']['rows'])])
     print('Binding configurations and work areas (1 m^2 designs):', file=file)
     for name in MACHINES:
         print(f'  {name}', file=file)

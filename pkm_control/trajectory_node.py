@@ -199,18 +199,15 @@ class TrajectoryNode(Node):
 
     # ----------------------------------------------------------- services
     def _on_stop(self, request, response):
-        verdict = self.follower.stop(self._now())
-        response.success = verdict.ok
-        response.message = verdict.reason if verdict.ok else f'{verdict.code}: {verdict.reason}'
-        self.get_logger().info(f'~/stop: {response.message}')
-        self._publish_status()
-        return response
+        return self._answer('~/stop', self.follower.stop(self._now()), response)
 
     def _on_reset(self, request, response):
-        verdict = self.follower.reset(self._now())
+        return self._answer('~/reset', self.follower.reset(self._now()), response)
+
+    def _answer(self, service, verdict, response):
         response.success = verdict.ok
         response.message = verdict.reason if verdict.ok else f'{verdict.code}: {verdict.reason}'
-        self.get_logger().info(f'~/reset: {response.message}')
+        self.get_logger().info(f'{service}: {response.message}')
         self._publish_status()
         return response
 
