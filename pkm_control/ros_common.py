@@ -19,7 +19,7 @@ from pkm_control.kinematics import Geometry, GeometryError
 from pkm_control.machine import PRESETS, Machine, machine_for_geometry, preset_machine
 
 __all__ = [
-    'STATUS_QOS', 'STREAM_QOS', 'GEOMETRY_PARAMETERS', 'float_descriptor',
+    'STATUS_QOS', 'STREAM_QOS', 'COMMAND_QOS', 'GEOMETRY_PARAMETERS', 'float_descriptor',
     'int_descriptor', 'declare_float', 'declare_machine', 'declare_joint_names',
     'declare_joint_limits', 'check_joint_limit', 'config_file', 'param_value', 'run_node', 'freeze_heap',
 ]
@@ -32,6 +32,13 @@ STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 STREAM_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE,
                         history=HistoryPolicy.KEEP_LAST)
+# Cyclic joint commands: every one counts, since the drives apply each at
+# its stamp.  A reader that stalls for a while (a Python process on a loaded
+# machine) must still find them all queued: 200 is 0.2 s at 1 kHz, more than
+# the drives' command_timeout, after which older commands no longer matter.
+COMMAND_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE,
+                         history=HistoryPolicy.KEEP_LAST)
 
 # name -> (Geometry field, unit, description)
 GEOMETRY_PARAMETERS = {

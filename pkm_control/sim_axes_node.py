@@ -29,13 +29,21 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from pkm_control import kinematics
-from pkm_control.ros_common import (STATUS_QOS, STREAM_QOS, declare_float, declare_joint_names,
-                                    declare_machine, int_descriptor, param_value, run_node)
+from pkm_control.ros_common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, declare_float,
+                                    declare_joint_names, declare_machine, int_descriptor,
+                                    param_value, run_node)
 from pkm_control.sim_axes import (MODELS, PARAMETER_BOUNDS, DriveConfig, Faults, SimAxes,
                                   SimAxesError, format_value, match_joint_command)
 
 NODE_NAME = 'sim_axes_node'
 DIAGNOSTICS_PERIOD = 1.0  # s
+# A tick this late (s) is logged (throttled): the drives then see commands
+# late and the following error reflects this process, not the controller.
+LATE_WARNING = 0.02
+# Commands stamped further ahead of this node's clock than this (s) mean
+# the two processes' clocks disagree (a system clock step between their
+# starts); they are applied on receipt, and the following error shows it.
+CLOCK_TOLERANCE = 0.005
 
 # Drive-model parameters: node parameter -> DriveConfig field.
 _MODEL_FLOATS = {
@@ -140,11 +148,16 @@ class SimAxesNode(Node):
         self._t0_monotonic_ns = time.monotonic_ns()
         self._t0_stamp_ns = self.get_clock().now().nanoseconds
         self._last_command_due = None   # model time (s) of the latest command
+        self._last_tick = None           # model time (s) of the previous tick
+        self._command_wait = 0.0         # s this process ran since it last read a command
+        self.tick_late_max = 0.0         # s beyond one period, worst so far
+        self.command_lead_max = 0.0      # s a command's stamp was ahead of us, worst
         self.state_publisher = self.create_publisher(JointState, 'joint_states', STREAM_QOS)
         self.status_publisher = self.create_publisher(DiagnosticStatus, 'sim_axes_status',
                                                       STATUS_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, 'joint_commands', self._on_command, STREAM_QOS)
+        self.create_subscription(JointState, 'joint_commands', self._on_command,
+                                 COMMAND_QOS)
         self.create_service(Trigger, '~/reset_faults', self._on_reset_faults)
         self._state_msg = JointState(name=list(self.joint_names))
         self._signature = None
@@ -288,6 +301,13 @@ class SimAxesNode(Node):
         if stamp_ns == 0:
             return now
         due = (stamp_ns - self._t0_stamp_ns) * 1e-9
+        lead = due - now
+        if lead > CLOCK_TOLERANCE:
+            self.command_lead_max = max(self.command_lead_max, lead)
+            self.get_logger().warn(
+                f'joint_commands stamped {lead * 1e3:.1f} ms ahead of this node\'s clock: '
+                f'the clocks of the two processes disagree; applied on receipt',
+                throttle_duration_sec=5.0)
         return min(max(due, now - self.sim.config.command_timeout), now)
 
     def _on_command(self, msg: JointState) -> None:
@@ -298,6 +318,7 @@ class SimAxesNode(Node):
             result = self.sim.set_command(positions, velocities, now=due)
             if result.ok:
                 self._last_command_due = max(due, self._last_command_due or due)
+                self._command_wait = 0.0
         else:
             self.sim.note_rejection(result)
         if not result.ok:
@@ -309,14 +330,28 @@ class SimAxesNode(Node):
         # sending the sample again would repeat a stamp.  Commands advance
         # the model too, so compare times rather than count steps here.
         now = self._model_now()
+        period = 1.0 / self.rate
+        if self._last_tick is not None:
+            gap = now - self._last_tick
+            if gap - period > LATE_WARNING:
+                self.tick_late_max = max(self.tick_late_max, gap - period)
+                self.get_logger().warn(f'tick {(gap - period) * 1e3:.1f} ms late: commands '
+                                       f'queued meanwhile are applied at their stamps',
+                                       throttle_duration_sec=5.0)
+                # This process stalled, not the controller: the commands sent
+                # meanwhile wait unread in the queue, so the stall counts as
+                # one period until they have been read.
+                gap = period
+            self._command_wait += gap
+        self._last_tick = now
         horizon = now
         last = self._last_command_due
-        if last is not None and now - last <= self.sim.config.command_timeout:
+        if last is not None and self._command_wait <= self.sim.config.command_timeout:
             # Commands are flowing: run at most one tick past the latest, so
             # that commands still queued behind a stall of this process are
-            # applied at their own times (see _due_time).  Once they stop for
-            # command_timeout the model runs on with the clock and holds.
-            horizon = min(now, last + 1.0 / self.rate)
+            # applied at their own times (see _due_time).  Once none has come
+            # for command_timeout the model runs on with the clock and holds.
+            horizon = min(now, last + period)
         self.sim.advance(horizon)
         if self.sim.time <= self._published_time:
             return
@@ -355,7 +390,9 @@ class SimAxesNode(Node):
             self._rate_window = (now, total)
         values = [KeyValue(key='architecture', value=self.machine.name),
                   KeyValue(key='rate', value=format_value(self.rate)),
-                  KeyValue(key='measured_rate', value=format_value(float(self.measured_rate)))]
+                  KeyValue(key='measured_rate', value=format_value(float(self.measured_rate))),
+                  KeyValue(key='tick_late_max', value=format_value(self.tick_late_max)),
+                  KeyValue(key='command_lead_max', value=format_value(self.command_lead_max))]
         values += [KeyValue(key=k, value=v) for k, v in status.values]
         return DiagnosticStatus(level=bytes([status.level]), name=self.get_name(),
                                 message=status.message, hardware_id=self.machine.name,

@@ -62,7 +62,7 @@ import collections
 import itertools
 import dataclasses
 import math
-from typing import NamedTuple, Optional, Sequence
+from typing import List, NamedTuple, Optional, Sequence
 
 from ruckig import (ControlInterface, InputParameter, OutputParameter, Result, Ruckig,
                     RuckigError, Synchronization, Trajectory)
@@ -529,6 +529,7 @@ class TrajectoryFollower:
         self.last_refusal = ''
         self.catch_up_cycles = 0
         self.last_tick_cycles = 0
+        self.last_tick_commands: List[Command] = []
         self.skipped_time = 0.0
         self.ruckig_errors = 0
         self.ruckig_recoveries = 0
@@ -785,11 +786,13 @@ class TrajectoryFollower:
 
         Normally one cycle per call.  If the caller was late by whole
         periods, the missed cycles are computed too (the command clock stays
-        locked to ``now`` and each sample's time matches its cycle); beyond
-        MAX_CATCH_UP_TIME the rest of the gap is skipped and the setpoint
-        paused by as much.  None before the first feedback, or when no cycle
-        is due yet.
+        locked to ``now`` and each sample's time matches its cycle) and kept
+        in ``last_tick_commands``, oldest first, so that a caller can send
+        every cycle's command; beyond MAX_CATCH_UP_TIME the rest of the gap
+        is skipped and the setpoint paused by as much.  None before the first
+        feedback, or when no cycle is due yet.
         """
+        self.last_tick_commands = []
         if not self._seeded:
             self._last_tick = now
             return None
@@ -823,12 +826,15 @@ class TrajectoryFollower:
             self._fault('FEEDBACK_TIMEOUT',
                         f'no fresh joint_states for {self.feedback_age(now):.3f} s '
                         f'(feedback_timeout {self.config.feedback_timeout} s)')
+        commands = self.last_tick_commands
         for _ in range(cycles):
             self._run_cycle()
-        out = self._inp
-        return Command(self._cycle, self._origin + self._cycle * self._dt,
-                       tuple(out.current_position), tuple(out.current_velocity),
-                       tuple(out.current_acceleration))
+            state = self._inp
+            commands.append(Command(self._cycle, self._origin + self._cycle * self._dt,
+                                    tuple(state.current_position),
+                                    tuple(state.current_velocity),
+                                    tuple(state.current_acceleration)))
+        return commands[-1]
 
     def _run_cycle(self):
         # The current state is the command for cycle k (time t - dt); this
@@ -875,7 +881,7 @@ class TrajectoryFollower:
                     # then on ordinary inputs near rest; the per-slider
                     # time-optimal plan (step 1 only) is a safe second try.
                     self.ruckig_recoveries += 1
-                    self.last_ruckig_error = ' '.join(str(error).split())[:300]
+                    self.last_ruckig_error = ' '.join(str(error).split())[:600]
                     self._inp.synchronization = Synchronization.No
                     self._inp.minimum_duration = None
                     result = self._update()
@@ -915,6 +921,19 @@ class TrajectoryFollower:
         result = self._otg.update(self._inp, self._out)
         if result not in (Result.Working, Result.Finished):
             raise RuckigError(f'Ruckig update returned {result!r}')
+        out = self._out
+        # This build now and then returns Working with a NaN state (seen
+        # after a late tick's catch-up); passed on, it would poison the next
+        # input.  Treated as an error, it gets the same second try.
+        if not all(math.isfinite(x) for x in itertools.chain(
+                out.new_position, out.new_velocity, out.new_acceleration)):
+            inp = self._inp
+            raise RuckigError(
+                f'Ruckig update returned a non-finite state from position '
+                f'{list(inp.current_position)}, velocity {list(inp.current_velocity)}, '
+                f'acceleration {list(inp.current_acceleration)} to target position '
+                f'{list(inp.target_position)}, velocity {list(inp.target_velocity)}, '
+                f'acceleration {list(inp.target_acceleration)}')
         return result
 
     def _set_tracking_target(self, t: float):

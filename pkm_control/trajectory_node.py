@@ -28,9 +28,9 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from pkm_control.ros_common import (STATUS_QOS, STREAM_QOS, check_joint_limit, declare_float,
-                                    declare_joint_limits, declare_joint_names, declare_machine,
-                                    run_node)
+from pkm_control.ros_common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, check_joint_limit,
+                                    declare_float, declare_joint_limits, declare_joint_names,
+                                    declare_machine, run_node)
 from pkm_control.trajectory import FollowerConfig, JointLimits, TrajectoryFollower
 
 NODE_NAME = 'trajectory_node'
@@ -88,8 +88,12 @@ class TrajectoryNode(Node):
         self.follower = TrajectoryFollower(config)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        # Control runs on the monotonic clock, so that a step of the system
+        # clock cannot stall or rush the loop; stamps are ROS time anchored
+        # here, as the simulated axes anchor theirs.
+        self._t0_monotonic_ns = time.monotonic_ns()
         self._t0_ns = self.get_clock().now().nanoseconds
-        self.command_publisher = self.create_publisher(JointState, 'joint_commands', STREAM_QOS)
+        self.command_publisher = self.create_publisher(JointState, 'joint_commands', COMMAND_QOS)
         self.status_publisher = self.create_publisher(DiagnosticStatus, 'trajectory_status',
                                                       STATUS_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -100,6 +104,7 @@ class TrajectoryNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._command_msg = JointState(name=list(self.joint_names))
         self._last_state = None
+        self._ruckig_recoveries_logged = 0
         # One timer: every executor wake-up rebuilds the wait set from all
         # entities, so fewer timers cost less at 1 kHz.
         self._status_period_ns = int(round(1e9 / self.status_rate))
@@ -123,9 +128,12 @@ class TrajectoryNode(Node):
         self._publish_status()
 
     # ----------------------------------------------------------- time
+    def _elapsed_ns(self) -> int:
+        return time.monotonic_ns() - self._t0_monotonic_ns
+
     def _now(self) -> float:
-        """Follower time: seconds since this node started, on the node clock."""
-        return (self.get_clock().now().nanoseconds - self._t0_ns) * 1e-9
+        """Follower time: seconds since this node started, monotonic."""
+        return self._elapsed_ns() * 1e-9
 
     def _follower_time(self, stamp) -> float:
         return (stamp.sec * 1_000_000_000 + stamp.nanosec - self._t0_ns) * 1e-9
@@ -148,19 +156,26 @@ class TrajectoryNode(Node):
         self._tick_times.append(time.thread_time_ns() - cpu)
 
     def _control(self) -> None:
-        now_ns = self.get_clock().now().nanoseconds
-        now = (now_ns - self._t0_ns) * 1e-9
+        now_ns = self._elapsed_ns()
+        now = now_ns * 1e-9
         command = self.follower.tick(now)
         late = (self.follower.last_tick_cycles - 1) * self.period_ns
         if command is not None and late > LATE_WARNING_NS:
             self.get_logger().warn(
                 f'control loop {late * 1e-6:.1f} ms late: {self.follower.last_tick_cycles} '
-                f'cycles computed at once, the newest published', throttle_duration_sec=5.0)
-        if command is not None:
-            msg = self._command_msg
-            msg.header.stamp = self._command_stamp(command.cycle)
-            msg.position = list(command.position)
-            msg.velocity = list(command.velocity)
+                f'cycles computed at once and sent', throttle_duration_sec=5.0)
+        if self.follower.ruckig_recoveries != self._ruckig_recoveries_logged:
+            self._ruckig_recoveries_logged = self.follower.ruckig_recoveries
+            self.get_logger().info(f'Ruckig update retried without time synchronisation: '
+                                   f'{self.follower.last_ruckig_error}',
+                                   throttle_duration_sec=5.0)
+        # Every cycle's command goes out, a late tick's catch-up included:
+        # the drives apply each at its stamp (cyclic synchronous position).
+        msg = self._command_msg
+        for each in self.follower.last_tick_commands:
+            msg.header.stamp = self._command_stamp(each.cycle)
+            msg.position = list(each.position)
+            msg.velocity = list(each.velocity)
             self.command_publisher.publish(msg)
         if self.follower.take_changed() or now_ns >= self._next_status_ns:
             self._publish_status(now_ns=now_ns)
@@ -277,10 +292,9 @@ class TrajectoryNode(Node):
         return values
 
     def _publish_status(self, level=None, message=None, now_ns=None) -> None:
-        now_ns = self.get_clock().now().nanoseconds if now_ns is None else now_ns
+        now_ns = self._elapsed_ns() if now_ns is None else now_ns
         self._next_status_ns = now_ns + self._status_period_ns
-        self.status_publisher.publish(
-            self._status_message((now_ns - self._t0_ns) * 1e-9, level, message))
+        self.status_publisher.publish(self._status_message(now_ns * 1e-9, level, message))
 
 
 def main(args=None):

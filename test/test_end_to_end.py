@@ -266,6 +266,42 @@ def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(c
             node.stop()
 
 
+# Shorter than the simulated drives' command_timeout (0.1 s, config/), which
+# is the longest gap they bridge; Python processes on a loaded 2-core
+# machine stall for this long now and then.
+STALL = 0.08  # s
+
+
+@pytest.mark.parametrize('stalled', ['trajectory_node', 'sim_axes_node'])
+def test_a_node_process_stalled_mid_path_costs_no_fault(client, stalled):
+    # biglide1 at a rapid's feed: the fastest sliders of the demos, where a
+    # lost command cycle shows most as following error.
+    bringup = Bringup('--architecture', 'biglide1')
+    try:
+        bringup.wait_ready()
+        pid = int(re.search(rf'ready: {stalled} \(pid (\d+)', bringup.text()).group(1))
+        sender = start_send(SQUARE, '--feed', '0.25', '--reset')
+        from diagnostic_msgs.msg import DiagnosticStatus
+        statuses = client.recorder(DiagnosticStatus, 'trajectory_status', status_qos())
+        assert wait_for(lambda: any(values(s).get('state') == 'moving'
+                                    for s in list(statuses)), 60.0), bringup.text()
+        for _ in range(3):
+            time.sleep(0.4)
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(STALL)
+            os.kill(pid, signal.SIGCONT)
+        out, err = sender.communicate(timeout=120)
+        assert sender.returncode == 0, err + bringup.text()
+        summary = json.loads(out)['summary']
+        assert summary['following_error_max'] < FOLLOWING_ERROR_FAULT
+        assert summary['contour_error_max'] < CONTOUR_ERROR_BOUND
+        assert summary['final_position_error'] < FINAL_POSITION_BOUND
+        # The stall really happened: the stalled node noticed it was late.
+        assert re.search(rf'\[{stalled}\] .*late', bringup.text()), bringup.text()
+    finally:
+        assert bringup.stop() == 0, bringup.text()
+
+
 def test_bringup_reports_a_node_that_dies_and_stops_the_others():
     bringup = Bringup('--architecture', 'biglide2')
     try:

@@ -698,6 +698,46 @@ def test_a_ruckig_error_twice_is_a_fault_not_a_crash(monkeypatch):
     assert status.message.startswith('RUCKIG_ERROR')
 
 
+def test_a_non_finite_ruckig_state_is_retried_and_never_commanded(monkeypatch):
+    # Ruckig 0.19.4 once returned Working with a NaN acceleration; passed on,
+    # the next update failed on its own input.
+    axes = Axes(make())
+    assert axes.submit(*line(START, (1.1, 0.3), 0.1)).ok
+    axes.run(0.3)
+    follower = axes.follower
+    real_otg, real_out = follower._otg, follower._out
+    calls = []
+
+    class PoisonedOutput:
+        def __getattr__(self, name):
+            value = getattr(real_out, name)
+            if name == 'new_acceleration' and len(calls) == 1:
+                return [math.nan, value[1]]
+            return value
+
+        def pass_to_input(self, inp):
+            if len(calls) == 1:
+                inp.current_acceleration = [math.nan, 0.0]
+            real_out.pass_to_input(inp)
+
+    def update(inp, out):
+        calls.append(1)
+        return real_otg.update(inp, real_out)
+
+    proxy = type('Proxy', (), {'update': staticmethod(update),
+                               'calculate': staticmethod(real_otg.calculate)})()
+    monkeypatch.setattr(follower, '_otg', proxy)
+    monkeypatch.setattr(follower, '_out', PoisonedOutput())
+    axes.step()
+    assert len(calls) == 2  # the poisoned update and its retry
+    assert follower.state == 'moving' and follower.ruckig_recoveries == 1
+    assert 'non-finite state' in follower.last_ruckig_error
+    axes.run(until=lambda: follower.state == 'idle', limit=3.0)
+    assert all(math.isfinite(x) for c in axes.commands
+               for x in c.position + c.velocity + c.acceleration)
+    assert_within_limits(axes.commands, what='non-finite retry')
+
+
 def test_limits_change_only_at_rest():
     axes = Axes(make())
     slower = JointLimits((0.2, 0.2), (1.0, 1.0), (10.0, 10.0))
