@@ -103,6 +103,9 @@ LOOKAHEAD_RELAX = 0.1
 # the caller is skipped: the command clock re-anchored, the setpoint paused
 # (the stamps then jump while the positions do not).
 MAX_CATCH_UP_TIME = 0.5
+# Most time (s) one tick adds to the feedback watchdog's wait: a longer gap
+# between ticks is a stall of this process, not silence of the axes.
+WATCHDOG_MAX_GAP = 0.02
 
 
 # Outcome of a request: ``code`` 'OK' or a stable UPPER_SNAKE code, and why.
@@ -506,6 +509,7 @@ class TrajectoryFollower:
         # Feedback.
         self._measured = None        # (positions, velocities)
         self._feedback_time = None   # receipt time of the last fresh sample
+        self._feedback_wait = 0.0    # s this process ran since then (the watchdog)
         self._feedback_stamp = None
         self.feedback_count = 0
         # Fault bookkeeping.
@@ -703,6 +707,7 @@ class TrajectoryFollower:
         self._feedback_stamp = stamp
         self._measured = (pos, vel)
         self._feedback_time = now
+        self._feedback_wait = 0.0
         self.feedback_count += 1
         if not self._seeded:
             verdict = self._seed(pos, vel)
@@ -819,10 +824,13 @@ class TrajectoryFollower:
             cycles = limit
         self.catch_up_cycles += cycles - 1
         self.last_tick_cycles = cycles
-        # The watchdog counts only time during which this process was
-        # running: after our own stall the feedback may be queued unread.
-        stalled = previous_tick is None or now - previous_tick > 0.5 * self.config.feedback_timeout
-        if (not stalled and self.state != 'fault' and not self._feedback_fresh(now)):
+        # The watchdog counts only time during which this process ran: after
+        # a stall of our own (often the whole machine's, the axes' process
+        # stalled too) the feedback may be queued unread, so a late tick
+        # adds at most WATCHDOG_MAX_GAP to the wait.
+        if previous_tick is not None:
+            self._feedback_wait += min(now - previous_tick, WATCHDOG_MAX_GAP)
+        if self.state != 'fault' and self._feedback_wait > self.config.feedback_timeout:
             self._fault('FEEDBACK_TIMEOUT',
                         f'no fresh joint_states for {self.feedback_age(now):.3f} s '
                         f'(feedback_timeout {self.config.feedback_timeout} s)')

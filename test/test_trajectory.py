@@ -503,6 +503,11 @@ def test_our_own_stall_is_not_a_feedback_loss():
     axes.feedback = None
     axes.step(axes.now + 1.0)
     assert axes.follower.state == 'idle'
+    # The axes' process stalled too (the whole machine did): their sample
+    # comes a few ticks later.
+    for _ in range(5):
+        axes.step()
+    assert axes.follower.state == 'idle'
     last = axes.commands[-1]
     axes.follower.feedback(axes.now, NAMES, last.position, last.velocity, stamp=last.time)
     axes.feedback = Axes.echo
@@ -510,6 +515,21 @@ def test_our_own_stall_is_not_a_feedback_loss():
     assert axes.follower.state == 'idle'
     # 0.5 s caught up (MAX_CATCH_UP_TIME), the rest skipped.
     assert axes.follower.skipped_time == pytest.approx(0.5, abs=PERIOD)
+
+
+def test_feedback_lost_under_late_ticks_still_faults():
+    # Every tick 30 ms late: each adds at most WATCHDOG_MAX_GAP (20 ms) to the
+    # watchdog, so silence is still caught, within a bounded number of ticks.
+    axes = Axes(make(feedback_timeout=0.05))
+    axes.run(0.1)
+    axes.feedback = None
+    silent_from = axes.now
+    for _ in range(10):
+        axes.step(axes.now + 0.03)
+        if axes.follower.state == 'fault':
+            break
+    assert axes.follower.fault_code == 'FEEDBACK_TIMEOUT'
+    assert axes.now - silent_from <= 3 * 0.03 + 1e-9
 
 
 def test_a_stall_in_motion_is_caught_up_true_to_the_stamps():
