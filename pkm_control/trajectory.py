@@ -730,18 +730,33 @@ class TrajectoryFollower:
         return OK
 
     def _command_at(self, when: float, now: float):
-        """Commanded positions at follower time ``when`` (s), from the history."""
-        if not self._history:
+        """Commanded positions at follower time ``when`` (s), from the history.
+
+        Interpolated linearly between the two cycles around ``when``: the
+        axes sample on their own clock, and the nearest cycle alone would be
+        up to half a period off, i.e. v dt / 2 of false following error.
+        """
+        history = self._history
+        if not history:
             return None
         if not (now - HISTORY_LENGTH * self._dt <= when <= now + STAMP_FUTURE_TOLERANCE):
             when = now  # a stamp on another clock: compare with the newest command
-        k = int(round((when - self._origin) / self._dt))
-        i = k - self._history_first
-        if i < 0:
-            i = 0
-        elif i >= len(self._history):
-            i = len(self._history) - 1
-        return self._history[i]
+        index = (when - self._origin) / self._dt - self._history_first
+        last = len(history) - 1
+        if index <= 0.0:
+            return history[0]
+        if index >= last:
+            # The axes sampled after the newest command (their clock runs
+            # ahead of this loop's phase by up to a period): it, moved on
+            # at its velocity, as the drives interpolate it.
+            ahead = min((index - last) * self._dt, self._dt + STAMP_FUTURE_TOLERANCE)
+            p0, p1 = history[last]
+            v0, v1 = self._inp.current_velocity
+            return (p0 + v0 * ahead, p1 + v1 * ahead)
+        i = int(index)
+        fraction = index - i
+        (a0, a1), (b0, b1) = history[i], history[i + 1]
+        return (a0 + fraction * (b0 - a0), a1 + fraction * (b1 - a1))
 
     def feedback_age(self, now: float) -> float:
         """Seconds since the last fresh feedback sample (inf if none)."""

@@ -481,6 +481,43 @@ def test_watchdog_fault_reset_and_resume():
     assert_within_limits(axes.commands, what='watchdog')
 
 
+def test_following_error_compares_at_the_measurement_stamp_between_cycles():
+    # The axes sample on their own clock, between control cycles.  Axes that
+    # follow the command exactly (here: the command interpolated to their
+    # sample time) have no following error, wherever their stamps fall.
+    axes = Axes(make())
+    errors, speeds = [], []
+
+    def between_cycles(follower, now, command):
+        if len(axes.commands) < 2:
+            return Axes.echo(follower, now, command)
+        before = axes.commands[-2]
+        t = before.time + 0.3 * (command.time - before.time)
+        position = [b + 0.3 * (c - b) for b, c in zip(before.position, command.position)]
+        follower.feedback(now, NAMES, position, command.velocity, stamp=t)
+        errors.append(follower.following_error)
+        speeds.append(max(abs(v) for v in command.velocity))
+
+    def after_the_newest(follower, now, command):
+        # Sampled after the newest command, which the drives move on at its
+        # velocity.
+        t = command.time + 0.4 * PERIOD
+        position = [p + v * 0.4 * PERIOD for p, v in zip(command.position, command.velocity)]
+        follower.feedback(now, NAMES, position, command.velocity, stamp=t)
+        errors.append(follower.following_error)
+        speeds.append(max(abs(v) for v in command.velocity))
+
+    for feedback, target in ((between_cycles, (0.9, 0.9)), (after_the_newest, START)):
+        errors.clear()
+        speeds.clear()
+        axes.feedback = feedback
+        assert axes.submit(*smooth_move(axes.commands[-1].position, target, 1.0)).ok
+        axes.run(until=lambda: axes.follower.state == 'idle', limit=3.0)
+        assert max(speeds) * PERIOD * 0.3 > 1e-4  # the nearest cycle would be this far off
+        # Linear interpolation of a smooth command over < 1 ms: curvature error only.
+        assert max(errors) < 1e-6, feedback.__name__
+
+
 def test_frozen_stamps_count_as_no_feedback():
     axes = Axes(make(feedback_timeout=0.08))
     frozen = axes.commands[-1].time
