@@ -34,10 +34,12 @@ zeroed, contact counted).
 
 Between commands the reference is held (zero-order hold), or, with
 ``command_extrapolation`` = h > 0 (s), moved on at the command's velocity
-for at most h after the command arrived, r(t) = r_k + v_k min(t - t_k, h):
-the linear interpolation a drive in cyclic synchronous mode does between
-its controller's setpoints, so that a controller cycle that comes late
-costs no following error.  Stale commands: a command older than
+for at most h after the time t_k the command is for (its stamp; the time
+it took effect if it has none), r(t) = r_k + v_k min(t - t_k, h): the
+linear interpolation a drive in cyclic synchronous mode does between its
+controller's setpoints, so that a controller cycle that comes late costs
+no following error, and a command that took effect after its time (queued
+behind a stall of the simulator) is where it says the slider should be.  Stale commands: a command older than
 ``command_timeout`` (s, model time) is stale; the drive then drops the
 velocity feed-forward and holds the last commanded position (extrapolated
 as above: it settles on it and stays).  Before the first command it holds
@@ -357,6 +359,7 @@ class SimAxes:
         self._reference = list(start)   # clamped commanded positions (m)
         self._reference_velocity = [0.0, 0.0]
         self._command_time = None       # model time the last command took effect
+        self._reference_time = None     # model time the last command is for (t_k)
         self._faults = Faults()
         self._frozen = None             # Feedback captured when frozen_feedback was set
         self._noise = random.Random(f'{config.random_seed}:noise')
@@ -423,7 +426,7 @@ class SimAxes:
 
     # -------------------------------------------------------------- commands
     def set_command(self, positions: Sequence[float], velocities: Sequence[float] = (0.0, 0.0),
-                    now: Optional[float] = None) -> CommandResult:
+                    now: Optional[float] = None, stamp: Optional[float] = None) -> CommandResult:
         """Take a new command, effective from model time ``now``.
 
         The model is first integrated up to ``now`` with the previous
@@ -432,6 +435,9 @@ class SimAxes:
         :param positions: Commanded slider positions (m), model order.
         :param velocities: Commanded velocities (m/s) for the feed-forward.
         :param now: Arrival time (s); None means the current model time.
+        :param stamp: Model time (s) the command is for, at most ``now``: the
+            extrapolation runs from it.  None, in the future, or older than
+            ``command_timeout`` (another clock) means the time it takes effect.
         :return: OK, or WRONG_LENGTH / NON_FINITE with the reason; a rejected
             command changes nothing.  A position beyond an end stop is
             accepted, clamped and counted (``limit_hits``).
@@ -465,6 +471,9 @@ class SimAxes:
             self._reference[i] = clamped
             self._reference_velocity[i] = velocity
         self._command_time = self.time
+        if stamp is None or not self.time - self.config.command_timeout <= stamp <= self.time:
+            stamp = self.time
+        self._reference_time = stamp
         self._commands_received += 1
         return CommandResult('OK')
 
@@ -508,8 +517,8 @@ class SimAxes:
         stale = self._is_stale(self.time)
         model = self.config.model
         extrapolate = 0.0
-        if self.config.command_extrapolation > 0.0 and self._command_time is not None:
-            extrapolate = min(self.time - self._command_time, self.config.command_extrapolation)
+        if self.config.command_extrapolation > 0.0 and self._reference_time is not None:
+            extrapolate = min(self.time - self._reference_time, self.config.command_extrapolation)
         for i in range(2):
             if i == self._faults.stalled_axis:
                 self._velocity[i] = 0.0

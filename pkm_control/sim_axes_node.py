@@ -44,6 +44,9 @@ LATE_WARNING = 0.02
 # the two processes' clocks disagree (a system clock step between their
 # starts); they are applied on receipt, and the following error shows it.
 CLOCK_TOLERANCE = 0.005
+# Longest stall of this process (s) after which the commands queued during
+# it are still applied at their stamps (joint_commands is 200 deep).
+MAX_REPLAY = 0.4
 
 # Drive-model parameters: node parameter -> DriveConfig field.
 _MODEL_FLOATS = {
@@ -286,8 +289,8 @@ class SimAxesNode(Node):
     def _model_now(self) -> float:
         return (time.monotonic_ns() - self._t0_monotonic_ns) * 1e-9
 
-    def _due_time(self, msg: JointState, now: float) -> float:
-        """Model time (s) at which a command takes effect.
+    def _command_times(self, msg: JointState, now: float):
+        """(due, stamp): model times (s) at which a command takes effect and that it is for.
 
         A real drive receives each cyclic command when it is due; this
         process may read it late (a stall of its own on a loaded machine),
@@ -295,27 +298,35 @@ class SimAxesNode(Node):
         following error that real drives would not have.  So a stamped
         command takes effect at its stamp (the time the trajectory node
         computed it for), never in the future and never more than
-        ``command_timeout`` in the past; an unstamped one when read.
+        ``command_timeout`` in the past (MAX_REPLAY after a stall of this
+        process), and the drive's reference moves on
+        from its stamp (see :mod:`pkm_control.sim_axes`); an unstamped one
+        takes effect when read, stamp None.
         """
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if stamp_ns == 0:
-            return now
-        due = (stamp_ns - self._t0_stamp_ns) * 1e-9
-        lead = due - now
+            return now, None
+        stamp = (stamp_ns - self._t0_stamp_ns) * 1e-9
+        lead = stamp - now
         if lead > CLOCK_TOLERANCE:
             self.command_lead_max = max(self.command_lead_max, lead)
             self.get_logger().warn(
                 f'joint_commands stamped {lead * 1e3:.1f} ms ahead of this node\'s clock: '
                 f'the clocks of the two processes disagree; applied on receipt',
                 throttle_duration_sec=5.0)
-        return min(max(due, now - self.sim.config.command_timeout), now)
+        # Never before command_timeout ago, unless the model is still further
+        # back (this process stalled, the commands waited in the queue): then
+        # at their stamps, within MAX_REPLAY.
+        earliest = max(min(now - self.sim.config.command_timeout, self.sim.time),
+                       now - MAX_REPLAY)
+        return min(max(stamp, earliest), now), stamp
 
     def _on_command(self, msg: JointState) -> None:
         result, positions, velocities = match_joint_command(
             self.joint_names, msg.name, msg.position, msg.velocity)
         if result.ok:
-            due = self._due_time(msg, self._model_now())
-            result = self.sim.set_command(positions, velocities, now=due)
+            due, stamp = self._command_times(msg, self._model_now())
+            result = self.sim.set_command(positions, velocities, now=due, stamp=stamp)
             if result.ok:
                 self._last_command_due = max(due, self._last_command_due or due)
                 self._command_wait = 0.0
@@ -349,7 +360,7 @@ class SimAxesNode(Node):
         if last is not None and self._command_wait <= self.sim.config.command_timeout:
             # Commands are flowing: run at most one tick past the latest, so
             # that commands still queued behind a stall of this process are
-            # applied at their own times (see _due_time).  Once none has come
+            # applied at their own times (see _command_times).  Once none has come
             # for command_timeout the model runs on with the clock and holds.
             horizon = min(now, last + period)
         self.sim.advance(horizon)

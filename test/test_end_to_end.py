@@ -266,20 +266,23 @@ def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(c
             node.stop()
 
 
-# Shorter than the simulated drives' command_timeout (0.1 s, config/), which
-# is the longest gap they bridge; Python processes on a loaded 2-core
-# machine stall for this long now and then.
-STALL = 0.08  # s
-
-
-@pytest.mark.parametrize('stalled', ['trajectory_node', 'sim_axes_node'])
-def test_a_node_process_stalled_mid_path_costs_no_fault(client, stalled):
+# A stall of one process: shorter than the simulated drives' command_timeout
+# (0.1 s, config/), the longest gap in the commands they bridge (a longer
+# silence of the controller is a real fault).  A stall of the whole machine
+# (both processes at once, as a loaded virtual machine does now and then,
+# ~0.33 s seen here) costs no gap at all: the commands wait in the queue.
+@pytest.mark.parametrize('stalled, stall', [(('trajectory_node',), 0.08),
+                                            (('sim_axes_node',), 0.08),
+                                            (('trajectory_node', 'sim_axes_node'), 0.3)],
+                         ids=['trajectory_node', 'sim_axes_node', 'both'])
+def test_a_node_process_stalled_mid_path_costs_no_fault(client, stalled, stall):
     # biglide1 at a rapid's feed: the fastest sliders of the demos, where a
     # lost command cycle shows most as following error.
     bringup = Bringup('--architecture', 'biglide1')
     try:
         bringup.wait_ready()
-        pid = int(re.search(rf'ready: {stalled} \(pid (\d+)', bringup.text()).group(1))
+        pids = [int(re.search(rf'ready: {name} \(pid (\d+)', bringup.text()).group(1))
+                for name in stalled]
         sender = start_send(SQUARE, '--feed', '0.25', '--reset')
         from diagnostic_msgs.msg import DiagnosticStatus
         statuses = client.recorder(DiagnosticStatus, 'trajectory_status', status_qos())
@@ -287,9 +290,11 @@ def test_a_node_process_stalled_mid_path_costs_no_fault(client, stalled):
                                     for s in list(statuses)), 60.0), bringup.text()
         for _ in range(3):
             time.sleep(0.4)
-            os.kill(pid, signal.SIGSTOP)
-            time.sleep(STALL)
-            os.kill(pid, signal.SIGCONT)
+            for pid in pids:
+                os.kill(pid, signal.SIGSTOP)
+            time.sleep(stall)
+            for pid in pids:
+                os.kill(pid, signal.SIGCONT)
         out, err = sender.communicate(timeout=120)
         assert sender.returncode == 0, err + bringup.text()
         summary = json.loads(out)['summary']
@@ -297,7 +302,8 @@ def test_a_node_process_stalled_mid_path_costs_no_fault(client, stalled):
         assert summary['contour_error_max'] < CONTOUR_ERROR_BOUND
         assert summary['final_position_error'] < FINAL_POSITION_BOUND
         # The stall really happened: the stalled node noticed it was late.
-        assert re.search(rf'\[{stalled}\] .*late', bringup.text()), bringup.text()
+        for name in stalled:
+            assert re.search(rf'\[{name}\] .*late', bringup.text()), bringup.text()
     finally:
         assert bringup.stop() == 0, bringup.text()
 

@@ -419,6 +419,28 @@ def test_a_late_command_costs_following_error_only_without_extrapolation(horizon
         assert added > 0.3 * rate * (gap[1] - gap[0])
 
 
+def test_a_command_applied_after_its_stamp_extrapolates_from_its_stamp():
+    # Queued behind a stall of the simulator, a command takes effect 30 ms
+    # after the time it is for: the reference is where it says the slider
+    # should be by then, not 30 ms behind.
+    sim = make(start=(0.5, 0.5), model='ideal', command_extrapolation=0.05,
+               command_timeout=0.1)
+    run(sim, 0.1)
+    stamp = sim.time
+    run(sim, 0.03)
+    assert sim.set_command((0.5, 0.5), (0.2, -0.1), stamp=stamp).ok
+    run(sim, 0.005)
+    assert sim.position[0] == pytest.approx(0.5 + 0.2 * (sim.time - stamp), abs=1e-12)
+    assert sim.position[1] == pytest.approx(0.5 - 0.1 * (sim.time - stamp), abs=1e-12)
+    # Without a usable stamp (none, or older than command_timeout: another
+    # clock) the extrapolation runs from the time it took effect.
+    for old in (None, sim.time - 0.5):
+        start = sim.time
+        assert sim.set_command((0.5, 0.5), (0.2, -0.1), stamp=old).ok
+        run(sim, 0.005)
+        assert sim.position[0] == pytest.approx(0.5 + 0.2 * (sim.time - start), abs=1e-12)
+
+
 def test_ideal_mode_stale_drops_the_velocity():
     sim = make(model='ideal', command_timeout=0.01)
     sim.set_command((0.4, 0.6), (0.1, 0.1))
