@@ -21,7 +21,8 @@ from pkm_control.machine import PRESETS, Machine, machine_for_geometry, preset_m
 __all__ = [
     'STATUS_QOS', 'STREAM_QOS', 'COMMAND_QOS', 'GEOMETRY_PARAMETERS', 'float_descriptor',
     'int_descriptor', 'declare_float', 'declare_machine', 'declare_joint_names',
-    'declare_joint_limits', 'check_joint_limit', 'config_file', 'param_value', 'run_node', 'freeze_heap',
+    'declare_joint_limits', 'check_joint_limit', 'config_file', 'param_value', 'run_node',
+    'freeze_heap',
 ]
 
 # Verdicts and states: every message matters and late joiners get the last.

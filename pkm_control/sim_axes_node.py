@@ -299,9 +299,9 @@ class SimAxesNode(Node):
         command takes effect at its stamp (the time the trajectory node
         computed it for), never in the future and never more than
         ``command_timeout`` in the past (MAX_REPLAY after a stall of this
-        process), and the drive's reference moves on
-        from its stamp (see :mod:`pkm_control.sim_axes`); an unstamped one
-        takes effect when read, stamp None.
+        process), and the drive's reference moves on from its stamp (see
+        :mod:`pkm_control.sim_axes`); an unstamped one takes effect when
+        read, stamp None.
         """
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if stamp_ns == 0:
@@ -360,8 +360,9 @@ class SimAxesNode(Node):
         if last is not None and self._command_wait <= self.sim.config.command_timeout:
             # Commands are flowing: run at most one tick past the latest, so
             # that commands still queued behind a stall of this process are
-            # applied at their own times (see _command_times).  Once none has come
-            # for command_timeout the model runs on with the clock and holds.
+            # applied at their own times (see _command_times).  Once none has
+            # come for command_timeout the model runs on with the clock and
+            # holds.
             horizon = min(now, last + period)
         self.sim.advance(horizon)
         if self.sim.time <= self._published_time:

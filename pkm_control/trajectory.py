@@ -71,7 +71,8 @@ from pkm_control.outcome import OK, Outcome, format_value
 
 __all__ = [
     'STATES', 'Verdict', 'JointLimits', 'FollowerConfig', 'SetpointTrajectory',
-    'validate_setpoint', 'brake_extrema', 'brake_distance_bound', 'Command', 'FollowerStatus', 'TrajectoryFollower',
+    'validate_setpoint', 'brake_extrema', 'brake_distance_bound', 'Command', 'FollowerStatus',
+    'TrajectoryFollower',
     'format_value',
 ]
 
