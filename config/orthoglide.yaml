@@ -43,8 +43,8 @@ trajectory_node:
     status_rate: 10.0            # periodic trajectory_status (Hz)
     lookahead: 0.05              # s: setpoint sampled this far ahead, Ruckig given this long
     max_lookahead: 0.5           # s: intercept lookahead while the setpoint outruns the limits
-    feedback_timeout: 0.25       # s without fresh joint_states -> fault stop (Python
-                                 # nodes on a loaded 2-core machine stall for ~0.1 s)
+    feedback_timeout: 0.5        # s without fresh joint_states -> fault stop (a Python
+                                 # process on a loaded 2-core VM stalls up to ~0.33 s)
     max_following_error: 0.01    # m, |measured - commanded| per slider -> fault stop
     joint_range_tolerance: 0.0001  # m a command may pass an end of [0, Drho]
 

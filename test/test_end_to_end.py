@@ -37,7 +37,7 @@ SQUARE = os.path.join(REPO, 'examples', 'square.csv')
 CONTOUR_ERROR_BOUND = 1e-3     # m: typically 0.1 mm; a control-loop stall under load costs more
 FINAL_POSITION_BOUND = 1e-5    # m
 FOLLOWING_ERROR_FAULT = 0.01   # m, trajectory_node max_following_error in config/
-FEEDBACK_TIMEOUT = 0.25        # s, trajectory_node feedback_timeout in config/
+FEEDBACK_TIMEOUT = 0.5         # s, trajectory_node feedback_timeout in config/
 LAMBDA_BOUNDS = (0.333, 3.003)  # ik_node lambda_min / lambda_max in config/
 READY_TIMEOUT = 60.0
 
