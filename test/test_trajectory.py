@@ -710,20 +710,25 @@ def test_tracking_that_would_leave_the_range_is_a_fault_instead():
     assert highest <= DRHO + 1e-4
 
 
+def _replace_ruckig_update(monkeypatch, follower, update):
+    """Route the follower's Ruckig ``update`` through ``update(real, inp, out)``."""
+    real = follower._otg
+    proxy = type('Proxy', (), {'update': staticmethod(lambda inp, out: update(real, inp, out)),
+                               'calculate': staticmethod(real.calculate)})()
+    monkeypatch.setattr(follower, '_otg', proxy)
+
+
 def _failing_ruckig(monkeypatch, follower, failures):
     """Make the follower's Ruckig update raise on its next ``failures`` calls."""
-    real = follower._otg
     calls = []
 
-    def update(inp, out):
+    def update(real, inp, out):
         calls.append(1)
         if len(calls) <= failures:
             raise RuckigError('[ruckig] simulated error in step 2')
         return real.update(inp, out)
 
-    proxy = type('Proxy', (), {'update': staticmethod(update),
-                               'calculate': staticmethod(real.calculate)})()
-    monkeypatch.setattr(follower, '_otg', proxy)
+    _replace_ruckig_update(monkeypatch, follower, update)
 
 
 def test_a_ruckig_error_is_retried_without_synchronisation(monkeypatch):
@@ -762,7 +767,7 @@ def test_a_non_finite_ruckig_state_is_retried_and_never_commanded(monkeypatch):
     assert axes.submit(*line(START, (1.1, 0.3), 0.1)).ok
     axes.run(0.3)
     follower = axes.follower
-    real_otg, real_out = follower._otg, follower._out
+    real_out = follower._out
     calls = []
 
     class PoisonedOutput:
@@ -777,13 +782,11 @@ def test_a_non_finite_ruckig_state_is_retried_and_never_commanded(monkeypatch):
                 inp.current_acceleration = [math.nan, 0.0]
             real_out.pass_to_input(inp)
 
-    def update(inp, out):
+    def update(real, inp, out):
         calls.append(1)
-        return real_otg.update(inp, real_out)
+        return real.update(inp, real_out)
 
-    proxy = type('Proxy', (), {'update': staticmethod(update),
-                               'calculate': staticmethod(real_otg.calculate)})()
-    monkeypatch.setattr(follower, '_otg', proxy)
+    _replace_ruckig_update(monkeypatch, follower, update)
     monkeypatch.setattr(follower, '_out', PoisonedOutput())
     axes.step()
     assert len(calls) == 2  # the poisoned update and its retry
