@@ -845,7 +845,11 @@ class TrajectoryFollower:
         # stalled too) the feedback may be queued unread, so a late tick
         # adds at most WATCHDOG_MAX_GAP to the wait.
         if previous_tick is not None:
-            self._feedback_wait += min(now - previous_tick, WATCHDOG_MAX_GAP)
+            # From the sample's receipt when it came since the last tick, so
+            # that the wait is not counted from before it.
+            since = previous_tick if self._feedback_time is None else \
+                max(previous_tick, self._feedback_time)
+            self._feedback_wait += min(max(now - since, 0.0), WATCHDOG_MAX_GAP)
         if self.state != 'fault' and self._feedback_wait > self.config.feedback_timeout:
             self._fault('FEEDBACK_TIMEOUT',
                         f'no fresh joint_states for {self.feedback_age(now):.3f} s '
