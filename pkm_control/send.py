@@ -979,6 +979,12 @@ def _run_ros(path, feed, options, out, result, ros_args) -> int:
     # No rclpy signal handler: Ctrl-C must leave the context alive so that
     # the stop request can still go out.
     rclpy.init(args=['pkm-send', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    # Explicitly, not Python's default: a process started with SIGINT
+    # ignored (a background job of a non-interactive shell, some CI
+    # runners) inherits SIG_IGN, and Python then leaves Ctrl-C ignored.
+    # Here Ctrl-C is the operator's stop, and pkm-bringup stops its
+    # sender with SIGINT too: it must never be ignored.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _raise_interrupt)
     session = None
     try:

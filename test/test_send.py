@@ -408,12 +408,21 @@ def test_trajectory_node_holding_or_in_fault_fails_before_sending(tmp_path, fake
     assert node.paths == []
 
 
-def test_ctrl_c_during_the_motion_calls_stop_and_exits_130(tmp_path, fake):
+# A parent that ignores SIGINT (a background job of a non-interactive
+# shell, some CI runners) passes SIG_IGN on through exec; Ctrl-C must stop
+# the motion all the same.
+IGNORING_SIGINT = ('import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); '
+                   'os.execv(sys.executable, [sys.executable, *sys.argv[1:]])')
+
+
+@pytest.mark.parametrize('inherited', ['default', 'ignored'])
+def test_ctrl_c_during_the_motion_calls_stop_and_exits_130(tmp_path, fake, inherited):
     node = fake('accept', spacing=0.0005)  # about 10 s of motion
     program = write(tmp_path, 'square.nc', GCODE)
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
-    proc = subprocess.Popen([sys.executable, '-m', 'pkm_control.send', program, '--namespace',
+    launcher = [sys.executable] + (['-c', IGNORING_SIGINT] if inherited == 'ignored' else [])
+    proc = subprocess.Popen([*launcher, '-m', 'pkm_control.send', program, '--namespace',
                              node.get_namespace()], env=env, cwd=REPO, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
