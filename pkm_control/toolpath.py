@@ -604,11 +604,14 @@ class PolylineTracker:
     """Follows a moving point along a polyline without jumping to a later pass.
 
     A pocket passes close to itself, so the globally nearest segment can lie
-    far ahead; the tracker only looks from its current segment to
-    ``window`` (m) of path further on, and never goes back.
+    far ahead; the tracker only looks at the path from its current station
+    to ``window`` (m) further on, and never goes back.  Searching from the
+    current station, not from the start of the current segment, is what
+    lets it follow a path that doubles back on itself (a last pass retraced
+    in the other direction): the segment already run lies behind it.
 
     :param polyline: (N, 2) vertices (m).
-    :param window: Path length (m) searched ahead of the current segment.
+    :param window: Path length (m) searched ahead of the current station.
     """
 
     def __init__(self, polyline, window: float = 0.05):
@@ -625,7 +628,12 @@ class PolylineTracker:
         return float(self.stations[-1])
 
     def update(self, point):
-        """Advance to ``point``; return (station, distance) in m."""
+        """Advance to ``point``; return (station, distance) in m.
+
+        The distance is to the path ahead of the current station (not
+        behind it): to the nearest point of the polyline when the point is
+        on or ahead of its station.
+        """
         if len(self.vertices) == 1:
             return 0.0, float(math.hypot(*(np.asarray(point) - self.vertices[0])))
         # Segments that start within the window ahead of the current
@@ -633,9 +641,13 @@ class PolylineTracker:
         # is never a dead end.
         beyond = int(np.searchsorted(self.stations, self.station + self.window, side='right'))
         last = min(max(beyond + 1, self.segment + 3), len(self.vertices))
-        part = self.vertices[self.segment:last]
+        part = self.vertices[self.segment:last].copy()
+        start, end = self.stations[self.segment], self.stations[self.segment + 1]
+        if end > start:
+            fraction = (self.station - start) / (end - start)
+            part[0] = part[0] + fraction * (part[1] - part[0])
         distance, station = distance_to_polyline([point], part)
-        station = float(station[0]) + float(self.stations[self.segment])
+        station = float(station[0]) + self.station
         if station >= self.station:
             self.station = station
             self.segment = min(int(np.searchsorted(self.stations, station, side='right')) - 1,

@@ -349,6 +349,23 @@ def test_tracker_follows_a_zigzag_without_jumping_to_the_next_pass():
     assert tracker.update([0.08, 0.0])[0] == pytest.approx(0.151)
 
 
+def test_tracker_follows_a_pass_retraced_in_the_other_direction():
+    # Like the demo pocket's last pass: out along y = 0, back over the same
+    # line, then up. Every point of the way back is also on the way out.
+    polyline = [[0.0, 0.0], [0.1, 0.0], [0.0, 0.0], [0.0, 0.05]]
+    tracker = PolylineTracker(polyline, window=0.05)
+    for x in np.linspace(0.0, 0.1, 21):
+        station, distance = tracker.update([x, 0.0])
+    assert station == pytest.approx(0.1) and distance == pytest.approx(0.0, abs=1e-12)
+    for k, x in enumerate(np.linspace(0.1, 0.0, 21)[1:], start=1):
+        station, distance = tracker.update([x, 0.0])
+        assert station == pytest.approx(0.1 + 0.005 * k)
+        assert distance == pytest.approx(0.0, abs=1e-12)
+    for y in np.linspace(0.0, 0.05, 11)[1:]:
+        station, _ = tracker.update([0.0, y])
+    assert station == pytest.approx(tracker.length) and tracker.length == pytest.approx(0.25)
+
+
 def test_tracker_goes_round_a_square_through_points_short_of_each_corner():
     square = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1], [0.0, 0.0]])
     tracker = PolylineTracker(square, window=0.05)
