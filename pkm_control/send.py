@@ -20,7 +20,9 @@ Lambda comes from ``tool_state/metrics`` (std_msgs/Float64MultiArray,
 [lambda1, lambda2, parallel_distance, serial_distance]), the state,
 progress and following error (its running ``following_error_max`` too)
 from ``trajectory_status``.  The path is done when trajectory_status has
-gone ``moving`` after the verdict and then ``idle``.
+gone ``moving`` after the verdict and then ``idle``; the final position
+is read once the tool has come to rest (the drives settle after the
+command has ended, see :func:`rest_start`).
 
 Verdict matching: guard_status is transient local, so on connecting
 pkm-send receives the last verdicts of earlier requests.  It waits for the
@@ -59,7 +61,7 @@ from pkm_control.toolpath import (DEFAULT_CHORD_TOLERANCE, PolylineTracker, Tool
 
 __all__ = ['EXIT_DONE', 'EXIT_USAGE', 'EXIT_REJECTED', 'EXIT_FAULT', 'EXIT_TIMEOUT',
            'EXIT_INTERRUPTED', 'status_values', 'offending_line', 'RunRecord', 'summarise',
-           'progress_line', 'main']
+           'progress_line', 'rest_start', 'main']
 
 EXIT_DONE = 0
 EXIT_USAGE = 2
@@ -81,6 +83,15 @@ HISTORY_SETTLE = 0.3
 # Longest wait (s) for the first tool_state and trajectory_status before
 # sending; without them the approach and the trajectory state are unknown.
 STATE_WAIT = 5.0
+# The drives settle after the command has ended (the following error
+# decays, ~40 ms for the simulated axes): the final position is read when
+# the tool is at rest, AT_REST_SAMPLES or more tool points over at least
+# AT_REST_WINDOW s all within AT_REST_BAND of the newest (ten encoder
+# counts of the simulated axes), or after AT_REST_TIMEOUT s with a warning.
+AT_REST_BAND = 1e-6       # m
+AT_REST_SAMPLES = 5
+AT_REST_WINDOW = 0.1      # s
+AT_REST_TIMEOUT = 2.0     # s
 
 
 # ------------------------------------------------------------ no ROS here
@@ -169,6 +180,8 @@ class RunRecord:
         self.progress = None
         self.started_at = None
         self.finished_at = None
+        self.at_rest = None         # the final position was read at rest
+        self.settling_time = math.nan  # s from the end of the command to rest
 
     @property
     def total(self) -> float:
@@ -213,6 +226,28 @@ class RunRecord:
         return float(np.hypot(*steps.T).sum() / dt)
 
 
+def rest_start(times, points, band: float = AT_REST_BAND, count: int = AT_REST_SAMPLES,
+               window: float = AT_REST_WINDOW) -> Optional[int]:
+    """Where the tool came to rest: index of the first point of the resting run, or None.
+
+    :param times: Receipt times of the tool points (s, monotonic).
+    :param points: Tool points (m, {w}), oldest first.
+    :return: The index ``i`` such that ``points[i:]`` all lie within ``band``
+        (m) of the newest point, when they are ``count`` or more and span at
+        least ``window`` seconds; None while the tool is not (yet) at rest.
+    """
+    if not len(points):
+        return None
+    newest = points[-1]
+    begin = len(points) - 1
+    while begin > 0 and math.hypot(points[begin - 1][0] - newest[0],
+                                   points[begin - 1][1] - newest[1]) <= band:
+        begin -= 1
+    if len(points) - begin >= count and times[-1] - times[begin] >= window:
+        return begin
+    return None
+
+
 def summarise(record: RunRecord, path: ToolPath, verdict: Optional[dict] = None) -> dict:
     """The run summary as plain numbers (m, s, m/s); NaN where nothing was measured.
 
@@ -237,6 +272,9 @@ def summarise(record: RunRecord, path: ToolPath, verdict: Optional[dict] = None)
         'time': elapsed,
         'path_length': path.length,
         'approach_length': record.total - path.length,
+        # How far along the commanded polyline (approach included) the tool
+        # was tracked: record.total when it ran the whole path.
+        'distance_done': record.tracker.station,
         'contour_error_max': contour_max,
         'contour_error_rms': contour_rms,
         'following_error_max': max(record.following) if record.following else math.nan,
@@ -248,6 +286,8 @@ def summarise(record: RunRecord, path: ToolPath, verdict: Optional[dict] = None)
         'feed_limited': verdict.get('feed_limited'),
         'planned_duration': verdict.get('duration', math.nan),
         'final_position_error': final_error,
+        'at_rest': record.at_rest,
+        'settling_time': record.settling_time,
         'samples': len(points),
     }
 
@@ -300,7 +340,10 @@ def format_summary(summary: dict) -> str:
         f'lambda met      [{num(summary["lambda_min"])}, {num(summary["lambda_max"])}] '
         f'(planned [{num(summary["lambda_min_planned"])}, '
         f'{num(summary["lambda_max_planned"])}])',
-        f'final position  {um(summary["final_position_error"])} from the last point',
+        f'final position  {um(summary["final_position_error"])} from the last point'
+        + (f' (at rest {num(1e3 * summary["settling_time"], ".0f")} ms after the command ended)'
+           if summary.get('at_rest') else
+           ' (not at rest)' if summary.get('at_rest') is False else ''),
     ]
     return '\n'.join(lines)
 
@@ -902,9 +945,23 @@ class _Session:
                            f'{limit:.1f} s; stopping')
         code, error_code, reason = outcome
         if code == EXIT_DONE:
-            # One more tool point at rest for the final position.
-            settled = len(self.tool_points)
-            self.spin_until(lambda: len(self.tool_points) >= settled + 2, 0.5)
+            fresh = len(self.tool_points)
+            times, points = [], []
+
+            def at_rest():
+                for t, point in self.tool_points[len(times) + fresh:]:
+                    times.append(t)
+                    points.append(point)
+                return rest_start(times, points) is not None
+
+            record.at_rest = self.spin_until(at_rest, AT_REST_TIMEOUT)
+            begin = rest_start(times, points)
+            if begin is not None:
+                record.settling_time = max(times[begin] - record.finished_at, 0.0)
+            else:
+                out.error(f'warning: the tool did not come to rest (within {AT_REST_BAND:g} m '
+                          f'over {AT_REST_WINDOW:g} s) in {AT_REST_TIMEOUT:g} s after the '
+                          'end of the path; the final position is the last one measured')
             for t, point in self.tool_points[tool_seen:]:
                 record.add_tool_point(t, point)
             out.progress(record, force=True)

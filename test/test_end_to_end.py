@@ -130,6 +130,11 @@ def test_demo_program_runs_to_completion_within_bounds(machine):
     assert summary['following_error_max'] < FOLLOWING_ERROR_FAULT
     assert LAMBDA_BOUNDS[0] <= summary['lambda_min'] <= summary['lambda_max'] <= LAMBDA_BOUNDS[1]
     assert summary['final_position_error'] < FINAL_POSITION_BOUND
+    assert summary['at_rest'] is True
+    # The tool was tracked along the whole path, the pocket's retraced
+    # last pass included.
+    total = summary['path_length'] + summary['approach_length']
+    assert summary['distance_done'] == pytest.approx(total, abs=1e-4)
     # Every node came up and went down cleanly.
     for node in ('sim_axes_node', 'trajectory_node', 'ik_node'):
         assert f'ready: {node}' in code.stderr

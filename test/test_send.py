@@ -36,7 +36,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from pkm_control.ros_common import STATUS_QOS  # noqa: E402
-from pkm_control.send import LAMBDA_TOPIC  # noqa: E402
+from pkm_control.send import AT_REST_BAND, LAMBDA_TOPIC, rest_start  # noqa: E402
 
 _namespaces = itertools.count()
 
@@ -44,6 +44,8 @@ OFFSET = 2e-4               # m, lateral offset of the fake's tool points
 FOLLOWING_ERRORS = (1e-5, 3e-5, 2e-5)
 LAMBDAS = ((1.10, 0.90), (1.25, 0.80), (1.05, 0.95))  # (lambda1, lambda2)
 START = (0.15, 0.10)        # fake tool position before the path (m, {w})
+SETTLING_START = 2e-5       # m, the fake's error at the end of the command ...
+SETTLING_TAU = 0.03         # s, ... decaying with this time constant
 
 # A program whose pose k is easy to count: linear moves only.
 GCODE = """%
@@ -77,9 +79,12 @@ class FakeIkNode(Node):
     """Answers tool_path like the IK node and plays the motion of an accepted path."""
 
     def __init__(self, context, namespace, mode, reject_segment=0, refuse_feed_above=1.0,
-                 trajectory_state='idle', spacing=0.004):
+                 trajectory_state='idle', spacing=0.004, settling=None):
         super().__init__('ik_node', namespace=namespace, context=context)
         self.mode = mode
+        self.settling = settling
+        self.end = None
+        self.ticks_idle = 0
         self.trajectory_state = trajectory_state
         self.spacing = spacing
         self.stops = []
@@ -196,8 +201,19 @@ class FakeIkNode(Node):
             elif self.step >= len(self.samples) - 1:
                 self._publish_status('idle', 1.0, 0.0)
                 self.state = 'idle'
+                self.end = np.array(self.samples[-1])
+                self.ticks_idle = 0
                 self.samples = []
             self.step += 1
+        elif self.state == 'idle' and self.end is not None and self.settling is not None:
+            # Like drives after the command has ended: a decaying error, or
+            # a dither that never settles.
+            self.ticks_idle += 1
+            if self.settling == 'decay':
+                offset = SETTLING_START * math.exp(-0.01 * self.ticks_idle / SETTLING_TAU)
+            else:
+                offset = 5e-6 * (-1) ** self.ticks_idle
+            self.position = self.end + np.array([offset, 0.0])
         msg = PointStamped()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.point.x, msg.point.y = float(self.position[0]), float(self.position[1])
@@ -247,6 +263,23 @@ def result_of(proc):
 
 
 # ---------------------------------------------------------------- no DDS
+
+def test_rest_start_needs_enough_points_over_the_window_within_the_band():
+    times = [0.01 * k for k in range(20)]
+    decaying = [(1e-4 * math.exp(-k / 3.0), 0.0) for k in range(20)]
+    begin = rest_start(times, decaying, band=1e-6, count=5, window=0.04)
+    assert begin is not None
+    newest = decaying[-1][0]
+    assert all(abs(x - newest) <= 1e-6 for x, _ in decaying[begin:])
+    assert abs(decaying[begin - 1][0] - newest) > 1e-6
+    # Too short a window, too few points, or still moving: not at rest.
+    assert rest_start(times[:3], [(0.0, 0.0)] * 3, band=1e-6, count=5, window=0.0) is None
+    assert rest_start([0.0, 0.001, 0.002, 0.003, 0.004], [(0.0, 0.0)] * 5,
+                      band=1e-6, count=5, window=0.05) is None
+    moving = [(1e-5 * k, 0.0) for k in range(20)]
+    assert rest_start(times, moving, band=1e-6, count=5, window=0.05) is None
+    assert rest_start([], [], band=1e-6, count=5, window=0.05) is None
+
 
 def test_file_error_exits_2_with_the_line_and_word(tmp_path):
     program = write(tmp_path, 'bad.nc', 'G21\nG0 X0 Y0\nG1 X10 Z-1 F100\n')
@@ -314,6 +347,7 @@ def test_accepted_path_runs_to_the_end_and_the_summary_reports_what_happened(tmp
     assert summary['path_length'] == pytest.approx(GCODE_LENGTH)
     start_to_first = math.hypot(0.2 - START[0], 0.15 - START[1])
     assert summary['approach_length'] == pytest.approx(start_to_first)
+    assert summary['distance_done'] == pytest.approx(GCODE_LENGTH + start_to_first, abs=1e-6)
     assert summary['final_position_error'] < 1e-9
     assert summary['feed_rate'] == pytest.approx(0.01)
     assert summary['samples'] > 100
@@ -322,6 +356,28 @@ def test_accepted_path_runs_to_the_end_and_the_summary_reports_what_happened(tmp
     # was ignored: pkm-send followed the path.
     with open(plot, 'rb') as handle:
         assert handle.read(8) == b'\x89PNG\r\n\x1a\n'
+
+
+def test_the_final_position_is_read_once_the_tool_has_come_to_rest(tmp_path, fake):
+    node = fake('accept', settling='decay')
+    program = write(tmp_path, 'square.nc', GCODE)
+    proc = pkm_send(program, '--namespace', node.get_namespace(), '--json')
+    assert proc.returncode == 0, proc.stderr
+    summary = result_of(proc)['summary']
+    assert summary['at_rest'] is True
+    # The fake's error decays from 20 um: at rest within the band, some
+    # time constants after the command ended.
+    assert summary['final_position_error'] < AT_REST_BAND
+    assert summary['settling_time'] > SETTLING_TAU
+
+
+def test_a_tool_that_never_comes_to_rest_is_reported_not_at_rest(tmp_path, fake):
+    node = fake('accept', settling='dither')
+    program = write(tmp_path, 'square.nc', GCODE)
+    proc = pkm_send(program, '--namespace', node.get_namespace())
+    assert proc.returncode == 0, proc.stderr
+    assert 'did not come to rest' in proc.stderr
+    assert 'not at rest' in proc.stdout
 
 
 def test_feed_option_overrides_the_file_and_human_summary(tmp_path, fake):
