@@ -946,18 +946,16 @@ class _Session:
         code, error_code, reason = outcome
         if code == EXIT_DONE:
             fresh = len(self.tool_points)
-            times, points = [], []
 
-            def at_rest():
-                for t, point in self.tool_points[len(times) + fresh:]:
-                    times.append(t)
-                    points.append(point)
-                return rest_start(times, points) is not None
+            def rest():
+                times = [t for t, _ in self.tool_points[fresh:]]
+                begin = rest_start(times, [p for _, p in self.tool_points[fresh:]])
+                return None if begin is None else times[begin]
 
-            record.at_rest = self.spin_until(at_rest, AT_REST_TIMEOUT)
-            begin = rest_start(times, points)
-            if begin is not None:
-                record.settling_time = max(times[begin] - record.finished_at, 0.0)
+            record.at_rest = self.spin_until(lambda: rest() is not None, AT_REST_TIMEOUT)
+            rested_at = rest()
+            if rested_at is not None:
+                record.settling_time = max(rested_at - record.finished_at, 0.0)
             else:
                 out.error(f'warning: the tool did not come to rest (within {AT_REST_BAND:g} m '
                           f'over {AT_REST_WINDOW:g} s) in {AT_REST_TIMEOUT:g} s after the '

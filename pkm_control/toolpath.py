@@ -646,10 +646,9 @@ class PolylineTracker:
         if end > start:
             fraction = (self.station - start) / (end - start)
             part[0] = part[0] + fraction * (part[1] - part[0])
+        # The search starts at the current station, so it never goes back.
         distance, station = distance_to_polyline([point], part)
-        station = float(station[0]) + self.station
-        if station >= self.station:
-            self.station = station
-            self.segment = min(int(np.searchsorted(self.stations, station, side='right')) - 1,
-                               len(self.vertices) - 2)
+        self.station += float(station[0])
+        self.segment = min(int(np.searchsorted(self.stations, self.station, side='right')) - 1,
+                           len(self.vertices) - 2)
         return self.station, float(distance[0])
