@@ -40,10 +40,10 @@ linear interpolation a drive in cyclic synchronous mode does between its
 controller's setpoints, so that a controller cycle that comes late costs
 no following error, and a command that took effect after its time (queued
 behind a stall of the simulator) is where it says the slider should be.
-Stale commands: a command older than
-``command_timeout`` (s, model time) is stale; the drive then drops the
-velocity feed-forward and holds the last commanded position (extrapolated
-as above: it settles on it and stays).  Before the first command it holds
+Stale commands: a command older than ``command_timeout`` (s, model time)
+is stale; the drive then drops the velocity feed-forward and holds the
+last commanded position (extrapolated as above: it settles on it and
+stays).  Before the first command it holds
 its start position.
 
 Feedback (what a JointState would carry): the position quantised to

@@ -113,7 +113,6 @@ WATCHDOG_MAX_GAP = 0.02
 Verdict = Outcome
 
 
-
 @dataclasses.dataclass(frozen=True)
 class JointLimits:
     """Per-slider kinematic limits.
