@@ -49,12 +49,12 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'pkm-design = pkm_control.design_cli:main',
-            'pkm-send = pkm_control.send:main',
-            'sim_axes_node = pkm_control.sim_axes_node:main',
-            'ik_node = pkm_control.ik_node:main',
-            'trajectory_node = pkm_control.trajectory_node:main',
-            'pkm-bringup = pkm_control.bringup:main',
+            'pkm-design = pkm_control.design.cli:main',
+            'pkm-send = pkm_control.tools.send:main',
+            'sim_axes_node = pkm_control.ros.sim_axes_node:main',
+            'ik_node = pkm_control.ros.ik_node:main',
+            'trajectory_node = pkm_control.ros.trajectory_node:main',
+            'pkm-bringup = pkm_control.tools.bringup:main',
         ],
     },
 )

@@ -21,8 +21,9 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from pkm_control import design, kinematics as kin  # noqa: E402
-from pkm_control.design_cli import MACHINES, preset_design, tables_data  # noqa: E402
+from pkm_control import kinematics as kin
+from pkm_control.design import synthesis as design  # noqa: E402
+from pkm_control.design.cli import MACHINES, preset_design, tables_data  # noqa: E402
 
 
 def clear_caches():

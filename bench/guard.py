@@ -7,7 +7,7 @@ radius 0.3 m as a 1000-segment polyline (a CAM-like path).  Start values of
 config/<preset>.yaml for the bounds (lambda in [0.333, 3.003]).
 
 Then the demo part program examples/demo_part.nc (read with
-pkm_control.toolpath.read_toolpath, arcs as 10 um chords; planned from its
+pkm_control.tools.toolpath.read_toolpath, arcs as 10 um chords; planned from its
 first vertex, i.e. without the approach move, at the program's feed) with
 exact stops at every vertex and blended with blend_tolerance 20 um (the
 YAML start value, corners up to blend_max_angle 60 deg): the planned
@@ -25,9 +25,9 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from pkm_control.guard import Guard, GuardConfig  # noqa: E402
+from pkm_control.planning.guard import Guard, GuardConfig  # noqa: E402
 from pkm_control.machine import preset_machine, preset_names  # noqa: E402
-from pkm_control.toolpath import path_feed, read_toolpath  # noqa: E402
+from pkm_control.tools.toolpath import path_feed, read_toolpath  # noqa: E402
 
 DEMO = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                     'examples', 'demo_part.nc')

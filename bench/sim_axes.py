@@ -18,7 +18,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from pkm_control.sim_axes import MODELS, DriveConfig, Faults, SimAxes  # noqa: E402
+from pkm_control.runtime.drives import MODELS, DriveConfig, Faults, SimAxes  # noqa: E402
 
 
 def bench_library(model_time=2.0):
@@ -53,7 +53,7 @@ def bench_node(seconds, rate):
         __file__))), 'test'))
     from ros_harness import NodeProcess, RosClient, wait_for
 
-    from pkm_control.ros_common import STREAM_QOS, config_file
+    from pkm_control.ros.common import STREAM_QOS, config_file
 
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     # The node's own section of the YAML is only overridden node-qualified.

@@ -49,7 +49,7 @@ from nav_msgs.msg import Path  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from pkm_control.machine import preset_machine  # noqa: E402
-from pkm_control.ros_common import STATUS_QOS, STREAM_QOS, config_file  # noqa: E402
+from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, config_file  # noqa: E402
 
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 

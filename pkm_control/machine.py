@@ -83,7 +83,7 @@ def preset_machine(name: str) -> Machine:
     if name not in PRESETS:
         raise GeometryError(
             f'architecture must be one of {", ".join(preset_names())} or custom, got {name!r}')
-    from pkm_control import design  # deferred: design imports this module's data
+    from pkm_control.design import synthesis as design  # deferred: design imports this module's data
     spec = PRESETS[name]
     result = design.design_for_area(
         spec['alpha1'], spec['alpha2'], target_area=spec['work_area'],
@@ -100,6 +100,6 @@ def machine_for_geometry(geometry: Geometry, lambda_min: float = 1.0 / 3.0,
     The work area is the largest rectangle, at its best orientation, inside
     the part of the workspace where lambda stays within the bounds.
     """
-    from pkm_control import design
+    from pkm_control.design import synthesis as design
     work_area = design.work_area(geometry, lambda_min=lambda_min, lambda_max=lambda_max)
     return Machine(name, geometry, work_area, lambda_min, lambda_max)

@@ -1,20 +1,47 @@
-"""Errors as values, shared by the libraries (no ROS).
+"""Errors as values, shared by the libraries (no ROS): one result vocabulary.
 
 An :class:`Outcome` is a stable UPPER_SNAKE ``code`` ('OK' on success) and a
 human ``reason``, as Ruckig's Result or Klipper's move_error: callers branch
-on the code, people read the reason.  ``format_value`` renders a value for
-a diagnostic_msgs/KeyValue the same way in every status the nodes publish.
+on the code, people read the reason.  Each layer declares its codes once, as
+a :class:`CodeEnum` whose members carry their description
+(``NO_FEEDBACK = 'NO_FEEDBACK', 'no recent joint_states ...'``), and uses
+them everywhere; README's code tables list the same members (a test checks
+that every code is unique, described and documented).  ``format_value``
+renders a value for a diagnostic_msgs/KeyValue the same way in every status
+the nodes publish.
 """
 
 from __future__ import annotations
 
+import enum
 from typing import NamedTuple
 
-__all__ = ['Outcome', 'OK', 'format_value']
+__all__ = ['CodeEnum', 'Outcome', 'OK', 'format_value']
+
+
+class CodeEnum(str, enum.Enum):
+    """Base of every layer's codes: the value is the UPPER_SNAKE string.
+
+    Members are declared as ``NAME = 'NAME', 'description'``; the member
+    compares equal to its string, so a code read back from a KeyValue
+    matches it.
+    """
+
+    def __new__(cls, value: str, description: str = ''):
+        member = str.__new__(cls, value)
+        member._value_ = value
+        member.description = description
+        return member
+
+    def __str__(self):
+        return self.value
+
+    def __format__(self, spec):
+        return format(self.value, spec)
 
 
 class Outcome(NamedTuple):
-    """``code`` 'OK' or a stable UPPER_SNAKE code, and why."""
+    """``code`` 'OK' or a stable UPPER_SNAKE code (a :class:`CodeEnum`), and why."""
 
     code: str
     reason: str = ''

@@ -1,7 +1,7 @@
 """Helpers for tests that talk to nodes over real DDS topics.
 
 ``NodeProcess`` starts a node as a separate process (``python -m
-pkm_control.<module>``, the same ``main`` its console script runs) in the
+pkm_control.ros.<module>``, the same ``main`` its console script runs) in the
 test's ROS domain; ``RosClient`` is an in-test rclpy node with helpers to
 wait on discovery and on messages without fixed sleeps.
 """
@@ -15,7 +15,7 @@ import tempfile
 import threading
 import time
 
-from pkm_control.bringup import stop_process
+from pkm_control.tools.bringup import stop_process
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -27,7 +27,7 @@ class NodeProcess:
         self.name = name or module
         self.log = tempfile.NamedTemporaryFile(
             mode='w+', prefix=f'{self.name}_', suffix='.log', delete=False)
-        cmd = [sys.executable, '-m', f'pkm_control.{module}', *args]
+        cmd = [sys.executable, '-m', f'pkm_control.ros.{module}', *args]
         if ros_args:
             cmd += ['--ros-args', *ros_args]
         env = dict(os.environ, PYTHONUNBUFFERED='1')

@@ -12,7 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from pkm_control import design, design_cli, kinematics as kin
+from pkm_control import kinematics as kin
+from pkm_control.design import cli as design_cli, synthesis as design
 from pkm_control.machine import PRESETS
 
 PAPER_TABLE1 = {  # L0/L, Drho/L, S/L^2

@@ -53,7 +53,7 @@ class Bringup:
     def __init__(self, *args):
         self.err = tempfile.NamedTemporaryFile('w+', prefix='bringup_', suffix='.log',
                                                delete=False)
-        self.proc = subprocess.Popen([sys.executable, '-m', 'pkm_control.bringup', *args],
+        self.proc = subprocess.Popen([sys.executable, '-m', 'pkm_control.tools.bringup', *args],
                                      stdout=subprocess.DEVNULL, stderr=self.err, env=env(),
                                      cwd=REPO)
 
@@ -79,7 +79,7 @@ class Bringup:
 
 def send(path, *options, timeout=300):
     """pkm-send as a process; returns (exit code, parsed --json result, stderr)."""
-    done = subprocess.run([sys.executable, '-m', 'pkm_control.send', path, '--json', '--quiet',
+    done = subprocess.run([sys.executable, '-m', 'pkm_control.tools.send', path, '--json', '--quiet',
                            *options], capture_output=True, text=True, env=env(), cwd=REPO,
                           timeout=timeout)
     try:
@@ -90,7 +90,7 @@ def send(path, *options, timeout=300):
 
 
 def start_send(path, *options):
-    return subprocess.Popen([sys.executable, '-m', 'pkm_control.send', path, '--json', '--quiet',
+    return subprocess.Popen([sys.executable, '-m', 'pkm_control.tools.send', path, '--json', '--quiet',
                              *options], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env(), cwd=REPO)
 
@@ -107,7 +107,7 @@ def client():
 
 
 def status_qos():
-    from pkm_control.ros_common import STATUS_QOS
+    from pkm_control.ros.common import STATUS_QOS
     return STATUS_QOS
 
 
@@ -119,7 +119,7 @@ def deep_qos(depth=1000):
 @pytest.mark.parametrize('machine', MACHINES)
 def test_demo_program_runs_to_completion_within_bounds(machine):
     code = subprocess.run(
-        [sys.executable, '-m', 'pkm_control.bringup', '--architecture', machine, '--run', DEMO,
+        [sys.executable, '-m', 'pkm_control.tools.bringup', '--architecture', machine, '--run', DEMO,
          '--ready-timeout', str(READY_TIMEOUT), '--send-args', '--json --quiet'],
         capture_output=True, text=True, env=env(), cwd=REPO, timeout=600)
     assert code.returncode == 0, code.stderr[-4000:]

@@ -16,14 +16,14 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from pkm_control import guard as guard_module
+from pkm_control.planning import guard as guard_module
 from pkm_control import kinematics as kin
-from pkm_control.blending import blend_polyline
-from pkm_control.guard import (CODE_DESCRIPTIONS, Code, Guard, GuardConfig, Verdict,
+from pkm_control.planning.blending import blend_polyline
+from pkm_control.planning.guard import (CODE_DESCRIPTIONS, Code, Guard, GuardConfig, Verdict,
                                resolve_frame)
 from pkm_control.kinematics import Geometry, PointStatus, WorkArea
 from pkm_control.machine import Machine
-from pkm_control.toolpath import parse_gcode
+from pkm_control.tools.toolpath import parse_gcode
 
 SQRT = math.sqrt
 

@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from pkm_control.ros_common import STATUS_QOS  # noqa: E402
+from pkm_control.ros.common import STATUS_QOS  # noqa: E402
 
 TIMEOUT = 15.0  # s, generous: the machine is shared
 MACHINE = preset_machine('orthoglide')

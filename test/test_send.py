@@ -6,7 +6,7 @@ parameter service is the real one), answers every tool_path on
 guard_status, and for an accepted path plays a motion: tool_state points
 along the commanded path displaced by a known offset, trajectory_status
 moving -> idle with known following errors, and known lambda values.
-pkm-send runs as a separate process (``python -m pkm_control.send``); the
+pkm-send runs as a separate process (``python -m pkm_control.tools.send``); the
 tests check its exit code, the file line it names, and that its summary
 reports the figures the fake injected.
 """
@@ -35,8 +35,8 @@ from rclpy.node import Node  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from pkm_control.ros_common import STATUS_QOS  # noqa: E402
-from pkm_control.send import AT_REST_BAND, LAMBDA_TOPIC, rest_start  # noqa: E402
+from pkm_control.ros.common import STATUS_QOS  # noqa: E402
+from pkm_control.tools.send import AT_REST_BAND, LAMBDA_TOPIC, rest_start  # noqa: E402
 
 _namespaces = itertools.count()
 
@@ -246,7 +246,7 @@ def fake(ros):
 def pkm_send(*args, timeout=60.0):
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
-    proc = subprocess.run([sys.executable, '-m', 'pkm_control.send', *args], env=env,
+    proc = subprocess.run([sys.executable, '-m', 'pkm_control.tools.send', *args], env=env,
                           cwd=REPO, capture_output=True, text=True, timeout=timeout)
     return proc
 
@@ -478,7 +478,7 @@ def test_ctrl_c_during_the_motion_calls_stop_and_exits_130(tmp_path, fake, inher
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
     launcher = [sys.executable] + (['-c', IGNORING_SIGINT] if inherited == 'ignored' else [])
-    proc = subprocess.Popen([*launcher, '-m', 'pkm_control.send', program, '--namespace',
+    proc = subprocess.Popen([*launcher, '-m', 'pkm_control.tools.send', program, '--namespace',
                              node.get_namespace()], env=env, cwd=REPO, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
@@ -502,7 +502,7 @@ def test_a_stop_by_someone_else_mid_path_exits_4(tmp_path, fake):
     program = write(tmp_path, 'square.nc', GCODE)
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
-    proc = subprocess.Popen([sys.executable, '-m', 'pkm_control.send', program, '--namespace',
+    proc = subprocess.Popen([sys.executable, '-m', 'pkm_control.tools.send', program, '--namespace',
                              node.get_namespace(), '--json'], env=env, cwd=REPO, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:

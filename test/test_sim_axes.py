@@ -10,7 +10,7 @@ import math
 
 import pytest
 
-from pkm_control.sim_axes import (END_STOP_TOLERANCE, ERROR, OK, WARN, DriveConfig, Faults,
+from pkm_control.runtime.drives import (END_STOP_TOLERANCE, ERROR, OK, WARN, DriveConfig, Faults,
                                   SimAxes, SimAxesError, match_joint_command)
 
 DRHO = 1.0

@@ -27,7 +27,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from pkm_control import kinematics  # noqa: E402
 from pkm_control.machine import preset_machine  # noqa: E402
-from pkm_control.ros_common import STATUS_QOS, STREAM_QOS, config_file  # noqa: E402
+from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, config_file  # noqa: E402
 
 RATE = 1000.0
 ENCODER_RESOLUTION = 1.0e-7

@@ -11,7 +11,7 @@ import os
 import numpy as np
 import pytest
 
-from pkm_control.toolpath import (INCH, PolylineTracker, ToolPathError,
+from pkm_control.tools.toolpath import (INCH, PolylineTracker, ToolPathError,
                                   distance_to_polyline, parse_csv, parse_gcode, path_feed,
                                   read_toolpath)
 

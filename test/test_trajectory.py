@@ -20,9 +20,9 @@ import pytest
 from ruckig import ControlInterface, InputParameter, Ruckig, RuckigError, Synchronization, \
     Trajectory
 
-from pkm_control import trajectory as trajectory_module
+from pkm_control.runtime import follower as trajectory_module
 from pkm_control.kinematics import Geometry, direct_kinematics
-from pkm_control.trajectory import (FollowerConfig, JointLimits, SetpointTrajectory,
+from pkm_control.runtime.follower import (FollowerConfig, JointLimits, SetpointTrajectory,
                                     TrajectoryFollower, brake_extrema, validate_setpoint)
 
 # Orthoglide of the paper (L = 1.06 m), built by hand (brief): Drho = 1.176 m.

@@ -33,7 +33,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
 from pkm_control.machine import preset_machine  # noqa: E402
-from pkm_control.ros_common import STATUS_QOS, STREAM_QOS, config_file  # noqa: E402
+from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, config_file  # noqa: E402
 
 NAMES = ['rho1', 'rho2']
 LIMITS = {'velocity': 0.5, 'acceleration': 2.0, 'jerk': 20.0}  # config/orthoglide.yaml

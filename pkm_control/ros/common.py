@@ -186,7 +186,8 @@ def check_joint_limit(name: str, values) -> None:
 
 def config_file(name: str) -> str:
     """Path of ``config/<name>`` whether installed (share/) or run from the source tree."""
-    here = os.path.dirname(os.path.abspath(__file__))
+    # pkm_control/ros/common.py -> the folder that holds the package.
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     # The source tree (editable installs), pip's data_files under the
     # environment's prefix, then the ament index (colcon / a ROS install).
     candidates = [os.path.join(os.path.dirname(here), 'config', name),

@@ -8,7 +8,7 @@ time the sample is for, exactly one control period apart) at
 ``control_rate``, ``trajectory_status`` (diagnostic_msgs/DiagnosticStatus,
 on every change and at ``status_rate``) and ``/diagnostics`` at 1 Hz;
 services ``~/stop`` and ``~/reset`` (std_srvs/Trigger).  The behaviour lives
-in :mod:`pkm_control.trajectory`.
+in :mod:`pkm_control.runtime.follower`.
 
 Run: ``trajectory_node --ros-args --params-file config/orthoglide.yaml``.
 """
@@ -28,10 +28,10 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from pkm_control.ros_common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, check_joint_limit,
+from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, check_joint_limit,
                                     declare_float, declare_joint_limits, declare_joint_names,
                                     declare_machine, run_node)
-from pkm_control.trajectory import FollowerConfig, JointLimits, TrajectoryFollower
+from pkm_control.runtime.follower import FollowerConfig, JointLimits, TrajectoryFollower
 
 NODE_NAME = 'trajectory_node'
 DIAGNOSTICS_PERIOD = 1.0  # s

@@ -22,7 +22,7 @@ import os
 import sys
 import time
 
-from pkm_control import design
+from pkm_control.design import synthesis as design
 from pkm_control.machine import PRESETS
 
 # The paper's Tables 1 and 2 and its biglide2 square variant (section 3.2).
@@ -324,7 +324,7 @@ def main(args=None):
             else:
                 print_custom(result)
             if ns.plot:
-                from pkm_control import plot_design
+                from pkm_control.design import plots as plot_design
                 plot_design.plot_design(result, ns.plot, title='custom design')
                 print(f'wrote {ns.plot}', file=sys.stderr)
         elif command == 'sweep':
@@ -341,11 +341,11 @@ def main(args=None):
             else:
                 print_sweep(results, elapsed, ns)
             if ns.plot:
-                from pkm_control import plot_design
+                from pkm_control.design import plots as plot_design
                 plot_design.plot_sweep(results, ns.plot)
                 print(f'wrote {ns.plot}', file=sys.stderr)
         elif command == 'plot':
-            from pkm_control import plot_design
+            from pkm_control.design import plots as plot_design
             shape = 'square' if ns.square else 'rectangle'
             for name in MACHINES:
                 path = plot_design.plot_preset(name, ns.output_dir, shape)

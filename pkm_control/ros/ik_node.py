@@ -1,18 +1,18 @@
-"""ik_node: guarded inverse kinematics over ROS (a thin adapter over pkm_control.guard).
+"""ik_node: guarded inverse kinematics over ROS (a thin adapter over pkm_control.planning.guard).
 
 Subscribes ``tool_target`` (geometry_msgs/PointStamped) and ``tool_path``
 (nav_msgs/Path), in the workpiece frame (``workpiece_frame``, or an empty
 frame_id) or the base frame (``base_frame``, transformed), plus
 ``joint_states`` (sensor_msgs/JointState, matched by name; best effort, so
 reliable and best-effort publishers both match) and ``trajectory_status``.
-Every target or path is checked as a whole by :class:`pkm_control.guard.Guard`
+Every target or path is checked as a whole by :class:`pkm_control.planning.guard.Guard`
 from the current tool position (direct kinematics of the latest
 ``joint_states``); an admitted motion goes out as one
 ``joint_setpoints`` (trajectory_msgs/JointTrajectory: stamp zero = start on
 receipt, points[0] the start state, positions and velocities in every
 point).  Exactly one ``guard_status`` (diagnostic_msgs/DiagnosticStatus,
 reliable, transient local) answers each request, with the verdict's keys
-(see :meth:`pkm_control.guard.Verdict.key_values`) and ``sequence``.
+(see :meth:`pkm_control.planning.guard.Verdict.key_values`) and ``sequence``.
 
 Monitoring: ``tool_state`` (geometry_msgs/PointStamped, workpiece frame, the
 stamp of the joint_states it comes from) and ``tool_state/metrics``
@@ -64,11 +64,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pkm_control.guard import (BLEND_MAX_ANGLE_LIMIT, Code, Guard, GuardConfig, Verdict,
+from pkm_control.planning.guard import (BLEND_MAX_ANGLE_LIMIT, Code, Guard, GuardConfig, Verdict,
                                resolve_frame)
 from pkm_control.kinematics import Geometry, GeometryError
 from pkm_control.machine import Machine
-from pkm_control.ros_common import (GEOMETRY_PARAMETERS, STATUS_QOS, STREAM_QOS,
+from pkm_control.ros.common import (GEOMETRY_PARAMETERS, STATUS_QOS, STREAM_QOS,
                                     check_joint_limit, declare_float, declare_joint_limits,
                                     declare_joint_names, declare_machine, int_descriptor,
                                     param_value, run_node)

@@ -45,7 +45,7 @@ distance of leg i; sigma and ds are path lengths (arc lengths on a blend):
    by at most sqrt(2) (1 / c_lo - 1 / c0).
 6. The work area is a convex rectangle.  A straight piece is inside when
    its samples are.  A blend lies in the triangle of its corner V and its
-   two ends (pkm_control.blending), so it is inside when they are: its
+   two ends (pkm_control.planning.blending), so it is inside when they are: its
    ends are samples, and its corner is checked too (a corner outside the
    work area is rejected even if its blend would cut inside it: the
    program asks for that point).  So a blend never leaves the work area
@@ -71,7 +71,7 @@ With ``blend_tolerance`` = 0 (the default) the tool stops exactly at every
 vertex.  With ``blend_tolerance`` > 0 every corner turning by at most
 ``blend_max_angle`` is replaced by a G2 blend curve that stays within
 ``blend_tolerance`` of the corner and of the polyline and uses at most
-half of each adjacent segment (:mod:`pkm_control.blending`); collinear
+half of each adjacent segment (:mod:`pkm_control.planning.blending`); collinear
 vertices need none; sharper corners and the end of the path stay exact
 stops.  The verdict's ``index`` counts samples along the executed path
 and ``segment`` names the pose whose vertex (a blend) or incoming segment
@@ -121,7 +121,8 @@ from typing import Optional
 import numpy as np
 
 from pkm_control import kinematics as kin
-from pkm_control.blending import ARC_CELLS, BLEND, blend_polyline
+from pkm_control.planning.blending import ARC_CELLS, BLEND, blend_polyline
+from pkm_control.interpolation import hermite_range, hermite_range_pairs
 from pkm_control.kinematics import PointStatus
 
 __all__ = ['Code', 'CODE_DESCRIPTIONS', 'GuardConfig', 'JointSamples', 'Verdict', 'Guard',
@@ -740,7 +741,7 @@ class Guard:
     def _check(self, path, per_piece):
         """First offence along the motion (dict) or None, and the grid samples.
 
-        ``path`` is the executed path (:class:`~pkm_control.blending.BlendedPath`);
+        ``path`` is the executed path (:class:`~pkm_control.planning.blending.BlendedPath`);
         ``per_piece`` the number of grid samples each piece adds.
         """
         cfg = self.config
@@ -1295,7 +1296,7 @@ class Guard:
         actual_b, _ = kin.direct_kinematics(self.geometry, q.reshape(-1, 2))
         err = np.linalg.norm(self.work_area.to_base(planned_w) - actual_b, axis=1)
         err[~np.isfinite(err)] = np.inf
-        low, high = _hermite_range_pairs(dt, q0, q1, v0, v1)
+        low, high = hermite_range_pairs(dt, q0, q1, v0, v1)
         span = self.geometry.joint_range
         range_tol = kin.JOINT_RANGE_TOLERANCE * min(span, self.geometry.strut_length)
         outside = ((low < -range_tol) | (high > span + range_tol)).any(axis=1)
@@ -1365,43 +1366,6 @@ def _sorted_unique(seg, times):
     keep = np.concatenate([[True], (seg[1:] != seg[:-1])
                            | (times[1:] > times[:-1] + MIN_SETPOINT_STEP)])
     return seg[keep], times[keep]
-
-
-def hermite_range(dt, q, v):
-    """Exact extrema of cubic Hermite interpolation between knots.
-
-    :param dt: Interval durations (s), (N - 1,).
-    :param q: Knot positions, (N, J).
-    :param v: Knot velocities, (N, J).
-    :return: (low, high), each (N - 1, J): the least and largest value of
-        each interval's cubic, its ends included.
-    """
-    q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
-    return _hermite_range_pairs(dt, q[:-1], q[1:], v[:-1], v[1:])
-
-
-def _hermite_range_pairs(dt, q0, q1, v0, v1):
-    dt = np.asarray(dt, dtype=float)[:, None]
-    m0, m1 = dt * v0, dt * v1
-    # H(f) = a f^3 + b f^2 + m0 f + q0 on f in [0, 1].
-    a = 2.0 * (q0 - q1) + m0 + m1
-    b = 3.0 * (q1 - q0) - 2.0 * m0 - m1
-    low, high = np.minimum(q0, q1), np.maximum(q0, q1)
-    # H'(f) = 3a f^2 + 2b f + m0 = 0.
-    qa, qb, qc = 3.0 * a, 2.0 * b, m0
-    with np.errstate(invalid='ignore', divide='ignore'):
-        disc = qb * qb - 4.0 * qa * qc
-        root = np.sqrt(np.maximum(disc, 0.0))
-        quadratic = np.abs(qa) > 1e-300
-        candidates = [np.where(quadratic, (-qb - root) / (2.0 * qa), -qc / qb),
-                      np.where(quadratic, (-qb + root) / (2.0 * qa), np.nan)]
-    for f in candidates:
-        inside = np.isfinite(f) & (f > 0.0) & (f < 1.0) & (disc >= 0.0)
-        f = np.where(inside, f, 0.0)
-        value = ((a * f + b) * f + m0) * f + q0
-        low = np.where(inside, np.minimum(low, value), low)
-        high = np.where(inside, np.maximum(high, value), high)
-    return low, high
 
 
 class _TimingError(Exception):

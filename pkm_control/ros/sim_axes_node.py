@@ -2,7 +2,7 @@
 
 Subscribes ``joint_commands`` (sensor_msgs/JointState, position and
 velocity per slider, matched by name), integrates the drive model of
-:mod:`pkm_control.sim_axes` with its own fixed step, and publishes
+:mod:`pkm_control.runtime.drives` with its own fixed step, and publishes
 ``joint_states`` (sensor_msgs/JointState, stamped with the model time of the
 sample) at ``rate``, ``sim_axes_status`` (diagnostic_msgs/DiagnosticStatus)
 on every change and at ``status_rate``, and ``/diagnostics`` at 1 Hz.
@@ -29,10 +29,10 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from pkm_control import kinematics
-from pkm_control.ros_common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, declare_float,
+from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, declare_float,
                                     declare_joint_names, declare_machine, int_descriptor,
                                     param_value, run_node)
-from pkm_control.sim_axes import (MODELS, PARAMETER_BOUNDS, DriveConfig, Faults, SimAxes,
+from pkm_control.runtime.drives import (MODELS, PARAMETER_BOUNDS, DriveConfig, Faults, SimAxes,
                                   SimAxesError, format_value, match_joint_command)
 
 NODE_NAME = 'sim_axes_node'
@@ -300,7 +300,7 @@ class SimAxesNode(Node):
         computed it for), never in the future and never more than
         ``command_timeout`` in the past (MAX_REPLAY after a stall of this
         process), and the drive's reference moves on from its stamp (see
-        :mod:`pkm_control.sim_axes`); an unstamped one takes effect when
+        :mod:`pkm_control.runtime.drives`); an unstamped one takes effect when
         read, stamp None.
         """
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec

@@ -4,7 +4,7 @@
     pkm-send part.nc --namespace cell1 --feed 0.02 --plot run.png --json
 
 Reads FILE (CSV of x, y in metres, or the G-code subset of
-:mod:`pkm_control.toolpath`), sets the IK node's ``feed_rate`` through its
+:mod:`pkm_control.tools.toolpath`), sets the IK node's ``feed_rate`` through its
 standard parameter service when the file programs a feed (``--feed``
 overrides, in m/s), publishes the polyline as a nav_msgs/Path on
 ``tool_path``, and waits for the guard's verdict on ``guard_status``.  A
@@ -55,7 +55,7 @@ from typing import Optional
 
 import numpy as np
 
-from pkm_control.toolpath import (DEFAULT_CHORD_TOLERANCE, PolylineTracker, ToolPath,
+from pkm_control.tools.toolpath import (DEFAULT_CHORD_TOLERANCE, PolylineTracker, ToolPath,
                                   ToolPathError, distance_to_polyline, path_feed,
                                   read_toolpath)
 
@@ -642,7 +642,7 @@ class _Session:
         from rclpy.node import Node
         from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
                                ReliabilityPolicy)
-        from pkm_control.ros_common import STATUS_QOS
+        from pkm_control.ros.common import STATUS_QOS
 
         self.path = path
         self.options = options

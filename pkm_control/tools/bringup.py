@@ -30,9 +30,9 @@ from pkm_control.machine import preset_names
 
 # Start order: the axes first, so that the others find feedback at once.
 NODES = (
-    ('sim_axes_node', 'pkm_control.sim_axes_node'),
-    ('trajectory_node', 'pkm_control.trajectory_node'),
-    ('ik_node', 'pkm_control.ik_node'),
+    ('sim_axes_node', 'pkm_control.ros.sim_axes_node'),
+    ('trajectory_node', 'pkm_control.ros.trajectory_node'),
+    ('ik_node', 'pkm_control.ros.ik_node'),
 )
 # A node is ready when this topic carries its first message.
 READY_TOPIC = {
@@ -138,7 +138,7 @@ class Supervisor:
     """Starts the nodes, watches them, and takes them down together."""
 
     def __init__(self, args):
-        from pkm_control.ros_common import config_file
+        from pkm_control.ros.common import config_file
         self.args = args
         self.params_file = args.params_file or config_file(f'{args.architecture}.yaml')
         if not os.path.isfile(self.params_file):
@@ -228,7 +228,7 @@ class Supervisor:
             rclpy.shutdown()
 
     def run_sender(self) -> int:
-        cmd = [sys.executable, '-m', 'pkm_control.send', self.args.run]
+        cmd = [sys.executable, '-m', 'pkm_control.tools.send', self.args.run]
         if self.args.namespace:
             cmd += ['--namespace', self.args.namespace]
         cmd += self.args.send_args.split()

@@ -1,0 +1,145 @@
+"""The system contract: topic names, states and status keys, named once.
+
+Plain Python, no ROS.  Whoever writes a status (the follower, the guard's
+verdict, the simulated drives) and whoever reads it (``ik_node``,
+``pkm-send``, the test plugin, the benchmarks) import the names from here,
+so that a key renamed on one side cannot silently go missing on the other.
+Status values travel as ``diagnostic_msgs/KeyValue`` strings
+(:func:`pkm_control.outcome.format_value`).
+"""
+
+from __future__ import annotations
+
+import enum
+
+__all__ = ['Topic', 'TrajectoryState', 'ENDING_STATES', 'BUSY_STATES', 'TrajectoryKey',
+           'GuardKey', 'GuardVerdict', 'GuardRequest', 'ToolStateMetrics']
+
+
+class Topic:
+    """Topic and service names, relative (so that a namespace applies)."""
+
+    TOOL_TARGET = 'tool_target'
+    TOOL_PATH = 'tool_path'
+    JOINT_STATES = 'joint_states'
+    JOINT_SETPOINTS = 'joint_setpoints'
+    JOINT_COMMANDS = 'joint_commands'
+    GUARD_STATUS = 'guard_status'
+    TRAJECTORY_STATUS = 'trajectory_status'
+    SIM_AXES_STATUS = 'sim_axes_status'
+    TOOL_STATE = 'tool_state'
+    TOOL_STATE_METRICS = 'tool_state/metrics'
+    DIAGNOSTICS = '/diagnostics'
+
+
+class TrajectoryState(str, enum.Enum):
+    """States of the trajectory follower (``trajectory_status`` key ``state``)."""
+
+    IDLE = 'idle'          # at rest, setpoints accepted
+    MOVING = 'moving'      # following a setpoint trajectory
+    STOPPING = 'stopping'  # a jerk-limited stop after ~/stop
+    HOLDING = 'holding'    # stopped by ~/stop; setpoints refused until ~/reset
+    FAULT = 'fault'        # stopped by a fault; nothing moves until ~/reset
+
+    def __str__(self):
+        return self.value
+
+    def __format__(self, spec):
+        return format(self.value, spec)
+
+
+# States that end a running motion at once (the sender gives up, ik_node is free).
+ENDING_STATES = frozenset({TrajectoryState.HOLDING, TrajectoryState.FAULT})
+# States in which a new motion must not be sent.
+BUSY_STATES = frozenset({TrajectoryState.MOVING, TrajectoryState.STOPPING})
+
+
+class TrajectoryKey:
+    """Keys of ``trajectory_status`` (diagnostic_msgs/DiagnosticStatus values)."""
+
+    STATE = 'state'
+    PROGRESS = 'progress'
+    FOLLOWING_ERROR = 'following_error'
+    FOLLOWING_ERROR_MAX = 'following_error_max'
+    TRACKING_LAG = 'tracking_lag'
+    TRACKING_LAG_MAX = 'tracking_lag_max'
+    TRACKING_DEVIATION = 'tracking_deviation'
+    TRACKING_DEVIATION_MAX = 'tracking_deviation_max'
+    CONTOUR_ERROR = 'contour_error'
+    CONTOUR_ERROR_MAX = 'contour_error_max'
+    LAST_FAULT = 'last_fault'
+    FAULT_CODE = 'fault_code'
+    FEEDBACK_OK = 'feedback_ok'
+    FEEDBACK_AGE = 'feedback_age'
+    SETPOINTS_RECEIVED = 'setpoints_received'
+    SETPOINTS_ACCEPTED = 'setpoints_accepted'
+    SETPOINTS_REFUSED = 'setpoints_refused'
+    LAST_REFUSAL = 'last_refusal'
+    LOOKAHEAD_IN_USE = 'lookahead_in_use'
+    TRAJECTORY_DURATION = 'trajectory_duration'
+    COMMAND_POSITION = 'command_position'
+    COMMAND_VELOCITY = 'command_velocity'
+    CYCLES = 'cycles'
+    CATCH_UP_CYCLES = 'catch_up_cycles'
+    SKIPPED_TIME = 'skipped_time'
+    RUCKIG_ERRORS = 'ruckig_errors'
+    RUCKIG_RECOVERIES = 'ruckig_recoveries'
+    LAST_RUCKIG_ERROR = 'last_ruckig_error'
+    # Added by trajectory_node (loop timing).
+    MEASURED_RATE = 'measured_rate'
+    PERIOD_P50 = 'period_p50'
+    PERIOD_P99 = 'period_p99'
+    PERIOD_MAX = 'period_max'
+    TICK_TIME_P50 = 'tick_time_p50'
+    TICK_TIME_P99 = 'tick_time_p99'
+    TICK_TIME_MAX = 'tick_time_max'
+
+
+class GuardVerdict:
+    """Values of ``guard_status`` key ``verdict``."""
+
+    ACCEPTED = 'accepted'
+    REJECTED = 'rejected'
+
+
+class GuardKey:
+    """Keys of ``guard_status`` (one DiagnosticStatus per request)."""
+
+    VERDICT = 'verdict'
+    CODE = 'code'
+    REQUEST = 'request'
+    SEQUENCE = 'sequence'
+    INDEX = 'index'
+    SEGMENT = 'segment'
+    X = 'x'
+    Y = 'y'
+    LAMBDA_MIN_SEEN = 'lambda_min_seen'
+    LAMBDA_MAX_SEEN = 'lambda_max_seen'
+    PARALLEL_DISTANCE_MIN = 'parallel_distance_min'
+    SERIAL_DISTANCE_MIN = 'serial_distance_min'
+    FEED_RATE = 'feed_rate'
+    FEED_RATE_REQUESTED = 'feed_rate_requested'
+    FEED_LIMITED = 'feed_limited'
+    LIMITING = 'limiting'
+    PEAK_SPEED = 'peak_speed'
+    DURATION = 'duration'
+    PATH_LENGTH = 'path_length'
+    CHECK_SAMPLES = 'check_samples'
+    SETPOINTS = 'setpoints'
+    CHORD_ERROR_MAX = 'chord_error_max'
+    BLENDED_CORNERS = 'blended_corners'
+    EXACT_STOPS = 'exact_stops'
+
+
+class GuardRequest:
+    """Values of ``guard_status`` key ``request``: which input the verdict answers."""
+
+    TOOL_TARGET = 'tool_target'
+    TOOL_PATH = 'tool_path'
+
+
+class ToolStateMetrics:
+    """Layout of ``tool_state/metrics`` (std_msgs/Float64MultiArray)."""
+
+    LABEL = 'lambda1 lambda2 parallel_distance serial_distance'
+    LAMBDA1, LAMBDA2, PARALLEL_DISTANCE, SERIAL_DISTANCE = range(4)
