@@ -53,11 +53,11 @@ def bench_node(seconds, rate):
         __file__))), 'test'))
     from ros_harness import NodeProcess, RosClient, wait_for
 
-    from pkm_control.ros.common import STREAM_QOS, config_file
+    from pkm_control.ros.common import STREAM_QOS, machine_params
 
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     # The node's own section of the YAML is only overridden node-qualified.
-    node = NodeProcess('sim_axes_node', ros_args=['--params-file', config_file('orthoglide.yaml'),
+    node = NodeProcess('sim_axes_node', ros_args=[*machine_params('orthoglide'),
                                                   '-p', f'sim_axes_node:rate:={float(rate)}'])
     client = RosClient('sim_axes_bench')
     arrivals = []

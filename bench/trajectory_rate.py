@@ -49,7 +49,7 @@ from nav_msgs.msg import Path  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from pkm_control.machine import preset_machine  # noqa: E402
-from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, config_file  # noqa: E402
+from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, machine_params  # noqa: E402
 
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 
@@ -81,12 +81,12 @@ def circle_path(stamp, centre=(0.5, 0.5), radius=0.3, samples=24, loops=2):
 
 class Bench:
     def __init__(self, rate):
-        params = config_file('orthoglide.yaml')
+        params = machine_params('orthoglide')
         self.nodes = [
-            NodeProcess('sim_axes_node', ros_args=['--params-file', params]),
-            NodeProcess('ik_node', ros_args=['--params-file', params]),
+            NodeProcess('sim_axes_node', ros_args=params),
+            NodeProcess('ik_node', ros_args=params),
             NodeProcess('trajectory_node', ros_args=[
-                '--params-file', params, '-p', f'trajectory_node:control_rate:={float(rate)}']),
+                *params, '-p', f'trajectory_node:control_rate:={float(rate)}']),
         ]
         self.trajectory = self.nodes[2]
         self.client = RosClient('trajectory_rate_bench')

@@ -20,11 +20,13 @@ NODES = ('sim_axes_node', 'trajectory_node', 'ik_node')
 def nodes(context):
     architecture = LaunchConfiguration('architecture').perform(context)
     params_file = LaunchConfiguration('params_file').perform(context)
-    parameters = [params_file]
+    # As pkm-bringup: the family's common file, then the machine's (the
+    # preset's, with its architecture said again, or the user's own).
+    config = os.path.join(get_package_share_directory('pkm_control'), 'config')
+    parameters = [os.path.join(config, 'common.yaml'), params_file]
     if not params_file:
-        # As pkm-bringup: the preset's file, with its architecture said again.
-        parameters = [os.path.join(get_package_share_directory('pkm_control'), 'config',
-                                   f'{architecture}.yaml'), {'architecture': architecture}]
+        parameters[1:] = [os.path.join(config, f'{architecture}.yaml'),
+                          {'architecture': architecture}]
     namespace = LaunchConfiguration('namespace').perform(context)
     actions = []
     for name in NODES:

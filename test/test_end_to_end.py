@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 
 from ros_harness import REPO, NodeProcess, RosClient, wait_for
+from pkm_control.ros.common import machine_params
 
 MACHINES = ('orthoglide', 'biglide1', 'biglide2')
 DEMO = os.path.join(REPO, 'examples', 'demo_part.nc')
@@ -236,7 +237,7 @@ def test_stop_mid_path_comes_to_rest_within_limits_and_a_new_program_runs(client
 def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(client):
     from diagnostic_msgs.msg import DiagnosticStatus
     from sensor_msgs.msg import JointState
-    params = ['--params-file', os.path.join(REPO, 'config', 'orthoglide.yaml')]
+    params = machine_params('orthoglide')
     sim = NodeProcess('sim_axes_node', params)
     trajectory = NodeProcess('trajectory_node', params)
     ik = NodeProcess('ik_node', params)

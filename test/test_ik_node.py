@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from pkm_control.ros.common import STATUS_QOS  # noqa: E402
+from pkm_control.ros.common import STATUS_QOS, machine_params  # noqa: E402
 
 TIMEOUT = 15.0  # s, generous: the machine is shared
 MACHINE = preset_machine('orthoglide')
@@ -60,7 +60,7 @@ class Rig:
         self.joints = JOINTS
         node.create_timer(0.05, self._feed)
         self.process = NodeProcess('ik_node', ros_args=[
-            '--params-file', 'config/orthoglide.yaml'], name='ik_node')
+            *machine_params('orthoglide')], name='ik_node')
 
     def _feed(self):
         if self.feeding:

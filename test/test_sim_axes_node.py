@@ -27,7 +27,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from pkm_control import kinematics  # noqa: E402
 from pkm_control.machine import preset_machine  # noqa: E402
-from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, config_file  # noqa: E402
+from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, machine_params  # noqa: E402
 
 RATE = 1000.0
 ENCODER_RESOLUTION = 1.0e-7
@@ -40,7 +40,7 @@ class Rig:
     def __init__(self):
         self.machine = preset_machine('orthoglide')
         self.node = NodeProcess('sim_axes_node', ros_args=[
-            '--params-file', config_file('orthoglide.yaml'),
+            *machine_params('orthoglide'),
             # Node-prefixed: a plain -p does not override the YAML's node section.
             '-p', f'sim_axes_node:rate:={RATE}',
             '-p', f'sim_axes_node:encoder_resolution:={ENCODER_RESOLUTION}',
@@ -303,7 +303,7 @@ def test_bad_fault_parameters_are_refused_with_the_bound(rig):
 
 def test_bad_start_position_exits_with_a_clear_error():
     node = NodeProcess('sim_axes_node', name='sim_axes_bad_start', ros_args=[
-        '--params-file', config_file('orthoglide.yaml'), '-p', 'start_position:=[5.0, 0.1]'])
+        *machine_params('orthoglide'), '-p', 'start_position:=[5.0, 0.1]'])
     try:
         node.proc.wait(timeout=20.0)
     finally:

@@ -33,7 +33,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
 from pkm_control.machine import preset_machine  # noqa: E402
-from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, config_file  # noqa: E402
+from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, machine_params  # noqa: E402
 
 NAMES = ['rho1', 'rho2']
 LIMITS = {'velocity': 0.5, 'acceleration': 2.0, 'jerk': 20.0}  # config/orthoglide.yaml
@@ -49,7 +49,7 @@ class Rig:
     def __init__(self):
         self.drho = preset_machine('orthoglide').geometry.joint_range
         self.node = NodeProcess('trajectory_node', ros_args=[
-            '--params-file', config_file('orthoglide.yaml'),
+            *machine_params('orthoglide'),
             # Node-prefixed: a plain -p does not override the YAML's node section.
             '-p', f'trajectory_node:feedback_timeout:={FEEDBACK_TIMEOUT}'])
         self.client = RosClient('trajectory_test')

@@ -17,6 +17,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from pkm_control.kinematics import Geometry, GeometryError
 from pkm_control.machine import PRESETS, Machine, machine_for_geometry, preset_machine
+from pkm_control.params import Kind, ParamSpec
 
 __all__ = [
     'STATUS_QOS', 'STREAM_QOS', 'COMMAND_QOS', 'GEOMETRY_PARAMETERS', 'float_descriptor',
@@ -49,6 +50,71 @@ GEOMETRY_PARAMETERS = {
     'strut_length': ('strut_length', 'm', 'L, length of both struts'),
     'joint_range': ('joint_range', 'm', 'Drho, slider stroke; rho_i in [0, Drho]'),
 }
+
+
+_ROS_TYPES = {
+    Kind.FLOAT: ParameterType.PARAMETER_DOUBLE,
+    Kind.INT: ParameterType.PARAMETER_INTEGER,
+    Kind.BOOL: ParameterType.PARAMETER_BOOL,
+    Kind.STRING: ParameterType.PARAMETER_STRING,
+    Kind.FLOAT_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    Kind.INT_ARRAY: ParameterType.PARAMETER_INTEGER_ARRAY,
+    Kind.STRING_ARRAY: ParameterType.PARAMETER_STRING_ARRAY,
+}
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The ROS descriptor of a :class:`~pkm_control.params.ParamSpec`.
+
+    Doubles are declared with dynamic typing, so that ``-p rate:=5`` (an
+    integer) is accepted; the spec's check then converts and bounds it, and
+    the description states the unit and the bound.
+    """
+    bound = spec.bound_text()
+    text = spec.description + (f' ({bound})' if bound else '')
+    desc = ParameterDescriptor(description=text, read_only=not spec.runtime,
+                               additional_constraints=bound)
+    if spec.kind is Kind.FLOAT:
+        desc.dynamic_typing = True
+    else:
+        desc.type = _ROS_TYPES[spec.kind]
+    if (spec.kind is Kind.INT and spec.low is not None and spec.high is not None
+            and not spec.low_open and not spec.high_open):
+        desc.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high),
+                                           step=1)]
+    return desc
+
+
+def declare_spec(node, spec: ParamSpec, default=None):
+    """Declare one parameter from its spec and return its checked value.
+
+    :param default: Overrides ``spec.default`` (a machine-derived start value).
+    :raises ParameterError: naming the parameter and the bound.
+    """
+    value = spec.default if default is None else default
+    node.declare_parameter(spec.name, value, descriptor(spec))
+    return spec.check(node.get_parameter(spec.name).value)
+
+
+def declare_specs(node, specs, defaults=None) -> dict:
+    """Declare every spec of ``specs``; name -> checked value."""
+    defaults = defaults or {}
+    return {spec.name: declare_spec(node, spec, defaults.get(spec.name)) for spec in specs}
+
+
+def parameter_refusal(table, parameters) -> str:
+    """Why a set of rclpy Parameters is refused by the specs in ``table`` ('' if not).
+
+    Names outside the table are left to the caller.
+    """
+    for parameter in parameters:
+        spec = table.get(parameter.name)
+        if spec is None:
+            continue
+        why = spec.reason(parameter.value)
+        if why is not None:
+            return f'parameter {parameter.name} {why}'
+    return ''
 
 
 def float_descriptor(description: str, low: float = -math.inf, high: float = math.inf,
@@ -205,6 +271,26 @@ def config_file(name: str) -> str:
 
 
 # Longest wait of the spin loop: how soon a stop request is seen (s).
+
+
+COMMON_PARAMS = 'common.yaml'
+
+
+def machine_params(architecture: str = 'orthoglide', params_file: str = None) -> list:
+    """The ``--ros-args`` that configure a node for one machine.
+
+    ``config/common.yaml`` (what the family shares) first, then the machine's
+    own file: ``params_file`` if given (the user's), else the preset's
+    ``config/<architecture>.yaml``.  A later file overrides an earlier one.
+
+    :raises FileNotFoundError: naming the file that is missing.
+    """
+    machine = params_file or config_file(f'{architecture}.yaml')
+    if not os.path.isfile(machine):
+        raise FileNotFoundError(f'parameter file {machine}: no such file')
+    return ['--params-file', config_file(COMMON_PARAMS), '--params-file', machine]
+
+
 SPIN_TIMEOUT = 0.1
 
 

@@ -43,7 +43,8 @@ times the blended path that is executed (``guard_status`` adds
 
 Shutdown: SIGINT and SIGTERM end the node with exit code 0 (see ``main``).
 
-Run: ``ik_node --ros-args --params-file config/orthoglide.yaml``.
+Run: ``ik_node --ros-args --params-file config/common.yaml --params-file
+config/orthoglide.yaml``.
 """
 
 from __future__ import annotations

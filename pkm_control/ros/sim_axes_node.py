@@ -11,7 +11,8 @@ Faults are injected at runtime through the ``fault_*`` parameters; the
 ``~/reset_faults`` service (std_srvs/Trigger) sets them all back to neutral
 and clears the latched end-stop counters.
 
-Run: ``sim_axes_node --ros-args --params-file config/orthoglide.yaml``.
+Run: ``sim_axes_node --ros-args --params-file config/common.yaml --params-file
+config/orthoglide.yaml``.
 """
 
 from __future__ import annotations

@@ -10,7 +10,8 @@ on every change and at ``status_rate``) and ``/diagnostics`` at 1 Hz;
 services ``~/stop`` and ``~/reset`` (std_srvs/Trigger).  The behaviour lives
 in :mod:`pkm_control.runtime.follower`.
 
-Run: ``trajectory_node --ros-args --params-file config/orthoglide.yaml``.
+Run: ``trajectory_node --ros-args --params-file config/common.yaml --params-file
+config/orthoglide.yaml``.
 """
 
 from __future__ import annotations

@@ -111,8 +111,8 @@ def parse_args(argv):
         prog='pkm-bringup', description='Start and supervise the pkm_control node set.')
     parser.add_argument('--architecture', choices=preset_names(), default='orthoglide',
                         help='machine preset (default orthoglide); selects config/<name>.yaml')
-    parser.add_argument('--params-file', help='parameter file (default: the preset\'s '
-                        'config/<architecture>.yaml)')
+    parser.add_argument('--params-file', help='machine parameter file, loaded after '
+                        'config/common.yaml (default: the preset\'s config/<architecture>.yaml)')
     parser.add_argument('--namespace', default='', help='ROS namespace of the node set')
     parser.add_argument('--no-sim', action='store_true',
                         help='do not start sim_axes_node (real drives provide joint_states)')
@@ -138,11 +138,10 @@ class Supervisor:
     """Starts the nodes, watches them, and takes them down together."""
 
     def __init__(self, args):
-        from pkm_control.ros.common import config_file
+        from pkm_control.ros.common import machine_params
         self.args = args
-        self.params_file = args.params_file or config_file(f'{args.architecture}.yaml')
-        if not os.path.isfile(self.params_file):
-            raise FileNotFoundError(f'--params-file {self.params_file}: no such file')
+        self.params_args = machine_params(args.architecture, args.params_file)
+        self.params_file = self.params_args[-1]
         base = args.log_dir or os.environ.get('ROS_LOG_DIR') or '/tmp'
         self.log_dir = args.log_dir or os.path.join(base, f'pkm_bringup_{os.getpid()}')
         os.makedirs(self.log_dir, exist_ok=True)
@@ -155,7 +154,7 @@ class Supervisor:
             print(text, file=sys.stderr, flush=True)
 
     def start(self) -> None:
-        ros_args = ['--params-file', self.params_file, *namespace_arg(self.args.namespace)]
+        ros_args = [*self.params_args, *namespace_arg(self.args.namespace)]
         if self.args.params_file is None:
             # The preset's file names its architecture; say it again so that
             # a copied file cannot silently start another machine.
