@@ -16,7 +16,7 @@ from __future__ import annotations
 import enum
 from typing import NamedTuple
 
-__all__ = ['CodeEnum', 'Outcome', 'OK', 'format_value']
+__all__ = ['CodeEnum', 'CommonCode', 'Outcome', 'OK', 'format_value']
 
 
 class CodeEnum(str, enum.Enum):
@@ -40,6 +40,19 @@ class CodeEnum(str, enum.Enum):
         return format(self.value, spec)
 
 
+class CommonCode(CodeEnum):
+    """Codes for conditions every layer meets; declared here once, used by all.
+
+    A layer's own enum must not repeat these names (a test checks that every
+    code name is declared in exactly one enum).
+    """
+
+    OK = 'OK', 'success: admitted, accepted or done'
+    NON_FINITE = 'NON_FINITE', 'a value is NaN or infinite'
+    WRONG_LENGTH = 'WRONG_LENGTH', ('a list has the wrong number of values (names, positions, '
+                                    'velocities, coordinates)')
+
+
 class Outcome(NamedTuple):
     """``code`` 'OK' or a stable UPPER_SNAKE code (a :class:`CodeEnum`), and why."""
 
@@ -51,7 +64,7 @@ class Outcome(NamedTuple):
         return self.code == 'OK'
 
 
-OK = Outcome('OK')
+OK = Outcome(CommonCode.OK)
 
 
 def format_value(value) -> str:
