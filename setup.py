@@ -37,7 +37,7 @@ setup(
         'ros-jazzy-common-interfaces',
     ],
     extras_require={
-        'test': ['pytest', 'hypothesis'],
+        'test': ['pytest', 'hypothesis', 'ruff'],
         'plot': ['matplotlib'],
         # pkm-send --record: MCAP files that ROS tools (ros2 bag, Foxglove) open.
         'record': ['mcap-ros2-support'],
