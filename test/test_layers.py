@@ -1,0 +1,75 @@
+"""The layering holds: nothing outside ros/ and tools/ needs ROS.
+
+The kinematics core, design, planning and runtime are plain numpy (and
+Ruckig) so that they can be used, tested and benchmarked without a ROS
+installation.  Each module is imported in a fresh interpreter in which the
+ROS Python packages cannot be imported at all.
+"""
+
+import ast
+import importlib.util
+import os
+import pkgutil
+import subprocess
+import sys
+
+import pytest
+
+import pkm_control
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROS_LAYERS = ('pkm_control.ros', 'pkm_control.tools')
+# Top-level packages that come with ROS 2 (rclpy and the message packages).
+ROS_PACKAGES = ('rclpy', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs', 'std_srvs',
+                'geometry_msgs', 'nav_msgs', 'sensor_msgs', 'trajectory_msgs',
+                'diagnostic_msgs', 'visualization_msgs', 'ament_index_python', 'rosidl_runtime_py')
+
+BLOCKER = f'''
+import importlib.abc, sys
+class _NoRos(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in {ROS_PACKAGES!r}:
+            raise ImportError(f'{{name}} is not available (the test hides ROS)')
+        return None
+sys.meta_path.insert(0, _NoRos())
+import importlib
+importlib.import_module(sys.argv[1])
+'''
+
+
+def _modules():
+    names = []
+    for info in pkgutil.walk_packages(pkm_control.__path__, 'pkm_control.'):
+        names.append(info.name)
+    return sorted(names)
+
+
+CORE_MODULES = [m for m in _modules() if not m.startswith(ROS_LAYERS)]
+
+
+def test_the_layers_exist():
+    names = set(_modules())
+    for package in ('design', 'planning', 'runtime', 'ros', 'tools'):
+        assert f'pkm_control.{package}' in names
+
+
+@pytest.mark.parametrize('module', CORE_MODULES)
+def test_module_imports_without_ros(module):
+    proc = subprocess.run([sys.executable, '-c', BLOCKER, module], capture_output=True,
+                          text=True, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.parametrize('module', CORE_MODULES)
+def test_module_names_no_ros_package(module):
+    # Also deferred imports inside functions: a core module may not reach for ROS at all.
+    path = importlib.util.find_spec(module).origin
+    tree = ast.parse(open(path).read(), path)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            roots = [alias.name.split('.')[0] for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            roots = [node.module.split('.')[0]]
+        else:
+            continue
+        assert not set(roots) & set(ROS_PACKAGES), f'{module}:{node.lineno} imports {roots}'
