@@ -42,9 +42,9 @@ import numpy as np
 __all__ = [
     'GeometryError', 'Geometry', 'PointStatus', 'WorkArea', 'Evaluation',
     'rail_directions', 'slider_positions', 'inverse_kinematics',
-    'direct_kinematics', 'jacobians', 'jacobian', 'inverse_jacobian',
-    'singular_values_2x2', 'velocity_amplification', 'singularity_distances',
-    'evaluate', 'status_reason',
+    'direct_kinematics', 'direct_kinematics_point', 'jacobians', 'jacobian',
+    'inverse_jacobian', 'singular_values_2x2', 'velocity_amplification',
+    'singularity_distances', 'evaluate', 'status_reason',
 ]
 
 # Relative tolerance (of L) within which a joint value counts as on the
@@ -328,6 +328,32 @@ def direct_kinematics(geom: Geometry, joints):
     if single:
         return points[0], status[0]
     return points, status
+
+
+def direct_kinematics_point(geom: Geometry, rho1: float, rho2: float):
+    """The tool point of one configuration, in the geometry's assembly mode.
+
+    Plain floats, no numpy: the same closure as :func:`direct_kinematics` (P = M + s h E (D - C)/|D - C|),
+    for callers that need one point per control cycle, where building numpy
+    arrays costs more than the arithmetic.  No range or status check.
+
+    :param geom: The machine geometry.
+    :param rho1: Slider 1 position along rail 1 (m).
+    :param rho2: Slider 2 position along rail 2 (m).
+    :return: (x, y) of P in the base frame (m); (nan, nan) where the struts
+        cannot close (|CD| > 2 L, or C = D).
+    """
+    c1, s1 = math.cos(geom.alpha1), math.sin(geom.alpha1)
+    c2, s2 = math.cos(geom.alpha2), math.sin(geom.alpha2)
+    cx, cy = rho1 * c1, rho1 * s1
+    dx, dy = geom.base_length + rho2 * c2, rho2 * s2
+    ex, ey = dx - cx, dy - cy
+    dist = math.hypot(ex, ey)
+    half_sq = geom.strut_length ** 2 - 0.25 * dist * dist
+    if not (half_sq >= 0.0 and dist > 0.0):
+        return (math.nan, math.nan)
+    scale = geom.assembly_mode * math.sqrt(half_sq) / dist
+    return (0.5 * (cx + dx) - scale * ey, 0.5 * (cy + dy) + scale * ex)
 
 
 def _cross(a, b):

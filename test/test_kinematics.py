@@ -72,6 +72,21 @@ def test_dk_of_ik_and_ik_of_dk_are_identities_over_the_workspace(name, strut_len
     assert np.abs(chunked.joints - joints).max() <= tol
 
 
+@pytest.mark.parametrize('name', sorted(PAPER))
+@pytest.mark.parametrize('assembly_mode', [1, -1])
+def test_dk_of_one_point_agrees_with_the_vectorised_dk(name, assembly_mode):
+    # Beyond the stroke too (joint_range 3 L), so that configurations where
+    # the struts cannot close are compared as well: NaN in both.
+    geom = paper_geometry(name, 1.06, assembly_mode=assembly_mode, joint_range=3.0)
+    joints = random_joints(geom, 2000, seed=4)
+    expected, status = kin.direct_kinematics(geom, joints)
+    assert (status == PointStatus.NO_DK_SOLUTION).any() and (status == PointStatus.OK).any()
+    for rho, point in zip(joints.tolist(), expected):
+        got = kin.direct_kinematics_point(geom, *rho)
+        assert isinstance(got[0], float) and isinstance(got[1], float)
+        assert np.allclose(got, point, rtol=0.0, atol=1e-12, equal_nan=True), (rho, got, point)
+
+
 def test_arbitrary_rail_angles_and_modes_round_trip():
     rng = np.random.default_rng(7)
     checked = 0
