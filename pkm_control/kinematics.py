@@ -25,7 +25,8 @@ det B = 0 a serial one (a strut perpendicular to its rail).
 
 The family interface is: a validated geometry record (:class:`Geometry`),
 ``inverse_kinematics``, ``direct_kinematics``, ``jacobians``,
-``velocity_amplification``, ``singularity_distances`` and ``evaluate``.
+``velocity_amplification``, ``singularity_distances``, ``evaluate`` and
+``path_derivatives`` (joint motion along a tool path).
 Another mechanism family would provide the same functions over its own
 geometry record.
 """
@@ -43,8 +44,8 @@ __all__ = [
     'GeometryError', 'Geometry', 'PointStatus', 'WorkArea', 'Evaluation',
     'rail_directions', 'slider_positions', 'inverse_kinematics',
     'direct_kinematics', 'direct_kinematics_point', 'jacobians', 'jacobian',
-    'inverse_jacobian', 'singular_values_2x2', 'velocity_amplification',
-    'singularity_distances', 'evaluate', 'status_reason',
+    'inverse_jacobian', 'PathDerivatives', 'path_derivatives', 'singular_values_2x2',
+    'velocity_amplification', 'singularity_distances', 'evaluate', 'status_reason',
 ]
 
 # Relative tolerance (of L) within which a joint value counts as on the
@@ -400,6 +401,80 @@ def inverse_jacobian(geom: Geometry, points, joints) -> np.ndarray:
     a, b = jacobians(geom, points, joints)
     with np.errstate(divide='ignore', invalid='ignore'):
         return a / b[:, :, None]
+
+
+class PathDerivatives(NamedTuple):
+    """Joint positions and their arc-length derivatives along a tool path, (N, 2) each.
+
+    ``d1`` is J^-1 t, the slider motion per metre of tool travel (m/m);
+    ``d2`` (1/m) and ``d3`` (1/m^2) the second and third derivatives.  With
+    s(t) the path coordinate: rho_dot = d1 s_dot, rho_ddot = d2 s_dot^2 +
+    d1 s_ddot, rho_dddot = d3 s_dot^3 + 3 d2 s_dot s_ddot + d1 s_dddot.
+    """
+
+    joints: np.ndarray  # rho (m)
+    d1: np.ndarray      # drho/ds = J^-1 t (dimensionless)
+    d2: np.ndarray      # d2rho/ds2 (1/m)
+    d3: np.ndarray      # d3rho/ds3 (1/m^2)
+
+
+def path_derivatives(geom: Geometry, points, tangents, curvature=None,
+                     curvature_rate=None) -> PathDerivatives:
+    """Joint positions and their first three arc-length derivatives along a path.
+
+    With dP/ds = t, d2P/ds2 = kappa n, d3P/ds3 = kappa' n - kappa^2 t and,
+    per leg, rho_i = (P - A_i).u_i - w_i r_i, X_i = (P - A_i) x u_i,
+    r_i = sqrt(L^2 - X_i^2):
+    rho' = t.u + w X X' / r (= J^-1 t, row i of J^-1 being (P - C_i)^T / B_ii),
+    rho'' = P''.u + w (L^2 X'^2 / r^3 + X X'' / r),
+    rho''' = P'''.u + w (3 L^2 X X'^3 / r^5 + 3 L^2 X' X'' / r^3 + X X''' / r),
+    with X' = t x u etc.; on a line rho'' = w b^2 L^2 / r^3 and
+    rho''' = 3 w b^3 L^2 X / r^5 with b = t x u.
+
+    :param geom: The machine geometry.
+    :param points: Tool points P in the base frame {b} (m), shape (N, 2).
+    :param tangents: Unit tangents t of the path in {b}, one (2,) for all
+        points or one per point (N, 2).
+    :param curvature: Signed curvature kappa (1/m, + = left turn) per point,
+        shape (N,), or None for a straight line.
+    :param curvature_rate: dkappa/ds (1/m^2) per point, shape (N,); used
+        only with ``curvature``.
+    :return: A :class:`PathDerivatives`, each field (N, 2), NaN where the
+        point has no IK solution.
+
+    Example: where strut i lies along its rail (X_i = 0, r_i = L),
+    d1[:, i] = t.u_i: the slider moves with the tool's component along it.
+    """
+    p, _ = _as_points(points)
+    t = np.broadcast_to(np.asarray(tangents, dtype=float), p.shape)
+    straight = curvature is None
+    if not straight:
+        kappa = np.asarray(curvature, dtype=float)[:, None]
+        normal = np.stack([-t[:, 1], t[:, 0]], axis=1)  # the left normal
+        second = kappa * normal
+        third = np.asarray(curvature_rate, dtype=float)[:, None] * normal - kappa ** 2 * t
+    u = rail_directions(geom)
+    length_sq = geom.strut_length ** 2
+    out = [np.empty((len(p), 2)) for _ in range(4)]
+    with np.errstate(invalid='ignore'):
+        for i, origin in enumerate((0.0, geom.base_length)):
+            w = geom.working_mode[i]
+            rel_x = p[:, 0] - origin
+            rel_y = p[:, 1]
+            g = np.array([u[i, 1], -u[i, 0]])
+            across = rel_x * g[0] + rel_y * g[1]
+            x1 = t @ g
+            r = np.sqrt(length_sq - across * across)
+            out[0][:, i] = rel_x * u[i, 0] + rel_y * u[i, 1] - w * r
+            out[1][:, i] = t @ u[i] + w * across * x1 / r
+            out[2][:, i] = w * length_sq * x1 * x1 / r ** 3
+            out[3][:, i] = 3.0 * w * length_sq * across * x1 ** 3 / r ** 5
+            if not straight:
+                x2, x3 = second @ g, third @ g
+                out[2][:, i] += second @ u[i] + w * across * x2 / r
+                out[3][:, i] += (third @ u[i] + w * (3.0 * length_sq * x1 * x2 / r ** 3
+                                                     + across * x3 / r))
+    return PathDerivatives(*out)
 
 
 def singular_values_2x2(m00, m01, m10, m11):
