@@ -11,9 +11,10 @@ import os
 import numpy as np
 import pytest
 
+from pkm_control.outcome import CodeEnum
 from pkm_control.tools.toolpath import (INCH, PolylineTracker, ToolPathError,
-                                  distance_to_polyline, parse_csv, parse_gcode, path_feed,
-                                  read_toolpath)
+                                        distance_to_polyline, parse_csv, parse_gcode, path_feed,
+                                        read_toolpath)
 
 EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                         'examples')
@@ -24,6 +25,8 @@ def refused(text, code, line, word=None, reader=parse_gcode):
         reader(text)
     error = info.value
     assert error.code == code, str(error)
+    # A declared code with its description, not a bare string.
+    assert isinstance(error.code, CodeEnum) and error.code.description, str(error)
     assert error.line == line, str(error)
     if word is not None:
         assert error.word == word, str(error)

@@ -54,8 +54,10 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
+from pkm_control.outcome import CodeEnum, CommonCode
+
 __all__ = [
-    'ToolPathError', 'ToolPath', 'FeedChoice', 'MILLIMETRE', 'INCH',
+    'ToolPathCode', 'ToolPathError', 'ToolPath', 'FeedChoice', 'MILLIMETRE', 'INCH',
     'DEFAULT_CHORD_TOLERANCE', 'ARC_RADIUS_TOLERANCE', 'ARC_RADIUS_TOLERANCE_RELATIVE',
     'CSV_EXTENSIONS', 'GCODE_EXTENSIONS', 'parse_csv', 'parse_gcode', 'read_toolpath',
     'path_feed', 'distance_to_polyline', 'PolylineTracker',
@@ -84,17 +86,46 @@ _SAME_POINT = 1e-12
 _WORD = re.compile(r'([A-Za-z])\s*([+-]?\s*(?:\d+(?:\.\d*)?|\.\d+))')
 
 
+class ToolPathCode(CodeEnum):
+    """Why a tool-path file cannot be read; a NaN or infinite coordinate is ``NON_FINITE``.
+
+    ``NON_FINITE`` is :class:`pkm_control.outcome.CommonCode`'s, shared by every layer.
+    """
+
+    FILE_ERROR = 'FILE_ERROR', 'the file cannot be read (missing, no permission, not UTF-8)'
+    UNKNOWN_FORMAT = 'UNKNOWN_FORMAT', ('neither CSV nor G-code: the extension or the '
+                                        'format named is not one of them')
+    EMPTY = 'EMPTY', 'the file holds no point (CSV) or no motion (G-code)'
+    BAD_ROW = 'BAD_ROW', 'a CSV row does not have exactly two fields x, y'
+    BAD_NUMBER = 'BAD_NUMBER', 'a CSV field is not a number'
+    BAD_COMMENT = 'BAD_COMMENT', 'a G-code comment is nested, not closed or not opened'
+    BAD_WORD = 'BAD_WORD', 'a G-code letter without a number'
+    UNSUPPORTED_WORD = 'UNSUPPORTED_WORD', ('a G-code word outside the supported subset '
+                                            '(Z, M, S, T, G17, parameters, block delete, ...)')
+    MODAL_CONFLICT = 'MODAL_CONFLICT', ('two G words of one modal group (motion, units, '
+                                        'distance mode) on one line')
+    DUPLICATE_WORD = 'DUPLICATE_WORD', 'a letter other than G given twice on one line'
+    BAD_FEED = 'BAD_FEED', 'an F word that is not > 0'
+    ARC_WORD_WITHOUT_ARC = 'ARC_WORD_WITHOUT_ARC', 'I, J or R outside G2 and G3'
+    NO_MOTION_MODE = 'NO_MOTION_MODE', 'coordinates before any G0, G1, G2 or G3'
+    UNKNOWN_START = 'UNKNOWN_START', ('the tool position before a move is not known: the '
+                                      'first motion must give X and Y in G90 and not be an arc')
+    ARC_FORMAT = 'ARC_FORMAT', 'an arc with both R and I/J, or a full circle given with R'
+    ARC_RADIUS = 'ARC_RADIUS', ('an arc radius of 0, R smaller than half the chord, or end '
+                                'and start radii that differ beyond the tolerances')
+
+
 class ToolPathError(ValueError):
     """A tool-path file cannot be read; says where and why.
 
-    :param code: Stable UPPER_SNAKE code, e.g. ``UNSUPPORTED_WORD``.
+    :param code: A :class:`ToolPathCode` (or ``CommonCode.NON_FINITE``).
     :param reason: Human-readable reason.
     :param line: 1-based line number in the file, or None for the whole file.
     :param word: The offending word or field as written, or None.
     :param source: File name (or '<string>').
     """
 
-    def __init__(self, code: str, reason: str, line: Optional[int] = None,
+    def __init__(self, code: CodeEnum, reason: str, line: Optional[int] = None,
                  word: Optional[str] = None, source: str = '<string>'):
         self.code = code
         self.reason = reason
@@ -203,13 +234,14 @@ def parse_csv(text: str, source: str = '<string>') -> ToolPath:
             continue
         header_allowed = False
         if len(fields) != 2:
-            raise ToolPathError('BAD_ROW', f'expected 2 fields x,y (m), got {len(fields)}',
-                                number, line, source)
+            raise ToolPathError(ToolPathCode.BAD_ROW,
+                                f'expected 2 fields x,y (m), got {len(fields)}', number, line,
+                                source)
         for field, value in zip(fields, values):
             if value is None:
-                raise ToolPathError('BAD_NUMBER', 'not a number', number, field, source)
+                raise ToolPathError(ToolPathCode.BAD_NUMBER, 'not a number', number, field, source)
             if not math.isfinite(value):
-                raise ToolPathError('NON_FINITE', 'coordinate must be finite', number,
+                raise ToolPathError(CommonCode.NON_FINITE, 'coordinate must be finite', number,
                                     field, source)
         if points and math.hypot(values[0] - points[-1][0],
                                  values[1] - points[-1][1]) <= _SAME_POINT:
@@ -217,7 +249,7 @@ def parse_csv(text: str, source: str = '<string>') -> ToolPath:
         points.append(values)
         lines.append(number)
     if not points:
-        raise ToolPathError('EMPTY', 'no points in the file', None, None, source)
+        raise ToolPathError(ToolPathCode.EMPTY, 'no points in the file', None, None, source)
     n = len(points)
     return _build(points, lines, np.full(n - 1, np.nan), np.zeros(n - 1, bool), source)
 
@@ -248,8 +280,8 @@ def _strip_comments(raw: str, number: int, source: str) -> str:
             if char == ')':
                 depth_start = None
             elif char == '(':
-                raise ToolPathError('BAD_COMMENT', 'nested "(" inside a comment', number,
-                                    raw[depth_start:].strip(), source)
+                raise ToolPathError(ToolPathCode.BAD_COMMENT, 'nested "(" inside a comment',
+                                    number, raw[depth_start:].strip(), source)
             continue
         if char == ';':
             break
@@ -258,10 +290,11 @@ def _strip_comments(raw: str, number: int, source: str) -> str:
             out.append(' ')  # a comment separates words
             continue
         if char == ')':
-            raise ToolPathError('BAD_COMMENT', '")" without "("', number, raw.strip(), source)
+            raise ToolPathError(ToolPathCode.BAD_COMMENT, '")" without "("', number,
+                                raw.strip(), source)
         out.append(char)
     if depth_start is not None:
-        raise ToolPathError('BAD_COMMENT', 'comment not closed with ")"', number,
+        raise ToolPathError(ToolPathCode.BAD_COMMENT, 'comment not closed with ")"', number,
                             raw[depth_start:].strip(), source)
     return ''.join(out)
 
@@ -281,14 +314,15 @@ def _words(line: str, number: int, source: str):
                 end += 1
             text = line[pos:end]
             if line[pos].isalpha():
-                raise ToolPathError('BAD_WORD', 'letter without a number', number, text,
+                raise ToolPathError(ToolPathCode.BAD_WORD, 'letter without a number', number, text,
                                     source)
-            raise ToolPathError('UNSUPPORTED_WORD', 'not a G-code word of the supported '
-                                'subset', number, text, source)
+            raise ToolPathError(ToolPathCode.UNSUPPORTED_WORD,
+                                'not a G-code word of the supported subset', number, text,
+                                source)
         letter = match.group(1).upper()
         text = match.group(0).replace(' ', '')
         if letter not in _LETTERS:
-            raise ToolPathError('UNSUPPORTED_WORD',
+            raise ToolPathError(ToolPathCode.UNSUPPORTED_WORD,
                                 _WHY_NOT.get(letter, f'{letter} words are not supported'),
                                 number, text, source)
         words.append((letter, float(match.group(2).replace(' ', '')), text))
@@ -341,7 +375,7 @@ def parse_gcode(text: str, source: str = '<string>',
             continue
         _execute(state, words, number, source, chord_tolerance, points, lines, feeds, rapid)
     if not points:
-        raise ToolPathError('EMPTY', 'no motion in the program', None, None, source)
+        raise ToolPathError(ToolPathCode.EMPTY, 'no motion in the program', None, None, source)
     return _build(points, lines, feeds, rapid, source)
 
 
@@ -355,21 +389,21 @@ def _execute(state, words, number, source, chord_tolerance, points, lines, feeds
     for letter, value, text in words:
         if letter == 'G':
             if value != int(value):
-                raise error('UNSUPPORTED_WORD', 'only G0 G1 G2 G3 G20 G21 G90 G91 are '
+                raise error(ToolPathCode.UNSUPPORTED_WORD, 'only G0 G1 G2 G3 G20 G21 G90 G91 are '
                             'supported', text)
             code = int(value)
             group = ('motion' if code in _MOTION else 'units' if code in _UNITS
                      else 'distance' if code in _DISTANCE else None)
             if group is None:
-                raise error('UNSUPPORTED_WORD', 'only G0 G1 G2 G3 G20 G21 G90 G91 are '
+                raise error(ToolPathCode.UNSUPPORTED_WORD, 'only G0 G1 G2 G3 G20 G21 G90 G91 are '
                             'supported', text)
             if group in groups:
-                raise error('MODAL_CONFLICT', f'two {group} words on one line',
+                raise error(ToolPathCode.MODAL_CONFLICT, f'two {group} words on one line',
                             f'{groups[group][1]} {text}')
             groups[group] = (code, text)
         else:
             if letter in values:
-                raise error('DUPLICATE_WORD', f'{letter} given twice on one line', text)
+                raise error(ToolPathCode.DUPLICATE_WORD, f'{letter} given twice on one line', text)
             values[letter] = (value, text)
     values.pop('N', None)
 
@@ -380,7 +414,7 @@ def _execute(state, words, number, source, chord_tolerance, points, lines, feeds
     if 'F' in values:
         feed, text = values.pop('F')
         if not feed > 0.0:
-            raise error('BAD_FEED', 'F must be > 0 (units per minute)', text)
+            raise error(ToolPathCode.BAD_FEED, 'F must be > 0 (units per minute)', text)
         state.feed = feed * state.unit / 60.0
     if 'motion' in groups:
         state.motion = groups['motion'][0]
@@ -388,11 +422,11 @@ def _execute(state, words, number, source, chord_tolerance, points, lines, feeds
     arc_words = [values[k][1] for k in ('I', 'J', 'R') if k in values]
     has_xy = 'X' in values or 'Y' in values
     if arc_words and state.motion not in (2, 3):
-        raise error('ARC_WORD_WITHOUT_ARC', 'I, J and R need G2 or G3', arc_words[0])
+        raise error(ToolPathCode.ARC_WORD_WITHOUT_ARC, 'I, J and R need G2 or G3', arc_words[0])
     if not has_xy and not arc_words:
         return  # a modal-only line
     if state.motion is None:
-        raise error('NO_MOTION_MODE', 'coordinates before any G0, G1, G2 or G3',
+        raise error(ToolPathCode.NO_MOTION_MODE, 'coordinates before any G0, G1, G2 or G3',
                     (values.get('X') or values.get('Y'))[1])
 
     current = state.position
@@ -402,12 +436,12 @@ def _execute(state, words, number, source, chord_tolerance, points, lines, feeds
             value = values[letter][0] * state.unit
             target[axis] = current[axis] + value if state.incremental else value
     if not np.isfinite(target).all():
-        raise error('UNKNOWN_START', 'the tool position before this move is not known: '
+        raise error(ToolPathCode.UNKNOWN_START, 'the tool position before this move is not known: '
                     'the first motion must give both X and Y in G90',
                     ' '.join(values[k][1] for k in 'XY' if k in values) or None)
     if not np.isfinite(current).all():
         if state.motion in (2, 3):
-            raise error('UNKNOWN_START', 'an arc cannot be the first motion (its start '
+            raise error(ToolPathCode.UNKNOWN_START, 'an arc cannot be the first motion (its start '
                         'point is not known); move to the start with G0 or G1 first',
                         f'G{state.motion}')
         points.append(target)
@@ -439,19 +473,20 @@ def _arc(start, end, values, state, chord_tolerance, error):
     distance = math.hypot(*chord)
     if 'R' in values:
         if 'I' in values or 'J' in values:
-            raise error('ARC_FORMAT', 'give either R or I/J, not both', values['R'][1])
+            raise error(ToolPathCode.ARC_FORMAT, 'give either R or I/J, not both', values['R'][1])
         radius_word = values['R']
         radius = abs(radius_word[0]) * state.unit
         if distance <= _SAME_POINT:
-            raise error('ARC_FORMAT', 'R cannot describe a full circle: use I and J',
+            raise error(ToolPathCode.ARC_FORMAT, 'R cannot describe a full circle: use I and J',
                         radius_word[1])
         if radius <= 0.0:
-            raise error('ARC_RADIUS', 'R must not be 0', radius_word[1])
+            raise error(ToolPathCode.ARC_RADIUS, 'R must not be 0', radius_word[1])
         half = distance / 2.0
         if half > radius:
             if half - radius > max(ARC_RADIUS_TOLERANCE, ARC_RADIUS_TOLERANCE_RELATIVE * radius):
-                raise error('ARC_RADIUS', f'R is smaller than half the distance to the end '
-                            f'point ({half / state.unit:.6g} program units)', radius_word[1])
+                raise error(ToolPathCode.ARC_RADIUS, 'R is smaller than half the distance to '
+                            f'the end point ({half / state.unit:.6g} program units)',
+                            radius_word[1])
             half = radius
         height = math.sqrt(max(radius * radius - half * half, 0.0))
         left = np.array([-chord[1], chord[0]]) / distance
@@ -465,11 +500,11 @@ def _arc(start, end, values, state, chord_tolerance, error):
     r_start = math.hypot(*(start - centre))
     r_end = math.hypot(*(end - centre))
     if r_start <= _SAME_POINT:
-        raise error('ARC_RADIUS', 'arc centre is at its start point (radius 0)',
+        raise error(ToolPathCode.ARC_RADIUS, 'arc centre is at its start point (radius 0)',
                     ' '.join(values[k][1] for k in ('I', 'J') if k in values) or None)
     mismatch = abs(r_end - r_start)
     if mismatch > ARC_RADIUS_TOLERANCE and mismatch > ARC_RADIUS_TOLERANCE_RELATIVE * r_start:
-        raise error('ARC_RADIUS', f'radius to the end point ({r_end / state.unit:.6g}) '
+        raise error(ToolPathCode.ARC_RADIUS, f'radius to the end point ({r_end / state.unit:.6g}) '
                     f'differs from radius to the start point ({r_start / state.unit:.6g})',
                     ' '.join(values[k][1] for k in ('I', 'J') if k in values))
     a_start = math.atan2(start[1] - centre[1], start[0] - centre[0])
@@ -516,17 +551,18 @@ def read_toolpath(path: str, fmt: Optional[str] = None,
             fmt = 'gcode'
         else:
             raise ToolPathError(
-                'UNKNOWN_FORMAT', f'cannot tell the format from the extension {extension!r}: '
+                ToolPathCode.UNKNOWN_FORMAT,
+                f'cannot tell the format from the extension {extension!r}: '
                 f'use {", ".join(CSV_EXTENSIONS)} for CSV, {", ".join(GCODE_EXTENSIONS)} '
                 'for G-code, or name the format', None, None, path)
     if fmt not in ('csv', 'gcode'):
-        raise ToolPathError('UNKNOWN_FORMAT', f'format must be csv or gcode, got {fmt!r}',
-                            None, None, path)
+        raise ToolPathError(ToolPathCode.UNKNOWN_FORMAT,
+                            f'format must be csv or gcode, got {fmt!r}', None, None, path)
     try:
         with open(path, encoding='utf-8') as handle:
             text = handle.read()
     except (OSError, UnicodeDecodeError) as exc:
-        raise ToolPathError('FILE_ERROR', f'cannot read the file: {exc}', None, None,
+        raise ToolPathError(ToolPathCode.FILE_ERROR, f'cannot read the file: {exc}', None, None,
                             path) from None
     if fmt == 'csv':
         return parse_csv(text, path)
@@ -625,6 +661,7 @@ class PolylineTracker:
 
     @property
     def length(self) -> float:
+        """Length of the polyline (m)."""
         return float(self.stations[-1])
 
     def update(self, point):
