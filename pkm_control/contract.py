@@ -13,7 +13,8 @@ from __future__ import annotations
 import enum
 
 __all__ = ['Topic', 'TrajectoryState', 'ENDING_STATES', 'BUSY_STATES', 'TrajectoryKey',
-           'GuardKey', 'GuardVerdict', 'GuardRequest', 'ToolStateMetrics']
+           'GuardKey', 'GuardVerdict', 'GuardRequest', 'ToolStateMetrics', 'DriveKey',
+           'DriveCommandState']
 
 
 class Topic:
@@ -143,3 +144,63 @@ class ToolStateMetrics:
 
     LABEL = 'lambda1 lambda2 parallel_distance serial_distance'
     LAMBDA1, LAMBDA2, PARALLEL_DISTANCE, SERIAL_DISTANCE = range(4)
+
+
+class DriveCommandState(str, enum.Enum):
+    """Values of ``sim_axes_status`` key ``command_state``: how old the drives' command is."""
+
+    NONE = 'none'    # no command yet: holding the start position
+    FRESH = 'fresh'  # the latest command is younger than command_timeout
+    STALE = 'stale'  # older: holding the last commanded position, no feed-forward
+
+    def __str__(self):
+        return self.value
+
+    def __format__(self, spec):
+        return format(self.value, spec)
+
+
+class DriveKey:
+    """Keys of ``sim_axes_status`` (the simulated drives' DiagnosticStatus).
+
+    Per-slider keys are templates: ``DriveKey.joint(DriveKey.JOINT_POSITION,
+    'rho1')`` is ``'rho1_position'``.
+    """
+
+    # Added by sim_axes_node (the process and its loop).
+    ARCHITECTURE = 'architecture'
+    RATE = 'rate'
+    MEASURED_RATE = 'measured_rate'
+    TICK_LATE_MAX = 'tick_late_max'
+    COMMAND_LEAD_MAX = 'command_lead_max'
+    # The drive model.
+    DRIVE_MODEL = 'drive_model'
+    MODEL_TIME = 'model_time'
+    COMMAND_STATE = 'command_state'
+    COMMANDS_RECEIVED = 'commands_received'
+    COMMANDS_REJECTED = 'commands_rejected'
+    LAST_REJECTION = 'last_rejection'
+    ACTIVE_FAULTS = 'active_faults'
+    FAULT_FROZEN_FEEDBACK = 'fault_frozen_feedback'
+    FAULT_FEEDBACK_DROPPED = 'fault_feedback_dropped'
+    FAULT_STALLED_JOINT = 'fault_stalled_joint'
+    FAULT_FEEDBACK_DELAY = 'fault_feedback_delay'
+    FAULT_DROP_FRACTION = 'fault_drop_fraction'
+    SAMPLES_SENT = 'samples_sent'
+    SAMPLES_DROPPED = 'samples_dropped'
+    TIME_SKIPS = 'time_skips'
+    # Per slider, '{joint}' replaced by its name.
+    JOINT_POSITION = '{joint}_position'
+    JOINT_VELOCITY = '{joint}_velocity'
+    JOINT_COMMAND = '{joint}_command'
+    JOINT_FOLLOWING_ERROR = '{joint}_following_error'
+    JOINT_COMMAND_CLAMPED = '{joint}_command_clamped'
+    JOINT_LIMIT_HITS = '{joint}_limit_hits'
+    JOINT_AT_END_STOP = '{joint}_at_end_stop'
+    JOINT_END_STOP_HITS = '{joint}_end_stop_hits'
+    JOINT_STALLED = '{joint}_stalled'
+
+    @staticmethod
+    def joint(template: str, joint: str) -> str:
+        """The key of a per-slider template for the slider named ``joint``."""
+        return template.format(joint=joint)
