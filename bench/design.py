@@ -21,14 +21,15 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from pkm_control import kinematics as kin
-from pkm_control.design import synthesis as design  # noqa: E402
-from pkm_control.design.cli import MACHINES, preset_design, tables_data  # noqa: E402
+from pkm_control import design, kinematics as kin  # noqa: E402
+from pkm_control.design import rectangles, sizing, synthesis  # noqa: E402
+from pkm_control.design.cli import MACHINES, tables_data  # noqa: E402
+from pkm_control.design.presets import preset_design  # noqa: E402
 
 
 def clear_caches():
-    for fn in (design._synthesis_candidates, design._unit_design, design._design_cached,
-               design._work_area_cached):
+    for fn in (synthesis._synthesis_candidates, sizing._unit_design, sizing._design_cached,
+               rectangles._work_area_cached):
         fn.cache_clear()
 
 
@@ -64,9 +65,9 @@ def main():
         result = preset_design(name)
         unit = result.unit_geometry
         best = result.unit_area / 1.0
-        raster = design._RasterRegion(unit, result.rectangle.angle, 1 / 3, 3.0, 600)
+        raster = rectangles.RasterRegion(unit, result.rectangle.angle, 1 / 3, 3.0, 600)
         raster_area, _ = raster.rectangle()
-        scan = max(design._RotatedWorkspace(unit, math.radians(a)).rectangle(
+        scan = max(rectangles.RotatedWorkspace(unit, math.radians(a)).rectangle(
             False, 24, 32, 2)[0] for a in range(-44, 46))
         print(f'  {name:<10} exact {best:.6f} at {math.degrees(result.rectangle.angle):6.2f} deg;'
               f' 600^2 raster there {raster_area:.6f} ({100 * (raster_area / best - 1):+.2f} %);'

@@ -1,11 +1,16 @@
-"""The paper's machines as data, and the assembly of a complete machine.
+"""The controller's machine: a geometry, its work area and its lambda bounds.
 
-A preset is a design specification, not a set of typed-in dimensions: the
-rail angles, the modes, the kinetostatic bounds and the prescribed work
-area.  Its dimensions (L0, L, Drho) and its work area come from the
-section 3.2 synthesis in :mod:`pkm_control.design`, scaled so that the
-largest inscribed rectangle has the prescribed surface (paper Table 2:
-1 m^2).  No ROS import.
+A preset is a design specification, not a set of typed-in dimensions (the
+paper's three are :data:`pkm_control.design.presets.PRESETS`): its
+dimensions (L0, L, Drho) and its work area come from the section 3.2
+synthesis in :mod:`pkm_control.design`, scaled so that the largest
+inscribed rectangle has the prescribed surface (paper Table 2: 1 m^2).
+Conventions (frames, modes) are those of docs/kinematics.md.  No ROS import.
+
+Dependency direction: kinematics <- design <- machine.  The design package
+needs the kinematics only; this module assembles its results into the
+:class:`Machine` the guard, the follower and the nodes use, so it imports
+the design package and the design package never imports it.
 """
 
 from __future__ import annotations
@@ -14,32 +19,10 @@ import dataclasses
 import functools
 import math
 
+from pkm_control.design import PRESETS, preset_design, work_area
 from pkm_control.kinematics import Geometry, GeometryError, WorkArea
 
 __all__ = ['PRESETS', 'Machine', 'preset_names', 'preset_machine', 'machine_for_geometry']
-
-# Rail angles (rad), working mode, assembly mode (KINEMATICS.md), the
-# paper's velocity amplification bounds and its 1 m^2 work area.
-PRESETS = {
-    'biglide1': {
-        'alpha1': 0.0, 'alpha2': math.pi,
-        'working_mode': (1, 1), 'assembly_mode': -1,
-        'lambda_min': 1.0 / 3.0, 'lambda_max': 3.0,
-        'work_area': 1.0,
-    },
-    'biglide2': {
-        'alpha1': math.pi / 2.0, 'alpha2': math.pi / 2.0,
-        'working_mode': (1, 1), 'assembly_mode': 1,
-        'lambda_min': 1.0 / 3.0, 'lambda_max': 3.0,
-        'work_area': 1.0,
-    },
-    'orthoglide': {
-        'alpha1': math.pi / 4.0, 'alpha2': 3.0 * math.pi / 4.0,
-        'working_mode': (1, 1), 'assembly_mode': 1,
-        'lambda_min': 1.0 / 3.0, 'lambda_max': 3.0,
-        'work_area': 1.0,
-    },
-}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,7 +45,8 @@ class Machine:
     def describe(self) -> str:
         """One line with the derived dimensions and work area, for start-up logs."""
         g, w = self.geometry, self.work_area
-        return (f'{self.name}: alpha=({math.degrees(g.alpha1):.1f}, {math.degrees(g.alpha2):.1f}) deg, '
+        return (f'{self.name}: alpha=({math.degrees(g.alpha1):.1f}, '
+                f'{math.degrees(g.alpha2):.1f}) deg, '
                 f'L0={g.base_length:.4f} m, L={g.strut_length:.4f} m, Drho={g.joint_range:.4f} m, '
                 f'work area {w.width:.4f} x {w.height:.4f} m = {w.area:.4f} m^2 '
                 f'centred at ({w.center[0]:.4f}, {w.center[1]:.4f}) m, '
@@ -83,12 +67,8 @@ def preset_machine(name: str) -> Machine:
     if name not in PRESETS:
         raise GeometryError(
             f'architecture must be one of {", ".join(preset_names())} or custom, got {name!r}')
-    from pkm_control.design import synthesis as design  # deferred: design imports this module's data
     spec = PRESETS[name]
-    result = design.design_for_area(
-        spec['alpha1'], spec['alpha2'], target_area=spec['work_area'],
-        lambda_min=spec['lambda_min'], lambda_max=spec['lambda_max'],
-        working_mode=spec['working_mode'], assembly_mode=spec['assembly_mode'])
+    result = preset_design(name)
     return Machine(name, result.geometry, result.work_area,
                    spec['lambda_min'], spec['lambda_max'])
 
@@ -100,6 +80,5 @@ def machine_for_geometry(geometry: Geometry, lambda_min: float = 1.0 / 3.0,
     The work area is the largest rectangle, at its best orientation, inside
     the part of the workspace where lambda stays within the bounds.
     """
-    from pkm_control.design import synthesis as design
-    work_area = design.work_area(geometry, lambda_min=lambda_min, lambda_max=lambda_max)
-    return Machine(name, geometry, work_area, lambda_min, lambda_max)
+    area = work_area(geometry, lambda_min=lambda_min, lambda_max=lambda_max)
+    return Machine(name, geometry, area, lambda_min, lambda_max)

@@ -1,7 +1,7 @@
 """Dimension synthesis and workspace analysis against the paper's Tables 1 and 2.
 
 The expected values are the paper's (Wenger, Gosselin, Chablat, section
-3.2) and the closed forms and identities of KINEMATICS.md; the inside
+3.2) and the closed forms and identities of docs/kinematics.md; the inside
 checks use the kinematics core directly, not the design module's own
 verification.
 """
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from pkm_control import kinematics as kin
-from pkm_control.design import cli as design_cli, synthesis as design
-from pkm_control.machine import PRESETS
+from pkm_control import design
+from pkm_control.design import PRESETS, cli as design_cli
 
 PAPER_TABLE1 = {  # L0/L, Drho/L, S/L^2
     'biglide1': (1.946, 0.547, 0.107),
@@ -88,7 +88,7 @@ def test_table1_dimensions_within_0p2_percent(name):
 
 
 def test_table1_closed_forms():
-    # KINEMATICS.md: L0 from lambda_max = 3 at rho = (0, 0); orthoglide Drho closed form.
+    # docs/kinematics.md: L0 from lambda_max = 3 at rho = (0, 0); orthoglide Drho closed form.
     assert preset('biglide1').unit_geometry.base_length == pytest.approx(
         2 * math.sqrt(18 / 19), rel=1e-12)
     assert preset('biglide2').unit_geometry.base_length == pytest.approx(
@@ -160,7 +160,7 @@ def test_table1_work_area_within_2_percent(name):
 
 
 def test_fixed_orientations_match_kinematics_md():
-    # KINEMATICS.md: the 45-degree square of biglide1 is 0.1083 L^2, the
+    # docs/kinematics.md: the 45-degree square of biglide1 is 0.1083 L^2, the
     # orthoglide's 0.8863 L^2; an axis-aligned rectangle is about 29 % smaller.
     b1 = preset('biglide1').unit_geometry
     o = preset('orthoglide').unit_geometry
@@ -215,7 +215,7 @@ def test_biglide2_square_variant_within_0p5_percent():
         assert rel(ours, paper) < 0.005
     assert result.rectangle.width == pytest.approx(result.rectangle.height, rel=1e-12)
     assert abs(result.rectangle.angle) < 1e-9   # sides parallel to AB
-    assert result.unit_area == pytest.approx(0.1816, rel=1e-3)   # KINEMATICS.md
+    assert result.unit_area == pytest.approx(0.1816, rel=1e-3)   # docs/kinematics.md
 
 
 def test_scaling_identities():

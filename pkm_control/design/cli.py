@@ -22,8 +22,8 @@ import os
 import sys
 import time
 
-from pkm_control.design import synthesis as design
-from pkm_control.machine import PRESETS
+from pkm_control import design
+from pkm_control.design import preset_design
 
 # The paper's Tables 1 and 2 and its biglide2 square variant (section 3.2).
 PAPER_TABLE1 = {
@@ -37,16 +37,7 @@ PAPER_TABLE2 = {
     'orthoglide': {'L0': 2.08, 'L': 1.06, 'Drho': 1.18, 'envelope': 3.91},
 }
 PAPER_SQUARE_BIGLIDE2 = {'L0': 1.075, 'L': 2.348, 'Drho': 1.242}
-MACHINES = ('biglide1', 'biglide2', 'orthoglide')
-
-
-def preset_design(name, shape='rectangle', target_area=1.0):
-    """design_for_area for a preset's specification."""
-    spec = PRESETS[name]
-    return design.design_for_area(
-        spec['alpha1'], spec['alpha2'], target_area=target_area,
-        lambda_min=spec['lambda_min'], lambda_max=spec['lambda_max'],
-        working_mode=spec['working_mode'], assembly_mode=spec['assembly_mode'], shape=shape)
+MACHINES = tuple(sorted(design.PRESETS))
 
 
 def table1_values(result):
@@ -63,10 +54,12 @@ def table2_values(result):
 
 
 def relative_error(ours, paper):
+    """(ours - paper) / paper."""
     return (ours - paper) / paper
 
 
 def comparison_rows(paper, ours):
+    """One row per quantity of ``paper``: the paper's value, ours, the relative error."""
     return [{'quantity': key, 'paper': paper[key], 'ours': ours[key],
              'relative_error': relative_error(ours[key], paper[key])} for key in paper]
 
@@ -108,6 +101,7 @@ def _describe_design(result, indent='            '):
 
 
 def print_tables(data, file=None):
+    """Print :func:`tables_data` as the three comparison tables and the bindings."""
     file = sys.stdout if file is None else file
     header = f'{"mechanism":<11} {"quantity":<14} {"paper":>9} {"ours":>10} {"error":>10}'
 
@@ -168,6 +162,7 @@ def custom_design(args):
 
 
 def print_custom(result, file=None):
+    """Print a custom design: per unit L, for the target area, bindings and work area."""
     file = sys.stdout if file is None else file
     g, u = result.geometry, result.unit_geometry
     print(f'Design for alpha = ({math.degrees(g.alpha1):.3f}, {math.degrees(g.alpha2):.3f}) deg, '
@@ -216,6 +211,7 @@ def _point_dict(point):
 
 
 def print_sweep(results, elapsed, args, file=None):
+    """Print the sweeps' most compact designs, refined, against the paper's machines."""
     file = sys.stdout if file is None else file
     shape = 'square' if args.square else 'rectangle'
     print(f'Rail-angle sweep for a {args.area:.6g} m^2 {shape} work area, '
@@ -254,6 +250,7 @@ def print_sweep(results, elapsed, args, file=None):
 
 
 def make_parser():
+    """The pkm-design argument parser (sub-commands tables, custom, sweep, plot)."""
     parser = argparse.ArgumentParser(
         prog='pkm-design',
         description='Dimension synthesis of 2-PRR parallel machines (Wenger, Gosselin, '
@@ -307,6 +304,7 @@ def make_parser():
 
 
 def main(args=None):
+    """Run pkm-design; returns the exit status (0, or 2 for a design or input error)."""
     parser = make_parser()
     ns = parser.parse_args(args)
     command = ns.command or 'tables'
@@ -324,6 +322,7 @@ def main(args=None):
             else:
                 print_custom(result)
             if ns.plot:
+                # Plotting needs matplotlib, an optional extra: imported only when asked.
                 from pkm_control.design import plots as plot_design
                 plot_design.plot_design(result, ns.plot, title='custom design')
                 print(f'wrote {ns.plot}', file=sys.stderr)

@@ -18,8 +18,8 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pkm_control import kinematics as kin
-from pkm_control.design import synthesis as design  # noqa: E402
+from pkm_control import design, kinematics as kin  # noqa: E402
+from pkm_control.design import preset_design  # noqa: E402
 
 __all__ = ['plot_design', 'plot_preset', 'plot_sweep']
 
@@ -132,7 +132,7 @@ def _draw(ax, geom, work_area, lambda_min, lambda_max, title, configuration=None
 
 
 def plot_design(result, path, title='design'):
-    """Draw a :class:`design.DesignResult` to a PNG file; returns the path."""
+    """Draw a :class:`~pkm_control.design.DesignResult` to a PNG file; returns the path."""
     g = result.geometry
     full_title = (f'{title}: alpha = ({math.degrees(g.alpha1):.1f}, '
                   f'{math.degrees(g.alpha2):.1f}) deg, L0 = {g.base_length:.3f} m, '
@@ -148,7 +148,6 @@ def plot_design(result, path, title='design'):
 
 def plot_preset(name, output_dir='.', shape='rectangle'):
     """Draw one of the paper's machines (1 m^2 work area) to <output_dir>/<name>.png."""
-    from pkm_control.design.cli import preset_design
     os.makedirs(output_dir, exist_ok=True)
     suffix = '' if shape == 'rectangle' else '_square'
     path = os.path.join(output_dir, f'{name}{suffix}.png')
