@@ -14,7 +14,7 @@ import enum
 
 __all__ = ['Topic', 'TrajectoryState', 'ENDING_STATES', 'BUSY_STATES', 'TrajectoryKey',
            'GuardKey', 'GuardVerdict', 'GuardRequest', 'ToolStateMetrics', 'DriveKey',
-           'DriveCommandState']
+           'DriveCommandState', 'Service']
 
 
 class Topic:
@@ -31,6 +31,14 @@ class Topic:
     TOOL_STATE = 'tool_state'
     TOOL_STATE_METRICS = 'tool_state/metrics'
     DIAGNOSTICS = '/diagnostics'
+
+
+class Service:
+    """The node set's services as a client sees them: ``node/service``, relative."""
+
+    TRAJECTORY_STOP = 'trajectory_node/stop'     # std_srvs/Trigger: jerk-limited stop
+    TRAJECTORY_RESET = 'trajectory_node/reset'   # std_srvs/Trigger: leave holding / fault
+    IK_SET_PARAMETERS = 'ik_node/set_parameters'  # rcl_interfaces/SetParameters
 
 
 class TrajectoryState(str, enum.Enum):
