@@ -16,6 +16,9 @@ kinematic architectures for machining applications"):
   is ahead of the slider along its rail.
 * Assembly mode (the DK branch) s = sign(det A) = sign((D - C) x (P - C)).
 
+docs/kinematics.md explains these conventions and gives the paper's
+machines and binding configurations under them.
+
 Jacobians (paper section 2.3): A p_dot = B rho_dot with
 A = [(p - c)^T; (p - d)^T], B = diag((p - c).u1, (p - d).u2),
 J = A^-1 B (joint rates -> tool velocity), J^-1 = B^-1 A.
