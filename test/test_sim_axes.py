@@ -10,8 +10,12 @@ import math
 
 import pytest
 
-from pkm_control.runtime.drives import (END_STOP_TOLERANCE, ERROR, OK, WARN, DriveConfig, Faults,
-                                  SimAxes, SimAxesError, match_joint_command)
+from pkm_control.contract import DriveCommandState, DriveKey
+from pkm_control.runtime.drives import (END_STOP_TOLERANCE, DriveConfig, Faults, SimAxes,
+                                        SimAxesError, StatusLevel, match_joint_command)
+
+OK, WARN, ERROR = StatusLevel.OK, StatusLevel.WARN, StatusLevel.ERROR
+K = DriveKey
 
 DRHO = 1.0
 # Saturation limits far away, for the linear-regime tests.
@@ -163,7 +167,7 @@ def test_ramp_following_error(model, feedforward):
     assert error[1] == pytest.approx(0.5 * expected, abs=0.5 * rate * dt)
     # Within a held step the velocity relaxes by a factor ~exp(-w dt).
     assert sim.velocity[0] == pytest.approx(rate, rel=wn * dt)
-    assert dict(sim.status().values)['rho1_following_error'] == repr(error[0])
+    assert dict(sim.status().values)[K.joint(K.JOINT_FOLLOWING_ERROR, 'rho1')] == repr(error[0])
 
 
 # --------------------------------------------------------------------- saturation
@@ -269,17 +273,21 @@ def test_commands_beyond_the_end_stops_are_clamped_and_reported():
     status = sim.status()
     values = dict(status.values)
     assert status.level == WARN and 'clamped: rho1, rho2' in status.message
-    assert values['rho1_command_clamped'] == 'true' and values['rho2_command_clamped'] == 'true'
-    assert values['rho1_limit_hits'] == '1' and values['rho1_at_end_stop'] == 'true'
+    assert values[K.joint(K.JOINT_COMMAND_CLAMPED, 'rho1')] == 'true'
+    assert values[K.joint(K.JOINT_COMMAND_CLAMPED, 'rho2')] == 'true'
+    assert values[K.joint(K.JOINT_LIMIT_HITS, 'rho1')] == '1'
+    assert values[K.joint(K.JOINT_AT_END_STOP, 'rho1')] == 'true'
     # Back inside: the flag follows the latest command, the count stays until reset.
     assert sim.set_command((0.4, DRHO), (0.0, 0.0)).ok
     values = dict(sim.status().values)
-    assert values['rho1_command_clamped'] == 'false' and values['rho1_limit_hits'] == '1'
-    assert values['rho2_command_clamped'] == 'false'  # exactly on the stop is not beyond
+    assert values[K.joint(K.JOINT_COMMAND_CLAMPED, 'rho1')] == 'false'
+    assert values[K.joint(K.JOINT_LIMIT_HITS, 'rho1')] == '1'
+    # Exactly on the stop is not beyond.
+    assert values[K.joint(K.JOINT_COMMAND_CLAMPED, 'rho2')] == 'false'
     assert sim.set_command((0.4, DRHO + 0.5 * END_STOP_TOLERANCE), (0.0, 0.0)).ok
-    assert dict(sim.status().values)['rho2_command_clamped'] == 'false'
+    assert dict(sim.status().values)[K.joint(K.JOINT_COMMAND_CLAMPED, 'rho2')] == 'false'
     sim.clear_faults()
-    assert dict(sim.status().values)['rho1_limit_hits'] == '0'
+    assert dict(sim.status().values)[K.joint(K.JOINT_LIMIT_HITS, 'rho1')] == '0'
 
 
 def test_overshoot_is_caught_by_the_hard_stop():
@@ -291,14 +299,14 @@ def test_overshoot_is_caught_by_the_hard_stop():
     contact = next(k for k, (_, x, _) in enumerate(trace) if x[1] == DRHO)
     assert trace[contact][2][1] <= 0.0  # stopped dead, not pushing through
     values = dict(sim.status().values)
-    assert values['rho2_end_stop_hits'] == '1'
-    assert values['rho2_command_clamped'] == 'false'
-    assert sim.position[1] == DRHO and values['rho2_at_end_stop'] == 'true'
+    assert values[K.joint(K.JOINT_END_STOP_HITS, 'rho2')] == '1'
+    assert values[K.joint(K.JOINT_COMMAND_CLAMPED, 'rho2')] == 'false'
+    assert sim.position[1] == DRHO and values[K.joint(K.JOINT_AT_END_STOP, 'rho2')] == 'true'
     # The lower stop too.
     assert sim.set_command((0.0, DRHO), (0.0, 0.0)).ok
     run(sim, 1.0)
     assert min(p for p in [sim.position[0]]) == 0.0
-    assert dict(sim.status().values)['rho1_end_stop_hits'] == '1'
+    assert dict(sim.status().values)[K.joint(K.JOINT_END_STOP_HITS, 'rho1')] == '1'
 
 
 # ---------------------------------------------------- timing and stale commands
@@ -337,14 +345,14 @@ def test_advance_steps_whole_steps_and_skips_long_gaps():
     assert sim.time == pytest.approx(0.002)
     assert sim.advance(2.0) == 50
     assert sim.time == pytest.approx(2.0)
-    assert dict(sim.status().values)['time_skips'] == '1'
+    assert dict(sim.status().values)[K.TIME_SKIPS] == '1'
 
 
 def test_stale_commands_hold_the_last_commanded_position():
     wn, zeta, timeout = 100.0, 0.8, 0.05
     sim = make(start=(0.5, 0.5), model='second_order', bandwidth=wn, damping=zeta,
                command_timeout=timeout, **LINEAR)
-    assert sim.command_state() == 'none'
+    assert sim.command_state() == DriveCommandState.NONE
     run(sim, 0.2)
     assert sim.position == (0.5, 0.5) and sim.velocity == (0.0, 0.0)  # holds the start
     assert sim.status().level == OK
@@ -352,9 +360,9 @@ def test_stale_commands_hold_the_last_commanded_position():
     # pushes x towards r + 2 zeta v / w_n; once stale the drive holds r.
     assert sim.set_command((0.6, 0.5), (0.2, 0.0)).ok
     run(sim, timeout * 0.9)
-    assert sim.command_state() == 'fresh'
+    assert sim.command_state() == DriveCommandState.FRESH
     run(sim, 2.0)
-    assert sim.command_state() == 'stale'
+    assert sim.command_state() == DriveCommandState.STALE
     assert sim.position[0] == pytest.approx(0.6, abs=1e-9)
     assert abs(sim.velocity[0]) < 1e-9
     status = sim.status()
@@ -378,7 +386,7 @@ def test_extrapolation_moves_the_reference_on_for_at_most_its_horizon():
     run(sim, 0.1)  # past the horizon, not yet stale: the reference stopped moving
     assert sim.position[0] == pytest.approx(0.5 + 0.2 * horizon, abs=1e-12)
     run(sim, timeout)  # stale: held there, no velocity
-    assert sim.command_state() == 'stale'
+    assert sim.command_state() == DriveCommandState.STALE
     assert sim.position[0] == pytest.approx(0.5 + 0.2 * horizon, abs=1e-12)
     assert sim.velocity == (0.0, 0.0)
 
@@ -459,10 +467,10 @@ def test_bad_commands_are_rejected_and_change_nothing():
         result = sim.set_command(positions, velocities)
         assert result.code == code and result.reason
     run(sim, 0.1)
-    assert sim.position == (0.5, 0.5) and sim.command_state() == 'none'
+    assert sim.position == (0.5, 0.5) and sim.command_state() == DriveCommandState.NONE
     values = dict(sim.status().values)
-    assert values['commands_rejected'] == '3' and values['commands_received'] == '0'
-    assert values['last_rejection'].startswith('WRONG_LENGTH')
+    assert values[K.COMMANDS_REJECTED] == '3' and values[K.COMMANDS_RECEIVED] == '0'
+    assert values[K.LAST_REJECTION].startswith('WRONG_LENGTH')
 
 
 def test_match_joint_command_by_name():
@@ -523,7 +531,7 @@ def test_frozen_feedback_repeats_the_last_sample_and_clears():
     assert sample.time == pytest.approx(frozen.time + 0.2)
     assert sim.position[0] > frozen.position[0] + 0.015  # the axis kept moving
     status = sim.status()
-    assert status.level == ERROR and dict(status.values)['active_faults'] == 'frozen_feedback'
+    assert status.level == ERROR and dict(status.values)[K.ACTIVE_FAULTS] == 'frozen_feedback'
     sim.clear_faults()
     assert sim.feedback().position == sim.position
     assert sim.status().level == OK
@@ -536,7 +544,7 @@ def test_feedback_dropped_sends_nothing_and_clears():
         run(sim, 0.001, command)
         assert sim.feedback() is None
     values = dict(sim.status().values)
-    assert values['samples_dropped'] == '20' and values['fault_feedback_dropped'] == 'true'
+    assert values[K.SAMPLES_DROPPED] == '20' and values[K.FAULT_FEEDBACK_DROPPED] == 'true'
     sim.set_faults(Faults())
     assert sim.feedback().position == sim.position
 
@@ -555,8 +563,9 @@ def test_stalled_axis_stops_while_the_other_follows_and_resumes_on_reset():
     status = sim.status()
     values = dict(status.values)
     assert status.level == ERROR and 'stalled_joint:rho2' in status.message
-    assert values['rho2_stalled'] == 'true' and values['rho1_stalled'] == 'false'
-    assert values['fault_stalled_joint'] == 'rho2'
+    assert values[K.joint(K.JOINT_STALLED, 'rho2')] == 'true'
+    assert values[K.joint(K.JOINT_STALLED, 'rho1')] == 'false'
+    assert values[K.FAULT_STALLED_JOINT] == 'rho2'
     sim.clear_faults()
     run(sim, 1.0, command)
     assert abs(sim.following_error[1]) < 1e-3
@@ -592,7 +601,7 @@ def test_a_fraction_of_feedback_is_dropped_reproducibly():
     assert rate == pytest.approx(fraction, abs=5 * math.sqrt(fraction * (1 - fraction) / n))
     assert pattern(3)[0] == drops
     values = dict(sim.status().values)
-    assert int(values['samples_dropped']) + int(values['samples_sent']) == n
+    assert int(values[K.SAMPLES_DROPPED]) + int(values[K.SAMPLES_SENT]) == n
     sim.clear_faults()
     assert all(sim.feedback() is not None for _ in range(1000))
 

@@ -1,0 +1,269 @@
+"""The simulated drives' parameters, declared once, and the configuration built from them.
+
+:data:`DRIVE_PARAMETERS` is the table of every parameter of ``sim_axes_node``
+(name as in YAML and ``-p``, kind, unit, range, default, runtime-changeable,
+description).  :class:`DriveConfig` and :class:`Faults` take their defaults
+and their checks from its rows, and the node derives its ROS descriptors
+and its runtime checks from the same rows, so that a bound is written in
+one place.  A value out of its bound raises :class:`SimAxesError`, which
+names the parameter and the bound (and, as ``field``, the attribute of the
+configuration it was given for).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import Mapping, Sequence
+
+from pkm_control.params import Kind, ParameterError, ParamSpec, spec_table
+
+__all__ = ['DriveModel', 'MODELS', 'MAX_FEEDBACK_DELAY', 'END_STOP_TOLERANCE',
+           'DRIVE_PARAMETERS', 'PARAMETERS', 'FAULT_PARAMETERS', 'SimAxesError', 'DriveConfig',
+           'Faults']
+
+# Largest feedback delay the history buffer holds (s).
+MAX_FEEDBACK_DELAY = 1.0
+
+# A command or position within this distance of a stop counts as on it
+# rather than beyond it (m): trajectories ending exactly on Drho carry
+# ~1e-16 m of round-off, a real scale resolves ~1e-7 m.
+END_STOP_TOLERANCE = 1e-9
+
+
+class DriveModel(str, enum.Enum):
+    """The drive models (``drive_model``); see :mod:`pkm_control.runtime.drives.model`."""
+
+    SECOND_ORDER = 'second_order'  # position loop, natural frequency and damping
+    FIRST_ORDER = 'first_order'    # velocity-commanding loop, one corner frequency
+    IDEAL = 'ideal'                # feedback = command
+
+    def __str__(self):
+        return self.value
+
+    def __format__(self, spec):
+        return format(self.value, spec)
+
+
+MODELS = tuple(model.value for model in DriveModel)
+
+_F, _B, _S = Kind.FLOAT, Kind.BOOL, Kind.STRING
+
+DRIVE_PARAMETERS = (
+    ParamSpec('rate', _F, 1000.0, 'joint_states publishing rate', 'Hz', 1.0, 1.0e4,
+              runtime=False),
+    ParamSpec('status_rate', _F, 10.0, 'periodic sim_axes_status rate', 'Hz', 0.1, 100.0,
+              runtime=False),
+    ParamSpec('drive_model', _S, DriveModel.SECOND_ORDER.value, 'drive model of both sliders',
+              choices=MODELS, runtime=False),
+    ParamSpec('ideal', _B, False, 'shorthand: true selects drive_model ideal '
+              '(pkm-bringup --ideal-axes)', runtime=False),
+    ParamSpec('bandwidth', _F, 125.0, 'second order: natural frequency w_n; first order: '
+              'corner frequency 1/tau', 'rad/s', 0.1, 1.0e4, runtime=False),
+    ParamSpec('damping', _F, 0.8, 'damping ratio zeta of the second-order position loop', '',
+              0.05, 10.0, runtime=False),
+    ParamSpec('velocity_feedforward', _F, 1.0, 'fraction k_ff of the commanded velocity fed '
+              'forward', '', 0.0, 1.0, runtime=False),
+    ParamSpec('drive_max_velocity', Kind.FLOAT_ARRAY, (1.0, 1.0), 'drive velocity saturation, '
+              'per slider', 'm/s', 1.0e-6, 100.0, length=2, runtime=False),
+    ParamSpec('drive_max_acceleration', Kind.FLOAT_ARRAY, (20.0, 20.0), 'drive acceleration '
+              'saturation, per slider', 'm/s^2', 1.0e-6, 1.0e7, length=2, runtime=False),
+    ParamSpec('encoder_resolution', _F, 1.0e-7, 'position quantum of the feedback; 0 = none',
+              'm', 0.0, 1.0e-3, runtime=False),
+    ParamSpec('noise_stddev', _F, 0.0, 'standard deviation of Gaussian noise on the feedback '
+              'position', 'm', 0.0, 1.0e-3, runtime=False),
+    ParamSpec('random_seed', Kind.INT, 0, 'seed of the feedback noise and of the message drops',
+              '', 0, runtime=False),
+    ParamSpec('integration_step', _F, 5.0e-4, 'fixed integration time step of the model '
+              '(at most 1 / rate)', 's', 1.0e-5, 1.0e-2, runtime=False),
+    ParamSpec('command_timeout', _F, 0.1, 'a command older than this is stale: the drive '
+              'holds the last commanded position', 's', 1.0e-3, 10.0),
+    ParamSpec('command_extrapolation', _F, 0.0, 'the reference moves on at the command '
+              'velocity for at most this long after a command, as a drive interpolating '
+              'cyclic setpoints does; 0 = hold between commands', 's', 0.0, 1.0, runtime=False),
+    ParamSpec('max_catch_up', _F, 1.0, 'longest time integrated in one call; a longer gap is '
+              'skipped', 's', 1.0e-3, 10.0, runtime=False),
+    ParamSpec('start_position', Kind.FLOAT_ARRAY, None, 'initial slider positions [rho1, rho2] '
+              'in [0, Drho]; empty = inverse kinematics of the work area centre', 'm',
+              length=2, runtime=False),
+    ParamSpec('fault_frozen_feedback', _B, False, 'fault: joint_states repeat the values of '
+              'the moment this was set, stamps advancing'),
+    ParamSpec('fault_feedback_dropped', _B, False, 'fault: no joint_states at all'),
+    ParamSpec('fault_stalled_joint', _S, '', 'fault: name of a mechanically blocked slider '
+              '(one of joint_names), empty for none'),
+    ParamSpec('fault_feedback_delay', _F, 0.0, 'fault: age of the feedback values', 's', 0.0,
+              MAX_FEEDBACK_DELAY),
+    ParamSpec('fault_drop_fraction', _F, 0.0, 'fault: probability that a feedback sample is '
+              'dropped (seeded)', '', 0.0, 1.0),
+)
+PARAMETERS = spec_table(DRIVE_PARAMETERS)
+
+# The fault parameters, settable at run time; their defaults are "no fault".
+FAULT_PARAMETERS = tuple(spec for spec in DRIVE_PARAMETERS if spec.name.startswith('fault_'))
+
+# Configuration attribute -> its row, where the parameter has another name.
+_PARAMETER_OF_FIELD = {
+    'model': 'drive_model', 'max_velocity': 'drive_max_velocity',
+    'max_acceleration': 'drive_max_acceleration',
+    'frozen_feedback': 'fault_frozen_feedback', 'feedback_dropped': 'fault_feedback_dropped',
+    'feedback_delay': 'fault_feedback_delay', 'drop_fraction': 'fault_drop_fraction',
+}
+# Attributes that are no node parameter: the stroke comes from the machine,
+# the stalled slider's index from fault_stalled_joint's name.
+_FIELD_SPECS = {
+    'joint_range': ParamSpec('joint_range', _F, None, 'Drho, the slider stroke', 'm', 0.0,
+                             low_open=True),
+    'stalled_axis': ParamSpec('stalled_axis', Kind.INT, -1, 'index of the blocked slider, -1 '
+                              'for none', '', -1, 1),
+}
+
+
+class SimAxesError(ParameterError):
+    """A configuration value is out of its bound.
+
+    ``name`` is the parameter (as the node declares it), ``field`` the
+    attribute of :class:`DriveConfig` or :class:`Faults` it sets, and the
+    message names the parameter and the bound.
+    """
+
+    def __init__(self, field: str, reason: str, parameter: str = None):
+        super().__init__(parameter or _PARAMETER_OF_FIELD.get(field, field), reason)
+        self.field = field
+
+
+def _spec(field: str) -> ParamSpec:
+    return _FIELD_SPECS.get(field) or PARAMETERS[_PARAMETER_OF_FIELD.get(field, field)]
+
+
+def _default(field: str):
+    return _spec(field).default
+
+
+def _check(instance, field: str) -> None:
+    """Check one attribute of a frozen dataclass against its row; store it converted."""
+    spec = _spec(field)
+    value = getattr(instance, field)
+    if spec.kind is Kind.FLOAT_ARRAY and isinstance(value, (int, float)) \
+            and not isinstance(value, bool):
+        value = (value, value)  # one value for both sliders
+    why = spec.reason(value)
+    if why is not None:
+        raise SimAxesError(field, why, spec.name)
+    object.__setattr__(instance, field, spec.check(value))
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveConfig:
+    """Configuration of both simulated drives, checked against :data:`DRIVE_PARAMETERS`.
+
+    :param joint_range: Drho (m), > 0: the end stops are at 0 and Drho.
+    :param model: One of :data:`MODELS` (parameter ``drive_model``).
+    :param bandwidth: w_n (second order) or w_b = 1/tau (first order), rad/s.
+    :param damping: Damping ratio zeta of the second-order loop.
+    :param velocity_feedforward: k_ff in [0, 1].
+    :param max_velocity: Velocity saturation per slider (m/s); a scalar for
+        both (parameter ``drive_max_velocity``).
+    :param max_acceleration: Acceleration saturation per slider (m/s^2).
+    :param encoder_resolution: Feedback position quantum (m); 0 = none.
+    :param noise_stddev: Feedback position noise, standard deviation (m).
+    :param random_seed: Seed of the noise and the message-drop generators.
+    :param integration_step: Fixed model time step (s).
+    :param command_timeout: Age (s) after which a command is stale.
+    :param max_catch_up: Longest gap (s) integrated in one call; beyond it
+        the model time jumps (counted as a time skip).
+    :param command_extrapolation: Longest time (s) the reference moves on at
+        the last command's velocity; 0 holds it between commands.
+    :raises SimAxesError: for the first value out of its bound.
+    """
+
+    joint_range: float
+    model: str = _default('model')
+    bandwidth: float = _default('bandwidth')
+    damping: float = _default('damping')
+    velocity_feedforward: float = _default('velocity_feedforward')
+    max_velocity: tuple = _default('max_velocity')
+    max_acceleration: tuple = _default('max_acceleration')
+    encoder_resolution: float = _default('encoder_resolution')
+    noise_stddev: float = _default('noise_stddev')
+    random_seed: int = _default('random_seed')
+    integration_step: float = _default('integration_step')
+    command_timeout: float = _default('command_timeout')
+    max_catch_up: float = _default('max_catch_up')
+    command_extrapolation: float = _default('command_extrapolation')
+
+    def __post_init__(self):
+        for field in dataclasses.fields(self):
+            _check(self, field.name)
+        object.__setattr__(self, 'model', DriveModel(self.model))
+
+    @classmethod
+    def from_parameters(cls, joint_range: float, values: Mapping[str, object]) -> DriveConfig:
+        """The configuration from node parameter values (name -> value).
+
+        Parameters not given keep their defaults; ``ideal`` true selects the
+        ideal model whatever ``drive_model`` says.
+        """
+        fields = {}
+        for field in dataclasses.fields(cls):
+            name = _PARAMETER_OF_FIELD.get(field.name, field.name)
+            if name in values:
+                fields[field.name] = values[name]
+        if values.get('ideal'):
+            fields['model'] = DriveModel.IDEAL
+        return cls(joint_range=joint_range, **fields)
+
+
+@dataclasses.dataclass(frozen=True)
+class Faults:
+    """Injected faults; the default instance is "no fault".
+
+    :param frozen_feedback: Feedback values stuck at the moment this was set.
+    :param feedback_dropped: No feedback at all.
+    :param stalled_axis: Index (0 or 1) of a mechanically blocked slider, or -1.
+    :param feedback_delay: Age of the feedback values (s), in [0, MAX_FEEDBACK_DELAY].
+    :param drop_fraction: Probability that a feedback sample is dropped, [0, 1].
+    :raises SimAxesError: for the first value out of its bound.
+    """
+
+    frozen_feedback: bool = _default('frozen_feedback')
+    feedback_dropped: bool = _default('feedback_dropped')
+    stalled_axis: int = _default('stalled_axis')
+    feedback_delay: float = _default('feedback_delay')
+    drop_fraction: float = _default('drop_fraction')
+
+    def __post_init__(self):
+        for field in dataclasses.fields(self):
+            _check(self, field.name)
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, object],
+                        joint_names: Sequence[str] = ('rho1', 'rho2')) -> Faults:
+        """The faults from the ``fault_*`` parameter values (name -> value).
+
+        :raises SimAxesError: for a value out of its bound, or a stalled
+            joint that is not one of ``joint_names``.
+        """
+        stalled = values.get('fault_stalled_joint', '')
+        if stalled and stalled not in joint_names:
+            raise SimAxesError('stalled_axis', f'must be empty or one of '
+                                               f'{", ".join(joint_names)}, got {stalled!r}',
+                               'fault_stalled_joint')
+        fields = {field.name: values[_PARAMETER_OF_FIELD[field.name]]
+                  for field in dataclasses.fields(cls)
+                  if _PARAMETER_OF_FIELD.get(field.name) in values}
+        return cls(stalled_axis=list(joint_names).index(stalled) if stalled else -1, **fields)
+
+    def active(self, joint_names: Sequence[str] = ('rho1', 'rho2')) -> list:
+        """Names of the active faults, e.g. ['stalled_joint:rho2', 'feedback_delay']."""
+        names = []
+        if self.frozen_feedback:
+            names.append('frozen_feedback')
+        if self.feedback_dropped:
+            names.append('feedback_dropped')
+        if self.stalled_axis >= 0:
+            names.append(f'stalled_joint:{joint_names[self.stalled_axis]}')
+        if self.feedback_delay > 0.0:
+            names.append('feedback_delay')
+        if self.drop_fraction > 0.0:
+            names.append('drop_fraction')
+        return names
