@@ -26,12 +26,14 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from pkm_control import kinematics  # noqa: E402
+from pkm_control.contract import DriveCommandState, DriveKey, Topic  # noqa: E402
 from pkm_control.machine import preset_machine  # noqa: E402
 from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, machine_params  # noqa: E402
 
 RATE = 1000.0
 ENCODER_RESOLUTION = 1.0e-7
 NAMES = ['rho1', 'rho2']
+K = DriveKey
 
 
 class Rig:
@@ -50,10 +52,10 @@ class Rig:
         node = self.client.node
         self.lock = threading.Lock()
         self.states = []  # (receive time, msg)
-        node.create_subscription(JointState, 'joint_states', self._on_state, STREAM_QOS)
-        self.statuses = self.client.recorder(DiagnosticStatus, 'sim_axes_status', STATUS_QOS)
-        self.diagnostics = self.client.recorder(DiagnosticArray, '/diagnostics', 10)
-        self.commands = node.create_publisher(JointState, 'joint_commands', STREAM_QOS)
+        node.create_subscription(JointState, Topic.JOINT_STATES, self._on_state, STREAM_QOS)
+        self.statuses = self.client.recorder(DiagnosticStatus, Topic.SIM_AXES_STATUS, STATUS_QOS)
+        self.diagnostics = self.client.recorder(DiagnosticArray, Topic.DIAGNOSTICS, 10)
+        self.commands = node.create_publisher(JointState, Topic.JOINT_COMMANDS, STREAM_QOS)
         self.set_client = node.create_client(SetParameters, 'sim_axes_node/set_parameters')
         self.get_client = node.create_client(GetParameters, 'sim_axes_node/get_parameters')
         self.reset_client = node.create_client(Trigger, 'sim_axes_node/reset_faults')
@@ -159,8 +161,9 @@ def test_states_at_the_configured_rate_from_the_start_position(rig):
     assert stamps[-1] - stamps[0] <= (time.monotonic() - t0) + 0.05
     level, message, values = rig.status()
     assert level == DiagnosticStatus.OK and 'no command received yet' in message
-    assert values['command_state'] == 'none' and values['architecture'] == 'orthoglide'
-    assert float(values['measured_rate']) > 0.4 * RATE
+    assert values[K.COMMAND_STATE] == DriveCommandState.NONE
+    assert values[K.ARCHITECTURE] == 'orthoglide'
+    assert float(values[K.MEASURED_RATE]) > 0.4 * RATE
     assert wait_for(lambda: bool(rig.diagnostics), 3.0)
     assert rig.diagnostics[-1].status[0].name == 'sim_axes_node'
 
@@ -178,8 +181,8 @@ def test_commands_are_followed_with_consistent_states(rig):
     for measured, wanted in zip(final.position, target):
         assert abs(measured - wanted) <= ENCODER_RESOLUTION
     _, _, values = rig.status()
-    assert values['command_state'] in ('fresh', 'stale')
-    assert abs(float(values['rho1_following_error'])) < 1e-6
+    assert values[K.COMMAND_STATE] in (DriveCommandState.FRESH, DriveCommandState.STALE)
+    assert abs(float(values[K.joint(K.JOINT_FOLLOWING_ERROR, 'rho1')])) < 1e-6
     # Consistency while it moved: position differences over stamp differences
     # match the reported velocities (encoder quantum / dt of slack).
     rig.send(start)
@@ -207,22 +210,23 @@ def test_command_beyond_the_end_stop_is_clamped_and_reported(rig):
     drho = rig.machine.geometry.joint_range
     start = list(rig.latest().position)
     rig.stream([drho + 0.05, start[1]], 0.1)
-    assert rig.wait_status(lambda level, message, v: v['rho1_command_clamped'] == 'true')
+    clamped = K.joint(K.JOINT_COMMAND_CLAMPED, 'rho1')
+    assert rig.wait_status(lambda level, message, v: v[clamped] == 'true')
     level, message, values = rig.status()
     assert level == DiagnosticStatus.WARN and 'clamped: rho1' in message
-    assert float(values['rho1_command']) == drho
-    assert int(values['rho1_limit_hits']) >= 1
+    assert float(values[K.joint(K.JOINT_COMMAND, 'rho1')]) == drho
+    assert int(values[K.joint(K.JOINT_LIMIT_HITS, 'rho1')]) >= 1
     rig.stream([drho + 0.05, start[1]], 1.5)
     assert max(m.position[0] for m in rig.states_since(0)) <= drho + ENCODER_RESOLUTION
     rig.stream(start, 1.5)
     assert abs(rig.latest().position[0] - start[0]) <= ENCODER_RESOLUTION
-    assert rig.wait_status(lambda level, message, v: v['rho1_command_clamped'] == 'false')
+    assert rig.wait_status(lambda level, message, v: v[clamped] == 'false')
 
 
 def test_fault_feedback_dropped_set_at_runtime_and_cleared(rig):
     result = rig.set_parameter('fault_feedback_dropped', True)
     assert result.successful, result.reason
-    assert rig.wait_status(lambda level, m, v: v['active_faults'] == 'feedback_dropped')
+    assert rig.wait_status(lambda level, m, v: v[K.ACTIVE_FAULTS] == 'feedback_dropped')
     assert rig.status()[0] == DiagnosticStatus.ERROR
     # Nothing in a 0.5 s window after the change has settled.
     t0 = time.monotonic()
@@ -232,7 +236,7 @@ def test_fault_feedback_dropped_set_at_runtime_and_cleared(rig):
     assert rig.state_count() == count
     assert rig.set_parameter('fault_feedback_dropped', False).successful
     assert wait_for(lambda: rig.state_count() > count + 100, 5.0)
-    assert rig.wait_status(lambda level, m, v: v['active_faults'] == 'none')
+    assert rig.wait_status(lambda level, m, v: v[K.ACTIVE_FAULTS] == 'none')
 
 
 def test_fault_frozen_feedback(rig):
@@ -245,7 +249,8 @@ def test_fault_frozen_feedback(rig):
     assert all(list(m.position) == list(frozen[0].position) for m in frozen)
     assert frozen[-1].header.stamp != frozen[0].header.stamp
     _, _, values = rig.status()
-    assert abs(float(values['rho1_position']) - (start[0] - 0.01)) < 1e-4  # it did move
+    # It did move.
+    assert abs(float(values[K.joint(K.JOINT_POSITION, 'rho1')]) - (start[0] - 0.01)) < 1e-4
     assert rig.set_parameter('fault_frozen_feedback', False).successful
     rig.stream([start[0] - 0.01, start[1]], 0.2)
     assert abs(rig.latest().position[0] - (start[0] - 0.01)) <= ENCODER_RESOLUTION
@@ -258,30 +263,30 @@ def test_fault_stalled_joint_and_reset_service(rig):
     target = [start[0], start[1] + 0.01]
     rig.stream(target, 0.5)
     assert abs(rig.latest().position[1] - start[1]) <= ENCODER_RESOLUTION
-    assert rig.wait_status(lambda level, m, v: v['rho2_stalled'] == 'true')
+    assert rig.wait_status(lambda level, m, v: v[K.joint(K.JOINT_STALLED, 'rho2')] == 'true')
     _, message, values = rig.status()
     assert 'stalled_joint:rho2' in message
-    assert float(values['rho2_following_error']) == pytest.approx(0.01, abs=1e-6)
+    assert float(values[K.joint(K.JOINT_FOLLOWING_ERROR, 'rho2')]) == pytest.approx(0.01, abs=1e-6)
     response = rig.call(rig.reset_client, Trigger.Request())
     assert response.success and 'stalled_joint:rho2' in response.message
     assert rig.get_parameter('fault_stalled_joint') == ''
     rig.stream(target, 0.5)
     assert abs(rig.latest().position[1] - target[1]) <= ENCODER_RESOLUTION
-    assert rig.wait_status(lambda level, m, v: v['active_faults'] == 'none'
-                           and v['rho1_limit_hits'] == '0')
+    assert rig.wait_status(lambda level, m, v: v[K.ACTIVE_FAULTS] == 'none'
+                           and v[K.joint(K.JOINT_LIMIT_HITS, 'rho1')] == '0')
 
 
 def test_fault_drop_fraction(rig):
     assert rig.set_parameter('fault_drop_fraction', 0.5).successful
-    assert rig.wait_status(lambda level, m, v: v['active_faults'] == 'drop_fraction')
+    assert rig.wait_status(lambda level, m, v: v[K.ACTIVE_FAULTS] == 'drop_fraction')
     _, _, before = rig.status()
     t0 = time.monotonic()
     wait_for(lambda: time.monotonic() - t0 > 1.0, 2.0)
-    assert rig.wait_status(lambda level, m, v: int(v['samples_dropped'])
-                           > int(before['samples_dropped']) + 200)
+    assert rig.wait_status(lambda level, m, v: int(v[K.SAMPLES_DROPPED])
+                           > int(before[K.SAMPLES_DROPPED]) + 200)
     _, _, after = rig.status()
-    dropped = int(after['samples_dropped']) - int(before['samples_dropped'])
-    sent = int(after['samples_sent']) - int(before['samples_sent'])
+    dropped = int(after[K.SAMPLES_DROPPED]) - int(before[K.SAMPLES_DROPPED])
+    sent = int(after[K.SAMPLES_SENT]) - int(before[K.SAMPLES_SENT])
     assert dropped / (dropped + sent) == pytest.approx(0.5, abs=0.1)
     assert rig.set_parameter('fault_drop_fraction', 0.0).successful
 
