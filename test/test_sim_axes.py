@@ -11,8 +11,10 @@ import math
 import pytest
 
 from pkm_control.contract import DriveCommandState, DriveKey
-from pkm_control.runtime.drives import (END_STOP_TOLERANCE, DriveConfig, Faults, SimAxes,
+from pkm_control.runtime.drives import (DRIVE_PARAMETERS, END_STOP_TOLERANCE, FAULT_PARAMETERS,
+                                        PARAMETERS, CommandPacer, DriveConfig, Faults, SimAxes,
                                         SimAxesError, StatusLevel, match_joint_command)
+from pkm_control.runtime.drives.pacing import CLOCK_TOLERANCE, MAX_REPLAY
 
 OK, WARN, ERROR = StatusLevel.OK, StatusLevel.WARN, StatusLevel.ERROR
 K = DriveKey
@@ -620,3 +622,72 @@ def test_faults_validate_and_list_themselves():
     assert everything.active() == ['frozen_feedback', 'feedback_dropped', 'stalled_joint:rho1',
                                    'feedback_delay', 'drop_fraction']
     assert Faults().active() == []
+
+
+# ------------------------------------------------------------- command pacing
+def test_pacer_applies_a_stamped_command_at_its_stamp_within_bounds():
+    pacer, timeout = CommandPacer(1.0e-3), 0.1
+    # Unstamped: on receipt.
+    assert pacer.command_times(None, 5.0, 5.0, timeout) == (5.0, None, 0.0)
+    # Stamped 30 ms ago: at its stamp.
+    due, stamp, lead = pacer.command_times(4.97, 5.0, 5.0, timeout)
+    assert (due, stamp) == (4.97, 4.97) and lead == pytest.approx(-0.03)
+    # Older than the timeout while the model is current: no further back than that.
+    assert pacer.command_times(4.5, 5.0, 5.0, timeout)[0] == pytest.approx(5.0 - timeout)
+    # The model is further back (this process stalled): replayed at the stamp,
+    # but never more than MAX_REPLAY ago.
+    assert pacer.command_times(4.7, 5.0, 4.6, timeout)[0] == 4.7
+    assert pacer.command_times(4.0, 5.0, 4.0, timeout)[0] == pytest.approx(5.0 - MAX_REPLAY)
+    # Ahead of this clock: on receipt, and the lead is kept.
+    due, _, lead = pacer.command_times(5.05, 5.0, 5.0, timeout)
+    assert due == 5.0 and lead == pytest.approx(0.05) and lead > CLOCK_TOLERANCE
+    assert pacer.command_lead_max == pytest.approx(0.05)
+
+
+def test_pacer_waits_for_commands_while_they_flow():
+    period, timeout = 1.0e-3, 0.1
+    pacer = CommandPacer(period)
+    assert pacer.tick(1.0, timeout) == (1.0, 0.0)  # no command yet: with the clock
+    pacer.command_applied(1.0)
+    assert pacer.tick(1.001, timeout) == (1.001, 0.0)
+    # A stall of this process: the model waits one tick past the latest command.
+    horizon, late = pacer.tick(1.201, timeout)
+    assert horizon == pytest.approx(1.0 + period)
+    assert late == pytest.approx(0.2 - period) and pacer.tick_late_max == late
+    # The stall counts as one period: commands still flow after it.
+    assert pacer.tick(1.202, timeout)[0] == pytest.approx(1.0 + period)
+    # Once none has come for command_timeout, the model runs on with the clock.
+    t = 1.202
+    while t < 1.4:
+        t += period
+        horizon, _ = pacer.tick(t, timeout)
+    assert horizon == t
+
+
+# ------------------------------------------------------------ parameter table
+def test_configuration_from_node_parameters():
+    config = DriveConfig.from_parameters(DRHO, {'drive_model': 'first_order', 'ideal': True,
+                                                'drive_max_velocity': [0.5, 0.6],
+                                                'bandwidth': 50, 'rate': 500.0})
+    assert config.model == 'ideal' and config.max_velocity == (0.5, 0.6)
+    assert config.bandwidth == 50.0 and isinstance(config.bandwidth, float)
+    assert DriveConfig.from_parameters(DRHO, {}) == DriveConfig(joint_range=DRHO)
+    # Defaults come from the table's rows.
+    assert DriveConfig(joint_range=DRHO).command_timeout == PARAMETERS['command_timeout'].default
+    faults = Faults.from_parameters({'fault_stalled_joint': 'rho2', 'fault_feedback_delay': 0.1},
+                                    ('rho1', 'rho2'))
+    assert faults == Faults(stalled_axis=1, feedback_delay=0.1)
+    assert Faults.from_parameters({spec.name: spec.default for spec in FAULT_PARAMETERS}) \
+        == Faults()
+    with pytest.raises(SimAxesError) as info:
+        Faults.from_parameters({'fault_stalled_joint': 'rho3'})
+    assert info.value.name == 'fault_stalled_joint' and 'rho1, rho2' in str(info.value)
+    with pytest.raises(SimAxesError) as info:
+        DriveConfig(joint_range=DRHO, max_velocity=(1.0, 200.0))
+    assert info.value.name == 'drive_max_velocity' and '[1e-06, 100] m/s' in str(info.value)
+
+
+def test_only_the_command_timeout_and_the_faults_change_at_runtime():
+    runtime = {spec.name for spec in DRIVE_PARAMETERS if spec.runtime}
+    assert runtime == {'command_timeout'} | {spec.name for spec in FAULT_PARAMETERS}
+    assert all(spec.description for spec in DRIVE_PARAMETERS)
