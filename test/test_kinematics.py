@@ -1,6 +1,6 @@
 """The kinematics core against the paper's numbers and against identities.
 
-The dimensions are the exact section-3.2 values of KINEMATICS.md (strut
+The dimensions are the exact section-3.2 values of docs/kinematics.md (strut
 length L = 1, and a scaled copy), never figures produced by our own code.
 """
 
@@ -14,7 +14,7 @@ from pkm_control import kinematics as kin
 from pkm_control.kinematics import Geometry, GeometryError, PointStatus, WorkArea
 
 SQRT = math.sqrt
-# L0/L, Drho/L from KINEMATICS.md (biglide Drho are the 5-digit values given there).
+# L0/L, Drho/L from docs/kinematics.md (biglide Drho are the 5-digit values given there).
 PAPER = {
     'biglide1': dict(alpha1=0.0, alpha2=math.pi, base_length=2 * SQRT(18 / 19),
                      joint_range=0.54693, assembly_mode=-1),
