@@ -50,11 +50,15 @@ setup(
     entry_points={
         'console_scripts': [
             'pkm-design = pkm_control.design.cli:main',
-            'pkm-send = pkm_control.tools.send:main',
+            'pkm-send = pkm_control.tools.send.cli:main',
             'sim_axes_node = pkm_control.ros.sim_axes_node:main',
             'ik_node = pkm_control.ros.ik_node:main',
             'trajectory_node = pkm_control.ros.trajectory_node:main',
             'pkm-bringup = pkm_control.tools.bringup:main',
+        ],
+        # The pytest plugin for integration tests on the simulated axes.
+        'pytest11': [
+            'pkm_control = pkm_control.tools.testing.plugin',
         ],
     },
 )

@@ -35,8 +35,9 @@ from rclpy.node import Node  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from pkm_control.contract import Topic  # noqa: E402
 from pkm_control.ros.common import STATUS_QOS  # noqa: E402
-from pkm_control.tools.send import AT_REST_BAND, LAMBDA_TOPIC, rest_start  # noqa: E402
+from pkm_control.tools.send.report import AT_REST_BAND, rest_start  # noqa: E402
 
 _namespaces = itertools.count()
 
@@ -99,7 +100,7 @@ class FakeIkNode(Node):
         self.guard = self.create_publisher(DiagnosticStatus, 'guard_status', STATUS_QOS)
         self.status = self.create_publisher(DiagnosticStatus, 'trajectory_status', STATUS_QOS)
         self.tool = self.create_publisher(PointStamped, 'tool_state', 10)
-        self.metrics = self.create_publisher(Float64MultiArray, LAMBDA_TOPIC, 10)
+        self.metrics = self.create_publisher(Float64MultiArray, Topic.TOOL_STATE_METRICS, 10)
         self.create_subscription(Path, 'tool_path', self._on_path, 10)
         self.position = np.array(START)
         self.samples = []
@@ -429,7 +430,8 @@ def test_no_node_set_times_out_with_5(tmp_path):
 
 
 def test_record_writes_an_mcap_that_standard_readers_decode(tmp_path, fake):
-    reader = pytest.importorskip('mcap_ros2.reader', reason='optional extra: pip install .[record]')
+    reader = pytest.importorskip('mcap_ros2.reader',
+                                 reason='optional extra: pip install .[record]')
     node = fake('accept')
     program = write(tmp_path, 'square.nc', GCODE)
     bag = str(tmp_path / 'run.mcap')
@@ -502,9 +504,9 @@ def test_a_stop_by_someone_else_mid_path_exits_4(tmp_path, fake):
     program = write(tmp_path, 'square.nc', GCODE)
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
-    proc = subprocess.Popen([sys.executable, '-m', 'pkm_control.tools.send', program, '--namespace',
-                             node.get_namespace(), '--json'], env=env, cwd=REPO, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen([sys.executable, '-m', 'pkm_control.tools.send', program,
+                             '--namespace', node.get_namespace(), '--json'], env=env, cwd=REPO,
+                            text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 20.0
         while node.step < 50 and time.monotonic() < deadline:
@@ -516,4 +518,4 @@ def test_a_stop_by_someone_else_mid_path_exits_4(tmp_path, fake):
             proc.kill()
     assert proc.returncode == 4, err
     result = json.loads(out.strip().splitlines()[-1])
-    assert result['code'] == 'STOPPED' and result['summary']['samples'] >= 40
+    assert result['code'] == 'MOTION_STOPPED' and result['summary']['samples'] >= 40

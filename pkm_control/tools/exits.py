@@ -1,0 +1,44 @@
+"""Exit statuses of the console tools, pkm-send and pkm-bringup, declared once.
+
+``pkm-bringup --run FILE`` exits with the status of the pkm-send it ran,
+so both tools share one number space: each status is an :class:`ExitCode`
+with the word pkm-send's JSON result gives (``"result": "rejected"``) and a
+description, from which the ``--help`` epilogs and README's table come.
+"""
+
+from __future__ import annotations
+
+import enum
+
+__all__ = ['ExitCode', 'epilog']
+
+
+class ExitCode(enum.IntEnum):
+    """A tool's exit status; ``result`` is its word in pkm-send's JSON result."""
+
+    def __new__(cls, number: int, result: str, description: str):
+        """A member ``NAME = number, result, description``."""
+        member = int.__new__(cls, number)
+        member._value_ = number
+        member.result = result
+        member.description = description
+        return member
+
+    DONE = 0, 'done', ('pkm-send: the path ran to its end; pkm-bringup: stopped cleanly, '
+                       'or its --run path is done')
+    NODE_DIED = 1, 'node_died', 'pkm-bringup: a node died; the others were shut down'
+    USAGE = 2, 'error', 'usage or file error (the line and word are named); nothing was sent'
+    REJECTED = 3, 'rejected', 'the guard rejected the path, or the IK node refused the feed'
+    FAULT = 4, 'fault', ('trajectory fault, setpoints refused, a stop or another accepted '
+                         'request before the end, or the trajectory node holding / in fault '
+                         'before anything was sent')
+    TIMEOUT = 5, 'timeout', ('no IK node, no verdict, or the motion took longer than '
+                             '--timeout, after which the motion is stopped')
+    NOT_READY = 6, 'not_ready', 'pkm-bringup: a node did not talk within --ready-timeout'
+    INTERRUPTED = 130, 'interrupted', ('Ctrl-C or SIGTERM; during the motion pkm-send asks '
+                                       'trajectory_node/stop for the jerk-limited stop')
+
+
+def epilog(codes) -> str:
+    """The ``--help`` epilog listing ``codes``: 'exit codes: 0 done, 2 error, ...'."""
+    return 'exit codes: ' + ', '.join(f'{int(code)} {code.result}' for code in codes)
