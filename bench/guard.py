@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from pkm_control.planning.guard import Guard, GuardConfig  # noqa: E402
+from pkm_control.planning import Guard, GuardConfig  # noqa: E402
 from pkm_control.machine import preset_machine, preset_names  # noqa: E402
 from pkm_control.tools.toolpath import path_feed, read_toolpath  # noqa: E402
 

@@ -12,7 +12,7 @@ No ROS.
 """
 
 from pkm_control.machine import preset_machine
-from pkm_control.planning.guard import Guard, GuardConfig
+from pkm_control.planning import Guard, GuardConfig
 
 
 def report(name, verdict):

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from pkm_control.machine import preset_machine
-from pkm_control.planning.guard import Guard, GuardConfig
+from pkm_control.planning import Guard, GuardConfig
 
 
 def report(name, verdict, config):

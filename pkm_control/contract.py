@@ -145,6 +145,9 @@ class GuardRequest:
 
     TOOL_TARGET = 'tool_target'
     TOOL_PATH = 'tool_path'
+    # ik_node's check of the whole work area at start-up and before a
+    # geometry change (logged, never published).
+    WORK_AREA = 'work_area'
 
 
 class ToolStateMetrics:

@@ -9,6 +9,7 @@ ceil(length / sample_spacing) equally spaced samples ending at its pose),
 recomputed here, and expected violations from the kinematics core.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -16,11 +17,12 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from pkm_control.planning import guard as guard_module
 from pkm_control import kinematics as kin
+from pkm_control.outcome import CommonCode
+from pkm_control.planning import (GUARD_PARAMETERS, Guard, GuardCode, GuardConfig, Verdict,
+                                  resolve_frame)
+from pkm_control.planning import timing as timing_module
 from pkm_control.planning.blending import blend_polyline
-from pkm_control.planning.guard import (CODE_DESCRIPTIONS, Code, Guard, GuardConfig, Verdict,
-                               resolve_frame)
 from pkm_control.kinematics import Geometry, PointStatus, WorkArea
 from pkm_control.machine import Machine
 from pkm_control.tools.toolpath import parse_gcode
@@ -97,32 +99,32 @@ def assert_gap(value, bound, at_least=2e-5):
 # ---------------------------------------------------------------- input codes
 
 def test_every_code_has_a_description_and_stable_upper_snake_value():
-    for code in Code:
+    for code in GuardCode:
         assert code.value == code.name and code.value.isupper()
-        assert CODE_DESCRIPTIONS[code]
+        assert code.description
 
 
 def test_missing_coordinate():
     guard = Guard(ORTHO, GuardConfig())
     verdict = guard.plan_path([0.3, 0.3], [[0.1, 0.1], [0.2]])
-    assert verdict.code == Code.MISSING_COORDINATE and verdict.index == -1
+    assert verdict.code == GuardCode.MISSING_COORDINATE and verdict.index == -1
     assert 'pose' in verdict.reason
-    assert guard.plan_target([0.3, 0.3], None).code == Code.MISSING_COORDINATE
-    assert guard.plan_target([0.3], [0.2, 0.2]).code == Code.MISSING_COORDINATE
-    assert guard.plan_path([0.3, 0.3], [[0.1, 0.1, 0.0]]).code == Code.MISSING_COORDINATE
+    assert guard.plan_target([0.3, 0.3], None).code == GuardCode.MISSING_COORDINATE
+    assert guard.plan_target([0.3], [0.2, 0.2]).code == GuardCode.MISSING_COORDINATE
+    assert guard.plan_path([0.3, 0.3], [[0.1, 0.1, 0.0]]).code == GuardCode.MISSING_COORDINATE
 
 
 def test_non_finite_pose_names_the_pose():
     guard = Guard(ORTHO, GuardConfig())
     verdict = guard.plan_path([0.3, 0.3], [[0.1, 0.1], [0.2, 0.2], [math.nan, 0.2]])
-    assert verdict.code == Code.NON_FINITE
+    assert verdict.code == CommonCode.NON_FINITE
     assert verdict.segment == 2 and verdict.index == -1
     assert 'pose 2' in verdict.reason
     assert math.isnan(verdict.x) and verdict.y == 0.2
     verdict = guard.plan_target([0.3, 0.3], [0.1, math.inf])
-    assert verdict.code == Code.NON_FINITE and verdict.segment == 0
+    assert verdict.code == CommonCode.NON_FINITE and verdict.segment == 0
     start = guard.plan_target([math.nan, 0.3], [0.1, 0.1])
-    assert start.code == Code.NON_FINITE and start.index == 0 and 'start' in start.reason
+    assert start.code == CommonCode.NON_FINITE and start.index == 0 and 'start' in start.reason
 
 
 def test_unknown_frame_and_base_frame_conversion():
@@ -136,20 +138,20 @@ def test_unknown_frame_and_base_frame_conversion():
     back, verdict = resolve_frame(base, 'pkm_base', 'workpiece', 'pkm_base', area)
     assert verdict is None and np.allclose(back, points, atol=1e-12)
     none, verdict = resolve_frame(points, 'map', 'workpiece', 'pkm_base', area)
-    assert none is None and verdict.code == Code.UNKNOWN_FRAME
+    assert none is None and verdict.code == GuardCode.UNKNOWN_FRAME
     assert "'map'" in verdict.reason and "'workpiece'" in verdict.reason
 
 
 def test_empty_path():
     verdict = Guard(ORTHO, GuardConfig()).plan_path([0.3, 0.3], [])
-    assert verdict.code == Code.EMPTY_PATH and verdict.index == -1
+    assert verdict.code == GuardCode.EMPTY_PATH and verdict.index == -1
 
 
 def test_degenerate_path_and_duplicate_vertices():
     guard = Guard(ORTHO, GuardConfig())
     verdict = guard.plan_path([0.3, 0.3], [[0.3, 0.3], [0.3, 0.3 + 1e-13]])
-    assert verdict.code == Code.DEGENERATE_PATH
-    assert guard.plan_target([0.3, 0.3], [0.3, 0.3]).code == Code.DEGENERATE_PATH
+    assert verdict.code == GuardCode.DEGENERATE_PATH
+    assert guard.plan_target([0.3, 0.3], [0.3, 0.3]).code == GuardCode.DEGENERATE_PATH
     # Repeated vertices inside a real path are dropped, not rejected; the
     # segment numbers still name the given poses.
     verdict = guard.plan_path([0.3, 0.3], [[0.3, 0.3], [0.4, 0.3], [0.4, 0.3], [0.4, 0.4]])
@@ -160,35 +162,45 @@ def test_degenerate_path_and_duplicate_vertices():
 @pytest.mark.parametrize('feed', [0.0, -0.1, math.nan, math.inf])
 def test_invalid_feed_rate(feed):
     verdict = Guard(ORTHO, GuardConfig()).plan_target([0.3, 0.3], [0.4, 0.4], feed_rate=feed)
-    assert verdict.code == Code.INVALID_FEED_RATE
+    assert verdict.code == GuardCode.INVALID_FEED_RATE
     assert 'feed_rate' in verdict.reason and '> 0' in verdict.reason
 
 
 def test_too_many_samples():
     guard = Guard(ORTHO, GuardConfig(max_samples=100))
     verdict = guard.plan_target([0.1, 0.1], [0.5, 0.1])  # 400 samples at 1 mm
-    assert verdict.code == Code.TOO_MANY_SAMPLES and 'max_samples 100' in verdict.reason
+    assert verdict.code == GuardCode.TOO_MANY_SAMPLES and 'max_samples 100' in verdict.reason
     guard = Guard(ORTHO, GuardConfig(max_setpoints=10))
     verdict = guard.plan_path([0.1, 0.1], [[0.5, 0.1], [0.5, 0.5], [0.1, 0.5]])
-    assert verdict.code == Code.TOO_MANY_SAMPLES and 'max_setpoints 10' in verdict.reason
+    assert verdict.code == GuardCode.TOO_MANY_SAMPLES and 'max_setpoints 10' in verdict.reason
 
 
 def test_timing_failed_is_a_value():
     # Ruckig refuses a feed this small; the guard turns it into a verdict.
     verdict = Guard(ORTHO, GuardConfig()).plan_target([0.3, 0.3], [0.4, 0.4], feed_rate=1e-300)
-    assert verdict.code == Code.TIMING_FAILED and 'Ruckig' in verdict.reason
+    assert verdict.code == GuardCode.TIMING_FAILED and 'Ruckig' in verdict.reason
 
 
 def test_config_errors_name_the_field_and_bound():
     with pytest.raises(ValueError, match=r'lambda_min .* must be < lambda_max'):
         GuardConfig(lambda_min=3.0, lambda_max=2.0)
-    with pytest.raises(ValueError, match=r'sample_spacing must be a finite number > 0'):
+    with pytest.raises(ValueError, match=r'sample_spacing must be in \[1e-07, 10\] m'):
         GuardConfig(sample_spacing=0.0)
     with pytest.raises(ValueError, match=r'serial_margin must be in \[0, 1\)'):
         GuardConfig(serial_margin=1.5)
-    with pytest.raises(ValueError, match=r'max_joint_jerk must be two finite values > 0'):
+    with pytest.raises(ValueError, match=r'max_joint_jerk must be > 0 m/s\^3 \(each value\)'):
         GuardConfig(max_joint_jerk=(1.0, -1.0))
+    with pytest.raises(ValueError, match=r'max_joint_jerk must have 2 values'):
+        GuardConfig(max_joint_jerk=(1.0,))
     assert GuardConfig(feed_rate=1).feed_rate == 1.0
+
+
+def test_config_fields_are_the_parameter_table():
+    fields = [f.name for f in dataclasses.fields(GuardConfig)]
+    assert fields == [spec.name for spec in GUARD_PARAMETERS]
+    defaults = GuardConfig()
+    for spec in GUARD_PARAMETERS:
+        assert getattr(defaults, spec.name) == spec.default and spec.description
 
 
 # -------------------------------------------------------------- sample codes
@@ -199,7 +211,7 @@ def test_outside_work_area():
     points, _ = grid(start, [target], config.sample_spacing)
     index = int(np.flatnonzero(points[:, 0] > ORTHO.work_area.width)[0])
     verdict = Guard(ORTHO, config).plan_target(start, target)
-    assert_offence(verdict, Code.OUTSIDE_WORK_AREA, index, 0, points[index])
+    assert_offence(verdict, GuardCode.OUTSIDE_WORK_AREA, index, 0, points[index])
     assert verdict.request == 'tool_target'
     # Measures cover the samples up to the offending one.
     ev = kin.evaluate(ORTHO.geometry, ORTHO.work_area.to_base(points[:index + 1]))
@@ -209,7 +221,7 @@ def test_outside_work_area():
 
 def test_start_outside_the_work_area_is_sample_zero():
     verdict = Guard(ORTHO, GuardConfig()).plan_target([-0.01, 0.3], [0.3, 0.3])
-    assert_offence(verdict, Code.OUTSIDE_WORK_AREA, 0, 0, [-0.01, 0.3])
+    assert_offence(verdict, GuardCode.OUTSIDE_WORK_AREA, 0, 0, [-0.01, 0.3])
     assert 'start of the motion' in verdict.reason
 
 
@@ -228,7 +240,7 @@ def test_no_ik_solution():
     points, _ = grid(start, [p1, p2], config.sample_spacing)
     assert len(points) == 4
     verdict = Guard(machine, config).plan_path(start, [p1, p2])
-    assert_offence(verdict, Code.NO_IK_SOLUTION, 3, 1, p2)
+    assert_offence(verdict, GuardCode.NO_IK_SOLUTION, 3, 1, p2)
 
 
 def test_outside_joint_range():
@@ -242,7 +254,7 @@ def test_outside_joint_range():
     index, ev = first_failing(machine, points, lambda ev: (ev.joints > drho).any(axis=1))
     assert_gap(ev.joints[index - 1].max(), drho)
     verdict = Guard(machine, config).plan_target(start, target)
-    assert_offence(verdict, Code.OUTSIDE_JOINT_RANGE, index, 0, points[index])
+    assert_offence(verdict, GuardCode.OUTSIDE_JOINT_RANGE, index, 0, points[index])
     assert f'{drho:.6f}' in verdict.reason
 
 
@@ -261,17 +273,17 @@ def test_other_assembly_mode():
     assert sign == -machine.geometry.assembly_mode
     assert ((joints >= 0) & (joints <= machine.geometry.joint_range)).all()
     verdict = Guard(machine, config).plan_path(start, [p1, p2])
-    assert_offence(verdict, Code.OTHER_ASSEMBLY_MODE, 2, 1, p2)
+    assert_offence(verdict, GuardCode.OTHER_ASSEMBLY_MODE, 2, 1, p2)
 
 
 @pytest.mark.parametrize('code, changes, target, predicate, measure, bound', [
-    (Code.NEAR_SERIAL_SINGULARITY, dict(serial_margin=0.95), [0.56, 0.55],
+    (GuardCode.NEAR_SERIAL_SINGULARITY, dict(serial_margin=0.95), [0.56, 0.55],
      lambda ev, b: ev.serial_distance < b, lambda ev: ev.serial_distance, 0.95),
-    (Code.NEAR_PARALLEL_SINGULARITY, dict(parallel_margin=0.9), [0.55, 0.55],
+    (GuardCode.NEAR_PARALLEL_SINGULARITY, dict(parallel_margin=0.9), [0.55, 0.55],
      lambda ev, b: ev.parallel_distance < b, lambda ev: ev.parallel_distance, 0.9),
-    (Code.LAMBDA_ABOVE_MAX, dict(lambda_max=1.5), [0.55, 0.55],
+    (GuardCode.LAMBDA_ABOVE_MAX, dict(lambda_max=1.5), [0.55, 0.55],
      lambda ev, b: ev.lambda1 > b, lambda ev: ev.lambda1, 1.5),
-    (Code.LAMBDA_BELOW_MIN, dict(lambda_min=0.75), [0.55, 0.55],
+    (GuardCode.LAMBDA_BELOW_MIN, dict(lambda_min=0.75), [0.55, 0.55],
      lambda ev, b: ev.lambda2 < b, lambda ev: ev.lambda2, 0.75),
 ])
 def test_margin_and_lambda_codes(code, changes, target, predicate, measure, bound):
@@ -302,12 +314,12 @@ def test_a_lambda_bound_crossed_between_admissible_vertices_is_found():
     points, _ = grid(a, [b], config.sample_spacing)
     index, _ = first_failing(machine, points, lambda ev: ev.lambda1 > 2.5)
     verdict = Guard(machine, config).plan_target(a, b)
-    assert_offence(verdict, Code.LAMBDA_ABOVE_MAX, index, 0, points[index])
+    assert_offence(verdict, GuardCode.LAMBDA_ABOVE_MAX, index, 0, points[index])
     assert 0 < index < len(points) - 1
     # ... and with a spacing longer than the segment (only the two ends are
     # grid samples): the certification refines the interval and finds it.
     coarse = Guard(machine, GuardConfig(lambda_max=2.5, sample_spacing=10.0)).plan_target(a, b)
-    assert coarse.code == Code.LAMBDA_ABOVE_MAX and coarse.index == 1
+    assert coarse.code == GuardCode.LAMBDA_ABOVE_MAX and coarse.index == 1
     found = kin.evaluate(machine.geometry, machine.work_area.to_base([[coarse.x, coarse.y]]))
     assert found.lambda1[0] > 2.5
     # The point lies strictly between the two ends, on the segment.
@@ -327,7 +339,7 @@ def test_grazing_the_bound_is_rejected_as_not_certified():
     ev = kin.evaluate(machine.geometry, machine.work_area.to_base(dense))
     assert 2.9999 < ev.lambda1.max() < 3.0
     verdict = Guard(machine, GuardConfig()).plan_target(a, b)
-    assert verdict.code == Code.LAMBDA_ABOVE_MAX
+    assert verdict.code == GuardCode.LAMBDA_ABOVE_MAX
     assert 'could exceed lambda_max' in verdict.reason
     # With headroom the same motion is admitted.
     assert Guard(machine, GuardConfig(lambda_max=3.01)).plan_target(a, b).accepted
@@ -361,7 +373,7 @@ def test_admitted_path_starts_ends_and_stops_at_the_vertices():
     start = np.array([0.1, 0.1])
     poses = np.array([[0.5, 0.1], [0.5, 0.5], [0.1, 0.5]])
     verdict = Guard(machine, GuardConfig()).plan_path(start, poses)
-    assert verdict.accepted and verdict.code == Code.OK, verdict.reason
+    assert verdict.accepted and verdict.code == CommonCode.OK, verdict.reason
     traj = verdict.trajectory
     assert traj.times[0] == 0.0 and (np.diff(traj.times) > 0).all()
     assert verdict.duration == traj.times[-1]
@@ -457,13 +469,19 @@ def test_a_segment_on_a_ruckig_case_boundary_is_timed():
     assert (np.abs(np.diff(traj.accelerations, axis=0)) / dt <= 10.0 * (1 + 1e-9)).all()
 
 
+def path_derivatives_w(machine, points, tangents, *curvature):
+    """kinematics.path_derivatives for points and unit tangents in {w}."""
+    area = machine.work_area
+    return kin.path_derivatives(machine.geometry, area.to_base(points),
+                                np.asarray(tangents) @ area.rotation.T, *curvature)
+
+
 def test_path_derivatives_match_finite_differences_of_ik():
-    guard = Guard(ORTHO, GuardConfig())
     area = ORTHO.work_area
     start, direction = np.array([0.2, 0.1]), np.array([0.6, 0.8])
     s = np.linspace(0.0, 0.4, 4001)
     points = start + s[:, None] * direction
-    rho, d1, d2, d3 = guard._path_derivatives(points, direction)
+    rho, d1, d2, d3 = path_derivatives_w(ORTHO, points, direction)
     ik = kin.inverse_kinematics(ORTHO.geometry, area.to_base(points))[0]
     assert np.allclose(rho, ik, atol=1e-12)
     h = s[1] - s[0]
@@ -688,7 +706,7 @@ def test_blended_arc_keeps_the_joint_limits(rounds, monkeypatch):
     # rounds 0: no local slowing, only the exact fallback (the motion between
     # two stops slowed as a whole).
     if rounds is not None:
-        monkeypatch.setattr(guard_module, 'TIMING_ROUNDS', rounds)
+        monkeypatch.setattr(timing_module, 'TIMING_ROUNDS', rounds)
     program = parse_gcode('G21 G90 G1 X100 Y300\nG2 X300 Y500 I200 J0\nG1 X500')
     points = np.asarray(program.points)
     config = GuardConfig(feed_rate=0.3, blend_tolerance=2e-5, max_joint_velocity=(0.2, 0.2),
@@ -728,15 +746,18 @@ def test_a_corner_on_the_work_area_edge_is_blended_inward_one_outside_is_rejecte
     curve = sample_piece(path, int(np.flatnonzero(path.kind == 1)[0]))
     assert curve[:, 1].min() > 0.0  # the blend alone would be inside ...
     verdict = Guard(ORTHO, config).plan_path(start, [outside, after])
-    assert verdict.code == Code.OUTSIDE_WORK_AREA and verdict.segment == 0, verdict.reason
+    assert verdict.code == GuardCode.OUTSIDE_WORK_AREA and verdict.segment == 0, verdict.reason
     assert (verdict.x, verdict.y) == (outside[0], outside[1]) and 'corner' in verdict.reason
     assert verdict.index == math.ceil(path.lengths[0] / config.sample_spacing) + 1
 
 
 def lambda_ridge_corner(inside):
-    """A 40 deg corner of biglide2 pointing into the band lambda1 > 2.9 around
-    rho1 = rho2 (lambda1 = 3 on it), ``inside`` (m) across the band's edge,
-    with 20 mm legs that leave the band within 0.6 mm of the corner."""
+    """A 40 deg corner of biglide2 pointing into the band lambda1 > 2.9.
+
+    The band lies around rho1 = rho2 (lambda1 = 3 on it); the corner is
+    ``inside`` (m) across the band's edge, with 20 mm legs that leave the
+    band within 0.6 mm of the corner.
+    """
     machine = BIGLIDE2
     on_ridge = workpiece(machine, [0.26, 0.26])
     lam = lambda x: kin.evaluate(machine.geometry, machine.work_area.to_base(  # noqa: E731
@@ -756,7 +777,7 @@ def test_the_guard_checks_the_blend_not_the_corner_it_replaces():
     config = GuardConfig(lambda_max=2.9)
     # The corner itself is beyond lambda_max: exact stops are rejected there.
     exact = Guard(machine, config).plan_path(start, poses)
-    assert exact.code == Code.LAMBDA_ABOVE_MAX, exact.reason
+    assert exact.code == GuardCode.LAMBDA_ABOVE_MAX, exact.reason
     assert np.hypot(exact.x - poses[0][0], exact.y - poses[0][1]) < 6e-4
     # A 2 mm blend cuts the tip off, 1 mm from the corner: admitted, and the
     # interpolated motion stays below lambda_max.
@@ -768,7 +789,7 @@ def test_the_guard_checks_the_blend_not_the_corner_it_replaces():
     # A 0.1 mm blend still crosses the bound: rejected on the blend itself
     # (off the polyline, within the tolerance), the straight pieces are fine.
     narrow = Guard(machine, config.replace(blend_tolerance=1e-4)).plan_path(start, poses)
-    assert narrow.code == Code.LAMBDA_ABOVE_MAX and narrow.segment == 0, narrow.reason
+    assert narrow.code == GuardCode.LAMBDA_ABOVE_MAX and narrow.segment == 0, narrow.reason
     off = distance_to_polyline(np.array([[narrow.x, narrow.y]]), np.vstack([start, poses]))[0]
     assert 1e-7 < off <= 1e-4
     found = kin.evaluate(machine.geometry, machine.work_area.to_base([[narrow.x, narrow.y]]))
@@ -776,7 +797,6 @@ def test_the_guard_checks_the_blend_not_the_corner_it_replaces():
 
 
 def test_path_derivatives_along_a_blend_match_finite_differences_of_ik():
-    guard = Guard(ORTHO, GuardConfig())
     path = blended([0.1, 0.2], [[0.3, 0.25], [0.45, 0.45]], 2e-3)
     p = int(np.flatnonzero(path.kind == 1)[0])
     s = np.linspace(0.0, path.lengths[p], 4001)
@@ -785,13 +805,13 @@ def test_path_derivatives_along_a_blend_match_finite_differences_of_ik():
     # s is the arc length: unit speed along the curve.
     assert np.allclose(np.linalg.norm(np.gradient(points, h, axis=0), axis=1)[1:-1], 1.0,
                        atol=1e-6)
-    rho, d1, d2, d3 = guard._path_derivatives(points, tangents, kappa, kappa_s)
+    rho, d1, d2, d3 = path_derivatives_w(ORTHO, points, tangents, kappa, kappa_s)
     ik = kin.inverse_kinematics(ORTHO.geometry, ORTHO.work_area.to_base(points))[0]
     assert np.allclose(rho, ik, atol=1e-12)
     assert np.allclose(np.gradient(ik, h, axis=0)[2:-2], d1[2:-2], atol=1e-6)
     assert np.allclose(np.gradient(d1, h, axis=0)[2:-2], d2[2:-2], atol=1e-3)
     assert np.allclose(np.gradient(d2, h, axis=0)[2:-2], d3[2:-2], rtol=1e-3, atol=1e-1)
-    assert np.abs(d2).max() > 10 * np.abs(guard._path_derivatives(points, tangents)[2]).max()
+    assert np.abs(d2).max() > 10 * np.abs(path_derivatives_w(ORTHO, points, tangents)[2]).max()
 
 
 # ------------------------------------------------------------- property test
@@ -875,8 +895,9 @@ def test_property_admitted_trajectories_stay_inside_the_bounds(motion):
     event(f'{machine.name}: {verdict.code.value}'
           f'{" with blends" if verdict.blended_corners else ""}')
     if not verdict.accepted:
-        assert isinstance(verdict, Verdict) and verdict.code in set(Code)
-        assert verdict.code != Code.TIMING_FAILED, verdict.reason  # a checked motion is timed
+        assert isinstance(verdict, Verdict)
+        assert verdict.code in set(GuardCode) | {CommonCode.OK, CommonCode.NON_FINITE}
+        assert verdict.code != GuardCode.TIMING_FAILED, verdict.reason  # a checked motion is timed
         if verdict.index >= 0:  # the offending point is on the path (or its corner)
             offender = np.array([[verdict.x, verdict.y]])
             assert distance_to_polyline(offender, polyline)[0] <= blend + 1e-9

@@ -1,0 +1,49 @@
+"""The guard's verdict codes (``guard_status`` key ``code``), declared once.
+
+``OK`` and ``NON_FINITE`` are :class:`pkm_control.outcome.CommonCode`
+members, shared with every layer, and are not repeated here.  Besides the
+guard's own codes, :class:`GuardCode` holds the two that ``ik_node``
+answers with before the guard is asked (``NO_FEEDBACK``, ``BUSY``), so
+that one table holds every code a ``guard_status`` can carry.
+"""
+
+from __future__ import annotations
+
+from pkm_control.outcome import CodeEnum
+
+__all__ = ['GuardCode']
+
+
+class GuardCode(CodeEnum):
+    """Why a target or a path was rejected (the value is the UPPER_SNAKE name)."""
+
+    MISSING_COORDINATE = 'MISSING_COORDINATE', ('a point is missing or does not have two '
+                                                'coordinates')
+    UNKNOWN_FRAME = 'UNKNOWN_FRAME', ('frame_id is neither the workpiece frame (or empty) nor '
+                                      'the base frame')
+    EMPTY_PATH = 'EMPTY_PATH', 'the path has no poses'
+    DEGENERATE_PATH = 'DEGENERATE_PATH', 'the motion has no length: every pose is at the start'
+    INVALID_FEED_RATE = 'INVALID_FEED_RATE', 'the feed rate is not a finite number > 0'
+    TOO_MANY_SAMPLES = 'TOO_MANY_SAMPLES', ('the check needs more than max_samples samples, or '
+                                            'the trajectory more than max_setpoints setpoints')
+    OUTSIDE_WORK_AREA = 'OUTSIDE_WORK_AREA', ('a sample lies outside the work area [0, width] x '
+                                              '[0, height]')
+    NO_IK_SOLUTION = 'NO_IK_SOLUTION', 'a sample is farther than the strut length from a rail'
+    OUTSIDE_JOINT_RANGE = 'OUTSIDE_JOINT_RANGE', ('a sample needs a slider outside [0, '
+                                                  'joint_range]')
+    OTHER_ASSEMBLY_MODE = 'OTHER_ASSEMBLY_MODE', ('a sample is reachable only in the other '
+                                                  'assembly mode')
+    NEAR_SERIAL_SINGULARITY = 'NEAR_SERIAL_SINGULARITY', (
+        'serial distance below serial_margin (at a sample, or not certified between samples)')
+    NEAR_PARALLEL_SINGULARITY = 'NEAR_PARALLEL_SINGULARITY', (
+        'parallel distance below parallel_margin (at a sample, or not certified between '
+        'samples)')
+    LAMBDA_ABOVE_MAX = 'LAMBDA_ABOVE_MAX', ('lambda1 above lambda_max (at a sample, or not '
+                                            'certified between samples)')
+    LAMBDA_BELOW_MIN = 'LAMBDA_BELOW_MIN', ('lambda2 below lambda_min (at a sample, or not '
+                                            'certified between samples)')
+    TIMING_FAILED = 'TIMING_FAILED', 'Ruckig or the setpoint refinement failed (reason says how)'
+    # Answered by ik_node before the guard is asked.
+    NO_FEEDBACK = 'NO_FEEDBACK', ('no recent joint_states with both joint names, or their '
+                                  'direct kinematics failed: the start is unknown')
+    BUSY = 'BUSY', 'a motion is running; nothing was published'

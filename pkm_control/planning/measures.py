@@ -1,0 +1,96 @@
+"""The measures the guard bounds, per point: at check samples and at measured joints.
+
+Plain numpy, no ROS.  Check samples keep their measures as the columns of
+one (N, :data:`Column.COUNT`) array (gathering rows of one array is what
+the certification does most), named by :class:`Column`.  A
+:class:`ToolState` is the direct kinematics of measured joints and the
+measures there (``tool_state`` and ``tool_state/metrics`` of ik_node).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from pkm_control import kinematics as kin
+from pkm_control.kinematics import PointStatus
+
+__all__ = ['Column', 'evaluate_measures', 'SeenMeasures', 'seen_measures', 'ToolState',
+           'tool_state']
+
+
+class Column:
+    """Columns of a measures array (N, COUNT), one row per point."""
+
+    SERIAL = 0         # serial distance c = min_i |B_ii| / L
+    PARALLEL = 1       # parallel distance |det A| / L^2
+    LAMBDA1 = 2        # largest velocity amplification factor
+    LAMBDA2 = 3        # smallest velocity amplification factor
+    RHO1 = 4           # slider 1 position (m)
+    RHO2 = 5           # slider 2 position (m)
+    STATUS = 6         # PointStatus, as a float
+    JOINTS = (RHO1, RHO2)
+    COUNT = 7
+
+
+def evaluate_measures(geometry, work_area, points_w) -> np.ndarray:
+    """The measures (N, Column.COUNT) at tool points ``points_w`` (N, 2) in {w} (m)."""
+    ev = kin.evaluate(geometry, work_area.to_base(points_w))
+    return np.column_stack([ev.serial_distance, ev.parallel_distance, ev.lambda1, ev.lambda2,
+                            ev.joints[:, 0], ev.joints[:, 1], ev.status.astype(float)])
+
+
+class SeenMeasures(NamedTuple):
+    """Extremes of the measures over check samples (the Verdict's fields of that name)."""
+
+    lambda_min_seen: float
+    lambda_max_seen: float
+    parallel_distance_min: float
+    serial_distance_min: float
+
+
+def seen_measures(m) -> dict:
+    """The :class:`SeenMeasures` of measures ``m`` as Verdict fields ({} if none is finite)."""
+    ok = np.isfinite(m[:, Column.LAMBDA1]) & np.isfinite(m[:, Column.LAMBDA2])
+    if not ok.any():
+        return {}
+    m = m[ok]
+    return SeenMeasures(float(m[:, Column.LAMBDA2].min()), float(m[:, Column.LAMBDA1].max()),
+                        float(m[:, Column.PARALLEL].min()),
+                        float(m[:, Column.SERIAL].min()))._asdict()
+
+
+@dataclasses.dataclass(frozen=True)
+class ToolState:
+    """Direct kinematics of measured joints and the measures there.
+
+    ``status`` is a :class:`~pkm_control.kinematics.PointStatus`; the
+    point and the measures are NaN when there is no DK solution.
+    """
+
+    status: int
+    point: np.ndarray          # {w} (m)
+    point_base: np.ndarray     # {b} (m)
+    lambda1: float
+    lambda2: float
+    parallel_distance: float
+    serial_distance: float
+    in_work_area: bool
+
+
+def tool_state(geometry, work_area, joints) -> ToolState:
+    """The :class:`ToolState` at slider positions ``joints`` (2,) (m)."""
+    joints = np.asarray(joints, dtype=float).reshape(2)
+    point_b, status = kin.direct_kinematics(geometry, joints)
+    nan = math.nan
+    if status not in (PointStatus.OK, PointStatus.OUTSIDE_JOINT_RANGE):
+        return ToolState(int(status), np.full(2, nan), np.full(2, nan), nan, nan, nan, nan,
+                         False)
+    ev = kin.evaluate(geometry, point_b[None, :])
+    point_w = work_area.to_workpiece(point_b)
+    return ToolState(int(status), point_w, point_b, float(ev.lambda1[0]), float(ev.lambda2[0]),
+                     float(ev.parallel_distance[0]), float(ev.serial_distance[0]),
+                     bool(work_area.contains(point_w[None, :])[0]))

@@ -1,0 +1,260 @@
+"""Time parameterisation: joint rates along the timed path, scaled into the joint limits.
+
+Plain numpy, no ROS.  The joint rates follow exactly from the path
+derivatives of the closed-form IK (:func:`pkm_control.kinematics.path_derivatives`):
+rho_dot = rho' s_dot, rho_ddot = rho'' s_dot^2 + rho' s_ddot, rho_dddot =
+rho''' s_dot^3 + 3 rho'' s_dot s_ddot + rho' s_dddot, with rho' = J^-1 t
+and the curvature and its derivative in rho'' and rho'''.  They are
+evaluated on a dense grid of every profile phase and of every blend; where
+a joint limit would be exceeded the pieces concerned are slowed by the
+time scaling that brings their worst ratio back to 1 (velocity ~ 1/k,
+acceleration ~ 1/k^2, jerk ~ 1/k^3, applied to their cap and limits: exact
+for Ruckig's time-optimal profile of a lone zone), with ``LIMIT_MARGIN``
+for what lies between grid points, and planned again; after
+``TIMING_ROUNDS`` rounds a motion between two stops that still exceeds a
+limit is slowed as a whole by that time scaling, which is exact.  All
+zones are timed at once (numpy over zones).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from pkm_control import kinematics as kin
+from pkm_control.planning.blending import BLEND
+from pkm_control.planning.checks import MIN_SEGMENT
+from pkm_control.planning.codes import GuardCode
+from pkm_control.planning.profiles import PathProfiles, ProfileMaker, TimingError, Zones, \
+    plan_zones
+
+__all__ = ['LIMIT_MARGIN', 'TIMING_ROUNDS', 'KAPPA_MARGIN', 'JOINT_LIMITS', 'PieceGeometry',
+           'JointRates', 'zone_geometry', 'joint_rates', 'TimedPath', 'TimingSummary', 'Timer']
+
+# Joint-rate limits are verified on grid points; the feed is scaled to leave
+# this relative margin for the rates between them (they change by far less
+# than 1 % between grid points spaced sample_spacing apart).
+LIMIT_MARGIN = 0.01
+# Rounds of local slowing before a motion between stops is slowed as a whole.
+TIMING_ROUNDS = 6
+# The blend speed cap keeps kappa v^2 this far below max_tool_acceleration
+# (kappa_max is sampled on SHAPE_POINTS points of the blend).
+KAPPA_MARGIN = 0.01
+# The joint limits of GuardConfig in the order of the ratios (row of the
+# limits array: velocity, acceleration, jerk).
+JOINT_LIMITS = ('max_joint_velocity', 'max_joint_acceleration', 'max_joint_jerk')
+_SLOWED = 1.0 + 1e-9  # a time scaling above this slows
+
+
+class PieceGeometry(NamedTuple):
+    """The executed path at some path coordinates: pieces and differential geometry ({w})."""
+
+    pieces: np.ndarray          # (N,)
+    points: np.ndarray          # (N, 2) (m)
+    tangents: np.ndarray        # unit, (N, 2)
+    curvatures: np.ndarray      # kappa (1/m, + = left turn), (N,)
+    curvature_rates: np.ndarray  # dkappa/ds (1/m^2), (N,)
+
+
+class JointRates(NamedTuple):
+    """The timed motion at some instants: tool points and the joints' motion."""
+
+    points: np.ndarray         # tool points in {w} (m), (N, 2)
+    joints: np.ndarray         # rho (m), (N, 2)
+    velocities: np.ndarray     # m/s, (N, 2)
+    accelerations: np.ndarray  # m/s^2, (N, 2)
+    jerks: np.ndarray          # m/s^3, (N, 2)
+    speeds: np.ndarray         # tool speed s_dot (m/s), (N,)
+    pieces: np.ndarray         # piece of the executed path, (N,)
+
+
+def zone_geometry(path, zones: Zones, zone, s) -> PieceGeometry:
+    """The path at ``s`` (m from the start of zone ``zone``, per point)."""
+    u = zones.offsets[zone] + s
+    piece = path.piece_at(u, zones.first[zone], zones.last[zone])
+    return PieceGeometry(piece, *path.geometry(piece, u - path.offsets[piece]))
+
+
+def joint_rates(geometry, work_area, path, zones, prof: PathProfiles, zone, times,
+                phase=None, at: PieceGeometry = None) -> JointRates:
+    """The joints' motion at ``times`` (s from the start of zone ``zone``, per point).
+
+    :param geometry: The machine's :class:`~pkm_control.kinematics.Geometry`.
+    :param work_area: Its :class:`~pkm_control.kinematics.WorkArea` ({w} in {b}).
+    :param phase: If given, ``times`` are into this profile phase.
+    :param at: The path's :class:`PieceGeometry` there when known already.
+    """
+    if phase is None:
+        s, sd, sdd, sddd = prof.state(zone, times)
+    else:
+        s, sd, sdd, sddd = prof.state_in(zone, phase, times)
+    if at is None:
+        at = zone_geometry(path, zones, zone, s)
+    # Rotations keep unit tangents and the sign of the curvature.
+    points_b = work_area.to_base(at.points)
+    tangents_b = at.tangents @ work_area.rotation.T
+    if at.curvatures.any() or at.curvature_rates.any():
+        d = kin.path_derivatives(geometry, points_b, tangents_b, at.curvatures,
+                                 at.curvature_rates)
+    else:
+        d = kin.path_derivatives(geometry, points_b, tangents_b)
+    vel = d.d1 * sd[:, None]
+    acc = d.d2 * (sd * sd)[:, None] + d.d1 * sdd[:, None]
+    jerk = (d.d3 * (sd ** 3)[:, None] + 3.0 * d.d2 * (sd * sdd)[:, None]
+            + d.d1 * sddd[:, None])
+    return JointRates(at.points, d.joints, vel, acc, jerk, sd, at.pieces)
+
+
+class TimedPath(NamedTuple):
+    """The outcome of :meth:`Timer.time`: zones, their profiles and the slowing."""
+
+    zones: Zones
+    profiles: PathProfiles
+    caps: np.ndarray    # per piece, the speed cap before slowing (m/s)
+    scale: np.ndarray   # per piece, the time scaling the joint limits needed (>= 1)
+    limit: np.ndarray   # per piece, which limit decided it (JOINT_LIMITS index * 2 + joint)
+
+
+class TimingSummary(NamedTuple):
+    """What the Verdict says of an admitted motion's timing."""
+
+    feed_used: float    # m/s
+    feed_limited: bool
+    limiting: str       # e.g. 'max_joint_velocity[1]', '' if not limited
+    peak_speed: float   # m/s
+    message: str
+
+
+class Timer:
+    """Times executed paths of one machine within the tool and joint limits.
+
+    :param config: The :class:`~pkm_control.planning.config.GuardConfig`.
+    :param geometry: The machine's :class:`~pkm_control.kinematics.Geometry`.
+    :param work_area: Its :class:`~pkm_control.kinematics.WorkArea` ({w}).
+    """
+
+    def __init__(self, config, geometry, work_area):
+        self.config = config
+        self.geometry = geometry
+        self.work_area = work_area
+        self.profile_maker = ProfileMaker()
+
+    def joint_rates(self, path, zones, prof, zone, times, phase=None, at=None) -> JointRates:
+        """:func:`joint_rates` on this machine."""
+        return joint_rates(self.geometry, self.work_area, path, zones, prof, zone, times,
+                           phase, at)
+
+    def _piece_ratios(self, path, zones, prof, limits):
+        """Per piece, the worst joint-limit ratio on the verification grid, and which.
+
+        The ratio is a time-scaling factor (|v|/v_max, sqrt(|a|/a_max),
+        cbrt(|j|/j_max)); which is JOINT_LIMITS index * 2 + joint.
+        """
+        zone, phase, tau = prof.grid(self.config.sample_spacing)
+        rates = [self.joint_rates(path, zones, prof, zone, tau, phase)]
+        blends = np.flatnonzero(path.kind == BLEND)
+        if len(blends):
+            # At the blends' arc-length table (ARC_CELLS + 1 points per blend,
+            # where the curvature and so the joint rates change): known
+            # points, no inversion.
+            piece, local, *shape = path.table_geometry(blends)
+            z = zones.zone_of[piece]
+            s = path.offsets[piece] - zones.offsets[z] + local
+            rates.append(self.joint_rates(path, zones, prof, z, prof.time_at(z, s),
+                                          at=PieceGeometry(piece, *shape)))
+        vel, acc, jerk, piece = (np.concatenate([getattr(r, name) for r in rates])
+                                 for name in ('velocities', 'accelerations', 'jerks', 'pieces'))
+        with np.errstate(invalid='ignore'):
+            point = np.concatenate([np.abs(vel) / limits[0], np.sqrt(np.abs(acc) / limits[1]),
+                                    np.cbrt(np.abs(jerk) / limits[2])], axis=1)
+        if not np.isfinite(point).all():
+            p = int(piece[np.flatnonzero(~np.isfinite(point).all(axis=1))[0]])
+            raise TimingError(GuardCode.TIMING_FAILED,
+                              f'joint rates on segment {path.poses[p]} are not finite')
+        which = point.argmax(axis=1)
+        worst = point[np.arange(len(point)), which]
+        ratio = np.zeros(path.count)
+        np.maximum.at(ratio, piece, worst)
+        hit = worst == ratio[piece]
+        limit = np.zeros(path.count, dtype=np.int64)
+        limit[piece[hit]] = which[hit]
+        return ratio, limit
+
+    def time(self, path, feed) -> TimedPath:
+        """Zones and profiles of ``path`` at ``feed`` (m/s) within every limit.
+
+        :raises TimingError: TIMING_FAILED when Ruckig or the joint rates fail.
+        """
+        cfg = self.config
+        limits = np.array([getattr(cfg, name) for name in JOINT_LIMITS])  # (limit, joint)
+        blend = path.kind == BLEND
+        with np.errstate(divide='ignore'):
+            curve_cap = np.sqrt(cfg.max_tool_acceleration
+                                / (path.kappa_max * (1.0 + KAPPA_MARGIN)))
+        caps = np.where(blend, np.minimum(feed, curve_cap), feed)
+        scale = np.ones(path.count)   # time scaling per piece for the joint limits
+        limit = np.zeros(path.count, dtype=np.int64)
+        spans = np.concatenate([[0], np.cumsum(path.stop[:-1])])
+        tiny = MIN_SEGMENT * self.geometry.strut_length
+        for rounds in range(TIMING_ROUNDS + 1):
+            zones = plan_zones(path, caps / scale, cfg.max_tool_acceleration / scale ** 2,
+                               cfg.max_tool_jerk / scale ** 3, tiny)
+            prof = self.profile_maker.profiles(zones)
+            ratio, worst = self._piece_ratios(path, zones, prof, limits)
+            factor = ratio * (1.0 + LIMIT_MARGIN)
+            over = factor > _SLOWED
+            if not over.any():
+                break
+            limit[over] = worst[over]
+            if rounds == TIMING_ROUNDS:
+                # The exact fallback: slow each offending motion between stops as a whole.
+                span_factor = np.ones(int(spans[-1]) + 1)
+                np.maximum.at(span_factor, spans[over], factor[over])
+                prof = prof.slowed(span_factor[zones.spans])
+                for span in np.flatnonzero(span_factor > 1.0):
+                    # Pieces slowed only with their span: by its worst limit.
+                    members = spans == span
+                    worst_piece = np.flatnonzero(members)[np.argmax(factor[members])]
+                    limit[members & (scale <= _SLOWED)] = limit[worst_piece]
+                scale *= span_factor[spans]
+                break
+            scale[over] *= factor[over]
+        return TimedPath(zones, prof, caps, scale, limit)
+
+    def summary(self, path, feed, timed: TimedPath, samples) -> TimingSummary:
+        """The feed used, what limited it and the Verdict's message.
+
+        :param samples: The motion's :class:`~pkm_control.planning.verdict.JointSamples`.
+        """
+        cfg = self.config
+        scale, limit = timed.scale, timed.limit
+        # As with exact stops, the feed used is the requested one over the
+        # largest time scaling the joint limits needed (on a blend that also
+        # runs slower for its curvature, the speed there is lower still).
+        slowed = scale > _SLOWED
+        feed_used = float(feed / scale.max())
+        peak_speed = float(timed.profiles.speed_range()[1].max())
+        if slowed.any():
+            k = int(np.argmax(scale))
+            which, joint = divmod(int(limit[k]), 2)
+            name = JOINT_LIMITS[which]
+            limiting = f'{name}[{joint}]'
+            segments = len(np.unique(path.poses[slowed]))
+            message = (f'accepted: feed limited by {name} of slider {joint + 1} to '
+                       f'{feed_used:.6g} m/s on segment {path.poses[k]} (requested '
+                       f'{feed:.6g} m/s; {segments} of {len(np.unique(path.poses))} segments '
+                       f'slowed)')
+        else:
+            limiting = ''
+            message = f'accepted at feed {feed:.6g} m/s'
+        message += (f', {path.total_length:.6f} m in {samples.times[-1]:.3f} s, '
+                    f'{len(samples.times)} setpoints')
+        if path.blend_count:
+            blend = path.kind == BLEND
+            corner_speeds = (timed.caps / scale)[blend]
+            slowest = int(np.flatnonzero(blend)[np.argmin(corner_speeds)])
+            message += (f', {path.blend_count} corners blended within '
+                        f'{cfg.blend_tolerance:g} m (slowest {corner_speeds.min():.3g} m/s at '
+                        f'segment {path.poses[slowest]}), {path.stop_count - 1} exact stops')
+        return TimingSummary(feed_used, bool(slowed.any()), limiting, peak_speed, message)
