@@ -65,8 +65,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from pkm_control.planning.guard import (BLEND_MAX_ANGLE_LIMIT, Code, Guard, GuardConfig, Verdict,
-                               resolve_frame)
+from pkm_control.outcome import CommonCode
+from pkm_control.planning import (BLEND_MAX_ANGLE_LIMIT, Guard, GuardCode, GuardConfig, Verdict,
+                                  resolve_frame)
 from pkm_control.kinematics import Geometry, GeometryError
 from pkm_control.machine import Machine
 from pkm_control.ros.common import (GEOMETRY_PARAMETERS, STATUS_QOS, STREAM_QOS,
@@ -292,7 +293,7 @@ class IkNode(Node):
         self.sequence += 1
         point = msg.point
         if not math.isfinite(point.z):
-            verdict = Verdict(Code.NON_FINITE, f'target: z = {point.z!r} is not finite',
+            verdict = Verdict(CommonCode.NON_FINITE, f'target: z = {point.z!r} is not finite',
                               request='tool_target', segment=0)
         else:
             verdict = self._plan('tool_target', [(point.x, point.y)],
@@ -311,7 +312,7 @@ class IkNode(Node):
 
     def _plan(self, request, points, frames) -> Verdict:
         if self.busy():
-            return Verdict(Code.BUSY, f'{request} refused: {self._busy_reason()}; nothing was '
+            return Verdict(GuardCode.BUSY, f'{request} refused: {self._busy_reason()}; nothing was '
                            f'published', request=request)
         known = ('', self.workpiece_frame, self.base_frame)
         for frame in frames:
@@ -334,11 +335,11 @@ class IkNode(Node):
                     if self.feedback is None else
                     f'the latest joint_states is {_now() - self.feedback[0]:.3f} s old (more '
                     f'than feedback_timeout {self.feedback_timeout:g} s)')
-            return Verdict(Code.NO_FEEDBACK, f'{request} refused: {what}: the current tool '
+            return Verdict(GuardCode.NO_FEEDBACK, f'{request} refused: {what}: the current tool '
                            f'position is unknown', request=request)
         start = self._start(feedback[1])
         if not np.isfinite(start).all():
-            return Verdict(Code.NO_FEEDBACK, f'{request} refused: the measured joints '
+            return Verdict(GuardCode.NO_FEEDBACK, f'{request} refused: the measured joints '
                            f'{feedback[1].tolist()} m have no direct kinematics solution',
                            request=request)
         return self.guard.plan(start, points, request=request)
