@@ -26,7 +26,16 @@ import sys
 import threading
 import time
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from pkm_control.contract import Topic
 from pkm_control.machine import preset_names
+from pkm_control.ros.common import STATUS_QOS, machine_params
+from pkm_control.tools.exits import ExitCode, epilog
 
 # Start order: the axes first, so that the others find feedback at once.
 NODES = (
@@ -34,18 +43,17 @@ NODES = (
     ('trajectory_node', 'pkm_control.ros.trajectory_node'),
     ('ik_node', 'pkm_control.ros.ik_node'),
 )
-# A node is ready when this topic carries its first message.
+# A node is ready when this topic carries its first message: (topic, type, QoS).
+# trajectory_status is transient local, so a status sent before the watcher
+# matched still counts; the streams are volatile (depth 10).
 READY_TOPIC = {
-    'sim_axes_node': ('joint_states', 'sensor_msgs.msg', 'JointState'),
-    'trajectory_node': ('trajectory_status', 'diagnostic_msgs.msg', 'DiagnosticStatus'),
-    'ik_node': ('tool_state', 'geometry_msgs.msg', 'PointStamped'),
+    'sim_axes_node': (Topic.JOINT_STATES, JointState, 10),
+    'trajectory_node': (Topic.TRAJECTORY_STATUS, DiagnosticStatus, STATUS_QOS),
+    'ik_node': (Topic.TOOL_STATE, PointStamped, 10),
 }
 SEVERE_MARKERS = ('[WARN]', '[ERROR]', '[FATAL]', 'Traceback', 'Error:', 'Exception')
-
-EXIT_OK = 0
-EXIT_NODE_DIED = 1
-EXIT_USAGE = 2
-EXIT_NOT_READY = 6
+# pkm-bringup's own exit statuses; with --run it exits with pkm-send's.
+BRINGUP_EXIT_CODES = (ExitCode.DONE, ExitCode.NODE_DIED, ExitCode.USAGE, ExitCode.NOT_READY)
 
 
 class NodeProcess:
@@ -78,9 +86,11 @@ class NodeProcess:
 
     @property
     def returncode(self):
+        """The process's exit code, None while it runs."""
         return self.proc.poll()
 
     def describe_exit(self) -> str:
+        """How the process ended ('exited with code 1', 'killed by SIGKILL'), for people."""
         code = self.proc.returncode
         if code is None:
             return 'still running'
@@ -107,8 +117,10 @@ def stop_process(proc: subprocess.Popen, timeout: float) -> int:
 
 
 def parse_args(argv):
+    """pkm-bringup's command line."""
     parser = argparse.ArgumentParser(
-        prog='pkm-bringup', description='Start and supervise the pkm_control node set.')
+        prog='pkm-bringup', description='Start and supervise the pkm_control node set.',
+        epilog=epilog(BRINGUP_EXIT_CODES) + '; with --run, the exit code of pkm-send')
     parser.add_argument('--architecture', choices=preset_names(), default='orthoglide',
                         help='machine preset (default orthoglide); selects config/<name>.yaml')
     parser.add_argument('--params-file', help='machine parameter file, loaded after '
@@ -130,6 +142,7 @@ def parse_args(argv):
 
 
 def namespace_arg(namespace: str):
+    """The ``--ros-args`` remapping that puts a node in ``namespace`` ([] for the root)."""
     namespace = namespace.strip('/')
     return ['-r', f'__ns:=/{namespace}'] if namespace else []
 
@@ -138,7 +151,6 @@ class Supervisor:
     """Starts the nodes, watches them, and takes them down together."""
 
     def __init__(self, args):
-        from pkm_control.ros.common import machine_params
         self.args = args
         self.params_args = machine_params(args.architecture, args.params_file)
         self.params_file = self.params_args[-1]
@@ -150,10 +162,12 @@ class Supervisor:
         self._stopping = False
 
     def say(self, text: str) -> None:
+        """One line on stderr, whole even when the nodes' readers echo at once."""
         with self._print_lock:
             print(text, file=sys.stderr, flush=True)
 
     def start(self) -> None:
+        """Start every node with the machine's parameter files, the axes first."""
         ros_args = [*self.params_args, *namespace_arg(self.args.namespace)]
         if self.args.params_file is None:
             # The preset's file names its architecture; say it again so that
@@ -169,24 +183,20 @@ class Supervisor:
                  f'{self.params_file} (logs in {self.log_dir})')
 
     def dead_node(self):
+        """A started node that has exited, or None."""
         for node in self.nodes:
             if node.returncode is not None:
                 return node
         return None
 
     def report_death(self, node) -> None:
+        """Say which node died and how, with the last lines it wrote."""
         self.say(f'[bringup] {node.name} {node.describe_exit()}; shutting the others down')
         for line in list(node.tail)[-8:]:
             self.say(f'[bringup]   {node.name}: {line}')
 
     def wait_ready(self) -> bool:
         """True once every started node has published its ready topic."""
-        import importlib
-
-        import rclpy
-        from rclpy.node import Node
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
         rclpy.init(args=['--ros-args', *namespace_arg(self.args.namespace)])
         watcher = Node('pkm_bringup_watch')
         pending = {n.name: n for n in self.nodes}
@@ -201,13 +211,9 @@ class Supervisor:
                              f'{time.monotonic() - started:.1f} s)')
             return callback
 
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
         for name in list(pending):
-            topic, module, type_name = READY_TOPIC[name]
-            msg_type = getattr(importlib.import_module(module), type_name)
-            subscriptions.append(watcher.create_subscription(
-                msg_type, topic, ready(name), qos if name == 'trajectory_node' else 10))
+            topic, msg_type, qos = READY_TOPIC[name]
+            subscriptions.append(watcher.create_subscription(msg_type, topic, ready(name), qos))
         try:
             deadline = started + self.args.ready_timeout
             while pending and time.monotonic() < deadline and not self._stopping:
@@ -227,6 +233,7 @@ class Supervisor:
             rclpy.shutdown()
 
     def run_sender(self) -> int:
+        """Run ``pkm-send`` on ``--run FILE``; its exit code (NODE_DIED if a node died)."""
         cmd = [sys.executable, '-m', 'pkm_control.tools.send', self.args.run]
         if self.args.namespace:
             cmd += ['--namespace', self.args.namespace]
@@ -243,24 +250,32 @@ class Supervisor:
                 self.report_death(dead)
                 sender.send_signal(signal.SIGINT)
                 sender.wait()
-                return EXIT_NODE_DIED
+                return ExitCode.NODE_DIED
             time.sleep(0.05)
         return sender.returncode
 
     def supervise(self) -> int:
+        """Watch the nodes until Ctrl-C / SIGTERM (DONE) or one dies (NODE_DIED)."""
         self.say('[bringup] all nodes ready; Ctrl-C stops them')
         while not self._stopping:
             dead = self.dead_node()
             if dead is not None:
                 self.report_death(dead)
-                return EXIT_NODE_DIED
+                return ExitCode.NODE_DIED
             time.sleep(0.1)
-        return EXIT_OK
+        return ExitCode.DONE
+
+    @property
+    def stopping(self) -> bool:
+        """Whether Ctrl-C or SIGTERM asked the supervisor to stop."""
+        return self._stopping
 
     def request_stop(self, *_):
+        """Signal handler: stop supervising (the nodes are stopped by :meth:`shutdown`)."""
         self._stopping = True
 
     def shutdown(self) -> None:
+        """Stop every node, the commanders first and the axes last."""
         for node in reversed(self.nodes):  # the commanders first, the axes last
             node.stop()
         for node in self.nodes:
@@ -270,26 +285,27 @@ class Supervisor:
 
 
 def main(argv=None) -> int:
+    """Console script ``pkm-bringup``; returns (and exits with) the exit code."""
     args = parse_args(sys.argv[1:] if argv is None else argv)
     try:
         supervisor = Supervisor(args)
     except FileNotFoundError as error:
         print(f'pkm-bringup: {error}', file=sys.stderr)
-        return EXIT_USAGE
+        return int(ExitCode.USAGE)
     signal.signal(signal.SIGINT, supervisor.request_stop)
     signal.signal(signal.SIGTERM, supervisor.request_stop)
     supervisor.start()
-    code = EXIT_NOT_READY
+    code = ExitCode.NOT_READY
     try:
         if supervisor.wait_ready():
             code = supervisor.run_sender() if args.run else supervisor.supervise()
         elif supervisor.dead_node() is not None:
-            code = EXIT_NODE_DIED
-        elif supervisor._stopping:
-            code = EXIT_OK
+            code = ExitCode.NODE_DIED
+        elif supervisor.stopping:
+            code = ExitCode.DONE
     finally:
         supervisor.shutdown()
-    return code
+    return int(code)
 
 
 if __name__ == '__main__':
