@@ -94,7 +94,9 @@ class TrajectoryKey:
     RUCKIG_ERRORS = 'ruckig_errors'
     RUCKIG_RECOVERIES = 'ruckig_recoveries'
     LAST_RUCKIG_ERROR = 'last_ruckig_error'
-    # Added by trajectory_node (loop timing).
+    # Added by trajectory_node: the machine, the loop rate and its timing.
+    ARCHITECTURE = 'architecture'
+    CONTROL_RATE = 'control_rate'
     MEASURED_RATE = 'measured_rate'
     PERIOD_P50 = 'period_p50'
     PERIOD_P99 = 'period_p99'

@@ -20,10 +20,12 @@ import pytest
 from ruckig import ControlInterface, InputParameter, Ruckig, RuckigError, Synchronization, \
     Trajectory
 
-from pkm_control.runtime import follower as trajectory_module
-from pkm_control.kinematics import Geometry, direct_kinematics
-from pkm_control.runtime.follower import (FollowerConfig, JointLimits, SetpointTrajectory,
-                                    TrajectoryFollower, brake_extrema, validate_setpoint)
+from pkm_control.kinematics import Geometry, direct_kinematics, direct_kinematics_point
+from pkm_control.runtime.brake import brake_distance_bound, brake_extrema
+from pkm_control.runtime.config import FollowerConfig, JointLimits
+from pkm_control.runtime.follower import TrajectoryFollower
+from pkm_control.runtime.setpoint import SetpointTrajectory, validate_setpoint
+from pkm_control.runtime.stream import reachable_target
 
 # Orthoglide of the paper (L = 1.06 m), built by hand (brief): Drho = 1.176 m.
 GEOMETRY = Geometry(math.pi / 4, 3 * math.pi / 4, 10 / math.sqrt(26) * 1.06, 1.06,
@@ -220,9 +222,9 @@ GOOD = dict(names=NAMES, times=[0.0, 1.0], positions=[(0.5, 0.6), (0.6, 0.6)],
     (dict(names=('rho1', 'rho1')), 'JOINT_NAMES', ['rho1']),
     (dict(names=('rho1',)), 'JOINT_NAMES', ['rho2']),
     (dict(times=[], positions=[], velocities=[]), 'NO_POINTS', ['points']),
-    (dict(positions=[(0.5,), (0.6, 0.6)]), 'POINT_LENGTH', ['points[0].positions']),
-    (dict(velocities=[(0.0, 0.0), (0.0, 0.0, 0.0)]), 'POINT_LENGTH', ['points[1].velocities']),
-    (dict(velocities=[(0.0, 0.0)]), 'POINT_LENGTH', ['velocities']),
+    (dict(positions=[(0.5,), (0.6, 0.6)]), 'WRONG_LENGTH', ['points[0].positions']),
+    (dict(velocities=[(0.0, 0.0), (0.0, 0.0, 0.0)]), 'WRONG_LENGTH', ['points[1].velocities']),
+    (dict(velocities=[(0.0, 0.0)]), 'WRONG_LENGTH', ['velocities']),
     (dict(positions=[(0.5, 0.6), (math.nan, 0.6)]), 'NON_FINITE', ['points[1].positions']),
     (dict(velocities=[(0.0, math.inf), (0.0, 0.0)]), 'NON_FINITE', ['points[0].velocities']),
     (dict(times=[0.0, math.nan]), 'NON_FINITE', ['time_from_start']),
@@ -712,10 +714,10 @@ def test_tracking_that_would_leave_the_range_is_a_fault_instead():
 
 def _replace_ruckig_update(monkeypatch, follower, update):
     """Route the follower's Ruckig ``update`` through ``update(real, inp, out)``."""
-    real = follower._otg
+    real = follower.stream._otg
     proxy = type('Proxy', (), {'update': staticmethod(lambda inp, out: update(real, inp, out)),
                                'calculate': staticmethod(real.calculate)})()
-    monkeypatch.setattr(follower, '_otg', proxy)
+    monkeypatch.setattr(follower.stream, '_otg', proxy)
 
 
 def _failing_ruckig(monkeypatch, follower, failures):
@@ -767,7 +769,7 @@ def test_a_non_finite_ruckig_state_is_retried_and_never_commanded(monkeypatch):
     assert axes.submit(*line(START, (1.1, 0.3), 0.1)).ok
     axes.run(0.3)
     follower = axes.follower
-    real_out = follower._out
+    real_out = follower.stream._out
     calls = []
 
     class PoisonedOutput:
@@ -787,7 +789,7 @@ def test_a_non_finite_ruckig_state_is_retried_and_never_commanded(monkeypatch):
         return real.update(inp, real_out)
 
     _replace_ruckig_update(monkeypatch, follower, update)
-    monkeypatch.setattr(follower, '_out', PoisonedOutput())
+    monkeypatch.setattr(follower.stream, '_out', PoisonedOutput())
     axes.step()
     assert len(calls) == 2  # the poisoned update and its retry
     assert follower.state == 'moving' and follower.ruckig_recoveries == 1
@@ -862,7 +864,7 @@ def test_brake_distance_bound_covers_the_exact_brake():
         inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [v], [a]
         otg.calculate(inp, trajectory)
         (low, high), = brake_extrema(trajectory)
-        bound = trajectory_module.brake_distance_bound(v, a, 2.0, 20.0)
+        bound = brake_distance_bound(v, a, 2.0, 20.0)
         assert max(-low, high) <= bound + 1e-12, (v, a)
         if max(-low, high) > 1e-3:
             tightest = min(tightest, bound / max(-low, high))
@@ -874,7 +876,7 @@ def test_tool_point_matches_direct_kinematics():
     joints = rng.uniform(0.0, DRHO, (50, 2))
     expected, _ = direct_kinematics(GEOMETRY, joints)
     for rho, point in zip(joints, expected):
-        assert trajectory_module._tool_point(GEOMETRY, *rho) == pytest.approx(point, abs=1e-9)
+        assert direct_kinematics_point(GEOMETRY, *rho) == pytest.approx(point, abs=1e-9)
 
 
 def test_trimmed_targets_are_accepted_by_ruckig():
@@ -884,7 +886,7 @@ def test_trimmed_targets_are_accepted_by_ruckig():
     rng = np.random.default_rng(11)
     for _ in range(500):
         v, a = rng.uniform(-0.8, 0.8), rng.uniform(-4.0, 4.0)
-        tv, ta = trajectory_module._reachable_target(v, a, 0.5, 2.0, 20.0)
+        tv, ta = reachable_target(v, a, 0.5, 2.0, 20.0)
         inp.current_position, inp.target_position = [0.0], [float(rng.uniform(-1, 1))]
         inp.target_velocity, inp.target_acceleration = [tv], [ta]
         otg.calculate(inp, Trajectory(1))  # raises RuckigError if not reachable

@@ -1,0 +1,53 @@
+"""The trajectory follower's refusal and fault codes, declared once (no ROS).
+
+A refused setpoint, request or feedback sample, and every fault, carries
+one of these codes in its :class:`~pkm_control.outcome.Outcome`; the codes
+reach ``trajectory_status`` (``fault_code``, ``last_fault``,
+``last_refusal``) and the answers of ``~/stop`` and ``~/reset``.  Wrong
+lengths and non-finite values use :class:`~pkm_control.outcome.CommonCode`.
+"""
+
+from __future__ import annotations
+
+from pkm_control.outcome import CodeEnum
+
+__all__ = ['FollowerCode']
+
+
+class FollowerCode(CodeEnum):
+    """Why the follower refused something, or why it faulted (a fault brakes)."""
+
+    # A setpoint trajectory refused (the motion in progress goes on).
+    JOINT_NAMES = 'JOINT_NAMES', ('the joint names are not the two configured sliders '
+                                  '(matched by name, any order)')
+    NO_POINTS = 'NO_POINTS', 'the setpoint has no points: at least the start point is needed'
+    FIRST_TIME_NOT_ZERO = 'FIRST_TIME_NOT_ZERO', ("the first point's time_from_start is not 0 "
+                                                  '(it is the start state)')
+    TIME_NOT_INCREASING = 'TIME_NOT_INCREASING', ('time_from_start does not increase strictly '
+                                                  'from one point to the next')
+    OUTSIDE_JOINT_RANGE = 'OUTSIDE_JOINT_RANGE', ('a knot, the Hermite interpolation between '
+                                                  'two knots, or a measured slider is outside '
+                                                  '[0, Drho]')
+    NOT_AT_REST_AT_END = 'NOT_AT_REST_AT_END', ("the last point's velocities are not 0: a "
+                                                'trajectory ends at rest')
+    # A request refused.
+    NO_FEEDBACK = 'NO_FEEDBACK', 'no joint_states received yet: the start state is unknown'
+    FAULT = 'FAULT', 'in fault: nothing moves until ~/reset, once the cause is gone'
+    STOPPED = 'STOPPED', 'stopping or holding after ~/stop: setpoints refused until ~/reset'
+    STILL_STOPPING = 'STILL_STOPPING', 'a reset while the brake is still running'
+    MOVING = 'MOVING', 'the joint limits change only while the sliders are at rest'
+    UNKNOWN_OPTION = 'UNKNOWN_OPTION', 'the setting cannot change at run time'
+    OUT_OF_RANGE = 'OUT_OF_RANGE', ('a setting is out of its bound (the reason names the '
+                                    'parameter and the bound)')
+    STALE = 'STALE', ('a joint_states sample whose stamp does not advance (frozen feedback): '
+                      'ignored, it does not feed the watchdog')
+    # Faults (fault_code): a jerk-limited stop, then nothing moves until ~/reset.
+    FEEDBACK_TIMEOUT = 'FEEDBACK_TIMEOUT', 'no fresh joint_states for longer than feedback_timeout'
+    FOLLOWING_ERROR = 'FOLLOWING_ERROR', ('a measured slider is further than max_following_error '
+                                          'from the command at the measurement time')
+    JOINT_RANGE = 'JOINT_RANGE', ('the jerk-limited brake from a command (or measured) state '
+                                  'would leave [0, Drho] by more than joint_range_tolerance')
+    RUCKIG_ERROR = 'RUCKIG_ERROR', ('Ruckig failed on a cycle and on its retry without time '
+                                    'synchronisation')
+    FEEDBACK_OUT_OF_RANGE = 'FEEDBACK_OUT_OF_RANGE', ('the sliders, when first seen, are '
+                                                      'outside the joint range')

@@ -1,0 +1,174 @@
+"""Setpoint trajectories: knots checked once, then sampled every control cycle.
+
+No ROS.  A setpoint is a joint trajectory of knots (time, position and
+velocity per slider) that the follower interpolates with the cubic Hermite
+curve of :mod:`pkm_control.interpolation`, the curve the guard places its
+setpoints for.  :func:`validate_setpoint` refuses what the follower cannot
+follow safely, with a :class:`~pkm_control.runtime.codes.FollowerCode`
+and a reason naming the point.
+"""
+
+from __future__ import annotations
+
+import bisect
+import itertools
+import math
+from typing import Sequence
+
+import numpy as np
+
+from pkm_control.interpolation import hermite_extrema, hermite_point
+from pkm_control.outcome import OK, CommonCode, Outcome
+from pkm_control.runtime.codes import FollowerCode
+from pkm_control.runtime.config import FollowerConfig
+
+__all__ = ['SetpointTrajectory', 'validate_setpoint', 'SETPOINT_RANGE_TOLERANCE',
+           'AT_REST_VELOCITY']
+
+# Setpoint knots and Hermite segments may touch the range ends up to this
+# round-off (relative to Drho), like kinematics.JOINT_RANGE_TOLERANCE.
+SETPOINT_RANGE_TOLERANCE = 1e-9
+# Speeds (m/s) below this count as at rest.
+AT_REST_VELOCITY = 1e-9
+
+
+class SetpointTrajectory:
+    """A validated setpoint: knots in internal joint order, Hermite-sampled.
+
+    :param times: Knot times from the trajectory start (s), strictly
+        increasing, first 0.
+    :param positions: Knot positions (m), one (rho1, rho2) per knot.
+    :param velocities: Knot velocities (m/s), one pair per knot.
+    :param start_time: Follower time (s) of time_from_start 0, or None for
+        "on receipt".
+
+    Build it with :func:`validate_setpoint`, which checks what this class assumes.
+    """
+
+    def __init__(self, times, positions, velocities, start_time=None):
+        # Plain floats: sampling runs per control cycle, numpy scalars are slow.
+        self.times = np.asarray(times, dtype=float).tolist()
+        self.positions = [tuple(row) for row in np.asarray(positions, dtype=float).tolist()]
+        self.velocities = [tuple(row) for row in np.asarray(velocities, dtype=float).tolist()]
+        self.start_time = start_time
+        self._segment = 0
+
+    @property
+    def duration(self) -> float:
+        """time_from_start of the last knot (s)."""
+        return self.times[-1]
+
+    @property
+    def final_position(self) -> tuple:
+        """The last knot's positions (m)."""
+        return self.positions[-1]
+
+    def sample(self, t: float):
+        """Cubic Hermite (position and velocity continuous) at time ``t`` (s).
+
+        :return: (positions (m), velocities (m/s), accelerations (m/s^2)),
+            each a 2-tuple.  Before 0 the start knot's position and velocity;
+            after the end the last knot, at rest.
+        """
+        times = self.times
+        if t < 0.0:
+            # Before the start: the start state (a replacement may start moving).
+            return self.positions[0], self.velocities[0], (0.0, 0.0)
+        if t >= times[-1]:
+            return self.positions[-1], (0.0, 0.0), (0.0, 0.0)
+        i = self._segment
+        # Sampling moves forward almost always: try the cached segment first.
+        if not (times[i] <= t < times[i + 1]):
+            i = bisect.bisect_right(times, t) - 1
+            self._segment = i
+        t0 = times[i]
+        h = times[i + 1] - t0
+        return hermite_point((t - t0) / h, h, self.positions[i], self.positions[i + 1],
+                             self.velocities[i], self.velocities[i + 1])
+
+
+def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Sequence[float],
+                      positions: Sequence[Sequence[float]],
+                      velocities: Sequence[Sequence[float]], start_time=None):
+    """Check a joint setpoint trajectory and put it in internal joint order.
+
+    :param config: The follower configuration (names, range, limits).
+    :param names: The message's joint names (matched by name, any order).
+    :param times: time_from_start per point (s).
+    :param positions: Per point, one position per name (m).
+    :param velocities: Per point, one velocity per name (m/s).
+    :param start_time: Follower time of time_from_start 0, or None (on receipt).
+    :return: (SetpointTrajectory or None, Outcome).  Codes: JOINT_NAMES,
+        NO_POINTS, WRONG_LENGTH, NON_FINITE, FIRST_TIME_NOT_ZERO,
+        TIME_NOT_INCREASING, OUTSIDE_JOINT_RANGE, NOT_AT_REST_AT_END.
+        Velocities above the limits are accepted: the command keeps to the
+        limits and the lag that causes is measured.
+    """
+    names = list(names)
+    expected = list(config.joint_names)
+    if len(names) != 2 or len(set(names)) != 2 or set(names) != set(expected):
+        return None, Outcome(FollowerCode.JOINT_NAMES,
+                             f'joint_names must be {expected} (any order), got {names}')
+    order = [names.index(name) for name in expected]
+    n = len(times)
+    if n == 0:
+        return None, Outcome(FollowerCode.NO_POINTS,
+                             'points is empty: at least the start point is needed')
+    if len(positions) != n or len(velocities) != n:
+        return None, Outcome(CommonCode.WRONG_LENGTH,
+                             f'{n} times but {len(positions)} positions and '
+                             f'{len(velocities)} velocities lists')
+    arrays = []
+    for field, rows in (('positions', positions), ('velocities', velocities)):
+        flat = list(itertools.chain.from_iterable(rows))
+        if len(flat) != 2 * n or any(len(row) != 2 for row in rows):
+            i = next(i for i, row in enumerate(rows) if len(row) != 2)
+            return None, Outcome(CommonCode.WRONG_LENGTH,
+                                 f'points[{i}].{field} has {len(rows[i])} values, needs one '
+                                 f'per joint (2)')
+        arrays.append(np.array(flat, dtype=float).reshape(n, 2)[:, order])
+    t = np.asarray(times, dtype=float)
+    p, v = arrays
+    for field, array in (('time_from_start', t), ('positions', p), ('velocities', v)):
+        bad = ~np.isfinite(array)
+        if bad.any():
+            i = int(np.argwhere(bad)[0][0])
+            return None, Outcome(CommonCode.NON_FINITE, f'points[{i}].{field} is NaN or infinite')
+    if start_time is not None and not math.isfinite(start_time):
+        return None, Outcome(CommonCode.NON_FINITE, 'header.stamp is not a finite time')
+    if abs(t[0]) > 1e-9:
+        return None, Outcome(FollowerCode.FIRST_TIME_NOT_ZERO,
+                             f'points[0].time_from_start must be 0 (the start state), '
+                             f'got {t[0]!r} s')
+    steps = np.diff(t)
+    if (steps <= 0.0).any():
+        i = int(np.argmax(steps <= 0.0)) + 1
+        return None, Outcome(FollowerCode.TIME_NOT_INCREASING,
+                             f'points[{i}].time_from_start {t[i]!r} s is not after '
+                             f'points[{i - 1}] ({t[i - 1]!r} s): times must increase strictly')
+    verdict = _range_verdict(config, t, p, v)
+    if not verdict.ok:
+        return None, verdict
+    if np.abs(v[-1]).max() > AT_REST_VELOCITY:
+        return None, Outcome(FollowerCode.NOT_AT_REST_AT_END,
+                             f'points[{n - 1}].velocities must be 0 (the trajectory ends at '
+                             f'rest), got {v[-1].tolist()} m/s')
+    return SetpointTrajectory(t, p, v, start_time), OK
+
+
+def _range_verdict(config: FollowerConfig, t, p, v) -> Outcome:
+    """OK if every knot and the Hermite curve between them stay in [0, Drho]."""
+    span = config.joint_range
+    tol = SETPOINT_RANGE_TOLERANCE * span
+    lows, highs, arg_low, arg_high = hermite_extrema(t, p, v)
+    for j, name in enumerate(config.joint_names):
+        for value, where, bad in ((lows[j], arg_low[j], lows[j] < -tol),
+                                  (highs[j], arg_high[j], highs[j] > span + tol)):
+            if bad:
+                k = int(where)
+                place = (f'points[{k}]' if where == k else
+                         f'between points[{k}] and points[{k + 1}] (Hermite interpolation)')
+                return Outcome(FollowerCode.OUTSIDE_JOINT_RANGE,
+                               f'{name} = {value:.6g} m {place} is outside the joint range '
+                               f'[0, {span:.6g}] m')
+    return OK

@@ -1,0 +1,197 @@
+"""How well the command follows: following error, lag, deviation, contour error.
+
+No ROS.  :class:`CommandHistory` keeps the recent commands so that a
+measurement is compared with the command at its own stamp;
+:class:`TrackingMetrics` holds the figures ``trajectory_status`` reports:
+
+- following error (m): measured slider position minus the command at the
+  measurement's time, the worse slider;
+- tracking lag (s): how far the command is behind the setpoint's clock
+  (the setpoint time whose position best matches the command);
+- tracking deviation (m, Cartesian): the tool where the command puts it
+  against where the setpoint puts it at the same time;
+- contour error (m, Cartesian): the tool against the matched setpoint
+  point, i.e. off the path rather than late on it.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+from pkm_control.kinematics import direct_kinematics_point
+
+__all__ = ['CommandHistory', 'TrackingMetrics', 'HISTORY_LENGTH', 'STAMP_FUTURE_TOLERANCE',
+           'MATCH_RESOLUTION']
+
+# Command history kept for following-error look-ups (cycles).
+HISTORY_LENGTH = 1024
+# A feedback stamp within this many seconds in the future counts as now
+# (clock granularity between processes).
+STAMP_FUTURE_TOLERANCE = 0.005
+# Positions closer than this (m, a fine linear encoder's resolution) count
+# as the same when matching the command to the setpoint for the lag.
+MATCH_RESOLUTION = 1e-7
+
+
+class CommandHistory:
+    """The commanded positions of the last HISTORY_LENGTH cycles, by cycle index."""
+
+    def __init__(self, length: int = HISTORY_LENGTH):
+        self._positions = collections.deque(maxlen=length)
+        self._first = 0  # cycle index of the oldest entry
+
+    def restart(self, next_cycle: int) -> None:
+        """Forget the history (the command jumped, or stamps no longer map onto
+        cycles); the next entry is for cycle ``next_cycle``."""
+        self._positions.clear()
+        self._first = next_cycle
+
+    def append(self, position) -> None:
+        """The command (m per slider) of the next cycle."""
+        positions = self._positions
+        if len(positions) == positions.maxlen:
+            self._first += 1
+        positions.append((position[0], position[1]))
+
+    def at(self, when: float, now: float, clock, velocity):
+        """Commanded positions at follower time ``when`` (s), or None if none yet.
+
+        Interpolated linearly between the two cycles around ``when``: the
+        axes sample on their own clock, and the nearest cycle alone would be
+        up to half a period off, i.e. v dt / 2 of false following error.
+
+        :param clock: The :class:`~pkm_control.runtime.clock.ControlClock`.
+        :param velocity: The newest command's velocity (m/s per slider).
+        """
+        history = self._positions
+        if not history:
+            return None
+        dt = clock.period
+        if not (now - history.maxlen * dt <= when <= now + STAMP_FUTURE_TOLERANCE):
+            when = now  # a stamp on another clock: compare with the newest command
+        index = (when - clock.origin) / dt - self._first
+        last = len(history) - 1
+        if index <= 0.0:
+            return history[0]
+        if index >= last:
+            # The axes sampled after the newest command (their clock runs
+            # ahead of this loop's phase by up to a period): it, moved on
+            # at its velocity, as the drives interpolate it.
+            ahead = min((index - last) * dt, dt + STAMP_FUTURE_TOLERANCE)
+            p0, p1 = history[last]
+            return (p0 + velocity[0] * ahead, p1 + velocity[1] * ahead)
+        i = int(index)
+        fraction = index - i
+        (a0, a1), (b0, b1) = history[i], history[i + 1]
+        return (a0 + fraction * (b0 - a0), a1 + fraction * (b1 - a1))
+
+
+class TrackingMetrics:
+    """The tracking figures of the current setpoint (and their maxima).
+
+    :param geometry: kinematics.Geometry for the Cartesian figures, or None
+        (they are then NaN).
+    """
+
+    def __init__(self, geometry=None):
+        self.geometry = geometry
+        self.following_error = 0.0        # m
+        self.following_error_max = 0.0
+        self.tracking_lag = 0.0           # s
+        self.tracking_lag_max = 0.0
+        self.tracking_deviation = 0.0     # m, Cartesian
+        self.tracking_deviation_max = 0.0
+        self.contour_error = 0.0          # m, Cartesian
+        self.contour_error_max = 0.0
+        self.progress = 0.0               # 0..1 of the setpoint
+        self._progress_time = 0.0         # setpoint time the command has reached (s)
+
+    def start(self) -> None:
+        """A new setpoint: progress and the maxima start again."""
+        self._progress_time = 0.0
+        self.progress = 0.0
+        self.tracking_lag_max = self.tracking_deviation_max = self.contour_error_max = 0.0
+        self.following_error_max = self.following_error
+
+    def finish(self) -> None:
+        """The setpoint is done: all of it covered, nothing behind."""
+        self.progress = 1.0
+        self.tracking_lag = self.tracking_deviation = self.contour_error = 0.0
+
+    def follow(self, measured, command, config) -> str:
+        """Record the following error of a measurement against the command.
+
+        :param measured: Measured positions (m) per slider.
+        :param command: Commanded positions (m) at the measurement's time.
+        :param config: The FollowerConfig (max_following_error, joint names).
+        :return: '' or, when the error exceeds max_following_error, why
+            (the worse slider and its signed error).
+        """
+        e0, e1 = measured[0] - command[0], measured[1] - command[1]
+        j, signed = (0, e0) if abs(e0) >= abs(e1) else (1, e1)
+        self.following_error = abs(signed)
+        if self.following_error > self.following_error_max:
+            self.following_error_max = self.following_error
+        limit = config.max_following_error
+        if self.following_error <= limit:
+            return ''
+        return (f'following error of {config.joint_names[j]} {signed:+.6f} m exceeds '
+                f'max_following_error {limit} m')
+
+    def measure(self, setpoint, t: float, command, dt: float) -> None:
+        """Tracking lag, progress and the Cartesian deviations at command time ``t``.
+
+        :param setpoint: The :class:`~pkm_control.runtime.setpoint.SetpointTrajectory`.
+        :param t: Follower time of the command (s).
+        :param command: Commanded positions (m) per slider.
+        :param dt: Control period (s): how far the match may advance per cycle.
+        """
+        elapsed = min(t - setpoint.start_time, setpoint.duration)
+        # Progress: the setpoint time whose position best matches the
+        # command, never going back; Gauss-Newton from the previous match one
+        # cycle on and, if that did not advance (a crawling or stationary
+        # stretch gives no gradient), also from "on time", keeping the later
+        # one on ties (offsets below MATCH_RESOLUTION would read as large
+        # lags where the setpoint crawls).
+        low, high = self._progress_time, max(elapsed, 0.0)
+        sigma, matched = _match(setpoint, command, min(low + dt, high), low, high)
+        if sigma < min(low + 0.5 * dt, high):
+            best = math.hypot(command[0] - matched[0], command[1] - matched[1])
+            candidate, position = _match(setpoint, command, high, low, high)
+            distance = math.hypot(command[0] - position[0], command[1] - position[1])
+            if distance <= best + MATCH_RESOLUTION:
+                sigma, matched = candidate, position
+        self._progress_time = sigma
+        duration = setpoint.duration
+        self.progress = sigma / duration if duration > 0.0 else 1.0
+        self.tracking_lag = max(elapsed - sigma, 0.0) if elapsed >= 0.0 else 0.0
+        self.tracking_lag_max = max(self.tracking_lag_max, self.tracking_lag)
+        geometry = self.geometry
+        if geometry is None:
+            self.tracking_deviation = self.contour_error = math.nan
+            return
+        now_pos, _, _ = setpoint.sample(max(elapsed, 0.0))
+        tool = direct_kinematics_point(geometry, command[0], command[1])
+        reference = direct_kinematics_point(geometry, now_pos[0], now_pos[1])
+        contour = direct_kinematics_point(geometry, matched[0], matched[1])
+        self.tracking_deviation = math.hypot(tool[0] - reference[0], tool[1] - reference[1])
+        self.contour_error = math.hypot(tool[0] - contour[0], tool[1] - contour[1])
+        self.tracking_deviation_max = max(self.tracking_deviation_max, self.tracking_deviation)
+        self.contour_error_max = max(self.contour_error_max, self.contour_error)
+
+
+def _match(setpoint, command, sigma, low, high):
+    """Gauss-Newton for the setpoint time in [low, high] nearest ``command``."""
+    for _ in range(3):
+        position, velocity, _ = setpoint.sample(sigma)
+        speed_sq = velocity[0] * velocity[0] + velocity[1] * velocity[1]
+        if speed_sq < 1e-18:
+            return sigma, position
+        step = ((command[0] - position[0]) * velocity[0]
+                + (command[1] - position[1]) * velocity[1]) / speed_sq
+        previous, sigma = sigma, min(max(sigma + step, low), high)
+        if abs(sigma - previous) < 1e-7:  # s: converged (or clamped)
+            break
+    position, _, _ = setpoint.sample(sigma)
+    return sigma, position
