@@ -14,7 +14,7 @@ import enum
 
 __all__ = ['Topic', 'TrajectoryState', 'ENDING_STATES', 'BUSY_STATES', 'TrajectoryKey',
            'GuardKey', 'GuardVerdict', 'GuardRequest', 'ToolStateMetrics', 'DriveKey',
-           'DriveCommandState', 'Service']
+           'DriveCommandState', 'Service', 'IkDiagnosticsKey']
 
 
 class Topic:
@@ -217,3 +217,16 @@ class DriveKey:
     def joint(template: str, joint: str) -> str:
         """The key of a per-slider template for the slider named ``joint``."""
         return template.format(joint=joint)
+
+
+class IkDiagnosticsKey:
+    """Keys of ik_node's ``/diagnostics`` status (its health, at 1 Hz)."""
+
+    REQUESTS = 'requests'
+    ACCEPTED = 'accepted'
+    REJECTED = 'rejected'
+    LAST_CODE = 'last_code'
+    BUSY = 'busy'
+    FEEDBACK_AGE = 'feedback_age'
+    WORK_AREA_ADMISSIBLE = 'work_area_admissible'
+    FEED_RATE = 'feed_rate'
