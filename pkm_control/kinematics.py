@@ -337,9 +337,10 @@ def direct_kinematics(geom: Geometry, joints):
 def direct_kinematics_point(geom: Geometry, rho1: float, rho2: float):
     """The tool point of one configuration, in the geometry's assembly mode.
 
-    Plain floats, no numpy: the same closure as :func:`direct_kinematics` (P = M + s h E (D - C)/|D - C|),
-    for callers that need one point per control cycle, where building numpy
-    arrays costs more than the arithmetic.  No range or status check.
+    Plain floats, no numpy: the same closure as :func:`direct_kinematics`
+    (P = M + s h E (D - C)/|D - C|), for callers that need one point per
+    control cycle, where building numpy arrays costs more than the
+    arithmetic.  No range or status check.
 
     :param geom: The machine geometry.
     :param rho1: Slider 1 position along rail 1 (m).
