@@ -48,6 +48,8 @@ from geometry_msgs.msg import PointStamped, PoseStamped  # noqa: E402
 from nav_msgs.msg import Path  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
+from pkm_control.contract import Topic, TrajectoryState  # noqa: E402
+from pkm_control.contract import TrajectoryKey as Key  # noqa: E402
 from pkm_control.machine import preset_machine  # noqa: E402
 from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, machine_params  # noqa: E402
 
@@ -96,14 +98,14 @@ class Bench:
         self.stamps = []
         self.period_ns = int(round(1e9 / rate))
         self.recording = False
-        node.create_subscription(JointState, 'joint_commands', self._on_command, STREAM_QOS)
-        self.status = self.client.recorder(DiagnosticStatus, 'trajectory_status', STATUS_QOS)
-        self.guard = self.client.recorder(DiagnosticStatus, 'guard_status', STATUS_QOS)
+        node.create_subscription(JointState, Topic.JOINT_COMMANDS, self._on_command, STREAM_QOS)
+        self.status = self.client.recorder(DiagnosticStatus, Topic.TRAJECTORY_STATUS, STATUS_QOS)
+        self.guard = self.client.recorder(DiagnosticStatus, Topic.GUARD_STATUS, STATUS_QOS)
         self.diagnostics = []
-        node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
-        self.paths = node.create_publisher(Path, 'tool_path', 10)
+        node.create_subscription(DiagnosticArray, Topic.DIAGNOSTICS, self._on_diagnostics, 10)
+        self.paths = node.create_publisher(Path, Topic.TOOL_PATH, 10)
         # ik_node talks on tool_state once it knows where the tool is.
-        self.tool_states = self.client.recorder(PointStamped, 'tool_state', STREAM_QOS)
+        self.tool_states = self.client.recorder(PointStamped, Topic.TOOL_STATE, STREAM_QOS)
 
     def _on_command(self, msg):
         if self.recording:
@@ -120,27 +122,27 @@ class Bench:
         return {kv.key: kv.value for kv in self.status[-1].values} if self.status else {}
 
     def run(self, seconds):
-        ready = wait_for(lambda: self.values().get('feedback_ok') == 'true'
+        ready = wait_for(lambda: self.values().get(Key.FEEDBACK_OK) == 'true'
                          and self.paths.get_subscription_count() > 0
                          and len(self.tool_states) > 0, 60.0)
         if not ready:
             raise RuntimeError('nodes not ready:\n' + '\n'.join(n.output()[-1500:]
                                                                  for n in self.nodes))
         self.paths.publish(circle_path(self.client.node.get_clock().now().to_msg()))
-        if not wait_for(lambda: self.values().get('state') == 'moving', 30.0):
+        if not wait_for(lambda: self.values().get(Key.STATE) == TrajectoryState.MOVING, 30.0):
             verdicts = [s.message for s in self.guard]
             raise RuntimeError(f'no motion; guard said {verdicts}; '
                                f'trajectory_status {self.values()}')
         moving_from = time.monotonic()
         pid = self.trajectory.proc.pid
-        cpu_start, cycles_start = cpu_seconds(pid), int(self.values()['cycles'])
+        cpu_start, cycles_start = cpu_seconds(pid), int(self.values()[Key.CYCLES])
         self.recording = True
         start = time.monotonic()
         time.sleep(seconds)
         self.recording = False
         elapsed = time.monotonic() - start
-        cpu_end, cycles_end = cpu_seconds(pid), int(self.values()['cycles'])
-        still_moving = self.values().get('state') == 'moving'
+        cpu_end, cycles_end = cpu_seconds(pid), int(self.values()[Key.CYCLES])
+        still_moving = self.values().get(Key.STATE) == TrajectoryState.MOVING
         with self.lock:
             arrivals, stamps = list(self.arrivals), list(self.stamps)
         # Cycles between the first and last received sample, from their stamps
@@ -148,7 +150,7 @@ class Bench:
         stamp_cycles = (stamps[-1] - stamps[0]) / self.period_ns
         cycle_rate = stamp_cycles / (arrivals[-1] - arrivals[0])
         gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
-        windows = [d for d in self.diagnostics if 'period_p50' in d]
+        windows = [d for d in self.diagnostics if Key.PERIOD_P50 in d]
         cycles = cycles_end - cycles_start
         return {
             'elapsed': elapsed, 'moving_whole_window': still_moving,
@@ -156,21 +158,21 @@ class Bench:
             'received_rate': len(arrivals) / elapsed,
             'arrival_p50': percentile(gaps, 0.5), 'arrival_p99': percentile(gaps, 0.99),
             'arrival_max': max(gaps),
-            'node_rate': statistics.mean(float(d['measured_rate']) for d in windows),
-            'period_p50': statistics.median(float(d['period_p50']) for d in windows),
-            'period_p99': max(float(d['period_p99']) for d in windows),
-            'period_max': max(float(d['period_max']) for d in windows),
-            'tick_p50': statistics.median(float(d['tick_time_p50']) for d in windows),
-            'tick_p99': max(float(d['tick_time_p99']) for d in windows),
-            'tick_max': max(float(d['tick_time_max']) for d in windows),
+            'node_rate': statistics.mean(float(d[Key.MEASURED_RATE]) for d in windows),
+            'period_p50': statistics.median(float(d[Key.PERIOD_P50]) for d in windows),
+            'period_p99': max(float(d[Key.PERIOD_P99]) for d in windows),
+            'period_max': max(float(d[Key.PERIOD_MAX]) for d in windows),
+            'tick_p50': statistics.median(float(d[Key.TICK_TIME_P50]) for d in windows),
+            'tick_p99': max(float(d[Key.TICK_TIME_P99]) for d in windows),
+            'tick_max': max(float(d[Key.TICK_TIME_MAX]) for d in windows),
             'cycles_rate': cycle_rate,
             'cpu_per_cycle': (cpu_end - cpu_start) / cycles,
             'cpu_share': (cpu_end - cpu_start) / elapsed,
             'windows': len(windows),
-            'catch_up_cycles': int(self.values()['catch_up_cycles']),
-            'skipped_time': float(self.values()['skipped_time']),
-            'following_error_max': float(self.values()['following_error_max']),
-            'contour_error_max': float(self.values()['contour_error_max']),
+            'catch_up_cycles': int(self.values()[Key.CATCH_UP_CYCLES]),
+            'skipped_time': float(self.values()[Key.SKIPPED_TIME]),
+            'following_error_max': float(self.values()[Key.FOLLOWING_ERROR_MAX]),
+            'contour_error_max': float(self.values()[Key.CONTOUR_ERROR_MAX]),
         }
 
     def close(self):
@@ -200,8 +202,9 @@ def main():
               f'{os.getloadavg()[0]:.2f})')
         print(f'  achieved: {r["cycles_rate"]:.1f} control cycles/s, timer {r["node_rate"]:.1f} '
               f'ticks/s, {r["received_rate"]:.1f} joint_commands/s received')
-        print(f'  timer period  p50 {r["period_p50"] * us:8.1f} us  p99 {r["period_p99"] * us:8.1f}'
-              f' us  max {r["period_max"] * us:8.1f} us   (nominal {us / rate:.1f} us)')
+        print(f'  timer period  p50 {r["period_p50"] * us:8.1f} us  p99 '
+              f'{r["period_p99"] * us:8.1f} us  max {r["period_max"] * us:8.1f} us   '
+              f'(nominal {us / rate:.1f} us)')
         print(f'  arrivals      p50 {r["arrival_p50"] * us:8.1f} us  p99 '
               f'{r["arrival_p99"] * us:8.1f} us  max {r["arrival_max"] * us:8.1f} us   '
               f'(at this client, with transport)')

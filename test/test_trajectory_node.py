@@ -257,7 +257,7 @@ def test_bad_setpoints_are_refused_and_the_node_keeps_running(rig):
         (dict(positions=[here, (here[0], rig.drho + 0.01)]), 'OUTSIDE_JOINT_RANGE'),
         (dict(positions=[here, (math.nan, here[1])]), 'NON_FINITE'),
         (dict(times=[0.0, 0.0]), 'TIME_NOT_INCREASING'),
-        (dict(velocities=[(0.0,), (0.0, 0.0)]), 'POINT_LENGTH'),
+        (dict(velocities=[(0.0,), (0.0, 0.0)]), 'WRONG_LENGTH'),
     ]
     for change, code in cases:
         request = dict(times=[0.0, 1.0], positions=[here, (0.6, 0.6)],

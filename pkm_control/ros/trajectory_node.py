@@ -29,10 +29,14 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, check_joint_limit,
-                                    declare_float, declare_joint_limits, declare_joint_names,
-                                    declare_machine, run_node)
-from pkm_control.runtime.follower import FollowerConfig, JointLimits, TrajectoryFollower
+from pkm_control.contract import Topic
+from pkm_control.contract import TrajectoryKey as Key
+from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, declare_joint_names,
+                                    declare_machine, declare_specs, parameter_refusal, run_node)
+from pkm_control.runtime.codes import FollowerCode
+from pkm_control.runtime.config import (LIMIT_SPECS, OPTION_SPECS, TRAJECTORY_NODE_SPECS,
+                                        TRAJECTORY_NODE_TABLE, FollowerConfig, JointLimits)
+from pkm_control.runtime.follower import TrajectoryFollower
 
 NODE_NAME = 'trajectory_node'
 DIAGNOSTICS_PERIOD = 1.0  # s
@@ -44,24 +48,12 @@ LATE_WARNING_NS = 20_000_000
 SETPOINT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE,
                           history=HistoryPolicy.KEEP_LAST)
-LIMIT_PARAMETERS = ('max_joint_velocity', 'max_joint_acceleration', 'max_joint_jerk')
-# name -> (default, low, high, unit, description); changeable at run time.
-RUNTIME_FLOATS = {
-    'lookahead': (0.05, 0.0, 1.0, 's',
-                  'how far ahead the setpoint is sampled and the time Ruckig is given to '
-                  'get there; >= 2 control periods'),
-    'max_lookahead': (0.5, 0.0, 5.0, 's',
-                      'longest lookahead used while the setpoint outruns the limits (an '
-                      'intercept); >= lookahead'),
-    'feedback_timeout': (0.1, 0.001, 60.0, 's',
-                         'longest time without fresh joint_states before the fault stop'),
-    'max_following_error': (0.01, 1e-6, 10.0, 'm',
-                            'largest |measured - commanded| slider position before the '
-                            'fault stop'),
-    'joint_range_tolerance': (1e-4, 0.0, 0.1, 'm',
-                              'how far a command may pass an end of [0, Drho]; a brake that '
-                              'would go further is a fault'),
-}
+# Parameters (runtime.config.TRAJECTORY_NODE_SPECS) by what a change does.
+LIMIT_PARAMETERS = frozenset(spec.name for spec in LIMIT_SPECS)
+OPTION_PARAMETERS = frozenset(spec.name for spec in OPTION_SPECS)
+# Loop timing keys of trajectory_status, per timed quantity: p50, p99, max.
+TIMING_KEYS = ((Key.PERIOD_P50, Key.PERIOD_P99, Key.PERIOD_MAX),
+               (Key.TICK_TIME_P50, Key.TICK_TIME_P99, Key.TICK_TIME_MAX))
 
 
 class TrajectoryNode(Node):
@@ -71,19 +63,14 @@ class TrajectoryNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.machine = declare_machine(self)
         self.joint_names = declare_joint_names(self)
-        limits = declare_joint_limits(self)
-        self.control_rate = declare_float(self, 'control_rate', 500.0,
-                                          'joint_commands rate (Hz)', 10.0, 2000.0,
-                                          read_only=True)
-        self.status_rate = declare_float(self, 'status_rate', 10.0,
-                                         'periodic trajectory_status rate (Hz)', 0.1, 100.0,
-                                         read_only=True)
-        options = {name: declare_float(self, name, default, f'{text} ({unit})', low, high)
-                   for name, (default, low, high, unit, text) in RUNTIME_FLOATS.items()}
+        values = declare_specs(self, TRAJECTORY_NODE_SPECS)
+        limits = JointLimits.from_parameters(values)
+        self.control_rate = values['control_rate']
+        self.status_rate = values['status_rate']
+        options = {name: values[name] for name in OPTION_PARAMETERS}
         self.period_ns = int(round(1e9 / self.control_rate))
         config = FollowerConfig(
-            joint_range=self.machine.geometry.joint_range,
-            limits=JointLimits(*(limits[name] for name in LIMIT_PARAMETERS)),
+            joint_range=self.machine.geometry.joint_range, limits=limits,
             control_period=self.period_ns * 1e-9, joint_names=tuple(self.joint_names),
             geometry=self.machine.geometry, **options)
         self.follower = TrajectoryFollower(config)
@@ -94,13 +81,16 @@ class TrajectoryNode(Node):
         # here, as the simulated axes anchor theirs.
         self._t0_monotonic_ns = time.monotonic_ns()
         self._t0_ns = self.get_clock().now().nanoseconds
-        self.command_publisher = self.create_publisher(JointState, 'joint_commands', COMMAND_QOS)
-        self.status_publisher = self.create_publisher(DiagnosticStatus, 'trajectory_status',
+        self.command_publisher = self.create_publisher(JointState, Topic.JOINT_COMMANDS,
+                                                       COMMAND_QOS)
+        self.status_publisher = self.create_publisher(DiagnosticStatus, Topic.TRAJECTORY_STATUS,
                                                       STATUS_QOS)
-        self.diagnostics_publisher = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointTrajectory, 'joint_setpoints', self._on_setpoints,
+        self.diagnostics_publisher = self.create_publisher(DiagnosticArray, Topic.DIAGNOSTICS,
+                                                           10)
+        self.create_subscription(JointTrajectory, Topic.JOINT_SETPOINTS, self._on_setpoints,
                                  SETPOINT_QOS)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states, STREAM_QOS)
+        self.create_subscription(JointState, Topic.JOINT_STATES, self._on_joint_states,
+                                 STREAM_QOS)
         self.create_service(Trigger, '~/stop', self._on_stop)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._command_msg = JointState(name=list(self.joint_names))
@@ -122,8 +112,8 @@ class TrajectoryNode(Node):
         self.get_logger().info(f'machine {self.machine.describe()}')
         self.get_logger().info(
             f'joints {self.joint_names}, joint_commands at {self.control_rate:g} Hz, '
-            f'limits v {limits["max_joint_velocity"]} m/s, a {limits["max_joint_acceleration"]} '
-            f'm/s^2, j {limits["max_joint_jerk"]} m/s^3, lookahead {options["lookahead"]:g} s, '
+            f'limits v {list(limits.max_velocity)} m/s, a {list(limits.max_acceleration)} '
+            f'm/s^2, j {list(limits.max_jerk)} m/s^3, lookahead {options["lookahead"]:g} s, '
             f'feedback_timeout {options["feedback_timeout"]:g} s, max_following_error '
             f'{options["max_following_error"]:g} m')
         self._publish_status()
@@ -192,7 +182,7 @@ class TrajectoryNode(Node):
         measured = None if stamp.sec == 0 and stamp.nanosec == 0 else self._follower_time(stamp)
         verdict = self.follower.feedback(self._now(), msg.name, msg.position, msg.velocity,
                                          stamp=measured)
-        if not verdict.ok and verdict.code != 'STALE':
+        if not verdict.ok and verdict.code != FollowerCode.STALE:
             self.get_logger().warn(f'joint_states ignored: {verdict.code}: {verdict.reason}',
                                    throttle_duration_sec=1.0)
 
@@ -229,40 +219,26 @@ class TrajectoryNode(Node):
 
     # ----------------------------------------------------------- parameters
     def _on_set_parameters(self, parameters) -> SetParametersResult:
-        limits = self.follower.config.limits
-        new_limits = {name: list(getattr(limits, field)) for name, field in
-                      zip(LIMIT_PARAMETERS, ('max_velocity', 'max_acceleration', 'max_jerk'))}
-        options = {}
-        for parameter in parameters:
-            name, value = parameter.name, parameter.value
-            if name in LIMIT_PARAMETERS:
-                try:
-                    values = [float(v) for v in value]
-                    check_joint_limit(name, values)
-                except (TypeError, ValueError) as error:
-                    return SetParametersResult(successful=False, reason=str(error))
-                new_limits[name] = values
-            elif name in RUNTIME_FLOATS:
-                _, low, high, unit, _ = RUNTIME_FLOATS[name]
-                if isinstance(value, int) and not isinstance(value, bool):
-                    value = float(value)
-                if not isinstance(value, float) or not low <= value <= high:
-                    return SetParametersResult(
-                        successful=False,
-                        reason=f'parameter {name} must be a number in [{low}, {high}] {unit}, '
-                               f'got {value!r}')
-                options[name] = value
+        # Every bound is a spec row's; the follower then checks the relations
+        # (lookahead against the period) and that limits change only at rest.
+        refusal = parameter_refusal(TRAJECTORY_NODE_TABLE, parameters)
+        if refusal:
+            return SetParametersResult(successful=False, reason=refusal)
+        checked = {p.name: TRAJECTORY_NODE_TABLE[p.name].check(p.value) for p in parameters
+                   if p.name in TRAJECTORY_NODE_TABLE}
+        options = {name: value for name, value in checked.items() if name in OPTION_PARAMETERS}
         if options:
             verdict = self.follower.set_options(**options)
             if not verdict.ok:
                 return SetParametersResult(successful=False,
                                            reason=f'{", ".join(options)}: {verdict.reason}')
-        if any(p.name in LIMIT_PARAMETERS for p in parameters):
-            verdict = self.follower.set_limits(JointLimits(*(new_limits[name]
-                                                             for name in LIMIT_PARAMETERS)))
+        limits = {name: value for name, value in checked.items() if name in LIMIT_PARAMETERS}
+        if limits:
+            values = dict(self.follower.config.limits.as_parameters(), **limits)
+            verdict = self.follower.set_limits(JointLimits.from_parameters(values))
             if not verdict.ok:
-                names = ', '.join(p.name for p in parameters if p.name in LIMIT_PARAMETERS)
-                return SetParametersResult(successful=False, reason=f'{names}: {verdict.reason}')
+                return SetParametersResult(successful=False,
+                                           reason=f'{", ".join(limits)}: {verdict.reason}')
         return SetParametersResult(successful=True)
 
     # ----------------------------------------------------------- status
@@ -271,8 +247,8 @@ class TrajectoryNode(Node):
         msg = DiagnosticStatus(name=self.get_name(), hardware_id=self.machine.name)
         msg.level = bytes([status.level if level is None else level])
         msg.message = status.message if message is None else message
-        values = [('architecture', self.machine.name),
-                  ('control_rate', repr(float(self.control_rate)))] + status.values \
+        values = [(Key.ARCHITECTURE, self.machine.name),
+                  (Key.CONTROL_RATE, repr(float(self.control_rate)))] + status.values \
             + self._timing
         msg.values = [KeyValue(key=key, value=value) for key, value in values]
         return msg
@@ -282,14 +258,13 @@ class TrajectoryNode(Node):
         values = []
         periods = sorted(self._tick_periods)
         if periods:
-            values.append(('measured_rate', repr(1e9 * len(periods) / sum(periods))))
-        for name, samples in (('period', periods), ('tick_time', sorted(self._tick_times))):
+            values.append((Key.MEASURED_RATE, repr(1e9 * len(periods) / sum(periods))))
+        for samples, (p50, p99, top) in zip((periods, sorted(self._tick_times)), TIMING_KEYS):
             if samples:
-                for label, q in (('p50', 0.5), ('p99', 0.99)):
-                    values.append((f'{name}_{label}',
-                                   repr(samples[min(len(samples) - 1, int(q * len(samples)))]
-                                        * 1e-9)))
-                values.append((f'{name}_max', repr(samples[-1] * 1e-9)))
+                for key, q in ((p50, 0.5), (p99, 0.99)):
+                    values.append((key, repr(samples[min(len(samples) - 1, int(q * len(samples)))]
+                                             * 1e-9)))
+                values.append((top, repr(samples[-1] * 1e-9)))
         return values
 
     def _publish_status(self, level=None, message=None, now_ns=None) -> None:
@@ -299,6 +274,7 @@ class TrajectoryNode(Node):
 
 
 def main(args=None):
+    """Run trajectory_node until SIGINT/SIGTERM; the exit code."""
     return run_node(TrajectoryNode, NODE_NAME, args)
 
 

@@ -89,6 +89,7 @@ class JointLimits:
     max_jerk: tuple
 
     def __post_init__(self):
+        """Check every field against its row; store it as a tuple of floats."""
         for field, spec in zip(LIMIT_FIELDS, LIMIT_SPECS):
             value = getattr(self, field)
             why = spec.reason(value)
@@ -140,6 +141,7 @@ class FollowerConfig:
     geometry: object = None
 
     def __post_init__(self):
+        """Check every field against its row, then the relations between them."""
         names = tuple(self.joint_names)
         if len(names) != 2 or len(set(names)) != 2 or not all(names):
             raise ParameterError('joint_names', f'must be two distinct names, got {list(names)!r}')
