@@ -1,0 +1,109 @@
+"""ik_node's parameters: declared from their specs, a change checked as a whole.
+
+The guard's parameters are the rows of
+:data:`pkm_control.planning.GUARD_PARAMETERS`, the node's own those of
+:data:`IK_NODE_PARAMETERS`; both are declared through
+:func:`pkm_control.ros.common.declare_specs`, so the descriptors, the
+bounds and the refusals come from one table.  A change is checked by
+building what it would give (:func:`candidate`): the
+:class:`~pkm_control.planning.GuardConfig` (every bound and the relation
+``lambda_min < lambda_max``), the node's own values, and, for a geometry
+change, the :class:`~pkm_control.kinematics.Geometry` and whether it still
+reaches the whole work area.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from pkm_control.kinematics import Geometry, GeometryError
+from pkm_control.machine import Machine
+from pkm_control.params import Kind, ParamSpec
+from pkm_control.planning import GUARD_PARAMETERS, Guard, GuardConfig
+from pkm_control.ros.common import GEOMETRY_PARAMETERS, declare_specs
+
+__all__ = ['IK_NODE_PARAMETERS', 'MODE_PARAMETERS', 'GATED_PARAMETERS', 'declare_guard',
+           'declare_node_parameters', 'Candidate', 'candidate']
+
+IK_NODE_PARAMETERS = (
+    ParamSpec('workpiece_frame', Kind.STRING, 'workpiece', 'frame_id of the workpiece frame '
+              '(the work area is [0, width] x [0, height] in it); an empty frame_id means '
+              'this frame', runtime=False),
+    ParamSpec('base_frame', Kind.STRING, 'pkm_base', 'frame_id of the machine base frame (A at '
+              'the origin, B on the x axis); targets in it are transformed', runtime=False),
+    ParamSpec('tool_state_rate', Kind.FLOAT, 50.0, 'tool_state and tool_state/metrics rate',
+              unit='Hz', low=0.1, high=1000.0, runtime=False),
+    ParamSpec('feedback_timeout', Kind.FLOAT, 1.0, 'joint_states older than this do not count '
+              'as the current position', unit='s', low=0.01, high=60.0),
+    ParamSpec('start_tolerance', Kind.FLOAT, 1e-5, 'a measured start this close outside the '
+              'joint range or the work area is snapped onto it (encoder quantisation at a '
+              'corner)', unit='m', low=0.0, high=1e-3),
+)
+MODE_PARAMETERS = ('working_mode', 'assembly_mode')
+# Parameters whose change is refused while a motion runs.
+GATED_PARAMETERS = frozenset(
+    [spec.name for spec in GUARD_PARAMETERS]
+    + [spec.name for spec in IK_NODE_PARAMETERS if spec.runtime]
+    + list(GEOMETRY_PARAMETERS) + list(MODE_PARAMETERS))
+
+
+def declare_guard(node, machine) -> GuardConfig:
+    """Declare the guard's parameters (lambda bounds from ``machine``); its config.
+
+    :raises ParameterError: naming a parameter out of its bound, or the
+        lambda bounds in the wrong order.
+    """
+    values = declare_specs(node, GUARD_PARAMETERS, {'lambda_min': machine.lambda_min,
+                                                    'lambda_max': machine.lambda_max})
+    return GuardConfig(**values)
+
+
+def declare_node_parameters(node) -> dict:
+    """Declare :data:`IK_NODE_PARAMETERS`; name -> checked value."""
+    return declare_specs(node, IK_NODE_PARAMETERS)
+
+
+class Candidate(NamedTuple):
+    """What a parameter change would give."""
+
+    machine: Machine
+    config: GuardConfig
+    values: dict      # IK_NODE_PARAMETERS that may change at run time: name -> value
+
+
+def candidate(node, machine, parameters, rebuild=False) -> Candidate:
+    """The machine, guard config and node values after ``parameters`` (rclpy Parameters).
+
+    :param machine: The node's current :class:`~pkm_control.machine.Machine`
+        (its work area stays: the workpiece does not move).
+    :param rebuild: Rebuild the geometry from the parameters even if none
+        of them is in ``parameters`` (after a change).
+    :raises ValueError: (ParameterError, GeometryError) naming the
+        parameter and the bound.
+    """
+    changed = {p.name: p.value for p in parameters}
+
+    def value(name):
+        return changed[name] if name in changed else node.get_parameter(name).value
+
+    config = GuardConfig(**{spec.name: value(spec.name) for spec in GUARD_PARAMETERS})
+    values = {spec.name: spec.check(value(spec.name)) for spec in IK_NODE_PARAMETERS
+              if spec.runtime}
+    geometry_names = [n for n in changed if n in GEOMETRY_PARAMETERS or n in MODE_PARAMETERS]
+    if not (geometry_names or rebuild):
+        return Candidate(machine, config, values)
+    geometry = Geometry(working_mode=tuple(value('working_mode')),
+                        assembly_mode=value('assembly_mode'),
+                        **{field: value(name)
+                           for name, (field, _, _) in GEOMETRY_PARAMETERS.items()})
+    if geometry == machine.geometry:
+        return Candidate(machine, config, values)
+    new = Machine(machine.name, geometry, machine.work_area, machine.lambda_min,
+                  machine.lambda_max)
+    # Reachability only: IK, joint range and assembly mode.
+    reach = Guard(new, config.replace(lambda_min=1e-9, lambda_max=1e9, parallel_margin=0.0,
+                                      serial_margin=0.0)).check_work_area()
+    if not reach.accepted:
+        raise GeometryError(f'parameters {", ".join(geometry_names)}: the geometry cannot '
+                            f'reach its work area ({reach.code.value}: {reach.reason})')
+    return Candidate(new, config, values)
