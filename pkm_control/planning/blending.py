@@ -103,7 +103,7 @@ def _arc_ratio(theta):
 
 
 def _shape_factor(theta):
-    """c of a symmetric blend (module docstring) for turning angles |theta| (rad)."""
+    """The shape factor c of a symmetric blend (module docstring) for turnings |theta| (rad)."""
     return 0.4 * _arc_ratio(theta)
 
 
@@ -127,9 +127,12 @@ def _cross(a, b):
 
 
 def _controls(half_a, half_b, t_in, t_out, theta, kappa_a, kappa_b):
-    """Control points (N, 6, 2) relative to the corner (T = half_a on the
-    incoming segment, half_b on the outgoing one).  The end speeds |dP/du| =
-    5 c T are both the estimated arc length (T_a + T_b) (theta/2) / tan(theta/2)."""
+    """Control points (N, 6, 2) relative to the corner.
+
+    T = half_a on the incoming segment, half_b on the outgoing one.  The end
+    speeds |dP/du| = 5 c T are both the estimated arc length (T_a + T_b)
+    (theta/2) / tan(theta/2).
+    """
     arc = (_arc_ratio(theta) * (half_a + half_b))[:, None] / 5.0
     ta, tb = half_a[:, None], half_b[:, None]
     ca, cb = arc / ta, arc / tb
@@ -162,15 +165,20 @@ def _speed(coeffs, u):
 
 
 def _arc_length(coeffs, u0, u1):
-    """Arc length between parameters u0 and u1 (N,), 4-node Gauss-Legendre
-    (within one of ARC_CELLS cells: ~5e-15 of the length)."""
+    """Arc length between parameters u0 and u1 (N,), by 4-node Gauss-Legendre.
+
+    Within one of ARC_CELLS cells: ~5e-15 of the length.
+    """
     nodes = u0[:, None] + (u1 - u0)[:, None] * _GL_X[None, :]
     return (u1 - u0) * (_speed(coeffs, nodes) @ _GL_W)
 
 
 def _check_blends(b, t_in, t_out, sign, tolerance):
-    """Which blends satisfy the module docstring's conditions, and their
-    sampled deviation, sampled and bounded curvature (all (N,))."""
+    """Which blends satisfy the module docstring's conditions, and their measures.
+
+    :return: (ok, sampled deviation (m), sampled and bounded curvature
+        (1/m), all (N,); monomial coefficients (N, 6, 2)).
+    """
     n = len(b)
     d = 5.0 * np.diff(b, axis=1)            # hodograph P' control points (N, 5, 2)
     e = 20.0 * np.diff(b, n=2, axis=1)      # P'' control points (N, 4, 2)
@@ -221,8 +229,10 @@ def _check_blends(b, t_in, t_out, sign, tolerance):
 
 
 def _junction_curvatures(curved, mean):
-    """Signed curvature where blends meet: on segments marked ``curved`` the
-    average of the two blends' mean curvatures (turning / length), 0 elsewhere.
+    """Signed curvature where blends meet.
+
+    On segments marked ``curved`` it is the average of the two blends' mean
+    curvatures (turning / length), 0 elsewhere.
 
     Along the chords of an arc every blend's mean is the same, so the
     junctions get it and the blends run at almost constant curvature.  (A
@@ -280,10 +290,12 @@ class BlendedPath:
 
     @property
     def count(self) -> int:
+        """The number of pieces P."""
         return len(self.kind)
 
     @property
     def total_length(self) -> float:
+        """The executed path's length (m)."""
         return float(self.lengths.sum())
 
     # -------------------------------------------------------------- geometry
@@ -304,9 +316,12 @@ class BlendedPath:
         return u
 
     def geometry(self, piece, local):
-        """Points, unit tangents, curvature (1/m, signed, + = left turn) and its
-        arc-length derivative (1/m^2) at arc length ``local`` (m) from the start
-        of pieces ``piece``; the ends of a piece exactly at its end points."""
+        """Points, unit tangents, curvatures and their rates on pieces ``piece``.
+
+        At arc length ``local`` (m) from the start of each piece; curvature in
+        1/m (signed, + = left turn), its arc-length derivative in 1/m^2; the
+        ends of a piece exactly at its end points.
+        """
         piece = np.asarray(piece, dtype=np.int64)
         lengths = self.lengths[piece]
         local = np.clip(np.asarray(local, dtype=float), 0.0, lengths)
@@ -337,8 +352,10 @@ class BlendedPath:
         return points, tangents, kappa, kappa_s
 
     def _blend_at(self, piece, u):
-        """Points, tangents, curvatures and their arc-length rates at Bezier
-        parameters ``u`` of blend pieces ``piece``."""
+        """Points, tangents, curvatures and their arc-length rates on blends.
+
+        At Bezier parameters ``u`` of blend pieces ``piece``.
+        """
         coeffs = self.coeffs[piece]
         d0 = _poly(coeffs, u[:, None])[:, 0]
         d1 = _poly(coeffs, u[:, None], 1)[:, 0]
@@ -351,9 +368,12 @@ class BlendedPath:
         return self.corners[piece] + d0, d1 / speed[:, None], c12 / speed ** 3, dk_du / speed
 
     def table_geometry(self, pieces):
-        """The same at the arc-length table's parameters u = k / ARC_CELLS of
-        blend pieces ``pieces`` (no inversion needed): (piece, arc length from
-        its start, points, tangents, curvatures, rates), ARC_CELLS + 1 each."""
+        """The same at the arc-length table's parameters u = k / ARC_CELLS.
+
+        For blend pieces ``pieces`` (no inversion needed): (piece, arc length
+        from its start, points, tangents, curvatures, rates), ARC_CELLS + 1
+        each.
+        """
         pieces = np.asarray(pieces, dtype=np.int64)
         piece = np.repeat(pieces, ARC_CELLS + 1)
         u = np.tile(np.linspace(0.0, 1.0, ARC_CELLS + 1), len(pieces))
@@ -371,8 +391,11 @@ class BlendedPath:
         return self.geometry(piece, np.asarray(u, dtype=float) - self.offsets[piece])[0]
 
     def piece_at(self, u, first=None, last=None):
-        """The piece holding path coordinate ``u``; a piece boundary belongs to
-        the piece that ends there; optionally clipped to [first, last]."""
+        """The piece holding path coordinate ``u`` (m).
+
+        A piece boundary belongs to the piece that ends there; optionally
+        clipped to [first, last].
+        """
         piece = np.searchsorted(self.offsets, u, side='left') - 1
         piece = np.clip(piece, 0, self.count - 1)
         if first is not None:
