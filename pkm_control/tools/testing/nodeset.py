@@ -1,0 +1,287 @@
+"""The node set of one machine, started for a test and taken down after it.
+
+:class:`NodeSet` starts ``sim_axes_node``, ``trajectory_node`` and ``ik_node``
+(:data:`pkm_control.tools.bringup.NODES`) as separate processes with the
+machine's parameter files (:func:`pkm_control.ros.common.machine_params`),
+in a namespace of their own if asked, waits until each one talks (the
+ready topics of ``pkm-bringup``), and stops them with SIGINT (SIGKILL if
+one hangs).  The motion helpers it inherits are in
+:mod:`pkm_control.tools.testing.motion`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import re
+import tempfile
+import time
+
+from pkm_control.tools.bringup import NODES, READY_TOPIC, namespace_arg
+from pkm_control.tools.testing.harness import NodeProcess, RosClient, WaitTimeout
+from pkm_control.tools.testing.motion import MotionCommands
+from pkm_control.tools.testing.recorders import Recording
+
+__all__ = ['NODE_NAMES', 'DRIVES', 'NodeSet', 'NodeDied']
+
+NODE_NAMES = tuple(name for name, _ in NODES)
+# Drive models of the simulated axes: 'modelled' as config/ sets them, or ideal.
+DRIVES = ('modelled', 'ideal')
+READY_TIMEOUT = 60.0   # s; a node set starts in 3-10 s on a loaded 2-core machine
+STOP_TIMEOUT = 10.0    # s per node before SIGKILL
+OUTPUT_TAIL = 30       # lines of a dead node's output in the error
+
+
+class NodeDied(AssertionError):
+    """A node of the set ended while the test needed it; the message holds its output."""
+
+
+def _ros_value(value) -> str:
+    """A Python value as a ``-p name:=value`` string (YAML syntax)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(_ros_value(v) for v in value) + ']'
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _safe(text: str) -> str:
+    return re.sub(r'[^A-Za-z0-9_.-]+', '_', text).strip('_') or 'root'
+
+
+class NodeSet(MotionCommands):
+    """The nodes of one machine in their own processes, and a client node to drive them.
+
+    :param machine: A preset name (``pkm_control.machine.preset_names()``).
+    :param params_file: The user's machine file, loaded after config/common.yaml
+        instead of the preset's (then ``machine`` is not passed as architecture:
+        the file names it).
+    :param namespace: ROS namespace of the set ('' for the root); two sets in
+        two namespaces do not hear each other.
+    :param drives: 'modelled' (the drive model of config/) or 'ideal'
+        (feedback equals command).
+    :param faults: sim_axes_node fault parameters, e.g.
+        ``{'fault_stalled_joint': 'rho1'}``, set from the start.
+    :param parameters: Further parameters per node, e.g.
+        ``{'trajectory_node': {'feedback_timeout': 0.3}}`` (a parameter file of
+        their own, loaded last).
+    :param nodes: Which nodes to start (default all three; leave out
+        sim_axes_node to bring your own drives).
+    :param log_dir: Folder of the nodes' logs (default: a fresh one under ROS_LOG_DIR).
+    """
+
+    def __init__(self, machine: str = 'orthoglide', params_file: str = None,
+                 namespace: str = '', drives: str = 'modelled', faults: dict = None,
+                 parameters: dict = None, nodes=NODE_NAMES, log_dir: str = None):
+        from pkm_control.ros.common import machine_params
+        if drives not in DRIVES:
+            raise ValueError(f'drives must be one of {", ".join(DRIVES)}, got {drives!r}')
+        unknown = set(nodes) - set(NODE_NAMES) | set(parameters or {}) - set(NODE_NAMES)
+        if unknown:
+            raise ValueError(f'unknown node {sorted(unknown)}; the nodes are '
+                             f'{", ".join(NODE_NAMES)}')
+        for name in faults or {}:
+            if not name.startswith('fault_'):
+                raise ValueError(f'{name} is not a sim_axes_node fault parameter (fault_*)')
+        self.machine_name = machine
+        self.params_file = os.path.abspath(params_file) if params_file else None
+        self.namespace = namespace.strip('/')
+        self.drives = drives
+        self.faults = dict(faults or {})
+        self.parameters = {node: dict(values) for node, values in (parameters or {}).items()}
+        self.node_names = tuple(name for name in NODE_NAMES if name in nodes)
+        base = log_dir or os.environ.get('ROS_LOG_DIR') or tempfile.gettempdir()
+        os.makedirs(base, exist_ok=True)
+        self.log_dir = log_dir or tempfile.mkdtemp(
+            prefix=f'pkm_nodes_{_safe(self.namespace)}_', dir=base)
+        self.params_args = self._parameter_files(machine_params(machine, self.params_file))
+        self.processes = {}
+        self.client = None
+        self._ready = set()
+        self._ready_subscriptions = []
+        self._machine = None
+        super().__init__()
+
+    def __repr__(self):
+        return (f'NodeSet({self.params_file or self.machine_name!r}, '
+                f'namespace={"/" + self.namespace!r}, drives={self.drives!r})')
+
+    # ------------------------------------------------------------ start, stop
+    def _node_key(self, key: str) -> str:
+        """A parameter file's node key as it must read in this set's namespace."""
+        if key.startswith('/') or not self.namespace:
+            return key
+        return f'/{self.namespace}/{key}'
+
+    def _parameter_files(self, args: list) -> list:
+        """``--params-file`` arguments for this set: namespaced copies, then the overrides.
+
+        rcl matches a file's node key ``ik_node`` only to the node /ik_node, and a
+        ``-p ik_node:name:=value`` rule likewise: in a namespace, the nodes would
+        silently run on their defaults.  So in a namespace the files are copied
+        into the log folder with the node keys qualified (``/cell1/ik_node``),
+        and ``parameters`` always go in a last file of their own.
+        """
+        import yaml
+        files = [value for flag, value in zip(args[::2], args[1::2]) if flag == '--params-file']
+        if self.namespace:
+            copies = []
+            for index, path in enumerate(files):
+                with open(path) as handle:
+                    content = yaml.safe_load(handle) or {}
+                copy = os.path.join(self.log_dir, f'{index}_{os.path.basename(path)}')
+                with open(copy, 'w') as handle:
+                    yaml.safe_dump({self._node_key(k): v for k, v in content.items()}, handle)
+                copies.append(copy)
+            files = copies
+        if self.parameters:
+            overrides = os.path.join(self.log_dir, 'parameters.yaml')
+            with open(overrides, 'w') as handle:
+                yaml.safe_dump({self._node_key(node): {'ros__parameters': values}
+                                for node, values in self.parameters.items()}, handle)
+            files.append(overrides)
+        return [arg for path in files for arg in ('--params-file', path)]
+
+    def ros_args(self, name: str) -> list:
+        """The ``--ros-args`` the node ``name`` is started with."""
+        args = [*self.params_args, *namespace_arg(self.namespace)]
+        if self.params_file is None:
+            # As pkm-bringup: a copied preset file cannot start another machine.
+            args += ['-p', f'architecture:={self.machine_name}']
+        if name == 'sim_axes_node':
+            if self.drives == 'ideal':
+                args += ['-p', 'ideal:=true']
+            for key, value in self.faults.items():
+                args += ['-p', f'{key}:={_ros_value(value)}']
+        return args
+
+    def start(self) -> 'NodeSet':
+        """Start the processes and the client; returns at once (see :meth:`wait_ready`)."""
+        if self.processes:
+            return self
+        self.client = RosClient(f'pkm_test_{os.getpid()}_{_safe(self.namespace)}',
+                                self.namespace)
+        self._watch_ready()
+        for name, module in NODES:
+            if name in self.node_names:
+                self.processes[name] = NodeProcess(module, self.ros_args(name), name=name,
+                                                   log_dir=self.log_dir)
+        self._start_commands()
+        return self
+
+    def _watch_ready(self):
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        for name in self.node_names:
+            topic, module, type_name = READY_TOPIC[name]
+            msg_type = getattr(importlib.import_module(module), type_name)
+            self._ready_subscriptions.append(self.client.node.create_subscription(
+                msg_type, topic, lambda _msg, name=name: self._ready.add(name),
+                latched if name == 'trajectory_node' else 10))
+
+    def dead(self) -> list:
+        """Names of the nodes whose process has ended."""
+        return [name for name, process in self.processes.items() if not process.alive()]
+
+    def check_alive(self) -> None:
+        """Raise :class:`NodeDied` with the output's tail if a node has ended."""
+        for name in self.dead():
+            process = self.processes[name]
+            tail = '\n'.join(process.output().splitlines()[-OUTPUT_TAIL:])
+            raise NodeDied(f'{self.where()}{name} {process.describe_exit()}; its output ends '
+                           f'with:\n{tail}')
+
+    def where(self) -> str:
+        """'' or 'cell1: ', to say which set a message is about."""
+        return f'{self.namespace}: ' if self.namespace else ''
+
+    def wait_ready(self, timeout: float = READY_TIMEOUT) -> 'NodeSet':
+        """Block until every node has published its ready topic.
+
+        :raises NodeDied: if a node ends first.
+        :raises WaitTimeout: naming the nodes still silent after ``timeout`` s.
+        """
+        self.start()
+        deadline = time.monotonic() + timeout
+        while len(self._ready) < len(self.node_names):
+            self.check_alive()
+            if time.monotonic() > deadline:
+                silent = [n for n in self.node_names if n not in self._ready]
+                raise WaitTimeout(
+                    f'timed out after {timeout:g} s waiting for {", ".join(silent)} to talk '
+                    f'({", ".join(self.client.resolve(READY_TOPIC[n][0]) for n in silent)}); '
+                    f'logs in {self.log_dir}')
+            time.sleep(0.05)
+        for subscription in self._ready_subscriptions:
+            self.client.node.destroy_subscription(subscription)
+        self._ready_subscriptions = []
+        return self
+
+    def stop(self) -> dict:
+        """Stop every node (the commanders first, the axes last); name -> exit code.
+
+        Safe to call twice; the client is closed too.
+        """
+        codes = {}
+        for name in reversed(list(self.processes)):
+            codes[name] = self.processes[name].stop(STOP_TIMEOUT)
+        if self.client is not None:
+            self.client.close()
+            self.client = None
+        return codes
+
+    # ------------------------------------------------------------ inspection
+    def process(self, name: str) -> NodeProcess:
+        """The process of node ``name`` (its pid, output, stop and kill)."""
+        return self.processes[name]
+
+    @property
+    def pids(self) -> dict:
+        """Node name -> process id."""
+        return {name: process.pid for name, process in self.processes.items()}
+
+    def output(self, lines: int = None) -> str:
+        """The nodes' output, one headed block per node (the last ``lines`` lines of each)."""
+        blocks = []
+        for name, process in self.processes.items():
+            text = process.output().splitlines()
+            shown = text[-lines:] if lines else text
+            blocks.append(f'--- {self.where()}{name} (pid {process.pid}, '
+                          f'{process.describe_exit()}, {process.log_path})\n'
+                          + '\n'.join(shown))
+        return '\n'.join(blocks)
+
+    @property
+    def machine(self):
+        """The :class:`~pkm_control.machine.Machine` the nodes run, read from a node's parameters.
+
+        Read once from ``ik_node`` (or another started node), so that a user's
+        parameter file or ``parameters`` override is what the audit uses.
+        """
+        if self._machine is None:
+            self._machine = self._read_machine()
+        return self._machine
+
+    def _read_machine(self):
+        from pkm_control.kinematics import Geometry
+        from pkm_control.machine import PRESETS, machine_for_geometry, preset_machine
+        from pkm_control.ros.common import GEOMETRY_PARAMETERS
+        node = next(n for n in ('ik_node', 'trajectory_node', 'sim_axes_node')
+                    if n in self.processes)
+        values = self.client.get_parameters(
+            node, ['architecture', *GEOMETRY_PARAMETERS, 'working_mode', 'assembly_mode'])
+        geometry = Geometry(working_mode=tuple(values['working_mode']),
+                            assembly_mode=values['assembly_mode'],
+                            **{field: float(values[name])
+                               for name, (field, _, _) in GEOMETRY_PARAMETERS.items()})
+        architecture = values['architecture']
+        if architecture in PRESETS and preset_machine(architecture).geometry == geometry:
+            return preset_machine(architecture)
+        return machine_for_geometry(geometry, name=architecture)
+
+    def record(self) -> Recording:
+        """Start recording joint_states, joint_commands and the status topics (from now on)."""
+        return Recording(self.client)

@@ -1,0 +1,160 @@
+"""Recorders of the node set's topics, for assertions after (or during) a motion.
+
+A recorder subscribes once and keeps every message with its receipt time;
+its methods turn what arrived so far into arrays or parsed status values.
+Messages are appended from the client's spin thread, so every method works
+on a snapshot and may be called while the recording goes on.
+
+* :class:`JointRecording`: ``joint_states`` or ``joint_commands``
+  (sensor_msgs/JointState), positions and velocities ordered by the machine's
+  joint names, stamps from the message headers.
+* :class:`StatusRecording`: ``trajectory_status``, ``guard_status``,
+  ``sim_axes_status`` (diagnostic_msgs/DiagnosticStatus), values parsed as
+  :func:`pkm_control.tools.send.status_values` does.
+* :class:`Recording`: the set of them :meth:`NodeSet.record` starts.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from pkm_control.contract import Topic, TrajectoryKey
+from pkm_control.tools.send import status_values
+
+__all__ = ['JointSamples', 'JointRecording', 'StatusRecording', 'Recording']
+
+# Subscriber depth of the recordings: a test process that stalls for a
+# second on a loaded machine still finds every sample of a 1 kHz stream.
+RECORDING_DEPTH = 2000
+
+
+def _stream_qos():
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(depth=RECORDING_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+class JointSamples(NamedTuple):
+    """Joint samples as arrays; row k is message k.
+
+    ``stamps`` (N,) header stamps (s, ROS time); ``positions`` and
+    ``velocities`` (N, 2) per slider, in the order of the machine's joint
+    names (m, m/s; NaN where a message carries no velocity).
+    """
+
+    stamps: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+
+    def __len__(self):
+        return len(self.stamps)
+
+
+class _Recorder:
+    """Messages of one topic, each with its receipt time (monotonic s)."""
+
+    def __init__(self, client, msg_type, topic: str, qos):
+        self.topic = client.resolve(topic)
+        self.entries = []  # (monotonic receipt time, message)
+        client.node.create_subscription(
+            msg_type, topic, lambda msg: self.entries.append((time.monotonic(), msg)), qos)
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def messages(self, start: int = 0) -> list:
+        """The messages received so far, from index ``start`` on."""
+        return [msg for _, msg in self.entries[start:]]
+
+    def mark(self) -> int:
+        """The current count: pass it as ``start`` to look only at what comes later."""
+        return len(self.entries)
+
+
+class JointRecording(_Recorder):
+    """A recording of a sensor_msgs/JointState topic.
+
+    :param client: The :class:`~pkm_control.tools.testing.harness.RosClient`.
+    :param topic: ``joint_states`` or ``joint_commands`` (relative names resolve
+        in the client's namespace).
+    :param joint_names: The two slider names, in the order the arrays use.
+    """
+
+    def __init__(self, client, topic: str, joint_names=('rho1', 'rho2')):
+        from sensor_msgs.msg import JointState
+        super().__init__(client, JointState, topic, _stream_qos())
+        self.joint_names = tuple(joint_names)
+
+    def samples(self, start: int = 0) -> JointSamples:
+        """The messages from index ``start`` on as arrays (see :class:`JointSamples`)."""
+        rows = []
+        for msg in self.messages(start):
+            index = {name: i for i, name in enumerate(msg.name)}
+            if not all(name in index for name in self.joint_names):
+                continue
+            order = [index[name] for name in self.joint_names]
+            velocity = ([msg.velocity[i] for i in order] if len(msg.velocity) == len(msg.name)
+                        else [np.nan, np.nan])
+            rows.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+                         [msg.position[i] for i in order], velocity))
+        if not rows:
+            return JointSamples(np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
+        stamps, positions, velocities = zip(*rows)
+        return JointSamples(np.array(stamps), np.array(positions), np.array(velocities))
+
+    def latest(self) -> np.ndarray:
+        """The last positions received (2,) (m).
+
+        :raises AssertionError: if nothing arrived yet on the topic.
+        """
+        samples = self.samples(max(len(self) - 5, 0))
+        assert len(samples), f'no message on {self.topic} yet'
+        return samples.positions[-1]
+
+
+class StatusRecording(_Recorder):
+    """A recording of a diagnostic_msgs/DiagnosticStatus topic (transient local, as published)."""
+
+    def __init__(self, client, topic: str):
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        from pkm_control.ros.common import STATUS_QOS
+        super().__init__(client, DiagnosticStatus, topic, STATUS_QOS)
+
+    def values(self, start: int = 0) -> list:
+        """Each status's values as a dict (numbers and booleans parsed), from ``start`` on."""
+        return [status_values(msg) for msg in self.messages(start)]
+
+    def last(self) -> dict:
+        """The values of the last status received ({} before the first)."""
+        entries = self.entries[-1:]
+        return status_values(entries[0][1]) if entries else {}
+
+    def states(self, start: int = 0) -> list:
+        """The ``state`` of each status from ``start`` on (trajectory_status, sim_axes_status)."""
+        return [v.get(TrajectoryKey.STATE) for v in self.values(start)]
+
+
+class Recording:
+    """The node set's streams and statuses, recorded from the moment it was made.
+
+    Attributes: ``joint_states``, ``joint_commands`` (:class:`JointRecording`),
+    ``trajectory_status``, ``guard_status``, ``sim_axes_status``
+    (:class:`StatusRecording`).
+    """
+
+    def __init__(self, client, joint_names=('rho1', 'rho2')):
+        self.joint_states = JointRecording(client, Topic.JOINT_STATES, joint_names)
+        self.joint_commands = JointRecording(client, Topic.JOINT_COMMANDS, joint_names)
+        self.trajectory_status = StatusRecording(client, Topic.TRAJECTORY_STATUS)
+        self.guard_status = StatusRecording(client, Topic.GUARD_STATUS)
+        self.sim_axes_status = StatusRecording(client, Topic.SIM_AXES_STATUS)
+
+    def marks(self) -> dict:
+        """Attribute name -> current count, to look later at what came after this moment."""
+        return {name: getattr(self, name).mark()
+                for name in ('joint_states', 'joint_commands', 'trajectory_status',
+                             'guard_status', 'sim_axes_status')}
