@@ -51,6 +51,12 @@ class CommonCode(CodeEnum):
     NON_FINITE = 'NON_FINITE', 'a value is NaN or infinite'
     WRONG_LENGTH = 'WRONG_LENGTH', ('a list has the wrong number of values (names, positions, '
                                     'velocities, coordinates)')
+    OUTSIDE_JOINT_RANGE = 'OUTSIDE_JOINT_RANGE', (
+        'a position needs a slider outside [0, joint_range]: a check sample of the guard, a '
+        'setpoint knot or the interpolation between two, or a measured slider')
+    NO_FEEDBACK = 'NO_FEEDBACK', (
+        'no recent joint_states with every joint name (or their direct kinematics failed): '
+        'the start state is unknown')
 
 
 class Outcome(NamedTuple):

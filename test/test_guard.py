@@ -254,7 +254,7 @@ def test_outside_joint_range():
     index, ev = first_failing(machine, points, lambda ev: (ev.joints > drho).any(axis=1))
     assert_gap(ev.joints[index - 1].max(), drho)
     verdict = Guard(machine, config).plan_target(start, target)
-    assert_offence(verdict, GuardCode.OUTSIDE_JOINT_RANGE, index, 0, points[index])
+    assert_offence(verdict, CommonCode.OUTSIDE_JOINT_RANGE, index, 0, points[index])
     assert f'{drho:.6f}' in verdict.reason
 
 

@@ -68,6 +68,7 @@ import numpy as np
 from pkm_control import kinematics as kin
 from pkm_control.kinematics import PointStatus
 from pkm_control.planning.blending import BLEND
+from pkm_control.outcome import CommonCode
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.measures import Column, evaluate_measures
 from pkm_control.planning.offences import OffenceWriter
@@ -82,11 +83,11 @@ REFINE_DEPTH = 7
 
 # Per-sample checks in the order they are reported when several fail at once.
 SAMPLE_CODES = (GuardCode.OUTSIDE_WORK_AREA, GuardCode.NO_IK_SOLUTION,
-                GuardCode.OUTSIDE_JOINT_RANGE, GuardCode.OTHER_ASSEMBLY_MODE,
+                CommonCode.OUTSIDE_JOINT_RANGE, GuardCode.OTHER_ASSEMBLY_MODE,
                 GuardCode.NEAR_SERIAL_SINGULARITY, GuardCode.NEAR_PARALLEL_SINGULARITY,
                 GuardCode.LAMBDA_ABOVE_MAX, GuardCode.LAMBDA_BELOW_MIN)
 # Certification failures possible for samples that pass every point check.
-CERT_CODES = (GuardCode.OUTSIDE_JOINT_RANGE, GuardCode.NEAR_SERIAL_SINGULARITY,
+CERT_CODES = (CommonCode.OUTSIDE_JOINT_RANGE, GuardCode.NEAR_SERIAL_SINGULARITY,
               GuardCode.NEAR_PARALLEL_SINGULARITY, GuardCode.LAMBDA_ABOVE_MAX,
               GuardCode.LAMBDA_BELOW_MIN)
 

@@ -29,8 +29,6 @@ class GuardCode(CodeEnum):
     OUTSIDE_WORK_AREA = 'OUTSIDE_WORK_AREA', ('a sample lies outside the work area [0, width] x '
                                               '[0, height]')
     NO_IK_SOLUTION = 'NO_IK_SOLUTION', 'a sample is farther than the strut length from a rail'
-    OUTSIDE_JOINT_RANGE = 'OUTSIDE_JOINT_RANGE', ('a sample needs a slider outside [0, '
-                                                  'joint_range]')
     OTHER_ASSEMBLY_MODE = 'OTHER_ASSEMBLY_MODE', ('a sample is reachable only in the other '
                                                   'assembly mode')
     NEAR_SERIAL_SINGULARITY = 'NEAR_SERIAL_SINGULARITY', (
@@ -43,7 +41,5 @@ class GuardCode(CodeEnum):
     LAMBDA_BELOW_MIN = 'LAMBDA_BELOW_MIN', ('lambda2 below lambda_min (at a sample, or not '
                                             'certified between samples)')
     TIMING_FAILED = 'TIMING_FAILED', 'Ruckig or the setpoint refinement failed (reason says how)'
-    # Answered by ik_node before the guard is asked.
-    NO_FEEDBACK = 'NO_FEEDBACK', ('no recent joint_states with both joint names, or their '
-                                  'direct kinematics failed: the start is unknown')
+    # Answered by ik_node before the guard is asked (and CommonCode.NO_FEEDBACK).
     BUSY = 'BUSY', 'a motion is running; nothing was published'

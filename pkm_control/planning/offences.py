@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from pkm_control.outcome import CommonCode
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.measures import Column
 
@@ -60,7 +61,7 @@ class OffenceWriter:
             GuardCode.NO_IK_SOLUTION: f'has no inverse kinematics solution (farther than the '
                                       f'strut length L = {geom.strut_length:.6f} m from a '
                                       f'rail)',
-            GuardCode.OUTSIDE_JOINT_RANGE: f'needs rho = ({m[Column.RHO1]:.6f}, '
+            CommonCode.OUTSIDE_JOINT_RANGE: f'needs rho = ({m[Column.RHO1]:.6f}, '
                                            f'{m[Column.RHO2]:.6f}) m, outside the joint range '
                                            f'[0, {geom.joint_range:.6f}] m',
             GuardCode.OTHER_ASSEMBLY_MODE: 'is reachable only in the other assembly mode '
@@ -97,7 +98,7 @@ class OffenceWriter:
         """
         cfg = self.config
         what = {
-            GuardCode.OUTSIDE_JOINT_RANGE: f'a slider could leave the joint range [0, '
+            CommonCode.OUTSIDE_JOINT_RANGE: f'a slider could leave the joint range [0, '
                                            f'{self.geometry.joint_range:.6f}] m',
             GuardCode.NEAR_SERIAL_SINGULARITY: f'the serial distance ({m[Column.SERIAL]:.6f} '
                                                f'here) could fall below serial_margin '

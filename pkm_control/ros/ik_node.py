@@ -70,7 +70,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from pkm_control.contract import GuardVerdict, IkDiagnosticsKey, Topic, TrajectoryKey
-from pkm_control.outcome import format_value
+from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
 from pkm_control.ros.common import (STATUS_QOS, STREAM_QOS, declare_joint_names,
                                     declare_machine, run_node)
@@ -223,11 +223,11 @@ class IkNode(Node):
                     if self.feedback is None else
                     f'the latest joint_states is {_now() - self.feedback[0]:.3f} s old (more '
                     f'than feedback_timeout {self.feedback_timeout:g} s)')
-            return Verdict(GuardCode.NO_FEEDBACK, f'{kind} refused: {what}: the current tool '
+            return Verdict(CommonCode.NO_FEEDBACK, f'{kind} refused: {what}: the current tool '
                            f'position is unknown', request=kind)
         start = self._start(feedback[1])
         if not np.isfinite(start).all():
-            return Verdict(GuardCode.NO_FEEDBACK, f'{kind} refused: the measured joints '
+            return Verdict(CommonCode.NO_FEEDBACK, f'{kind} refused: the measured joints '
                            f'{feedback[1].tolist()} m have no direct kinematics solution',
                            request=kind)
         return self.guard.plan(start, points, request=kind)

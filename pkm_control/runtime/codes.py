@@ -25,13 +25,9 @@ class FollowerCode(CodeEnum):
                                                   '(it is the start state)')
     TIME_NOT_INCREASING = 'TIME_NOT_INCREASING', ('time_from_start does not increase strictly '
                                                   'from one point to the next')
-    OUTSIDE_JOINT_RANGE = 'OUTSIDE_JOINT_RANGE', ('a knot, the Hermite interpolation between '
-                                                  'two knots, or a measured slider is outside '
-                                                  '[0, Drho]')
     NOT_AT_REST_AT_END = 'NOT_AT_REST_AT_END', ("the last point's velocities are not 0: a "
                                                 'trajectory ends at rest')
     # A request refused.
-    NO_FEEDBACK = 'NO_FEEDBACK', 'no joint_states received yet: the start state is unknown'
     FAULT = 'FAULT', 'in fault: nothing moves until ~/reset, once the cause is gone'
     STOPPED = 'STOPPED', 'stopping or holding after ~/stop: setpoints refused until ~/reset'
     STILL_STOPPING = 'STILL_STOPPING', 'a reset while the brake is still running'

@@ -103,7 +103,7 @@ def range_verdict(config, positions) -> Outcome:
     span, tol = config.joint_range, config.joint_range_tolerance
     for j, value in enumerate(positions):
         if not -tol <= value <= span + tol:
-            return Outcome(FollowerCode.OUTSIDE_JOINT_RANGE,
+            return Outcome(CommonCode.OUTSIDE_JOINT_RANGE,
                            f'measured {config.joint_names[j]} = {value:.6g} m is outside '
                            f'the joint range [0, {span:.6g}] m (tolerance {tol:g} m)')
     return OK

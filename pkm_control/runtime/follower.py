@@ -44,7 +44,7 @@ from typing import List, NamedTuple, Optional
 from ruckig import Result
 
 from pkm_control.contract import TrajectoryState
-from pkm_control.outcome import OK, Outcome
+from pkm_control.outcome import OK, CommonCode, Outcome
 from pkm_control.runtime.clock import ControlClock
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import OPTION_SPECS, FollowerConfig, JointLimits
@@ -198,7 +198,7 @@ class TrajectoryFollower:
 
     def _may_accept(self) -> Outcome:
         if not self._seeded:
-            return Outcome(Code.NO_FEEDBACK, 'no joint_states received yet: the start state '
+            return Outcome(CommonCode.NO_FEEDBACK, 'no joint_states received yet: the start state '
                                              'is unknown')
         if self.state is State.FAULT:
             return Outcome(Code.FAULT, f'in fault ({self.last_fault}); call ~/reset once the '

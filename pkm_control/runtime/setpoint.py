@@ -168,7 +168,7 @@ def _range_verdict(config: FollowerConfig, t, p, v) -> Outcome:
                 k = int(where)
                 place = (f'points[{k}]' if where == k else
                          f'between points[{k}] and points[{k + 1}] (Hermite interpolation)')
-                return Outcome(FollowerCode.OUTSIDE_JOINT_RANGE,
+                return Outcome(CommonCode.OUTSIDE_JOINT_RANGE,
                                f'{name} = {value:.6g} m {place} is outside the joint range '
                                f'[0, {span:.6g}] m')
     return OK
