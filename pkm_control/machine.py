@@ -21,8 +21,54 @@ import math
 
 from pkm_control.design import PRESETS, preset_design, work_area
 from pkm_control.kinematics import Geometry, GeometryError, WorkArea
+from pkm_control.params import Kind, ParamSpec
 
-__all__ = ['PRESETS', 'Machine', 'preset_names', 'preset_machine', 'machine_for_geometry']
+__all__ = ['PRESETS', 'Machine', 'preset_names', 'preset_machine', 'machine_for_geometry',
+           'GEOMETRY_PARAMETERS', 'MODE_PARAMETERS', 'MACHINE_PARAMETERS',
+           'JOINT_LIMIT_PARAMETERS']
+
+# The machine as every node declares it.  The geometry's bounds (alpha in
+# [-pi, pi], lengths > 0, ...) are Geometry's own checks, which name the
+# field; a preset gives the defaults, 'custom' needs them all.
+GEOMETRY_PARAMETERS = (
+    ParamSpec('alpha1', Kind.FLOAT, None, 'direction of rail 1 from the base x axis', 'rad'),
+    ParamSpec('alpha2', Kind.FLOAT, None, 'direction of rail 2 from the base x axis', 'rad'),
+    ParamSpec('base_length', Kind.FLOAT, None, 'L0, distance between the rail origins A and B',
+              'm'),
+    ParamSpec('strut_length', Kind.FLOAT, None, 'L, length of both struts', 'm'),
+    ParamSpec('joint_range', Kind.FLOAT, None, 'Drho, slider stroke; rho_i in [0, Drho]', 'm'),
+)
+MODE_PARAMETERS = (
+    ParamSpec('working_mode', Kind.INT_ARRAY, None,
+              'IK branch per leg: +1 means (P - C_i).u_i > 0', length=2, choices=(1, -1)),
+    ParamSpec('assembly_mode', Kind.INT, None, 'DK branch: sign((D - C) x (P - C))',
+              choices=(1, -1)),
+)
+MACHINE_PARAMETERS = (
+    ParamSpec('architecture', Kind.STRING, 'orthoglide',
+              'machine preset, or custom (geometry given in full)',
+              choices=(*sorted(PRESETS), 'custom'), runtime=False),
+    *GEOMETRY_PARAMETERS,
+    *MODE_PARAMETERS,
+    ParamSpec('joint_names', Kind.STRING_ARRAY, ['rho1', 'rho2'],
+              'names of the two sliders in JointState and JointTrajectory messages', length=2,
+              runtime=False),
+)
+
+
+def _joint_limit(name: str, default: float, what: str, unit: str) -> ParamSpec:
+    return ParamSpec(name, Kind.FLOAT_ARRAY, [default, default],
+                     f'per-slider {what} limit (slider 1, slider 2)', unit, low=0.0,
+                     low_open=True, length=2)
+
+
+# Shared by the guard (feed limiting) and the follower (Ruckig), and set once
+# for both under /** in config/common.yaml.
+JOINT_LIMIT_PARAMETERS = (
+    _joint_limit('max_joint_velocity', 0.5, 'velocity', 'm/s'),
+    _joint_limit('max_joint_acceleration', 2.0, 'acceleration', 'm/s^2'),
+    _joint_limit('max_joint_jerk', 20.0, 'jerk', 'm/s^3'),
+)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -37,6 +37,7 @@ class Kind(enum.Enum):
 
     @property
     def is_array(self) -> bool:
+        """True for the list kinds."""
         return self in (Kind.FLOAT_ARRAY, Kind.INT_ARRAY, Kind.STRING_ARRAY)
 
 
@@ -101,7 +102,7 @@ class ParamSpec:
         """The bound in words, e.g. '> 0 m/s' or 'in [0, 1)' or 'one of a, b'."""
         unit = f' {self.unit}' if self.unit else ''
         if self.choices is not None:
-            return 'one of ' + ', '.join(self.choices)
+            return 'one of ' + ', '.join(str(choice) for choice in self.choices)
         lo, hi = self.low, self.high
         if lo is not None and hi is not None:
             return (f'in {"(" if self.low_open else "["}{lo:g}, {hi:g}'
@@ -175,7 +176,7 @@ class ParamSpec:
 
 
 def spec_table(specs: Iterable[ParamSpec]) -> Mapping[str, ParamSpec]:
-    """name -> spec, refusing a name declared twice."""
+    """The specs by name (name -> spec), refusing a name declared twice."""
     table = {}
     for spec in specs:
         if spec.name in table:
@@ -199,13 +200,32 @@ def check_all(table: Mapping[str, ParamSpec], values: Mapping[str, Any]) -> dict
     return checked
 
 
-def markdown_table(specs: Iterable[ParamSpec]) -> str:
-    """A README table of the specs: name, default, unit / range, runtime, description."""
+def _cell(text) -> str:
+    return str(text).replace('|', '\\|')
+
+
+def _value_text(value) -> str:
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(_value_text(v) for v in value) + ']'
+    if isinstance(value, float):
+        return f'{value:g}'
+    return repr(value) if isinstance(value, str) else str(value)
+
+
+def markdown_table(specs: Iterable[ParamSpec], start_values: Optional[Mapping] = None) -> str:
+    """A README table of the specs: name, default, unit / range, runtime, description.
+
+    :param start_values: name -> the value the shipped parameter files set,
+        shown after the default where it differs ("0.1 (YAML 0.5)").
+    """
+    start_values = start_values or {}
     rows = ['| parameter | default | unit / range | runtime | description |',
             '|---|---|---|---|---|']
     for spec in specs:
-        default = '(machine)' if spec.default is None else repr(spec.default)
+        default = '(machine)' if spec.default is None else _value_text(spec.default)
+        if spec.name in start_values and start_values[spec.name] != spec.default:
+            default += f' (YAML {_value_text(start_values[spec.name])})'
         bound = spec.bound_text() or spec.unit
-        rows.append(f'| `{spec.name}` | {default} | {bound} | '
-                    f'{"yes" if spec.runtime else "read-only"} | {spec.description} |')
+        rows.append(f'| `{spec.name}` | {_cell(default)} | {_cell(bound)} | '
+                    f'{"yes" if spec.runtime else "read-only"} | {_cell(spec.description)} |')
     return '\n'.join(rows)

@@ -6,23 +6,25 @@ identical across them so that one YAML file configures the whole machine.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 import os
 import sys
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pkm_control.kinematics import Geometry, GeometryError
-from pkm_control.machine import PRESETS, Machine, machine_for_geometry, preset_machine
-from pkm_control.params import Kind, ParamSpec
+from pkm_control.machine import GEOMETRY_PARAMETERS as GEOMETRY_SPECS
+from pkm_control.machine import MACHINE_PARAMETERS, MODE_PARAMETERS as MODE_SPECS
+from pkm_control.machine import Machine, machine_for_geometry, preset_machine
+from pkm_control.params import Kind, ParamSpec, ParameterError, spec_table
 
 __all__ = [
-    'STATUS_QOS', 'STREAM_QOS', 'COMMAND_QOS', 'GEOMETRY_PARAMETERS', 'float_descriptor',
-    'int_descriptor', 'declare_float', 'declare_machine', 'declare_joint_names',
-    'declare_joint_limits', 'check_joint_limit', 'config_file', 'param_value', 'run_node',
+    'STATUS_QOS', 'STREAM_QOS', 'COMMAND_QOS', 'GEOMETRY_PARAMETERS', 'MACHINE_TABLE',
+    'descriptor', 'declare_spec', 'declare_specs', 'parameter_refusal', 'declare_machine',
+    'declare_joint_names', 'config_file', 'machine_params', 'param_value', 'run_node',
     'freeze_heap',
 ]
 
@@ -42,14 +44,10 @@ COMMAND_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE,
                          history=HistoryPolicy.KEEP_LAST)
 
-# name -> (Geometry field, unit, description)
-GEOMETRY_PARAMETERS = {
-    'alpha1': ('alpha1', 'rad', 'direction of rail 1 from the base x axis'),
-    'alpha2': ('alpha2', 'rad', 'direction of rail 2 from the base x axis'),
-    'base_length': ('base_length', 'm', 'L0, distance between the rail origins A and B'),
-    'strut_length': ('strut_length', 'm', 'L, length of both struts'),
-    'joint_range': ('joint_range', 'm', 'Drho, slider stroke; rho_i in [0, Drho]'),
-}
+MACHINE_TABLE = spec_table(MACHINE_PARAMETERS)
+# name -> (Geometry field, unit, description), derived from the machine's rows.
+GEOMETRY_PARAMETERS = {spec.name: (spec.name, spec.unit, spec.description)
+                       for spec in GEOMETRY_SPECS}
 
 
 _ROS_TYPES = {
@@ -117,137 +115,71 @@ def parameter_refusal(table, parameters) -> str:
     return ''
 
 
-def float_descriptor(description: str, low: float = -math.inf, high: float = math.inf,
-                     read_only: bool = False) -> ParameterDescriptor:
-    """A double parameter descriptor, with a range where both ends are finite."""
-    descriptor = ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE,
-                                     description=description, read_only=read_only)
-    if math.isfinite(low) and math.isfinite(high):
-        descriptor.floating_point_range = [FloatingPointRange(from_value=float(low),
-                                                              to_value=float(high))]
-    elif math.isfinite(low) or math.isfinite(high):
-        descriptor.additional_constraints = (
-            f'>= {low}' if math.isfinite(low) else f'<= {high}')
-    return descriptor
-
-
-def int_descriptor(description: str, low: int, high: int, step: int = 1,
-                   read_only: bool = False) -> ParameterDescriptor:
-    """An integer parameter descriptor with a range."""
-    return ParameterDescriptor(
-        type=ParameterType.PARAMETER_INTEGER, description=description, read_only=read_only,
-        integer_range=[IntegerRange(from_value=low, to_value=high, step=step)])
-
-
 def param_value(node, name):
     """A parameter's value; integers given for double parameters become floats."""
     value = node.get_parameter(name).value
     return float(value) if isinstance(value, int) and not isinstance(value, bool) else value
 
 
-def declare_float(node, name: str, default: float, description: str,
-                  low: float = -math.inf, high: float = math.inf,
-                  read_only: bool = False) -> float:
-    """Declare a double parameter that also accepts an integer from YAML or -p.
-
-    ``-p rate:=5`` arrives as an integer; declaring with dynamic typing and
-    converting here spares users the ``5.0`` trap.
-    """
-    # Ranges only apply to typed descriptors, so the bound is checked here
-    # and stated in the description.
-    bounds = f' [{low}, {high}]' if math.isfinite(low) or math.isfinite(high) else ''
-    descriptor = ParameterDescriptor(description=description + bounds, read_only=read_only,
-                                     dynamic_typing=True)
-    node.declare_parameter(name, float(default), descriptor)
-    value = param_value(node, name)
-    if not isinstance(value, float) or not math.isfinite(value) or not low <= value <= high:
-        raise ValueError(f'parameter {name} must be a number in [{low}, {high}], got {value!r}')
+def _declare_geometry(node, spec: ParamSpec, default: float, architecture: str) -> float:
+    # A 'custom' machine has no default (NaN until given); the descriptor's
+    # dynamic typing accepts an integer from YAML or -p (alpha1: 1).
+    node.declare_parameter(spec.name, default, descriptor(spec))
+    value = param_value(node, spec.name)
+    if not isinstance(value, float) or math.isnan(value):
+        raise GeometryError(f'parameter {spec.name} ({spec.unit}) must be given for '
+                            f'architecture {architecture}, got {value!r}')
     return value
 
 
 def declare_machine(node, read_only: bool = True) -> Machine:
-    """Declare ``architecture`` and the geometry parameters; build the machine.
+    """Declare ``architecture``, the geometry and the modes; build the machine.
 
     ``architecture`` is one of the presets or ``custom``.  The geometry
     parameters default to the preset's synthesised values, so a YAML file
     or ``-p`` overrides only what it names; ``custom`` needs all of them.
+    The rows are :data:`pkm_control.machine.MACHINE_PARAMETERS`.
 
+    :param read_only: False where the geometry may change at run time (ik_node).
     :raises GeometryError: naming the parameter and its bound.
     """
-    node.declare_parameter(
-        'architecture', 'orthoglide',
-        ParameterDescriptor(type=ParameterType.PARAMETER_STRING, read_only=True,
-                            description='machine preset: ' + ', '.join(sorted(PRESETS))
-                            + ', or custom (geometry given in full)'))
+    spec = MACHINE_TABLE['architecture']
+    node.declare_parameter(spec.name, spec.default, descriptor(spec))
     architecture = node.get_parameter('architecture').value
-    if architecture != 'custom' and architecture not in PRESETS:
-        raise GeometryError(f'architecture must be one of {", ".join(sorted(PRESETS))} '
-                            f'or custom, got {architecture!r}')
+    if spec.reason(architecture) is not None:
+        raise GeometryError(f'architecture must be {spec.bound_text()}, got {architecture!r}')
     base = preset_machine(architecture) if architecture != 'custom' else None
     values = {}
-    for name, (field, unit, text) in GEOMETRY_PARAMETERS.items():
-        default = getattr(base.geometry, field) if base else math.nan
-        descriptor = ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE,
-                                         description=f'{text} ({unit})', read_only=read_only,
-                                         dynamic_typing=True)
-        descriptor.type = ParameterType.PARAMETER_NOT_SET
-        node.declare_parameter(name, default, descriptor)
-        value = param_value(node, name)
-        if not isinstance(value, float) or math.isnan(value):
-            raise GeometryError(f'parameter {name} ({unit}) must be given for architecture '
-                                f'{architecture}, got {value!r}')
-        values[field] = value
-    modes = base.geometry if base else None
-    node.declare_parameter(
-        'working_mode', list(modes.working_mode) if modes else [1, 1],
-        ParameterDescriptor(type=ParameterType.PARAMETER_INTEGER_ARRAY, read_only=read_only,
-                            description='IK branch per leg: +1 means (P - C_i).u_i > 0'))
-    node.declare_parameter(
-        'assembly_mode', modes.assembly_mode if modes else 1,
-        int_descriptor('DK branch: sign((D - C) x (P - C)), +1 or -1', -1, 1, 2, read_only))
-    geometry = Geometry(working_mode=tuple(node.get_parameter('working_mode').value),
-                        assembly_mode=node.get_parameter('assembly_mode').value, **values)
+    for spec in GEOMETRY_SPECS:
+        spec = dataclasses.replace(spec, runtime=not read_only)
+        default = getattr(base.geometry, spec.name) if base else math.nan
+        values[spec.name] = _declare_geometry(node, spec, default, architecture)
+    modes = {}
+    for spec in MODE_SPECS:
+        spec = dataclasses.replace(spec, runtime=not read_only)
+        if base is not None:
+            default = getattr(base.geometry, spec.name)
+        else:
+            default = (1, 1) if spec.kind is Kind.INT_ARRAY else 1
+        default = list(default) if spec.kind is Kind.INT_ARRAY else default
+        modes[spec.name] = declare_spec(node, spec, default)
+    geometry = Geometry(working_mode=tuple(modes['working_mode']),
+                        assembly_mode=modes['assembly_mode'], **values)
     if base is not None and geometry == base.geometry:
         return base
     return machine_for_geometry(geometry, name=architecture)
 
 
 def declare_joint_names(node) -> list:
-    """Declare ``joint_names`` (two slider names, as in JointState messages)."""
-    node.declare_parameter(
-        'joint_names', ['rho1', 'rho2'],
-        ParameterDescriptor(type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-                            description='names of the two sliders in JointState and '
-                                        'JointTrajectory messages'))
-    names = list(node.get_parameter('joint_names').value)
-    if len(names) != 2 or len(set(names)) != 2 or not all(names):
-        raise ValueError(f'parameter joint_names must be two distinct names, got {names!r}')
-    return names
+    """Declare ``joint_names`` (two distinct slider names, as in JointState messages).
 
-
-def declare_joint_limits(node, read_only: bool = False):
-    """Declare the per-slider velocity, acceleration and jerk limits.
-
-    :return: dict name -> [slider 1, slider 2] in m/s, m/s^2, m/s^3.
+    :raises ParameterError: naming the parameter and the bound.
     """
-    limits = {}
-    for name, default, unit in (('max_joint_velocity', 0.5, 'm/s'),
-                                ('max_joint_acceleration', 2.0, 'm/s^2'),
-                                ('max_joint_jerk', 20.0, 'm/s^3')):
-        node.declare_parameter(
-            name, [default, default],
-            ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE_ARRAY, read_only=read_only,
-                                description=f'per-slider limit ({unit}), two values > 0'))
-        values = [float(v) for v in node.get_parameter(name).value]
-        check_joint_limit(name, values)
-        limits[name] = values
-    return limits
-
-
-def check_joint_limit(name: str, values) -> None:
-    """Raise ValueError naming ``name`` unless ``values`` are two finite numbers > 0."""
-    if len(values) != 2 or not all(math.isfinite(v) and v > 0.0 for v in values):
-        raise ValueError(f'parameter {name} must be two finite values > 0, got {list(values)!r}')
+    spec = MACHINE_TABLE['joint_names']
+    names = list(declare_spec(node, spec))
+    if len(set(names)) != len(names) or not all(names):
+        raise ParameterError(spec.name, f'must be two distinct names, got {names!r}')
+    return names
 
 
 def config_file(name: str) -> str:
