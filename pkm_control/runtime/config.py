@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Mapping
 
+from pkm_control.machine import JOINT_LIMIT_PARAMETERS
 from pkm_control.params import Kind, ParameterError, ParamSpec, spec_table
 
 __all__ = ['LIMIT_SPECS', 'OPTION_SPECS', 'RATE_SPECS', 'TRAJECTORY_NODE_SPECS',
@@ -21,18 +22,9 @@ __all__ = ['LIMIT_SPECS', 'OPTION_SPECS', 'RATE_SPECS', 'TRAJECTORY_NODE_SPECS',
            'FollowerConfig']
 
 
-def _limit(name: str, default: float, what: str, unit: str) -> ParamSpec:
-    return ParamSpec(name, Kind.FLOAT_ARRAY, [default, default],
-                     f'per-slider {what} limit (slider 1, slider 2); changes only at rest',
-                     unit, low=0.0, low_open=True, length=2)
-
-
-# Shared with ik_node (feed limiting) through config/common.yaml's /** section.
-LIMIT_SPECS = (
-    _limit('max_joint_velocity', 0.5, 'velocity', 'm/s'),
-    _limit('max_joint_acceleration', 2.0, 'acceleration', 'm/s^2'),
-    _limit('max_joint_jerk', 20.0, 'jerk', 'm/s^3'),
-)
+# Shared with ik_node (feed limiting) through config/common.yaml's /** section;
+# the follower changes them only at rest.
+LIMIT_SPECS = JOINT_LIMIT_PARAMETERS
 # The JointLimits field of each limit row.
 LIMIT_FIELDS = ('max_velocity', 'max_acceleration', 'max_jerk')
 
