@@ -49,9 +49,7 @@ def bench_node(seconds, rate):
     import rclpy  # noqa: F401 - fail early without ROS
     from sensor_msgs.msg import JointState
 
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
-        __file__))), 'test'))
-    from ros_harness import NodeProcess, RosClient, wait_for
+    from pkm_control.tools.testing import NodeProcess, RosClient, wait_for
 
     from pkm_control.ros.common import STREAM_QOS, machine_params
 

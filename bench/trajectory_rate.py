@@ -34,14 +34,13 @@ import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
-sys.path.insert(0, os.path.join(REPO, 'test'))
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(101, 200)))
 if not os.environ.get('ROS_LOG_DIR'):
     import tempfile
     os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='pkm_bench_ros_log_')
 
-from ros_harness import NodeProcess, RosClient, wait_for  # noqa: E402
+from pkm_control.tools.testing import NodeProcess, RosClient, wait_for  # noqa: E402
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PointStamped, PoseStamped  # noqa: E402

@@ -1,22 +1,14 @@
-"""Test isolation: every pytest run gets its own ROS domain and log folder.
+"""The project's tests use the pkm_control pytest plugin, one harness for them and users.
 
-Set here, before any test imports rclpy, so that in-process nodes and the
-node processes the tests start (they inherit the environment) share one
-domain that no other run on the machine uses.  .ci/run sets the same
-variables; an explicit ROS_DOMAIN_ID from the caller is kept.
+The plugin (:mod:`pkm_control.tools.testing.plugin`) comes with the package
+as its ``pytest11`` entry point: it gives the run its own ROS domain and log
+folder before any test imports rclpy, and the node-set fixtures.  An
+environment installed before that entry point existed gets the plugin
+registered here instead (scripts/setup_venv.sh reinstalls it).
 """
 
-import os
-import random
-import sys
-import tempfile
 
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-if not os.environ.get('ROS_DOMAIN_ID'):
-    # Fast DDS derives ports from the domain id; 1..100 stays clear of
-    # the default domain 0 and of the ephemeral port range.
-    os.environ['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 100))
-if not os.environ.get('ROS_LOG_DIR'):
-    os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='pkm_control_ros_log_')
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+def pytest_configure(config):
+    if not config.pluginmanager.has_plugin('pkm_control'):
+        from pkm_control.tools.testing import plugin
+        config.pluginmanager.register(plugin, 'pkm_control')

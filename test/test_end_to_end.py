@@ -1,8 +1,10 @@
 """End to end: the three nodes as separate processes over real DDS.
 
-Each test starts its own node set (``pkm-bringup`` or the nodes one by one,
-as a user would) in this run's ROS domain (test/conftest.py), drives it with
-``pkm-send`` or with tool targets, and checks what the simulated axes did.
+Each test starts its own node set in this run's ROS domain: ``pkm-bringup``
+where bringup itself is under test, else the ``pkm_nodes`` fixture of the
+pkm_control pytest plugin (:mod:`pkm_control.tools.testing`), the harness
+users get; it drives the set with ``pkm-send`` or with tool targets and
+checks what the simulated axes did.
 
 Bounds used below, stated once:
 - contour error (DK of the measured joints to the commanded polyline):
@@ -17,7 +19,6 @@ Bounds used below, stated once:
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 import signal
@@ -29,8 +30,9 @@ import time
 import numpy as np
 import pytest
 
-from ros_harness import REPO, NodeProcess, RosClient, wait_for
-from pkm_control.ros.common import machine_params
+from pkm_control.tools.testing import wait_for
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 MACHINES = ('orthoglide', 'biglide1', 'biglide2')
 DEMO = os.path.join(REPO, 'examples', 'demo_part.nc')
@@ -80,9 +82,9 @@ class Bringup:
 
 def send(path, *options, timeout=300):
     """pkm-send as a process; returns (exit code, parsed --json result, stderr)."""
-    done = subprocess.run([sys.executable, '-m', 'pkm_control.tools.send', path, '--json', '--quiet',
-                           *options], capture_output=True, text=True, env=env(), cwd=REPO,
-                          timeout=timeout)
+    done = subprocess.run([sys.executable, '-m', 'pkm_control.tools.send', path, '--json',
+                           '--quiet', *options], capture_output=True, text=True, env=env(),
+                          cwd=REPO, timeout=timeout)
     try:
         result = json.loads(done.stdout)
     except json.JSONDecodeError:
@@ -91,20 +93,13 @@ def send(path, *options, timeout=300):
 
 
 def start_send(path, *options):
-    return subprocess.Popen([sys.executable, '-m', 'pkm_control.tools.send', path, '--json', '--quiet',
-                             *options], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env(), cwd=REPO)
+    return subprocess.Popen([sys.executable, '-m', 'pkm_control.tools.send', path, '--json',
+                             '--quiet', *options], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env(), cwd=REPO)
 
 
 def values(status):
     return {kv.key: kv.value for kv in status.values}
-
-
-@pytest.fixture
-def client():
-    ros = RosClient('e2e_client')
-    yield ros
-    ros.close()
 
 
 def status_qos():
@@ -120,8 +115,8 @@ def deep_qos(depth=1000):
 @pytest.mark.parametrize('machine', MACHINES)
 def test_demo_program_runs_to_completion_within_bounds(machine):
     code = subprocess.run(
-        [sys.executable, '-m', 'pkm_control.tools.bringup', '--architecture', machine, '--run', DEMO,
-         '--ready-timeout', str(READY_TIMEOUT), '--send-args', '--json --quiet'],
+        [sys.executable, '-m', 'pkm_control.tools.bringup', '--architecture', machine,
+         '--run', DEMO, '--ready-timeout', str(READY_TIMEOUT), '--send-args', '--json --quiet'],
         capture_output=True, text=True, env=env(), cwd=REPO, timeout=600)
     assert code.returncode == 0, code.stderr[-4000:]
     result = json.loads(code.stdout)
@@ -147,24 +142,17 @@ def joint_positions(messages):
                      for m in list(messages)])
 
 
-def set_parameter(client, node_name, name, value):
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
-    service = client.node.create_client(SetParameters, f'{node_name}/set_parameters')
-    assert service.wait_for_service(timeout_sec=20.0)
-    request = SetParameters.Request(parameters=[Parameter(
-        name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
-                                        double_value=float(value)))])
-    future = service.call_async(request)
-    assert wait_for(future.done, 20.0)
-    return future.result().results[0]
+def assert_stops_cleanly(node_set):
+    """Stop the node set; every node must exit with code 0."""
+    codes = node_set.stop()
+    assert set(codes.values()) == {0}, f'{codes}\n{node_set.output(40)}'
 
 
-def test_a_bad_program_is_rejected_before_any_motion(client):
+def test_a_bad_program_is_rejected_before_any_motion(pkm_nodes):
     from sensor_msgs.msg import JointState
-    bringup = Bringup('--architecture', 'orthoglide')
+    cell = pkm_nodes('orthoglide', ready_timeout=READY_TIMEOUT)
+    client = cell.client
     try:
-        bringup.wait_ready()
         states = client.recorder(JointState, 'joint_states', 100)
         assert wait_for(lambda: len(states) > 50, 20.0)
         with tempfile.TemporaryDirectory() as folder:
@@ -178,7 +166,7 @@ def test_a_bad_program_is_rejected_before_any_motion(client):
             assert 'outside.nc:4' in stderr and 'Y1200' in stderr
 
             # A path inside the work area that crosses a lowered lambda bound.
-            assert set_parameter(client, 'ik_node', 'lambda_max', 1.2).successful
+            assert client.set_parameters('ik_node', lambda_max=1.2)[0].successful
             corner = os.path.join(folder, 'corner.csv')
             with open(corner, 'w') as handle:
                 handle.write('x,y\n0.5,0.5\n0.98,0.98\n')
@@ -190,27 +178,23 @@ def test_a_bad_program_is_rejected_before_any_motion(client):
         # Not one encoder count (0.1 um) of motion while both were refused.
         assert np.ptp(moved, axis=0).max() <= 1e-7 + 1e-12
     finally:
-        assert bringup.stop() == 0, bringup.text()
+        assert_stops_cleanly(cell)
 
 
-def test_stop_mid_path_comes_to_rest_within_limits_and_a_new_program_runs(client):
+def test_stop_mid_path_comes_to_rest_within_limits_and_a_new_program_runs(pkm_nodes):
     from diagnostic_msgs.msg import DiagnosticStatus
     from sensor_msgs.msg import JointState
-    from std_srvs.srv import Trigger
-    bringup = Bringup('--architecture', 'orthoglide')
+    cell = pkm_nodes('orthoglide', ready_timeout=READY_TIMEOUT)
+    client = cell.client
     try:
-        bringup.wait_ready()
         statuses = client.recorder(DiagnosticStatus, 'trajectory_status', status_qos())
         commands = client.recorder(JointState, 'joint_commands', deep_qos(20000))
         sender = start_send(DEMO)
         assert wait_for(lambda: any(values(s).get('state') == 'moving'
                                     and float(values(s).get('progress', 0)) > 0.05
                                     for s in list(statuses)), 60.0)
-        stop = client.node.create_client(Trigger, 'trajectory_node/stop')
-        assert stop.wait_for_service(timeout_sec=10.0)
         stopped_at = len(commands)
-        future = stop.call_async(Trigger.Request())
-        assert wait_for(future.done, 10.0) and future.result().success
+        assert cell.stop_motion().success
         assert wait_for(lambda: values(statuses[-1]).get('state') == 'holding', 20.0)
         out, err = sender.communicate(timeout=60)
         assert sender.returncode == 4, err
@@ -231,16 +215,16 @@ def test_stop_mid_path_comes_to_rest_within_limits_and_a_new_program_runs(client
         assert code == 0, stderr
         assert result['summary']['final_position_error'] < FINAL_POSITION_BOUND
     finally:
-        assert bringup.stop() == 0, bringup.text()
+        assert_stops_cleanly(cell)
 
 
-def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(client):
+def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(pkm_nodes):
     from diagnostic_msgs.msg import DiagnosticStatus
     from sensor_msgs.msg import JointState
-    params = machine_params('orthoglide')
-    sim = NodeProcess('sim_axes_node', params)
-    trajectory = NodeProcess('trajectory_node', params)
-    ik = NodeProcess('ik_node', params)
+    cell = pkm_nodes('orthoglide', wait=False)
+    client = cell.client
+    sim, trajectory, ik = (cell.process(name)
+                           for name in ('sim_axes_node', 'trajectory_node', 'ik_node'))
     try:
         statuses = client.recorder(DiagnosticStatus, 'trajectory_status', status_qos())
         commands = client.recorder(JointState, 'joint_commands', deep_qos(20000))
@@ -268,8 +252,7 @@ def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(c
         assert np.ptp(np.array([m.position for m in last]), axis=0).max() < 1e-12
         assert trajectory.alive() and ik.alive()
     finally:
-        for node in (ik, trajectory, sim):
-            node.stop()
+        cell.stop()
 
 
 # A stall of one process: shorter than the simulated drives' command_timeout
@@ -281,19 +264,18 @@ def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(c
                                             (('sim_axes_node',), 0.08),
                                             (('trajectory_node', 'sim_axes_node'), 0.3)],
                          ids=['trajectory_node', 'sim_axes_node', 'both'])
-def test_a_node_process_stalled_mid_path_costs_no_fault(client, stalled, stall):
+def test_a_node_process_stalled_mid_path_costs_no_fault(pkm_nodes, stalled, stall):
     # biglide1 at a rapid's feed: the fastest sliders of the demos, where a
     # lost command cycle shows most as following error.
-    bringup = Bringup('--architecture', 'biglide1')
+    cell = pkm_nodes('biglide1', ready_timeout=READY_TIMEOUT)
+    client = cell.client
     try:
-        bringup.wait_ready()
-        pids = [int(re.search(rf'ready: {name} \(pid (\d+)', bringup.text()).group(1))
-                for name in stalled]
+        pids = [cell.pids[name] for name in stalled]
         sender = start_send(SQUARE, '--feed', '0.25', '--reset')
         from diagnostic_msgs.msg import DiagnosticStatus
         statuses = client.recorder(DiagnosticStatus, 'trajectory_status', status_qos())
         assert wait_for(lambda: any(values(s).get('state') == 'moving'
-                                    for s in list(statuses)), 60.0), bringup.text()
+                                    for s in list(statuses)), 60.0), cell.output(40)
         for _ in range(3):
             time.sleep(0.4)
             for pid in pids:
@@ -302,16 +284,17 @@ def test_a_node_process_stalled_mid_path_costs_no_fault(client, stalled, stall):
             for pid in pids:
                 os.kill(pid, signal.SIGCONT)
         out, err = sender.communicate(timeout=120)
-        assert sender.returncode == 0, err + bringup.text()
+        assert sender.returncode == 0, err + cell.output(40)
         summary = json.loads(out)['summary']
         assert summary['following_error_max'] < FOLLOWING_ERROR_FAULT
         assert summary['contour_error_max'] < CONTOUR_ERROR_BOUND
         assert summary['final_position_error'] < FINAL_POSITION_BOUND
         # The stall really happened: the stalled node noticed it was late.
         for name in stalled:
-            assert re.search(rf'\[{name}\] .*late', bringup.text()), bringup.text()
+            output = cell.process(name).output()
+            assert re.search(rf'\[{name}\]: .*late', output), output
     finally:
-        assert bringup.stop() == 0, bringup.text()
+        assert_stops_cleanly(cell)
 
 
 def test_bringup_reports_a_node_that_dies_and_stops_the_others():
@@ -329,12 +312,12 @@ def test_bringup_reports_a_node_that_dies_and_stops_the_others():
         bringup.stop()
 
 
-def test_a_hundred_targets_back_to_back_are_each_answered(client):
+def test_a_hundred_targets_back_to_back_are_each_answered(pkm_nodes):
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import PointStamped
-    bringup = Bringup('--architecture', 'orthoglide')
+    cell = pkm_nodes('orthoglide', ready_timeout=READY_TIMEOUT)
+    client = cell.client
     try:
-        bringup.wait_ready()
         verdicts = client.recorder(DiagnosticStatus, 'guard_status', deep_qos())
         publisher = client.node.create_publisher(PointStamped, 'tool_target', deep_qos())
         assert wait_for(lambda: publisher.get_subscription_count() > 0, 20.0)
@@ -354,4 +337,4 @@ def test_a_hundred_targets_back_to_back_are_each_answered(client):
         assert all(a['verdict'] in ('accepted', 'rejected') for a in answers)
         assert any(a['verdict'] == 'accepted' for a in answers)
     finally:
-        assert bringup.stop() == 0, bringup.text()
+        assert_stops_cleanly(cell)

@@ -12,7 +12,7 @@ import pytest
 
 from pkm_control import kinematics as kin
 from pkm_control.machine import preset_machine
-from ros_harness import NodeProcess, RosClient, wait_for
+from pkm_control.tools.testing import NodeProcess, RosClient, wait_for
 
 rclpy = pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue  # noqa: E402

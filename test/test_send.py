@@ -23,7 +23,9 @@ import time
 import numpy as np
 import pytest
 
-from ros_harness import REPO, RosClient
+from pkm_control.tools.testing import RosClient
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 pytest.importorskip('rclpy')
 

@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_harness import NodeProcess, RosClient, wait_for
+from pkm_control.tools.testing import NodeProcess, RosClient, wait_for
 
 rclpy = pytest.importorskip('rclpy')
 

@@ -321,15 +321,15 @@ class MotionCommands:
         self.wait(at_rest, timeout, f'the sliders to rest (within {band:g} m over {window:g} s '
                   f'on {joint_states.topic})')
 
-    def stop_motion(self) -> str:
-        """Call ``trajectory_node/stop`` (the jerk-limited stop); its answer's message."""
+    def stop_motion(self):
+        """Call ``trajectory_node/stop`` (the jerk-limited stop); its Trigger response."""
         from std_srvs.srv import Trigger
-        return self.client.call(Trigger, Service.TRAJECTORY_STOP).message
+        return self.client.call(Trigger, Service.TRAJECTORY_STOP)
 
-    def reset(self) -> str:
-        """Call ``trajectory_node/reset`` (leave holding or fault); its answer's message."""
+    def reset(self):
+        """Call ``trajectory_node/reset`` (leave holding or fault); its Trigger response."""
         from std_srvs.srv import Trigger
-        return self.client.call(Trigger, Service.TRAJECTORY_RESET).message
+        return self.client.call(Trigger, Service.TRAJECTORY_RESET)
 
     def set_faults(self, **faults) -> None:
         """Inject faults at run time (sim_axes_node ``fault_*`` parameters).
@@ -341,7 +341,7 @@ class MotionCommands:
             assert result.successful, f'{self.where()}sim_axes_node refused {name}: ' \
                 f'{result.reason}'
 
-    def reset_faults(self) -> str:
-        """Call ``sim_axes_node/reset_faults``: every fault back to neutral."""
+    def reset_faults(self):
+        """Call ``sim_axes_node/reset_faults`` (every fault back to neutral); its response."""
         from std_srvs.srv import Trigger
-        return self.client.call(Trigger, 'sim_axes_node/reset_faults').message
+        return self.client.call(Trigger, 'sim_axes_node/reset_faults')

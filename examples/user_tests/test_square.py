@@ -2,7 +2,7 @@
 
 Run it with (the pytest plugin comes with pkm_control, ``pip install -e '.[test]'``):
 
-    .venv/bin/python -m pytest examples/test_my_path.py
+    .venv/bin/python -m pytest examples/user_tests/test_square.py
 
 The ``pkm_node_set`` fixture starts sim_axes_node, trajectory_node and
 ik_node for the machine of the ``pkm_machine`` marker (a preset, or your own

@@ -1,0 +1,276 @@
+"""The pytest plugin of pkm_control.tools.testing, tested as users meet it.
+
+The example test a user copies (examples/user_tests/test_square.py) runs green in a
+pytest of its own, and fails with a readable message (the audit, the nodes'
+output) when its tolerance is broken; a failed, an interrupted (SIGINT) and
+a killed (SIGKILL) test session leave no node process behind; two node sets
+in two namespaces do not hear each other and each runs its own machine
+file; several machines parametrize a test.  The audit's arithmetic is
+checked on made-up recordings, without nodes.
+
+Node-set starts cost a few seconds each on a loaded machine: the sessions
+that only need a live process start sim_axes_node alone.
+"""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from pkm_control import kinematics
+from pkm_control.machine import preset_machine
+from pkm_control.tools.testing import (JointSamples, NodeSet, WaitTimeout, audit_motion,
+                                       contour_error, derivatives, following_error,
+                                       lambda_range, tool_points, wait_until)
+
+pytest_plugins = ['pytester']
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+EXAMPLE = os.path.join(REPO, 'examples', 'user_tests', 'test_square.py')
+SESSION_TIMEOUT = 240.0   # s for a pytest session of its own that starts node sets
+
+
+def alive(pid: int) -> bool:
+    """True if process ``pid`` exists and is not a zombie."""
+    try:
+        with open(f'/proc/{pid}/stat') as handle:
+            return handle.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False
+
+
+# ------------------------------------------------------------------ audit, no nodes
+
+def _orthoglide_joints(points_w):
+    machine = preset_machine('orthoglide')
+    joints, _ = kinematics.inverse_kinematics(machine.geometry,
+                                              machine.work_area.to_base(points_w))
+    return machine, joints
+
+
+def test_contour_error_is_the_distance_of_the_direct_kinematics_to_the_polyline():
+    polyline = np.array([[0.2, 0.2], [0.8, 0.2], [0.8, 0.8]])
+    on_path = np.array([[0.3, 0.2], [0.8, 0.5], [0.8, 0.8]])
+    off_path = on_path + np.array([[0.0, 1e-4], [-2e-4, 0.0], [3e-4, 4e-4]])
+    machine, joints = _orthoglide_joints(np.vstack([on_path, off_path]))
+    np.testing.assert_allclose(tool_points(machine, joints), np.vstack([on_path, off_path]),
+                               atol=1e-12)
+    error = contour_error(machine, joints, polyline)
+    np.testing.assert_allclose(error, [0, 0, 0, 1e-4, 2e-4, 5e-4], atol=1e-12)
+
+
+def test_following_error_compares_at_the_measurements_stamp():
+    commands = JointSamples(np.array([0.0, 1.0, 2.0]),
+                            np.array([[0.0, 1.0], [1.0, 1.0], [2.0, 0.0]]), np.zeros((3, 2)))
+    # Measured at 0.5 s and 1.5 s (inside), and at 3 s (after the last command).
+    states = JointSamples(np.array([0.5, 1.5, 3.0]),
+                          np.array([[0.4, 1.0], [1.5, 0.6], [9.0, 9.0]]), np.zeros((3, 2)))
+    np.testing.assert_allclose(following_error(commands, states),
+                               [[-0.1, 0.0], [0.0, 0.1]], atol=1e-12)
+
+
+def test_derivatives_of_a_cubic_by_finite_differences():
+    t = np.linspace(0.0, 1.0, 1001)
+    t = np.insert(t, 500, t[500])  # a repeated sample is dropped
+    x = np.stack([t ** 3, 2.0 * t], axis=1)
+    velocity, acceleration, jerk = derivatives(t, x)
+    assert (len(velocity), len(acceleration), len(jerk)) == (1000, 999, 998)
+    np.testing.assert_allclose(jerk[:, 0], 6.0, rtol=1e-6)
+    np.testing.assert_allclose(velocity[:, 1], 2.0, rtol=1e-9)
+    np.testing.assert_allclose(acceleration[:, 1], 0.0, atol=1e-6)
+
+
+def test_lambda_range_and_the_audit_of_a_made_up_motion():
+    machine = preset_machine('orthoglide')
+    path = np.array([[0.2, 0.5], [0.8, 0.5]])
+    points = np.stack([np.linspace(0.2, 0.8, 301), np.full(301, 0.5)], axis=1)
+    _, joints = _orthoglide_joints(points)
+    evaluation = kinematics.evaluate(machine.geometry, machine.work_area.to_base(points))
+    low, high = lambda_range(machine, joints)
+    assert low == pytest.approx(evaluation.lambda2.min(), rel=1e-9)
+    assert high == pytest.approx(evaluation.lambda1.max(), rel=1e-9)
+    stamps = np.arange(301) * 0.002
+    states = JointSamples(stamps + 0.001, joints, np.zeros_like(joints))
+    commands = JointSamples(stamps, joints, np.zeros_like(joints))
+    result = audit_motion(machine, path, states, commands)
+    assert result.contour_error_max < 1e-12
+    assert result.final_position_error < 1e-12
+    assert result.final_position == pytest.approx((0.8, 0.5), abs=1e-12)
+    # Measured 1 ms after each command: the slider's speed times 1 ms.
+    speed = np.abs(np.diff(joints, axis=0) / 0.002).max()
+    assert result.following_error_max == pytest.approx(speed * 0.001, rel=0.05)
+    assert max(result.velocity_max) == pytest.approx(speed, rel=1e-9)
+    assert result.samples == 301
+    with pytest.raises(ValueError, match='no joint_states'):
+        audit_motion(machine, path, JointSamples(np.zeros(0), np.zeros((0, 2)),
+                                                 np.zeros((0, 2))))
+
+
+def test_a_wait_that_runs_out_says_what_it_waited_for():
+    with pytest.raises(WaitTimeout, match=r'timed out after 0.05 s waiting for the moon\nlast'):
+        wait_until(lambda: False, 0.05, 'the moon', details=lambda: 'last: none')
+
+
+def test_in_a_namespace_the_parameter_files_name_the_nodes_in_it(tmp_path):
+    import yaml
+    node_set = NodeSet('biglide2', namespace='/cell1/', log_dir=str(tmp_path),
+                       parameters={'trajectory_node': {'feedback_timeout': 0.3}},
+                       faults={'fault_stalled_joint': 'rho2'}, drives='ideal')
+    files = node_set.ros_args('sim_axes_node')
+    files = [files[i + 1] for i, arg in enumerate(files) if arg == '--params-file']
+    keys = [set(yaml.safe_load(open(path))) for path in files]
+    assert keys[0] == {'/**', '/cell1/ik_node', '/cell1/trajectory_node', '/cell1/sim_axes_node'}
+    assert keys[-1] == {'/cell1/trajectory_node'}
+    args = ' '.join(node_set.ros_args('sim_axes_node'))
+    assert '-r __ns:=/cell1' in args and '-p architecture:=biglide2' in args
+    assert '-p ideal:=true' in args and '-p fault_stalled_joint:=rho2' in args
+    assert 'ideal' not in ' '.join(node_set.ros_args('ik_node'))
+    with pytest.raises(ValueError, match='not a sim_axes_node fault'):
+        NodeSet(faults={'bandwidth': 1.0}, log_dir=str(tmp_path))
+    with pytest.raises(ValueError, match='unknown node'):
+        NodeSet(nodes=('ik_node', 'io_node'), log_dir=str(tmp_path))
+
+
+# ------------------------------------------------------------ sessions of their own
+
+def test_the_run_gets_its_own_domain_and_log_folder_and_keeps_a_callers_domain(pytester):
+    pytester.makepyfile(test_env='''
+        import os
+        def test_env():
+            print('DOMAIN', os.environ['ROS_DOMAIN_ID'], os.environ['ROS_LOG_DIR'],
+                  os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'])
+    ''')
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('ROS_DOMAIN_ID', 'ROS_LOG_DIR', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
+    for domain in (None, '42'):
+        run = subprocess.run([sys.executable, '-m', 'pytest', '-s', '-q', '-p',
+                              'no:cacheprovider', 'test_env.py'],
+                             env=dict(env, **({'ROS_DOMAIN_ID': domain} if domain else {})),
+                             cwd=pytester.path, capture_output=True, text=True, timeout=60)
+        assert run.returncode == 0, run.stdout + run.stderr
+        found = re.search(r'DOMAIN (\d+) (\S+) LOCALHOST', run.stdout)
+        assert found, run.stdout
+        assert 1 <= int(found.group(1)) <= 100 and os.path.isdir(found.group(2))
+        if domain:
+            assert found.group(1) == domain
+
+
+def test_the_example_runs_green_and_a_broken_tolerance_fails_readably(pytester):
+    example = open(EXAMPLE).read()
+    broken = example.replace('CONTOUR_TOLERANCE = 0.5e-3', 'CONTOUR_TOLERANCE = 1e-9')
+    assert broken != example
+    pytester.makepyfile(test_square=example, test_broken_square=broken)
+    result = pytester.runpytest_subprocess('-p', 'no:cacheprovider', timeout=SESSION_TIMEOUT)
+    result.assert_outcomes(passed=1, failed=1)
+    text = result.stdout.str()
+    # The assertion, the audit that broke it, and every node's output.
+    assert re.search(r'assert audit.contour_error_max < CONTOUR_TOLERANCE', text), text
+    assert 'MotionAudit(samples=' in text, text
+    for node in ('sim_axes_node', 'trajectory_node', 'ik_node'):
+        assert re.search(rf'- {node} output \(pid \d+, still running', text), text
+    assert 'test_broken_square.py::test_my_square_is_cut_within_tolerance' in text
+    # The failed test left no node behind.
+    pids = [int(p) for p in re.findall(r'output \(pid (\d+),', text)]
+    assert len(pids) == 3
+    assert not [pid for pid in pids if alive(pid)]
+
+
+INTERRUPTED = '''
+import os, time
+def test_waits(pkm_nodes):
+    cell = pkm_nodes(nodes=('sim_axes_node',))
+    with open({pids!r}, 'w') as handle:
+        handle.write(' '.join(str(pid) for pid in cell.pids.values()))
+    time.sleep(120)
+'''
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGKILL], ids=['SIGINT', 'SIGKILL'])
+def test_an_interrupted_or_killed_session_leaves_no_node_behind(pytester, signum):
+    pids_file = pytester.path / 'pids.txt'
+    pytester.makepyfile(test_waits=INTERRUPTED.format(pids=str(pids_file)))
+    session = subprocess.Popen([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider',
+                                'test_waits.py'], cwd=pytester.path, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+    try:
+        wait_until(pids_file.exists, 90.0, 'the inner session to start sim_axes_node')
+        time.sleep(0.2)
+        pids = [int(p) for p in pids_file.read_text().split()]
+        assert pids and all(alive(pid) for pid in pids)
+        session.send_signal(signum)
+        out, _ = session.communicate(timeout=60)
+    finally:
+        if session.poll() is None:
+            session.kill()
+            session.wait()
+    if signum == signal.SIGINT:
+        assert 'KeyboardInterrupt' in out, out
+    wait_until(lambda: not any(alive(pid) for pid in pids), 15.0,
+               f'the nodes {pids} to end after {signal.Signals(signum).name}')
+
+
+def test_several_machines_parametrize_the_node_set_fixture(pytester):
+    # pkm_nodes replaced by a recorder of its arguments: no nodes needed here.
+    pytester.makeconftest('''
+        import pytest
+        @pytest.fixture
+        def pkm_nodes():
+            return lambda machine=None, **options: (machine, options)
+    ''')
+    pytester.makepyfile(test_machines='''
+        import pytest
+        def test_default(pkm_node_set):
+            print('SET', pkm_node_set)
+        @pytest.mark.pkm_machine('biglide2', drives='ideal', namespace='cell9')
+        def test_marked(pkm_node_set):
+            print('SET', pkm_node_set)
+        @pytest.mark.parametrize('pkm_node_set', ['orthoglide', {'machine': 'biglide1',
+                                 'faults': {'fault_drop_fraction': 0.1}}], indirect=True)
+        def test_param(pkm_node_set):
+            print('SET', pkm_node_set)
+    ''')
+    result = pytester.runpytest('-s', '-p', 'no:cacheprovider', '--pkm-machine', 'orthoglide',
+                                '--pkm-machine', 'biglide1')
+    result.assert_outcomes(passed=5)
+    text = result.stdout.str()
+    assert text.count("SET ('orthoglide', {})") == 2  # default[orthoglide], param[0]
+    assert "SET ('biglide1', {})" in text              # default[biglide1]
+    assert "SET ('biglide2', {'drives': 'ideal', 'namespace': 'cell9'})" in text
+    assert "SET ('biglide1', {'faults': {'fault_drop_fraction': 0.1}})" in text
+
+
+# ------------------------------------------------------------ two node sets, in process
+
+def test_two_node_sets_in_two_namespaces_do_not_hear_each_other(pkm_nodes):
+    cell1 = pkm_nodes('orthoglide', namespace='cell1', wait=False, drives='ideal')
+    cell2 = pkm_nodes('biglide1', namespace='cell2', wait=False, drives='ideal')
+    cell1.wait_ready()
+    cell2.wait_ready()
+    # Each runs its own machine file, node sections included (namespaced keys).
+    assert (cell1.machine.name, cell2.machine.name) == ('orthoglide', 'biglide1')
+    for cell in (cell1, cell2):
+        assert cell.client.get_parameters('ik_node', ['lambda_max'])['lambda_max'] == 3.003
+        assert cell.client.get_parameters(
+            'trajectory_node', ['feedback_timeout'])['feedback_timeout'] == 0.5
+
+    recording2 = cell2.record()
+    start2 = cell2.joint_positions()
+    verdicts2 = len(cell2.guard_status)
+    run = cell1.run_path([(0.45, 0.5), (0.55, 0.5)], feed=0.1)
+    assert run.done, run
+    assert np.hypot(*(cell1.tool_position() - (0.55, 0.5))) < 1e-6
+    # cell2 saw no verdict, no command, and did not move.
+    time.sleep(0.3)
+    assert len(cell2.guard_status) == verdicts2
+    assert len(recording2.joint_commands) == 0 or np.ptp(
+        recording2.joint_commands.samples().positions, axis=0).max() < 1e-12
+    moved = recording2.joint_states.samples().positions
+    assert len(moved) > 100 and np.abs(moved - start2).max() < 1e-9
+    assert cell2.trajectory_status.last()['state'] == 'idle'
+    assert cell1.stop() == {'ik_node': 0, 'trajectory_node': 0, 'sim_axes_node': 0}
+    assert cell2.stop() == {'ik_node': 0, 'trajectory_node': 0, 'sim_axes_node': 0}
