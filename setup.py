@@ -9,6 +9,7 @@ PACKAGE = 'pkm_control'
 
 
 def data_files():
+    """The ament index marker, package.xml, config, launch and examples under share/."""
     files = [
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),

@@ -1,8 +1,10 @@
-"""ros2 launch pkm_control pkm_control.launch.py architecture:=orthoglide
+"""Launch the node set on a full ROS 2 install, as pkm-bringup does.
 
-The same node set as ``pkm-bringup`` for users on a full ROS 2 install: the
-three nodes with the machine's parameter file, in one namespace.  Keep it a
-thin mirror of pkm_control/bringup.py (NODES, the parameter file choice).
+``ros2 launch pkm_control pkm_control.launch.py architecture:=orthoglide``
+
+The three nodes with config/common.yaml and the machine's parameter file, in
+one namespace.  Keep it a thin mirror of pkm_control/tools/bringup.py
+(NODES, the parameter files).
 """
 
 import os

@@ -29,20 +29,26 @@ __all__ = ['PRESETS', 'Machine', 'preset_names', 'preset_machine', 'machine_for_
 
 # The machine as every node declares it.  The geometry's bounds (alpha in
 # [-pi, pi], lengths > 0, ...) are Geometry's own checks, which name the
-# field; a preset gives the defaults, 'custom' needs them all.
+# field; a preset gives the defaults, 'custom' needs them all.  Read-only,
+# except in ik_node, which rebuilds its guard on a change (declare_machine).
 GEOMETRY_PARAMETERS = (
-    ParamSpec('alpha1', Kind.FLOAT, None, 'direction of rail 1 from the base x axis', 'rad'),
-    ParamSpec('alpha2', Kind.FLOAT, None, 'direction of rail 2 from the base x axis', 'rad'),
+    ParamSpec('alpha1', Kind.FLOAT, None, 'direction of rail 1 from the base x axis', 'rad',
+              runtime=False),
+    ParamSpec('alpha2', Kind.FLOAT, None, 'direction of rail 2 from the base x axis', 'rad',
+              runtime=False),
     ParamSpec('base_length', Kind.FLOAT, None, 'L0, distance between the rail origins A and B',
-              'm'),
-    ParamSpec('strut_length', Kind.FLOAT, None, 'L, length of both struts', 'm'),
-    ParamSpec('joint_range', Kind.FLOAT, None, 'Drho, slider stroke; rho_i in [0, Drho]', 'm'),
+              'm', runtime=False),
+    ParamSpec('strut_length', Kind.FLOAT, None, 'L, length of both struts', 'm',
+              runtime=False),
+    ParamSpec('joint_range', Kind.FLOAT, None, 'Drho, slider stroke; rho_i in [0, Drho]', 'm',
+              runtime=False),
 )
 MODE_PARAMETERS = (
     ParamSpec('working_mode', Kind.INT_ARRAY, None,
-              'IK branch per leg: +1 means (P - C_i).u_i > 0', length=2, choices=(1, -1)),
+              'IK branch per leg: +1 means (P - C_i).u_i > 0', length=2, choices=(1, -1),
+              runtime=False),
     ParamSpec('assembly_mode', Kind.INT, None, 'DK branch: sign((D - C) x (P - C))',
-              choices=(1, -1)),
+              choices=(1, -1), runtime=False),
 )
 MACHINE_PARAMETERS = (
     ParamSpec('architecture', Kind.STRING, 'orthoglide',

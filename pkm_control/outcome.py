@@ -28,6 +28,7 @@ class CodeEnum(str, enum.Enum):
     """
 
     def __new__(cls, value: str, description: str = ''):
+        """A member ``NAME = 'NAME', 'description'``."""
         member = str.__new__(cls, value)
         member._value_ = value
         member.description = description
@@ -67,6 +68,7 @@ class Outcome(NamedTuple):
 
     @property
     def ok(self) -> bool:
+        """True for success."""
         return self.code == 'OK'
 
 

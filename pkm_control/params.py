@@ -223,8 +223,9 @@ def markdown_table(specs: Iterable[ParamSpec], start_values: Optional[Mapping] =
             '|---|---|---|---|---|']
     for spec in specs:
         default = '(machine)' if spec.default is None else _value_text(spec.default)
-        if spec.name in start_values and start_values[spec.name] != spec.default:
-            default += f' (YAML {_value_text(start_values[spec.name])})'
+        start = start_values.get(spec.name)
+        if spec.name in start_values and _value_text(start) != _value_text(spec.default):
+            default += f' (YAML {_value_text(start)})'
         bound = spec.bound_text() or spec.unit
         rows.append(f'| `{spec.name}` | {_cell(default)} | {_cell(bound)} | '
                     f'{"yes" if spec.runtime else "read-only"} | {_cell(spec.description)} |')

@@ -91,7 +91,8 @@ def test_arbitrary_rail_angles_and_modes_round_trip():
     rng = np.random.default_rng(7)
     checked = 0
     for _ in range(40):
-        geom = Geometry(alpha1=rng.uniform(-math.pi, math.pi), alpha2=rng.uniform(-math.pi, math.pi),
+        geom = Geometry(alpha1=rng.uniform(-math.pi, math.pi),
+                        alpha2=rng.uniform(-math.pi, math.pi),
                         base_length=rng.uniform(0.2, 2.5), strut_length=1.0,
                         joint_range=rng.uniform(0.2, 1.5),
                         working_mode=tuple(rng.choice([-1, 1], 2)),

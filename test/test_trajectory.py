@@ -135,8 +135,10 @@ def peak_use(commands, limits=LIMITS):
 
 
 def line(start, end, duration, samples=2):
-    """A straight joint-space setpoint at constant speed that ends at rest (infeasible
-    when short: a velocity step at both ends)."""
+    """A straight joint-space setpoint at constant speed that ends at rest.
+
+    Infeasible when short: a velocity step at both ends.
+    """
     times = np.linspace(0.0, duration, samples)
     s = times / duration
     positions = np.outer(1 - s, start) + np.outer(s, end)
@@ -352,9 +354,11 @@ def test_limits_with_an_irregular_caller():
 
 # ------------------------------------------------------------------ streaming
 def nearest_setpoint_times(setpoint, times, positions, window=0.2, dense=0.0002):
-    """For each command (time, position), the setpoint time within +-window
-    whose position is nearest (brute force over a dense grid: independent of
-    the follower's own matcher; the window keeps a wave's earlier passes out)."""
+    """For each command (time, position), the nearest setpoint time within +-window.
+
+    Brute force over a dense grid: independent of the follower's own matcher;
+    the window keeps a wave's earlier passes out.
+    """
     grid = np.arange(0.0, setpoint.duration + dense, dense)
     reference = np.array([setpoint.sample(float(t))[0] for t in grid])
     found = []
@@ -366,9 +370,11 @@ def nearest_setpoint_times(setpoint, times, positions, window=0.2, dense=0.0002)
 
 
 def circle(duration, fraction, radius, step, centre=START):
-    """A circle in joint space at up to ``fraction`` of rho2's velocity limit,
-    rest to rest (quintic angle profile), sampled every ``step`` s.  It never
-    retraces itself within 0.2 s, so the nearest point is unambiguous."""
+    """A circle in joint space at up to ``fraction`` of rho2's velocity limit.
+
+    Rest to rest (quintic angle profile), sampled every ``step`` s.  It never
+    retraces itself within 0.2 s, so the nearest point is unambiguous.
+    """
     peak_rate = fraction * LIMITS.max_velocity[1] / radius   # rad/s
     sweep = peak_rate * duration / 1.875                      # smoothstep peak = 1.875 / T
     times = np.arange(0.0, duration + 1e-12, step)
@@ -683,9 +689,12 @@ def test_axes_that_cannot_stop_inside_the_range_are_a_fault_and_braked():
 
 
 def _overshooting_replacement(tolerance):
-    """rho1 at 0.31 m/s towards its end; the replacement (a line with a velocity
-    step, planned from 5 cm behind) ends exactly at Drho.  Ruckig's plan to
-    intercept it overshoots the end by ~0.4 mm (found by a random search)."""
+    """Rho1 at 0.31 m/s towards its end, replaced by a line that ends exactly at Drho.
+
+    The replacement has a velocity step and is planned from 5 cm behind.
+    Ruckig's plan to intercept it overshoots the end by ~0.4 mm (found by a
+    random search).
+    """
     start = (0.824, 0.95)
     axes = Axes(make(joint_range_tolerance=tolerance), start=start)
     assert axes.submit(*smooth_move(start, (DRHO - 0.004, 0.67), 1.08)).ok

@@ -1,0 +1,1 @@
+"""The three nodes: thin adapters between ROS messages and the core (rclpy)."""

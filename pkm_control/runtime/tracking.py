@@ -42,8 +42,10 @@ class CommandHistory:
         self._first = 0  # cycle index of the oldest entry
 
     def restart(self, next_cycle: int) -> None:
-        """Forget the history (the command jumped, or stamps no longer map onto
-        cycles); the next entry is for cycle ``next_cycle``."""
+        """Forget the history; the next entry is for cycle ``next_cycle``.
+
+        Called when the command jumped, or stamps no longer map onto cycles.
+        """
         self._positions.clear()
         self._first = next_cycle
 
