@@ -258,19 +258,20 @@ def test_two_node_sets_in_two_namespaces_do_not_hear_each_other(pkm_nodes):
         assert cell.client.get_parameters(
             'trajectory_node', ['feedback_timeout'])['feedback_timeout'] == 0.5
 
-    recording2 = cell2.record()
+    recording1, recording2 = cell1.record(), cell2.record()
     start2 = cell2.joint_positions()
     verdicts2 = len(cell2.guard_status)
-    run = cell1.run_path([(0.45, 0.5), (0.55, 0.5)], feed=0.1)
+    run = cell1.run_path([(0.45, 0.5), (0.55, 0.5)], feed=0.1, recording=recording1)
     assert run.done, run
-    assert np.hypot(*(cell1.tool_position() - (0.55, 0.5))) < 1e-6
+    end = cell1.tool_position()
+    assert np.hypot(*(end - (0.55, 0.5))) < 1e-6, end
     # cell2 saw no verdict, no command, and did not move.
     time.sleep(0.3)
-    assert len(cell2.guard_status) == verdicts2
-    assert len(recording2.joint_commands) == 0 or np.ptp(
-        recording2.joint_commands.samples().positions, axis=0).max() < 1e-12
+    assert len(cell2.guard_status) == verdicts2, cell2.guard_status.values()
+    commands2 = recording2.joint_commands.samples().positions
+    assert len(commands2) == 0 or np.ptp(commands2, axis=0).max() < 1e-12, commands2
     moved = recording2.joint_states.samples().positions
-    assert len(moved) > 100 and np.abs(moved - start2).max() < 1e-9
+    assert len(moved) > 100 and np.abs(moved - start2).max() < 1e-9, (len(moved), start2)
     assert cell2.trajectory_status.last()['state'] == 'idle'
     assert cell1.stop() == {'ik_node': 0, 'trajectory_node': 0, 'sim_axes_node': 0}
     assert cell2.stop() == {'ik_node': 0, 'trajectory_node': 0, 'sim_axes_node': 0}

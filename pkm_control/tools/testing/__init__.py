@@ -18,21 +18,39 @@ with them:
   :func:`following_error`, :func:`lambda_range`, :func:`derivatives`,
   :func:`tool_points`.
 
-Nothing here imports rclpy at import time: the plugin sets the ROS
-environment first.
+Importing this package or the plugin loads no rclpy: the plugin sets the
+ROS environment first.
 """
 
-from pkm_control.tools.testing.audit import (MotionAudit, audit_motion, contour_error,
-                                             derivatives, following_error, lambda_range,
-                                             tool_points)
-from pkm_control.tools.testing.harness import (NodeProcess, RosClient, WaitTimeout, wait_for,
-                                               wait_until)
-from pkm_control.tools.testing.motion import Run, Verdict
-from pkm_control.tools.testing.nodeset import NodeDied, NodeSet
-from pkm_control.tools.testing.recorders import (JointRecording, JointSamples, Recording,
-                                                 StatusRecording)
+import importlib
 
-__all__ = ['NodeProcess', 'RosClient', 'WaitTimeout', 'wait_for', 'wait_until', 'NodeSet',
-           'NodeDied', 'Verdict', 'Run', 'Recording', 'JointRecording', 'StatusRecording',
-           'JointSamples', 'MotionAudit', 'audit_motion', 'contour_error', 'following_error',
-           'lambda_range', 'derivatives', 'tool_points']
+# Name -> module: imported on first use (PEP 562), because the plugin module
+# is imported at pytest's start, before it sets the ROS environment, and the
+# node-set modules import pkm-bringup, which imports rclpy.
+_EXPORTS = {
+    'NodeProcess': 'harness', 'RosClient': 'harness', 'WaitTimeout': 'harness',
+    'wait_for': 'harness', 'wait_until': 'harness',
+    'NodeSet': 'nodeset', 'NodeDied': 'nodeset',
+    'Verdict': 'motion', 'Run': 'motion',
+    'Recording': 'recorders', 'JointRecording': 'recorders', 'StatusRecording': 'recorders',
+    'JointSamples': 'recorders',
+    'MotionAudit': 'audit', 'audit_motion': 'audit', 'contour_error': 'audit',
+    'following_error': 'audit', 'lambda_range': 'audit', 'derivatives': 'audit',
+    'tool_points': 'audit',
+}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name):
+    """The public names of the submodules, imported when first asked for."""
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    value = getattr(importlib.import_module(f'{__name__}.{module}'), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))

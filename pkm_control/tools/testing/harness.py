@@ -8,8 +8,9 @@ thread, with helpers to record topics, call services and set parameters.
 ``wait_for`` polls without fixed sleeps; ``wait_until`` does the same and
 raises :class:`WaitTimeout`, a message that says what it waited for.
 
-rclpy is imported only when a ``RosClient`` is made, so that the plugin can
-set the ROS environment before anything loads it.
+rclpy (and pkm-bringup, which imports it) is imported only when a
+``RosClient`` is made or a node stopped, so that the plugin can set the ROS
+environment before anything loads it.
 """
 
 from __future__ import annotations
@@ -22,8 +23,6 @@ import tempfile
 import threading
 import time
 import weakref
-
-from pkm_control.tools.bringup import stop_process
 
 __all__ = ['WaitTimeout', 'wait_for', 'wait_until', 'NodeProcess', 'RosClient',
            'stop_live_processes']
@@ -151,6 +150,7 @@ class NodeProcess:
 
     def stop(self, timeout: float = 10.0) -> int:
         """SIGINT (the nodes shut down cleanly on it), SIGKILL after ``timeout`` s; exit code."""
+        from pkm_control.tools.bringup import stop_process
         code = stop_process(self.proc, timeout)
         _LIVE.discard(self)
         return code

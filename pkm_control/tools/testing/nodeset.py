@@ -11,7 +11,6 @@ one hangs).  The motion helpers it inherits are in
 
 from __future__ import annotations
 
-import importlib
 import os
 import re
 import tempfile
@@ -172,15 +171,10 @@ class NodeSet(MotionCommands):
         return self
 
     def _watch_ready(self):
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
         for name in self.node_names:
-            topic, module, type_name = READY_TOPIC[name]
-            msg_type = getattr(importlib.import_module(module), type_name)
+            topic, msg_type, qos = READY_TOPIC[name]
             self._ready_subscriptions.append(self.client.node.create_subscription(
-                msg_type, topic, lambda _msg, name=name: self._ready.add(name),
-                latched if name == 'trajectory_node' else 10))
+                msg_type, topic, lambda _msg, name=name: self._ready.add(name), qos))
 
     def dead(self) -> list:
         """Names of the nodes whose process has ended."""
