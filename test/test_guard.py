@@ -814,6 +814,24 @@ def test_path_derivatives_along_a_blend_match_finite_differences_of_ik():
     assert np.abs(d2).max() > 10 * np.abs(path_derivatives_w(ORTHO, points, tangents)[2]).max()
 
 
+def test_a_large_sharp_blend_keeps_the_joint_jerk_where_it_peaks_between_grid_points():
+    # Found by the property test below: the 0.23 m blend at (0, 0.2625) turns
+    # by 2.4 rad with a curvature peak of 56 1/m, and the joint jerk there
+    # (the curvature rate's term) peaked inside a cell of the blend's fixed
+    # 32-cell verification grid, 4 % over the grid's largest value; the
+    # admitted setpoints' jerk came out 20.34 m/s^3 against 20.
+    config = GuardConfig(lambda_max=1.3, sample_spacing=0.02, feed_rate=0.5,
+                         max_tool_acceleration=2, max_tool_jerk=20, blend_tolerance=0.2,
+                         blend_max_angle=2.5)
+    verdict = Guard(ORTHO, config).plan_path([0, 0], [[0.075, 0], [0, 0.2625], [0.45, 0]])
+    assert verdict.accepted and verdict.blended_corners == 2, verdict.reason
+    assert verdict.limiting == 'max_joint_jerk[1]'
+    traj = verdict.trajectory
+    dt = np.diff(traj.times)[:, None]
+    jerk = np.abs(np.diff(traj.accelerations, axis=0)) / dt
+    assert (jerk <= np.array(config.max_joint_jerk) * (1 + 1e-9)).all(), jerk.max()
+
+
 # ------------------------------------------------------------- property test
 
 MACHINES = {
@@ -896,7 +914,8 @@ def test_property_admitted_trajectories_stay_inside_the_bounds(motion):
           f'{" with blends" if verdict.blended_corners else ""}')
     if not verdict.accepted:
         assert isinstance(verdict, Verdict)
-        assert verdict.code in set(GuardCode) | {CommonCode.OK, CommonCode.NON_FINITE}
+        assert verdict.code in set(GuardCode) | {CommonCode.OK, CommonCode.NON_FINITE,
+                                                 CommonCode.OUTSIDE_JOINT_RANGE}
         assert verdict.code != GuardCode.TIMING_FAILED, verdict.reason  # a checked motion is timed
         if verdict.index >= 0:  # the offending point is on the path (or its corner)
             offender = np.array([[verdict.x, verdict.y]])

@@ -84,7 +84,9 @@ TOLERANCE_MARGIN = 1e-9
 # of it meet at its midpoint (no straight piece between them).
 TIGHT = 1e-9
 # Arc length: cells per blend and Gauss-Legendre nodes per cell; Newton steps
-# for the inverse (quadratic convergence from the cell's linear guess).
+# for the inverse (quadratic convergence from the cell's linear guess).  The
+# table's points also start the timing's verification grid on a blend, which
+# refines it where the joint rates change fast (planning.timing).
 ARC_CELLS = 32
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(4)
 _GL_X = 0.5 * (_GL_X + 1.0)
@@ -367,23 +369,28 @@ class BlendedPath:
                  - 3.0 * c12 * np.einsum('ij,ij->i', d1, d2) / speed ** 5)
         return self.corners[piece] + d0, d1 / speed[:, None], c12 / speed ** 3, dk_du / speed
 
-    def table_geometry(self, pieces):
-        """The same at the arc-length table's parameters u = k / ARC_CELLS.
+    def blend_geometry(self, piece, u):
+        """Arc length from the start and the geometry at Bezier parameters ``u`` on blends.
 
-        For blend pieces ``pieces`` (no inversion needed): (piece, arc length
-        from its start, points, tangents, curvatures, rates), ARC_CELLS + 1
-        each.
+        For blend pieces ``piece`` at u in [0, 1] (one each per point): (arc
+        length from the piece's start (m), points, unit tangents, curvatures
+        (1/m), their arc-length rates (1/m^2)), the arc length from the table
+        and Gauss-Legendre within its cell (no inversion needed), u = 0 and 1
+        exactly at the piece's end points.
         """
-        pieces = np.asarray(pieces, dtype=np.int64)
-        piece = np.repeat(pieces, ARC_CELLS + 1)
-        u = np.tile(np.linspace(0.0, 1.0, ARC_CELLS + 1), len(pieces))
+        piece = np.asarray(piece, dtype=np.int64)
+        u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+        cell = np.minimum(np.floor(u * ARC_CELLS), ARC_CELLS - 1)
+        local = self.tables[piece, cell.astype(np.int64)]
+        inside = np.flatnonzero(u * ARC_CELLS != cell)  # not at the table's own points
+        local[inside] += _arc_length(self.coeffs[piece[inside]], cell[inside] / ARC_CELLS,
+                                     u[inside])
         points, tangents, kappa, kappa_s = self._blend_at(piece, u)
-        local = self.tables[pieces].ravel()
-        first = np.arange(len(piece)) % (ARC_CELLS + 1) == 0
-        last = np.arange(len(piece)) % (ARC_CELLS + 1) == ARC_CELLS
+        first, last = u <= 0.0, u >= 1.0
         points[first] = self.starts[piece[first]]
         points[last] = self.ends[piece[last]]
-        return piece, local, points, tangents, kappa, kappa_s
+        local[last] = self.lengths[piece[last]]
+        return local, points, tangents, kappa, kappa_s
 
     def points_at(self, u, piece):
         """Points at path coordinate ``u`` (m from the start) on pieces ``piece``."""

@@ -5,7 +5,9 @@ derivatives of the closed-form IK (:func:`pkm_control.kinematics.path_derivative
 rho_dot = rho' s_dot, rho_ddot = rho'' s_dot^2 + rho' s_ddot, rho_dddot =
 rho''' s_dot^3 + 3 rho'' s_dot s_ddot + rho' s_dddot, with rho' = J^-1 t
 and the curvature and its derivative in rho'' and rho'''.  They are
-evaluated on a dense grid of every profile phase and of every blend; where
+evaluated on a dense grid of every profile phase and of every blend, the
+blends' grid refined where their curvature makes the rates change fast
+(:func:`blend_grid_rates`); where
 a joint limit would be exceeded the pieces concerned are slowed by the
 time scaling that brings their worst ratio back to 1 (velocity ~ 1/k,
 acceleration ~ 1/k^2, jerk ~ 1/k^3, applied to their cap and limits: exact
@@ -23,18 +25,20 @@ from typing import NamedTuple
 import numpy as np
 
 from pkm_control import kinematics as kin
-from pkm_control.planning.blending import BLEND
+from pkm_control.planning.blending import ARC_CELLS, BLEND
 from pkm_control.planning.checks import MIN_SEGMENT
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.profiles import PathProfiles, ProfileMaker, TimingError, Zones, \
     plan_zones
 
 __all__ = ['LIMIT_MARGIN', 'TIMING_ROUNDS', 'KAPPA_MARGIN', 'JOINT_LIMITS', 'PieceGeometry',
-           'JointRates', 'zone_geometry', 'joint_rates', 'TimedPath', 'TimingSummary', 'Timer']
+           'JointRates', 'GRID_CHANGE', 'zone_geometry', 'path_derivatives_at', 'joint_rates',
+           'time_scale', 'blend_grid_rates', 'TimedPath', 'TimingSummary', 'Timer']
 
 # Joint-rate limits are verified on grid points; the feed is scaled to leave
 # this relative margin for the rates between them (they change by far less
-# than 1 % between grid points spaced sample_spacing apart).
+# than 1 % between grid points spaced sample_spacing apart on a profile
+# phase, and by about GRID_CHANGE at most between a blend's refined ones).
 LIMIT_MARGIN = 0.01
 # Rounds of local slowing before a motion between stops is slowed as a whole.
 TIMING_ROUNDS = 6
@@ -45,6 +49,12 @@ KAPPA_MARGIN = 0.01
 # limits array: velocity, acceleration, jerk).
 JOINT_LIMITS = ('max_joint_velocity', 'max_joint_acceleration', 'max_joint_jerk')
 _SLOWED = 1.0 + 1e-9  # a time scaling above this slows
+# The blends' verification grid (blend_grid_rates): a cell is split where a
+# joint rate can change across it by more than this fraction of its limit,
+# into at most GRID_SPLIT cells per round, for at most GRID_ROUNDS rounds.
+GRID_CHANGE = LIMIT_MARGIN
+GRID_SPLIT = 8
+GRID_ROUNDS = 8
 
 
 class PieceGeometry(NamedTuple):
@@ -76,6 +86,30 @@ def zone_geometry(path, zones: Zones, zone, s) -> PieceGeometry:
     return PieceGeometry(piece, *path.geometry(piece, u - path.offsets[piece]))
 
 
+def path_derivatives_at(geometry, work_area, at: PieceGeometry):
+    """The joints' arc-length derivatives rho', rho'', rho''' along the path at ``at``.
+
+    :return: A :class:`~pkm_control.kinematics.PathDerivatives` (joints in m,
+        derivatives in m/m, 1/m, 1/m^2), each (N, 2).
+    """
+    # Rotations keep unit tangents and the sign of the curvature.
+    points_b = work_area.to_base(at.points)
+    tangents_b = at.tangents @ work_area.rotation.T
+    if at.curvatures.any() or at.curvature_rates.any():
+        return kin.path_derivatives(geometry, points_b, tangents_b, at.curvatures,
+                                    at.curvature_rates)
+    return kin.path_derivatives(geometry, points_b, tangents_b)
+
+
+def _rates(d, sd, sdd, sddd):
+    """Joint velocities, accelerations and jerks from path derivatives and the s-motion."""
+    vel = d.d1 * sd[:, None]
+    acc = d.d2 * (sd * sd)[:, None] + d.d1 * sdd[:, None]
+    jerk = (d.d3 * (sd ** 3)[:, None] + 3.0 * d.d2 * (sd * sdd)[:, None]
+            + d.d1 * sddd[:, None])
+    return vel, acc, jerk
+
+
 def joint_rates(geometry, work_area, path, zones, prof: PathProfiles, zone, times,
                 phase=None, at: PieceGeometry = None) -> JointRates:
     """The joints' motion at ``times`` (s from the start of zone ``zone``, per point).
@@ -91,19 +125,146 @@ def joint_rates(geometry, work_area, path, zones, prof: PathProfiles, zone, time
         s, sd, sdd, sddd = prof.state_in(zone, phase, times)
     if at is None:
         at = zone_geometry(path, zones, zone, s)
-    # Rotations keep unit tangents and the sign of the curvature.
-    points_b = work_area.to_base(at.points)
-    tangents_b = at.tangents @ work_area.rotation.T
-    if at.curvatures.any() or at.curvature_rates.any():
-        d = kin.path_derivatives(geometry, points_b, tangents_b, at.curvatures,
-                                 at.curvature_rates)
-    else:
-        d = kin.path_derivatives(geometry, points_b, tangents_b)
-    vel = d.d1 * sd[:, None]
-    acc = d.d2 * (sd * sd)[:, None] + d.d1 * sdd[:, None]
-    jerk = (d.d3 * (sd ** 3)[:, None] + 3.0 * d.d2 * (sd * sdd)[:, None]
-            + d.d1 * sddd[:, None])
-    return JointRates(at.points, d.joints, vel, acc, jerk, sd, at.pieces)
+    d = path_derivatives_at(geometry, work_area, at)
+    return JointRates(at.points, d.joints, *_rates(d, sd, sdd, sddd), sd, at.pieces)
+
+
+def time_scale(vel, acc, jerk, limits):
+    """Per point, the time scalings that bring each joint rate to its limit, (N, 6).
+
+    |v| / v_max, sqrt(|a| / a_max), cbrt(|j| / j_max) per joint, columns
+    JOINT_LIMITS index * 2 + joint; ``limits`` (3, 2) as in JOINT_LIMITS.
+    """
+    return np.concatenate([np.abs(vel) / limits[0], np.sqrt(np.abs(acc) / limits[1]),
+                           np.cbrt(np.abs(jerk) / limits[2])], axis=1)
+
+
+class _GridPoints(NamedTuple):
+    """Points of a blend's verification grid and the timed motion there.
+
+    Piece and Bezier parameter u; the joints' path derivatives ``d`` (3, N,
+    2); the s-motion's |s_dot|, |s_ddot|, |s_dddot| ``motion`` (3, N); the
+    joint rates over their limits ``rates`` (3, N, 2); the rates themselves
+    (vel, acc, jerk), (N, 2) each; the largest time scaling ``scale`` (N,)
+    they need.
+    """
+
+    piece: np.ndarray
+    u: np.ndarray
+    d: np.ndarray
+    motion: np.ndarray
+    rates: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+    jerk: np.ndarray
+    scale: np.ndarray
+
+    def take(self, index) -> '_GridPoints':
+        """The points at ``index``."""
+        return _GridPoints(self.piece[index], self.u[index], self.d[:, index],
+                           self.motion[:, index], self.rates[:, index], self.vel[index],
+                           self.acc[index], self.jerk[index], self.scale[index])
+
+
+def _grid_points(geometry, work_area, path, zones, prof, limits, piece, u) -> _GridPoints:
+    """The timed motion at Bezier parameters ``u`` of blend pieces ``piece``."""
+    local, *shape = path.blend_geometry(piece, u)
+    z = zones.zone_of[piece]
+    _, sd, sdd, sddd = prof.state(z, prof.time_at(z, path.offsets[piece] - zones.offsets[z]
+                                                  + local))
+    d = path_derivatives_at(geometry, work_area, PieceGeometry(piece, *shape))
+    vel, acc, jerk = _rates(d, sd, sdd, sddd)
+    rates = np.stack([np.abs(vel), np.abs(acc), np.abs(jerk)]) / limits[:, None, :]
+    with np.errstate(invalid='ignore'):
+        scale = np.nan_to_num(_scale(rates).max(axis=1))
+    return _GridPoints(piece, u, np.stack([d.d1, d.d2, d.d3]),
+                       np.abs(np.stack([sd, sdd, sddd])), rates, vel, acc, jerk, scale)
+
+
+def _scale(rates):
+    """Time scalings (N, 2) that joint rates over their limits (3, N, 2) need."""
+    return np.maximum(np.maximum(rates[0], np.sqrt(rates[1])), np.cbrt(rates[2]))
+
+
+def _cell_change(a: _GridPoints, b: _GridPoints, limits):
+    """How much the joint rates can change across cells [a, b], over their limits (3, K, 2).
+
+    The change of the rates' path factors rho', rho'', rho''' from a to b
+    at the cell's largest |s_dot|, |s_ddot|, |s_dddot| (the s-motion itself
+    is smooth within a profile phase: the phase grid resolves it).
+    """
+    dd = np.abs(b.d - a.d)
+    v, acc, j = np.maximum(a.motion, b.motion)[:, :, None]
+    return np.stack([dd[0] * v,
+                     dd[1] * v * v + dd[0] * acc,
+                     dd[2] * v ** 3 + 3.0 * dd[1] * v * acc + dd[0] * j]) / limits[:, None, :]
+
+
+def _concat(*parts) -> _GridPoints:
+    """Grid points one after the other."""
+    return _GridPoints(*(np.concatenate(field, axis=1 if k in (2, 3, 4) else 0)
+                         for k, field in enumerate(zip(*parts))))
+
+
+def blend_grid_rates(geometry, work_area, path, zones, prof, limits, ratio):
+    """Joint rates on the blends' verification grid, dense where they change fast.
+
+    The grid starts at each blend's arc-length table (u = k / ARC_CELLS)
+    and, round after round, splits each cell across which a joint rate can
+    change by more than GRID_CHANGE of its limit (:func:`_cell_change`)
+    into up to GRID_SPLIT equal cells in u, as long as the cell could reach
+    the largest time scaling of its piece seen so far (``ratio`` (P,),
+    raised as points are added) with its larger end's rates plus that
+    change.  A sharp blend's curvature rate, and so
+    the joint jerk, peaks within a small part of it: there the grid gets
+    fine enough for the rates to change by little more than GRID_CHANGE
+    between neighbours, so that the peak between them exceeds the larger
+    by about a quarter of that, well inside LIMIT_MARGIN.
+
+    :param ratio: Per piece, the largest time scaling on the phase grid.
+    :return: (velocities, accelerations, jerks (N, 2) each, pieces (N,)).
+    """
+    blends = np.flatnonzero(path.kind == BLEND)
+    piece = np.repeat(blends, ARC_CELLS + 1)
+    u = np.tile(np.linspace(0.0, 1.0, ARC_CELLS + 1), len(blends))
+    points = _grid_points(geometry, work_area, path, zones, prof, limits, piece, u)
+    found = [points]
+    ratio = ratio.copy()
+    # The cells between neighbours, those across two blends left out below.
+    a, b = points.take(slice(None, -1)), points.take(slice(1, None))
+    across = piece[:-1] != piece[1:]
+    for _ in range(GRID_ROUNDS):
+        np.maximum.at(ratio, found[-1].piece, found[-1].scale)
+        with np.errstate(invalid='ignore'):
+            change = _cell_change(a, b, limits)
+            largest = change.max(axis=(0, 2))
+            split = np.flatnonzero((largest > GRID_CHANGE) & ~across)
+            reach = _scale(np.maximum(a.rates[:, split], b.rates[:, split])
+                           + change[:, split]).max(axis=1)
+            split = split[reach > ratio[a.piece[split]]]
+        if not len(split):
+            break
+        a, b = a.take(split), b.take(split)
+        count = np.minimum(np.ceil(largest[split] / GRID_CHANGE), GRID_SPLIT).astype(np.int64)
+        # Cell i gets count_i - 1 new points, its new cells run a, new..., b.
+        cell = np.repeat(np.arange(len(split)), count - 1)
+        step = np.arange(len(cell)) - np.repeat(np.cumsum(count - 1) - (count - 1), count - 1)
+        new = _grid_points(geometry, work_area, path, zones, prof, limits, a.piece[cell],
+                           a.u[cell] + (b.u - a.u)[cell] * (step + 1) / count[cell])
+        found.append(new)
+        # The cells' ends in order: a_i, its new points, b_i, indices into (a, new, b).
+        n, extra = len(split), len(cell)
+        row = np.repeat(np.arange(n), count + 1)
+        at = np.arange(len(row)) - np.repeat(np.cumsum(count + 1) - (count + 1), count + 1)
+        start = np.cumsum(count - 1) - (count - 1)
+        order = np.where(at == 0, row, np.where(at == count[row], n + extra + row,
+                                                n + start[row] + at - 1))
+        inner = np.flatnonzero(row[:-1] == row[1:])
+        joined = _concat(a, new, b)
+        a, b = joined.take(order[inner]), joined.take(order[inner + 1])
+        across = np.zeros(len(inner), dtype=bool)
+    return (np.concatenate([p.vel for p in found]), np.concatenate([p.acc for p in found]),
+            np.concatenate([p.jerk for p in found]), np.concatenate([p.piece for p in found]))
 
 
 class TimedPath(NamedTuple):
@@ -149,25 +310,23 @@ class Timer:
         """Per piece, the worst joint-limit ratio on the verification grid, and which.
 
         The ratio is a time-scaling factor (|v|/v_max, sqrt(|a|/a_max),
-        cbrt(|j|/j_max)); which is JOINT_LIMITS index * 2 + joint.
+        cbrt(|j|/j_max)); which is JOINT_LIMITS index * 2 + joint.  The grid
+        is every profile phase's (:meth:`PathProfiles.grid`) and, on blends,
+        :func:`blend_grid_rates`'.
         """
         zone, phase, tau = prof.grid(self.config.sample_spacing)
-        rates = [self.joint_rates(path, zones, prof, zone, tau, phase)]
-        blends = np.flatnonzero(path.kind == BLEND)
-        if len(blends):
-            # At the blends' arc-length table (ARC_CELLS + 1 points per blend,
-            # where the curvature and so the joint rates change): known
-            # points, no inversion.
-            piece, local, *shape = path.table_geometry(blends)
-            z = zones.zone_of[piece]
-            s = path.offsets[piece] - zones.offsets[z] + local
-            rates.append(self.joint_rates(path, zones, prof, z, prof.time_at(z, s),
-                                          at=PieceGeometry(piece, *shape)))
-        vel, acc, jerk, piece = (np.concatenate([getattr(r, name) for r in rates])
-                                 for name in ('velocities', 'accelerations', 'jerks', 'pieces'))
+        rates = self.joint_rates(path, zones, prof, zone, tau, phase)
+        piece = rates.pieces
         with np.errstate(invalid='ignore'):
-            point = np.concatenate([np.abs(vel) / limits[0], np.sqrt(np.abs(acc) / limits[1]),
-                                    np.cbrt(np.abs(jerk) / limits[2])], axis=1)
+            point = time_scale(rates.velocities, rates.accelerations, rates.jerks, limits)
+        if (path.kind == BLEND).any():
+            on_phases = np.zeros(path.count)
+            np.maximum.at(on_phases, piece, np.nan_to_num(point.max(axis=1)))
+            vel, acc, jerk, on_blends = blend_grid_rates(self.geometry, self.work_area, path,
+                                                         zones, prof, limits, on_phases)
+            with np.errstate(invalid='ignore'):
+                point = np.concatenate([point, time_scale(vel, acc, jerk, limits)])
+            piece = np.concatenate([piece, on_blends])
         if not np.isfinite(point).all():
             p = int(piece[np.flatnonzero(~np.isfinite(point).all(axis=1))[0]])
             raise TimingError(GuardCode.TIMING_FAILED,
