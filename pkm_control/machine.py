@@ -63,7 +63,7 @@ MACHINE_PARAMETERS = (
 
 
 def _joint_limit(name: str, default: float, what: str, unit: str) -> ParamSpec:
-    return ParamSpec(name, Kind.FLOAT_ARRAY, [default, default],
+    return ParamSpec(name, Kind.FLOAT_ARRAY, (default, default),
                      f'per-slider {what} limit (slider 1, slider 2)', unit, low=0.0,
                      low_open=True, length=2)
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from pkm_control.machine import JOINT_LIMIT_PARAMETERS
 from pkm_control.params import Kind, ParameterError, ParamSpec, spec_table
 
 __all__ = ['GUARD_PARAMETERS', 'GuardConfig', 'BLEND_MAX_ANGLE_LIMIT']
@@ -25,12 +26,6 @@ BLEND_MAX_ANGLE_LIMIT = 3.0
 def _positive(name, default, unit, description, high=None):
     return ParamSpec(name, Kind.FLOAT, default, description, unit=unit, low=0.0, low_open=True,
                      high=high)
-
-
-def _joint_limit(name, default, unit, what):
-    return ParamSpec(name, Kind.FLOAT_ARRAY, (default, default),
-                     f'per-slider {what} limit (slider 1, slider 2)', unit=unit, low=0.0,
-                     low_open=True, length=2)
 
 
 GUARD_PARAMETERS = (
@@ -54,9 +49,7 @@ GUARD_PARAMETERS = (
     _positive('max_tool_acceleration', 0.5, 'm/s^2', 'tool acceleration limit along the path',
               high=1000.0),
     _positive('max_tool_jerk', 5.0, 'm/s^3', 'tool jerk limit along the path', high=1e6),
-    _joint_limit('max_joint_velocity', 0.5, 'm/s', 'velocity'),
-    _joint_limit('max_joint_acceleration', 2.0, 'm/s^2', 'acceleration'),
-    _joint_limit('max_joint_jerk', 20.0, 'm/s^3', 'jerk'),
+    *JOINT_LIMIT_PARAMETERS,   # shared with the follower (machine.py)
     ParamSpec('max_samples', Kind.INT, 500_000, 'most check samples one motion may need',
               low=2, high=50_000_000),
     ParamSpec('max_setpoints', Kind.INT, 50_000, 'most setpoints one trajectory may have',

@@ -90,6 +90,8 @@ def declare_spec(node, spec: ParamSpec, default=None):
     :raises ParameterError: naming the parameter and the bound.
     """
     value = spec.default if default is None else default
+    if isinstance(value, tuple):
+        value = list(value)  # rclpy infers array types from lists
     node.declare_parameter(spec.name, value, descriptor(spec))
     return spec.check(node.get_parameter(spec.name).value)
 
