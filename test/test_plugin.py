@@ -106,6 +106,7 @@ def test_lambda_range_and_the_audit_of_a_made_up_motion():
     assert result.following_error_max == pytest.approx(speed * 0.001, rel=0.05)
     assert max(result.velocity_max) == pytest.approx(speed, rel=1e-9)
     assert result.samples == 301
+    assert 'contour error max     0.00 um' in result.describe()
     with pytest.raises(ValueError, match='no joint_states'):
         audit_motion(machine, path, JointSamples(np.zeros(0), np.zeros((0, 2)),
                                                  np.zeros((0, 2))))
@@ -170,7 +171,7 @@ def test_the_example_runs_green_and_a_broken_tolerance_fails_readably(pytester):
     text = result.stdout.str()
     # The assertion, the audit that broke it, and every node's output.
     assert re.search(r'assert audit.contour_error_max < CONTOUR_TOLERANCE', text), text
-    assert 'MotionAudit(samples=' in text, text
+    assert re.search(r'contour error max +\d+\.\d\d um', text), text
     for node in ('sim_axes_node', 'trajectory_node', 'ik_node'):
         assert re.search(rf'- {node} output \(pid \d+, still running', text), text
     assert 'test_broken_square.py::test_my_square_is_cut_within_tolerance' in text

@@ -38,10 +38,11 @@ def test_my_square_is_cut_within_tolerance(pkm_node_set):
     audit = audit_motion(pkm_node_set.machine, run.polyline,
                          recording.joint_states.samples(run.marks['joint_states']),
                          recording.joint_commands.samples(run.marks['joint_commands']))
-    assert audit.contour_error_max < CONTOUR_TOLERANCE, audit
-    assert audit.following_error_max < FOLLOWING_ERROR_LIMIT, audit
-    assert audit.final_position_error < FINAL_POSITION_TOLERANCE, audit
-    assert LAMBDA_BOUNDS[0] <= audit.lambda_min <= audit.lambda_max <= LAMBDA_BOUNDS[1], audit
+    report = audit.describe()
+    assert audit.contour_error_max < CONTOUR_TOLERANCE, report
+    assert audit.following_error_max < FOLLOWING_ERROR_LIMIT, report
+    assert audit.final_position_error < FINAL_POSITION_TOLERANCE, report
+    assert LAMBDA_BOUNDS[0] <= audit.lambda_min <= audit.lambda_max <= LAMBDA_BOUNDS[1], report
     # The commanded slider velocity stays within the machine's limit (config/common.yaml).
-    assert max(audit.velocity_max) <= 0.5 * 1.001, audit
+    assert max(audit.velocity_max) <= 0.5 * 1.001, report
     assert pkm_node_set.trajectory_status.last()['state'] == TrajectoryState.IDLE

@@ -129,6 +129,22 @@ class MotionAudit(NamedTuple):
     acceleration_max: tuple        # per slider, of the commands
     jerk_max: tuple                # per slider, of the commands
 
+    def describe(self) -> str:
+        """The audit in a few lines, lengths in micrometres, for an assertion's message."""
+        def um(value):
+            return f'{value * 1e6:.2f} um'
+
+        def pair(values, unit):
+            return ', '.join(f'{v:.4g}' for v in values) + f' {unit}'
+        return (f'motion audit over {self.samples} joint_states samples:\n'
+                f'  contour error max     {um(self.contour_error_max)}\n'
+                f'  following error max   {um(self.following_error_max)}\n'
+                f'  lambda                {self.lambda_min:.4f} .. {self.lambda_max:.4f}\n'
+                f'  final position        ({self.final_position[0]:.6f}, '
+                f'{self.final_position[1]:.6f}) m, {um(self.final_position_error)} from the end\n'
+                f'  commanded peak        v {pair(self.velocity_max, "m/s")}; '
+                f'a {pair(self.acceleration_max, "m/s^2")}; j {pair(self.jerk_max, "m/s^3")}')
+
 
 def _peak(values) -> tuple:
     values = np.asarray(values)

@@ -82,6 +82,10 @@ class Run(NamedTuple):
         text = f'path accepted, motion ended {self.state} after {self.duration:.2f} s'
         return text + (f': {self.reason}' if self.reason else '')
 
+    def __repr__(self):
+        # What pytest shows for ``assert run.done, run``: the story, not the arrays.
+        return f'Run({self})'
+
 
 def _state(values: dict):
     try:
