@@ -3,8 +3,10 @@
 # file first, then one machine file (config/<architecture>.yaml, or your own),
 # which names the architecture and overrides what differs:
 #   ik_node --ros-args --params-file config/common.yaml --params-file config/orthoglide.yaml
-# Shared parameters under /**, node-specific ones under each node's name (a
-# later file overrides a node's entry only in that node's section).
+# Shared parameters under /**, node-specific ones under /**/<node name>, which
+# matches the node in any namespace (a plain `ik_node:` section applies only
+# to /ik_node, and silently not to /cell1/ik_node). A later file overrides a
+# node's entry only in that node's section.
 /**:
   ros__parameters:
     joint_names: [rho1, rho2]
@@ -14,7 +16,7 @@
     max_joint_acceleration: [2.0, 2.0]
     max_joint_jerk: [20.0, 20.0]
 
-ik_node:
+/**/ik_node:
   ros__parameters:
     # The guard (pkm_control/planning/). The paper's design puts lambda on its
     # bounds inside the work area (corners; for biglide2 the whole line
@@ -37,7 +39,7 @@ ik_node:
     feedback_timeout: 1.0        # s: older joint_states are no position
     start_tolerance: 1.0e-5      # m: a start this close outside is snapped in
 
-trajectory_node:
+/**/trajectory_node:
   ros__parameters:
     # Jerk-limited slider commands (pkm_control/runtime/); the limits
     # are the shared max_joint_* above.  Floats written as floats.
@@ -50,7 +52,7 @@ trajectory_node:
     max_following_error: 0.01    # m, |measured - commanded| per slider -> fault stop
     joint_range_tolerance: 0.0001  # m a command may pass an end of [0, Drho]
 
-sim_axes_node:
+/**/sim_axes_node:
   ros__parameters:
     # Simulated slider drives (pkm_control/runtime/). Floats written as
     # floats: a typed double array refuses [1, 1].
@@ -74,7 +76,8 @@ sim_axes_node:
                                  # velocity (cyclic synchronous interpolation), so that a
                                  # late trajectory_node cycle costs no following error
     # Not listed, so that -p can set them (a plain -p does not override an
-    # entry of this node-specific section; -p sim_axes_node:NAME:=VALUE does):
+    # entry of this node-specific section; -p sim_axes_node:NAME:=VALUE does, in
+    # the root namespace):
     # start_position (m, default IK of the work area centre) and the faults
     # fault_frozen_feedback, fault_feedback_dropped, fault_stalled_joint,
     # fault_feedback_delay (s), fault_drop_fraction, also settable at runtime.

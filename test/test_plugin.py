@@ -125,7 +125,9 @@ def test_in_a_namespace_the_parameter_files_name_the_nodes_in_it(tmp_path):
     files = node_set.ros_args('sim_axes_node')
     files = [files[i + 1] for i, arg in enumerate(files) if arg == '--params-file']
     keys = [set(yaml.safe_load(open(path))) for path in files]
-    assert keys[0] == {'/**', '/cell1/ik_node', '/cell1/trajectory_node', '/cell1/sim_axes_node'}
+    # common.yaml names its node sections /**/<node>, which match in any
+    # namespace; plain keys (a user's file, the overrides) are qualified.
+    assert keys[0] == {'/**', '/**/ik_node', '/**/trajectory_node', '/**/sim_axes_node'}
     assert keys[-1] == {'/cell1/trajectory_node'}
     args = ' '.join(node_set.ros_args('sim_axes_node'))
     assert '-r __ns:=/cell1' in args and '-p architecture:=biglide2' in args

@@ -48,8 +48,8 @@ def _start_values(node: str = None) -> dict:
     with open(config_file('common.yaml')) as stream:
         data = yaml.safe_load(stream)
     values = dict(data.get('/**', {}).get('ros__parameters', {}))
-    if node:
-        values.update(data.get(node, {}).get('ros__parameters', {}))
+    for section in (node, f'/**/{node}') if node else ():
+        values.update(data.get(section, {}).get('ros__parameters', {}))
     return values
 
 
