@@ -22,7 +22,8 @@ from pkm_control.machine import Machine, machine_for_geometry, preset_machine
 from pkm_control.params import Kind, ParamSpec, ParameterError, spec_table
 
 __all__ = [
-    'STATUS_QOS', 'STREAM_QOS', 'COMMAND_QOS', 'GEOMETRY_PARAMETERS', 'MACHINE_TABLE',
+    'STATUS_QOS', 'STREAM_QOS', 'COMMAND_QOS', 'SETPOINT_QOS', 'GEOMETRY_PARAMETERS',
+    'MACHINE_TABLE',
     'descriptor', 'declare_spec', 'declare_specs', 'parameter_refusal', 'declare_machine',
     'declare_joint_names', 'config_file', 'machine_params', 'param_value', 'run_node',
     'freeze_heap',
@@ -43,6 +44,12 @@ STREAM_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
 COMMAND_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE,
                          history=HistoryPolicy.KEEP_LAST)
+# Setpoints (ik_node -> trajectory_node): every message counts and none is
+# replayed to a late joiner (an old trajectory must never start when the
+# trajectory node restarts).
+SETPOINT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE,
+                          history=HistoryPolicy.KEEP_LAST)
 
 MACHINE_TABLE = spec_table(MACHINE_PARAMETERS)
 # name -> (Geometry field, unit, description), derived from the machine's rows.

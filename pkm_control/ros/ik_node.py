@@ -72,7 +72,7 @@ from trajectory_msgs.msg import JointTrajectory
 from pkm_control.contract import GuardVerdict, IkDiagnosticsKey, Topic, TrajectoryKey
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
-from pkm_control.ros.common import (STATUS_QOS, STREAM_QOS, declare_joint_names,
+from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, declare_joint_names,
                                     declare_machine, run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
                                          path_request, target_request, tool_state_messages,
@@ -83,11 +83,6 @@ from pkm_control.ros.ik_params import (GATED_PARAMETERS, candidate, declare_guar
 
 NODE_NAME = 'ik_node'
 DIAGNOSTICS_PERIOD = 1.0  # s
-# Setpoints: every message counts and none is replayed to a late joiner
-# (an old trajectory must never start when the trajectory node restarts).
-SETPOINT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE,
-                          history=HistoryPolicy.KEEP_LAST)
 # Feedback: the newest sample counts; best effort matches any publisher.
 FEEDBACK_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
                           durability=DurabilityPolicy.VOLATILE,

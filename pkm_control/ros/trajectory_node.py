@@ -24,15 +24,15 @@ from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pkm_control.contract import Topic
 from pkm_control.contract import TrajectoryKey as Key
-from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, declare_joint_names,
-                                    declare_machine, declare_specs, parameter_refusal, run_node)
+from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
+                                    declare_joint_names, declare_machine, declare_specs,
+                                    parameter_refusal, run_node)
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import (LIMIT_SPECS, OPTION_SPECS, TRAJECTORY_NODE_SPECS,
                                         TRAJECTORY_NODE_TABLE, FollowerConfig, JointLimits)
@@ -42,12 +42,6 @@ NODE_NAME = 'trajectory_node'
 DIAGNOSTICS_PERIOD = 1.0  # s
 # A tick that has to catch up more than this (ns) is logged (throttled).
 LATE_WARNING_NS = 20_000_000
-# Setpoints: every message counts, none is replayed to a late joiner (an old
-# trajectory must never start on a restart); VOLATILE also matches a
-# TRANSIENT_LOCAL publisher.
-SETPOINT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE,
-                          history=HistoryPolicy.KEEP_LAST)
 # Parameters (runtime.config.TRAJECTORY_NODE_SPECS) by what a change does.
 LIMIT_PARAMETERS = frozenset(spec.name for spec in LIMIT_SPECS)
 OPTION_PARAMETERS = frozenset(spec.name for spec in OPTION_SPECS)
