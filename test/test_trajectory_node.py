@@ -104,6 +104,20 @@ class Rig:
     def wait_state(self, state, timeout=10.0):
         return wait_for(lambda: self.state() == state, timeout)
 
+    def settled_command(self, timeout=1.0):
+        """The last command once the stream has stopped changing.
+
+        The node publishes a cycle's command before its status, but the two
+        topics reach this client independently: a state change can be seen
+        before the command of the same cycle.
+        """
+        def unchanged():
+            with self.lock:
+                return len(self.commands) >= 2 and \
+                    self.commands[-1].position == self.commands[-2].position
+        wait_for(unchanged, timeout)
+        return self.last_command()
+
     def wait_event(self, code, since, timeout=5.0):
         """Wait for a WARN trajectory_status naming ``code`` after message ``since``."""
         def seen():
@@ -221,7 +235,7 @@ def test_motion_at_the_limits_start_to_end(rig):
     commands = rig.commands_since(first)
     use = assert_stream_within_limits(commands, 'jump')
     assert min(use) > 0.99  # every limit reached
-    assert tuple(rig.last_command().position) == pytest.approx((0.9, 0.3), abs=1e-9)
+    assert tuple(rig.settled_command().position) == pytest.approx((0.9, 0.3), abs=1e-9)
     assert float(rig.status()[2]['progress']) == 1.0
 
 
@@ -247,7 +261,7 @@ def test_stop_then_reset_over_services(rig):
     assert rig.wait_state('idle')
     rig.send(*smooth_move(held, (0.3, 0.9), 1.0))
     assert rig.wait_state('moving', 5.0) and rig.wait_state('idle', 10.0)
-    assert tuple(rig.last_command().position) == pytest.approx((0.3, 0.9), abs=1e-9)
+    assert tuple(rig.settled_command().position) == pytest.approx((0.3, 0.9), abs=1e-9)
 
 
 def test_bad_setpoints_are_refused_and_the_node_keeps_running(rig):
@@ -313,4 +327,4 @@ def test_watchdog_fault_when_feedback_stops_then_reset(rig):
     held = tuple(rig.last_command().position)
     rig.send(*smooth_move(held, (0.9, 0.9), 1.0))
     assert rig.wait_state('moving', 5.0) and rig.wait_state('idle', 10.0)
-    assert tuple(rig.last_command().position) == pytest.approx((0.9, 0.9), abs=1e-9)
+    assert tuple(rig.settled_command().position) == pytest.approx((0.9, 0.9), abs=1e-9)
