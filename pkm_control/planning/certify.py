@@ -70,6 +70,7 @@ from pkm_control.kinematics import PointStatus
 from pkm_control.planning.blending import BLEND
 from pkm_control.outcome import CommonCode
 from pkm_control.planning.codes import GuardCode
+from pkm_control.planning.config import MachineStep
 from pkm_control.planning.measures import Column, evaluate_measures
 from pkm_control.planning.offences import OffenceWriter
 
@@ -121,18 +122,11 @@ class _Intervals(NamedTuple):
         return _Intervals(*(field[mask] for field in self))
 
 
-class Certifier:
-    """Samples and certifies motions of one machine (see the module docstring).
-
-    :param config: The :class:`~pkm_control.planning.config.GuardConfig`.
-    :param geometry: The machine's :class:`~pkm_control.kinematics.Geometry`.
-    :param work_area: Its :class:`~pkm_control.kinematics.WorkArea` ({w}).
-    """
+class Certifier(MachineStep):
+    """Samples and certifies motions of one machine (see the module docstring)."""
 
     def __init__(self, config, geometry, work_area):
-        self.config = config
-        self.geometry = geometry
-        self.work_area = work_area
+        super().__init__(config, geometry, work_area)
         self.offences = OffenceWriter(config, geometry, work_area)
 
     def measures(self, points_w) -> np.ndarray:

@@ -17,7 +17,7 @@ import math
 from pkm_control.machine import JOINT_LIMIT_PARAMETERS
 from pkm_control.params import Kind, ParameterError, ParamSpec, spec_table
 
-__all__ = ['GUARD_PARAMETERS', 'GuardConfig', 'BLEND_MAX_ANGLE_LIMIT']
+__all__ = ['GUARD_PARAMETERS', 'GuardConfig', 'BLEND_MAX_ANGLE_LIMIT', 'MachineStep']
 
 # Largest blend_max_angle (rad): blending a near reversal makes no sense.
 BLEND_MAX_ANGLE_LIMIT = 3.0
@@ -107,3 +107,17 @@ class GuardConfig:
     def replace(self, **changes) -> 'GuardConfig':
         """A copy with some fields changed, validated again."""
         return dataclasses.replace(self, **changes)
+
+
+class MachineStep:
+    """A step of the guard's work, bound to one machine and one guard config.
+
+    :param config: The :class:`GuardConfig`.
+    :param geometry: The machine's :class:`~pkm_control.kinematics.Geometry`.
+    :param work_area: Its :class:`~pkm_control.kinematics.WorkArea` ({w}).
+    """
+
+    def __init__(self, config: GuardConfig, geometry, work_area):
+        self.config = config
+        self.geometry = geometry
+        self.work_area = work_area

@@ -14,6 +14,7 @@ import numpy as np
 
 from pkm_control.outcome import CommonCode
 from pkm_control.planning.codes import GuardCode
+from pkm_control.planning.config import MachineStep
 from pkm_control.planning.measures import Column
 
 __all__ = ['Offence', 'OffenceWriter']
@@ -29,18 +30,8 @@ class Offence(NamedTuple):
     point: np.ndarray  # {w} (m), (2,)
 
 
-class OffenceWriter:
-    """Offences with their reasons, for one machine and guard config.
-
-    :param config: The :class:`~pkm_control.planning.config.GuardConfig`.
-    :param geometry: The machine's :class:`~pkm_control.kinematics.Geometry`.
-    :param work_area: Its :class:`~pkm_control.kinematics.WorkArea`.
-    """
-
-    def __init__(self, config, geometry, work_area):
-        self.config = config
-        self.geometry = geometry
-        self.work_area = work_area
+class OffenceWriter(MachineStep):
+    """Offences with their reasons, for one machine and guard config."""
 
     def _where(self, index, piece, point, path):
         if index == 0:

@@ -19,6 +19,7 @@ import numpy as np
 from pkm_control import kinematics as kin
 from pkm_control.interpolation import hermite_range_pairs
 from pkm_control.planning.codes import GuardCode
+from pkm_control.planning.config import MachineStep
 from pkm_control.planning.profiles import TimingError
 from pkm_control.planning.timing import TimedPath, joint_rates, zone_geometry
 from pkm_control.planning.verdict import JointSamples
@@ -57,18 +58,8 @@ class ChordCheck(NamedTuple):
     outside: np.ndarray  # the interpolated sliders leave the joint range
 
 
-class SetpointPlacer:
-    """Places the setpoints of timed paths of one machine.
-
-    :param config: The :class:`~pkm_control.planning.config.GuardConfig`.
-    :param geometry: The machine's :class:`~pkm_control.kinematics.Geometry`.
-    :param work_area: Its :class:`~pkm_control.kinematics.WorkArea` ({w}).
-    """
-
-    def __init__(self, config, geometry, work_area):
-        self.config = config
-        self.geometry = geometry
-        self.work_area = work_area
+class SetpointPlacer(MachineStep):
+    """Places the setpoints of timed paths of one machine."""
 
     def place(self, path, timed: TimedPath):
         """The setpoints of a timed path, refined (see the module docstring).

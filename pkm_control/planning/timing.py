@@ -28,6 +28,7 @@ from pkm_control import kinematics as kin
 from pkm_control.planning.blending import ARC_CELLS, BLEND
 from pkm_control.planning.checks import MIN_SEGMENT
 from pkm_control.planning.codes import GuardCode
+from pkm_control.planning.config import MachineStep
 from pkm_control.planning.profiles import PathProfiles, ProfileMaker, TimingError, Zones, \
     plan_zones
 
@@ -287,18 +288,11 @@ class TimingSummary(NamedTuple):
     message: str
 
 
-class Timer:
-    """Times executed paths of one machine within the tool and joint limits.
-
-    :param config: The :class:`~pkm_control.planning.config.GuardConfig`.
-    :param geometry: The machine's :class:`~pkm_control.kinematics.Geometry`.
-    :param work_area: Its :class:`~pkm_control.kinematics.WorkArea` ({w}).
-    """
+class Timer(MachineStep):
+    """Times executed paths of one machine within the tool and joint limits."""
 
     def __init__(self, config, geometry, work_area):
-        self.config = config
-        self.geometry = geometry
-        self.work_area = work_area
+        super().__init__(config, geometry, work_area)
         self.profile_maker = ProfileMaker()
 
     def joint_rates(self, path, zones, prof, zone, times, phase=None, at=None) -> JointRates:
