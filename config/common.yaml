@@ -45,8 +45,7 @@
     # are the shared max_joint_* above.  Floats written as floats.
     control_rate: 500.0          # joint_commands (Hz); holds 1000.0 too
     status_rate: 10.0            # periodic trajectory_status (Hz)
-    lookahead: 0.05              # s: setpoint sampled this far ahead, Ruckig given this long
-    max_lookahead: 0.5           # s: intercept lookahead while the setpoint outruns the limits
+    feed_override: 1.0           # playback time scale in [0, 1.5]; settable at run time
     feedback_timeout: 0.5        # s without fresh joint_states -> fault stop (a Python
                                  # process on a loaded 2-core VM stalls up to ~0.33 s)
     max_following_error: 0.01    # m, |measured - commanded| per slider -> fault stop

@@ -38,6 +38,8 @@ class Service:
 
     TRAJECTORY_STOP = 'trajectory_node/stop'     # std_srvs/Trigger: jerk-limited stop
     TRAJECTORY_RESET = 'trajectory_node/reset'   # std_srvs/Trigger: leave holding / fault
+    TRAJECTORY_HOLD = 'trajectory_node/hold'     # std_srvs/Trigger: feed hold on the path
+    TRAJECTORY_RESUME = 'trajectory_node/resume'  # std_srvs/Trigger: go on after a hold
     IK_SET_PARAMETERS = 'ik_node/set_parameters'  # rcl_interfaces/SetParameters
 
 
@@ -46,7 +48,8 @@ class TrajectoryState(str, enum.Enum):
 
     IDLE = 'idle'          # at rest, setpoints accepted
     MOVING = 'moving'      # following a setpoint trajectory
-    STOPPING = 'stopping'  # a jerk-limited stop after ~/stop
+    PAUSED = 'paused'      # stopped on the path by ~/hold or feed_override 0; ~/resume goes on
+    STOPPING = 'stopping'  # stopping along the path after ~/stop
     HOLDING = 'holding'    # stopped by ~/stop; setpoints refused until ~/reset
     FAULT = 'fault'        # stopped by a fault; nothing moves until ~/reset
 
@@ -60,7 +63,8 @@ class TrajectoryState(str, enum.Enum):
 # States that end a running motion at once (the sender gives up, ik_node is free).
 ENDING_STATES = frozenset({TrajectoryState.HOLDING, TrajectoryState.FAULT})
 # States in which a new motion must not be sent.
-BUSY_STATES = frozenset({TrajectoryState.MOVING, TrajectoryState.STOPPING})
+BUSY_STATES = frozenset({TrajectoryState.MOVING, TrajectoryState.PAUSED,
+                         TrajectoryState.STOPPING})
 
 
 class TrajectoryKey:
@@ -84,7 +88,8 @@ class TrajectoryKey:
     SETPOINTS_ACCEPTED = 'setpoints_accepted'
     SETPOINTS_REFUSED = 'setpoints_refused'
     LAST_REFUSAL = 'last_refusal'
-    LOOKAHEAD_IN_USE = 'lookahead_in_use'
+    FEED_SCALE = 'feed_scale'
+    FEED_OVERRIDE = 'feed_override'
     TRAJECTORY_DURATION = 'trajectory_duration'
     COMMAND_POSITION = 'command_position'
     COMMAND_VELOCITY = 'command_velocity'

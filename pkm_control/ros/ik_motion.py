@@ -2,7 +2,7 @@
 
 ik_node answers BUSY, and refuses parameter changes, while a motion it
 published runs: until its planned end, and for as long after as
-``trajectory_status`` says moving or stopping
+``trajectory_status`` says moving, paused (a feed hold) or stopping
 (:data:`pkm_control.contract.BUSY_STATES`); a state that ends a motion
 (holding, fault: :data:`~pkm_control.contract.ENDING_STATES`), or idle
 after moving, ends it earlier.
@@ -19,14 +19,14 @@ from pkm_control.contract import BUSY_STATES, ENDING_STATES, TrajectoryState
 __all__ = ['STATUS_FRESH', 'MotionWatch']
 
 # After the planned end, a motion still counts as running for as long as
-# trajectory_status (fresher than this, s) says moving or stopping.
+# trajectory_status (fresher than this, s) says moving, paused or stopping.
 STATUS_FRESH = 1.0
 
 
 @dataclasses.dataclass
 class _Motion:
     end: float                 # planned end (monotonic s)
-    seen_moving: bool = False  # trajectory_status said moving or stopping since
+    seen_moving: bool = False  # trajectory_status said moving, paused or stopping since
 
 
 class MotionWatch:

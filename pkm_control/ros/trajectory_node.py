@@ -7,7 +7,10 @@ positions and velocities, matched by joint name) and ``joint_states``
 time the sample is for, exactly one control period apart) at
 ``control_rate``, ``trajectory_status`` (diagnostic_msgs/DiagnosticStatus,
 on every change and at ``status_rate``) and ``/diagnostics`` at 1 Hz;
-services ``~/stop`` and ``~/reset`` (std_srvs/Trigger).  The behaviour lives
+services ``~/stop`` (stop along the path, then holding), ``~/reset``,
+``~/hold`` (feed hold on the path: paused) and ``~/resume``
+(std_srvs/Trigger); the runtime parameter ``feed_override`` ([0, 1.5])
+scales the playback time.  The behaviour lives
 in :mod:`pkm_control.runtime.follower`.
 
 Run: ``trajectory_node --ros-args --params-file config/common.yaml --params-file
@@ -87,6 +90,8 @@ class TrajectoryNode(Node):
                                  STREAM_QOS)
         self.create_service(Trigger, '~/stop', self._on_stop)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/hold', self._on_hold)
+        self.create_service(Trigger, '~/resume', self._on_resume)
         self._command_msg = JointState(name=list(self.joint_names))
         self._last_state = None
         self._ruckig_recoveries_logged = 0
@@ -107,7 +112,7 @@ class TrajectoryNode(Node):
         self.get_logger().info(
             f'joints {self.joint_names}, joint_commands at {self.control_rate:g} Hz, '
             f'limits v {list(limits.max_velocity)} m/s, a {list(limits.max_acceleration)} '
-            f'm/s^2, j {list(limits.max_jerk)} m/s^3, lookahead {options["lookahead"]:g} s, '
+            f'm/s^2, j {list(limits.max_jerk)} m/s^3, feed_override {options["feed_override"]:g}, '
             f'feedback_timeout {options["feedback_timeout"]:g} s, max_following_error '
             f'{options["max_following_error"]:g} m')
         self._publish_status()
@@ -204,6 +209,12 @@ class TrajectoryNode(Node):
     def _on_reset(self, request, response):
         return self._answer('~/reset', self.follower.reset(self._now()), response)
 
+    def _on_hold(self, request, response):
+        return self._answer('~/hold', self.follower.hold(self._now()), response)
+
+    def _on_resume(self, request, response):
+        return self._answer('~/resume', self.follower.resume(self._now()), response)
+
     def _answer(self, service, verdict, response):
         response.success = verdict.ok
         response.message = verdict.reason if verdict.ok else f'{verdict.code}: {verdict.reason}'
@@ -213,8 +224,8 @@ class TrajectoryNode(Node):
 
     # ----------------------------------------------------------- parameters
     def _on_set_parameters(self, parameters) -> SetParametersResult:
-        # Every bound is a spec row's; the follower then checks the relations
-        # (lookahead against the period) and that limits change only at rest.
+        # Every bound is a spec row's; the follower then checks that limits
+        # change only at rest (feed_override applies at once, jerk-limited).
         refusal = parameter_refusal(TRAJECTORY_NODE_TABLE, parameters)
         if refusal:
             return SetParametersResult(successful=False, reason=refusal)

@@ -27,11 +27,16 @@ class FollowerCode(CodeEnum):
                                                   'from one point to the next')
     NOT_AT_REST_AT_END = 'NOT_AT_REST_AT_END', ("the last point's velocities are not 0: a "
                                                 'trajectory ends at rest')
+    BEYOND_LIMITS = 'BEYOND_LIMITS', ('the setpoint asks for more than the joint limits (+1 %): '
+                                      'refused on receipt (the reason names the joint, the '
+                                      'quantity, the value and the limit); found by the '
+                                      "per-cycle check during playback, a fault")
     # A request refused.
     FAULT = 'FAULT', 'in fault: nothing moves until ~/reset, once the cause is gone'
     STOPPED = 'STOPPED', 'stopping or holding after ~/stop: setpoints refused until ~/reset'
     STILL_STOPPING = 'STILL_STOPPING', 'a reset while the brake is still running'
     MOVING = 'MOVING', 'the joint limits change only while the sliders are at rest'
+    NOT_PLAYING = 'NOT_PLAYING', '~/hold or ~/resume without a setpoint being played'
     UNKNOWN_OPTION = 'UNKNOWN_OPTION', 'the setting cannot change at run time'
     OUT_OF_RANGE = 'OUT_OF_RANGE', ('a setting is out of its bound (the reason names the '
                                     'parameter and the bound)')

@@ -5,8 +5,7 @@ Every bound lives in a row here: :class:`JointLimits` and
 declares its ROS parameters from them (``TRAJECTORY_NODE_SPECS``) and
 checks run-time changes with them, and README's parameter table is
 ``markdown_table(TRAJECTORY_NODE_SPECS)``.  Relations between parameters
-(the lookahead against the control period) are checked once, in
-:class:`FollowerConfig`.
+are checked once, in :class:`FollowerConfig`.
 """
 
 from __future__ import annotations
@@ -38,12 +37,9 @@ RATE_SPECS = (
 
 # Settings that may change at run time (TrajectoryFollower.set_options).
 OPTION_SPECS = (
-    ParamSpec('lookahead', Kind.FLOAT, 0.05,
-              'how far ahead the setpoint is sampled and the time Ruckig is given to get '
-              'there; at least 2 control periods', 's', 0.0, 1.0),
-    ParamSpec('max_lookahead', Kind.FLOAT, 0.5,
-              'longest lookahead used while the setpoint outruns the limits (an intercept); '
-              'at least lookahead', 's', 0.0, 5.0),
+    ParamSpec('feed_override', Kind.FLOAT, 1.0,
+              'feed override: the playback time runs at this scale (0 holds on the path), '
+              'lowered above 1 where a joint limit would be passed', '', 0.0, 1.5),
     ParamSpec('feedback_timeout', Kind.FLOAT, 0.1,
               'longest time without fresh joint_states before the fault stop', 's', 0.001, 60.0),
     ParamSpec('max_following_error', Kind.FLOAT, 0.01,
@@ -108,10 +104,7 @@ class FollowerConfig:
     :param limits: The per-slider :class:`JointLimits`.
     :param control_period: Control cycle (s), in [1e-4, 0.1].
     :param joint_names: The two slider names, in internal order.
-    :param lookahead: How far ahead the setpoint is sampled and how long
-        Ruckig is given to get there (s), >= 2 control periods.
-    :param max_lookahead: Longest lookahead used while the setpoint cannot be
-        reached in time (s), >= lookahead.
+    :param feed_override: The feed override, in [0, 1.5] (1 plays setpoints as timed).
     :param feedback_timeout: Longest time without fresh feedback (s).
     :param max_following_error: Largest |measured - commanded| per slider (m).
     :param joint_range_tolerance: How far (m) a command may transiently pass
@@ -125,8 +118,7 @@ class FollowerConfig:
     limits: JointLimits
     control_period: float = CONTROL_PERIOD.default
     joint_names: tuple = ('rho1', 'rho2')
-    lookahead: float = _OPTION_DEFAULTS['lookahead']
-    max_lookahead: float = _OPTION_DEFAULTS['max_lookahead']
+    feed_override: float = _OPTION_DEFAULTS['feed_override']
     feedback_timeout: float = _OPTION_DEFAULTS['feedback_timeout']
     max_following_error: float = _OPTION_DEFAULTS['max_following_error']
     joint_range_tolerance: float = _OPTION_DEFAULTS['joint_range_tolerance']
@@ -140,12 +132,5 @@ class FollowerConfig:
         object.__setattr__(self, 'joint_names', names)
         for spec in (JOINT_RANGE, CONTROL_PERIOD) + OPTION_SPECS:
             object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
-        shortest = 2.0 * self.control_period
-        if self.lookahead < shortest:
-            raise ParameterError('lookahead', f'must be >= 2 control periods ({shortest:g} s), '
-                                              f'got {self.lookahead!r}')
-        if self.max_lookahead < self.lookahead:
-            raise ParameterError('max_lookahead', f'must be >= lookahead ({self.lookahead:g} s), '
-                                                  f'got {self.max_lookahead!r}')
         if not isinstance(self.limits, JointLimits):
             raise ValueError('limits must be a JointLimits')

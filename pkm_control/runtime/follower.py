@@ -3,13 +3,18 @@
 Time is passed in explicitly (seconds, any origin, monotonic), so
 everything here is unit-testable without DDS.
 
-:class:`TrajectoryFollower` turns joint setpoint trajectories (knots with
-position and velocity, interpolated by cubic Hermite) into a command stream
-at a fixed control period, with ONE persistent Ruckig object updated once
-per control cycle.  It is the state machine; its parts do one job each:
+:class:`TrajectoryFollower` plays joint setpoint trajectories at a fixed
+control period: the command of each cycle is the setpoint sampled at the
+cycle's setpoint time tau, which advances by the feed scale s (feed hold,
+override, ~/stop along the path).  ONE persistent Ruckig object, updated
+once per control cycle, is the limit check during playback and the
+jerk-limited generator for what is not the setpoint: joining it, the fault
+brake.  Setpoints asking for more than the limits (+1 %) are refused on
+receipt (BEYOND_LIMITS).  It is the state machine; its parts do one job each:
 
 - :mod:`~pkm_control.runtime.setpoint`: setpoints checked and sampled;
-- :mod:`~pkm_control.runtime.stream`: the Ruckig stream, the lookahead;
+- :mod:`~pkm_control.runtime.feed`: tau and the feed scale, peaks, refusal;
+- :mod:`~pkm_control.runtime.stream`: the Ruckig stream: join, check, brake;
 - :mod:`~pkm_control.runtime.brake`: the brake's reach, the stop plans;
 - :mod:`~pkm_control.runtime.feedback`: measured states, the watchdog;
 - :mod:`~pkm_control.runtime.clock`: control cycles and catching up;
@@ -25,15 +30,18 @@ is discarded and the follower brakes from the previous state, which could,
 and faults.
 
 States (:class:`~pkm_control.contract.TrajectoryState`): idle (holding the
-last commanded position, accepting setpoints), moving, stopping (``stop``:
-jerk-limited brake), holding (stopped on request; setpoints refused until
-``reset``), fault (braked; refused until ``reset`` once the cause is gone).
+last commanded position, accepting setpoints), moving, paused (``hold`` or
+feed override 0: stopped on the path; ``resume`` goes on), stopping
+(``stop``: the scale to 0 along the path, or a jerk-limited brake while
+joining), holding (stopped on request; setpoints refused until ``reset``),
+fault (braked in joint space; refused until ``reset`` once the cause is gone).
 
 Faults: no fresh feedback for longer than ``feedback_timeout``; a
 following error (measured slider position minus the command at the
 measurement's time) above ``max_following_error``; a Ruckig error; a
-command state that could not stop inside the joint range; feedback outside
-the joint range when the axes are first seen.
+command state that could not stop inside the joint range; a setpoint that
+the per-cycle check finds beyond the limits (BEYOND_LIMITS); feedback
+outside the joint range when the axes are first seen.
 """
 
 from __future__ import annotations
@@ -48,6 +56,7 @@ from pkm_control.outcome import OK, CommonCode, Outcome
 from pkm_control.runtime.clock import ControlClock
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import OPTION_SPECS, FollowerConfig, JointLimits
+from pkm_control.runtime.feed import FeedScale, limit_verdict, segment_peaks
 from pkm_control.runtime.feedback import FeedbackMonitor, range_verdict
 from pkm_control.runtime.setpoint import SetpointTrajectory, validate_setpoint
 from pkm_control.runtime.status import FollowerStatus, trajectory_status
@@ -108,6 +117,11 @@ class TrajectoryFollower:
     def __init__(self, config: FollowerConfig):
         self.config = config
         self.stream = CommandStream(config)
+        self.feed = FeedScale(config.control_period)
+        self._peaks = None
+        self._held = False     # ~/hold asks for scale 0
+        self._start_scale = 1.0
+        self._feed_started = False  # the feed clock runs (tau, s) for the setpoint played
         self.clock = ControlClock(config.control_period)
         self.history = CommandHistory()
         self.monitor = FeedbackMonitor(config.joint_names)
@@ -148,7 +162,7 @@ class TrajectoryFollower:
         return OK
 
     def set_options(self, **changes) -> Outcome:
-        """Change the OPTION_SPECS settings (lookahead, ...), validated as in FollowerConfig."""
+        """Change the OPTION_SPECS settings (feed_override, ...), checked as in FollowerConfig."""
         unknown = set(changes) - _OPTIONS
         if unknown:
             return Outcome(Code.UNKNOWN_OPTION, f'cannot change {sorted(unknown)} at run time')
@@ -156,7 +170,25 @@ class TrajectoryFollower:
             self.config = dataclasses.replace(self.config, **changes)
         except ValueError as error:
             return Outcome(Code.OUT_OF_RANGE, str(error))
+        self._retarget()
         return OK
+
+    @property
+    def feed_override(self) -> float:
+        """The feed override in force (1 plays setpoints as timed)."""
+        return self.config.feed_override
+
+    @property
+    def feed_scale(self) -> float:
+        """The feed scale s of the current command (0 when nothing plays)."""
+        return self.feed.scale if self.stream.mode is Mode.PLAY else 0.0
+
+    def _retarget(self) -> None:
+        """The scale asked for: 0 on hold or stop, else the override."""
+        self.feed.target = 0.0 if self._held or self.state is State.STOPPING \
+            else self.config.feed_override
+        if self.state is State.PAUSED and self.feed.target > 0.0:
+            self._set_state(State.MOVING)
 
     # ----------------------------------------------------------- requests
     def submit(self, now: float, names, times, positions, velocities,
@@ -167,26 +199,53 @@ class TrajectoryFollower:
         """
         setpoint, verdict = validate_setpoint(self.config, names, times, positions,
                                               velocities, start_time)
+        if verdict.ok:
+            peaks = segment_peaks(setpoint)
+            verdict = limit_verdict(self.config, peaks)
         if not verdict.ok:
             self.setpoints_received += 1
             self.refuse(verdict)
             return verdict
-        return self.set_trajectory(setpoint, now)
+        return self.set_trajectory(setpoint, now, peaks)
 
-    def set_trajectory(self, setpoint: SetpointTrajectory, now: float) -> Outcome:
-        """Follow ``setpoint`` from now (or its start time), blending from the command."""
+    def set_trajectory(self, setpoint: SetpointTrajectory, now: float, peaks=None) -> Outcome:
+        """Play ``setpoint`` from now (or its start time), joined from the command first.
+
+        The join is Ruckig's time-optimal plan to the setpoint's start state
+        (at the scale it will start with), rounded up to whole cycles; none
+        when the command is already there.  A hold in force stays.
+        """
         self.setpoints_received += 1
         verdict = self._may_accept()
         if not verdict.ok:
             self.refuse(verdict)
             return verdict
+        peaks = segment_peaks(setpoint) if peaks is None else peaks
         start = setpoint.start_time
         # A start in the past (stamped by the sender, delivered later) starts now.
         setpoint.start_time = now if start is None or start < now else start
-        self._setpoint = setpoint
+        p0, v0, a0 = setpoint.sample(0.0)
+        self._retarget()
+        # A setpoint that starts at rest may start held; a moving one at the override.
+        moving_start = any(v0) or any(a0)
+        s0 = self.feed.target if not moving_start else max(self.config.feed_override, 1.0)
+        s0 = min(s0, 1.0)
+        target = (p0, (v0[0] * s0, v0[1] * s0), (a0[0] * s0 * s0, a0[1] * s0 * s0))
+        joining = not self.stream.at(target)
+        if joining:
+            try:
+                self.stream.start_join(target, self.config.limits)
+            except (RuntimeError, ValueError) as error:
+                verdict = Outcome(Code.RUCKIG_ERROR, f'no join to the setpoint\'s start: '
+                                                     f'{" ".join(str(error).split())[:200]}')
+                self.refuse(verdict)
+                return verdict
+        self._setpoint, self._peaks, self._start_scale = setpoint, peaks, s0
+        self._feed_started = False
+        if not joining:
+            self.stream.start_playing()
         self.tracking.start()
         self._set_state(State.MOVING)
-        self.stream.start_tracking(self.config.lookahead)
         self.setpoints_accepted += 1
         return verdict
 
@@ -209,26 +268,53 @@ class TrajectoryFollower:
         return OK
 
     def stop(self, now: float) -> Outcome:
-        """Jerk-limited stop, then hold; setpoints are refused until :meth:`reset`."""
+        """Stop along the path (scale to 0), then hold; setpoints refused until :meth:`reset`.
+
+        While joining (not yet on the path) the stop is a jerk-limited brake.
+        """
         if self.state is State.FAULT:
             return Outcome(Code.FAULT, f'already stopped by a fault ({self.last_fault})')
         if self.state in (State.STOPPING, State.HOLDING):
             return Outcome(OK.code, f'already {self.state}')
+        mode = self.stream.mode
+        if mode is Mode.PLAY:
+            self._set_state(State.STOPPING)
+            self._retarget()
+            return Outcome(OK.code, 'stopping along the path')
         self._setpoint = None
-        if self.stream.mode in (Mode.TRACK, Mode.BRAKE):
+        if mode in (Mode.JOIN, Mode.BRAKE):
             self.stream.enter_brake()
             self._set_state(State.STOPPING)
             return Outcome(OK.code, 'stopping')
         self._set_state(State.HOLDING)
         return Outcome(OK.code, 'holding')
 
+    def hold(self, now: float) -> Outcome:
+        """Feed hold: the scale to 0 along the path, then PAUSED; :meth:`resume` goes on."""
+        if self.state not in (State.MOVING, State.PAUSED):
+            return Outcome(Code.NOT_PLAYING, f'nothing to hold (state {self.state})')
+        self._held = True
+        self._retarget()
+        return Outcome(OK.code, 'paused' if self.state is State.PAUSED else 'holding on the path')
+
+    def resume(self, now: float) -> Outcome:
+        """Leave a feed hold: the scale back to the feed override."""
+        if not self._held and self.state is not State.PAUSED:
+            return Outcome(Code.NOT_PLAYING, f'no hold to resume (state {self.state})')
+        self._held = False
+        self._retarget()
+        if self.config.feed_override == 0.0:
+            return Outcome(OK.code, 'resumed, but feed_override is 0: still paused')
+        return Outcome(OK.code, 'resuming')
+
     def reset(self, now: float) -> Outcome:
         """Leave holding or fault (once the cause is gone) for idle."""
-        if self.state in (State.IDLE, State.MOVING):
+        if self.state in (State.IDLE, State.MOVING, State.PAUSED):
             return Outcome(OK.code, f'nothing to reset (state {self.state})')
         if self.state is State.STOPPING:
             return Outcome(Code.STILL_STOPPING, 'still braking; reset once holding')
         if self.state is State.HOLDING:
+            self._held = False
             self._set_state(State.IDLE)
             return Outcome(OK.code, 'idle')
         if not self.at_rest():
@@ -246,6 +332,7 @@ class TrajectoryFollower:
             self._fault(verdict.code, verdict.reason)
             return verdict
         self.tracking.following_error = 0.0
+        self._held = False
         self.fault_code = ''
         self._set_state(State.IDLE)
         return Outcome(OK.code, 'idle')
@@ -325,7 +412,7 @@ class TrajectoryFollower:
             # A very long stall of the caller: the setpoint's clock pauses
             # too, so the stall delays the motion rather than making it lag;
             # stamps before the stall no longer map onto cycles.
-            if self._setpoint is not None:
+            if self._setpoint is not None and not self._feed_started:
                 self._setpoint.start_time += skipped
             self.history.restart(clock.cycle + 1)
         if self.monitor.timed_out(previous_tick, now, self.config.feedback_timeout) and \
@@ -343,33 +430,72 @@ class TrajectoryFollower:
         # update produces cycle k + 1, for time t.
         clock, stream = self.clock, self.stream
         t = clock.time_of(clock.cycle + 1)
-        result, fault = stream.step(self._setpoint, t - clock.period, self.config)
+        reference = self._reference(t) if stream.mode is Mode.PLAY else None
+        result, fault = stream.step(reference, self.config)
         if fault is not None:
             self._fault(fault.code, fault.reason)
         if result is not None:
+            playing = stream.mode is Mode.PLAY
             stream.commit()
+            if stream.joined():
+                stream.start_playing()
+            elif playing:
+                self._after_play(t)
         clock.cycle += 1
         self.history.append(stream.position)
-        if stream.mode is Mode.TRACK:
-            setpoint = self._setpoint
-            self.tracking.measure(setpoint, t, stream.position, clock.period)
-            if result == Result.Finished and t - setpoint.start_time >= setpoint.duration:
-                self.tracking.finish()
-                self._setpoint = None
-                stream.enter_hold()
-                self._set_state(State.IDLE)
-        elif stream.mode is Mode.BRAKE and result == Result.Finished:
+        if stream.mode is Mode.BRAKE and result == Result.Finished:
             stream.enter_hold()
             if self.state is State.STOPPING:
                 self._set_state(State.HOLDING)
             else:
                 self._changed = True
 
+    def _reference(self, t: float):
+        """The setpoint's state for the cycle at time ``t`` (s): at tau, scaled by s."""
+        setpoint, feed = self._setpoint, self.feed
+        if not self._feed_started:
+            if t < setpoint.start_time and not any(setpoint.sample(0.0)[1]):
+                return setpoint.sample(0.0)  # waiting at rest for its start time
+            # Playback's first cycle: tau on the setpoint's clock (a start
+            # between cycles gives a fraction of a period).
+            feed.start(max(t - setpoint.start_time, 0.0), self._start_scale)
+            self._feed_started = True
+        else:
+            feed.advance(self.config.limits, self._peaks)
+        q, dq, ddq = setpoint.sample(feed.tau)
+        s, rate = feed.scale, feed.rate
+        s2 = s * s
+        return (q, (dq[0] * s, dq[1] * s),
+                (ddq[0] * s2 + dq[0] * rate, ddq[1] * s2 + dq[1] * rate))
+
+    def _after_play(self, t: float) -> None:
+        """Progress, the end of the setpoint, and the pauses of a playback cycle."""
+        setpoint, feed = self._setpoint, self.feed
+        if not self._feed_started:
+            return
+        tau = feed.tau
+        self.tracking.measure(setpoint, min(tau, setpoint.duration), self.stream.position,
+                              self.clock.period)
+        if tau >= setpoint.duration:
+            self.tracking.finish()
+            self._setpoint = None
+            self.stream.enter_hold()
+            self._set_state(State.HOLDING if self.state is State.STOPPING else State.IDLE)
+            return
+        if feed.target == 0.0 and feed.settled():
+            if self.state is State.STOPPING:
+                self._setpoint = None
+                self.stream.enter_hold()
+                self._set_state(State.HOLDING)
+            elif self.state is State.MOVING:
+                self._set_state(State.PAUSED)
+
     def _fault(self, code: FollowerCode, reason: str):
         self.fault_code = code
         self.last_fault = f'{code}: {reason}'
         self._setpoint = None
-        if self.stream.mode in (Mode.TRACK, Mode.BRAKE):
+        self._held = False
+        if self.stream.mode in (Mode.JOIN, Mode.PLAY, Mode.BRAKE):
             self.stream.enter_brake()
         elif self.stream.mode is Mode.NONE:
             self.stream.mode = Mode.HOLD

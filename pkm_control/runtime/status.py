@@ -22,6 +22,7 @@ OK_LEVEL, ERROR_LEVEL = 0, 2
 
 _MESSAGES = {
     TrajectoryState.STOPPING: 'stopping (~/stop)',
+    TrajectoryState.PAUSED: 'paused on the path; ~/resume (or a feed_override > 0) goes on',
     TrajectoryState.HOLDING: 'holding after ~/stop; ~/reset to accept setpoints',
     TrajectoryState.IDLE: 'idle',
 }
@@ -54,7 +55,8 @@ def trajectory_status(follower, now: float) -> FollowerStatus:
     elif state is TrajectoryState.FAULT:
         level, message = ERROR_LEVEL, follower.last_fault
     elif state is TrajectoryState.MOVING:
-        message = f'moving, {100.0 * follower.progress:.1f} %'
+        message = (f'moving, {100.0 * follower.progress:.1f} %, feed '
+                   f'{100.0 * follower.feed_scale:.0f} %')
     else:
         message = _MESSAGES[state]
     tracking, clock, stream = follower.tracking, follower.clock, follower.stream
@@ -78,7 +80,8 @@ def trajectory_status(follower, now: float) -> FollowerStatus:
         (Key.SETPOINTS_ACCEPTED, follower.setpoints_accepted),
         (Key.SETPOINTS_REFUSED, follower.setpoints_refused),
         (Key.LAST_REFUSAL, follower.last_refusal),
-        (Key.LOOKAHEAD_IN_USE, float(stream.lookahead)),
+        (Key.FEED_SCALE, float(follower.feed_scale)),
+        (Key.FEED_OVERRIDE, float(follower.feed_override)),
         (Key.TRAJECTORY_DURATION, float(setpoint.duration) if setpoint else 0.0),
         (Key.COMMAND_POSITION, 'none' if command is None else _joined(command[0])),
         (Key.COMMAND_VELOCITY, 'none' if command is None else _joined(command[1])),

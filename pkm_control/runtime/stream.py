@@ -2,27 +2,27 @@
 
 No ROS.  :class:`CommandStream` owns the Ruckig object, its input (the
 current command state and the target) and output, and the stream's
-:class:`Mode`: tracking a setpoint, braking to rest, or holding.
+:class:`Mode`: joining a setpoint, playing it, braking to rest, or holding.
 
-Streaming (no waypoints: the community Ruckig has none).  Each cycle the
-target is the setpoint sampled ``lookahead`` ahead of the command's time,
-position, velocity and the Hermite acceleration, and Ruckig is asked to
-arrive there no earlier than ``lookahead`` from now (``minimum_duration``).
-When the setpoint respects the limits Ruckig arrives on time, so the
-command follows the setpoint without lag and without stopping at its
-samples (error ~0.1 mm at lookahead 0.05 s, the plan between now and then
-not being the setpoint's cubic).  A position-and-velocity target with zero
-acceleration instead makes the time-optimal pursuit oscillate around the
-setpoint by centimetres.  Target velocity and acceleration are trimmed into
-the states Ruckig accepts (it raises on a target above the velocity limit,
-or one from which the velocity limit is inevitably crossed).
+Playback (Mode.PLAY).  The command of each cycle IS the setpoint sampled
+at that cycle's setpoint time (the follower passes it in: position,
+velocity, acceleration).  Ruckig stays in the loop as the limit check:
+from the previous command, the target is the new one (the reference one
+control period ahead) with ``minimum_duration`` one period, and limits
+LIMIT_ALLOWANCE above the joint limits.  A reference that respects those
+limits is reached in exactly one period (measured: ~1e-10 m from the
+reference); the stream of references is then a chain of jerk-limited
+pieces, so its divided differences stay within the limits too.  A plan
+longer than the period, a state more than CHECK_TOLERANCE off, or a target
+Ruckig refuses, means the setpoint asks for more than the limits: a
+BEYOND_LIMITS fault (braked), never a chase.
 
-When the setpoint outruns the limits, Ruckig's plan takes longer than
-asked; aiming at the same lookahead then makes it plan run-ups and loops
-towards an unreachable moving state (11 cm off on a circle 1.5 % over the
-acceleration limit).  So the lookahead in use grows to the plan's duration
-(an intercept, up to ``max_lookahead``) and relaxes back once the plans are
-on time again (2-9 mm on the same circle).  The lag this causes is measured.
+Joining (Mode.JOIN).  When a setpoint does not start at the command state
+(the first motion from the measured state, a replacement while moving),
+Ruckig's own time-synchronised plan reaches the setpoint's start state; its
+duration is the time-optimal one rounded up to whole control periods
+(``minimum_duration``), so that the join ends exactly on a cycle, where
+playback takes over.
 
 Normally one Ruckig update per control cycle (:meth:`CommandStream.step`);
 a second one only when the first was discarded (a command state whose brake
@@ -38,36 +38,43 @@ import enum
 import itertools
 import math
 
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
+from ruckig import (ControlInterface, InputParameter, OutputParameter, Result, Ruckig,
+                    RuckigError, Synchronization, Trajectory)
 
 from pkm_control.outcome import Outcome
 from pkm_control.runtime.brake import BrakeCheck, plan_brake, plan_hold
 from pkm_control.runtime.codes import FollowerCode
+from pkm_control.runtime.feed import LIMIT_ALLOWANCE
 
-__all__ = ['Mode', 'CommandStream', 'reachable_target', 'TARGET_MARGIN', 'LOOKAHEAD_RELAX']
+__all__ = ['Mode', 'CommandStream', 'reachable_target', 'TARGET_MARGIN', 'CHECK_TOLERANCE']
 
 # Ruckig's targets are kept this fraction inside the velocity and
 # acceleration limits: a target exactly on the limit makes this build's
 # step 1/2 fail numerically.
 TARGET_MARGIN = 1e-3
-# Time constant (s) with which an enlarged lookahead returns to its setting.
-LOOKAHEAD_RELAX = 0.1
+# Largest |Ruckig's state after one period - the reference| (m, and m/s,
+# m/s^2 scaled by the period) the limit check accepts: feasible references
+# are reproduced to ~1e-10 m, 3.5 % too much jerk is ~3e-8 m off.
+CHECK_TOLERANCE = 1e-8
+# A check plan longer than the period by this fraction is beyond the limits.
+CHECK_DURATION_SLACK = 1e-6
 
 
 class Mode(enum.Enum):
     """What the command stream is doing (internal; the follower's state is the public one)."""
 
     NONE = 'none'    # no command yet: the axes have not been seen
-    TRACK = 'track'  # following a setpoint (position interface, time-synchronised)
+    JOIN = 'join'    # Ruckig's plan to a setpoint's start state (time-synchronised)
+    PLAY = 'play'    # the setpoint itself, checked by Ruckig each cycle
     BRAKE = 'brake'  # time-optimal brake to rest, per slider (velocity interface)
     HOLD = 'hold'    # at rest, holding the commanded position
 
 
 class CommandStream:
-    """The command state, advanced one control cycle per :meth:`update`.
+    """The command state, advanced one control cycle per :meth:`step`.
 
     :param config: The :class:`~pkm_control.runtime.config.FollowerConfig`
-        (control period, limits, lookahead).
+        (control period, limits).
     """
 
     def __init__(self, config):
@@ -77,8 +84,8 @@ class CommandStream:
         self._out = OutputParameter(2)
         self._brake_check = BrakeCheck()
         self.mode = Mode.NONE
-        self.lookahead = config.lookahead  # in use (s), adapted
-        self._aim = 0.0                    # setpoint time aimed at (s)
+        self._join_left = 0        # control periods the join has left
+        self._reference = None     # the PLAY cycle's reference state
         self.ruckig_errors = 0
         self.ruckig_recoveries = 0
         self.last_ruckig_error = ''
@@ -87,11 +94,16 @@ class CommandStream:
     # ----------------------------------------------------------- state
     def apply_limits(self, limits) -> None:
         """Plan with these :class:`~pkm_control.runtime.config.JointLimits` from now on."""
-        inp = self._inp
-        inp.max_velocity = list(limits.max_velocity)
-        inp.max_acceleration = list(limits.max_acceleration)
-        inp.max_jerk = list(limits.max_jerk)
+        grace = 1.0 + LIMIT_ALLOWANCE
+        self._limits = (list(limits.max_velocity), list(limits.max_acceleration),
+                        list(limits.max_jerk))
+        self._check_limits = tuple([x * grace for x in row] for row in self._limits)
+        self._use_limits(self._check_limits if self.mode is Mode.PLAY else self._limits)
         self._brake_check.apply_limits(limits)
+
+    def _use_limits(self, limits) -> None:
+        inp = self._inp
+        inp.max_velocity, inp.max_acceleration, inp.max_jerk = limits
 
     @property
     def position(self):
@@ -111,6 +123,8 @@ class CommandStream:
 
     def next_state(self):
         """The state the last update produced (not yet committed)."""
+        if self.mode is Mode.PLAY:
+            return self._reference
         out = self._out
         return out.new_position, out.new_velocity, out.new_acceleration
 
@@ -132,19 +146,61 @@ class CommandStream:
         return self._brake_check.check(self._otg, config, position, velocity, acceleration,
                                        what)
 
+    def at(self, state, tolerance: float = 1e-9) -> bool:
+        """True if the command is ``state`` (p, v, a) within ``tolerance`` (m; v, a by period)."""
+        dt = self._dt
+        inp = self._inp
+        for now, want, scale in ((inp.current_position, state[0], 1.0),
+                                 (inp.current_velocity, state[1], dt),
+                                 (inp.current_acceleration, state[2], dt * dt)):
+            if any(abs(x - y) * scale > tolerance for x, y in zip(now, want)):
+                return False
+        return True
+
     # ----------------------------------------------------------- modes
-    def start_tracking(self, lookahead: float) -> None:
-        """Follow a (new) setpoint from the current state."""
-        self.lookahead = lookahead
-        self.mode = Mode.TRACK
+    def start_join(self, target, limits) -> None:
+        """Join the state ``target`` (p, v, a) with Ruckig's plan, ending on a whole cycle.
+
+        :raises RuckigError: if Ruckig cannot plan it.
+        """
+        inp = self._inp
+        self._use_limits(self._limits)
+        inp.control_interface = ControlInterface.Position
+        inp.synchronization = Synchronization.Time
+        inp.minimum_duration = None
+        velocity, acceleration = [], []
+        for j in range(2):
+            v, a = reachable_target(target[1][j], target[2][j], limits.max_velocity[j],
+                                    limits.max_acceleration[j], limits.max_jerk[j])
+            velocity.append(v)
+            acceleration.append(a)
+        inp.target_position = list(target[0])
+        inp.target_velocity = velocity
+        inp.target_acceleration = acceleration
+        trajectory = Trajectory(2)
+        result = self._otg.calculate(inp, trajectory)
+        if result not in (Result.Working, Result.Finished):
+            raise RuckigError(f'Ruckig could not plan the join: {result!r}')
+        self._join_left = max(1, math.ceil(trajectory.duration / self._dt - 1e-9))
+        self.mode = Mode.JOIN
+
+    def start_playing(self) -> None:
+        """Play references from now on (:meth:`step` with one each cycle)."""
+        inp = self._inp
+        self._use_limits(self._check_limits)
+        inp.control_interface = ControlInterface.Position
+        inp.synchronization = Synchronization.Time
+        self.mode = Mode.PLAY
 
     def enter_brake(self) -> None:
         """Brake to rest from the current state."""
+        self._use_limits(self._limits)
         plan_brake(self._inp)
         self.mode = Mode.BRAKE
 
     def enter_hold(self) -> None:
         """Hold where the command is, or brake first if it is still moving."""
+        self._use_limits(self._limits)
         if plan_hold(self._inp):
             self.mode = Mode.HOLD
         else:
@@ -162,20 +218,28 @@ class CommandStream:
         self.enter_hold()
 
     # ----------------------------------------------------------- cycles
-    def step(self, setpoint, t: float, config):
-        """One cycle's update from the state at time ``t`` (s), made safe.
+    def step(self, reference, config):
+        """One cycle's update, made safe.
 
-        :param setpoint: The setpoint tracked (used in Mode.TRACK only).
+        :param reference: In Mode.PLAY, the setpoint's state (p, v, a) for
+            this cycle; ignored otherwise.
         :param config: The :class:`~pkm_control.runtime.config.FollowerConfig`.
         :return: (result, fault): the Ruckig Result, or None if no update
             could be made (the command is then frozen where it is); and None,
-            or the fault (JOINT_RANGE, RUCKIG_ERROR) after which the stream
-            brakes.
+            or the fault (JOINT_RANGE, BEYOND_LIMITS, RUCKIG_ERROR) after
+            which the stream brakes.
         """
         try:
-            if self.mode is not Mode.TRACK:
+            if self.mode is Mode.PLAY:
+                fault = self._check(reference, config)
+                if fault is not None:
+                    self.enter_brake()
+                    return self.update(), fault
+                result = Result.Finished
+            elif self.mode is Mode.JOIN:
+                result = self._join_update()
+            else:
                 return self.update(), None
-            result = self.track(setpoint, t, config)
             verdict = self.check_brake(config, *self.next_state())
             if verdict.ok:
                 return result, None
@@ -187,8 +251,7 @@ class CommandStream:
             self.ruckig_errors += 1
             reason = ' '.join(str(error).split())[:300]
             if self.mode is not Mode.BRAKE:
-                if self.mode is Mode.TRACK:
-                    self.enter_brake()
+                self.enter_brake()
                 try:
                     return self.update(), Outcome(FollowerCode.RUCKIG_ERROR, reason)
                 except (RuckigError, ValueError) as second:
@@ -200,7 +263,17 @@ class CommandStream:
 
     def commit(self) -> None:
         """Make the last update's new state the current command."""
-        self._out.pass_to_input(self._inp)
+        if self.mode is Mode.PLAY:
+            inp = self._inp
+            p, v, a = self._reference
+            inp.current_position, inp.current_velocity, inp.current_acceleration = \
+                list(p), list(v), list(a)
+        else:
+            self._out.pass_to_input(self._inp)
+
+    def joined(self) -> bool:
+        """True once the join's last cycle has been committed (the command is its target)."""
+        return self.mode is Mode.JOIN and self._join_left <= 0
 
     def update(self):
         """One Ruckig update towards the current target.
@@ -226,70 +299,69 @@ class CommandStream:
                 f'acceleration {list(inp.target_acceleration)}')
         return result
 
-    def track(self, setpoint, t: float, config):
-        """One tracking update from the state at time ``t`` (s) towards ``setpoint``.
+    def _join_update(self):
+        """One join update; the last one lands exactly on the target."""
+        inp = self._inp
+        inp.minimum_duration = self._join_left * self._dt
+        result = self._retried_update()
+        self._join_left -= 1
+        if self._join_left <= 0:
+            # Ruckig lands within ~1e-10 of the target: make it exact, so
+            # that playback starts from the setpoint's own state.
+            out = self._out
+            out.new_position = list(inp.target_position)
+            out.new_velocity = list(inp.target_velocity)
+            out.new_acceleration = list(inp.target_acceleration)
+        return result
 
-        A failure is retried once without time synchronisation (the
-        per-slider time-optimal plan, step 1 only); the second failure raises.
-        """
-        self._set_tracking_target(setpoint, t, config.limits)
+    def _retried_update(self):
+        """An update; a failure is retried once without time synchronisation."""
         try:
-            result = self.update()
-            self._adapt_lookahead(setpoint, config)
+            return self.update()
         except (RuckigError, ValueError) as error:
             self.ruckig_recoveries += 1
             self.last_ruckig_error = ' '.join(str(error).split())[:600]
             inp = self._inp
             inp.synchronization = Synchronization.No
-            inp.minimum_duration = None
-            result = self.update()
-            inp.synchronization = Synchronization.Time
-        return result
+            try:
+                return self.update()
+            finally:
+                inp.synchronization = Synchronization.Time
 
-    def _set_tracking_target(self, setpoint, t: float, limits) -> None:
-        """Target for the plan that starts from the current state, at time ``t``."""
-        lookahead = self.lookahead
-        elapsed = t - setpoint.start_time
-        # Aim at the setpoint lookahead ahead, and arrive no earlier than its
-        # time; near the end, at the last knot exactly at the end.
-        aim = min(max(elapsed + lookahead, 0.0), setpoint.duration)
-        self._aim = aim
-        position, velocity, acceleration = setpoint.sample(aim)
-        target_velocity, target_acceleration = [], []
-        for j in range(2):
-            v, a = reachable_target(velocity[j], acceleration[j], limits.max_velocity[j],
-                                    limits.max_acceleration[j], limits.max_jerk[j])
-            target_velocity.append(v)
-            target_acceleration.append(a)
+    def _check(self, reference, config):
+        """None if Ruckig reaches ``reference`` from the command in one period, else why."""
+        self._reference = reference
         inp = self._inp
-        inp.target_position = list(position)
-        inp.target_velocity = target_velocity
-        inp.target_acceleration = target_acceleration
-        remaining = aim - elapsed
-        # At least one cycle while the target moves: a finished trajectory
-        # with a moving target would be extrapolated past the limits.
-        if aim >= setpoint.duration:
-            inp.minimum_duration = max(remaining, 0.0)
-        else:
-            inp.minimum_duration = max(remaining, self._dt)
+        inp.target_position = list(reference[0])
+        inp.target_velocity = list(reference[1])
+        inp.target_acceleration = list(reference[2])
+        inp.minimum_duration = self._dt
+        try:
+            self._retried_update()
+        except (RuckigError, ValueError) as error:
+            return self._beyond(config, reference, ' '.join(str(error).split())[:200])
+        out = self._out
+        dt = self._dt
+        if out.trajectory.duration > dt * (1.0 + CHECK_DURATION_SLACK):
+            return self._beyond(config, reference, f'the limits need '
+                                                   f'{out.trajectory.duration:.6g} s to reach '
+                                                   f'it, not one period ({dt:g} s)')
+        for now, want, scale in ((out.new_position, reference[0], 1.0),
+                                 (out.new_velocity, reference[1], dt),
+                                 (out.new_acceleration, reference[2], dt * dt)):
+            for x, y in zip(now, want):
+                if abs(x - y) * scale > CHECK_TOLERANCE:
+                    return self._beyond(config, reference, f'Ruckig lands {abs(x - y):.3g} '
+                                                           f'off it')
+        return None
 
-    def _adapt_lookahead(self, setpoint, config) -> None:
-        """Aim further ahead while the setpoint cannot be reached in time.
-
-        A plan that takes longer than asked means the setpoint outruns the
-        limits here; aiming at where it will be when the command can get
-        there (an intercept, up to max_lookahead) keeps Ruckig from the
-        run-ups and loops it plans towards an unreachable moving state.  The
-        lookahead relaxes back with a LOOKAHEAD_RELAX time constant.
-        """
-        duration = self._out.trajectory.duration
-        requested = self._inp.minimum_duration or 0.0
-        ending = self._aim >= setpoint.duration
-        if not ending and duration > requested * 1.02 + self._dt:
-            self.lookahead = min(config.max_lookahead, max(self.lookahead, duration))
-        else:
-            relaxed = self.lookahead * (1.0 - self._dt / LOOKAHEAD_RELAX)
-            self.lookahead = max(config.lookahead, relaxed)
+    def _beyond(self, config, reference, why: str) -> Outcome:
+        inp = self._inp
+        return Outcome(FollowerCode.BEYOND_LIMITS,
+                       f'the setpoint leaves the joint limits (+{100 * LIMIT_ALLOWANCE:g} %) '
+                       f'from the command {list(inp.current_position)} m, '
+                       f'{list(inp.current_velocity)} m/s to {list(reference[0])} m, '
+                       f'{list(reference[1])} m/s one period on: {why}')
 
 
 def reachable_target(velocity, acceleration, max_velocity, max_acceleration, max_jerk):

@@ -6,8 +6,9 @@ measurement is compared with the command at its own stamp;
 
 - following error (m): measured slider position minus the command at the
   measurement's time, the worse slider;
-- tracking lag (s): how far the command is behind the setpoint's clock
-  (the setpoint time whose position best matches the command);
+- tracking lag (s): how far the command is behind the playback clock tau
+  (the setpoint time whose position best matches the command; 0 in exact
+  playback);
 - tracking deviation (m, Cartesian): the tool where the command puts it
   against where the setpoint puts it at the same time;
 - contour error (m, Cartesian): the tool against the matched setpoint
@@ -141,15 +142,16 @@ class TrackingMetrics:
         return (f'following error of {config.joint_names[j]} {signed:+.6f} m exceeds '
                 f'max_following_error {limit} m')
 
-    def measure(self, setpoint, t: float, command, dt: float) -> None:
-        """Tracking lag, progress and the Cartesian deviations at command time ``t``.
+    def measure(self, setpoint, tau: float, command, dt: float) -> None:
+        """Tracking lag, progress and the Cartesian deviations at setpoint time ``tau``.
 
         :param setpoint: The :class:`~pkm_control.runtime.setpoint.SetpointTrajectory`.
-        :param t: Follower time of the command (s).
+        :param tau: Setpoint time (s) the command is for (the playback clock,
+            which the feed scale advances).
         :param command: Commanded positions (m) per slider.
         :param dt: Control period (s): how far the match may advance per cycle.
         """
-        elapsed = min(t - setpoint.start_time, setpoint.duration)
+        elapsed = min(tau, setpoint.duration)
         # Progress: the setpoint time whose position best matches the
         # command, never going back; Gauss-Newton from the previous match one
         # cycle on and, if that did not advance (a crawling or stationary

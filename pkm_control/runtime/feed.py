@@ -1,0 +1,283 @@
+"""Feed hold and override on the path: the playback clock tau and its scale s (no ROS).
+
+Playback samples the setpoint q(tau) at the setpoint time tau, and tau
+advances by the feed scale s (tau' = s; s = 1 plays the setpoint as
+timed).  The joint state commanded is then
+
+    v = q' s,   a = q'' s^2 + q' s',   j = q''' s^3 + 3 q'' s s' + q' s''
+
+(q', q'', q''' derivatives by tau).  :class:`FeedScale` drives s with a
+1-DOF Ruckig profile on the velocity interface: Ruckig's position is tau,
+its velocity s, its acceleration s' and its jerk s''; so tau is the exact
+integral of s and s', s'' are bounded by Ruckig's acceleration and jerk
+limits, which are set every cycle from the setpoint's peaks ahead
+(:func:`scale_bounds`):
+
+    |s'|  <= s1 = min_j (A_j - P2_j s_hi^2) / P1_j
+    |s''| <= s2 = min_j (J_j - P3_j s_hi^3 - 3 P2_j s_hi s1) / P1_j
+
+with P1, P2, P3 the peaks of |q'|, |q''|, |q'''| per joint over the stretch
+of the setpoint a change of s can cover (a window from tau, long enough for
+s to go from s_hi to 0 with the bounds of the whole rest of the setpoint),
+and s_hi = max(s, target), so that every s the profile passes through is
+covered.  Where the setpoint itself uses a limit fully, the budget is floored
+at SCALE_BUDGET_FLOOR of the limit, so that a hold always progresses (the
+stream then passes the limit by at most that fraction).  Above 100 % the
+target is capped where the window ahead would pass a limit at that scale:
+s <= V / P1, sqrt(A / P2), cbrt(J / P3).
+
+:func:`segment_peaks` gives the per-segment peaks of a cubic Hermite
+setpoint, and :func:`limit_verdict` refuses, on receipt, a setpoint whose
+peaks pass the limits by more than LIMIT_ALLOWANCE.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+
+import numpy as np
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
+
+from pkm_control.outcome import OK, Outcome
+from pkm_control.runtime.codes import FollowerCode
+
+__all__ = ['FeedScale', 'SegmentPeaks', 'segment_peaks', 'limit_verdict', 'scale_bounds',
+           'LIMIT_ALLOWANCE', 'SCALE_BUDGET_FLOOR', 'MAX_SCALE_RATE']
+
+# A setpoint may ask for the joint limits times (1 + this) (round-off of
+# whoever planned it); beyond, it is refused.  The per-cycle limit check
+# allows the same.
+LIMIT_ALLOWANCE = 0.01
+# Least share of a limit given to changing the scale where the setpoint
+# already uses the limit fully (so that a hold always makes progress).
+SCALE_BUDGET_FLOOR = 1e-3
+# Bounds of s' (1/s) and s'' (1/s^2) where no joint moves.
+MAX_SCALE_RATE = 1e3
+# A scale this close to its target counts as there (s has no unit).
+SCALE_SETTLED = 1e-9
+QUANTITIES = ('velocity', 'acceleration', 'jerk')
+
+
+class SegmentPeaks:
+    """Per-segment peaks |q'|, |q''|, |q'''| of a setpoint, and their suffix maxima.
+
+    :param peaks: (3, M, 2) array: quantity (velocity m/s, acceleration
+        m/s^2, jerk m/s^3), segment, joint.
+    :param times: The knot times (s), M + 1.
+    :param jumps: Optional (M - 1, 2) acceleration jumps at interior knots
+        (m/s^2) of a C1 (cubic) setpoint; None for a C2 one.
+    """
+
+    def __init__(self, peaks, times, jumps=None):
+        self.peaks = np.asarray(peaks, dtype=float)
+        self.times = list(times)
+        self.jumps = jumps
+        # suffix[:, i] = max over segments i.. (the whole rest of the setpoint).
+        self.suffix = np.maximum.accumulate(self.peaks[:, ::-1], axis=1)[:, ::-1].copy()
+
+    def segment(self, tau: float) -> int:
+        """Index of the segment containing setpoint time ``tau`` (s), clamped."""
+        i = bisect.bisect_right(self.times, tau) - 1
+        return min(max(i, 0), self.peaks.shape[1] - 1)
+
+    def rest(self, tau: float):
+        """(3, 2) peaks over the setpoint from ``tau`` (s) to its end."""
+        return self.suffix[:, self.segment(tau)]
+
+    def window(self, tau: float, end: float):
+        """(3, 2) peaks over the segments that [tau, end] (s) touches."""
+        i, k = self.segment(tau), self.segment(end)
+        if k <= i:
+            return self.peaks[:, i]
+        return self.peaks[:, i:k + 1].max(axis=1)
+
+
+def segment_peaks(setpoint) -> SegmentPeaks:
+    """The peaks of ``setpoint`` (a SetpointTrajectory), per segment.
+
+    Uses the setpoint's own ``segment_peaks()`` ((3, M, 2) array) when it has
+    one (the quintic setpoints); otherwise the cubic Hermite of the knots:
+    |q'| at the ends and the vertex, |q''| at the ends, |q'''| constant.
+    """
+    own = getattr(setpoint, 'segment_peaks', None)
+    if own is not None:
+        return SegmentPeaks(own(), setpoint.times)
+    t = np.asarray(setpoint.times, dtype=float)
+    q = np.asarray(setpoint.positions, dtype=float)
+    v = np.asarray(setpoint.velocities, dtype=float)
+    if len(t) < 2:
+        return SegmentPeaks(np.zeros((3, 1, 2)), [0.0, 0.0])
+    h = np.diff(t)[:, None]
+    m0, m1 = h * v[:-1], h * v[1:]
+    a = 2.0 * (q[:-1] - q[1:]) + m0 + m1
+    b = 3.0 * (q[1:] - q[:-1]) - 2.0 * m0 - m1
+    speed = np.maximum(np.abs(v[:-1]), np.abs(v[1:]))
+    with np.errstate(invalid='ignore', divide='ignore'):
+        f = np.where(np.abs(a) > 1e-300, -b / (3.0 * a), -1.0)
+    inside = (f > 0.0) & (f < 1.0)
+    f = np.where(inside, f, 0.0)
+    vertex = np.abs((3.0 * a * f + 2.0 * b) * f + m0) / h
+    speed = np.where(inside, np.maximum(speed, vertex), speed)
+    start_acc, end_acc = 2.0 * b / h ** 2, (6.0 * a + 2.0 * b) / h ** 2
+    accel = np.maximum(np.abs(start_acc), np.abs(end_acc))
+    jerk = np.abs(6.0 * a) / h ** 3
+    jumps = np.abs(start_acc[1:] - end_acc[:-1])
+    return SegmentPeaks(np.stack([speed, accel, jerk]), t.tolist(), jumps)
+
+
+def limit_verdict(config, peaks: SegmentPeaks) -> Outcome:
+    """OK, or BEYOND_LIMITS naming the joint, quantity, value, limit and place.
+
+    A peak above the limit times (1 + LIMIT_ALLOWANCE) is refused; so is,
+    for a cubic setpoint, a jump in acceleration at a knot larger than the
+    jerk limit can make in one control period.
+    """
+    limits = config.limits
+    bounds = (limits.max_velocity, limits.max_acceleration, limits.max_jerk)
+    grace = 1.0 + LIMIT_ALLOWANCE
+    for k, (quantity, bound) in enumerate(zip(QUANTITIES, bounds)):
+        for j, name in enumerate(config.joint_names):
+            values = peaks.peaks[k, :, j]
+            i = int(np.argmax(values))
+            if values[i] > bound[j] * grace:
+                return Outcome(FollowerCode.BEYOND_LIMITS,
+                               f'{name} {quantity} {values[i]:.6g} exceeds max_joint_{quantity} '
+                               f'{bound[j]:g} (+{100 * LIMIT_ALLOWANCE:g} %) between '
+                               f'points[{i}] and points[{i + 1}]')
+    if peaks.jumps is not None and len(peaks.jumps):
+        for j, name in enumerate(config.joint_names):
+            step = limits.max_jerk[j] * config.control_period * grace
+            i = int(np.argmax(peaks.jumps[:, j]))
+            if peaks.jumps[i, j] > step:
+                return Outcome(FollowerCode.BEYOND_LIMITS,
+                               f'{name} acceleration jumps by {peaks.jumps[i, j]:.6g} m/s^2 at '
+                               f'points[{i + 1}]: max_joint_jerk {limits.max_jerk[j]:g} allows '
+                               f'{step:.6g} m/s^2 per control period')
+    return OK
+
+
+def scale_bounds(limits, peaks, s_hi: float):
+    """(s1, s2): bounds of |s'| (1/s) and |s''| (1/s^2) keeping the joints in their limits.
+
+    :param limits: The JointLimits.
+    :param peaks: (3, 2) peaks |q'|, |q''|, |q'''| per joint of the stretch.
+    :param s_hi: The largest scale the change passes through.
+    """
+    s1 = s2 = MAX_SCALE_RATE
+    for j in range(2):
+        p1, p2, p3 = peaks[0][j], peaks[1][j], peaks[2][j]
+        if p1 <= 0.0:
+            continue
+        a, jerk = limits.max_acceleration[j], limits.max_jerk[j]
+        s1 = min(s1, max(a - p2 * s_hi * s_hi, SCALE_BUDGET_FLOOR * a) / p1)
+    for j in range(2):
+        p1, p2, p3 = peaks[0][j], peaks[1][j], peaks[2][j]
+        if p1 <= 0.0:
+            continue
+        jerk = limits.max_jerk[j]
+        s2 = min(s2, max(jerk - p3 * s_hi ** 3 - 3.0 * p2 * s_hi * s1,
+                         SCALE_BUDGET_FLOOR * jerk) / p1)
+    return s1, s2
+
+
+def scale_cap(limits, peaks) -> float:
+    """Largest scale at which the stretch with these (3, 2) peaks stays within the limits."""
+    cap = math.inf
+    for j in range(2):
+        p1, p2, p3 = peaks[0][j], peaks[1][j], peaks[2][j]
+        if p1 > 0.0:
+            cap = min(cap, limits.max_velocity[j] / p1)
+        if p2 > 0.0:
+            cap = min(cap, math.sqrt(limits.max_acceleration[j] / p2))
+        if p3 > 0.0:
+            cap = min(cap, (limits.max_jerk[j] / p3) ** (1.0 / 3.0))
+    return cap
+
+
+class FeedScale:
+    """The playback clock: tau, s, s' (1-DOF Ruckig, velocity interface).
+
+    :param period: The control period (s).
+    """
+
+    def __init__(self, period: float):
+        self._dt = period
+        self._otg = Ruckig(1, period)
+        inp = InputParameter(1)
+        inp.control_interface = ControlInterface.Velocity
+        inp.max_velocity = [1e9]
+        inp.max_acceleration = [MAX_SCALE_RATE]
+        inp.max_jerk = [MAX_SCALE_RATE]
+        inp.target_velocity = [1.0]
+        inp.target_acceleration = [0.0]
+        self._inp, self._out = inp, OutputParameter(1)
+        self.target = 1.0      # the scale asked for (override, or 0 on hold / stop)
+        self.goal = 1.0        # the target after the cap above 100 %
+        self.bounds = (MAX_SCALE_RATE, MAX_SCALE_RATE)
+
+    @property
+    def tau(self) -> float:
+        """Setpoint time (s) of the current command."""
+        return self._inp.current_position[0]
+
+    @property
+    def scale(self) -> float:
+        """The feed scale s of the current command."""
+        return self._inp.current_velocity[0]
+
+    @property
+    def rate(self) -> float:
+        """The rate of the scale, s' (1/s)."""
+        return self._inp.current_acceleration[0]
+
+    def start(self, tau: float, scale: float) -> None:
+        """Play from setpoint time ``tau`` (s) at ``scale``, steady."""
+        inp = self._inp
+        inp.current_position = [tau]
+        inp.current_velocity = [scale]
+        inp.current_acceleration = [0.0]
+
+    def settled(self) -> bool:
+        """True when s is at its goal and not changing."""
+        return (abs(self.scale - self.goal) <= SCALE_SETTLED
+                and abs(self.rate) <= SCALE_SETTLED)
+
+    def advance(self, limits, peaks: SegmentPeaks) -> None:
+        """One control period: bounds from the peaks ahead, then tau, s, s' move on."""
+        inp = self._inp
+        tau, s = self.tau, self.scale
+        target = self.target
+        if target > 1.0:
+            # Above 100 %: no faster than the stretch ahead allows (never
+            # below 100 %, which the setpoint was accepted for).
+            reach = self._horizon(limits, peaks, tau, max(s, target))
+            target = max(1.0, min(target, scale_cap(limits, peaks.window(tau, reach))))
+        self.goal = target
+        if self.settled() and s == target:
+            inp.current_position = [tau + s * self._dt]
+            return
+        s_hi = max(s, target)
+        window = peaks.window(tau, self._horizon(limits, peaks, tau, s_hi))
+        s1, s2 = scale_bounds(limits, window, s_hi)
+        self.bounds = (s1, s2)
+        inp.max_acceleration = [s1]
+        inp.max_jerk = [s2]
+        inp.target_velocity = [target]
+        result = self._otg.update(inp, self._out)
+        if result not in (Result.Working, Result.Finished):
+            raise ValueError(f'feed scale update returned {result!r}')
+        self._out.pass_to_input(inp)
+        if result == Result.Finished:
+            inp.current_velocity = [target]
+            inp.current_acceleration = [0.0]
+
+    def _horizon(self, limits, peaks, tau: float, s_hi: float) -> float:
+        """Setpoint time (s) up to which a change of s from s_hi to 0 may reach.
+
+        With the bounds of the whole rest of the setpoint (the smallest), the
+        change takes at most s_hi / s1 + s1 / s2 (+ a period); tau moves on by
+        at most s_hi times that.
+        """
+        s1, s2 = scale_bounds(limits, peaks.rest(tau), s_hi)
+        return tau + s_hi * (s_hi / s1 + s1 / s2 + 2.0 * self._dt)
