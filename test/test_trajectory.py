@@ -901,3 +901,114 @@ def test_trimmed_targets_are_accepted_by_ruckig():
         otg.calculate(inp, Trajectory(1))  # raises RuckigError if not reachable
         if abs(v) < 0.4 and abs(a) < 0.5:
             assert (tv, ta) == (v, a)
+
+
+# ------------------------------------------------------------------ exact playback, feed
+def finite_difference_audit(commands, limits=LIMITS, allowance=0.01):
+    """Velocity, acceleration and jerk by finite differences within the limits (+1 %)."""
+    times, positions, _ = stream(commands)
+    v, a, j = divided_derivatives(times, positions)
+    for name, values, bound in (('velocity', v, limits.max_velocity),
+                                ('acceleration', a, limits.max_acceleration),
+                                ('jerk', j, limits.max_jerk)):
+        worst = np.abs(values).max(axis=0)
+        for joint in range(2):
+            assert worst[joint] <= bound[joint] * (1.0 + allowance), (name, joint, worst)
+
+
+def test_playback_is_the_setpoint_sampled_at_each_cycle():
+    axes = Axes(make())
+    times, positions, velocities = circle(3.0, 0.9, 0.1, 0.01)
+    assert axes.submit(times, positions, velocities).ok
+    start = axes.follower.setpoint.start_time
+    reference = SetpointTrajectory(times, positions, velocities)  # independent copy
+    first = len(axes.commands)
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=5.0)
+    commands = axes.commands[first:]
+    finite_difference_audit(commands)
+    worst = max(max(abs(c.position[j] - reference.sample(c.time - start)[0][j])
+                    for j in range(2)) for c in commands)
+    assert worst <= 1e-9, worst
+    assert axes.follower.tracking.contour_error_max <= 1e-9
+    assert axes.commands[-1].position == pytest.approx(tuple(positions[-1]), abs=1e-12)
+
+
+def test_hold_resume_and_override_stay_on_the_path():
+    axes = Axes(make())
+    times, positions, velocities = circle(3.0, 0.9, 0.1, 0.01)
+    assert axes.submit(times, positions, velocities).ok
+    follower = axes.follower
+    reference = SetpointTrajectory(times, positions, velocities)
+    first = len(axes.commands)
+    taus = []
+
+    def run(duration=None, until=None):
+        end = axes.now + (duration if duration is not None else 20.0)
+        while axes.now < end - 1e-12:
+            axes.step()
+            if follower.setpoint is not None and follower.feed_scale >= 0.0:
+                taus.append(follower.feed.tau)
+            if until is not None and until():
+                return
+        assert until is None
+
+    run(0.9)
+    assert follower.hold(axes.now).ok
+    run(until=lambda: follower.state == 'paused')
+    paused = axes.commands[-1].position
+    run(0.2)
+    assert axes.commands[-1].position == paused and follower.feed_scale == 0.0
+    assert follower.resume(axes.now).ok and follower.state == 'moving'
+    for override in (0.5, 1.5, 1.0):
+        run(0.4)
+        assert follower.set_options(feed_override=override).ok
+    run(until=lambda: follower.state == 'idle')
+    commands = axes.commands[first:]
+    finite_difference_audit(commands)
+    assert (np.diff(taus) >= -1e-12).all()  # tau never goes back
+    # Every command is the setpoint at some tau (found independently on a grid).
+    grid = np.linspace(0.0, reference.duration, 30001)
+    path = np.array([reference.sample(float(t))[0] for t in grid])
+    off = max(np.linalg.norm(path - np.array(c.position), axis=1).min() for c in commands)
+    resolution = 0.5 * np.abs(velocities).max() * np.sqrt(2) * (grid[1] - grid[0])
+    assert off <= resolution + 1e-9, (off, resolution)  # the grid's resolution
+    assert axes.commands[-1].position == pytest.approx(tuple(positions[-1]), abs=1e-12)
+
+
+def test_a_setpoint_beyond_the_limits_is_refused_with_the_numbers():
+    axes = Axes(make())
+    verdict = axes.submit(*smooth_move(START, (1.0, 0.6), 1.0))  # rho1 at 0.94 m/s
+    assert verdict.code == 'BEYOND_LIMITS'
+    for word in ('rho1', 'velocity', 'max_joint_velocity', '0.5'):
+        assert word in verdict.reason
+    assert axes.follower.state == 'idle'
+
+
+def test_a_replacement_while_moving_is_joined_within_the_limits():
+    axes = Axes(make())
+    assert axes.submit(*smooth_move(START, (0.9, 0.9), 2.0)).ok
+    axes.run(0.8)
+    assert axes.commands[-1].velocity[0] > 0.1
+    assert axes.submit(*smooth_move((0.7, 0.7), (0.4, 0.8), 2.0)).ok
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=6.0)
+    finite_difference_audit(axes.commands)
+    assert axes.commands[-1].position == pytest.approx((0.4, 0.8), abs=1e-12)
+
+
+def test_stop_goes_along_the_path_then_holds():
+    axes = Axes(make())
+    times, positions, velocities = circle(3.0, 0.9, 0.1, 0.01)
+    assert axes.submit(times, positions, velocities).ok
+    reference = SetpointTrajectory(times, positions, velocities)
+    first = len(axes.commands)
+    axes.run(1.0)
+    assert axes.follower.stop(axes.now).ok and axes.follower.state == 'stopping'
+    axes.run(until=lambda: axes.follower.state == 'holding', limit=5.0)
+    commands = axes.commands[first:]
+    finite_difference_audit(commands)
+    grid = np.linspace(0.0, reference.duration, 30001)
+    path = np.array([reference.sample(float(t))[0] for t in grid])
+    off = max(np.linalg.norm(path - np.array(c.position), axis=1).min() for c in commands)
+    resolution = 0.5 * np.abs(velocities).max() * np.sqrt(2) * (grid[1] - grid[0])
+    assert off <= resolution + 1e-9, (off, resolution)  # the grid's resolution
+    assert axes.submit(*smooth_move(axes.commands[-1].position, START, 2.0)).code == 'STOPPED'

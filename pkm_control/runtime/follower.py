@@ -438,6 +438,9 @@ class TrajectoryFollower:
             playing = stream.mode is Mode.PLAY
             stream.commit()
             if stream.joined():
+                # The join landed on the setpoint's start state at time t:
+                # its clock starts here (or later, for a future stamp).
+                self._setpoint.start_time = max(self._setpoint.start_time, t)
                 stream.start_playing()
             elif playing:
                 self._after_play(t)

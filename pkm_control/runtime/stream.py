@@ -270,6 +270,13 @@ class CommandStream:
                 list(p), list(v), list(a)
         else:
             self._out.pass_to_input(self._inp)
+            if self.mode is Mode.JOIN and self._join_left <= 0:
+                # Ruckig lands within ~1e-10 of the target: make it exact,
+                # so that playback starts from the setpoint's own state.
+                inp = self._inp
+                inp.current_position = list(inp.target_position)
+                inp.current_velocity = list(inp.target_velocity)
+                inp.current_acceleration = list(inp.target_acceleration)
 
     def joined(self) -> bool:
         """True once the join's last cycle has been committed (the command is its target)."""
@@ -305,13 +312,6 @@ class CommandStream:
         inp.minimum_duration = self._join_left * self._dt
         result = self._retried_update()
         self._join_left -= 1
-        if self._join_left <= 0:
-            # Ruckig lands within ~1e-10 of the target: make it exact, so
-            # that playback starts from the setpoint's own state.
-            out = self._out
-            out.new_position = list(inp.target_position)
-            out.new_velocity = list(inp.target_velocity)
-            out.new_acceleration = list(inp.target_acceleration)
         return result
 
     def _retried_update(self):
