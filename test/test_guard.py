@@ -11,6 +11,7 @@ recomputed here, and expected violations from the kinematics core.
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,7 +26,8 @@ from pkm_control.planning import timing as timing_module
 from pkm_control.planning.blending import blend_polyline
 from pkm_control.kinematics import Geometry, PointStatus, WorkArea
 from pkm_control.machine import Machine
-from pkm_control.tools.toolpath import parse_gcode
+from pkm_control.machine import preset_machine
+from pkm_control.tools.toolpath import parse_gcode, path_feed, read_toolpath
 
 SQRT = math.sqrt
 
@@ -347,16 +349,66 @@ def test_grazing_the_bound_is_rejected_as_not_certified():
 
 # ------------------------------------------------------------ admitted motion
 
+def quintic(samples, per_interval=20, rates=False):
+    """Quintic Hermite interpolation of the setpoints, as the trajectory node plays them.
+
+    Written here from the end conditions (p, v, a at both knots), not taken
+    from pkm_control.interpolation: p(f) = p0 + m0 f + b0 f^2 / 2 + c3 f^3 +
+    c4 f^4 + c5 f^5 with m = h v, b = h^2 a, solved for p, p', p'' at f = 1.
+    """
+    t, q, v, a = samples.times, samples.positions, samples.velocities, samples.accelerations
+    h = np.diff(t)[:, None]
+    d, m0, m1, b0, b1 = q[1:] - q[:-1], h * v[:-1], h * v[1:], h * h * a[:-1], h * h * a[1:]
+    rhs = np.stack([d - m0 - b0 / 2, m1 - m0 - b0, b1 - b0])  # p, p', p'' at f = 1
+    system = np.array([[1.0, 1.0, 1.0], [3.0, 4.0, 5.0], [6.0, 12.0, 20.0]])
+    c3, c4, c5 = np.einsum('ij,jnk->ink', np.linalg.inv(system), rhs)
+    f = np.linspace(0.0, 1.0, per_interval + 1)[:-1][None, :, None]
+    out = (q[:-1, None] + m0[:, None] * f + b0[:, None] / 2 * f**2 + c3[:, None] * f**3
+           + c4[:, None] * f**4 + c5[:, None] * f**5)
+    joints = np.vstack([out.reshape(-1, 2), q[-1:]])
+    if not rates:
+        return joints
+    f = np.linspace(0.0, 1.0, per_interval + 1)[None, :, None]  # both ends of each interval
+    h = h[:, None]
+    c3, c4, c5 = c3[:, None], c4[:, None], c5[:, None]
+    vel = (m0[:, None] + b0[:, None] * f + 3 * c3 * f**2 + 4 * c4 * f**3 + 5 * c5 * f**4) / h
+    acc = (b0[:, None] + 6 * c3 * f + 12 * c4 * f**2 + 20 * c5 * f**3) / h**2
+    jerk = (6 * c3 + 24 * c4 * f + 60 * c5 * f**2) / h**3
+    return joints, [np.abs(x).max(axis=(0, 1)) for x in (vel, acc, jerk)]
+
+
+def closed_form_dk(geometry, joints):
+    """Tool points (base frame) of slider positions, written here: M + s h E (D - C) / |CD|."""
+    rho = np.asarray(joints, dtype=float)
+    c = rho[:, :1] * [math.cos(geometry.alpha1), math.sin(geometry.alpha1)]
+    d = [geometry.base_length, 0.0] + rho[:, 1:] * [math.cos(geometry.alpha2),
+                                                    math.sin(geometry.alpha2)]
+    cd = d - c
+    dist = np.linalg.norm(cd, axis=1)
+    height = np.sqrt(geometry.strut_length**2 - dist**2 / 4)
+    normal = np.column_stack([-cd[:, 1], cd[:, 0]]) / dist[:, None]
+    return (c + d) / 2 + geometry.assembly_mode * height[:, None] * normal
+
+
+def audit_interpolation(machine, config, traj, planned_path, per_interval):
+    """The quintic interpolation of ``traj`` against ``planned_path`` and the joint range.
+
+    ``planned_path(points)`` is the distance (m) of tool points in {w} from
+    the path the guard planned (the polyline with its blends).  Returns the
+    joints and tool points ({w}) the audit looked at.
+    """
+    joints = quintic(traj, per_interval)
+    tool_w = machine.work_area.to_workpiece(closed_form_dk(machine.geometry, joints))
+    assert np.isfinite(tool_w).all()
+    assert planned_path(tool_w).max() <= config.chord_tolerance * (1 + 1e-9) + 1e-12
+    tol = kin.JOINT_RANGE_TOLERANCE * machine.geometry.strut_length
+    assert (joints >= -tol).all() and (joints <= machine.geometry.joint_range + tol).all()
+    return joints, tool_w
+
+
 def hermite(samples, per_interval=20):
-    """Cubic Hermite interpolation of the setpoints, as the trajectory node does."""
-    t, q, v = samples.times, samples.positions, samples.velocities
-    f = np.linspace(0.0, 1.0, per_interval + 1)[:-1]
-    h00, h10 = 2 * f**3 - 3 * f**2 + 1, f**3 - 2 * f**2 + f
-    h01, h11 = -2 * f**3 + 3 * f**2, f**3 - f**2
-    dt = np.diff(t)[:, None, None]
-    out = (h00[None, :, None] * q[:-1, None] + h10[None, :, None] * dt * v[:-1, None]
-           + h01[None, :, None] * q[1:, None] + h11[None, :, None] * dt * v[1:, None])
-    return np.vstack([out.reshape(-1, 2), q[-1:]])
+    """The interpolation the trajectory node plays (quintic), for the older audits below."""
+    return quintic(samples, per_interval)
 
 
 def distance_to_polyline(points, polyline):
@@ -933,7 +985,14 @@ def test_property_admitted_trajectories_stay_inside_the_bounds(motion):
     # Finer than the guard's check: at least 4 interpolated points per check spacing.
     step = np.linalg.norm(np.diff(traj.tool_points, axis=0), axis=1).max()
     per = max(8, int(math.ceil(4 * step / config.sample_spacing)))
-    joints = hermite(traj, per)
+    joints, peaks = quintic(traj, per, rates=True)
+    # The interpolation the trajectory node plays keeps the joint limits too.
+    for peak, name in zip(peaks, ('max_joint_velocity', 'max_joint_acceleration',
+                                  'max_joint_jerk')):
+        assert (peak <= np.array(getattr(config, name)) * (1 + 1e-6)).all(), (name, peak)
+    if not verdict.blended_corners:  # the planned path is the polyline: within the chord
+        audit_interpolation(machine, config, traj,
+                            lambda p: distance_to_polyline(p, polyline), per)
     tool_b, status = kin.direct_kinematics(machine.geometry, joints)
     assert (status == PointStatus.OK).all()
     ev = kin.evaluate(machine.geometry, tool_b)
@@ -947,3 +1006,32 @@ def test_property_admitted_trajectories_stay_inside_the_bounds(motion):
     tool_w = machine.work_area.to_workpiece(tool_b)
     assert distance_to_polyline(tool_w, polyline).max() <= blend + config.chord_tolerance
     assert machine.work_area.contains(tool_w, tolerance=config.chord_tolerance + 1e-9).all()
+
+
+DEMO = Path(__file__).resolve().parent.parent / 'examples' / 'demo_part.nc'
+
+
+@pytest.mark.parametrize('preset', ['biglide1', 'biglide2', 'orthoglide'])
+@pytest.mark.parametrize('feed', [None, 0.05])
+def test_setpoints_of_the_demo_and_a_square_are_the_path(preset, feed):
+    # Exact stops: the planned path is the polyline itself, so the quintic
+    # interpolation (the test's own, through the test's own DK) must stay
+    # within chord_tolerance of it, and inside the joint range.
+    machine = preset_machine(preset)
+    program = read_toolpath(str(DEMO))
+    points = np.asarray(program.points)
+    config = GuardConfig(lambda_min=0.333, lambda_max=3.003)
+    w, h = machine.work_area.width, machine.work_area.height
+    square = np.array([[0.2 * w, 0.2 * h], [0.8 * w, 0.2 * h], [0.8 * w, 0.8 * h],
+                       [0.2 * w, 0.8 * h], [0.2 * w, 0.2 * h]])
+    for poly, rate in ((points, feed or path_feed(program).feed_rate), (square, feed or 0.25)):
+        verdict = Guard(machine, config).plan(poly[0], poly[1:], feed_rate=rate)
+        assert verdict.accepted, verdict.reason
+        traj = verdict.trajectory
+        audit_interpolation(machine, config, traj, lambda p: distance_to_polyline(p, poly), 16)
+        # Every vertex is a setpoint at rest, exactly on the vertex.
+        base = machine.work_area.to_base
+        ik = kin.inverse_kinematics(machine.geometry, base(poly))[0]
+        for q in ik:
+            hit = np.linalg.norm(traj.positions - q, axis=1).min()
+            assert hit < 1e-12

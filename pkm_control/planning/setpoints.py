@@ -1,13 +1,19 @@
 """Setpoint placement: the timed motion as setpoints whose interpolation stays on the path.
 
 Plain numpy, no ROS.  The setpoints are placed at the profiles' phase
-boundaries (and their midpoints) and the pieces' ends, and refined until
-the cubic Hermite interpolation of (position, velocity) between them,
+boundaries and the pieces' ends (so that the motion is smooth inside every
+interval: one Ruckig phase of one piece), and refined until the quintic
+Hermite interpolation of (position, velocity, acceleration) between them
+(:mod:`pkm_control.interpolation`, the curve the trajectory node plays),
 mapped through the direct kinematics, stays within ``chord_tolerance`` of
 the planned tool point (checked at ``CHORD_FRACTIONS`` of every interval),
-and the interpolated sliders stay in [0, joint_range] (exact extrema of
-each cubic, :mod:`pkm_control.interpolation`, as the trajectory node
-checks them).  All zones at once, sorted by (zone, time).
+the interpolated sliders stay in [0, joint_range] (bounds of each quintic
+that are never below its extrema, as the trajectory node checks them), and
+the quintic's own peak velocity, acceleration and jerk stay within the
+joint limits (the timed motion keeps them, the interpolation must too: the
+trajectory node refuses setpoints beyond them).  Quintic interpolation
+errs by O(dt^6) where the cubic erred by O(dt^4): far fewer setpoints for
+the same tolerance.  All zones at once, sorted by (zone, time).
 """
 
 from __future__ import annotations
@@ -17,44 +23,66 @@ from typing import NamedTuple
 import numpy as np
 
 from pkm_control import kinematics as kin
-from pkm_control.interpolation import hermite_range_pairs
+from pkm_control.interpolation import (quintic_coefficients, quintic_evaluate,
+                                       quintic_extrema_pairs, segment_peaks)
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.profiles import TimingError
-from pkm_control.planning.timing import TimedPath, joint_rates, zone_geometry
+from pkm_control.planning.timing import JOINT_LIMITS, TimedPath, joint_rates, zone_geometry
 from pkm_control.planning.verdict import JointSamples
 
-__all__ = ['CHORD_ROUNDS', 'CHORD_FRACTIONS', 'MIN_SETPOINT_STEP', 'ChordCheck',
-           'SetpointPlacer']
+__all__ = ['CHORD_ROUNDS', 'CHORD_FRACTIONS', 'MIN_SETPOINT_STEP', 'TIME_QUANTUM',
+           'ChordCheck', 'SetpointPlacer']
 
-# Setpoints of one zone closer in time than this (s) are one.
-MIN_SETPOINT_STEP = 1e-9
+# Setpoints closer in time than this (s) are merged, but for the stops: the
+# quintic's jerk is 60 c5 / h^3, so the round-off of the knot positions
+# (~1e-15 m) would show as a jerk of 60e-15 / h^3, 7.5e-3 m/s^3 at 0.2 ms
+# (the trajectory node samples every 2 ms).
+MIN_SETPOINT_STEP = 2e-4
+# The message carries time_from_start in whole nanoseconds: the setpoints
+# are placed on that grid, so that the published knots are the checked ones.
+TIME_QUANTUM = 1e-9
 # Chord refinement rounds and the interior fractions the chord is checked at.
 CHORD_ROUNDS = 12
 CHORD_FRACTIONS = np.array([0.25, 0.5, 0.75])
 # Most pieces a failing interval is cut into in one round.
 MAX_PIECES = 64
+# The quintic's peak joint rates may pass the limits by this round-off only.
+RATE_ROUNDOFF = 1e-9
 
 
-def _sorted_unique(zone, times):
-    """(zone, time) pairs sorted by zone then time, without near repeats.
+def _merge(times, fixed):
+    """Knots sorted by time, those within MIN_SETPOINT_STEP of a neighbour merged.
 
-    A time within MIN_SETPOINT_STEP of the one before it in its zone is
-    dropped (a piece's end that falls on a phase boundary: once offset by
-    the zone's start time they would be the same).
+    ``fixed`` knots (the start, the stops, the end) stay; of a run of
+    others closer than the step the first stays, and one closer than the
+    step to the fixed knot after it goes.
     """
-    order = np.lexsort((times, zone))
-    zone, times = zone[order], times[order]
-    keep = np.concatenate([[True], (zone[1:] != zone[:-1])
-                           | (times[1:] > times[:-1] + MIN_SETPOINT_STEP)])
-    return zone[keep], times[keep]
+    order = np.argsort(times, kind='stable')
+    times, fixed = times[order], fixed[order]
+    # Repeats of a fixed knot: keep one, fixed.
+    same = np.concatenate([[False], times[1:] <= times[:-1]])
+    fixed = fixed | np.concatenate([fixed[1:] & same[1:], [False]])
+    keep = ~same
+    times, fixed = times[keep], fixed[keep]
+    for _ in range(2):
+        gap_before = np.concatenate([[np.inf], np.diff(times)])
+        gap_after = np.concatenate([np.diff(times), [np.inf]])
+        next_fixed = np.concatenate([fixed[1:], [False]])
+        drop = ~fixed & ((gap_before < MIN_SETPOINT_STEP)
+                         | (next_fixed & (gap_after < MIN_SETPOINT_STEP)))
+        if not drop.any():
+            break
+        times, fixed = times[~drop], fixed[~drop]
+    return times, fixed
 
 
 class ChordCheck(NamedTuple):
-    """Per setpoint interval (inside one zone) of a candidate set of setpoints."""
+    """Per setpoint interval of a candidate set of setpoints."""
 
     first: np.ndarray    # index of the interval's first setpoint
     error: np.ndarray    # largest tool-point distance from the plan (m), inf if not finite
     outside: np.ndarray  # the interpolated sliders leave the joint range
+    fast: np.ndarray     # the interpolation's peak joint rates pass the joint limits
 
 
 class SetpointPlacer:
@@ -82,38 +110,47 @@ class SetpointPlacer:
         tol = cfg.chord_tolerance
         zones, prof = timed.zones, timed.profiles
         count = len(zones.lengths)
-        edges = prof.edges
-        mids = 0.5 * (edges[:, :-1] + edges[:, 1:])
-        times = np.concatenate([edges, mids], axis=1)
-        zone = np.repeat(np.arange(count), times.shape[1])
-        times = times.ravel()
+        offsets = np.concatenate([[0.0], np.cumsum(prof.durations.sum(axis=1))])
+        # Absolute times: phase edges, the pieces' ends; fixed: the stops and the end.
+        times = (prof.edges + offsets[:-1, None]).ravel()
+        fixed = np.zeros(times.shape, dtype=bool).reshape(count, -1)
+        fixed[:, 0] = zones.start_stop
+        fixed[:, -1] = zones.end_stop
+        fixed = fixed.ravel()
         inner = np.flatnonzero(np.arange(path.count) > zones.first[zones.zone_of])
         if len(inner):
             z = zones.zone_of[inner]
-            zone = np.concatenate([zone, z])
-            times = np.concatenate([times, prof.time_at(z, path.offsets[inner]
-                                                        - zones.offsets[z])])
-        zone, times = _sorted_unique(zone, times)
+            times = np.concatenate([times, offsets[z] + prof.time_at(
+                z, path.offsets[inner] - zones.offsets[z])])
+            fixed = np.concatenate([fixed, np.zeros(len(inner), dtype=bool)])
+        times = np.round(times / TIME_QUANTUM) * TIME_QUANTUM
+        times, fixed = _merge(times, fixed)
         for _ in range(CHORD_ROUNDS):
-            check = self._chord_errors(path, timed, zone, times)
+            check = self._chord_errors(path, timed, offsets, times, fixed)
             err = check.error
-            bad = (err > tol) | check.outside
+            bad = (err > tol) | check.outside | check.fast
             if not bad.any():
                 break
-            # Hermite error ~ dt^4: cut a failing interval into enough pieces.
+            # Quintic Hermite error ~ dt^6: cut a failing interval into enough
+            # pieces, none shorter than MIN_SETPOINT_STEP.
+            i = np.flatnonzero(bad)
+            span = times[i + 1] - times[i]
             with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-                pieces = np.ceil(1.2 * (err[bad] / tol) ** 0.25)
-            pieces = np.clip(np.nan_to_num(pieces, nan=2.0, posinf=MAX_PIECES), 2,
-                             MAX_PIECES).astype(np.int64)
-            i = check.first[bad]
+                pieces = np.ceil(1.2 * (err[bad] / tol) ** (1.0 / 6.0))
+            pieces = np.clip(np.nan_to_num(pieces, nan=2.0, posinf=MAX_PIECES), 2, MAX_PIECES)
+            pieces = np.minimum(pieces, np.floor(span / MIN_SETPOINT_STEP)).astype(np.int64)
+            cut = pieces >= 2
+            i, span, pieces = i[cut], span[cut], pieces[cut]
+            if not len(i):
+                continue
             parent = np.repeat(np.arange(len(i)), pieces - 1)
             step = (np.arange(len(parent))
                     - np.repeat(np.cumsum(pieces - 1) - (pieces - 1), pieces - 1) + 1)
-            span = (times[i + 1] - times[i])[parent]
-            new_t = times[i][parent] + (step / pieces[parent]) * span
-            zone, times = _sorted_unique(np.concatenate([zone, zone[i][parent]]),
-                                         np.concatenate([times, new_t]))
-            if len(times) - (count - 1) > cfg.max_setpoints:
+            new_t = times[i][parent] + (step / pieces[parent]) * span[parent]
+            new_t = np.round(new_t / TIME_QUANTUM) * TIME_QUANTUM
+            times, fixed = _merge(np.concatenate([times, new_t]),
+                                  np.concatenate([fixed, np.zeros(len(new_t), dtype=bool)]))
+            if len(times) > cfg.max_setpoints:
                 raise TimingError(GuardCode.TOO_MANY_SAMPLES,
                                   f'the trajectory needs more than max_setpoints '
                                   f'{cfg.max_setpoints} setpoints for chord_tolerance '
@@ -122,58 +159,80 @@ class SetpointPlacer:
             raise TimingError(GuardCode.TIMING_FAILED,
                               f'setpoints did not reach chord_tolerance {tol} m (worst '
                               f'{float(err.max()):.3e} m) or keep their interpolation in the '
-                              f'joint range in {CHORD_ROUNDS} rounds')
+                              f'joint range and limits in {CHORD_ROUNDS} rounds')
         chord_error = float(err.max()) if len(err) else 0.0
-        # A zone's first setpoint is the previous zone's last one: drop the repeat.
-        zone_start = np.concatenate([[True], zone[1:] != zone[:-1]])
-        keep = ~(zone_start & (zone > 0))
-        if keep.sum() > cfg.max_setpoints:
+        if len(times) > cfg.max_setpoints:
             raise TimingError(GuardCode.TOO_MANY_SAMPLES,
                               f'the trajectory needs more than max_setpoints '
                               f'{cfg.max_setpoints} setpoints')
-        rates = joint_rates(self.geometry, self.work_area, path, zones, prof, zone, times)
-        vel = rates.velocities
-        zone_end = np.concatenate([zone[1:] != zone[:-1], [True]])
-        # Exactly at rest at the start, every stop and the end.
-        vel[(zone_start & zones.start_stop[zone]) | (zone_end & zones.end_stop[zone])] = 0.0
-        offsets = np.concatenate([[0.0], np.cumsum(prof.durations.sum(axis=1))[:-1]])
-        samples = JointSamples((times + offsets[zone])[keep], rates.joints[keep], vel[keep],
-                               rates.accelerations[keep], rates.points[keep],
-                               path.poses[rates.pieces][keep])
+        rates = self._knot_rates(path, timed, offsets, times, fixed)
+        samples = JointSamples(times - times[0], rates.joints, rates.velocities,
+                               rates.accelerations, rates.points, path.poses[rates.pieces])
         return samples, chord_error
 
-    def _chord_errors(self, path, timed, zone, times) -> ChordCheck:
-        """The :class:`ChordCheck` of setpoints at ``times`` (s from each ``zone``'s start).
+    @staticmethod
+    def _zone_times(timed, offsets, times, fixed):
+        """(zone, time from its start) of absolute ``times`` (s); a stop in the zone it starts.
 
-        The error is the largest distance (m) between the Hermite-interpolated
+        ``fixed`` knots are zone boundaries: the zone that starts there (the
+        last zone for the end), so that a stop is exactly its zone's start.
+        """
+        count = len(offsets) - 1
+        zone = np.clip(np.searchsorted(offsets, times, side='right') - 1, 0, count - 1)
+        # A stop lies on a zone start (up to TIME_QUANTUM): the nearest one.
+        nearest = np.clip(np.searchsorted(offsets, times - 0.5 * TIME_QUANTUM), 0, count)
+        stop_zone = np.minimum(nearest, count - 1)
+        zone = np.where(fixed, stop_zone, zone)
+        local = np.where(fixed & (nearest == count), timed.profiles.durations.sum(axis=1)[-1],
+                         np.where(fixed, 0.0, times - offsets[zone]))
+        return zone, np.clip(local, 0.0, offsets[zone + 1] - offsets[zone])
+
+    def _knot_rates(self, path, timed, offsets, times, fixed):
+        """The timed motion's :class:`~pkm_control.planning.timing.JointRates` at the setpoints.
+
+        Exactly at rest (velocity and acceleration 0) at the stops (the
+        ``fixed`` knots), where the profile is at rest up to round-off.
+        """
+        zone, local = self._zone_times(timed, offsets, times, fixed)
+        rates = joint_rates(self.geometry, self.work_area, path, timed.zones, timed.profiles,
+                            zone, local)
+        rates.velocities[fixed] = 0.0
+        rates.accelerations[fixed] = 0.0
+        return rates
+
+    def _chord_errors(self, path, timed, offsets, times, fixed) -> ChordCheck:
+        """The :class:`ChordCheck` of setpoints at absolute ``times`` (s), stops ``fixed``.
+
+        The error is the largest distance (m) between the quintic-interpolated
         tool point and the planned one at CHORD_FRACTIONS of the interval;
-        the joint range is checked on the exact extrema of each cubic.
+        the joint range and the joint limits are checked on bounds of each
+        quintic's extrema and peak rates that are never below the true ones
+        (:func:`~pkm_control.interpolation.polynomial_range`).
         """
         zones, prof = timed.zones, timed.profiles
-        rates = joint_rates(self.geometry, self.work_area, path, zones, prof, zone, times)
-        rho, vel = rates.joints, rates.velocities
-        first = np.flatnonzero(zone[:-1] == zone[1:])
+        rates = self._knot_rates(path, timed, offsets, times, fixed)
+        rho, vel, acc = rates.joints, rates.velocities, rates.accelerations
+        first = np.arange(len(times) - 1)
         dt = times[first + 1] - times[first]
         q0, q1 = rho[first], rho[first + 1]
         v0, v1 = vel[first], vel[first + 1]
+        a0, a1 = acc[first], acc[first + 1]
         f = CHORD_FRACTIONS
-        h00 = 2 * f ** 3 - 3 * f ** 2 + 1
-        h10 = f ** 3 - 2 * f ** 2 + f
-        h01 = -2 * f ** 3 + 3 * f ** 2
-        h11 = f ** 3 - f ** 2
-        q = (h00[None, :, None] * q0[:, None, :]
-             + h10[None, :, None] * (dt[:, None, None] * v0[:, None, :])
-             + h01[None, :, None] * q1[:, None, :]
-             + h11[None, :, None] * (dt[:, None, None] * v1[:, None, :]))
+        c = quintic_coefficients(dt[:, None], q0, q1, v0, v1, a0, a1)
+        q = quintic_evaluate(c[:, :, None, :], dt[:, None, None], f[None, :, None])[0]
         inner = (times[first, None] + f[None, :] * dt[:, None]).ravel()
-        inner_zone = np.repeat(zone[first], len(f))
+        inner_zone, inner = self._zone_times(timed, offsets, inner, np.zeros(len(inner), bool))
         s = prof.state(inner_zone, inner)[0]
         planned_w = zone_geometry(path, zones, inner_zone, s).points
         actual_b, _ = kin.direct_kinematics(self.geometry, q.reshape(-1, 2))
         err = np.linalg.norm(self.work_area.to_base(planned_w) - actual_b, axis=1)
         err[~np.isfinite(err)] = np.inf
-        low, high = hermite_range_pairs(dt, q0, q1, v0, v1)
+        low, high, _, _ = quintic_extrema_pairs(dt, q0, q1, v0, v1, a0, a1)
         span = self.geometry.joint_range
         range_tol = kin.JOINT_RANGE_TOLERANCE * min(span, self.geometry.strut_length)
         outside = ((low < -range_tol) | (high > span + range_tol)).any(axis=1)
-        return ChordCheck(first, err.reshape(len(dt), len(f)).max(axis=1), outside)
+        limits = np.array([getattr(self.config, name) for name in JOINT_LIMITS])
+        with np.errstate(invalid='ignore'):
+            peaks = segment_peaks(c, dt)
+            fast = ~(peaks <= limits[:, None, :] * (1.0 + RATE_ROUNDOFF)).all(axis=(0, 2))
+        return ChordCheck(first, err.reshape(len(dt), len(f)).max(axis=1), outside, fast)

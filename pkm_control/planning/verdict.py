@@ -23,13 +23,17 @@ __all__ = ['JointSamples', 'Verdict']
 class JointSamples:
     """An admitted motion as setpoints (N >= 2), strictly increasing in time.
 
-    :param times: Time from start (s), (N,), times[0] = 0.
+    :param times: Time from start (s), (N,), times[0] = 0, whole nanoseconds
+        (as time_from_start carries them), at least
+        :data:`~pkm_control.planning.setpoints.MIN_SETPOINT_STEP` apart but
+        for stops.
     :param positions: Slider positions rho (m), (N, 2).
     :param velocities: Slider velocities (m/s), (N, 2); zero at the start,
         at every stop (every corner with exact stops) and at the end.
     :param accelerations: Slider accelerations (m/s^2), (N, 2), of the planned
-        motion (not published: the trajectory node interpolates position and
-        velocity).
+        motion (rho'' s_dot^2 + rho' s_ddot), zero at rest; published with
+        the positions and velocities: the trajectory node interpolates the
+        quintic Hermite of all three (:mod:`pkm_control.interpolation`).
     :param tool_points: Planned tool points in {w} (m), (N, 2).
     :param segments: Index of the path pose whose vertex (a blend) or incoming
         segment holds each setpoint's tool point, (N,).
