@@ -1,10 +1,15 @@
 """Setpoint trajectories: knots checked once, then sampled every control cycle.
 
-No ROS.  A setpoint is a joint trajectory of knots (time, position and
-velocity per slider) that the follower interpolates with the cubic Hermite
-curve of :mod:`pkm_control.interpolation`, the curve the guard places its
-setpoints for.  :func:`validate_setpoint` refuses what the follower cannot
-follow safely, with a :class:`~pkm_control.runtime.codes.FollowerCode`
+No ROS.  A setpoint is a joint trajectory of knots (time, position,
+velocity and acceleration per slider) that the follower interpolates with
+the quintic Hermite curve of :mod:`pkm_control.interpolation` (C2), the
+curve the guard places its setpoints for.  A setpoint without
+accelerations (an empty ``accelerations`` in every point, as a hand-made
+JointTrajectory may be) is interpolated as a cubic Hermite of positions
+and velocities (C1, as ros2_control's joint_trajectory_controller does
+then): its acceleration jumps at the knots.  :func:`validate_setpoint`
+refuses what the follower cannot follow safely, with a
+:class:`~pkm_control.runtime.codes.FollowerCode`
 and a reason naming the point.
 """
 
@@ -17,7 +22,9 @@ from typing import Sequence
 
 import numpy as np
 
-from pkm_control.interpolation import hermite_extrema, hermite_point
+from pkm_control.interpolation import (cubic_coefficients, hermite_extrema, hermite_point,
+                                       quintic_coefficients, quintic_extrema, quintic_point,
+                                       segment_peaks)
 from pkm_control.outcome import OK, CommonCode, Outcome
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import FollowerConfig
@@ -33,7 +40,7 @@ AT_REST_VELOCITY = 1e-9
 
 
 class SetpointTrajectory:
-    """A validated setpoint: knots in internal joint order, Hermite-sampled.
+    """A validated setpoint: knots in internal joint order, quintic (or cubic) Hermite.
 
     :param times: Knot times from the trajectory start (s), strictly
         increasing, first 0.
@@ -41,17 +48,28 @@ class SetpointTrajectory:
     :param velocities: Knot velocities (m/s), one pair per knot.
     :param start_time: Follower time (s) of time_from_start 0, or None for
         "on receipt".
+    :param accelerations: Knot accelerations (m/s^2), one pair per knot, or
+        None: then the cubic Hermite of positions and velocities.
 
     Build it with :func:`validate_setpoint`, which checks what this class assumes.
     """
 
-    def __init__(self, times, positions, velocities, start_time=None):
+    def __init__(self, times, positions, velocities, start_time=None, accelerations=None):
         # Plain floats: sampling runs per control cycle, numpy scalars are slow.
         self.times = np.asarray(times, dtype=float).tolist()
         self.positions = [tuple(row) for row in np.asarray(positions, dtype=float).tolist()]
         self.velocities = [tuple(row) for row in np.asarray(velocities, dtype=float).tolist()]
+        self.accelerations = (None if accelerations is None else
+                              [tuple(row) for row in
+                               np.asarray(accelerations, dtype=float).tolist()])
         self.start_time = start_time
         self._segment = 0
+        self._peaks = None
+
+    @property
+    def quintic(self) -> bool:
+        """True if interpolated C2 (accelerations given), False for the cubic."""
+        return self.accelerations is not None
 
     @property
     def duration(self) -> float:
@@ -64,16 +82,17 @@ class SetpointTrajectory:
         return self.positions[-1]
 
     def sample(self, t: float):
-        """Cubic Hermite (position and velocity continuous) at time ``t`` (s).
+        """The interpolation at time ``t`` (s): quintic Hermite, or cubic without accelerations.
 
         :return: (positions (m), velocities (m/s), accelerations (m/s^2)),
-            each a 2-tuple.  Before 0 the start knot's position and velocity;
-            after the end the last knot, at rest.
+            each a 2-tuple.  Before 0 the start knot's position, velocity and
+            acceleration (0 for a cubic); after the end the last knot, at rest.
         """
         times = self.times
         if t < 0.0:
             # Before the start: the start state (a replacement may start moving).
-            return self.positions[0], self.velocities[0], (0.0, 0.0)
+            start_acc = self.accelerations[0] if self.accelerations else (0.0, 0.0)
+            return self.positions[0], self.velocities[0], start_acc
         if t >= times[-1]:
             return self.positions[-1], (0.0, 0.0), (0.0, 0.0)
         i = self._segment
@@ -83,13 +102,64 @@ class SetpointTrajectory:
             self._segment = i
         t0 = times[i]
         h = times[i + 1] - t0
+        if self.accelerations is not None:
+            return quintic_point((t - t0) / h, h, self.positions[i], self.positions[i + 1],
+                                 self.velocities[i], self.velocities[i + 1],
+                                 self.accelerations[i], self.accelerations[i + 1])
         return hermite_point((t - t0) / h, h, self.positions[i], self.positions[i + 1],
                              self.velocities[i], self.velocities[i + 1])
+
+    def position(self, t: float) -> tuple:
+        """Positions (m) at time ``t`` (s), as :meth:`sample`."""
+        return self.sample(t)[0]
+
+    def velocity(self, t: float) -> tuple:
+        """Velocities (m/s) at time ``t`` (s), as :meth:`sample`."""
+        return self.sample(t)[1]
+
+    def acceleration(self, t: float) -> tuple:
+        """Accelerations (m/s^2) at time ``t`` (s), as :meth:`sample`."""
+        return self.sample(t)[2]
+
+    def coefficients(self) -> np.ndarray:
+        """(6, M, 2) power-basis coefficients of the M segments in their fraction f (m).
+
+        :func:`~pkm_control.interpolation.quintic_coefficients`, or
+        :func:`~pkm_control.interpolation.cubic_coefficients` (c4 = c5 = 0).
+        """
+        t = np.asarray(self.times)
+        q, v = np.asarray(self.positions), np.asarray(self.velocities)
+        h = np.diff(t)[:, None]
+        if self.accelerations is None:
+            return cubic_coefficients(h, q[:-1], q[1:], v[:-1], v[1:])
+        a = np.asarray(self.accelerations)
+        return quintic_coefficients(h, q[:-1], q[1:], v[:-1], v[1:], a[:-1], a[1:])
+
+    def segment_peaks(self) -> np.ndarray:
+        """Per segment and joint, peak |velocity|, |acceleration|, |jerk|: (3, M, 2).
+
+        Units m/s, m/s^2, m/s^3.
+        Bounds never below the true peaks and at most RANGE_SLACK of the
+        segment's scale above them
+        (:func:`~pkm_control.interpolation.segment_peaks`); computed once,
+        vectorised.  A single knot has one segment of zeros.
+        """
+        if self._peaks is None:
+            if len(self.times) < 2:
+                self._peaks = np.zeros((3, 1, 2))
+            else:
+                self._peaks = segment_peaks(self.coefficients(), np.diff(self.times))
+        return self._peaks
+
+    def peak_rates(self) -> np.ndarray:
+        """(3, 2): the whole setpoint's peak |velocity|, |acceleration|, |jerk| per joint."""
+        return self.segment_peaks().max(axis=1)
 
 
 def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Sequence[float],
                       positions: Sequence[Sequence[float]],
-                      velocities: Sequence[Sequence[float]], start_time=None):
+                      velocities: Sequence[Sequence[float]], start_time=None,
+                      accelerations=None):
     """Check a joint setpoint trajectory and put it in internal joint order.
 
     :param config: The follower configuration (names, range, limits).
@@ -98,11 +168,13 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
     :param positions: Per point, one position per name (m).
     :param velocities: Per point, one velocity per name (m/s).
     :param start_time: Follower time of time_from_start 0, or None (on receipt).
+    :param accelerations: Per point, one acceleration per name (m/s^2), or
+        None (or all points without accelerations): cubic interpolation.
     :return: (SetpointTrajectory or None, Outcome).  Codes: JOINT_NAMES,
         NO_POINTS, WRONG_LENGTH, NON_FINITE, FIRST_TIME_NOT_ZERO,
         TIME_NOT_INCREASING, OUTSIDE_JOINT_RANGE, NOT_AT_REST_AT_END.
-        Velocities above the limits are accepted: the command keeps to the
-        limits and the lag that causes is measured.
+        The joint limits are not checked here: the follower checks the
+        interpolation's :meth:`SetpointTrajectory.segment_peaks` against them.
     """
     names = list(names)
     expected = list(config.joint_names)
@@ -114,12 +186,19 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
     if n == 0:
         return None, Outcome(FollowerCode.NO_POINTS,
                              'points is empty: at least the start point is needed')
-    if len(positions) != n or len(velocities) != n:
+    if accelerations is not None and not any(len(row) for row in accelerations):
+        accelerations = None  # no point has accelerations: the cubic
+    if (len(positions) != n or len(velocities) != n
+            or (accelerations is not None and len(accelerations) != n)):
+        extra = '' if accelerations is None else f' and {len(accelerations)} accelerations'
         return None, Outcome(CommonCode.WRONG_LENGTH,
                              f'{n} times but {len(positions)} positions and '
-                             f'{len(velocities)} velocities lists')
+                             f'{len(velocities)} velocities lists{extra}')
+    fields = [('positions', positions), ('velocities', velocities)]
+    if accelerations is not None:
+        fields.append(('accelerations', accelerations))
     arrays = []
-    for field, rows in (('positions', positions), ('velocities', velocities)):
+    for field, rows in fields:
         flat = list(itertools.chain.from_iterable(rows))
         if len(flat) != 2 * n or any(len(row) != 2 for row in rows):
             i = next(i for i, row in enumerate(rows) if len(row) != 2)
@@ -128,8 +207,12 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
                                  f'per joint (2)')
         arrays.append(np.array(flat, dtype=float).reshape(n, 2)[:, order])
     t = np.asarray(times, dtype=float)
-    p, v = arrays
-    for field, array in (('time_from_start', t), ('positions', p), ('velocities', v)):
+    p, v = arrays[:2]
+    acc = arrays[2] if accelerations is not None else None
+    checked = [('time_from_start', t), ('positions', p), ('velocities', v)]
+    if acc is not None:
+        checked.append(('accelerations', acc))
+    for field, array in checked:
         bad = ~np.isfinite(array)
         if bad.any():
             i = int(np.argwhere(bad)[0][0])
@@ -146,28 +229,34 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
         return None, Outcome(FollowerCode.TIME_NOT_INCREASING,
                              f'points[{i}].time_from_start {t[i]!r} s is not after '
                              f'points[{i - 1}] ({t[i - 1]!r} s): times must increase strictly')
-    verdict = _range_verdict(config, t, p, v)
+    verdict = _range_verdict(config, t, p, v, acc)
     if not verdict.ok:
         return None, verdict
     if np.abs(v[-1]).max() > AT_REST_VELOCITY:
         return None, Outcome(FollowerCode.NOT_AT_REST_AT_END,
                              f'points[{n - 1}].velocities must be 0 (the trajectory ends at '
                              f'rest), got {v[-1].tolist()} m/s')
-    return SetpointTrajectory(t, p, v, start_time), OK
+    return SetpointTrajectory(t, p, v, start_time, acc), OK
 
 
-def _range_verdict(config: FollowerConfig, t, p, v) -> Outcome:
-    """OK if every knot and the Hermite curve between them stay in [0, Drho]."""
+def _range_verdict(config: FollowerConfig, t, p, v, a=None) -> Outcome:
+    """OK if every knot and the interpolation between them stay in [0, Drho].
+
+    The quintic's bounds (never inside its true extrema, at most
+    RANGE_SLACK of its scale beyond them) or the cubic's exact extrema.
+    """
     span = config.joint_range
     tol = SETPOINT_RANGE_TOLERANCE * span
-    lows, highs, arg_low, arg_high = hermite_extrema(t, p, v)
+    kind = 'Hermite interpolation' if a is None else 'quintic Hermite interpolation'
+    lows, highs, arg_low, arg_high = (hermite_extrema(t, p, v) if a is None
+                                      else quintic_extrema(t, p, v, a))
     for j, name in enumerate(config.joint_names):
         for value, where, bad in ((lows[j], arg_low[j], lows[j] < -tol),
                                   (highs[j], arg_high[j], highs[j] > span + tol)):
             if bad:
                 k = int(where)
                 place = (f'points[{k}]' if where == k else
-                         f'between points[{k}] and points[{k + 1}] (Hermite interpolation)')
+                         f'between points[{k}] and points[{k + 1}] ({kind})')
                 return Outcome(CommonCode.OUTSIDE_JOINT_RANGE,
                                f'{name} = {value:.6g} m {place} is outside the joint range '
                                f'[0, {span:.6g}] m')
