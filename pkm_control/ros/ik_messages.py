@@ -59,16 +59,19 @@ def path_request(msg) -> Request:
 def trajectory_message(joint_names, samples) -> JointTrajectory:
     """``joint_setpoints`` of an admitted motion (JointSamples).
 
-    Stamp zero (start on receipt); positions (m) and velocities (m/s) in
-    every point.
+    Stamp zero (start on receipt); positions (m), velocities (m/s) and
+    accelerations (m/s^2) in every point: the trajectory node interpolates
+    the quintic Hermite of the three, the curve the guard checked.  The
+    setpoints' times are whole nanoseconds already
+    (:data:`~pkm_control.planning.setpoints.TIME_QUANTUM`).
     """
     msg = JointTrajectory()
     msg.joint_names = list(joint_names)
     points = []
-    for t, q, v in zip(samples.times.tolist(), samples.positions.tolist(),
-                       samples.velocities.tolist()):
+    for t, q, v, a in zip(samples.times.tolist(), samples.positions.tolist(),
+                          samples.velocities.tolist(), samples.accelerations.tolist()):
         sec = int(math.floor(t))
-        point = JointTrajectoryPoint(positions=q, velocities=v)
+        point = JointTrajectoryPoint(positions=q, velocities=v, accelerations=a)
         point.time_from_start = Duration(sec=sec, nanosec=min(int(round((t - sec) * 1e9)),
                                                               999_999_999))
         points.append(point)
