@@ -263,6 +263,41 @@ def test_a_good_setpoint_is_accepted_in_any_name_order():
     assert setpoint.positions[1] == (0.7, 0.6)
 
 
+def test_quintic_setpoints_are_range_checked_on_the_quintic():
+    # Knots inside, at rest at both ends, but an acceleration of 40 m/s^2
+    # at the start over 1 s: the quintic overshoots the range end by far,
+    # audited here by the test's own quintic (solved from the end conditions).
+    q0, q1, a0 = DRHO - 0.01, DRHO - 0.01, 40.0
+    system = np.array([[1.0, 1.0, 1.0], [3.0, 4.0, 5.0], [6.0, 12.0, 20.0]])
+    c3, c4, c5 = np.linalg.solve(system, [q1 - q0 - a0 / 2, -a0, -a0])
+    f = np.linspace(0.0, 1.0, 1001)
+    peak = (q0 + a0 / 2 * f ** 2 + c3 * f ** 3 + c4 * f ** 4 + c5 * f ** 5).max()
+    assert peak > DRHO
+    times, positions, velocities = [0.0, 1.0], [(0.5, q0), (0.5, q1)], [(0, 0), (0, 0)]
+    setpoint, verdict = validate_setpoint(CONFIG, ('rho1', 'rho2'), times, positions,
+                                          velocities, accelerations=[(0, a0), (0, 0)])
+    assert setpoint is None and verdict.code == 'OUTSIDE_JOINT_RANGE', verdict
+    assert 'quintic Hermite' in verdict.reason and 'rho2' in verdict.reason
+    # The same knots without accelerations are the cubic: a straight rest, accepted.
+    setpoint, verdict = validate_setpoint(CONFIG, ('rho1', 'rho2'), times, positions,
+                                          velocities)
+    assert verdict.ok and not setpoint.quintic
+    # Empty accelerations in every point (a hand-made message) mean the cubic too.
+    setpoint, verdict = validate_setpoint(CONFIG, ('rho1', 'rho2'), times, positions,
+                                          velocities, accelerations=[(), ()])
+    assert verdict.ok and not setpoint.quintic
+    # Accelerations in internal order, checked for length and finiteness.
+    setpoint, verdict = validate_setpoint(CONFIG, ('rho2', 'rho1'), times, positions,
+                                          velocities, accelerations=[(0.1, 0.2), (0, 0)])
+    assert verdict.ok and setpoint.quintic and setpoint.accelerations[0] == (0.2, 0.1)
+    _, verdict = validate_setpoint(CONFIG, ('rho1', 'rho2'), times, positions, velocities,
+                                   accelerations=[(0.0,), (0, 0)])
+    assert verdict.code == 'WRONG_LENGTH' and 'points[0].accelerations' in verdict.reason
+    _, verdict = validate_setpoint(CONFIG, ('rho1', 'rho2'), times, positions, velocities,
+                                   accelerations=[(0, 0), (math.nan, 0)])
+    assert verdict.code == 'NON_FINITE' and 'points[1].accelerations' in verdict.reason
+
+
 def test_refused_setpoints_leave_the_motion_running():
     axes = Axes(make())
     assert axes.submit(*smooth_move(START, (0.8, 0.8), 2.0)).ok
