@@ -330,12 +330,15 @@ def run_and_audit(node_set, path, feed):
     recording = node_set.record()
     time.sleep(0.3)  # let the recording's subscriptions match
     run = node_set.run_path(path, feed=feed, recording=recording)
-    assert run.done, run
+    assert run.verdict.accepted, run
     commands = recording.joint_commands.samples(run.marks['joint_commands'])
     audit = Audit(node_set.machine, reference_of(node_set, run, config), commands, config)
     status = contour_error_max_of_status(recording, run.marks['trajectory_status'])
-    print(f'\n{node_set.machine_name} {os.path.basename(str(path))} at {feed} m/s: '
+    name = path if isinstance(path, str) else f'{len(path)}-point path'
+    print(f'\n{node_set.machine_name} {os.path.basename(name)} at {feed} m/s: '
           f'status contour_error_max {status * 1e6:.3f} um\n{audit.describe()}')
+    # The audit first: a motion that ends early still says how it went.
+    assert run.done, f'{run}\n{audit.describe()}'
     return run, audit, status, recording
 
 
