@@ -13,6 +13,7 @@ brake.  Setpoints asking for more than the limits (+1 %) are refused on
 receipt (BEYOND_LIMITS).  It is the state machine; its parts do one job each:
 
 - :mod:`~pkm_control.runtime.setpoint`: setpoints checked and sampled;
+- :mod:`~pkm_control.runtime.playback`: the setpoint played: start, each cycle's state;
 - :mod:`~pkm_control.runtime.feed`: tau and the feed scale, peaks, refusal;
 - :mod:`~pkm_control.runtime.stream`: the Ruckig stream: join, check, brake;
 - :mod:`~pkm_control.runtime.brake`: the brake's reach, the stop plans;
@@ -47,17 +48,18 @@ outside the joint range when the axes are first seen.
 from __future__ import annotations
 
 import dataclasses
-from typing import List, NamedTuple, Optional
-
-from ruckig import Result
+from typing import List, Optional
 
 from pkm_control.contract import TrajectoryState
 from pkm_control.outcome import OK, CommonCode, Outcome
 from pkm_control.runtime.clock import ControlClock
 from pkm_control.runtime.codes import FollowerCode
+from pkm_control.runtime.cycles import Command, ControlLoop
 from pkm_control.runtime.config import OPTION_SPECS, FollowerConfig, JointLimits
-from pkm_control.runtime.feed import FeedScale, limit_verdict, segment_peaks
-from pkm_control.runtime.feedback import FeedbackMonitor, range_verdict
+from pkm_control.runtime.feed import limit_verdict, segment_peaks
+from pkm_control.runtime.feedback import range_verdict
+from pkm_control.runtime.intake import FeedbackIntake
+from pkm_control.runtime.playback import Event, Playback
 from pkm_control.runtime.setpoint import SetpointTrajectory, validate_setpoint
 from pkm_control.runtime.status import FollowerStatus, trajectory_status
 from pkm_control.runtime.stream import CommandStream, Mode
@@ -68,23 +70,6 @@ __all__ = ['Command', 'TrajectoryFollower']
 State = TrajectoryState
 Code = FollowerCode
 _OPTIONS = frozenset(spec.name for spec in OPTION_SPECS)
-
-
-class Command(NamedTuple):
-    """One command sample.
-
-    :param cycle: Control cycle index since the follower started commanding.
-    :param time: Follower time the sample is for (s): origin + cycle * period.
-    :param position: (m) per slider, internal order.
-    :param velocity: (m/s) per slider.
-    :param acceleration: (m/s^2) per slider.
-    """
-
-    cycle: int
-    time: float
-    position: tuple
-    velocity: tuple
-    acceleration: tuple
 
 
 class _Part:
@@ -113,23 +98,23 @@ class TrajectoryFollower:
      tracking_deviation_max) = (_Part('tracking') for _ in range(6))
     catch_up_cycles, last_tick_cycles, skipped_time = (_Part('clock') for _ in range(3))
     ruckig_recoveries, last_ruckig_error = _Part('stream'), _Part('stream')
+    # The setpoint followed (or None) and its clock (FeedScale: tau, s, s').
+    setpoint, feed = _Part('playback'), _Part('playback')
 
     def __init__(self, config: FollowerConfig):
         self.config = config
         self.stream = CommandStream(config)
-        self.feed = FeedScale(config.control_period)
-        self._peaks = None
-        self._held = False     # ~/hold asks for scale 0
-        self._start_scale = 1.0
-        self._feed_started = False  # the feed clock runs (tau, s) for the setpoint played
+        self.playback = Playback(config.control_period)
         self.clock = ControlClock(config.control_period)
         self.history = CommandHistory()
-        self.monitor = FeedbackMonitor(config.joint_names)
         self.tracking = TrackingMetrics(config.geometry)
+        self.intake = FeedbackIntake(config.joint_names, self.clock, self.stream, self.history,
+                                     self.tracking)
+        self.monitor = self.intake.monitor
+        self.loop = ControlLoop(self.clock, self.stream, self.playback, self.history,
+                                self.tracking, self._fault, self._on_event, self._on_rest)
         self.state = State.IDLE
-        self._seeded = False
         self._last_tick = None
-        self._setpoint: Optional[SetpointTrajectory] = None
         self.fault_code = ''
         self.last_fault = ''
         self.setpoints_received = self.setpoints_accepted = self.setpoints_refused = 0
@@ -142,11 +127,6 @@ class TrajectoryFollower:
     def origin(self) -> float:
         """Follower time of control cycle 0 (s); 0.0 before the first command."""
         return 0.0 if self.clock.origin is None else self.clock.origin
-
-    @property
-    def setpoint(self) -> Optional[SetpointTrajectory]:
-        """The setpoint being followed, or None."""
-        return self._setpoint
 
     def at_rest(self) -> bool:
         """True when the command is not moving (idle, holding, or a settled fault)."""
@@ -181,13 +161,12 @@ class TrajectoryFollower:
     @property
     def feed_scale(self) -> float:
         """The feed scale s of the current command (0 when nothing plays)."""
-        return self.feed.scale if self.stream.mode is Mode.PLAY else 0.0
+        return self.playback.scale if self.stream.mode is Mode.PLAY else 0.0
 
     def _retarget(self) -> None:
         """The scale asked for: 0 on hold or stop, else the override."""
-        self.feed.target = 0.0 if self._held or self.state is State.STOPPING \
-            else self.config.feed_override
-        if self.state is State.PAUSED and self.feed.target > 0.0:
+        target = self.playback.retarget(self.state is State.STOPPING, self.config.feed_override)
+        if self.state is State.PAUSED and target > 0.0:
             self._set_state(State.MOVING)
 
     # ----------------------------------------------------------- requests
@@ -220,30 +199,11 @@ class TrajectoryFollower:
         if not verdict.ok:
             self.refuse(verdict)
             return verdict
-        peaks = segment_peaks(setpoint) if peaks is None else peaks
-        start = setpoint.start_time
-        # A start in the past (stamped by the sender, delivered later) starts now.
-        setpoint.start_time = now if start is None or start < now else start
-        p0, v0, a0 = setpoint.sample(0.0)
         self._retarget()
-        # A setpoint that starts at rest may start held; a moving one at the override.
-        moving_start = any(v0) or any(a0)
-        s0 = self.feed.target if not moving_start else max(self.config.feed_override, 1.0)
-        s0 = min(s0, 1.0)
-        target = (p0, (v0[0] * s0, v0[1] * s0), (a0[0] * s0 * s0, a0[1] * s0 * s0))
-        joining = not self.stream.at(target)
-        if joining:
-            try:
-                self.stream.start_join(target, self.config.limits)
-            except (RuntimeError, ValueError) as error:
-                verdict = Outcome(Code.RUCKIG_ERROR, f'no join to the setpoint\'s start: '
-                                                     f'{" ".join(str(error).split())[:200]}')
-                self.refuse(verdict)
-                return verdict
-        self._setpoint, self._peaks, self._start_scale = setpoint, peaks, s0
-        self._feed_started = False
-        if not joining:
-            self.stream.start_playing()
+        verdict = self.playback.start(setpoint, now, self.stream, self.config, peaks)
+        if not verdict.ok:
+            self.refuse(verdict)
+            return verdict
         self.tracking.start()
         self._set_state(State.MOVING)
         self.setpoints_accepted += 1
@@ -256,7 +216,7 @@ class TrajectoryFollower:
         self._changed = True
 
     def _may_accept(self) -> Outcome:
-        if not self._seeded:
+        if not self.intake.seeded:
             return Outcome(CommonCode.NO_FEEDBACK, 'no joint_states received yet: the start state '
                                              'is unknown')
         if self.state is State.FAULT:
@@ -281,7 +241,7 @@ class TrajectoryFollower:
             self._set_state(State.STOPPING)
             self._retarget()
             return Outcome(OK.code, 'stopping along the path')
-        self._setpoint = None
+        self.playback.clear()
         if mode in (Mode.JOIN, Mode.BRAKE):
             self.stream.enter_brake()
             self._set_state(State.STOPPING)
@@ -293,15 +253,15 @@ class TrajectoryFollower:
         """Feed hold: the scale to 0 along the path, then PAUSED; :meth:`resume` goes on."""
         if self.state not in (State.MOVING, State.PAUSED):
             return Outcome(Code.NOT_PLAYING, f'nothing to hold (state {self.state})')
-        self._held = True
+        self.playback.held = True
         self._retarget()
         return Outcome(OK.code, 'paused' if self.state is State.PAUSED else 'holding on the path')
 
     def resume(self, now: float) -> Outcome:
         """Leave a feed hold: the scale back to the feed override."""
-        if not self._held and self.state is not State.PAUSED:
+        if not self.playback.held and self.state is not State.PAUSED:
             return Outcome(Code.NOT_PLAYING, f'no hold to resume (state {self.state})')
-        self._held = False
+        self.playback.held = False
         self._retarget()
         if self.config.feed_override == 0.0:
             return Outcome(OK.code, 'resumed, but feed_override is 0: still paused')
@@ -314,7 +274,7 @@ class TrajectoryFollower:
         if self.state is State.STOPPING:
             return Outcome(Code.STILL_STOPPING, 'still braking; reset once holding')
         if self.state is State.HOLDING:
-            self._held = False
+            self.playback.held = False
             self._set_state(State.IDLE)
             return Outcome(OK.code, 'idle')
         if not self.at_rest():
@@ -327,12 +287,12 @@ class TrajectoryFollower:
             return verdict
         # Axes may have moved while faulted (a following-error fault means
         # they were not where commanded): start again from where they are.
-        verdict = self._seed(positions, velocities)
+        verdict = self.intake.seed(positions, velocities, self.config)
         if not verdict.ok:
             self._fault(verdict.code, verdict.reason)
             return verdict
         self.tracking.following_error = 0.0
-        self._held = False
+        self.playback.held = False
         self.fault_code = ''
         self._set_state(State.IDLE)
         return Outcome(OK.code, 'idle')
@@ -346,23 +306,14 @@ class TrajectoryFollower:
         :param stamp: Measurement time (s, follower clock), or None; a stamp
             that does not advance makes the sample stale (frozen feedback).
         """
-        verdict = self.monitor.accept(now, names, positions, velocities, stamp)
-        if not verdict.ok:
-            return verdict
-        position, velocity = self.monitor.measured
-        if not self._seeded:
-            verdict = self._seed(position, velocity)
-            if not verdict.ok:
-                self._fault(verdict.code, verdict.reason)
+        first = not self.intake.seeded
+        verdict, fault = self.intake.take(now, names, positions, velocities, stamp,
+                                          self.config)
+        if fault is not None and (first or self.state is not State.FAULT):
+            self._fault(fault.code, fault.reason)
+        if first and verdict.ok:
             self._changed = True
-            return OK
-        command = self.history.at(stamp if stamp is not None else now, now, self.clock,
-                                  self.stream.velocity)
-        if command is not None:
-            excess = self.tracking.follow(position, command, self.config)
-            if excess and self.state is not State.FAULT:
-                self._fault(Code.FOLLOWING_ERROR, excess)
-        return OK
+        return verdict
 
     def feedback_age(self, now: float) -> float:
         """Seconds since the last fresh feedback sample (inf if none)."""
@@ -371,22 +322,6 @@ class TrajectoryFollower:
     def feedback_fresh(self, now: float) -> bool:
         """True if the last fresh sample is within feedback_timeout."""
         return self.monitor.fresh(now, self.config.feedback_timeout)
-
-    def _seed(self, positions, velocities) -> Outcome:
-        """Start commanding from a measured state (m, m/s); brake if it moves.
-
-        :return: OK, or FEEDBACK_OUT_OF_RANGE / JOINT_RANGE when the axes are
-            outside the range or cannot stop inside it.
-        """
-        self.stream.seed(positions, velocities, self.config.limits)
-        # A jump of the command to where the axes are: old history is void.
-        self.history.restart(self.clock.cycle + 1)
-        self._seeded = True
-        verdict = range_verdict(self.config, positions)
-        if not verdict.ok:
-            return Outcome(Code.FEEDBACK_OUT_OF_RANGE, verdict.reason)
-        return self.stream.check_brake(self.config, *self.stream.state(),
-                                       what='the measured state')
 
     # ----------------------------------------------------------- control
     def tick(self, now: float) -> Optional[Command]:
@@ -402,102 +337,40 @@ class TrajectoryFollower:
         """
         self.last_tick_commands = []
         previous_tick, self._last_tick = self._last_tick, now
-        if not self._seeded:
+        if not self.intake.seeded:
             return None
-        clock = self.clock
-        cycles, skipped = clock.due(now)
+        cycles = self.loop.due(now)
         if cycles <= 0:
             return None
-        if skipped:
-            # A very long stall of the caller: the setpoint's clock pauses
-            # too, so the stall delays the motion rather than making it lag;
-            # stamps before the stall no longer map onto cycles.
-            if self._setpoint is not None and not self._feed_started:
-                self._setpoint.start_time += skipped
-            self.history.restart(clock.cycle + 1)
         if self.monitor.timed_out(previous_tick, now, self.config.feedback_timeout) and \
                 self.state is not State.FAULT:
             self._fault(Code.FEEDBACK_TIMEOUT, self.monitor.silence(now, self.config))
-        commands = self.last_tick_commands
-        for _ in range(cycles):
-            self._run_cycle()
-            commands.append(Command(clock.cycle, clock.time_of(clock.cycle),
-                                    *self.stream.state()))
-        return commands[-1]
+        self.loop.run(cycles, self.config, self.last_tick_commands)
+        return self.last_tick_commands[-1]
 
-    def _run_cycle(self):
-        # The current state is the command for cycle k (time t - dt); this
-        # update produces cycle k + 1, for time t.
-        clock, stream = self.clock, self.stream
-        t = clock.time_of(clock.cycle + 1)
-        reference = self._reference(t) if stream.mode is Mode.PLAY else None
-        result, fault = stream.step(reference, self.config)
-        if fault is not None:
-            self._fault(fault.code, fault.reason)
-        if result is not None:
-            playing = stream.mode is Mode.PLAY
-            stream.commit()
-            if stream.joined():
-                # The join landed on the setpoint's start state at time t:
-                # its clock starts here (or later, for a future stamp).
-                self._setpoint.start_time = max(self._setpoint.start_time, t)
-                stream.start_playing()
-            elif playing:
-                self._after_play(t)
-        clock.cycle += 1
-        self.history.append(stream.position)
-        if stream.mode is Mode.BRAKE and result == Result.Finished:
-            stream.enter_hold()
-            if self.state is State.STOPPING:
-                self._set_state(State.HOLDING)
-            else:
-                self._changed = True
-
-    def _reference(self, t: float):
-        """The setpoint's state for the cycle at time ``t`` (s): at tau, scaled by s."""
-        setpoint, feed = self._setpoint, self.feed
-        if not self._feed_started:
-            if t < setpoint.start_time and not any(setpoint.sample(0.0)[1]):
-                return setpoint.sample(0.0)  # waiting at rest for its start time
-            # Playback's first cycle: tau on the setpoint's clock (a start
-            # between cycles gives a fraction of a period).
-            feed.start(max(t - setpoint.start_time, 0.0), self._start_scale)
-            self._feed_started = True
-        else:
-            feed.advance(self.config.limits, self._peaks)
-        q, dq, ddq = setpoint.sample(feed.tau)
-        s, rate = feed.scale, feed.rate
-        s2 = s * s
-        return (q, (dq[0] * s, dq[1] * s),
-                (ddq[0] * s2 + dq[0] * rate, ddq[1] * s2 + dq[1] * rate))
-
-    def _after_play(self, t: float) -> None:
-        """Progress, the end of the setpoint, and the pauses of a playback cycle."""
-        setpoint, feed = self._setpoint, self.feed
-        if not self._feed_started:
-            return
-        tau = feed.tau
-        self.tracking.measure(setpoint, min(tau, setpoint.duration), self.stream.position,
-                              self.clock.period)
-        if tau >= setpoint.duration:
-            self.tracking.finish()
-            self._setpoint = None
+    def _on_event(self, event: Event) -> None:
+        """A playback cycle reached the setpoint's end, or the scale settled at 0."""
+        if event is Event.END or self.state is State.STOPPING:
+            # At the setpoint's end, or stopped on the path by ~/stop.
+            stopping = self.state is State.STOPPING
+            self.playback.clear()
             self.stream.enter_hold()
-            self._set_state(State.HOLDING if self.state is State.STOPPING else State.IDLE)
-            return
-        if feed.target == 0.0 and feed.settled():
-            if self.state is State.STOPPING:
-                self._setpoint = None
-                self.stream.enter_hold()
-                self._set_state(State.HOLDING)
-            elif self.state is State.MOVING:
-                self._set_state(State.PAUSED)
+            self._set_state(State.HOLDING if stopping else State.IDLE)
+        elif self.state is State.MOVING:
+            self._set_state(State.PAUSED)
+
+    def _on_rest(self) -> None:
+        """A brake came to rest: holding after ~/stop (a fault stays a fault)."""
+        if self.state is State.STOPPING:
+            self._set_state(State.HOLDING)
+        else:
+            self._changed = True
 
     def _fault(self, code: FollowerCode, reason: str):
         self.fault_code = code
         self.last_fault = f'{code}: {reason}'
-        self._setpoint = None
-        self._held = False
+        self.playback.clear()
+        self.playback.held = False
         if self.stream.mode in (Mode.JOIN, Mode.PLAY, Mode.BRAKE):
             self.stream.enter_brake()
         elif self.stream.mode is Mode.NONE:
@@ -516,7 +389,7 @@ class TrajectoryFollower:
 
     def command(self) -> Optional[tuple]:
         """Current commanded (positions, velocities, accelerations), or None."""
-        return self.stream.state() if self._seeded else None
+        return self.stream.state() if self.intake.seeded else None
 
     def status(self, now: float) -> FollowerStatus:
         """Snapshot for trajectory_status (see :func:`runtime.status.trajectory_status`)."""

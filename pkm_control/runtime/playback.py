@@ -1,0 +1,149 @@
+"""Playback of one setpoint: its start, its clock tau and scale s, each cycle's state (no ROS).
+
+:class:`Playback` owns the setpoint being played, its peaks and the
+:class:`~pkm_control.runtime.feed.FeedScale` (tau, s, s').  It starts a
+setpoint (the command stream's join to its start state, at the scale it
+starts with), gives each playback cycle's reference (the setpoint sampled at
+tau, scaled by s), and after each cycle's update lands the join on the
+setpoint's clock or reports what playback reached (:class:`Event`).  The
+follower keeps the state machine: it turns those events into states.
+
+The commanded joint state at setpoint time tau and scale s (q', q'' by tau):
+
+    position q(tau),   velocity q' s,   acceleration q'' s^2 + q' s'
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Optional
+
+from pkm_control.outcome import OK, Outcome
+from pkm_control.runtime.codes import FollowerCode
+from pkm_control.runtime.feed import FeedScale, SegmentPeaks, segment_peaks
+from pkm_control.runtime.setpoint import SetpointTrajectory
+from pkm_control.runtime.stream import Mode
+
+__all__ = ['Event', 'Playback']
+
+
+class Event(enum.Enum):
+    """What a playback cycle reached (for the follower's state machine)."""
+
+    NONE = 'none'    # nothing new
+    END = 'end'      # tau reached the setpoint's end: the command holds there
+    STILL = 'still'  # the scale settled at 0 (hold, override 0 or ~/stop): still on the path
+
+
+class Playback:
+    """The setpoint played, and its clock (see module doc).
+
+    :param period: The control period (s).
+    """
+
+    def __init__(self, period: float):
+        self.feed = FeedScale(period)
+        self.setpoint: Optional[SetpointTrajectory] = None
+        self.peaks: Optional[SegmentPeaks] = None
+        self.held = False            # ~/hold asks for scale 0
+        self._start_scale = 1.0
+        self.started = False         # the feed clock runs (tau, s) for the setpoint played
+
+    @property
+    def scale(self) -> float:
+        """The feed scale s of the current command."""
+        return self.feed.scale
+
+    def retarget(self, stopping: bool, override: float) -> float:
+        """The scale asked for: 0 on hold or stop, else ``override``; returned."""
+        self.feed.target = 0.0 if self.held or stopping else override
+        return self.feed.target
+
+    def clear(self) -> None:
+        """Nothing plays any more."""
+        self.setpoint = None
+
+    def start(self, setpoint: SetpointTrajectory, now: float, stream, config,
+              peaks: Optional[SegmentPeaks] = None) -> Outcome:
+        """Play ``setpoint`` from now (or its start time), the stream joined to it first.
+
+        The join is Ruckig's time-optimal plan to the setpoint's start state
+        (at the scale it will start with), rounded up to whole cycles; none
+        when the command is already there.  The scale's target must be set
+        (:meth:`retarget`) before.
+
+        :return: OK, or RUCKIG_ERROR when no join can be planned (nothing
+            changes then but the setpoint's start time).
+        """
+        peaks = segment_peaks(setpoint) if peaks is None else peaks
+        start = setpoint.start_time
+        # A start in the past (stamped by the sender, delivered later) starts now.
+        setpoint.start_time = now if start is None or start < now else start
+        p0, v0, a0 = setpoint.sample(0.0)
+        # A setpoint that starts at rest may start held; a moving one at the override.
+        moving_start = any(v0) or any(a0)
+        s0 = self.feed.target if not moving_start else max(config.feed_override, 1.0)
+        s0 = min(s0, 1.0)
+        target = (p0, (v0[0] * s0, v0[1] * s0), (a0[0] * s0 * s0, a0[1] * s0 * s0))
+        joining = not stream.at(target)
+        if joining:
+            try:
+                stream.start_join(target, config.limits)
+            except (RuntimeError, ValueError) as error:
+                return Outcome(FollowerCode.RUCKIG_ERROR,
+                               f'no join to the setpoint\'s start: '
+                               f'{" ".join(str(error).split())[:200]}')
+        self.setpoint, self.peaks, self._start_scale = setpoint, peaks, s0
+        self.started = False
+        if not joining:
+            stream.start_playing()
+        return OK
+
+    def delay(self, seconds: float) -> None:
+        """Shift a setpoint not yet started by ``seconds`` (a long stall of the caller)."""
+        if self.setpoint is not None and not self.started:
+            self.setpoint.start_time += seconds
+
+    def reference(self, t: float, limits):
+        """The setpoint's state (p, v, a) for the cycle at time ``t`` (s): at tau, scaled by s."""
+        setpoint, feed = self.setpoint, self.feed
+        if not self.started:
+            if t < setpoint.start_time and not any(setpoint.sample(0.0)[1]):
+                return setpoint.sample(0.0)  # waiting at rest for its start time
+            # Playback's first cycle: tau on the setpoint's clock (a start
+            # between cycles gives a fraction of a period).
+            feed.start(max(t - setpoint.start_time, 0.0), self._start_scale)
+            self.started = True
+        else:
+            feed.advance(limits, self.peaks)
+        q, dq, ddq = setpoint.sample(feed.tau)
+        s, rate = feed.scale, feed.rate
+        s2 = s * s
+        return (q, (dq[0] * s, dq[1] * s),
+                (ddq[0] * s2 + dq[0] * rate, ddq[1] * s2 + dq[1] * rate))
+
+    def commit(self, t: float, stream, tracking, period: float) -> Event:
+        """Commit the cycle's update (for time ``t``, s); land a join, measure playback.
+
+        :param tracking: The :class:`~pkm_control.runtime.tracking.TrackingMetrics`.
+        :param period: The control period (s).
+        """
+        playing = stream.mode is Mode.PLAY
+        stream.commit()
+        if stream.joined():
+            # The join landed on the setpoint's start state at time t:
+            # its clock starts here (or later, for a future stamp).
+            self.setpoint.start_time = max(self.setpoint.start_time, t)
+            stream.start_playing()
+            return Event.NONE
+        if not playing or not self.started:
+            return Event.NONE
+        setpoint, feed = self.setpoint, self.feed
+        tau = feed.tau
+        tracking.measure(setpoint, min(tau, setpoint.duration), stream.position, period)
+        if tau >= setpoint.duration:
+            tracking.finish()
+            return Event.END
+        if feed.target == 0.0 and feed.settled():
+            return Event.STILL
+        return Event.NONE
