@@ -64,6 +64,8 @@ class Rig:
         self.setpoints = node.create_publisher(JointTrajectory, 'joint_setpoints', 10)
         self.stop_client = node.create_client(Trigger, 'trajectory_node/stop')
         self.reset_client = node.create_client(Trigger, 'trajectory_node/reset')
+        self.hold_client = node.create_client(Trigger, 'trajectory_node/hold')
+        self.resume_client = node.create_client(Trigger, 'trajectory_node/resume')
         self.set_client = node.create_client(SetParameters, 'trajectory_node/set_parameters')
 
     def _on_command(self, msg):
@@ -114,11 +116,13 @@ class Rig:
     def wait_status(self, predicate, timeout=10.0):
         return wait_for(lambda: bool(self.statuses) and predicate(*self.status()), timeout)
 
-    def send(self, times, positions, velocities, names=NAMES):
+    def send(self, times, positions, velocities, names=NAMES, accelerations=None):
         msg = JointTrajectory(joint_names=list(names))
-        for t, p, v in zip(times, positions, velocities):
+        rows = accelerations if accelerations is not None else [()] * len(times)
+        for t, p, v, a in zip(times, positions, velocities, rows):
             point = JointTrajectoryPoint(positions=[float(x) for x in p],
-                                         velocities=[float(x) for x in v])
+                                         velocities=[float(x) for x in v],
+                                         accelerations=[float(x) for x in a])
             sec = int(math.floor(t))
             point.time_from_start = Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))
             msg.points.append(point)
@@ -172,12 +176,78 @@ def smooth_move(start, end, duration, samples=51):
     return t, np.asarray(start) + np.outer(shape, delta), np.outer(rate, delta)
 
 
+def limit_move(start, end, step=0.02):
+    """Rest-to-rest straight move using every limit fully (7-phase jerk-limited profile).
+
+    Computed here by hand with the path limits of the binding joints (both
+    joints have the same limits on this machine); knots at the phase
+    boundaries and every <= ``step`` s, each phase one cubic: the quintic of
+    the knots (positions, velocities, accelerations) is the profile exactly.
+    """
+    delta = np.subtract(end, start).astype(float)
+    length = float(np.linalg.norm(delta))
+    u = float(np.abs(delta).max()) / length
+    vs, acc, jerk = (LIMITS[k] / u for k in ('velocity', 'acceleration', 'jerk'))
+    tj, ta = acc / jerk, vs / acc - acc / jerk
+    tv = length / vs - (ta + 2 * tj)
+    assert ta >= 0.0 and tv >= 0.0
+    t, x, v, a = 0.0, 0.0, 0.0, 0.0
+    times, states = [0.0], [(0.0, 0.0, 0.0)]
+    for j, duration in ((jerk, tj), (0.0, ta), (-jerk, tj), (0.0, tv), (-jerk, tj),
+                        (0.0, ta), (jerk, tj)):
+        pieces = max(1, int(math.ceil(duration / step - 1e-9))) if duration > 0 else 0
+        for _ in range(pieces):
+            h = duration / pieces
+            x, v, a = x + v * h + a * h * h / 2 + j * h ** 3 / 6, v + a * h + j * h * h / 2, \
+                a + j * h
+            t += h
+            times.append(t)
+            states.append((x, v, a))
+    states = np.array(states)
+    states[-1] = (length, 0.0, 0.0)
+    d = delta / length
+    return (np.array(times), np.asarray(start) + np.outer(states[:, 0], d),
+            np.outer(states[:, 1], d), np.outer(states[:, 2], d))
+
+
+def quintic_hermite(times, positions, velocities, accelerations, t):
+    """The test's own quintic Hermite of the knots at times ``t`` (s): positions (m).
+
+    Basis functions of the textbook quintic Hermite in the segment's fraction.
+    """
+    times = np.asarray(times)
+    i = np.clip(np.searchsorted(times, t, side='right') - 1, 0, len(times) - 2)
+    h = (times[i + 1] - times[i])[:, None]
+    f = ((t - times[i])[:, None]) / h
+    p0, p1 = positions[i], positions[i + 1]
+    v0, v1 = velocities[i] * h, velocities[i + 1] * h
+    a0, a1 = accelerations[i] * h * h, accelerations[i + 1] * h * h
+    f2, f3, f4, f5 = f ** 2, f ** 3, f ** 4, f ** 5
+    return ((1 - 10 * f3 + 15 * f4 - 6 * f5) * p0 + (f - 6 * f3 + 8 * f4 - 3 * f5) * v0
+            + (f2 / 2 - 1.5 * f3 + 1.5 * f4 - f5 / 2) * a0
+            + (10 * f3 - 15 * f4 + 6 * f5) * p1 + (-4 * f3 + 7 * f4 - 3 * f5) * v1
+            + (f3 / 2 - f4 + f5 / 2) * a1)
+
+
+def curved_move(start, delta, duration, samples=61):
+    """A curved rest-to-rest setpoint with exact knots: rho1 = S(x), rho2 = S(x)^2 (x = t/T)."""
+    t = np.linspace(0.0, duration, samples)
+    x = t / duration
+    shape = x ** 3 * (10 - 15 * x + 6 * x * x)
+    rate = 30 * x * x * (1 - x) ** 2 / duration
+    curve = 60 * x * (1 - x) * (1 - 2 * x) / duration ** 2
+    p = np.stack([shape, shape ** 2], axis=1) * delta + np.asarray(start)
+    v = np.stack([rate, 2 * shape * rate], axis=1) * delta
+    a = np.stack([curve, 2 * rate ** 2 + 2 * shape * curve], axis=1) * delta
+    return t, p, v, a
+
+
 def jump(start, end, duration=0.01):
     """Two knots far apart, at rest: needs every limit (an infeasible setpoint)."""
     return [0.0, duration], [start, end], [(0.0, 0.0), (0.0, 0.0)]
 
 
-def assert_stream_within_limits(messages, what):
+def assert_stream_within_limits(messages, what, tolerance=LIMIT_TOLERANCE):
     stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
                        for m in messages], dtype=np.int64)
     steps = np.diff(stamps)
@@ -194,7 +264,7 @@ def assert_stream_within_limits(messages, what):
     for name, values in (('velocity', d1), ('acceleration', d2), ('jerk', d3),
                          ('velocity', velocity)):
         worst = float(np.abs(values).max())
-        assert worst <= LIMITS[name] * (1.0 + LIMIT_TOLERANCE), f'{what}: {name} {worst!r}'
+        assert worst <= LIMITS[name] * (1.0 + tolerance), f'{what}: {name} {worst!r}'
     return [float(np.abs(x).max()) / LIMITS[n]
             for x, n in ((d1, 'velocity'), (d2, 'acceleration'), (d3, 'jerk'))]
 
@@ -214,8 +284,16 @@ def test_status_and_diagnostics_describe_the_node(rig):
 
 
 def test_motion_at_the_limits_start_to_end(rig):
-    first = rig.command_count()
+    # A jump (two knots 10 ms apart) is refused, nothing moves; the same
+    # move timed to use every limit fully (quintic knots) is played.
+    count = len(rig.statuses)
     rig.send(*jump(START, (0.9, 0.3)))
+    assert rig.wait_event('BEYOND_LIMITS', count)
+    assert rig.state() == 'idle'
+    assert tuple(rig.last_command().position) == pytest.approx(START, abs=1e-12)
+    first = rig.command_count()
+    times, positions, velocities, accelerations = limit_move(START, (0.9, 0.3))
+    rig.send(times, positions, velocities, accelerations=accelerations)
     assert rig.wait_state('moving', 5.0)
     assert rig.wait_state('idle', 10.0)
     commands = rig.commands_since(first)
@@ -239,13 +317,13 @@ def test_stop_then_reset_over_services(rig):
     assert held != pytest.approx((0.3, 0.9), abs=1e-3)   # it did stop on the way
     # Holding: setpoints refused until reset, with the reason in the status.
     count = len(rig.statuses)
-    rig.send(*smooth_move(held, (0.3, 0.9), 1.0))
+    rig.send(*smooth_move(held, (0.3, 0.9), 3.0))
     assert rig.wait_event('STOPPED', count)
     assert rig.state() == 'holding'
     response = rig.trigger(rig.reset_client)
     assert response.success and response.message == 'idle', response.message
     assert rig.wait_state('idle')
-    rig.send(*smooth_move(held, (0.3, 0.9), 1.0))
+    rig.send(*smooth_move(held, (0.3, 0.9), 3.0))
     assert rig.wait_state('moving', 5.0) and rig.wait_state('idle', 10.0)
     assert tuple(rig.last_command().position) == pytest.approx((0.3, 0.9), abs=1e-9)
 
@@ -270,7 +348,7 @@ def test_bad_setpoints_are_refused_and_the_node_keeps_running(rig):
         assert rig.node.alive()
     assert rig.status()[2]['state'] == 'idle'
     assert tuple(rig.last_command().position) == pytest.approx(here, abs=1e-12)  # no motion
-    rig.send(*smooth_move(here, (0.6, 0.6), 0.8))
+    rig.send(*smooth_move(here, (0.6, 0.6), 2.0))
     assert rig.wait_state('moving', 5.0) and rig.wait_state('idle', 10.0)
 
 
@@ -279,8 +357,10 @@ def test_parameters_are_checked_at_run_time(rig):
     assert not result.successful and 'max_following_error' in result.reason
     result = rig.set_parameter('max_joint_jerk', [20.0, 0.0])
     assert not result.successful and 'max_joint_jerk' in result.reason
-    assert rig.set_parameter('lookahead', 0.04).successful
-    assert rig.set_parameter('lookahead', 0.05).successful
+    assert rig.set_parameter('feed_override', 0.8).successful
+    assert rig.set_parameter('feed_override', 1.0).successful
+    result = rig.set_parameter('feed_override', 1.6)
+    assert not result.successful and 'feed_override' in result.reason and '1.5' in result.reason
 
 
 def test_watchdog_fault_when_feedback_stops_then_reset(rig):
@@ -311,6 +391,41 @@ def test_watchdog_fault_when_feedback_stops_then_reset(rig):
     assert response.success, response.message
     assert rig.wait_state('idle')
     held = tuple(rig.last_command().position)
-    rig.send(*smooth_move(held, (0.9, 0.9), 1.0))
+    rig.send(*smooth_move(held, (0.9, 0.9), 3.0))
     assert rig.wait_state('moving', 5.0) and rig.wait_state('idle', 10.0)
     assert tuple(rig.last_command().position) == pytest.approx((0.9, 0.9), abs=1e-9)
+
+
+def test_hold_resume_and_feed_override_stay_on_the_path(rig):
+    here = tuple(rig.last_command().position)
+    times, positions, velocities, accelerations = curved_move(here, (-0.3, -0.3), 4.0)
+    first = rig.command_count()
+    rig.send(times, positions, velocities, accelerations=accelerations)
+    assert rig.wait_state('moving', 5.0)
+    assert wait_for(lambda: abs(rig.last_command().velocity[0]) > 0.05, 5.0)
+    response = rig.trigger(rig.hold_client)
+    assert response.success, response.message
+    assert rig.wait_state('paused', 5.0)
+    paused = tuple(rig.last_command().position)
+    time.sleep(0.3)
+    assert tuple(rig.last_command().position) == paused       # stopped ...
+    assert paused != pytest.approx(tuple(positions[-1]), abs=1e-3)  # ... on the way
+    response = rig.trigger(rig.resume_client)
+    assert response.success, response.message
+    assert rig.wait_state('moving', 5.0)
+    time.sleep(0.3)
+    assert rig.set_parameter('feed_override', 0.5).successful
+    time.sleep(0.6)
+    assert rig.set_parameter('feed_override', 1.0).successful
+    assert rig.wait_state('idle', 20.0)
+    assert tuple(rig.last_command().position) == pytest.approx(tuple(positions[-1]), abs=1e-9)
+    commands = rig.commands_since(first)
+    assert_stream_within_limits(commands, 'hold, resume, override', tolerance=0.01)
+    # Every command is the setpoint at some time: the test's own quintic
+    # Hermite of the knots sent, on a dense grid.
+    grid = np.linspace(0.0, times[-1], 40001)
+    path = quintic_hermite(times, positions, velocities, accelerations, grid)
+    q = np.array([c.position for c in commands])
+    off = max(float(np.linalg.norm(path - point, axis=1).min()) for point in q)
+    resolution = 0.5 * float(np.linalg.norm(velocities, axis=1).max()) * (grid[1] - grid[0])
+    assert off <= resolution + 1e-9, (off, resolution)
