@@ -1,0 +1,115 @@
+"""The feed scale's profile keeps the joints within their limits (runtime.feed, no ROS).
+
+A setpoint that uses the joint velocity and acceleration limits at 90 % is
+played through FeedScale as the follower plays it (q at tau each cycle),
+while the scale is driven through holds, resumes during a hold's slow-down
+and override steps; the command stream's divided differences (velocity,
+acceleration, jerk from the positions alone) must stay within the limits
+(+1 %, LIMIT_ALLOWANCE).  The known risk: bounds that shrink while s' is
+large (a resume during the slow-down raises the scale the bounds are for),
+so that Ruckig brakes s' from beyond its new limit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
+
+from pkm_control.runtime.config import JointLimits
+from pkm_control.runtime.feed import LIMIT_ALLOWANCE, FeedScale, segment_peaks
+from pkm_control.runtime.setpoint import SetpointTrajectory
+
+LIMITS = JointLimits((0.5, 0.4), (2.0, 1.5), (20.0, 15.0))
+BOUNDS = np.array([LIMITS.max_velocity, LIMITS.max_acceleration, LIMITS.max_jerk])
+PERIOD = 0.002
+USE = 0.9  # share of the velocity and acceleration limits the setpoint uses
+
+
+def make_setpoint(jerk_use: float, step: float = 0.01) -> SetpointTrajectory:
+    """A rest-to-rest move per joint at USE of V and A, quintic knots every ``step`` (s)."""
+    inp = InputParameter(2)
+    inp.current_position = [0.3, 0.9]
+    inp.target_position = [0.9, 0.4]
+    inp.max_velocity = [USE * v for v in LIMITS.max_velocity]
+    inp.max_acceleration = [USE * a for a in LIMITS.max_acceleration]
+    inp.max_jerk = [jerk_use * j for j in LIMITS.max_jerk]
+    inp.synchronization = Synchronization.No  # each joint reaches its own peaks
+    trajectory = Trajectory(2)
+    assert Ruckig(2).calculate(inp, trajectory) == Result.Working
+    times = np.linspace(0.0, trajectory.duration, math.ceil(trajectory.duration / step) + 1)
+    p, v, a = zip(*(trajectory.at_time(t)[:3] for t in times))
+    return SetpointTrajectory(times, p, v, accelerations=a)
+
+
+def play(setpoint, events, limit=20000):
+    """Positions (m) per cycle, the scale's target set to events[k] at cycle k."""
+    peaks = segment_peaks(setpoint)
+    feed = FeedScale(PERIOD)
+    feed.start(0.0, 1.0)
+    positions = [setpoint.position(0.0)]
+    for k in range(1, limit):
+        if k in events:
+            feed.target = events[k]
+        feed.advance(LIMITS, peaks)
+        positions.append(setpoint.position(feed.tau))
+        if feed.tau >= setpoint.duration:
+            break
+    else:
+        pytest.fail(f'the setpoint did not end within {limit} cycles')
+    return np.array(positions)
+
+
+def usage(positions):
+    """(3, 2): max |divided difference| of order 1, 2, 3 per joint over the limit."""
+    return np.array([np.abs(np.diff(positions, n=order, axis=0)).max(axis=0)
+                     / PERIOD ** order / BOUNDS[order - 1] for order in (1, 2, 3)])
+
+
+def check(positions, what):
+    ratio = usage(positions)
+    worst = np.unravel_index(np.argmax(ratio), ratio.shape)
+    assert ratio.max() <= 1.0 + LIMIT_ALLOWANCE, (
+        f'{what}: joint {worst[1]} {("velocity", "acceleration", "jerk")[worst[0]]} at '
+        f'{ratio.max():.4f} of its limit')
+    return ratio
+
+
+@pytest.fixture(scope='module', params=[0.5, 0.7], ids=['jerk50', 'jerk70'])
+def setpoint(request):
+    setpoint = make_setpoint(request.param)
+    peaks = segment_peaks(setpoint).peaks.max(axis=1)
+    # The premise: V and A used at 90 %, nothing beyond the limits.
+    assert np.allclose(peaks[0] / BOUNDS[0], USE, atol=1e-3)
+    assert np.all(peaks[1] / BOUNDS[1] > USE - 1e-3)
+    assert np.all(peaks / BOUNDS <= 1.0)
+    return setpoint
+
+
+def test_plain_playback_uses_the_limits_as_planned(setpoint):
+    ratio = check(play(setpoint, {}), 'plain playback')
+    assert ratio[0].max() == pytest.approx(USE, abs=2e-3)
+
+
+@pytest.mark.parametrize('hold', [40, 120, 152, 250, 400, 600, 760])
+def test_resume_during_the_slow_down_of_a_hold(setpoint, hold):
+    for delay in (2, 5, 10, 20, 40, 70, 110):
+        check(play(setpoint, {hold: 0.0, hold + delay: 1.0}),
+              f'hold at cycle {hold}, resume {delay} cycles later')
+
+
+@pytest.mark.parametrize('start', [30, 100, 200, 350, 500, 700])
+def test_override_steps(setpoint, start):
+    for first, second in ((1.5, 0.5), (0.5, 1.5), (1.5, 0.0), (0.1, 1.2), (0.0, 1.5)):
+        for delay in (3, 15, 40):
+            events = {start: first, start + delay: second, start + delay + 60: 1.0}
+            check(play(setpoint, events),
+                  f'override {first} at cycle {start}, {second} {delay} cycles later')
+
+
+def test_hold_from_the_capped_override_then_resume(setpoint):
+    for delay in (5, 30, 90):
+        check(play(setpoint, {1: 1.5, 200: 0.0, 200 + delay: 1.5}),
+              f'override 1.5, hold at cycle 200, resume {delay} cycles later')
