@@ -1035,3 +1035,58 @@ def test_setpoints_of_the_demo_and_a_square_are_the_path(preset, feed):
         for q in ik:
             hit = np.linalg.norm(traj.positions - q, axis=1).min()
             assert hit < 1e-12
+
+
+# config/common.yaml's ik_node section (the guard's values the nodes run with).
+IK_NODE_CONFIG = dict(lambda_min=0.333, lambda_max=3.003, parallel_margin=0.1, serial_margin=0.1,
+                      sample_spacing=1e-3, chord_tolerance=1e-6, feed_rate=0.05,
+                      max_tool_acceleration=0.5, max_tool_jerk=5.0, blend_tolerance=2e-5,
+                      blend_max_angle=1.0472, max_joint_velocity=(0.5, 0.5),
+                      max_joint_acceleration=(2.0, 2.0), max_joint_jerk=(20.0, 20.0))
+
+
+def test_the_audit_square_setpoints_are_the_path_as_the_follower_plays_them():
+    # The outside audit (test_motion_pipeline::test_square_stops_exactly_at_
+    # each_corner): the orthoglide, from the work-area centre around the 0.6 m
+    # square at 0.05 m/s, exact stops.  ~34 setpoints over 57.5 s, so the
+    # intervals last seconds and only the quintic of (p, v, a) holds the
+    # chord: every interval's quintic (the test's own, through its own DK),
+    # 256 points per interval, within chord_tolerance of the polyline.
+    from pkm_control.runtime.config import FollowerConfig, JointLimits
+    from pkm_control.runtime.setpoint import validate_setpoint
+    machine = preset_machine('orthoglide')
+    config = GuardConfig(**IK_NODE_CONFIG)
+    w, h = machine.work_area.width, machine.work_area.height
+    start = np.array([0.5 * w, 0.5 * h])
+    square = np.array([[0.2, 0.2], [0.8, 0.2], [0.8, 0.8], [0.2, 0.8], [0.2, 0.2]])
+    polyline = np.vstack([start, square])
+    verdict = Guard(machine, config).plan_path(start, square)
+    assert verdict.accepted and verdict.exact_stops == 5, verdict.reason
+    traj = verdict.trajectory
+    per = 256
+    joints, _ = audit_interpolation(machine, config, traj,
+                                    lambda p: distance_to_polyline(p, polyline), per)
+    # The follower's curve is this one: the setpoint with its accelerations
+    # (as trajectory_node receives JointTrajectoryPoint.accelerations),
+    # sampled at the same times.
+    follower = FollowerConfig(joint_range=machine.geometry.joint_range,
+                              limits=JointLimits(config.max_joint_velocity,
+                                                 config.max_joint_acceleration,
+                                                 config.max_joint_jerk),
+                              geometry=machine.geometry)
+    times = np.concatenate([(traj.times[:-1, None] + np.linspace(0.0, 1.0, per + 1)[:-1]
+                             * np.diff(traj.times)[:, None]).ravel(), traj.times[-1:]])
+
+    def played(accelerations):
+        setpoint, outcome = validate_setpoint(follower, ('rho1', 'rho2'), traj.times.tolist(),
+                                              traj.positions.tolist(),
+                                              traj.velocities.tolist(),
+                                              accelerations=accelerations)
+        assert outcome.ok, outcome.reason
+        return np.array([setpoint.position(t) for t in times])
+
+    assert np.abs(played(traj.accelerations.tolist()) - joints).max() < 1e-12
+    # What the audit saw (18.7 um off the top edge 35.2 s in): the same knots
+    # without their accelerations, the cubic.  The check above must see it.
+    cubic_w = machine.work_area.to_workpiece(closed_form_dk(machine.geometry, played(None)))
+    assert distance_to_polyline(cubic_w, polyline).max() > 10 * config.chord_tolerance
