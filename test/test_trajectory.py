@@ -769,42 +769,67 @@ def test_axes_that_cannot_stop_inside_the_range_are_a_fault_and_braked():
     assert DRHO < final < DRHO + 0.05
 
 
-def _overshooting_replacement(tolerance):
-    """Rho1 at 0.31 m/s towards its end, replaced by a line that ends exactly at Drho.
+def _overshooting_setpoint(tolerance):
+    """A setpoint past the range end, handed over without validation.
 
-    The replacement has a velocity step and is planned from 5 cm behind.
-    Ruckig's plan to intercept it overshoots the end by ~0.4 mm (found by a
-    random search).
+    validate_setpoint refuses such a setpoint (OUTSIDE_JOINT_RANGE), so no
+    message reaches this: it stands for a caller of the public
+    ``set_trajectory`` (or a planning error) whose command would leave the
+    range.  rho1 goes from rest at 0.9 m at the limits (cruise 0.45 m/s) to
+    rest 5 cm past Drho.  Braking from 0.45 m/s needs 0.073 m, so the
+    per-cycle brake check must act before rho1 passes Drho - 0.073 m.
     """
-    start = (0.824, 0.95)
-    axes = Axes(make(joint_range_tolerance=tolerance), start=start)
-    assert axes.submit(*smooth_move(start, (DRHO - 0.004, 0.67), 1.4)).ok
-    axes.run(0.33)
-    here = axes.commands[-1].position
-    assert axes.submit(*limit_move((here[0] - 0.05, here[1]), (DRHO, 0.81))[:3]).ok
+    cruise = JointLimits((0.45, 0.4), LIMITS.max_acceleration, LIMITS.max_jerk)
+    setpoint = SetpointTrajectory(*limit_move((0.9, 0.6), (DRHO + 0.05, 0.6), cruise)[:3])
+    axes = Axes(make(joint_range_tolerance=tolerance), start=(0.9, 0.6))
+    assert axes.follower.set_trajectory(setpoint, axes.now).ok
     axes.run(until=lambda: axes.follower.state != 'moving', limit=5.0)
     axes.run(until=axes.follower.at_rest, limit=5.0)
     assert_within_limits(axes.commands, what='range')
     return axes, max(c.position[0] for c in axes.commands)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'no feasible scenario found: the old one chased a line with velocity steps (now '
-    'refused); joins land on certified start states, and 360 replacements joined from '
-    'rho1 moving towards its end kept >= 10.9 mm inside; the brake check is still '
-    'covered by test_axes_that_cannot_stop_inside_the_range_are_a_fault_and_braked'))
 def test_tracking_that_would_leave_the_range_is_a_fault_instead():
-    # With a tolerance this large the check does not bind here: the plan goes
-    # past the end (the scenario is real) ...
-    axes, highest = _overshooting_replacement(tolerance=0.1)
+    # With a tolerance this large the check does not bind here: the command
+    # goes past the end (the scenario is real) ...
+    axes, highest = _overshooting_setpoint(tolerance=0.1)
     assert highest > DRHO + 1e-4
     assert axes.follower.state == 'idle'
     # ... and with the default tolerance the follower brakes before that and
     # faults, and no command passes the end by more than the tolerance.
-    axes, highest = _overshooting_replacement(tolerance=1e-4)
+    axes, highest = _overshooting_setpoint(tolerance=1e-4)
     assert axes.follower.fault_code == 'JOINT_RANGE'
     assert 'rho1 could not stop inside the joint range' in axes.follower.last_fault
-    assert highest <= DRHO + 1e-4
+    assert DRHO - 0.01 < highest <= DRHO + 1e-4  # it got close: the check bound
+
+
+@pytest.mark.parametrize('speed', [
+    pytest.param(0.45, marks=pytest.mark.xfail(strict=True, reason=(
+        'follower bug: the join onto a moving start misses it and its last cycle is '
+        'snapped onto the target: from 0.901544 m at 0.409 m/s, -1.85 m/s^2 to '
+        '0.903063 m at 0.45 m/s, 0 m/s^2 (0.7 mm beyond a step at that speed; '
+        'finite-difference velocity 0.759 m/s, +52 %)'))),
+    pytest.param(0.5, marks=pytest.mark.xfail(strict=True, reason=(
+        'follower bug: the join aims at the start trimmed by reachable_target '
+        '(0.4995 m/s), its last cycle is snapped (finite-difference velocity 0.5025 m/s, '
+        '+0.5 %), and the first playback cycle from 0.4995 to the setpoint\'s 0.5 m/s is '
+        'refused: fault BEYOND_LIMITS ("the limits need 1.19 s")')))])
+def test_a_join_onto_a_moving_start_lands_on_it(speed):
+    # A replacement that starts moving (the cruise of a move at the limits,
+    # at ``speed``), joined from rest 0.18 m behind: the join lands on its
+    # start state within the limits, then the setpoint plays to its end.
+    cruise = JointLimits((speed, 0.4), LIMITS.max_acceleration, LIMITS.max_jerk)
+    times, positions, velocities, _ = limit_move((0.6, 0.6), (1.1, 0.6), cruise)
+    first = int(np.argmax(positions[:, 0] >= 0.9))
+    assert velocities[first, 0] == pytest.approx(speed)
+    setpoint = SetpointTrajectory(times[first:] - times[first], positions[first:],
+                                  velocities[first:])
+    axes = Axes(make(), start=(0.72, 0.6))
+    assert axes.follower.set_trajectory(setpoint, axes.now).ok
+    axes.run(until=lambda: axes.follower.state != 'moving', limit=5.0)
+    assert axes.follower.state == 'idle', axes.follower.last_fault
+    assert_within_limits(axes.commands, what='join onto a moving start')
+    assert axes.commands[-1].position == pytest.approx((1.1, 0.6), abs=1e-9)
 
 
 def _replace_ruckig_update(monkeypatch, follower, update):
