@@ -867,10 +867,6 @@ def test_a_ruckig_error_is_retried_without_synchronisation(monkeypatch):
     assert axes.commands[-1].position == pytest.approx((1.1, 0.3), abs=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'follower bug: during playback a Ruckig error twice is reported as BEYOND_LIMITS '
-    '("the setpoint leaves the joint limits ... : [ruckig] simulated error"): '
-    'CommandStream._check maps every RuckigError to BEYOND_LIMITS, not RUCKIG_ERROR'))
 def test_a_ruckig_error_twice_is_a_fault_not_a_crash(monkeypatch):
     axes = Axes(make())
     assert axes.submit(*limit_move(START, (1.1, 0.3))[:3]).ok

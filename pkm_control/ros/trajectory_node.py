@@ -40,9 +40,7 @@ from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREA
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import (LIMIT_SPECS, OPTION_SPECS, TRAJECTORY_NODE_SPECS,
                                         TRAJECTORY_NODE_TABLE, FollowerConfig, JointLimits)
-from pkm_control.runtime.feed import limit_verdict, segment_peaks
 from pkm_control.runtime.follower import TrajectoryFollower
-from pkm_control.runtime.setpoint import validate_setpoint
 
 NODE_NAME = 'trajectory_node'
 DIAGNOSTICS_PERIOD = 1.0  # s
@@ -196,8 +194,8 @@ class TrajectoryNode(Node):
         positions = [p.positions for p in points]
         velocities = [p.velocities for p in points]
         accelerations = [p.accelerations for p in points]
-        verdict = self._submit(list(msg.joint_names), times, positions, velocities,
-                               accelerations, start)
+        verdict = self.follower.submit(self._now(), list(msg.joint_names), times, positions,
+                                       velocities, start, accelerations=accelerations)
         if verdict.ok:
             self.get_logger().info(f'following {len(points)} setpoints over {times[-1]:.3f} s')
             self._publish_status()
@@ -205,28 +203,6 @@ class TrajectoryNode(Node):
             text = f'joint_setpoints refused: {verdict.code}: {verdict.reason}'
             self.get_logger().warn(text)
             self._publish_status(level=1, message=text)  # WARN
-
-    def _submit(self, names, times, positions, velocities, accelerations, start):
-        """Check a setpoint (accelerations too) and its peaks, then hand it to the follower.
-
-        As :meth:`TrajectoryFollower.submit`, which takes no accelerations:
-        the quintic's knots go through :func:`validate_setpoint` here, the
-        limits through :func:`limit_verdict`, and a refusal is counted by the
-        follower as its own.
-        """
-        follower = self.follower
-        setpoint, verdict = validate_setpoint(follower.config, names, times, positions,
-                                              velocities, start_time=start,
-                                              accelerations=accelerations)
-        peaks = None
-        if verdict.ok:
-            peaks = segment_peaks(setpoint)
-            verdict = limit_verdict(follower.config, peaks)
-        if not verdict.ok:
-            follower.setpoints_received += 1
-            follower.refuse(verdict)
-            return verdict
-        return follower.set_trajectory(setpoint, self._now(), peaks)
 
     # ----------------------------------------------------------- services
     def _on_stop(self, request, response):

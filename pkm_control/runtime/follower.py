@@ -171,13 +171,18 @@ class TrajectoryFollower:
 
     # ----------------------------------------------------------- requests
     def submit(self, now: float, names, times, positions, velocities,
-               start_time: Optional[float] = None) -> Outcome:
+               start_time: Optional[float] = None, accelerations=None) -> Outcome:
         """Validate a setpoint (see :func:`validate_setpoint`) and follow it if good.
 
-        A refused setpoint changes nothing: the motion in progress goes on.
+        With ``accelerations`` (m/s^2 per point, or None / empty) the knots
+        are a quintic Hermite's; the segment peaks must then be within the
+        limits (:func:`limit_verdict`).  A refused setpoint changes nothing:
+        the motion in progress goes on.
         """
         setpoint, verdict = validate_setpoint(self.config, names, times, positions,
-                                              velocities, start_time)
+                                              velocities, start_time,
+                                              accelerations=accelerations)
+        peaks = None
         if verdict.ok:
             peaks = segment_peaks(setpoint)
             verdict = limit_verdict(self.config, peaks)

@@ -336,10 +336,9 @@ class CommandStream:
         inp.target_velocity = list(reference[1])
         inp.target_acceleration = list(reference[2])
         inp.minimum_duration = self._dt
-        try:
-            self._retried_update()
-        except (RuckigError, ValueError) as error:
-            return self._beyond(config, reference, ' '.join(str(error).split())[:200])
+        # A Ruckig error (failing again without synchronisation) is not a
+        # verdict on the setpoint: it propagates to step() as RUCKIG_ERROR.
+        self._retried_update()
         out = self._out
         dt = self._dt
         if out.trajectory.duration > dt * (1.0 + CHECK_DURATION_SLACK):
