@@ -803,17 +803,7 @@ def test_tracking_that_would_leave_the_range_is_a_fault_instead():
     assert DRHO - 0.01 < highest <= DRHO + 1e-4  # it got close: the check bound
 
 
-@pytest.mark.parametrize('speed', [
-    pytest.param(0.45, marks=pytest.mark.xfail(strict=True, reason=(
-        'follower bug: the join onto a moving start misses it and its last cycle is '
-        'snapped onto the target: from 0.901544 m at 0.409 m/s, -1.85 m/s^2 to '
-        '0.903063 m at 0.45 m/s, 0 m/s^2 (0.7 mm beyond a step at that speed; '
-        'finite-difference velocity 0.759 m/s, +52 %)'))),
-    pytest.param(0.5, marks=pytest.mark.xfail(strict=True, reason=(
-        'follower bug: the join aims at the start trimmed by reachable_target '
-        '(0.4995 m/s), its last cycle is snapped (finite-difference velocity 0.5025 m/s, '
-        '+0.5 %), and the first playback cycle from 0.4995 to the setpoint\'s 0.5 m/s is '
-        'refused: fault BEYOND_LIMITS ("the limits need 1.19 s")')))])
+@pytest.mark.parametrize('speed', [0.45, 0.5])
 def test_a_join_onto_a_moving_start_lands_on_it(speed):
     # A replacement that starts moving (the cruise of a move at the limits,
     # at ``speed``), joined from rest 0.18 m behind: the join lands on its

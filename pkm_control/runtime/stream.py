@@ -19,10 +19,10 @@ BEYOND_LIMITS fault (braked), never a chase.
 
 Joining (Mode.JOIN).  When a setpoint does not start at the command state
 (the first motion from the measured state, a replacement while moving),
-Ruckig's own time-synchronised plan reaches the setpoint's start state; its
-duration is the time-optimal one rounded up to whole control periods
-(``minimum_duration``), so that the join ends exactly on a cycle, where
-playback takes over.
+Ruckig's own time-synchronised plan reaches the setpoint's start state
+exactly; its duration is the time-optimal one rounded up to whole control
+periods (``minimum_duration``), so that the join ends exactly on a cycle,
+where playback takes over.  The plan is made once and sampled each cycle.
 
 Normally one Ruckig update per control cycle (:meth:`CommandStream.step`);
 a second one only when the first was discarded (a command state whose brake
@@ -46,7 +46,8 @@ from pkm_control.runtime.brake import BrakeCheck, plan_brake, plan_hold
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.feed import LIMIT_ALLOWANCE
 
-__all__ = ['Mode', 'CommandStream', 'reachable_target', 'TARGET_MARGIN', 'CHECK_TOLERANCE']
+__all__ = ['Mode', 'CommandStream', 'join_limits', 'reachable_target', 'TARGET_MARGIN',
+           'CHECK_TOLERANCE']
 
 # Ruckig's targets are kept this fraction inside the velocity and
 # acceleration limits: a target exactly on the limit makes this build's
@@ -58,6 +59,13 @@ TARGET_MARGIN = 1e-3
 CHECK_TOLERANCE = 1e-8
 # A check plan longer than the period by this fraction is beyond the limits.
 CHECK_DURATION_SLACK = 1e-6
+# The join's limits are raised by this fraction above what its target uses,
+# so that a target at a limit is a hair inside (see reachable_target).
+JOIN_HEADROOM = 1e-9
+# A join plan this much (s) longer than its whole periods counts as them.
+JOIN_DURATION_TOLERANCE = 1e-9
+# Attempts at a join duration of whole control periods.
+JOIN_ROUNDING_TRIES = 8
 
 
 class Mode(enum.Enum):
@@ -84,7 +92,10 @@ class CommandStream:
         self._out = OutputParameter(2)
         self._brake_check = BrakeCheck()
         self.mode = Mode.NONE
+        self._join = None          # the join's plan (a Ruckig Trajectory)
+        self._join_periods = 0     # its duration in control periods
         self._join_left = 0        # control periods the join has left
+        self._join_state = None    # the JOIN cycle's sample of the plan
         self._reference = None     # the PLAY cycle's reference state
         self.ruckig_errors = 0
         self.ruckig_recoveries = 0
@@ -125,6 +136,8 @@ class CommandStream:
         """The state the last update produced (not yet committed)."""
         if self.mode is Mode.PLAY:
             return self._reference
+        if self.mode is Mode.JOIN:
+            return self._join_state
         out = self._out
         return out.new_position, out.new_velocity, out.new_acceleration
 
@@ -161,28 +174,56 @@ class CommandStream:
     def start_join(self, target, limits) -> None:
         """Join the state ``target`` (p, v, a) with Ruckig's plan, ending on a whole cycle.
 
+        The plan is computed once, its duration a whole number of periods,
+        and sampled each cycle (:meth:`_join_update`): re-planning every
+        cycle with the remaining time as ``minimum_duration`` now and then
+        jumps to a far longer profile (measured: 1.05 s instead of 0.088 s),
+        and the join then missed its target.  The target is the setpoint's
+        own start state, exactly: the join's limits are raised to what that
+        state uses (a setpoint may use LIMIT_ALLOWANCE more), then by
+        JOIN_HEADROOM, so that Ruckig does not fail on a target at a limit.
+
         :raises RuckigError: if Ruckig cannot plan it.
         """
         inp = self._inp
-        self._use_limits(self._limits)
+        velocity, acceleration, jerk = join_limits(target, limits)
+        inp.max_velocity, inp.max_acceleration, inp.max_jerk = velocity, acceleration, jerk
         inp.control_interface = ControlInterface.Position
         inp.synchronization = Synchronization.Time
         inp.minimum_duration = None
-        velocity, acceleration = [], []
-        for j in range(2):
-            v, a = reachable_target(target[1][j], target[2][j], limits.max_velocity[j],
-                                    limits.max_acceleration[j], limits.max_jerk[j])
-            velocity.append(v)
-            acceleration.append(a)
         inp.target_position = list(target[0])
-        inp.target_velocity = velocity
-        inp.target_acceleration = acceleration
+        inp.target_velocity = list(target[1])
+        inp.target_acceleration = list(target[2])
         trajectory = Trajectory(2)
-        result = self._otg.calculate(inp, trajectory)
+        self._join_calculate(trajectory)
+        periods = max(1, math.ceil(trajectory.duration / self._dt - 1e-9))
+        # A duration stretched to whole periods may fall in a blocked
+        # interval; Ruckig then returns a longer one: round that up again.
+        for _ in range(JOIN_ROUNDING_TRIES):
+            inp.minimum_duration = periods * self._dt
+            self._join_calculate(trajectory)
+            if trajectory.duration <= periods * self._dt + JOIN_DURATION_TOLERANCE:
+                break
+            periods = max(periods + 1, math.ceil(trajectory.duration / self._dt - 1e-9))
+        else:
+            raise RuckigError(f'no join duration of whole periods: Ruckig plans '
+                              f'{trajectory.duration:.6g} s for {periods * self._dt:.6g} s')
+        inp.minimum_duration = None
+        self._join = trajectory
+        self._join_periods = periods
+        self._join_left = periods
+        self.mode = Mode.JOIN
+
+    def _join_calculate(self, trajectory) -> None:
+        """Ruckig's plan into ``trajectory``; a failure retried without synchronisation."""
+        inp = self._inp
+        try:
+            result = self._otg.calculate(inp, trajectory)
+        except (RuckigError, ValueError):
+            inp.synchronization = Synchronization.No
+            result = self._otg.calculate(inp, trajectory)
         if result not in (Result.Working, Result.Finished):
             raise RuckigError(f'Ruckig could not plan the join: {result!r}')
-        self._join_left = max(1, math.ceil(trajectory.duration / self._dt - 1e-9))
-        self.mode = Mode.JOIN
 
     def start_playing(self) -> None:
         """Play references from now on (:meth:`step` with one each cycle)."""
@@ -263,20 +304,13 @@ class CommandStream:
 
     def commit(self) -> None:
         """Make the last update's new state the current command."""
-        if self.mode is Mode.PLAY:
+        if self.mode in (Mode.PLAY, Mode.JOIN):
             inp = self._inp
-            p, v, a = self._reference
+            p, v, a = self._reference if self.mode is Mode.PLAY else self._join_state
             inp.current_position, inp.current_velocity, inp.current_acceleration = \
                 list(p), list(v), list(a)
         else:
             self._out.pass_to_input(self._inp)
-            if self.mode is Mode.JOIN and self._join_left <= 0:
-                # Ruckig lands within ~1e-10 of the target: make it exact,
-                # so that playback starts from the setpoint's own state.
-                inp = self._inp
-                inp.current_position = list(inp.target_position)
-                inp.current_velocity = list(inp.target_velocity)
-                inp.current_acceleration = list(inp.target_acceleration)
 
     def joined(self) -> bool:
         """True once the join's last cycle has been committed (the command is its target)."""
@@ -307,11 +341,20 @@ class CommandStream:
         return result
 
     def _join_update(self):
-        """One join update; the last one lands exactly on the target."""
-        inp = self._inp
-        inp.minimum_duration = self._join_left * self._dt
-        result = self._retried_update()
+        """The join's plan sampled one period on; the last sample is its target."""
         self._join_left -= 1
+        if self._join_left <= 0:
+            inp = self._inp
+            state = (list(inp.target_position), list(inp.target_velocity),
+                     list(inp.target_acceleration))
+            result = Result.Finished
+        else:
+            elapsed = (self._join_periods - self._join_left) * self._dt
+            state = tuple(list(x) for x in self._join.at_time(elapsed)[:3])
+            result = Result.Working
+        if not all(math.isfinite(x) for x in itertools.chain(*state)):
+            raise RuckigError(f'the join\'s plan has a non-finite state {state}')
+        self._join_state = state
         return result
 
     def _retried_update(self):
@@ -361,6 +404,24 @@ class CommandStream:
                        f'from the command {list(inp.current_position)} m, '
                        f'{list(inp.current_velocity)} m/s to {list(reference[0])} m, '
                        f'{list(reference[1])} m/s one period on: {why}')
+
+
+def join_limits(target, limits):
+    """The join's (velocity, acceleration, jerk) limits: the joint limits, or what ``target`` uses.
+
+    Ruckig refuses |v| > v_max and a target from which the velocity limit is
+    inevitably crossed: |v| + a^2 / (2 j) > v_max.  A setpoint accepted
+    within LIMIT_ALLOWANCE may start there; the join may then use as much,
+    and no more.  All raised by JOIN_HEADROOM (m/s, m/s^2, m/s^3 per slider).
+    """
+    grace = 1.0 + JOIN_HEADROOM
+    velocity, acceleration = [], []
+    for j in range(2):
+        v, a = abs(target[1][j]), abs(target[2][j])
+        velocity.append(max(limits.max_velocity[j],
+                            v + a * a / (2.0 * limits.max_jerk[j])) * grace)
+        acceleration.append(max(limits.max_acceleration[j], a) * grace)
+    return velocity, acceleration, [x * grace for x in limits.max_jerk]
 
 
 def reachable_target(velocity, acceleration, max_velocity, max_acceleration, max_jerk):
