@@ -85,6 +85,38 @@ def test_derivatives_of_a_cubic_by_finite_differences():
     np.testing.assert_allclose(acceleration[:, 1], 0.0, atol=1e-6)
 
 
+def test_recorded_stamps_keep_their_nanoseconds_for_the_jerk():
+    # The outside audit of the biglide1 demo saw 37.6 m/s^3 of jerk (1.88 of
+    # the limit) in a stream with 16.7: the recorder gave header stamps as
+    # float seconds since the epoch, which keep only ~2.4e-7 s; at 0.47 m/s
+    # and 2 ms the third divided difference turned that into ~20 m/s^3.
+    # Here: no ROS, messages as the recorder reads them, stamped from a
+    # minute after now, exactly 2 ms apart; the motion's jerk is 10 m/s^3.
+    from types import SimpleNamespace
+
+    from pkm_control.tools.testing.recorders import JointRecording
+    period_ns, jerk = 2_000_000, 10.0
+    origin_ns = (int(time.time()) + 60) * 1_000_000_000 + 123_456_789
+    recording = JointRecording.__new__(JointRecording)
+    recording.joint_names = ('rho1', 'rho2')
+    recording.entries = []
+    for k in range(2000):
+        t = k * period_ns * 1e-9
+        stamp_ns = origin_ns + k * period_ns
+        stamp = SimpleNamespace(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+        q = 0.3 + 0.47 * t + jerk * t ** 3 / 6.0
+        recording.entries.append((0.0, SimpleNamespace(
+            header=SimpleNamespace(stamp=stamp), name=['rho2', 'rho1'],
+            position=[0.5 - q, q], velocity=[])))
+    samples = recording.samples()
+    assert np.isnan(samples.velocities).all()
+    rates = derivatives(samples.stamps, samples.positions)
+    # Within 1 % of the motion's own jerk (round-off of the positions alone
+    # is ~1e-16 m * 8 / (2 ms)^3 = 1e-7 m/s^3).
+    assert np.abs(rates[2]).max() <= 1.01 * jerk, np.abs(rates[2]).max()
+    np.testing.assert_allclose(np.diff(samples.stamps), 2e-3, rtol=0.0, atol=1e-12)
+
+
 def test_lambda_range_and_the_audit_of_a_made_up_motion():
     machine = preset_machine('orthoglide')
     path = np.array([[0.2, 0.5], [0.8, 0.5]])

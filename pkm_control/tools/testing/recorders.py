@@ -24,11 +24,19 @@ import numpy as np
 from pkm_control.contract import Topic, TrajectoryKey
 from pkm_control.tools.send import status_values
 
-__all__ = ['JointSamples', 'JointRecording', 'StatusRecording', 'Recording']
+__all__ = ['JointSamples', 'JointRecording', 'STAMP_ORIGIN_SEC', 'StatusRecording',
+           'Recording']
 
 # Subscriber depth of the recordings: a test process that stalls for a
 # second on a loaded machine still finds every sample of a 1 kHz stream.
 RECORDING_DEPTH = 2000
+# Whole seconds of ROS time subtracted from every header stamp (taken once,
+# so all recordings share it): as float64 seconds since the epoch (~1.8e9 s)
+# a stamp keeps only ~2.4e-7 s, which the third divided difference of a
+# 2 ms stream turns into ~8 v dt / T^3, tens of m/s^3 of jerk at 0.47 m/s
+# that the stream does not have.  Relative to this origin a stamp keeps its
+# nanoseconds exactly.
+STAMP_ORIGIN_SEC = int(time.time())
 
 
 def _stream_qos():
@@ -40,7 +48,8 @@ def _stream_qos():
 class JointSamples(NamedTuple):
     """Joint samples as arrays; row k is message k.
 
-    ``stamps`` (N,) header stamps (s, ROS time); ``positions`` and
+    ``stamps`` (N,) header stamps (s, ROS time less STAMP_ORIGIN_SEC, exact to
+    the nanosecond); ``positions`` and
     ``velocities`` (N, 2) per slider, in the order of the machine's joint
     names (m, m/s; NaN where a message carries no velocity).
     """
@@ -98,7 +107,8 @@ class JointRecording(_Recorder):
             order = [index[name] for name in self.joint_names]
             velocity = ([msg.velocity[i] for i in order] if len(msg.velocity) == len(msg.name)
                         else [np.nan, np.nan])
-            rows.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+            rows.append(((msg.header.stamp.sec - STAMP_ORIGIN_SEC)
+                         + 1e-9 * msg.header.stamp.nanosec,
                          [msg.position[i] for i in order], velocity))
         if not rows:
             return JointSamples(np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
