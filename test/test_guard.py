@@ -1090,3 +1090,42 @@ def test_the_audit_square_setpoints_are_the_path_as_the_follower_plays_them():
     # without their accelerations, the cubic.  The check above must see it.
     cubic_w = machine.work_area.to_workpiece(closed_form_dk(machine.geometry, played(None)))
     assert distance_to_polyline(cubic_w, polyline).max() > 10 * config.chord_tolerance
+
+
+def test_the_biglide1_demo_setpoints_sampled_every_cycle_keep_the_joint_limits():
+    # The outside audit (test_motion_pipeline::test_demo_at_its_feed_plays_
+    # the_programmed_path[biglide1]): the demo at its 0.25 m/s from the work-
+    # area centre with ik_node's config, 537 setpoints over 40.06 s.  Sampled
+    # as the trajectory node samples them (every 2 ms, the quintic of p, v, a)
+    # the command's divided differences stay within the joint limits + 1 %:
+    # jerk 16.5 / 14.5 m/s^3 of 20 (the quintic's peak bound 19.4 / 19.5).
+    # The 37.6 m/s^3 the audit reported came from its stamps (float epoch
+    # seconds, ~2.4e-7 s; see test_plugin), not from these setpoints.
+    from pkm_control.runtime.config import FollowerConfig, JointLimits
+    from pkm_control.runtime.setpoint import validate_setpoint
+    machine = preset_machine('biglide1')
+    program = read_toolpath(str(DEMO))
+    config = GuardConfig(**dict(IK_NODE_CONFIG, feed_rate=0.25))
+    w, h = machine.work_area.width, machine.work_area.height
+    start = np.array([0.5 * w, 0.5 * h])
+    verdict = Guard(machine, config).plan_path(start, np.asarray(program.points),
+                                               feed_rate=path_feed(program).feed_rate)
+    assert verdict.accepted, verdict.reason
+    traj = verdict.trajectory
+    limits = JointLimits(config.max_joint_velocity, config.max_joint_acceleration,
+                         config.max_joint_jerk)
+    follower = FollowerConfig(joint_range=machine.geometry.joint_range, limits=limits,
+                              geometry=machine.geometry)
+    setpoint, outcome = validate_setpoint(follower, ('rho1', 'rho2'), traj.times.tolist(),
+                                          traj.positions.tolist(), traj.velocities.tolist(),
+                                          accelerations=traj.accelerations.tolist())
+    assert outcome.ok, outcome.reason
+    period = 2e-3
+    for phase in (0.0, 0.37 * period):
+        t = np.arange(phase, traj.times[-1] + 0.1, period)
+        q = np.array([setpoint.position(x) for x in t])
+        for order, limit in enumerate((config.max_joint_velocity,
+                                       config.max_joint_acceleration,
+                                       config.max_joint_jerk), start=1):
+            rate = np.abs(np.diff(q, order, axis=0)).max(axis=0) / period ** order
+            assert (rate <= 1.01 * np.asarray(limit)).all(), (phase, order, rate)
