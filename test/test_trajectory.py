@@ -374,11 +374,6 @@ def test_limits_at_start_on_a_move_that_uses_every_limit():
     assert axes.commands[-1].position == pytest.approx((0.9, 0.2), abs=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'follower bug: ~/stop at full speed on a setpoint that uses the acceleration limit '
-    'later (its own end) does not slow down: the feed-scale window covers the end, the '
-    'budget is floored at SCALE_BUDGET_FLOOR, and the motion plays on to the path\'s end '
-    '(0.89 s, 0.38 m) with rho1 jerk 20.02 (+0.1 %)'))
 def test_limits_on_stop_at_full_speed():
     # Stopped at 0.5 m/s: along the path, at up to the full deceleration.
     axes = Axes(make())

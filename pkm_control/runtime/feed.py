@@ -18,11 +18,13 @@ limits, which are set every cycle from the setpoint's peaks ahead
 
 with P1, P2, P3 the peaks of |q'|, |q''|, |q'''| per joint over the stretch
 of the setpoint a change of s can cover (a window from tau, long enough for
-s to go from s_hi to 0 with the bounds of the whole rest of the setpoint),
+s to go from s_hi to 0 with the bounds of that same window: a fixed point),
 and s_hi = max(s, target), so that every s the profile passes through is
-covered.  Where the setpoint itself uses a limit fully, the budget is floored
-at SCALE_BUDGET_FLOOR of the limit, so that a hold always progresses (the
-stream then passes the limit by at most that fraction).  Above 100 % the
+covered; a change in progress keeps its bounds.  Where the setpoint itself
+uses a limit fully, a change waits (s steady) if the budget comes back within
+BUDGET_WAIT; otherwise the budget is floored at SCALE_BUDGET_FLOOR of the
+limit, so that a hold always progresses (the stream then passes the limit by
+at most that fraction).  Above 100 % the
 target is capped where the window ahead would pass a limit at that scale:
 s <= V / P1, sqrt(A / P2), cbrt(J / P3).
 
@@ -37,7 +39,8 @@ import bisect
 import math
 
 import numpy as np
-from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
+from ruckig import (ControlInterface, InputParameter, OutputParameter, Result, Ruckig,
+                    Trajectory)
 
 from pkm_control.outcome import OK, Outcome
 from pkm_control.runtime.codes import FollowerCode
@@ -54,6 +57,14 @@ LIMIT_ALLOWANCE = 0.01
 SCALE_BUDGET_FLOOR = 1e-3
 # Bounds of s' (1/s) and s'' (1/s^2) where no joint moves.
 MAX_SCALE_RATE = 1e3
+# A change of s that would find no budget where it starts (the setpoint
+# uses a limit fully there) waits, s steady, for the budget to come back if
+# it does within this much setpoint time (s): waiting keeps the joints within
+# their limits exactly.  Longer saturated stretches (a path at a limit
+# throughout) get SCALE_BUDGET_FLOOR instead, so that a hold progresses.
+BUDGET_WAIT = 0.2
+# Rounds of widening the window of a change of s (then the rest of the setpoint).
+HORIZON_ROUNDS = 64
 # A scale this close to its target counts as there (s has no unit).
 SCALE_SETTLED = 1e-9
 QUANTITIES = ('velocity', 'acceleration', 'jerk')
@@ -157,12 +168,13 @@ def limit_verdict(config, peaks: SegmentPeaks) -> Outcome:
     return OK
 
 
-def scale_bounds(limits, peaks, s_hi: float):
+def scale_bounds(limits, peaks, s_hi: float, floor: float = SCALE_BUDGET_FLOOR):
     """(s1, s2): bounds of |s'| (1/s) and |s''| (1/s^2) keeping the joints in their limits.
 
     :param limits: The JointLimits.
     :param peaks: (3, 2) peaks |q'|, |q''|, |q'''| per joint of the stretch.
     :param s_hi: The largest scale the change passes through.
+    :param floor: Least share of a limit given to the change (0: none).
     """
     s1 = s2 = MAX_SCALE_RATE
     for j in range(2):
@@ -170,14 +182,14 @@ def scale_bounds(limits, peaks, s_hi: float):
         if p1 <= 0.0:
             continue
         a, jerk = limits.max_acceleration[j], limits.max_jerk[j]
-        s1 = min(s1, max(a - p2 * s_hi * s_hi, SCALE_BUDGET_FLOOR * a) / p1)
+        s1 = min(s1, max(a - p2 * s_hi * s_hi, floor * a) / p1)
     for j in range(2):
         p1, p2, p3 = peaks[0][j], peaks[1][j], peaks[2][j]
         if p1 <= 0.0:
             continue
         jerk = limits.max_jerk[j]
         s2 = min(s2, max(jerk - p3 * s_hi ** 3 - 3.0 * p2 * s_hi * s1,
-                         SCALE_BUDGET_FLOOR * jerk) / p1)
+                         floor * jerk) / p1)
     return s1, s2
 
 
@@ -215,6 +227,10 @@ class FeedScale:
         self.target = 1.0      # the scale asked for (override, or 0 on hold / stop)
         self.goal = 1.0        # the target after the cap above 100 %
         self.bounds = (MAX_SCALE_RATE, MAX_SCALE_RATE)
+        # Setpoint time (s) the change of s in progress has been bounded up
+        # to: its window never shrinks while s changes (see _horizon).
+        self._reach = None
+        self._s_hi = 0.0       # the s_hi the bounds in force were computed for
 
     @property
     def tau(self) -> float:
@@ -237,6 +253,7 @@ class FeedScale:
         inp.current_position = [tau]
         inp.current_velocity = [scale]
         inp.current_acceleration = [0.0]
+        self._reach = None
 
     def settled(self) -> bool:
         """True when s is at its goal and not changing."""
@@ -256,10 +273,14 @@ class FeedScale:
         self.goal = target
         if self.settled() and s == target:
             inp.current_position = [tau + s * self._dt]
+            self._reach = None
             return
         s_hi = max(s, target)
-        window = peaks.window(tau, self._horizon(limits, peaks, tau, s_hi))
-        s1, s2 = scale_bounds(limits, window, s_hi)
+        if abs(self.rate) <= SCALE_SETTLED and self._must_wait(limits, peaks, tau, s_hi):
+            inp.current_position = [tau + s * self._dt]
+            inp.current_acceleration = [0.0]
+            return
+        s1, s2 = self.change_bounds(limits, peaks, tau, s_hi)
         self.bounds = (s1, s2)
         inp.max_acceleration = [s1]
         inp.max_jerk = [s2]
@@ -272,12 +293,71 @@ class FeedScale:
             inp.current_velocity = [target]
             inp.current_acceleration = [0.0]
 
-    def _horizon(self, limits, peaks, tau: float, s_hi: float) -> float:
-        """Setpoint time (s) up to which a change of s from s_hi to 0 may reach.
+    def change_bounds(self, limits, peaks, tau: float, s_hi: float):
+        """(s1, s2) for a change of s through at most s_hi from setpoint time ``tau`` (s)."""
+        if (self._reach is not None and abs(self.rate) > SCALE_SETTLED
+                and s_hi <= self._s_hi and tau < self._reach):
+            # A change in progress keeps the bounds it started with (its
+            # window covers it, reversed once): new ones, of a window moved
+            # on, could lie below the s' already reached.
+            return self.bounds
+        self._reach = self._horizon(limits, peaks, tau, s_hi)
+        self._s_hi = s_hi
+        return scale_bounds(limits, peaks.window(tau, self._reach), s_hi)
 
-        With the bounds of the whole rest of the setpoint (the smallest), the
-        change takes at most s_hi / s1 + s1 / s2 (+ a period); tau moves on by
-        at most s_hi times that.
+    def _must_wait(self, limits, peaks, tau: float, s_hi: float) -> bool:
+        """True if the segment at ``tau`` leaves no budget and one within BUDGET_WAIT does."""
+        i = peaks.segment(tau)
+        if min(scale_bounds(limits, peaks.peaks[:, i], s_hi, floor=0.0)) > 0.0:
+            return False
+        for k in range(i + 1, peaks.peaks.shape[1]):
+            if peaks.times[k] - tau > BUDGET_WAIT:
+                return False
+            if min(scale_bounds(limits, peaks.peaks[:, k], s_hi, floor=0.0)) > 0.0:
+                return True
+        return False
+
+    def stop_time(self, limits, peaks) -> float:
+        """Setpoint time (s) where s, brought to 0 from now within the change's bounds, ends."""
+        inp = self._inp
+        s1, s2 = self.change_bounds(limits, peaks, self.tau, self.scale)
+        probe = InputParameter(1)
+        probe.control_interface = ControlInterface.Velocity
+        probe.current_position = list(inp.current_position)
+        probe.current_velocity = list(inp.current_velocity)
+        probe.current_acceleration = list(inp.current_acceleration)
+        probe.max_velocity = [1e9]
+        probe.max_acceleration, probe.max_jerk = [s1], [s2]
+        probe.target_velocity, probe.target_acceleration = [0.0], [0.0]
+        trajectory = Trajectory(1)
+        result = self._otg.calculate(probe, trajectory)
+        if result not in (Result.Working, Result.Finished):
+            raise ValueError(f'feed scale stop plan returned {result!r}')
+        return float(trajectory.at_time(trajectory.duration)[0][0])
+
+    def _horizon(self, limits, peaks, tau: float, s_hi: float) -> float:
+        """Setpoint time (s) up to which a change of s through s_hi may reach.
+
+        With bounds (s1, s2) a change from s_hi to 0 takes at most
+        s_hi / s1 + s1 / s2 (+ a period); tau moves on by at most s_hi times
+        that, twice over so that a change reversed midway (a resume during
+        the slow-down of a hold) stays inside.  The bounds are those of the
+        stretch covered, found by iteration: from the current segment (or the
+        reach of the change in progress: its window never shrinks, so its
+        bounds never drop under an s' already reached), widen the window to
+        the reach its own bounds give until the peaks no longer grow (each
+        round adds a segment or ends).  Bounding by the whole rest of the
+        setpoint instead lets a limit used far ahead (its final deceleration)
+        floor the budget, and a stop barely slows down.
         """
+        end = tau if self._reach is None else max(tau, self._reach)
+        window = peaks.window(tau, end)
+        for _ in range(HORIZON_ROUNDS):
+            s1, s2 = scale_bounds(limits, window, s_hi)
+            end = max(end, tau + 2.0 * s_hi * (s_hi / s1 + s1 / s2 + 2.0 * self._dt))
+            wider = peaks.window(tau, end)
+            if np.array_equal(wider, window):
+                return end
+            window = wider
         s1, s2 = scale_bounds(limits, peaks.rest(tau), s_hi)
-        return tau + s_hi * (s_hi / s1 + s1 / s2 + 2.0 * self._dt)
+        return max(end, tau + 2.0 * s_hi * (s_hi / s1 + s1 / s2 + 2.0 * self._dt))
