@@ -395,6 +395,44 @@ def test_limits_on_stop_at_full_speed():
     assert axes.commands[-1].position == held and axes.commands[-1].velocity == (0.0, 0.0)
 
 
+def test_stop_where_the_path_leaves_no_budget_brakes_in_joint_space():
+    # A circle at the velocity limit uses rho2's acceleration fully: slowing
+    # the scale along it has no budget (floored), so ~/stop falls back to the
+    # jerk-limited joint-space brake, says so, and stops within the limits.
+    axes = Axes(make())
+    assert axes.submit(*circle(3.0, 1.0, 0.1, 0.01)).ok
+    axes.run(1.0)
+    verdict = axes.follower.stop(axes.now)
+    assert verdict.ok and 'joint-space brake' in verdict.reason
+    assert axes.follower.state == 'stopping'
+    stopped_at = len(axes.commands)
+    axes.run(until=lambda: axes.follower.state == 'holding', limit=2.0)
+    assert (len(axes.commands) - stopped_at) * PERIOD < 0.5
+    assert_within_limits(axes.commands, what='joint-space stop')
+    assert 'joint-space brake' in axes.follower.status(axes.now).message
+    assert axes.follower.reset(axes.now).ok
+    assert 'joint-space brake' not in axes.follower.status(axes.now).message
+
+
+def test_submit_takes_accelerations():
+    # The quintic setpoint (knot accelerations) through submit, as
+    # trajectory_node passes JointTrajectoryPoint.accelerations.
+    axes = Axes(make())
+    times, positions, velocities, accelerations = limit_move(START, (0.9, 0.2))
+    follower = axes.follower
+    assert follower.submit(axes.now, NAMES, times, positions, velocities,
+                           accelerations=accelerations).ok
+    axes.run(until=lambda: follower.state == 'idle', limit=5.0)
+    assert_within_limits(axes.commands, what='quintic submit')
+    assert axes.commands[-1].position == pytest.approx((0.9, 0.2), abs=1e-9)
+    jumpy = np.array(accelerations, dtype=float)
+    jumpy[len(jumpy) // 2, 0] += 50.0  # a knot acceleration far beyond the limit
+    verdict = follower.submit(axes.now, NAMES, times, positions, velocities,
+                              accelerations=jumpy)
+    assert verdict.code == 'BEYOND_LIMITS'
+    assert follower.last_refusal.startswith('BEYOND_LIMITS')
+
+
 def test_limits_on_replacement_in_the_opposite_direction():
     axes = Axes(make())
     assert axes.submit(*limit_move(START, (1.1, 0.1))[:3]).ok

@@ -167,3 +167,13 @@ class BrakeCheck:
                                f'range: a brake from {what} reaches {value:.6g} m, '
                                f'range [0, {span:.6g}] m (tolerance {tol:g} m)')
         return OK
+
+    def reach(self, otg, position, velocity, acceleration):
+        """Per slider, how far (m) the jerk-limited brake from this state moves."""
+        probe = self._probe
+        probe.current_position = list(position)
+        probe.current_velocity = list(velocity)
+        probe.current_acceleration = list(acceleration)
+        otg.calculate(probe, self._trajectory)
+        return [max(hi - p, p - lo) for p, (lo, hi) in
+                zip(position, brake_extrema(self._trajectory))]

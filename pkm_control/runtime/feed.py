@@ -39,8 +39,7 @@ import bisect
 import math
 
 import numpy as np
-from ruckig import (ControlInterface, InputParameter, OutputParameter, Result, Ruckig,
-                    Trajectory)
+from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
 
 from pkm_control.outcome import OK, Outcome
 from pkm_control.runtime.codes import FollowerCode
@@ -307,33 +306,28 @@ class FeedScale:
 
     def _must_wait(self, limits, peaks, tau: float, s_hi: float) -> bool:
         """True if the segment at ``tau`` leaves no budget and one within BUDGET_WAIT does."""
+        return self._budget_back(limits, peaks, tau, s_hi) > tau
+
+    def _budget_back(self, limits, peaks, tau: float, s_hi: float) -> float:
+        """Setpoint time (s) from which a change of s starts: ``tau``, or the wait's end."""
         i = peaks.segment(tau)
         if min(scale_bounds(limits, peaks.peaks[:, i], s_hi, floor=0.0)) > 0.0:
-            return False
+            return tau
         for k in range(i + 1, peaks.peaks.shape[1]):
             if peaks.times[k] - tau > BUDGET_WAIT:
-                return False
+                return tau
             if min(scale_bounds(limits, peaks.peaks[:, k], s_hi, floor=0.0)) > 0.0:
-                return True
-        return False
+                return peaks.times[k]
+        return tau
 
-    def stop_time(self, limits, peaks) -> float:
-        """Setpoint time (s) where s, brought to 0 from now within the change's bounds, ends."""
-        inp = self._inp
-        s1, s2 = self.change_bounds(limits, peaks, self.tau, self.scale)
-        probe = InputParameter(1)
-        probe.control_interface = ControlInterface.Velocity
-        probe.current_position = list(inp.current_position)
-        probe.current_velocity = list(inp.current_velocity)
-        probe.current_acceleration = list(inp.current_acceleration)
-        probe.max_velocity = [1e9]
-        probe.max_acceleration, probe.max_jerk = [s1], [s2]
-        probe.target_velocity, probe.target_acceleration = [0.0], [0.0]
-        trajectory = Trajectory(1)
-        result = self._otg.calculate(probe, trajectory)
-        if result not in (Result.Working, Result.Finished):
-            raise ValueError(f'feed scale stop plan returned {result!r}')
-        return float(trajectory.at_time(trajectory.duration)[0][0])
+    def clone(self) -> 'FeedScale':
+        """A copy of this clock (tau, s, s', target, the change's bounds), to look ahead with."""
+        other = FeedScale(self._dt)
+        for name in ('current_position', 'current_velocity', 'current_acceleration'):
+            setattr(other._inp, name, list(getattr(self._inp, name)))
+        other.target, other.goal, other.bounds = self.target, self.goal, self.bounds
+        other._reach, other._s_hi = self._reach, self._s_hi
+        return other
 
     def _horizon(self, limits, peaks, tau: float, s_hi: float) -> float:
         """Setpoint time (s) up to which a change of s through s_hi may reach.

@@ -59,6 +59,9 @@ def trajectory_status(follower, now: float) -> FollowerStatus:
                    f'{100.0 * follower.feed_scale:.0f} %')
     else:
         message = _MESSAGES[state]
+        note = getattr(follower, 'stop_note', '')
+        if note and state in (TrajectoryState.STOPPING, TrajectoryState.HOLDING):
+            message = f'{message}: {note}'
     tracking, clock, stream = follower.tracking, follower.clock, follower.stream
     setpoint = follower.setpoint
     values = [

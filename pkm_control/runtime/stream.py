@@ -159,6 +159,10 @@ class CommandStream:
         return self._brake_check.check(self._otg, config, position, velocity, acceleration,
                                        what)
 
+    def brake_reach(self):
+        """Per slider, how far (m) the joint-space brake from the current command moves."""
+        return self._brake_check.reach(self._otg, *self.state())
+
     def at(self, state, tolerance: float = 1e-9) -> bool:
         """True if the command is ``state`` (p, v, a) within ``tolerance`` (m; v, a by period)."""
         dt = self._dt
