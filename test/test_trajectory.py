@@ -160,6 +160,48 @@ def smooth_move(start, end, duration, step=0.01):
     return times, np.asarray(start) + np.outer(shape, delta), np.outer(rate, delta)
 
 
+def limit_move(start, end, limits=LIMITS, step=0.02):
+    """A rest-to-rest straight joint-space move that uses every limit fully (7 phases).
+
+    The time-optimal jerk-limited profile along the line, computed here by
+    hand (jerk +J, 0, -J, 0, -J, 0, +J) with the path limits of the binding
+    joints: on each of velocity, acceleration and jerk some joint is exactly
+    at its limit.  Knots at the phase boundaries and every <= ``step`` s in
+    between; each phase is one cubic, so the cubic (and the quintic) Hermite
+    of the knots is the profile exactly, C2 across the knots.
+
+    :return: (times (s), positions (m), velocities (m/s), accelerations (m/s^2)).
+    """
+    delta = np.subtract(end, start).astype(float)
+    length = float(np.linalg.norm(delta))
+    u = np.abs(delta) / length
+    with np.errstate(divide='ignore'):
+        vs, acc, jerk = (float(np.min(np.asarray(bound) / u)) for bound in
+                         (limits.max_velocity, limits.max_acceleration, limits.max_jerk))
+    tj = acc / jerk
+    ta = vs / acc - tj
+    tv = length / vs - (ta + 2 * tj)
+    assert ta >= 0.0 and tv >= 0.0, 'limit_move: too short to reach every limit'
+    phases = [(jerk, tj), (0.0, ta), (-jerk, tj), (0.0, tv), (-jerk, tj), (0.0, ta),
+              (jerk, tj)]
+    times, states = [0.0], [(0.0, 0.0, 0.0)]
+    t, (x, v, a) = 0.0, states[0]
+    for j, duration in phases:
+        pieces = max(1, int(math.ceil(duration / step - 1e-9)))
+        h = duration / pieces
+        for _ in range(pieces if duration > 0.0 else 0):
+            x, v, a = x + v * h + a * h * h / 2 + j * h ** 3 / 6, v + a * h + j * h * h / 2, \
+                a + j * h
+            t += h
+            times.append(t)
+            states.append((x, v, a))
+    states = np.array(states)
+    states[-1] = (length, 0.0, 0.0)  # the profile's own end, without the sum's round-off
+    direction = delta / length
+    return (np.array(times), np.asarray(start) + np.outer(states[:, 0], direction),
+            np.outer(states[:, 1], direction), np.outer(states[:, 2], direction))
+
+
 def wave(duration, fraction, step, centre=START):
     """A smooth two-joint wave using ``fraction`` of the limits, rest to rest."""
     amplitude = 0.1
@@ -263,6 +305,41 @@ def test_a_good_setpoint_is_accepted_in_any_name_order():
     assert setpoint.positions[1] == (0.7, 0.6)
 
 
+def test_quintic_setpoints_are_range_checked_on_the_quintic():
+    # Knots inside, at rest at both ends, but an acceleration of 40 m/s^2
+    # at the start over 1 s: the quintic overshoots the range end by far,
+    # audited here by the test's own quintic (solved from the end conditions).
+    q0, q1, a0 = DRHO - 0.01, DRHO - 0.01, 40.0
+    system = np.array([[1.0, 1.0, 1.0], [3.0, 4.0, 5.0], [6.0, 12.0, 20.0]])
+    c3, c4, c5 = np.linalg.solve(system, [q1 - q0 - a0 / 2, -a0, -a0])
+    f = np.linspace(0.0, 1.0, 1001)
+    peak = (q0 + a0 / 2 * f ** 2 + c3 * f ** 3 + c4 * f ** 4 + c5 * f ** 5).max()
+    assert peak > DRHO
+    times, positions, velocities = [0.0, 1.0], [(0.5, q0), (0.5, q1)], [(0, 0), (0, 0)]
+    setpoint, verdict = validate_setpoint(CONFIG, ('rho1', 'rho2'), times, positions,
+                                          velocities, accelerations=[(0, a0), (0, 0)])
+    assert setpoint is None and verdict.code == 'OUTSIDE_JOINT_RANGE', verdict
+    assert 'quintic Hermite' in verdict.reason and 'rho2' in verdict.reason
+    # The same knots without accelerations are the cubic: a straight rest, accepted.
+    setpoint, verdict = validate_setpoint(CONFIG, ('rho1', 'rho2'), times, positions,
+                                          velocities)
+    assert verdict.ok and not setpoint.quintic
+    # Empty accelerations in every point (a hand-made message) mean the cubic too.
+    setpoint, verdict = validate_setpoint(CONFIG, ('rho1', 'rho2'), times, positions,
+                                          velocities, accelerations=[(), ()])
+    assert verdict.ok and not setpoint.quintic
+    # Accelerations in internal order, checked for length and finiteness.
+    setpoint, verdict = validate_setpoint(CONFIG, ('rho2', 'rho1'), times, positions,
+                                          velocities, accelerations=[(0.1, 0.2), (0, 0)])
+    assert verdict.ok and setpoint.quintic and setpoint.accelerations[0] == (0.2, 0.1)
+    _, verdict = validate_setpoint(CONFIG, ('rho1', 'rho2'), times, positions, velocities,
+                                   accelerations=[(0.0,), (0, 0)])
+    assert verdict.code == 'WRONG_LENGTH' and 'points[0].accelerations' in verdict.reason
+    _, verdict = validate_setpoint(CONFIG, ('rho1', 'rho2'), times, positions, velocities,
+                                   accelerations=[(0, 0), (math.nan, 0)])
+    assert verdict.code == 'NON_FINITE' and 'points[1].accelerations' in verdict.reason
+
+
 def test_refused_setpoints_leave_the_motion_running():
     axes = Axes(make())
     assert axes.submit(*smooth_move(START, (0.8, 0.8), 2.0)).ok
@@ -280,10 +357,17 @@ def test_refused_setpoints_leave_the_motion_running():
 
 
 # ------------------------------------------------------------------ limits
-def test_limits_at_start_on_an_infeasible_jump():
-    # Two knots 0.4 m apart in 10 ms: the command must saturate every limit.
+def test_limits_at_start_on_a_move_that_uses_every_limit():
+    # Two knots 0.4 m apart in 10 ms ask for 60 m/s: refused, nothing moves.
     axes = Axes(make())
-    assert axes.submit(*line(START, (0.9, 0.2), 0.01)).ok
+    verdict = axes.submit(*line(START, (0.9, 0.2), 0.01))
+    assert verdict.code == 'BEYOND_LIMITS' and 'max_joint_velocity' in verdict.reason
+    axes.run(0.1)
+    assert all(c.position == START for c in axes.commands)
+    # The same move, timed to use every limit fully: the command saturates
+    # every limit and passes none.
+    times, positions, velocities, _ = limit_move(START, (0.9, 0.2))
+    assert axes.submit(times, positions, velocities).ok
     axes.run(until=lambda: axes.follower.state == 'idle', limit=5.0)
     assert_within_limits(axes.commands, what='start')
     assert min(peak_use(axes.commands)) > 0.99  # the limits were actually reached
@@ -291,8 +375,10 @@ def test_limits_at_start_on_an_infeasible_jump():
 
 
 def test_limits_on_stop_at_full_speed():
+    # Stopped at 0.5 m/s: along the path, at up to the full deceleration.
     axes = Axes(make())
-    assert axes.submit(*line(START, (1.1, 0.6), 0.1)).ok
+    times, positions, velocities, _ = limit_move(START, (1.1, 0.6))
+    assert axes.submit(times, positions, velocities).ok
     axes.run(until=lambda: abs(axes.commands[-1].velocity[0]) >= 0.999 * 0.5, limit=3.0)
     assert axes.follower.stop(axes.now).ok
     assert axes.follower.state == 'stopping'
@@ -304,19 +390,58 @@ def test_limits_on_stop_at_full_speed():
     assert (len(axes.commands) - stopped_at) * PERIOD >= 0.25
     assert peak_use(axes.commands[stopped_at - 3:])[1] > 0.99
     held = axes.commands[-1].position
+    assert held[0] < 1.1 - 0.05  # stopped on the way, not at the path's end
     axes.run(0.2)
     assert axes.commands[-1].position == held and axes.commands[-1].velocity == (0.0, 0.0)
 
 
+def test_stop_where_the_path_leaves_no_budget_brakes_in_joint_space():
+    # A circle at the velocity limit uses rho2's acceleration fully: slowing
+    # the scale along it has no budget (floored), so ~/stop falls back to the
+    # jerk-limited joint-space brake, says so, and stops within the limits.
+    axes = Axes(make())
+    assert axes.submit(*circle(3.0, 1.0, 0.1, 0.01)).ok
+    axes.run(1.0)
+    verdict = axes.follower.stop(axes.now)
+    assert verdict.ok and 'joint-space brake' in verdict.reason
+    assert axes.follower.state == 'stopping'
+    stopped_at = len(axes.commands)
+    axes.run(until=lambda: axes.follower.state == 'holding', limit=2.0)
+    assert (len(axes.commands) - stopped_at) * PERIOD < 0.5
+    assert_within_limits(axes.commands, what='joint-space stop')
+    assert 'joint-space brake' in axes.follower.status(axes.now).message
+    assert axes.follower.reset(axes.now).ok
+    assert 'joint-space brake' not in axes.follower.status(axes.now).message
+
+
+def test_submit_takes_accelerations():
+    # The quintic setpoint (knot accelerations) through submit, as
+    # trajectory_node passes JointTrajectoryPoint.accelerations.
+    axes = Axes(make())
+    times, positions, velocities, accelerations = limit_move(START, (0.9, 0.2))
+    follower = axes.follower
+    assert follower.submit(axes.now, NAMES, times, positions, velocities,
+                           accelerations=accelerations).ok
+    axes.run(until=lambda: follower.state == 'idle', limit=5.0)
+    assert_within_limits(axes.commands, what='quintic submit')
+    assert axes.commands[-1].position == pytest.approx((0.9, 0.2), abs=1e-9)
+    jumpy = np.array(accelerations, dtype=float)
+    jumpy[len(jumpy) // 2, 0] += 50.0  # a knot acceleration far beyond the limit
+    verdict = follower.submit(axes.now, NAMES, times, positions, velocities,
+                              accelerations=jumpy)
+    assert verdict.code == 'BEYOND_LIMITS'
+    assert follower.last_refusal.startswith('BEYOND_LIMITS')
+
+
 def test_limits_on_replacement_in_the_opposite_direction():
     axes = Axes(make())
-    assert axes.submit(*line(START, (1.1, 0.1), 0.2)).ok
+    assert axes.submit(*limit_move(START, (1.1, 0.1))[:3]).ok
     axes.run(0.5)
     moving = axes.commands[-1]
     assert moving.velocity[0] > 0.4
     # The new trajectory starts from rest at a point 5 cm away from the
     # command (a sender that planned from a stale state) and goes back.
-    assert axes.submit(*line((0.7, 0.5), (0.3, 0.7), 0.3)).ok
+    assert axes.submit(*limit_move((0.7, 0.5), (0.3, 0.7))[:3]).ok
     axes.run(until=lambda: axes.follower.state == 'idle', limit=5.0)
     assert_within_limits(axes.commands, what='replacement')
     assert axes.commands[-1].position == pytest.approx((0.3, 0.7), abs=1e-9)
@@ -324,7 +449,7 @@ def test_limits_on_replacement_in_the_opposite_direction():
 
 def test_limits_on_a_feedback_fault_at_full_speed():
     axes = Axes(make(feedback_timeout=0.05))
-    assert axes.submit(*line(START, (1.1, 0.6), 0.1)).ok
+    assert axes.submit(*limit_move(START, (1.1, 0.6))[:3]).ok
     axes.run(until=lambda: abs(axes.commands[-1].velocity[0]) >= 0.999 * 0.5, limit=3.0)
     axes.feedback = None  # the axes fall silent
     silent_from = axes.now
@@ -428,35 +553,24 @@ def test_streaming_without_stops_and_with_bounded_lag(step, fraction, radius):
     assert axes.follower.progress == 1.0
 
 
-def test_an_infeasible_setpoint_lags_and_the_lag_is_measured():
+def test_an_infeasible_setpoint_is_refused_and_nothing_moves():
     # Twice the velocity limit of rho1 on a 0.6 m straight line (1 m/s for
-    # 0.6 s): the command can only run the time-optimal rest-to-rest motion,
-    # d / v + v / a + a / j = 1.2 + 0.25 + 0.1 = 1.55 s.
+    # 0.6 s): chased, it would lag by up to 0.39 s; it is refused on
+    # receipt, naming the joint, the quantity and the limit, and the command
+    # stays where it is.
     axes = Axes(make(), start=(0.2, 0.6))
     times, positions, velocities = line((0.2, 0.6), (0.8, 0.6), 0.6, samples=61)
-    assert axes.submit(times, positions, velocities).ok
-    start = axes.now
-    reported = []
-    axes.run(until=lambda: reported.append((axes.commands[-1], axes.follower.tracking_lag))
-             or axes.follower.state == 'idle', limit=4.0)
-    assert_within_limits(axes.commands, what='infeasible')
-    assert 1.55 <= axes.now - start <= 1.55 + 0.05
-    # Independent lag: the knots are at 0.2 + t m and from the second one on
-    # the Hermite curve is that line, so a command at x > 0.21 m is where the
-    # setpoint was at time x - 0.2.
-    checked = 0
-    for command, lag in reported:
-        t = command.time - start
-        if t < 0.6 and command.position[0] > 0.21:
-            expected = t - (command.position[0] - 0.2)
-            assert lag == pytest.approx(expected, abs=0.002), t
-            checked += 1
-    assert checked > 200
-    # At the setpoint's end the time-optimal ramp has covered
-    # v (v/a + a/j) / 2 + v (0.6 - 0.35) = 0.2125 m: the lag is ~0.39 s.
-    at_end = [lag for command, lag in reported if command.time - start >= 0.6][0]
-    assert at_end == pytest.approx(0.6 - 0.2125, abs=0.01)
-    assert axes.follower.tracking_lag_max >= at_end
+    verdict = axes.submit(times, positions, velocities)
+    assert verdict.code == 'BEYOND_LIMITS'
+    for word in ('rho1 velocity', 'max_joint_velocity 0.5', 'points['):
+        assert word in verdict.reason
+    axes.run(1.0)
+    assert axes.follower.state == 'idle' and axes.follower.setpoint is None
+    assert all(c.position == (0.2, 0.6) and c.velocity == (0.0, 0.0) for c in axes.commands)
+    values = dict(axes.follower.status(axes.now).values)
+    assert values['setpoints_refused'] == '1' and values['setpoints_accepted'] == '0'
+    assert values['last_refusal'].startswith('BEYOND_LIMITS: rho1 velocity')
+    assert axes.follower.tracking_lag_max == 0.0
 
 
 # ------------------------------------------------------------------ watchdog
@@ -471,7 +585,7 @@ def test_watchdog_fault_reset_and_resume():
     assert axes.follower.last_fault.startswith('FEEDBACK_TIMEOUT: no fresh joint_states')
     axes.run(until=axes.follower.at_rest, limit=2.0)
     # Nothing moves again until reset: the command holds, setpoints refused.
-    verdict = axes.submit(*smooth_move(axes.commands[-1].position, (0.9, 0.9), 1.0))
+    verdict = axes.submit(*smooth_move(axes.commands[-1].position, (0.9, 0.9), 2.0))
     assert verdict.code == 'FAULT'
     verdict = axes.follower.reset(axes.now)
     assert verdict.code == 'FEEDBACK_TIMEOUT'
@@ -483,7 +597,7 @@ def test_watchdog_fault_reset_and_resume():
     axes.run(2 * PERIOD)
     assert axes.follower.reset(axes.now).ok
     assert axes.follower.state == 'idle'
-    assert axes.submit(*smooth_move(held, (0.9, 0.9), 1.0)).ok
+    assert axes.submit(*smooth_move(held, (0.9, 0.9), 2.0)).ok
     axes.run(until=lambda: axes.follower.state == 'idle', limit=3.0)
     assert axes.commands[-1].position == pytest.approx((0.9, 0.9), abs=1e-9)
     assert_within_limits(axes.commands, what='watchdog')
@@ -519,7 +633,7 @@ def test_following_error_compares_at_the_measurement_stamp_between_cycles():
         errors.clear()
         speeds.clear()
         axes.feedback = feedback
-        assert axes.submit(*smooth_move(axes.commands[-1].position, target, 1.0)).ok
+        assert axes.submit(*smooth_move(axes.commands[-1].position, target, 2.0)).ok
         axes.run(until=lambda: axes.follower.state == 'idle', limit=3.0)
         assert max(speeds) * PERIOD * 0.3 > 1e-4  # the nearest cycle would be this far off
         # Linear interpolation of a smooth command over < 1 ms: curvature error only.
@@ -640,7 +754,7 @@ def test_frozen_axes_fault_on_following_error_then_reset_resumes():
     axes.feedback = Axes.echo
     axes.step()
     assert axes.commands[-1].position == pytest.approx(stuck, abs=1e-15)
-    assert axes.submit(*smooth_move(stuck, (0.9, 0.9), 1.0)).ok
+    assert axes.submit(*smooth_move(stuck, (0.9, 0.9), 2.0)).ok
     axes.run(until=lambda: axes.follower.state == 'idle', limit=3.0)
     assert axes.commands[-1].position == pytest.approx((0.9, 0.9), abs=1e-9)
 
@@ -650,19 +764,19 @@ def test_stop_holds_and_refuses_until_reset():
     axes = Axes(make())
     assert axes.follower.stop(axes.now).ok
     assert axes.follower.state == 'holding'
-    assert axes.submit(*smooth_move(START, (0.9, 0.9), 1.0)).code == 'STOPPED'
+    assert axes.submit(*smooth_move(START, (0.9, 0.9), 2.0)).code == 'STOPPED'
     assert axes.follower.reset(axes.now).ok and axes.follower.state == 'idle'
-    assert axes.submit(*smooth_move(START, (0.9, 0.9), 1.0)).ok
+    assert axes.submit(*smooth_move(START, (0.9, 0.9), 2.0)).ok
     axes.run(0.3)
     assert axes.follower.reset(axes.now).reason.startswith('nothing to reset')
-    assert axes.follower.stop(axes.now).reason == 'stopping'
+    assert axes.follower.stop(axes.now).reason == 'stopping along the path'
     assert axes.follower.reset(axes.now).code == 'STILL_STOPPING'
 
 
 def test_no_command_and_no_setpoint_before_feedback():
     follower = make()
     assert follower.tick(0.0) is None
-    verdict = follower.submit(0.0, NAMES, *smooth_move(START, (0.9, 0.9), 1.0))
+    verdict = follower.submit(0.0, NAMES, *smooth_move(START, (0.9, 0.9), 2.0))
     assert verdict.code == 'NO_FEEDBACK'
 
 
@@ -688,19 +802,20 @@ def test_axes_that_cannot_stop_inside_the_range_are_a_fault_and_braked():
     assert DRHO < final < DRHO + 0.05
 
 
-def _overshooting_replacement(tolerance):
-    """Rho1 at 0.31 m/s towards its end, replaced by a line that ends exactly at Drho.
+def _overshooting_setpoint(tolerance):
+    """A setpoint past the range end, handed over without validation.
 
-    The replacement has a velocity step and is planned from 5 cm behind.
-    Ruckig's plan to intercept it overshoots the end by ~0.4 mm (found by a
-    random search).
+    validate_setpoint refuses such a setpoint (OUTSIDE_JOINT_RANGE), so no
+    message reaches this: it stands for a caller of the public
+    ``set_trajectory`` (or a planning error) whose command would leave the
+    range.  rho1 goes from rest at 0.9 m at the limits (cruise 0.45 m/s) to
+    rest 5 cm past Drho.  Braking from 0.45 m/s needs 0.073 m, so the
+    per-cycle brake check must act before rho1 passes Drho - 0.073 m.
     """
-    start = (0.824, 0.95)
-    axes = Axes(make(joint_range_tolerance=tolerance), start=start)
-    assert axes.submit(*smooth_move(start, (DRHO - 0.004, 0.67), 1.08)).ok
-    axes.run(0.254)
-    here = axes.commands[-1].position
-    assert axes.submit(*line((here[0] - 0.05, here[1]), (DRHO, 0.81), 1.05)).ok
+    cruise = JointLimits((0.45, 0.4), LIMITS.max_acceleration, LIMITS.max_jerk)
+    setpoint = SetpointTrajectory(*limit_move((0.9, 0.6), (DRHO + 0.05, 0.6), cruise)[:3])
+    axes = Axes(make(joint_range_tolerance=tolerance), start=(0.9, 0.6))
+    assert axes.follower.set_trajectory(setpoint, axes.now).ok
     axes.run(until=lambda: axes.follower.state != 'moving', limit=5.0)
     axes.run(until=axes.follower.at_rest, limit=5.0)
     assert_within_limits(axes.commands, what='range')
@@ -708,17 +823,36 @@ def _overshooting_replacement(tolerance):
 
 
 def test_tracking_that_would_leave_the_range_is_a_fault_instead():
-    # With a tolerance this large the check does not bind here: the plan goes
-    # past the end (the scenario is real) ...
-    axes, highest = _overshooting_replacement(tolerance=0.1)
+    # With a tolerance this large the check does not bind here: the command
+    # goes past the end (the scenario is real) ...
+    axes, highest = _overshooting_setpoint(tolerance=0.1)
     assert highest > DRHO + 1e-4
     assert axes.follower.state == 'idle'
     # ... and with the default tolerance the follower brakes before that and
     # faults, and no command passes the end by more than the tolerance.
-    axes, highest = _overshooting_replacement(tolerance=1e-4)
+    axes, highest = _overshooting_setpoint(tolerance=1e-4)
     assert axes.follower.fault_code == 'JOINT_RANGE'
     assert 'rho1 could not stop inside the joint range' in axes.follower.last_fault
-    assert highest <= DRHO + 1e-4
+    assert DRHO - 0.01 < highest <= DRHO + 1e-4  # it got close: the check bound
+
+
+@pytest.mark.parametrize('speed', [0.45, 0.5])
+def test_a_join_onto_a_moving_start_lands_on_it(speed):
+    # A replacement that starts moving (the cruise of a move at the limits,
+    # at ``speed``), joined from rest 0.18 m behind: the join lands on its
+    # start state within the limits, then the setpoint plays to its end.
+    cruise = JointLimits((speed, 0.4), LIMITS.max_acceleration, LIMITS.max_jerk)
+    times, positions, velocities, _ = limit_move((0.6, 0.6), (1.1, 0.6), cruise)
+    first = int(np.argmax(positions[:, 0] >= 0.9))
+    assert velocities[first, 0] == pytest.approx(speed)
+    setpoint = SetpointTrajectory(times[first:] - times[first], positions[first:],
+                                  velocities[first:])
+    axes = Axes(make(), start=(0.72, 0.6))
+    assert axes.follower.set_trajectory(setpoint, axes.now).ok
+    axes.run(until=lambda: axes.follower.state != 'moving', limit=5.0)
+    assert axes.follower.state == 'idle', axes.follower.last_fault
+    assert_within_limits(axes.commands, what='join onto a moving start')
+    assert axes.commands[-1].position == pytest.approx((1.1, 0.6), abs=1e-9)
 
 
 def _replace_ruckig_update(monkeypatch, follower, update):
@@ -744,7 +878,7 @@ def _failing_ruckig(monkeypatch, follower, failures):
 
 def test_a_ruckig_error_is_retried_without_synchronisation(monkeypatch):
     axes = Axes(make())
-    assert axes.submit(*line(START, (1.1, 0.3), 0.1)).ok
+    assert axes.submit(*limit_move(START, (1.1, 0.3))[:3]).ok
     axes.run(0.3)
     _failing_ruckig(monkeypatch, axes.follower, failures=1)
     axes.step()
@@ -758,7 +892,7 @@ def test_a_ruckig_error_is_retried_without_synchronisation(monkeypatch):
 
 def test_a_ruckig_error_twice_is_a_fault_not_a_crash(monkeypatch):
     axes = Axes(make())
-    assert axes.submit(*line(START, (1.1, 0.3), 0.1)).ok
+    assert axes.submit(*limit_move(START, (1.1, 0.3))[:3]).ok
     axes.run(0.3)
     _failing_ruckig(monkeypatch, axes.follower, failures=2)
     axes.step()
@@ -775,7 +909,7 @@ def test_a_non_finite_ruckig_state_is_retried_and_never_commanded(monkeypatch):
     # Ruckig 0.19.4 once returned Working with a NaN acceleration; passed on,
     # the next update failed on its own input.
     axes = Axes(make())
-    assert axes.submit(*line(START, (1.1, 0.3), 0.1)).ok
+    assert axes.submit(*limit_move(START, (1.1, 0.3))[:3]).ok
     axes.run(0.3)
     follower = axes.follower
     real_out = follower.stream._out
@@ -812,24 +946,28 @@ def test_a_non_finite_ruckig_state_is_retried_and_never_commanded(monkeypatch):
 def test_limits_change_only_at_rest():
     axes = Axes(make())
     slower = JointLimits((0.2, 0.2), (1.0, 1.0), (10.0, 10.0))
-    assert axes.submit(*line(START, (0.9, 0.9), 0.1)).ok
+    assert axes.submit(*limit_move(START, (0.9, 0.9))[:3]).ok
     axes.run(0.2)
     assert axes.follower.set_limits(slower).code == 'MOVING'
     axes.run(until=lambda: axes.follower.state == 'idle', limit=5.0)
     assert axes.follower.set_limits(slower).ok
     first = len(axes.commands)
-    assert axes.submit(*line((0.9, 0.9), (0.5, 0.5), 0.1)).ok
+    # The old limits' move is refused under the new ones; one timed for them plays.
+    assert axes.submit(*limit_move((0.9, 0.9), (0.5, 0.5))[:3]).code == 'BEYOND_LIMITS'
+    assert axes.submit(*limit_move((0.9, 0.9), (0.5, 0.5), slower)[:3]).ok
     axes.run(until=lambda: axes.follower.state == 'idle', limit=5.0)
     assert_within_limits(axes.commands[first:], limits=slower, what='new limits')
     assert peak_use(axes.commands[first:], slower)[0] > 0.99
 
 
 def test_config_bounds_are_named():
-    with pytest.raises(ValueError, match='lookahead'):
-        FollowerConfig(joint_range=DRHO, limits=LIMITS, control_period=0.002, lookahead=0.003)
+    with pytest.raises(ValueError, match='feed_override'):
+        FollowerConfig(joint_range=DRHO, limits=LIMITS, control_period=0.002, feed_override=1.6)
     with pytest.raises(ValueError, match='max_jerk'):
         JointLimits((1, 1), (1, 1), (1, 0))
     assert make().set_options(max_following_error=-1.0).code == 'OUT_OF_RANGE'
+    refused = make().set_options(feed_override=-0.1)
+    assert refused.code == 'OUT_OF_RANGE' and 'feed_override' in refused.reason
 
 
 # ------------------------------------------------------------------ helpers vs references
@@ -901,3 +1039,114 @@ def test_trimmed_targets_are_accepted_by_ruckig():
         otg.calculate(inp, Trajectory(1))  # raises RuckigError if not reachable
         if abs(v) < 0.4 and abs(a) < 0.5:
             assert (tv, ta) == (v, a)
+
+
+# ------------------------------------------------------------------ exact playback, feed
+def finite_difference_audit(commands, limits=LIMITS, allowance=0.01):
+    """Velocity, acceleration and jerk by finite differences within the limits (+1 %)."""
+    times, positions, _ = stream(commands)
+    v, a, j = divided_derivatives(times, positions)
+    for name, values, bound in (('velocity', v, limits.max_velocity),
+                                ('acceleration', a, limits.max_acceleration),
+                                ('jerk', j, limits.max_jerk)):
+        worst = np.abs(values).max(axis=0)
+        for joint in range(2):
+            assert worst[joint] <= bound[joint] * (1.0 + allowance), (name, joint, worst)
+
+
+def test_playback_is_the_setpoint_sampled_at_each_cycle():
+    axes = Axes(make())
+    times, positions, velocities = circle(3.0, 0.9, 0.1, 0.01)
+    assert axes.submit(times, positions, velocities).ok
+    start = axes.follower.setpoint.start_time
+    reference = SetpointTrajectory(times, positions, velocities)  # independent copy
+    first = len(axes.commands)
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=5.0)
+    commands = axes.commands[first:]
+    finite_difference_audit(commands)
+    worst = max(max(abs(c.position[j] - reference.sample(c.time - start)[0][j])
+                    for j in range(2)) for c in commands)
+    assert worst <= 1e-9, worst
+    assert axes.follower.tracking.contour_error_max <= 1e-9
+    assert axes.commands[-1].position == pytest.approx(tuple(positions[-1]), abs=1e-12)
+
+
+def test_hold_resume_and_override_stay_on_the_path():
+    axes = Axes(make())
+    times, positions, velocities = circle(3.0, 0.9, 0.1, 0.01)
+    assert axes.submit(times, positions, velocities).ok
+    follower = axes.follower
+    reference = SetpointTrajectory(times, positions, velocities)
+    first = len(axes.commands)
+    taus = []
+
+    def run(duration=None, until=None):
+        end = axes.now + (duration if duration is not None else 20.0)
+        while axes.now < end - 1e-12:
+            axes.step()
+            if follower.setpoint is not None and follower.feed_scale >= 0.0:
+                taus.append(follower.feed.tau)
+            if until is not None and until():
+                return
+        assert until is None
+
+    run(0.9)
+    assert follower.hold(axes.now).ok
+    run(until=lambda: follower.state == 'paused')
+    paused = axes.commands[-1].position
+    run(0.2)
+    assert axes.commands[-1].position == paused and follower.feed_scale == 0.0
+    assert follower.resume(axes.now).ok and follower.state == 'moving'
+    for override in (0.5, 1.5, 1.0):
+        run(0.4)
+        assert follower.set_options(feed_override=override).ok
+    run(until=lambda: follower.state == 'idle')
+    commands = axes.commands[first:]
+    finite_difference_audit(commands)
+    assert (np.diff(taus) >= -1e-12).all()  # tau never goes back
+    # Every command is the setpoint at some tau (found independently on a grid).
+    grid = np.linspace(0.0, reference.duration, 30001)
+    path = np.array([reference.sample(float(t))[0] for t in grid])
+    off = max(np.linalg.norm(path - np.array(c.position), axis=1).min() for c in commands)
+    resolution = 0.5 * np.abs(velocities).max() * np.sqrt(2) * (grid[1] - grid[0])
+    assert off <= resolution + 1e-9, (off, resolution)  # the grid's resolution
+    assert axes.commands[-1].position == pytest.approx(tuple(positions[-1]), abs=1e-12)
+
+
+def test_a_setpoint_beyond_the_limits_is_refused_with_the_numbers():
+    axes = Axes(make())
+    verdict = axes.submit(*smooth_move(START, (1.0, 0.6), 1.0))  # rho1 at 0.94 m/s
+    assert verdict.code == 'BEYOND_LIMITS'
+    for word in ('rho1', 'velocity', 'max_joint_velocity', '0.5'):
+        assert word in verdict.reason
+    assert axes.follower.state == 'idle'
+
+
+def test_a_replacement_while_moving_is_joined_within_the_limits():
+    axes = Axes(make())
+    assert axes.submit(*smooth_move(START, (0.9, 0.9), 2.0)).ok
+    axes.run(0.8)
+    assert axes.commands[-1].velocity[0] > 0.1
+    assert axes.submit(*smooth_move((0.7, 0.7), (0.4, 0.8), 2.0)).ok
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=6.0)
+    finite_difference_audit(axes.commands)
+    assert axes.commands[-1].position == pytest.approx((0.4, 0.8), abs=1e-12)
+
+
+def test_stop_goes_along_the_path_then_holds():
+    axes = Axes(make())
+    times, positions, velocities = circle(3.0, 0.9, 0.1, 0.01)
+    assert axes.submit(times, positions, velocities).ok
+    reference = SetpointTrajectory(times, positions, velocities)
+    first = len(axes.commands)
+    axes.run(1.0)
+    assert axes.follower.stop(axes.now).ok and axes.follower.state == 'stopping'
+    axes.run(until=lambda: axes.follower.state == 'holding', limit=5.0)
+    commands = axes.commands[first:]
+    finite_difference_audit(commands)
+    grid = np.linspace(0.0, reference.duration, 30001)
+    path = np.array([reference.sample(float(t))[0] for t in grid])
+    off = max(np.linalg.norm(path - np.array(c.position), axis=1).min() for c in commands)
+    resolution = 0.5 * np.abs(velocities).max() * np.sqrt(2) * (grid[1] - grid[0])
+    assert off <= resolution + 1e-9, (off, resolution)  # the grid's resolution
+    assert axes.submit(*smooth_move(axes.commands[-1].position, START, 2.0)).code == 'STOPPED'

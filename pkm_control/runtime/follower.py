@@ -3,13 +3,19 @@
 Time is passed in explicitly (seconds, any origin, monotonic), so
 everything here is unit-testable without DDS.
 
-:class:`TrajectoryFollower` turns joint setpoint trajectories (knots with
-position and velocity, interpolated by cubic Hermite) into a command stream
-at a fixed control period, with ONE persistent Ruckig object updated once
-per control cycle.  It is the state machine; its parts do one job each:
+:class:`TrajectoryFollower` plays joint setpoint trajectories at a fixed
+control period: the command of each cycle is the setpoint sampled at the
+cycle's setpoint time tau, which advances by the feed scale s (feed hold,
+override, ~/stop along the path).  ONE persistent Ruckig object, updated
+once per control cycle, is the limit check during playback and the
+jerk-limited generator for what is not the setpoint: joining it, the fault
+brake.  Setpoints asking for more than the limits (+1 %) are refused on
+receipt (BEYOND_LIMITS).  It is the state machine; its parts do one job each:
 
 - :mod:`~pkm_control.runtime.setpoint`: setpoints checked and sampled;
-- :mod:`~pkm_control.runtime.stream`: the Ruckig stream, the lookahead;
+- :mod:`~pkm_control.runtime.playback`: the setpoint played: start, each cycle's state;
+- :mod:`~pkm_control.runtime.feed`: tau and the feed scale, peaks, refusal;
+- :mod:`~pkm_control.runtime.stream`: the Ruckig stream: join, check, brake;
 - :mod:`~pkm_control.runtime.brake`: the brake's reach, the stop plans;
 - :mod:`~pkm_control.runtime.feedback`: measured states, the watchdog;
 - :mod:`~pkm_control.runtime.clock`: control cycles and catching up;
@@ -25,30 +31,35 @@ is discarded and the follower brakes from the previous state, which could,
 and faults.
 
 States (:class:`~pkm_control.contract.TrajectoryState`): idle (holding the
-last commanded position, accepting setpoints), moving, stopping (``stop``:
-jerk-limited brake), holding (stopped on request; setpoints refused until
-``reset``), fault (braked; refused until ``reset`` once the cause is gone).
+last commanded position, accepting setpoints), moving, paused (``hold`` or
+feed override 0: stopped on the path; ``resume`` goes on), stopping
+(``stop``: the scale to 0 along the path, or a jerk-limited brake while
+joining), holding (stopped on request; setpoints refused until ``reset``),
+fault (braked in joint space; refused until ``reset`` once the cause is gone).
 
 Faults: no fresh feedback for longer than ``feedback_timeout``; a
 following error (measured slider position minus the command at the
 measurement's time) above ``max_following_error``; a Ruckig error; a
-command state that could not stop inside the joint range; feedback outside
-the joint range when the axes are first seen.
+command state that could not stop inside the joint range; a setpoint that
+the per-cycle check finds beyond the limits (BEYOND_LIMITS); feedback
+outside the joint range when the axes are first seen.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import List, NamedTuple, Optional
-
-from ruckig import Result
+from typing import List, Optional
 
 from pkm_control.contract import TrajectoryState
 from pkm_control.outcome import OK, CommonCode, Outcome
 from pkm_control.runtime.clock import ControlClock
 from pkm_control.runtime.codes import FollowerCode
+from pkm_control.runtime.cycles import Command, ControlLoop
 from pkm_control.runtime.config import OPTION_SPECS, FollowerConfig, JointLimits
-from pkm_control.runtime.feedback import FeedbackMonitor, range_verdict
+from pkm_control.runtime.feed import limit_verdict, segment_peaks
+from pkm_control.runtime.feedback import range_verdict
+from pkm_control.runtime.intake import FeedbackIntake
+from pkm_control.runtime.playback import Event, Playback
 from pkm_control.runtime.setpoint import SetpointTrajectory, validate_setpoint
 from pkm_control.runtime.status import FollowerStatus, trajectory_status
 from pkm_control.runtime.stream import CommandStream, Mode
@@ -57,25 +68,17 @@ from pkm_control.runtime.tracking import CommandHistory, TrackingMetrics
 __all__ = ['Command', 'TrajectoryFollower']
 
 State = TrajectoryState
+# ~/stop brakes in joint space when stopping along the path would move more
+# than this many times the brake's distance (plus STOP_REACH_SLACK, m).  A
+# circle at 90 % of the limits stops along the path in 3.3 times the brake's
+# distance (its acceleration leaves the scale a small budget); where the
+# setpoint uses a limit fully the budget is floored and the ratio is ~100s.
+STOP_REACH_FACTOR = 4.0
+STOP_REACH_SLACK = 1e-6
+# Longest stop along the path (s of control time) played ahead to decide.
+STOP_LOOK_AHEAD = 5.0
 Code = FollowerCode
 _OPTIONS = frozenset(spec.name for spec in OPTION_SPECS)
-
-
-class Command(NamedTuple):
-    """One command sample.
-
-    :param cycle: Control cycle index since the follower started commanding.
-    :param time: Follower time the sample is for (s): origin + cycle * period.
-    :param position: (m) per slider, internal order.
-    :param velocity: (m/s) per slider.
-    :param acceleration: (m/s^2) per slider.
-    """
-
-    cycle: int
-    time: float
-    position: tuple
-    velocity: tuple
-    acceleration: tuple
 
 
 class _Part:
@@ -104,22 +107,28 @@ class TrajectoryFollower:
      tracking_deviation_max) = (_Part('tracking') for _ in range(6))
     catch_up_cycles, last_tick_cycles, skipped_time = (_Part('clock') for _ in range(3))
     ruckig_recoveries, last_ruckig_error = _Part('stream'), _Part('stream')
+    # The setpoint followed (or None) and its clock (FeedScale: tau, s, s').
+    setpoint, feed = _Part('playback'), _Part('playback')
 
     def __init__(self, config: FollowerConfig):
         self.config = config
         self.stream = CommandStream(config)
+        self.playback = Playback(config.control_period)
         self.clock = ControlClock(config.control_period)
         self.history = CommandHistory()
-        self.monitor = FeedbackMonitor(config.joint_names)
         self.tracking = TrackingMetrics(config.geometry)
+        self.intake = FeedbackIntake(config.joint_names, self.clock, self.stream, self.history,
+                                     self.tracking)
+        self.monitor = self.intake.monitor
+        self.loop = ControlLoop(self.clock, self.stream, self.playback, self.history,
+                                self.tracking, self._fault, self._on_event, self._on_rest)
         self.state = State.IDLE
-        self._seeded = False
         self._last_tick = None
-        self._setpoint: Optional[SetpointTrajectory] = None
         self.fault_code = ''
         self.last_fault = ''
         self.setpoints_received = self.setpoints_accepted = self.setpoints_refused = 0
         self.last_refusal = ''
+        self.stop_note = ''   # how the last ~/stop stops, if not along the path
         self.last_tick_commands: List[Command] = []
         self._changed = True
 
@@ -128,11 +137,6 @@ class TrajectoryFollower:
     def origin(self) -> float:
         """Follower time of control cycle 0 (s); 0.0 before the first command."""
         return 0.0 if self.clock.origin is None else self.clock.origin
-
-    @property
-    def setpoint(self) -> Optional[SetpointTrajectory]:
-        """The setpoint being followed, or None."""
-        return self._setpoint
 
     def at_rest(self) -> bool:
         """True when the command is not moving (idle, holding, or a settled fault)."""
@@ -148,7 +152,7 @@ class TrajectoryFollower:
         return OK
 
     def set_options(self, **changes) -> Outcome:
-        """Change the OPTION_SPECS settings (lookahead, ...), validated as in FollowerConfig."""
+        """Change the OPTION_SPECS settings (feed_override, ...), checked as in FollowerConfig."""
         unknown = set(changes) - _OPTIONS
         if unknown:
             return Outcome(Code.UNKNOWN_OPTION, f'cannot change {sorted(unknown)} at run time')
@@ -156,37 +160,67 @@ class TrajectoryFollower:
             self.config = dataclasses.replace(self.config, **changes)
         except ValueError as error:
             return Outcome(Code.OUT_OF_RANGE, str(error))
+        self._retarget()
         return OK
+
+    @property
+    def feed_override(self) -> float:
+        """The feed override in force (1 plays setpoints as timed)."""
+        return self.config.feed_override
+
+    @property
+    def feed_scale(self) -> float:
+        """The feed scale s of the current command (0 when nothing plays)."""
+        return self.playback.scale if self.stream.mode is Mode.PLAY else 0.0
+
+    def _retarget(self) -> None:
+        """The scale asked for: 0 on hold or stop, else the override."""
+        target = self.playback.retarget(self.state is State.STOPPING, self.config.feed_override)
+        if self.state is State.PAUSED and target > 0.0:
+            self._set_state(State.MOVING)
 
     # ----------------------------------------------------------- requests
     def submit(self, now: float, names, times, positions, velocities,
-               start_time: Optional[float] = None) -> Outcome:
+               start_time: Optional[float] = None, accelerations=None) -> Outcome:
         """Validate a setpoint (see :func:`validate_setpoint`) and follow it if good.
 
-        A refused setpoint changes nothing: the motion in progress goes on.
+        With ``accelerations`` (m/s^2 per point, or None / empty) the knots
+        are a quintic Hermite's; the segment peaks must then be within the
+        limits (:func:`limit_verdict`).  A refused setpoint changes nothing:
+        the motion in progress goes on.
         """
         setpoint, verdict = validate_setpoint(self.config, names, times, positions,
-                                              velocities, start_time)
+                                              velocities, start_time,
+                                              accelerations=accelerations)
+        peaks = None
+        if verdict.ok:
+            peaks = segment_peaks(setpoint)
+            verdict = limit_verdict(self.config, peaks)
         if not verdict.ok:
             self.setpoints_received += 1
             self.refuse(verdict)
             return verdict
-        return self.set_trajectory(setpoint, now)
+        return self.set_trajectory(setpoint, now, peaks)
 
-    def set_trajectory(self, setpoint: SetpointTrajectory, now: float) -> Outcome:
-        """Follow ``setpoint`` from now (or its start time), blending from the command."""
+    def set_trajectory(self, setpoint: SetpointTrajectory, now: float, peaks=None) -> Outcome:
+        """Play ``setpoint`` from now (or its start time), joined from the command first.
+
+        The join is Ruckig's time-optimal plan to the setpoint's start state
+        (at the scale it will start with), rounded up to whole cycles; none
+        when the command is already there.  A hold in force stays.
+        """
         self.setpoints_received += 1
         verdict = self._may_accept()
         if not verdict.ok:
             self.refuse(verdict)
             return verdict
-        start = setpoint.start_time
-        # A start in the past (stamped by the sender, delivered later) starts now.
-        setpoint.start_time = now if start is None or start < now else start
-        self._setpoint = setpoint
+        self._retarget()
+        verdict = self.playback.start(setpoint, now, self.stream, self.config, peaks)
+        if not verdict.ok:
+            self.refuse(verdict)
+            return verdict
         self.tracking.start()
         self._set_state(State.MOVING)
-        self.stream.start_tracking(self.config.lookahead)
         self.setpoints_accepted += 1
         return verdict
 
@@ -197,7 +231,7 @@ class TrajectoryFollower:
         self._changed = True
 
     def _may_accept(self) -> Outcome:
-        if not self._seeded:
+        if not self.intake.seeded:
             return Outcome(CommonCode.NO_FEEDBACK, 'no joint_states received yet: the start state '
                                              'is unknown')
         if self.state is State.FAULT:
@@ -209,26 +243,92 @@ class TrajectoryFollower:
         return OK
 
     def stop(self, now: float) -> Outcome:
-        """Jerk-limited stop, then hold; setpoints are refused until :meth:`reset`."""
+        """Stop along the path (scale to 0), then hold; setpoints refused until :meth:`reset`.
+
+        While joining (not yet on the path) the stop is a jerk-limited brake.
+        """
         if self.state is State.FAULT:
             return Outcome(Code.FAULT, f'already stopped by a fault ({self.last_fault})')
         if self.state in (State.STOPPING, State.HOLDING):
             return Outcome(OK.code, f'already {self.state}')
-        self._setpoint = None
-        if self.stream.mode in (Mode.TRACK, Mode.BRAKE):
+        mode = self.stream.mode
+        if mode is Mode.PLAY:
+            self._set_state(State.STOPPING)
+            self.stop_note = self._stop_off_the_path()
+            if not self.stop_note:
+                self._retarget()
+                return Outcome(OK.code, 'stopping along the path')
+            self.playback.clear()
+            self.stream.enter_brake()
+            return Outcome(OK.code, self.stop_note)
+        self.playback.clear()
+        if mode in (Mode.JOIN, Mode.BRAKE):
             self.stream.enter_brake()
             self._set_state(State.STOPPING)
             return Outcome(OK.code, 'stopping')
         self._set_state(State.HOLDING)
         return Outcome(OK.code, 'holding')
 
+    def _stop_off_the_path(self) -> str:
+        """'' if the stop along the path is short enough, else why the joint-space brake stops.
+
+        Along the path the scale's bounds are those of the stretch it covers;
+        where the setpoint uses a limit fully over a long stretch they are
+        floored (SCALE_BUDGET_FLOOR) and the stop would run on.  An
+        operator's stop must stop: beyond STOP_REACH_FACTOR times the
+        jerk-limited brake's distance, that brake (which may leave the path)
+        stops instead.
+        """
+        playback = self.playback
+        if not playback.started:
+            return ''
+        setpoint = playback.setpoint
+        feed = playback.feed.clone()  # the stop played ahead on a copy of the clock
+        feed.target = 0.0
+        here = setpoint.position(feed.tau)
+        try:
+            farthest = STOP_REACH_FACTOR * max(self.stream.brake_reach()) + STOP_REACH_SLACK
+            for _ in range(round(STOP_LOOK_AHEAD / self.config.control_period)):
+                feed.advance(self.config.limits, playback.peaks)
+                there = setpoint.position(min(feed.tau, setpoint.duration))
+                along = max(abs(x - y) for x, y in zip(here, there))
+                if along > farthest:
+                    break
+                if feed.tau >= setpoint.duration or feed.settled():
+                    return ''
+        except (RuntimeError, ValueError):
+            return ''  # no look-ahead: the stop along the path is safe, if slow
+        return (f'stopping with the joint-space brake: along the path the stop would move '
+                f'more than {farthest:.4g} m ({STOP_REACH_FACTOR:g} times the brake\'s '
+                f'distance; the brake may leave the path)')
+
+    def hold(self, now: float) -> Outcome:
+        """Feed hold: the scale to 0 along the path, then PAUSED; :meth:`resume` goes on."""
+        if self.state not in (State.MOVING, State.PAUSED):
+            return Outcome(Code.NOT_PLAYING, f'nothing to hold (state {self.state})')
+        self.playback.held = True
+        self._retarget()
+        return Outcome(OK.code, 'paused' if self.state is State.PAUSED else 'holding on the path')
+
+    def resume(self, now: float) -> Outcome:
+        """Leave a feed hold: the scale back to the feed override."""
+        if not self.playback.held and self.state is not State.PAUSED:
+            return Outcome(Code.NOT_PLAYING, f'no hold to resume (state {self.state})')
+        self.playback.held = False
+        self._retarget()
+        if self.config.feed_override == 0.0:
+            return Outcome(OK.code, 'resumed, but feed_override is 0: still paused')
+        return Outcome(OK.code, 'resuming')
+
     def reset(self, now: float) -> Outcome:
         """Leave holding or fault (once the cause is gone) for idle."""
-        if self.state in (State.IDLE, State.MOVING):
+        if self.state in (State.IDLE, State.MOVING, State.PAUSED):
             return Outcome(OK.code, f'nothing to reset (state {self.state})')
         if self.state is State.STOPPING:
             return Outcome(Code.STILL_STOPPING, 'still braking; reset once holding')
         if self.state is State.HOLDING:
+            self.playback.held = False
+            self.stop_note = ''
             self._set_state(State.IDLE)
             return Outcome(OK.code, 'idle')
         if not self.at_rest():
@@ -241,11 +341,12 @@ class TrajectoryFollower:
             return verdict
         # Axes may have moved while faulted (a following-error fault means
         # they were not where commanded): start again from where they are.
-        verdict = self._seed(positions, velocities)
+        verdict = self.intake.seed(positions, velocities, self.config)
         if not verdict.ok:
             self._fault(verdict.code, verdict.reason)
             return verdict
         self.tracking.following_error = 0.0
+        self.playback.held = False
         self.fault_code = ''
         self._set_state(State.IDLE)
         return Outcome(OK.code, 'idle')
@@ -259,23 +360,14 @@ class TrajectoryFollower:
         :param stamp: Measurement time (s, follower clock), or None; a stamp
             that does not advance makes the sample stale (frozen feedback).
         """
-        verdict = self.monitor.accept(now, names, positions, velocities, stamp)
-        if not verdict.ok:
-            return verdict
-        position, velocity = self.monitor.measured
-        if not self._seeded:
-            verdict = self._seed(position, velocity)
-            if not verdict.ok:
-                self._fault(verdict.code, verdict.reason)
+        first = not self.intake.seeded
+        verdict, fault = self.intake.take(now, names, positions, velocities, stamp,
+                                          self.config)
+        if fault is not None and (first or self.state is not State.FAULT):
+            self._fault(fault.code, fault.reason)
+        if first and verdict.ok:
             self._changed = True
-            return OK
-        command = self.history.at(stamp if stamp is not None else now, now, self.clock,
-                                  self.stream.velocity)
-        if command is not None:
-            excess = self.tracking.follow(position, command, self.config)
-            if excess and self.state is not State.FAULT:
-                self._fault(Code.FOLLOWING_ERROR, excess)
-        return OK
+        return verdict
 
     def feedback_age(self, now: float) -> float:
         """Seconds since the last fresh feedback sample (inf if none)."""
@@ -284,22 +376,6 @@ class TrajectoryFollower:
     def feedback_fresh(self, now: float) -> bool:
         """True if the last fresh sample is within feedback_timeout."""
         return self.monitor.fresh(now, self.config.feedback_timeout)
-
-    def _seed(self, positions, velocities) -> Outcome:
-        """Start commanding from a measured state (m, m/s); brake if it moves.
-
-        :return: OK, or FEEDBACK_OUT_OF_RANGE / JOINT_RANGE when the axes are
-            outside the range or cannot stop inside it.
-        """
-        self.stream.seed(positions, velocities, self.config.limits)
-        # A jump of the command to where the axes are: old history is void.
-        self.history.restart(self.clock.cycle + 1)
-        self._seeded = True
-        verdict = range_verdict(self.config, positions)
-        if not verdict.ok:
-            return Outcome(Code.FEEDBACK_OUT_OF_RANGE, verdict.reason)
-        return self.stream.check_brake(self.config, *self.stream.state(),
-                                       what='the measured state')
 
     # ----------------------------------------------------------- control
     def tick(self, now: float) -> Optional[Command]:
@@ -315,61 +391,41 @@ class TrajectoryFollower:
         """
         self.last_tick_commands = []
         previous_tick, self._last_tick = self._last_tick, now
-        if not self._seeded:
+        if not self.intake.seeded:
             return None
-        clock = self.clock
-        cycles, skipped = clock.due(now)
+        cycles = self.loop.due(now)
         if cycles <= 0:
             return None
-        if skipped:
-            # A very long stall of the caller: the setpoint's clock pauses
-            # too, so the stall delays the motion rather than making it lag;
-            # stamps before the stall no longer map onto cycles.
-            if self._setpoint is not None:
-                self._setpoint.start_time += skipped
-            self.history.restart(clock.cycle + 1)
         if self.monitor.timed_out(previous_tick, now, self.config.feedback_timeout) and \
                 self.state is not State.FAULT:
             self._fault(Code.FEEDBACK_TIMEOUT, self.monitor.silence(now, self.config))
-        commands = self.last_tick_commands
-        for _ in range(cycles):
-            self._run_cycle()
-            commands.append(Command(clock.cycle, clock.time_of(clock.cycle),
-                                    *self.stream.state()))
-        return commands[-1]
+        self.loop.run(cycles, self.config, self.last_tick_commands)
+        return self.last_tick_commands[-1]
 
-    def _run_cycle(self):
-        # The current state is the command for cycle k (time t - dt); this
-        # update produces cycle k + 1, for time t.
-        clock, stream = self.clock, self.stream
-        t = clock.time_of(clock.cycle + 1)
-        result, fault = stream.step(self._setpoint, t - clock.period, self.config)
-        if fault is not None:
-            self._fault(fault.code, fault.reason)
-        if result is not None:
-            stream.commit()
-        clock.cycle += 1
-        self.history.append(stream.position)
-        if stream.mode is Mode.TRACK:
-            setpoint = self._setpoint
-            self.tracking.measure(setpoint, t, stream.position, clock.period)
-            if result == Result.Finished and t - setpoint.start_time >= setpoint.duration:
-                self.tracking.finish()
-                self._setpoint = None
-                stream.enter_hold()
-                self._set_state(State.IDLE)
-        elif stream.mode is Mode.BRAKE and result == Result.Finished:
-            stream.enter_hold()
-            if self.state is State.STOPPING:
-                self._set_state(State.HOLDING)
-            else:
-                self._changed = True
+    def _on_event(self, event: Event) -> None:
+        """A playback cycle reached the setpoint's end, or the scale settled at 0."""
+        if event is Event.END or self.state is State.STOPPING:
+            # At the setpoint's end, or stopped on the path by ~/stop.
+            stopping = self.state is State.STOPPING
+            self.playback.clear()
+            self.stream.enter_hold()
+            self._set_state(State.HOLDING if stopping else State.IDLE)
+        elif self.state is State.MOVING:
+            self._set_state(State.PAUSED)
+
+    def _on_rest(self) -> None:
+        """A brake came to rest: holding after ~/stop (a fault stays a fault)."""
+        if self.state is State.STOPPING:
+            self._set_state(State.HOLDING)
+        else:
+            self._changed = True
 
     def _fault(self, code: FollowerCode, reason: str):
         self.fault_code = code
         self.last_fault = f'{code}: {reason}'
-        self._setpoint = None
-        if self.stream.mode in (Mode.TRACK, Mode.BRAKE):
+        self.playback.clear()
+        self.playback.held = False
+        if self.stream.mode in (Mode.JOIN, Mode.PLAY, Mode.BRAKE):
             self.stream.enter_brake()
         elif self.stream.mode is Mode.NONE:
             self.stream.mode = Mode.HOLD
@@ -387,7 +443,7 @@ class TrajectoryFollower:
 
     def command(self) -> Optional[tuple]:
         """Current commanded (positions, velocities, accelerations), or None."""
-        return self.stream.state() if self._seeded else None
+        return self.stream.state() if self.intake.seeded else None
 
     def status(self, now: float) -> FollowerStatus:
         """Snapshot for trajectory_status (see :func:`runtime.status.trajectory_status`)."""
