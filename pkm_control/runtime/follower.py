@@ -68,15 +68,6 @@ from pkm_control.runtime.tracking import CommandHistory, TrackingMetrics
 __all__ = ['Command', 'TrajectoryFollower']
 
 State = TrajectoryState
-# ~/stop brakes in joint space when stopping along the path would move more
-# than this many times the brake's distance (plus STOP_REACH_SLACK, m).  A
-# circle at 90 % of the limits stops along the path in 3.3 times the brake's
-# distance (its acceleration leaves the scale a small budget); where the
-# setpoint uses a limit fully the budget is floored and the ratio is ~100s.
-STOP_REACH_FACTOR = 4.0
-STOP_REACH_SLACK = 1e-6
-# Longest stop along the path (s of control time) played ahead to decide.
-STOP_LOOK_AHEAD = 5.0
 Code = FollowerCode
 _OPTIONS = frozenset(spec.name for spec in OPTION_SPECS)
 
@@ -254,7 +245,8 @@ class TrajectoryFollower:
         mode = self.stream.mode
         if mode is Mode.PLAY:
             self._set_state(State.STOPPING)
-            self.stop_note = self._stop_off_the_path()
+            self.stop_note = self.playback.stop_off_the_path(self.config,
+                                                             self.stream.brake_reach)
             if not self.stop_note:
                 self._retarget()
                 return Outcome(OK.code, 'stopping along the path')
@@ -268,39 +260,6 @@ class TrajectoryFollower:
             return Outcome(OK.code, 'stopping')
         self._set_state(State.HOLDING)
         return Outcome(OK.code, 'holding')
-
-    def _stop_off_the_path(self) -> str:
-        """'' if the stop along the path is short enough, else why the joint-space brake stops.
-
-        Along the path the scale's bounds are those of the stretch it covers;
-        where the setpoint uses a limit fully over a long stretch they are
-        floored (SCALE_BUDGET_FLOOR) and the stop would run on.  An
-        operator's stop must stop: beyond STOP_REACH_FACTOR times the
-        jerk-limited brake's distance, that brake (which may leave the path)
-        stops instead.
-        """
-        playback = self.playback
-        if not playback.started:
-            return ''
-        setpoint = playback.setpoint
-        feed = playback.feed.clone()  # the stop played ahead on a copy of the clock
-        feed.target = 0.0
-        here = setpoint.position(feed.tau)
-        try:
-            farthest = STOP_REACH_FACTOR * max(self.stream.brake_reach()) + STOP_REACH_SLACK
-            for _ in range(round(STOP_LOOK_AHEAD / self.config.control_period)):
-                feed.advance(self.config.limits, playback.peaks)
-                there = setpoint.position(min(feed.tau, setpoint.duration))
-                along = max(abs(x - y) for x, y in zip(here, there))
-                if along > farthest:
-                    break
-                if feed.tau >= setpoint.duration or feed.settled():
-                    return ''
-        except (RuntimeError, ValueError):
-            return ''  # no look-ahead: the stop along the path is safe, if slow
-        return (f'stopping with the joint-space brake: along the path the stop would move '
-                f'more than {farthest:.4g} m ({STOP_REACH_FACTOR:g} times the brake\'s '
-                f'distance; the brake may leave the path)')
 
     def hold(self, now: float) -> Outcome:
         """Feed hold: the scale to 0 along the path, then PAUSED; :meth:`resume` goes on."""

@@ -35,6 +35,17 @@ class Event(enum.Enum):
     STILL = 'still'  # the scale settled at 0 (hold, override 0 or ~/stop): still on the path
 
 
+# ~/stop brakes in joint space when stopping along the path would move more
+# than this many times the brake's distance (plus STOP_REACH_SLACK, m).  A
+# circle at 90 % of the limits stops along the path in 3.3 times the brake's
+# distance (its acceleration leaves the scale a small budget); where the
+# setpoint uses a limit fully the budget is floored and the ratio is ~100s.
+STOP_REACH_FACTOR = 4.0
+STOP_REACH_SLACK = 1e-6
+# Longest stop along the path (s of control time) played ahead to decide.
+STOP_LOOK_AHEAD = 5.0
+
+
 class Playback:
     """The setpoint played, and its clock (see module doc).
 
@@ -147,3 +158,38 @@ class Playback:
         if feed.target == 0.0 and feed.settled():
             return Event.STILL
         return Event.NONE
+
+    def stop_off_the_path(self, config, brake_reach) -> str:
+        """'' if the stop along the path is short enough, else why the joint-space brake stops.
+
+        Along the path the scale's bounds are those of the stretch it covers;
+        where the setpoint uses a limit fully over a long stretch they are
+        floored (SCALE_BUDGET_FLOOR) and the stop would run on.  An
+        operator's stop must stop: beyond STOP_REACH_FACTOR times the
+        jerk-limited brake's distance, that brake (which may leave the path)
+        stops instead.
+
+        :param config: The FollowerConfig (limits, control period).
+        :param brake_reach: Callable giving the jerk-limited brake's distance (m) per slider.
+        """
+        if not self.started:
+            return ''
+        setpoint = self.setpoint
+        feed = self.feed.clone()  # the stop played ahead on a copy of the clock
+        feed.target = 0.0
+        here = setpoint.position(feed.tau)
+        try:
+            farthest = STOP_REACH_FACTOR * max(brake_reach()) + STOP_REACH_SLACK
+            for _ in range(round(STOP_LOOK_AHEAD / config.control_period)):
+                feed.advance(config.limits, self.peaks)
+                there = setpoint.position(min(feed.tau, setpoint.duration))
+                along = max(abs(x - y) for x, y in zip(here, there))
+                if along > farthest:
+                    break
+                if feed.tau >= setpoint.duration or feed.settled():
+                    return ''
+        except (RuntimeError, ValueError):
+            return ''  # no look-ahead: the stop along the path is safe, if slow
+        return (f'stopping with the joint-space brake: along the path the stop would move '
+                f'more than {farthest:.4g} m ({STOP_REACH_FACTOR:g} times the brake\'s '
+                f'distance; the brake may leave the path)')
