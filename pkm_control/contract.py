@@ -99,6 +99,10 @@ class TrajectoryKey:
     RUCKIG_ERRORS = 'ruckig_errors'
     RUCKIG_RECOVERIES = 'ruckig_recoveries'
     LAST_RUCKIG_ERROR = 'last_ruckig_error'
+    # Windowed setpoints: path time played and received (s), why playback paused by itself.
+    PATH_TIME = 'path_time'
+    PATH_TIME_END = 'path_time_end'
+    PAUSE_CODE = 'pause_code'
     # Added by trajectory_node: the machine, the loop rate and its timing.
     ARCHITECTURE = 'architecture'
     CONTROL_RATE = 'control_rate'

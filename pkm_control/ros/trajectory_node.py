@@ -2,7 +2,9 @@
 
 Subscribes ``joint_setpoints`` (trajectory_msgs/JointTrajectory: knots with
 positions, velocities and accelerations, matched by joint name; empty
-accelerations in every point mean the cubic Hermite) and ``joint_states``
+accelerations in every point mean the cubic Hermite; ``points[0]
+.time_from_start`` 0 starts a new motion, > 0 appends a window to the one
+played: :mod:`pkm_control.runtime.windows`) and ``joint_states``
 (sensor_msgs/JointState, the measured sliders); publishes ``joint_commands``
 (sensor_msgs/JointState: position and velocity per slider, stamped with the
 time the sample is for, exactly one control period apart) at
@@ -197,7 +199,12 @@ class TrajectoryNode(Node):
         verdict = self.follower.submit(self._now(), list(msg.joint_names), times, positions,
                                        velocities, start, accelerations=accelerations)
         if verdict.ok:
-            self.get_logger().info(f'following {len(points)} setpoints over {times[-1]:.3f} s')
+            if times[0] > 0.0:
+                self.get_logger().debug(f'appended {len(points)} setpoints, path time '
+                                        f'{times[0]:.3f} to {times[-1]:.3f} s')
+            else:
+                self.get_logger().info(f'following {len(points)} setpoints over '
+                                       f'{times[-1]:.3f} s')
             self._publish_status()
         else:
             text = f'joint_setpoints refused: {verdict.code}: {verdict.reason}'

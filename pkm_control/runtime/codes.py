@@ -21,12 +21,22 @@ class FollowerCode(CodeEnum):
     JOINT_NAMES = 'JOINT_NAMES', ('the joint names are not the two configured sliders '
                                   '(matched by name, any order)')
     NO_POINTS = 'NO_POINTS', 'the setpoint has no points: at least the start point is needed'
-    FIRST_TIME_NOT_ZERO = 'FIRST_TIME_NOT_ZERO', ("the first point's time_from_start is not 0 "
-                                                  '(it is the start state)')
+    FIRST_TIME_NOT_ZERO = 'FIRST_TIME_NOT_ZERO', ("the first point's time_from_start is "
+                                                  'negative (0 starts a new motion, > 0 '
+                                                  'continues the one played)')
     TIME_NOT_INCREASING = 'TIME_NOT_INCREASING', ('time_from_start does not increase strictly '
                                                   'from one point to the next')
-    NOT_AT_REST_AT_END = 'NOT_AT_REST_AT_END', ("the last point's velocities are not 0: a "
-                                                'trajectory ends at rest')
+    NOT_AT_REST_AT_END = 'NOT_AT_REST_AT_END', ("a setpoint without accelerations (cubic) "
+                                                "whose last point's velocities are not 0: only "
+                                                'a quintic window may end moving (open)')
+    CONTINUATION_MISMATCH = 'CONTINUATION_MISMATCH', (
+        'a continuation (points[0].time_from_start > 0) that does not start where what was '
+        'received ends (path time within 1e-9 s; positions, velocities, accelerations within '
+        '1e-9), continues a motion already ended at rest, has no accelerations or adds no '
+        'segment')
+    WINDOW_TOO_SHORT = 'WINDOW_TOO_SHORT', ('a new motion ending moving (open) shorter in path '
+                                            'time than a stop along it needs at the scale it '
+                                            'runs at (plus a margin)')
     BEYOND_LIMITS = 'BEYOND_LIMITS', ('the setpoint asks for more than the joint limits (+1 %): '
                                       'refused on receipt (the reason names the joint, the '
                                       'quantity, the value and the limit); found by the '
@@ -36,12 +46,17 @@ class FollowerCode(CodeEnum):
     STOPPED = 'STOPPED', 'stopping or holding after ~/stop: setpoints refused until ~/reset'
     STILL_STOPPING = 'STILL_STOPPING', 'a reset while the brake is still running'
     MOVING = 'MOVING', 'the joint limits change only while the sliders are at rest'
-    NOT_PLAYING = 'NOT_PLAYING', '~/hold or ~/resume without a setpoint being played'
+    NOT_PLAYING = 'NOT_PLAYING', ('~/hold, ~/resume or a continuation window without a '
+                                  'setpoint being played')
     UNKNOWN_OPTION = 'UNKNOWN_OPTION', 'the setting cannot change at run time'
     OUT_OF_RANGE = 'OUT_OF_RANGE', ('a setting is out of its bound (the reason names the '
                                     'parameter and the bound)')
     STALE = 'STALE', ('a joint_states sample whose stamp does not advance (frozen feedback): '
                       'ignored, it does not feed the watchdog')
+    # Why playback paused by itself (pause_code): it goes on by itself.
+    WINDOW_LATE = 'WINDOW_LATE', ('the continuation of an open window did not arrive in time: '
+                                  'stopping (then paused) on the path before the open end; '
+                                  'goes on when it arrives')
     # Faults (fault_code): a jerk-limited stop, then nothing moves until ~/reset.
     FEEDBACK_TIMEOUT = 'FEEDBACK_TIMEOUT', 'no fresh joint_states for longer than feedback_timeout'
     FOLLOWING_ERROR = 'FOLLOWING_ERROR', ('a measured slider is further than max_following_error '

@@ -45,7 +45,7 @@ from pkm_control.outcome import OK, Outcome
 from pkm_control.runtime.codes import FollowerCode
 
 __all__ = ['FeedScale', 'SegmentPeaks', 'segment_peaks', 'limit_verdict', 'scale_bounds',
-           'LIMIT_ALLOWANCE', 'SCALE_BUDGET_FLOOR', 'MAX_SCALE_RATE']
+           'stop_span', 'LIMIT_ALLOWANCE', 'SCALE_BUDGET_FLOOR', 'MAX_SCALE_RATE']
 
 # A setpoint may ask for the joint limits times (1 + this) (round-off of
 # whoever planned it); beyond, it is refused.  The per-cycle limit check
@@ -232,6 +232,11 @@ class FeedScale:
         self._s_hi = 0.0       # the s_hi the bounds in force were computed for
 
     @property
+    def period(self) -> float:
+        """The control period (s)."""
+        return self._dt
+
+    @property
     def tau(self) -> float:
         """Setpoint time (s) of the current command."""
         return self._inp.current_position[0]
@@ -320,6 +325,12 @@ class FeedScale:
                 return peaks.times[k]
         return tau
 
+    def stop_span(self, limits, peaks: SegmentPeaks) -> float:
+        """Path time (s) a stop along the path begun now covers at most (see stop_span)."""
+        in_force = self.bounds if self._reach is not None and abs(self.rate) > SCALE_SETTLED \
+            else None
+        return stop_span(limits, peaks, self.tau, self.scale, self.rate, self._dt, in_force)
+
     def clone(self) -> 'FeedScale':
         """A copy of this clock (tau, s, s', target, the change's bounds), to look ahead with."""
         other = FeedScale(self._dt)
@@ -355,3 +366,33 @@ class FeedScale:
             window = wider
         s1, s2 = scale_bounds(limits, peaks.rest(tau), s_hi)
         return max(end, tau + 2.0 * s_hi * (s_hi / s1 + s1 / s2 + 2.0 * self._dt))
+
+
+def stop_span(limits, peaks: SegmentPeaks, tau: float, scale: float, rate: float,
+              period: float, in_force=None) -> float:
+    """Path time (s) that bringing the scale to 0 from (``scale``, ``rate``) covers at most.
+
+    An upper bound on what :meth:`FeedScale.advance` does with target 0 from
+    setpoint time ``tau`` (s): its bounds (s1, s2) are those of a window
+    inside the rest of the setpoint, so at least those of the rest
+    (:meth:`SegmentPeaks.rest`, at s_hi = ``scale`` as it uses them), or the
+    bounds ``in_force`` of a change in progress, which it keeps.  The scale
+    peaks at s_pk = s + max(s', 0)^2 / (2 s2) and reaches 0 within
+    |s'| / s2 + s_pk / s1 + s1 / s2 (+ 2 periods); a wait for budget
+    (BUDGET_WAIT of setpoint time) is added where the rest has none at all.
+    The bound only decreases as tau advances at a steady scale (the rest
+    shrinks), so checking it every cycle with a margin of a few cycles
+    never lets a stop begin too late.
+
+    :param period: The control period (s).
+    :param in_force: (s1, s2) of a change of s in progress, or None.
+    """
+    rest = peaks.rest(tau)
+    s1, s2 = scale_bounds(limits, rest, scale)
+    if in_force is not None:
+        s1, s2 = min(s1, in_force[0]), min(s2, in_force[1])
+    peak = scale + max(rate, 0.0) ** 2 / (2.0 * s2)
+    span = peak * (abs(rate) / s2 + peak / s1 + s1 / s2 + 2.0 * period)
+    if min(scale_bounds(limits, rest, scale, floor=0.0)) <= 0.0:
+        span += BUDGET_WAIT
+    return span

@@ -13,6 +13,7 @@ brake.  Setpoints asking for more than the limits (+1 %) are refused on
 receipt (BEYOND_LIMITS).  It is the state machine; its parts do one job each:
 
 - :mod:`~pkm_control.runtime.setpoint`: setpoints checked and sampled;
+- :mod:`~pkm_control.runtime.windows`: new motions and continuation windows in;
 - :mod:`~pkm_control.runtime.playback`: the setpoint played: start, each cycle's state;
 - :mod:`~pkm_control.runtime.feed`: tau and the feed scale, peaks, refusal;
 - :mod:`~pkm_control.runtime.stream`: the Ruckig stream: join, check, brake;
@@ -32,7 +33,9 @@ and faults.
 
 States (:class:`~pkm_control.contract.TrajectoryState`): idle (holding the
 last commanded position, accepting setpoints), moving, paused (``hold`` or
-feed override 0: stopped on the path; ``resume`` goes on), stopping
+feed override 0: stopped on the path; ``resume`` goes on; or an open
+window whose continuation is late, WINDOW_LATE: it goes on when that
+arrives), stopping
 (``stop``: the scale to 0 along the path, or a jerk-limited brake while
 joining), holding (stopped on request; setpoints refused until ``reset``),
 fault (braked in joint space; refused until ``reset`` once the cause is gone).
@@ -51,19 +54,19 @@ import dataclasses
 from typing import List, Optional
 
 from pkm_control.contract import TrajectoryState
-from pkm_control.outcome import OK, CommonCode, Outcome
+from pkm_control.outcome import OK, Outcome
 from pkm_control.runtime.clock import ControlClock
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.cycles import Command, ControlLoop
 from pkm_control.runtime.config import OPTION_SPECS, FollowerConfig, JointLimits
-from pkm_control.runtime.feed import limit_verdict, segment_peaks
 from pkm_control.runtime.feedback import range_verdict
 from pkm_control.runtime.intake import FeedbackIntake
 from pkm_control.runtime.playback import Event, Playback
-from pkm_control.runtime.setpoint import SetpointTrajectory, validate_setpoint
+from pkm_control.runtime.setpoint import SetpointTrajectory
 from pkm_control.runtime.status import FollowerStatus, trajectory_status
 from pkm_control.runtime.stream import CommandStream, Mode
 from pkm_control.runtime.tracking import CommandHistory, TrackingMetrics
+from pkm_control.runtime.windows import SetpointIntake
 
 __all__ = ['Command', 'TrajectoryFollower']
 
@@ -100,6 +103,8 @@ class TrajectoryFollower:
     ruckig_recoveries, last_ruckig_error = _Part('stream'), _Part('stream')
     # The setpoint followed (or None) and its clock (FeedScale: tau, s, s').
     setpoint, feed = _Part('playback'), _Part('playback')
+    setpoints_received, setpoints_accepted, setpoints_refused, last_refusal = (
+        _Part('setpoints') for _ in range(4))
 
     def __init__(self, config: FollowerConfig):
         self.config = config
@@ -117,8 +122,7 @@ class TrajectoryFollower:
         self._last_tick = None
         self.fault_code = ''
         self.last_fault = ''
-        self.setpoints_received = self.setpoints_accepted = self.setpoints_refused = 0
-        self.last_refusal = ''
+        self.setpoints = SetpointIntake(self)
         self.stop_note = ''   # how the last ~/stop stops, if not along the path
         self.last_tick_commands: List[Command] = []
         self._changed = True
@@ -151,7 +155,7 @@ class TrajectoryFollower:
             self.config = dataclasses.replace(self.config, **changes)
         except ValueError as error:
             return Outcome(Code.OUT_OF_RANGE, str(error))
-        self._retarget()
+        self.retarget()
         return OK
 
     @property
@@ -164,74 +168,28 @@ class TrajectoryFollower:
         """The feed scale s of the current command (0 when nothing plays)."""
         return self.playback.scale if self.stream.mode is Mode.PLAY else 0.0
 
-    def _retarget(self) -> None:
-        """The scale asked for: 0 on hold or stop, else the override."""
+    def retarget(self) -> None:
+        """The scale asked for: 0 on hold, stop or a late window, else the override."""
         target = self.playback.retarget(self.state is State.STOPPING, self.config.feed_override)
         if self.state is State.PAUSED and target > 0.0:
-            self._set_state(State.MOVING)
+            self.set_state(State.MOVING)
 
     # ----------------------------------------------------------- requests
     def submit(self, now: float, names, times, positions, velocities,
                start_time: Optional[float] = None, accelerations=None) -> Outcome:
-        """Validate a setpoint (see :func:`validate_setpoint`) and follow it if good.
+        """Validate a setpoint and start it (time 0) or append it (a continuation).
 
-        With ``accelerations`` (m/s^2 per point, or None / empty) the knots
-        are a quintic Hermite's; the segment peaks must then be within the
-        limits (:func:`limit_verdict`).  A refused setpoint changes nothing:
-        the motion in progress goes on.
+        See :mod:`~pkm_control.runtime.windows`.  With ``accelerations`` (m/s^2
+        per point, or None / empty) the knots are a quintic Hermite's; the
+        segment peaks must be within the limits (:func:`limit_verdict`).  A
+        refused setpoint changes nothing: the motion in progress goes on.
         """
-        setpoint, verdict = validate_setpoint(self.config, names, times, positions,
-                                              velocities, start_time,
-                                              accelerations=accelerations)
-        peaks = None
-        if verdict.ok:
-            peaks = segment_peaks(setpoint)
-            verdict = limit_verdict(self.config, peaks)
-        if not verdict.ok:
-            self.setpoints_received += 1
-            self.refuse(verdict)
-            return verdict
-        return self.set_trajectory(setpoint, now, peaks)
+        return self.setpoints.submit(now, names, times, positions, velocities, start_time,
+                                     accelerations)
 
     def set_trajectory(self, setpoint: SetpointTrajectory, now: float, peaks=None) -> Outcome:
-        """Play ``setpoint`` from now (or its start time), joined from the command first.
-
-        The join is Ruckig's time-optimal plan to the setpoint's start state
-        (at the scale it will start with), rounded up to whole cycles; none
-        when the command is already there.  A hold in force stays.
-        """
-        self.setpoints_received += 1
-        verdict = self._may_accept()
-        if not verdict.ok:
-            self.refuse(verdict)
-            return verdict
-        self._retarget()
-        verdict = self.playback.start(setpoint, now, self.stream, self.config, peaks)
-        if not verdict.ok:
-            self.refuse(verdict)
-            return verdict
-        self.tracking.start()
-        self._set_state(State.MOVING)
-        self.setpoints_accepted += 1
-        return verdict
-
-    def refuse(self, verdict: Outcome) -> None:
-        """Count a refused setpoint and keep why."""
-        self.setpoints_refused += 1
-        self.last_refusal = f'{verdict.code}: {verdict.reason}'
-        self._changed = True
-
-    def _may_accept(self) -> Outcome:
-        if not self.intake.seeded:
-            return Outcome(CommonCode.NO_FEEDBACK, 'no joint_states received yet: the start state '
-                                             'is unknown')
-        if self.state is State.FAULT:
-            return Outcome(Code.FAULT, f'in fault ({self.last_fault}); call ~/reset once the '
-                                       f'cause is gone')
-        if self.state in (State.STOPPING, State.HOLDING):
-            return Outcome(Code.STOPPED, f'{self.state} after ~/stop; call ~/reset to accept '
-                                         f'setpoints again')
-        return OK
+        """Play ``setpoint`` as a new motion, joined from the command first (see SetpointIntake)."""
+        return self.setpoints.start(setpoint, now, peaks)
 
     def stop(self, now: float) -> Outcome:
         """Stop along the path (scale to 0), then hold; setpoints refused until :meth:`reset`.
@@ -244,11 +202,11 @@ class TrajectoryFollower:
             return Outcome(OK.code, f'already {self.state}')
         mode = self.stream.mode
         if mode is Mode.PLAY:
-            self._set_state(State.STOPPING)
+            self.set_state(State.STOPPING)
             self.stop_note = self.playback.stop_off_the_path(self.config,
                                                              self.stream.brake_reach)
             if not self.stop_note:
-                self._retarget()
+                self.retarget()
                 return Outcome(OK.code, 'stopping along the path')
             self.playback.clear()
             self.stream.enter_brake()
@@ -256,9 +214,9 @@ class TrajectoryFollower:
         self.playback.clear()
         if mode in (Mode.JOIN, Mode.BRAKE):
             self.stream.enter_brake()
-            self._set_state(State.STOPPING)
+            self.set_state(State.STOPPING)
             return Outcome(OK.code, 'stopping')
-        self._set_state(State.HOLDING)
+        self.set_state(State.HOLDING)
         return Outcome(OK.code, 'holding')
 
     def hold(self, now: float) -> Outcome:
@@ -266,7 +224,7 @@ class TrajectoryFollower:
         if self.state not in (State.MOVING, State.PAUSED):
             return Outcome(Code.NOT_PLAYING, f'nothing to hold (state {self.state})')
         self.playback.held = True
-        self._retarget()
+        self.retarget()
         return Outcome(OK.code, 'paused' if self.state is State.PAUSED else 'holding on the path')
 
     def resume(self, now: float) -> Outcome:
@@ -274,7 +232,10 @@ class TrajectoryFollower:
         if not self.playback.held and self.state is not State.PAUSED:
             return Outcome(Code.NOT_PLAYING, f'no hold to resume (state {self.state})')
         self.playback.held = False
-        self._retarget()
+        self.retarget()
+        if self.playback.starved:
+            return Outcome(OK.code, 'resumed, but the next window is late (WINDOW_LATE): '
+                                    'paused until it arrives')
         if self.config.feed_override == 0.0:
             return Outcome(OK.code, 'resumed, but feed_override is 0: still paused')
         return Outcome(OK.code, 'resuming')
@@ -288,7 +249,7 @@ class TrajectoryFollower:
         if self.state is State.HOLDING:
             self.playback.held = False
             self.stop_note = ''
-            self._set_state(State.IDLE)
+            self.set_state(State.IDLE)
             return Outcome(OK.code, 'idle')
         if not self.at_rest():
             return Outcome(Code.STILL_STOPPING, 'the fault brake is still running')
@@ -307,7 +268,7 @@ class TrajectoryFollower:
         self.tracking.following_error = 0.0
         self.playback.held = False
         self.fault_code = ''
-        self._set_state(State.IDLE)
+        self.set_state(State.IDLE)
         return Outcome(OK.code, 'idle')
 
     # ----------------------------------------------------------- feedback
@@ -362,20 +323,22 @@ class TrajectoryFollower:
         return self.last_tick_commands[-1]
 
     def _on_event(self, event: Event) -> None:
-        """A playback cycle reached the setpoint's end, or the scale settled at 0."""
-        if event is Event.END or self.state is State.STOPPING:
+        """A playback cycle reached the end, began a late window's stop, or settled at 0."""
+        if event is Event.LATE:
+            self._changed = True  # pause_code WINDOW_LATE; PAUSED once still
+        elif event is Event.END or self.state is State.STOPPING:
             # At the setpoint's end, or stopped on the path by ~/stop.
             stopping = self.state is State.STOPPING
             self.playback.clear()
             self.stream.enter_hold()
-            self._set_state(State.HOLDING if stopping else State.IDLE)
+            self.set_state(State.HOLDING if stopping else State.IDLE)
         elif self.state is State.MOVING:
-            self._set_state(State.PAUSED)
+            self.set_state(State.PAUSED)
 
     def _on_rest(self) -> None:
         """A brake came to rest: holding after ~/stop (a fault stays a fault)."""
         if self.state is State.STOPPING:
-            self._set_state(State.HOLDING)
+            self.set_state(State.HOLDING)
         else:
             self._changed = True
 
@@ -388,9 +351,9 @@ class TrajectoryFollower:
             self.stream.enter_brake()
         elif self.stream.mode is Mode.NONE:
             self.stream.mode = Mode.HOLD
-        self._set_state(State.FAULT)
+        self.set_state(State.FAULT)
 
-    def _set_state(self, state: TrajectoryState):
+    def set_state(self, state: TrajectoryState):
         self.state = state
         self._changed = True
 

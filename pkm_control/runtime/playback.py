@@ -33,6 +33,7 @@ class Event(enum.Enum):
     NONE = 'none'    # nothing new
     END = 'end'      # tau reached the setpoint's end: the command holds there
     STILL = 'still'  # the scale settled at 0 (hold, override 0 or ~/stop): still on the path
+    LATE = 'late'    # an open window's continuation is late: a stop on the path began
 
 
 # ~/stop brakes in joint space when stopping along the path would move more
@@ -44,6 +45,9 @@ STOP_REACH_FACTOR = 4.0
 STOP_REACH_SLACK = 1e-6
 # Longest stop along the path (s of control time) played ahead to decide.
 STOP_LOOK_AHEAD = 5.0
+# An open window stops on the path when what is left of it is no more than
+# the stop's bound (feed.stop_span) plus this many cycles at the scale.
+LATE_MARGIN_CYCLES = 3
 
 
 class Playback:
@@ -57,6 +61,8 @@ class Playback:
         self.setpoint: Optional[SetpointTrajectory] = None
         self.peaks: Optional[SegmentPeaks] = None
         self.held = False            # ~/hold asks for scale 0
+        self.starved = False         # an open window's continuation is late: scale 0
+        self._late_began = False     # the stop for a late window began this cycle
         self._start_scale = 1.0
         self.started = False         # the feed clock runs (tau, s) for the setpoint played
 
@@ -65,14 +71,30 @@ class Playback:
         """The feed scale s of the current command."""
         return self.feed.scale
 
+    @property
+    def path_time(self) -> float:
+        """tau (s): the path time of the command, from the motion's start."""
+        return self.feed.tau if self.started else self.setpoint.times[0]
+
     def retarget(self, stopping: bool, override: float) -> float:
-        """The scale asked for: 0 on hold or stop, else ``override``; returned."""
-        self.feed.target = 0.0 if self.held or stopping else override
+        """The scale asked for: 0 on hold, stop or a late window, else ``override``; returned."""
+        self.feed.target = 0.0 if self.held or stopping or self.starved else override
         return self.feed.target
 
     def clear(self) -> None:
         """Nothing plays any more."""
         self.setpoint = None
+        self.starved = False
+
+    def append(self, window: SetpointTrajectory, keep_from: float) -> None:
+        """Append a continuation ``window`` (checked by the caller); a late stop ends.
+
+        :param keep_from: Path time (s) before which knots may be dropped
+            (the earliest the command or the tracking still looks at).
+        """
+        self.setpoint.append(window, keep_from)
+        self.peaks = SegmentPeaks(self.setpoint.segment_peaks(), self.setpoint.times)
+        self.starved = False  # the caller retargets: the scale goes back to the override
 
     def start(self, setpoint: SetpointTrajectory, now: float, stream, config,
               peaks: Optional[SegmentPeaks] = None) -> Outcome:
@@ -106,6 +128,7 @@ class Playback:
                                f'{" ".join(str(error).split())[:200]}')
         self.setpoint, self.peaks, self._start_scale = setpoint, peaks, s0
         self.started = False
+        self.starved = False
         if not joining:
             stream.start_playing()
         return OK
@@ -126,12 +149,23 @@ class Playback:
             feed.start(max(t - setpoint.start_time, 0.0), self._start_scale)
             self.started = True
         else:
+            if setpoint.is_open and not self.starved and feed.target > 0.0 and \
+                    self._late(limits):
+                self.starved = self._late_began = True
+                feed.target = 0.0
             feed.advance(limits, self.peaks)
         q, dq, ddq = setpoint.sample(feed.tau)
         s, rate = feed.scale, feed.rate
         s2 = s * s
         return (q, (dq[0] * s, dq[1] * s),
                 (ddq[0] * s2 + dq[0] * rate, ddq[1] * s2 + dq[1] * rate))
+
+    def _late(self, limits) -> bool:
+        """True if the open window left is no more than a stop on it needs (plus a margin)."""
+        feed = self.feed
+        left = self.setpoint.duration - feed.tau
+        margin = LATE_MARGIN_CYCLES * feed.period * (feed.scale + abs(feed.rate) * feed.period)
+        return left <= feed.stop_span(limits, self.peaks) + margin
 
     def commit(self, t: float, stream, tracking, period: float) -> Event:
         """Commit the cycle's update (for time ``t``, s); land a join, measure playback.
@@ -155,6 +189,9 @@ class Playback:
         if tau >= setpoint.duration:
             tracking.finish()
             return Event.END
+        if self._late_began:
+            self._late_began = False
+            return Event.LATE
         if feed.target == 0.0 and feed.settled():
             return Event.STILL
         return Event.NONE

@@ -30,20 +30,24 @@ from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import FollowerConfig
 
 __all__ = ['SetpointTrajectory', 'validate_setpoint', 'SETPOINT_RANGE_TOLERANCE',
-           'AT_REST_VELOCITY']
+           'AT_REST_VELOCITY', 'START_TIME_TOLERANCE']
 
 # Setpoint knots and Hermite segments may touch the range ends up to this
 # round-off (relative to Drho), like kinematics.JOINT_RANGE_TOLERANCE.
 SETPOINT_RANGE_TOLERANCE = 1e-9
-# Speeds (m/s) below this count as at rest.
+# Speeds (m/s) and accelerations (m/s^2) below this count as at rest.
 AT_REST_VELOCITY = 1e-9
+# A first time_from_start (s) within this of 0 starts a new motion; after it, a continuation.
+START_TIME_TOLERANCE = 1e-9
 
 
 class SetpointTrajectory:
     """A validated setpoint: knots in internal joint order, quintic (or cubic) Hermite.
 
-    :param times: Knot times from the trajectory start (s), strictly
-        increasing, first 0.
+    :param times: Knot times (s): the motion's path time, strictly
+        increasing; first 0 for a new motion, the path time it continues
+        from for a continuation window (then the knots before the one
+        played may have been dropped, see :meth:`append`).
     :param positions: Knot positions (m), one (rho1, rho2) per knot.
     :param velocities: Knot velocities (m/s), one pair per knot.
     :param start_time: Follower time (s) of time_from_start 0, or None for
@@ -67,6 +71,34 @@ class SetpointTrajectory:
         self._peaks = None
 
     @property
+    def is_open(self) -> bool:
+        """True if the last knot is moving (velocity or acceleration not 0): a window."""
+        end_acc = self.accelerations[-1] if self.accelerations else (0.0, 0.0)
+        return max(map(abs, self.velocities[-1] + end_acc)) > AT_REST_VELOCITY
+
+    @property
+    def continuation(self) -> bool:
+        """True if the first knot is after path time 0: it continues the motion played."""
+        return self.times[0] > START_TIME_TOLERANCE
+
+    def append(self, window: 'SetpointTrajectory', keep_from: float) -> None:
+        """Append ``window`` (which starts at this one's last knot), dropping knots played.
+
+        The segments that end at or before path time ``keep_from`` (s) are
+        dropped, so the knots kept are those not yet played plus the window:
+        memory and the cost of an append stay bounded by what is received
+        ahead, whatever the motion's length.  The segment peaks follow.
+        """
+        k = min(max(bisect.bisect_right(self.times, keep_from) - 1, 0), len(self.times) - 1)
+        peaks = self.segment_peaks()[:, k:] if len(self.times) > 1 else np.zeros((3, 0, 2))
+        self.times = self.times[k:] + window.times[1:]
+        self.positions = self.positions[k:] + window.positions[1:]
+        self.velocities = self.velocities[k:] + window.velocities[1:]
+        self.accelerations = self.accelerations[k:] + window.accelerations[1:]
+        self._peaks = np.concatenate([peaks, window.segment_peaks()], axis=1)
+        self._segment = 0
+
+    @property
     def quintic(self) -> bool:
         """True if interpolated C2 (accelerations given), False for the cubic."""
         return self.accelerations is not None
@@ -85,11 +117,11 @@ class SetpointTrajectory:
         """The interpolation at time ``t`` (s): quintic Hermite, or cubic without accelerations.
 
         :return: (positions (m), velocities (m/s), accelerations (m/s^2)),
-            each a 2-tuple.  Before 0 the start knot's position, velocity and
+            each a 2-tuple.  Before the first knot its position, velocity and
             acceleration (0 for a cubic); after the end the last knot, at rest.
         """
         times = self.times
-        if t < 0.0:
+        if t < times[0]:
             # Before the start: the start state (a replacement may start moving).
             start_acc = self.accelerations[0] if self.accelerations else (0.0, 0.0)
             return self.positions[0], self.velocities[0], start_acc
@@ -164,7 +196,8 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
 
     :param config: The follower configuration (names, range, limits).
     :param names: The message's joint names (matched by name, any order).
-    :param times: time_from_start per point (s).
+    :param times: time_from_start per point (s): the motion's path time,
+        from 0 (a new motion) or from where a continuation starts (> 0).
     :param positions: Per point, one position per name (m).
     :param velocities: Per point, one velocity per name (m/s).
     :param start_time: Follower time of time_from_start 0, or None (on receipt).
@@ -174,7 +207,10 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
         NO_POINTS, WRONG_LENGTH, NON_FINITE, FIRST_TIME_NOT_ZERO,
         TIME_NOT_INCREASING, OUTSIDE_JOINT_RANGE, NOT_AT_REST_AT_END.
         The joint limits are not checked here: the follower checks the
-        interpolation's :meth:`SetpointTrajectory.segment_peaks` against them.
+        interpolation's :meth:`SetpointTrajectory.segment_peaks` against them;
+        nor is a continuation's match with what was received
+        (:mod:`~pkm_control.runtime.windows`).  A quintic setpoint may end
+        moving: an open window.
     """
     names = list(names)
     expected = list(config.joint_names)
@@ -219,10 +255,10 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
             return None, Outcome(CommonCode.NON_FINITE, f'points[{i}].{field} is NaN or infinite')
     if start_time is not None and not math.isfinite(start_time):
         return None, Outcome(CommonCode.NON_FINITE, 'header.stamp is not a finite time')
-    if abs(t[0]) > 1e-9:
+    if t[0] < -START_TIME_TOLERANCE:
         return None, Outcome(FollowerCode.FIRST_TIME_NOT_ZERO,
-                             f'points[0].time_from_start must be 0 (the start state), '
-                             f'got {t[0]!r} s')
+                             f'points[0].time_from_start must be 0 (a new motion) or the path '
+                             f'time a continuation starts at (> 0), got {t[0]!r} s')
     steps = np.diff(t)
     if (steps <= 0.0).any():
         i = int(np.argmax(steps <= 0.0)) + 1
@@ -232,10 +268,11 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
     verdict = _range_verdict(config, t, p, v, acc)
     if not verdict.ok:
         return None, verdict
-    if np.abs(v[-1]).max() > AT_REST_VELOCITY:
+    if acc is None and np.abs(v[-1]).max() > AT_REST_VELOCITY:
         return None, Outcome(FollowerCode.NOT_AT_REST_AT_END,
-                             f'points[{n - 1}].velocities must be 0 (the trajectory ends at '
-                             f'rest), got {v[-1].tolist()} m/s')
+                             f'points[{n - 1}].velocities must be 0: a setpoint without '
+                             f'accelerations ends at rest (only a quintic window may end '
+                             f'moving), got {v[-1].tolist()} m/s')
     return SetpointTrajectory(t, p, v, start_time, acc), OK
 
 

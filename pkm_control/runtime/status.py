@@ -14,6 +14,7 @@ import dataclasses
 from pkm_control.contract import TrajectoryKey as Key
 from pkm_control.contract import TrajectoryState
 from pkm_control.outcome import format_value
+from pkm_control.runtime.codes import FollowerCode
 
 __all__ = ['FollowerStatus', 'trajectory_status', 'OK_LEVEL', 'ERROR_LEVEL']
 
@@ -57,13 +58,16 @@ def trajectory_status(follower, now: float) -> FollowerStatus:
     elif state is TrajectoryState.MOVING:
         message = (f'moving, {100.0 * follower.progress:.1f} %, feed '
                    f'{100.0 * follower.feed_scale:.0f} %')
+    elif state is TrajectoryState.PAUSED and follower.playback.starved:
+        message = 'paused on the path: the next window is late (WINDOW_LATE); goes on when it ' \
+                  'arrives'
     else:
         message = _MESSAGES[state]
         note = getattr(follower, 'stop_note', '')
         if note and state in (TrajectoryState.STOPPING, TrajectoryState.HOLDING):
             message = f'{message}: {note}'
     tracking, clock, stream = follower.tracking, follower.clock, follower.stream
-    setpoint = follower.setpoint
+    setpoint, playback = follower.setpoint, follower.playback
     values = [
         (Key.STATE, state),
         (Key.PROGRESS, float(tracking.progress)),
@@ -94,6 +98,10 @@ def trajectory_status(follower, now: float) -> FollowerStatus:
         (Key.RUCKIG_ERRORS, stream.ruckig_errors),
         (Key.RUCKIG_RECOVERIES, stream.ruckig_recoveries),
         (Key.LAST_RUCKIG_ERROR, stream.last_ruckig_error),
+        # '' when nothing plays.
+        (Key.PATH_TIME, float(playback.path_time) if setpoint else ''),
+        (Key.PATH_TIME_END, float(setpoint.duration) if setpoint else ''),
+        (Key.PAUSE_CODE, FollowerCode.WINDOW_LATE if setpoint and playback.starved else ''),
     ]
     return FollowerStatus(level, message, state,
                           [(key, format_value(value)) for key, value in values])

@@ -108,11 +108,11 @@ class TrackingMetrics:
         self.contour_error = 0.0          # m, Cartesian
         self.contour_error_max = 0.0
         self.progress = 0.0               # 0..1 of the setpoint
-        self._progress_time = 0.0         # setpoint time the command has reached (s)
+        self.progress_time = 0.0          # path time the command has reached (s)
 
     def start(self) -> None:
         """A new setpoint: progress and the maxima start again."""
-        self._progress_time = 0.0
+        self.progress_time = 0.0
         self.progress = 0.0
         self.tracking_lag_max = self.tracking_deviation_max = self.contour_error_max = 0.0
         self.following_error_max = self.following_error
@@ -158,7 +158,7 @@ class TrackingMetrics:
         # stretch gives no gradient), also from "on time", keeping the later
         # one on ties (offsets below MATCH_RESOLUTION would read as large
         # lags where the setpoint crawls).
-        low, high = self._progress_time, max(elapsed, 0.0)
+        low, high = self.progress_time, max(elapsed, 0.0)
         sigma, matched = _match(setpoint, command, min(low + dt, high), low, high)
         if sigma < min(low + 0.5 * dt, high):
             best = math.hypot(command[0] - matched[0], command[1] - matched[1])
@@ -166,7 +166,7 @@ class TrackingMetrics:
             distance = math.hypot(command[0] - position[0], command[1] - position[1])
             if distance <= best + MATCH_RESOLUTION:
                 sigma, matched = candidate, position
-        self._progress_time = sigma
+        self.progress_time = sigma
         duration = setpoint.duration
         self.progress = sigma / duration if duration > 0.0 else 1.0
         self.tracking_lag = max(elapsed - sigma, 0.0) if elapsed >= 0.0 else 0.0
