@@ -1150,3 +1150,285 @@ def test_stop_goes_along_the_path_then_holds():
     resolution = 0.5 * np.abs(velocities).max() * np.sqrt(2) * (grid[1] - grid[0])
     assert off <= resolution + 1e-9, (off, resolution)  # the grid's resolution
     assert axes.submit(*smooth_move(axes.commands[-1].position, START, 2.0)).code == 'STOPPED'
+
+
+# ------------------------------------------------------------------ windows
+def wavy_move(duration, step=0.02, start=START, delta=(0.2, 0.0), wobble=0.08, turns=1):
+    """A rest-to-rest quintic setpoint (knots p, v, a) moving at every interior knot.
+
+    rho1 = start + delta S(x), rho2 = start + wobble sin(2 pi turns S(x)), x = t / T, S the
+    smoothstep: every knot but the two ends moves, so any interior knot is a window boundary.
+    """
+    t = np.arange(0.0, duration + 1e-12, step)
+    t[-1] = duration
+    x = t / duration
+    phase = x ** 3 * (10 - 15 * x + 6 * x * x)
+    rate = 30 * x * x * (1 - x) ** 2 / duration
+    curve = 60 * x * (1 - x) * (1 - 2 * x) / duration ** 2
+    k = 2 * math.pi * turns
+    p = np.stack([start[0] + delta[0] * phase, start[1] + wobble * np.sin(k * phase)], axis=1)
+    v = np.stack([delta[0] * rate, wobble * k * np.cos(k * phase) * rate], axis=1)
+    a = np.stack([delta[0] * curve, wobble * (-k * k * np.sin(k * phase) * rate ** 2
+                                              + k * np.cos(k * phase) * curve)], axis=1)
+    return t, p, v, a
+
+
+def split(move, first, knots):
+    """Windows of ``move`` (times, p, v, a): the first ``first`` knots, then ``knots`` more each.
+
+    Consecutive windows share their boundary knot, as the protocol asks.
+    """
+    n = len(move[0])
+    bounds = [0] + list(range(first - 1, n - 1, knots)) + [n - 1]
+    bounds = sorted(set(bounds))
+    return [tuple(np.asarray(x)[i:j + 1] for x in move) for i, j in zip(bounds, bounds[1:])]
+
+
+def status_values(follower, now):
+    return dict(follower.status(now).values)
+
+
+class Feeder:
+    """Submits the next window when path_time_end - path_time < ``lead`` (ik_node's pacing)."""
+
+    def __init__(self, axes, windows, lead):
+        self.axes, self.windows, self.lead = axes, list(windows), lead
+        self.sent = 0
+        self.paused = True   # the test holds the windows back while True
+        self.buffered = []   # knots the follower holds, after each cycle
+        self.late = 0        # cycles with pause_code WINDOW_LATE
+
+    def send(self):
+        times, p, v, a = self.windows[self.sent]
+        verdict = self.axes.follower.submit(self.axes.now, NAMES, times, p, v, accelerations=a)
+        assert verdict.ok, verdict
+        self.sent += 1
+
+    def step(self):
+        self.axes.step()
+        follower = self.axes.follower
+        if follower.setpoint is not None:
+            self.buffered.append(len(follower.setpoint.times))
+        if self.paused or self.sent >= len(self.windows) or \
+                follower.state not in ('moving', 'paused'):
+            return
+        values = status_values(follower, self.axes.now)
+        self.late += values['pause_code'] == 'WINDOW_LATE'
+        if values['path_time_end'] and (float(values['path_time_end'])
+                                        - float(values['path_time']) < self.lead
+                                        or values['pause_code'] == 'WINDOW_LATE'):
+            self.send()
+
+    def run(self, until, limit=60.0):
+        end = self.axes.now + limit
+        while self.axes.now < end:
+            self.step()
+            if until():
+                return
+        raise AssertionError(f'condition not met within {limit} s')
+
+
+def play_whole(move):
+    axes = Axes(make())
+    times, p, v, a = move
+    assert axes.follower.submit(axes.now, NAMES, times, p, v, accelerations=a).ok
+    first = len(axes.commands)
+    axes.run(until=lambda: axes.follower.state == 'idle', limit=30.0)
+    return axes.commands[first:]
+
+
+def on_the_path(reference, commands, tolerance=1e-9):
+    """Worst distance (m) of each command from the setpoint at the tau found for it.
+
+    tau found by the test: Gauss-Newton from the previous command's tau (commands
+    go forward along the path), on an independent SetpointTrajectory of the knots.
+    """
+    tau, worst = None, 0.0
+    for c in commands:
+        # A command moves at most 1.5 periods of path time on: the nearest of a fine grid
+        # just ahead (all of the path for the first), then Newton steps of at most 1e-4 s.
+        grid = (np.linspace(0.0, reference.duration, 20001) if tau is None
+                else tau + np.linspace(0.0, 0.004, 41))
+        tau = float(min(grid, key=lambda g: math.dist(reference.sample(g)[0], c.position)))
+        for _ in range(30):
+            p, v, _ = reference.sample(tau)
+            speed = v[0] * v[0] + v[1] * v[1]
+            if speed < 1e-24:
+                break
+            step = ((c.position[0] - p[0]) * v[0] + (c.position[1] - p[1]) * v[1]) / speed
+            step = min(max(step, -1e-4), 1e-4)
+            tau = min(max(tau + step, 0.0), reference.duration)
+            if abs(step) < 1e-13:
+                break
+        p = reference.sample(tau)[0]
+        worst = max(worst, abs(c.position[0] - p[0]), abs(c.position[1] - p[1]))
+    return worst
+
+
+def test_windows_play_command_for_command_as_the_whole_setpoint():
+    move = wavy_move(4.0)
+    whole = play_whole(move)
+    axes = Axes(make())
+    feeder = Feeder(axes, split(move, 30, 20), lead=0.5)
+    feeder.send()
+    feeder.paused = False
+    first = len(axes.commands)
+    feeder.run(until=lambda: axes.follower.state == 'idle')
+    windowed = axes.commands[first:]
+    assert feeder.sent == len(feeder.windows) > 5 and feeder.late == 0
+    assert len(windowed) == len(whole)
+    for a, b in zip(windowed, whole):
+        assert a.time - windowed[0].time == pytest.approx(b.time - whole[0].time, abs=1e-12)
+        for x, y in zip(a.position + a.velocity + a.acceleration,
+                        b.position + b.velocity + b.acceleration):
+            assert abs(x - y) <= 1e-12
+    assert windowed[-1].position == pytest.approx(tuple(move[1][-1]), abs=1e-12)
+
+
+def test_a_continuation_that_does_not_match_is_refused_and_the_motion_goes_on():
+    move = wavy_move(4.0)
+    windows = split(move, 60, 60)
+    axes = Axes(make())
+    follower = axes.follower
+    times, p, v, a = windows[1]
+    assert follower.submit(axes.now, NAMES, times, p, v, accelerations=a).code == 'NOT_PLAYING'
+    feeder = Feeder(axes, windows, lead=0.5)
+    feeder.send()
+    axes.run(0.3)
+    shifted = p.copy()
+    shifted[:, 1] += 2e-9  # the whole window moved by 2 nm: not where the motion ends
+    for bad, words in (((times + 1e-8, p, v, a), ['path time']),
+                       ((times, shifted, v, a), ['positions', 'rho2']),
+                       ((times, p, v * (1 + 1e-6), a), ['velocities']),
+                       ((times, p, v, a + 1e-8), ['accelerations'])):
+        received = follower.setpoints_received
+        ends = follower.setpoint.duration
+        verdict = follower.submit(axes.now, NAMES, *bad[:3], accelerations=bad[3])
+        assert verdict.code == 'CONTINUATION_MISMATCH', verdict
+        for word in words:
+            assert word in verdict.reason, (word, verdict.reason)
+        assert follower.setpoint.duration == ends and follower.state == 'moving'
+        assert follower.setpoints_received == received + 1
+    # Without accelerations it may not end moving at all.
+    verdict = follower.submit(axes.now, NAMES, times, p, v)
+    assert verdict.code == 'NOT_AT_REST_AT_END' and follower.state == 'moving'
+    feeder.paused = False
+    first = len(axes.commands)
+    feeder.run(until=lambda: follower.state == 'idle')
+    assert axes.commands[-1].position == pytest.approx(tuple(move[1][-1]), abs=1e-12)
+    assert follower.status(axes.now).values[-1] != ('pause_code', 'WINDOW_LATE')
+    assert on_the_path(SetpointTrajectory(*move[:3], accelerations=move[3]),
+                       axes.commands[first:]) <= 1e-9
+    # A continuation of a motion that ended at rest: it is complete.
+    assert follower.submit(axes.now, NAMES, times, p, v, accelerations=a).code == 'NOT_PLAYING'
+
+
+def test_open_windows_that_cannot_be_stopped_along_are_refused():
+    move = wavy_move(4.0)
+    axes = Axes(make())
+    follower = axes.follower
+    times, p, v, a = split(move, 60, 60)[0]
+    assert follower.submit(axes.now, NAMES, times, p, v).code == 'NOT_AT_REST_AT_END'
+    short = split(move, 4, 60)[0]  # 0.06 s of path time ending at speed
+    verdict = follower.submit(axes.now, NAMES, *short[:3], accelerations=short[3])
+    assert verdict.code == 'WINDOW_TOO_SHORT', verdict
+    assert follower.state == 'idle'
+
+
+def test_a_late_window_stops_on_the_path_then_goes_on_by_itself():
+    move = wavy_move(4.0)
+    reference = SetpointTrajectory(*move[:3], accelerations=move[3])
+    windows = split(move, 50, 25)
+    axes = Axes(make())
+    follower = axes.follower
+    feeder = Feeder(axes, windows, lead=0.5)
+    feeder.send()
+    feeder.paused = False
+    first = len(axes.commands)
+    feeder.run(until=lambda: feeder.sent == 3)
+    feeder.paused = True  # the next window is late
+    end = follower.setpoint.duration
+    feeder.run(until=lambda: follower.state == 'paused', limit=5.0)
+    values = status_values(follower, axes.now)
+    assert values['pause_code'] == 'WINDOW_LATE' and 'late' in follower.status(axes.now).message
+    axes.run(0.3)  # stays paused, on the path, short of the open end
+    assert axes.commands[-1].velocity == (0.0, 0.0)
+    assert axes.commands[-1].position == axes.commands[-2].position
+    assert float(values['path_time']) < end == float(values['path_time_end'])
+    stopped = axes.commands[first:]
+    assert np.abs(stopped[-1].position[1] - move[1][-1][1]) > 1e-3  # not at the motion's end
+    assert on_the_path(reference, stopped) <= 1e-9
+    finite_difference_audit(stopped)
+    # The late window arrives: on by itself, to the motion's last point.
+    feeder.paused = False
+    feeder.run(until=lambda: follower.state == 'idle')
+    commands = axes.commands[first:]
+    assert on_the_path(reference, commands) <= 1e-9
+    finite_difference_audit(commands)
+    assert axes.commands[-1].position == pytest.approx(tuple(move[1][-1]), abs=1e-12)
+    assert status_values(follower, axes.now)['pause_code'] == ''
+    assert status_values(follower, axes.now)['path_time'] == ''
+
+
+def test_hold_resume_and_override_across_window_boundaries():
+    move = wavy_move(4.0)
+    reference = SetpointTrajectory(*move[:3], accelerations=move[3])
+    windows = split(move, 30, 10)
+    boundaries = [w[0][-1] for w in windows]
+    axes = Axes(make())
+    follower = axes.follower
+    feeder = Feeder(axes, windows, lead=0.4)
+    feeder.send()
+    feeder.paused = False
+    first = len(axes.commands)
+    feeder.run(until=lambda: follower.playback.path_time > 1.0)
+    boundary = min(b for b in boundaries if b > follower.playback.path_time + 0.03)
+    feeder.run(until=lambda: follower.playback.path_time > boundary - 0.02)
+    assert follower.hold(axes.now).ok
+    feeder.run(until=lambda: follower.state == 'paused', limit=5.0)
+    assert follower.playback.path_time > boundary  # the stop crossed a boundary
+    assert status_values(follower, axes.now)['pause_code'] == ''
+    axes.run(0.2)
+    assert follower.resume(axes.now).ok
+    for override in (0.5, 1.5, 1.0):
+        for _ in range(200):
+            feeder.step()
+        assert follower.set_options(feed_override=override).ok
+    feeder.run(until=lambda: follower.state == 'idle')
+    commands = axes.commands[first:]
+    finite_difference_audit(commands)
+    assert on_the_path(reference, commands) <= 1e-9
+    assert axes.commands[-1].position == pytest.approx(tuple(move[1][-1]), abs=1e-12)
+
+
+def test_stop_across_windows_goes_along_the_path():
+    move = wavy_move(4.0)
+    reference = SetpointTrajectory(*move[:3], accelerations=move[3])
+    axes = Axes(make())
+    follower = axes.follower
+    feeder = Feeder(axes, split(move, 30, 10), lead=0.4)
+    feeder.send()
+    feeder.paused = False
+    first = len(axes.commands)
+    feeder.run(until=lambda: follower.playback.path_time > 1.5)
+    assert follower.stop(axes.now).ok and follower.state == 'stopping'
+    feeder.run(until=lambda: follower.state == 'holding', limit=5.0)
+    commands = axes.commands[first:]
+    finite_difference_audit(commands)
+    assert on_the_path(reference, commands) <= 1e-9
+
+
+def test_memory_stays_bounded_over_200_windows():
+    move = wavy_move(22.0, turns=6)
+    windows = split(move, 30, 5)
+    assert len(windows) > 200
+    axes = Axes(make())
+    feeder = Feeder(axes, windows, lead=0.6)
+    feeder.send()
+    feeder.paused = False
+    feeder.run(until=lambda: axes.follower.state == 'idle', limit=30.0)
+    assert feeder.sent == len(windows) and feeder.late == 0
+    # 0.6 s of lead plus a window (5 knots) at 0.02 s per knot, and the segment played.
+    assert max(feeder.buffered) <= 0.6 / 0.02 + 5 + 3, max(feeder.buffered)
+    assert len(move[0]) > 5 * max(feeder.buffered)
+    assert axes.commands[-1].position == pytest.approx(tuple(move[1][-1]), abs=1e-12)

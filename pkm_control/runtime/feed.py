@@ -16,6 +16,9 @@ limits, which are set every cycle from the setpoint's peaks ahead
     |s'|  <= s1 = min_j (A_j - P2_j s_hi^2) / P1_j
     |s''| <= s2 = min_j (J_j - P3_j s_hi^3 - 3 P2_j s_hi s1) / P1_j
 
+(s1 lowered where it would leave s2 less than half of (J_j - P3_j s_hi^3) / P1_j:
+a large s' with a small s'' stops slower than a balanced pair)
+
 with P1, P2, P3 the peaks of |q'|, |q''|, |q'''| per joint over the stretch
 of the setpoint a change of s can cover (a window from tau, long enough for
 s to go from s_hi to 0 with the bounds of that same window: a fixed point),
@@ -181,7 +184,11 @@ def scale_bounds(limits, peaks, s_hi: float, floor: float = SCALE_BUDGET_FLOOR):
         if p1 <= 0.0:
             continue
         a, jerk = limits.max_acceleration[j], limits.max_jerk[j]
-        s1 = min(s1, max(a - p2 * s_hi * s_hi, floor * a) / p1)
+        budget = a - p2 * s_hi * s_hi
+        if p2 > 0.0 and s_hi > 0.0:
+            # s' uses jerk too (3 q'' s s'): leave s'' at least half of what is left.
+            budget = min(budget, p1 * (jerk - p3 * s_hi ** 3) / (6.0 * p2 * s_hi))
+        s1 = min(s1, max(budget, floor * a) / p1)
     for j in range(2):
         p1, p2, p3 = peaks[0][j], peaks[1][j], peaks[2][j]
         if p1 <= 0.0:
@@ -378,7 +385,8 @@ def stop_span(limits, peaks: SegmentPeaks, tau: float, scale: float, rate: float
     (:meth:`SegmentPeaks.rest`, at s_hi = ``scale`` as it uses them), or the
     bounds ``in_force`` of a change in progress, which it keeps.  The scale
     peaks at s_pk = s + max(s', 0)^2 / (2 s2) and reaches 0 within
-    |s'| / s2 + s_pk / s1 + s1 / s2 (+ 2 periods); a wait for budget
+    |s'| / s2 (s' to 0) plus s_pk / s1 + s1 / s2 (s' reaching s1) or
+    2 sqrt(s_pk / s2) (not reaching it), plus 2 periods; a wait for budget
     (BUDGET_WAIT of setpoint time) is added where the rest has none at all.
     The bound only decreases as tau advances at a steady scale (the rest
     shrinks), so checking it every cycle with a margin of a few cycles
@@ -392,7 +400,9 @@ def stop_span(limits, peaks: SegmentPeaks, tau: float, scale: float, rate: float
     if in_force is not None:
         s1, s2 = min(s1, in_force[0]), min(s2, in_force[1])
     peak = scale + max(rate, 0.0) ** 2 / (2.0 * s2)
-    span = peak * (abs(rate) / s2 + peak / s1 + s1 / s2 + 2.0 * period)
+    # The deceleration from (peak, 0): trapezoidal if s' reaches s1, else triangular.
+    slowing = peak / s1 + s1 / s2 if peak * s2 >= s1 * s1 else 2.0 * math.sqrt(peak / s2)
+    span = peak * (abs(rate) / s2 + slowing + 2.0 * period)
     if min(scale_bounds(limits, rest, scale, floor=0.0)) <= 0.0:
         span += BUDGET_WAIT
     return span

@@ -188,7 +188,7 @@ class TrajectoryFollower:
                                      accelerations)
 
     def set_trajectory(self, setpoint: SetpointTrajectory, now: float, peaks=None) -> Outcome:
-        """Play ``setpoint`` as a new motion, joined from the command first (see SetpointIntake)."""
+        """Play ``setpoint`` as a new motion, joined from the command first (SetpointIntake)."""
         return self.setpoints.start(setpoint, now, peaks)
 
     def stop(self, now: float) -> Outcome:
@@ -354,6 +354,7 @@ class TrajectoryFollower:
         self.set_state(State.FAULT)
 
     def set_state(self, state: TrajectoryState):
+        """Enter ``state`` (the same one again marks a change to publish)."""
         self.state = state
         self._changed = True
 

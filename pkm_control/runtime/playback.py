@@ -73,7 +73,7 @@ class Playback:
 
     @property
     def path_time(self) -> float:
-        """tau (s): the path time of the command, from the motion's start."""
+        """The path time tau (s) of the command, from the motion's start."""
         return self.feed.tau if self.started else self.setpoint.times[0]
 
     def retarget(self, stopping: bool, override: float) -> float:
