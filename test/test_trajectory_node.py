@@ -444,3 +444,53 @@ def test_hold_resume_and_feed_override_stay_on_the_path(rig):
     off = max(float(np.linalg.norm(path - point, axis=1).min()) for point in q)
     resolution = 0.5 * float(np.linalg.norm(velocities, axis=1).max()) * (grid[1] - grid[0])
     assert off <= resolution + 1e-9, (off, resolution)
+
+
+def test_windows_paced_by_path_time_and_a_late_one_stops_on_the_path(rig):
+    here = np.array(rig.last_command().position)
+    delta = np.where(here < 0.5, 0.25, -0.25)
+    times, positions, velocities, accelerations = curved_move(here, delta, 4.0, samples=81)
+    # Windows share their boundary knot; every interior knot moves.
+    bounds = [0, 20] + list(range(30, 80, 10)) + [80]
+    windows = [(times[i:j + 1], positions[i:j + 1], velocities[i:j + 1],
+                accelerations[i:j + 1]) for i, j in zip(bounds, bounds[1:])]
+    first = rig.command_count()
+    rig.send(*windows[0][:3], accelerations=windows[0][3])
+    assert rig.wait_status(lambda level, message, values: values.get('path_time_end') == '1.0',
+                           5.0)
+    sent, late_seen, lead = 1, False, 1.0
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and rig.state() != 'idle':
+        values = rig.status()[2]
+        if sent == 3 and not late_seen:
+            # Hold the next window back: the node stops on the path, then waits.
+            if values['pause_code'] == 'WINDOW_LATE' and values['state'] == 'paused':
+                late_seen = True
+                paused = tuple(rig.settled_command().position)
+                assert float(values['path_time']) < float(values['path_time_end'])
+                time.sleep(0.3)
+                assert tuple(rig.last_command().position) == paused
+            time.sleep(0.005)
+            continue
+        if sent < len(windows) and values['path_time_end'] and (
+                float(values['path_time_end']) - float(values['path_time']) < lead
+                or values['pause_code'] == 'WINDOW_LATE'):
+            rig.send(*windows[sent][:3], accelerations=windows[sent][3])
+            end = repr(float(windows[sent][0][-1]))
+            assert rig.wait_status(lambda level, message, v: v['path_time_end'] == end, 5.0)
+            sent += 1
+        time.sleep(0.005)
+    assert late_seen and sent == len(windows), (late_seen, sent)
+    assert rig.wait_state('idle', 10.0)
+    values = rig.status()[2]
+    assert values['path_time'] == values['path_time_end'] == '' and values['pause_code'] == ''
+    assert tuple(rig.settled_command().position) == pytest.approx(tuple(positions[-1]),
+                                                                abs=1e-9)
+    commands = rig.commands_since(first)
+    assert_stream_within_limits(commands, 'windows, a late one', tolerance=0.01)
+    grid = np.linspace(0.0, times[-1], 40001)
+    path = quintic_hermite(times, positions, velocities, accelerations, grid)
+    q = np.array([c.position for c in commands])
+    off = max(float(np.linalg.norm(path - point, axis=1).min()) for point in q)
+    resolution = 0.5 * float(np.linalg.norm(velocities, axis=1).max()) * (grid[1] - grid[0])
+    assert off <= resolution + 1e-9, (off, resolution)
