@@ -63,6 +63,7 @@ class Playback:
         self.held = False            # ~/hold asks for scale 0
         self.starved = False         # an open window's continuation is late: scale 0
         self._late_began = False     # the stop for a late window began this cycle
+        self._span, self._span_scale = 0.0, None  # feed.stop_span, and the scale it was for
         self._start_scale = 1.0
         self.started = False         # the feed clock runs (tau, s) for the setpoint played
 
@@ -95,6 +96,7 @@ class Playback:
         self.setpoint.append(window, keep_from)
         self.peaks = SegmentPeaks(self.setpoint.segment_peaks(), self.setpoint.times)
         self.starved = False  # the caller retargets: the scale goes back to the override
+        self._span_scale = None  # new peaks ahead: the stop's bound is computed again
 
     def start(self, setpoint: SetpointTrajectory, now: float, stream, config,
               peaks: Optional[SegmentPeaks] = None) -> Outcome:
@@ -129,6 +131,7 @@ class Playback:
         self.setpoint, self.peaks, self._start_scale = setpoint, peaks, s0
         self.started = False
         self.starved = False
+        self._span_scale = None
         if not joining:
             stream.start_playing()
         return OK
@@ -165,7 +168,13 @@ class Playback:
         feed = self.feed
         left = self.setpoint.duration - feed.tau
         margin = LATE_MARGIN_CYCLES * feed.period * (feed.scale + abs(feed.rate) * feed.period)
-        return left <= feed.stop_span(limits, self.peaks) + margin
+        steady = feed.rate == 0.0
+        if not (steady and self._span_scale == feed.scale) or left <= self._span + margin:
+            # At a steady scale the bound only decreases as tau advances: the one
+            # computed stands until the window left comes near it.
+            self._span = feed.stop_span(limits, self.peaks)
+            self._span_scale = feed.scale if steady else None
+        return left <= self._span + margin
 
     def commit(self, t: float, stream, tracking, period: float) -> Event:
         """Commit the cycle's update (for time ``t``, s); land a join, measure playback.
