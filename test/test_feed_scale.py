@@ -113,3 +113,41 @@ def test_hold_from_the_capped_override_then_resume(setpoint):
     for delay in (5, 30, 90):
         check(play(setpoint, {1: 1.5, 200: 0.0, 200 + delay: 1.5}),
               f'override 1.5, hold at cycle 200, resume {delay} cycles later')
+
+
+@pytest.mark.parametrize('jerk_use', [0.5, 0.9])
+def test_stop_span_bounds_every_stop_along_the_path(jerk_use):
+    """FeedScale.stop_span is never below the path time a stop begun then covers.
+
+    From many places on a setpoint at 90 % of V and A, steady or mid-way through a
+    change of the scale (rising to 150 %, or falling), the stop is played to rest on a
+    copy of the clock and the path time it covered compared with the bound.
+    """
+    setpoint = make_setpoint(jerk_use)
+    peaks = segment_peaks(setpoint)
+    checked, tightest = 0, math.inf
+    for start in np.linspace(0.05, setpoint.duration - 0.05, 23):
+        for target, cycles in ((1.0, 0), (1.5, 20), (0.2, 30)):
+            feed = FeedScale(PERIOD)
+            feed.start(float(start), 1.0)
+            feed.target = target
+            for _ in range(cycles):
+                feed.advance(LIMITS, peaks)
+            bound = feed.stop_span(LIMITS, peaks)
+            begin = feed.tau
+            feed.target = 0.0
+            for _ in range(20000):
+                feed.advance(LIMITS, peaks)
+                if feed.settled() or feed.tau >= setpoint.duration:
+                    break
+            if feed.tau >= setpoint.duration:
+                assert bound >= setpoint.duration - begin  # ran to the end: so may the bound
+                continue
+            assert feed.settled()
+            covered = feed.tau - begin
+            assert covered <= bound, (start, target, covered, bound)
+            tightest = min(tightest, bound / max(covered, 1e-12))
+            checked += 1
+    assert checked >= 10
+    if jerk_use == 0.5:  # with jerk to spare, a bound, not a vacuous one
+        assert tightest < 4.0, tightest

@@ -333,10 +333,17 @@ class FeedScale:
         return tau
 
     def stop_span(self, limits, peaks: SegmentPeaks) -> float:
-        """Path time (s) a stop along the path begun now covers at most (see stop_span)."""
+        """Path time (s) a stop along the path begun now covers at most (see stop_span).
+
+        The peaks counted are those of twice the stretch the stop's own
+        bounds would cover (:meth:`_horizon`): a limit used further on does
+        not slow a stop here, as it does not in :meth:`advance`.
+        """
+        tau, s = self.tau, self.scale
         in_force = self.bounds if self._reach is not None and abs(self.rate) > SCALE_SETTLED \
             else None
-        return stop_span(limits, peaks, self.tau, self.scale, self.rate, self._dt, in_force)
+        far = tau + 2.0 * (self._horizon(limits, peaks, tau, s) - tau)
+        return stop_span(limits, peaks, tau, s, self.rate, self._dt, in_force, far)
 
     def clone(self) -> 'FeedScale':
         """A copy of this clock (tau, s, s', target, the change's bounds), to look ahead with."""
@@ -376,26 +383,28 @@ class FeedScale:
 
 
 def stop_span(limits, peaks: SegmentPeaks, tau: float, scale: float, rate: float,
-              period: float, in_force=None) -> float:
+              period: float, in_force=None, far=None) -> float:
     """Path time (s) that bringing the scale to 0 from (``scale``, ``rate``) covers at most.
 
     An upper bound on what :meth:`FeedScale.advance` does with target 0 from
     setpoint time ``tau`` (s): its bounds (s1, s2) are those of a window
-    inside the rest of the setpoint, so at least those of the rest
-    (:meth:`SegmentPeaks.rest`, at s_hi = ``scale`` as it uses them), or the
-    bounds ``in_force`` of a change in progress, which it keeps.  The scale
+    from tau, so at least those of a wider one: [tau, ``far``] (s), or the
+    rest of the setpoint (:meth:`SegmentPeaks.rest`) with ``far`` None; at
+    s_hi = ``scale`` as it uses them; or the bounds ``in_force`` of a change
+    in progress, which it keeps.  The scale
     peaks at s_pk = s + max(s', 0)^2 / (2 s2) and reaches 0 within
     |s'| / s2 (s' to 0) plus s_pk / s1 + s1 / s2 (s' reaching s1) or
     2 sqrt(s_pk / s2) (not reaching it), plus 2 periods; a wait for budget
     (BUDGET_WAIT of setpoint time) is added where the rest has none at all.
-    The bound only decreases as tau advances at a steady scale (the rest
-    shrinks), so checking it every cycle with a margin of a few cycles
-    never lets a stop begin too late.
+    With the rest of the setpoint, the bound only decreases as tau advances
+    at a steady scale (the rest shrinks); with a window, it may grow where a
+    stretch nearer a limit enters it, at least half the window ahead.
 
     :param period: The control period (s).
     :param in_force: (s1, s2) of a change of s in progress, or None.
+    :param far: End (s) of the stretch whose peaks count, or None: the rest.
     """
-    rest = peaks.rest(tau)
+    rest = peaks.rest(tau) if far is None else peaks.window(tau, far)
     s1, s2 = scale_bounds(limits, rest, scale)
     if in_force is not None:
         s1, s2 = min(s1, in_force[0]), min(s2, in_force[1])

@@ -48,6 +48,9 @@ STOP_LOOK_AHEAD = 5.0
 # An open window stops on the path when what is left of it is no more than
 # the stop's bound (feed.stop_span) plus this many cycles at the scale.
 LATE_MARGIN_CYCLES = 3
+# While more than this many times that bound is left (at a steady scale), the
+# bound is not computed again every cycle.
+LATE_RECHECK = 2.0
 
 
 class Playback:
@@ -169,9 +172,9 @@ class Playback:
         left = self.setpoint.duration - feed.tau
         margin = LATE_MARGIN_CYCLES * feed.period * (feed.scale + abs(feed.rate) * feed.period)
         steady = feed.rate == 0.0
-        if not (steady and self._span_scale == feed.scale) or left <= self._span + margin:
-            # At a steady scale the bound only decreases as tau advances: the one
-            # computed stands until the window left comes near it.
+        if not (steady and self._span_scale == feed.scale) or \
+                left <= LATE_RECHECK * self._span + margin:
+            # Far from the open end, at a steady scale, the bound computed stands.
             self._span = feed.stop_span(limits, self.peaks)
             self._span_scale = feed.scale if steady else None
         return left <= self._span + margin

@@ -29,7 +29,7 @@ from __future__ import annotations
 from pkm_control.contract import TrajectoryState as State
 from pkm_control.outcome import OK, CommonCode, Outcome
 from pkm_control.runtime.codes import FollowerCode as Code
-from pkm_control.runtime.feed import limit_verdict, segment_peaks, stop_span
+from pkm_control.runtime.feed import FeedScale, limit_verdict, segment_peaks
 from pkm_control.runtime.playback import LATE_MARGIN_CYCLES
 from pkm_control.runtime.setpoint import SetpointTrajectory, validate_setpoint
 
@@ -155,8 +155,9 @@ class SetpointIntake:
         moving = any(setpoint.velocities[0]) or any(setpoint.accelerations[0])
         scale = max(config.feed_override, 1.0 if moving else 0.0)
         period = config.control_period
-        needed = (stop_span(config.limits, peaks, 0.0, scale, 0.0, period)
-                  + LATE_MARGIN_CYCLES * period * scale)
+        feed = FeedScale(period)  # the clock it would start with
+        feed.start(setpoint.times[0], scale)
+        needed = feed.stop_span(config.limits, peaks) + LATE_MARGIN_CYCLES * period * scale
         if setpoint.duration - setpoint.times[0] <= needed:
             return Outcome(Code.WINDOW_TOO_SHORT,
                            f'ends moving after {setpoint.duration:.6g} s of path time; a stop '
