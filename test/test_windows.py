@@ -1,0 +1,121 @@
+"""Cutting certified setpoints into windows (pkm_control.planning.windows), no ROS.
+
+Checked on the guard's own setpoints (a path with exact stops, so rest
+knots inside the motion) and on hand-made samples: the windows put back
+together are the samples exactly, neighbours share their boundary knot, no
+boundary but the end is at rest, and each window respects its duration and
+knot bounds (or says why not: a rest knot pushed the boundary on).
+"""
+
+import numpy as np
+import pytest
+
+from pkm_control.machine import preset_machine
+from pkm_control.planning import Guard, GuardConfig
+from pkm_control.planning.verdict import JointSamples
+from pkm_control.planning.windows import MIN_WINDOW_KNOTS, cut_windows
+
+MACHINE = preset_machine('orthoglide')
+AREA = MACHINE.work_area
+CENTRE = np.array([AREA.width / 2, AREA.height / 2])
+
+
+def guard_samples():
+    """A certified motion with two exact stops inside it."""
+    guard = Guard(MACHINE, GuardConfig(lambda_min=0.333, lambda_max=3.003, feed_rate=0.1))
+    poses = CENTRE + np.array([[0.05, 0.0], [0.05, 0.05], [-0.02, 0.05]])
+    verdict = guard.plan(CENTRE, poses)
+    assert verdict.accepted, verdict.reason
+    return verdict.trajectory
+
+
+def at_rest(samples, i):
+    return not (samples.velocities[i].any() or samples.accelerations[i].any())
+
+
+def hand_samples(moving):
+    """Samples 10 ms apart, at rest where ``moving`` is False (the ends always at rest)."""
+    n = len(moving)
+    flags = np.asarray(moving, dtype=bool)
+    flags[[0, -1]] = False
+    velocities = np.where(flags[:, None], 0.1, 0.0) * np.ones((n, 2))
+    return JointSamples(np.arange(n) * 0.01, np.cumsum(velocities, axis=0) * 0.01,
+                        velocities, np.zeros((n, 2)), np.zeros((n, 2)), np.zeros(n, int))
+
+
+def check(windows, duration, max_knots):
+    """The properties every cut has; the number of bounds pushed on by a rest knot."""
+    samples = windows.samples
+    parts = [windows.window(k) for k in range(len(windows))]
+    assert windows.bounds[0] == 0 and windows.bounds[-1] == len(samples.times) - 1
+    assert (np.diff(windows.bounds) >= 1).all()
+    for name in ('times', 'positions', 'velocities', 'accelerations', 'tool_points',
+                 'segments'):
+        whole = getattr(samples, name)
+        joined = np.concatenate([getattr(parts[0], name)]
+                                + [getattr(p, name)[1:] for p in parts[1:]])
+        assert np.array_equal(joined, whole), name
+    pushed = 0
+    for k, (a, b) in enumerate(zip(parts, parts[1:])):
+        assert a.times[-1] == b.times[0] and np.array_equal(a.positions[-1], b.positions[0])
+        assert np.array_equal(a.velocities[-1], b.velocities[0])
+        assert np.array_equal(a.accelerations[-1], b.accelerations[0])
+        assert not at_rest(samples, windows.bounds[k + 1]), k
+        assert windows.start_time(k + 1) == windows.end_time(k) == a.times[-1]
+    for k, part in enumerate(parts):
+        assert 2 <= len(part.times) <= max_knots, k
+        span = part.times[-1] - part.times[0]
+        if span > duration + 1e-12:
+            # Longer only when it is the shortest window (two knots) or the
+            # boundary was pushed on past a rest knot.
+            pushed += 1
+            assert len(part.times) == 2 or at_rest(samples, windows.bounds[k + 1] - 1), k
+    return pushed
+
+
+def test_a_short_motion_is_one_window():
+    samples = guard_samples()
+    windows = cut_windows(samples, samples.times[-1] + 1.0, 5000)
+    assert len(windows) == 1 and windows.bounds.tolist() == [0, len(samples.times) - 1]
+    check(windows, samples.times[-1] + 1.0, 5000)
+
+
+@pytest.mark.parametrize('duration, max_knots', [(0.2, 5000), (0.05, 5000), (1.0, 7),
+                                                 (0.3, MIN_WINDOW_KNOTS), (1e-4, 5000)])
+def test_guard_setpoints_cut_and_joined_back(duration, max_knots):
+    samples = guard_samples()
+    rest_inside = [i for i in range(1, len(samples.times) - 1) if at_rest(samples, i)]
+    assert len(rest_inside) == 2  # the two exact stops
+    windows = cut_windows(samples, duration, max_knots)
+    assert len(windows) > 3
+    check(windows, duration, max_knots)
+
+
+def test_a_rest_knot_at_the_cut_moves_the_boundary_to_the_next_moving_knot():
+    moving = [True] * 40
+    moving[10] = False   # the duration (0.1 s) ends exactly on it
+    samples = hand_samples(moving)
+    windows = cut_windows(samples, 0.1, 5000)
+    assert windows.bounds[1] == 11
+    assert check(windows, 0.1, 5000) >= 1
+    # With the knot bound the boundary steps back instead.
+    windows = cut_windows(samples, 0.1, 11)
+    assert windows.bounds[1] == 9
+    check(windows, 0.1, 11)
+
+
+def test_a_run_of_rest_knots_stays_inside_one_window():
+    moving = [True] * 30
+    moving[5:9] = [False] * 4
+    samples = hand_samples(moving)
+    windows = cut_windows(samples, 0.06, MIN_WINDOW_KNOTS)
+    assert not set(range(5, 9)) & set(windows.bounds.tolist())
+    assert windows.bounds[-1] == 29
+
+
+def test_bounds_out_of_range_are_refused():
+    samples = guard_samples()
+    with pytest.raises(ValueError, match='window_duration'):
+        cut_windows(samples, 0.0, 5000)
+    with pytest.raises(ValueError, match='window_max_knots'):
+        cut_windows(samples, 1.0, 2)
