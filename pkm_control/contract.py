@@ -99,6 +99,8 @@ class TrajectoryKey:
     RUCKIG_ERRORS = 'ruckig_errors'
     RUCKIG_RECOVERIES = 'ruckig_recoveries'
     LAST_RUCKIG_ERROR = 'last_ruckig_error'
+    PATH_TIME = 'path_time'
+    PATH_TIME_END = 'path_time_end'
     # Added by trajectory_node: the machine, the loop rate and its timing.
     ARCHITECTURE = 'architecture'
     CONTROL_RATE = 'control_rate'
@@ -134,6 +136,8 @@ class GuardKey:
     PARALLEL_DISTANCE_MIN = 'parallel_distance_min'
     SERIAL_DISTANCE_MIN = 'serial_distance_min'
     FEED_RATE = 'feed_rate'
+    PLANNING = 'planning'               # a request is being planned (on the worker thread)
+    WINDOWS_PENDING = 'windows_pending'  # windows of the running motion not published yet
     FEED_RATE_REQUESTED = 'feed_rate_requested'
     FEED_LIMITED = 'feed_limited'
     LIMITING = 'limiting'
@@ -145,6 +149,11 @@ class GuardKey:
     CHORD_ERROR_MAX = 'chord_error_max'
     BLENDED_CORNERS = 'blended_corners'
     EXACT_STOPS = 'exact_stops'
+    # Added by ik_node: how long the plan took (s, wall time: conversion,
+    # check, timing and cutting, from the request's callback to the verdict)
+    # and how many windows the admitted motion is published in.
+    PLAN_TIME = 'plan_time'
+    WINDOWS = 'windows'
 
 
 class GuardRequest:
@@ -235,3 +244,5 @@ class IkDiagnosticsKey:
     FEEDBACK_AGE = 'feedback_age'
     WORK_AREA_ADMISSIBLE = 'work_area_admissible'
     FEED_RATE = 'feed_rate'
+    PLANNING = 'planning'               # a request is being planned (on the worker thread)
+    WINDOWS_PENDING = 'windows_pending'  # windows of the running motion not published yet

@@ -27,6 +27,7 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from pkm_control.ros.common import STATUS_QOS, machine_params  # noqa: E402
 
 TIMEOUT = 15.0  # s, generous: the machine is shared
+ONE_WINDOW = 3600.0  # s: window_duration longer than any motion here
 MACHINE = preset_machine('orthoglide')
 AREA = MACHINE.work_area
 CENTRE_W = np.array([AREA.width / 2, AREA.height / 2])
@@ -59,8 +60,11 @@ class Rig:
         self.feeding = False
         self.joints = JOINTS
         node.create_timer(0.05, self._feed)
+        # One window per motion unless a test asks for more (the windows
+        # have tests of their own below).
         self.process = NodeProcess('ik_node', ros_args=[
-            *machine_params('orthoglide')], name='ik_node')
+            *machine_params('orthoglide'), '-p', f'window_duration:={ONE_WINDOW}'],
+            name='ik_node')
 
     def _feed(self):
         if self.feeding:

@@ -20,7 +20,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pkm_control.contract import GuardKey, GuardRequest, ToolStateMetrics
-from pkm_control.outcome import CommonCode
+from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Verdict
 
 __all__ = ['Request', 'target_request', 'path_request', 'trajectory_message',
@@ -57,9 +57,10 @@ def path_request(msg) -> Request:
 
 
 def trajectory_message(joint_names, samples) -> JointTrajectory:
-    """``joint_setpoints`` of an admitted motion (JointSamples).
+    """``joint_setpoints`` of an admitted motion or one of its windows (JointSamples).
 
-    Stamp zero (start on receipt); positions (m), velocities (m/s) and
+    Stamp zero; ``time_from_start`` the motion's path time (0 at the first
+    window's start, a continuation's start otherwise); positions (m), velocities (m/s) and
     accelerations (m/s^2) in every point: the trajectory node interpolates
     the quintic Hermite of the three, the curve the guard checked.  The
     setpoints' times are whole nanoseconds already
@@ -79,12 +80,14 @@ def trajectory_message(joint_names, samples) -> JointTrajectory:
     return msg
 
 
-def guard_status_message(name: str, verdict: Verdict, sequence: int) -> DiagnosticStatus:
+def guard_status_message(name: str, verdict: Verdict, sequence: int, plan_time: float,
+                         windows: int) -> DiagnosticStatus:
     """The ``guard_status`` answering request number ``sequence``.
 
     Level OK when admitted at the requested feed, WARN when the joint
     limits lowered it, ERROR when rejected; the verdict's keys plus
-    ``sequence``.
+    ``sequence``, ``plan_time`` (s, wall time of the plan; 0 for BUSY) and
+    ``windows`` (how many windows the admitted motion is published in).
     """
     status = DiagnosticStatus()
     status.name = name
@@ -94,6 +97,8 @@ def guard_status_message(name: str, verdict: Verdict, sequence: int) -> Diagnost
     status.message = verdict.reason
     values = verdict.key_values()
     values[GuardKey.SEQUENCE] = str(sequence)
+    values[GuardKey.PLAN_TIME] = format_value(float(plan_time))
+    values[GuardKey.WINDOWS] = str(windows)
     status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
     return status
 

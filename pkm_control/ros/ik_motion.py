@@ -1,26 +1,39 @@
-"""Whether a motion ik_node published is still running (plain Python, no ROS).
+"""ik_node's motion bookkeeping (plain Python, no ROS): running, windows, the planner.
 
-ik_node answers BUSY, and refuses parameter changes, while a motion it
-published runs: until its planned end, and for as long after as
-``trajectory_status`` says moving, paused (a feed hold) or stopping
-(:data:`pkm_control.contract.BUSY_STATES`); a state that ends a motion
-(holding, fault: :data:`~pkm_control.contract.ENDING_STATES`), or idle
-after moving, ends it earlier.
+:class:`MotionWatch`: ik_node answers BUSY, and refuses parameter changes,
+while a motion it published runs: until its planned end, and for as long
+after as ``trajectory_status`` says moving, paused (a feed hold, a late
+window) or stopping (:data:`pkm_control.contract.BUSY_STATES`); a state that
+ends a motion (holding, fault: :data:`~pkm_control.contract.ENDING_STATES`),
+or idle after moving, ends it earlier.
+
+:class:`WindowFeed`: the windows of the admitted motion still to publish,
+paced by the follower's path time (``trajectory_status`` ``path_time`` and
+``path_time_end``).
+
+:class:`PlanWorker`: one thread that plans one request at a time, off the
+executor thread, and hands each result back through a callback.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import queue
+import threading
 import time
 
 from pkm_control.contract import BUSY_STATES, ENDING_STATES, TrajectoryState
 
-__all__ = ['STATUS_FRESH', 'MotionWatch']
+__all__ = ['STATUS_FRESH', 'END_MATCH', 'MotionWatch', 'WindowFeed', 'PlanWorker']
 
 # After the planned end, a motion still counts as running for as long as
 # trajectory_status (fresher than this, s) says moving, paused or stopping.
 STATUS_FRESH = 1.0
+# trajectory_status path_time_end this close (s) to the end of the windows
+# published: the follower holds all of them.  Knots are >= 0.2 ms apart, so
+# one microsecond tells windows apart and covers the decimal round trip.
+END_MATCH = 1e-6
 
 
 @dataclasses.dataclass
@@ -45,16 +58,22 @@ class MotionWatch:
         """A motion of ``duration`` (s) was published now."""
         self._motion = _Motion(self._clock() + duration)
 
-    def on_state(self, state: str) -> None:
-        """``trajectory_status`` reported ``state`` (a TrajectoryState value)."""
+    def on_state(self, state: str) -> bool:
+        """``trajectory_status`` reported ``state`` (a TrajectoryState value).
+
+        :return: True if this state ended the motion (a stop, a fault, or
+            idle after moving).
+        """
         self.state, self.state_received = state, self._clock()
         if self._motion is None:
-            return
+            return False
         if state in BUSY_STATES:
             self._motion.seen_moving = True
         elif state in ENDING_STATES or (state == TrajectoryState.IDLE
                                         and self._motion.seen_moving):
             self._motion = None
+            return True
+        return False
 
     def busy(self) -> bool:
         """True while the motion runs (see the module docstring)."""
@@ -73,3 +92,110 @@ class MotionWatch:
         remaining = max(0.0, self._motion.end - self._clock()) if self._motion else 0.0
         return (f'a motion is running (planned end in {remaining:.3f} s, trajectory_status '
                 f'{self.state or "unknown"}); wait for it or stop it')
+
+
+class WindowFeed:
+    """The windows of one admitted motion, handed out as the follower needs them.
+
+    Before any ``trajectory_status`` of this motion, :meth:`first` gives
+    the first window (and the second if the first is shorter than
+    ``lead``).  Then each status whose ``path_time_end`` is the end of what
+    was handed out (the follower holds all of it) and leaves less than
+    ``lead`` of path time to play gives windows until ``lead`` is covered
+    again or none is left.
+
+    :param windows: A :class:`~pkm_control.planning.windows.Windows`.
+    :param lead: Path time (s) the follower should hold ahead of its path time.
+    """
+
+    def __init__(self, windows, lead: float):
+        self._windows = windows
+        self._lead = lead
+        self._next = 0
+
+    @property
+    def pending(self) -> int:
+        """Windows not handed out yet."""
+        return len(self._windows) - self._next
+
+    @property
+    def handed_end(self) -> float:
+        """Path time (s) where the windows handed out so far end (NaN if none)."""
+        return self._windows.end_time(self._next - 1) if self._next else math.nan
+
+    def first(self) -> list:
+        """The windows to publish with the verdict (JointSamples)."""
+        count = 1 if self._windows.end_time(0) >= self._lead else 2
+        return self._take(min(count, len(self._windows)))
+
+    def on_status(self, state: str, path_time: float, path_time_end: float) -> list:
+        """The windows to publish after a ``trajectory_status`` (path times in s)."""
+        if (not self.pending or self._next == 0 or state not in BUSY_STATES
+                or not abs(path_time_end - self.handed_end) <= END_MATCH):
+            return []
+        count = 0
+        while (self._next + count < len(self._windows)
+               and self._windows.end_time(self._next + count - 1) - path_time < self._lead):
+            count += 1
+        return self._take(count)
+
+    def drop(self) -> None:
+        """Hand out nothing more (the motion was stopped or replaced)."""
+        self._next = len(self._windows)
+
+    def _take(self, count):
+        taken = [self._windows.window(k) for k in range(self._next, self._next + count)]
+        self._next += count
+        return taken
+
+
+class PlanWorker:
+    """One daemon thread running one job at a time; results through ``done``.
+
+    :param done: Called on the worker thread after each job, with no
+        argument; it wakes the executor (an rclpy guard condition's
+        ``trigger``), which then takes the result with :meth:`result`.
+    """
+
+    def __init__(self, done):
+        self._done = done
+        self._jobs = queue.SimpleQueue()
+        self._results = queue.SimpleQueue()
+        self._running = False
+        threading.Thread(target=self._loop, name='ik_node planner', daemon=True).start()
+
+    @property
+    def running(self) -> bool:
+        """A job was submitted and its result not taken yet."""
+        return self._running
+
+    def submit(self, job) -> None:
+        """Run ``job()`` on the worker; refused (RuntimeError) while one runs."""
+        if self._running:
+            raise RuntimeError('a plan is running')
+        self._running = True
+        self._jobs.put(job)
+
+    def result(self):
+        """The finished job's return value, or None if there is none yet.
+
+        :raises Exception: what the job raised (a bug), on the caller's
+            thread, as if the job had run there.
+        """
+        try:
+            value, error = self._results.get_nowait()
+        except queue.Empty:
+            return None
+        self._running = False
+        if error is not None:
+            raise error
+        return value
+
+    def _loop(self):
+        while True:
+            job = self._jobs.get()
+            try:
+                self._results.put((job(), None))
+            except Exception as error:  # noqa: BLE001 - re-raised by result()
+                self._results.put((None, error))
+            self._done()

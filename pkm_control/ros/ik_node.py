@@ -7,12 +7,28 @@ frame_id) or the base frame (``base_frame``, transformed), plus
 reliable and best-effort publishers both match) and ``trajectory_status``.
 Every target or path is checked as a whole by :class:`pkm_control.planning.Guard`
 from the current tool position (direct kinematics of the latest
-``joint_states``); an admitted motion goes out as one
-``joint_setpoints`` (trajectory_msgs/JointTrajectory: stamp zero = start on
-receipt, points[0] the start state, positions and velocities in every
-point).  Exactly one ``guard_status`` (diagnostic_msgs/DiagnosticStatus,
-reliable, transient local) answers each request, with the verdict's keys
-(see :meth:`pkm_control.planning.Verdict.key_values`) and ``sequence``.
+``joint_states``), on a worker thread (:class:`~pkm_control.ros.ik_motion.PlanWorker`),
+one request at a time, so that feedback, ``tool_state``, ``/diagnostics`` and
+the parameter services keep their rates while a long path is planned; the
+result comes back to the executor thread through a guard condition and is
+published from there.  Exactly one ``guard_status``
+(diagnostic_msgs/DiagnosticStatus, reliable, transient local) answers each
+request, with the verdict's keys (see
+:meth:`pkm_control.planning.Verdict.key_values`), ``sequence``, ``plan_time``
+and ``windows``.
+
+An admitted motion goes out as consecutive ``joint_setpoints`` windows
+(trajectory_msgs/JointTrajectory: stamp zero, positions, velocities and
+accelerations in every point, ``time_from_start`` the motion's path time),
+slices of the certified setpoints of about ``window_duration`` s and at most
+``window_max_knots`` knots that share their boundary knot
+(:mod:`pkm_control.planning.windows`): the first window (starting at path
+time 0: a new motion) with the verdict, and the second with it if the first
+is shorter than ``window_lead``; then, whenever ``trajectory_status``
+reports that the follower holds every window sent (``path_time_end``) and
+less than ``window_lead`` of path time is left ahead of ``path_time``, the
+next ones until ``window_lead`` is covered.  A stop, a fault or the end of
+the motion drops the windows not sent.
 
 Monitoring: ``tool_state`` (geometry_msgs/PointStamped, workpiece frame, the
 stamp of the joint_states it comes from) and ``tool_state/metrics``
@@ -25,11 +41,12 @@ the joint range and the work area when it lies outside by no more than
 ``start_tolerance`` (encoder quantisation at a corner); farther out, the
 guard rejects the motion at sample 0.
 
-A request is BUSY (nothing published) while a motion it published is
-running: until its planned end, and for as long after as
-``trajectory_status`` says moving or stopping; a trajectory_status of
-holding or fault, or idle after moving, ends it earlier (a stop ends it).
-Parameter changes are refused while busy, and when they would make the
+A request is BUSY (answered at once, nothing published) while another is
+being planned, while windows of the admitted motion are still to be sent,
+and while a motion it published is running: until its planned end, and for
+as long after as ``trajectory_status`` says moving, paused or stopping; a
+trajectory_status of holding or fault, or idle after moving, ends it
+earlier (a stop ends it).  Parameter changes are refused while busy, and when they would make the
 configuration inconsistent (the reason names the parameter and the bound).
 A geometry change keeps the work area (the workpiece does not move) and is
 refused if the new geometry cannot reach all of it.
@@ -57,6 +74,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from typing import NamedTuple, Optional
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -69,15 +87,17 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from pkm_control.contract import GuardVerdict, IkDiagnosticsKey, Topic, TrajectoryKey
+from pkm_control.contract import (ENDING_STATES, GuardRequest, GuardVerdict, IkDiagnosticsKey,
+                                   Topic, TrajectoryKey)
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
+from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, declare_joint_names,
                                     declare_machine, run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
                                          path_request, target_request, tool_state_messages,
                                          trajectory_message)
-from pkm_control.ros.ik_motion import MotionWatch
+from pkm_control.ros.ik_motion import MotionWatch, PlanWorker, WindowFeed
 from pkm_control.ros.ik_params import (GATED_PARAMETERS, candidate, declare_guard,
                                        declare_node_parameters)
 
@@ -91,10 +111,113 @@ FEEDBACK_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
 # targets sent back to back while one is being checked.
 REQUEST_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+WINDOW_PARAMETERS = ('window_duration', 'window_lead', 'window_max_knots')
+LARGE_REQUEST = 10_000  # poses: a plan of more is announced in the log when it starts
 
 
 def _now():
     return time.monotonic()
+
+
+def _float(text) -> float:
+    """A status value as a float; NaN if missing or not a number."""
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+class PlanContext(NamedTuple):
+    """What a plan needs from the node, taken on the executor thread when it starts."""
+
+    guard: Guard
+    workpiece_frame: str
+    base_frame: str
+    joint_names: list
+    feedback: Optional[tuple]  # (age s, joints (2,)) of the latest joint_states, or None
+    feedback_timeout: float    # s
+    start_tolerance: float     # m
+    window_duration: float     # s
+    window_max_knots: int
+
+
+class PlanResult(NamedTuple):
+    """A finished plan, handed back to the executor thread."""
+
+    sequence: int
+    verdict: Verdict
+    windows: Optional[Windows]  # the admitted motion's windows (None if rejected)
+    plan_time: float            # s, wall time of the whole job
+    poses: int
+
+
+def plan_request(convert, msg, context: PlanContext) -> tuple:
+    """Check and plan one request on the worker thread: (verdict, windows or None).
+
+    :param convert: ``target_request`` or ``path_request``, run here so
+        that a large Path is converted off the executor thread.
+    """
+    request = convert(msg)
+    kind, frames = request.kind, request.frames
+    if request.rejection is not None:
+        return request.rejection, None
+    guard = context.guard
+    machine = guard.machine
+    for frame in frames:
+        if frame not in ('', context.workpiece_frame, context.base_frame):
+            verdict = resolve_frame(np.empty((0, 2)), frame, context.workpiece_frame,
+                                    context.base_frame, machine.work_area)[1]
+            return Verdict(verdict.code, f'header.frame_id: {verdict.reason}',
+                           request=kind), None
+    points = np.array(request.points, dtype=float).reshape(-1, 2)
+    verdict = guard.check_input(points, request=kind)
+    if verdict is not None:
+        return verdict, None
+    in_base = np.array([frame == context.base_frame and frame != context.workpiece_frame
+                        for frame in frames], dtype=bool)[:len(points)]
+    if in_base.any():
+        points[in_base] = machine.work_area.to_workpiece(points[in_base])
+    feedback = context.feedback
+    if feedback is None or feedback[0] > context.feedback_timeout:
+        what = ('no joint_states with joints ' + ', '.join(context.joint_names)
+                if feedback is None else
+                f'the latest joint_states is {feedback[0]:.3f} s old (more than '
+                f'feedback_timeout {context.feedback_timeout:g} s)')
+        return Verdict(CommonCode.NO_FEEDBACK, f'{kind} refused: {what}: the current tool '
+                       f'position is unknown', request=kind), None
+    start = start_point(guard, feedback[1], context.start_tolerance)
+    if not np.isfinite(start).all():
+        return Verdict(CommonCode.NO_FEEDBACK, f'{kind} refused: the measured joints '
+                       f'{feedback[1].tolist()} m have no direct kinematics solution',
+                       request=kind), None
+    verdict = guard.plan(start, points, request=kind)
+    if not verdict.accepted:
+        return verdict, None
+    return verdict, cut_windows(verdict.trajectory, context.window_duration,
+                                context.window_max_knots)
+
+
+def start_point(guard: Guard, joints, tolerance: float):
+    """The start of a motion: DK of the measured joints (m), snapped in if just outside.
+
+    Snapped into the joint range and the work area when it is outside by
+    at most ``tolerance`` (m): encoder quantisation and noise put a machine
+    that stopped on the boundary (a work area corner) a hair outside;
+    without the snap it could never leave.  A start farther out goes to
+    the guard as it is, which rejects it at sample 0 naming the bound.
+    NaN if there is no DK solution.
+    """
+    machine = guard.machine
+    span = machine.geometry.joint_range
+    joints = np.asarray(joints, dtype=float)
+    if (joints >= -tolerance).all() and (joints <= span + tolerance).all():
+        joints = np.clip(joints, 0.0, span)
+    point = guard.tool_state(joints).point
+    area = machine.work_area
+    snapped = np.clip(point, 0.0, [area.width, area.height])
+    if np.isfinite(point).all() and math.dist(point, snapped) <= tolerance:
+        point = snapped
+    return point
 
 
 class IkNode(Node):
@@ -110,6 +233,7 @@ class IkNode(Node):
         self.base_frame = values['base_frame']
         self.feedback_timeout = values['feedback_timeout']
         self.start_tolerance = values['start_tolerance']
+        self.window_values = {name: values[name] for name in WINDOW_PARAMETERS}
 
         self.sequence = 0
         self.counts = {GuardVerdict.ACCEPTED: 0, GuardVerdict.REJECTED: 0}
@@ -118,6 +242,11 @@ class IkNode(Node):
         self.feedback_new = False
         self.motion = MotionWatch(_now)
         self.work_area_verdict = None
+        self.planning = None       # (sequence, kind) of the request being planned
+        self.feed = None           # WindowFeed of the admitted motion
+        self._closing = False
+        self._plan_done = self.create_guard_condition(self._on_plan_done)
+        self.worker = PlanWorker(self._wake)
 
         self.setpoint_publisher = self.create_publisher(JointTrajectory, Topic.JOINT_SETPOINTS,
                                                         SETPOINT_QOS)
@@ -128,10 +257,13 @@ class IkNode(Node):
                                                        Topic.TOOL_STATE_METRICS, STREAM_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, Topic.DIAGNOSTICS,
                                                            10)
-        self.create_subscription(PointStamped, Topic.TOOL_TARGET,
-                                 lambda msg: self._answer(target_request(msg)), REQUEST_QOS)
-        self.create_subscription(Path, Topic.TOOL_PATH,
-                                 lambda msg: self._answer(path_request(msg)), REQUEST_QOS)
+        self.create_subscription(
+            PointStamped, Topic.TOOL_TARGET,
+            lambda msg: self._request(GuardRequest.TOOL_TARGET, target_request, msg),
+            REQUEST_QOS)
+        self.create_subscription(
+            Path, Topic.TOOL_PATH,
+            lambda msg: self._request(GuardRequest.TOOL_PATH, path_request, msg), REQUEST_QOS)
         self.create_subscription(JointState, Topic.JOINT_STATES, self._on_joint_states,
                                  FEEDBACK_QOS)
         self.create_subscription(DiagnosticStatus, Topic.TRAJECTORY_STATUS,
@@ -154,7 +286,8 @@ class IkNode(Node):
                  f'{cfg.max_tool_jerk:g} m/s^3, joint v {list(cfg.max_joint_velocity)} a '
                  f'{list(cfg.max_joint_acceleration)} j {list(cfg.max_joint_jerk)}, '
                  f'{blending}; frames {self.workpiece_frame!r} (workpiece), '
-                 f'{self.base_frame!r} (base); joints {self.joint_names}')
+                 f'{self.base_frame!r} (base); joints {self.joint_names}; windows '
+                 f'{self._windows_text()}')
         self._check_work_area()
 
     # ------------------------------------------------------------ feedback
@@ -187,86 +320,107 @@ class IkNode(Node):
 
     def _on_trajectory_status(self, msg):
         values = {kv.key: kv.value for kv in msg.values}
-        self.motion.on_state(values.get(TrajectoryKey.STATE, ''))
+        state = values.get(TrajectoryKey.STATE, '')
+        if self.motion.on_state(state) or state in ENDING_STATES:
+            if self.feed is not None and self.feed.pending:
+                self.get_logger().info(f'trajectory_status {state}: {self.feed.pending} '
+                                       f'windows of the motion dropped')
+            self.feed = None
+        elif self.feed is not None and self.feed.pending:
+            self._publish_windows(self.feed.on_status(
+                state, _float(values.get(TrajectoryKey.PATH_TIME)),
+                _float(values.get(TrajectoryKey.PATH_TIME_END))))
 
     def busy(self) -> bool:
-        """A motion published here is running (see the module docstring)."""
-        return self.motion.busy()
+        """A request is being planned, or a motion published here runs (module docstring)."""
+        return (self.worker.running or (self.feed is not None and self.feed.pending > 0)
+                or self.motion.busy())
+
+    def _busy_reason(self) -> str:
+        if self.worker.running:
+            sequence, kind = self.planning
+            return f'{kind} #{sequence} is being planned; wait for its guard_status'
+        if self.feed is not None and self.feed.pending:
+            return (f'{self.motion.reason()}; {self.feed.pending} of its windows are still '
+                    f'to be sent')
+        return self.motion.reason()
 
     # ------------------------------------------------------------ requests
-    def _plan(self, request) -> Verdict:
-        kind, frames = request.kind, request.frames
-        if self.busy():
-            return Verdict(GuardCode.BUSY, f'{kind} refused: {self.motion.reason()}; nothing '
-                           f'was published', request=kind)
-        for frame in frames:
-            if frame not in ('', self.workpiece_frame, self.base_frame):
-                verdict = resolve_frame(np.empty((0, 2)), frame, self.workpiece_frame,
-                                        self.base_frame, self.machine.work_area)[1]
-                return Verdict(verdict.code, f'header.frame_id: {verdict.reason}', request=kind)
-        points = np.array(request.points, dtype=float).reshape(-1, 2)
-        verdict = self.guard.check_input(points, request=kind)
-        if verdict is not None:
-            return verdict
-        in_base = np.array([frame == self.base_frame and frame != self.workpiece_frame
-                            for frame in frames], dtype=bool)[:len(points)]
-        if in_base.any():
-            points[in_base] = self.machine.work_area.to_workpiece(points[in_base])
-        feedback = self._fresh_feedback()
-        if feedback is None:
-            what = ('no joint_states with joints ' + ', '.join(self.joint_names)
-                    if self.feedback is None else
-                    f'the latest joint_states is {_now() - self.feedback[0]:.3f} s old (more '
-                    f'than feedback_timeout {self.feedback_timeout:g} s)')
-            return Verdict(CommonCode.NO_FEEDBACK, f'{kind} refused: {what}: the current tool '
-                           f'position is unknown', request=kind)
-        start = self._start(feedback[1])
-        if not np.isfinite(start).all():
-            return Verdict(CommonCode.NO_FEEDBACK, f'{kind} refused: the measured joints '
-                           f'{feedback[1].tolist()} m have no direct kinematics solution',
-                           request=kind)
-        return self.guard.plan(start, points, request=kind)
-
-    def _start(self, joints):
-        """The start of a motion: DK of the measured joints, snapped in if just outside.
-
-        Snapped into the joint range and the work area when it is outside
-        by at most start_tolerance: encoder quantisation and noise put a
-        machine that stopped on the boundary (a work area corner) a hair
-        outside; without the snap it could never leave.  A start farther
-        out goes to the guard as it is, which rejects it at sample 0 naming
-        the bound.  NaN if there is no DK solution.
-        """
-        tol = self.start_tolerance
-        span = self.machine.geometry.joint_range
-        joints = np.asarray(joints, dtype=float)
-        if (joints >= -tol).all() and (joints <= span + tol).all():
-            joints = np.clip(joints, 0.0, span)
-        point = self.guard.tool_state(joints).point
-        area = self.machine.work_area
-        snapped = np.clip(point, 0.0, [area.width, area.height])
-        if np.isfinite(point).all() and math.dist(point, snapped) <= tol:
-            point = snapped
-        return point
-
-    def _answer(self, request):
+    def _request(self, kind, convert, msg):
+        """A target or path arrived: answer BUSY at once, or plan it on the worker."""
         self.sequence += 1
-        verdict = request.rejection or self._plan(request)
+        if self.busy():
+            self._answer(PlanResult(self.sequence, Verdict(
+                GuardCode.BUSY, f'{kind} refused: {self._busy_reason()}; nothing was '
+                f'published', request=kind), None, 0.0, 0))
+            return
+        feedback = None if self.feedback is None else (_now() - self.feedback[0],
+                                                       self.feedback[1])
+        context = PlanContext(self.guard, self.workpiece_frame, self.base_frame,
+                              self.joint_names, feedback, self.feedback_timeout,
+                              self.start_tolerance, self.window_values['window_duration'],
+                              self.window_values['window_max_knots'])
+        sequence = self.sequence
+        poses = len(msg.poses) if kind == GuardRequest.TOOL_PATH else 1
+
+        def job():
+            began = time.perf_counter()
+            verdict, windows = plan_request(convert, msg, context)
+            return PlanResult(sequence, verdict, windows, time.perf_counter() - began, poses)
+        self.planning = (sequence, kind)
+        self.worker.submit(job)
+        if poses > LARGE_REQUEST:
+            self.get_logger().info(f'{kind} #{sequence}: planning {poses} poses')
+        self._publish_diagnostics()
+
+    def _wake(self):
+        # On the worker thread: the guard condition wakes the executor.
+        if not self._closing:
+            self._plan_done.trigger()
+
+    def _on_plan_done(self):
+        result = self.worker.result()
+        if result is not None:
+            self.planning = None
+            self._answer(result)
+
+    def _answer(self, result: PlanResult):
+        verdict = result.verdict
         if verdict.accepted:
-            self.setpoint_publisher.publish(trajectory_message(self.joint_names,
-                                                               verdict.trajectory))
+            self.feed = WindowFeed(result.windows, self.window_values['window_lead'])
+            self._publish_windows(self.feed.first())
             self.motion.started(verdict.duration)
             self.counts[GuardVerdict.ACCEPTED] += 1
         else:
             self.counts[GuardVerdict.REJECTED] += 1
         self.last_code = verdict.code.value
-        self.guard_publisher.publish(guard_status_message(NODE_NAME, verdict, self.sequence))
+        windows = 0 if result.windows is None else len(result.windows)
+        self.guard_publisher.publish(guard_status_message(
+            NODE_NAME, verdict, result.sequence, result.plan_time, windows))
         log = self.get_logger()
+        planned = ('' if verdict.code == GuardCode.BUSY else
+                   f' (planned in {result.plan_time:.3f} s, {result.poses} poses'
+                   + (f', {windows} windows' if windows else '') + ')')
         if verdict.accepted:
-            log.info(f'{verdict.request} #{self.sequence} accepted: {verdict.reason}')
+            log.info(f'{verdict.request} #{result.sequence} accepted{planned}: '
+                     f'{verdict.reason}')
         else:
-            log.warning(f'{verdict.request} #{self.sequence} rejected {verdict.code.value}: '
-                        f'{verdict.reason}')
+            log.warning(f'{verdict.request} #{result.sequence} rejected {verdict.code.value}'
+                        f'{planned}: {verdict.reason}')
+
+    def _publish_windows(self, windows):
+        for window in windows:
+            self.setpoint_publisher.publish(trajectory_message(self.joint_names, window))
+
+    def _windows_text(self):
+        values = self.window_values
+        return (f'{values["window_duration"]:g} s, lead {values["window_lead"]:g} s, at '
+                f'most {values["window_max_knots"]} knots')
+
+    def destroy_node(self):
+        """Destroy the node; a plan still running is abandoned (its thread is a daemon)."""
+        self._closing = True
+        return super().destroy_node()
 
     # ---------------------------------------------------------- parameters
     def _on_set_parameters(self, parameters):
@@ -274,7 +428,7 @@ class IkNode(Node):
         if relevant and self.busy():
             return SetParametersResult(successful=False,
                                        reason=f'{", ".join(relevant)}: refused because '
-                                              f'{self.motion.reason()}')
+                                              f'{self._busy_reason()}')
         try:
             candidate(self, self.machine, parameters)
         except ValueError as error:  # ParameterError and GeometryError are ValueErrors
@@ -285,6 +439,7 @@ class IkNode(Node):
         machine, config, values = candidate(self, self.machine, [], rebuild=True)
         self.feedback_timeout = values['feedback_timeout']
         self.start_tolerance = values['start_tolerance']
+        self.window_values = {name: values[name] for name in WINDOW_PARAMETERS}
         changed_machine = machine != self.machine
         if changed_machine or config != self.guard.config:
             self.machine = machine
@@ -326,6 +481,9 @@ class IkNode(Node):
             IkDiagnosticsKey.FEEDBACK_AGE: format_value(float(age)),
             IkDiagnosticsKey.WORK_AREA_ADMISSIBLE: format_value(admissible),
             IkDiagnosticsKey.FEED_RATE: format_value(float(self.guard.config.feed_rate)),
+            IkDiagnosticsKey.PLANNING: format_value(self.worker.running),
+            IkDiagnosticsKey.WINDOWS_PENDING: format_value(
+                0 if self.feed is None else self.feed.pending),
         }
         self.diagnostics_publisher.publish(diagnostics_message(
             NODE_NAME, self.machine.name, problems, values, self.get_clock().now().to_msg()))

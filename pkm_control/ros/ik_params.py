@@ -20,6 +20,7 @@ from pkm_control.kinematics import Geometry, GeometryError
 from pkm_control.machine import Machine
 from pkm_control.params import Kind, ParamSpec
 from pkm_control.planning import GUARD_PARAMETERS, Guard, GuardConfig
+from pkm_control.planning.windows import MIN_WINDOW_KNOTS
 from pkm_control.ros.common import GEOMETRY_PARAMETERS, declare_specs
 
 __all__ = ['IK_NODE_PARAMETERS', 'MODE_PARAMETERS', 'GATED_PARAMETERS', 'declare_guard',
@@ -38,6 +39,14 @@ IK_NODE_PARAMETERS = (
     ParamSpec('start_tolerance', Kind.FLOAT, 1e-5, 'a measured start this close outside the '
               'joint range or the work area is snapped onto it (encoder quantisation at a '
               'corner)', unit='m', low=0.0, high=1e-3),
+    ParamSpec('window_duration', Kind.FLOAT, 1.0, 'path time of one joint_setpoints window '
+              '(an admitted motion is published in windows the trajectory node appends)',
+              unit='s', low=0.01, high=3600.0),
+    ParamSpec('window_lead', Kind.FLOAT, 2.0, 'the next window is published when less than '
+              'this path time is left of what the trajectory node received', unit='s',
+              low=0.01, high=3600.0),
+    ParamSpec('window_max_knots', Kind.INT, 5000, 'most setpoints in one window',
+              low=MIN_WINDOW_KNOTS, high=10_000_000),
 )
 MODE_PARAMETERS = ('working_mode', 'assembly_mode')
 # Parameters whose change is refused while a motion runs.
