@@ -12,14 +12,16 @@ import pytest
 
 from pkm_control import kinematics as kin
 from pkm_control.machine import preset_machine
+from pkm_control.planning import GUARD_PARAMETERS, Guard, GuardConfig
 from pkm_control.tools.testing import NodeProcess, RosClient, wait_for
 
 rclpy = pytest.importorskip('rclpy')
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 from geometry_msgs.msg import PointStamped, PoseStamped  # noqa: E402
 from nav_msgs.msg import Path  # noqa: E402
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
+from rclpy.parameter import parameter_value_to_python  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
@@ -47,7 +49,8 @@ class Rig:
         self.client = RosClient('ik_node_test_client')
         node = self.client.node
         self.verdicts = self.client.recorder(DiagnosticStatus, 'guard_status', STATUS_QOS)
-        self.setpoints = self.client.recorder(JointTrajectory, 'joint_setpoints', 10)
+        self.setpoints = self.client.recorder(JointTrajectory, 'joint_setpoints', 100)
+        self.diagnostics = self.client.recorder(DiagnosticArray, '/diagnostics', 10)
         self.tool_states = self.client.recorder(PointStamped, 'tool_state', 10)
         self.metrics = self.client.recorder(Float64MultiArray, 'tool_state/metrics', 10)
         self.target_pub = node.create_publisher(PointStamped, 'tool_target', 10)
@@ -107,9 +110,12 @@ class Rig:
             msg.poses.append(pose)
         self.path_pub.publish(msg)
 
-    def trajectory_status(self, state):
-        self.status_pub.publish(DiagnosticStatus(
-            name='trajectory_node', values=[KeyValue(key='state', value=state)]))
+    def trajectory_status(self, state, path_time=None, path_time_end=None):
+        values = [KeyValue(key='state', value=state)]
+        if path_time is not None:
+            values += [KeyValue(key='path_time', value=repr(path_time)),
+                       KeyValue(key='path_time_end', value=repr(path_time_end))]
+        self.status_pub.publish(DiagnosticStatus(name='trajectory_node', values=values))
 
     def call(self, client, request):
         future = client.call_async(request)
@@ -117,6 +123,8 @@ class Rig:
         return future.result()
 
     def set_parameter(self, name, value):
+        if isinstance(value, bool):
+            raise TypeError(name)
         if isinstance(value, float):
             pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
         else:
@@ -127,6 +135,25 @@ class Rig:
     def get_parameter(self, name):
         answer = self.call(self.get_client, GetParameters.Request(names=[name]))
         return answer.values[0].double_value
+
+    def get_parameters(self, names):
+        answer = self.call(self.get_client, GetParameters.Request(names=list(names)))
+        return {name: parameter_value_to_python(value)
+                for name, value in zip(names, answer.values)}
+
+
+    def diagnostics_values_after(self, predicate, timeout=TIMEOUT):
+        """Wait for an ik_node /diagnostics satisfying ``predicate``; True if one came."""
+        seen = len(self.diagnostics)
+
+        def newer():
+            for array in list(self.diagnostics)[seen:]:
+                for status in array.status:
+                    values = {kv.key: kv.value for kv in status.values}
+                    if status.name == 'ik_node' and predicate(values):
+                        return True
+            return False
+        return wait_for(newer, timeout)
 
     def close(self):
         code = self.process.stop()
@@ -355,3 +382,133 @@ def test_start_a_hair_outside_is_snapped_farther_out_is_rejected_at_sample_0(rig
     assert values['code'] in ('OUTSIDE_WORK_AREA', 'OUTSIDE_JOINT_RANGE')
     assert 'start of the motion' in msg.message
     rig.joints = JOINTS
+
+
+def seconds(duration):
+    return duration.sec + 1e-9 * duration.nanosec
+
+
+def the_guard(rig):
+    """A Guard in this process with the node's own parameters."""
+    names = [spec.name for spec in GUARD_PARAMETERS]
+    return Guard(MACHINE, GuardConfig(**rig.get_parameters(names)))
+
+
+def test_windows_paced_by_trajectory_status_join_into_the_guards_own_plan(rig):
+    make_idle(rig)
+    for name, value in (('window_duration', 0.2), ('window_lead', 0.5),
+                        ('window_max_knots', 40)):
+        answer = rig.set_parameter(name, value)
+        assert answer.successful, answer.reason
+    # Exact stops at the two 90 degree corners: rest knots inside the motion.
+    poses = CENTRE_W + np.array([[0.06, 0.0], [0.06, 0.04], [0.0, 0.04]])
+    sequence = _sequence(rig)
+    before = len(rig.setpoints)
+    rig.send_path(poses)
+    values, msg = rig.verdict(sequence + 1)
+    assert values['verdict'] == 'accepted', msg.message
+    count = int(values['windows'])
+    assert count > 3 and float(values['plan_time']) > 0.0
+    # The first window starts the motion; it is shorter than window_lead,
+    # so the second comes with it, before any trajectory_status.
+    assert wait_for(lambda: len(rig.setpoints) >= before + 2, TIMEOUT), rig.process.output()
+    assert seconds(rig.setpoints[before].points[0].time_from_start) == 0.0
+    # The follower faked: whenever it has everything sent so far, it says
+    # 0.1 s of path time are left (less than window_lead).
+    while len(rig.setpoints) < before + count:
+        received = len(rig.setpoints)
+        end = seconds(rig.setpoints[-1].points[-1].time_from_start)
+        assert wait_for(lambda: len(rig.setpoints) > received
+                        or rig.trajectory_status('moving', end - 0.1, end), TIMEOUT,
+                        interval=0.1), rig.process.output()
+    windows = list(rig.setpoints)[before:]
+    assert len(windows) == count
+    plan = the_guard(rig).plan(the_guard(rig).tool_state(JOINTS).point, poses)
+    assert plan.accepted, plan.reason
+    expected = plan.trajectory
+    points = [windows[0].points[0]] + [p for w in windows for p in w.points[1:]]
+    assert len(points) == len(expected.times)
+    times = np.array([seconds(p.time_from_start) for p in points])
+    assert np.abs(times - expected.times).max() <= 1e-12
+    for field, array in (('positions', expected.positions),
+                         ('velocities', expected.velocities),
+                         ('accelerations', expected.accelerations)):
+        assert np.array_equal(np.array([list(getattr(p, field)) for p in points]), array)
+    for a, b in zip(windows, windows[1:]):
+        last, first = a.points[-1], b.points[0]
+        assert seconds(last.time_from_start) == seconds(first.time_from_start)
+        assert list(last.positions) == list(first.positions)
+        assert any(last.velocities) or any(last.accelerations)  # never cut at rest
+        assert len(a.points) <= 40
+    assert not any(windows[-1].points[-1].velocities)
+    # Everything sent: busy until the follower says the motion ended.
+    assert rig.diagnostics_values_after(lambda v: v.get('windows_pending') == '0')
+    rig.trajectory_status('idle', times[-1], times[-1])
+    make_idle(rig)
+    for name, value in (('window_duration', ONE_WINDOW), ('window_lead', 2.0),
+                        ('window_max_knots', 5000)):
+        assert rig.set_parameter(name, value).successful
+
+
+def test_a_stop_drops_the_windows_not_sent(rig):
+    make_idle(rig)
+    assert rig.set_parameter('window_duration', 0.2).successful
+    assert rig.set_parameter('window_lead', 0.5).successful
+    sequence = _sequence(rig)
+    rig.send_path([CENTRE_W + [0.1, 0.0]])
+    values, msg = rig.verdict(sequence + 1)
+    assert values['verdict'] == 'accepted' and int(values['windows']) > 3, msg.message
+    assert rig.diagnostics_values_after(lambda v: int(v.get('windows_pending', 0)) > 0)
+    refused = rig.set_parameter('window_duration', 1.0)
+    assert not refused.successful and 'windows are still to be sent' in refused.reason
+    rig.trajectory_status('holding')
+    assert rig.diagnostics_values_after(lambda v: v.get('windows_pending') == '0'
+                                        and v.get('busy') == 'false')
+    rig.send_target(*CENTRE_W + [0.0, 0.01])
+    values, msg = rig.verdict(sequence + 2)
+    assert values['verdict'] == 'accepted', msg.message
+    make_idle(rig)
+    assert rig.set_parameter('window_duration', ONE_WINDOW).successful
+    assert rig.set_parameter('window_lead', 2.0).successful
+
+
+def spiral(count, chord=1e-3, r0=0.05, pitch=2e-3):
+    """An Archimedean spiral of ``count`` chords of about ``chord`` m about the centre."""
+    theta = np.zeros(count + 1)
+    radius = np.full(count + 1, r0)
+    for k in range(count):
+        step = chord / radius[k]
+        theta[k + 1] = theta[k] + step
+        radius[k + 1] = radius[k] + pitch * step / (2.0 * math.pi)
+    return CENTRE_W + np.c_[radius * np.cos(theta), radius * np.sin(theta)]
+
+
+def test_a_request_while_a_path_is_planned_is_busy_and_the_node_answers(rig):
+    make_idle(rig)
+    sequence = _sequence(rig)
+    rig.send_path(spiral(20000))
+    # ik_node announces the plan on /diagnostics when it starts it.
+    assert rig.diagnostics_values_after(lambda v: v.get('planning') == 'true',
+                                        timeout=60.0), rig.process.output()
+    rig.send_target(*CENTRE_W + [0.0, 0.01])
+    values, msg = rig.verdict(sequence + 2)
+    assert values['code'] == 'BUSY' and 'tool_path #' in msg.message, msg.message
+    assert 'being planned' in msg.message, msg.message
+    # Parameter services keep answering meanwhile.
+    assert rig.get_parameter('feed_rate') > 0.0
+    refused = rig.set_parameter('feed_rate', 0.02)
+    assert not refused.successful and 'being planned' in refused.reason
+    found = []
+    assert wait_for(lambda: found.append(_verdict_if_any(rig, sequence + 1)) or found[-1],
+                    300.0), rig.process.output()
+    path_values = found[-1]
+    assert path_values['verdict'] == 'accepted' and path_values['request'] == 'tool_path'
+    make_idle(rig)
+
+
+def _verdict_if_any(rig, sequence):
+    for msg in list(rig.verdicts):
+        values = {kv.key: kv.value for kv in msg.values}
+        if values.get('sequence') == str(sequence):
+            return values
+    return None
