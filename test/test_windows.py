@@ -4,7 +4,9 @@ Checked on the guard's own setpoints (a path with exact stops, so rest
 knots inside the motion) and on hand-made samples: the windows put back
 together are the samples exactly, neighbours share their boundary knot, no
 boundary but the end is at rest, and each window respects its duration and
-knot bounds (or says why not: a rest knot pushed the boundary on).
+knot bounds (or says why not: a rest knot pushed the boundary on).  And
+ik_node's pacing of them (:class:`pkm_control.ros.ik_motion.WindowFeed`,
+plain Python) against fake path times.
 """
 
 import numpy as np
@@ -14,6 +16,7 @@ from pkm_control.machine import preset_machine
 from pkm_control.planning import Guard, GuardConfig
 from pkm_control.planning.verdict import JointSamples
 from pkm_control.planning.windows import MIN_WINDOW_KNOTS, cut_windows
+from pkm_control.ros.ik_motion import WindowFeed
 
 MACHINE = preset_machine('orthoglide')
 AREA = MACHINE.work_area
@@ -119,3 +122,34 @@ def test_bounds_out_of_range_are_refused():
         cut_windows(samples, 0.0, 5000)
     with pytest.raises(ValueError, match='window_max_knots'):
         cut_windows(samples, 1.0, 2)
+
+
+def test_window_feed_hands_out_the_first_windows_then_paces_by_path_time():
+    samples = guard_samples()
+    windows = cut_windows(samples, 0.2, 5000)
+    ends = [windows.end_time(k) for k in range(len(windows))]
+    feed = WindowFeed(windows, lead=0.5)
+    first = feed.first()
+    # The first window (0.2 s) is shorter than the lead: the second comes with it.
+    assert len(first) == 2 and first[0].times[0] == 0.0
+    assert feed.handed_end == ends[1] and feed.pending == len(windows) - 2
+    # Not this motion's status, not all received yet, or enough ahead: nothing.
+    assert feed.on_status('idle', 0.0, ends[1]) == []
+    assert feed.on_status('moving', 0.0, ends[0]) == []
+    assert feed.on_status('moving', ends[1] - 0.5, ends[1]) == []
+    # Less than the lead left: windows until the lead is covered again.
+    more = feed.on_status('paused', ends[1] - 0.1, ends[1])
+    assert more and more[0].times[0] == ends[1]
+    assert feed.handed_end - (ends[1] - 0.1) >= 0.5
+    assert windows.end_time(len(first) + len(more) - 2) - (ends[1] - 0.1) < 0.5
+    handed = len(first) + len(more)
+    while feed.pending:
+        end = feed.handed_end
+        handed += len(feed.on_status('moving', end - 0.01, end))
+    assert handed == len(windows) and feed.on_status('moving', 0.0, feed.handed_end) == []
+    feed = WindowFeed(windows, lead=0.1)
+    assert len(feed.first()) == 1
+    feed.drop()
+    assert feed.pending == 0 and feed.on_status('moving', 0.0, feed.handed_end) == []
+    one = WindowFeed(cut_windows(samples, 100.0, 5000), lead=1e3)
+    assert len(one.first()) == 1 and one.pending == 0
