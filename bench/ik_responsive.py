@@ -22,7 +22,7 @@ workload of the issue, ``/work/notes/spiral.py``), and:
    memory (VmHWM); then stops the motion (``trajectory_node/stop``).
 
     .venv/bin/python bench/ik_responsive.py [--segments 1000000] [--chord 1e-3]
-        [--feed 0.1] [--window-duration 1.0] [--window-lead 2.0]
+        [--feed 0.1] [--window-duration 1.0] [--window-lead 2.0] [--window-max-knots 5000]
 
 The guard's max_samples and max_setpoints are raised for the run so that the
 path is not refused for its size.  Prints figures, asserts nothing.  The
@@ -89,6 +89,7 @@ def percentile(values, q):
 
 
 def round_trips(label, entries, begin, end):
+    """Round trips (start s, duration s) that started between ``begin`` and ``end``."""
     ms = [1e3 * d for t, d in entries if begin <= t <= end]
     if not ms:
         return f'{label}: none completed'
@@ -123,6 +124,7 @@ def main():
     parser.add_argument('--feed', type=float, default=0.1, help='m/s')
     parser.add_argument('--window-duration', type=float, default=1.0, help='s')
     parser.add_argument('--window-lead', type=float, default=2.0, help='s')
+    parser.add_argument('--window-max-knots', type=int, default=5000)
     parser.add_argument('--timeout', type=float, default=1800.0, help='s to wait for the verdict')
     args = parser.parse_args()
 
@@ -156,7 +158,8 @@ def main():
     cell = NodeSet('orthoglide', parameters={'ik_node': {
         'feed_rate': args.feed, 'max_samples': min(50_000_000, 20 * size + 1000),
         'max_setpoints': min(10_000_000, 10 * size + 1000),
-        'window_duration': args.window_duration, 'window_lead': args.window_lead}}).start()
+        'window_duration': args.window_duration, 'window_lead': args.window_lead,
+        'window_max_knots': args.window_max_knots}}).start()
     try:
         cell.wait_ready()
         client = cell.client
@@ -182,7 +185,7 @@ def main():
                 start = time.monotonic()
                 future = parameters.call_async(GetParameters.Request(names=['feed_rate']))
                 wait_for(future.done, 60.0, 0.0005)
-                trips.append((time.monotonic(), time.monotonic() - start))
+                trips.append((start, time.monotonic() - start))
         baseline = len(cell.guard_status.entries)
         mark = len(commands)
         poller = threading.Thread(target=poll_parameters, daemon=True)
@@ -230,8 +233,8 @@ def main():
                   f'ms (publish -> moving {moved[0] - published:.3f} s)')
         else:
             # A trajectory node without continuations refuses a window that
-            # ends moving (NOT_AT_REST_AT_END): --window-duration above the
-            # motion's duration sends it as one window.
+            # ends moving (NOT_AT_REST_AT_END): --window-duration and
+            # --window-max-knots above the motion's send it as one window.
             print(f'  no moving joint_commands within 10 s of the verdict; trajectory_status '
                   f'last_refusal: {cell.trajectory_status.last().get(TrajectoryKey.LAST_REFUSAL)}')
         print(f'  ik_node peak resident memory (VmHWM) '

@@ -27,6 +27,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from pkm_control.ros.common import STATUS_QOS, machine_params  # noqa: E402
+from pkm_control.ros.ik_messages import path_request, path_request_from_cdr  # noqa: E402
 
 TIMEOUT = 15.0  # s, generous: the machine is shared
 ONE_WINDOW = 3600.0  # s: window_duration longer than any motion here
@@ -512,3 +513,25 @@ def _verdict_if_any(rig, sequence):
         if values.get('sequence') == str(sequence):
             return values
     return None
+
+
+@pytest.mark.parametrize('header', ['', 'workpiece', 'abc'])
+@pytest.mark.parametrize('frames', [[], [''], ['pkm_base'], [''] * 5, ['ab'] * 4,
+                                    ['a', 'b', 'c'], ['ab', 'a'], ['', 'x', ''],
+                                    ['workpiece', 'pkm_base'] * 3])
+def test_a_serialised_path_reads_as_the_deserialised_one(header, frames):
+    from rclpy.serialization import serialize_message
+    msg = Path()
+    msg.header.frame_id = header
+    for k, frame in enumerate(frames):
+        pose = PoseStamped()
+        pose.header.frame_id = frame
+        pose.pose.position.x = 0.1 * k + 0.123456789
+        pose.pose.position.y = [math.nan, -math.inf, 1e-300][k % 3]
+        pose.pose.position.z, pose.pose.orientation.w = 7.0, 1.0
+        msg.poses.append(pose)
+    expected, got = path_request(msg), path_request_from_cdr(serialize_message(msg))
+    assert got.kind == expected.kind and got.rejection is None
+    assert np.array_equal(np.asarray(got.points, float).reshape(-1, 2),
+                          np.asarray(expected.points, float).reshape(-1, 2), equal_nan=True)
+    assert list(got.frames) == list(expected.frames)

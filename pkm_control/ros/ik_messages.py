@@ -11,7 +11,10 @@ the ``tool_state`` and ``tool_state/metrics`` messages.
 from __future__ import annotations
 
 import math
+import struct
 from typing import NamedTuple, Optional
+
+import numpy as np
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -23,7 +26,8 @@ from pkm_control.contract import GuardKey, GuardRequest, ToolStateMetrics
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Verdict
 
-__all__ = ['Request', 'target_request', 'path_request', 'trajectory_message',
+__all__ = ['Request', 'target_request', 'path_request', 'path_request_from_cdr',
+           'trajectory_message',
            'guard_status_message', 'tool_state_messages', 'diagnostics_message']
 
 
@@ -31,7 +35,7 @@ class Request(NamedTuple):
     """A target or path as plain values: (x, y) per pose (m) and each pose's frame_id."""
 
     kind: str                      # a GuardRequest value
-    points: list
+    points: object                 # a list of (x, y), or an (N, 2) array
     frames: list
     rejection: Optional[Verdict]   # set when the message itself is refused
 
@@ -54,6 +58,88 @@ def path_request(msg) -> Request:
         points.append((position.x, position.y))
         frames.append(pose.header.frame_id or msg.header.frame_id)
     return Request(GuardRequest.TOOL_PATH, points, frames or [msg.header.frame_id], None)
+
+
+# A serialised nav_msgs/Path: CDR little endian after a 4-byte encapsulation
+# header; offsets and alignment below are relative to the body after it.
+_CDR_LE = b'\x00\x01'
+_CDR_HEADER = 4
+_POSE_BYTES = 7 * 8   # position (3) and orientation (4) float64
+
+
+def _align(offset, size):
+    return -(-offset // size) * size
+
+
+def path_request_from_cdr(data: bytes) -> Request:
+    """The :class:`Request` of a serialised ``tool_path`` (nav_msgs/Path, CDR).
+
+    What :func:`path_request` gives from the deserialised message, without
+    making a Python object per pose: when every pose's frame_id has the
+    same length (all empty, as usual), the poses lie at a constant stride
+    and their positions are read as one numpy view.  Otherwise the message
+    is deserialised with rclpy and converted pose by pose.
+    """
+    layout = _uniform_poses(data)
+    if layout is None:
+        from nav_msgs.msg import Path
+        from rclpy.serialization import deserialize_message
+        return path_request(deserialize_message(data, Path))
+    header_frame, points, frames = layout
+    return Request(GuardRequest.TOOL_PATH, points, frames, None)
+
+
+def _uniform_poses(data):
+    """(header frame_id, points (N, 2), frames) of a CDR Path at a constant stride, or None."""
+    if len(data) < _CDR_HEADER + 16 or data[:2] != _CDR_LE:
+        return None
+
+    def u32(offset):
+        return struct.unpack_from('<I', data, _CDR_HEADER + offset)[0]
+
+    def text(offset, length):  # a CDR string's characters without its terminating 0
+        start = _CDR_HEADER + offset
+        return data[start:start + max(length - 1, 0)].decode('utf-8', 'replace')
+    body = len(data) - _CDR_HEADER
+    frame_length = u32(8)                  # after the stamp (sec, nanosec)
+    header_frame = text(12, frame_length)
+    offset = _align(12 + frame_length, 4)
+    if offset + 4 > body:
+        return None
+    count = u32(offset)
+    first = offset + 4
+    if count == 0:
+        return header_frame, np.empty((0, 2)), [header_frame]
+    if first + 12 > body:
+        return None
+    length = u32(first + 8)
+    first_position = _align(first + 12 + length, 8)
+    first_end = first_position + _POSE_BYTES
+    # From the second pose on, every pose starts 8-aligned: one stride.
+    position = _align(12 + length, 8)
+    stride = position + _POSE_BYTES
+    end = first_end + stride * (count - 1)
+    if not 0 <= body - end < 8:
+        return None
+    rest = count - 1
+    points = np.empty((count, 2))
+    points[0] = np.frombuffer(data, '<f8', 2, _CDR_HEADER + first_position)
+    frames = [text(first + 12, length) or header_frame]
+    if rest:
+        lengths = np.ndarray((rest,), '<u4', data, _CDR_HEADER + first_end + 8, (stride,))
+        if (lengths != length).any():
+            return None
+        points[1:] = np.ndarray((rest, 2), '<f8', data, _CDR_HEADER + first_end + position,
+                                (stride, 8))
+    if length <= 1:
+        return header_frame, points, frames * count
+    if rest:
+        characters = np.ndarray((rest, length - 1), np.uint8, data,
+                                _CDR_HEADER + first_end + 12, (stride, 1))
+        names, which = np.unique(characters, axis=0, return_inverse=True)
+        names = [row.tobytes().decode('utf-8', 'replace') for row in names]
+        frames += [names[k] for k in which.reshape(-1).tolist()]
+    return header_frame, points, frames
 
 
 def trajectory_message(joint_names, samples) -> JointTrajectory:

@@ -58,6 +58,12 @@ distance and the speed runs on through them, and the guard checks and
 times the blended path that is executed (``guard_status`` adds
 ``blended_corners`` and ``exact_stops``).
 
+A ``tool_path`` is taken serialised and read on the worker thread
+(:func:`~pkm_control.ros.ik_messages.path_request_from_cdr`: the positions
+as one numpy view when every pose's frame_id has the same length), so that
+a path of 10^6 poses does not hold the executor while rclpy would build a
+Python object per pose.
+
 Shutdown: SIGINT and SIGTERM end the node with exit code 0 (see ``main``).
 
 The node's helpers: :mod:`~pkm_control.ros.ik_params` (the parameters,
@@ -95,8 +101,8 @@ from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, declare_joint_names,
                                     declare_machine, run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
-                                         path_request, target_request, tool_state_messages,
-                                         trajectory_message)
+                                         path_request_from_cdr, target_request,
+                                         tool_state_messages, trajectory_message)
 from pkm_control.ros.ik_motion import MotionWatch, PlanWorker, WindowFeed
 from pkm_control.ros.ik_params import (GATED_PARAMETERS, candidate, declare_guard,
                                        declare_node_parameters)
@@ -112,7 +118,7 @@ FEEDBACK_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
 REQUEST_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 WINDOW_PARAMETERS = ('window_duration', 'window_lead', 'window_max_knots')
-LARGE_REQUEST = 10_000  # poses: a plan of more is announced in the log when it starts
+LARGE_REQUEST = 1_000_000  # bytes: a plan of more is announced in the log when it starts
 
 
 def _now():
@@ -152,12 +158,18 @@ class PlanResult(NamedTuple):
 
 
 def plan_request(convert, msg, context: PlanContext) -> tuple:
-    """Check and plan one request on the worker thread: (verdict, windows or None).
+    """Check and plan one request on the worker thread: (verdict, windows or None, poses).
 
-    :param convert: ``target_request`` or ``path_request``, run here so
-        that a large Path is converted off the executor thread.
+    :param convert: ``target_request``, or ``path_request_from_cdr`` of the
+        serialised Path, run here so that a large Path is converted off the
+        executor thread.
     """
     request = convert(msg)
+    verdict, windows = _plan(request, context)
+    return verdict, windows, len(request.points)
+
+
+def _plan(request, context: PlanContext) -> tuple:
     kind, frames = request.kind, request.frames
     if request.rejection is not None:
         return request.rejection, None
@@ -261,9 +273,13 @@ class IkNode(Node):
             PointStamped, Topic.TOOL_TARGET,
             lambda msg: self._request(GuardRequest.TOOL_TARGET, target_request, msg),
             REQUEST_QOS)
+        # Taken serialised: rclpy would make a Python object per pose on the
+        # executor thread (15 s for 10^6 poses); the worker reads the
+        # positions from the CDR bytes instead.
         self.create_subscription(
             Path, Topic.TOOL_PATH,
-            lambda msg: self._request(GuardRequest.TOOL_PATH, path_request, msg), REQUEST_QOS)
+            lambda data: self._request(GuardRequest.TOOL_PATH, path_request_from_cdr, data),
+            REQUEST_QOS, raw=True)
         self.create_subscription(JointState, Topic.JOINT_STATES, self._on_joint_states,
                                  FEEDBACK_QOS)
         self.create_subscription(DiagnosticStatus, Topic.TRAJECTORY_STATUS,
@@ -361,16 +377,16 @@ class IkNode(Node):
                               self.start_tolerance, self.window_values['window_duration'],
                               self.window_values['window_max_knots'])
         sequence = self.sequence
-        poses = len(msg.poses) if kind == GuardRequest.TOOL_PATH else 1
 
         def job():
             began = time.perf_counter()
-            verdict, windows = plan_request(convert, msg, context)
+            verdict, windows, poses = plan_request(convert, msg, context)
             return PlanResult(sequence, verdict, windows, time.perf_counter() - began, poses)
         self.planning = (sequence, kind)
         self.worker.submit(job)
-        if poses > LARGE_REQUEST:
-            self.get_logger().info(f'{kind} #{sequence}: planning {poses} poses')
+        if isinstance(msg, bytes) and len(msg) > LARGE_REQUEST:
+            self.get_logger().info(f'{kind} #{sequence}: planning a {len(msg) / 1e6:.1f} MB '
+                                   f'message')
         self._publish_diagnostics()
 
     def _wake(self):
