@@ -7,14 +7,16 @@ spiral of ``--segments`` chords of about ``--chord`` m (the reference
 workload of the issue, ``/work/notes/spiral.py``), and:
 
 1. times, in this process, building the nav_msgs/Path, serialising it and
-   deserialising it (rclpy.serialization): the deserialisation is what
-   ik_node's executor does when it takes the message, before its callback
-   runs, so it is stated on its own;
+   deserialising it (rclpy.serialization): the deserialisation is what an
+   rclpy executor does when a node takes the message as an object, before
+   its callback runs (ik_node takes it serialised and reads it on its
+   worker), so it is stated on its own;
 2. publishes the serialised message on ``tool_path`` and, until its verdict
    (``guard_status``), records ``tool_state`` (messages per second, longest
    gap) and ``ik_node/get_parameters`` round trips called back to back from
-   a thread, split into the RECEIVE phase (publish until the plan starts:
-   transport and deserialisation, the plan's start being the verdict's
+   a thread (each counted in the phase it started in), split into the
+   RECEIVE phase (publish until the plan starts: transport and taking the
+   message, the plan's start being the verdict's
    receipt minus its ``plan_time``) and the PLAN phase (on ik_node's worker
    thread: conversion, check, timing, setpoints and windows);
 3. prints publish -> verdict split into receive and plan, and verdict ->
@@ -23,6 +25,7 @@ workload of the issue, ``/work/notes/spiral.py``), and:
 
     .venv/bin/python bench/ik_responsive.py [--segments 1000000] [--chord 1e-3]
         [--feed 0.1] [--window-duration 1.0] [--window-lead 2.0] [--window-max-knots 5000]
+        [--max-samples N]
 
 The guard's max_samples and max_setpoints are raised for the run so that the
 path is not refused for its size.  Prints figures, asserts nothing.  The
@@ -125,6 +128,9 @@ def main():
     parser.add_argument('--window-duration', type=float, default=1.0, help='s')
     parser.add_argument('--window-lead', type=float, default=2.0, help='s')
     parser.add_argument('--window-max-knots', type=int, default=5000)
+    parser.add_argument('--max-samples', type=int, default=None,
+                        help="the guard's max_samples (default: enough for the path; a small "
+                             "one measures the receive of a large path with a quick refusal)")
     parser.add_argument('--timeout', type=float, default=1800.0, help='s to wait for the verdict')
     args = parser.parse_args()
 
@@ -151,12 +157,13 @@ def main():
     print(f'{args.segments} segments of ~{args.chord * 1e3:g} mm (spiral), feed '
           f'{args.feed:g} m/s; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}')
     print(f'  nav_msgs/Path in this process: built {built:.3f} s, serialised {serialised:.3f} s '
-          f'({len(data) / 1e6:.1f} MB), deserialised {deserialised:.3f} s (what ik_node\'s '
-          f'executor does when it takes the message)')
+          f'({len(data) / 1e6:.1f} MB), deserialised {deserialised:.3f} s (what an rclpy '
+          f'executor does when a node takes it deserialised; ik_node takes it serialised)')
 
     size = args.segments + 1
     cell = NodeSet('orthoglide', parameters={'ik_node': {
-        'feed_rate': args.feed, 'max_samples': min(50_000_000, 20 * size + 1000),
+        'feed_rate': args.feed,
+        'max_samples': args.max_samples or min(50_000_000, 20 * size + 1000),
         'max_setpoints': min(10_000_000, 10 * size + 1000),
         'window_duration': args.window_duration, 'window_lead': args.window_lead,
         'window_max_knots': args.window_max_knots}}).start()
@@ -207,7 +214,7 @@ def main():
               f'{verdict.get(GuardKey.SETPOINTS)} setpoints in {verdict.get(GuardKey.WINDOWS)} '
               f'windows, {verdict.get(GuardKey.DURATION)} s of motion')
         print(f'  publish -> verdict {verdict_at - published:.3f} s: receive (transport, '
-              f'deserialisation, until the plan starts) {plan_start - published:.3f} s, plan '
+              f'taking the message, until the plan starts) {plan_start - published:.3f} s, plan '
               f'(guard_status plan_time) {plan:.3f} s')
         print('  ' + tool_state_rate('tool_state while received', tool_state, published,
                                      plan_start))
