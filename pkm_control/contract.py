@@ -138,6 +138,8 @@ class GuardKey:
     PARALLEL_DISTANCE_MIN = 'parallel_distance_min'
     SERIAL_DISTANCE_MIN = 'serial_distance_min'
     FEED_RATE = 'feed_rate'
+    PLANNING = 'planning'               # a request is being planned (on the worker thread)
+    WINDOWS_PENDING = 'windows_pending'  # windows of the running motion not published yet
     FEED_RATE_REQUESTED = 'feed_rate_requested'
     FEED_LIMITED = 'feed_limited'
     LIMITING = 'limiting'
@@ -149,6 +151,11 @@ class GuardKey:
     CHORD_ERROR_MAX = 'chord_error_max'
     BLENDED_CORNERS = 'blended_corners'
     EXACT_STOPS = 'exact_stops'
+    # Added by ik_node: how long the plan took (s, wall time: conversion,
+    # check, timing and cutting, from the request's callback to the verdict)
+    # and how many windows the admitted motion is published in.
+    PLAN_TIME = 'plan_time'
+    WINDOWS = 'windows'
 
 
 class GuardRequest:
@@ -239,3 +246,5 @@ class IkDiagnosticsKey:
     FEEDBACK_AGE = 'feedback_age'
     WORK_AREA_ADMISSIBLE = 'work_area_admissible'
     FEED_RATE = 'feed_rate'
+    PLANNING = 'planning'               # a request is being planned (on the worker thread)
+    WINDOWS_PENDING = 'windows_pending'  # windows of the running motion not published yet
