@@ -153,3 +153,16 @@ def test_window_feed_hands_out_the_first_windows_then_paces_by_path_time():
     assert feed.pending == 0 and feed.on_status('moving', 0.0, feed.handed_end) == []
     one = WindowFeed(cut_windows(samples, 100.0, 5000), lead=1e3)
     assert len(one.first()) == 1 and one.pending == 0
+
+
+def test_window_feed_sends_the_next_window_to_a_follower_that_waits_for_it():
+    # The follower's stop bound may exceed the lead: paused for want of a
+    # window (WINDOW_LATE) with more than the lead still received, it must
+    # get the next window, or both sides would wait for each other.
+    windows = cut_windows(guard_samples(), 0.2, 5000)
+    feed = WindowFeed(windows, lead=0.1)
+    feed.first()
+    end = feed.handed_end
+    assert feed.on_status('paused', 0.0, end) == []
+    late = feed.on_status('paused', 0.0, end, late=True)
+    assert len(late) == 1 and late[0].times[0] == end

@@ -128,12 +128,19 @@ class WindowFeed:
         count = 1 if self._windows.end_time(0) >= self._lead else 2
         return self._take(min(count, len(self._windows)))
 
-    def on_status(self, state: str, path_time: float, path_time_end: float) -> list:
-        """The windows to publish after a ``trajectory_status`` (path times in s)."""
+    def on_status(self, state: str, path_time: float, path_time_end: float,
+                  late: bool = False) -> list:
+        """The windows to publish after a ``trajectory_status`` (path times in s).
+
+        ``late``: the follower stops on the path for want of a window
+        (``pause_code`` WINDOW_LATE); it gets the next one whatever the
+        lead says, since its stop bound may exceed ``lead`` and it would
+        otherwise wait for a window that is held back for it.
+        """
         if (not self.pending or self._next == 0 or state not in BUSY_STATES
                 or not abs(path_time_end - self.handed_end) <= END_MATCH):
             return []
-        count = 0
+        count = 1 if late else 0
         while (self._next + count < len(self._windows)
                and self._windows.end_time(self._next + count - 1) - path_time < self._lead):
             count += 1

@@ -104,6 +104,7 @@ from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_messa
                                          path_request_from_cdr, target_request,
                                          tool_state_messages, trajectory_message)
 from pkm_control.ros.ik_motion import MotionWatch, PlanWorker, WindowFeed
+from pkm_control.runtime.codes import FollowerCode
 from pkm_control.ros.ik_params import (GATED_PARAMETERS, candidate, declare_guard,
                                        declare_node_parameters)
 
@@ -345,7 +346,8 @@ class IkNode(Node):
         elif self.feed is not None and self.feed.pending:
             self._publish_windows(self.feed.on_status(
                 state, _float(values.get(TrajectoryKey.PATH_TIME)),
-                _float(values.get(TrajectoryKey.PATH_TIME_END))))
+                _float(values.get(TrajectoryKey.PATH_TIME_END)),
+                values.get(TrajectoryKey.PAUSE_CODE) == FollowerCode.WINDOW_LATE.value))
 
     def busy(self) -> bool:
         """A request is being planned, or a motion published here runs (module docstring)."""
