@@ -122,6 +122,7 @@ class RunRecord:
         self.following = []   # m
         self.state = None     # the trajectory node's latest state (a string)
         self.progress = None
+        self.planned_duration = math.nan  # s, the verdict's: the whole motion's path time
         self.started_at = None
         self.finished_at = None
         self.at_rest = None         # the final position was read at rest
@@ -147,8 +148,14 @@ class RunRecord:
     def add_trajectory_status(self, values: dict) -> None:
         """Record a trajectory_status (its :func:`status_values`)."""
         self.state = values.get(TrajectoryKey.STATE, self.state)
+        # The follower's own progress is the share of what it has received,
+        # one window of the motion; the share of the verdict's duration is
+        # the share of the program.
+        path_time = values.get(TrajectoryKey.PATH_TIME)
         progress = values.get(TrajectoryKey.PROGRESS)
-        if _is_number(progress):
+        if _is_number(path_time) and self.planned_duration > 0.0:
+            self.progress = min(float(path_time) / self.planned_duration, 1.0)
+        elif _is_number(progress):
             self.progress = float(progress)
         # following_error_max is the trajectory node's running maximum since
         # this trajectory started: it holds the peaks between two messages.

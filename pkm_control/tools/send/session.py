@@ -264,6 +264,9 @@ class Sender:
         if values.get(GuardKey.VERDICT) != GuardVerdict.ACCEPTED:
             return self._rejected(verdict)
         limit = self._accepted(values)
+        duration = values.get(GuardKey.DURATION)
+        if isinstance(duration, (int, float)):
+            record.planned_duration = float(duration)
         watch = MotionWatch(self.link, self.out, refused_before)
         failure = watch.follow(record, index, sent_at, limit)
         if failure is not None and failure.code == SendCode.MOTION_TIMEOUT:
