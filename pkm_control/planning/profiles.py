@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from pkm_control.planning import kernels
 from pkm_control.planning.codes import GuardCode
 
 __all__ = ['ZONE_TOLERANCE', 'PHASES', 'TimingError', 'Zones', 'reach', 'plan_zones',
@@ -117,25 +118,11 @@ def _zone_bounds(path, caps, tiny):
     count = path.count
     if path.stop.all():  # exact stops: one zone per piece
         return np.arange(count), np.arange(count)
-    first, last = [], []
-    p = 0
-    while p < count:
-        start = p
-        low = high = caps[p]
-        while not path.stop[p] and p + 1 < count:
-            cap = caps[p + 1]
-            new_low, new_high = min(low, cap), max(high, cap)
-            # A tiny piece joins unless it would lower the zone's cap.
-            if (new_high <= new_low * (1.0 + ZONE_TOLERANCE)
-                    or (path.lengths[p + 1] < tiny and cap >= low)):
-                p += 1
-                low, high = new_low, new_high
-            else:
-                break
-        first.append(start)
-        last.append(p)
-        p += 1
-    return np.array(first, dtype=np.int64), np.array(last, dtype=np.int64)
+    first = np.empty(count, dtype=np.int64)
+    last = np.empty(count, dtype=np.int64)
+    zones = kernels.zone_bounds(path.stop, np.asarray(caps, dtype=float), path.lengths,
+                                float(tiny), ZONE_TOLERANCE, first, last)
+    return first[:zones], last[:zones]
 
 
 def plan_zones(path, caps, accelerations, jerks, tiny) -> Zones:
@@ -294,14 +281,19 @@ class ProfileMaker:
         self._input = ruckig.InputParameter(1)
         self._trajectory = ruckig.Trajectory(1)
 
-    def profiles(self, zones: Zones) -> PathProfiles:
+    def profiles(self, zones: Zones, memo=None) -> PathProfiles:
         """One jerk-limited profile per zone (Ruckig ``calculate``).
 
         From its start to its end speed, both at zero path acceleration,
         within its limits.
 
+        :param memo: A dict of the profiles timed so far by their zones'
+            inputs (kept by the caller across calls): Ruckig is deterministic,
+            so a zone timed before gets the same profile without a call.
+
         :raises TimingError: TIMING_FAILED when Ruckig cannot time a zone.
         """
+        memo = {} if memo is None else memo
         rk = self._ruckig
         inp = self._input
         inp.current_position = [0.0]
@@ -318,6 +310,11 @@ class ProfileMaker:
                 continue
             velocity, acceleration, jerk = (float(zones.caps[k]), float(zones.accelerations[k]),
                                             float(zones.jerks[k]))
+            key = (length, float(zones.v_start[k]), float(zones.v_end[k]), velocity,
+                   acceleration, jerk)
+            if key in memo:
+                durations[k], jerks[k], acc[k], vel[k], pos[k] = memo[key]
+                continue
             inp.current_velocity = [float(zones.v_start[k])]
             inp.target_velocity = [float(zones.v_end[k])]
             inp.target_position = [length]
@@ -349,6 +346,7 @@ class ProfileMaker:
             acc[k] = profile.a[:PHASES]
             vel[k] = profile.v[:PHASES]
             pos[k] = profile.p[:PHASES]
+            memo[key] = (durations[k], jerks[k], acc[k], vel[k], pos[k])
         prof = PathProfiles(durations, jerks, acc, vel, pos,
                             np.asarray(zones.lengths, dtype=float))
         low = prof.speed_range()[0]

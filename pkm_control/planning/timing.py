@@ -27,6 +27,7 @@ import numpy as np
 from pkm_control import kinematics as kin
 from pkm_control.planning.blending import ARC_CELLS, BLEND
 from pkm_control.planning.checks import MIN_SEGMENT
+from pkm_control.planning import kernels
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.config import MachineStep
 from pkm_control.planning.profiles import PathProfiles, ProfileMaker, TimingError, Zones, \
@@ -187,6 +188,24 @@ def _scale(rates):
     return np.maximum(np.maximum(rates[0], np.sqrt(rates[1])), np.cbrt(rates[2]))
 
 
+def _kernel_points(piece, u, rows, limits) -> _GridPoints:
+    """Grid points from kernels.blend_grid's split rows (derivatives, motion, rates)."""
+    d = rows[:, :6].reshape(-1, 3, 2).transpose(1, 0, 2)
+    vel, acc, jerk = rows[:, 9:11], rows[:, 11:13], rows[:, 13:15]
+    rates = np.stack([np.abs(vel), np.abs(acc), np.abs(jerk)]) / limits[:, None, :]
+    with np.errstate(invalid='ignore'):
+        scale = np.nan_to_num(_scale(rates).max(axis=1))
+    return _GridPoints(piece, u, d, rows[:, 6:9].T, rates, vel, acc, jerk, scale)
+
+
+def _piece_scales(colmax):
+    """Per piece (P,) the largest time scaling of its rate maxima (P, 6), and its column."""
+    scales = np.empty(len(colmax))
+    limit = np.empty(len(colmax), dtype=np.int64)
+    kernels.piece_scales(colmax, scales, limit)
+    return scales, limit
+
+
 def _cell_change(a: _GridPoints, b: _GridPoints, limits):
     """How much the joint rates can change across cells [a, b], over their limits (3, K, 2).
 
@@ -207,7 +226,7 @@ def _concat(*parts) -> _GridPoints:
                          for k, field in enumerate(zip(*parts))))
 
 
-def blend_grid_rates(geometry, work_area, path, zones, prof, limits, ratio):
+def blend_grid_rates(geometry, work_area, path, zones, prof, limits, ratio, split):
     """Joint rates on the blends' verification grid, dense where they change fast.
 
     The grid starts at each blend's arc-length table (u = k / ARC_CELLS)
@@ -222,39 +241,36 @@ def blend_grid_rates(geometry, work_area, path, zones, prof, limits, ratio):
     between neighbours, so that the peak between them exceeds the larger
     by about a quarter of that, well inside LIMIT_MARGIN.
 
-    :param ratio: Per piece, the largest time scaling on the phase grid.
-    :return: (velocities, accelerations, jerks (N, 2) each, pieces (N,)).
+    The table's points and the first round's choice of cells are
+    :func:`~pkm_control.planning.kernels.blend_grid`'s; this adds the
+    points of the refinement.
+
+    :param ratio: Per piece, the largest time scaling on the phase grid and
+        the table's points.
+    :param split: The cells the first round splits: (piece, k, largest
+        change over GRID_CHANGE) rows, the cell running from u = k /
+        ARC_CELLS to (k + 1) / ARC_CELLS.
+    :return: (velocities, accelerations, jerks (N, 2) each, pieces (N,)) at
+        the added points.
     """
-    blends = np.flatnonzero(path.kind == BLEND)
-    piece = np.repeat(blends, ARC_CELLS + 1)
-    u = np.tile(np.linspace(0.0, 1.0, ARC_CELLS + 1), len(blends))
-    points = _grid_points(geometry, work_area, path, zones, prof, limits, piece, u)
-    found = [points]
     ratio = ratio.copy()
-    # The cells between neighbours, those across two blends left out below.
-    a, b = points.take(slice(None, -1)), points.take(slice(1, None))
-    across = piece[:-1] != piece[1:]
-    for _ in range(GRID_ROUNDS):
-        np.maximum.at(ratio, found[-1].piece, found[-1].scale)
-        with np.errstate(invalid='ignore'):
-            change = _cell_change(a, b, limits)
-            largest = change.max(axis=(0, 2))
-            split = np.flatnonzero((largest > GRID_CHANGE) & ~across)
-            reach = _scale(np.maximum(a.rates[:, split], b.rates[:, split])
-                           + change[:, split]).max(axis=1)
-            split = split[reach > ratio[a.piece[split]]]
-        if not len(split):
-            break
-        a, b = a.take(split), b.take(split)
-        count = np.minimum(np.ceil(largest[split] / GRID_CHANGE), GRID_SPLIT).astype(np.int64)
+    piece = split[:, 0].astype(np.int64)
+    a, b = (_kernel_points(piece, (split[:, 1] + e) / ARC_CELLS, split[:, 3 + 15 * e:], limits)
+            for e in range(2))
+    largest = split[:, 2]
+    found = []
+    for rounds in range(GRID_ROUNDS):
+        count = np.minimum(np.ceil(largest / GRID_CHANGE), GRID_SPLIT).astype(np.int64)
         # Cell i gets count_i - 1 new points, its new cells run a, new..., b.
-        cell = np.repeat(np.arange(len(split)), count - 1)
+        cell = np.repeat(np.arange(len(count)), count - 1)
         step = np.arange(len(cell)) - np.repeat(np.cumsum(count - 1) - (count - 1), count - 1)
         new = _grid_points(geometry, work_area, path, zones, prof, limits, a.piece[cell],
                            a.u[cell] + (b.u - a.u)[cell] * (step + 1) / count[cell])
         found.append(new)
+        if rounds == GRID_ROUNDS - 1:
+            break
         # The cells' ends in order: a_i, its new points, b_i, indices into (a, new, b).
-        n, extra = len(split), len(cell)
+        n, extra = len(count), len(cell)
         row = np.repeat(np.arange(n), count + 1)
         at = np.arange(len(row)) - np.repeat(np.cumsum(count + 1) - (count + 1), count + 1)
         start = np.cumsum(count - 1) - (count - 1)
@@ -263,7 +279,17 @@ def blend_grid_rates(geometry, work_area, path, zones, prof, limits, ratio):
         inner = np.flatnonzero(row[:-1] == row[1:])
         joined = _concat(a, new, b)
         a, b = joined.take(order[inner]), joined.take(order[inner + 1])
-        across = np.zeros(len(inner), dtype=bool)
+        np.maximum.at(ratio, new.piece, new.scale)
+        with np.errstate(invalid='ignore'):
+            change = _cell_change(a, b, limits)
+            largest = change.max(axis=(0, 2))
+            split = np.flatnonzero(largest > GRID_CHANGE)
+            reach = _scale(np.maximum(a.rates[:, split], b.rates[:, split])
+                           + change[:, split]).max(axis=1)
+            split = split[reach > ratio[a.piece[split]]]
+        if not len(split):
+            break
+        a, b, largest = a.take(split), b.take(split), largest[split]
     return (np.concatenate([p.vel for p in found]), np.concatenate([p.acc for p in found]),
             np.concatenate([p.jerk for p in found]), np.concatenate([p.piece for p in found]))
 
@@ -294,45 +320,78 @@ class Timer(MachineStep):
     def __init__(self, config, geometry, work_area):
         super().__init__(config, geometry, work_area)
         self.profile_maker = ProfileMaker()
+        self._mach = kernels.pack_machine(geometry, work_area, kin.rail_directions(geometry))
 
     def joint_rates(self, path, zones, prof, zone, times, phase=None, at=None) -> JointRates:
         """:func:`joint_rates` on this machine."""
         return joint_rates(self.geometry, self.work_area, path, zones, prof, zone, times,
                            phase, at)
 
-    def _piece_ratios(self, path, zones, prof, limits):
+    def _piece_ratios(self, path, zones, prof, limits, factors):
         """Per piece, the worst joint-limit ratio on the verification grid, and which.
 
         The ratio is a time-scaling factor (|v|/v_max, sqrt(|a|/a_max),
         cbrt(|j|/j_max)); which is JOINT_LIMITS index * 2 + joint.  The grid
         is every profile phase's (:meth:`PathProfiles.grid`) and, on blends,
-        :func:`blend_grid_rates`'.
+        :func:`blend_grid_rates`' (the kernels evaluate all but its
+        refinement).
+
+        :param factors: :func:`~pkm_control.planning.kernels.blend_factors`'
+            (blends, factors, speeds) of the path.
         """
         zone, phase, tau = prof.grid(self.config.sample_spacing)
-        rates = self.joint_rates(path, zones, prof, zone, tau, phase)
-        piece = rates.pieces
-        with np.errstate(invalid='ignore'):
-            point = time_scale(rates.velocities, rates.accelerations, rates.jerks, limits)
-        if (path.kind == BLEND).any():
-            on_phases = np.zeros(path.count)
-            np.maximum.at(on_phases, piece, np.nan_to_num(point.max(axis=1)))
-            vel, acc, jerk, on_blends = blend_grid_rates(self.geometry, self.work_area, path,
-                                                         zones, prof, limits, on_phases)
-            with np.errstate(invalid='ignore'):
-                point = np.concatenate([point, time_scale(vel, acc, jerk, limits)])
-            piece = np.concatenate([piece, on_blends])
-        if not np.isfinite(point).all():
-            p = int(piece[np.flatnonzero(~np.isfinite(point).all(axis=1))[0]])
+        colmax = np.zeros((path.count, 6))
+        mach = self._mach
+        pr = kernels.pack_profiles(prof)
+        geometry = (path.offsets, path.starts, path.ends)
+        bad = kernels.phase_grid(
+            zone, phase, tau, pr, zones.offsets, zones.first, zones.last, path.kind, *geometry,
+            path.tangents, path.lengths, path.corners, path.coeffs, path.tables, mach, limits,
+            kernels.GL_X, kernels.GL_W, colmax)
+        blends, blend_factors, speeds = factors
+        extra = None
+        if bad < 0 and len(blends):
+            on_phases = _piece_scales(colmax)[0]
+            split = np.empty((1024 + len(blends) // 16, 33))
+            while True:
+                bad, cells = kernels.blend_grid(
+                    blends, zones.zone_of, zones.offsets, pr, *geometry,
+                    path.corners, path.coeffs, path.tables, path.lengths, mach, limits,
+                    GRID_CHANGE, blend_factors, speeds, on_phases, colmax, split)
+                if cells <= len(split):
+                    break
+                # Rare: many cells to split; again with room for all (the
+                # maxima into colmax come out the same).
+                split = np.empty((cells, 33))
+            if bad < 0 and cells:
+                ratio = _piece_scales(colmax)[0]
+                extra = blend_grid_rates(self.geometry, self.work_area, path, zones, prof,
+                                         limits, ratio, split[:cells])
+        if bad >= 0:
             raise TimingError(GuardCode.TIMING_FAILED,
-                              f'joint rates on segment {path.poses[p]} are not finite')
-        which = point.argmax(axis=1)
-        worst = point[np.arange(len(point)), which]
-        ratio = np.zeros(path.count)
-        np.maximum.at(ratio, piece, worst)
-        hit = worst == ratio[piece]
-        limit = np.zeros(path.count, dtype=np.int64)
-        limit[piece[hit]] = which[hit]
-        return ratio, limit
+                              f'joint rates on segment {path.poses[bad]} are not finite')
+        if extra is not None:
+            vel, acc, jerk, piece = extra
+            with np.errstate(invalid='ignore'):
+                rates = np.concatenate([np.abs(vel) / limits[0], np.abs(acc) / limits[1],
+                                        np.abs(jerk) / limits[2]], axis=1)
+            if not np.isfinite(rates).all():
+                p = int(piece[np.flatnonzero(~np.isfinite(rates).all(axis=1))[0]])
+                raise TimingError(GuardCode.TIMING_FAILED,
+                                  f'joint rates on segment {path.poses[p]} are not finite')
+            np.maximum.at(colmax, piece, rates)
+        return _piece_scales(colmax)
+
+    def _blend_factors(self, path, limits):
+        """(blends, factors, speeds): :func:`~pkm_control.planning.kernels.blend_factors`."""
+        blends = np.flatnonzero(path.kind == BLEND)
+        factors = np.empty((len(blends), 6))
+        speeds = np.empty(len(blends))
+        if len(blends):
+            kernels.blend_factors(blends, path.starts, path.ends, path.corners, path.coeffs,
+                                  path.tables, path.lengths, self._mach, limits, GRID_CHANGE,
+                                  factors, speeds)
+        return blends, factors, speeds
 
     def time(self, path, feed) -> TimedPath:
         """Zones and profiles of ``path`` at ``feed`` (m/s) within every limit.
@@ -350,11 +409,13 @@ class Timer(MachineStep):
         limit = np.zeros(path.count, dtype=np.int64)
         spans = np.concatenate([[0], np.cumsum(path.stop[:-1])])
         tiny = MIN_SEGMENT * self.geometry.strut_length
+        factors = self._blend_factors(path, limits)
+        memo = {}  # the zones' profiles so far: most zones come back unchanged
         for rounds in range(TIMING_ROUNDS + 1):
             zones = plan_zones(path, caps / scale, cfg.max_tool_acceleration / scale ** 2,
                                cfg.max_tool_jerk / scale ** 3, tiny)
-            prof = self.profile_maker.profiles(zones)
-            ratio, worst = self._piece_ratios(path, zones, prof, limits)
+            prof = self.profile_maker.profiles(zones, memo)
+            ratio, worst = self._piece_ratios(path, zones, prof, limits, factors)
             factor = ratio * (1.0 + LIMIT_MARGIN)
             over = factor > _SLOWED
             if not over.any():

@@ -1,0 +1,525 @@
+"""Compiled kernels of the timing's verification grid (numba), plain numbers, no ROS.
+
+One loop per grid evaluates a point in full: the path there (line, or blend
+Bezier with its arc-length inversion), the joints' arc-length derivatives
+rho', rho'', rho''' of the closed-form IK, the s-motion of the zone's
+profile and the joint rates over their limits, reduced per piece as they
+go.  They compute what the numpy functions they mirror compute, in the same
+order of operations where it matters (up to round-off):
+:meth:`~pkm_control.planning.blending.BlendedPath.geometry` and
+``blend_geometry``, :func:`~pkm_control.kinematics.path_derivatives`,
+:meth:`~pkm_control.planning.profiles.PathProfiles.time_at`, ``state`` and
+``state_in``, and the first round of
+:func:`~pkm_control.planning.timing.blend_grid_rates`; the numpy
+versions stay the reference (and serve the refinement's few points).
+
+Per piece the reduction keeps ``colmax`` (P, 6): the largest |v| / v_max,
+|a| / a_max, |j| / j_max per joint (columns JOINT_LIMITS index * 2 +
+joint); the time scalings follow from it by sqrt and cbrt, which are
+monotone, so the largest scaling of a piece is that of its maxima.
+
+``mach`` packs the machine: {w} -> {b} rotation (r00, r01, r10, r11) and
+origin (x, y) (m), the legs' base x (0, L0) (m), the strut length squared
+(m^2), the rail directions (u1x, u1y, u2x, u2y) and the working modes (w1,
+w2): 16 numbers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ['GL_X', 'GL_W', 'pack_machine', 'pack_profiles', 'zone_bounds', 'piece_scales',
+           'phase_grid', 'blend_factors', 'blend_grid']
+
+# Division by zero and sqrt of a negative give inf and NaN, as in numpy.
+_JIT = dict(cache=True, nogil=True, error_model='numpy')
+_INLINE = dict(_JIT, inline='always')
+PHASES = 7
+ARC_CELLS = 32
+# Bisection steps and Newton steps of the time at a path coordinate
+# (profiles.TIME_BISECTIONS, profiles.TIME_NEWTON).
+_BISECTIONS = 12
+_NEWTON = 4
+# Arc-length inversion Newton steps (blending.NEWTON_STEPS).
+_ARC_NEWTON = 2
+# Gauss-Legendre nodes and weights on [0, 1] of the arc length (as blending's).
+GL_X, GL_W = np.polynomial.legendre.leggauss(4)
+GL_X = 0.5 * (GL_X + 1.0)
+GL_W = 0.5 * GL_W
+# Relative margins of the constant-speed short cut (blend_grid): far above
+# round-off, so that the grid it stands for surely lies inside one phase and
+# splits no cell.
+_PHASE_MARGIN = 1e-9
+_SPLIT_MARGIN = 1e-9
+
+
+def pack_machine(geometry, work_area, rails) -> np.ndarray:
+    """The 16 numbers ``mach`` of the machine (module docstring).
+
+    :param rails: Unit rail directions (2, 2) in {b}
+        (:func:`~pkm_control.kinematics.rail_directions`).
+    """
+    r = np.asarray(work_area.rotation, dtype=float)
+    o = np.asarray(work_area.origin, dtype=float)
+    return np.array([r[0, 0], r[0, 1], r[1, 0], r[1, 1], o[0], o[1], 0.0,
+                     geometry.base_length, geometry.strut_length ** 2,
+                     rails[0, 0], rails[0, 1], rails[1, 0], rails[1, 1],
+                     geometry.working_mode[0], geometry.working_mode[1], 0.0])
+
+
+def pack_profiles(prof) -> np.ndarray:
+    """The profiles ``pr`` (K, 6, PHASES + 1) that the kernels take.
+
+    Per zone the phases' pos, vel, acc, jerks, durations (the zone's length
+    after them) and edges of a :class:`~pkm_control.planning.profiles.PathProfiles`.
+    """
+    pr = np.zeros((len(prof.lengths), 6, PHASES + 1))
+    for row, field in enumerate((prof.pos, prof.vel, prof.acc, prof.jerks, prof.durations)):
+        pr[:, row, :PHASES] = field
+    pr[:, 4, PHASES] = prof.lengths
+    pr[:, 5] = prof.edges
+    return pr
+
+
+@njit(**_INLINE)
+def _hodograph(cs, q, e, u):
+    """P'(u) of blend q's coordinate e, monomial coefficients cs (P, 6, 2) (_poly's order)."""
+    return ((((5.0 * cs[q, 5, e] * u + 4.0 * cs[q, 4, e]) * u + 3.0 * cs[q, 3, e]) * u
+             + 2.0 * cs[q, 2, e]) * u + cs[q, 1, e])
+
+
+@njit(**_INLINE)
+def _speed(cs, q, u):
+    """|P'(u)| of blend q."""
+    x = _hodograph(cs, q, 0, u)
+    y = _hodograph(cs, q, 1, u)
+    return math.sqrt(x * x + y * y)
+
+
+@njit(**_INLINE)
+def _arc_length(cs, q, u0, u1, glx, glw):
+    total = 0.0
+    for k in range(len(glx)):
+        total += _speed(cs, q, u0 + (u1 - u0) * glx[k]) * glw[k]
+    return (u1 - u0) * total
+
+
+@njit(**_INLINE)
+def _parameter(tables, cs, q, local, glx, glw):
+    """Bezier parameter of arc length ``local`` (m) on blend q (BlendedPath._parameter)."""
+    cell = 0
+    for k in range(1, ARC_CELLS + 1):
+        if tables[q, k] <= local:
+            cell += 1
+    cell = min(max(cell, 0), ARC_CELLS - 1)
+    low = tables[q, cell]
+    high = tables[q, cell + 1]
+    frac = (local - low) / (high - low)
+    if math.isnan(frac):
+        frac = 0.0
+    u = (cell + min(max(frac, 0.0), 1.0)) / ARC_CELLS
+    for _ in range(_ARC_NEWTON):
+        u0 = min(max(math.floor(min(max(u, 0.0), 1.0) * ARC_CELLS), 0.0), ARC_CELLS - 1.0)
+        s = tables[q, int(u0)] + _arc_length(cs, q, u0 / ARC_CELLS, u, glx, glw)
+        u = min(max(u - (s - local) / _speed(cs, q, u), 0.0), 1.0)
+    return u
+
+
+@njit(**_INLINE)
+def _blend_at(cs, q, u):
+    """Point (from the corner), unit tangent, curvature, its arc-length rate on blend q at u."""
+    x0, y0, x2, y2, x3, y3 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for m in range(5, -1, -1):
+        x0 = x0 * u + cs[q, m, 0]
+        y0 = y0 * u + cs[q, m, 1]
+    for m in range(5, 1, -1):
+        x2 = x2 * u + m * (m - 1) * cs[q, m, 0]
+        y2 = y2 * u + m * (m - 1) * cs[q, m, 1]
+    for m in range(5, 2, -1):
+        x3 = x3 * u + m * (m - 1) * (m - 2) * cs[q, m, 0]
+        y3 = y3 * u + m * (m - 1) * (m - 2) * cs[q, m, 1]
+    x1 = _hodograph(cs, q, 0, u)
+    y1 = _hodograph(cs, q, 1, u)
+    speed = math.sqrt(x1 * x1 + y1 * y1)
+    inv = 1.0 / speed
+    inv3 = inv * inv * inv
+    c12 = x1 * y2 - y1 * x2
+    dk_du = (x1 * y3 - y1 * x3) * inv3 - 3.0 * c12 * (x1 * x2 + y1 * y2) * (inv3 * inv * inv)
+    return x0, y0, x1 * inv, y1 * inv, c12 * inv3, dk_du * inv
+
+
+@njit(**_INLINE)
+def _derivatives(mach, px, py, tx, ty, kappa, kappa_s, out):
+    """rho', rho'', rho''' per joint at a {w} point into out (6,): (d1_1, d1_2, d2_1, ...)."""
+    bx = px * mach[0] + py * mach[1] + mach[4]
+    by = px * mach[2] + py * mach[3] + mach[5]
+    ux = tx * mach[0] + ty * mach[1]
+    uy = tx * mach[2] + ty * mach[3]
+    # Second and third derivatives of the point: kappa n, kappa' n - kappa^2 t.
+    nx, ny = -uy, ux
+    sx, sy = kappa * nx, kappa * ny
+    qx = kappa_s * nx - kappa * kappa * ux
+    qy = kappa_s * ny - kappa * kappa * uy
+    length_sq = mach[8]
+    for i in range(2):
+        rx, ry = mach[9 + 2 * i], mach[10 + 2 * i]
+        w = mach[13 + i]
+        rel_x = bx - mach[6 + i]
+        gx, gy = ry, -rx
+        across = rel_x * gx + by * gy
+        x1 = ux * gx + uy * gy
+        inv = 1.0 / math.sqrt(length_sq - across * across)
+        inv3 = inv * inv * inv
+        x2 = sx * gx + sy * gy
+        x3 = qx * gx + qy * gy
+        out[i] = ux * rx + uy * ry + w * across * x1 * inv
+        out[2 + i] = (w * length_sq * x1 * x1 * inv3
+                      + (sx * rx + sy * ry + w * across * x2 * inv))
+        out[4 + i] = (3.0 * w * length_sq * across * x1 * x1 * x1 * (inv3 * inv * inv)
+                      + (qx * rx + qy * ry + w * (3.0 * length_sq * x1 * x2 * inv3
+                                                  + across * x3 * inv)))
+
+
+@njit(**_INLINE)
+def _pos(pr, z, p, tau):
+    return (pr[z, 0, p] + pr[z, 1, p] * tau + 0.5 * pr[z, 2, p] * tau ** 2
+            + pr[z, 3, p] * tau ** 3 / 6.0)
+
+
+@njit(**_INLINE)
+def _motion_at(pr, z, s):
+    """(s_dot, s_ddot, s_dddot) where zone z reaches s: PathProfiles.time_at, then state."""
+    s = min(max(s, 0.0), pr[z, 4, PHASES])
+    phase = 0
+    for p in range(1, PHASES):
+        if s >= pr[z, 0, p]:
+            phase += 1
+    phase = min(phase, PHASES - 1)
+    low = 0.0
+    high = pr[z, 4, phase]
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (low + high)
+        if _pos(pr, z, phase, mid) < s:
+            low = mid
+        else:
+            high = mid
+    tau = 0.5 * (low + high)
+    for _ in range(_NEWTON):
+        speed = pr[z, 1, phase] + pr[z, 2, phase] * tau + 0.5 * pr[z, 3, phase] * tau ** 2
+        step = (_pos(pr, z, phase, tau) - s) / speed if speed > 0.0 else 0.0
+        tau = min(max(tau - step, low), high)
+    t = min(max(pr[z, 5, phase] + tau, 0.0), pr[z, 5, PHASES])
+    # PathProfiles.locate: the last boundary at or before the time.
+    ph = 0
+    for p in range(1, PHASES):
+        if t >= pr[z, 5, p]:
+            ph += 1
+    ph = min(ph, PHASES - 1)
+    tau = t - pr[z, 5, ph]
+    j = pr[z, 3, ph]
+    a = pr[z, 2, ph]
+    return pr[z, 1, ph] + a * tau + 0.5 * j * tau ** 2, a + j * tau, j
+
+
+@njit(**_INLINE)
+def _rates(d, sd, sdd, sddd, limits, out, signed):
+    """Joint rates (6,) into ``signed``, over their limits into ``out`` (colmax's columns).
+
+    :return: False if one is not finite.
+    """
+    finite = True
+    for i in range(2):
+        vel = d[i] * sd
+        acc = d[2 + i] * (sd * sd) + d[i] * sdd
+        jerk = d[4 + i] * sd ** 3 + 3.0 * d[2 + i] * (sd * sdd) + d[i] * sddd
+        signed[i], signed[2 + i], signed[4 + i] = vel, acc, jerk
+        out[i] = abs(vel) / limits[0, i]
+        out[2 + i] = abs(acc) / limits[1, i]
+        out[4 + i] = abs(jerk) / limits[2, i]
+    for c in range(6):
+        if not math.isfinite(out[c]):
+            finite = False
+    return finite
+
+
+@njit(**_INLINE)
+def _largest_scale(r):
+    """The largest time scaling of rates over limits r (6,): max(r_v, sqrt(r_a), cbrt(r_j))."""
+    best = 0.0
+    for i in range(2):
+        best = max(best, r[i], math.sqrt(r[2 + i]), np.cbrt(r[4 + i]))
+    return best
+
+
+@njit(**_JIT)
+def phase_grid(zone, phase, tau, pr, z_offsets, z_first, z_last,
+               kind, offsets, starts, ends, tangents, lengths, corners, coeffs, tables, mach,
+               limits, glx, glw, colmax):
+    """Joint rates on the profile phases' grid (PathProfiles.grid), into ``colmax``.
+
+    :return: The first piece (in grid order) whose rates are not finite, or -1.
+    """
+    d = np.empty(6)
+    r = np.empty(6)
+    signed = np.empty(6)
+    count = len(offsets)
+    found = 0
+    bad = -1
+    for n in range(len(zone)):
+        z, p, t = zone[n], phase[n], tau[n]
+        j = pr[z, 3, p]
+        a = pr[z, 2, p]
+        v = pr[z, 1, p]
+        s = pr[z, 0, p] + v * t + 0.5 * a * t ** 2 + j * t ** 3 / 6.0
+        s = min(max(s, 0.0), pr[z, 4, PHASES])
+        sd = v + a * t + 0.5 * j * t ** 2
+        sdd = a + j * t
+        u = z_offsets[z] + s
+        # BlendedPath.piece_at: the last piece starting before u (grid points
+        # mostly follow each other along the path, so walk from the last).
+        while found + 1 < count and offsets[found + 1] < u:
+            found += 1
+        while found > 0 and not offsets[found] < u:
+            found -= 1
+        piece = min(max(found, z_first[z]), z_last[z])
+        local = min(max(u - offsets[piece], 0.0), lengths[piece])
+        kappa = 0.0
+        kappa_s = 0.0
+        if kind[piece] == 0:
+            px = starts[piece, 0] + local * tangents[piece, 0]
+            py = starts[piece, 1] + local * tangents[piece, 1]
+            tx, ty = tangents[piece, 0], tangents[piece, 1]
+        else:
+            b = _parameter(tables, coeffs, piece, local, glx, glw)
+            px, py, tx, ty, kappa, kappa_s = _blend_at(coeffs, piece, b)
+            px += corners[piece, 0]
+            py += corners[piece, 1]
+            if local <= 0.0:
+                px, py = starts[piece, 0], starts[piece, 1]
+        if local >= lengths[piece]:
+            px, py = ends[piece, 0], ends[piece, 1]
+        _derivatives(mach, px, py, tx, ty, kappa, kappa_s, d)
+        if not _rates(d, sd, sdd, j, limits, r, signed) and bad < 0:
+            bad = piece
+        for c in range(6):
+            colmax[piece, c] = max(colmax[piece, c], r[c])
+    return bad
+
+
+@njit(**_INLINE)
+def _blend_point(k, piece, starts, ends, corners, coeffs):
+    """Point, unit tangent, curvature and its rate of blend grid point u = k / ARC_CELLS."""
+    px, py, tx, ty, kappa, kappa_s = _blend_at(coeffs, piece, k / ARC_CELLS)
+    px += corners[piece, 0]
+    py += corners[piece, 1]
+    if k == 0:
+        px, py = starts[piece, 0], starts[piece, 1]
+    elif k == ARC_CELLS:
+        px, py = ends[piece, 0], ends[piece, 1]
+    return px, py, tx, ty, kappa, kappa_s
+
+
+@njit(**_JIT)
+def blend_factors(blends, starts, ends, corners, coeffs, tables, lengths, mach, limits,
+                  grid_change, factors, speeds):
+    """Per blend, what its grid needs at a constant tool speed (blend_grid's short cut).
+
+    ``factors`` (B, 6): the largest |rho'|, |rho''|, |rho'''| per joint on
+    the blend's grid points u = k / ARC_CELLS; ``speeds`` (B,): the speed
+    (m/s) below which, at constant speed, no cell between them changes a
+    joint rate by more than ``grid_change`` of its limit (inf if none can;
+    NaN where the derivatives are not finite).
+    """
+    d = np.empty(6)
+    prev = np.empty(6)
+    change = np.empty(6)
+    for b in range(len(blends)):
+        piece = blends[b]
+        finite = True
+        for c in range(6):
+            factors[b, c] = 0.0
+            change[c] = 0.0
+        for k in range(ARC_CELLS + 1):
+            px, py, tx, ty, kappa, kappa_s = _blend_point(k, piece, starts, ends, corners,
+                                                          coeffs)
+            _derivatives(mach, px, py, tx, ty, kappa, kappa_s, d)
+            for c in range(6):
+                factors[b, c] = max(factors[b, c], abs(d[c]))
+                finite = finite and math.isfinite(d[c])
+                if k > 0:
+                    change[c] = max(change[c], abs(d[c] - prev[c]))
+                prev[c] = d[c]
+        # At constant speed v a cell changes the rates by |d rho'| v,
+        # |d rho''| v^2, |d rho'''| v^3 (_cell_change): the least v at which
+        # one of them reaches grid_change of its limit.
+        lowest = np.inf
+        for i in range(2):
+            lowest = min(lowest, grid_change * limits[0, i] / change[i],
+                         math.sqrt(grid_change * limits[1, i] / change[2 + i]),
+                         np.cbrt(grid_change * limits[2, i] / change[4 + i]))
+        speeds[b] = lowest if finite else np.nan
+
+
+@njit(**_INLINE)
+def _phase_of(pr, z, s):
+    phase = 0
+    for p in range(1, PHASES):
+        if s >= pr[z, 0, p]:
+            phase += 1
+    return min(phase, PHASES - 1)
+
+
+@njit(**_INLINE)
+def _cruise_speed(pr, z, s0, s1):
+    """The constant speed of zone z over [s0, s1] if one phase holds it well inside, else 0."""
+    p = _phase_of(pr, z, s0)
+    if _phase_of(pr, z, s1) != p or pr[z, 3, p] != 0.0 or pr[z, 2, p] != 0.0:
+        return 0.0
+    margin = _PHASE_MARGIN * pr[z, 4, PHASES]
+    if not s0 - pr[z, 0, p] > margin:
+        return 0.0
+    end = pr[z, 0, p + 1] if p + 1 < PHASES else pr[z, 4, PHASES]
+    if not end - s1 > margin:
+        return 0.0
+    return pr[z, 1, p]
+
+
+@njit(**_JIT)
+def blend_grid(blends, zone_of, z_offsets, pr,
+               offsets, starts, ends, corners, coeffs, tables, lengths, mach, limits,
+               grid_change, factors, speeds, on_phases, colmax, split):
+    """The blends' grid points u = k / ARC_CELLS and its first refinement round.
+
+    Into ``colmax``; a blend that one constant-speed phase holds well inside,
+    at a speed below ``speeds`` (:func:`blend_factors`), gets ``factors``
+    times the speed's powers (its rates there exactly, up to round-off) and
+    no split; every other blend is evaluated point by point, and each of
+    its cells that :func:`~pkm_control.planning.timing.blend_grid_rates`
+    would split in its first round is written to a row of ``split`` (piece,
+    cell k, largest change over GRID_CHANGE, then per end u = k /
+    ARC_CELLS and (k + 1) / ARC_CELLS: the joints' path derivatives (6, as
+    in _derivatives), |s_dot|, |s_ddot|, |s_dddot| (3), the joint rates (6,
+    colmax's columns, signed)), ``on_phases`` (P,) being the largest
+    time scaling on the phase grid per piece.
+
+    :return: (first blend piece with rates not finite or -1, cells in split);
+        the cell count exceeds ``len(split)`` when split was too short.
+    """
+    d = np.empty((ARC_CELLS + 1, 6))
+    motion = np.empty((ARC_CELLS + 1, 3))
+    r = np.empty((ARC_CELLS + 1, 6))
+    signed = np.empty((ARC_CELLS + 1, 6))
+    own = np.empty(6)
+    change = np.empty(6)
+    reach = np.empty(6)
+    bad = -1
+    cells = 0
+    for b in range(len(blends)):
+        piece = blends[b]
+        z = zone_of[piece]
+        base = offsets[piece] - z_offsets[z]
+        v = _cruise_speed(pr, z, base, base + lengths[piece])
+        if v > 0.0 and v < speeds[b] * (1.0 - _SPLIT_MARGIN):
+            for i in range(2):
+                colmax[piece, i] = max(colmax[piece, i], factors[b, i] * v / limits[0, i])
+                colmax[piece, 2 + i] = max(colmax[piece, 2 + i],
+                                           factors[b, 2 + i] * (v * v) / limits[1, i])
+                colmax[piece, 4 + i] = max(colmax[piece, 4 + i],
+                                           factors[b, 4 + i] * v ** 3 / limits[2, i])
+            continue
+        for c in range(6):
+            own[c] = 0.0
+        for k in range(ARC_CELLS + 1):
+            px, py, tx, ty, kappa, kappa_s = _blend_point(k, piece, starts, ends, corners,
+                                                          coeffs)
+            _derivatives(mach, px, py, tx, ty, kappa, kappa_s, d[k])
+            local = lengths[piece] if k == ARC_CELLS else tables[piece, k]
+            sd, sdd, sddd = _motion_at(pr, z, base + local)
+            if not _rates(d[k], sd, sdd, sddd, limits, r[k], signed[k]) and bad < 0:
+                bad = piece
+            motion[k, 0], motion[k, 1], motion[k, 2] = abs(sd), abs(sdd), abs(sddd)
+            for c in range(6):
+                own[c] = max(own[c], r[k, c])
+                colmax[piece, c] = max(colmax[piece, c], r[k, c])
+        ratio = max(on_phases[piece], _largest_scale(own))
+        for k in range(ARC_CELLS):
+            sv = max(motion[k, 0], motion[k + 1, 0])
+            sa = max(motion[k, 1], motion[k + 1, 1])
+            sj = max(motion[k, 2], motion[k + 1, 2])
+            largest = 0.0
+            for i in range(2):
+                d0 = abs(d[k + 1, i] - d[k, i])
+                d1 = abs(d[k + 1, 2 + i] - d[k, 2 + i])
+                d2 = abs(d[k + 1, 4 + i] - d[k, 4 + i])
+                change[i] = d0 * sv / limits[0, i]
+                change[2 + i] = (d1 * sv * sv + d0 * sa) / limits[1, i]
+                change[4 + i] = (d2 * sv ** 3 + 3.0 * d1 * sv * sa + d0 * sj) / limits[2, i]
+            for c in range(6):
+                largest = max(largest, change[c])
+            if not largest > grid_change:
+                continue
+            for c in range(6):
+                reach[c] = max(r[k, c], r[k + 1, c]) + change[c]
+            if _largest_scale(reach) > ratio:
+                if cells < len(split):
+                    row = split[cells]
+                    row[0], row[1], row[2] = piece, k, largest
+                    for e in range(2):
+                        at = 3 + 15 * e
+                        for c in range(6):
+                            row[at + c] = d[k + e, c]
+                            row[at + 9 + c] = signed[k + e, c]
+                        for c in range(3):
+                            row[at + 6 + c] = motion[k + e, c]
+                cells += 1
+    return bad, cells
+
+
+@njit(**_JIT)
+def zone_bounds(stop, caps, lengths, tiny, tolerance, first, last):
+    """profiles._zone_bounds' loop: zones into ``first``, ``last``; returns their count."""
+    count = len(caps)
+    zones = 0
+    p = 0
+    while p < count:
+        start = p
+        low = high = caps[p]
+        while not stop[p] and p + 1 < count:
+            cap = caps[p + 1]
+            new_low, new_high = min(low, cap), max(high, cap)
+            # A tiny piece joins unless it would lower the zone's cap.
+            if new_high <= new_low * (1.0 + tolerance) or (lengths[p + 1] < tiny and cap >= low):
+                p += 1
+                low, high = new_low, new_high
+            else:
+                break
+        first[zones] = start
+        last[zones] = p
+        zones += 1
+        p += 1
+    return zones
+
+
+@njit(**_JIT)
+def piece_scales(colmax, scales, limits):
+    """Per piece the largest time scaling of its rate maxima ``colmax`` and its column.
+
+    Into ``scales`` (P,) and ``limits`` (P,): max(r_v, sqrt(r_a), cbrt(r_j))
+    over both joints, the first column that reaches it (JOINT_LIMITS index *
+    2 + joint).
+    """
+    for p in range(len(colmax)):
+        best = colmax[p, 0]
+        which = 0
+        for c in range(1, 6):
+            x = colmax[p, c]
+            if x > 0.0:
+                x = x if c < 2 else (math.sqrt(x) if c < 4 else np.cbrt(x))
+            if x > best:
+                best = x
+                which = c
+        scales[p] = best
+        limits[p] = which
