@@ -516,8 +516,11 @@ def piece_scales(colmax, scales, limits):
         which = 0
         for c in range(1, 6):
             x = colmax[p, c]
-            if x > 0.0:
-                x = x if c < 2 else (math.sqrt(x) if c < 4 else np.cbrt(x))
+            power = 1 if c < 2 else (2 if c < 4 else 3)
+            # The root only where it may win (it is the costly part).
+            if not x > best ** power * (1.0 - 1e-12):
+                continue
+            x = x if power == 1 else (math.sqrt(x) if power == 2 else np.cbrt(x))
             if x > best:
                 best = x
                 which = c
