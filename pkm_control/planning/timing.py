@@ -15,7 +15,10 @@ for Ruckig's time-optimal profile of a lone zone), with ``LIMIT_MARGIN``
 for what lies between grid points, and planned again; after
 ``TIMING_ROUNDS`` rounds a motion between two stops that still exceeds a
 limit is slowed as a whole by that time scaling, which is exact.  All
-zones are timed at once (numpy over zones).
+zones are timed at once; the grid is evaluated by the numba kernels of
+:mod:`~pkm_control.planning.kernels` (the blends' refinement, a few points,
+in numpy), and zones that come back unchanged between rounds keep their
+Ruckig profile.
 """
 
 from __future__ import annotations
