@@ -69,6 +69,8 @@ import math
 
 import numpy as np
 
+from pkm_control.planning import geometry_kernels as kernels
+
 __all__ = ['LINE', 'BLEND', 'COLLINEAR_ANGLE', 'SHAPE_POINTS', 'BlendedPath',
            'blend_polyline', 'zero_end_deviation']
 
@@ -95,6 +97,11 @@ NEWTON_STEPS = 2
 # Bernstein -> monomial for degree 5: P(u) = sum_m u^m sum_i M[m, i] b_i.
 _M5 = np.array([[math.comb(5, i) * math.comb(5 - i, m - i) * (-1) ** (m - i) if m >= i
                  else 0 for i in range(6)] for m in range(6)], dtype=float)
+# Newton steps refining a blend's closest sample to its corner.
+DEVIATION_NEWTON_STEPS = 8
+# cross(P', P'') in degree-7 Bernstein form: B^4_i B^3_j = W[i, j] B^7_{i+j}.
+_CROSS_WEIGHTS = np.array([[math.comb(4, i) * math.comb(3, j) / math.comb(7, i + j)
+                            for j in range(4)] for i in range(5)])
 
 
 def _arc_ratio(theta):
@@ -149,85 +156,47 @@ def _controls(half_a, half_b, t_in, t_out, theta, kappa_a, kappa_b):
     return b
 
 
-def _poly(coeffs, u, order=0):
-    """Derivative ``order`` of the monomial polynomial (N, 6, 2) at u (N, ...)."""
-    u = np.asarray(u, dtype=float)
-    shape = u.shape
-    u = u.reshape(len(coeffs), -1)
-    result = np.zeros(u.shape + (2,))
-    for m in range(5, order - 1, -1):
-        factor = math.perm(m, order)
-        result = result * u[..., None] + factor * coeffs[:, None, m, :]
-    return result.reshape(shape + (2,))
-
-
-def _speed(coeffs, u):
-    d = _poly(coeffs, u, 1)
-    return np.hypot(d[..., 0], d[..., 1])
-
-
-def _arc_length(coeffs, u0, u1):
-    """Arc length between parameters u0 and u1 (N,), by 4-node Gauss-Legendre.
-
-    Within one of ARC_CELLS cells: ~5e-15 of the length.
-    """
-    nodes = u0[:, None] + (u1 - u0)[:, None] * _GL_X[None, :]
-    return (u1 - u0) * (_speed(coeffs, nodes) @ _GL_W)
-
-
 def _check_blends(b, t_in, t_out, sign, tolerance):
     """Which blends satisfy the module docstring's conditions, and their measures.
+
+    Per blend (:func:`~pkm_control.planning.geometry_kernels.check_blends`):
+    cross(P', P'') as a degree-7 Bernstein polynomial, whose coefficients
+    (times the turning sign, up to the round-off of control points known to
+    ~1e-16 of their size) are non-negative: a curvature of one sign
+    everywhere; the hodograph's control points ahead along the bisector;
+    the closest of SHAPE_POINTS samples to the corner refined by Newton on
+    P . P' = 0 near it (the distance of a point of the curve, so never
+    below the true distance); the largest sampled curvature and the bound
+    max |P''| / min |P'|^2 from the control points.
 
     :return: (ok, sampled deviation (m), sampled and bounded curvature
         (1/m), all (N,); monomial coefficients (N, 6, 2)).
     """
-    n = len(b)
-    d = 5.0 * np.diff(b, axis=1)            # hodograph P' control points (N, 5, 2)
-    e = 20.0 * np.diff(b, n=2, axis=1)      # P'' control points (N, 4, 2)
-    # cross(P', P'') as a degree-7 Bernstein polynomial: B^4_i B^3_j =
-    # C(4,i) C(3,j) / C(7,i+j) B^7_{i+j}; non-negative coefficients (times the
-    # turning sign) prove a curvature of one sign everywhere.
-    coef = np.zeros((n, 8))
-    for i in range(5):
-        for j in range(4):
-            coef[:, i + j] += (math.comb(4, i) * math.comb(3, j) / math.comb(7, i + j)
-                               * _cross(d[:, i], e[:, j]))
-    # Up to round-off: a zero-end blend's first and last coefficients are 0,
-    # computed from control points known to ~1e-16 of their size.
-    noise = 1e-12 * np.abs(d).max(axis=(1, 2)) * 20.0 * np.abs(b).max(axis=(1, 2))
-    convex = (coef * sign[:, None] >= -noise[:, None]).all(axis=1)
-    bisector = t_in + t_out
-    bisector /= np.linalg.norm(bisector, axis=1)[:, None]
-    along = np.einsum('nkj,nj->nk', d, bisector)
-    forward = along.min(axis=1) > 0.0
-    coeffs = np.einsum('mi,nij->nmj', _M5, b)
-    u = np.broadcast_to(np.linspace(0.0, 1.0, SHAPE_POINTS), (n, SHAPE_POINTS))
-    points = _poly(coeffs, u)
-    distance = np.hypot(points[..., 0], points[..., 1])
-    # The closest sample, refined by Newton on P . P' = 0 near it: the distance
-    # of a point of the curve, so never below the true distance.
-    rows = np.arange(n)
-    best = distance.argmin(axis=1)
-    lo = np.linspace(0.0, 1.0, SHAPE_POINTS)[np.maximum(best - 1, 0)]
-    hi = np.linspace(0.0, 1.0, SHAPE_POINTS)[np.minimum(best + 1, SHAPE_POINTS - 1)]
-    x = u[rows, best][:, None]
-    for _ in range(8):
-        p0, p1, p2 = _poly(coeffs, x), _poly(coeffs, x, 1), _poly(coeffs, x, 2)
-        f = np.einsum('nij,nij->ni', p0, p1)
-        df = np.einsum('nij,nij->ni', p1, p1) + np.einsum('nij,nij->ni', p0, p2)
-        with np.errstate(divide='ignore', invalid='ignore'):
-            x = np.clip(np.nan_to_num(x - f / df), lo[:, None], hi[:, None])
-    refined = _poly(coeffs, x)[:, 0]
-    deviation = np.minimum(distance[rows, best], np.hypot(refined[:, 0], refined[:, 1]))
-    d1, d2 = _poly(coeffs, u, 1), _poly(coeffs, u, 2)
-    speed = np.hypot(d1[..., 0], d1[..., 1])
-    kappa_max = (np.abs(_cross(d1, d2)) / speed ** 3).max(axis=1)
-    second = np.linalg.norm(e, axis=2).max(axis=1)
-    with np.errstate(divide='ignore'):
-        kappa_bound = np.where(forward, second / np.maximum(along.min(axis=1), 0.0) ** 2,
-                               np.inf)
-    ok = convex & forward & (deviation <= tolerance)
-    return ok, deviation, kappa_max, kappa_bound, coeffs
+    return kernels.check_blends(
+        np.ascontiguousarray(b, dtype=float), np.ascontiguousarray(t_in, dtype=float),
+        np.ascontiguousarray(t_out, dtype=float), np.ascontiguousarray(sign, dtype=float),
+        float(tolerance), _CROSS_WEIGHTS, _M5, SHAPE_POINTS, DEVIATION_NEWTON_STEPS)
+
+
+def _recheck_blends(b, t_in, t_out, sign, tolerance, previous=None):
+    """:func:`_check_blends` of control points ``b``, reusing ``previous`` results.
+
+    ``previous`` is (control points, results) of an earlier call on the same
+    corners: a blend whose control points are unchanged has the same results
+    (the checks are per blend), so only the changed ones are checked again.
+
+    :return: (control points, the results of :func:`_check_blends`).
+    """
+    if previous is None:
+        return b, _check_blends(b, t_in, t_out, sign, tolerance)
+    old_b, old = previous
+    changed = np.flatnonzero((b != old_b).any(axis=(1, 2)))
+    results = tuple(x.copy() for x in old)
+    if len(changed):
+        for out, new in zip(results, _check_blends(b[changed], t_in[changed], t_out[changed],
+                                                   sign[changed], tolerance)):
+            out[changed] = new
+    return b, results
 
 
 def _junction_curvatures(curved, mean):
@@ -302,20 +271,14 @@ class BlendedPath:
 
     # -------------------------------------------------------------- geometry
     def _parameter(self, piece, local):
-        """Bezier parameter u of arc length ``local`` (m) on blend pieces."""
-        table = self.tables[piece]
-        coeffs = self.coeffs[piece]
-        cell = np.clip((table[:, 1:] <= local[:, None]).sum(axis=1), 0, ARC_CELLS - 1)
-        rows = np.arange(len(piece))
-        low, high = table[rows, cell], table[rows, cell + 1]
-        with np.errstate(invalid='ignore', divide='ignore'):
-            frac = np.clip(np.nan_to_num((local - low) / (high - low)), 0.0, 1.0)
-        u = (cell + frac) / ARC_CELLS
-        for _ in range(NEWTON_STEPS):
-            u0 = np.floor(np.clip(u, 0.0, 1.0) * ARC_CELLS).clip(0, ARC_CELLS - 1)
-            s = table[rows, u0.astype(np.int64)] + _arc_length(coeffs, u0 / ARC_CELLS, u)
-            u = np.clip(u - (s - local) / _speed(coeffs, u[:, None])[:, 0], 0.0, 1.0)
-        return u
+        """Bezier parameter u of arc length ``local`` (m) on blend pieces.
+
+        The table's cell, linear inside it, then NEWTON_STEPS on the arc
+        length (quadratic convergence from the cell's linear guess).
+        """
+        return kernels.parameters_of(self.coeffs, self.tables, piece,
+                                     np.ascontiguousarray(local, float), NEWTON_STEPS,
+                                     _GL_X, _GL_W)
 
     def geometry(self, piece, local):
         """Points, unit tangents, curvatures and their rates on pieces ``piece``.
@@ -358,16 +321,8 @@ class BlendedPath:
 
         At Bezier parameters ``u`` of blend pieces ``piece``.
         """
-        coeffs = self.coeffs[piece]
-        d0 = _poly(coeffs, u[:, None])[:, 0]
-        d1 = _poly(coeffs, u[:, None], 1)[:, 0]
-        d2 = _poly(coeffs, u[:, None], 2)[:, 0]
-        d3 = _poly(coeffs, u[:, None], 3)[:, 0]
-        speed = np.hypot(d1[:, 0], d1[:, 1])
-        c12 = _cross(d1, d2)
-        dk_du = (_cross(d1, d3) / speed ** 3
-                 - 3.0 * c12 * np.einsum('ij,ij->i', d1, d2) / speed ** 5)
-        return self.corners[piece] + d0, d1 / speed[:, None], c12 / speed ** 3, dk_du / speed
+        return kernels.blend_points(self.coeffs, self.corners, piece,
+                                    np.ascontiguousarray(u, float))
 
     def blend_geometry(self, piece, u):
         """Arc length from the start and the geometry at Bezier parameters ``u`` on blends.
@@ -381,10 +336,9 @@ class BlendedPath:
         piece = np.asarray(piece, dtype=np.int64)
         u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
         cell = np.minimum(np.floor(u * ARC_CELLS), ARC_CELLS - 1)
-        local = self.tables[piece, cell.astype(np.int64)]
-        inside = np.flatnonzero(u * ARC_CELLS != cell)  # not at the table's own points
-        local[inside] += _arc_length(self.coeffs[piece[inside]], cell[inside] / ARC_CELLS,
-                                     u[inside])
+        # At the table's own points the Gauss-Legendre part is exactly 0.
+        local = self.tables[piece, cell.astype(np.int64)] + kernels.arc_lengths(
+            self.coeffs, piece, cell / ARC_CELLS, u, _GL_X, _GL_W)
         points, tangents, kappa, kappa_s = self._blend_at(piece, u)
         first, last = u <= 0.0, u >= 1.0
         points[first] = self.starts[piece[first]]
@@ -477,12 +431,14 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
             mean[vb] = th / (ha[vb] + hb[vb])
             return ha, hb, _junction_curvatures(curved, mean)
 
+        t_in, t_out, sign = tangents[vb], tangents[vb + 1], np.sign(th)
+        checked = None
         for _ in range(n + 1):
             half_a, half_b, junction = layout(curved)
-            b = _controls(half_a[vb], half_b[vb], tangents[vb], tangents[vb + 1], th,
-                          junction[vb], junction[vb + 1])
-            ok, deviation, kmax, kbound, coeffs = _check_blends(
-                b, tangents[vb], tangents[vb + 1], np.sign(th), tolerance)
+            b = _controls(half_a[vb], half_b[vb], t_in, t_out, th, junction[vb],
+                          junction[vb + 1])
+            checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
+            ok, deviation, kmax, kbound, coeffs = checked[1]
             bad = vb[~ok]
             curved_bad = bad[curved[bad] | curved[bad + 1]]
             if not len(curved_bad):
@@ -503,10 +459,10 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
             if shrink:
                 side *= np.minimum(1.0, 0.999 * tolerance / np.maximum(deviation[~ok], 1e-300))
             half_a[bad] = half_b[bad] = side
-            b = _controls(half_a[vb], half_b[vb], tangents[vb], tangents[vb + 1], th,
-                          junction[vb], junction[vb + 1])
-            ok, deviation, kmax, kbound, coeffs = _check_blends(
-                b, tangents[vb], tangents[vb + 1], np.sign(th), tolerance)
+            b = _controls(half_a[vb], half_b[vb], t_in, t_out, th, junction[vb],
+                          junction[vb + 1])
+            checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
+            ok, deviation, kmax, kbound, coeffs = checked[1]
         if not ok.all():  # pragma: no cover - the symmetric zero-end shape qualifies
             raise RuntimeError('blend construction failed a check')
     # Assemble the pieces in path order: slot 2j the straight rest of segment
@@ -555,10 +511,7 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
         corner[is_blend] = ends[vb[i]]
         coeffs_all[is_blend] = coeffs[i]
         control[is_blend] = b[i]
-        edges = np.linspace(0.0, 1.0, ARC_CELLS + 1)
-        cells = _arc_length(np.repeat(coeffs[i], ARC_CELLS, axis=0),
-                            np.tile(edges[:-1], len(i)), np.tile(edges[1:], len(i)))
-        table[is_blend, 1:] = np.cumsum(cells.reshape(len(i), ARC_CELLS), axis=1)
+        table[is_blend] = kernels.arc_tables(coeffs[i], ARC_CELLS, _GL_X, _GL_W)
         length[is_blend] = table[is_blend, -1]
         dev[is_blend] = deviation[i]
         kmax_all[is_blend] = kmax[i]

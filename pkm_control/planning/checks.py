@@ -14,6 +14,7 @@ import numpy as np
 
 from pkm_control.contract import GuardRequest
 from pkm_control.outcome import CommonCode
+from pkm_control.planning import geometry_kernels as kernels
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.verdict import Verdict
 
@@ -133,13 +134,12 @@ class Segments(NamedTuple):
 
 def motion_segments(start, vertices, min_length) -> Segments:
     """The segments start -> vertices[0] -> ..., dropping those not longer than ``min_length``."""
-    current = np.asarray(start, dtype=float)
-    starts, ends, poses = [], [], []
-    for j, vertex in enumerate(vertices):
-        if math.hypot(*(vertex - current)) > min_length:
-            starts.append(current)
-            ends.append(vertex)
-            poses.append(j)
-            current = vertex
-    return Segments(np.array(starts).reshape(-1, 2), np.array(ends).reshape(-1, 2),
-                    np.array(poses, dtype=np.int64))
+    start = np.asarray(start, dtype=float).reshape(2)
+    vertices = np.ascontiguousarray(vertices, dtype=float).reshape(-1, 2)
+    poses = np.flatnonzero(kernels.kept_vertices(start, vertices, float(min_length)))
+    ends = vertices[poses]
+    starts = np.empty_like(ends)
+    if len(ends):
+        starts[0] = start
+        starts[1:] = ends[:-1]
+    return Segments(starts, ends, poses.astype(np.int64))
