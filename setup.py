@@ -31,6 +31,7 @@ setup(
     install_requires=[
         'setuptools',
         'numpy',
+        'numba',
         'pyyaml',
         'ruckig',
         # ROS 2 Jazzy from PyPI; on a ROS install these come from the distribution.
