@@ -71,6 +71,7 @@ class StageClock:
     def __init__(self, guard):
         self.times = {}
         self.samples = 0
+        self._originals = {name: getattr(guard_module, name) for name in self.MODULE_STAGES}
         for name, stage in self.MODULE_STAGES.items():
             setattr(guard_module, name, self._wrap(getattr(guard_module, name), stage))
         guard.certifier.check = self._wrap(guard.certifier.check, 'check', self._count)
@@ -95,6 +96,11 @@ class StageClock:
         self.times = {}
         self.samples = 0
 
+    def unwrap(self):
+        """Give the guard module its own functions back."""
+        for name, func in self._originals.items():
+            setattr(guard_module, name, func)
+
 
 def run_path(guard, clock, label, points):
     """Plan ``points`` (start = points[0]) and print the stage times and the verdict."""
@@ -113,6 +119,8 @@ def run_path(guard, clock, label, points):
             extra = (f'   {clock.samples} samples, '
                      f'{clock.samples / clock.times[stage] / 1e6:.2f} M samples/s')
         print(f'  {stage:16s} {clock.times.get(stage, math.nan):8.3f} s{extra}')
+    print(f'  {"rest of plan":16s} {total - sum(clock.times.values()):8.3f} s   '
+          f'(sample counts, measures seen, the verdict)')
     print(f'  {"total plan":16s} {total:8.3f} s   {n / total:,.0f} segments/s')
     tracemalloc.start()
     guard.plan(points[0], points[1:], feed_rate=FEED)
@@ -141,7 +149,10 @@ def check_rate(machine, points, spacing):
 
 
 def target_times(machine, runs=200):
-    """p50 and p99 (ms) of plan_target([0.2, 0.2], [0.6, 0.5], 0.1) over ``runs``."""
+    """plan_target([0.2, 0.2], [0.6, 0.5], 0.1) over ``runs``: p50, p99 (ms), the stages' p50.
+
+    Timed twice: bare (p50, p99), then with the stages wrapped (their p50).
+    """
     guard = Guard(machine, GuardConfig(**LAMBDA))
     guard.plan_target([0.2, 0.2], [0.6, 0.5], FEED)
     times = []
@@ -149,7 +160,16 @@ def target_times(machine, runs=200):
         start = time.perf_counter()
         guard.plan_target([0.2, 0.2], [0.6, 0.5], FEED)
         times.append(time.perf_counter() - start)
-    return 1e3 * np.percentile(times, 50), 1e3 * np.percentile(times, 99)
+    clock = StageClock(guard)
+    stages = {}
+    for _ in range(runs):
+        clock.reset()
+        guard.plan_target([0.2, 0.2], [0.6, 0.5], FEED)
+        for stage, value in clock.times.items():
+            stages.setdefault(stage, []).append(value)
+    clock.unwrap()
+    return (1e3 * np.percentile(times, 50), 1e3 * np.percentile(times, 99),
+            {stage: 1e3 * np.median(values) for stage, values in stages.items()})
 
 
 def main():
@@ -165,9 +185,10 @@ def main():
     guard.plan_path([0.2, 0.2], spiral(machine, 50)[1:], FEED)
     print(f'{args.machine}: first plan in the process (imports done, compiled kernels '
           f'loaded): {time.perf_counter() - start:.3f} s')
-    p50, p99 = target_times(machine)
+    p50, p99, stages = target_times(machine)
     print(f'plan_target([0.2, 0.2], [0.6, 0.5], 0.1): p50 {p50:.2f} ms, p99 {p99:.2f} ms '
-          f'(200 runs)')
+          f'(200 runs); stage p50 (ms): '
+          + ', '.join(f'{stage} {value:.3f}' for stage, value in stages.items()))
     clock = StageClock(guard)  # from here the Guard's stage calls are timed
     points = spiral(machine, 50_000)
     run_path(guard, clock, 'spiral of 1 mm chords', points)

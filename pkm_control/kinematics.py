@@ -202,12 +202,25 @@ class WorkArea:
     def to_base(self, points_w) -> np.ndarray:
         """Workpiece-frame points (..., 2) to base-frame points (m)."""
         points_w = np.asarray(points_w, dtype=float)
-        return points_w @ self.rotation.T + self.origin
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        ox, oy = self.origin
+        # Written out: a matmul with an inner size of 2 costs more than the products.
+        out = np.empty(points_w.shape)
+        x, y = points_w[..., 0], points_w[..., 1]
+        out[..., 0] = x * c - y * s + ox
+        out[..., 1] = x * s + y * c + oy
+        return out
 
     def to_workpiece(self, points_b) -> np.ndarray:
         """Base-frame points (..., 2) to workpiece-frame points (m)."""
         points_b = np.asarray(points_b, dtype=float)
-        return (points_b - self.origin) @ self.rotation
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        ox, oy = self.origin
+        out = np.empty(points_b.shape)
+        x, y = points_b[..., 0] - ox, points_b[..., 1] - oy
+        out[..., 0] = x * c + y * s
+        out[..., 1] = -x * s + y * c
+        return out
 
     def contains(self, points_w, tolerance: float = 1e-9) -> np.ndarray:
         """True where a workpiece-frame point lies in [0, width] x [0, height]."""
@@ -449,36 +462,20 @@ def path_derivatives(geom: Geometry, points, tangents, curvature=None,
     Example: where strut i lies along its rail (X_i = 0, r_i = L),
     d1[:, i] = t.u_i: the slider moves with the tool's component along it.
     """
+    # The planning's compiled loop (imported here: the planning imports this module).
+    from pkm_control.planning import geometry_kernels
     p, _ = _as_points(points)
-    t = np.broadcast_to(np.asarray(tangents, dtype=float), p.shape)
-    straight = curvature is None
-    if not straight:
-        kappa = np.asarray(curvature, dtype=float)[:, None]
-        normal = np.stack([-t[:, 1], t[:, 0]], axis=1)  # the left normal
-        second = kappa * normal
-        third = np.asarray(curvature_rate, dtype=float)[:, None] * normal - kappa ** 2 * t
-    u = rail_directions(geom)
-    length_sq = geom.strut_length ** 2
-    out = [np.empty((len(p), 2)) for _ in range(4)]
-    with np.errstate(invalid='ignore'):
-        for i, origin in enumerate((0.0, geom.base_length)):
-            w = geom.working_mode[i]
-            rel_x = p[:, 0] - origin
-            rel_y = p[:, 1]
-            g = np.array([u[i, 1], -u[i, 0]])
-            across = rel_x * g[0] + rel_y * g[1]
-            x1 = t @ g
-            r = np.sqrt(length_sq - across * across)
-            out[0][:, i] = rel_x * u[i, 0] + rel_y * u[i, 1] - w * r
-            out[1][:, i] = t @ u[i] + w * across * x1 / r
-            out[2][:, i] = w * length_sq * x1 * x1 / r ** 3
-            out[3][:, i] = 3.0 * w * length_sq * across * x1 ** 3 / r ** 5
-            if not straight:
-                x2, x3 = second @ g, third @ g
-                out[2][:, i] += second @ u[i] + w * across * x2 / r
-                out[3][:, i] += (third @ u[i] + w * (3.0 * length_sq * x1 * x2 / r ** 3
-                                                     + across * x3 / r))
-    return PathDerivatives(*out)
+    p = np.ascontiguousarray(p)
+    t = np.ascontiguousarray(np.broadcast_to(np.asarray(tangents, dtype=float), p.shape))
+    curved = curvature is not None
+    if curved:
+        kappa = np.ascontiguousarray(curvature, dtype=float).reshape(len(p))
+        kappa_s = np.ascontiguousarray(curvature_rate, dtype=float).reshape(len(p))
+    else:
+        kappa = kappa_s = np.zeros(len(p))
+    return PathDerivatives(*geometry_kernels.path_derivatives(
+        p, t, kappa, kappa_s, curved, rail_directions(geom), float(geom.base_length),
+        float(geom.strut_length), np.asarray(geom.working_mode, dtype=float)))
 
 
 def singular_values_2x2(m00, m01, m10, m11):

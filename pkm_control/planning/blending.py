@@ -348,8 +348,11 @@ class BlendedPath:
 
     def points_at(self, u, piece):
         """Points at path coordinate ``u`` (m from the start) on pieces ``piece``."""
-        piece = np.asarray(piece, dtype=np.int64)
-        return self.geometry(piece, np.asarray(u, dtype=float) - self.offsets[piece])[0]
+        piece = np.ascontiguousarray(piece, dtype=np.int64)
+        return kernels.path_points(self.kind, self.starts, self.ends, self.tangents,
+                                   self.lengths, self.corners, self.coeffs, self.tables, piece,
+                                   np.asarray(u, dtype=float) - self.offsets[piece],
+                                   NEWTON_STEPS, _GL_X, _GL_W)
 
     def piece_at(self, u, first=None, last=None):
         """The piece holding path coordinate ``u`` (m).

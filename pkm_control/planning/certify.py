@@ -67,6 +67,7 @@ import numpy as np
 
 from pkm_control import kinematics as kin
 from pkm_control.kinematics import PointStatus
+from pkm_control.planning import geometry_kernels as kernels
 from pkm_control.planning.blending import BLEND
 from pkm_control.outcome import CommonCode
 from pkm_control.planning.codes import GuardCode
@@ -250,6 +251,15 @@ class Certifier(MachineStep):
         limit = best[0] if best else math.inf
         keep = (codes[a] == 0) & (codes[a + 1] == 0) & (u[a] < limit)
         a = a[keep]
+        # The first round (depth 0) on every grid interval in one pass; the
+        # intervals it does not certify go through it again below (the same
+        # arithmetic) and on to the refinement.
+        geom = self.geometry
+        certified = kernels.grid_certified(
+            m, u, seg, path.kappa_bound, cfg.chord_tolerance, geom.strut_length,
+            geom.joint_range, kin.JOINT_RANGE_TOLERANCE * geom.strut_length, cfg.serial_margin,
+            cfg.parallel_margin, 1.0 / cfg.lambda_max, 1.0 / cfg.lambda_min)
+        a = a[~certified[a]]
         ints = _Intervals(u[a], u[a + 1], seg[a + 1], a + 1, m[a], m[a + 1])
         for depth in range(REFINE_DEPTH + 1):
             half = 0.5 * (ints.u_b - ints.u_a)

@@ -19,43 +19,48 @@ import math
 import numba
 import numpy as np
 
-__all__ = ['check_blends', 'arc_tables', 'arc_lengths', 'blend_points', 'parameters_of']
+__all__ = ['check_blends', 'arc_tables', 'arc_lengths', 'blend_points', 'parameters_of',
+           'path_points', 'kept_vertices', 'quintic_hulls']
 
 # IEEE division (inf, NaN) as numpy's, not Python's ZeroDivisionError.
 _jit = numba.njit(cache=True, nogil=True, error_model='numpy')
 
 
+# Horner's scheme on the coefficients m!/(m - order)! c_m of derivative
+# ``order`` of blend n's quintic at u, written out per order: (x, y).
 @_jit
-def _horner(c, n, u, order):
-    """Derivative ``order`` (0..3) of blend ``n``'s quintic at u: (x, y).
+def _p0(c, n, u):
+    return (((((c[n, 5, 0] * u + c[n, 4, 0]) * u + c[n, 3, 0]) * u + c[n, 2, 0]) * u
+             + c[n, 1, 0]) * u + c[n, 0, 0],
+            ((((c[n, 5, 1] * u + c[n, 4, 1]) * u + c[n, 3, 1]) * u + c[n, 2, 1]) * u
+             + c[n, 1, 1]) * u + c[n, 0, 1])
 
-    Horner's scheme on the derivative's coefficients m!/(m - order)! c_m,
-    written out per order (a loop over a runtime order does not unroll).
-    """
-    if order == 0:
-        x = ((((c[n, 5, 0] * u + c[n, 4, 0]) * u + c[n, 3, 0]) * u + c[n, 2, 0]) * u
-             + c[n, 1, 0]) * u + c[n, 0, 0]
-        y = ((((c[n, 5, 1] * u + c[n, 4, 1]) * u + c[n, 3, 1]) * u + c[n, 2, 1]) * u
-             + c[n, 1, 1]) * u + c[n, 0, 1]
-    elif order == 1:
-        x = (((5.0 * c[n, 5, 0] * u + 4.0 * c[n, 4, 0]) * u + 3.0 * c[n, 3, 0]) * u
-             + 2.0 * c[n, 2, 0]) * u + c[n, 1, 0]
-        y = (((5.0 * c[n, 5, 1] * u + 4.0 * c[n, 4, 1]) * u + 3.0 * c[n, 3, 1]) * u
-             + 2.0 * c[n, 2, 1]) * u + c[n, 1, 1]
-    elif order == 2:
-        x = ((20.0 * c[n, 5, 0] * u + 12.0 * c[n, 4, 0]) * u + 6.0 * c[n, 3, 0]) * u \
-            + 2.0 * c[n, 2, 0]
-        y = ((20.0 * c[n, 5, 1] * u + 12.0 * c[n, 4, 1]) * u + 6.0 * c[n, 3, 1]) * u \
-            + 2.0 * c[n, 2, 1]
-    else:
-        x = (60.0 * c[n, 5, 0] * u + 24.0 * c[n, 4, 0]) * u + 6.0 * c[n, 3, 0]
-        y = (60.0 * c[n, 5, 1] * u + 24.0 * c[n, 4, 1]) * u + 6.0 * c[n, 3, 1]
-    return x, y
+
+@_jit
+def _p1(c, n, u):
+    return ((((5.0 * c[n, 5, 0] * u + 4.0 * c[n, 4, 0]) * u + 3.0 * c[n, 3, 0]) * u
+             + 2.0 * c[n, 2, 0]) * u + c[n, 1, 0],
+            (((5.0 * c[n, 5, 1] * u + 4.0 * c[n, 4, 1]) * u + 3.0 * c[n, 3, 1]) * u
+             + 2.0 * c[n, 2, 1]) * u + c[n, 1, 1])
+
+
+@_jit
+def _p2(c, n, u):
+    return (((20.0 * c[n, 5, 0] * u + 12.0 * c[n, 4, 0]) * u + 6.0 * c[n, 3, 0]) * u
+            + 2.0 * c[n, 2, 0],
+            ((20.0 * c[n, 5, 1] * u + 12.0 * c[n, 4, 1]) * u + 6.0 * c[n, 3, 1]) * u
+            + 2.0 * c[n, 2, 1])
+
+
+@_jit
+def _p3(c, n, u):
+    return ((60.0 * c[n, 5, 0] * u + 24.0 * c[n, 4, 0]) * u + 6.0 * c[n, 3, 0],
+            (60.0 * c[n, 5, 1] * u + 24.0 * c[n, 4, 1]) * u + 6.0 * c[n, 3, 1])
 
 
 @_jit
 def _speed(c, n, u):
-    x, y = _horner(c, n, u, 1)
+    x, y = _p1(c, n, u)
     return math.sqrt(x * x + y * y)
 
 
@@ -147,9 +152,9 @@ def check_blends(b, t_in, t_out, sign, tolerance, weights, m5, shape_points, new
         # argmin (the first NaN, else the first smallest) and max (NaN if any).
         for k in range(shape_points):
             u = k / last
-            px, py = _horner(coeffs, n, u, 0)
-            d1x, d1y = _horner(coeffs, n, u, 1)
-            d2x, d2y = _horner(coeffs, n, u, 2)
+            px, py = _p0(coeffs, n, u)
+            d1x, d1y = _p1(coeffs, n, u)
+            d2x, d2y = _p2(coeffs, n, u)
             dist_sq[k] = px * px + py * py
             speed = math.sqrt(d1x * d1x + d1y * d1y)
             kappa[k] = abs(d1x * d2y - d1y * d2x) / (speed * speed * speed)
@@ -165,13 +170,13 @@ def check_blends(b, t_in, t_out, sign, tolerance, weights, m5, shape_points, new
         hi = min(best + 1, last) / last
         x = best / last
         for _ in range(newton_steps):
-            p0x, p0y = _horner(coeffs, n, x, 0)
-            p1x, p1y = _horner(coeffs, n, x, 1)
-            p2x, p2y = _horner(coeffs, n, x, 2)
+            p0x, p0y = _p0(coeffs, n, x)
+            p1x, p1y = _p1(coeffs, n, x)
+            p2x, p2y = _p2(coeffs, n, x)
             f = p0x * p1x + p0y * p1y
             df = (p1x * p1x + p1y * p1y) + (p0x * p2x + p0y * p2y)
             x = min(max(_nan_to_num(x - f / df), lo), hi)
-        rx, ry = _horner(coeffs, n, x, 0)
+        rx, ry = _p0(coeffs, n, x)
         refined = math.sqrt(rx * rx + ry * ry)
         if math.isnan(best_distance) or math.isnan(refined):
             dev = math.nan
@@ -227,10 +232,10 @@ def blend_points(coeffs, corners, pieces, u):
     kappa_s = np.empty(n_points)
     for k in range(n_points):
         n = pieces[k]
-        x0, y0 = _horner(coeffs, n, u[k], 0)
-        x1, y1 = _horner(coeffs, n, u[k], 1)
-        x2, y2 = _horner(coeffs, n, u[k], 2)
-        x3, y3 = _horner(coeffs, n, u[k], 3)
+        x0, y0 = _p0(coeffs, n, u[k])
+        x1, y1 = _p1(coeffs, n, u[k])
+        x2, y2 = _p2(coeffs, n, u[k])
+        x3, y3 = _p3(coeffs, n, u[k])
         speed = math.hypot(x1, y1)
         c12 = x1 * y2 - y1 * x2
         dk_du = ((x1 * y3 - y1 * x3) / speed ** 3
@@ -251,26 +256,9 @@ def parameters_of(coeffs, tables, pieces, local, newton_steps, gl_x, gl_w):
     The table's cell, linear inside it, then Newton steps on the arc length
     (table + Gauss-Legendre from the cell start), clipped to [0, 1].
     """
-    cells = tables.shape[1] - 1
     out = np.empty(len(local))
     for k in range(len(local)):
-        n = pieces[k]
-        s = local[k]
-        cell = 0
-        for j in range(1, cells + 1):
-            if tables[n, j] <= s:
-                cell += 1
-        cell = min(max(cell, 0), cells - 1)
-        low = tables[n, cell]
-        high = tables[n, cell + 1]
-        frac = (s - low) / (high - low)
-        frac = min(max(_nan_to_num(frac), 0.0), 1.0)
-        u = (cell + frac) / cells
-        for _ in range(newton_steps):
-            u0 = min(max(math.floor(min(max(u, 0.0), 1.0) * cells), 0.0), cells - 1.0)
-            at = tables[n, int(u0)] + _cell_length(coeffs, n, u0 / cells, u, gl_x, gl_w)
-            u = min(max(u - (at - s) / _speed(coeffs, n, u), 0.0), 1.0)
-        out[k] = u
+        out[k] = _parameter(coeffs, tables, pieces[k], local[k], newton_steps, gl_x, gl_w)
     return out
 
 
@@ -291,3 +279,285 @@ def kept_vertices(start, vertices, min_length):
             cx = vertices[j, 0]
             cy = vertices[j, 1]
     return keep
+
+
+@_jit
+def quintic_hulls(c, dt, bernstein):
+    """Bernstein hulls of quintic segments and of their time derivatives: (4, 2, M, J).
+
+    :param c: Power-basis coefficients (6, M, J) in the fraction f of each
+        segment (:func:`~pkm_control.interpolation.quintic_coefficients`).
+    :param dt: Segment durations (s), (M,).
+    :param bernstein: Power -> Bernstein matrices (4, 6, 6) of degrees 5..2
+        (the top-left (n + 1, n + 1) block used for degree n).
+    :return: [order, 0] the least and [order, 1] the largest Bernstein
+        coefficient of the time derivative ``order`` (m/s^order): the
+        polynomial on [0, 1] is a convex combination of them.
+    """
+    segments, joints = c.shape[1], c.shape[2]
+    out = np.empty((4, 2, segments, joints))
+    d = np.empty(6)
+    for m in range(segments):
+        for j in range(joints):
+            for k in range(6):
+                d[k] = c[k, m, j]
+            scale = 1.0
+            for order in range(4):
+                size = 6 - order
+                if order:
+                    for k in range(size):
+                        d[k] = (k + 1) * d[k + 1]
+                    scale *= dt[m]
+                low = math.inf
+                high = -math.inf
+                nan = False
+                for i in range(size):
+                    b = 0.0
+                    for k in range(i + 1):
+                        b += bernstein[order, i, k] * (d[k] / scale)
+                    if math.isnan(b):
+                        nan = True
+                    low = min(low, b)
+                    high = max(high, b)
+                out[order, 0, m, j] = math.nan if nan else low
+                out[order, 1, m, j] = math.nan if nan else high
+    return out
+
+
+@_jit
+def _parameter(coeffs, tables, n, s, newton_steps, gl_x, gl_w):
+    """Bezier parameter of arc length ``s`` (m) on blend ``n`` (see :func:`parameters_of`)."""
+    cells = tables.shape[1] - 1
+    cell = 0
+    for j in range(1, cells + 1):
+        if tables[n, j] <= s:
+            cell += 1
+    cell = min(max(cell, 0), cells - 1)
+    low = tables[n, cell]
+    high = tables[n, cell + 1]
+    frac = min(max(_nan_to_num((s - low) / (high - low)), 0.0), 1.0)
+    u = (cell + frac) / cells
+    for _ in range(newton_steps):
+        u0 = min(max(math.floor(min(max(u, 0.0), 1.0) * cells), 0.0), cells - 1.0)
+        at = tables[n, int(u0)] + _cell_length(coeffs, n, u0 / cells, u, gl_x, gl_w)
+        u = min(max(u - (at - s) / _speed(coeffs, n, u), 0.0), 1.0)
+    return u
+
+
+@_jit
+def path_points(kind, starts, ends, tangents, lengths, corners, coeffs, tables, pieces, local,
+                newton_steps, gl_x, gl_w):
+    """Points (N, 2) (m) at arc length ``local[k]`` from the start of piece pieces[k].
+
+    The points of :meth:`~pkm_control.planning.blending.BlendedPath.geometry`
+    (``local`` clipped to the piece, a piece's ends exactly its end points)
+    without the tangents and curvatures.
+    """
+    out = np.empty((len(pieces), 2))
+    for k in range(len(pieces)):
+        n = pieces[k]
+        s = min(max(local[k], 0.0), lengths[n])
+        if s >= lengths[n]:
+            out[k, 0] = ends[n, 0]
+            out[k, 1] = ends[n, 1]
+        elif s <= 0.0:
+            out[k, 0] = starts[n, 0]
+            out[k, 1] = starts[n, 1]
+        elif kind[n] == 0:
+            out[k, 0] = starts[n, 0] + s * tangents[n, 0]
+            out[k, 1] = starts[n, 1] + s * tangents[n, 1]
+        else:
+            x, y = _p0(coeffs, n, _parameter(coeffs, tables, n, s, newton_steps, gl_x, gl_w))
+            out[k, 0] = corners[n, 0] + x
+            out[k, 1] = corners[n, 1] + y
+    return out
+
+
+@_jit
+def measures(points_w, cos_a, sin_a, origin_x, origin_y, u, base, length, w1, w2, assembly,
+             lo, hi, status_codes):
+    """The guard's measures (N, 7) at tool points ``points_w`` (N, 2) in {w} (m).
+
+    The arithmetic of :func:`pkm_control.kinematics.evaluate` after
+    :meth:`~pkm_control.kinematics.WorkArea.to_base`, one point at a time,
+    in the columns of :class:`pkm_control.planning.measures.Column`
+    (serial, parallel, lambda1, lambda2, rho1, rho2, status).
+
+    :param u: Rail directions (2, 2) (rows u1, u2).
+    :param lo: Least admitted slider position (m); ``hi`` the largest.
+    :param status_codes: PointStatus OK, OUTSIDE_JOINT_RANGE,
+        OTHER_ASSEMBLY_MODE, NO_IK_SOLUTION, NON_FINITE as floats (5,).
+    """
+    n_points = len(points_w)
+    out = np.empty((n_points, 7))
+    length_sq = length * length
+    inv_length = 1.0 / length
+    inv_length_sq = 1.0 / length_sq
+    u1x, u1y, u2x, u2y = u[0, 0], u[0, 1], u[1, 0], u[1, 1]
+    for k in range(n_points):
+        px = points_w[k, 0]
+        py = points_w[k, 1]
+        x = px * cos_a - py * sin_a + origin_x
+        y = px * sin_a + py * cos_a + origin_y
+        xb = x - base
+        along1 = x * u1x + y * u1y
+        across1 = x * u1y - y * u1x
+        along2 = xb * u2x + y * u2y
+        across2 = xb * u2y - y * u2x
+        root1 = math.sqrt(length_sq - across1 * across1)
+        root2 = math.sqrt(length_sq - across2 * across2)
+        rho1 = along1 - w1 * root1
+        rho2 = along2 - w2 * root2
+        a00 = x - rho1 * u1x
+        a01 = y - rho1 * u1y
+        a10 = xb - rho2 * u2x
+        a11 = y - rho2 * u2y
+        b1 = w1 * root1
+        b2 = w2 * root2
+        det_a = a00 * a11 - a01 * a10
+        inv_det = 1.0 / det_a
+        j00 = a11 * b1 * inv_det
+        j01 = -a01 * b2 * inv_det
+        j10 = -a10 * b1 * inv_det
+        j11 = a00 * b2 * inv_det
+        q = math.hypot(0.5 * (j00 + j11), 0.5 * (j10 - j01))
+        r = math.hypot(0.5 * (j00 - j11), 0.5 * (j10 + j01))
+        out[k, 0] = (math.nan if math.isnan(root1) or math.isnan(root2)
+                     else min(root1, root2) * inv_length)
+        out[k, 1] = abs(det_a) * inv_length_sq
+        out[k, 2] = q + r
+        out[k, 3] = abs(q - r)
+        out[k, 4] = rho1
+        out[k, 5] = rho2
+        if not (math.isfinite(x) and math.isfinite(y)):
+            status = status_codes[4]
+        elif math.isnan(root1) or math.isnan(root2):
+            status = status_codes[3]
+        elif not (rho1 >= lo and rho1 <= hi and rho2 >= lo and rho2 <= hi):
+            status = status_codes[1]
+        elif not det_a * assembly > 0.0:
+            status = status_codes[2]
+        else:
+            status = status_codes[0]
+        out[k, 6] = status
+    return out
+
+
+@_jit
+def _nan_min(a, b):
+    return math.nan if math.isnan(a) or math.isnan(b) else min(a, b)
+
+
+@_jit
+def _nan_max(a, b):
+    return math.nan if math.isnan(a) or math.isnan(b) else max(a, b)
+
+
+@_jit
+def _end_certified(m, k, half, chord, joints_ok, length, joint_range, tol, serial_margin,
+                   parallel_margin, inv_lambda_max, inv_lambda_min, sqrt2):
+    """True where :meth:`pkm_control.planning.certify.Certifier.certify` returns 0 at row k."""
+    c = m[k, 0]
+    path_lo_sq = c * c - 2.0 * half / length
+    slide = length * (c - math.sqrt(max(path_lo_sq, 0.0)))
+    rho1 = m[k, 4]
+    rho2 = m[k, 5]
+    first_order = (path_lo_sq > 0.0 and rho1 - slide >= -tol
+                   and rho1 + slide <= joint_range + tol
+                   and rho2 - slide >= -tol and rho2 + slide <= joint_range + tol)
+    if not (first_order or joints_ok):
+        return False
+    c_lo_sq = c * c - 2.0 * (half + chord) / length
+    c_lo = math.sqrt(max(c_lo_sq, 0.0))
+    drop = c - c_lo
+    if not (c_lo_sq > 0.0 and c_lo >= serial_margin):
+        return False
+    parallel_lo = m[k, 1] - 2.0 * drop
+    if not (parallel_lo >= parallel_margin and parallel_lo > 0.0):
+        return False
+    dmu = sqrt2 * (1.0 / c_lo - 1.0 / c)
+    return (1.0 / m[k, 2] - dmu >= inv_lambda_max) and (1.0 / m[k, 3] + dmu <= inv_lambda_min)
+
+
+@_jit
+def grid_certified(m, u, pieces, kappa_bound, chord, length, joint_range, tol, serial_margin,
+                   parallel_margin, inv_lambda_max, inv_lambda_min):
+    """Which intervals between neighbouring samples k, k + 1 are certified as they are.
+
+    The first round of :meth:`pkm_control.planning.certify.Certifier.check`
+    (its ``joints_by_curvature`` and ``certify`` at both ends, the same
+    arithmetic) for the intervals between samples k and k + 1 (m: their
+    measures (N, 7), u: path coordinates (m), pieces: the piece holding
+    sample k + 1 and so the interval).  :return: A mask (N - 1,).
+    """
+    sqrt2 = math.sqrt(2.0)
+    out = np.zeros(len(u) - 1, dtype=np.bool_)
+    for k in range(len(u) - 1):
+        half = 0.5 * (u[k + 1] - u[k])
+        spacing = 2.0 * half
+        c_sq = _nan_min(m[k, 0], m[k + 1, 0]) ** 2 - spacing / length
+        c_lo = math.sqrt(max(c_sq, 0.0))
+        bump = spacing * spacing / 8.0 * (1.0 / (length * c_lo ** 3)
+                                          + kappa_bound[pieces[k + 1]] / c_lo)
+        curved = c_sq > 0.0
+        for col in (4, 5):
+            curved = (curved and _nan_min(m[k, col], m[k + 1, col]) - bump >= -tol
+                      and _nan_max(m[k, col], m[k + 1, col]) + bump <= joint_range + tol)
+        out[k] = (_end_certified(m, k, half, chord, curved, length, joint_range, tol,
+                                 serial_margin, parallel_margin, inv_lambda_max,
+                                 inv_lambda_min, sqrt2)
+                  and _end_certified(m, k + 1, half, chord, curved, length, joint_range, tol,
+                                     serial_margin, parallel_margin, inv_lambda_max,
+                                     inv_lambda_min, sqrt2))
+    return out
+
+
+@_jit
+def path_derivatives(points, tangents, kappa, kappa_s, curved, u, base, length, modes):
+    """The arithmetic of :func:`pkm_control.kinematics.path_derivatives`, one point at a time.
+
+    :param points: Tool points (N, 2) in {b} (m).
+    :param tangents: Unit tangents (N, 2) in {b}.
+    :param kappa: Curvatures (N,) (1/m); ``kappa_s`` their rates (1/m^2);
+        both used only when ``curved``.
+    :param u: Rail directions (2, 2); ``modes`` the working modes (2,).
+    :return: (rho (m), d1, d2 (1/m), d3 (1/m^2)), each (N, 2).
+    """
+    n_points = len(points)
+    out0 = np.empty((n_points, 2))
+    out1 = np.empty((n_points, 2))
+    out2 = np.empty((n_points, 2))
+    out3 = np.empty((n_points, 2))
+    length_sq = length * length
+    for k in range(n_points):
+        tx = tangents[k, 0]
+        ty = tangents[k, 1]
+        if curved:
+            sx = kappa[k] * -ty
+            sy = kappa[k] * tx
+            qx = kappa_s[k] * -ty - kappa[k] ** 2 * tx
+            qy = kappa_s[k] * tx - kappa[k] ** 2 * ty
+        for i in range(2):
+            w = modes[i]
+            ux = u[i, 0]
+            uy = u[i, 1]
+            rel_x = points[k, 0] - (base if i else 0.0)
+            rel_y = points[k, 1]
+            gx = uy
+            gy = -ux
+            across = rel_x * gx + rel_y * gy
+            x1 = tx * gx + ty * gy
+            r = math.sqrt(length_sq - across * across)
+            r3 = r ** 3
+            out0[k, i] = rel_x * ux + rel_y * uy - w * r
+            out1[k, i] = tx * ux + ty * uy + w * across * x1 / r
+            d2 = w * length_sq * x1 * x1 / r3
+            d3 = 3.0 * w * length_sq * across * x1 ** 3 / r ** 5
+            if curved:
+                x2 = sx * gx + sy * gy
+                x3 = qx * gx + qy * gy
+                d2 += sx * ux + sy * uy + w * across * x2 / r
+                d3 += qx * ux + qy * uy + w * (3.0 * length_sq * x1 * x2 / r3 + across * x3 / r)
+            out2[k, i] = d2
+            out3[k, i] = d3
+    return out0, out1, out2, out3

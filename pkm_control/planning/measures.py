@@ -17,6 +17,7 @@ import numpy as np
 
 from pkm_control import kinematics as kin
 from pkm_control.kinematics import PointStatus
+from pkm_control.planning import geometry_kernels as kernels
 
 __all__ = ['Column', 'evaluate_measures', 'SeenMeasures', 'seen_measures', 'ToolState',
            'tool_state']
@@ -36,11 +37,27 @@ class Column:
     COUNT = 7
 
 
+_STATUS_CODES = np.array([PointStatus.OK, PointStatus.OUTSIDE_JOINT_RANGE,
+                          PointStatus.OTHER_ASSEMBLY_MODE, PointStatus.NO_IK_SOLUTION,
+                          PointStatus.NON_FINITE], dtype=float)
+
+
 def evaluate_measures(geometry, work_area, points_w) -> np.ndarray:
-    """The measures (N, Column.COUNT) at tool points ``points_w`` (N, 2) in {w} (m)."""
-    ev = kin.evaluate(geometry, work_area.to_base(points_w))
-    return np.column_stack([ev.serial_distance, ev.parallel_distance, ev.lambda1, ev.lambda2,
-                            ev.joints[:, 0], ev.joints[:, 1], ev.status.astype(float)])
+    """The measures (N, Column.COUNT) at tool points ``points_w`` (N, 2) in {w} (m).
+
+    :func:`pkm_control.kinematics.evaluate` of the points in {b}, one point
+    at a time (:func:`~pkm_control.planning.geometry_kernels.measures`).
+    """
+    points_w = np.ascontiguousarray(points_w, dtype=float).reshape(-1, 2)
+    origin = work_area.origin
+    length = geometry.strut_length
+    lo = -kin.JOINT_RANGE_TOLERANCE * length
+    return kernels.measures(points_w, math.cos(work_area.angle), math.sin(work_area.angle),
+                            float(origin[0]), float(origin[1]), kin.rail_directions(geometry),
+                            float(geometry.base_length), float(length),
+                            float(geometry.working_mode[0]), float(geometry.working_mode[1]),
+                            float(geometry.assembly_mode), lo, geometry.joint_range - lo,
+                            _STATUS_CODES)
 
 
 class SeenMeasures(NamedTuple):

@@ -18,6 +18,7 @@ the same tolerance.  All zones at once, sorted by (zone, time).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -25,10 +26,12 @@ import numpy as np
 from pkm_control import kinematics as kin
 from pkm_control.interpolation import (quintic_coefficients, quintic_evaluate,
                                        quintic_extrema_pairs, segment_peaks)
+from pkm_control.planning import geometry_kernels as kernels
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.config import MachineStep
 from pkm_control.planning.profiles import TimingError
-from pkm_control.planning.timing import JOINT_LIMITS, TimedPath, joint_rates, zone_geometry
+from pkm_control.planning.timing import (JOINT_LIMITS, JointRates, TimedPath, joint_rates,
+                                         zone_geometry)
 from pkm_control.planning.verdict import JointSamples
 
 __all__ = ['CHORD_ROUNDS', 'CHORD_FRACTIONS', 'MIN_SETPOINT_STEP', 'TIME_QUANTUM',
@@ -84,6 +87,7 @@ class ChordCheck(NamedTuple):
     error: np.ndarray    # largest tool-point distance from the plan (m), inf if not finite
     outside: np.ndarray  # the interpolated sliders leave the joint range
     fast: np.ndarray     # the interpolation's peak joint rates pass the joint limits
+    rates: JointRates    # the timed motion at the setpoints
 
 
 class SetpointPlacer(MachineStep):
@@ -156,7 +160,7 @@ class SetpointPlacer(MachineStep):
             raise TimingError(GuardCode.TOO_MANY_SAMPLES,
                               f'the trajectory needs more than max_setpoints '
                               f'{cfg.max_setpoints} setpoints')
-        rates = self._knot_rates(path, timed, offsets, times, fixed)
+        rates = check.rates  # the setpoints are those checked last
         samples = JointSamples(times - times[0], rates.joints, rates.velocities,
                                rates.accelerations, rates.points, path.poses[rates.pieces])
         return samples, chord_error
@@ -218,12 +222,42 @@ class SetpointPlacer(MachineStep):
         actual_b, _ = kin.direct_kinematics(self.geometry, q.reshape(-1, 2))
         err = np.linalg.norm(self.work_area.to_base(planned_w) - actual_b, axis=1)
         err[~np.isfinite(err)] = np.inf
-        low, high, _, _ = quintic_extrema_pairs(dt, q0, q1, v0, v1, a0, a1)
         span = self.geometry.joint_range
         range_tol = kin.JOINT_RANGE_TOLERANCE * min(span, self.geometry.strut_length)
-        outside = ((low < -range_tol) | (high > span + range_tol)).any(axis=1)
         limits = np.array([getattr(self.config, name) for name in JOINT_LIMITS])
         with np.errstate(invalid='ignore'):
-            peaks = segment_peaks(c, dt)
-            fast = ~(peaks <= limits[:, None, :] * (1.0 + RATE_ROUNDOFF)).all(axis=(0, 2))
-        return ChordCheck(first, err.reshape(len(dt), len(f)).max(axis=1), outside, fast)
+            # The Bernstein hull bounds a quintic and its derivatives (never
+            # below the true extrema); where it does not clear the range or a
+            # limit, the subdivided bounds decide, as without the hull.
+            hull = kernels.quintic_hulls(np.ascontiguousarray(c), dt, _BERNSTEIN)
+            outside = ~((hull[0, 0] >= -range_tol) & (hull[0, 1] <= span + range_tol)).all(
+                axis=1)
+            cleared = (np.maximum(-hull[1:, 0], hull[1:, 1])
+                       <= limits[:, None, :] * (1.0 + RATE_ROUNDOFF))
+            fast = ~cleared.all(axis=(0, 2))
+            near = np.flatnonzero(outside)
+            if len(near):
+                low, high, _, _ = quintic_extrema_pairs(dt[near], q0[near], q1[near], v0[near],
+                                                        v1[near], a0[near], a1[near])
+                outside[near] = ((low < -range_tol) | (high > span + range_tol)).any(axis=1)
+            near = np.flatnonzero(fast)
+            if len(near):
+                peaks = segment_peaks(c[:, near], dt[near])
+                fast[near] = ~(peaks <= limits[:, None, :] * (1.0 + RATE_ROUNDOFF)).all(
+                    axis=(0, 2))
+        return ChordCheck(first, err.reshape(len(dt), len(f)).max(axis=1), outside, fast,
+                          rates)
+
+
+def _bernstein_matrices():
+    """Power basis -> Bernstein coefficients over [0, 1] for degrees 5, 4, 3, 2: (4, 6, 6)."""
+    out = np.zeros((4, 6, 6))
+    for order in range(4):
+        degree = 5 - order
+        for i in range(degree + 1):
+            for k in range(i + 1):
+                out[order, i, k] = math.comb(i, k) / math.comb(degree, k)
+    return out
+
+
+_BERNSTEIN = _bernstein_matrices()
