@@ -127,10 +127,6 @@ def zero_end_deviation(theta):
     return (16.0 - 25.0 * c) / 16.0 * np.sin(0.5 * np.abs(np.asarray(theta, dtype=float)))
 
 
-def _left(v):
-    return np.stack([-v[..., 1], v[..., 0]], axis=-1)
-
-
 def _cross(a, b):
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
@@ -142,18 +138,9 @@ def _controls(half_a, half_b, t_in, t_out, theta, kappa_a, kappa_b):
     speeds |dP/du| = 5 c T are both the estimated arc length (T_a + T_b)
     (theta/2) / tan(theta/2).
     """
-    arc = (_arc_ratio(theta) * (half_a + half_b))[:, None] / 5.0
-    ta, tb = half_a[:, None], half_b[:, None]
-    ca, cb = arc / ta, arc / tb
-    n_in, n_out = _left(t_in), _left(t_out)
-    b = np.empty((len(half_a), 6, 2))
-    b[:, 0] = -ta * t_in
-    b[:, 1] = -ta * (1.0 - ca) * t_in
-    b[:, 2] = -ta * (1.0 - 2.0 * ca) * t_in + (1.25 * kappa_a[:, None] * (ca * ta) ** 2) * n_in
-    b[:, 3] = tb * (1.0 - 2.0 * cb) * t_out + (1.25 * kappa_b[:, None] * (cb * tb) ** 2) * n_out
-    b[:, 4] = tb * (1.0 - cb) * t_out
-    b[:, 5] = tb * t_out
-    return b
+    arc = _arc_ratio(theta) * (half_a + half_b) / 5.0
+    return kernels.controls(*(np.ascontiguousarray(x, dtype=float) for x in (
+        half_a, half_b, t_in, t_out, arc, kappa_a, kappa_b)))
 
 
 def _check_blends(b, t_in, t_out, sign, tolerance):

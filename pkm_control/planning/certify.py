@@ -261,7 +261,7 @@ class Certifier(MachineStep):
             cfg.parallel_margin, 1.0 / cfg.lambda_max, 1.0 / cfg.lambda_min)
         a = a[~certified[a]]
         ints = _Intervals(u[a], u[a + 1], seg[a + 1], a + 1, m[a], m[a + 1])
-        for depth in range(REFINE_DEPTH + 1):
+        for depth in range(REFINE_DEPTH + 1 if len(a) else 0):
             half = 0.5 * (ints.u_b - ints.u_a)
             curved = self.joints_by_curvature(ints.m_a, ints.m_b, 2.0 * half,
                                               path.kappa_bound[ints.piece])

@@ -20,7 +20,8 @@ import numba
 import numpy as np
 
 __all__ = ['check_blends', 'arc_tables', 'arc_lengths', 'blend_points', 'parameters_of',
-           'path_points', 'kept_vertices', 'quintic_hulls']
+           'path_points', 'kept_vertices', 'quintic_hulls', 'measures', 'grid_certified',
+           'path_derivatives', 'controls', 'direct_points']
 
 # IEEE division (inf, NaN) as numpy's, not Python's ZeroDivisionError.
 _jit = numba.njit(cache=True, nogil=True, error_model='numpy')
@@ -198,15 +199,91 @@ def check_blends(b, t_in, t_out, sign, tolerance, weights, m5, shape_points, new
 
 @_jit
 def arc_tables(coeffs, cells, gl_x, gl_w):
-    """Arc length at u = k / cells, k = 0..cells, of each blend: (N, cells + 1) (m)."""
+    """Arc length at u = k / cells, k = 0..cells, of each blend: (N, cells + 1) (m).
+
+    The speeds at all Gauss-Legendre nodes of a blend first (a loop without
+    branches, which vectorises), then the sums of :func:`_cell_length`.
+    """
     n_blends = coeffs.shape[0]
+    nodes = len(gl_x)
     table = np.zeros((n_blends, cells + 1))
+    speeds = np.empty(cells * nodes)
     for n in range(n_blends):
+        for k in range(cells):
+            u0 = k / cells
+            u1 = (k + 1) / cells
+            for g in range(nodes):
+                speeds[k * nodes + g] = _speed(coeffs, n, u0 + (u1 - u0) * gl_x[g])
         total = 0.0
         for k in range(cells):
-            total += _cell_length(coeffs, n, k / cells, (k + 1) / cells, gl_x, gl_w)
+            cell = 0.0
+            for g in range(nodes):
+                cell += speeds[k * nodes + g] * gl_w[g]
+            total += ((k + 1) / cells - k / cells) * cell
             table[n, k + 1] = total
     return table
+
+
+@_jit
+def controls(half_a, half_b, t_in, t_out, arc, kappa_a, kappa_b):
+    """Blend control points (N, 6, 2) relative to the corner (blending's ``_controls``).
+
+    :param half_a: Length used on the incoming segment (m); ``half_b`` on
+        the outgoing one.
+    :param t_in: Incoming unit tangents (N, 2); ``t_out`` outgoing ones.
+    :param arc: The end speeds |dP/du| / 5 (m).
+    :param kappa_a: End curvatures (1/m) at the start; ``kappa_b`` at the end.
+    """
+    b = np.empty((len(half_a), 6, 2))
+    for k in range(len(half_a)):
+        ta = half_a[k]
+        tb = half_b[k]
+        ca = arc[k] / ta
+        cb = arc[k] / tb
+        bend_a = 1.25 * kappa_a[k] * (ca * ta) ** 2
+        bend_b = 1.25 * kappa_b[k] * (cb * tb) ** 2
+        ix, iy = t_in[k, 0], t_in[k, 1]
+        ox, oy = t_out[k, 0], t_out[k, 1]
+        b[k, 0, 0] = -ta * ix
+        b[k, 0, 1] = -ta * iy
+        b[k, 1, 0] = -ta * (1.0 - ca) * ix
+        b[k, 1, 1] = -ta * (1.0 - ca) * iy
+        b[k, 2, 0] = -ta * (1.0 - 2.0 * ca) * ix + bend_a * -iy
+        b[k, 2, 1] = -ta * (1.0 - 2.0 * ca) * iy + bend_a * ix
+        b[k, 3, 0] = tb * (1.0 - 2.0 * cb) * ox + bend_b * -oy
+        b[k, 3, 1] = tb * (1.0 - 2.0 * cb) * oy + bend_b * ox
+        b[k, 4, 0] = tb * (1.0 - cb) * ox
+        b[k, 4, 1] = tb * (1.0 - cb) * oy
+        b[k, 5, 0] = tb * ox
+        b[k, 5, 1] = tb * oy
+    return b
+
+
+@_jit
+def direct_points(joints, u, base, length, assembly):
+    """Tool points (N, 2) in {b} (m) of slider positions (N, 2) (m), NaN where none.
+
+    The closure of :func:`pkm_control.kinematics.direct_kinematics` without
+    its status.  :param u: Rail directions (2, 2).
+    """
+    out = np.empty((len(joints), 2))
+    for k in range(len(joints)):
+        cx = joints[k, 0] * u[0, 0]
+        cy = joints[k, 0] * u[0, 1]
+        dx = base + joints[k, 1] * u[1, 0]
+        dy = joints[k, 1] * u[1, 1]
+        ex = dx - cx
+        ey = dy - cy
+        dist = math.hypot(ex, ey)
+        half_sq = length * length - 0.25 * dist * dist
+        if not (half_sq >= 0.0 and dist > 0.0):
+            out[k, 0] = math.nan
+            out[k, 1] = math.nan
+            continue
+        scale = assembly * math.sqrt(half_sq) / dist
+        out[k, 0] = 0.5 * (cx + dx) - scale * ey
+        out[k, 1] = 0.5 * (cy + dy) + scale * ex
+    return out
 
 
 @_jit

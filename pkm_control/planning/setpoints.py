@@ -219,7 +219,10 @@ class SetpointPlacer(MachineStep):
         inner_zone, inner = self._zone_times(timed, offsets, inner, np.zeros(len(inner), bool))
         s = prof.state(inner_zone, inner)[0]
         planned_w = zone_geometry(path, zones, inner_zone, s).points
-        actual_b, _ = kin.direct_kinematics(self.geometry, q.reshape(-1, 2))
+        geom = self.geometry
+        actual_b = kernels.direct_points(np.ascontiguousarray(q.reshape(-1, 2)),
+                                         kin.rail_directions(geom), float(geom.base_length),
+                                         float(geom.strut_length), float(geom.assembly_mode))
         err = np.linalg.norm(self.work_area.to_base(planned_w) - actual_b, axis=1)
         err[~np.isfinite(err)] = np.inf
         span = self.geometry.joint_range
