@@ -18,10 +18,12 @@ and samples/s), timing (Timer.time and Timer.summary), setpoint placement
 sample_spacing (samples/s), and the straight target
 plan_target([0.2, 0.2], [0.6, 0.5], 0.1): p50/p99 of 200 runs.
 
-Peak memory: resource.getrusage maxrss of this process (the high-water mark
-of the resident set, all runs so far), and tracemalloc's peak of one extra
-run per path (Python and numpy allocations during Guard.plan; that run is
-not timed, tracemalloc slows allocation).
+Wall times, with the process's CPU time (time.process_time) next to them:
+on a shared machine the wall time includes waiting for a core.  Peak
+memory: resource.getrusage maxrss of this process (the high-water mark of
+the resident set, all runs so far), and tracemalloc's peak of one extra run
+per path (Python and numpy allocations during Guard.plan; that run is not
+timed, tracemalloc slows allocation).
 
     .venv/bin/python bench/plan_scale.py [--machine orthoglide] [--skip-million]
 """
@@ -70,6 +72,7 @@ class StageClock:
 
     def __init__(self, guard):
         self.times = {}
+        self.cpu = {}
         self.samples = 0
         self._originals = {name: getattr(guard_module, name) for name in self.MODULE_STAGES}
         for name, stage in self.MODULE_STAGES.items():
@@ -84,9 +87,10 @@ class StageClock:
 
     def _wrap(self, func, stage, after=None):
         def timed(*args, **kwargs):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             result = func(*args, **kwargs)
             self.times[stage] = self.times.get(stage, 0.0) + time.perf_counter() - start
+            self.cpu[stage] = self.cpu.get(stage, 0.0) + time.process_time() - cpu
             if after is not None:
                 after(result)
             return result
@@ -94,6 +98,7 @@ class StageClock:
 
     def reset(self):
         self.times = {}
+        self.cpu = {}
         self.samples = 0
 
     def unwrap(self):
@@ -106,9 +111,9 @@ def run_path(guard, clock, label, points):
     """Plan ``points`` (start = points[0]) and print the stage times and the verdict."""
     n = len(points) - 1
     clock.reset()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     verdict = guard.plan(points[0], points[1:], feed_rate=FEED)
-    total = time.perf_counter() - start
+    total, total_cpu = time.perf_counter() - start, time.process_time() - cpu
     setpoints = 0 if verdict.trajectory is None else len(verdict.trajectory.times)
     print(f'\n{label}: {n} segments, {verdict.path_length:.3f} m -> {verdict.code.value}'
           f' ({setpoints} setpoints, duration {verdict.duration:.3f} s, '
@@ -118,10 +123,13 @@ def run_path(guard, clock, label, points):
         if stage == 'check' and stage in clock.times:
             extra = (f'   {clock.samples} samples, '
                      f'{clock.samples / clock.times[stage] / 1e6:.2f} M samples/s')
-        print(f'  {stage:16s} {clock.times.get(stage, math.nan):8.3f} s{extra}')
-    print(f'  {"rest of plan":16s} {total - sum(clock.times.values()):8.3f} s   '
-          f'(sample counts, measures seen, the verdict)')
-    print(f'  {"total plan":16s} {total:8.3f} s   {n / total:,.0f} segments/s')
+        print(f'  {stage:16s} {clock.times.get(stage, math.nan):8.3f} s '
+              f'(cpu {clock.cpu.get(stage, math.nan):7.3f} s){extra}')
+    print(f'  {"rest of plan":16s} {total - sum(clock.times.values()):8.3f} s '
+          f'(cpu {total_cpu - sum(clock.cpu.values()):7.3f} s)   (sample counts, measures '
+          f'seen, the verdict)')
+    print(f'  {"total plan":16s} {total:8.3f} s (cpu {total_cpu:7.3f} s)   '
+          f'{n / total:,.0f} segments/s')
     tracemalloc.start()
     guard.plan(points[0], points[1:], feed_rate=FEED)
     peak = tracemalloc.get_traced_memory()[1]

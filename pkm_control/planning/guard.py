@@ -75,6 +75,25 @@ class Guard:
         self.timer = Timer(config, self.geometry, self.work_area)
         self.setpoints = SetpointPlacer(config, self.geometry, self.work_area)
 
+    def warm_up(self) -> Verdict:
+        """Plan a short blended zigzag at the work area's centre once, and forget it.
+
+        The geometry kernels (:mod:`~pkm_control.planning.geometry_kernels`)
+        compile on their first call, or load from numba's disk cache: a few
+        tenths of a second once per process.  A node calls this at start-up
+        so that its first request does not pay for it.
+
+        :return: The zigzag's :class:`Verdict` (whatever it is: only the
+            calls matter).
+        """
+        w, h = self.work_area.width, self.work_area.height
+        step = 1e-3 * min(w, h)
+        # Turns of 33 deg (blended, below blend_max_angle's default) and an end stop.
+        zigzag = np.array([[0.5 * w + k * step, 0.5 * h + 0.3 * (k % 2) * step]
+                           for k in range(1, 6)])
+        blended = Guard(self.machine, self.config.replace(blend_tolerance=0.1 * step))
+        return blended.plan([0.5 * w, 0.5 * h], zigzag)
+
     def tool_state(self, joints) -> ToolState:
         """Direct kinematics of slider positions ``joints`` (2,) (m) and the measures there."""
         return tool_state(self.geometry, self.work_area, joints)
