@@ -276,7 +276,7 @@ class BlendedPath:
         """
         piece = np.asarray(piece, dtype=np.int64)
         lengths = self.lengths[piece]
-        local = np.clip(np.asarray(local, dtype=float), 0.0, lengths)
+        local = np.minimum(np.maximum(np.asarray(local, dtype=float), 0.0), lengths)
         n = len(piece)
         kappa = np.zeros(n)
         kappa_s = np.zeros(n)
@@ -321,7 +321,7 @@ class BlendedPath:
         exactly at the piece's end points.
         """
         piece = np.asarray(piece, dtype=np.int64)
-        u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+        u = np.minimum(np.maximum(np.asarray(u, dtype=float), 0.0), 1.0)
         cell = np.minimum(np.floor(u * ARC_CELLS), ARC_CELLS - 1)
         # At the table's own points the Gauss-Legendre part is exactly 0.
         local = self.tables[piece, cell.astype(np.int64)] + kernels.arc_lengths(
@@ -348,9 +348,9 @@ class BlendedPath:
         clipped to [first, last].
         """
         piece = np.searchsorted(self.offsets, u, side='left') - 1
-        piece = np.clip(piece, 0, self.count - 1)
+        piece = np.minimum(np.maximum(piece, 0), self.count - 1)
         if first is not None:
-            piece = np.clip(piece, first, last)
+            piece = np.minimum(np.maximum(piece, first), last)
         return piece
 
 
@@ -501,7 +501,7 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
         corner[is_blend] = ends[vb[i]]
         coeffs_all[is_blend] = coeffs[i]
         control[is_blend] = b[i]
-        table[is_blend] = kernels.arc_tables(coeffs[i], ARC_CELLS, _GL_X, _GL_W)
+        kernels.arc_tables(coeffs, i, is_blend, table, _GL_X, _GL_W)
         length[is_blend] = table[is_blend, -1]
         dev[is_blend] = deviation[i]
         kmax_all[is_blend] = kmax[i]

@@ -151,11 +151,18 @@ def check_blends(b, t_in, t_out, sign, tolerance, weights, m5, shape_points, new
                 coeffs[n, m, j] = total
         # Branch-free sampling (it vectorises), then the reductions: numpy's
         # argmin (the first NaN, else the first smallest) and max (NaN if any).
+        c0x, c1x, c2x, c3x, c4x, c5x = (coeffs[n, 0, 0], coeffs[n, 1, 0], coeffs[n, 2, 0],
+                                        coeffs[n, 3, 0], coeffs[n, 4, 0], coeffs[n, 5, 0])
+        c0y, c1y, c2y, c3y, c4y, c5y = (coeffs[n, 0, 1], coeffs[n, 1, 1], coeffs[n, 2, 1],
+                                        coeffs[n, 3, 1], coeffs[n, 4, 1], coeffs[n, 5, 1])
         for k in range(shape_points):
             u = k / last
-            px, py = _p0(coeffs, n, u)
-            d1x, d1y = _p1(coeffs, n, u)
-            d2x, d2y = _p2(coeffs, n, u)
+            px = ((((c5x * u + c4x) * u + c3x) * u + c2x) * u + c1x) * u + c0x
+            py = ((((c5y * u + c4y) * u + c3y) * u + c2y) * u + c1y) * u + c0y
+            d1x = (((5.0 * c5x * u + 4.0 * c4x) * u + 3.0 * c3x) * u + 2.0 * c2x) * u + c1x
+            d1y = (((5.0 * c5y * u + 4.0 * c4y) * u + 3.0 * c3y) * u + 2.0 * c2y) * u + c1y
+            d2x = ((20.0 * c5x * u + 12.0 * c4x) * u + 6.0 * c3x) * u + 2.0 * c2x
+            d2y = ((20.0 * c5y * u + 12.0 * c4y) * u + 6.0 * c3y) * u + 2.0 * c2y
             dist_sq[k] = px * px + py * py
             speed = math.sqrt(d1x * d1x + d1y * d1y)
             kappa[k] = abs(d1x * d2y - d1y * d2x) / (speed * speed * speed)
@@ -198,30 +205,42 @@ def check_blends(b, t_in, t_out, sign, tolerance, weights, m5, shape_points, new
 
 
 @_jit
-def arc_tables(coeffs, cells, gl_x, gl_w):
-    """Arc length at u = k / cells, k = 0..cells, of each blend: (N, cells + 1) (m).
+def arc_tables(coeffs, source, target, table, gl_x, gl_w):
+    """Arc length at u = k / cells, k = 0..cells, of blends: into rows of ``table`` (m).
 
-    The speeds at all Gauss-Legendre nodes of a blend first (a loop without
-    branches, which vectorises), then the sums of :func:`_cell_length`.
+    Row target[k] of ``table`` (P, cells + 1) gets the table of blend
+    source[k] of ``coeffs``.  The speeds at all Gauss-Legendre nodes of a
+    blend first, from the coefficients held in locals (a loop without
+    branches or loads, which vectorises), then the sums of
+    :func:`_cell_length`.
     """
-    n_blends = coeffs.shape[0]
+    cells = table.shape[1] - 1
     nodes = len(gl_x)
-    table = np.zeros((n_blends, cells + 1))
+    at = np.empty(cells * nodes)
+    for k in range(cells):
+        u0 = k / cells
+        u1 = (k + 1) / cells
+        for g in range(nodes):
+            at[k * nodes + g] = u0 + (u1 - u0) * gl_x[g]
     speeds = np.empty(cells * nodes)
-    for n in range(n_blends):
-        for k in range(cells):
-            u0 = k / cells
-            u1 = (k + 1) / cells
-            for g in range(nodes):
-                speeds[k * nodes + g] = _speed(coeffs, n, u0 + (u1 - u0) * gl_x[g])
+    for row in range(len(source)):
+        n = source[row]
+        x5, x4, x3, x2, x1 = (5.0 * coeffs[n, 5, 0], 4.0 * coeffs[n, 4, 0],
+                              3.0 * coeffs[n, 3, 0], 2.0 * coeffs[n, 2, 0], coeffs[n, 1, 0])
+        y5, y4, y3, y2, y1 = (5.0 * coeffs[n, 5, 1], 4.0 * coeffs[n, 4, 1],
+                              3.0 * coeffs[n, 3, 1], 2.0 * coeffs[n, 2, 1], coeffs[n, 1, 1])
+        for j in range(cells * nodes):
+            u = at[j]
+            x = (((x5 * u + x4) * u + x3) * u + x2) * u + x1
+            y = (((y5 * u + y4) * u + y3) * u + y2) * u + y1
+            speeds[j] = math.sqrt(x * x + y * y)
         total = 0.0
         for k in range(cells):
             cell = 0.0
             for g in range(nodes):
                 cell += speeds[k * nodes + g] * gl_w[g]
             total += ((k + 1) / cells - k / cells) * cell
-            table[n, k + 1] = total
-    return table
+            table[target[row], k + 1] = total
 
 
 @_jit

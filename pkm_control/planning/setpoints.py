@@ -173,14 +173,15 @@ class SetpointPlacer(MachineStep):
         last zone for the end), so that a stop is exactly its zone's start.
         """
         count = len(offsets) - 1
-        zone = np.clip(np.searchsorted(offsets, times, side='right') - 1, 0, count - 1)
+        zone = np.minimum(np.maximum(np.searchsorted(offsets, times, side='right') - 1, 0),
+                          count - 1)
         # A stop lies on a zone start (up to TIME_QUANTUM): the nearest one.
-        nearest = np.clip(np.searchsorted(offsets, times - 0.5 * TIME_QUANTUM), 0, count)
+        nearest = np.minimum(np.searchsorted(offsets, times - 0.5 * TIME_QUANTUM), count)
         stop_zone = np.minimum(nearest, count - 1)
         zone = np.where(fixed, stop_zone, zone)
         local = np.where(fixed & (nearest == count), timed.profiles.durations.sum(axis=1)[-1],
                          np.where(fixed, 0.0, times - offsets[zone]))
-        return zone, np.clip(local, 0.0, offsets[zone + 1] - offsets[zone])
+        return zone, np.minimum(np.maximum(local, 0.0), offsets[zone + 1] - offsets[zone])
 
     def _knot_rates(self, path, timed, offsets, times, fixed):
         """The timed motion's :class:`~pkm_control.planning.timing.JointRates` at the setpoints.
