@@ -122,7 +122,8 @@ def run_path(guard, clock, label, points):
         extra = ''
         if stage == 'check' and stage in clock.times:
             extra = (f'   {clock.samples} samples, '
-                     f'{clock.samples / clock.times[stage] / 1e6:.2f} M samples/s')
+                     f'{clock.samples / clock.times[stage] / 1e6:.2f} M samples/s '
+                     f'(cpu {clock.samples / clock.cpu[stage] / 1e6:.2f})')
         print(f'  {stage:16s} {clock.times.get(stage, math.nan):8.3f} s '
               f'(cpu {clock.cpu.get(stage, math.nan):7.3f} s){extra}')
     print(f'  {"rest of plan":16s} {total - sum(clock.times.values()):8.3f} s '
@@ -148,11 +149,12 @@ def check_rate(machine, points, spacing):
                                             1e-9 * machine.geometry.strut_length)
     path = guard_module.blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
     per_piece = np.maximum(1, np.ceil(path.lengths / spacing)).astype(np.int64)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     offence, measures = guard.certifier.check(path, per_piece)
-    elapsed = time.perf_counter() - start
+    elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
     print(f'  check alone, sample_spacing {spacing:g} m: {len(measures)} samples in '
-          f'{elapsed:.3f} s = {len(measures) / elapsed / 1e6:.2f} M samples/s'
+          f'{elapsed:.3f} s = {len(measures) / elapsed / 1e6:.2f} M samples/s (cpu '
+          f'{cpu:.3f} s = {len(measures) / cpu / 1e6:.2f} M samples/s)'
           f' ({"admitted" if offence is None else offence.code.value})')
 
 
@@ -190,9 +192,9 @@ def main():
     guard = Guard(machine, GuardConfig(**LAMBDA, blend_tolerance=BLEND,
                                        max_samples=50_000_000, max_setpoints=10_000_000))
     start = time.perf_counter()
-    guard.plan_path([0.2, 0.2], spiral(machine, 50)[1:], FEED)
-    print(f'{args.machine}: first plan in the process (imports done, compiled kernels '
-          f'loaded): {time.perf_counter() - start:.3f} s')
+    guard.warm_up()
+    print(f'{args.machine}: Guard.warm_up (loads or compiles the geometry kernels once per '
+          f'process): {time.perf_counter() - start:.3f} s')
     p50, p99, stages = target_times(machine)
     print(f'plan_target([0.2, 0.2], [0.6, 0.5], 0.1): p50 {p50:.2f} ms, p99 {p99:.2f} ms '
           f'(200 runs); stage p50 (ms): '

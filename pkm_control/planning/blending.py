@@ -170,15 +170,15 @@ def _recheck_blends(b, t_in, t_out, sign, tolerance, previous=None):
 
     ``previous`` is (control points, results) of an earlier call on the same
     corners: a blend whose control points are unchanged has the same results
-    (the checks are per blend), so only the changed ones are checked again.
+    (the checks are per blend), so only the changed ones are checked again,
+    and their rows of the previous results are overwritten.
 
     :return: (control points, the results of :func:`_check_blends`).
     """
     if previous is None:
         return b, _check_blends(b, t_in, t_out, sign, tolerance)
-    old_b, old = previous
+    old_b, results = previous
     changed = np.flatnonzero((b != old_b).any(axis=(1, 2)))
-    results = tuple(x.copy() for x in old)
     if len(changed):
         for out, new in zip(results, _check_blends(b[changed], t_in[changed], t_out[changed],
                                                    sign[changed], tolerance)):
@@ -492,20 +492,15 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
     coeffs_all = np.zeros((count, 6, 2))
     control = np.zeros((count, 6, 2))
     table = np.zeros((count, ARC_CELLS + 1))
-    dev = np.zeros(count)
-    kmax_all = np.zeros(count)
-    kbound_all = np.zeros(count)
+    dev, kmax_all, kbound_all = blend_measures = np.zeros((3, count))
     is_blend = np.flatnonzero(kind == BLEND)
     if len(is_blend):
         i = blend_index[is_blend]
-        corner[is_blend] = ends[vb[i]]
-        coeffs_all[is_blend] = coeffs[i]
-        control[is_blend] = b[i]
+        kernels.scatter_blends(i, is_blend, np.ascontiguousarray(ends[vb]), coeffs, b,
+                               np.stack([deviation, kmax, kbound]), corner, coeffs_all,
+                               control, blend_measures)
         kernels.arc_tables(coeffs, i, is_blend, table, _GL_X, _GL_W)
         length[is_blend] = table[is_blend, -1]
-        dev[is_blend] = deviation[i]
-        kmax_all[is_blend] = kmax[i]
-        kbound_all[is_blend] = kbound[i]
     stop[-1] = True
     offset = np.concatenate([[0.0], np.cumsum(length)[:-1]])
     return BlendedPath(kind=kind, poses=poses[segment], starts=start,

@@ -657,3 +657,25 @@ def path_derivatives(points, tangents, kappa, kappa_s, curved, u, base, length, 
             out2[k, i] = d2
             out3[k, i] = d3
     return out0, out1, out2, out3
+
+
+@_jit
+def scatter_blends(source, target, corners, coeffs, controls, measures, corners_out,
+                   coeffs_out, controls_out, measures_out):
+    """Blend rows source[k] into piece rows target[k] (the assembly of the executed path).
+
+    :param corners: Corner per blend (B, 2); ``coeffs``, ``controls`` (B, 6, 2);
+        ``measures`` (3, B) (deviation, sampled and bounded curvature).
+    :param corners_out: Per piece (P, 2), and so on: written in place.
+    """
+    for k in range(len(source)):
+        n = source[k]
+        p = target[k]
+        corners_out[p, 0] = corners[n, 0]
+        corners_out[p, 1] = corners[n, 1]
+        for i in range(6):
+            for j in range(2):
+                coeffs_out[p, i, j] = coeffs[n, i, j]
+                controls_out[p, i, j] = controls[n, i, j]
+        for m in range(3):
+            measures_out[m, p] = measures[m, n]
