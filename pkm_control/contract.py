@@ -138,8 +138,6 @@ class GuardKey:
     PARALLEL_DISTANCE_MIN = 'parallel_distance_min'
     SERIAL_DISTANCE_MIN = 'serial_distance_min'
     FEED_RATE = 'feed_rate'
-    PLANNING = 'planning'               # a request is being planned (on the worker thread)
-    WINDOWS_PENDING = 'windows_pending'  # windows of the running motion not published yet
     FEED_RATE_REQUESTED = 'feed_rate_requested'
     FEED_LIMITED = 'feed_limited'
     LIMITING = 'limiting'
