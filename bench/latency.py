@@ -8,13 +8,19 @@ plugin's :class:`~pkm_control.tools.testing.NodeSet`, then:
    has ended, and measures from the publish to the first ``joint_commands``
    sample whose position differs from the one before by more than 1e-9 m:
    received by this client (monotonic clock), and by its header stamp (the
-   control cycle it belongs to, ROS time); p50 / p99 / max in ms;
+   control cycle it belongs to, ROS time); p50 / p99 / max in ms; and the
+   split seen by this client: publish -> the first ``joint_setpoints``
+   window received (ik_node's part, two DDS hops included), that window ->
+   the first moving command (trajectory_node's part, with the wait for the
+   control cycle), publish -> ``guard_status`` (published after the
+   window); the first target's figure on its own (ik_node's first request);
 2. publishes a spiral of ``--chords`` chords of about 1 mm on ``tool_path``
    and, from the publish until its verdict, measures the ``tool_state`` rate
    (messages per second and the longest gap) and ``ik_node/get_parameters``
    round trips, called back to back; then stops the motion (``~/stop``).
 
     .venv/bin/python bench/latency.py [--targets 50] [--step 0.005] [--chords 20000]
+    .venv/bin/python bench/latency.py --chords 0   # the targets only
 
 Prints figures, asserts nothing.  The machine is shared: figures vary with
 the load.
@@ -63,6 +69,22 @@ def stamp_seconds(stamp):
     return stamp.sec + 1e-9 * stamp.nanosec
 
 
+class Arrivals:
+    """Receipt times (monotonic s) of the messages on one topic, and the last message."""
+
+    def __init__(self, client, msg_type, topic, qos):
+        self.times, self.last = [], None
+        client.node.create_subscription(msg_type, topic, self._on, qos)
+
+    def _on(self, msg):
+        self.times.append(time.monotonic())
+        self.last = msg
+
+    def first_after(self, since):
+        """The first receipt at or after ``since`` (monotonic s), or None."""
+        return next((t for t in self.times if t >= since), None)
+
+
 class Stream:
     """joint_commands as (receipt monotonic s, header stamp s, (rho1, rho2)), kept in a list."""
 
@@ -93,8 +115,18 @@ class Stream:
 
 
 def target_latency(cell, stream, count, step):
+    from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import PointStamped
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pkm_control.ros.common import SETPOINT_QOS, STATUS_QOS
     client = cell.client
+    setpoints = Arrivals(client, JointTrajectory, Topic.JOINT_SETPOINTS, SETPOINT_QOS)
+    verdicts = Arrivals(client, DiagnosticStatus, Topic.GUARD_STATUS, STATUS_QOS)
+    split = {'ik_node (publish -> joint_setpoints received)': [],
+             'trajectory_node (joint_setpoints -> first moving command)': [],
+             'publish -> guard_status received': []}
+    missed_codes = []
     publisher = client.publisher(PointStamped, Topic.TOOL_TARGET, 10)
     area = cell.machine.work_area
     centre = np.array([0.5 * area.width, 0.5 * area.height])
@@ -115,11 +147,23 @@ def target_latency(cell, stream, count, step):
         if not wait_for(lambda: found.append(stream.first_move_after(mark)) or found[-1],
                         5.0, 0.0005):
             missed += 1
+            last = verdicts.last
+            missed_codes.append('no guard_status' if last is None else
+                                next((kv.value for kv in last.values if kv.key == 'code'), '?'))
             continue
         entry = found[-1]
         received.append(entry[0] - published)
         stamped.append(entry[1] - now_ros)
-    return received, stamped, missed
+        window = setpoints.first_after(published)
+        wait_for(lambda: verdicts.first_after(published) is not None, 1.0, 0.0005)
+        answered = verdicts.first_after(published)
+        if window is not None:
+            split['ik_node (publish -> joint_setpoints received)'].append(window - published)
+            split['trajectory_node (joint_setpoints -> first moving command)'].append(
+                entry[0] - window)
+        if answered is not None:
+            split['publish -> guard_status received'].append(answered - published)
+    return received, stamped, missed, split, missed_codes
 
 
 def spiral(count, chord=1e-3, centre=(0.5, 0.5), r0=0.05):
@@ -198,12 +242,21 @@ def main():
         wait_for(lambda: len(stream.entries) > 50, 10.0)
         print(f'{args.machine} node set, {os.cpu_count()} cores, load average '
               f'{os.getloadavg()[0]:.2f}')
-        received, stamped, missed = target_latency(cell, stream, args.targets, args.step)
+        received, stamped, missed, split, missed_codes = target_latency(
+            cell, stream, args.targets, args.step)
         print(f'tool_target published -> first moving joint_commands sample '
               f'({args.targets} targets, {args.step * 1e3:g} mm back and forth'
-              f'{f", {missed} without a moving command in 5 s" if missed else ""}):')
+              f'{f", {missed} without a moving command in 5 s" if missed else ""}'
+              f'{f" (guard_status codes {sorted(set(missed_codes))})" if missed else ""}):')
         print('  ' + summary('received by this client', received))
         print('  ' + summary("by the command's stamp (its control cycle)", stamped))
+        if received:
+            print(f'  the first target after start-up: {1e3 * received[0]:.2f} ms')
+        print('  split, as this client receives the messages:')
+        for label, values in split.items():
+            print('    ' + summary(label, values))
+        if args.chords <= 0:
+            return
         verdict, verdict_after, window, gaps, round_trips = large_path(cell, args.chords)
         print(f'while a {args.chords}-chord path is checked ({verdict_after:.3f} s to its '
               f'verdict: {verdict.get("verdict")} {verdict.get("code")}, '

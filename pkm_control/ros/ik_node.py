@@ -7,11 +7,15 @@ frame_id) or the base frame (``base_frame``, transformed), plus
 reliable and best-effort publishers both match) and ``trajectory_status``.
 Every target or path is checked as a whole by :class:`pkm_control.planning.Guard`
 from the current tool position (direct kinematics of the latest
-``joint_states``), on a worker thread (:class:`~pkm_control.ros.ik_motion.PlanWorker`),
-one request at a time, so that feedback, ``tool_state``, ``/diagnostics`` and
-the parameter services keep their rates while a long path is planned; the
-result comes back to the executor thread through a guard condition and is
-published from there.  Exactly one ``guard_status``
+``joint_states``), one request at a time.  A path message of more than
+``INLINE_REQUEST`` bytes (about 50 poses) is planned on a worker thread
+(:class:`~pkm_control.ros.ik_motion.PlanWorker`), so that feedback,
+``tool_state``, ``/diagnostics`` and the parameter services keep their
+rates while a long path is planned; the result comes back to the executor
+thread through a guard condition and is published from there.  A target or
+a smaller path plans in a few ms, less than the hand-off costs: it is
+planned in the subscription's callback.  The windows go out first, then
+``guard_status``, then the log line.  Exactly one ``guard_status``
 (diagnostic_msgs/DiagnosticStatus, reliable, transient local) answers each
 request, with the verdict's keys (see
 :meth:`pkm_control.planning.Verdict.key_values`), ``sequence``, ``plan_time``
@@ -120,6 +124,11 @@ REQUEST_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 WINDOW_PARAMETERS = ('window_duration', 'window_lead', 'window_max_knots')
 LARGE_REQUEST = 1_000_000  # bytes: a plan of more is announced in the log when it starts
+# A target, or a path message of at most this many bytes (about 50 poses),
+# is planned on the executor thread: it plans in a few ms, less than the
+# hand-off to the worker and back costs the executor in wake-ups, and
+# feedback waits no longer than that.
+INLINE_REQUEST = 4096
 
 
 def _now():
@@ -290,6 +299,11 @@ class IkNode(Node):
         self.create_timer(1.0 / values['tool_state_rate'], self._publish_tool_state)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
 
+        # The compiled kernels load now, before the node reports anything,
+        # so that the first request does not pay for them.
+        warm_up_began = time.perf_counter()
+        self.guard.warm_up()
+        warm_up_time = time.perf_counter() - warm_up_began
         log = self.get_logger()
         log.info(f'machine {self.machine.describe()}')
         cfg = self.guard.config
@@ -304,7 +318,7 @@ class IkNode(Node):
                  f'{list(cfg.max_joint_acceleration)} j {list(cfg.max_joint_jerk)}, '
                  f'{blending}; frames {self.workpiece_frame!r} (workpiece), '
                  f'{self.base_frame!r} (base); joints {self.joint_names}; windows '
-                 f'{self._windows_text()}')
+                 f'{self._windows_text()}; kernels loaded in {warm_up_time:.3f} s')
         self._check_work_area()
 
     # ------------------------------------------------------------ feedback
@@ -384,6 +398,9 @@ class IkNode(Node):
             began = time.perf_counter()
             verdict, windows, poses = plan_request(convert, msg, context)
             return PlanResult(sequence, verdict, windows, time.perf_counter() - began, poses)
+        if not isinstance(msg, bytes) or len(msg) <= INLINE_REQUEST:
+            self._answer(job())
+            return
         self.planning = (sequence, kind)
         self.worker.submit(job)
         if isinstance(msg, bytes) and len(msg) > LARGE_REQUEST:

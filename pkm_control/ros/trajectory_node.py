@@ -97,6 +97,9 @@ class TrajectoryNode(Node):
         self.create_service(Trigger, '~/resume', self._on_resume)
         self._command_msg = JointState(name=list(self.joint_names))
         self._last_state = None
+        # After an accepted setpoint: (logger method, text), emitted, and the
+        # follower's deferred work done, once the next commands are out.
+        self._after_accept = None
         self._ruckig_recoveries_logged = 0
         # One timer: every executor wake-up rebuilds the wait set from all
         # entities, so fewer timers cost less at 1 kHz.
@@ -172,6 +175,10 @@ class TrajectoryNode(Node):
             self.command_publisher.publish(msg)
         if self.follower.take_changed() or now_ns >= self._next_status_ns:
             self._publish_status(now_ns=now_ns)
+        if self._after_accept is not None:
+            log, self._after_accept = self._after_accept, None
+            log[0](log[1])
+            self.follower.complete()
         if now_ns >= self._next_diagnostics_ns:
             self._next_diagnostics_ns = now_ns + int(DIAGNOSTICS_PERIOD * 1e9)
             self._timing = self._timing_values()
@@ -199,13 +206,16 @@ class TrajectoryNode(Node):
         verdict = self.follower.submit(self._now(), list(msg.joint_names), times, positions,
                                        velocities, start, accelerations=accelerations)
         if verdict.ok:
+            # The next tick publishes the commands first, then trajectory_status
+            # (the state changed) and this line: neither delays the motion.
             if times[0] > 0.0:
-                self.get_logger().debug(f'appended {len(points)} setpoints, path time '
-                                        f'{times[0]:.3f} to {times[-1]:.3f} s')
+                self._after_accept = (self.get_logger().debug,
+                                      f'appended {len(points)} setpoints, path time '
+                                      f'{times[0]:.3f} to {times[-1]:.3f} s')
             else:
-                self.get_logger().info(f'following {len(points)} setpoints over '
-                                       f'{times[-1]:.3f} s')
-            self._publish_status()
+                self._after_accept = (self.get_logger().info,
+                                      f'following {len(points)} setpoints over '
+                                      f'{times[-1]:.3f} s')
         else:
             text = f'joint_setpoints refused: {verdict.code}: {verdict.reason}'
             self.get_logger().warn(text)

@@ -76,18 +76,48 @@ class SegmentPeaks:
     """Per-segment peaks |q'|, |q''|, |q'''| of a setpoint, and their suffix maxima.
 
     :param peaks: (3, M, 2) array: quantity (velocity m/s, acceleration
-        m/s^2, jerk m/s^3), segment, joint.
+        m/s^2, jerk m/s^3), segment, joint; or a callable giving it, called
+        when the peaks are first needed (:meth:`resolve`).
     :param times: The knot times (s), M + 1.
     :param jumps: Optional (M - 1, 2) acceleration jumps at interior knots
         (m/s^2) of a C1 (cubic) setpoint; None for a C2 one.
+    :param hull: Optional (3, M, 2) bounds never below the peaks (the
+        Bernstein hulls: cheaper, looser), for :func:`limit_verdict`.
     """
 
-    def __init__(self, peaks, times, jumps=None):
-        self.peaks = np.asarray(peaks, dtype=float)
+    def __init__(self, peaks, times, jumps=None, hull=None):
+        self._source = peaks
+        self._peaks = self._suffix = None
         self.times = list(times)
         self.jumps = jumps
-        # suffix[:, i] = max over segments i.. (the whole rest of the setpoint).
-        self.suffix = np.maximum.accumulate(self.peaks[:, ::-1], axis=1)[:, ::-1].copy()
+        self.hull = hull
+        if not callable(peaks):
+            self.resolve()
+
+    @property
+    def ready(self) -> bool:
+        """True once the peaks are computed."""
+        return self._peaks is not None
+
+    def resolve(self) -> None:
+        """Compute the peaks (if given as a callable) and their suffix maxima, once."""
+        if self._peaks is None:
+            source = self._source
+            self._peaks = np.asarray(source() if callable(source) else source, dtype=float)
+            # suffix[:, i] = max over segments i.. (the whole rest of the setpoint).
+            self._suffix = np.maximum.accumulate(self._peaks[:, ::-1], axis=1)[:, ::-1].copy()
+
+    @property
+    def peaks(self) -> np.ndarray:
+        """(3, M, 2) peaks (computed on first use)."""
+        self.resolve()
+        return self._peaks
+
+    @property
+    def suffix(self) -> np.ndarray:
+        """(3, M, 2): suffix[:, i] = the peaks over segments i to the end."""
+        self.resolve()
+        return self._suffix
 
     def segment(self, tau: float) -> int:
         """Index of the segment containing setpoint time ``tau`` (s), clamped."""
@@ -110,12 +140,14 @@ def segment_peaks(setpoint) -> SegmentPeaks:
     """The peaks of ``setpoint`` (a SetpointTrajectory), per segment.
 
     Uses the setpoint's own ``segment_peaks()`` ((3, M, 2) array) when it has
-    one (the quintic setpoints); otherwise the cubic Hermite of the knots:
-    |q'| at the ends and the vertex, |q''| at the ends, |q'''| constant.
+    one (the quintic setpoints), computed when first needed, with its
+    ``hull_peaks()`` for :func:`limit_verdict`; otherwise the cubic Hermite
+    of the knots: |q'| at the ends and the vertex, |q''| at the ends, |q'''|
+    constant.
     """
     own = getattr(setpoint, 'segment_peaks', None)
     if own is not None:
-        return SegmentPeaks(own(), setpoint.times)
+        return SegmentPeaks(own, setpoint.times, hull=setpoint.hull_peaks())
     t = np.asarray(setpoint.times, dtype=float)
     q = np.asarray(setpoint.positions, dtype=float)
     v = np.asarray(setpoint.velocities, dtype=float)
@@ -144,11 +176,15 @@ def limit_verdict(config, peaks: SegmentPeaks) -> Outcome:
 
     A peak above the limit times (1 + LIMIT_ALLOWANCE) is refused; so is,
     for a cubic setpoint, a jump in acceleration at a knot larger than the
-    jerk limit can make in one control period.
+    jerk limit can make in one control period.  Hull bounds (``peaks.hull``)
+    within the limits settle it without computing the peaks.
     """
     limits = config.limits
     bounds = (limits.max_velocity, limits.max_acceleration, limits.max_jerk)
     grace = 1.0 + LIMIT_ALLOWANCE
+    if peaks.hull is not None and peaks.jumps is None and not peaks.ready:
+        if (peaks.hull.max(axis=1) <= np.asarray(bounds, dtype=float) * grace).all():
+            return OK
     for k, (quantity, bound) in enumerate(zip(QUANTITIES, bounds)):
         for j, name in enumerate(config.joint_names):
             values = peaks.peaks[k, :, j]

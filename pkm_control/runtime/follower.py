@@ -191,6 +191,18 @@ class TrajectoryFollower:
         """Play ``setpoint`` as a new motion, joined from the command first (SetpointIntake)."""
         return self.setpoints.start(setpoint, now, peaks)
 
+    def complete(self) -> None:
+        """Compute what a new setpoint's start deferred: its exact segment peaks.
+
+        Its limit check passed on the peaks' hull bounds
+        (:func:`~pkm_control.runtime.feed.limit_verdict`), so that its first
+        commands did not wait for the Bernstein halvings; a change of the
+        feed scale needs the peaks and would compute them then, inside a
+        control cycle.  Call this after a cycle's commands are out.
+        """
+        if self.playback.peaks is not None:
+            self.playback.peaks.resolve()
+
     def stop(self, now: float) -> Outcome:
         """Stop along the path (scale to 0), then hold; setpoints refused until :meth:`reset`.
 

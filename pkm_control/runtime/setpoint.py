@@ -16,15 +16,17 @@ and a reason naming the point.
 from __future__ import annotations
 
 import bisect
+import functools
 import itertools
 import math
 from typing import Sequence
 
 import numpy as np
 
-from pkm_control.interpolation import (cubic_coefficients, hermite_extrema, hermite_point,
-                                       quintic_coefficients, quintic_extrema, quintic_point,
-                                       segment_peaks)
+from pkm_control.interpolation import (RANGE_SLACK, cubic_coefficients,
+                                       derivative_coefficients, hermite_extrema, hermite_point,
+                                       polynomial_range, quintic_coefficients, quintic_extrema,
+                                       quintic_point)
 from pkm_control.outcome import OK, CommonCode, Outcome
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import FollowerConfig
@@ -172,20 +174,70 @@ class SetpointTrajectory:
 
         Units m/s, m/s^2, m/s^3.
         Bounds never below the true peaks and at most RANGE_SLACK of the
-        segment's scale above them
-        (:func:`~pkm_control.interpolation.segment_peaks`); computed once,
-        vectorised.  A single knot has one segment of zeros.
+        segment's scale above them, as
+        :func:`~pkm_control.interpolation.segment_peaks` gives them;
+        computed once (:func:`_segment_peaks`).  A single knot has one
+        segment of zeros.
         """
         if self._peaks is None:
             if len(self.times) < 2:
                 self._peaks = np.zeros((3, 1, 2))
             else:
-                self._peaks = segment_peaks(self.coefficients(), np.diff(self.times))
+                self._peaks = _segment_peaks(self.coefficients(), np.diff(self.times))
         return self._peaks
+
+    def hull_peaks(self) -> np.ndarray:
+        """(3, M, 2) bounds never below :meth:`segment_peaks`: the Bernstein hulls, no halving.
+
+        On [0, 1] a polynomial lies within the hull of its Bernstein
+        coefficients, so the largest |coefficient| bounds it: a few matrix
+        products, for a limit check that the setpoint passes with room.
+        """
+        if len(self.times) < 2:
+            return np.zeros((3, 1, 2))
+        return _hull_peaks(self.coefficients(), np.diff(self.times))
 
     def peak_rates(self) -> np.ndarray:
         """(3, 2): the whole setpoint's peak |velocity|, |acceleration|, |jerk| per joint."""
         return self.segment_peaks().max(axis=1)
+
+
+def _hull_peaks(c, h) -> np.ndarray:
+    """(3, M, 2) max |Bernstein coefficient| of each derivative of ``c`` (6, M, 2) over ``h``."""
+    h = np.asarray(h, dtype=float)[:, None]
+    hulls = []
+    for order in (1, 2, 3):
+        d = derivative_coefficients(c, order) / h ** order
+        hulls.append(np.abs(np.tensordot(_bernstein_matrix(len(d) - 1), d, 1)).max(axis=0))
+    return np.stack(hulls)
+
+
+@functools.lru_cache(maxsize=None)
+def _bernstein_matrix(n: int) -> np.ndarray:
+    """(n + 1, n + 1): power-basis coefficients to Bernstein coefficients over [0, 1]."""
+    return np.array([[math.comb(i, k) / math.comb(n, k) if k <= i else 0.0
+                      for k in range(n + 1)] for i in range(n + 1)])
+
+
+def _segment_peaks(c, h) -> np.ndarray:
+    """(3, M, 2) peak |v|, |a|, |j| of segments with coefficients ``c`` (6, M, 2) over ``h`` (s).
+
+    The bounds of :func:`~pkm_control.interpolation.segment_peaks` (each
+    derivative's :func:`~pkm_control.interpolation.polynomial_range` with
+    RANGE_SLACK of its own scale), found in one subdivision for the three
+    derivatives instead of one each: the lower degrees are padded with zero
+    coefficients (the same polynomials), so the Bernstein halvings, whose
+    fixed cost per step dominates a window of a few knots, run once.
+    """
+    h = np.asarray(h, dtype=float)[:, None]
+    degree = len(c) - 1
+    rows = []
+    for order in (1, 2, 3):
+        d = derivative_coefficients(c, order) / h ** order
+        rows.append(np.concatenate([d, np.zeros((order - 1,) + d.shape[1:])]))
+    flat = np.concatenate(rows, axis=1).reshape(degree, -1)
+    low, high, _, _ = polynomial_range(flat, RANGE_SLACK * np.abs(flat).max(axis=0))
+    return np.maximum(-low, high).reshape((3,) + c.shape[1:])
 
 
 def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Sequence[float],

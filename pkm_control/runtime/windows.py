@@ -114,8 +114,8 @@ class SetpointIntake:
         verdict = self._may_accept()
         if verdict.ok:
             follower.retarget()
-            verdict = follower.playback.start(setpoint, now, follower.stream, follower.config,
-                                              peaks)
+            verdict = follower.playback.start(setpoint, self._start_time(setpoint, now),
+                                              follower.stream, follower.config, peaks)
         if not verdict.ok:
             self.refuse(verdict)
             return verdict
@@ -163,6 +163,22 @@ class SetpointIntake:
                            f'ends moving after {setpoint.duration:.6g} s of path time; a stop '
                            f'along it at scale {scale:g} needs up to {needed:.6g} s')
         return OK
+
+    def _start_time(self, setpoint: SetpointTrajectory, now: float) -> float:
+        """When an unstamped setpoint's path time 0 is: the newest command's time, or ``now``.
+
+        The newest command is the state the setpoint starts from when no
+        join is needed (the join lands on the setpoint's clock otherwise),
+        so its clock starts there and the next cycle already plays one
+        period of the motion, instead of a fraction of one that a start
+        from rest hardly moves.  Never more than a period before ``now``:
+        no command of the motion is stamped before it was received.
+        """
+        clock = self.follower.clock
+        if setpoint.start_time is not None or clock.origin is None:
+            return now  # a stamped start keeps its own time (one in the past: now)
+        newest = clock.time_of(clock.cycle)
+        return min(now, max(newest, now - clock.period))
 
     def _may_accept(self) -> Outcome:
         follower = self.follower
