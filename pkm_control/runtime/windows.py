@@ -107,7 +107,9 @@ class SetpointIntake:
 
         The join is Ruckig's time-optimal plan to the setpoint's start state
         (at the scale it will start with), rounded up to whole cycles; none
-        when the command is already there.  A hold in force stays.
+        when the command is already there: then an unstamped setpoint's
+        clock starts at the newest command (:meth:`_start_time`).  A hold in
+        force stays.
         """
         follower = self.follower
         self.setpoints_received += 1
