@@ -20,8 +20,8 @@ import numba
 import numpy as np
 
 __all__ = ['check_blends', 'arc_tables', 'arc_lengths', 'blend_points', 'parameters_of',
-           'path_points', 'kept_vertices', 'quintic_hulls', 'measures', 'grid_certified',
-           'path_derivatives', 'controls', 'direct_points']
+           'path_points', 'kept_vertices', 'measures', 'grid_certified', 'path_derivatives',
+           'controls']
 
 # IEEE division (inf, NaN) as numpy's, not Python's ZeroDivisionError.
 _jit = numba.njit(cache=True, nogil=True, error_model='numpy')
@@ -279,33 +279,6 @@ def controls(half_a, half_b, t_in, t_out, arc, kappa_a, kappa_b):
 
 
 @_jit
-def direct_points(joints, u, base, length, assembly):
-    """Tool points (N, 2) in {b} (m) of slider positions (N, 2) (m), NaN where none.
-
-    The closure of :func:`pkm_control.kinematics.direct_kinematics` without
-    its status.  :param u: Rail directions (2, 2).
-    """
-    out = np.empty((len(joints), 2))
-    for k in range(len(joints)):
-        cx = joints[k, 0] * u[0, 0]
-        cy = joints[k, 0] * u[0, 1]
-        dx = base + joints[k, 1] * u[1, 0]
-        dy = joints[k, 1] * u[1, 1]
-        ex = dx - cx
-        ey = dy - cy
-        dist = math.hypot(ex, ey)
-        half_sq = length * length - 0.25 * dist * dist
-        if not (half_sq >= 0.0 and dist > 0.0):
-            out[k, 0] = math.nan
-            out[k, 1] = math.nan
-            continue
-        scale = assembly * math.sqrt(half_sq) / dist
-        out[k, 0] = 0.5 * (cx + dx) - scale * ey
-        out[k, 1] = 0.5 * (cy + dy) + scale * ex
-    return out
-
-
-@_jit
 def arc_lengths(coeffs, pieces, u0, u1, gl_x, gl_w):
     """Arc length (m) of blend pieces[k] from u0[k] to u1[k], inside one table cell, (N,)."""
     out = np.empty(len(u0))
@@ -375,49 +348,6 @@ def kept_vertices(start, vertices, min_length):
             cx = vertices[j, 0]
             cy = vertices[j, 1]
     return keep
-
-
-@_jit
-def quintic_hulls(c, dt, bernstein):
-    """Bernstein hulls of quintic segments and of their time derivatives: (4, 2, M, J).
-
-    :param c: Power-basis coefficients (6, M, J) in the fraction f of each
-        segment (:func:`~pkm_control.interpolation.quintic_coefficients`).
-    :param dt: Segment durations (s), (M,).
-    :param bernstein: Power -> Bernstein matrices (4, 6, 6) of degrees 5..2
-        (the top-left (n + 1, n + 1) block used for degree n).
-    :return: [order, 0] the least and [order, 1] the largest Bernstein
-        coefficient of the time derivative ``order`` (m/s^order): the
-        polynomial on [0, 1] is a convex combination of them.
-    """
-    segments, joints = c.shape[1], c.shape[2]
-    out = np.empty((4, 2, segments, joints))
-    d = np.empty(6)
-    for m in range(segments):
-        for j in range(joints):
-            for k in range(6):
-                d[k] = c[k, m, j]
-            scale = 1.0
-            for order in range(4):
-                size = 6 - order
-                if order:
-                    for k in range(size):
-                        d[k] = (k + 1) * d[k + 1]
-                    scale *= dt[m]
-                low = math.inf
-                high = -math.inf
-                nan = False
-                for i in range(size):
-                    b = 0.0
-                    for k in range(i + 1):
-                        b += bernstein[order, i, k] * (d[k] / scale)
-                    if math.isnan(b):
-                        nan = True
-                    low = min(low, b)
-                    high = max(high, b)
-                out[order, 0, m, j] = math.nan if nan else low
-                out[order, 1, m, j] = math.nan if nan else high
-    return out
 
 
 @_jit

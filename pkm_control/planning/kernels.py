@@ -32,7 +32,8 @@ import numpy as np
 from numba import njit
 
 __all__ = ['GL_X', 'GL_W', 'pack_machine', 'pack_profiles', 'zone_bounds', 'piece_scales',
-           'phase_grid', 'blend_factors', 'blend_grid']
+           'phase_grid', 'blend_factors', 'blend_grid', 'times_at', 'knot_states',
+           'chord_check']
 
 # Division by zero and sqrt of a negative give inf and NaN, as in numpy.
 _JIT = dict(cache=True, nogil=True, error_model='numpy')
@@ -153,7 +154,10 @@ def _blend_at(cs, q, u):
 
 @njit(**_INLINE)
 def _derivatives(mach, px, py, tx, ty, kappa, kappa_s, out):
-    """rho', rho'', rho''' per joint at a {w} point into out (6,): (d1_1, d1_2, d2_1, ...)."""
+    """rho', rho'', rho''' per joint at a {w} point into out (6,): (d1_1, d1_2, d2_1, ...).
+
+    An ``out`` of 8 gets the joints rho (m) too, in out[6:8].
+    """
     bx = px * mach[0] + py * mach[1] + mach[4]
     by = px * mach[2] + py * mach[3] + mach[5]
     ux = tx * mach[0] + ty * mach[1]
@@ -171,7 +175,8 @@ def _derivatives(mach, px, py, tx, ty, kappa, kappa_s, out):
         gx, gy = ry, -rx
         across = rel_x * gx + by * gy
         x1 = ux * gx + uy * gy
-        inv = 1.0 / math.sqrt(length_sq - across * across)
+        root = math.sqrt(length_sq - across * across)
+        inv = 1.0 / root
         inv3 = inv * inv * inv
         x2 = sx * gx + sy * gy
         x3 = qx * gx + qy * gy
@@ -181,6 +186,8 @@ def _derivatives(mach, px, py, tx, ty, kappa, kappa_s, out):
         out[4 + i] = (3.0 * w * length_sq * across * x1 * x1 * x1 * (inv3 * inv * inv)
                       + (qx * rx + qy * ry + w * (3.0 * length_sq * x1 * x2 * inv3
                                                   + across * x3 * inv)))
+        if len(out) > 6:
+            out[6 + i] = rel_x * rx + by * ry - w * root
 
 
 @njit(**_INLINE)
@@ -190,8 +197,8 @@ def _pos(pr, z, p, tau):
 
 
 @njit(**_INLINE)
-def _motion_at(pr, z, s):
-    """(s_dot, s_ddot, s_dddot) where zone z reaches s: PathProfiles.time_at, then state."""
+def _time_at(pr, z, s):
+    """The time (s from zone z's start) at which zone z reaches s: PathProfiles.time_at."""
     s = min(max(s, 0.0), pr[z, 4, PHASES])
     phase = 0
     for p in range(1, PHASES):
@@ -211,7 +218,13 @@ def _motion_at(pr, z, s):
         speed = pr[z, 1, phase] + pr[z, 2, phase] * tau + 0.5 * pr[z, 3, phase] * tau ** 2
         step = (_pos(pr, z, phase, tau) - s) / speed if speed > 0.0 else 0.0
         tau = min(max(tau - step, low), high)
-    t = min(max(pr[z, 5, phase] + tau, 0.0), pr[z, 5, PHASES])
+    return pr[z, 5, phase] + tau
+
+
+@njit(**_INLINE)
+def _state(pr, z, t):
+    """(s, s_dot, s_ddot, s_dddot) of zone z at time t (s): PathProfiles.state."""
+    t = min(max(t, 0.0), pr[z, 5, PHASES])
     # PathProfiles.locate: the last boundary at or before the time.
     ph = 0
     for p in range(1, PHASES):
@@ -221,7 +234,26 @@ def _motion_at(pr, z, s):
     tau = t - pr[z, 5, ph]
     j = pr[z, 3, ph]
     a = pr[z, 2, ph]
-    return pr[z, 1, ph] + a * tau + 0.5 * j * tau ** 2, a + j * tau, j
+    v = pr[z, 1, ph]
+    s = min(max(pr[z, 0, ph] + v * tau + 0.5 * a * tau ** 2 + j * tau ** 3 / 6.0, 0.0),
+            pr[z, 4, PHASES])
+    return s, v + a * tau + 0.5 * j * tau ** 2, a + j * tau, j
+
+
+@njit(**_INLINE)
+def _motion_at(pr, z, s):
+    """(s_dot, s_ddot, s_dddot) where zone z reaches s: PathProfiles.time_at, then state."""
+    _, sd, sdd, sddd = _state(pr, z, _time_at(pr, z, s))
+    return sd, sdd, sddd
+
+
+@njit(**_JIT)
+def times_at(zone, s, pr):
+    """PathProfiles.time_at: times (s from each zone's start) where zones ``zone`` reach ``s``."""
+    out = np.empty(len(zone))
+    for n in range(len(zone)):
+        out[n] = _time_at(pr, zone[n], s[n])
+    return out
 
 
 @njit(**_INLINE)
@@ -254,6 +286,46 @@ def _largest_scale(r):
     return best
 
 
+@njit(**_INLINE)
+def _walk(offsets, u, found):
+    """BlendedPath.piece_at before its clipping: the last piece starting before u.
+
+    Walks from ``found`` (points mostly follow each other along the path).
+    """
+    count = len(offsets)
+    while found + 1 < count and offsets[found + 1] < u:
+        found += 1
+    while found > 0 and not offsets[found] < u:
+        found -= 1
+    return found
+
+
+@njit(**_INLINE)
+def _path_at(piece, local, kind, starts, ends, tangents, lengths, corners, coeffs, tables,
+             glx, glw):
+    """BlendedPath.geometry at arc length ``local`` (m) on ``piece``.
+
+    :return: Point (m), unit tangent, curvature (1/m) and its rate (1/m^2), {w}.
+    """
+    local = min(max(local, 0.0), lengths[piece])
+    kappa = 0.0
+    kappa_s = 0.0
+    if kind[piece] == 0:
+        px = starts[piece, 0] + local * tangents[piece, 0]
+        py = starts[piece, 1] + local * tangents[piece, 1]
+        tx, ty = tangents[piece, 0], tangents[piece, 1]
+    else:
+        b = _parameter(tables, coeffs, piece, local, glx, glw)
+        px, py, tx, ty, kappa, kappa_s = _blend_at(coeffs, piece, b)
+        px += corners[piece, 0]
+        py += corners[piece, 1]
+        if local <= 0.0:
+            px, py = starts[piece, 0], starts[piece, 1]
+    if local >= lengths[piece]:
+        px, py = ends[piece, 0], ends[piece, 1]
+    return px, py, tx, ty, kappa, kappa_s
+
+
 @njit(**_JIT)
 def phase_grid(zone, phase, tau, pr, z_offsets, z_first, z_last,
                kind, offsets, starts, ends, tangents, lengths, corners, coeffs, tables, mach,
@@ -265,7 +337,6 @@ def phase_grid(zone, phase, tau, pr, z_offsets, z_first, z_last,
     d = np.empty(6)
     r = np.empty(6)
     signed = np.empty(6)
-    count = len(offsets)
     found = 0
     bad = -1
     for n in range(len(zone)):
@@ -277,30 +348,11 @@ def phase_grid(zone, phase, tau, pr, z_offsets, z_first, z_last,
         s = min(max(s, 0.0), pr[z, 4, PHASES])
         sd = v + a * t + 0.5 * j * t ** 2
         sdd = a + j * t
-        u = z_offsets[z] + s
-        # BlendedPath.piece_at: the last piece starting before u (grid points
-        # mostly follow each other along the path, so walk from the last).
-        while found + 1 < count and offsets[found + 1] < u:
-            found += 1
-        while found > 0 and not offsets[found] < u:
-            found -= 1
+        found = _walk(offsets, z_offsets[z] + s, found)
         piece = min(max(found, z_first[z]), z_last[z])
-        local = min(max(u - offsets[piece], 0.0), lengths[piece])
-        kappa = 0.0
-        kappa_s = 0.0
-        if kind[piece] == 0:
-            px = starts[piece, 0] + local * tangents[piece, 0]
-            py = starts[piece, 1] + local * tangents[piece, 1]
-            tx, ty = tangents[piece, 0], tangents[piece, 1]
-        else:
-            b = _parameter(tables, coeffs, piece, local, glx, glw)
-            px, py, tx, ty, kappa, kappa_s = _blend_at(coeffs, piece, b)
-            px += corners[piece, 0]
-            py += corners[piece, 1]
-            if local <= 0.0:
-                px, py = starts[piece, 0], starts[piece, 1]
-        if local >= lengths[piece]:
-            px, py = ends[piece, 0], ends[piece, 1]
+        px, py, tx, ty, kappa, kappa_s = _path_at(
+            piece, z_offsets[z] + s - offsets[piece], kind, starts, ends, tangents, lengths,
+            corners, coeffs, tables, glx, glw)
         _derivatives(mach, px, py, tx, ty, kappa, kappa_s, d)
         if not _rates(d, sd, sdd, j, limits, r, signed) and bad < 0:
             bad = piece
@@ -526,3 +578,162 @@ def piece_scales(colmax, scales, limits):
                 which = c
         scales[p] = best
         limits[p] = which
+
+
+@njit(**_JIT)
+def knot_states(zone, times, pr, z_offsets, z_first, z_last, kind, offsets, starts, ends,
+                tangents, lengths, corners, coeffs, tables, mach, glx, glw, points, joints,
+                vel, acc, jerk, speeds, pieces):
+    """The timed motion at ``times`` (s from the start of zone ``zone``): timing.joint_rates.
+
+    Into ``points`` ({w}, m), ``joints`` (m), ``vel``, ``acc``, ``jerk``
+    (m/s^k), each (N, 2), ``speeds`` s_dot (m/s) and ``pieces`` (N,).
+    """
+    d = np.empty(8)
+    found = 0
+    for n in range(len(zone)):
+        z = zone[n]
+        s, sd, sdd, sddd = _state(pr, z, times[n])
+        found = _walk(offsets, z_offsets[z] + s, found)
+        piece = min(max(found, z_first[z]), z_last[z])
+        px, py, tx, ty, kappa, kappa_s = _path_at(
+            piece, z_offsets[z] + s - offsets[piece], kind, starts, ends, tangents, lengths,
+            corners, coeffs, tables, glx, glw)
+        _derivatives(mach, px, py, tx, ty, kappa, kappa_s, d)
+        for i in range(2):
+            joints[n, i] = d[6 + i]
+            vel[n, i] = d[i] * sd
+            acc[n, i] = d[2 + i] * (sd * sd) + d[i] * sdd
+            jerk[n, i] = d[4 + i] * sd ** 3 + 3.0 * d[2 + i] * (sd * sdd) + d[i] * sddd
+        points[n, 0] = px
+        points[n, 1] = py
+        speeds[n] = sd
+        pieces[n] = piece
+
+
+@njit(**_INLINE)
+def _hull(c, order, dt, bernstein, d):
+    """Least and largest Bernstein coefficient of time derivative ``order`` of a quintic.
+
+    ``c`` (6,) its power-basis coefficients in the fraction f, ``dt`` its
+    duration (s), ``d`` (6,) room to work in: the derivative is a convex
+    combination of them (NaN, NaN if one is not finite).
+    """
+    for k in range(6):
+        d[k] = c[k]
+    scale = 1.0
+    for o in range(1, order + 1):
+        for k in range(6 - o):
+            d[k] = (k + 1) * d[k + 1]
+        scale *= dt
+    low = math.inf
+    high = -math.inf
+    nan = False
+    for i in range(6 - order):
+        b = 0.0
+        for k in range(i + 1):
+            b += bernstein[order, i, k] * (d[k] / scale)
+        if math.isnan(b):
+            nan = True
+        low = min(low, b)
+        high = max(high, b)
+    if nan:
+        return math.nan, math.nan
+    return low, high
+
+
+@njit(**_JIT)
+def chord_check(times, joints, vel, acc, t_offsets, fractions, pr, z_offsets, z_first,
+                z_last, kind, offsets, starts, ends, tangents, lengths, corners, coeffs, tables,
+                mach, legs, bernstein, span, range_tol, rate_limits, glx, glw, error, outside,
+                fast):
+    """Per interval between knots k and k + 1, the checks of SetpointPlacer._chord_errors.
+
+    The quintic Hermite segment of (``joints``, ``vel``, ``acc``) (N, 2)
+    at ``times`` (N,) (s, absolute; zone z runs from t_offsets[z]), at
+    ``fractions`` of the interval, through the direct kinematics
+    (``legs``: rail directions u1x, u1y, u2x, u2y, base length (m), strut
+    length (m), assembly mode), against the planned tool point there
+    (:meth:`SetpointPlacer._zone_times` of a knot that is not a stop, then
+    PathProfiles.state and zone_geometry): the largest distance (m) into
+    ``error`` (inf where not finite).  ``outside``: the Bernstein hull of a
+    joint's quintic does not clear [-range_tol, span + range_tol] (m);
+    ``fast``: that of its velocity, acceleration or jerk does not clear
+    ``rate_limits`` (3, 2) (m/s^k, their round-off allowance included).
+    Into ``error``, ``outside``, ``fast`` (N - 1,).
+    """
+    zones = len(t_offsets) - 1
+    c = np.empty((2, 6))
+    work = np.empty(6)
+    strut = legs[5]
+    zone = 0
+    found = 0
+    for m in range(len(times) - 1):
+        dt = times[m + 1] - times[m]
+        h2 = dt * dt
+        # interpolation.quintic_coefficients.
+        for i in range(2):
+            p0 = joints[m, i]
+            m0 = dt * vel[m, i]
+            m1 = dt * vel[m + 1, i]
+            b0 = h2 * acc[m, i]
+            b1 = h2 * acc[m + 1, i]
+            dq = joints[m + 1, i] - p0
+            c[i, 0] = p0
+            c[i, 1] = m0
+            c[i, 2] = 0.5 * b0
+            c[i, 3] = 10.0 * dq - 6.0 * m0 - 4.0 * m1 - 1.5 * b0 + 0.5 * b1
+            c[i, 4] = -15.0 * dq + 8.0 * m0 + 7.0 * m1 + 1.5 * b0 - b1
+            c[i, 5] = 6.0 * dq - 3.0 * m0 - 3.0 * m1 - 0.5 * b0 + 0.5 * b1
+        worst = -math.inf
+        for f in fractions:
+            q0 = c[0, 0] + f * (c[0, 1] + f * (c[0, 2] + f * (c[0, 3] + f * (
+                c[0, 4] + f * c[0, 5]))))
+            q1 = c[1, 0] + f * (c[1, 1] + f * (c[1, 2] + f * (c[1, 3] + f * (
+                c[1, 4] + f * c[1, 5]))))
+            t = times[m] + f * dt
+            while zone + 1 < zones and t_offsets[zone + 1] <= t:
+                zone += 1
+            while zone > 0 and not t_offsets[zone] <= t:
+                zone -= 1
+            local = min(max(t - t_offsets[zone], 0.0), t_offsets[zone + 1] - t_offsets[zone])
+            s = _state(pr, zone, local)[0]
+            found = _walk(offsets, z_offsets[zone] + s, found)
+            piece = min(max(found, z_first[zone]), z_last[zone])
+            px, py, _, _, _, _ = _path_at(piece, z_offsets[zone] + s - offsets[piece], kind,
+                                          starts, ends, tangents, lengths, corners, coeffs,
+                                          tables, glx, glw)
+            bx = px * mach[0] + py * mach[1] + mach[4]
+            by = px * mach[2] + py * mach[3] + mach[5]
+            # kinematics.direct_kinematics' closure, without its status.
+            cx = q0 * legs[0]
+            cy = q0 * legs[1]
+            dx = legs[4] + q1 * legs[2]
+            dy = q1 * legs[3]
+            ex = dx - cx
+            ey = dy - cy
+            dist = math.hypot(ex, ey)
+            half_sq = strut * strut - 0.25 * dist * dist
+            err = math.inf
+            if half_sq >= 0.0 and dist > 0.0:
+                scale = legs[6] * math.sqrt(half_sq) / dist
+                gx = bx - (0.5 * (cx + dx) - scale * ey)
+                gy = by - (0.5 * (cy + dy) + scale * ex)
+                err = math.sqrt(gx * gx + gy * gy)
+                if not math.isfinite(err):
+                    err = math.inf
+            worst = max(worst, err)
+        error[m] = worst
+        out = False
+        over = False
+        for i in range(2):
+            low, high = _hull(c[i], 0, dt, bernstein, work)
+            if not (low >= -range_tol and high <= span + range_tol):
+                out = True
+            for order in range(1, 4):
+                low, high = _hull(c[i], order, dt, bernstein, work)
+                limit = rate_limits[order - 1, i]
+                if not (-low <= limit and high <= limit):
+                    over = True
+        outside[m] = out
+        fast[m] = over

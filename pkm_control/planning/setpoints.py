@@ -24,14 +24,12 @@ from typing import NamedTuple
 import numpy as np
 
 from pkm_control import kinematics as kin
-from pkm_control.interpolation import (quintic_coefficients, quintic_evaluate,
-                                       quintic_extrema_pairs, segment_peaks)
-from pkm_control.planning import geometry_kernels as kernels
+from pkm_control.interpolation import quintic_coefficients, quintic_extrema_pairs, segment_peaks
+from pkm_control.planning import kernels
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.config import MachineStep
 from pkm_control.planning.profiles import TimingError
-from pkm_control.planning.timing import (JOINT_LIMITS, JointRates, TimedPath, joint_rates,
-                                         zone_geometry)
+from pkm_control.planning.timing import JOINT_LIMITS, JointRates, TimedPath
 from pkm_control.planning.verdict import JointSamples
 
 __all__ = ['CHORD_ROUNDS', 'CHORD_FRACTIONS', 'MIN_SETPOINT_STEP', 'TIME_QUANTUM',
@@ -93,6 +91,11 @@ class ChordCheck(NamedTuple):
 class SetpointPlacer(MachineStep):
     """Places the setpoints of timed paths of one machine."""
 
+    def __init__(self, config, geometry, work_area):
+        super().__init__(config, geometry, work_area)
+        self._mach = kernels.pack_machine(geometry, work_area,
+                                                 kin.rail_directions(geometry))
+
     def place(self, path, timed: TimedPath):
         """The setpoints of a timed path, refined (see the module docstring).
 
@@ -106,6 +109,7 @@ class SetpointPlacer(MachineStep):
         zones, prof = timed.zones, timed.profiles
         count = len(zones.lengths)
         offsets = np.concatenate([[0.0], np.cumsum(prof.durations.sum(axis=1))])
+        packed = kernels.pack_profiles(prof)
         # Absolute times: phase edges, the pieces' ends; fixed: the stops and the end.
         times = (prof.edges + offsets[:-1, None]).ravel()
         fixed = np.zeros(times.shape, dtype=bool).reshape(count, -1)
@@ -115,13 +119,13 @@ class SetpointPlacer(MachineStep):
         inner = np.flatnonzero(np.arange(path.count) > zones.first[zones.zone_of])
         if len(inner):
             z = zones.zone_of[inner]
-            times = np.concatenate([times, offsets[z] + prof.time_at(
-                z, path.offsets[inner] - zones.offsets[z])])
+            times = np.concatenate([times, offsets[z] + kernels.times_at(
+                z, path.offsets[inner] - zones.offsets[z], packed)])
             fixed = np.concatenate([fixed, np.zeros(len(inner), dtype=bool)])
         times = np.round(times / TIME_QUANTUM) * TIME_QUANTUM
         times, fixed = _merge(times, fixed)
         for _ in range(CHORD_ROUNDS):
-            check = self._chord_errors(path, timed, offsets, times, fixed)
+            check = self._chord_errors(path, timed, packed, offsets, times, fixed)
             err = check.error
             bad = (err > tol) | check.outside | check.fast
             if not bad.any():
@@ -183,74 +187,82 @@ class SetpointPlacer(MachineStep):
                          np.where(fixed, 0.0, times - offsets[zone]))
         return zone, np.minimum(np.maximum(local, 0.0), offsets[zone + 1] - offsets[zone])
 
-    def _knot_rates(self, path, timed, offsets, times, fixed):
+    def _knot_rates(self, path, timed, packed, offsets, times, fixed):
         """The timed motion's :class:`~pkm_control.planning.timing.JointRates` at the setpoints.
 
-        Exactly at rest (velocity and acceleration 0) at the stops (the
-        ``fixed`` knots), where the profile is at rest up to round-off.
+        :func:`~pkm_control.planning.timing.joint_rates` in one compiled loop
+        (:func:`~pkm_control.planning.kernels.knot_states`).  Exactly at rest
+        (velocity and acceleration 0) at the stops (the ``fixed`` knots),
+        where the profile is at rest up to round-off.
         """
         zone, local = self._zone_times(timed, offsets, times, fixed)
-        rates = joint_rates(self.geometry, self.work_area, path, timed.zones, timed.profiles,
-                            zone, local)
+        n = len(times)
+        rates = JointRates(np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)),
+                           np.empty((n, 2)), np.empty((n, 2)), np.empty(n),
+                           np.empty(n, dtype=np.int64))
+        kernels.knot_states(
+            zone, local, packed, *self._zone_arrays(timed.zones),
+            *self._path_arrays(path), self._mach, kernels.GL_X, kernels.GL_W,
+            *rates)
         rates.velocities[fixed] = 0.0
         rates.accelerations[fixed] = 0.0
         return rates
 
-    def _chord_errors(self, path, timed, offsets, times, fixed) -> ChordCheck:
+    @staticmethod
+    def _zone_arrays(zones):
+        return zones.offsets, zones.first, zones.last
+
+    @staticmethod
+    def _path_arrays(path):
+        return (path.kind, path.offsets, path.starts, path.ends, path.tangents, path.lengths,
+                path.corners, path.coeffs, path.tables)
+
+    def _chord_errors(self, path, timed, packed, offsets, times, fixed) -> ChordCheck:
         """The :class:`ChordCheck` of setpoints at absolute ``times`` (s), stops ``fixed``.
 
         The error is the largest distance (m) between the quintic-interpolated
         tool point and the planned one at CHORD_FRACTIONS of the interval;
         the joint range and the joint limits are checked on bounds of each
-        quintic's extrema and peak rates that are never below the true ones
+        quintic's extrema and peak rates that are never below the true ones:
+        the Bernstein hull first (:func:`~pkm_control.planning.kernels.chord_check`
+        does all of that per interval), and where it does not clear the
+        range or a limit, the subdivided bounds decide, as without the hull
         (:func:`~pkm_control.interpolation.polynomial_range`).
         """
-        zones, prof = timed.zones, timed.profiles
-        rates = self._knot_rates(path, timed, offsets, times, fixed)
+        rates = self._knot_rates(path, timed, packed, offsets, times, fixed)
         rho, vel, acc = rates.joints, rates.velocities, rates.accelerations
         first = np.arange(len(times) - 1)
-        dt = times[first + 1] - times[first]
-        q0, q1 = rho[first], rho[first + 1]
-        v0, v1 = vel[first], vel[first + 1]
-        a0, a1 = acc[first], acc[first + 1]
-        f = CHORD_FRACTIONS
-        c = quintic_coefficients(dt[:, None], q0, q1, v0, v1, a0, a1)
-        q = quintic_evaluate(c[:, :, None, :], dt[:, None, None], f[None, :, None])[0]
-        inner = (times[first, None] + f[None, :] * dt[:, None]).ravel()
-        inner_zone, inner = self._zone_times(timed, offsets, inner, np.zeros(len(inner), bool))
-        s = prof.state(inner_zone, inner)[0]
-        planned_w = zone_geometry(path, zones, inner_zone, s).points
         geom = self.geometry
-        actual_b = kernels.direct_points(np.ascontiguousarray(q.reshape(-1, 2)),
-                                         kin.rail_directions(geom), float(geom.base_length),
-                                         float(geom.strut_length), float(geom.assembly_mode))
-        err = np.linalg.norm(self.work_area.to_base(planned_w) - actual_b, axis=1)
-        err[~np.isfinite(err)] = np.inf
-        span = self.geometry.joint_range
-        range_tol = kin.JOINT_RANGE_TOLERANCE * min(span, self.geometry.strut_length)
+        span = geom.joint_range
+        range_tol = kin.JOINT_RANGE_TOLERANCE * min(span, geom.strut_length)
         limits = np.array([getattr(self.config, name) for name in JOINT_LIMITS])
+        legs = np.concatenate([kin.rail_directions(geom).ravel(),
+                               [geom.base_length, geom.strut_length, geom.assembly_mode]])
+        err = np.empty(len(first))
+        outside = np.empty(len(first), dtype=bool)
+        fast = np.empty(len(first), dtype=bool)
+        kernels.chord_check(
+            times, rho, vel, acc, offsets, CHORD_FRACTIONS, packed,
+            *self._zone_arrays(timed.zones), *self._path_arrays(path), self._mach,
+            legs.astype(float), _BERNSTEIN, float(span), float(range_tol),
+            limits * (1.0 + RATE_ROUNDOFF), kernels.GL_X, kernels.GL_W, err,
+            outside, fast)
         with np.errstate(invalid='ignore'):
-            # The Bernstein hull bounds a quintic and its derivatives (never
-            # below the true extrema); where it does not clear the range or a
-            # limit, the subdivided bounds decide, as without the hull.
-            hull = kernels.quintic_hulls(np.ascontiguousarray(c), dt, _BERNSTEIN)
-            outside = ~((hull[0, 0] >= -range_tol) & (hull[0, 1] <= span + range_tol)).all(
-                axis=1)
-            cleared = (np.maximum(-hull[1:, 0], hull[1:, 1])
-                       <= limits[:, None, :] * (1.0 + RATE_ROUNDOFF))
-            fast = ~cleared.all(axis=(0, 2))
             near = np.flatnonzero(outside)
             if len(near):
-                low, high, _, _ = quintic_extrema_pairs(dt[near], q0[near], q1[near], v0[near],
-                                                        v1[near], a0[near], a1[near])
+                low, high, _, _ = quintic_extrema_pairs(
+                    times[near + 1] - times[near], rho[near], rho[near + 1], vel[near],
+                    vel[near + 1], acc[near], acc[near + 1])
                 outside[near] = ((low < -range_tol) | (high > span + range_tol)).any(axis=1)
             near = np.flatnonzero(fast)
             if len(near):
-                peaks = segment_peaks(c[:, near], dt[near])
+                dt = times[near + 1] - times[near]
+                c = quintic_coefficients(dt[:, None], rho[near], rho[near + 1], vel[near],
+                                         vel[near + 1], acc[near], acc[near + 1])
+                peaks = segment_peaks(c, dt)
                 fast[near] = ~(peaks <= limits[:, None, :] * (1.0 + RATE_ROUNDOFF)).all(
                     axis=(0, 2))
-        return ChordCheck(first, err.reshape(len(dt), len(f)).max(axis=1), outside, fast,
-                          rates)
+        return ChordCheck(first, err, outside, fast, rates)
 
 
 def _bernstein_matrices():
