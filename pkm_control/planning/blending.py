@@ -218,7 +218,6 @@ class BlendedPath:
     :param stop: Whether the tool is at rest at the piece's end.
     :param corners: A blend's corner V (NaN for lines).
     :param coeffs: Monomial coefficients of P(u) - V, (P, 6, 2).
-    :param controls: Bezier control points relative to V, (P, 6, 2).
     :param tables: Arc length at u = k / ARC_CELLS, (P, ARC_CELLS + 1).
     :param deviations: Sampled distance from V to the blend (m).
     :param kappa_max: Sampled largest |curvature| (1/m); 0 for lines.
@@ -238,7 +237,6 @@ class BlendedPath:
     stop: np.ndarray
     corners: np.ndarray
     coeffs: np.ndarray
-    controls: np.ndarray
     tables: np.ndarray
     deviations: np.ndarray
     kappa_max: np.ndarray
@@ -455,57 +453,17 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
             ok, deviation, kmax, kbound, coeffs = checked[1]
         if not ok.all():  # pragma: no cover - the symmetric zero-end shape qualifies
             raise RuntimeError('blend construction failed a check')
-    # Assemble the pieces in path order: slot 2j the straight rest of segment
-    # j (if any is left), slot 2j + 1 the blend at vertex j (if blended).
-    blend_of = np.zeros(n - 1, dtype=np.int64)
-    blend_of[vb] = np.arange(len(vb))
-    head = np.concatenate([[0.0], np.where(blended, half_b, 0.0)])
-    tail = np.concatenate([np.where(blended, half_a, 0.0), [0.0]])
-    begin = starts + head[:, None] * tangents
-    finish = ends - tail[:, None] * tangents
-    slots = 2 * n - 1
-    present = np.zeros(slots, dtype=bool)
-    present[0::2] = lengths - head - tail > TIGHT * lengths
-    present[1::2] = blended
-    kind = np.full(slots, LINE, dtype=np.int8)
-    kind[1::2] = BLEND
-    segment = np.arange(slots) // 2
-    start = np.empty((slots, 2))
-    end = np.empty((slots, 2))
-    start[0::2], end[0::2] = begin, finish
-    if len(vb):
-        start[2 * vb + 1] = ends[vb] + b[:, 0]
-        end[2 * vb + 1] = ends[vb] + b[:, 5]
-    length = np.zeros(slots)
-    length[0::2] = np.hypot(*(finish - begin).T)
-    stop = np.zeros(slots, dtype=bool)
-    stop[0::2] = np.concatenate([~(blended | straight), [True]])
-    blend_index = np.zeros(slots, dtype=np.int64)
-    blend_index[1::2] = blend_of
-    kind, segment, start, end, length, stop, blend_index = (
-        x[present] for x in (kind, segment, start, end, length, stop, blend_index))
-    count = len(kind)
-    # Where two blends meet, one point: the later blend starts where the earlier ends.
-    meet = np.flatnonzero((kind[1:] == BLEND) & (kind[:-1] == BLEND)) + 1
-    start[meet] = end[meet - 1]
-    corner = np.full((count, 2), np.nan)
-    coeffs_all = np.zeros((count, 6, 2))
-    control = np.zeros((count, 6, 2))
-    table = np.zeros((count, ARC_CELLS + 1))
-    dev, kmax_all, kbound_all = blend_measures = np.zeros((3, count))
-    is_blend = np.flatnonzero(kind == BLEND)
-    if len(is_blend):
-        i = blend_index[is_blend]
-        kernels.scatter_blends(i, is_blend, np.ascontiguousarray(ends[vb]), coeffs, b,
-                               np.stack([deviation, kmax, kbound]), corner, coeffs_all,
-                               control, blend_measures)
-        kernels.arc_tables(coeffs, i, is_blend, table, _GL_X, _GL_W)
-        length[is_blend] = table[is_blend, -1]
-    stop[-1] = True
-    offset = np.concatenate([[0.0], np.cumsum(length)[:-1]])
-    return BlendedPath(kind=kind, poses=poses[segment], starts=start,
-                       ends=end, tangents=tangents[segment],
-                       lengths=length, offsets=offset, stop=stop, corners=corner,
-                       coeffs=coeffs_all, controls=control, tables=table, deviations=dev,
+    # The pieces in path order: the straight rest of each segment (if any is
+    # left) and the blend at its end vertex (if blended).
+    if not len(vb):
+        coeffs, (deviation, kmax, kbound) = np.zeros((0, 6, 2)), np.zeros((3, 0))
+    (kind, piece_poses, start, end, piece_tangents, length, offset, stop, corner, coeffs_all,
+     table, (dev, kmax_all, kbound_all)) = kernels.assemble(
+        starts, ends, tangents, lengths, poses, blended, straight, half_a, half_b,
+        np.ascontiguousarray(b), coeffs, np.stack([deviation, kmax, kbound]), TIGHT, _GL_X,
+        _GL_W, ARC_CELLS)
+    return BlendedPath(kind=kind, poses=piece_poses, starts=start, ends=end,
+                       tangents=piece_tangents, lengths=length, offsets=offset, stop=stop,
+                       corners=corner, coeffs=coeffs_all, tables=table, deviations=dev,
                        kappa_max=kmax_all, kappa_bound=kbound_all, blend_count=int(len(vb)),
                        stop_count=int(stop.sum()))

@@ -19,7 +19,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ['check_blends', 'arc_tables', 'arc_lengths', 'blend_points', 'parameters_of',
+__all__ = ['check_blends', 'assemble', 'arc_lengths', 'blend_points', 'parameters_of',
            'path_points', 'kept_vertices', 'measures', 'grid_certified', 'path_derivatives',
            'controls']
 
@@ -205,42 +205,120 @@ def check_blends(b, t_in, t_out, sign, tolerance, weights, m5, shape_points, new
 
 
 @_jit
-def arc_tables(coeffs, source, target, table, gl_x, gl_w):
-    """Arc length at u = k / cells, k = 0..cells, of blends: into rows of ``table`` (m).
+def _arc_table(coeffs, n, row, gl_x, gl_w):
+    """Arc length at u = k / cells, k = 0..cells, of blend ``n`` into ``row`` (cells + 1) (m).
 
-    Row target[k] of ``table`` (P, cells + 1) gets the table of blend
-    source[k] of ``coeffs``.  The speeds at all Gauss-Legendre nodes of a
-    blend first, from the coefficients held in locals (a loop without
-    branches or loads, which vectorises), then the sums of
-    :func:`_cell_length`.
+    The speeds at all Gauss-Legendre nodes of the blend first, from the
+    coefficients held in locals (a loop without branches, which
+    vectorises), then the sums of :func:`_cell_length`.
     """
-    cells = table.shape[1] - 1
+    cells = len(row) - 1
     nodes = len(gl_x)
-    at = np.empty(cells * nodes)
+    speeds = np.empty(cells * nodes)
+    x5, x4, x3, x2, x1 = (5.0 * coeffs[n, 5, 0], 4.0 * coeffs[n, 4, 0],
+                          3.0 * coeffs[n, 3, 0], 2.0 * coeffs[n, 2, 0], coeffs[n, 1, 0])
+    y5, y4, y3, y2, y1 = (5.0 * coeffs[n, 5, 1], 4.0 * coeffs[n, 4, 1],
+                          3.0 * coeffs[n, 3, 1], 2.0 * coeffs[n, 2, 1], coeffs[n, 1, 1])
     for k in range(cells):
         u0 = k / cells
         u1 = (k + 1) / cells
         for g in range(nodes):
-            at[k * nodes + g] = u0 + (u1 - u0) * gl_x[g]
-    speeds = np.empty(cells * nodes)
-    for row in range(len(source)):
-        n = source[row]
-        x5, x4, x3, x2, x1 = (5.0 * coeffs[n, 5, 0], 4.0 * coeffs[n, 4, 0],
-                              3.0 * coeffs[n, 3, 0], 2.0 * coeffs[n, 2, 0], coeffs[n, 1, 0])
-        y5, y4, y3, y2, y1 = (5.0 * coeffs[n, 5, 1], 4.0 * coeffs[n, 4, 1],
-                              3.0 * coeffs[n, 3, 1], 2.0 * coeffs[n, 2, 1], coeffs[n, 1, 1])
-        for j in range(cells * nodes):
-            u = at[j]
+            u = u0 + (u1 - u0) * gl_x[g]
             x = (((x5 * u + x4) * u + x3) * u + x2) * u + x1
             y = (((y5 * u + y4) * u + y3) * u + y2) * u + y1
-            speeds[j] = math.sqrt(x * x + y * y)
-        total = 0.0
-        for k in range(cells):
-            cell = 0.0
-            for g in range(nodes):
-                cell += speeds[k * nodes + g] * gl_w[g]
-            total += ((k + 1) / cells - k / cells) * cell
-            table[target[row], k + 1] = total
+            speeds[k * nodes + g] = math.sqrt(x * x + y * y)
+    row[0] = 0.0
+    total = 0.0
+    for k in range(cells):
+        cell = 0.0
+        for g in range(nodes):
+            cell += speeds[k * nodes + g] * gl_w[g]
+        total += ((k + 1) / cells - k / cells) * cell
+        row[k + 1] = total
+
+
+@_jit
+def assemble(starts, ends, tangents, lengths, poses, blended, straight, half_a, half_b, b,
+             coeffs, blend_measures, tight, gl_x, gl_w, cells):
+    """The executed path's pieces in path order (blending.blend_polyline's assembly).
+
+    Slot 2j is the straight rest of segment j (if more than ``tight`` of it
+    is left), slot 2j + 1 the blend at vertex j (if ``blended``); blends
+    are numbered in vertex order: control points ``b`` (B, 6, 2) and
+    monomial ``coeffs`` relative to the corner, ``blend_measures`` (3, B)
+    (deviation, sampled and bounded curvature).  A blend's arc-length
+    table (``cells`` + 1 points, :func:`arc_tables`' sums) gives its length;
+    a blend that follows a blend starts where that one ends.
+
+    :return: Per piece (P of them): kind (0 line, 1 blend), poses, starts,
+        ends, tangents (P, 2), lengths, offsets (m), stop, corners (NaN
+        for lines), coeffs (P, 6, 2), tables (P, cells + 1), the three
+        measures (3, P) (0 for lines).
+    """
+    n = len(starts)
+    count = 0
+    for j in range(n):
+        head = half_b[j - 1] if j > 0 and blended[j - 1] else 0.0
+        tail = half_a[j] if j < n - 1 and blended[j] else 0.0
+        if lengths[j] - head - tail > tight * lengths[j]:
+            count += 1
+        if j < n - 1 and blended[j]:
+            count += 1
+    kind = np.empty(count, dtype=np.int8)
+    piece_poses = np.empty(count, dtype=np.int64)
+    start = np.empty((count, 2))
+    end = np.empty((count, 2))
+    piece_tangents = np.empty((count, 2))
+    length = np.empty(count)
+    offsets = np.empty(count)
+    stop = np.zeros(count, dtype=np.bool_)
+    corners = np.full((count, 2), np.nan)
+    coeffs_out = np.zeros((count, 6, 2))
+    tables = np.zeros((count, cells + 1))
+    measures = np.zeros((3, count))
+    p = 0
+    blend = 0
+    for j in range(n):
+        head = half_b[j - 1] if j > 0 and blended[j - 1] else 0.0
+        tail = half_a[j] if j < n - 1 and blended[j] else 0.0
+        if lengths[j] - head - tail > tight * lengths[j]:
+            kind[p] = 0
+            for c in range(2):
+                start[p, c] = starts[j, c] + head * tangents[j, c]
+                end[p, c] = ends[j, c] - tail * tangents[j, c]
+            length[p] = math.hypot(end[p, 0] - start[p, 0], end[p, 1] - start[p, 1])
+            stop[p] = j == n - 1 or not (blended[j] or straight[j])
+            piece_poses[p] = poses[j]
+            piece_tangents[p, 0] = tangents[j, 0]
+            piece_tangents[p, 1] = tangents[j, 1]
+            p += 1
+        if j < n - 1 and blended[j]:
+            kind[p] = 1
+            for c in range(2):
+                corners[p, c] = ends[j, c]
+                start[p, c] = ends[j, c] + b[blend, 0, c]
+                end[p, c] = ends[j, c] + b[blend, 5, c]
+                for i in range(6):
+                    coeffs_out[p, i, c] = coeffs[blend, i, c]
+            if p > 0 and kind[p - 1] == 1:
+                start[p, 0] = end[p - 1, 0]
+                start[p, 1] = end[p - 1, 1]
+            for m in range(3):
+                measures[m, p] = blend_measures[m, blend]
+            _arc_table(coeffs, blend, tables[p], gl_x, gl_w)
+            length[p] = tables[p, cells]
+            piece_poses[p] = poses[j]
+            piece_tangents[p, 0] = tangents[j, 0]
+            piece_tangents[p, 1] = tangents[j, 1]
+            blend += 1
+            p += 1
+    stop[count - 1] = True
+    total = 0.0
+    for p in range(count):
+        offsets[p] = total
+        total += length[p]
+    return (kind, piece_poses, start, end, piece_tangents, length, offsets, stop, corners,
+            coeffs_out, tables, measures)
 
 
 @_jit
@@ -587,25 +665,3 @@ def path_derivatives(points, tangents, kappa, kappa_s, curved, u, base, length, 
             out2[k, i] = d2
             out3[k, i] = d3
     return out0, out1, out2, out3
-
-
-@_jit
-def scatter_blends(source, target, corners, coeffs, controls, measures, corners_out,
-                   coeffs_out, controls_out, measures_out):
-    """Blend rows source[k] into piece rows target[k] (the assembly of the executed path).
-
-    :param corners: Corner per blend (B, 2); ``coeffs``, ``controls`` (B, 6, 2);
-        ``measures`` (3, B) (deviation, sampled and bounded curvature).
-    :param corners_out: Per piece (P, 2), and so on: written in place.
-    """
-    for k in range(len(source)):
-        n = source[k]
-        p = target[k]
-        corners_out[p, 0] = corners[n, 0]
-        corners_out[p, 1] = corners[n, 1]
-        for i in range(6):
-            for j in range(2):
-                coeffs_out[p, i, j] = coeffs[n, i, j]
-                controls_out[p, i, j] = controls[n, i, j]
-        for m in range(3):
-            measures_out[m, p] = measures[m, n]
