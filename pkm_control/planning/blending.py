@@ -352,6 +352,91 @@ class BlendedPath:
         return piece
 
 
+def _shape_blends(n, blended, theta, lengths, tangents, tolerance):
+    """The blends at the vertices ``blended`` (module docstring): lengths, shape, measures.
+
+    :param n: The number of segments; ``theta`` the turning (rad) at each
+        of the n - 1 vertices; ``lengths``, ``tangents`` the segments'.
+    :param tolerance: The largest deviation (m), its margin taken.
+    :return: (length used on segment j before vertex j, on segment j + 1
+        after it (n - 1,) each; per blend its first and last control
+        points relative to the corner (B, 2, 2), monomial coefficients
+        (B, 6, 2) and (deviation, sampled and bounded curvature) (3, B)).
+    """
+    half_a = np.zeros(n - 1)    # blend length used on segment j (before vertex j)
+    half_b = np.zeros(n - 1)    # and on segment j + 1
+    vb = np.flatnonzero(blended)
+    th = theta[vb]
+    limit = tolerance / zero_end_deviation(th)
+    base_a = np.zeros(n - 1)
+    base_b = np.zeros(n - 1)
+    base_a[vb] = np.minimum(0.5 * lengths[vb], limit)
+    base_b[vb] = np.minimum(0.5 * lengths[vb + 1], limit)
+    # Tight segments k (between vertices k - 1 and k, both blended, used up):
+    # the blends meet at the midpoint.
+    k = np.arange(1, n - 1)
+    tight = np.zeros(n, dtype=bool)
+    tight[k] = (blended[k - 1] & blended[k]
+                & (base_b[k - 1] + base_a[k] >= lengths[k] * (1.0 - TIGHT)))
+    same = np.zeros(n, dtype=bool)
+    same[k] = np.sign(theta[k - 1]) == np.sign(theta[k])
+    curved = tight & same
+
+    def layout(curved):
+        """Blend lengths on each side and the junction curvatures."""
+        ha, hb = base_a.copy(), base_b.copy()
+        t_idx = np.flatnonzero(tight)
+        hb[t_idx - 1] = 0.5 * lengths[t_idx]
+        ha[t_idx] = 0.5 * lengths[t_idx]
+        # One curved end and one free (straight) side: a curvature ramp from
+        # 0 to the junction's value turns about its centroid, 2/3 along, so
+        # the free side gets twice the length (at most half its segment).
+        free_in = vb[curved[vb + 1] & ~tight[vb]]
+        ha[free_in] = np.minimum(2.0 * hb[free_in], 0.5 * lengths[free_in])
+        free_out = vb[curved[vb] & ~tight[vb + 1]]
+        hb[free_out] = np.minimum(2.0 * ha[free_out], 0.5 * lengths[free_out + 1])
+        mean = np.zeros(n - 1)  # mean curvature of each blend: turning / length
+        mean[vb] = th / (ha[vb] + hb[vb])
+        return ha, hb, _junction_curvatures(curved, mean)
+
+    t_in, t_out, sign = tangents[vb], tangents[vb + 1], np.sign(th)
+    checked = None
+    for _ in range(n + 1):
+        half_a, half_b, junction = layout(curved)
+        b = _controls(half_a[vb], half_b[vb], t_in, t_out, th, junction[vb],
+                      junction[vb + 1])
+        checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
+        ok, deviation, kmax, kbound, coeffs = checked[1]
+        bad = vb[~ok]
+        curved_bad = bad[curved[bad] | curved[bad + 1]]
+        if not len(curved_bad):
+            break
+        curved[curved_bad] = False
+        curved[curved_bad + 1] = False
+    for shrink in (False, True):
+        if ok.all():
+            break
+        # Failing blends have zero end curvature by now (and so do their
+        # neighbours where they meet).  Make them symmetric within the
+        # closed form: their control points then lie on the two segments
+        # in order (convex); a zero-end shape scales with its sides, so
+        # round-off over the tolerance goes with a shrink in the ratio.
+        # Their segments are no longer used up: a short line appears.
+        bad = vb[~ok]
+        side = np.minimum(np.minimum(half_a[bad], half_b[bad]), limit[~ok])
+        if shrink:
+            side *= np.minimum(1.0, 0.999 * tolerance / np.maximum(deviation[~ok], 1e-300))
+        half_a[bad] = half_b[bad] = side
+        b = _controls(half_a[vb], half_b[vb], t_in, t_out, th, junction[vb],
+                      junction[vb + 1])
+        checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
+        ok, deviation, kmax, kbound, coeffs = checked[1]
+    if not ok.all():  # pragma: no cover - the symmetric zero-end shape qualifies
+        raise RuntimeError('blend construction failed a check')
+    return (half_a, half_b, np.ascontiguousarray(b[:, [0, 5]]), coeffs,
+            np.stack([deviation, kmax, kbound]))
+
+
 def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> BlendedPath:
     """The executed path of a polyline (segments with positive length).
 
@@ -382,86 +467,19 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
     # A hair inside the tolerance, so that round-off of the absolute
     # coordinates cannot put a blend over it.
     tolerance = tolerance * (1.0 - TOLERANCE_MARGIN)
-    half_a = np.zeros(n - 1)    # blend length used on segment j (before vertex j)
-    half_b = np.zeros(n - 1)    # and on segment j + 1
-    b = np.zeros((0, 6, 2))
     if len(vb):
-        th = theta[vb]
-        limit = tolerance / zero_end_deviation(th)
-        base_a = np.zeros(n - 1)
-        base_b = np.zeros(n - 1)
-        base_a[vb] = np.minimum(0.5 * lengths[vb], limit)
-        base_b[vb] = np.minimum(0.5 * lengths[vb + 1], limit)
-        # Tight segments k (between vertices k - 1 and k, both blended, used up):
-        # the blends meet at the midpoint.
-        k = np.arange(1, n - 1)
-        tight = np.zeros(n, dtype=bool)
-        tight[k] = (blended[k - 1] & blended[k]
-                    & (base_b[k - 1] + base_a[k] >= lengths[k] * (1.0 - TIGHT)))
-        same = np.zeros(n, dtype=bool)
-        same[k] = np.sign(theta[k - 1]) == np.sign(theta[k])
-        curved = tight & same
-
-        def layout(curved):
-            """Blend lengths on each side and the junction curvatures."""
-            ha, hb = base_a.copy(), base_b.copy()
-            t_idx = np.flatnonzero(tight)
-            hb[t_idx - 1] = 0.5 * lengths[t_idx]
-            ha[t_idx] = 0.5 * lengths[t_idx]
-            # One curved end and one free (straight) side: a curvature ramp from
-            # 0 to the junction's value turns about its centroid, 2/3 along, so
-            # the free side gets twice the length (at most half its segment).
-            free_in = vb[curved[vb + 1] & ~tight[vb]]
-            ha[free_in] = np.minimum(2.0 * hb[free_in], 0.5 * lengths[free_in])
-            free_out = vb[curved[vb] & ~tight[vb + 1]]
-            hb[free_out] = np.minimum(2.0 * ha[free_out], 0.5 * lengths[free_out + 1])
-            mean = np.zeros(n - 1)  # mean curvature of each blend: turning / length
-            mean[vb] = th / (ha[vb] + hb[vb])
-            return ha, hb, _junction_curvatures(curved, mean)
-
-        t_in, t_out, sign = tangents[vb], tangents[vb + 1], np.sign(th)
-        checked = None
-        for _ in range(n + 1):
-            half_a, half_b, junction = layout(curved)
-            b = _controls(half_a[vb], half_b[vb], t_in, t_out, th, junction[vb],
-                          junction[vb + 1])
-            checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
-            ok, deviation, kmax, kbound, coeffs = checked[1]
-            bad = vb[~ok]
-            curved_bad = bad[curved[bad] | curved[bad + 1]]
-            if not len(curved_bad):
-                break
-            curved[curved_bad] = False
-            curved[curved_bad + 1] = False
-        for shrink in (False, True):
-            if ok.all():
-                break
-            # Failing blends have zero end curvature by now (and so do their
-            # neighbours where they meet).  Make them symmetric within the
-            # closed form: their control points then lie on the two segments
-            # in order (convex); a zero-end shape scales with its sides, so
-            # round-off over the tolerance goes with a shrink in the ratio.
-            # Their segments are no longer used up: a short line appears.
-            bad = vb[~ok]
-            side = np.minimum(np.minimum(half_a[bad], half_b[bad]), limit[~ok])
-            if shrink:
-                side *= np.minimum(1.0, 0.999 * tolerance / np.maximum(deviation[~ok], 1e-300))
-            half_a[bad] = half_b[bad] = side
-            b = _controls(half_a[vb], half_b[vb], t_in, t_out, th, junction[vb],
-                          junction[vb + 1])
-            checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
-            ok, deviation, kmax, kbound, coeffs = checked[1]
-        if not ok.all():  # pragma: no cover - the symmetric zero-end shape qualifies
-            raise RuntimeError('blend construction failed a check')
+        # In a function: its temporaries are gone before the pieces are built.
+        half_a, half_b, ends_of, coeffs, measures = _shape_blends(
+            n, blended, theta, lengths, tangents, tolerance)
+    else:
+        half_a = half_b = np.zeros(n - 1)
+        ends_of, coeffs, measures = np.zeros((0, 2, 2)), np.zeros((0, 6, 2)), np.zeros((3, 0))
     # The pieces in path order: the straight rest of each segment (if any is
     # left) and the blend at its end vertex (if blended).
-    if not len(vb):
-        coeffs, (deviation, kmax, kbound) = np.zeros((0, 6, 2)), np.zeros((3, 0))
     (kind, piece_poses, start, end, piece_tangents, length, offset, stop, corner, coeffs_all,
      table, (dev, kmax_all, kbound_all)) = kernels.assemble(
-        starts, ends, tangents, lengths, poses, blended, straight, half_a, half_b,
-        np.ascontiguousarray(b), coeffs, np.stack([deviation, kmax, kbound]), TIGHT, _GL_X,
-        _GL_W, ARC_CELLS)
+        starts, ends, tangents, lengths, poses, blended, straight, half_a, half_b, ends_of,
+        coeffs, measures, TIGHT, _GL_X, _GL_W, ARC_CELLS)
     return BlendedPath(kind=kind, poses=piece_poses, starts=start, ends=end,
                        tangents=piece_tangents, lengths=length, offsets=offset, stop=stop,
                        corners=corner, coeffs=coeffs_all, tables=table, deviations=dev,

@@ -238,14 +238,15 @@ def _arc_table(coeffs, n, row, gl_x, gl_w):
 
 
 @_jit
-def assemble(starts, ends, tangents, lengths, poses, blended, straight, half_a, half_b, b,
-             coeffs, blend_measures, tight, gl_x, gl_w, cells):
+def assemble(starts, ends, tangents, lengths, poses, blended, straight, half_a, half_b,
+             ends_of, coeffs, blend_measures, tight, gl_x, gl_w, cells):
     """The executed path's pieces in path order (blending.blend_polyline's assembly).
 
     Slot 2j is the straight rest of segment j (if more than ``tight`` of it
     is left), slot 2j + 1 the blend at vertex j (if ``blended``); blends
-    are numbered in vertex order: control points ``b`` (B, 6, 2) and
-    monomial ``coeffs`` relative to the corner, ``blend_measures`` (3, B)
+    are numbered in vertex order: first and last control points
+    ``ends_of`` (B, 2, 2) and monomial ``coeffs`` (B, 6, 2) relative to the
+    corner, ``blend_measures`` (3, B)
     (deviation, sampled and bounded curvature).  A blend's arc-length
     table (``cells`` + 1 points, :func:`arc_tables`' sums) gives its length;
     a blend that follows a blend starts where that one ends.
@@ -296,8 +297,8 @@ def assemble(starts, ends, tangents, lengths, poses, blended, straight, half_a, 
             kind[p] = 1
             for c in range(2):
                 corners[p, c] = ends[j, c]
-                start[p, c] = ends[j, c] + b[blend, 0, c]
-                end[p, c] = ends[j, c] + b[blend, 5, c]
+                start[p, c] = ends[j, c] + ends_of[blend, 0, c]
+                end[p, c] = ends[j, c] + ends_of[blend, 1, c]
                 for i in range(6):
                     coeffs_out[p, i, c] = coeffs[blend, i, c]
             if p > 0 and kind[p - 1] == 1:

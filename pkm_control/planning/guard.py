@@ -167,6 +167,7 @@ class Guard:
                           f'(within {min_length:.1e} m): nothing to move', request, feed)
         path = blend_polyline(*segments, cfg.blend_tolerance if blend else 0.0,
                               cfg.blend_max_angle)
+        del segments  # what follows needs the path only (memory of a long program)
 
         per_piece = np.maximum(1, np.ceil(path.lengths / cfg.sample_spacing)).astype(np.int64)
         total = 1 + int(per_piece.sum())
@@ -181,6 +182,7 @@ class Guard:
         common = dict(path_length=path.total_length, check_samples=total,
                       blended_corners=path.blend_count, exact_stops=path.stop_count,
                       **seen_measures(measures[:last]))
+        del measures  # (N, 7): not needed for the timing
         if offence is not None:
             return reject(offence.code, offence.reason, request, feed, index=offence.index,
                           segment=int(path.poses[offence.piece]), x=float(offence.point[0]),

@@ -297,6 +297,11 @@ def blend_grid_rates(geometry, work_area, path, zones, prof, limits, ratio, spli
             np.concatenate([p.jerk for p in found]), np.concatenate([p.piece for p in found]))
 
 
+def _distinct(poses) -> int:
+    """How many different poses ``poses`` holds: pieces' poses never decrease along the path."""
+    return int(np.count_nonzero(poses[1:] != poses[:-1])) + 1 if len(poses) else 0
+
+
 class TimedPath(NamedTuple):
     """The outcome of :meth:`Timer.time`: zones, their profiles and the slowing."""
 
@@ -457,11 +462,10 @@ class Timer(MachineStep):
             which, joint = divmod(int(limit[k]), 2)
             name = JOINT_LIMITS[which]
             limiting = f'{name}[{joint}]'
-            segments = len(np.unique(path.poses[slowed]))
             message = (f'accepted: feed limited by {name} of slider {joint + 1} to '
                        f'{feed_used:.6g} m/s on segment {path.poses[k]} (requested '
-                       f'{feed:.6g} m/s; {segments} of {len(np.unique(path.poses))} segments '
-                       f'slowed)')
+                       f'{feed:.6g} m/s; {_distinct(path.poses[slowed])} of '
+                       f'{_distinct(path.poses)} segments slowed)')
         else:
             limiting = ''
             message = f'accepted at feed {feed:.6g} m/s'
