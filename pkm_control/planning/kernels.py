@@ -384,26 +384,98 @@ def blend_factors(blends, starts, ends, corners, coeffs, tables, lengths, mach, 
     (m/s) below which, at constant speed, no cell between them changes a
     joint rate by more than ``grid_change`` of its limit (inf if none can;
     NaN where the derivatives are not finite).
+
+    The arithmetic of _blend_point and _derivatives, written out over all
+    grid points of a blend with its coefficients in locals: loops without
+    branches or stores that later points read, which vectorise.
     """
-    d = np.empty(6)
-    prev = np.empty(6)
+    points = ARC_CELLS + 1
+    px = np.empty(points)
+    py = np.empty(points)
+    tx = np.empty(points)
+    ty = np.empty(points)
+    ka = np.empty(points)
+    ks = np.empty(points)
+    d = np.empty((6, points))
     change = np.empty(6)
+    m0, m1, m2, m3, m4, m5 = mach[0], mach[1], mach[2], mach[3], mach[4], mach[5]
+    length_sq = mach[8]
     for b in range(len(blends)):
         piece = blends[b]
+        c0x, c1x, c2x, c3x, c4x, c5x = (coeffs[piece, 0, 0], coeffs[piece, 1, 0],
+                                        coeffs[piece, 2, 0], coeffs[piece, 3, 0],
+                                        coeffs[piece, 4, 0], coeffs[piece, 5, 0])
+        c0y, c1y, c2y, c3y, c4y, c5y = (coeffs[piece, 0, 1], coeffs[piece, 1, 1],
+                                        coeffs[piece, 2, 1], coeffs[piece, 3, 1],
+                                        coeffs[piece, 4, 1], coeffs[piece, 5, 1])
+        vx, vy = corners[piece, 0], corners[piece, 1]
+        for k in range(points):
+            u = k / ARC_CELLS
+            # _blend_at: Horner from the top coefficient (0 * u + c = c exactly).
+            x0 = ((((c5x * u + c4x) * u + c3x) * u + c2x) * u + c1x) * u + c0x
+            y0 = ((((c5y * u + c4y) * u + c3y) * u + c2y) * u + c1y) * u + c0y
+            x2 = ((20.0 * c5x * u + 12.0 * c4x) * u + 6.0 * c3x) * u + 2.0 * c2x
+            y2 = ((20.0 * c5y * u + 12.0 * c4y) * u + 6.0 * c3y) * u + 2.0 * c2y
+            x3 = (60.0 * c5x * u + 24.0 * c4x) * u + 6.0 * c3x
+            y3 = (60.0 * c5y * u + 24.0 * c4y) * u + 6.0 * c3y
+            x1 = (((5.0 * c5x * u + 4.0 * c4x) * u + 3.0 * c3x) * u + 2.0 * c2x) * u + c1x
+            y1 = (((5.0 * c5y * u + 4.0 * c4y) * u + 3.0 * c3y) * u + 2.0 * c2y) * u + c1y
+            speed = math.sqrt(x1 * x1 + y1 * y1)
+            inv = 1.0 / speed
+            inv3 = inv * inv * inv
+            c12 = x1 * y2 - y1 * x2
+            dk_du = ((x1 * y3 - y1 * x3) * inv3
+                     - 3.0 * c12 * (x1 * x2 + y1 * y2) * (inv3 * inv * inv))
+            px[k] = x0 + vx
+            py[k] = y0 + vy
+            tx[k] = x1 * inv
+            ty[k] = y1 * inv
+            ka[k] = c12 * inv3
+            ks[k] = dk_du * inv
+        px[0], py[0] = starts[piece, 0], starts[piece, 1]
+        px[ARC_CELLS], py[ARC_CELLS] = ends[piece, 0], ends[piece, 1]
+        for i in range(2):
+            rx, ry = mach[9 + 2 * i], mach[10 + 2 * i]
+            w = mach[13 + i]
+            base = mach[6 + i]
+            gx, gy = ry, -rx
+            for k in range(points):
+                # _derivatives, leg i.
+                bx = px[k] * m0 + py[k] * m1 + m4
+                by = px[k] * m2 + py[k] * m3 + m5
+                ux = tx[k] * m0 + ty[k] * m1
+                uy = tx[k] * m2 + ty[k] * m3
+                kappa = ka[k]
+                kappa_s = ks[k]
+                nx, ny = -uy, ux
+                sx, sy = kappa * nx, kappa * ny
+                qx = kappa_s * nx - kappa * kappa * ux
+                qy = kappa_s * ny - kappa * kappa * uy
+                rel_x = bx - base
+                across = rel_x * gx + by * gy
+                x1 = ux * gx + uy * gy
+                root = math.sqrt(length_sq - across * across)
+                inv = 1.0 / root
+                inv3 = inv * inv * inv
+                x2 = sx * gx + sy * gy
+                x3 = qx * gx + qy * gy
+                d[i, k] = ux * rx + uy * ry + w * across * x1 * inv
+                d[2 + i, k] = (w * length_sq * x1 * x1 * inv3
+                               + (sx * rx + sy * ry + w * across * x2 * inv))
+                d[4 + i, k] = (3.0 * w * length_sq * across * x1 * x1 * x1 * (inv3 * inv * inv)
+                               + (qx * rx + qy * ry + w * (3.0 * length_sq * x1 * x2 * inv3
+                                                           + across * x3 * inv)))
         finite = True
         for c in range(6):
-            factors[b, c] = 0.0
-            change[c] = 0.0
-        for k in range(ARC_CELLS + 1):
-            px, py, tx, ty, kappa, kappa_s = _blend_point(k, piece, starts, ends, corners,
-                                                          coeffs)
-            _derivatives(mach, px, py, tx, ty, kappa, kappa_s, d)
-            for c in range(6):
-                factors[b, c] = max(factors[b, c], abs(d[c]))
-                finite = finite and math.isfinite(d[c])
+            top = 0.0
+            step = 0.0
+            for k in range(points):
+                top = max(top, abs(d[c, k]))
+                finite = finite and math.isfinite(d[c, k])
                 if k > 0:
-                    change[c] = max(change[c], abs(d[c] - prev[c]))
-                prev[c] = d[c]
+                    step = max(step, abs(d[c, k] - d[c, k - 1]))
+            factors[b, c] = top
+            change[c] = step
         # At constant speed v a cell changes the rates by |d rho'| v,
         # |d rho''| v^2, |d rho'''| v^3 (_cell_change): the least v at which
         # one of them reaches grid_change of its limit.
