@@ -131,14 +131,14 @@ def _cross(a, b):
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def _controls(half_a, half_b, t_in, t_out, theta, kappa_a, kappa_b):
+def _controls(half_a, half_b, t_in, t_out, ratio, kappa_a, kappa_b):
     """Control points (N, 6, 2) relative to the corner.
 
     T = half_a on the incoming segment, half_b on the outgoing one.  The end
     speeds |dP/du| = 5 c T are both the estimated arc length (T_a + T_b)
-    (theta/2) / tan(theta/2).
+    (theta/2) / tan(theta/2), ``ratio`` being :func:`_arc_ratio` of theta.
     """
-    arc = _arc_ratio(theta) * (half_a + half_b) / 5.0
+    arc = ratio * (half_a + half_b) / 5.0
     return kernels.controls(*(np.ascontiguousarray(x, dtype=float) for x in (
         half_a, half_b, t_in, t_out, arc, kappa_a, kappa_b)))
 
@@ -359,15 +359,16 @@ def _shape_blends(n, blended, theta, lengths, tangents, tolerance):
         of the n - 1 vertices; ``lengths``, ``tangents`` the segments'.
     :param tolerance: The largest deviation (m), its margin taken.
     :return: (length used on segment j before vertex j, on segment j + 1
-        after it (n - 1,) each; per blend its first and last control
-        points relative to the corner (B, 2, 2), monomial coefficients
-        (B, 6, 2) and (deviation, sampled and bounded curvature) (3, B)).
+        after it (n - 1,) each; per blend its monomial coefficients relative
+        to the corner (B, 6, 2) and (deviation, sampled and bounded
+        curvature) (3, B)).
     """
     half_a = np.zeros(n - 1)    # blend length used on segment j (before vertex j)
     half_b = np.zeros(n - 1)    # and on segment j + 1
     vb = np.flatnonzero(blended)
     th = theta[vb]
     limit = tolerance / zero_end_deviation(th)
+    ratio = _arc_ratio(th)
     base_a = np.zeros(n - 1)
     base_b = np.zeros(n - 1)
     base_a[vb] = np.minimum(0.5 * lengths[vb], limit)
@@ -403,7 +404,7 @@ def _shape_blends(n, blended, theta, lengths, tangents, tolerance):
     checked = None
     for _ in range(n + 1):
         half_a, half_b, junction = layout(curved)
-        b = _controls(half_a[vb], half_b[vb], t_in, t_out, th, junction[vb],
+        b = _controls(half_a[vb], half_b[vb], t_in, t_out, ratio, junction[vb],
                       junction[vb + 1])
         checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
         ok, deviation, kmax, kbound, coeffs = checked[1]
@@ -427,14 +428,13 @@ def _shape_blends(n, blended, theta, lengths, tangents, tolerance):
         if shrink:
             side *= np.minimum(1.0, 0.999 * tolerance / np.maximum(deviation[~ok], 1e-300))
         half_a[bad] = half_b[bad] = side
-        b = _controls(half_a[vb], half_b[vb], t_in, t_out, th, junction[vb],
+        b = _controls(half_a[vb], half_b[vb], t_in, t_out, ratio, junction[vb],
                       junction[vb + 1])
         checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
         ok, deviation, kmax, kbound, coeffs = checked[1]
     if not ok.all():  # pragma: no cover - the symmetric zero-end shape qualifies
         raise RuntimeError('blend construction failed a check')
-    return (half_a, half_b, np.ascontiguousarray(b[:, [0, 5]]), coeffs,
-            np.stack([deviation, kmax, kbound]))
+    return half_a, half_b, coeffs, np.stack([deviation, kmax, kbound])
 
 
 def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> BlendedPath:
@@ -469,17 +469,17 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
     tolerance = tolerance * (1.0 - TOLERANCE_MARGIN)
     if len(vb):
         # In a function: its temporaries are gone before the pieces are built.
-        half_a, half_b, ends_of, coeffs, measures = _shape_blends(
-            n, blended, theta, lengths, tangents, tolerance)
+        half_a, half_b, coeffs, measures = _shape_blends(n, blended, theta, lengths, tangents,
+                                                         tolerance)
     else:
         half_a = half_b = np.zeros(n - 1)
-        ends_of, coeffs, measures = np.zeros((0, 2, 2)), np.zeros((0, 6, 2)), np.zeros((3, 0))
+        coeffs, measures = np.zeros((0, 6, 2)), np.zeros((3, 0))
     # The pieces in path order: the straight rest of each segment (if any is
     # left) and the blend at its end vertex (if blended).
     (kind, piece_poses, start, end, piece_tangents, length, offset, stop, corner, coeffs_all,
      table, (dev, kmax_all, kbound_all)) = kernels.assemble(
-        starts, ends, tangents, lengths, poses, blended, straight, half_a, half_b, ends_of,
-        coeffs, measures, TIGHT, _GL_X, _GL_W, ARC_CELLS)
+        starts, ends, tangents, lengths, poses, blended, straight, half_a, half_b, coeffs,
+        measures, TIGHT, _GL_X, _GL_W, ARC_CELLS)
     return BlendedPath(kind=kind, poses=piece_poses, starts=start, ends=end,
                        tangents=piece_tangents, lengths=length, offsets=offset, stop=stop,
                        corners=corner, coeffs=coeffs_all, tables=table, deviations=dev,

@@ -205,8 +205,10 @@ def check_blends(b, t_in, t_out, sign, tolerance, weights, m5, shape_points, new
 
 
 @_jit
-def _arc_table(coeffs, n, row, gl_x, gl_w):
+def _arc_table(coeffs, n, row, gl_x, gl_w, speeds):
     """Arc length at u = k / cells, k = 0..cells, of blend ``n`` into ``row`` (cells + 1) (m).
+
+    ``speeds`` (cells * nodes) is room to work in.
 
     The speeds at all Gauss-Legendre nodes of the blend first, from the
     coefficients held in locals (a loop without branches, which
@@ -214,7 +216,6 @@ def _arc_table(coeffs, n, row, gl_x, gl_w):
     """
     cells = len(row) - 1
     nodes = len(gl_x)
-    speeds = np.empty(cells * nodes)
     x5, x4, x3, x2, x1 = (5.0 * coeffs[n, 5, 0], 4.0 * coeffs[n, 4, 0],
                           3.0 * coeffs[n, 3, 0], 2.0 * coeffs[n, 2, 0], coeffs[n, 1, 0])
     y5, y4, y3, y2, y1 = (5.0 * coeffs[n, 5, 1], 4.0 * coeffs[n, 4, 1],
@@ -239,14 +240,13 @@ def _arc_table(coeffs, n, row, gl_x, gl_w):
 
 @_jit
 def assemble(starts, ends, tangents, lengths, poses, blended, straight, half_a, half_b,
-             ends_of, coeffs, blend_measures, tight, gl_x, gl_w, cells):
+             coeffs, blend_measures, tight, gl_x, gl_w, cells):
     """The executed path's pieces in path order (blending.blend_polyline's assembly).
 
     Slot 2j is the straight rest of segment j (if more than ``tight`` of it
     is left), slot 2j + 1 the blend at vertex j (if ``blended``); blends
-    are numbered in vertex order: first and last control points
-    ``ends_of`` (B, 2, 2) and monomial ``coeffs`` (B, 6, 2) relative to the
-    corner, ``blend_measures`` (3, B)
+    are numbered in vertex order: monomial ``coeffs`` (B, 6, 2) relative to
+    the corner, ``blend_measures`` (3, B)
     (deviation, sampled and bounded curvature).  A blend's arc-length
     table (``cells`` + 1 points, :func:`arc_tables`' sums) gives its length;
     a blend that follows a blend starts where that one ends.
@@ -272,11 +272,14 @@ def assemble(starts, ends, tangents, lengths, poses, blended, straight, half_a, 
     piece_tangents = np.empty((count, 2))
     length = np.empty(count)
     offsets = np.empty(count)
-    stop = np.zeros(count, dtype=np.bool_)
-    corners = np.full((count, 2), np.nan)
-    coeffs_out = np.zeros((count, 6, 2))
-    tables = np.zeros((count, cells + 1))
-    measures = np.zeros((3, count))
+    # Every element is written once below (the line rows with their NaN and
+    # zeros): at 10^6 pieces, zeroing first would be a second pass over them.
+    stop = np.empty(count, dtype=np.bool_)
+    corners = np.empty((count, 2))
+    coeffs_out = np.empty((count, 6, 2))
+    tables = np.empty((count, cells + 1))
+    measures = np.empty((3, count))
+    speeds = np.empty(cells * len(gl_x))
     p = 0
     blend = 0
     for j in range(n):
@@ -292,13 +295,20 @@ def assemble(starts, ends, tangents, lengths, poses, blended, straight, half_a, 
             piece_poses[p] = poses[j]
             piece_tangents[p, 0] = tangents[j, 0]
             piece_tangents[p, 1] = tangents[j, 1]
+            corners[p, 0] = corners[p, 1] = np.nan
+            coeffs_out[p] = 0.0
+            tables[p] = 0.0
+            for m in range(3):
+                measures[m, p] = 0.0
             p += 1
         if j < n - 1 and blended[j]:
             kind[p] = 1
+            stop[p] = False
             for c in range(2):
                 corners[p, c] = ends[j, c]
-                start[p, c] = ends[j, c] + ends_of[blend, 0, c]
-                end[p, c] = ends[j, c] + ends_of[blend, 1, c]
+                # The first and last control points (:func:`controls`).
+                start[p, c] = ends[j, c] + -half_a[j] * tangents[j, c]
+                end[p, c] = ends[j, c] + half_b[j] * tangents[j + 1, c]
                 for i in range(6):
                     coeffs_out[p, i, c] = coeffs[blend, i, c]
             if p > 0 and kind[p - 1] == 1:
@@ -306,7 +316,7 @@ def assemble(starts, ends, tangents, lengths, poses, blended, straight, half_a, 
                 start[p, 1] = end[p - 1, 1]
             for m in range(3):
                 measures[m, p] = blend_measures[m, blend]
-            _arc_table(coeffs, blend, tables[p], gl_x, gl_w)
+            _arc_table(coeffs, blend, tables[p], gl_x, gl_w, speeds)
             length[p] = tables[p, cells]
             piece_poses[p] = poses[j]
             piece_tangents[p, 0] = tangents[j, 0]
