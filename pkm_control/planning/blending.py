@@ -131,14 +131,14 @@ def _cross(a, b):
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def _controls(half_a, half_b, t_in, t_out, theta, kappa_a, kappa_b):
+def _controls(half_a, half_b, t_in, t_out, ratio, kappa_a, kappa_b):
     """Control points (N, 6, 2) relative to the corner.
 
     T = half_a on the incoming segment, half_b on the outgoing one.  The end
     speeds |dP/du| = 5 c T are both the estimated arc length (T_a + T_b)
-    (theta/2) / tan(theta/2).
+    (theta/2) / tan(theta/2), ``ratio`` being :func:`_arc_ratio` of theta.
     """
-    arc = _arc_ratio(theta) * (half_a + half_b) / 5.0
+    arc = ratio * (half_a + half_b) / 5.0
     return kernels.controls(*(np.ascontiguousarray(x, dtype=float) for x in (
         half_a, half_b, t_in, t_out, arc, kappa_a, kappa_b)))
 
@@ -218,7 +218,6 @@ class BlendedPath:
     :param stop: Whether the tool is at rest at the piece's end.
     :param corners: A blend's corner V (NaN for lines).
     :param coeffs: Monomial coefficients of P(u) - V, (P, 6, 2).
-    :param controls: Bezier control points relative to V, (P, 6, 2).
     :param tables: Arc length at u = k / ARC_CELLS, (P, ARC_CELLS + 1).
     :param deviations: Sampled distance from V to the blend (m).
     :param kappa_max: Sampled largest |curvature| (1/m); 0 for lines.
@@ -238,7 +237,6 @@ class BlendedPath:
     stop: np.ndarray
     corners: np.ndarray
     coeffs: np.ndarray
-    controls: np.ndarray
     tables: np.ndarray
     deviations: np.ndarray
     kappa_max: np.ndarray
@@ -354,6 +352,91 @@ class BlendedPath:
         return piece
 
 
+def _shape_blends(n, blended, theta, lengths, tangents, tolerance):
+    """The blends at the vertices ``blended`` (module docstring): lengths, shape, measures.
+
+    :param n: The number of segments; ``theta`` the turning (rad) at each
+        of the n - 1 vertices; ``lengths``, ``tangents`` the segments'.
+    :param tolerance: The largest deviation (m), its margin taken.
+    :return: (length used on segment j before vertex j, on segment j + 1
+        after it (n - 1,) each; per blend its monomial coefficients relative
+        to the corner (B, 6, 2) and (deviation, sampled and bounded
+        curvature) (3, B)).
+    """
+    half_a = np.zeros(n - 1)    # blend length used on segment j (before vertex j)
+    half_b = np.zeros(n - 1)    # and on segment j + 1
+    vb = np.flatnonzero(blended)
+    th = theta[vb]
+    limit = tolerance / zero_end_deviation(th)
+    ratio = _arc_ratio(th)
+    base_a = np.zeros(n - 1)
+    base_b = np.zeros(n - 1)
+    base_a[vb] = np.minimum(0.5 * lengths[vb], limit)
+    base_b[vb] = np.minimum(0.5 * lengths[vb + 1], limit)
+    # Tight segments k (between vertices k - 1 and k, both blended, used up):
+    # the blends meet at the midpoint.
+    k = np.arange(1, n - 1)
+    tight = np.zeros(n, dtype=bool)
+    tight[k] = (blended[k - 1] & blended[k]
+                & (base_b[k - 1] + base_a[k] >= lengths[k] * (1.0 - TIGHT)))
+    same = np.zeros(n, dtype=bool)
+    same[k] = np.sign(theta[k - 1]) == np.sign(theta[k])
+    curved = tight & same
+
+    def layout(curved):
+        """Blend lengths on each side and the junction curvatures."""
+        ha, hb = base_a.copy(), base_b.copy()
+        t_idx = np.flatnonzero(tight)
+        hb[t_idx - 1] = 0.5 * lengths[t_idx]
+        ha[t_idx] = 0.5 * lengths[t_idx]
+        # One curved end and one free (straight) side: a curvature ramp from
+        # 0 to the junction's value turns about its centroid, 2/3 along, so
+        # the free side gets twice the length (at most half its segment).
+        free_in = vb[curved[vb + 1] & ~tight[vb]]
+        ha[free_in] = np.minimum(2.0 * hb[free_in], 0.5 * lengths[free_in])
+        free_out = vb[curved[vb] & ~tight[vb + 1]]
+        hb[free_out] = np.minimum(2.0 * ha[free_out], 0.5 * lengths[free_out + 1])
+        mean = np.zeros(n - 1)  # mean curvature of each blend: turning / length
+        mean[vb] = th / (ha[vb] + hb[vb])
+        return ha, hb, _junction_curvatures(curved, mean)
+
+    t_in, t_out, sign = tangents[vb], tangents[vb + 1], np.sign(th)
+    checked = None
+    for _ in range(n + 1):
+        half_a, half_b, junction = layout(curved)
+        b = _controls(half_a[vb], half_b[vb], t_in, t_out, ratio, junction[vb],
+                      junction[vb + 1])
+        checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
+        ok, deviation, kmax, kbound, coeffs = checked[1]
+        bad = vb[~ok]
+        curved_bad = bad[curved[bad] | curved[bad + 1]]
+        if not len(curved_bad):
+            break
+        curved[curved_bad] = False
+        curved[curved_bad + 1] = False
+    for shrink in (False, True):
+        if ok.all():
+            break
+        # Failing blends have zero end curvature by now (and so do their
+        # neighbours where they meet).  Make them symmetric within the
+        # closed form: their control points then lie on the two segments
+        # in order (convex); a zero-end shape scales with its sides, so
+        # round-off over the tolerance goes with a shrink in the ratio.
+        # Their segments are no longer used up: a short line appears.
+        bad = vb[~ok]
+        side = np.minimum(np.minimum(half_a[bad], half_b[bad]), limit[~ok])
+        if shrink:
+            side *= np.minimum(1.0, 0.999 * tolerance / np.maximum(deviation[~ok], 1e-300))
+        half_a[bad] = half_b[bad] = side
+        b = _controls(half_a[vb], half_b[vb], t_in, t_out, ratio, junction[vb],
+                      junction[vb + 1])
+        checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
+        ok, deviation, kmax, kbound, coeffs = checked[1]
+    if not ok.all():  # pragma: no cover - the symmetric zero-end shape qualifies
+        raise RuntimeError('blend construction failed a check')
+    return half_a, half_b, coeffs, np.stack([deviation, kmax, kbound])
+
+
 def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> BlendedPath:
     """The executed path of a polyline (segments with positive length).
 
@@ -384,128 +467,21 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
     # A hair inside the tolerance, so that round-off of the absolute
     # coordinates cannot put a blend over it.
     tolerance = tolerance * (1.0 - TOLERANCE_MARGIN)
-    half_a = np.zeros(n - 1)    # blend length used on segment j (before vertex j)
-    half_b = np.zeros(n - 1)    # and on segment j + 1
-    b = np.zeros((0, 6, 2))
     if len(vb):
-        th = theta[vb]
-        limit = tolerance / zero_end_deviation(th)
-        base_a = np.zeros(n - 1)
-        base_b = np.zeros(n - 1)
-        base_a[vb] = np.minimum(0.5 * lengths[vb], limit)
-        base_b[vb] = np.minimum(0.5 * lengths[vb + 1], limit)
-        # Tight segments k (between vertices k - 1 and k, both blended, used up):
-        # the blends meet at the midpoint.
-        k = np.arange(1, n - 1)
-        tight = np.zeros(n, dtype=bool)
-        tight[k] = (blended[k - 1] & blended[k]
-                    & (base_b[k - 1] + base_a[k] >= lengths[k] * (1.0 - TIGHT)))
-        same = np.zeros(n, dtype=bool)
-        same[k] = np.sign(theta[k - 1]) == np.sign(theta[k])
-        curved = tight & same
-
-        def layout(curved):
-            """Blend lengths on each side and the junction curvatures."""
-            ha, hb = base_a.copy(), base_b.copy()
-            t_idx = np.flatnonzero(tight)
-            hb[t_idx - 1] = 0.5 * lengths[t_idx]
-            ha[t_idx] = 0.5 * lengths[t_idx]
-            # One curved end and one free (straight) side: a curvature ramp from
-            # 0 to the junction's value turns about its centroid, 2/3 along, so
-            # the free side gets twice the length (at most half its segment).
-            free_in = vb[curved[vb + 1] & ~tight[vb]]
-            ha[free_in] = np.minimum(2.0 * hb[free_in], 0.5 * lengths[free_in])
-            free_out = vb[curved[vb] & ~tight[vb + 1]]
-            hb[free_out] = np.minimum(2.0 * ha[free_out], 0.5 * lengths[free_out + 1])
-            mean = np.zeros(n - 1)  # mean curvature of each blend: turning / length
-            mean[vb] = th / (ha[vb] + hb[vb])
-            return ha, hb, _junction_curvatures(curved, mean)
-
-        t_in, t_out, sign = tangents[vb], tangents[vb + 1], np.sign(th)
-        checked = None
-        for _ in range(n + 1):
-            half_a, half_b, junction = layout(curved)
-            b = _controls(half_a[vb], half_b[vb], t_in, t_out, th, junction[vb],
-                          junction[vb + 1])
-            checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
-            ok, deviation, kmax, kbound, coeffs = checked[1]
-            bad = vb[~ok]
-            curved_bad = bad[curved[bad] | curved[bad + 1]]
-            if not len(curved_bad):
-                break
-            curved[curved_bad] = False
-            curved[curved_bad + 1] = False
-        for shrink in (False, True):
-            if ok.all():
-                break
-            # Failing blends have zero end curvature by now (and so do their
-            # neighbours where they meet).  Make them symmetric within the
-            # closed form: their control points then lie on the two segments
-            # in order (convex); a zero-end shape scales with its sides, so
-            # round-off over the tolerance goes with a shrink in the ratio.
-            # Their segments are no longer used up: a short line appears.
-            bad = vb[~ok]
-            side = np.minimum(np.minimum(half_a[bad], half_b[bad]), limit[~ok])
-            if shrink:
-                side *= np.minimum(1.0, 0.999 * tolerance / np.maximum(deviation[~ok], 1e-300))
-            half_a[bad] = half_b[bad] = side
-            b = _controls(half_a[vb], half_b[vb], t_in, t_out, th, junction[vb],
-                          junction[vb + 1])
-            checked = _recheck_blends(b, t_in, t_out, sign, tolerance, checked)
-            ok, deviation, kmax, kbound, coeffs = checked[1]
-        if not ok.all():  # pragma: no cover - the symmetric zero-end shape qualifies
-            raise RuntimeError('blend construction failed a check')
-    # Assemble the pieces in path order: slot 2j the straight rest of segment
-    # j (if any is left), slot 2j + 1 the blend at vertex j (if blended).
-    blend_of = np.zeros(n - 1, dtype=np.int64)
-    blend_of[vb] = np.arange(len(vb))
-    head = np.concatenate([[0.0], np.where(blended, half_b, 0.0)])
-    tail = np.concatenate([np.where(blended, half_a, 0.0), [0.0]])
-    begin = starts + head[:, None] * tangents
-    finish = ends - tail[:, None] * tangents
-    slots = 2 * n - 1
-    present = np.zeros(slots, dtype=bool)
-    present[0::2] = lengths - head - tail > TIGHT * lengths
-    present[1::2] = blended
-    kind = np.full(slots, LINE, dtype=np.int8)
-    kind[1::2] = BLEND
-    segment = np.arange(slots) // 2
-    start = np.empty((slots, 2))
-    end = np.empty((slots, 2))
-    start[0::2], end[0::2] = begin, finish
-    if len(vb):
-        start[2 * vb + 1] = ends[vb] + b[:, 0]
-        end[2 * vb + 1] = ends[vb] + b[:, 5]
-    length = np.zeros(slots)
-    length[0::2] = np.hypot(*(finish - begin).T)
-    stop = np.zeros(slots, dtype=bool)
-    stop[0::2] = np.concatenate([~(blended | straight), [True]])
-    blend_index = np.zeros(slots, dtype=np.int64)
-    blend_index[1::2] = blend_of
-    kind, segment, start, end, length, stop, blend_index = (
-        x[present] for x in (kind, segment, start, end, length, stop, blend_index))
-    count = len(kind)
-    # Where two blends meet, one point: the later blend starts where the earlier ends.
-    meet = np.flatnonzero((kind[1:] == BLEND) & (kind[:-1] == BLEND)) + 1
-    start[meet] = end[meet - 1]
-    corner = np.full((count, 2), np.nan)
-    coeffs_all = np.zeros((count, 6, 2))
-    control = np.zeros((count, 6, 2))
-    table = np.zeros((count, ARC_CELLS + 1))
-    dev, kmax_all, kbound_all = blend_measures = np.zeros((3, count))
-    is_blend = np.flatnonzero(kind == BLEND)
-    if len(is_blend):
-        i = blend_index[is_blend]
-        kernels.scatter_blends(i, is_blend, np.ascontiguousarray(ends[vb]), coeffs, b,
-                               np.stack([deviation, kmax, kbound]), corner, coeffs_all,
-                               control, blend_measures)
-        kernels.arc_tables(coeffs, i, is_blend, table, _GL_X, _GL_W)
-        length[is_blend] = table[is_blend, -1]
-    stop[-1] = True
-    offset = np.concatenate([[0.0], np.cumsum(length)[:-1]])
-    return BlendedPath(kind=kind, poses=poses[segment], starts=start,
-                       ends=end, tangents=tangents[segment],
-                       lengths=length, offsets=offset, stop=stop, corners=corner,
-                       coeffs=coeffs_all, controls=control, tables=table, deviations=dev,
+        # In a function: its temporaries are gone before the pieces are built.
+        half_a, half_b, coeffs, measures = _shape_blends(n, blended, theta, lengths, tangents,
+                                                         tolerance)
+    else:
+        half_a = half_b = np.zeros(n - 1)
+        coeffs, measures = np.zeros((0, 6, 2)), np.zeros((3, 0))
+    # The pieces in path order: the straight rest of each segment (if any is
+    # left) and the blend at its end vertex (if blended).
+    (kind, piece_poses, start, end, piece_tangents, length, offset, stop, corner, coeffs_all,
+     table, (dev, kmax_all, kbound_all)) = kernels.assemble(
+        starts, ends, tangents, lengths, poses, blended, straight, half_a, half_b, coeffs,
+        measures, TIGHT, _GL_X, _GL_W, ARC_CELLS)
+    return BlendedPath(kind=kind, poses=piece_poses, starts=start, ends=end,
+                       tangents=piece_tangents, lengths=length, offsets=offset, stop=stop,
+                       corners=corner, coeffs=coeffs_all, tables=table, deviations=dev,
                        kappa_max=kmax_all, kappa_bound=kbound_all, blend_count=int(len(vb)),
                        stop_count=int(stop.sum()))
