@@ -6,7 +6,8 @@ interval: one Ruckig phase of one piece), and refined until the quintic
 Hermite interpolation of (position, velocity, acceleration) between them
 (:mod:`pkm_control.interpolation`, the curve the trajectory node plays),
 mapped through the direct kinematics, stays within ``chord_tolerance`` of
-the planned tool point (checked at ``CHORD_FRACTIONS`` of every interval),
+the planned tool point (sampled at ``CHORD_FRACTIONS`` of every interval,
+within ``CHORD_MARGIN`` of the tolerance),
 the interpolated sliders stay in [0, joint_range] (bounds of each quintic
 that are never below its extrema, as the trajectory node checks them), and
 the quintic's own peak velocity, acceleration and jerk stay within the
@@ -32,7 +33,7 @@ from pkm_control.planning.profiles import TimingError
 from pkm_control.planning.timing import JOINT_LIMITS, JointRates, TimedPath
 from pkm_control.planning.verdict import JointSamples
 
-__all__ = ['CHORD_ROUNDS', 'CHORD_FRACTIONS', 'MIN_SETPOINT_STEP', 'TIME_QUANTUM',
+__all__ = ['CHORD_ROUNDS', 'CHORD_FRACTIONS', 'CHORD_MARGIN', 'MIN_SETPOINT_STEP', 'TIME_QUANTUM',
            'ChordCheck', 'SetpointPlacer']
 
 # Setpoints closer in time than this (s) are merged, but for the stops: the
@@ -45,7 +46,13 @@ MIN_SETPOINT_STEP = 2e-4
 TIME_QUANTUM = 1e-9
 # Chord refinement rounds and the interior fractions the chord is checked at.
 CHORD_ROUNDS = 12
-CHORD_FRACTIONS = np.array([0.25, 0.5, 0.75])
+# A sample, not a bound: on a long interval (seconds, along the work
+# area's edge) the error has two lobes, and three samples at quarters
+# missed a 1.15 um peak of a 1 um tolerance.  Nine samples and a target of
+# CHORD_MARGIN times the tolerance leave room for the peak between two
+# samples (a lobe half a period wide overshoots its samples by about 5 %).
+CHORD_FRACTIONS = np.arange(1, 10) / 10.0
+CHORD_MARGIN = 0.9
 # Most pieces a failing interval is cut into in one round.
 MAX_PIECES = 64
 # The quintic's peak joint rates may pass the limits by this round-off only.
@@ -127,7 +134,7 @@ class SetpointPlacer(MachineStep):
         for _ in range(CHORD_ROUNDS):
             check = self._chord_errors(path, timed, packed, offsets, times, fixed)
             err = check.error
-            bad = (err > tol) | check.outside | check.fast
+            bad = (err > CHORD_MARGIN * tol) | check.outside | check.fast
             if not bad.any():
                 break
             # Quintic Hermite error ~ dt^6: cut a failing interval into enough
@@ -135,7 +142,7 @@ class SetpointPlacer(MachineStep):
             i = np.flatnonzero(bad)
             span = times[i + 1] - times[i]
             with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
-                pieces = np.ceil(1.2 * (err[bad] / tol) ** (1.0 / 6.0))
+                pieces = np.ceil(1.2 * (err[bad] / (CHORD_MARGIN * tol)) ** (1.0 / 6.0))
             pieces = np.clip(np.nan_to_num(pieces, nan=2.0, posinf=MAX_PIECES), 2, MAX_PIECES)
             pieces = np.minimum(pieces, np.floor(span / MIN_SETPOINT_STEP)).astype(np.int64)
             cut = pieces >= 2
