@@ -462,20 +462,36 @@ def path_derivatives(geom: Geometry, points, tangents, curvature=None,
     Example: where strut i lies along its rail (X_i = 0, r_i = L),
     d1[:, i] = t.u_i: the slider moves with the tool's component along it.
     """
-    # The planning's compiled loop (imported here: the planning imports this module).
-    from pkm_control.planning import geometry_kernels
     p, _ = _as_points(points)
-    p = np.ascontiguousarray(p)
-    t = np.ascontiguousarray(np.broadcast_to(np.asarray(tangents, dtype=float), p.shape))
-    curved = curvature is not None
-    if curved:
-        kappa = np.ascontiguousarray(curvature, dtype=float).reshape(len(p))
-        kappa_s = np.ascontiguousarray(curvature_rate, dtype=float).reshape(len(p))
-    else:
-        kappa = kappa_s = np.zeros(len(p))
-    return PathDerivatives(*geometry_kernels.path_derivatives(
-        p, t, kappa, kappa_s, curved, rail_directions(geom), float(geom.base_length),
-        float(geom.strut_length), np.asarray(geom.working_mode, dtype=float)))
+    t = np.broadcast_to(np.asarray(tangents, dtype=float), p.shape)
+    straight = curvature is None
+    if not straight:
+        kappa = np.asarray(curvature, dtype=float)[:, None]
+        normal = np.stack([-t[:, 1], t[:, 0]], axis=1)  # the left normal
+        second = kappa * normal
+        third = np.asarray(curvature_rate, dtype=float)[:, None] * normal - kappa ** 2 * t
+    u = rail_directions(geom)
+    length_sq = geom.strut_length ** 2
+    out = [np.empty((len(p), 2)) for _ in range(4)]
+    with np.errstate(invalid='ignore'):
+        for i, origin in enumerate((0.0, geom.base_length)):
+            w = geom.working_mode[i]
+            rel_x = p[:, 0] - origin
+            rel_y = p[:, 1]
+            g = np.array([u[i, 1], -u[i, 0]])
+            across = rel_x * g[0] + rel_y * g[1]
+            x1 = t @ g
+            r = np.sqrt(length_sq - across * across)
+            out[0][:, i] = rel_x * u[i, 0] + rel_y * u[i, 1] - w * r
+            out[1][:, i] = t @ u[i] + w * across * x1 / r
+            out[2][:, i] = w * length_sq * x1 * x1 / r ** 3
+            out[3][:, i] = 3.0 * w * length_sq * across * x1 ** 3 / r ** 5
+            if not straight:
+                x2, x3 = second @ g, third @ g
+                out[2][:, i] += second @ u[i] + w * across * x2 / r
+                out[3][:, i] += (third @ u[i] + w * (3.0 * length_sq * x1 * x2 / r ** 3
+                                                     + across * x3 / r))
+    return PathDerivatives(*out)
 
 
 def singular_values_2x2(m00, m01, m10, m11):

@@ -542,6 +542,24 @@ def test_path_derivatives_match_finite_differences_of_ik():
     assert np.allclose(np.gradient(d2, h, axis=0)[2:-2], d3[2:-2], atol=1e-4)
 
 
+def test_compiled_path_derivatives_equal_the_core_reference():
+    # The planning's timing and setpoints call the compiled loop; the core's
+    # numpy function (checked against finite differences above) is the reference.
+    from pkm_control.planning.geometry_kernels import path_derivatives_of
+    rng = np.random.default_rng(3)
+    for machine in (ORTHO, preset_machine('biglide1'), preset_machine('biglide2')):
+        geom = machine.geometry
+        points = machine.work_area.to_base(rng.uniform(0.0, 0.6, size=(200, 2)))
+        angle = rng.uniform(0.0, 2 * math.pi, 200)
+        tangents = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        kappa, kappa_s = rng.uniform(-50.0, 50.0, 200), rng.uniform(-1e3, 1e3, 200)
+        for extra in ((), (kappa, kappa_s)):
+            reference = kin.path_derivatives(geom, points, tangents, *extra)
+            compiled = path_derivatives_of(geom, points, tangents, *extra)
+            for want, got in zip(reference, compiled):
+                assert np.allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
 def test_certification_bounds_hold_along_random_lines():
     """The rate bounds of the module docstring, checked numerically."""
     rng = np.random.default_rng(7)

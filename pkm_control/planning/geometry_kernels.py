@@ -19,9 +19,11 @@ import math
 import numba
 import numpy as np
 
+from pkm_control import kinematics as kin  # the core imports nothing of the planning
+
 __all__ = ['check_blends', 'assemble', 'arc_lengths', 'blend_points', 'parameters_of',
            'path_points', 'kept_vertices', 'measures', 'grid_certified', 'path_derivatives',
-           'controls']
+           'controls', 'path_derivatives_of']
 
 # IEEE division (inf, NaN) as numpy's, not Python's ZeroDivisionError.
 _jit = numba.njit(cache=True, nogil=True, error_model='numpy')
@@ -676,3 +678,23 @@ def path_derivatives(points, tangents, kappa, kappa_s, curved, u, base, length, 
             out2[k, i] = d2
             out3[k, i] = d3
     return out0, out1, out2, out3
+
+
+def path_derivatives_of(geom, points, tangents, curvature=None, curvature_rate=None):
+    """:func:`pkm_control.kinematics.path_derivatives` through the compiled loop.
+
+    Same arguments and result (a :class:`~pkm_control.kinematics.PathDerivatives`);
+    the core keeps the numpy reference (no planning import there),
+    ``test_guard`` checks that the two agree.
+    """
+    p = np.ascontiguousarray(np.asarray(points, dtype=float).reshape(-1, 2))
+    t = np.ascontiguousarray(np.broadcast_to(np.asarray(tangents, dtype=float), p.shape))
+    curved = curvature is not None
+    if curved:
+        kappa = np.ascontiguousarray(curvature, dtype=float).reshape(len(p))
+        kappa_s = np.ascontiguousarray(curvature_rate, dtype=float).reshape(len(p))
+    else:
+        kappa = kappa_s = np.zeros(len(p))
+    return kin.PathDerivatives(*path_derivatives(
+        p, t, kappa, kappa_s, curved, kin.rail_directions(geom), float(geom.base_length),
+        float(geom.strut_length), np.asarray(geom.working_mode, dtype=float)))

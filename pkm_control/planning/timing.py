@@ -30,7 +30,7 @@ import numpy as np
 from pkm_control import kinematics as kin
 from pkm_control.planning.blending import ARC_CELLS, BLEND
 from pkm_control.planning.checks import MIN_SEGMENT
-from pkm_control.planning import kernels
+from pkm_control.planning import geometry_kernels, kernels
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.config import MachineStep
 from pkm_control.planning.profiles import PathProfiles, ProfileMaker, TimingError, Zones, \
@@ -101,9 +101,9 @@ def path_derivatives_at(geometry, work_area, at: PieceGeometry):
     points_b = work_area.to_base(at.points)
     tangents_b = at.tangents @ work_area.rotation.T
     if at.curvatures.any() or at.curvature_rates.any():
-        return kin.path_derivatives(geometry, points_b, tangents_b, at.curvatures,
-                                    at.curvature_rates)
-    return kin.path_derivatives(geometry, points_b, tangents_b)
+        return geometry_kernels.path_derivatives_of(geometry, points_b, tangents_b,
+                                                    at.curvatures, at.curvature_rates)
+    return geometry_kernels.path_derivatives_of(geometry, points_b, tangents_b)
 
 
 def _rates(d, sd, sdd, sddd):
