@@ -73,3 +73,26 @@ def test_module_names_no_ros_package(module):
         else:
             continue
         assert not set(roots) & set(ROS_PACKAGES), f'{module}:{node.lineno} imports {roots}'
+
+
+# The shared core that every concern builds on imports none of them (the
+# machine module builds presets from the design, one way).
+SHARED_CORE = ('pkm_control.kinematics', 'pkm_control.interpolation', 'pkm_control.outcome',
+               'pkm_control.contract', 'pkm_control.params')
+CONCERNS = ('pkm_control.design', 'pkm_control.planning', 'pkm_control.runtime',
+            'pkm_control.ros', 'pkm_control.tools')
+
+
+@pytest.mark.parametrize('module', SHARED_CORE)
+def test_the_shared_core_imports_no_concern(module):
+    path = importlib.util.find_spec(module).origin
+    tree = ast.parse(open(path).read(), path)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f'{node.module}.{alias.name}' for alias in node.names]
+        else:
+            continue
+        for name in names:
+            assert not name.startswith(CONCERNS), f'{module}:{node.lineno} imports {name}'
