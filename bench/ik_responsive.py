@@ -4,7 +4,7 @@ Starts the orthoglide node set on simulated axes (sim_axes_node,
 trajectory_node and ik_node, each a process, through the pkm_control test
 plugin's :class:`~pkm_control.tools.testing.NodeSet`), builds an Archimedean
 spiral of ``--segments`` chords of about ``--chord`` m (the reference
-workload of the issue, ``/work/notes/spiral.py``), and:
+workload of issue 11, as in ``bench/plan_scale.py``), and:
 
 1. times, in this process, building the nav_msgs/Path, serialising it and
    deserialising it (rclpy.serialization): the deserialisation is what an

@@ -3,8 +3,7 @@
 Paths (on one preset, orthoglide by default; bounds lambda in [0.333, 3.003],
 blend_tolerance 20 um, 0.1 m/s):
 
-* an Archimedean spiral of 50 000 chords of 1 mm (the issue's workload,
-  generator of /work/notes/spiral.py);
+* an Archimedean spiral of 50 000 chords of 1 mm (issue 11's workload);
 * the same spiral with 10^6 chords of 0.1 mm (100 m of path).
 
 max_samples and max_setpoints are raised for these runs (their defaults,
