@@ -6,6 +6,7 @@ node's status, and checks what comes back against the kinematics core.
 """
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -535,3 +536,36 @@ def test_a_serialised_path_reads_as_the_deserialised_one(header, frames):
     assert np.array_equal(np.asarray(got.points, float).reshape(-1, 2),
                           np.asarray(expected.points, float).reshape(-1, 2), equal_nan=True)
     assert list(got.frames) == list(expected.frames)
+
+
+def test_an_admitted_motion_nobody_follows_is_answered_no_follower():
+    # An ik_node in a namespace of its own: joint_states from this test, and
+    # no trajectory node (nobody subscribes to joint_setpoints).  Publishing
+    # the motion would lose it and call it accepted; the answer says so.
+    client = RosClient('ik_node_lonely_client', 'lonely')
+    process = NodeProcess('ik_node', ros_args=[*machine_params('orthoglide'),
+                                               '-r', '__ns:=/lonely'], name='ik_node')
+    try:
+        verdicts = client.recorder(DiagnosticStatus, 'guard_status', STATUS_QOS)
+        node = client.node
+        joint_pub = node.create_publisher(JointState, 'joint_states', 10)
+        target_pub = node.create_publisher(PointStamped, 'tool_target', 10)
+
+        def feed():
+            msg = JointState(name=['rho1', 'rho2'], position=[float(j) for j in JOINTS])
+            msg.header.stamp = node.get_clock().now().to_msg()
+            joint_pub.publish(msg)
+        node.create_timer(0.05, feed)
+        assert wait_for(lambda: target_pub.get_subscription_count() > 0, TIMEOUT), \
+            process.output()
+        time.sleep(0.5)  # feedback in
+        msg = PointStamped()
+        msg.point.x, msg.point.y = 0.55, 0.5
+        target_pub.publish(msg)
+        assert wait_for(lambda: len(verdicts) > 0, TIMEOUT), process.output()
+        values = {kv.key: kv.value for kv in verdicts[-1].values}
+        assert values['verdict'] == 'rejected' and values['code'] == 'NO_FOLLOWER', values
+        assert 'joint_setpoints' in verdicts[-1].message
+    finally:
+        assert process.stop() == 0, process.output()
+        client.close()

@@ -43,3 +43,5 @@ class GuardCode(CodeEnum):
     TIMING_FAILED = 'TIMING_FAILED', 'Ruckig or the setpoint refinement failed (reason says how)'
     # Answered by ik_node before the guard is asked (and CommonCode.NO_FEEDBACK).
     BUSY = 'BUSY', 'a motion is running; nothing was published'
+    NO_FOLLOWER = 'NO_FOLLOWER', ('admitted, but no trajectory node subscribes to '
+                                  'joint_setpoints: nothing was published, nothing would move')

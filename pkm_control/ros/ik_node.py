@@ -421,6 +421,14 @@ class IkNode(Node):
 
     def _answer(self, result: PlanResult):
         verdict = result.verdict
+        if verdict.accepted and self.setpoint_publisher.get_subscription_count() == 0:
+            # A reliable volatile message to nobody is lost: "accepted" would
+            # be a motion that never happens.
+            verdict = Verdict(GuardCode.NO_FOLLOWER,
+                              f'{verdict.request} admitted ({verdict.reason}), but no node '
+                              f'subscribes to {Topic.JOINT_SETPOINTS}: nothing was published',
+                              request=verdict.request)
+            result = result._replace(verdict=verdict, windows=None)
         if verdict.accepted:
             self.feed = WindowFeed(result.windows, self.window_values['window_lead'])
             self._publish_windows(self.feed.first())
