@@ -16,6 +16,7 @@ import re
 import tempfile
 import time
 
+from pkm_control.contract import Topic
 from pkm_control.tools.bringup import NODES, READY_TOPIC, namespace_arg
 from pkm_control.tools.testing.harness import NodeProcess, RosClient, WaitTimeout
 from pkm_control.tools.testing.motion import MotionCommands
@@ -48,6 +49,13 @@ def _ros_value(value) -> str:
 
 def _safe(text: str) -> str:
     return re.sub(r'[^A-Za-z0-9_.-]+', '_', text).strip('_') or 'root'
+
+
+# The topics between the nodes: (topic, the node publishing it, the node taking it).
+LINKS = ((Topic.JOINT_SETPOINTS, 'ik_node', 'trajectory_node'),
+         (Topic.JOINT_COMMANDS, 'trajectory_node', 'sim_axes_node'),
+         (Topic.JOINT_STATES, 'sim_axes_node', 'trajectory_node'),
+         (Topic.TRAJECTORY_STATUS, 'trajectory_node', 'ik_node'))
 
 
 class NodeSet(MotionCommands):
@@ -212,7 +220,32 @@ class NodeSet(MotionCommands):
         for subscription in self._ready_subscriptions:
             self.client.node.destroy_subscription(subscription)
         self._ready_subscriptions = []
+        self._wait_links(deadline)
         return self
+
+    def _wait_links(self, deadline: float) -> None:
+        """Wait until this client's graph shows both ends of each link between the nodes.
+
+        A node that talks may not have matched its peers yet; a setpoint
+        published before the trajectory node's subscription matched would be
+        lost (volatile), so a test starting at once could wait for a motion
+        that never comes.  The graph is this client's view, not the nodes'
+        own matching, but on one host the two follow each other closely.
+        """
+        node = self.client.node
+        links = [(topic, publisher, subscriber) for topic, publisher, subscriber in LINKS
+                 if publisher in self.processes and subscriber in self.processes]
+        while True:
+            missing = [topic for topic, _, _ in links
+                       if node.count_publishers(self.client.resolve(topic)) == 0
+                       or node.count_subscribers(self.client.resolve(topic)) == 0]
+            if not missing:
+                return
+            self.check_alive()
+            if time.monotonic() > deadline:
+                raise WaitTimeout(f'timed out waiting for both ends of {", ".join(missing)}; '
+                                  f'logs in {self.log_dir}')
+            time.sleep(0.05)
 
     def stop(self) -> dict:
         """Stop every node (the commanders first, the axes last); name -> exit code.
