@@ -411,20 +411,22 @@ def test_windows_paced_by_trajectory_status_join_into_the_guards_own_plan(rig):
     assert values['verdict'] == 'accepted', msg.message
     count = int(values['windows'])
     assert count > 3 and float(values['plan_time']) > 0.0
-    # The first window starts the motion; it is shorter than window_lead,
-    # so the second comes with it, before any trajectory_status.
-    assert wait_for(lambda: len(rig.setpoints) >= before + 2, TIMEOUT), rig.process.output()
+    # The first message starts the motion: the windows through window_lead
+    # and one more, as one message, before any trajectory_status.
+    assert wait_for(lambda: len(rig.setpoints) >= before + 1, TIMEOUT), rig.process.output()
     assert seconds(rig.setpoints[before].points[0].time_from_start) == 0.0
+    assert seconds(rig.setpoints[before].points[-1].time_from_start) >= 0.5
+    duration = float(values['duration'])
     # The follower faked: whenever it has everything sent so far, it says
     # 0.1 s of path time are left (less than window_lead).
-    while len(rig.setpoints) < before + count:
+    while seconds(rig.setpoints[-1].points[-1].time_from_start) < duration - 1e-9:
         received = len(rig.setpoints)
         end = seconds(rig.setpoints[-1].points[-1].time_from_start)
         assert wait_for(lambda: len(rig.setpoints) > received
                         or rig.trajectory_status('moving', end - 0.1, end), TIMEOUT,
                         interval=0.1), rig.process.output()
     windows = list(rig.setpoints)[before:]
-    assert len(windows) == count
+    assert 2 < len(windows) < count  # the first message holds several windows
     plan = the_guard(rig).plan(the_guard(rig).tool_state(JOINTS).point, poses)
     assert plan.accepted, plan.reason
     expected = plan.trajectory
@@ -441,7 +443,7 @@ def test_windows_paced_by_trajectory_status_join_into_the_guards_own_plan(rig):
         assert seconds(last.time_from_start) == seconds(first.time_from_start)
         assert list(last.positions) == list(first.positions)
         assert any(last.velocities) or any(last.accelerations)  # never cut at rest
-        assert len(a.points) <= 40
+        assert len(b.points) <= 40
     assert not any(windows[-1].points[-1].velocities)
     # Everything sent: busy until the follower says the motion ended.
     assert rig.diagnostics_values_after(lambda v: v.get('windows_pending') == '0')

@@ -130,9 +130,14 @@ def test_window_feed_hands_out_the_first_windows_then_paces_by_path_time():
     ends = [windows.end_time(k) for k in range(len(windows))]
     feed = WindowFeed(windows, lead=0.5)
     first = feed.first()
-    # The first window (0.2 s) is shorter than the lead: the second comes with it.
-    assert len(first) == 2 and first[0].times[0] == 0.0
-    assert feed.handed_end == ends[1] and feed.pending == len(windows) - 2
+    # One message: the windows through the lead plus the first window (the
+    # trajectory node judges a new open motion by its first message alone).
+    k = next(k for k, end in enumerate(ends) if end >= 0.5 + ends[0])
+    assert len(first) == 1 and first[0].times[0] == 0.0 and first[0].times[-1] == ends[k]
+    assert np.array_equal(first[0].times, np.concatenate(
+        [windows.window(0).times] + [windows.window(j).times[1:] for j in range(1, k + 1)]))
+    assert feed.handed_end == ends[k] and feed.pending == len(windows) - k - 1
+    ends = ends[k - 1:]  # from here on, as if the first message were windows 0 and 1
     # Not this motion's status, not all received yet, or enough ahead: nothing.
     assert feed.on_status('idle', 0.0, ends[1]) == []
     assert feed.on_status('moving', 0.0, ends[0]) == []
@@ -141,8 +146,8 @@ def test_window_feed_hands_out_the_first_windows_then_paces_by_path_time():
     more = feed.on_status('paused', ends[1] - 0.1, ends[1])
     assert more and more[0].times[0] == ends[1]
     assert feed.handed_end - (ends[1] - 0.1) >= 0.5
-    assert windows.end_time(len(first) + len(more) - 2) - (ends[1] - 0.1) < 0.5
-    handed = len(first) + len(more)
+    assert windows.end_time(k + len(more) - 1) - (ends[1] - 0.1) < 0.5
+    handed = k + 1 + len(more)
     while feed.pending:
         end = feed.handed_end
         handed += len(feed.on_status('moving', end - 0.01, end))

@@ -48,9 +48,10 @@ class Windows:
         """The number of windows M."""
         return len(self.bounds) - 1
 
-    def window(self, k: int) -> JointSamples:
-        """Window ``k`` (0 <= k < M) as JointSamples, times in path time (s)."""
-        first, last = int(self.bounds[k]), int(self.bounds[k + 1]) + 1
+    def window(self, k: int, through: int = None) -> JointSamples:
+        """Window ``k`` (0 <= k < M), or windows ``k`` to ``through`` as one; path time (s)."""
+        through = k if through is None else through
+        first, last = int(self.bounds[k]), int(self.bounds[through + 1]) + 1
         s = self.samples
         return JointSamples(s.times[first:last], s.positions[first:last],
                             s.velocities[first:last], s.accelerations[first:last],

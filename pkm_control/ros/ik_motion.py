@@ -124,9 +124,21 @@ class WindowFeed:
         return self._windows.end_time(self._next - 1) if self._next else math.nan
 
     def first(self) -> list:
-        """The windows to publish with the verdict (JointSamples)."""
-        count = 1 if self._windows.end_time(0) >= self._lead else 2
-        return self._take(min(count, len(self._windows)))
+        """What to publish with the verdict: one message (JointSamples), the lead and a window.
+
+        One message, not several: the trajectory node judges a new motion
+        by its first message alone (an open one must be long enough to stop
+        along, WINDOW_TOO_SHORT), and where the setpoint uses a joint limit
+        fully that stop takes seconds of path time.
+        """
+        windows = self._windows
+        last = 0
+        while last + 1 < len(windows) and \
+                windows.end_time(last) < self._lead + windows.end_time(0):
+            last += 1
+        taken = [windows.window(0, last)]
+        self._next = last + 1
+        return taken
 
     def on_status(self, state: str, path_time: float, path_time_end: float,
                   late: bool = False) -> list:

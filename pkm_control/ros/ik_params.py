@@ -42,7 +42,7 @@ IK_NODE_PARAMETERS = (
     ParamSpec('window_duration', Kind.FLOAT, 1.0, 'path time of one joint_setpoints window '
               '(an admitted motion is published in windows the trajectory node appends)',
               unit='s', low=0.01, high=3600.0),
-    ParamSpec('window_lead', Kind.FLOAT, 2.0, 'the next window is published when less than '
+    ParamSpec('window_lead', Kind.FLOAT, 5.0, 'the next window is published when less than '
               'this path time is left of what the trajectory node received', unit='s',
               low=0.01, high=3600.0),
     ParamSpec('window_max_knots', Kind.INT, 5000, 'most setpoints in one window',
