@@ -1432,3 +1432,28 @@ def test_memory_stays_bounded_over_200_windows():
     assert max(feeder.buffered) <= 0.6 / 0.02 + 5 + 3, max(feeder.buffered)
     assert len(move[0]) > 5 * max(feeder.buffered)
     assert axes.commands[-1].position == pytest.approx(tuple(move[1][-1]), abs=1e-12)
+
+
+def test_an_open_window_ended_at_speed_brakes_with_window_late(monkeypatch):
+    # Should the stop along the path start too late (its bound is not a
+    # proof), the end of an open window reached at speed is a fault brake,
+    # jerk-limited, never a command frozen at speed.
+    from pkm_control.runtime.playback import Playback
+    monkeypatch.setattr(Playback, '_late', lambda self, limits: False)
+    move = wavy_move(4.0)
+    windows = split(move, 50, 25)
+    axes = Axes(make())
+    follower = axes.follower
+    feeder = Feeder(axes, windows, lead=0.5)
+    feeder.send()
+    feeder.paused = True
+    first = len(axes.commands)
+    axes.run(6.0)
+    # The clamped reference at the open end is caught by the per-cycle limit
+    # check first (BEYOND_LIMITS) where it jumps; an end reached within the
+    # limits is WINDOW_LATE.  Either way: the brake, never a frozen command.
+    assert follower.state == 'fault', follower.state
+    assert follower.fault_code in ('WINDOW_LATE', 'BEYOND_LIMITS'), follower.last_fault
+    braked = axes.commands[first:]
+    assert braked[-1].velocity == pytest.approx((0.0, 0.0), abs=1e-9)
+    finite_difference_audit(braked)

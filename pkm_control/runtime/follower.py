@@ -338,6 +338,12 @@ class TrajectoryFollower:
         """A playback cycle reached the end, began a late window's stop, or settled at 0."""
         if event is Event.LATE:
             self._changed = True  # pause_code WINDOW_LATE; PAUSED once still
+        elif event is Event.END and self.playback.setpoint.is_open and \
+                self.playback.scale > 0.0:
+            # The stop along the path came too late (its bound is not a proof):
+            # the command must not freeze at speed; the jerk-limited brake stops.
+            self._fault(Code.WINDOW_LATE, 'an open window ended at speed before its '
+                                          'continuation arrived: braked in joint space')
         elif event is Event.END or self.state is State.STOPPING:
             # At the setpoint's end, or stopped on the path by ~/stop.
             stopping = self.state is State.STOPPING
