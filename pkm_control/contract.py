@@ -154,6 +154,9 @@ class GuardKey:
     # and how many windows the admitted motion is published in.
     PLAN_TIME = 'plan_time'
     WINDOWS = 'windows'
+    # The request's header.stamp (s), so that a sender tells its answer from
+    # a verdict of the transient-local history that reached it late.
+    REQUEST_STAMP = 'request_stamp'
 
 
 class GuardRequest:

@@ -252,6 +252,21 @@ def _sequence(rig):
                for m in list(rig.verdicts))
 
 
+def test_guard_status_echoes_the_requests_stamp(rig):
+    # A sender tells its answer by its own stamp, not by the sequence it saw
+    # before sending (the transient-local history may reach it late).
+    make_idle(rig)
+    sequence = _sequence(rig)
+    msg = Path()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_700_000_123, 456_789_012
+    pose = PoseStamped()
+    pose.pose.position.x, pose.pose.position.y = 7.0, 7.0  # outside: rejected, nothing moves
+    msg.poses.append(pose)
+    rig.path_pub.publish(msg)
+    values, _ = rig.verdict(sequence + 1)
+    assert float(values['request_stamp']) == 1_700_000_123 + 456_789_012 * 1e-9
+
+
 def test_rejections_publish_no_setpoint(rig):
     make_idle(rig)
     before = len(rig.setpoints)

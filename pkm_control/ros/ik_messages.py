@@ -40,6 +40,21 @@ class Request(NamedTuple):
     rejection: Optional[Verdict]   # set when the message itself is refused
 
 
+def request_stamp(msg) -> float:
+    """A request's header.stamp (s, ROS time; 0.0 if unset), echoed in its ``guard_status``.
+
+    ``msg`` is a message object or a serialised (CDR) message: the stamp
+    (int32 sec, uint32 nanosec) comes first in both tool_target and tool_path.
+    """
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        if len(msg) < _CDR_HEADER + 8:
+            return 0.0
+        sec, nanosec = struct.unpack_from('<iI', msg, _CDR_HEADER)
+    else:
+        sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
+    return sec + nanosec * 1e-9
+
+
 def target_request(msg) -> Request:
     """The :class:`Request` of a ``tool_target`` (geometry_msgs/PointStamped)."""
     point = msg.point
@@ -167,13 +182,15 @@ def trajectory_message(joint_names, samples) -> JointTrajectory:
 
 
 def guard_status_message(name: str, verdict: Verdict, sequence: int, plan_time: float,
-                         windows: int) -> DiagnosticStatus:
+                         windows: int, stamp: float = 0.0) -> DiagnosticStatus:
     """The ``guard_status`` answering request number ``sequence``.
 
     Level OK when admitted at the requested feed, WARN when the joint
     limits lowered it, ERROR when rejected; the verdict's keys plus
     ``sequence``, ``plan_time`` (s, wall time of the plan; 0 for BUSY) and
-    ``windows`` (how many windows the admitted motion is published in).
+    ``windows`` (how many windows the admitted motion is published in) and
+    ``request_stamp`` (the request's header.stamp, s: a sender knows its
+    answer by it).
     """
     status = DiagnosticStatus()
     status.name = name
@@ -185,6 +202,7 @@ def guard_status_message(name: str, verdict: Verdict, sequence: int, plan_time: 
     values[GuardKey.SEQUENCE] = str(sequence)
     values[GuardKey.PLAN_TIME] = format_value(float(plan_time))
     values[GuardKey.WINDOWS] = str(windows)
+    values[GuardKey.REQUEST_STAMP] = format_value(float(stamp))
     status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
     return status
 

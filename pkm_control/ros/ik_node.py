@@ -105,7 +105,7 @@ from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, declare_joint_names,
                                     declare_machine, run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
-                                         path_request_from_cdr, target_request,
+                                         path_request_from_cdr, request_stamp, target_request,
                                          tool_state_messages, trajectory_message)
 from pkm_control.ros.ik_motion import MotionWatch, PlanWorker, WindowFeed
 from pkm_control.runtime.codes import FollowerCode
@@ -165,6 +165,7 @@ class PlanResult(NamedTuple):
     windows: Optional[Windows]  # the admitted motion's windows (None if rejected)
     plan_time: float            # s, wall time of the whole job
     poses: int
+    stamp: float = 0.0          # s, the request's header.stamp (echoed)
 
 
 def plan_request(convert, msg, context: PlanContext) -> tuple:
@@ -381,10 +382,11 @@ class IkNode(Node):
     def _request(self, kind, convert, msg):
         """A target or path arrived: answer BUSY at once, or plan it on the worker."""
         self.sequence += 1
+        stamp = request_stamp(msg)
         if self.busy():
             self._answer(PlanResult(self.sequence, Verdict(
                 GuardCode.BUSY, f'{kind} refused: {self._busy_reason()}; nothing was '
-                f'published', request=kind), None, 0.0, 0))
+                f'published', request=kind), None, 0.0, 0, stamp))
             return
         feedback = None if self.feedback is None else (_now() - self.feedback[0],
                                                        self.feedback[1])
@@ -397,7 +399,8 @@ class IkNode(Node):
         def job():
             began = time.perf_counter()
             verdict, windows, poses = plan_request(convert, msg, context)
-            return PlanResult(sequence, verdict, windows, time.perf_counter() - began, poses)
+            return PlanResult(sequence, verdict, windows, time.perf_counter() - began, poses,
+                              stamp)
         if not isinstance(msg, bytes) or len(msg) <= INLINE_REQUEST:
             self._answer(job())
             return
@@ -439,7 +442,7 @@ class IkNode(Node):
         self.last_code = verdict.code.value
         windows = 0 if result.windows is None else len(result.windows)
         self.guard_publisher.publish(guard_status_message(
-            NODE_NAME, verdict, result.sequence, result.plan_time, windows))
+            NODE_NAME, verdict, result.sequence, result.plan_time, windows, result.stamp))
         log = self.get_logger()
         planned = ('' if verdict.code == GuardCode.BUSY else
                    f' (planned in {result.plan_time:.3f} s, {result.poses} poses'

@@ -220,6 +220,7 @@ class Sender:
         self.path = path
         self.options = options
         self.out = out
+        self._stamp = None  # s, our path's header.stamp once sent (ik_node echoes it)
         self.report = report
 
     @property
@@ -336,7 +337,9 @@ class Sender:
                                             start[1] - path.points[0, 1]) > SAME_POINT:
             commanded = np.vstack([start, path.points])
         record = RunRecord(commanded)
-        link.path_publisher.publish(link.path_message(path.points))
+        message = link.path_message(path.points)
+        self._stamp = message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
+        link.path_publisher.publish(message)
         sent_at = time.monotonic()
         self.out.info(f'sent {len(path)} poses to {link.namespace}/{Topic.TOOL_PATH}; waiting '
                       'for the guard')
@@ -349,6 +352,13 @@ class Sender:
             values = verdict.values
             if values.get(GuardKey.REQUEST, GuardRequest.TOOL_PATH) != GuardRequest.TOOL_PATH:
                 continue
+            stamp = values.get(GuardKey.REQUEST_STAMP)
+            if isinstance(stamp, float) and stamp > 0.0:
+                # The echo of our path's stamp: a verdict of the history
+                # that reached us after the baseline is not ours.
+                if stamp != self._stamp:
+                    continue
+                return index, verdict
             sequence = values.get(GuardKey.SEQUENCE)
             if isinstance(sequence, int) and sequence <= baseline:
                 continue
