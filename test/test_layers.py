@@ -60,19 +60,26 @@ def test_module_imports_without_ros(module):
     assert proc.returncode == 0, proc.stderr
 
 
-@pytest.mark.parametrize('module', CORE_MODULES)
-def test_module_names_no_ros_package(module):
-    # Also deferred imports inside functions: a core module may not reach for ROS at all.
+def _imports(module):
+    """(line, names) of every absolute import in ``module``, deferred ones inside functions too.
+
+    ``from a.b import c`` names ``a.b`` and ``a.b.c``.
+    """
     path = importlib.util.find_spec(module).origin
     tree = ast.parse(open(path).read(), path)
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            roots = [alias.name.split('.')[0] for alias in node.names]
+            yield node.lineno, [alias.name for alias in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            roots = [node.module.split('.')[0]]
-        else:
-            continue
-        assert not set(roots) & set(ROS_PACKAGES), f'{module}:{node.lineno} imports {roots}'
+            yield node.lineno, [node.module] + [f'{node.module}.{a.name}' for a in node.names]
+
+
+@pytest.mark.parametrize('module', CORE_MODULES)
+def test_module_names_no_ros_package(module):
+    # Also deferred imports inside functions: a core module may not reach for ROS at all.
+    for line, names in _imports(module):
+        roots = {name.split('.')[0] for name in names}
+        assert not roots & set(ROS_PACKAGES), f'{module}:{line} imports {sorted(roots)}'
 
 
 # The shared core that every concern builds on imports none of them (the
@@ -85,14 +92,6 @@ CONCERNS = ('pkm_control.design', 'pkm_control.planning', 'pkm_control.runtime',
 
 @pytest.mark.parametrize('module', SHARED_CORE)
 def test_the_shared_core_imports_no_concern(module):
-    path = importlib.util.find_spec(module).origin
-    tree = ast.parse(open(path).read(), path)
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names = [alias.name for alias in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names = [node.module] + [f'{node.module}.{alias.name}' for alias in node.names]
-        else:
-            continue
+    for line, names in _imports(module):
         for name in names:
-            assert not name.startswith(CONCERNS), f'{module}:{node.lineno} imports {name}'
+            assert not name.startswith(CONCERNS), f'{module}:{line} imports {name}'
