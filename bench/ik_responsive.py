@@ -24,7 +24,7 @@ workload of issue 11, as in ``bench/plan_scale.py``), and:
    memory (VmHWM); then stops the motion (``trajectory_node/stop``).
 
     .venv/bin/python bench/ik_responsive.py [--segments 1000000] [--chord 1e-3]
-        [--feed 0.1] [--window-duration 1.0] [--window-lead 2.0] [--window-max-knots 5000]
+        [--feed 0.1] [--window-duration 1.0] [--window-lead 5.0] [--window-max-knots 5000]
         [--max-samples N]
 
 The guard's max_samples and max_setpoints are raised for the run so that the
@@ -53,23 +53,13 @@ import numpy as np  # noqa: E402
 
 from pkm_control.contract import GuardKey, Topic, TrajectoryKey  # noqa: E402
 from pkm_control.machine import preset_machine  # noqa: E402
+from pkm_control.ros.ik_params import IK_NODE_PARAMETERS  # noqa: E402
 from pkm_control.tools.testing import NodeSet, wait_for  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from plan_scale import spiral  # noqa: E402  (the same workload as the planning bench)
+
 MOVED = 1e-9  # m: a command this far from the previous one moves
-
-
-def spiral(machine, count, chord):
-    """``count`` chords of about ``chord`` m on a spiral about the work area's centre (m, {w})."""
-    width, height = machine.work_area.width, machine.work_area.height
-    centre = np.array([width / 2, height / 2])
-    r_max = 0.45 * min(width, height)
-    turns = count * chord / (math.pi * r_max)
-    b = r_max / (2 * math.pi * turns)
-    theta_max = 2 * math.pi * turns
-    s = np.linspace(0, b * theta_max ** 2 / 2, count + 1)
-    theta = np.sqrt(2 * s / b)
-    r = b * theta + 0.01
-    return centre + np.c_[r * np.cos(theta), r * np.sin(theta)]
 
 
 def path_message(points):
@@ -125,9 +115,13 @@ def main():
     parser.add_argument('--segments', type=int, default=1_000_000)
     parser.add_argument('--chord', type=float, default=1e-3, help='m')
     parser.add_argument('--feed', type=float, default=0.1, help='m/s')
-    parser.add_argument('--window-duration', type=float, default=1.0, help='s')
-    parser.add_argument('--window-lead', type=float, default=2.0, help='s')
-    parser.add_argument('--window-max-knots', type=int, default=5000)
+    # ik_node's own defaults, from its parameter rows.
+    window = {spec.name: spec.default for spec in IK_NODE_PARAMETERS
+              if spec.name.startswith('window_')}
+    parser.add_argument('--window-duration', type=float, default=window['window_duration'],
+                        help='s')
+    parser.add_argument('--window-lead', type=float, default=window['window_lead'], help='s')
+    parser.add_argument('--window-max-knots', type=int, default=window['window_max_knots'])
     parser.add_argument('--max-samples', type=int, default=None,
                         help="the guard's max_samples (default: enough for the path; a small "
                              "one measures the receive of a large path with a quick refusal)")
