@@ -123,6 +123,8 @@ FEEDBACK_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
 REQUEST_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 WINDOW_PARAMETERS = ('window_duration', 'window_lead', 'window_max_knots')
+# s an admitted motion waits for a joint_setpoints subscriber before NO_FOLLOWER.
+FOLLOWER_MATCH_WAIT = 1.0
 LARGE_REQUEST = 1_000_000  # bytes: a plan of more is announced in the log when it starts
 # A target, or a path message of at most this many bytes (about 50 poses),
 # is planned on the executor thread: it plans in a few ms, less than the
@@ -424,7 +426,7 @@ class IkNode(Node):
 
     def _answer(self, result: PlanResult):
         verdict = result.verdict
-        if verdict.accepted and self.setpoint_publisher.get_subscription_count() == 0:
+        if verdict.accepted and not self._follower_matched():
             # A reliable volatile message to nobody is lost: "accepted" would
             # be a motion that never happens.
             verdict = Verdict(GuardCode.NO_FOLLOWER,
@@ -453,6 +455,19 @@ class IkNode(Node):
         else:
             log.warning(f'{verdict.request} #{result.sequence} rejected {verdict.code.value}'
                         f'{planned}: {verdict.reason}')
+
+    def _follower_matched(self) -> bool:
+        """A node subscribes to joint_setpoints (waiting up to FOLLOWER_MATCH_WAIT s for it).
+
+        Right after start-up the trajectory node may not be matched yet:
+        DDS matches on its own threads, so a short wait here lets it finish.
+        """
+        deadline = time.monotonic() + FOLLOWER_MATCH_WAIT
+        while self.setpoint_publisher.get_subscription_count() == 0:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+        return True
 
     def _publish_windows(self, windows):
         for window in windows:
