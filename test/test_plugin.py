@@ -24,8 +24,8 @@ import pytest
 
 from pkm_control import kinematics
 from pkm_control.machine import preset_machine
-from pkm_control.tools.testing import (JointSamples, NodeSet, WaitTimeout, audit_motion,
-                                       contour_error, derivatives, following_error,
+from pkm_control.tools.testing import (JointSamples, NodeSet, RosClient, WaitTimeout,
+                                       audit_motion, contour_error, derivatives, following_error,
                                        lambda_range, tool_points, wait_until)
 
 pytest_plugins = ['pytester']
@@ -147,6 +147,39 @@ def test_lambda_range_and_the_audit_of_a_made_up_motion():
 def test_a_wait_that_runs_out_says_what_it_waited_for():
     with pytest.raises(WaitTimeout, match=r'timed out after 0.05 s waiting for the moon\nlast'):
         wait_until(lambda: False, 0.05, 'the moon', details=lambda: 'last: none')
+
+
+def test_the_client_keeps_spinning_past_an_entity_destroyed_under_it():
+    # rclpy raises InvalidHandle from spin_once when the test thread destroys
+    # a subscription while the wait set is built; a client that died of it
+    # would leave every later recording deaf.  Simulate the race once.
+    from rclpy.exceptions import InvalidHandle
+    from std_msgs.msg import String
+    client = RosClient('pkm_test_spin')
+    try:
+        spin_once = client.executor.spin_once
+        raised = []
+
+        def racing_spin_once(timeout_sec=None):
+            if not raised:
+                raised.append(True)
+                raise InvalidHandle('cannot use Destroyable because destruction was requested')
+            spin_once(timeout_sec=timeout_sec)
+        client.executor.spin_once = racing_spin_once
+        heard = client.recorder(String, '/pkm_test_spin_topic')
+        publisher = client.publisher(String, '/pkm_test_spin_topic')
+        wait_until(lambda: raised, 5.0, 'the simulated race')
+        wait_until(lambda: publisher.publish(String(data='x')) or heard, 5.0, 'a message')
+        client.check_spinning()
+
+        def failing_spin_once(timeout_sec=None):
+            raise RuntimeError('broken executor')
+        client.executor.spin_once = failing_spin_once
+        wait_until(lambda: not client._thread.is_alive(), 5.0, 'the spin thread to end')
+        with pytest.raises(RuntimeError, match='spin thread ended.*broken executor'):
+            client.check_spinning()
+    finally:
+        client.close()
 
 
 def test_in_a_namespace_the_parameter_files_name_the_nodes_in_it(tmp_path):

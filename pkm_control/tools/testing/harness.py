@@ -192,15 +192,36 @@ class RosClient:
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._running = True
+        self.spin_error = None  # what ended the spin thread, if anything did
         self._thread.start()
 
     def _spin(self):
+        from rclpy.exceptions import InvalidHandle
         while self._running and self._rclpy.ok(context=self.context):
             try:
                 self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - shutdown race
+            except InvalidHandle:
+                # An entity destroyed from the test thread while this one
+                # was building its wait set (rclpy defers the destruction and
+                # raises here); it is gone from the next wait set.  Letting
+                # this end the thread would leave every recording deaf.
+                continue
+            except Exception as error:  # noqa: BLE001 - handed to the test thread
+                # Kept for check_spinning (a node set's check_alive), which
+                # fails the waiting test with it; after close() it is the
+                # shutdown race and means nothing.
                 if self._running:
-                    raise
+                    self.spin_error = error
+                return
+
+    def check_spinning(self) -> None:
+        """Raise if the spin thread has ended while the client is open.
+
+        :raises RuntimeError: naming what ended it; nothing would be heard after.
+        """
+        if self._running and not self._thread.is_alive():
+            raise RuntimeError(f'{self.node.get_name()}: the spin thread ended '
+                               f'({self.spin_error!r}); nothing is received any more')
 
     def resolve(self, name: str) -> str:
         """The fully qualified name of a topic, for messages."""

@@ -189,7 +189,13 @@ class NodeSet(MotionCommands):
         return [name for name, process in self.processes.items() if not process.alive()]
 
     def check_alive(self) -> None:
-        """Raise :class:`NodeDied` with the output's tail if a node has ended."""
+        """Raise :class:`NodeDied` with the output's tail if a node has ended.
+
+        :raises RuntimeError: if the client's spin thread has ended (the test
+            would hear nothing and wait for its timeout).
+        """
+        if self.client is not None:
+            self.client.check_spinning()
         for name in self.dead():
             process = self.processes[name]
             tail = '\n'.join(process.output().splitlines()[-OUTPUT_TAIL:])
@@ -310,5 +316,12 @@ class NodeSet(MotionCommands):
         return machine_for_geometry(geometry, name=architecture)
 
     def record(self) -> Recording:
-        """Start recording joint_states, joint_commands and the status topics (from now on)."""
-        return Recording(self.client)
+        """Start recording joint_states, joint_commands and the status topics (from now on).
+
+        Returns once the joint streams of the set's nodes are being heard, so that
+        what follows is recorded.
+        """
+        publisher = {topic: node for topic, node, _ in LINKS}
+        streams = {'joint_states': Topic.JOINT_STATES, 'joint_commands': Topic.JOINT_COMMANDS}
+        return Recording(self.client).wait_streaming(
+            [name for name, topic in streams.items() if publisher[topic] in self.processes])

@@ -163,6 +163,25 @@ class Recording:
         self.guard_status = StatusRecording(client, Topic.GUARD_STATUS)
         self.sim_axes_status = StatusRecording(client, Topic.SIM_AXES_STATUS)
 
+    def wait_streaming(self, streams=('joint_states', 'joint_commands'),
+                       timeout: float = 10.0) -> 'Recording':
+        """Block until each of ``streams`` (attribute names) has delivered a message.
+
+        The joint streams are published at the control rate from start-up,
+        so a recording that has heard nothing on one has not matched it yet
+        (discovery on a loaded host can take a while), and a motion run now
+        would go unrecorded.
+
+        :raises AssertionError: naming the silent streams after ``timeout`` s.
+        """
+        from pkm_control.tools.testing.harness import wait_for
+        streams = [getattr(self, name) for name in streams]
+        if not wait_for(lambda: all(len(stream) for stream in streams), timeout):
+            silent = [stream.topic for stream in streams if not len(stream)]
+            raise AssertionError(f'no message on {", ".join(silent)} within {timeout:g} s '
+                                 f'of starting the recording')
+        return self
+
     def marks(self) -> dict:
         """Attribute name -> current count, to look later at what came after this moment."""
         return {name: getattr(self, name).mark()
