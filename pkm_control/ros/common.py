@@ -11,8 +11,11 @@ import gc
 import math
 import os
 import sys
+import time
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import InvalidHandle
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pkm_control.kinematics import Geometry, GeometryError
@@ -26,7 +29,7 @@ __all__ = [
     'MACHINE_TABLE',
     'descriptor', 'declare_spec', 'declare_specs', 'parameter_refusal', 'declare_machine',
     'declare_joint_names', 'config_file', 'machine_params', 'param_value', 'run_node',
-    'freeze_heap',
+    'freeze_heap', 'PolledSubscription',
 ]
 
 # Verdicts and states: every message matters and late joiners get the last.
@@ -52,6 +55,75 @@ SETPOINT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_LAST)
 
 MACHINE_TABLE = spec_table(MACHINE_PARAMETERS)
+
+
+class _NeverRun(CallbackGroup):
+    """A callback group the executor never runs, and so never waits on."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def _not_called(_msg) -> None:
+    raise AssertionError('a polled subscription is never run by the executor')
+
+
+class PolledSubscription:
+    """A subscription the node reads when it needs to, not on every arrival.
+
+    rclpy's executor rebuilds its wait set in Python on every wake-up (a few
+    hundred microseconds here, measured with py-spy), so a 500 Hz stream
+    that a node only reads at its own control tick, or when a request
+    comes, would wake it 500 times a second for nothing: a third of a core
+    per node on this machine.  The subscription sits in a callback group
+    that never executes, which keeps it out of the executor's wait set; the
+    middleware keeps its last ``qos.depth`` messages until :meth:`take`.
+
+    Taking goes through the subscription handle, as rclpy's executor itself
+    does (``Executor._take_subscription``): rclpy has no public take.
+
+    :param node: The rclpy node that owns the subscription.
+    :param msg_type: The message class.
+    :param topic: The topic name (relative names resolve in the node's namespace).
+    :param qos: Its QoS profile; ``depth`` bounds what waits between two takes.
+    """
+
+    def __init__(self, node, msg_type, topic: str, qos: QoSProfile):
+        self.subscription = node.create_subscription(msg_type, topic, _not_called, qos,
+                                                     callback_group=_NeverRun())
+
+    def take(self):
+        """The oldest message not taken yet and its age (s), or None if there is none.
+
+        The age is measured from the middleware's receipt stamp (system
+        clock, as rmw gives it), floored at 0; 0 if the middleware gave none.
+        """
+        subscription = self.subscription
+        try:
+            with subscription.handle:
+                taken = subscription.handle.take_message(subscription.msg_type,
+                                                         subscription.raw)
+        except InvalidHandle:  # destroyed with its node
+            return None
+        if taken is None:
+            return None
+        msg, info = taken
+        received_ns = info.get('received_timestamp', 0) if isinstance(info, dict) else 0
+        age = max(time.time_ns() - received_ns, 0) * 1e-9 if received_ns > 0 else 0.0
+        return msg, age
+
+    def take_all(self) -> list:
+        """Every message waiting, oldest first, each as (message, age s)."""
+        taken = []
+        while (each := self.take()) is not None:
+            taken.append(each)
+        return taken
 # name -> (Geometry field, unit, description), derived from the machine's rows.
 GEOMETRY_PARAMETERS = {spec.name: (spec.name, spec.unit, spec.description)
                        for spec in GEOMETRY_SPECS}

@@ -102,8 +102,8 @@ from pkm_control.contract import (ENDING_STATES, GuardRequest, GuardVerdict, IkD
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
 from pkm_control.planning.windows import Windows, cut_windows
-from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, declare_joint_names,
-                                    declare_machine, run_node)
+from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
+                                    declare_joint_names, declare_machine, run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
                                          path_request_from_cdr, request_stamp, target_request,
                                          tool_state_messages, trajectory_message)
@@ -293,8 +293,10 @@ class IkNode(Node):
             Path, Topic.TOOL_PATH,
             lambda data: self._request(GuardRequest.TOOL_PATH, path_request_from_cdr, data),
             REQUEST_QOS, raw=True)
-        self.create_subscription(JointState, Topic.JOINT_STATES, self._on_joint_states,
-                                 FEEDBACK_QOS)
+        # Read at each tool_state tick and at each request: nothing needs
+        # the 500 Hz stream in between.
+        self.joint_states = PolledSubscription(self, JointState, Topic.JOINT_STATES,
+                                               FEEDBACK_QOS)
         self.create_subscription(DiagnosticStatus, Topic.TRAJECTORY_STATUS,
                                  self._on_trajectory_status, STATUS_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -325,22 +327,27 @@ class IkNode(Node):
         self._check_work_area()
 
     # ------------------------------------------------------------ feedback
-    def _on_joint_states(self, msg):
-        names = list(msg.name)
-        try:
-            joints = np.array([msg.position[names.index(n)] for n in self.joint_names],
-                              dtype=float)
-        except (ValueError, IndexError):
-            return  # not our sliders (or no positions): not feedback
-        self.feedback = (_now(), joints, msg.header.stamp)
-        self.feedback_new = True
+    def _take_feedback(self):
+        """Keep the newest joint_states waiting, if one names our sliders."""
+        for msg, age in reversed(self.joint_states.take_all()):
+            names = list(msg.name)
+            try:
+                joints = np.array([msg.position[names.index(n)] for n in self.joint_names],
+                                  dtype=float)
+            except (ValueError, IndexError):
+                continue  # not our sliders (or no positions): not feedback
+            self.feedback = (_now() - age, joints, msg.header.stamp)
+            self.feedback_new = True
+            return
 
     def _fresh_feedback(self):
+        self._take_feedback()
         if self.feedback is None or _now() - self.feedback[0] > self.feedback_timeout:
             return None
         return self.feedback
 
     def _publish_tool_state(self):
+        self._take_feedback()
         if not self.feedback_new or self.feedback is None:
             return
         self.feedback_new = False
@@ -390,6 +397,7 @@ class IkNode(Node):
                 GuardCode.BUSY, f'{kind} refused: {self._busy_reason()}; nothing was '
                 f'published', request=kind), None, 0.0, 0, stamp))
             return
+        self._take_feedback()
         feedback = None if self.feedback is None else (_now() - self.feedback[0],
                                                        self.feedback[1])
         context = PlanContext(self.guard, self.workpiece_frame, self.base_frame,

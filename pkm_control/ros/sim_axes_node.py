@@ -34,9 +34,9 @@ from pkm_control import kinematics
 from pkm_control.contract import DriveKey, Topic
 from pkm_control.outcome import format_value
 from pkm_control.params import ParameterError
-from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, declare_joint_names,
-                                    declare_machine, declare_specs, descriptor,
-                                    parameter_refusal, param_value, run_node)
+from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
+                                    declare_joint_names, declare_machine, declare_specs,
+                                    descriptor, parameter_refusal, param_value, run_node)
 from pkm_control.runtime.drives import (DRIVE_PARAMETERS, FAULT_PARAMETERS, PARAMETERS,
                                         CommandPacer, DriveConfig, Faults, SimAxes, SimAxesError,
                                         match_joint_command)
@@ -78,8 +78,10 @@ class SimAxesNode(Node):
                                                       STATUS_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, Topic.DIAGNOSTICS,
                                                            10)
-        self.create_subscription(JointState, Topic.JOINT_COMMANDS, self._on_command,
-                                 COMMAND_QOS)
+        # Read at each tick, oldest first (each command applies at its
+        # stamp): a callback per command would wake the executor twice per
+        # cycle.  COMMAND_QOS keeps enough of them between two ticks.
+        self.commands = PolledSubscription(self, JointState, Topic.JOINT_COMMANDS, COMMAND_QOS)
         self.create_service(Trigger, '~/reset_faults', self._on_reset_faults)
         self._state_msg = JointState(name=list(self.joint_names))
         self._signature = None
@@ -159,7 +161,7 @@ class SimAxesNode(Node):
     def _model_now(self) -> float:
         return (time.monotonic_ns() - self._t0_monotonic_ns) * 1e-9
 
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, msg: JointState, received: float) -> None:
         result, positions, velocities = match_joint_command(
             self.joint_names, msg.name, msg.position, msg.velocity)
         if result.ok:
@@ -167,7 +169,7 @@ class SimAxesNode(Node):
             stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             stamp = None if stamp_ns == 0 else (stamp_ns - self._t0_stamp_ns) * 1e-9
             due, stamp, lead = self.pacer.command_times(
-                stamp, self._model_now(), self.sim.time, self.sim.config.command_timeout)
+                stamp, received, self.sim.time, self.sim.config.command_timeout)
             if lead > CLOCK_TOLERANCE:
                 self.get_logger().warn(
                     f'joint_commands stamped {lead * 1e3:.1f} ms ahead of this node\'s clock: '
@@ -183,6 +185,8 @@ class SimAxesNode(Node):
                                    throttle_duration_sec=1.0)
 
     def _tick(self) -> None:
+        for msg, age in self.commands.take_all():
+            self._on_command(msg, self._model_now() - age)
         horizon, late = self.pacer.tick(self._model_now(), self.sim.config.command_timeout)
         if late:
             self.get_logger().warn(f'tick {late * 1e3:.1f} ms late: commands queued '

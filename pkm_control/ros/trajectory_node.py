@@ -37,8 +37,8 @@ from trajectory_msgs.msg import JointTrajectory
 from pkm_control.contract import Topic
 from pkm_control.contract import TrajectoryKey as Key
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
-                                    declare_joint_names, declare_machine, declare_specs,
-                                    parameter_refusal, run_node)
+                                    PolledSubscription, declare_joint_names, declare_machine,
+                                    declare_specs, parameter_refusal, run_node)
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import (LIMIT_SPECS, OPTION_SPECS, TRAJECTORY_NODE_SPECS,
                                         TRAJECTORY_NODE_TABLE, FollowerConfig, JointLimits)
@@ -89,8 +89,10 @@ class TrajectoryNode(Node):
                                                            10)
         self.create_subscription(JointTrajectory, Topic.JOINT_SETPOINTS, self._on_setpoints,
                                  SETPOINT_QOS)
-        self.create_subscription(JointState, Topic.JOINT_STATES, self._on_joint_states,
-                                 STREAM_QOS)
+        # Read at the start of each control tick, which is when the follower
+        # uses it: a callback per sample would wake the executor twice per cycle.
+        self.joint_states = PolledSubscription(self, JointState, Topic.JOINT_STATES,
+                                               STREAM_QOS)
         self.create_service(Trigger, '~/stop', self._on_stop)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/hold', self._on_hold)
@@ -154,6 +156,8 @@ class TrajectoryNode(Node):
     def _control(self) -> None:
         now_ns = self._elapsed_ns()
         now = now_ns * 1e-9
+        for msg, age in self.joint_states.take_all():
+            self._on_joint_states(msg, now - age)
         command = self.follower.tick(now)
         late = (self.follower.last_tick_cycles - 1) * self.period_ns
         if command is not None and late > LATE_WARNING_NS:
@@ -186,10 +190,10 @@ class TrajectoryNode(Node):
             array.header.stamp = self.get_clock().now().to_msg()
             self.diagnostics_publisher.publish(array)
 
-    def _on_joint_states(self, msg: JointState) -> None:
+    def _on_joint_states(self, msg: JointState, received: float) -> None:
         stamp = msg.header.stamp
         measured = None if stamp.sec == 0 and stamp.nanosec == 0 else self._follower_time(stamp)
-        verdict = self.follower.feedback(self._now(), msg.name, msg.position, msg.velocity,
+        verdict = self.follower.feedback(received, msg.name, msg.position, msg.velocity,
                                          stamp=measured)
         if not verdict.ok and verdict.code != FollowerCode.STALE:
             self.get_logger().warn(f'joint_states ignored: {verdict.code}: {verdict.reason}',
