@@ -6,14 +6,19 @@ plugin's :class:`~pkm_control.tools.testing.NodeSet`, then:
 1. publishes ``--targets`` tool targets (small moves of ``--step`` m, back
    and forth about the work area's centre), each once the previous motion
    has ended, and measures from the publish to the first ``joint_commands``
-   sample whose position differs from the one before by more than 1e-9 m:
-   received by this client (monotonic clock), and by its header stamp (the
-   control cycle it belongs to, ROS time); p50 / p99 / max in ms; and the
-   split seen by this client: publish -> the first ``joint_setpoints``
-   window received (ik_node's part, two DDS hops included), that window ->
-   the first moving command (trajectory_node's part, with the wait for the
-   control cycle), publish -> ``guard_status`` (published after the
-   window); the first target's figure on its own (ik_node's first request);
+   sample whose position differs from the one before by more than 1e-9 m.
+   All on the system clock of this host, from the middleware's own stamps
+   of each message (rmw's source and received timestamps), so that this
+   client's Python does not count: when the trajectory node sent that
+   command (the controller's latency), when this client's middleware
+   received it (one hop more), and, for comparison, when this client's
+   callback ran; by its header stamp (the control cycle it belongs to);
+   p50 / p99 / max in ms; and the split: publish -> ik_node sent the first
+   ``joint_setpoints`` window (ik_node's part, the hop to it included),
+   that window sent -> the first moving command sent (trajectory_node's
+   part: the hop, the join, the wait for the control cycle), publish ->
+   ``guard_status`` sent (published after the window); the first target's
+   figure on its own (ik_node's first request);
 2. publishes a spiral of ``--chords`` chords of about 1 mm on ``tool_path``
    and, from the publish until its verdict, measures the ``tool_state`` rate
    (messages per second and the longest gap) and ``ik_node/get_parameters``
@@ -70,23 +75,27 @@ def stamp_seconds(stamp):
 
 
 class Arrivals:
-    """Receipt times (monotonic s) of the messages on one topic, and the last message."""
+    """The middleware's source timestamps (system ns) of the messages on one topic."""
 
     def __init__(self, client, msg_type, topic, qos):
-        self.times, self.last = [], None
+        self.sent, self.last = [], None
         client.node.create_subscription(msg_type, topic, self._on, qos)
 
-    def _on(self, msg):
-        self.times.append(time.monotonic())
+    def _on(self, msg, info):
+        self.sent.append(info['source_timestamp'])
         self.last = msg
 
-    def first_after(self, since):
-        """The first receipt at or after ``since`` (monotonic s), or None."""
-        return next((t for t in self.times if t >= since), None)
+    def first_after(self, since_ns):
+        """The source stamp of the first message sent at or after ``since_ns``, or None."""
+        return next((t for t in self.sent if t >= since_ns), None)
 
 
 class Stream:
-    """joint_commands as (receipt monotonic s, header stamp s, (rho1, rho2)), kept in a list."""
+    """joint_commands, one entry per message, in a list.
+
+    Each entry: (callback time, header stamp, source timestamp, received
+    timestamp) in system ns, and (rho1, rho2) in m.
+    """
 
     def __init__(self, client):
         from sensor_msgs.msg import JointState
@@ -95,26 +104,38 @@ class Stream:
         self.entries = []
         client.node.create_subscription(JointState, Topic.JOINT_COMMANDS, self._on, COMMAND_QOS)
 
-    def _on(self, msg):
+    def _on(self, msg, info):
         index = {name: i for i, name in enumerate(msg.name)}
-        self.entries.append((time.monotonic(), stamp_seconds(msg.header.stamp),
+        stamp = msg.header.stamp
+        self.entries.append(((time.time_ns(), stamp.sec * 1_000_000_000 + stamp.nanosec,
+                              info['source_timestamp'], info['received_timestamp']),
                              (msg.position[index['rho1']], msg.position[index['rho2']])))
 
     def first_move_after(self, start_index):
         """The first entry from ``start_index`` on that differs from its predecessor."""
         entries = self.entries
         for k in range(max(start_index, 1), len(entries)):
-            a, b = entries[k - 1][2], entries[k][2]
+            a, b = entries[k - 1][1], entries[k][1]
             if max(abs(a[0] - b[0]), abs(a[1] - b[1])) > MOVED:
                 return entries[k]
         return None
 
     def at_rest(self):
         tail = self.entries[-REST_COMMANDS:]
-        return len(tail) == REST_COMMANDS and all(e[2] == tail[0][2] for e in tail)
+        return len(tail) == REST_COMMANDS and all(e[1] == tail[0][1] for e in tail)
+
+
+LATENCIES = ('sent by trajectory_node (source timestamp)',
+             "received by this client's middleware",
+             "seen by this client's callback",
+             "by the command's stamp (its control cycle)")
+SPLIT = ('ik_node (publish -> joint_setpoints sent)',
+         'trajectory_node (joint_setpoints sent -> first moving command sent)',
+         'publish -> guard_status sent')
 
 
 def target_latency(cell, stream, count, step):
+    """Latencies (s) per kind (LATENCIES, SPLIT), the targets missed and their codes."""
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import PointStamped
     from trajectory_msgs.msg import JointTrajectory
@@ -123,14 +144,11 @@ def target_latency(cell, stream, count, step):
     client = cell.client
     setpoints = Arrivals(client, JointTrajectory, Topic.JOINT_SETPOINTS, SETPOINT_QOS)
     verdicts = Arrivals(client, DiagnosticStatus, Topic.GUARD_STATUS, STATUS_QOS)
-    split = {'ik_node (publish -> joint_setpoints received)': [],
-             'trajectory_node (joint_setpoints -> first moving command)': [],
-             'publish -> guard_status received': []}
+    latencies = {label: [] for label in LATENCIES + SPLIT}
     missed_codes = []
     publisher = client.publisher(PointStamped, Topic.TOOL_TARGET, 10)
     area = cell.machine.work_area
     centre = np.array([0.5 * area.width, 0.5 * area.height])
-    received, stamped, missed = [], [], 0
     for k in range(count):
         wait_for(stream.at_rest, 10.0)
         time.sleep(0.05)
@@ -139,31 +157,28 @@ def target_latency(cell, stream, count, step):
         msg.header.frame_id = ''
         msg.point.x, msg.point.y = float(x), float(y)
         mark = len(stream.entries)
-        now_ros = client.node.get_clock().now().nanoseconds * 1e-9
-        published = time.monotonic()
         msg.header.stamp = client.node.get_clock().now().to_msg()
+        published = time.time_ns()  # the system clock, as the middleware's stamps
         publisher.publish(msg)
         found = []
         if not wait_for(lambda: found.append(stream.first_move_after(mark)) or found[-1],
                         5.0, 0.0005):
-            missed += 1
             last = verdicts.last
             missed_codes.append('no guard_status' if last is None else
                                 next((kv.value for kv in last.values if kv.key == 'code'), '?'))
             continue
-        entry = found[-1]
-        received.append(entry[0] - published)
-        stamped.append(entry[1] - now_ros)
+        (seen, stamp, sent, received), _ = found[-1]
+        for label, ns in zip(LATENCIES, (sent, received, seen, stamp)):
+            latencies[label].append(1e-9 * (ns - published))
         window = setpoints.first_after(published)
         wait_for(lambda: verdicts.first_after(published) is not None, 1.0, 0.0005)
         answered = verdicts.first_after(published)
         if window is not None:
-            split['ik_node (publish -> joint_setpoints received)'].append(window - published)
-            split['trajectory_node (joint_setpoints -> first moving command)'].append(
-                entry[0] - window)
+            latencies[SPLIT[0]].append(1e-9 * (window - published))
+            latencies[SPLIT[1]].append(1e-9 * (sent - window))
         if answered is not None:
-            split['publish -> guard_status received'].append(answered - published)
-    return received, stamped, missed, split, missed_codes
+            latencies[SPLIT[2]].append(1e-9 * (answered - published))
+    return latencies, missed_codes
 
 
 def spiral(count, chord=1e-3, centre=(0.5, 0.5), r0=0.05):
@@ -242,19 +257,20 @@ def main():
         wait_for(lambda: len(stream.entries) > 50, 10.0)
         print(f'{args.machine} node set, {os.cpu_count()} cores, load average '
               f'{os.getloadavg()[0]:.2f}')
-        received, stamped, missed, split, missed_codes = target_latency(
-            cell, stream, args.targets, args.step)
+        latencies, missed_codes = target_latency(cell, stream, args.targets, args.step)
+        missed = len(missed_codes)
         print(f'tool_target published -> first moving joint_commands sample '
               f'({args.targets} targets, {args.step * 1e3:g} mm back and forth'
               f'{f", {missed} without a moving command in 5 s" if missed else ""}'
               f'{f" (guard_status codes {sorted(set(missed_codes))})" if missed else ""}):')
-        print('  ' + summary('received by this client', received))
-        print('  ' + summary("by the command's stamp (its control cycle)", stamped))
-        if received:
-            print(f'  the first target after start-up: {1e3 * received[0]:.2f} ms')
-        print('  split, as this client receives the messages:')
-        for label, values in split.items():
-            print('    ' + summary(label, values))
+        for label in LATENCIES:
+            print('  ' + summary(label, latencies[label]))
+        first = latencies[LATENCIES[0]]
+        if first:
+            print(f'  the first target after start-up: {1e3 * first[0]:.2f} ms (sent)')
+        print('  split, by the source timestamps:')
+        for label in SPLIT:
+            print('    ' + summary(label, latencies[label]))
         if args.chords <= 0:
             return
         verdict, verdict_after, window, gaps, round_trips = large_path(cell, args.chords)
