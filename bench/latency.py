@@ -11,8 +11,8 @@ plugin's :class:`~pkm_control.tools.testing.NodeSet`, then:
    of each message (rmw's source and received timestamps), so that this
    client's Python does not count: when the trajectory node sent that
    command (the controller's latency), when this client's middleware
-   received it (one hop more), and, for comparison, when this client's
-   callback ran; by its header stamp (the control cycle it belongs to);
+   received it (one hop more), and, for comparison, when this client took
+   it (polling every 0.5 ms); by its header stamp (the control cycle it belongs to);
    p50 / p99 / max in ms; and the split: publish -> ik_node sent the first
    ``joint_setpoints`` window (ik_node's part, the hop to it included),
    that window sent -> the first moving command sent (trajectory_node's
@@ -91,25 +91,32 @@ class Arrivals:
 
 
 class Stream:
-    """joint_commands, one entry per message, in a list.
+    """joint_commands, one entry per message, in a list, filled by :meth:`poll`.
 
-    Each entry: (callback time, header stamp, source timestamp, received
-    timestamp) in system ns, and (rho1, rho2) in m.
+    Each entry: (poll time, header stamp, source timestamp, received
+    timestamp) in system ns, and (rho1, rho2) in m.  Taken by this thread
+    rather than by the client's executor: a callback per command at the
+    control rate would load the two cores the node set runs on.
     """
 
     def __init__(self, client):
         from sensor_msgs.msg import JointState
 
-        from pkm_control.ros.common import COMMAND_QOS
+        from pkm_control.ros.common import COMMAND_QOS, PolledSubscription
         self.entries = []
-        client.node.create_subscription(JointState, Topic.JOINT_COMMANDS, self._on, COMMAND_QOS)
+        self.subscription = PolledSubscription(client.node, JointState, Topic.JOINT_COMMANDS,
+                                               COMMAND_QOS)
 
-    def _on(self, msg, info):
-        index = {name: i for i, name in enumerate(msg.name)}
-        stamp = msg.header.stamp
-        self.entries.append(((time.time_ns(), stamp.sec * 1_000_000_000 + stamp.nanosec,
-                              info['source_timestamp'], info['received_timestamp']),
-                             (msg.position[index['rho1']], msg.position[index['rho2']])))
+    def poll(self):
+        """Take every command waiting; self, for chaining."""
+        while (taken := self.subscription.take_with_info()) is not None:
+            msg, info = taken
+            index = {name: i for i, name in enumerate(msg.name)}
+            stamp = msg.header.stamp
+            self.entries.append(((time.time_ns(), stamp.sec * 1_000_000_000 + stamp.nanosec,
+                                  info['source_timestamp'], info['received_timestamp']),
+                                 (msg.position[index['rho1']], msg.position[index['rho2']])))
+        return self
 
     def first_move_after(self, start_index):
         """The first entry from ``start_index`` on that differs from its predecessor."""
@@ -121,13 +128,13 @@ class Stream:
         return None
 
     def at_rest(self):
-        tail = self.entries[-REST_COMMANDS:]
+        tail = self.poll().entries[-REST_COMMANDS:]
         return len(tail) == REST_COMMANDS and all(e[1] == tail[0][1] for e in tail)
 
 
 LATENCIES = ('sent by trajectory_node (source timestamp)',
              "received by this client's middleware",
-             "seen by this client's callback",
+             'taken by this client',
              "by the command's stamp (its control cycle)")
 SPLIT = ('ik_node (publish -> joint_setpoints sent)',
          'trajectory_node (joint_setpoints sent -> first moving command sent)',
@@ -156,12 +163,12 @@ def target_latency(cell, stream, count, step):
         msg = PointStamped()
         msg.header.frame_id = ''
         msg.point.x, msg.point.y = float(x), float(y)
-        mark = len(stream.entries)
+        mark = len(stream.poll().entries)
         msg.header.stamp = client.node.get_clock().now().to_msg()
         published = time.time_ns()  # the system clock, as the middleware's stamps
         publisher.publish(msg)
         found = []
-        if not wait_for(lambda: found.append(stream.first_move_after(mark)) or found[-1],
+        if not wait_for(lambda: found.append(stream.poll().first_move_after(mark)) or found[-1],
                         5.0, 0.0005):
             last = verdicts.last
             missed_codes.append('no guard_status' if last is None else
@@ -254,7 +261,7 @@ def main():
     try:
         cell.wait_ready()
         stream = Stream(cell.client)
-        wait_for(lambda: len(stream.entries) > 50, 10.0)
+        wait_for(lambda: len(stream.poll().entries) > 50, 10.0)
         print(f'{args.machine} node set, {os.cpu_count()} cores, load average '
               f'{os.getloadavg()[0]:.2f}')
         latencies, missed_codes = target_latency(cell, stream, args.targets, args.step)

@@ -182,6 +182,29 @@ def test_the_client_keeps_spinning_past_an_entity_destroyed_under_it():
         client.close()
 
 
+def test_a_polled_subscription_waits_for_its_node_to_take_it():
+    # The nodes read their 500 Hz streams at their own tick: the executor
+    # must never run the subscription, and a take returns what came, oldest
+    # first, with an age from the middleware's receipt stamp.
+    from std_msgs.msg import String
+
+    from pkm_control.ros.common import STREAM_QOS, PolledSubscription
+    client = RosClient('pkm_test_polled')
+    try:
+        polled = PolledSubscription(client.node, String, '/pkm_test_polled_topic', STREAM_QOS)
+        publisher = client.publisher(String, '/pkm_test_polled_topic', STREAM_QOS)
+        for k in range(3):
+            publisher.publish(String(data=str(k)))
+        time.sleep(0.3)  # the client spins meanwhile: nothing may run the callback
+        client.check_spinning()
+        taken = polled.take_all()
+        assert [msg.data for msg, _ in taken] == ['0', '1', '2']
+        assert all(0.25 < age < 5.0 for _, age in taken), taken
+        assert polled.take() is None
+    finally:
+        client.close()
+
+
 def test_in_a_namespace_the_parameter_files_name_the_nodes_in_it(tmp_path):
     import yaml
     node_set = NodeSet('biglide2', namespace='/cell1/', log_dir=str(tmp_path),

@@ -98,19 +98,26 @@ class PolledSubscription:
         self.subscription = node.create_subscription(msg_type, topic, _not_called, qos,
                                                      callback_group=_NeverRun())
 
-    def take(self):
-        """The oldest message not taken yet and its age (s), or None if there is none.
+    def take_with_info(self):
+        """The oldest message not taken yet and rmw's message info (a dict), or None.
 
-        The age is measured from the middleware's receipt stamp (system
-        clock, as rmw gives it), floored at 0; 0 if the middleware gave none.
+        The info holds ``source_timestamp`` and ``received_timestamp``
+        (system clock ns, as rmw gives them; 0 where it gives none).
         """
         subscription = self.subscription
         try:
             with subscription.handle:
-                taken = subscription.handle.take_message(subscription.msg_type,
-                                                         subscription.raw)
+                return subscription.handle.take_message(subscription.msg_type, subscription.raw)
         except InvalidHandle:  # destroyed with its node
             return None
+
+    def take(self):
+        """The oldest message not taken yet and its age (s), or None if there is none.
+
+        The age is measured from the middleware's receipt stamp (system
+        clock), floored at 0; 0 if the middleware gave none.
+        """
+        taken = self.take_with_info()
         if taken is None:
             return None
         msg, info = taken
