@@ -9,11 +9,12 @@ PACKAGE = 'pkm_control'
 
 
 def data_files():
-    """The ament index marker, package.xml, config, launch and examples under share/."""
+    """The ament index marker, package.xml, config (with the RViz one), launch, examples."""
     files = [
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
-        (f'share/{PACKAGE}/config', sorted(glob.glob('config/*.yaml'))),
+        (f'share/{PACKAGE}/config',
+         sorted(glob.glob('config/*.yaml')) + sorted(glob.glob('config/*.rviz'))),
     ]
     for folder in ('launch', 'examples'):
         paths = sorted(p for p in glob.glob(f'{folder}/*') if os.path.isfile(p))
@@ -56,6 +57,7 @@ setup(
             'sim_axes_node = pkm_control.ros.sim_axes_node:main',
             'ik_node = pkm_control.ros.ik_node:main',
             'trajectory_node = pkm_control.ros.trajectory_node:main',
+            'view_node = pkm_control.ros.view_node:main',
             'pkm-bringup = pkm_control.tools.bringup:main',
         ],
         # The pytest plugin for integration tests on the simulated axes.

@@ -30,6 +30,7 @@ class Topic:
     SIM_AXES_STATUS = 'sim_axes_status'
     TOOL_STATE = 'tool_state'
     TOOL_STATE_METRICS = 'tool_state/metrics'
+    MARKERS = 'markers'  # visualization_msgs/MarkerArray of view_node, in the base frame
     DIAGNOSTICS = '/diagnostics'
 
 
