@@ -4,11 +4,12 @@ Publishes ``markers`` (visualization_msgs/MarkerArray) at ``view_rate``:
 the rails, sliders, struts and tool point from the latest ``joint_states``
 (sensor_msgs/JointState, matched by name, read at this node's own tick),
 the work area and the workpiece frame's axes, the admitted path (the
-direct kinematics of the ``joint_setpoints`` knots, coloured by lambda)
-and the executed path (the direct kinematics of every ``joint_states``
-sample, a bounded trail).  The geometry is built by
-:mod:`pkm_control.tools.view`, whose docstrings give the frames and the
-colour map; this module only turns it into messages.
+direct kinematics of the ``joint_setpoints`` knots, interpolated between
+them as trajectory_node plays them, coloured by lambda) and the executed
+path (the direct kinematics of every ``joint_states`` sample, a bounded
+trail).  The geometry is built by :mod:`pkm_control.tools.view`, whose
+docstrings give the frames and the colour map; this module only turns it
+into messages.
 
 Frames (no tf2): every marker has ``frame_id`` = ``base_frame`` (default
 ``pkm_base``, as ik_node's), points on z = 0; the workpiece frame is drawn
@@ -146,9 +147,20 @@ class ViewNode(Node):
             self.get_logger().warn(f'joint_setpoints without positions of {self.joint_names} '
                                    f'ignored by the view')
             return
-        start = msg.points[0].time_from_start
-        new_motion = start.sec == 0 and start.nanosec == 0
-        self.path.add_window([[p.positions[i] for i in order] for p in msg.points], new_motion)
+        times = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points]
+
+        def rows(field):
+            values = [getattr(p, field) for p in msg.points]
+            if any(len(v) != len(msg.joint_names) for v in values):
+                return None  # absent (or partial): interpolated without them
+            return [[v[i] for i in order] for v in values]
+        new_motion = times[0] == 0.0
+        try:
+            self.path.add_window(times, rows('positions'), rows('velocities'),
+                                 rows('accelerations'), new_motion)
+        except ValueError as error:
+            self.get_logger().warn(f'joint_setpoints ignored by the view: {error}')
+            return
         if new_motion:
             self.trail.clear()
 

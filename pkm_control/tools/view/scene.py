@@ -40,7 +40,7 @@ __all__ = ['Mechanism', 'rail_segments', 'mechanism', 'tool_path', 'work_area_ou
            'GREEN', 'YELLOW', 'RED', 'GREY']
 
 # RGBA, components in [0, 1].
-GREEN = (0.0, 0.8, 0.0, 1.0)
+GREEN = (0.0, 0.85, 0.0, 1.0)
 YELLOW = (1.0, 0.85, 0.0, 1.0)
 RED = (1.0, 0.0, 0.0, 1.0)
 GREY = (0.5, 0.5, 0.5, 1.0)
