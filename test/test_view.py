@@ -286,9 +286,11 @@ def test_view_node_draws_the_measured_mechanism_and_the_paths(pkm_nodes):
     samples = recording.joint_states.samples()
     by_stamp = {round(stamp * 1e9): position
                 for stamp, position in zip(samples.stamps, samples.positions)}
-    everything = [m for array in list(arrays) for m in array.markers
-                  if m.action != Marker.DELETEALL]
+    everything = [m for array in list(arrays) for m in array.markers]
     assert {m.header.frame_id for m in everything} == {'pkm_base'}
+    assert everything[0].action == Marker.DELETEALL
+    assert {m.ns for m in everything[1:]} == {'mechanism', 'work_area', 'workpiece_frame',
+                                              'paths'}
     checked = 0
     for array in list(arrays):
         for struts in _markers(array, MarkerId.STRUTS):

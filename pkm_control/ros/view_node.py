@@ -237,7 +237,9 @@ class ViewNode(Node):
         refresh = now_ns >= self._next_refresh_ns
         markers = []
         if not self._cleared:
-            markers.append(Marker(action=Marker.DELETEALL))
+            clear = Marker(action=Marker.DELETEALL)
+            clear.header.frame_id = self.frame_id
+            markers.append(clear)
             self._cleared = True
         if refresh:
             self._next_refresh_ns = now_ns + self.refresh_ns

@@ -7,12 +7,14 @@ per node when it is ready, streams the nodes' warnings and errors, and
 shuts every node down cleanly on Ctrl-C, on SIGTERM, or as soon as one of
 them dies (saying which and how).  With ``--run FILE`` it sends a tool path
 with ``pkm-send`` once everything is ready and exits with the sender's exit
-code when the path is done.
+code when the path is done.  With ``--view`` it starts ``view_node`` too (the
+live view on ``markers``: ``rviz2 -d config/pkm_view.rviz``).
 
     pkm-bringup --architecture orthoglide
     pkm-bringup --params-file my_machine.yaml --namespace cell1
     pkm-bringup --architecture biglide2 --run examples/demo_part.nc
     pkm-bringup --no-sim          # real drives publish joint_states instead
+    pkm-bringup --view            # and the live view for RViz
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
 
 from pkm_control.contract import Topic
 from pkm_control.machine import preset_names
@@ -50,7 +53,10 @@ READY_TOPIC = {
     'sim_axes_node': (Topic.JOINT_STATES, JointState, 10),
     'trajectory_node': (Topic.TRAJECTORY_STATUS, DiagnosticStatus, STATUS_QOS),
     'ik_node': (Topic.TOOL_STATE, PointStamped, 10),
+    'view_node': (Topic.MARKERS, MarkerArray, 10),
 }
+# Started with --view, after the node set: the live view for RViz or Foxglove.
+VIEW_NODE = ('view_node', 'pkm_control.ros.view_node')
 SEVERE_MARKERS = ('[WARN]', '[ERROR]', '[FATAL]', 'Traceback', 'Error:', 'Exception')
 # pkm-bringup's own exit statuses; with --run it exits with pkm-send's.
 BRINGUP_EXIT_CODES = (ExitCode.DONE, ExitCode.NODE_DIED, ExitCode.USAGE, ExitCode.NOT_READY)
@@ -130,6 +136,8 @@ def parse_args(argv):
                         help='do not start sim_axes_node (real drives provide joint_states)')
     parser.add_argument('--ideal-axes', action='store_true',
                         help='simulated axes without lag (feedback equals command)')
+    parser.add_argument('--view', action='store_true', help='also start view_node (markers '
+                        'for RViz or Foxglove: rviz2 -d config/pkm_view.rviz)')
     parser.add_argument('--run', metavar='FILE', help='send this tool path (CSV or G-code) '
                         'with pkm-send once ready, then shut down')
     parser.add_argument('--send-args', default='',
@@ -179,6 +187,8 @@ class Supervisor:
             extra = ['-p', 'ideal:=true'] if name == 'sim_axes_node' and self.args.ideal_axes \
                 else []
             self.nodes.append(NodeProcess(name, module, ros_args + extra, self.log_dir, self.say))
+        if self.args.view:
+            self.nodes.append(NodeProcess(*VIEW_NODE, ros_args, self.log_dir, self.say))
         self.say(f'[bringup] started {", ".join(n.name for n in self.nodes)} with '
                  f'{self.params_file} (logs in {self.log_dir})')
 
