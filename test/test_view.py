@@ -288,9 +288,10 @@ def test_view_node_draws_the_measured_mechanism_and_the_paths(pkm_nodes):
                 for stamp, position in zip(samples.stamps, samples.positions)}
     everything = [m for array in list(arrays) for m in array.markers]
     assert {m.header.frame_id for m in everything} == {'pkm_base'}
-    assert everything[0].action == Marker.DELETEALL
-    assert {m.ns for m in everything[1:]} == {'mechanism', 'work_area', 'workpiece_frame',
-                                              'paths'}
+    # DELETEALL only in the node's first message (which may go before this client matched).
+    assert all(m.action != Marker.DELETEALL for m in everything[1:])
+    assert {m.ns for m in everything if m.action != Marker.DELETEALL} == {
+        'mechanism', 'work_area', 'workpiece_frame', 'paths'}
     checked = 0
     for array in list(arrays):
         for struts in _markers(array, MarkerId.STRUTS):
