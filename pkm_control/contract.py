@@ -103,6 +103,10 @@ class TrajectoryKey:
     PATH_TIME = 'path_time'
     PATH_TIME_END = 'path_time_end'
     PAUSE_CODE = 'pause_code'
+    # The commands ended and every slider settled in its window (bool), and
+    # how long that took (s, nan until it has).
+    IN_POSITION = 'in_position'
+    SETTLE_TIME = 'settle_time'
     # Added by trajectory_node: the machine, the loop rate and its timing.
     ARCHITECTURE = 'architecture'
     CONTROL_RATE = 'control_rate'

@@ -48,6 +48,15 @@ OPTION_SPECS = (
     ParamSpec('joint_range_tolerance', Kind.FLOAT, 1e-4,
               'how far a command may pass an end of [0, Drho]; a brake that would go further '
               'is a fault', 'm', 0.0, 0.1),
+    ParamSpec('in_position_window', Kind.FLOAT_ARRAY, (5e-6,),
+              'in position: each slider within this of its final command (one value for both, '
+              'or one per slider)', 'm', 1e-8, 0.01),
+    ParamSpec('in_position_speed', Kind.FLOAT, 1e-3,
+              'in position: and each measured slider speed below this (velocity of '
+              'joint_states; zeros if it has none)', 'm/s', 1e-6, 1.0),
+    ParamSpec('settle_timeout', Kind.FLOAT, 1.0,
+              'longest time from the end of the commands to in position before the fault '
+              'stop (SETTLE_TIMEOUT)', 's', 0.01, 60.0),
 )
 
 # Library-only rows: the stroke comes from the machine, the period from control_rate.
@@ -109,6 +118,10 @@ class FollowerConfig:
     :param max_following_error: Largest |measured - commanded| per slider (m).
     :param joint_range_tolerance: How far (m) a command may transiently pass
         a range end (tracking round-off); a brake that would go further is a fault.
+    :param in_position_window: (m) one value, or one per slider (stored per slider):
+        in position when each slider is within it of its final command ...
+    :param in_position_speed: (m/s) ... and moves slower than this.
+    :param settle_timeout: Longest time (s) from the end of the commands to in position.
     :param geometry: Optional kinematics.Geometry; with it the Cartesian
         deviations caused by the tracking lag are measured.
     :raises ParameterError: naming the parameter and the bound.
@@ -122,6 +135,9 @@ class FollowerConfig:
     feedback_timeout: float = _OPTION_DEFAULTS['feedback_timeout']
     max_following_error: float = _OPTION_DEFAULTS['max_following_error']
     joint_range_tolerance: float = _OPTION_DEFAULTS['joint_range_tolerance']
+    in_position_window: tuple = _OPTION_DEFAULTS['in_position_window']
+    in_position_speed: float = _OPTION_DEFAULTS['in_position_speed']
+    settle_timeout: float = _OPTION_DEFAULTS['settle_timeout']
     geometry: object = None
 
     def __post_init__(self):
@@ -132,5 +148,10 @@ class FollowerConfig:
         object.__setattr__(self, 'joint_names', names)
         for spec in (JOINT_RANGE, CONTROL_PERIOD) + OPTION_SPECS:
             object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
+        window = self.in_position_window
+        if len(window) not in (1, 2):
+            raise ParameterError('in_position_window', f'must have 1 value (both sliders) or 2 '
+                                                       f'(one per slider), got {list(window)!r}')
+        object.__setattr__(self, 'in_position_window', window * (2 // len(window)))
         if not isinstance(self.limits, JointLimits):
             raise ValueError('limits must be a JointLimits')

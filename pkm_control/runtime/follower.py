@@ -21,6 +21,7 @@ receipt (BEYOND_LIMITS).  It is the state machine; its parts do one job each:
 - :mod:`~pkm_control.runtime.feedback`: measured states, the watchdog;
 - :mod:`~pkm_control.runtime.clock`: control cycles and catching up;
 - :mod:`~pkm_control.runtime.tracking`: following error, lag, deviations;
+- :mod:`~pkm_control.runtime.in_position`: settled at the final command, its timeout;
 - :mod:`~pkm_control.runtime.status`: the ``trajectory_status`` snapshot;
 - :mod:`~pkm_control.runtime.config` and :mod:`~pkm_control.runtime.codes`.
 
@@ -45,7 +46,8 @@ following error (measured slider position minus the command at the
 measurement's time) above ``max_following_error``; a Ruckig error; a
 command state that could not stop inside the joint range; a setpoint that
 the per-cycle check finds beyond the limits (BEYOND_LIMITS); feedback
-outside the joint range when the axes are first seen.
+outside the joint range when the axes are first seen; the axes not in
+position ``settle_timeout`` after the commands ended (SETTLE_TIMEOUT).
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.cycles import Command, ControlLoop
 from pkm_control.runtime.config import OPTION_SPECS, FollowerConfig, JointLimits
 from pkm_control.runtime.feedback import range_verdict
+from pkm_control.runtime.in_position import InPosition
 from pkm_control.runtime.intake import FeedbackIntake
 from pkm_control.runtime.playback import Event, Playback
 from pkm_control.runtime.setpoint import SetpointTrajectory
@@ -116,6 +119,7 @@ class TrajectoryFollower:
         self.intake = FeedbackIntake(config.joint_names, self.clock, self.stream, self.history,
                                      self.tracking)
         self.monitor = self.intake.monitor
+        self.settle = InPosition()
         self.loop = ControlLoop(self.clock, self.stream, self.playback, self.history,
                                 self.tracking, self._fault, self._on_event, self._on_rest)
         self.state = State.IDLE
@@ -332,7 +336,17 @@ class TrajectoryFollower:
                 self.state is not State.FAULT:
             self._fault(Code.FEEDBACK_TIMEOUT, self.monitor.silence(now, self.config))
         self.loop.run(cycles, self.config, self.last_tick_commands)
+        self._check_settling(now)
         return self.last_tick_commands[-1]
+
+    def _check_settling(self, now: float) -> None:
+        """In position once the commands have ended (idle or holding), else its fault."""
+        resting = self.state in (State.IDLE, State.HOLDING) and self.at_rest()
+        changed, fault = self.settle.update(now, resting, self.stream.state()[0],
+                                            self.monitor.measured, self.config)
+        self._changed = self._changed or changed
+        if fault is not None:
+            self._fault(fault.code, fault.reason)
 
     def _on_event(self, event: Event) -> None:
         """A playback cycle reached the end, began a late window's stop, or settled at 0."""

@@ -102,6 +102,8 @@ def trajectory_status(follower, now: float) -> FollowerStatus:
         (Key.PATH_TIME, float(playback.path_time) if setpoint else ''),
         (Key.PATH_TIME_END, float(setpoint.duration) if setpoint else ''),
         (Key.PAUSE_CODE, FollowerCode.WINDOW_LATE if setpoint and playback.starved else ''),
+        (Key.IN_POSITION, bool(follower.settle.in_position)),
+        (Key.SETTLE_TIME, float(follower.settle.settle_time)),
     ]
     return FollowerStatus(level, message, state,
                           [(key, format_value(value)) for key, value in values])

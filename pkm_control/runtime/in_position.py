@@ -1,0 +1,96 @@
+"""In position: the axes settled at the final command after a motion (no ROS).
+
+:class:`InPosition` is fed once per control tick by the follower with
+whether the command is at rest at the end of a motion (idle or holding,
+the stream holding its last position), the commanded positions and the
+newest measured state.  Once the commands have come to rest it watches the
+measured sliders: the motion is *in position* when every slider is within
+``in_position_window`` (m) of its final command and moves slower than
+``in_position_speed`` (m/s); ``settle_time`` is the time from the end of
+the commands to that moment (s, to one control tick).  If that does not
+happen within ``settle_timeout`` (s) the check returns a SETTLE_TIMEOUT
+fault for the follower to apply.
+
+In position is latched until the command moves again: once settled, a
+slider drifting out of the window again is the following-error check's
+business (``max_following_error``), and a signal flickering at the border
+of the window (encoder counts, noise) would only flood ``trajectory_status``.
+Times are follower time (s, monotonic, any origin).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional, Tuple
+
+from pkm_control.outcome import Outcome
+from pkm_control.runtime.codes import FollowerCode
+
+__all__ = ['InPosition']
+
+
+class InPosition:
+    """Whether the last motion is in position, and how long it took (see module doc)."""
+
+    def __init__(self):
+        self.in_position = False
+        self.settle_time = math.nan  # s from the end of the commands to in position
+        self.ended_at: Optional[float] = None  # follower time the commands came to rest (s)
+
+    def update(self, now: float, resting: bool, command, measured,
+               config) -> Tuple[bool, Optional[Outcome]]:
+        """One control tick's look at the axes.
+
+        :param now: Follower time (s).
+        :param resting: True when the commands have ended: the command holds
+            its final position (idle or holding after ~/stop); False while it
+            moves, pauses, stops or is in fault (not in position, no timeout).
+        :param command: The commanded positions (m) per slider.
+        :param measured: ((m, m), (m/s, m/s)): the newest measured state, or None.
+        :param config: The FollowerConfig (``in_position_window``,
+            ``in_position_speed``, ``settle_timeout``, ``joint_names``).
+        :return: (changed, fault): whether ``in_position`` changed, and None
+            or the SETTLE_TIMEOUT fault.
+        """
+        if not resting:
+            changed = self.in_position
+            self.in_position = False
+            self.ended_at = None
+            self.settle_time = math.nan
+            return changed, None
+        if self.ended_at is None:
+            self.ended_at = now
+        if self.in_position or measured is None:
+            return False, None
+        worst = _worst(command, measured, config)
+        if worst is None:
+            self.in_position = True
+            self.settle_time = now - self.ended_at
+            return True, None
+        waited = now - self.ended_at
+        if waited <= config.settle_timeout:
+            return False, None
+        # The follower faults (not resting): a reset starts the wait afresh.
+        self.ended_at = None
+        return False, Outcome(FollowerCode.SETTLE_TIMEOUT,
+                              f'{worst} {waited:.3g} s after the commands ended '
+                              f'(settle_timeout {config.settle_timeout:g} s)')
+
+
+def _worst(command, measured, config) -> Optional[str]:
+    """What keeps the axes out of position (the slider furthest out, by its bound), or None."""
+    positions, velocities = measured
+    worst, excess = None, 1.0
+    for j, name in enumerate(config.joint_names):
+        window = config.in_position_window[j]
+        distance = abs(positions[j] - command[j])
+        if distance / window > excess:
+            excess = distance / window
+            worst = (f'{name} is {distance:.3g} m from its final command {command[j]:.6g} m '
+                     f'(in_position_window {window:g} m)')
+        speed = abs(velocities[j])
+        if speed / config.in_position_speed > excess:
+            excess = speed / config.in_position_speed
+            worst = (f'{name} still moves at {speed:.3g} m/s (in_position_speed '
+                     f'{config.in_position_speed:g} m/s)')
+    return worst
