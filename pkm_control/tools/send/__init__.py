@@ -20,8 +20,10 @@ Lambda comes from ``tool_state/metrics``, the state, progress and
 following error (its running ``following_error_max`` too) from
 ``trajectory_status``.  The path is done when trajectory_status has gone
 ``moving`` after the verdict and then ``idle``; the final position is
-read once the tool has come to rest (the drives settle after the command
-has ended, see :func:`~pkm_control.tools.send.report.rest_start`).
+read once trajectory_status says ``in_position`` (the drives settle after
+the command has ended; the node faults with SETTLE_TIMEOUT if they do
+not), or, from a node that does not report it, once the tool has come to
+rest (:func:`~pkm_control.tools.send.report.rest_start`).
 
 The exit status is a :class:`pkm_control.tools.exits.ExitCode`, the
 ``code`` of an early end a :class:`~pkm_control.tools.send.codes.SendCode`

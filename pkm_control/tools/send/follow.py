@@ -6,8 +6,12 @@ receives (tool points, lambda, trajectory_status) into the
 motion ends: ``moving`` then ``idle`` is done; a fault, refused setpoints,
 a stop, another accepted request or the time limit end it early, as a
 :class:`~pkm_control.tools.send.codes.Failure`.  Once done, the final
-position is read when the tool has come to rest
-(:func:`~pkm_control.tools.send.report.rest_start`).
+position is read when trajectory_status says ``in_position`` (the node's
+``settle_time`` is the summary's); a fault meanwhile (SETTLE_TIMEOUT: the
+axes did not settle) is a TRAJECTORY_FAULT, and after IN_POSITION_TIMEOUT
+the last position measured is taken with a warning.  A trajectory node
+that does not report ``in_position`` gets the tool-point test of
+:func:`~pkm_control.tools.send.report.rest_start` instead.
 """
 
 from __future__ import annotations
@@ -24,6 +28,12 @@ __all__ = ['MotionWatch']
 
 # Spin period of the follow loop (s): progress and the deadline are checked this often.
 SPIN_PERIOD = 0.05
+# Last resort after the end of the commands (s): the trajectory node's own
+# settle_timeout (default 1 s) faults before this.
+IN_POSITION_TIMEOUT = 5.0
+# Longest wait for a tool point measured after in position (s): tool_state
+# is the direct kinematics of joint_states, computed by another node.
+FINAL_POINT_TIMEOUT = 0.5
 
 
 class MotionWatch:
@@ -43,6 +53,7 @@ class MotionWatch:
         self._lambda_seen = 0
         self._status_seen = 0
         self._started = False
+        self._idle = None  # index in link.trajectory of the status that ended it (idle)
 
     def follow(self, record: RunRecord, verdict_index: int, sent_at: float,
                limit: float) -> Optional[Failure]:
@@ -78,7 +89,10 @@ class MotionWatch:
                 failure = Failure.of(SendCode.MOTION_TIMEOUT, 'the path did not finish '
                                      f'within {limit:.1f} s; stopping')
         if failure is None:
-            self._wait_for_rest(record)
+            if TrajectoryKey.IN_POSITION in link.trajectory[self._idle].values:
+                failure = self._wait_in_position(record)
+            else:
+                self._wait_for_rest(record)
             self.out.progress(record, force=True)
         elif record.finished_at is None and record.started_at is not None:
             record.finished_at = time.monotonic()
@@ -99,9 +113,10 @@ class MotionWatch:
 
     def _take_statuses(self, record: RunRecord):
         """(done, failure) from the trajectory statuses received since the last look."""
-        statuses = self.link.trajectory[self._status_seen:]
+        first = self._status_seen
+        statuses = self.link.trajectory[first:]
         self._status_seen = len(self.link.trajectory)
-        for status in statuses:
+        for index, status in enumerate(statuses, first):
             values = status.values
             state = values.get(TrajectoryKey.STATE)
             if state == TrajectoryState.MOVING and not self._started:
@@ -123,6 +138,7 @@ class MotionWatch:
                                          'and holds before the end of the path (~/stop?)')
             if self._started and state == TrajectoryState.IDLE:
                 record.finished_at = status.time
+                self._idle = index
                 return True, None
         return False, None
 
@@ -135,6 +151,46 @@ class MotionWatch:
                                      f'(sequence {verdict.values.get(GuardKey.SEQUENCE)}) and '
                                      'replaced this path')
         return failure
+
+    def _wait_in_position(self, record: RunRecord) -> Optional[Failure]:
+        """Spin until trajectory_status says in_position (or a fault), then take the last points.
+
+        From the idle status on: with ideal drives it is in position already.
+        """
+        link = self.link
+        start = self._idle
+        found = []
+
+        def settled():
+            for status in link.trajectory[start + len(found):]:
+                found.append(status)
+                state = status.values.get(TrajectoryKey.STATE)
+                if state == TrajectoryState.FAULT or \
+                        status.values.get(TrajectoryKey.IN_POSITION) is True:
+                    return True
+            return False
+
+        record.at_rest = link.spin_until(settled, IN_POSITION_TIMEOUT)
+        if not record.at_rest:
+            self.out.error(f'warning: trajectory_status was not in_position '
+                           f'{IN_POSITION_TIMEOUT:g} s after the end of the path; the final '
+                           'position is the last one measured')
+            self._take_tool_points(record)
+            return None
+        last = found[-1]
+        record.add_trajectory_status(last.values)
+        if last.values.get(TrajectoryKey.STATE) == TrajectoryState.FAULT:
+            record.at_rest = False
+            why = last.values.get(TrajectoryKey.LAST_FAULT, '') or '?'
+            return Failure.of(SendCode.TRAJECTORY_FAULT, f'trajectory fault: {why}')
+        settle = last.values.get(TrajectoryKey.SETTLE_TIME)
+        if isinstance(settle, (int, float)):
+            record.settle_time = record.settling_time = float(settle)
+        # The final position: a tool point measured once in position.
+        link.spin_until(lambda: link.tool_points and link.tool_points[-1].time > last.time,
+                        FINAL_POINT_TIMEOUT)
+        self._take_tool_points(record)
+        return None
 
     def _wait_for_rest(self, record: RunRecord) -> None:
         """Spin until the tool is at rest (or AT_REST_TIMEOUT), then take the last points."""

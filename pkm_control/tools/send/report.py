@@ -127,6 +127,8 @@ class RunRecord:
         self.finished_at = None
         self.at_rest = None         # the final position was read at rest
         self.settling_time = math.nan  # s from the end of the command to rest
+        self.settle_time = math.nan    # s, the trajectory node's (end of the commands to
+                                       # in position)
 
     @property
     def total(self) -> float:
@@ -226,7 +228,8 @@ class RunSummary:
     planned_duration: float      # s, the verdict's
     final_position_error: float  # m, last measured point to the last path point
     at_rest: Optional[bool]      # the final position was read at rest
-    settling_time: float         # s, end of the command to rest
+    settling_time: float         # s, end of the command to rest (settle_time if reported)
+    settle_time: float           # s, trajectory_status settle_time: end to in position
     samples: int                 # tool_state points recorded
 
 
@@ -270,6 +273,7 @@ def summarise(record: RunRecord, path: ToolPath, verdict: Optional[dict] = None)
         final_position_error=final_error,
         at_rest=record.at_rest,
         settling_time=record.settling_time,
+        settle_time=record.settle_time,
         samples=len(points),
     )
 
