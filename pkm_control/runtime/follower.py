@@ -336,14 +336,16 @@ class TrajectoryFollower:
                 self.state is not State.FAULT:
             self._fault(Code.FEEDBACK_TIMEOUT, self.monitor.silence(now, self.config))
         self.loop.run(cycles, self.config, self.last_tick_commands)
-        self._check_settling(now)
+        self._check_settling()
         return self.last_tick_commands[-1]
 
-    def _check_settling(self, now: float) -> None:
+    def _check_settling(self) -> None:
         """In position once the commands have ended (idle or holding), else its fault."""
         resting = self.state in (State.IDLE, State.HOLDING) and self.at_rest()
-        changed, fault = self.settle.update(now, resting, self.stream.state()[0],
-                                            self.monitor.measured, self.config)
+        monitor = self.monitor
+        changed, fault = self.settle.update(
+            self.last_tick_commands, resting, monitor.measured,
+            monitor.time if monitor.stamp is None else monitor.stamp, self.config)
         self._changed = self._changed or changed
         if fault is not None:
             self._fault(fault.code, fault.reason)

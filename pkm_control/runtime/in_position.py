@@ -1,15 +1,17 @@
 """In position: the axes settled at the final command after a motion (no ROS).
 
 :class:`InPosition` is fed once per control tick by the follower with
-whether the command is at rest at the end of a motion (idle or holding,
-the stream holding its last position), the commanded positions and the
-newest measured state.  Once the commands have come to rest it watches the
-measured sliders: the motion is *in position* when every slider is within
-``in_position_window`` (m) of its final command and moves slower than
-``in_position_speed`` (m/s); ``settle_time`` is the time from the end of
-the commands to that moment (s, to one control tick).  If that does not
-happen within ``settle_timeout`` (s) the check returns a SETTLE_TIMEOUT
-fault for the follower to apply.
+the tick's commands, whether the command is at rest at the end of a motion
+(idle or holding, the stream holding its last position) and the newest
+measured state with its measurement time.  Once the commands have come to
+rest it watches the measured sliders: the motion is *in position* when
+every slider is within ``in_position_window`` (m) of its final command and
+moves slower than ``in_position_speed`` (m/s).  ``settle_time`` is the
+time from the first command at rest (its cycle's time, the stamp of that
+joint_commands sample) to the measurement time of the sample found in
+position (its joint_states stamp), 0 if that sample is older.  If the
+axes are not in position ``settle_timeout`` (s, command time) after the
+end, the check returns a SETTLE_TIMEOUT fault for the follower to apply.
 
 In position is latched until the command moves again: once settled, a
 slider drifting out of the window again is the following-error check's
@@ -35,18 +37,20 @@ class InPosition:
     def __init__(self):
         self.in_position = False
         self.settle_time = math.nan  # s from the end of the commands to in position
-        self.ended_at: Optional[float] = None  # follower time the commands came to rest (s)
+        self.ended_at: Optional[float] = None  # time of the first command at rest (s)
 
-    def update(self, now: float, resting: bool, command, measured,
+    def update(self, commands, resting: bool, measured, measured_at: Optional[float],
                config) -> Tuple[bool, Optional[Outcome]]:
         """One control tick's look at the axes.
 
-        :param now: Follower time (s).
+        :param commands: The tick's commands
+            (:class:`~pkm_control.runtime.cycles.Command`, oldest first, at least one).
         :param resting: True when the commands have ended: the command holds
             its final position (idle or holding after ~/stop); False while it
             moves, pauses, stops or is in fault (not in position, no timeout).
-        :param command: The commanded positions (m) per slider.
         :param measured: ((m, m), (m/s, m/s)): the newest measured state, or None.
+        :param measured_at: Its measurement time (s, follower clock; the
+            receipt time for unstamped feedback).
         :param config: The FollowerConfig (``in_position_window``,
             ``in_position_speed``, ``settle_timeout``, ``joint_names``).
         :return: (changed, fault): whether ``in_position`` changed, and None
@@ -58,16 +62,20 @@ class InPosition:
             self.ended_at = None
             self.settle_time = math.nan
             return changed, None
+        final = commands[-1]
         if self.ended_at is None:
-            self.ended_at = now
+            # A late tick ran several cycles: the first of them at rest.
+            self.ended_at = next((c.time for c in commands if c.position == final.position
+                                  and not any(c.velocity) and not any(c.acceleration)),
+                                 final.time)
         if self.in_position or measured is None:
             return False, None
-        worst = _worst(command, measured, config)
+        worst = _worst(final.position, measured, config)
         if worst is None:
             self.in_position = True
-            self.settle_time = now - self.ended_at
+            self.settle_time = max(measured_at - self.ended_at, 0.0)
             return True, None
-        waited = now - self.ended_at
+        waited = final.time - self.ended_at
         if waited <= config.settle_timeout:
             return False, None
         # The follower faults (not resting): a reset starts the wait afresh.
