@@ -14,7 +14,7 @@ import enum
 
 __all__ = ['Topic', 'TrajectoryState', 'ENDING_STATES', 'BUSY_STATES', 'TrajectoryKey',
            'GuardKey', 'GuardVerdict', 'GuardRequest', 'ToolStateMetrics', 'DriveKey',
-           'DriveCommandState', 'Service', 'IkDiagnosticsKey']
+           'DriveCommandState', 'DriveHomingState', 'Service', 'IkDiagnosticsKey']
 
 
 class Topic:
@@ -41,6 +41,7 @@ class Service:
     TRAJECTORY_HOLD = 'trajectory_node/hold'     # std_srvs/Trigger: feed hold on the path
     TRAJECTORY_RESUME = 'trajectory_node/resume'  # std_srvs/Trigger: go on after a hold
     IK_SET_PARAMETERS = 'ik_node/set_parameters'  # rcl_interfaces/SetParameters
+    SIM_AXES_HOME = 'sim_axes_node/home'         # std_srvs/Trigger: start homing the drives
 
 
 class TrajectoryState(str, enum.Enum):
@@ -219,6 +220,10 @@ class DriveKey:
     SAMPLES_SENT = 'samples_sent'
     SAMPLES_DROPPED = 'samples_dropped'
     TIME_SKIPS = 'time_skips'
+    # The reference (DriveHomingState), why homing failed, commands ignored while homing.
+    HOMING_STATE = 'homing_state'
+    HOMING_FAULT = 'homing_fault'
+    COMMANDS_IGNORED = 'commands_ignored'
     # Per slider, '{joint}' replaced by its name.
     JOINT_POSITION = '{joint}_position'
     JOINT_VELOCITY = '{joint}_velocity'
@@ -229,6 +234,7 @@ class DriveKey:
     JOINT_AT_END_STOP = '{joint}_at_end_stop'
     JOINT_END_STOP_HITS = '{joint}_end_stop_hits'
     JOINT_STALLED = '{joint}_stalled'
+    JOINT_HOMED = '{joint}_homed'  # its reference is set: reported = true position
 
     @staticmethod
     def joint(template: str, joint: str) -> str:
@@ -249,3 +255,18 @@ class IkDiagnosticsKey:
     FEED_RATE = 'feed_rate'
     PLANNING = 'planning'               # a request is being planned (on the worker thread)
     WINDOWS_PENDING = 'windows_pending'  # windows of the running motion not published yet
+
+
+class DriveHomingState(str, enum.Enum):
+    """Values of ``sim_axes_status`` key ``homing_state``: are the positions referenced."""
+
+    UNREFERENCED = 'unreferenced'  # positions offset by an unknown amount: call ~/home
+    HOMING = 'homing'              # searching the home switch, then moving to home_position
+    HOMED = 'homed'                # referenced: the reported positions are the true ones
+    FAULT = 'fault'                # homing could not finish (homing_fault says why)
+
+    def __str__(self):
+        return self.value
+
+    def __format__(self, spec):
+        return format(self.value, spec)

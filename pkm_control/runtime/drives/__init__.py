@@ -16,6 +16,8 @@ unit tests.  One module per job:
   (quantisation, noise, frozen, dropped, delayed);
 * :mod:`~pkm_control.runtime.drives.pacing`: when stamped commands take
   effect on the simulator's own clock;
+* :mod:`~pkm_control.runtime.drives.homing`: the reference, searched at
+  the home switch and set (drive-side homing);
 * :mod:`~pkm_control.runtime.drives.sim_axes`: :class:`SimAxes`, the
   coordinator, and its status.
 """
@@ -25,8 +27,9 @@ from pkm_control.runtime.drives.commands import CommandReference, match_joint_co
 from pkm_control.runtime.drives.config import (DRIVE_PARAMETERS, END_STOP_TOLERANCE,
                                                FAULT_PARAMETERS, MAX_FEEDBACK_DELAY, MODELS,
                                                PARAMETERS, DriveConfig, DriveModel, Faults,
-                                               SimAxesError)
+                                               HomingConfig, SimAxesError)
 from pkm_control.runtime.drives.feedback import Feedback, FeedbackChannel
+from pkm_control.runtime.drives.homing import Homing
 from pkm_control.runtime.drives.model import SliderDrive
 from pkm_control.runtime.drives.pacing import CommandPacer
 from pkm_control.runtime.drives.sim_axes import SimAxes, Status, StatusLevel
@@ -34,6 +37,7 @@ from pkm_control.runtime.drives.sim_axes import SimAxes, Status, StatusLevel
 __all__ = [
     'DriveCode', 'CommandReference', 'match_joint_command', 'DRIVE_PARAMETERS',
     'END_STOP_TOLERANCE', 'FAULT_PARAMETERS', 'MAX_FEEDBACK_DELAY', 'MODELS', 'PARAMETERS',
-    'DriveConfig', 'DriveModel', 'Faults', 'SimAxesError', 'Feedback', 'FeedbackChannel',
+    'DriveConfig', 'DriveModel', 'Faults', 'HomingConfig', 'Homing', 'SimAxesError', 'Feedback',
+    'FeedbackChannel',
     'SliderDrive', 'CommandPacer', 'SimAxes', 'Status', 'StatusLevel',
 ]

@@ -17,3 +17,8 @@ class DriveCode(CodeEnum):
     DUPLICATE_JOINT = 'DUPLICATE_JOINT', 'a joint command names the same joint twice'
     MISSING_JOINT = 'MISSING_JOINT', ('a joint command has no value for one of the sliders '
                                       '(joint_names)')
+    HOMING = 'HOMING', ('a joint command while the drives home (ignored, counted in '
+                        'commands_ignored), or ~/home while already homing')
+    HOMING_FAILED = 'HOMING_FAILED', ('homing could not finish (timeout, Ruckig, no switch '
+                                      'before the end of the stroke): ~/reset_faults, then '
+                                      '~/home again')

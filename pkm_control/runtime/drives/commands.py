@@ -131,6 +131,12 @@ class CommandReference:
         self.received += 1
         return OK
 
+    def hold(self, positions: Sequence[float]) -> None:
+        """Hold ``positions`` (m, inside [0, Drho]) from now on: where homing left the sliders."""
+        self.position = [float(v) for v in positions]
+        self.velocity = [0.0, 0.0]
+        self.clamped = [False, False]
+
     def reject(self, outcome: Outcome) -> Outcome:
         """Count a refused command and remember why; returns ``outcome``."""
         self.rejected += 1

@@ -20,7 +20,7 @@ from pkm_control.params import Kind, ParameterError, ParamSpec, spec_table
 
 __all__ = ['DriveModel', 'MODELS', 'MAX_FEEDBACK_DELAY', 'END_STOP_TOLERANCE',
            'DRIVE_PARAMETERS', 'PARAMETERS', 'FAULT_PARAMETERS', 'SimAxesError', 'DriveConfig',
-           'Faults']
+           'Faults', 'HomingConfig']
 
 # Largest feedback delay the history buffer holds (s).
 MAX_FEEDBACK_DELAY = 1.0
@@ -86,6 +86,26 @@ DRIVE_PARAMETERS = (
     ParamSpec('start_position', Kind.FLOAT_ARRAY, None, 'initial slider positions [rho1, rho2] '
               'in [0, Drho]; empty = inverse kinematics of the work area centre', 'm',
               length=2, runtime=False),
+    ParamSpec('start_homed', _B, True, 'the drives start referenced; a real machine starts '
+              'unreferenced (false): positions are offset by unreferenced_offset until '
+              '~/home', runtime=False),
+    ParamSpec('unreferenced_offset', Kind.FLOAT_ARRAY, (0.0123, -0.0071), 'offset of the '
+              'reported positions from the true ones until homed (unknown to the controller)',
+              'm', -1.0, 1.0, length=2, runtime=False),
+    ParamSpec('home_switch_position', _F, 0.005, 'true slider position of the home switch '
+              'near the start of the stroke (active at and below it); homing latches the '
+              'reference at its edge', 'm', 0.0, low_open=True, runtime=False),
+    ParamSpec('home_position', Kind.FLOAT_ARRAY, None, 'slider positions [rho1, rho2] that '
+              'homing moves to after the reference is set; empty = inverse kinematics of the '
+              'work area centre', 'm', length=2, runtime=False),
+    ParamSpec('homing_velocity', _F, 0.05, 'speed of the homing search and of the move to '
+              'home_position', 'm/s', 1.0e-4, 1.0, runtime=False),
+    ParamSpec('homing_acceleration', _F, 0.5, 'acceleration limit while homing', 'm/s^2',
+              1.0e-3, 100.0, runtime=False),
+    ParamSpec('homing_jerk', _F, 5.0, 'jerk limit while homing', 'm/s^3', 1.0e-2, 1.0e4,
+              runtime=False),
+    ParamSpec('homing_timeout', _F, 60.0, 'a homing not finished within this faults',
+              's', 0.1, 3600.0, runtime=False),
     ParamSpec('fault_frozen_feedback', _B, False, 'fault: joint_states repeat the values of '
               'the moment this was set, stamps advancing'),
     ParamSpec('fault_feedback_dropped', _B, False, 'fault: no joint_states at all'),
@@ -267,3 +287,53 @@ class Faults:
         if self.drop_fraction > 0.0:
             names.append('drop_fraction')
         return names
+
+
+@dataclasses.dataclass(frozen=True)
+class HomingConfig:
+    """The homing of both simulated drives, checked against :data:`DRIVE_PARAMETERS`.
+
+    Positions are true slider positions (m, joint coordinates, [0, Drho]).
+
+    :param joint_range: Drho (m): the switch and home_position lie inside.
+    :param home_position: Where homing ends, per slider (m).
+    :param start_homed: False: the drives start unreferenced.
+    :param unreferenced_offset: Reported minus true position until homed (m).
+    :param home_switch_position: The switch edge (m); the switch is active at
+        and below it.
+    :param homing_velocity: Search and move speed (m/s).
+    :param homing_acceleration: Acceleration limit (m/s^2).
+    :param homing_jerk: Jerk limit (m/s^3).
+    :param homing_timeout: Longest homing (s) before it faults.
+    :raises SimAxesError: for the first value out of its bound.
+    """
+
+    joint_range: float
+    home_position: tuple
+    start_homed: bool = _default('start_homed')
+    unreferenced_offset: tuple = _default('unreferenced_offset')
+    home_switch_position: float = _default('home_switch_position')
+    homing_velocity: float = _default('homing_velocity')
+    homing_acceleration: float = _default('homing_acceleration')
+    homing_jerk: float = _default('homing_jerk')
+    homing_timeout: float = _default('homing_timeout')
+
+    def __post_init__(self):
+        for field in dataclasses.fields(self):
+            _check(self, field.name)
+        drho = self.joint_range
+        if not self.home_switch_position < drho:
+            raise SimAxesError('home_switch_position', f'must be inside the stroke (0, {drho!r})'
+                                                       f' m, got {self.home_switch_position!r}')
+        for value in self.home_position:
+            if not 0.0 <= value <= drho:
+                raise SimAxesError('home_position', f'must be within [0, {drho!r}] m, got '
+                                                    f'{list(self.home_position)!r}')
+
+    @classmethod
+    def from_parameters(cls, joint_range: float, home_position: Sequence[float],
+                        values: Mapping[str, object]) -> HomingConfig:
+        """The configuration from node parameter values (name -> value); others default."""
+        fields = {field.name: values[field.name] for field in dataclasses.fields(cls)
+                  if field.name in values and field.name not in ('joint_range', 'home_position')}
+        return cls(joint_range=joint_range, home_position=tuple(home_position), **fields)

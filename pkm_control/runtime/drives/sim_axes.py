@@ -9,6 +9,10 @@ the whole as a status.  The fixed step ``integration_step`` is the model's
 own, whatever the rate at which commands arrive.  No ROS: time is passed
 in explicitly (seconds on any monotonic scale).
 
+Until referenced (:mod:`~pkm_control.runtime.drives.homing`), feedback and
+commands are in the drives' own, offset, coordinates; :meth:`SimAxes.home`
+searches the home switch and sets the reference.
+
 The ``stalled_axis`` fault blocks one slider mechanically (velocity 0,
 position fixed) while its reference moves on, so its following error
 grows; on reset it resumes following.  Every fault clears when reset
@@ -26,8 +30,9 @@ from pkm_control.contract import DriveCommandState, DriveKey
 from pkm_control.outcome import Outcome, format_value
 from pkm_control.runtime.drives.commands import CommandReference
 from pkm_control.runtime.drives.config import (END_STOP_TOLERANCE, PARAMETERS, DriveConfig,
-                                               Faults, SimAxesError)
+                                               Faults, HomingConfig, SimAxesError)
 from pkm_control.runtime.drives.feedback import Feedback, FeedbackChannel
+from pkm_control.runtime.drives.homing import Homing
 from pkm_control.runtime.drives.model import SliderDrive
 
 __all__ = ['StatusLevel', 'Status', 'SimAxes']
@@ -56,11 +61,14 @@ class SimAxes:
     :param start_position: Initial slider positions (m), inside [0, Drho].
     :param start_time: Model time of the initial state (s).
     :param joint_names: Names used in the status keys.
+    :param homing: A :class:`HomingConfig`; None: referenced from the start,
+        home_position the start position.
     :raises SimAxesError: for a start position outside the joint range.
     """
 
     def __init__(self, config: DriveConfig, start_position: Sequence[float],
-                 start_time: float = 0.0, joint_names: Sequence[str] = ('rho1', 'rho2')):
+                 start_time: float = 0.0, joint_names: Sequence[str] = ('rho1', 'rho2'),
+                 homing: Optional[HomingConfig] = None):
         self.config = config
         self.joint_names = tuple(joint_names)
         why = PARAMETERS['start_position'].reason(start_position)
@@ -82,6 +90,7 @@ class SimAxes:
         self._commands = CommandReference(config, start)
         self._feedback = FeedbackChannel(config)
         self._faults = Faults()
+        self.homing = Homing(homing or HomingConfig(drho, tuple(start)), self.joint_names)
         self._record()
 
     # ----------------------------------------------------------------- state
@@ -140,11 +149,25 @@ class SimAxes:
             ``command_timeout`` (another clock) means the time it takes effect.
         :return: OK, or WRONG_LENGTH / NON_FINITE with the reason; a rejected
             command changes nothing.  A position beyond an end stop is
-            accepted, clamped and counted (``limit_hits``).
+            accepted, clamped and counted (``limit_hits``).  While homing,
+            HOMING: ignored and counted (``commands_ignored``).
         """
         if now is not None:
             self.advance(now)
+        verdict = self.homing.take_command()
+        if not verdict.ok:
+            return verdict
+        # Commands are in the drives' coordinates: offset until referenced.
+        offset = self.homing.offset
+        positions = [p - o for p, o in zip(positions, offset)] if any(offset) else positions
         return self._commands.take(positions, velocities, self.time, stamp)
+
+    def home(self) -> Outcome:
+        """Start homing from the current state (see :mod:`~pkm_control.runtime.drives.homing`).
+
+        :return: OK, or HOMING / HOMING_FAILED with the reason (nothing changes).
+        """
+        return self.homing.start(self.position, self.time)
 
     def note_rejection(self, outcome: Outcome) -> None:
         """Count a command rejected before it reached the model (e.g. by name matching)."""
@@ -184,7 +207,8 @@ class SimAxes:
 
     def _step(self) -> None:
         self._steps += 1
-        r1, r2, v1, v2 = self._commands.at(self.time)
+        homing = self.homing.active
+        r1, r2, v1, v2 = (self.homing.reference if homing else self._commands.at)(self.time)
         first, second = self._axes
         stalled = self._faults.stalled_axis
         if stalled == 0:
@@ -195,10 +219,14 @@ class SimAxes:
             second.stall()
         else:
             second.step(r2, v2)
+        if homing and self.homing.observe(self.position, self.time):
+            self._commands.hold(self.position)  # homed or failed: hold where it ended
         self._record()
 
     def _record(self) -> None:
-        self._feedback.record(self.time, self.position, self.velocity)
+        offset = self.homing.offset
+        reported = tuple(x + o for x, o in zip(self.position, offset))
+        self._feedback.record(self.time, reported, self.velocity)
 
     # --------------------------------------------------------------- feedback
     def feedback(self) -> Optional[Feedback]:
@@ -216,8 +244,9 @@ class SimAxes:
         self._faults = faults
 
     def clear_faults(self) -> None:
-        """Clear every fault and the latched end-stop flags and counters."""
+        """Clear every fault, the latched end-stop flags and counters, a failed homing."""
         self.set_faults(Faults())
+        self.homing.reset()
         self._commands.clear_latches()
         for axis in self._axes:
             axis.clear_latches()
@@ -237,6 +266,10 @@ class SimAxes:
         if faults:
             level = StatusLevel.ERROR
             reasons.append('fault injected: ' + ', '.join(faults))
+        homing_level, homing_reason = self.homing.summary()
+        if homing_reason:
+            level = max(level, StatusLevel(homing_level))
+            reasons.append(homing_reason)
         clamped = [n for n, c in zip(names, commands.clamped) if c]
         if clamped:
             level = max(level, StatusLevel.WARN)
@@ -268,7 +301,7 @@ class SimAxes:
             (DriveKey.SAMPLES_SENT, self._feedback.samples_sent),
             (DriveKey.SAMPLES_DROPPED, self._feedback.samples_dropped),
             (DriveKey.TIME_SKIPS, self._time_skips),
-        ]
+        ] + self.homing.status_values()
         error = self.following_error
         for i, (name, axis) in enumerate(zip(names, self._axes)):
             values += [(DriveKey.joint(template, name), value) for template, value in (
@@ -281,6 +314,7 @@ class SimAxes:
                 (DriveKey.JOINT_AT_END_STOP, axis.at_end_stop),
                 (DriveKey.JOINT_END_STOP_HITS, axis.end_stop_hits),
                 (DriveKey.JOINT_STALLED, i == f.stalled_axis),
+                (DriveKey.JOINT_HOMED, self.homing.homed[i]),
             )]
         return Status(level, message, [(k, format_value(v)) for k, v in values])
 
@@ -293,4 +327,4 @@ class SimAxes:
         return (self.command_state(), self._faults, tuple(self._commands.clamped),
                 tuple(axis.at_end_stop for axis in self._axes),
                 tuple(axis.end_stop_hits for axis in self._axes),
-                self._commands.last_rejection_code)
+                self._commands.last_rejection_code, self.homing.state, self.homing.homed)
