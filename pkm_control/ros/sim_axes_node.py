@@ -11,7 +11,12 @@ of :data:`pkm_control.runtime.drives.DRIVE_PARAMETERS`.
 
 Faults are injected at runtime through the ``fault_*`` parameters; the
 ``~/reset_faults`` service (std_srvs/Trigger) sets them all back to neutral
-and clears the latched end-stop counters.
+and clears the latched end-stop counters and a failed homing.
+
+With ``start_homed`` false the drives start unreferenced (as a real machine
+does): ``~/home`` (std_srvs/Trigger, answers at once) starts the drive-side
+homing of :mod:`pkm_control.runtime.drives.homing`; ``sim_axes_status``
+keys ``homing_state`` and ``{joint}_homed`` say where it is.
 
 Run: ``sim_axes_node --ros-args --params-file config/common.yaml --params-file
 config/orthoglide.yaml``.
@@ -38,13 +43,15 @@ from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, PolledS
                                     declare_joint_names, declare_machine, declare_specs,
                                     descriptor, parameter_refusal, param_value, run_node)
 from pkm_control.runtime.drives import (DRIVE_PARAMETERS, FAULT_PARAMETERS, PARAMETERS,
-                                        CommandPacer, DriveConfig, Faults, SimAxes, SimAxesError,
-                                        match_joint_command)
+                                        CommandPacer, DriveCode, DriveConfig, Faults,
+                                        HomingConfig, SimAxes, SimAxesError, match_joint_command)
 from pkm_control.runtime.drives.pacing import CLOCK_TOLERANCE
 
 NODE_NAME = 'sim_axes_node'
 DIAGNOSTICS_PERIOD = 1.0  # s
 FAULT_NAMES = frozenset(spec.name for spec in FAULT_PARAMETERS)
+# Joint positions whose empty default means the work area centre (dynamic typing).
+CENTRE_DEFAULTED = ('start_position', 'home_position')
 
 
 class SimAxesNode(Node):
@@ -56,7 +63,7 @@ class SimAxesNode(Node):
         self.joint_names = declare_joint_names(self)
         self.get_logger().info(f'machine {self.machine.describe()}')
         values = declare_specs(self, [spec for spec in DRIVE_PARAMETERS
-                                      if spec.name != 'start_position'])
+                                      if spec.name not in CENTRE_DEFAULTED])
         self.rate, self.status_rate = values['rate'], values['status_rate']
         config = DriveConfig.from_parameters(self.machine.geometry.joint_range, values)
         if config.integration_step > 1.0 / self.rate + 1e-12:
@@ -64,7 +71,10 @@ class SimAxesNode(Node):
                                                      f'{1.0 / self.rate:g} s so that every '
                                                      f'message carries a new sample, got '
                                                      f'{config.integration_step!r}')
-        self.sim = SimAxes(config, self._start_position(), joint_names=self.joint_names)
+        start = self._joint_position('start_position')
+        homing = HomingConfig.from_parameters(config.joint_range,
+                                              self._joint_position('home_position'), values)
+        self.sim = SimAxes(config, start, joint_names=self.joint_names, homing=homing)
         # Faults given at start-up (YAML or -p) apply from the start.
         self.sim.set_faults(Faults.from_parameters(values, self.joint_names))
         self.add_on_set_parameters_callback(self._check_parameters)
@@ -83,6 +93,7 @@ class SimAxesNode(Node):
         # cycle.  COMMAND_QOS keeps enough of them between two ticks.
         self.commands = PolledSubscription(self, JointState, Topic.JOINT_COMMANDS, COMMAND_QOS)
         self.create_service(Trigger, '~/reset_faults', self._on_reset_faults)
+        self.create_service(Trigger, '~/home', self._on_home)
         self._state_msg = JointState(name=list(self.joint_names))
         self._signature = None
         self._published_time = -1.0
@@ -101,8 +112,8 @@ class SimAxesNode(Node):
         self._publish_status()
 
     # ---------------------------------------------------------------- set-up
-    def _start_position(self):
-        spec = PARAMETERS['start_position']
+    def _joint_position(self, name: str):
+        spec = PARAMETERS[name]
         # Empty by default, and an empty list has no type: dynamic typing.
         desc = descriptor(spec)
         desc.type, desc.dynamic_typing = ParameterType.PARAMETER_NOT_SET, True
@@ -114,7 +125,7 @@ class SimAxesNode(Node):
         center = self.machine.work_area.center
         joints, status = kinematics.inverse_kinematics(self.machine.geometry, center)
         if status != kinematics.PointStatus.OK:
-            raise SimAxesError('start_position', f'must be given: the work area centre {center} '
+            raise SimAxesError(name, f'must be given: the work area centre {center} '
                                                  f'm has no valid joint position: '
                                                  f'{kinematics.status_reason(status)}')
         return [float(v) for v in joints]
@@ -157,6 +168,15 @@ class SimAxesNode(Node):
         response.message += '; end-stop counters cleared'
         return response
 
+    def _on_home(self, request, response):
+        verdict = self.sim.home()
+        response.success = verdict.ok
+        response.message = ('homing started' if verdict.ok
+                            else f'{verdict.code}: {verdict.reason}')
+        self.get_logger().info(f'~/home: {response.message}')
+        self._publish_status()
+        return response
+
     # -------------------------------------------------------------- streams
     def _model_now(self) -> float:
         return (time.monotonic_ns() - self._t0_monotonic_ns) * 1e-9
@@ -180,7 +200,7 @@ class SimAxesNode(Node):
                 self.pacer.command_applied(due)
         else:
             self.sim.note_rejection(result)
-        if not result.ok:
+        if not result.ok and result.code != DriveCode.HOMING:  # ignored while homing, counted
             self.get_logger().warn(f'joint_commands rejected: {result.code}: {result.reason}',
                                    throttle_duration_sec=1.0)
 

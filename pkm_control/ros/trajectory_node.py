@@ -13,7 +13,9 @@ on every change and at ``status_rate``) and ``/diagnostics`` at 1 Hz;
 services ``~/stop`` (stop along the path, then holding), ``~/reset``,
 ``~/hold`` (feed hold on the path: paused) and ``~/resume``
 (std_srvs/Trigger); the runtime parameter ``feed_override`` ([0, 1.5])
-scales the playback time.  The behaviour lives
+scales the playback time.  While ``sim_axes_status`` (when there is one)
+says the drives are not homed, setpoints are refused (NOT_HOMED) and the
+command tracks the measured position.  The behaviour lives
 in :mod:`pkm_control.runtime.follower`.
 
 Run: ``trajectory_node --ros-args --params-file config/common.yaml --params-file
@@ -42,6 +44,7 @@ from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREA
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import (LIMIT_SPECS, OPTION_SPECS, TRAJECTORY_NODE_SPECS,
                                         TRAJECTORY_NODE_TABLE, FollowerConfig, JointLimits)
+from pkm_control.runtime.drives.homing import not_homed_reason
 from pkm_control.runtime.follower import TrajectoryFollower
 
 NODE_NAME = 'trajectory_node'
@@ -93,6 +96,9 @@ class TrajectoryNode(Node):
         # uses it: a callback per sample would wake the executor twice per cycle.
         self.joint_states = PolledSubscription(self, JointState, Topic.JOINT_STATES,
                                                STREAM_QOS)
+        # The drives' reference (about 10 Hz): a callback is cheap at that rate.
+        self.create_subscription(DiagnosticStatus, Topic.SIM_AXES_STATUS, self._on_drive_status,
+                                 STATUS_QOS)
         self.create_service(Trigger, '~/stop', self._on_stop)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/hold', self._on_hold)
@@ -198,6 +204,14 @@ class TrajectoryNode(Node):
         if not verdict.ok and verdict.code != FollowerCode.STALE:
             self.get_logger().warn(f'joint_states ignored: {verdict.code}: {verdict.reason}',
                                    throttle_duration_sec=1.0)
+
+    def _on_drive_status(self, msg: DiagnosticStatus) -> None:
+        reason = not_homed_reason({kv.key: kv.value for kv in msg.values}, self.joint_names)
+        if reason is None or reason == self.follower.not_homed:
+            return
+        verdict = self.follower.set_referenced(self._now(), reason)
+        self.get_logger().info(f'drives {"not referenced: " + reason if reason else "homed"}'
+                               f'{"" if verdict.ok else f"; {verdict.code}: {verdict.reason}"}')
 
     def _on_setpoints(self, msg: JointTrajectory) -> None:
         stamp = msg.header.stamp

@@ -40,6 +40,12 @@ arrives), stopping
 joining), holding (stopped on request; setpoints refused until ``reset``),
 fault (braked in joint space; refused until ``reset`` once the cause is gone).
 
+Unreferenced drives (:meth:`TrajectoryFollower.set_referenced`): their
+positions mean nothing (they home on their own), so setpoints are refused
+(NOT_HOMED) and the command tracks each measured position, without
+following-error or range checks; once referenced, the command starts again
+from the measured state (as after ~/reset).
+
 Faults: no fresh feedback for longer than ``feedback_timeout``; a
 following error (measured slider position minus the command at the
 measurement's time) above ``max_following_error``; a Ruckig error; a
@@ -126,6 +132,7 @@ class TrajectoryFollower:
         self.stop_note = ''   # how the last ~/stop stops, if not along the path
         self.last_tick_commands: List[Command] = []
         self._changed = True
+        self.not_homed = ''   # why the drives are not referenced; '' when they are
 
     # ----------------------------------------------------------- settings
     @property
@@ -184,8 +191,37 @@ class TrajectoryFollower:
         segment peaks must be within the limits (:func:`limit_verdict`).  A
         refused setpoint changes nothing: the motion in progress goes on.
         """
+        if self.not_homed:
+            self.setpoints.setpoints_received += 1
+            verdict = Outcome(Code.NOT_HOMED, self.not_homed)
+            self.setpoints.refuse(verdict)
+            return verdict
         return self.setpoints.submit(now, names, times, positions, velocities, start_time,
                                      accelerations)
+
+    def set_referenced(self, now: float, not_homed: str = '') -> Outcome:
+        """The drives' reference: ``not_homed`` says why they are not referenced, '' if they are.
+
+        Becoming unreferenced drops the motion (the drives home by
+        themselves, ignoring commands); becoming referenced starts the
+        command from the measured state (FEEDBACK_OUT_OF_RANGE, JOINT_RANGE:
+        a fault); a follower in fault stays there until :meth:`reset`.
+        """
+        was, self.not_homed = self.not_homed, not_homed
+        if not_homed and not was:
+            self.playback.clear()
+            self.stream.enter_hold()
+            if self.state is not State.FAULT:
+                self.set_state(State.IDLE)
+        elif was and not not_homed and self.intake.seeded and self.state is not State.FAULT:
+            positions, velocities = self.monitor.measured
+            verdict = self.intake.seed(positions, velocities, self.config)
+            if not verdict.ok:
+                self._fault(verdict.code, verdict.reason)
+                return verdict
+            self.tracking.following_error = 0.0
+            self.set_state(State.IDLE)
+        return OK
 
     def set_trajectory(self, setpoint: SetpointTrajectory, now: float, peaks=None) -> Outcome:
         """Play ``setpoint`` as a new motion, joined from the command first (SetpointIntake)."""
@@ -292,6 +328,8 @@ class TrajectoryFollower:
         :param stamp: Measurement time (s, follower clock), or None; a stamp
             that does not advance makes the sample stale (frozen feedback).
         """
+        if self.not_homed:
+            return self._track(now, names, positions, velocities, stamp)
         first = not self.intake.seeded
         verdict, fault = self.intake.take(now, names, positions, velocities, stamp,
                                           self.config)
@@ -299,6 +337,16 @@ class TrajectoryFollower:
             self._fault(fault.code, fault.reason)
         if first and verdict.ok:
             self._changed = True
+        return verdict
+
+    def _track(self, now: float, names, positions, velocities, stamp) -> Outcome:
+        """Unreferenced: the command is the measured position, at rest; nothing is checked."""
+        verdict = self.intake.monitor.accept(now, names, positions, velocities, stamp)
+        if verdict.ok:
+            self.stream.seed(self.monitor.measured[0], (0.0, 0.0), self.config.limits)
+            self.history.restart(self.clock.cycle + 1)
+            self._changed |= not self.intake.seeded
+            self.intake.seeded = True
         return verdict
 
     def feedback_age(self, now: float) -> float:

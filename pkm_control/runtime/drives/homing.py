@@ -24,7 +24,7 @@ the model time (s).
 
 from __future__ import annotations
 
-from typing import List, Optional, Sequence, Tuple
+from typing import List, Mapping, Optional, Sequence, Tuple
 
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
 
@@ -33,7 +33,7 @@ from pkm_control.outcome import OK, Outcome
 from pkm_control.runtime.drives.codes import DriveCode
 from pkm_control.runtime.drives.config import END_STOP_TOLERANCE, HomingConfig
 
-__all__ = ['AxisHoming', 'Homing']
+__all__ = ['AxisHoming', 'Homing', 'not_homed_reason']
 
 State = DriveHomingState
 
@@ -215,3 +215,28 @@ class Homing:
         return [(DriveKey.HOMING_STATE, self.state),
                 (DriveKey.HOMING_FAULT, self.reason or 'none'),
                 (DriveKey.COMMANDS_IGNORED, self.commands_ignored)]
+
+
+def not_homed_reason(values: Mapping[str, str], joint_names: Sequence[str]) -> Optional[str]:
+    """What a reader of ``sim_axes_status`` concludes about the reference.
+
+    :param values: The status's key -> value strings.
+    :param joint_names: The sliders that must be homed.
+    :return: None when the status says nothing about homing (drives without
+        it: no gate), '' when every joint is homed, else the reason, e.g.
+        'joints rho1, rho2 are not homed (sim_axes_status homing_state
+        unreferenced)'.
+    """
+    state = values.get(DriveKey.HOMING_STATE)
+    if state is None:
+        return None
+    waiting = [name for name in joint_names
+               if values.get(DriveKey.joint(DriveKey.JOINT_HOMED, name)) != 'true']
+    if not waiting and state == State.HOMED:
+        return ''
+    if not waiting:  # homing again, or failed, after the reference was set
+        waiting = list(joint_names)
+    noun = 'joint' if len(waiting) == 1 else 'joints'
+    verb = 'is' if len(waiting) == 1 else 'are'
+    return (f'{noun} {", ".join(waiting)} {verb} not homed (sim_axes_status homing_state '
+            f'{state})')
