@@ -45,6 +45,12 @@ the joint range and the work area when it lies outside by no more than
 ``start_tolerance`` (encoder quantisation at a corner); farther out, the
 guard rejects the motion at sample 0.
 
+Homing gate: while ``sim_axes_status`` says a joint is not homed
+(``homing_state``, ``{joint}_homed``), every request is refused NOT_HOMED
+(nothing published) and ``tool_state`` is not published (direct kinematics
+of unreferenced positions means nothing).  Without any ``sim_axes_status``
+(drives that do not publish one) there is no gate, as before.
+
 A request is BUSY (answered at once, nothing published) while another is
 being planned, while windows of the admitted motion are still to be sent,
 and while a motion it published is running: until its planned end, and for
@@ -98,7 +104,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from pkm_control.contract import (ENDING_STATES, GuardRequest, GuardVerdict, IkDiagnosticsKey,
-                                   Topic, TrajectoryKey)
+                                   Service, Topic, TrajectoryKey)
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
 from pkm_control.planning.windows import Windows, cut_windows
@@ -109,6 +115,7 @@ from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_messa
                                          tool_state_messages, trajectory_message)
 from pkm_control.ros.ik_motion import MotionWatch, PlanWorker, WindowFeed
 from pkm_control.runtime.codes import FollowerCode
+from pkm_control.runtime.drives.homing import not_homed_reason
 from pkm_control.ros.ik_params import (GATED_PARAMETERS, candidate, declare_guard,
                                        declare_node_parameters)
 
@@ -299,6 +306,11 @@ class IkNode(Node):
                                                FEEDBACK_QOS)
         self.create_subscription(DiagnosticStatus, Topic.TRAJECTORY_STATUS,
                                  self._on_trajectory_status, STATUS_QOS)
+        # The homing gate: None while no sim_axes_status came (drives without
+        # one: no gate), '' when homed, else why not.
+        self.not_homed = None
+        self.create_subscription(DiagnosticStatus, Topic.SIM_AXES_STATUS,
+                                 self._on_drive_status, STATUS_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.create_timer(1.0 / values['tool_state_rate'], self._publish_tool_state)
@@ -348,8 +360,8 @@ class IkNode(Node):
 
     def _publish_tool_state(self):
         self._take_feedback()
-        if not self.feedback_new or self.feedback is None:
-            return
+        if not self.feedback_new or self.feedback is None or self.not_homed:
+            return  # unreferenced positions: their direct kinematics means nothing
         self.feedback_new = False
         _, joints, stamp = self.feedback
         state = self.guard.tool_state(joints)
@@ -358,6 +370,10 @@ class IkNode(Node):
         point, metrics = tool_state_messages(state, stamp, self.workpiece_frame)
         self.tool_publisher.publish(point)
         self.metrics_publisher.publish(metrics)
+
+    def _on_drive_status(self, msg):
+        self.not_homed = not_homed_reason({kv.key: kv.value for kv in msg.values},
+                                          self.joint_names)
 
     def _on_trajectory_status(self, msg):
         values = {kv.key: kv.value for kv in msg.values}
@@ -396,6 +412,11 @@ class IkNode(Node):
             self._answer(PlanResult(self.sequence, Verdict(
                 GuardCode.BUSY, f'{kind} refused: {self._busy_reason()}; nothing was '
                 f'published', request=kind), None, 0.0, 0, stamp))
+            return
+        if self.not_homed:
+            self._answer(PlanResult(self.sequence, Verdict(
+                GuardCode.NOT_HOMED, f'{kind} refused: {self.not_homed}; call '
+                f'{Service.SIM_AXES_HOME}', request=kind), None, 0.0, 0, stamp))
             return
         self._take_feedback()
         feedback = None if self.feedback is None else (_now() - self.feedback[0],

@@ -7,12 +7,17 @@ per node when it is ready, streams the nodes' warnings and errors, and
 shuts every node down cleanly on Ctrl-C, on SIGTERM, or as soon as one of
 them dies (saying which and how).  With ``--run FILE`` it sends a tool path
 with ``pkm-send`` once everything is ready and exits with the sender's exit
-code when the path is done.
+code when the path is done.  With ``--home`` it homes the drives
+(``sim_axes_node/home``) once the nodes are ready, and waits until every
+joint is homed (or reports why homing failed) before ``--run`` or
+supervising.  While the drives are not homed, ik_node publishes no
+``tool_state``; its ``/diagnostics`` then says it is ready.
 
     pkm-bringup --architecture orthoglide
     pkm-bringup --params-file my_machine.yaml --namespace cell1
     pkm-bringup --architecture biglide2 --run examples/demo_part.nc
     pkm-bringup --no-sim          # real drives publish joint_states instead
+    pkm-bringup --home            # home the drives first (start_homed false)
 """
 
 from __future__ import annotations
@@ -27,12 +32,13 @@ import threading
 import time
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
-from pkm_control.contract import Topic
+from pkm_control.contract import DriveHomingState, DriveKey, Service, Topic
 from pkm_control.machine import preset_names
 from pkm_control.ros.common import STATUS_QOS, machine_params
 from pkm_control.tools.exits import ExitCode, epilog
@@ -134,6 +140,11 @@ def parse_args(argv):
                         'with pkm-send once ready, then shut down')
     parser.add_argument('--send-args', default='',
                         help='extra pkm-send options for --run, as one string')
+    parser.add_argument('--home', action='store_true',
+                        help='home the drives (sim_axes_node/home) once the nodes are ready, '
+                        'and wait until they are homed')
+    parser.add_argument('--home-timeout', type=float, default=120.0,
+                        help='seconds to wait for the homing to end (default 120)')
     parser.add_argument('--ready-timeout', type=float, default=30.0,
                         help='seconds to wait for every node to talk (default 30)')
     parser.add_argument('--log-dir', help='folder for the nodes\' full output '
@@ -214,6 +225,21 @@ class Supervisor:
         for name in list(pending):
             topic, msg_type, qos = READY_TOPIC[name]
             subscriptions.append(watcher.create_subscription(msg_type, topic, ready(name), qos))
+        # Unreferenced drives: ik_node publishes no tool_state, only /diagnostics.
+        ik_ready, unhomed = ready('ik_node'), []
+
+        def on_drive_status(msg):
+            values = {kv.key: kv.value for kv in msg.values}
+            state = values.get(DriveKey.HOMING_STATE, DriveHomingState.HOMED.value)
+            unhomed[:] = [state] if state != DriveHomingState.HOMED.value else []
+
+        def on_diagnostics(msg):
+            if unhomed and any(status.name == 'ik_node' for status in msg.status):
+                ik_ready(msg)
+        subscriptions.append(watcher.create_subscription(
+            DiagnosticStatus, Topic.SIM_AXES_STATUS, on_drive_status, STATUS_QOS))
+        subscriptions.append(watcher.create_subscription(
+            DiagnosticArray, Topic.DIAGNOSTICS, on_diagnostics, 10))
         try:
             deadline = started + self.args.ready_timeout
             while pending and time.monotonic() < deadline and not self._stopping:
@@ -228,6 +254,55 @@ class Supervisor:
                              f'{", ".join(pending)} (see {self.log_dir})')
                 return False
             return True
+        finally:
+            watcher.destroy_node()
+            rclpy.shutdown()
+
+    def home(self) -> bool:
+        """Call sim_axes_node/home and wait until homed; False (said why) if it fails."""
+        rclpy.init(args=['--ros-args', *namespace_arg(self.args.namespace)])
+        watcher = Node('pkm_bringup_home')
+        status, seen = {}, set()
+
+        def on_status(msg):
+            status.update((kv.key, kv.value) for kv in msg.values)
+            seen.add(status.get(DriveKey.HOMING_STATE))
+        watcher.create_subscription(DiagnosticStatus, Topic.SIM_AXES_STATUS, on_status,
+                                    STATUS_QOS)
+        client = watcher.create_client(Trigger, Service.SIM_AXES_HOME)
+        try:
+            if not client.wait_for_service(timeout_sec=5.0):
+                self.say(f'[bringup] no {Service.SIM_AXES_HOME} service: cannot home')
+                return False
+            seen.clear()
+            future = client.call_async(Trigger.Request())
+            rclpy.spin_until_future_complete(watcher, future, timeout_sec=5.0)
+            answer = future.result()
+            if answer is None or not answer.success:
+                self.say(f'[bringup] {Service.SIM_AXES_HOME} refused: '
+                         f'{"no answer" if answer is None else answer.message}')
+                return False
+            self.say(f'[bringup] homing ({answer.message})')
+            started = time.monotonic()
+            deadline = started + self.args.home_timeout
+            while time.monotonic() < deadline and not self._stopping:
+                rclpy.spin_once(watcher, timeout_sec=0.1)
+                state = status.get(DriveKey.HOMING_STATE)
+                # A homed from before the call (homing again) is not the answer.
+                if state == DriveHomingState.HOMED.value and \
+                        DriveHomingState.HOMING.value in seen:
+                    self.say(f'[bringup] homed ({time.monotonic() - started:.1f} s)')
+                    return True
+                if state == DriveHomingState.FAULT.value:
+                    self.say(f'[bringup] homing failed: {status.get(DriveKey.HOMING_FAULT)}')
+                    return False
+                if self.dead_node() is not None:
+                    self.report_death(self.dead_node())
+                    return False
+            if not self._stopping:
+                self.say(f'[bringup] not homed after {self.args.home_timeout:.0f} s '
+                         f'(homing_state {status.get(DriveKey.HOMING_STATE)})')
+            return False
         finally:
             watcher.destroy_node()
             rclpy.shutdown()
@@ -297,7 +372,7 @@ def main(argv=None) -> int:
     supervisor.start()
     code = ExitCode.NOT_READY
     try:
-        if supervisor.wait_ready():
+        if supervisor.wait_ready() and (not args.home or supervisor.home()):
             code = supervisor.run_sender() if args.run else supervisor.supervise()
         elif supervisor.dead_node() is not None:
             code = ExitCode.NODE_DIED

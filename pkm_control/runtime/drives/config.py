@@ -92,7 +92,7 @@ DRIVE_PARAMETERS = (
     ParamSpec('unreferenced_offset', Kind.FLOAT_ARRAY, (0.0123, -0.0071), 'offset of the '
               'reported positions from the true ones until homed (unknown to the controller)',
               'm', -1.0, 1.0, length=2, runtime=False),
-    ParamSpec('home_switch_position', _F, 0.005, 'true slider position of the home switch '
+    ParamSpec('home_switch_position', _F, 0.02, 'true slider position of the home switch '
               'near the start of the stroke (active at and below it); homing latches the '
               'reference at its edge', 'm', 0.0, low_open=True, runtime=False),
     ParamSpec('home_position', Kind.FLOAT_ARRAY, None, 'slider positions [rho1, rho2] that '
