@@ -99,8 +99,8 @@ class AxisHoming:
             return False
         crossed = position > self._switch if self.direction > 0.0 else position <= self._switch
         if crossed:
-            self.latched = True
             self._plan(time, self.state(time), ControlInterface.Position)
+            self.latched = True
         return crossed
 
 
@@ -157,6 +157,10 @@ class Homing:
         """Leave a failed homing: unreferenced again (the reference is unknown)."""
         if self.state is State.FAULT:
             self.state, self.reason = State.UNREFERENCED, ''
+
+    def hold_position(self, positions: Sequence[float]) -> Sequence[float]:
+        """Where the drives hold once homing ended: home_position, or (failed) ``positions``."""
+        return self.config.home_position if self.state is State.HOMED else positions
 
     def take_command(self) -> Outcome:
         """A joint command arrived: OK to apply, HOMING (ignored, counted) while homing."""

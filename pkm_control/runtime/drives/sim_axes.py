@@ -220,7 +220,7 @@ class SimAxes:
         else:
             second.step(r2, v2)
         if homing and self.homing.observe(self.position, self.time):
-            self._commands.hold(self.position)  # homed or failed: hold where it ended
+            self._commands.hold(self.homing.hold_position(self.position))
         self._record()
 
     def _record(self) -> None:
