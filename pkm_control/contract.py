@@ -255,6 +255,9 @@ class IkDiagnosticsKey:
     FEED_RATE = 'feed_rate'
     PLANNING = 'planning'               # a request is being planned (on the worker thread)
     WINDOWS_PENDING = 'windows_pending'  # windows of the running motion not published yet
+    # The homing gate: why requests are refused NOT_HOMED, 'none' when homed,
+    # 'no drive status' before (or without) any sim_axes_status.
+    NOT_HOMED = 'not_homed'
 
 
 class DriveHomingState(str, enum.Enum):

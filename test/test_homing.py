@@ -13,7 +13,8 @@ a tool_target accepted and reached.
 import numpy as np
 import pytest
 
-from pkm_control.contract import DriveHomingState, DriveKey, TrajectoryState
+from pkm_control.contract import (DriveHomingState, DriveKey, IkDiagnosticsKey,
+                                   TrajectoryState)
 from pkm_control.planning import GuardCode
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import FollowerConfig, JointLimits
@@ -180,12 +181,15 @@ def test_motion_refused_before_homing_and_allowed_after(pkm_nodes):
     client = nodes.client
     recording = Recording(client).wait_streaming(timeout=60.0)
     ik_talks = client.recorder(DiagnosticArray, Topic.DIAGNOSTICS, 10)
-    nodes.wait(lambda: any(s.name == 'ik_node' for m in list(ik_talks) for s in m.status)
-               and recording.sim_axes_status.last().get(DriveKey.HOMING_STATE) == 'unreferenced'
-               and client.node.count_subscribers(client.resolve(Topic.SIM_AXES_STATUS)) >= 3,
-               60.0, 'ik_node talking and the drives unreferenced')
+
+    def ik_gated():  # ik_node has heard the drives (1 Hz diagnostics) and has feedback
+        values = [{kv.key: kv.value for kv in s.values} for m in list(ik_talks)[-2:]
+                  for s in m.status if s.name == 'ik_node']
+        return any(v.get(IkDiagnosticsKey.NOT_HOMED, '').startswith('joints rho1, rho2')
+                   and v.get(IkDiagnosticsKey.FEEDBACK_AGE) != 'nan' for v in values)
+    nodes.wait(ik_gated, 60.0, 'ik_node gated by the unreferenced drives')
     marks = recording.marks()
-    verdict = nodes.send_target(*(centre + [0.005, 0.003]))
+    verdict = nodes.send_target(0.5, 0.5)  # the work area's centre, workpiece frame
     assert not verdict.accepted and verdict.code == GuardCode.NOT_HOMED.value, verdict
     assert 'rho1, rho2 are not homed' in verdict.message and Service.SIM_AXES_HOME in \
         verdict.message
@@ -199,7 +203,7 @@ def test_motion_refused_before_homing_and_allowed_after(pkm_nodes):
     nodes.wait_ready()  # ik_node publishes tool_state once homed
     assert wait_for(lambda: np.abs(recording.joint_states.latest() - home).max() <= RESOLUTION,
                     5.0), (recording.joint_states.latest(), home)
-    target = centre + [0.005, 0.003]
+    target = nodes.tool_position() + [0.005, 0.003]  # workpiece frame
     run = nodes.run_path([target], recording=recording)
     assert run.done, str(run)
     reached = nodes.tool_position()  # the audit's direct kinematics of joint_states

@@ -561,6 +561,8 @@ class IkNode(Node):
             problems.append('no fresh joint_states')
         if self.work_area_verdict is not None and not admissible:
             problems.append('part of the work area is not admissible')
+        if self.not_homed:
+            problems.append('drives not homed')
         age = math.nan if self.feedback is None else _now() - self.feedback[0]
         values = {
             IkDiagnosticsKey.REQUESTS: str(self.sequence),
@@ -574,6 +576,8 @@ class IkNode(Node):
             IkDiagnosticsKey.PLANNING: format_value(self.worker.running),
             IkDiagnosticsKey.WINDOWS_PENDING: format_value(
                 0 if self.feed is None else self.feed.pending),
+            IkDiagnosticsKey.NOT_HOMED: ('no drive status' if self.not_homed is None
+                                         else self.not_homed or 'none'),
         }
         self.diagnostics_publisher.publish(diagnostics_message(
             NODE_NAME, self.machine.name, problems, values, self.get_clock().now().to_msg()))

@@ -13,10 +13,11 @@ the edge (a touch-probe latch), so the reference is set exactly there: the
 offset becomes 0 and the reported position is the true one, quantised to
 ``encoder_resolution``.  The slider then moves jerk-limited (Ruckig,
 position interface, from its state at the latch) to ``home_position`` and
-holds: HOMED.  While homing, joint commands are ignored (counted).  A
-homing that cannot finish (``homing_timeout``, no switch before the end of
-the stroke, e.g. a stalled slider; a Ruckig error) ends in FAULT with a
-reason; :meth:`Homing.reset` makes it UNREFERENCED again.
+holds: HOMED once it has settled within HOME_WINDOW.  While homing, joint
+commands are ignored (counted).  A homing that cannot finish
+(``homing_timeout``, no switch before the end of the stroke, e.g. a stalled
+slider; a Ruckig error) ends in FAULT with a reason; :meth:`Homing.reset`
+makes it UNREFERENCED again.
 
 Positions here are true slider positions (m, joint coordinates); times are
 the model time (s).
@@ -36,6 +37,10 @@ from pkm_control.runtime.drives.config import END_STOP_TOLERANCE, HomingConfig
 __all__ = ['AxisHoming', 'Homing', 'not_homed_reason']
 
 State = DriveHomingState
+# Homing ends once each slider has settled this close to home_position (m,
+# true position), so that a controller taking over from the measured
+# position holds home_position within the encoder resolution.
+HOME_WINDOW = 1.0e-7
 
 
 class AxisHoming:
@@ -190,7 +195,8 @@ class Homing:
                 self._fail(f'{self.joint_names[i]} found no home switch before the end '
                            f'of the stroke (stalled? true position {position:.6f} m)')
                 return True
-        if all(axis.finished(time) for axis in self._axes):
+        if all(axis.finished(time) and abs(position - home) <= HOME_WINDOW for axis, position, home
+               in zip(self._axes, positions, self.config.home_position)):
             self.state, self._axes = State.HOMED, None
             return True
         if time - self._started > self.config.homing_timeout:
