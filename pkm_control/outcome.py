@@ -55,6 +55,10 @@ class CommonCode(CodeEnum):
     OUTSIDE_JOINT_RANGE = 'OUTSIDE_JOINT_RANGE', (
         'a position needs a slider outside [0, joint_range]: a check sample of the guard, a '
         'setpoint knot or the interpolation between two, or a measured slider')
+    NOT_HOMED = 'NOT_HOMED', ('the drives are not referenced (sim_axes_status homing_state): '
+                              'direct kinematics of their positions means nothing; ik_node '
+                              'refuses requests, trajectory_node setpoints (its command tracks '
+                              'the measured position); call sim_axes_node/home')
     NO_FEEDBACK = 'NO_FEEDBACK', (
         'no recent joint_states with every joint name (or their direct kinematics failed): '
         'the start state is unknown')

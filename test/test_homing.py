@@ -15,8 +15,7 @@ import pytest
 
 from pkm_control.contract import (DriveHomingState, DriveKey, IkDiagnosticsKey,
                                    TrajectoryState)
-from pkm_control.planning import GuardCode
-from pkm_control.runtime.codes import FollowerCode
+from pkm_control.outcome import CommonCode
 from pkm_control.runtime.config import FollowerConfig, JointLimits
 from pkm_control.runtime.drives import DriveCode, DriveConfig, HomingConfig, SimAxes
 from pkm_control.runtime.drives.homing import not_homed_reason
@@ -149,7 +148,7 @@ def test_follower_refuses_setpoints_and_tracks_the_measured_position_until_homed
     assert np.allclose(command.position, (-0.003, 0.31)) and not any(command.velocity)
     verdict = follower.submit(0.006, NAMES, [0.0, 1.0], [[0.1, 0.3], [0.2, 0.3]],
                               [[0.0, 0.0], [0.0, 0.0]])
-    assert verdict.code is FollowerCode.NOT_HOMED and 'rho1, rho2' in verdict.reason
+    assert verdict.code is CommonCode.NOT_HOMED and 'rho1, rho2' in verdict.reason
     assert follower.setpoints_refused == 1
     follower.feedback(0.008, NAMES, (0.2, 0.3), stamp=0.008)  # the reference set
     assert follower.set_referenced(0.008, '').ok
@@ -190,7 +189,7 @@ def test_motion_refused_before_homing_and_allowed_after(pkm_nodes):
     nodes.wait(ik_gated, 60.0, 'ik_node gated by the unreferenced drives')
     marks = recording.marks()
     verdict = nodes.send_target(0.5, 0.5)  # the work area's centre, workpiece frame
-    assert not verdict.accepted and verdict.code == GuardCode.NOT_HOMED.value, verdict
+    assert not verdict.accepted and verdict.code == CommonCode.NOT_HOMED.value, verdict
     assert 'rho1, rho2 are not homed' in verdict.message and Service.SIM_AXES_HOME in \
         verdict.message
     commands = recording.joint_commands.samples(marks['joint_commands']).positions

@@ -43,8 +43,5 @@ class GuardCode(CodeEnum):
     TIMING_FAILED = 'TIMING_FAILED', 'Ruckig or the setpoint refinement failed (reason says how)'
     # Answered by ik_node before the guard is asked (and CommonCode.NO_FEEDBACK).
     BUSY = 'BUSY', 'a motion is running; nothing was published'
-    NOT_HOMED = 'NOT_HOMED', ('the drives are not referenced (sim_axes_status homing_state): '
-                              'direct kinematics of their positions means nothing; call '
-                              'sim_axes_node/home')
     NO_FOLLOWER = 'NO_FOLLOWER', ('admitted, but no trajectory node subscribes to '
                                   'joint_setpoints: nothing was published, nothing would move')

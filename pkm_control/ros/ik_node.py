@@ -415,7 +415,7 @@ class IkNode(Node):
             return
         if self.not_homed:
             self._answer(PlanResult(self.sequence, Verdict(
-                GuardCode.NOT_HOMED, f'{kind} refused: {self.not_homed}; call '
+                CommonCode.NOT_HOMED, f'{kind} refused: {self.not_homed}; call '
                 f'{Service.SIM_AXES_HOME}', request=kind), None, 0.0, 0, stamp))
             return
         self._take_feedback()

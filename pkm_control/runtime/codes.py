@@ -48,8 +48,6 @@ class FollowerCode(CodeEnum):
     MOVING = 'MOVING', 'the joint limits change only while the sliders are at rest'
     NOT_PLAYING = 'NOT_PLAYING', ('~/hold, ~/resume or a continuation window without a '
                                   'setpoint being played')
-    NOT_HOMED = 'NOT_HOMED', ('the drives are not referenced (sim_axes_status homing_state): '
-                              'setpoints refused, the command tracks the measured position')
     UNKNOWN_OPTION = 'UNKNOWN_OPTION', 'the setting cannot change at run time'
     OUT_OF_RANGE = 'OUT_OF_RANGE', ('a setting is out of its bound (the reason names the '
                                     'parameter and the bound)')

@@ -60,7 +60,7 @@ import dataclasses
 from typing import List, Optional
 
 from pkm_control.contract import TrajectoryState
-from pkm_control.outcome import OK, Outcome
+from pkm_control.outcome import OK, CommonCode, Outcome
 from pkm_control.runtime.clock import ControlClock
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.cycles import Command, ControlLoop
@@ -193,7 +193,7 @@ class TrajectoryFollower:
         """
         if self.not_homed:
             self.setpoints.setpoints_received += 1
-            verdict = Outcome(Code.NOT_HOMED, self.not_homed)
+            verdict = Outcome(CommonCode.NOT_HOMED, self.not_homed)
             self.setpoints.refuse(verdict)
             return verdict
         return self.setpoints.submit(now, names, times, positions, velocities, start_time,
