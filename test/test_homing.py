@@ -93,6 +93,9 @@ def test_homing_profile_within_velocity_acceleration_and_jerk_limits():
 
 def test_commands_ignored_while_homing_and_applied_after():
     sim = _sim(model='ideal')
+    sim.set_command(np.add(START, OFFSET), velocities=(0.01, 0.0))
+    sim.advance(0.002)
+    assert sim.home().code is DriveCode.HOMING  # moving: homing starts at rest only
     assert sim.set_command(np.add(START, OFFSET)).ok  # drive coordinates: holds in place
     sim.advance(0.01)
     assert np.allclose(sim.position, START)
@@ -122,6 +125,7 @@ def test_a_stalled_slider_ends_homing_in_fault_until_reset():
     assert sim.home().code is DriveCode.HOMING_FAILED
     sim.clear_faults()
     assert sim.homing.state is DriveHomingState.UNREFERENCED
+    sim.advance(sim.time + 0.5)  # rho2 was searching: it comes to rest first
     assert sim.home().ok
 
 

@@ -18,7 +18,8 @@ class DriveCode(CodeEnum):
     MISSING_JOINT = 'MISSING_JOINT', ('a joint command has no value for one of the sliders '
                                       '(joint_names)')
     HOMING = 'HOMING', ('a joint command while the drives home (ignored, counted in '
-                        'commands_ignored), or ~/home while already homing')
+                        'commands_ignored), or ~/home while already homing or while the '
+                        'sliders move')
     HOMING_FAILED = 'HOMING_FAILED', ('homing could not finish (timeout, Ruckig, no switch '
                                       'before the end of the stroke): ~/reset_faults, then '
                                       '~/home again')

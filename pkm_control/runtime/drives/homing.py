@@ -41,6 +41,8 @@ State = DriveHomingState
 # true position), so that a controller taking over from the measured
 # position holds home_position within the encoder resolution.
 HOME_WINDOW = 1.0e-7
+# Homing starts only with the sliders slower than this (m/s): at rest.
+AT_REST_VELOCITY = 1.0e-4
 
 
 class AxisHoming:
@@ -137,17 +139,23 @@ class Homing:
         """Per slider: its reference is set (reported position = true position)."""
         return tuple(offset == 0.0 for offset in self.offset)
 
-    def start(self, positions: Sequence[float], time: float) -> Outcome:
-        """Start homing from true positions (m, at rest) at model time ``time`` (s).
+    def start(self, positions: Sequence[float], time: float,
+              velocities: Sequence[float] = (0.0, 0.0)) -> Outcome:
+        """Start homing from true positions (m) at model time ``time`` (s).
 
-        :return: OK, or HOMING (already homing) / HOMING_FAILED (a failed
-            homing not reset) with the reason; a refusal changes nothing.
+        :param velocities: True velocities (m/s): homing starts at rest only.
+        :return: OK, or HOMING (already homing, or the sliders move) /
+            HOMING_FAILED (a failed homing not reset) with the reason; a
+            refusal changes nothing.
         """
         if self.state is State.HOMING:
             return Outcome(DriveCode.HOMING, 'already homing')
         if self.state is State.FAULT:
             return Outcome(DriveCode.HOMING_FAILED, f'the last homing failed ({self.reason}); '
                                                     f'call ~/reset_faults first')
+        if any(abs(v) > AT_REST_VELOCITY for v in velocities):
+            return Outcome(DriveCode.HOMING, f'the sliders move ({list(velocities)!r} m/s): '
+                                             f'home them at rest')
         try:
             self._axes = [AxisHoming(self.config, axis, position, time)
                           for axis, position in enumerate(positions)]

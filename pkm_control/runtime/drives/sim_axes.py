@@ -165,9 +165,10 @@ class SimAxes:
     def home(self) -> Outcome:
         """Start homing from the current state (see :mod:`~pkm_control.runtime.drives.homing`).
 
-        :return: OK, or HOMING / HOMING_FAILED with the reason (nothing changes).
+        :return: OK, or HOMING (already homing, or moving) / HOMING_FAILED with
+            the reason (nothing changes).
         """
-        return self.homing.start(self.position, self.time)
+        return self.homing.start(self.position, self.time, self.velocity)
 
     def note_rejection(self, outcome: Outcome) -> None:
         """Count a command rejected before it reached the model (e.g. by name matching)."""
