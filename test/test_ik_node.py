@@ -557,13 +557,15 @@ def test_a_serialised_path_reads_as_the_deserialised_one(header, frames):
 
 def test_an_admitted_motion_nobody_follows_is_answered_no_follower():
     # An ik_node in a namespace of its own: joint_states from this test, and
-    # no trajectory node (nobody subscribes to joint_setpoints).  Publishing
-    # the motion would lose it and call it accepted; the answer says so.
+    # no trajectory node: only this client listens to joint_setpoints, as
+    # view_node does, and it publishes no trajectory_status.  Publishing the
+    # motion would lose it and call it accepted; the answer says so.
     client = RosClient('ik_node_lonely_client', 'lonely')
     process = NodeProcess('ik_node', ros_args=[*machine_params('orthoglide'),
                                                '-r', '__ns:=/lonely'], name='ik_node')
     try:
         verdicts = client.recorder(DiagnosticStatus, 'guard_status', STATUS_QOS)
+        setpoints = client.recorder(JointTrajectory, 'joint_setpoints', 10)
         node = client.node
         joint_pub = node.create_publisher(JointState, 'joint_states', 10)
         target_pub = node.create_publisher(PointStamped, 'tool_target', 10)
@@ -583,6 +585,7 @@ def test_an_admitted_motion_nobody_follows_is_answered_no_follower():
         values = {kv.key: kv.value for kv in verdicts[-1].values}
         assert values['verdict'] == 'rejected' and values['code'] == 'NO_FOLLOWER', values
         assert 'joint_setpoints' in verdicts[-1].message
+        assert setpoints == []
     finally:
         assert process.stop() == 0, process.output()
         client.close()

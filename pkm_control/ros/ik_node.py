@@ -280,6 +280,7 @@ class IkNode(Node):
         self._plan_done = self.create_guard_condition(self._on_plan_done)
         self.worker = PlanWorker(self._wake)
 
+        self._follower_count = 0  # joint_setpoints subscribers when a follower was last seen
         self.setpoint_publisher = self.create_publisher(JointTrajectory, Topic.JOINT_SETPOINTS,
                                                         SETPOINT_QOS)
         self.guard_publisher = self.create_publisher(DiagnosticStatus, Topic.GUARD_STATUS,
@@ -460,7 +461,8 @@ class IkNode(Node):
             # be a motion that never happens.
             verdict = Verdict(GuardCode.NO_FOLLOWER,
                               f'{verdict.request} admitted ({verdict.reason}), but no node '
-                              f'subscribes to {Topic.JOINT_SETPOINTS}: nothing was published',
+                              f'subscribes to {Topic.JOINT_SETPOINTS} and publishes '
+                              f'{Topic.TRAJECTORY_STATUS}: nothing was published',
                               request=verdict.request)
             result = result._replace(verdict=verdict, windows=None)
         if verdict.accepted:
@@ -486,17 +488,35 @@ class IkNode(Node):
                         f'{planned}: {verdict.reason}')
 
     def _follower_matched(self) -> bool:
-        """A node subscribes to joint_setpoints (waiting up to FOLLOWER_MATCH_WAIT s for it).
+        """A follower subscribes to joint_setpoints (waiting up to FOLLOWER_MATCH_WAIT s).
 
-        Right after start-up the trajectory node may not be matched yet:
-        DDS matches on its own threads, so a short wait here lets it finish.
+        A follower is a node that subscribes to joint_setpoints and publishes
+        trajectory_status: others listen too (view_node draws the admitted
+        path), and a motion sent only to them would never happen.  Right
+        after start-up the trajectory node may not be matched yet: DDS
+        matches on its own threads, so a short wait here lets it finish.
+        The graph is read again only when the number of subscribers changed.
         """
         deadline = time.monotonic() + FOLLOWER_MATCH_WAIT
-        while self.setpoint_publisher.get_subscription_count() == 0:
+        while True:
+            count = self.setpoint_publisher.get_subscription_count()
+            if count and count == self._follower_count:
+                return True
+            if count and self._follower_in_graph():
+                self._follower_count = count
+                return True
             if time.monotonic() >= deadline:
                 return False
             time.sleep(0.01)
-        return True
+
+    def _follower_in_graph(self) -> bool:
+        def nodes(infos):
+            return {(info.node_namespace, info.node_name) for info in infos}
+        listeners = nodes(self.get_subscriptions_info_by_topic(
+            self.resolve_topic_name(Topic.JOINT_SETPOINTS)))
+        reporters = nodes(self.get_publishers_info_by_topic(
+            self.resolve_topic_name(Topic.TRAJECTORY_STATUS)))
+        return bool(listeners & reporters)
 
     def _publish_windows(self, windows):
         for window in windows:
