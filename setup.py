@@ -59,6 +59,7 @@ setup(
             'trajectory_node = pkm_control.ros.trajectory_node:main',
             'view_node = pkm_control.ros.view_node:main',
             'pkm-bringup = pkm_control.tools.bringup:main',
+            'pkm-ctl = pkm_control.tools.ctl:main',
         ],
         # The pytest plugin for integration tests on the simulated axes.
         'pytest11': [

@@ -28,12 +28,14 @@ class ExitCode(enum.IntEnum):
                        'or its --run path is done')
     NODE_DIED = 1, 'node_died', 'pkm-bringup: a node died; the others were shut down'
     USAGE = 2, 'error', 'usage or file error (the line and word are named); nothing was sent'
-    REJECTED = 3, 'rejected', 'the guard rejected the path, or the IK node refused the feed'
+    REJECTED = 3, 'rejected', ('the guard rejected the path, or the IK node refused the feed; '
+                               'pkm-ctl: the node refused the command (its reason is printed)')
     FAULT = 4, 'fault', ('trajectory fault, setpoints refused, a stop or another accepted '
                          'request before the end, or the trajectory node holding / in fault '
-                         'before anything was sent')
+                         'before anything was sent; pkm-ctl home: homing ended in a fault')
     TIMEOUT = 5, 'timeout', ('no IK node, no verdict, or the motion took longer than '
-                             '--timeout, after which the motion is stopped')
+                             '--timeout, after which the motion is stopped; pkm-ctl: no such '
+                             'service or status, no answer, or not homed in time')
     NOT_READY = 6, 'not_ready', 'pkm-bringup: a node did not talk within --ready-timeout'
     INTERRUPTED = 130, 'interrupted', ('Ctrl-C or SIGTERM; during the motion pkm-send asks '
                                        'trajectory_node/stop for the jerk-limited stop')
