@@ -22,6 +22,8 @@ class Topic:
 
     TOOL_TARGET = 'tool_target'
     TOOL_PATH = 'tool_path'
+    JOG = 'jog'                        # geometry_msgs/TwistStamped: continuous tool jog
+    JOG_INCREMENT = 'jog_increment'    # geometry_msgs/PointStamped: relative tool move
     JOINT_STATES = 'joint_states'
     JOINT_SETPOINTS = 'joint_setpoints'
     JOINT_COMMANDS = 'joint_commands'
@@ -164,6 +166,8 @@ class GuardRequest:
 
     TOOL_TARGET = 'tool_target'
     TOOL_PATH = 'tool_path'
+    JOG = 'jog'
+    JOG_INCREMENT = 'jog_increment'
     # ik_node's check of the whole work area at start-up and before a
     # geometry change (logged, never published).
     WORK_AREA = 'work_area'

@@ -24,10 +24,10 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pkm_control.contract import GuardKey, GuardRequest, ToolStateMetrics
 from pkm_control.outcome import CommonCode, format_value
-from pkm_control.planning import Verdict
+from pkm_control.planning import GuardCode, Verdict
 
-__all__ = ['Request', 'target_request', 'path_request', 'path_request_from_cdr',
-           'trajectory_message',
+__all__ = ['Request', 'target_request', 'jog_request', 'jog_increment_request', 'path_request',
+           'path_request_from_cdr', 'trajectory_message',
            'guard_status_message', 'tool_state_messages', 'diagnostics_message']
 
 
@@ -38,6 +38,8 @@ class Request(NamedTuple):
     points: object                 # a list of (x, y), or an (N, 2) array
     frames: list
     rejection: Optional[Verdict]   # set when the message itself is refused
+    # A jog's velocity (m/s) or displacement (m) (x, y) in frames[0]; None for a target or path.
+    vector: Optional[tuple] = None
 
 
 def request_stamp(msg) -> float:
@@ -63,6 +65,39 @@ def target_request(msg) -> Request:
             CommonCode.NON_FINITE, f'target: z = {point.z!r} is not finite',
             request=GuardRequest.TOOL_TARGET, segment=0))
     return Request(GuardRequest.TOOL_TARGET, [(point.x, point.y)], [msg.header.frame_id], None)
+
+
+def _jog(kind: str, values: dict, frame: str, unit: str) -> Request:
+    """A jog's Request from its fields (name -> value): x, y first, then those that must be 0."""
+    for name, value in values.items():
+        if not math.isfinite(value):
+            return Request(kind, [], [frame], Verdict(
+                CommonCode.NON_FINITE, f'{kind} refused: {name} = {value!r} is not finite',
+                request=kind))
+    for name, value in list(values.items())[2:]:
+        if value != 0.0:
+            return Request(kind, [], [frame], Verdict(
+                GuardCode.UNSUPPORTED_JOG_AXIS,
+                f'{kind} refused: {name} = {value!r} {unit}: this 2-axis machine jogs x and y '
+                f'only ({", ".join(list(values)[2:])} must be 0)', request=kind))
+    x, y = list(values.values())[:2]
+    return Request(kind, [], [frame], None, (x, y))
+
+
+def jog_request(msg) -> Request:
+    """The :class:`Request` of a ``jog`` (geometry_msgs/TwistStamped): linear x, y in m/s."""
+    linear, angular = msg.twist.linear, msg.twist.angular
+    return _jog(GuardRequest.JOG, {
+        'twist.linear.x': linear.x, 'twist.linear.y': linear.y, 'twist.linear.z': linear.z,
+        'twist.angular.x': angular.x, 'twist.angular.y': angular.y,
+        'twist.angular.z': angular.z}, msg.header.frame_id, 'm/s or rad/s')
+
+
+def jog_increment_request(msg) -> Request:
+    """The :class:`Request` of a ``jog_increment`` (geometry_msgs/PointStamped): dx, dy in m."""
+    point = msg.point
+    return _jog(GuardRequest.JOG_INCREMENT, {'point.x': point.x, 'point.y': point.y,
+                                             'point.z': point.z}, msg.header.frame_id, 'm')
 
 
 def path_request(msg) -> Request:

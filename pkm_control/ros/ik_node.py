@@ -1,7 +1,7 @@
 """ik_node: guarded inverse kinematics over ROS (a thin adapter over pkm_control.planning).
 
 Subscribes ``tool_target`` (geometry_msgs/PointStamped) and ``tool_path``
-(nav_msgs/Path), in the workpiece frame (``workpiece_frame``, or an empty
+(nav_msgs/Path) (and the jogs, below), in the workpiece frame (``workpiece_frame``, or an empty
 frame_id) or the base frame (``base_frame``, transformed), plus
 ``joint_states`` (sensor_msgs/JointState, matched by name; best effort, so
 reliable and best-effort publishers both match) and ``trajectory_status``.
@@ -68,6 +68,22 @@ as one numpy view when every pose's frame_id has the same length), so that
 a path of 10^6 poses does not hold the executor while rclpy would build a
 Python object per pose.
 
+Jogging (:mod:`pkm_control.planning.jog`): ``jog`` (geometry_msgs/TwistStamped,
+linear x, y in m/s in the workpiece or base frame; linear.z and angular must
+be 0, else UNSUPPORTED_JOG_AXIS) and ``jog_increment`` (geometry_msgs/PointStamped,
+a displacement dx, dy in m; z must be 0).  Each jog message is planned
+through the same ``Guard.plan`` as a target and answered on ``guard_status``
+(request ``jog`` or ``jog_increment``): a continuous jog is a straight move
+from the measured tool point of ``|v| * jog_timeout`` at feed ``|v|`` (capped
+at ``jog_speed_max``, clipped at the work area's edge; the reason says so),
+ending at rest, so the tool stops by itself when messages stop (a dead man);
+a renewal with the same velocity keeps the running move until less than
+half of ``jog_timeout`` is left of it, then replaces it (the trajectory node
+joins the replacement); zero velocity replaces the running jog by rest at
+the measured point (idle after, no ~/reset); an increment moves to the
+current point + d at ``jog_increment_feed``.  A jog replaces a running jog,
+and is BUSY while anything else runs.
+
 Shutdown: SIGINT and SIGTERM end the node with exit code 0 (see ``main``).
 
 The node's helpers: :mod:`~pkm_control.ros.ik_params` (the parameters,
@@ -88,7 +104,7 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PointStamped
+from geometry_msgs.msg import PointStamped, TwistStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -101,16 +117,18 @@ from pkm_control.contract import (ENDING_STATES, GuardRequest, GuardVerdict, IkD
                                    Topic, TrajectoryKey)
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
+from pkm_control.planning.jog import JogSettings, covered_renewal, plan_jog
 from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
                                     declare_joint_names, declare_machine, run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
+                                         jog_increment_request, jog_request,
                                          path_request_from_cdr, request_stamp, target_request,
                                          tool_state_messages, trajectory_message)
 from pkm_control.ros.ik_motion import MotionWatch, PlanWorker, WindowFeed
 from pkm_control.runtime.codes import FollowerCode
-from pkm_control.ros.ik_params import (GATED_PARAMETERS, candidate, declare_guard,
-                                       declare_node_parameters)
+from pkm_control.ros.ik_params import (GATED_PARAMETERS, JOG_PARAMETERS, candidate,
+                                       declare_guard, declare_node_parameters)
 
 NODE_NAME = 'ik_node'
 DIAGNOSTICS_PERIOD = 1.0  # s
@@ -131,6 +149,8 @@ LARGE_REQUEST = 1_000_000  # bytes: a plan of more is announced in the log when 
 # hand-off to the worker and back costs the executor in wake-ups, and
 # feedback waits no longer than that.
 INLINE_REQUEST = 4096
+# Requests that replace a running jog instead of being BUSY.
+JOG_REQUESTS = (GuardRequest.JOG, GuardRequest.JOG_INCREMENT)
 
 
 def _now():
@@ -157,6 +177,7 @@ class PlanContext(NamedTuple):
     start_tolerance: float     # m
     window_duration: float     # s
     window_max_knots: int
+    jog: Optional[JogSettings] = None
 
 
 class PlanResult(NamedTuple):
@@ -194,6 +215,8 @@ def _plan(request, context: PlanContext) -> tuple:
                                     context.base_frame, machine.work_area)[1]
             return Verdict(verdict.code, f'header.frame_id: {verdict.reason}',
                            request=kind), None
+    if request.vector is not None:
+        return _plan_jog(request, context)
     points = np.array(request.points, dtype=float).reshape(-1, 2)
     verdict = guard.check_input(points, request=kind)
     if verdict is not None:
@@ -202,24 +225,49 @@ def _plan(request, context: PlanContext) -> tuple:
                         for frame in frames], dtype=bool)[:len(points)]
     if in_base.any():
         points[in_base] = machine.work_area.to_workpiece(points[in_base])
+    start, rejection = _measured_start(kind, context)
+    if rejection is not None:
+        return rejection, None
+    verdict = guard.plan(start, points, request=kind)
+    if not verdict.accepted:
+        return verdict, None
+    return verdict, cut_windows(verdict.trajectory, context.window_duration,
+                                context.window_max_knots)
+
+
+def _plan_jog(request, context: PlanContext) -> tuple:
+    """A jog (:mod:`pkm_control.planning.jog`) from the measured start: (verdict, windows)."""
+    vector = np.array(request.vector, dtype=float)
+    if request.frames[0] == context.base_frame != context.workpiece_frame:
+        area = context.guard.work_area  # a direction: rotated, not shifted
+        vector = area.to_workpiece(vector) - area.to_workpiece(np.zeros(2))
+    start, rejection = _measured_start(request.kind, context)
+    if rejection is not None:
+        return rejection, None
+    verdict = plan_jog(context.guard, start, context.feedback[1], vector, context.jog,
+                       request.kind)
+    if not verdict.accepted:
+        return verdict, None
+    return verdict, cut_windows(verdict.trajectory, context.window_duration,
+                                context.window_max_knots)
+
+
+def _measured_start(kind: str, context: PlanContext) -> tuple:
+    """(start (2,) in {w} (m), None) from the feedback, or (None, the refusal)."""
     feedback = context.feedback
     if feedback is None or feedback[0] > context.feedback_timeout:
         what = ('no joint_states with joints ' + ', '.join(context.joint_names)
                 if feedback is None else
                 f'the latest joint_states is {feedback[0]:.3f} s old (more than '
                 f'feedback_timeout {context.feedback_timeout:g} s)')
-        return Verdict(CommonCode.NO_FEEDBACK, f'{kind} refused: {what}: the current tool '
-                       f'position is unknown', request=kind), None
-    start = start_point(guard, feedback[1], context.start_tolerance)
+        return None, Verdict(CommonCode.NO_FEEDBACK, f'{kind} refused: {what}: the current '
+                             f'tool position is unknown', request=kind)
+    start = start_point(context.guard, feedback[1], context.start_tolerance)
     if not np.isfinite(start).all():
-        return Verdict(CommonCode.NO_FEEDBACK, f'{kind} refused: the measured joints '
-                       f'{feedback[1].tolist()} m have no direct kinematics solution',
-                       request=kind), None
-    verdict = guard.plan(start, points, request=kind)
-    if not verdict.accepted:
-        return verdict, None
-    return verdict, cut_windows(verdict.trajectory, context.window_duration,
-                                context.window_max_knots)
+        return None, Verdict(CommonCode.NO_FEEDBACK, f'{kind} refused: the measured joints '
+                             f'{feedback[1].tolist()} m have no direct kinematics solution',
+                             request=kind)
+    return start, None
 
 
 def start_point(guard: Guard, joints, tolerance: float):
@@ -259,6 +307,7 @@ class IkNode(Node):
         self.feedback_timeout = values['feedback_timeout']
         self.start_tolerance = values['start_tolerance']
         self.window_values = {name: values[name] for name in WINDOW_PARAMETERS}
+        self.jog = JogSettings(*(values[name] for name in JOG_PARAMETERS))
 
         self.sequence = 0
         self.counts = {GuardVerdict.ACCEPTED: 0, GuardVerdict.REJECTED: 0}
@@ -269,6 +318,9 @@ class IkNode(Node):
         self.work_area_verdict = None
         self.planning = None       # (sequence, kind) of the request being planned
         self.feed = None           # WindowFeed of the admitted motion
+        self.jogging = False       # the admitted motion is a jog (a jog replaces it)
+        self.jog_key = None        # (frame_id, vx, vy) of the jog being answered
+        self.running_jog = None    # (its key, planned end monotonic s) of the running jog move
         self._closing = False
         self._plan_done = self.create_guard_condition(self._on_plan_done)
         self.worker = PlanWorker(self._wake)
@@ -293,6 +345,13 @@ class IkNode(Node):
             Path, Topic.TOOL_PATH,
             lambda data: self._request(GuardRequest.TOOL_PATH, path_request_from_cdr, data),
             REQUEST_QOS, raw=True)
+        self.create_subscription(
+            TwistStamped, Topic.JOG,
+            lambda msg: self._request(GuardRequest.JOG, jog_request, msg), REQUEST_QOS)
+        self.create_subscription(
+            PointStamped, Topic.JOG_INCREMENT,
+            lambda msg: self._request(GuardRequest.JOG_INCREMENT, jog_increment_request, msg),
+            REQUEST_QOS)
         # Read at each tool_state tick and at each request: nothing needs
         # the 500 Hz stream in between.
         self.joint_states = PolledSubscription(self, JointState, Topic.JOINT_STATES,
@@ -392,7 +451,18 @@ class IkNode(Node):
         """A target or path arrived: answer BUSY at once, or plan it on the worker."""
         self.sequence += 1
         stamp = request_stamp(msg)
-        if self.busy():
+        # A jog replaces a running jog (the trajectory node joins it): BUSY
+        # only while something else runs or is being planned.
+        replaces = kind in JOG_REQUESTS and self.jogging and not self.worker.running
+        self.jog_key = (None if kind != GuardRequest.JOG else
+                        (msg.header.frame_id, msg.twist.linear.x, msg.twist.linear.y))
+        if replaces and self.busy() and self.running_jog is not None \
+                and self.running_jog[0] == self.jog_key:
+            covered = covered_renewal(self.running_jog[1] - _now(), self.jog)
+            if covered is not None:
+                self._answer(PlanResult(self.sequence, covered, None, 0.0, 0, stamp))
+                return
+        if self.busy() and not replaces:
             self._answer(PlanResult(self.sequence, Verdict(
                 GuardCode.BUSY, f'{kind} refused: {self._busy_reason()}; nothing was '
                 f'published', request=kind), None, 0.0, 0, stamp))
@@ -403,7 +473,7 @@ class IkNode(Node):
         context = PlanContext(self.guard, self.workpiece_frame, self.base_frame,
                               self.joint_names, feedback, self.feedback_timeout,
                               self.start_tolerance, self.window_values['window_duration'],
-                              self.window_values['window_max_knots'])
+                              self.window_values['window_max_knots'], self.jog)
         sequence = self.sequence
 
         def job():
@@ -434,7 +504,7 @@ class IkNode(Node):
 
     def _answer(self, result: PlanResult):
         verdict = result.verdict
-        if verdict.accepted and not self._follower_matched():
+        if verdict.accepted and result.windows is not None and not self._follower_matched():
             # A reliable volatile message to nobody is lost: "accepted" would
             # be a motion that never happens.
             verdict = Verdict(GuardCode.NO_FOLLOWER,
@@ -442,13 +512,18 @@ class IkNode(Node):
                               f'subscribes to {Topic.JOINT_SETPOINTS}: nothing was published',
                               request=verdict.request)
             result = result._replace(verdict=verdict, windows=None)
-        if verdict.accepted:
+        if verdict.accepted and result.windows is not None:
             self.feed = WindowFeed(result.windows, self.window_values['window_lead'])
             self._publish_windows(self.feed.first())
             self.motion.started(verdict.duration)
+            self.jogging = verdict.request in JOG_REQUESTS
+            moves = verdict.request == GuardRequest.JOG and verdict.path_length > 0.0
+            self.running_jog = (self.jog_key, _now() + verdict.duration) if moves else None
             self.counts[GuardVerdict.ACCEPTED] += 1
-        else:
+        elif not verdict.accepted:
             self.counts[GuardVerdict.REJECTED] += 1
+        else:
+            self.counts[GuardVerdict.ACCEPTED] += 1  # a jog renewal that keeps the running move
         self.last_code = verdict.code.value
         windows = 0 if result.windows is None else len(result.windows)
         self.guard_publisher.publish(guard_status_message(
@@ -509,6 +584,7 @@ class IkNode(Node):
         self.feedback_timeout = values['feedback_timeout']
         self.start_tolerance = values['start_tolerance']
         self.window_values = {name: values[name] for name in WINDOW_PARAMETERS}
+        self.jog = JogSettings(*(values[name] for name in JOG_PARAMETERS))
         changed_machine = machine != self.machine
         if changed_machine or config != self.guard.config:
             self.machine = machine

@@ -23,8 +23,8 @@ from pkm_control.planning import GUARD_PARAMETERS, Guard, GuardConfig
 from pkm_control.planning.windows import MIN_WINDOW_KNOTS
 from pkm_control.ros.common import GEOMETRY_PARAMETERS, declare_specs
 
-__all__ = ['IK_NODE_PARAMETERS', 'MODE_PARAMETERS', 'GATED_PARAMETERS', 'declare_guard',
-           'declare_node_parameters', 'Candidate', 'candidate']
+__all__ = ['IK_NODE_PARAMETERS', 'JOG_PARAMETERS', 'MODE_PARAMETERS', 'GATED_PARAMETERS',
+           'declare_guard', 'declare_node_parameters', 'Candidate', 'candidate']
 
 IK_NODE_PARAMETERS = (
     ParamSpec('workpiece_frame', Kind.STRING, 'workpiece', 'frame_id of the workpiece frame '
@@ -47,7 +47,17 @@ IK_NODE_PARAMETERS = (
               low=0.01, high=3600.0),
     ParamSpec('window_max_knots', Kind.INT, 5000, 'most setpoints in one window',
               low=MIN_WINDOW_KNOTS, high=10_000_000),
+    ParamSpec('jog_speed_max', Kind.FLOAT, 0.02, 'cap of a continuous jog\'s tool speed '
+              '(jog: a faster velocity is capped, the verdict says so)', unit='m/s',
+              low=1e-6, high=1.0),
+    ParamSpec('jog_timeout', Kind.FLOAT, 0.25, 'dead man: each jog message moves the tool '
+              'for this long at its speed (a straight move of |v| * jog_timeout ending at '
+              'rest); a renewal replaces it once less than half of this is left of it',
+              unit='s', low=0.02, high=5.0),
+    ParamSpec('jog_increment_feed', Kind.FLOAT, 0.01, 'tool speed of an incremental jog '
+              '(jog_increment)', unit='m/s', low=1e-6, high=1.0),
 )
+JOG_PARAMETERS = ('jog_speed_max', 'jog_timeout', 'jog_increment_feed')
 MODE_PARAMETERS = ('working_mode', 'assembly_mode')
 # Parameters whose change is refused while a motion runs.
 GATED_PARAMETERS = frozenset(
