@@ -24,6 +24,7 @@ class Topic:
     TOOL_PATH = 'tool_path'
     JOG = 'jog'                        # geometry_msgs/TwistStamped: continuous tool jog
     JOG_INCREMENT = 'jog_increment'    # geometry_msgs/PointStamped: relative tool move
+    JOG_JOINTS = 'jog_joints'          # sensor_msgs/JointState: slider velocities, the way out
     JOINT_STATES = 'joint_states'
     JOINT_SETPOINTS = 'joint_setpoints'
     JOINT_COMMANDS = 'joint_commands'
@@ -168,6 +169,7 @@ class GuardRequest:
     TOOL_PATH = 'tool_path'
     JOG = 'jog'
     JOG_INCREMENT = 'jog_increment'
+    JOG_JOINTS = 'jog_joints'
     # ik_node's check of the whole work area at start-up and before a
     # geometry change (logged, never published).
     WORK_AREA = 'work_area'

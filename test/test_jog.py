@@ -103,6 +103,16 @@ def test_jog_messages_other_axes_and_non_finite_are_refused_naming_the_field():
     point = PointStamped()
     point.point.z = 0.001
     assert 'point.z' in jog_increment_request(point).rejection.reason
+    from sensor_msgs.msg import JointState
+
+    from pkm_control.ros.ik_messages import joint_jog_request
+    names = ['rho1', 'rho2']
+    assert joint_jog_request(JointState(name=['rho2'], velocity=[0.003]),
+                             names).vector == (0.0, 0.003)
+    assert 'rho9' in joint_jog_request(JointState(name=['rho9'], velocity=[0.0]),
+                                       names).rejection.reason
+    assert joint_jog_request(JointState(name=names, velocity=[0.1]),
+                             names).rejection.code == CommonCode.WRONG_LENGTH
 
 
 # ---------------------------------------------------------------- over real topics
@@ -219,3 +229,82 @@ def test_a_jog_moves_along_its_direction_and_stops_when_not_renewed(pkm_nodes):
     error = np.linalg.norm(final - (here + step))
     print(f'jog_increment {step * 1e3} mm: ends {error * 1e6:.3f} um from start + d')
     assert error <= 1e-6
+
+
+# ---------------------------------------------------------------- joint jog, the way out
+
+OUTSIDE_W = np.array([AREA.width + 0.01, 0.5 * AREA.height])  # 10 mm beyond the edge x = w
+
+
+def _joints_of(point_w):
+    joints, status = kin.inverse_kinematics(MACHINE.geometry, AREA.to_base(point_w))
+    assert status == kin.PointStatus.OK
+    return joints
+
+
+def _inward():
+    """Slider velocity direction (2,) from OUTSIDE_W towards the work area (max |v_i| = 1)."""
+    step = _joints_of(OUTSIDE_W - [0.02, 0.0]) - _joints_of(OUTSIDE_W)
+    return step / np.abs(step).max()
+
+
+def test_joint_jog_is_admitted_only_where_it_improves_the_violated_bound():
+    from pkm_control.planning.joint_jog import plan_joint_jog
+    guard = Guard(MACHINE, GuardConfig())
+    q0 = _joints_of(OUTSIDE_W)
+    inward = plan_joint_jog(guard, q0, 0.02 * _inward(), 0.25, 0.01)
+    assert inward.accepted and 'work area (violated by 0.01' in inward.reason, inward.reason
+    step = inward.trajectory.positions[-1] - q0
+    assert np.abs(step).max() == pytest.approx(0.01 * 0.25)  # capped at 0.01 m/s
+    outward = plan_joint_jog(guard, q0, -0.01 * _inward(), 0.25, 0.01)
+    assert outward.code == GuardCode.JOG_WORSENS and 'work area' in outward.reason
+    # Inside, a joint jog that would leave the area is refused with the bound's own code.
+    edge = _joints_of([AREA.width - 1e-4, 0.5 * AREA.height])
+    leaving = plan_joint_jog(guard, edge, -0.01 * _inward(), 0.25, 0.01)
+    assert leaving.code == GuardCode.OUTSIDE_WORK_AREA, leaving.reason
+
+
+def test_out_of_the_work_area_a_tool_jog_is_refused_and_a_joint_jog_leads_back(pkm_nodes):
+    from geometry_msgs.msg import TwistStamped
+    from sensor_msgs.msg import JointState
+
+    from pkm_control.tools.testing.audit import tool_points
+    q0 = _joints_of(OUTSIDE_W)
+    node_set = pkm_nodes('orthoglide', parameters={
+        'sim_axes_node': {'start_position': [float(q) for q in q0]}})
+    client = node_set.client
+    jog = client.publisher(TwistStamped, 'jog', 10)
+    joint_jog = client.publisher(JointState, 'jog_joints', 10)
+    recording = node_set.record()
+    time.sleep(0.3)
+
+    def answer(request, publish):
+        since = recording.guard_status.mark()
+        publish()
+        node_set.wait(lambda: _jog_verdicts(recording, since, request), 10.0,
+                      f'the {request} verdict')
+        return _jog_verdicts(recording, since, request)[0]
+
+    def send_joint_jog(velocity):
+        msg = JointState(name=['rho2', 'rho1'], velocity=[float(velocity[1]),
+                                                          float(velocity[0])])
+        msg.header.stamp = client.node.get_clock().now().to_msg()
+        return answer('jog_joints', lambda: joint_jog.publish(msg))
+
+    twist = TwistStamped()
+    twist.twist.linear.x = -0.01  # towards the area: still refused, the start is outside
+    tool = answer('jog', lambda: jog.publish(twist))
+    assert tool['verdict'] == 'rejected' and tool['code'] == 'OUTSIDE_WORK_AREA', tool
+    worse = send_joint_jog(-0.01 * _inward())
+    assert worse['verdict'] == 'rejected' and worse['code'] == 'JOG_WORSENS', worse
+
+    mark = recording.joint_commands.mark()
+    motion = node_set.trajectory_status.mark()
+    better = send_joint_jog(0.01 * _inward())
+    assert better['verdict'] == 'accepted', better
+    state, reason = node_set.wait_motion_end(motion, 10.0)
+    assert reason == '', reason
+    time.sleep(0.1)
+    final = tool_points(MACHINE, recording.joint_commands.samples(mark).positions[-1])[0]
+    print(f'\njoint jog out: tool x {OUTSIDE_W[0]:.6f} -> {final[0]:.6f} m (edge {AREA.width})')
+    assert final[0] - AREA.width < 0.01 - 1e-3

@@ -42,6 +42,8 @@ class GuardCode(CodeEnum):
                                             'certified between samples)')
     UNSUPPORTED_JOG_AXIS = 'UNSUPPORTED_JOG_AXIS', ('a jog asks for motion this 2-axis machine '
                                                     'does not have (linear.z or angular not 0)')
+    JOG_WORSENS = 'JOG_WORSENS', ('a joint jog from a position that violates a bound does not '
+                                  'improve that bound (the reason names it)')
     TIMING_FAILED = 'TIMING_FAILED', 'Ruckig or the setpoint refinement failed (reason says how)'
     # Answered by ik_node before the guard is asked (and CommonCode.NO_FEEDBACK).
     BUSY = 'BUSY', 'a motion is running; nothing was published'

@@ -52,6 +52,7 @@ class JogSettings(NamedTuple):
     speed_max: float       # m/s, cap of a continuous jog's feed
     timeout: float         # s, a continuous jog message moves for this long at its feed
     increment_feed: float  # m/s, feed of an incremental jog
+    joint_speed_max: float = math.inf  # m/s, cap of each slider's speed in a joint jog
 
 
 class JogMove(NamedTuple):

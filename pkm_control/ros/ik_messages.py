@@ -26,7 +26,8 @@ from pkm_control.contract import GuardKey, GuardRequest, ToolStateMetrics
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import GuardCode, Verdict
 
-__all__ = ['Request', 'target_request', 'jog_request', 'jog_increment_request', 'path_request',
+__all__ = ['Request', 'target_request', 'jog_request', 'jog_increment_request',
+           'joint_jog_request', 'path_request',
            'path_request_from_cdr', 'trajectory_message',
            'guard_status_message', 'tool_state_messages', 'diagnostics_message']
 
@@ -98,6 +99,34 @@ def jog_increment_request(msg) -> Request:
     point = msg.point
     return _jog(GuardRequest.JOG_INCREMENT, {'point.x': point.x, 'point.y': point.y,
                                              'point.z': point.z}, msg.header.frame_id, 'm')
+
+
+def joint_jog_request(msg, joint_names) -> Request:
+    """The :class:`Request` of a ``jog_joints`` (sensor_msgs/JointState): velocity (m/s) by name.
+
+    ``vector`` holds the velocities in the order of ``joint_names``; a slider
+    not named moves at 0.
+    """
+    kind = GuardRequest.JOG_JOINTS
+    names, velocities = list(msg.name), list(msg.velocity)
+    if len(velocities) != len(names):
+        return Request(kind, [], [''], Verdict(
+            CommonCode.WRONG_LENGTH,
+            f'{kind} refused: {len(names)} names but {len(velocities)} velocities',
+            request=kind))
+    unknown = [n for n in names if n not in joint_names]
+    if unknown:
+        return Request(kind, [], [''], Verdict(
+            GuardCode.MISSING_COORDINATE, f'{kind} refused: name {unknown} is not a slider '
+            f'of this machine ({", ".join(joint_names)})', request=kind))
+    by_name = dict(zip(names, velocities))
+    vector = tuple(float(by_name.get(n, 0.0)) for n in joint_names)
+    for name, value in zip(joint_names, vector):
+        if not math.isfinite(value):
+            return Request(kind, [], [''], Verdict(
+                CommonCode.NON_FINITE, f'{kind} refused: velocity of {name} = {value!r} is '
+                f'not finite', request=kind))
+    return Request(kind, [], [''], None, vector)
 
 
 def path_request(msg) -> Request:

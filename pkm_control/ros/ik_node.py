@@ -81,8 +81,14 @@ a renewal with the same velocity keeps the running move until less than
 half of ``jog_timeout`` is left of it, then replaces it (the trajectory node
 joins the replacement); zero velocity replaces the running jog by rest at
 the measured point (idle after, no ~/reset); an increment moves to the
-current point + d at ``jog_increment_feed``.  A jog replaces a running jog,
-and is BUSY while anything else runs.
+current point + d at ``jog_increment_feed``.  ``jog_joints``
+(sensor_msgs/JointState, velocity per slider name, m/s, capped at
+``jog_joint_speed_max``) is the way out of a position that violates a bound
+(:mod:`pkm_control.planning.joint_jog`): a straight joint-space move of
+v * ``jog_timeout``, admitted only if it improves every bound the start
+violates and keeps the others (else JOG_WORSENS or the bound's code), one
+minimum-jerk quintic.  A jog replaces a running jog, and is BUSY while
+anything else runs.
 
 Shutdown: SIGINT and SIGTERM end the node with exit code 0 (see ``main``).
 
@@ -118,11 +124,13 @@ from pkm_control.contract import (ENDING_STATES, GuardRequest, GuardVerdict, IkD
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
 from pkm_control.planning.jog import JogSettings, covered_renewal, plan_jog
+from pkm_control.planning.joint_jog import plan_joint_jog
 from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
                                     declare_joint_names, declare_machine, run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
                                          jog_increment_request, jog_request,
+                                         joint_jog_request,
                                          path_request_from_cdr, request_stamp, target_request,
                                          tool_state_messages, trajectory_message)
 from pkm_control.ros.ik_motion import MotionWatch, PlanWorker, WindowFeed
@@ -150,7 +158,7 @@ LARGE_REQUEST = 1_000_000  # bytes: a plan of more is announced in the log when 
 # feedback waits no longer than that.
 INLINE_REQUEST = 4096
 # Requests that replace a running jog instead of being BUSY.
-JOG_REQUESTS = (GuardRequest.JOG, GuardRequest.JOG_INCREMENT)
+JOG_REQUESTS = (GuardRequest.JOG, GuardRequest.JOG_INCREMENT, GuardRequest.JOG_JOINTS)
 
 
 def _now():
@@ -238,6 +246,8 @@ def _plan(request, context: PlanContext) -> tuple:
 def _plan_jog(request, context: PlanContext) -> tuple:
     """A jog (:mod:`pkm_control.planning.jog`) from the measured start: (verdict, windows)."""
     vector = np.array(request.vector, dtype=float)
+    if request.kind == GuardRequest.JOG_JOINTS:
+        return _plan_joint_jog(vector, context)
     if request.frames[0] == context.base_frame != context.workpiece_frame:
         area = context.guard.work_area  # a direction: rotated, not shifted
         vector = area.to_workpiece(vector) - area.to_workpiece(np.zeros(2))
@@ -246,6 +256,21 @@ def _plan_jog(request, context: PlanContext) -> tuple:
         return rejection, None
     verdict = plan_jog(context.guard, start, context.feedback[1], vector, context.jog,
                        request.kind)
+    if not verdict.accepted:
+        return verdict, None
+    return verdict, cut_windows(verdict.trajectory, context.window_duration,
+                                context.window_max_knots)
+
+
+def _plan_joint_jog(velocity, context: PlanContext) -> tuple:
+    """A joint jog (:mod:`pkm_control.planning.joint_jog`) from the measured sliders."""
+    feedback = context.feedback
+    kind = GuardRequest.JOG_JOINTS
+    if feedback is None or feedback[0] > context.feedback_timeout:
+        return Verdict(CommonCode.NO_FEEDBACK, f'{kind} refused: no fresh joint_states',
+                       request=kind), None
+    verdict = plan_joint_jog(context.guard, feedback[1], velocity, context.jog.timeout,
+                             context.jog.joint_speed_max)
     if not verdict.accepted:
         return verdict, None
     return verdict, cut_windows(verdict.trajectory, context.window_duration,
@@ -351,6 +376,11 @@ class IkNode(Node):
         self.create_subscription(
             PointStamped, Topic.JOG_INCREMENT,
             lambda msg: self._request(GuardRequest.JOG_INCREMENT, jog_increment_request, msg),
+            REQUEST_QOS)
+        self.create_subscription(
+            JointState, Topic.JOG_JOINTS,
+            lambda msg: self._request(GuardRequest.JOG_JOINTS,
+                                      lambda m: joint_jog_request(m, self.joint_names), msg),
             REQUEST_QOS)
         # Read at each tool_state tick and at each request: nothing needs
         # the 500 Hz stream in between.

@@ -56,8 +56,10 @@ IK_NODE_PARAMETERS = (
               unit='s', low=0.02, high=5.0),
     ParamSpec('jog_increment_feed', Kind.FLOAT, 0.01, 'tool speed of an incremental jog '
               '(jog_increment)', unit='m/s', low=1e-6, high=1.0),
+    ParamSpec('jog_joint_speed_max', Kind.FLOAT, 0.01, 'cap of each slider\'s speed in a '
+              'joint jog (jog_joints)', unit='m/s', low=1e-6, high=1.0),
 )
-JOG_PARAMETERS = ('jog_speed_max', 'jog_timeout', 'jog_increment_feed')
+JOG_PARAMETERS = ('jog_speed_max', 'jog_timeout', 'jog_increment_feed', 'jog_joint_speed_max')
 MODE_PARAMETERS = ('working_mode', 'assembly_mode')
 # Parameters whose change is refused while a motion runs.
 GATED_PARAMETERS = frozenset(
