@@ -45,7 +45,8 @@ def test_an_operator_homes_overrides_holds_and_resets_with_pkm_ctl(pkm_nodes):
     assert homed.returncode == 0, homed.stdout + homed.stderr
     assert 'home: homed' in homed.stdout
     assert recording.sim_axes_status.last().get(DriveKey.HOMING_STATE) == 'homed'
-    assert np.abs(recording.joint_states.latest() - home).max() <= RESOLUTION
+    # Within one quantum of home_position, read to the quantum (half of one more).
+    assert np.abs(recording.joint_states.latest() - home).max() <= 1.5 * RESOLUTION
 
     def override():
         return nodes.client.get_parameters('trajectory_node', ['feed_override'])['feed_override']

@@ -204,8 +204,10 @@ def test_motion_refused_before_homing_and_allowed_after(pkm_nodes):
     nodes.wait(lambda: recording.sim_axes_status.last().get(DriveKey.HOMING_STATE) == 'homed',
                30.0, 'homed')
     nodes.wait_ready()  # ik_node publishes tool_state once homed
-    assert wait_for(lambda: np.abs(recording.joint_states.latest() - home).max() <= RESOLUTION,
-                    5.0), (recording.joint_states.latest(), home)
+    # Homed: the slider within one quantum of home_position, and its reading
+    # rounded to the quantum (half of one more).
+    assert wait_for(lambda: np.abs(recording.joint_states.latest() - home).max()
+                    <= 1.5 * RESOLUTION, 5.0), (recording.joint_states.latest(), home)
     target = nodes.tool_position() + [0.005, 0.003]  # workpiece frame
     run = nodes.run_path([target], recording=recording)
     assert run.done, str(run)

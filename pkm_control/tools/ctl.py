@@ -44,7 +44,7 @@ TRIGGERS = {
 OVERRIDE_PARAMETER = 'feed_override'          # trajectory_node, a fraction in [0, 1.5]
 OVERRIDE_SERVICE = 'trajectory_node/set_parameters'
 OVERRIDE_MAX_PERCENT = 150.0
-STATUS_WAIT = 2.0  # s: transient-local statuses arrive within this after matching
+STATUS_WAIT = 2.0  # s: a matched transient-local status arrives within this
 SERVICE_TIMEOUT = 10.0  # s
 HOME_TIMEOUT = 120.0    # s: the search at homing_velocity can take a while
 CTL_EXITS = (ExitCode.DONE, ExitCode.USAGE, ExitCode.REJECTED, ExitCode.FAULT,
@@ -135,7 +135,13 @@ class Operator:
         return ExitCode.DONE
 
     def status(self) -> ExitCode:
-        self.spin_until(lambda: all(self.statuses.values()), STATUS_WAIT)
+        # Discovery of this new process takes a moment; then each status
+        # with a publisher arrives (transient local), and one without
+        # (no verdict yet, no simulated drives) is not waited for.
+        self.spin_until(lambda: self.statuses[Topic.TRAJECTORY_STATUS] is not None,
+                        self.timeout)
+        self.spin_until(lambda: all(msg is not None or self.node.count_publishers(topic) == 0
+                                    for topic, msg in self.statuses.items()), STATUS_WAIT)
         trajectory = self._values(Topic.TRAJECTORY_STATUS)
         drives = self._values(Topic.SIM_AXES_STATUS)
         verdict = self._values(Topic.GUARD_STATUS)
