@@ -295,7 +295,10 @@ def _number(value, fmt: str = '.3f') -> str:
 def format_summary(summary: RunSummary) -> str:
     """The summary as the lines pkm-send prints."""
     s, um, num = summary, _small_length, _number
-    if s.at_rest:
+    if s.at_rest and _is_number(s.settle_time) and math.isfinite(s.settle_time):
+        # The trajectory node's in_position: within its window, not yet at rest.
+        rest = f' (in position {num(1e3 * s.settle_time, ".0f")} ms after the command ended)'
+    elif s.at_rest:
         rest = f' (at rest {num(1e3 * s.settling_time, ".0f")} ms after the command ended)'
     else:
         rest = ' (not at rest)' if s.at_rest is False else ''
