@@ -24,7 +24,9 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from pkm_control.contract import (DriveHomingState, DriveKey, GuardKey, Service, Topic,
@@ -57,6 +59,10 @@ class Operator:
 
     def __init__(self, namespace: str, timeout: float):
         self.node = Node('pkm_ctl', namespace='/' + namespace.strip('/'))
+        # An executor of its own, shut down before the node, as pkm-send
+        # does: the global one kept the node through rclpy's shutdown.
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
         self.timeout = timeout
         self.statuses = {topic: None for topic in STATUS_TOPICS}
         for topic in STATUS_TOPICS:
@@ -64,12 +70,17 @@ class Operator:
                 DiagnosticStatus, topic,
                 lambda msg, topic=topic: self.statuses.__setitem__(topic, msg), STATUS_QOS)
 
+    def close(self) -> None:
+        """Take the node down (its executor first)."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+
     def spin_until(self, predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
         while not predicate():
             if time.monotonic() >= deadline:
                 return False
-            rclpy.spin_once(self.node, timeout_sec=0.02)
+            self.executor.spin_once(timeout_sec=0.02)
         return True
 
     def call(self, service_type, name: str, request):
@@ -192,7 +203,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     timeout = args.timeout if args.timeout is not None else (
         HOME_TIMEOUT if args.command == 'home' else SERVICE_TIMEOUT)
-    rclpy.init()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    operator = None
     try:
         operator = Operator(args.namespace, timeout)
         if args.command == 'status':
@@ -203,10 +215,11 @@ def main(argv=None) -> int:
             code = operator.override(args.percent)
         else:
             code = operator.trigger(args.command)
-        operator.node.destroy_node()
     except KeyboardInterrupt:
         return ExitCode.INTERRUPTED
     finally:
+        if operator is not None:
+            operator.close()
         rclpy.try_shutdown()
     return code
 
