@@ -1457,3 +1457,23 @@ def test_an_open_window_ended_at_speed_brakes_with_window_late(monkeypatch):
     braked = axes.commands[first:]
     assert braked[-1].velocity == pytest.approx((0.0, 0.0), abs=1e-9)
     finite_difference_audit(braked)
+
+
+def test_the_command_history_has_nothing_for_a_stamp_this_loop_stalled_past():
+    # The axes sample on their own clock: up to a period past the newest
+    # command they are compared with it moved on at its velocity; further
+    # on, this loop stalled and no command exists for the stamp yet (the
+    # drives held or extrapolated it their own way): nothing to compare.
+    from pkm_control.runtime.clock import ControlClock
+    from pkm_control.runtime.tracking import CommandHistory
+    clock = ControlClock(0.002)
+    clock.due(0.0)
+    history = CommandHistory()
+    history.restart(0)
+    for k in range(10):
+        history.append((0.1 * k, -0.1 * k))
+    velocity = (50.0, -50.0)  # m/s: 0.1 m per 2 ms cycle
+    newest = clock.origin + 9 * 0.002
+    assert history.at(newest - 0.001, newest, clock, velocity) == pytest.approx((0.85, -0.85))
+    assert history.at(newest + 0.001, newest, clock, velocity) == pytest.approx((0.95, -0.95))
+    assert history.at(newest + 0.010, newest + 0.010, clock, velocity) is None

@@ -58,7 +58,10 @@ class CommandHistory:
         positions.append((position[0], position[1]))
 
     def at(self, when: float, now: float, clock, velocity):
-        """Commanded positions at follower time ``when`` (s), or None if none yet.
+        """Commanded positions at follower time ``when`` (s), or None if there is none.
+
+        None before the first command, and for a stamp more than a period
+        beyond the newest command (this loop stalled: no command for it yet).
 
         Interpolated linearly between the two cycles around ``when``: the
         axes sample on their own clock, and the nearest cycle alone would be
@@ -80,8 +83,13 @@ class CommandHistory:
         if index >= last:
             # The axes sampled after the newest command (their clock runs
             # ahead of this loop's phase by up to a period): it, moved on
-            # at its velocity, as the drives interpolate it.
-            ahead = min((index - last) * dt, dt + STAMP_FUTURE_TOLERANCE)
+            # at its velocity, as the drives interpolate it.  Further ahead
+            # this loop stalled: the drives moved on their own way (held or
+            # extrapolated the command, as configured there), and no command
+            # was computed for that stamp yet, so there is nothing to compare.
+            ahead = (index - last) * dt
+            if ahead > dt + STAMP_FUTURE_TOLERANCE:
+                return None
             p0, p1 = history[last]
             return (p0 + velocity[0] * ahead, p1 + velocity[1] * ahead)
         i = int(index)
