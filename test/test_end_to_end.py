@@ -112,7 +112,18 @@ def deep_qos(depth=1000):
     return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
 
 
-@pytest.mark.parametrize('machine', MACHINES)
+# pkm-bringup --run on the orthoglide; on the two biglides only with
+# PKM_SLOW_TESTS=1: test_motion_pipeline runs the demo on all three over the
+# node set and audits every command, so that CI pays for the demo once per
+# machine, not twice.
+_ALL_MACHINES = bool(os.environ.get('PKM_SLOW_TESTS'))
+BRINGUP_MACHINES = [machine if machine == 'orthoglide' or _ALL_MACHINES else
+                    pytest.param(machine, marks=pytest.mark.skip(
+                        reason='covered by test_motion_pipeline; PKM_SLOW_TESTS=1 runs it'))
+                    for machine in MACHINES]
+
+
+@pytest.mark.parametrize('machine', BRINGUP_MACHINES)
 def test_demo_program_runs_to_completion_within_bounds(machine):
     code = subprocess.run(
         [sys.executable, '-m', 'pkm_control.tools.bringup', '--architecture', machine,
