@@ -177,6 +177,17 @@ def test_too_many_samples():
     assert verdict.code == GuardCode.TOO_MANY_SAMPLES and 'max_setpoints 10' in verdict.reason
 
 
+@pytest.mark.parametrize('target', [(1e300, 1e300), (1e308, -1e308), (-1e12, 0.5)])
+def test_a_huge_target_is_refused_outside_the_work_area_not_crashed(target):
+    # (1e300, 1e300) used to overflow the sample count's cast to int64
+    # ('negative dimensions are not allowed') and take ik_node down.
+    verdict = Guard(ORTHO, GuardConfig()).plan_target([0.3, 0.3], list(target))
+    assert verdict.code == GuardCode.OUTSIDE_WORK_AREA, verdict.reason
+    assert verdict.reason.startswith('the target (') and 'outside the work area' in verdict.reason
+    verdict = Guard(ORTHO, GuardConfig()).plan_path([0.3, 0.3], [[0.4, 0.4], list(target)])
+    assert verdict.code == GuardCode.OUTSIDE_WORK_AREA and verdict.reason.startswith('pose 1 (')
+
+
 def test_timing_failed_is_a_value():
     # Ruckig refuses a feed this small; the guard turns it into a verdict.
     verdict = Guard(ORTHO, GuardConfig()).plan_target([0.3, 0.3], [0.4, 0.4], feed_rate=1e-300)

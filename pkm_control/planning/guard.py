@@ -133,6 +133,29 @@ class Guard:
         feed = self.config.feed_rate if feed_rate is None else feed_rate
         return check_input(vertices, feed, request)
 
+    def _far_outside(self, vertices, request, feed) -> Optional[Verdict]:
+        """OUTSIDE_WORK_AREA for the first pose beyond the blend tolerance outside the area.
+
+        Asked when a motion is too long to sample, which is usually one to
+        such a pose; None if there is none.  The executed path passes within
+        ``blend_tolerance`` of every vertex, so such a pose takes it outside
+        the (convex) area, wherever sampling would have found it first.
+        """
+        w, h = self.work_area.width, self.work_area.height
+        poses = np.asarray(vertices, dtype=float)
+        outside = np.maximum.reduce([-poses[:, 0], poses[:, 0] - w, -poses[:, 1],
+                                     poses[:, 1] - h])
+        bad = np.flatnonzero(outside > self.config.blend_tolerance)
+        if not len(bad):
+            return None
+        j = int(bad[0])
+        x, y = (float(v) for v in poses[j, :2])
+        what = 'the target' if request == GuardRequest.TOOL_TARGET else f'pose {j}'
+        return reject(GuardCode.OUTSIDE_WORK_AREA,
+                      f'{what} ({x:.6g}, {y:.6g}) m is outside the work area [0, {w:.6f}] x '
+                      f'[0, {h:.6f}] m (by {float(outside[j]):.4g} m)', request, feed, segment=j,
+                      x=x, y=y)
+
     def plan(self, start, vertices, feed_rate=None, request=GuardRequest.TOOL_PATH,
              timed: bool = True, blend: bool = True) -> Verdict:
         """Check the motion as a whole; time it if it is admitted.
@@ -169,13 +192,22 @@ class Guard:
                               cfg.blend_max_angle)
         del segments  # what follows needs the path only (memory of a long program)
 
-        per_piece = np.maximum(1, np.ceil(path.lengths / cfg.sample_spacing)).astype(np.int64)
-        total = 1 + int(per_piece.sum())
-        if total > cfg.max_samples:
+        # Counted in floats first: a path to (1e300, 1e300) needs more samples
+        # than an int64 holds (the cast would wrap negative), or infinitely many.
+        with np.errstate(over='ignore'):
+            per_piece_count = np.maximum(1.0, np.ceil(path.lengths / cfg.sample_spacing))
+        total_count = 1.0 + float(per_piece_count.sum())
+        if not total_count <= cfg.max_samples:
+            far = self._far_outside(vertices, request, feed)
+            if far is not None:
+                return far
             return reject(GuardCode.TOO_MANY_SAMPLES,
-                          f'the motion ({path.total_length:.4f} m) needs {total} check samples '
-                          f'at sample_spacing {cfg.sample_spacing} m, more than max_samples '
-                          f'{cfg.max_samples}', request, feed, path_length=path.total_length)
+                          f'the motion ({path.total_length:.4g} m) needs {total_count:.4g} check '
+                          f'samples at sample_spacing {cfg.sample_spacing} m, more than '
+                          f'max_samples {cfg.max_samples}', request, feed,
+                          path_length=path.total_length)
+        per_piece = per_piece_count.astype(np.int64)
+        total = int(total_count)
 
         offence, measures = self.certifier.check(path, per_piece)
         last = len(measures) if offence is None else offence.index + 1
