@@ -61,13 +61,12 @@ _GROUP = {0: 'motion', 10: 'motion', 20: 'motion', 30: 'motion', 800: 'motion',
           40: 'non_modal', 530: 'non_modal'}
 _M_GROUP = {0: 'stop', 1: 'stop', 2: 'stop', 30: 'stop', 6: 'tool', 3: 'spindle',
             4: 'spindle', 5: 'spindle', 7: 'coolant', 8: 'coolant', 9: 'coolant'}
-_LETTERS = set('GMXYZFSTHPNIJRO')
+_LETTERS = set('GMXYZFSTHPNIJKRO')
 _WHY_NOT = {
     'A': 'rotary axes are not supported', 'B': 'rotary axes are not supported',
     'C': 'rotary axes are not supported',
     'U': 'U V W axes are not supported', 'V': 'U V W axes are not supported',
     'W': 'U V W axes are not supported',
-    'K': 'K (arc centre along z) is not supported: arcs are in the XY plane',
     'D': 'D (cutter compensation diameter) is not supported',
     'Q': 'Q words (G64 Q, peck depth) are not supported',
     'L': 'L words (G10, repeats) are not supported',
@@ -471,6 +470,14 @@ class _Runner:
 
     def _motion(self, i, values, machine, groups):
         state = self.state
+        if 'K' in values:
+            # FreeCAD writes K0 on its G17 arcs: the centre's z offset, unused in G17.
+            k, text = values.pop('K')
+            if state.motion not in (2, 3):
+                raise self.error(_C.ARC_WORD_WITHOUT_ARC, 'K needs G2 or G3', i, text)
+            if k != 0.0:
+                raise self.error(_C.PLANE, 'K other than 0: arcs are in the XY plane (G17)', i,
+                                 text)
         arc_words = [values[k][1] for k in ('I', 'J', 'R') if k in values]
         axes = [values[k][1] for k in 'XYZ' if k in values]
         if arc_words and state.motion not in (2, 3):

@@ -25,6 +25,7 @@ from pkm_control.machine import JOINT_LIMIT_PARAMETERS, MACHINE_PARAMETERS
 from pkm_control.outcome import CommonCode
 from pkm_control.params import markdown_table
 from pkm_control.planning import GUARD_PARAMETERS, GuardCode
+from pkm_control.program import ProgramCode
 from pkm_control.ros.common import config_file
 from pkm_control.ros.ik_params import IK_NODE_PARAMETERS
 from pkm_control.runtime.codes import FollowerCode
@@ -95,6 +96,7 @@ TABLES = {
     'codes:follower': lambda: _code_table(FollowerCode),
     'codes:drives': lambda: _code_table(DriveCode),
     'codes:toolpath': lambda: _code_table(ToolPathCode),
+    'codes:program': lambda: _code_table(ProgramCode),
     'codes:send': lambda: _code_table(SendCode),
     'exits': _exit_table,
     'keys:trajectory_status': lambda: _key_list(contract.TrajectoryKey),

@@ -55,6 +55,9 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from pkm_control.outcome import CodeEnum, CommonCode
+from pkm_control.program.arcs import (ARC_RADIUS_TOLERANCE, ARC_RADIUS_TOLERANCE_RELATIVE,
+                                      SAME_POINT, arc_vertices, r_centre, radius_mismatch)
+from pkm_control.program.codes import ProgramCode, ProgramError
 
 __all__ = [
     'ToolPathCode', 'ToolPathError', 'ToolPath', 'FeedChoice', 'MILLIMETRE', 'INCH',
@@ -70,18 +73,10 @@ INCH = 0.0254      # m per program unit after G20
 # still needs only about 220 chords.
 DEFAULT_CHORD_TOLERANCE = 1e-5
 
-# An I/J arc is refused only when its end radius differs from its start
-# radius by more than both of these (the LinuxCNC rule), so programs
-# rounded to 3 decimals in mm or 4 in inches still run.
-ARC_RADIUS_TOLERANCE = 5e-6            # m
-ARC_RADIUS_TOLERANCE_RELATIVE = 1e-3   # of the start radius
-
 CSV_EXTENSIONS = ('.csv',)
 GCODE_EXTENSIONS = ('.nc', '.ngc', '.gcode', '.gc', '.g', '.tap', '.cnc')
 
-# Two moves closer than this (m) count as the same point: 1e-12 m is far
-# below any axis resolution and far above round-off of metre-scale values.
-_SAME_POINT = 1e-12
+_SAME_POINT = SAME_POINT
 
 _WORD = re.compile(r'([A-Za-z])\s*([+-]?\s*(?:\d+(?:\.\d*)?|\.\d+))')
 
@@ -89,7 +84,9 @@ _WORD = re.compile(r'([A-Za-z])\s*([+-]?\s*(?:\d+(?:\.\d*)?|\.\d+))')
 class ToolPathCode(CodeEnum):
     """Why a tool-path file cannot be read; a NaN or infinite coordinate is ``NON_FINITE``.
 
-    ``NON_FINITE`` is :class:`pkm_control.outcome.CommonCode`'s, shared by every layer.
+    ``NON_FINITE`` is :class:`pkm_control.outcome.CommonCode`'s, shared by every layer;
+    the G-code refusals are :class:`pkm_control.program.ProgramCode`'s, shared with
+    the interpreter.
     """
 
     FILE_ERROR = 'FILE_ERROR', 'the file cannot be read (missing, no permission, not UTF-8)'
@@ -98,42 +95,13 @@ class ToolPathCode(CodeEnum):
     EMPTY = 'EMPTY', 'the file holds no point (CSV) or no motion (G-code)'
     BAD_ROW = 'BAD_ROW', 'a CSV row does not have exactly two fields x, y'
     BAD_NUMBER = 'BAD_NUMBER', 'a CSV field is not a number'
-    BAD_COMMENT = 'BAD_COMMENT', 'a G-code comment is nested, not closed or not opened'
-    BAD_WORD = 'BAD_WORD', 'a G-code letter without a number'
-    UNSUPPORTED_WORD = 'UNSUPPORTED_WORD', ('a G-code word outside the supported subset '
-                                            '(Z, M, S, T, G17, parameters, block delete, ...)')
-    MODAL_CONFLICT = 'MODAL_CONFLICT', ('two G words of one modal group (motion, units, '
-                                        'distance mode) on one line')
-    DUPLICATE_WORD = 'DUPLICATE_WORD', 'a letter other than G given twice on one line'
-    BAD_FEED = 'BAD_FEED', 'an F word that is not > 0'
-    ARC_WORD_WITHOUT_ARC = 'ARC_WORD_WITHOUT_ARC', 'I, J or R outside G2 and G3'
-    NO_MOTION_MODE = 'NO_MOTION_MODE', 'coordinates before any G0, G1, G2 or G3'
-    UNKNOWN_START = 'UNKNOWN_START', ('the tool position before a move is not known: the '
-                                      'first motion must give X and Y in G90 and not be an arc')
-    ARC_FORMAT = 'ARC_FORMAT', 'an arc with both R and I/J, or a full circle given with R'
-    ARC_RADIUS = 'ARC_RADIUS', ('an arc radius of 0, R smaller than half the chord, or end '
-                                'and start radii that differ beyond the tolerances')
 
 
-class ToolPathError(ValueError):
-    """A tool-path file cannot be read; says where and why.
+class ToolPathError(ProgramError):
+    """A tool-path file cannot be read: ``file:line: reason [word]`` (see ProgramError).
 
-    :param code: A :class:`ToolPathCode` (or ``CommonCode.NON_FINITE``).
-    :param reason: Human-readable reason.
-    :param line: 1-based line number in the file, or None for the whole file.
-    :param word: The offending word or field as written, or None.
-    :param source: File name (or '<string>').
+    :param code: A :class:`ToolPathCode`, a :class:`ProgramCode` or ``CommonCode.NON_FINITE``.
     """
-
-    def __init__(self, code: CodeEnum, reason: str, line: Optional[int] = None,
-                 word: Optional[str] = None, source: str = '<string>'):
-        self.code = code
-        self.reason = reason
-        self.line = line
-        self.word = word
-        self.source = source
-        where = f'{source}:{line}' if line is not None else source
-        super().__init__(f'{where}: {reason}' + (f' [{word}]' if word is not None else ''))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -280,7 +248,7 @@ def _strip_comments(raw: str, number: int, source: str) -> str:
             if char == ')':
                 depth_start = None
             elif char == '(':
-                raise ToolPathError(ToolPathCode.BAD_COMMENT, 'nested "(" inside a comment',
+                raise ToolPathError(ProgramCode.BAD_COMMENT, 'nested "(" inside a comment',
                                     number, raw[depth_start:].strip(), source)
             continue
         if char == ';':
@@ -290,11 +258,11 @@ def _strip_comments(raw: str, number: int, source: str) -> str:
             out.append(' ')  # a comment separates words
             continue
         if char == ')':
-            raise ToolPathError(ToolPathCode.BAD_COMMENT, '")" without "("', number,
+            raise ToolPathError(ProgramCode.BAD_COMMENT, '")" without "("', number,
                                 raw.strip(), source)
         out.append(char)
     if depth_start is not None:
-        raise ToolPathError(ToolPathCode.BAD_COMMENT, 'comment not closed with ")"', number,
+        raise ToolPathError(ProgramCode.BAD_COMMENT, 'comment not closed with ")"', number,
                             raw[depth_start:].strip(), source)
     return ''.join(out)
 
@@ -314,15 +282,15 @@ def _words(line: str, number: int, source: str):
                 end += 1
             text = line[pos:end]
             if line[pos].isalpha():
-                raise ToolPathError(ToolPathCode.BAD_WORD, 'letter without a number', number, text,
+                raise ToolPathError(ProgramCode.BAD_WORD, 'letter without a number', number, text,
                                     source)
-            raise ToolPathError(ToolPathCode.UNSUPPORTED_WORD,
+            raise ToolPathError(ProgramCode.UNSUPPORTED_WORD,
                                 'not a G-code word of the supported subset', number, text,
                                 source)
         letter = match.group(1).upper()
         text = match.group(0).replace(' ', '')
         if letter not in _LETTERS:
-            raise ToolPathError(ToolPathCode.UNSUPPORTED_WORD,
+            raise ToolPathError(ProgramCode.UNSUPPORTED_WORD,
                                 _WHY_NOT.get(letter, f'{letter} words are not supported'),
                                 number, text, source)
         words.append((letter, float(match.group(2).replace(' ', '')), text))
@@ -389,21 +357,21 @@ def _execute(state, words, number, source, chord_tolerance, points, lines, feeds
     for letter, value, text in words:
         if letter == 'G':
             if value != int(value):
-                raise error(ToolPathCode.UNSUPPORTED_WORD, 'only G0 G1 G2 G3 G20 G21 G90 G91 are '
+                raise error(ProgramCode.UNSUPPORTED_WORD, 'only G0 G1 G2 G3 G20 G21 G90 G91 are '
                             'supported', text)
             code = int(value)
             group = ('motion' if code in _MOTION else 'units' if code in _UNITS
                      else 'distance' if code in _DISTANCE else None)
             if group is None:
-                raise error(ToolPathCode.UNSUPPORTED_WORD, 'only G0 G1 G2 G3 G20 G21 G90 G91 are '
+                raise error(ProgramCode.UNSUPPORTED_WORD, 'only G0 G1 G2 G3 G20 G21 G90 G91 are '
                             'supported', text)
             if group in groups:
-                raise error(ToolPathCode.MODAL_CONFLICT, f'two {group} words on one line',
+                raise error(ProgramCode.MODAL_CONFLICT, f'two {group} words on one line',
                             f'{groups[group][1]} {text}')
             groups[group] = (code, text)
         else:
             if letter in values:
-                raise error(ToolPathCode.DUPLICATE_WORD, f'{letter} given twice on one line', text)
+                raise error(ProgramCode.DUPLICATE_WORD, f'{letter} given twice on one line', text)
             values[letter] = (value, text)
     values.pop('N', None)
 
@@ -414,7 +382,7 @@ def _execute(state, words, number, source, chord_tolerance, points, lines, feeds
     if 'F' in values:
         feed, text = values.pop('F')
         if not feed > 0.0:
-            raise error(ToolPathCode.BAD_FEED, 'F must be > 0 (units per minute)', text)
+            raise error(ProgramCode.BAD_FEED, 'F must be > 0 (units per minute)', text)
         state.feed = feed * state.unit / 60.0
     if 'motion' in groups:
         state.motion = groups['motion'][0]
@@ -422,11 +390,11 @@ def _execute(state, words, number, source, chord_tolerance, points, lines, feeds
     arc_words = [values[k][1] for k in ('I', 'J', 'R') if k in values]
     has_xy = 'X' in values or 'Y' in values
     if arc_words and state.motion not in (2, 3):
-        raise error(ToolPathCode.ARC_WORD_WITHOUT_ARC, 'I, J and R need G2 or G3', arc_words[0])
+        raise error(ProgramCode.ARC_WORD_WITHOUT_ARC, 'I, J and R need G2 or G3', arc_words[0])
     if not has_xy and not arc_words:
         return  # a modal-only line
     if state.motion is None:
-        raise error(ToolPathCode.NO_MOTION_MODE, 'coordinates before any G0, G1, G2 or G3',
+        raise error(ProgramCode.NO_MOTION_MODE, 'coordinates before any G0, G1, G2 or G3',
                     (values.get('X') or values.get('Y'))[1])
 
     current = state.position
@@ -436,12 +404,12 @@ def _execute(state, words, number, source, chord_tolerance, points, lines, feeds
             value = values[letter][0] * state.unit
             target[axis] = current[axis] + value if state.incremental else value
     if not np.isfinite(target).all():
-        raise error(ToolPathCode.UNKNOWN_START, 'the tool position before this move is not known: '
+        raise error(ProgramCode.UNKNOWN_START, 'the tool position before this move is not known: '
                     'the first motion must give both X and Y in G90',
                     ' '.join(values[k][1] for k in 'XY' if k in values) or None)
     if not np.isfinite(current).all():
         if state.motion in (2, 3):
-            raise error(ToolPathCode.UNKNOWN_START, 'an arc cannot be the first motion (its start '
+            raise error(ProgramCode.UNKNOWN_START, 'an arc cannot be the first motion (its start '
                         'point is not known); move to the start with G0 or G1 first',
                         f'G{state.motion}')
         points.append(target)
@@ -473,62 +441,33 @@ def _arc(start, end, values, state, chord_tolerance, error):
     distance = math.hypot(*chord)
     if 'R' in values:
         if 'I' in values or 'J' in values:
-            raise error(ToolPathCode.ARC_FORMAT, 'give either R or I/J, not both', values['R'][1])
+            raise error(ProgramCode.ARC_FORMAT, 'give either R or I/J, not both', values['R'][1])
         radius_word = values['R']
         radius = abs(radius_word[0]) * state.unit
         if distance <= _SAME_POINT:
-            raise error(ToolPathCode.ARC_FORMAT, 'R cannot describe a full circle: use I and J',
+            raise error(ProgramCode.ARC_FORMAT, 'R cannot describe a full circle: use I and J',
                         radius_word[1])
         if radius <= 0.0:
-            raise error(ToolPathCode.ARC_RADIUS, 'R must not be 0', radius_word[1])
-        half = distance / 2.0
-        if half > radius:
-            if half - radius > max(ARC_RADIUS_TOLERANCE, ARC_RADIUS_TOLERANCE_RELATIVE * radius):
-                raise error(ToolPathCode.ARC_RADIUS, 'R is smaller than half the distance to '
-                            f'the end point ({half / state.unit:.6g} program units)',
-                            radius_word[1])
-            half = radius
-        height = math.sqrt(max(radius * radius - half * half, 0.0))
-        left = np.array([-chord[1], chord[0]]) / distance
-        # The centre of the shorter arc lies to the left of start->end for a
-        # counter-clockwise arc; R < 0 asks for the longer arc.
-        side = (1.0 if not clockwise else -1.0) * (1.0 if radius_word[0] > 0 else -1.0)
-        centre = (start + end) / 2.0 + side * height * left
+            raise error(ProgramCode.ARC_RADIUS, 'R must not be 0', radius_word[1])
+        centre, half = r_centre(start, end, radius_word[0] * state.unit, clockwise)
+        if centre is None:
+            raise error(ProgramCode.ARC_RADIUS, 'R is smaller than half the distance to '
+                        f'the end point ({half / state.unit:.6g} program units)',
+                        radius_word[1])
     else:
         centre = start + np.array([values.get('I', (0.0,))[0],
                                    values.get('J', (0.0,))[0]]) * state.unit
     r_start = math.hypot(*(start - centre))
     r_end = math.hypot(*(end - centre))
     if r_start <= _SAME_POINT:
-        raise error(ToolPathCode.ARC_RADIUS, 'arc centre is at its start point (radius 0)',
+        raise error(ProgramCode.ARC_RADIUS, 'arc centre is at its start point (radius 0)',
                     ' '.join(values[k][1] for k in ('I', 'J') if k in values) or None)
-    mismatch = abs(r_end - r_start)
-    if mismatch > ARC_RADIUS_TOLERANCE and mismatch > ARC_RADIUS_TOLERANCE_RELATIVE * r_start:
-        raise error(ToolPathCode.ARC_RADIUS, f'radius to the end point ({r_end / state.unit:.6g}) '
+    if radius_mismatch(r_start, r_end):
+        raise error(ProgramCode.ARC_RADIUS, f'radius to the end point ({r_end / state.unit:.6g}) '
                     f'differs from radius to the start point ({r_start / state.unit:.6g})',
                     ' '.join(values[k][1] for k in ('I', 'J') if k in values))
-    a_start = math.atan2(start[1] - centre[1], start[0] - centre[0])
-    a_end = math.atan2(end[1] - centre[1], end[0] - centre[0])
-    if distance <= _SAME_POINT:
-        sweep = 2.0 * math.pi
-    else:
-        sweep = (a_end - a_start) % (2.0 * math.pi) if not clockwise \
-            else (a_start - a_end) % (2.0 * math.pi)
-        if sweep == 0.0:  # end is the start up to round-off of the angles
-            sweep = 2.0 * math.pi
-    r_max = max(r_start, r_end)
-    # A chord spanning angle t lies r (1 - cos(t/2)) inside the circle; at
-    # most a quarter turn per chord keeps the polygon a fair circle even
-    # for a tolerance as large as the radius.
-    step = 2.0 * math.acos(1.0 - chord_tolerance / r_max) if chord_tolerance < r_max \
-        else math.pi
-    step = min(step, math.pi / 2.0)
-    count = max(1, math.ceil(sweep / step - 1e-12))
-    t = np.arange(1, count) / count
-    angles = a_start + (-sweep if clockwise else sweep) * t
-    radii = r_start + (r_end - r_start) * t
-    inner = centre + radii[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    return list(inner) + [end.copy()]
+    xy, _ = arc_vertices(start, end, centre, clockwise, chord_tolerance)
+    return list(xy[:-1]) + [end.copy()]
 
 
 # ------------------------------------------------------------- file, feed

@@ -1,0 +1,35 @@
+(1001)
+(Machine)
+(  vendor: grbl)
+(  description: grbl style: no tool change, no G43, one work offset)
+(T1 D=6 CR=0 - ZMIN=-2 - flat end mill)
+G90 G94
+G17
+G21
+
+(2D Adaptive1)
+T1
+S10000 M3
+G54
+G0 X150 Y150
+Z15
+Z5
+G1 Z0 F300
+G3 X150 Y150 Z-1 I10 J0 F600
+G3 X150 Y150 Z-2 I10 J0
+G1 X350 F1800
+Y180
+X150
+Y210
+X350
+G2 X380 Y240 I0 J30
+G1 Y400 F1200
+G0 Z15
+G0 X800 Y800
+Z5
+G1 Z-2 F300
+G1 X850 F1800
+G4 P1
+G0 Z15
+M5
+M30
