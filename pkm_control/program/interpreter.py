@@ -187,17 +187,18 @@ def interpret(text, source: str = '<string>', *, work_offsets: Optional[Mapping]
         if key not in range(54, 60) or len(value) != 3:
             raise ValueError(f'work_offsets: G{key} must be G54..G59 with (x, y, z) in m')
     lengths = {int(k): float(v) for k, v in (tool_lengths or {}).items()}
-    lexed = lex(text, keep_all=not vectorised)
     state = _State(start, offsets, lengths, default_unit)
-    run = _Runner(lexed, state, source, chord_tolerance, block_delete)
+    run = _Runner(lex(text, keep_all=not vectorised), state, source, chord_tolerance,
+                  block_delete)
+    n_lines = run.lexed.n_lines
     first = max(int(start_line), 1) - 1
-    end_line = run.lines(0, min(first, lexed.n_lines), emit=False)
+    end_line = run.lines(0, min(first, n_lines))
     if end_line is not None:
         raise ProgramError(_C.NO_MOTION, f'the program ends (M2 / M30) at line {end_line + 1}, '
                            f'before the start line {start_line}', end_line + 1, None, source)
     start_state = state.snapshot()
     run.begin(start_state, first)
-    end_line = run.lines(first, lexed.n_lines, emit=True)
+    end_line = run.lines(first, n_lines)
     return run.finish(start_state, end_line, start_line)
 
 
@@ -226,7 +227,7 @@ class _Runner:
             if state.coolant:
                 self.out.event(EventKind.COOLANT, state.coolant, number)
 
-    def lines(self, a, b, emit):
+    def lines(self, a, b):
         """Run lines [a, b) (0-based); the index of an M2 / M30 line, or None."""
         i = a
         runnable = self.runnable
@@ -586,6 +587,8 @@ class _Runner:
                              'not run')
         else:
             notes.append('the program has no M2 / M30: it ends after its last line')
+        # The lexer's arrays are done with: free them before the output is joined.
+        self.lexed = self.runnable = lexed = None
         if not out.chunks:
             raise ProgramError(_C.NO_MOTION, 'the program moves nothing' + (
                 f' from line {start_line} on' if start_line > 1 else ''), None, None, self.source)

@@ -40,6 +40,18 @@ _POW10 = np.array([10.0 ** k for k in range(23)])
 
 
 @njit(**_JIT)
+def _count_lines(buf):
+    # splitlines: a final newline ends the last line, it does not start one.
+    count = 0
+    for byte in buf:
+        if byte == 10:
+            count += 1
+    if len(buf) and buf[-1] != 10:
+        count += 1
+    return count
+
+
+@njit(**_JIT)
 def _grow(letters, values, starts, ends, exact, need):
     capacity = len(letters)
     if need <= capacity:
@@ -264,8 +276,7 @@ class Lexed:
 
     def __init__(self, buf: np.ndarray, keep_all: bool):
         self.buf = buf
-        # splitlines: a final newline ends the last line, it does not start one.
-        n_lines = int(np.count_nonzero(buf == 10)) + (1 if len(buf) and buf[-1] != 10 else 0)
+        n_lines = _count_lines(buf)
         (self.line_start, self.word_first, self.flags, self.motion, self.cols, self.letters,
          self.values, self.starts, self.ends, self.exact) = _lex(buf, keep_all, n_lines)
         self.n_lines = n_lines
