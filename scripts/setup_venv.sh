@@ -15,11 +15,13 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   .venv/bin/python -m pip install --quiet -e '.[test,plot,record]'
   echo "$want" > "$stamp"
 fi
-# The guard's numba kernels compile on first use and are cached next to
-# their modules: compile them here once, so that no node or test pays for
-# it (a few tenths of a second when the cache is already there).
+# The guard's (and the G-code lexer's) numba kernels compile on first use
+# and are cached next to their modules: compile them here once, so that no
+# node or test pays for it (a few tenths of a second when the cache is already there).
 .venv/bin/python -c "
 from pkm_control.machine import preset_machine
 from pkm_control.planning import Guard, GuardConfig
 Guard(preset_machine('orthoglide'), GuardConfig()).warm_up()
+from pkm_control.program import interpret
+interpret('G1 X1 F1\n')  # the G-code lexer's kernel
 "

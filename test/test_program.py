@@ -221,3 +221,61 @@ def test_run_from_line_restores_units_offsets_feed_and_state():
     with pytest.raises(ProgramError) as info:
         interpret(text, start_line=9)
     assert info.value.code == 'NO_MOTION'
+
+
+def test_words_without_spaces_lower_case_crlf_and_long_numbers():
+    text = 'g21g90\r\ng0x10.5y-.25z+1\r\nG1 X 12.345678901234567 F 600.\r\nm30\r\n'
+    program = interpret(text)
+    np.testing.assert_array_equal(program.points[1], [10.5 * MM, -0.25 * MM, 1 * MM])
+    # 17 significant digits: read as float() reads them.
+    assert program.points[2, 0] == float('12.345678901234567') * MM
+    assert program.feed[1] == 600 * MM / 60 and list(program.line) == [2, 3]
+
+
+def test_blend_modes_coolant_mask_and_pauses():
+    program = interpret('G21 G0 X1 Y1 Z0\nG61 G1 X2 F60\nG64 P0.5 X3\nG64 X4\nM7 M8\nM0\n'
+                        'M1 X5\nM9 M2\n')
+    # Before any G61 / G64 the controller's default (NaN); the start is at rest (0).
+    np.testing.assert_array_equal(program.blend[:4], [0.0, math.nan, 0.0, 0.5 * MM])
+    assert np.isnan(program.blend[4])
+    assert [(v, k, x) for v, k, x, _ in program.events()] == [
+        (4, EventKind.COOLANT, 3.0), (4, EventKind.PAUSE, 0.0),
+        (5, EventKind.OPTIONAL_PAUSE, 0.0),  # after the motion of its own line
+        (5, EventKind.COOLANT, 0.0), (5, EventKind.END, 0.0)]
+
+
+def test_vectorised_chunks_equal_the_per_line_interpreter_on_mixed_programs():
+    rng = np.random.default_rng(7)
+    lines = ['G21 G90 G0 X100 Y100 Z5', 'G1 F600']
+    for _ in range(3000):
+        pick = rng.random()
+        if pick < 0.55:
+            lines.append(f'G1 X{rng.uniform(100, 800):.3f} Y{rng.uniform(100, 800):.3f}')
+        elif pick < 0.7:
+            lines.append(f'Z{rng.uniform(-5, 5):.4f} F{rng.choice([300, 900])}')
+        elif pick < 0.8:
+            lines.append(f'G91 G1 X{rng.uniform(-5, 5):.3f}\nY{rng.uniform(-5, 5):.3f}\nG90')
+        elif pick < 0.85:
+            lines.append('G0 X300 Y300\nG2 X310 Y300 I5 J0\nG1')
+        elif pick < 0.9:
+            lines.append(f'G20 G0 X{rng.uniform(4, 30):.4f}\nG21')
+        elif pick < 0.95:
+            lines.append('X300 Y300\nX300 Y300')  # a zero-length move adds no vertex
+        else:
+            lines.append(f'G55 G1 X{rng.uniform(100, 700):.2f}\nG54')
+    text = '\n'.join(lines) + '\nM30\n'
+    offsets = {55: (0.01, -0.02, 0.003)}
+    fast = interpret(text, work_offsets=offsets)
+    slow = interpret(text, work_offsets=offsets, vectorised=False)
+    assert len(fast) > 2000
+    for name in ('points', 'feed', 'rapid', 'line', 'blend'):
+        assert np.array_equal(getattr(fast, name), getattr(slow, name), equal_nan=True), name
+    # And from a line in the middle of a chunk.
+    fast = interpret(text, work_offsets=offsets, start_line=1500)
+    slow = interpret(text, work_offsets=offsets, start_line=1500, vectorised=False)
+    assert np.array_equal(fast.points, slow.points, equal_nan=True)
+    assert fast.start_state == slow.start_state
+
+
+def test_a_plain_line_in_arc_mode_needs_a_centre():
+    refused('G21 G0 X0 Y0\nG2 X10 Y0 I5 F100\nX20\n', 'ARC_FORMAT', 3, 'G2')
