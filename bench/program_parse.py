@@ -61,13 +61,16 @@ def main():
         prog = interpret(text)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
+        arrays = sum(getattr(prog, name).nbytes for name in (
+            'points', 'feed', 'rapid', 'line', 'blend', 'event_vertex', 'event_kind',
+            'event_value', 'event_line'))
         label = 'plain G1' if not arcs else f'G1 with a G3 every {arcs} lines'
         print(f'{label}: {n} lines ({len(text) / 1e6:.1f} MB) -> {len(prog)} segments, '
               f'{len(prog.event_kind)} events')
         print(f'  interpret {elapsed:.3f} s = {n / elapsed:,.0f} lines/s '
               f'(lexer alone {t_lex:.3f} s = {n / t_lex:,.0f} lines/s)')
         print(f'  peak traced memory {peak / 2**20:.0f} MiB (text {len(text) / 2**20:.0f} MiB, '
-              f'program arrays {prog.points.nbytes / 2**20 * 2.2:.0f} MiB)')
+              f'program arrays {arrays / 2**20:.0f} MiB)')
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f'process maxrss {rss:.0f} MiB (the generator\'s strings included)')
 

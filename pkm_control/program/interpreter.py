@@ -151,6 +151,17 @@ def _moved(a, b) -> np.ndarray:
     return np.max(d, axis=-1) > SAME_POINT
 
 
+def _moved_point(a, b) -> bool:
+    """:func:`_moved` of one point, in plain Python (the per-line interpreter's)."""
+    for x, y in zip(a.tolist(), b.tolist()):
+        if x != x or y != y:  # NaN
+            if (x != x) != (y != y):
+                return True
+        elif abs(y - x) > SAME_POINT:
+            return True
+    return False
+
+
 def interpret(text, source: str = '<string>', *, work_offsets: Optional[Mapping] = None,
               tool_lengths: Optional[Mapping] = None, start_line: int = 1,
               block_delete: bool = False, chord_tolerance: float = DEFAULT_CHORD_TOLERANCE,
@@ -254,7 +265,7 @@ class _Runner:
         if lexed.word_first[i] == lexed.word_first[i + 1] and lexed.flags[i] & PLAIN:
             # A plain line kept no words: lex it again alone, keeping them.
             start, end = lexed.line_start[i], lexed.line_start[i + 1]
-            return lex(bytes(lexed.buf[start:end]), keep_all=True).words(0)
+            return lex(lexed.data[start:end], keep_all=True).words(0)
         return lexed.words(i)
 
     def error(self, code, reason, line, word=None):
@@ -512,7 +523,7 @@ class _Runner:
         if state.motion == 1 and math.isnan(state.feed):
             raise self.error(_C.NO_FEED, 'a cutting move before any F', i, axes[0])
         if state.motion in (0, 1):
-            if _moved(current, target):
+            if _moved_point(current, target):
                 rapid = state.motion == 0
                 self.out.vertex(target, math.nan if rapid else state.feed, rapid, i + 1,
                                 state.blend)

@@ -274,8 +274,9 @@ class Lexed:
     Lines are 0-based here (line ``i`` is file line ``i + 1``).
     """
 
-    def __init__(self, buf: np.ndarray, keep_all: bool):
-        self.buf = buf
+    def __init__(self, data: bytes, keep_all: bool):
+        self.data = data
+        self.buf = buf = np.frombuffer(data, np.uint8)
         n_lines = _count_lines(buf)
         (self.line_start, self.word_first, self.flags, self.motion, self.cols, self.letters,
          self.values, self.starts, self.ends, self.exact) = _lex(buf, keep_all, n_lines)
@@ -283,24 +284,27 @@ class Lexed:
 
     def text(self, start: int, end: int) -> str:
         """The program text between two byte offsets."""
-        return bytes(self.buf[start:end]).decode('utf-8', 'replace')
+        return self.data[start:end].decode('utf-8', 'replace')
 
     def words(self, line: int):
         """[(letter, value, text)] of a line that kept its words (letter '' for an error)."""
+        a, b = int(self.word_first[line]), int(self.word_first[line + 1])
         out = []
-        for w in range(self.word_first[line], self.word_first[line + 1]):
-            text = self.text(self.starts[w], self.ends[w])
-            letter = chr(self.letters[w]) if self.letters[w] else ''
+        data = self.data
+        for letter, value, start, end, exact in zip(
+                self.letters[a:b].tolist(), self.values[a:b].tolist(),
+                self.starts[a:b].tolist(), self.ends[a:b].tolist(), self.exact[a:b].tolist()):
+            text = data[start:end].decode('utf-8', 'replace')
             if not letter:
-                out.append(('', float(self.values[w]), text.strip()))
+                out.append(('', value, text.strip()))
                 continue
-            value = float(self.values[w]) if self.exact[w] else \
-                float(''.join(text[1:].split()))
-            out.append((letter, value, ''.join(text.split())))
+            if not exact:
+                value = float(''.join(text[1:].split()))
+            out.append((chr(letter), value, ''.join(text.split())))
         return out
 
 
 def lex(text, keep_all: bool = False) -> Lexed:
     """Lex a program (str or bytes); ``keep_all`` keeps the words of plain lines too."""
     data = text.encode('utf-8') if isinstance(text, str) else bytes(text)
-    return Lexed(np.frombuffer(data, np.uint8), keep_all)
+    return Lexed(data, keep_all)
