@@ -21,11 +21,12 @@ import math
 
 from pkm_control.design import PRESETS, preset_design, work_area
 from pkm_control.kinematics import Geometry, GeometryError, WorkArea
-from pkm_control.params import Kind, ParamSpec
+from pkm_control.params import Kind, ParameterError, ParamSpec
 
 __all__ = ['PRESETS', 'Machine', 'preset_names', 'preset_machine', 'machine_for_geometry',
            'GEOMETRY_PARAMETERS', 'MODE_PARAMETERS', 'MACHINE_PARAMETERS',
-           'JOINT_LIMIT_PARAMETERS']
+           'JOINT_LIMIT_PARAMETERS', 'Z_RANGE', 'axis_count', 'has_z', 'check_axes',
+           'describe_z']
 
 # The machine as every node declares it.  The geometry's bounds (alpha in
 # [-pi, pi], lengths > 0, ...) are Geometry's own checks, which name the
@@ -56,25 +57,77 @@ MACHINE_PARAMETERS = (
               choices=(*sorted(PRESETS), 'custom'), runtime=False),
     *GEOMETRY_PARAMETERS,
     *MODE_PARAMETERS,
-    ParamSpec('joint_names', Kind.STRING_ARRAY, ['rho1', 'rho2'],
-              'names of the two sliders in JointState and JointTrajectory messages', length=2,
+    ParamSpec('joint_names', Kind.STRING_ARRAY, ['rho1', 'rho2', 'z'],
+              'names of the joints in JointState and JointTrajectory messages: the two '
+              'sliders, then the Z slide if the machine has one (2 or 3 names)',
               runtime=False),
+    ParamSpec('z_range', Kind.FLOAT_ARRAY, (-0.1, 0.1),
+              'stroke [z_min, z_max] of the Z slide (the tool z in {w}); unused without Z',
+              'm', length=2, runtime=False),
 )
+Z_RANGE = 'z_range'
+# Joints of a machine without and with the Z slide (the slide is the last joint).
+PLANAR_JOINTS = 2
+AXIS_COUNTS = (2, 3)
 
 
-def _joint_limit(name: str, default: float, what: str, unit: str) -> ParamSpec:
-    return ParamSpec(name, Kind.FLOAT_ARRAY, (default, default),
-                     f'per-slider {what} limit (slider 1, slider 2)', unit, low=0.0,
-                     low_open=True, length=2)
+def _joint_limit(name: str, default: float, z_default: float, what: str,
+                 unit: str) -> ParamSpec:
+    return ParamSpec(name, Kind.FLOAT_ARRAY, (default, default, z_default),
+                     f'per-joint {what} limit (slider 1, slider 2[, Z slide]): one entry '
+                     f'per joint_names entry', unit, low=0.0, low_open=True)
 
 
 # Shared by the guard (feed limiting) and the follower (Ruckig), and set once
 # for both under /** in config/common.yaml.
 JOINT_LIMIT_PARAMETERS = (
-    _joint_limit('max_joint_velocity', 0.5, 'velocity', 'm/s'),
-    _joint_limit('max_joint_acceleration', 2.0, 'acceleration', 'm/s^2'),
-    _joint_limit('max_joint_jerk', 20.0, 'jerk', 'm/s^3'),
+    _joint_limit('max_joint_velocity', 0.5, 0.25, 'velocity', 'm/s'),
+    _joint_limit('max_joint_acceleration', 2.0, 2.0, 'acceleration', 'm/s^2'),
+    _joint_limit('max_joint_jerk', 20.0, 20.0, 'jerk', 'm/s^3'),
 )
+JOINT_LIMIT_NAMES = tuple(spec.name for spec in JOINT_LIMIT_PARAMETERS)
+
+
+def axis_count(joint_names) -> int:
+    """The number of joints n of a machine with these ``joint_names``."""
+    return len(joint_names)
+
+
+def has_z(joint_names) -> bool:
+    """Whether the machine has the Z slide (a third joint)."""
+    return len(joint_names) == 3
+
+
+def check_axes(joint_names, limits=None, z_range=None) -> None:
+    """The relation checks of the axes, once for every node: names, limit counts, Z range.
+
+    ``joint_names`` has 2 or 3 distinct, non-empty names (the third the Z
+    slide); each joint limit in ``limits`` (name -> sequence) has one entry
+    per joint; ``z_range`` (when the machine has Z) has z_min < z_max.
+
+    :raises ParameterError: naming the parameter, the count or the bound.
+    """
+    names = list(joint_names)
+    if len(names) not in AXIS_COUNTS or len(set(names)) != len(names) or not all(names):
+        raise ParameterError('joint_names', f'must be 2 or 3 distinct names (the sliders, '
+                             f'then the Z slide), got {names!r}')
+    for name, values in (limits or {}).items():
+        if len(values) != len(names):
+            raise ParameterError(name, f'must have {len(names)} values, one per joint of '
+                                 f'joint_names {names}, got {list(values)!r}')
+    if z_range is not None and has_z(names):
+        low, high = (float(v) for v in z_range)
+        if not low < high:
+            raise ParameterError(Z_RANGE, f'must be [z_min, z_max] with z_min < z_max, got '
+                                 f'{[low, high]!r}')
+
+
+def describe_z(joint_names, z_range) -> str:
+    """The Z axis for the start-up log, with the work area's line."""
+    if not has_z(joint_names):
+        return 'no Z slide (2 joints: tool z is 0)'
+    return (f'Z slide {joint_names[2]!r}: z in [{float(z_range[0]):.4f}, '
+            f'{float(z_range[1]):.4f}] m')
 
 
 @dataclasses.dataclass(frozen=True)

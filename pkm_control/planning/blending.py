@@ -437,7 +437,8 @@ def _shape_blends(n, blended, theta, lengths, tangents, tolerance):
     return half_a, half_b, coeffs, np.stack([deviation, kmax, kbound])
 
 
-def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> BlendedPath:
+def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float,
+                   stops=None) -> BlendedPath:
     """The executed path of a polyline (segments with positive length).
 
     :param starts: Segment starts (n, 2), {w} (m).
@@ -446,6 +447,8 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
     :param tolerance: Largest distance (m) of a blend from its corner, >= 0;
         0 stops at every vertex.
     :param max_angle: Corners turning by more than this (rad) stop.
+    :param stops: Optional mask of the inner vertices (n - 1,) that must be
+        exact stops whatever their turning (the Z slide's slope changes there).
     :return: A :class:`BlendedPath`.
     """
     starts = np.asarray(starts, dtype=float).reshape(-1, 2)
@@ -463,6 +466,10 @@ def blend_polyline(starts, ends, poses, tolerance: float, max_angle: float) -> B
         blended = ~straight & (np.abs(theta) <= max_angle)
     else:
         straight = blended = np.zeros(n - 1, dtype=bool)
+    if stops is not None:
+        stops = np.asarray(stops, dtype=bool)
+        straight = straight & ~stops
+        blended = blended & ~stops
     vb = np.flatnonzero(blended)
     # A hair inside the tolerance, so that round-off of the absolute
     # coordinates cannot put a blend over it.

@@ -26,18 +26,21 @@ MIN_SEGMENT = 1e-9
 
 
 def as_point_list(values) -> Optional[np.ndarray]:
-    """(N, 2) float array, or None when a point does not have two coordinates."""
+    """(N, 2) or (N, 3) float array (x, y[, z]), or None when a point has neither.
+
+    Every point has the same number of coordinates.
+    """
     if values is None:
         return None
     if isinstance(values, np.ndarray) and values.dtype.kind in 'fiu':
         array = values.astype(float)
-        return array if array.ndim == 2 and array.shape[1] == 2 else (
+        return array if array.ndim == 2 and array.shape[1] in (2, 3) else (
             np.empty((0, 2)) if array.size == 0 else None)
     try:
         array = np.array([[float(c) for c in point] for point in values], dtype=float)
     except (TypeError, ValueError):
         return None
-    if array.ndim != 2 or array.shape[1] != 2:
+    if array.ndim != 2 or array.shape[1] not in (2, 3):
         if array.size == 0:
             return np.empty((0, 2))
         return None
@@ -69,12 +72,13 @@ def check_input(vertices, feed, request=GuardRequest.TOOL_PATH) -> Optional[Verd
     """
     if vertices is None:
         return reject(GuardCode.MISSING_COORDINATE, 'poses: every pose must have two '
-                      'coordinates (x, y)', request, feed)
+                      'coordinates (x, y) or three (x, y, z)', request, feed)
     vertices = np.asarray(vertices, dtype=float)
     if vertices.size == 0:
         return reject(GuardCode.EMPTY_PATH, 'poses: the path has no poses', request, feed)
-    if vertices.ndim != 2 or vertices.shape[1] != 2:
-        return reject(GuardCode.MISSING_COORDINATE, f'poses: expected (x, y) per pose, got an '
+    if vertices.ndim != 2 or vertices.shape[1] not in (2, 3):
+        return reject(GuardCode.MISSING_COORDINATE, f'poses: expected (x, y) or (x, y, z) per '
+                      f'pose, got an '
                       f'array of shape {vertices.shape}', request, feed)
     bad = np.flatnonzero(~np.isfinite(vertices).all(axis=1))
     if len(bad):
@@ -91,14 +95,15 @@ def check_input(vertices, feed, request=GuardRequest.TOOL_PATH) -> Optional[Verd
 
 
 def check_start(start, feed, request):
-    """The start (2,) in {w} (m) as an array, or a rejection (MISSING_COORDINATE, NON_FINITE).
+    """The start (2,) or (3,) in {w} (m) as an array, or a rejection (MISSING_COORDINATE, NON_FINITE).
 
     :return: (start, None) or (None, Verdict).
     """
     start_arr = as_point_list([start]) if start is not None else None
     if start_arr is None:
         return None, reject(GuardCode.MISSING_COORDINATE, 'start: the current tool position '
-                            'must have two coordinates (x, y)', request, feed)
+                            'must have two coordinates (x, y) or three (x, y, z)', request,
+                            feed)
     if not np.isfinite(start_arr).all():
         return None, reject(CommonCode.NON_FINITE, f'start: the current tool position '
                             f'{start_arr[0].tolist()} is not finite', request, feed, index=0)

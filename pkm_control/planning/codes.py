@@ -40,6 +40,10 @@ class GuardCode(CodeEnum):
                                             'certified between samples)')
     LAMBDA_BELOW_MIN = 'LAMBDA_BELOW_MIN', ('lambda2 below lambda_min (at a sample, or not '
                                             'certified between samples)')
+    OUTSIDE_Z_RANGE = 'OUTSIDE_Z_RANGE', ('a pose, the start or the executed z between them '
+                                          'is outside z_range [z_min, z_max] of the Z slide')
+    Z_NOT_AVAILABLE = 'Z_NOT_AVAILABLE', ('a z other than 0 asked of a machine without the Z '
+                                          'slide (joint_names has two names)')
     UNSUPPORTED_JOG_AXIS = 'UNSUPPORTED_JOG_AXIS', ('a jog asks for motion this 2-axis machine '
                                                     'does not have (linear.z or angular not 0)')
     JOG_WORSENS = 'JOG_WORSENS', ('a joint jog from a position that violates a bound does not '

@@ -14,7 +14,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from pkm_control.machine import JOINT_LIMIT_PARAMETERS
+from typing import Optional
+
+from pkm_control.machine import JOINT_LIMIT_NAMES, JOINT_LIMIT_PARAMETERS, MACHINE_PARAMETERS
 from pkm_control.params import Kind, ParameterError, ParamSpec, spec_table
 
 __all__ = ['GUARD_PARAMETERS', 'GuardConfig', 'BLEND_MAX_ANGLE_LIMIT', 'MachineStep']
@@ -62,6 +64,7 @@ GUARD_PARAMETERS = (
               high=BLEND_MAX_ANGLE_LIMIT),
 )
 _SPECS = spec_table(GUARD_PARAMETERS)
+_Z_RANGE_SPEC = spec_table(MACHINE_PARAMETERS)['z_range']
 
 
 def _default(name):
@@ -74,10 +77,14 @@ class GuardConfig:
 
     One field per row of :data:`GUARD_PARAMETERS` (which gives its unit,
     range, default and meaning); integers given for float fields become
-    floats and the joint limits tuples of two floats.
+    floats and the joint limits tuples of floats, one per joint.  The
+    machine's ``z_range`` (m) makes it a guard of a machine with the Z
+    slide (3 joints); None (the default) one without (2 joints).  Joint
+    limits left None take the rows' defaults for that many joints.
 
     :raises ParameterError: (a ValueError) naming the field and its bound,
-        or ``lambda_min`` not below ``lambda_max``.
+        ``lambda_min`` not below ``lambda_max``, a joint limit without one
+        entry per joint, or a z_range without z_min < z_max.
     """
 
     lambda_min: float = _default('lambda_min')
@@ -89,20 +96,42 @@ class GuardConfig:
     feed_rate: float = _default('feed_rate')
     max_tool_acceleration: float = _default('max_tool_acceleration')
     max_tool_jerk: float = _default('max_tool_jerk')
-    max_joint_velocity: tuple = _default('max_joint_velocity')
-    max_joint_acceleration: tuple = _default('max_joint_acceleration')
-    max_joint_jerk: tuple = _default('max_joint_jerk')
+    max_joint_velocity: Optional[tuple] = None
+    max_joint_acceleration: Optional[tuple] = None
+    max_joint_jerk: Optional[tuple] = None
     max_samples: int = _default('max_samples')
     max_setpoints: int = _default('max_setpoints')
     blend_tolerance: float = _default('blend_tolerance')
     blend_max_angle: float = _default('blend_max_angle')
+    z_range: Optional[tuple] = None
 
     def __post_init__(self):
+        joints = self.joint_count
+        for name in JOINT_LIMIT_NAMES:
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, tuple(_default(name)[:joints]))
         for spec in GUARD_PARAMETERS:
             object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
         if not self.lambda_min < self.lambda_max:
             raise ParameterError('lambda_min', f'({self.lambda_min!r}) must be < lambda_max '
                                  f'({self.lambda_max!r})')
+        for name in JOINT_LIMIT_NAMES:
+            values = getattr(self, name)
+            if len(values) != joints:
+                which = 'the sliders and the Z slide' if joints == 3 else 'the two sliders'
+                raise ParameterError(name, f'must have {joints} values ({which}), got '
+                                     f'{list(values)!r}')
+        if self.z_range is not None:
+            z_range = _Z_RANGE_SPEC.check(self.z_range)
+            if not z_range[0] < z_range[1]:
+                raise ParameterError('z_range', f'must be [z_min, z_max] with z_min < z_max, '
+                                     f'got {list(z_range)!r}')
+            object.__setattr__(self, 'z_range', z_range)
+
+    @property
+    def joint_count(self) -> int:
+        """Joints of the machine: 3 with the Z slide (``z_range`` given), else 2."""
+        return 2 if self.z_range is None else 3
 
     def replace(self, **changes) -> 'GuardConfig':
         """A copy with some fields changed, validated again."""

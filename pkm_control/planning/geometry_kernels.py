@@ -442,6 +442,25 @@ def kept_vertices(start, vertices, min_length):
 
 
 @_jit
+def kept_vertices_3d(start, vertices, min_length):
+    """:func:`kept_vertices` with the 3D distance: points (x, y, z) (m), a mask (N,)."""
+    keep = np.zeros(len(vertices), dtype=np.bool_)
+    cx = start[0]
+    cy = start[1]
+    cz = start[2]
+    for j in range(len(vertices)):
+        dx = vertices[j, 0] - cx
+        dy = vertices[j, 1] - cy
+        dz = vertices[j, 2] - cz
+        if math.sqrt(dx * dx + dy * dy + dz * dz) > min_length:
+            keep[j] = True
+            cx = vertices[j, 0]
+            cy = vertices[j, 1]
+            cz = vertices[j, 2]
+    return keep
+
+
+@_jit
 def _parameter(coeffs, tables, n, s, newton_steps, gl_x, gl_w):
     """Bezier parameter of arc length ``s`` (m) on blend ``n`` (see :func:`parameters_of`)."""
     cells = tables.shape[1] - 1

@@ -38,25 +38,34 @@ pose whose vertex (a blend) or incoming segment (a line) holds the offender.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from typing import Optional
 
 import numpy as np
 
 from pkm_control.contract import GuardRequest
 from pkm_control.outcome import CommonCode
+from pkm_control.planning import geometry_kernels
 from pkm_control.planning.blending import blend_polyline
-from pkm_control.planning.certify import Certifier
+from pkm_control.planning.certify import SAMPLE_CODES, Certifier
 from pkm_control.planning.checks import (MIN_SEGMENT, as_point_list, check_input, check_start,
                                          motion_segments, reject)
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.config import GuardConfig
-from pkm_control.planning.measures import ToolState, seen_measures, tool_state
+from pkm_control.planning.measures import Column, ToolState, seen_measures, tool_state
 from pkm_control.planning.profiles import TimingError
-from pkm_control.planning.setpoints import SetpointPlacer
+from pkm_control.planning.setpoints import TIME_QUANTUM, SetpointPlacer
 from pkm_control.planning.timing import Timer
-from pkm_control.planning.verdict import Verdict
+from pkm_control.planning.verdict import JointSamples, Verdict
+from pkm_control.planning.zaxis import (blend_deviations, forced_stops, segment_slopes, z_move,
+                                        z_path)
 
-__all__ = ['Guard']
+__all__ = ['Guard', 'BLEND_SHRINK']
+
+# The xy blend tolerance, as fractions of blend_tolerance, tried in turn on
+# a run whose sloped blends pass blend_tolerance in 3D (Guard._executed).
+BLEND_SHRINK = (1.0, 0.95, 0.8)
 
 
 class Guard:
@@ -137,9 +146,14 @@ class Guard:
              timed: bool = True, blend: bool = True) -> Verdict:
         """Check the motion as a whole; time it if it is admitted.
 
-        :param start: The current tool point (2,) in {w} (m).
-        :param vertices: The poses (N, 2) in {w} (m).
-        :param feed_rate: Tool speed (m/s); None means ``config.feed_rate``.
+        :param start: The current tool point (2,) or (3,) (x, y[, z]) in {w} (m).
+        :param vertices: The poses (N, 2) or (N, 3) in {w} (m).  On a machine
+            with the Z slide (``config.z_range``) z is the tool z (a 2D pose or
+            start has the start's z, a 2D start z = 0) and the setpoints carry
+            three joints; without it a z other than 0 is refused
+            (Z_NOT_AVAILABLE).
+        :param feed_rate: Tool speed (m/s), the 3D speed with Z; None means
+            ``config.feed_rate``.
         :param request: 'tool_target' or 'tool_path' (copied into the verdict).
         :param timed: False to check only (an admitted verdict then has no
             trajectory).
@@ -157,16 +171,142 @@ class Guard:
         if rejected is not None:
             return rejected
         feed = float(feed)
+        if cfg.z_range is None:
+            rejected = _no_z(start, vertices, request, feed)
+            if rejected is not None:
+                return rejected
+            return self._plan_run(start[:2], vertices[:, :2], feed, request, timed, blend)
+        return self._plan_z(start, vertices, feed, request, timed, blend)
 
+    # ------------------------------------------------------------ with the Z slide
+    def _plan_z(self, start, vertices, feed, request, timed, blend) -> Verdict:
+        """:meth:`plan` on a machine with the Z slide: planar runs and pure Z moves."""
+        cfg = self.config
+        z_min, z_max = cfg.z_range
+        z0 = float(start[2]) if len(start) == 3 else 0.0
+        start = np.array([start[0], start[1], z0])
+        if vertices.shape[1] == 2:
+            vertices = np.column_stack([vertices, np.full(len(vertices), z0)])
+        if not z_min <= z0 <= z_max:
+            bound = 'z_min' if z0 < z_min else 'z_max'
+            return reject(GuardCode.OUTSIDE_Z_RANGE,
+                          f'start: the current tool z {z0:.6f} m is outside z_range '
+                          f'[{z_min:.6f}, {z_max:.6f}] m ({bound})', request, feed, index=0,
+                          x=float(start[0]), y=float(start[1]))
+        outside = np.flatnonzero((vertices[:, 2] < z_min) | (vertices[:, 2] > z_max))
+        if len(outside):
+            j = int(outside[0])
+            z = float(vertices[j, 2])
+            bound = f'z_min {z_min:.6f}' if z < z_min else f'z_max {z_max:.6f}'
+            what = 'target' if request == GuardRequest.TOOL_TARGET else f'pose {j}'
+            return reject(GuardCode.OUTSIDE_Z_RANGE,
+                          f'{what}: z = {z:.6f} m is outside z_range [{z_min:.6f}, '
+                          f'{z_max:.6f}] m (beyond {bound} m)', request, feed, segment=j,
+                          x=float(vertices[j, 0]), y=float(vertices[j, 1]))
         min_length = MIN_SEGMENT * self.geometry.strut_length
-        segments = motion_segments(start, vertices, min_length)
+        keep = np.flatnonzero(geometry_kernels.kept_vertices_3d(
+            start, np.ascontiguousarray(vertices), float(min_length)))
+        if not len(keep):
+            what = 'the target is' if request == GuardRequest.TOOL_TARGET else 'every pose is'
+            return reject(GuardCode.DEGENERATE_PATH,
+                          f'{what} at the start ({start[0]:.6f}, {start[1]:.6f}, '
+                          f'{start[2]:.6f}) m (within {min_length:.1e} m): nothing to move',
+                          request, feed)
+        ends = vertices[keep]
+        starts = np.vstack([start[None, :], ends[:-1]])
+        xy_length = np.hypot(*(ends[:, :2] - starts[:, :2]).T)
+        plunge = xy_length <= min_length
+        # Parts: runs of planar segments, and pure Z moves one by one.
+        edges = np.flatnonzero(np.diff(plunge.astype(np.int8)) != 0) + 1
+        bounds = np.concatenate([[0], edges, [len(ends)]])
+        parts = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if plunge[a]:
+                parts.extend(('z', k, k + 1) for k in range(a, b))
+            else:
+                parts.append(('xy', a, b))
+        if len(parts) == 1 and parts[0][0] == 'xy':
+            return self._plan_run(start, ends, feed, request, timed, blend, poses=keep)
+        return self._plan_parts(parts, starts, ends, keep, feed, request, timed, blend)
+
+    def _plan_parts(self, parts, starts, ends, poses, feed, request, timed, blend) -> Verdict:
+        """A motion with pure Z moves: each part planned, the verdicts joined."""
+        verdicts = []
+        offset = 0  # check samples before the part (its sample 0 is the last one before)
+        for kind, a, b in parts:
+            if kind == 'xy':
+                verdict = self._plan_run(starts[a], ends[a:b], feed, request, timed, blend,
+                                         poses=poses[a:b])
+                if not verdict.accepted:
+                    if verdict.index > 0:
+                        verdict = dataclasses.replace(verdict, index=verdict.index + offset)
+                    return verdict
+                offset += verdict.check_samples - 1
+            else:
+                verdict = self._z_move(starts[a], ends[a], int(poses[a]), feed, request,
+                                       timed, offset)
+                if not verdict.accepted:
+                    return verdict
+            verdicts.append(verdict)
+        return _joined(verdicts, request, feed, timed)
+
+    def _z_move(self, start, end, pose, feed, request, timed, index) -> Verdict:
+        """A pure Z move start -> end (3,) at rest at both ends (a plunge or a retract)."""
+        point = start[None, :2]
+        m = self.certifier.measures(point)
+        code = self.certifier.sample_codes(point, m)[0]
+        common = dict(path_length=float(abs(end[2] - start[2])), check_samples=1,
+                      exact_stops=1, **seen_measures(m))
+        if code:
+            offence = self.certifier.offences.at_sample(SAMPLE_CODES[code - 1], index, 0,
+                                                        point[0], m[0], _PosePath(pose))
+            return reject(offence.code, f'Z move to pose {pose}: {offence.reason}', request,
+                          feed, index=index, segment=pose, x=float(start[0]),
+                          y=float(start[1]), **common)
+        if not timed:
+            return Verdict(CommonCode.OK, 'admitted (Z move, not timed)', request=request,
+                           feed_rate_requested=feed, **common)
+        duration = z_move(start[2], end[2], feed, self.config)
+        duration = math.ceil(duration * (1.0 + 1e-9) / TIME_QUANTUM) * TIME_QUANTUM
+        rho = np.array([m[0, Column.RHO1], m[0, Column.RHO2]])
+        positions = np.array([[*rho, start[2]], [*rho, end[2]]])
+        zero = np.zeros((2, 3))
+        samples = JointSamples(np.array([0.0, duration]), positions, zero, zero.copy(),
+                               np.array([start, end], dtype=float), np.array([pose, pose]))
+        return Verdict(CommonCode.OK, f'Z move {start[2]:.6f} -> {end[2]:.6f} m in '
+                       f'{duration:.3f} s', request=request, feed_rate=feed,
+                       feed_rate_requested=feed, peak_speed=0.0, duration=duration,
+                       chord_error_max=0.0, trajectory=samples, **common)
+
+    # ------------------------------------------------------------ one planar run
+    def _plan_run(self, start, vertices, feed, request, timed, blend, poses=None) -> Verdict:
+        """A motion whose every segment has xy length: (N, 2) planar, or (N, 3) with Z.
+
+        :param start: (2,) or, with Z, (3,) in {w} (m).
+        :param poses: The vertices' pose indices (default 0..N-1): a run of
+            a longer motion names its poses as the motion does.
+        """
+        cfg = self.config
+        with_z = cfg.z_range is not None
+        z_start = float(start[2]) if len(start) == 3 else 0.0
+        if with_z and vertices.shape[1] == 2:
+            vertices = np.column_stack([vertices, np.full(len(vertices), z_start)])
+        min_length = MIN_SEGMENT * self.geometry.strut_length
+        segments = motion_segments(start[:2], vertices[:, :2], min_length)
         if len(segments.poses) == 0:
             what = 'the target is' if request == GuardRequest.TOOL_TARGET else 'every pose is'
             return reject(GuardCode.DEGENERATE_PATH,
                           f'{what} at the start ({start[0]:.6f}, {start[1]:.6f}) m '
                           f'(within {min_length:.1e} m): nothing to move', request, feed)
-        path = blend_polyline(*segments, cfg.blend_tolerance if blend else 0.0,
-                              cfg.blend_max_angle)
+        zinfo = None
+        if with_z:
+            seg_z_end = vertices[segments.poses, 2]
+            seg_z = np.concatenate([[z_start], seg_z_end[:-1]])
+            lengths = np.hypot(*(segments.ends - segments.starts).T)
+            zinfo = (seg_z, seg_z_end, segment_slopes(lengths, seg_z_end - seg_z))
+        if poses is not None:
+            segments = segments._replace(poses=np.asarray(poses)[segments.poses])
+        path, zp = self._executed(segments, zinfo, blend)
         del segments  # what follows needs the path only (memory of a long program)
 
         per_piece = np.maximum(1, np.ceil(path.lengths / cfg.sample_spacing)).astype(np.int64)
@@ -179,7 +319,9 @@ class Guard:
 
         offence, measures = self.certifier.check(path, per_piece)
         last = len(measures) if offence is None else offence.index + 1
-        common = dict(path_length=path.total_length, check_samples=total,
+        length = path.total_length if zp is None else float(np.hypot(
+            path.lengths, zp.coeffs[:, 1:].sum(axis=1)).sum())
+        common = dict(path_length=length, check_samples=total,
                       blended_corners=path.blend_count, exact_stops=path.stop_count,
                       **seen_measures(measures[:last]))
         del measures  # (N, 7): not needed for the timing
@@ -187,12 +329,16 @@ class Guard:
             return reject(offence.code, offence.reason, request, feed, index=offence.index,
                           segment=int(path.poses[offence.piece]), x=float(offence.point[0]),
                           y=float(offence.point[1]), **common)
+        if zp is not None:
+            rejected = self._z_range_of(path, zp, request, feed, common)
+            if rejected is not None:
+                return rejected
         if not timed:
             return Verdict(CommonCode.OK, f'admitted ({total} samples checked, not timed)',
                            request=request, feed_rate_requested=feed, **common)
         try:
-            timed_path = self.timer.time(path, feed)
-            samples, chord_error = self.setpoints.place(path, timed_path)
+            timed_path = self.timer.time(path, feed, zp)
+            samples, chord_error = self.setpoints.place(path, timed_path, zp)
         except TimingError as error:
             return reject(error.code, str(error), request, feed, **common)
         summary = self.timer.summary(path, feed, timed_path, samples)
@@ -201,3 +347,116 @@ class Guard:
                        feed_limited=summary.feed_limited, limiting=summary.limiting,
                        peak_speed=summary.peak_speed, duration=float(samples.times[-1]),
                        chord_error_max=chord_error, trajectory=samples, **common)
+
+    def _executed(self, segments, zinfo, blend):
+        """The executed path of a run and z along it (None without the Z slide).
+
+        With Z: a vertex where the slope dz/ds_xy changes is a stop.  A
+        sloped blend's 3D deviation bound adds z's to the planar one, which
+        the blending puts at blend_tolerance: when one passes it, the run is
+        blended again in xy within the next of BLEND_SHRINK times the
+        tolerance (its deviation is still checked against blend_tolerance
+        itself), and the sloped blends still beyond it after the last
+        become stops.
+        """
+        cfg = self.config
+        tolerance = cfg.blend_tolerance if blend else 0.0
+        if zinfo is None:
+            return blend_polyline(*segments, tolerance, cfg.blend_max_angle), None
+        seg_z, seg_z_end, slopes = zinfo
+        stops = forced_stops(slopes)
+        for rounds in range(len(BLEND_SHRINK) + 1):
+            shrink = BLEND_SHRINK[min(rounds, len(BLEND_SHRINK) - 1)]
+            path = blend_polyline(*segments, tolerance * shrink, cfg.blend_max_angle, stops)
+            zp = z_path(path, segments.starts, segments.poses, seg_z, slopes)
+            if not path.blend_count or rounds == len(BLEND_SHRINK):
+                break
+            blends, deviation = blend_deviations(path, zp, segments.starts, segments.ends,
+                                                 seg_z, seg_z_end, segments.poses, tolerance)
+            over = deviation > tolerance
+            if not over.any():
+                break
+            if rounds == len(BLEND_SHRINK) - 1:
+                stops[np.searchsorted(segments.poses, path.poses[blends[over]])] = True
+        return path, zp
+
+    def _z_range_of(self, path, zp, request, feed, common) -> Optional[Verdict]:
+        """OUTSIDE_Z_RANGE when z on a piece (a blend's quintic) leaves z_range."""
+        z_min, z_max = self.config.z_range
+        bad = np.flatnonzero((zp.low < z_min) | (zp.high > z_max))
+        if not len(bad):
+            return None
+        k = int(bad[0])
+        low = zp.low[k] < z_min
+        value, bound = (zp.low[k], f'z_min {z_min:.6f}') if low else (zp.high[k],
+                                                                      f'z_max {z_max:.6f}')
+        return reject(GuardCode.OUTSIDE_Z_RANGE,
+                      f'segment {path.poses[k]}: the executed z reaches {value:.6f} m between '
+                      f'the poses (a blend), beyond {bound} m of z_range', request, feed,
+                      segment=int(path.poses[k]), x=float(path.starts[k, 0]),
+                      y=float(path.starts[k, 1]), **common)
+
+
+class _PosePath:
+    """What OffenceWriter needs of a path to name the pose of a Z move."""
+
+    def __init__(self, pose):
+        self.poses = np.array([pose])
+
+
+def _no_z(start, vertices, request, feed) -> Optional[Verdict]:
+    """Z_NOT_AVAILABLE for a z other than 0 on a machine without the Z slide."""
+    if len(start) == 3 and start[2] != 0.0:
+        return reject(GuardCode.Z_NOT_AVAILABLE, f'start: z = {start[2]:.6f} m, but this '
+                      f'machine has no Z slide (z must be 0)', request, feed, index=0)
+    if vertices.shape[1] == 3:
+        bad = np.flatnonzero(vertices[:, 2] != 0.0)
+        if len(bad):
+            j = int(bad[0])
+            what = 'target' if request == GuardRequest.TOOL_TARGET else f'pose {j}'
+            return reject(GuardCode.Z_NOT_AVAILABLE,
+                          f'{what}: z = {vertices[j, 2]:.6f} m, but this machine has no Z '
+                          f'slide (z must be 0)', request, feed, segment=j,
+                          x=float(vertices[j, 0]), y=float(vertices[j, 1]))
+    return None
+
+
+def _joined(verdicts, request, feed, timed) -> Verdict:
+    """One verdict of the parts of a motion, one after the other (all admitted)."""
+    def extreme(name, pick):
+        values = [getattr(v, name) for v in verdicts if not math.isnan(getattr(v, name))]
+        return pick(values) if values else math.nan
+    common = dict(
+        request=request, feed_rate_requested=feed,
+        path_length=float(sum(v.path_length for v in verdicts)),
+        check_samples=1 + sum(v.check_samples - 1 for v in verdicts),
+        blended_corners=sum(v.blended_corners for v in verdicts),
+        exact_stops=sum(v.exact_stops for v in verdicts),
+        lambda_min_seen=extreme('lambda_min_seen', min),
+        lambda_max_seen=extreme('lambda_max_seen', max),
+        parallel_distance_min=extreme('parallel_distance_min', min),
+        serial_distance_min=extreme('serial_distance_min', min))
+    moves = sum(1 for v in verdicts if v.check_samples == 1)
+    if not timed:
+        return Verdict(CommonCode.OK, f'admitted ({common["check_samples"]} samples checked, '
+                       f'{moves} Z moves, not timed)', **common)
+    parts = []
+    offset = 0.0
+    for k, v in enumerate(verdicts):
+        t = v.trajectory
+        skip = 0 if k == 0 else 1  # a part starts at rest where the one before ended
+        parts.append((t.times[skip:] + offset, t.positions[skip:], t.velocities[skip:],
+                      t.accelerations[skip:], t.tool_points[skip:], t.segments[skip:]))
+        offset += float(t.times[-1])
+    samples = JointSamples(*(np.concatenate(field) for field in zip(*parts)))
+    slowest = min(verdicts, key=lambda v: v.feed_rate)
+    limited = [v for v in verdicts if v.feed_limited]
+    message = (f'accepted at feed {feed:.6g} m/s' if not limited else
+               f'accepted: {limited[0].message.split(", ")[0].replace("accepted: ", "")}')
+    message += (f', {common["path_length"]:.6f} m in {samples.times[-1]:.3f} s, '
+                f'{len(samples.times)} setpoints, {moves} Z moves')
+    return Verdict(CommonCode.OK, message, feed_rate=slowest.feed_rate,
+                   feed_limited=bool(limited), limiting=limited[0].limiting if limited else '',
+                   peak_speed=max(v.peak_speed for v in verdicts), duration=float(offset),
+                   chord_error_max=max(v.chord_error_max for v in verdicts),
+                   trajectory=samples, **common)

@@ -139,9 +139,9 @@ def plan_joint_jog(guard, joints, velocity, timeout: float, speed_max: float) ->
 def _timed(guard, q0, step, velocity, violated) -> Verdict:
     cfg = guard.config
     distance = np.abs(step)
-    limits = (np.abs(velocity), np.asarray(cfg.max_joint_acceleration, dtype=float),
-              np.asarray(cfg.max_joint_jerk, dtype=float))
-    velocity_limit = np.minimum(limits[0], np.asarray(cfg.max_joint_velocity, dtype=float))
+    limits = (np.abs(velocity), np.asarray(cfg.max_joint_acceleration[:2], dtype=float),
+              np.asarray(cfg.max_joint_jerk[:2], dtype=float))
+    velocity_limit = np.minimum(limits[0], np.asarray(cfg.max_joint_velocity[:2], dtype=float))
     moving = distance > 0.0
     duration = 0.0
     for k, (factor, limit) in enumerate(zip(QUINTIC_PEAKS, (velocity_limit, *limits[1:]))):

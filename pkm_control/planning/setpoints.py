@@ -25,7 +25,8 @@ from typing import NamedTuple
 import numpy as np
 
 from pkm_control import kinematics as kin
-from pkm_control.interpolation import quintic_coefficients, quintic_extrema_pairs, segment_peaks
+from pkm_control.interpolation import (polynomial_range, quintic_coefficients, quintic_evaluate,
+                                       quintic_extrema_pairs, segment_peaks)
 from pkm_control.planning import kernels
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.config import MachineStep
@@ -103,8 +104,14 @@ class SetpointPlacer(MachineStep):
         self._mach = kernels.pack_machine(geometry, work_area,
                                                  kin.rail_directions(geometry))
 
-    def place(self, path, timed: TimedPath):
+    def place(self, path, timed: TimedPath, zp=None):
         """The setpoints of a timed path, refined (see the module docstring).
+
+        With the Z slide (``zp`` a :class:`~pkm_control.planning.zaxis.ZPath`)
+        the setpoints carry z as the third joint, and its quintic between
+        the knots is held to the same rules (:meth:`_z_check`): the chord
+        error is the 3D one, z stays in ``z_range`` and its peak rates
+        within the Z limits.
 
         :return: (:class:`~pkm_control.planning.verdict.JointSamples`, the
             largest chord error (m)).
@@ -135,6 +142,11 @@ class SetpointPlacer(MachineStep):
             check = self._chord_errors(path, timed, packed, offsets, times, fixed)
             err = check.error
             bad = (err > CHORD_MARGIN * tol) | check.outside | check.fast
+            if zp is not None:
+                z_knots, z_err, z_out, z_fast = self._z_check(path, timed, offsets, times,
+                                                              fixed, zp)
+                err = np.hypot(err, z_err)
+                bad |= (err > CHORD_MARGIN * tol) | z_out | z_fast
             if not bad.any():
                 break
             # Quintic Hermite error ~ dt^6: cut a failing interval into enough
@@ -172,9 +184,58 @@ class SetpointPlacer(MachineStep):
                               f'the trajectory needs more than max_setpoints '
                               f'{cfg.max_setpoints} setpoints')
         rates = check.rates  # the setpoints are those checked last
-        samples = JointSamples(times - times[0], rates.joints, rates.velocities,
-                               rates.accelerations, rates.points, path.poses[rates.pieces])
+        joints, vel, acc, points = (rates.joints, rates.velocities, rates.accelerations,
+                                    rates.points)
+        if zp is not None:
+            z, zv, za = z_knots
+            joints, vel, acc = (np.column_stack([a, b]) for a, b in
+                                ((joints, z), (vel, zv), (acc, za)))
+            points = np.column_stack([points, z])
+        samples = JointSamples(times - times[0], joints, vel, acc, points,
+                               path.poses[rates.pieces])
         return samples, chord_error
+
+    def _z_check(self, path, timed, offsets, times, fixed, zp):
+        """The Z slide at the setpoints and between them.
+
+        :return: ((z, z_dot, z_ddot) at the knots (N,) each, per interval:
+            the largest |z interpolated - z planned| at CHORD_FRACTIONS (m),
+            whether the quintic leaves z_range, whether its peak rates pass
+            the Z limits).
+        """
+        count = len(times) - 1
+        if zp.constant:  # z held: the quintic is that constant exactly
+            z = np.full(len(times), zp.coeffs[0, 0])
+            zero = np.zeros(len(times))
+            return (z, zero, zero.copy()), np.zeros(count), np.zeros(count, bool), \
+                np.zeros(count, bool)
+        z, zv, za = self._z_at(path, timed, offsets, times, fixed, zp)
+        zv[fixed] = 0.0
+        za[fixed] = 0.0
+        dt = times[1:] - times[:-1]
+        c = quintic_coefficients(dt, z[:-1], z[1:], zv[:-1], zv[1:], za[:-1], za[1:])
+        inner = times[:-1, None] + dt[:, None] * CHORD_FRACTIONS[None, :]
+        planned, _, _ = self._z_at(path, timed, offsets, inner.ravel(),
+                                   np.zeros(inner.size, dtype=bool), zp)
+        played, _, _, _ = quintic_evaluate(c[:, :, None], dt[:, None], CHORD_FRACTIONS[None, :])
+        err = np.abs(played - planned.reshape(inner.shape)).max(axis=1)
+        low, high, _, _ = polynomial_range(c)
+        z_min, z_max = self.config.z_range
+        outside = (low < z_min) | (high > z_max)
+        limits = np.array([getattr(self.config, name)[2] for name in JOINT_LIMITS])
+        peaks = segment_peaks(c[:, :, None], dt)[:, :, 0]
+        fast = ~(peaks <= limits[:, None] * (1.0 + RATE_ROUNDOFF)).all(axis=0)
+        return (z, zv, za), np.where(np.isfinite(err), err, np.inf), outside, fast
+
+    def _z_at(self, path, timed, offsets, times, fixed, zp):
+        """(z, z_dot, z_ddot) of the timed motion at absolute ``times`` (s)."""
+        zones = timed.zones
+        zone, local = self._zone_times(timed, offsets, times, fixed)
+        s, sd, sdd, _ = timed.profiles.state(zone, local)
+        u = zones.offsets[zone] + s
+        piece = path.piece_at(u, zones.first[zone], zones.last[zone])
+        z, d1, d2 = zp.at(piece, u - path.offsets[piece])
+        return z, d1 * sd, d2 * sd * sd + d1 * sdd
 
     @staticmethod
     def _zone_times(timed, offsets, times, fixed):
@@ -242,7 +303,7 @@ class SetpointPlacer(MachineStep):
         geom = self.geometry
         span = geom.joint_range
         range_tol = kin.JOINT_RANGE_TOLERANCE * min(span, geom.strut_length)
-        limits = np.array([getattr(self.config, name) for name in JOINT_LIMITS])
+        limits = np.array([getattr(self.config, name)[:2] for name in JOINT_LIMITS])
         legs = np.concatenate([kin.rail_directions(geom).ravel(),
                                [geom.base_length, geom.strut_length, geom.assembly_mode]])
         err = np.empty(len(first))

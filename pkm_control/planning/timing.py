@@ -35,6 +35,7 @@ from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.config import MachineStep
 from pkm_control.planning.profiles import PathProfiles, ProfileMaker, TimingError, Zones, \
     plan_zones
+from pkm_control.planning.zaxis import Z_LIMIT_BASE, z_caps_and_scales
 
 __all__ = ['LIMIT_MARGIN', 'TIMING_ROUNDS', 'KAPPA_MARGIN', 'JOINT_LIMITS', 'PieceGeometry',
            'JointRates', 'GRID_CHANGE', 'zone_geometry', 'path_derivatives_at', 'joint_rates',
@@ -309,7 +310,8 @@ class TimedPath(NamedTuple):
     profiles: PathProfiles
     caps: np.ndarray    # per piece, the speed cap before slowing (m/s)
     scale: np.ndarray   # per piece, the time scaling the joint limits needed (>= 1)
-    limit: np.ndarray   # per piece, which limit decided it (JOINT_LIMITS index * 2 + joint)
+    limit: np.ndarray   # per piece, which limit decided it (JOINT_LIMITS index * 2 + slider,
+    #                     Z_LIMIT_BASE + JOINT_LIMITS index for the Z slide)
 
 
 class TimingSummary(NamedTuple):
@@ -401,13 +403,19 @@ class Timer(MachineStep):
                                   factors, speeds)
         return blends, factors, speeds
 
-    def time(self, path, feed) -> TimedPath:
+    def time(self, path, feed, zp=None) -> TimedPath:
         """Zones and profiles of ``path`` at ``feed`` (m/s) within every limit.
 
+        :param zp: The Z slide along the path (:class:`~pkm_control.planning.zaxis.ZPath`),
+            or None without one: the feed is then the 3D tool speed and the
+            pieces start from the time scaling the Z limits need
+            (:func:`~pkm_control.planning.zaxis.z_caps_and_scales`); the
+            sliders' rates are checked as without Z.
         :raises TimingError: TIMING_FAILED when Ruckig or the joint rates fail.
         """
         cfg = self.config
-        limits = np.array([getattr(cfg, name) for name in JOINT_LIMITS])  # (limit, joint)
+        # (limit, slider): the planar kernels check the two sliders.
+        limits = np.array([getattr(cfg, name)[:2] for name in JOINT_LIMITS])
         blend = path.kind == BLEND
         with np.errstate(divide='ignore'):
             curve_cap = np.sqrt(cfg.max_tool_acceleration
@@ -415,6 +423,10 @@ class Timer(MachineStep):
         caps = np.where(blend, np.minimum(feed, curve_cap), feed)
         scale = np.ones(path.count)   # time scaling per piece for the joint limits
         limit = np.zeros(path.count, dtype=np.int64)
+        if zp is not None and not zp.constant:
+            caps, z_scale, z_which = z_caps_and_scales(zp, caps, feed, cfg)
+            scale = z_scale
+            limit = np.where(z_which >= 0, Z_LIMIT_BASE + z_which, 0).astype(np.int64)
         spans = np.concatenate([[0], np.cumsum(path.stop[:-1])])
         tiny = MIN_SEGMENT * self.geometry.strut_length
         factors = self._blend_factors(path, limits)
@@ -459,10 +471,15 @@ class Timer(MachineStep):
         peak_speed = float(timed.profiles.speed_range()[1].max())
         if slowed.any():
             k = int(np.argmax(scale))
-            which, joint = divmod(int(limit[k]), 2)
+            if limit[k] >= Z_LIMIT_BASE:
+                which, joint = int(limit[k]) - Z_LIMIT_BASE, 2
+                axis = 'the Z slide'
+            else:
+                which, joint = divmod(int(limit[k]), 2)
+                axis = f'slider {joint + 1}'
             name = JOINT_LIMITS[which]
             limiting = f'{name}[{joint}]'
-            message = (f'accepted: feed limited by {name} of slider {joint + 1} to '
+            message = (f'accepted: feed limited by {name} of {axis} to '
                        f'{feed_used:.6g} m/s on segment {path.poses[k]} (requested '
                        f'{feed:.6g} m/s; {_distinct(path.poses[slowed])} of '
                        f'{_distinct(path.poses)} segments slowed)')
