@@ -113,7 +113,9 @@ def test_missing_coordinate():
     assert 'pose' in verdict.reason
     assert guard.plan_target([0.3, 0.3], None).code == GuardCode.MISSING_COORDINATE
     assert guard.plan_target([0.3], [0.2, 0.2]).code == GuardCode.MISSING_COORDINATE
-    assert guard.plan_path([0.3, 0.3], [[0.1, 0.1, 0.0]]).code == GuardCode.MISSING_COORDINATE
+    # (x, y, z) is a pose (z = 0 on this machine without Z); four coordinates are not.
+    assert guard.plan_path([0.3, 0.3], [[0.1, 0.1, 0.0, 0.0]]).code == \
+        GuardCode.MISSING_COORDINATE
 
 
 def test_non_finite_pose_names_the_pose():
@@ -199,10 +201,17 @@ def test_config_errors_name_the_field_and_bound():
 
 def test_config_fields_are_the_parameter_table():
     fields = [f.name for f in dataclasses.fields(GuardConfig)]
-    assert fields == [spec.name for spec in GUARD_PARAMETERS]
-    defaults = GuardConfig()
+    # z_range is the machine's row (a machine with the Z slide), not the guard's.
+    assert fields == [spec.name for spec in GUARD_PARAMETERS] + ['z_range']
+    planar, with_z = GuardConfig(), GuardConfig(z_range=(-0.1, 0.1))
     for spec in GUARD_PARAMETERS:
-        assert getattr(defaults, spec.name) == spec.default and spec.description
+        assert spec.description
+        if spec.name.startswith('max_joint_'):
+            # One entry per joint: the sliders' without Z, all three with it.
+            assert getattr(planar, spec.name) == tuple(spec.default[:2])
+            assert getattr(with_z, spec.name) == tuple(spec.default) and len(spec.default) == 3
+        else:
+            assert getattr(planar, spec.name) == spec.default == getattr(with_z, spec.name)
 
 
 # -------------------------------------------------------------- sample codes

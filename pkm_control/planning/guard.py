@@ -45,6 +45,7 @@ from typing import Optional
 import numpy as np
 
 from pkm_control.contract import GuardRequest
+from pkm_control.kinematics import JOINT_RANGE_TOLERANCE
 from pkm_control.outcome import CommonCode
 from pkm_control.planning import geometry_kernels
 from pkm_control.planning.blending import blend_polyline
@@ -383,7 +384,8 @@ class Guard:
     def _z_range_of(self, path, zp, request, feed, common) -> Optional[Verdict]:
         """OUTSIDE_Z_RANGE when z on a piece (a blend's quintic) leaves z_range."""
         z_min, z_max = self.config.z_range
-        bad = np.flatnonzero((zp.low < z_min) | (zp.high > z_max))
+        tol = JOINT_RANGE_TOLERANCE * (z_max - z_min)  # round-off, as in the setpoints
+        bad = np.flatnonzero((zp.low < z_min - tol) | (zp.high > z_max + tol))
         if not len(bad):
             return None
         k = int(bad[0])

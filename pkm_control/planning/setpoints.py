@@ -221,7 +221,10 @@ class SetpointPlacer(MachineStep):
         err = np.abs(played - planned.reshape(inner.shape)).max(axis=1)
         low, high, _, _ = polynomial_range(c)
         z_min, z_max = self.config.z_range
-        outside = (low < z_min) | (high > z_max)
+        # As for the sliders: a value within the round-off tolerance of an
+        # end is on it (a motion that ends on z_min approaches it from above).
+        tol = kin.JOINT_RANGE_TOLERANCE * (z_max - z_min)
+        outside = (low < z_min - tol) | (high > z_max + tol)
         limits = np.array([getattr(self.config, name)[2] for name in JOINT_LIMITS])
         peaks = segment_peaks(c[:, :, None], dt)[:, :, 0]
         fast = ~(peaks <= limits[:, None] * (1.0 + RATE_ROUNDOFF)).all(axis=0)
