@@ -9,12 +9,16 @@
 # node's entry only in that node's section.
 /**:
   ros__parameters:
-    joint_names: [rho1, rho2]
-    # Per-slider limits shared by the IK node (feed limiting) and the
-    # trajectory node (Ruckig); m/s, m/s^2, m/s^3.
-    max_joint_velocity: [0.5, 0.5]
-    max_joint_acceleration: [2.0, 2.0]
-    max_joint_jerk: [20.0, 20.0]
+    # The two sliders, then the Z slide (a serial axis: its position is the
+    # tool z in the workpiece frame). A machine without Z names two joints and
+    # gives every per-joint array two entries (config/orthoglide_2axis.yaml).
+    joint_names: [rho1, rho2, z]
+    z_range: [-0.1, 0.1]         # m, stroke [z_min, z_max] of the Z slide
+    # Per-joint limits (slider 1, slider 2, Z slide) shared by the IK node
+    # (feed limiting) and the trajectory node (Ruckig); m/s, m/s^2, m/s^3.
+    max_joint_velocity: [0.5, 0.5, 0.25]
+    max_joint_acceleration: [2.0, 2.0, 2.0]
+    max_joint_jerk: [20.0, 20.0, 20.0]
 
 /**/ik_node:
   ros__parameters:

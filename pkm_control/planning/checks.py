@@ -95,7 +95,9 @@ def check_input(vertices, feed, request=GuardRequest.TOOL_PATH) -> Optional[Verd
 
 
 def check_start(start, feed, request):
-    """The start (2,) or (3,) in {w} (m) as an array, or a rejection (MISSING_COORDINATE, NON_FINITE).
+    """The start (2,) or (3,) in {w} (m) as an array, or a rejection.
+
+    MISSING_COORDINATE or NON_FINITE.
 
     :return: (start, None) or (None, Verdict).
     """

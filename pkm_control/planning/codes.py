@@ -44,8 +44,9 @@ class GuardCode(CodeEnum):
                                           'is outside z_range [z_min, z_max] of the Z slide')
     Z_NOT_AVAILABLE = 'Z_NOT_AVAILABLE', ('a z other than 0 asked of a machine without the Z '
                                           'slide (joint_names has two names)')
-    UNSUPPORTED_JOG_AXIS = 'UNSUPPORTED_JOG_AXIS', ('a jog asks for motion this 2-axis machine '
-                                                    'does not have (linear.z or angular not 0)')
+    UNSUPPORTED_JOG_AXIS = 'UNSUPPORTED_JOG_AXIS', ('a tool jog asks for motion it does not have '
+                                                    '(linear.z or angular not 0: the Z slide '
+                                                    'jogs on jog_joints)')
     JOG_WORSENS = 'JOG_WORSENS', ('a joint jog from a position that violates a bound does not '
                                   'improve that bound (the reason names it)')
     TIMING_FAILED = 'TIMING_FAILED', 'Ruckig or the setpoint refinement failed (reason says how)'

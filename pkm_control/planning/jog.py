@@ -132,8 +132,10 @@ def plan_jog(guard, start, joints, vector, settings: JogSettings, request: str) 
     """Check and time one jog through ``guard.plan``; the verdict.
 
     :param guard: The :class:`~pkm_control.planning.Guard`.
-    :param start: Current tool point (2,) in {w} (m), from the measured sliders.
-    :param joints: The measured sliders (2,) (m) the start comes from: a stop holds them.
+    :param start: Current tool point (2,) in {w} (m), from the measured sliders; (3,)
+        with the Z slide, whose z the jog holds.
+    :param joints: The measured joints (2,) or (3,) (m) the start comes from: a stop
+        holds them.
     :param vector: The velocity (m/s, ``request`` 'jog') or the displacement
         (m, 'jog_increment'), (2,) in {w}.
     :param request: A :class:`~pkm_control.contract.GuardRequest` jog value.
@@ -143,12 +145,15 @@ def plan_jog(guard, start, joints, vector, settings: JogSettings, request: str) 
         running jog by it, braking with its jerk-limited join, and is idle
         (ready for the next command, no ~/reset) once it lands.
     """
-    move = _move(guard, start, vector, settings, request)
+    start = np.asarray(start, dtype=float)
+    # Jogs move x and y; on a machine with the Z slide z holds (start (3,)).
+    move = _move(guard, start[:2], vector, settings, request)
     if move.rejection is not None:
         return move.rejection
     if move.target is None:
         return _stop(guard, start, joints, request)
-    verdict = guard.plan(start, [move.target], move.feed, request=request)
+    verdict = guard.plan(start, [np.append(move.target, start[2:])], move.feed,
+                         request=request)
     return _noted(verdict, move.note)
 
 
@@ -167,7 +172,7 @@ def _noted(verdict: Verdict, note: str) -> Verdict:
 def _stop(guard, start, joints, request: str) -> Verdict:
     joints = np.asarray(joints, dtype=float)
     state = guard.tool_state(joints)
-    rest = np.zeros((2, 2))
+    rest = np.zeros((2, len(joints)))
     trajectory = JointSamples(np.array([0.0, MIN_SETPOINT_STEP]), np.array([joints, joints]),
                               rest, rest.copy(), np.array([start, start], dtype=float),
                               np.zeros(2, dtype=np.int64))

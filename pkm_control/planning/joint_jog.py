@@ -45,6 +45,7 @@ BOUND_CODES = {
     'serial_margin': GuardCode.NEAR_SERIAL_SINGULARITY,
     'joint range rho1': GuardCode.JOG_WORSENS,
     'joint range rho2': GuardCode.JOG_WORSENS,
+    'z_range': GuardCode.OUTSIDE_Z_RANGE,
 }
 # A violation that changes by less than this (m or dimensionless) does not count as worse.
 TOLERANCE = 1e-12
@@ -65,7 +66,7 @@ def bound_violations(guard, joints) -> _Samples:
     cfg, area = guard.config, guard.work_area
     span = guard.geometry.joint_range
     states = [guard.tool_state(q) for q in np.asarray(joints, dtype=float)]
-    points = np.array([s.point for s in states])
+    points = np.array([s.point for s in states])  # xy: the work area is planar
     outside = np.maximum.reduce([-points[:, 0], points[:, 0] - area.width, -points[:, 1],
                                  points[:, 1] - area.height])
     joints = np.asarray(joints, dtype=float)
@@ -79,6 +80,9 @@ def bound_violations(guard, joints) -> _Samples:
         'joint range rho1': np.maximum(-joints[:, 0], joints[:, 0] - span),
         'joint range rho2': np.maximum(-joints[:, 1], joints[:, 1] - span),
     }
+    if joints.shape[1] == 3 and cfg.z_range is not None:
+        z_min, z_max = cfg.z_range
+        violations['z_range'] = np.maximum(z_min - joints[:, 2], joints[:, 2] - z_max)
     return _Samples(violations, np.isfinite(points).all(axis=1))
 
 
@@ -139,9 +143,10 @@ def plan_joint_jog(guard, joints, velocity, timeout: float, speed_max: float) ->
 def _timed(guard, q0, step, velocity, violated) -> Verdict:
     cfg = guard.config
     distance = np.abs(step)
-    limits = (np.abs(velocity), np.asarray(cfg.max_joint_acceleration[:2], dtype=float),
-              np.asarray(cfg.max_joint_jerk[:2], dtype=float))
-    velocity_limit = np.minimum(limits[0], np.asarray(cfg.max_joint_velocity[:2], dtype=float))
+    n = len(q0)  # the joints: the sliders, and the Z slide if the machine has one
+    limits = (np.abs(velocity), np.asarray(cfg.max_joint_acceleration[:n], dtype=float),
+              np.asarray(cfg.max_joint_jerk[:n], dtype=float))
+    velocity_limit = np.minimum(limits[0], np.asarray(cfg.max_joint_velocity[:n], dtype=float))
     moving = distance > 0.0
     duration = 0.0
     for k, (factor, limit) in enumerate(zip(QUINTIC_PEAKS, (velocity_limit, *limits[1:]))):
@@ -149,8 +154,8 @@ def _timed(guard, q0, step, velocity, violated) -> Verdict:
             (factor * distance[moving] / limit[moving]) ** (1.0 / (k + 1)))))
     duration = math.ceil(duration / TIME_QUANTUM) * TIME_QUANTUM
     q1 = q0 + step
-    rest = np.zeros((2, 2))
-    points = np.array([guard.tool_state(q).point for q in (q0, q1)])
+    rest = np.zeros((2, n))
+    points = np.array([guard.tool_state(q).point_3d for q in (q0, q1)])
     trajectory = JointSamples(np.array([0.0, duration]), np.array([q0, q1]), rest, rest.copy(),
                               points, np.zeros(2, dtype=np.int64))
     what = ('the start violates ' + '; '.join(violated) + ': this direction improves it'

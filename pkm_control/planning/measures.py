@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
+from typing import Optional, NamedTuple
 
 import numpy as np
 
@@ -96,18 +96,26 @@ class ToolState:
     parallel_distance: float
     serial_distance: float
     in_work_area: bool
+    z: Optional[float] = None  # the Z slide (m, = tool z in {w}); None on a machine without
+
+    @property
+    def point_3d(self) -> np.ndarray:
+        """The tool point (x, y[, z]) in {w} (m): with z when the machine has the Z slide."""
+        return self.point if self.z is None else np.append(self.point, self.z)
 
 
 def tool_state(geometry, work_area, joints) -> ToolState:
-    """The :class:`ToolState` at slider positions ``joints`` (2,) (m)."""
-    joints = np.asarray(joints, dtype=float).reshape(2)
+    """The :class:`ToolState` at joint positions ``joints`` (2,) or, with Z, (3,) (m)."""
+    joints = np.asarray(joints, dtype=float).reshape(-1)
+    z = float(joints[2]) if len(joints) == 3 else None
+    joints = joints[:2]
     point_b, status = kin.direct_kinematics(geometry, joints)
     nan = math.nan
     if status not in (PointStatus.OK, PointStatus.OUTSIDE_JOINT_RANGE):
         return ToolState(int(status), np.full(2, nan), np.full(2, nan), nan, nan, nan, nan,
-                         False)
+                         False, z)
     ev = kin.evaluate(geometry, point_b[None, :])
     point_w = work_area.to_workpiece(point_b)
     return ToolState(int(status), point_w, point_b, float(ev.lambda1[0]), float(ev.lambda2[0]),
                      float(ev.parallel_distance[0]), float(ev.serial_distance[0]),
-                     bool(work_area.contains(point_w[None, :])[0]))
+                     bool(work_area.contains(point_w[None, :])[0]), z)

@@ -104,12 +104,12 @@ def forced_stops(slopes) -> np.ndarray:
 
 
 def _z_on(seg_starts, seg_z, slopes, k, points):
-    """z (m) of xy ``points`` (M, 2) on segments ``k`` of the programmed run."""
+    """The z (m) of xy ``points`` (M, 2) on segments ``k`` of the programmed run."""
     return seg_z[k] + slopes[k] * np.hypot(*(points - seg_starts[k]).T)
 
 
 def z_path(path, seg_starts, seg_poses, seg_z, slopes) -> ZPath:
-    """z on every piece of ``path`` (a planar run's executed path).
+    """The z on every piece of ``path`` (a planar run's executed path).
 
     :param seg_starts: The run's programmed segments' xy starts (n, 2) ({w}, m).
     :param seg_poses: Their end poses (n,), ascending (``path.poses`` refer to them).

@@ -12,6 +12,7 @@ import math
 import os
 import sys
 import time
+from typing import Optional
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.callback_groups import CallbackGroup
@@ -21,14 +22,16 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from pkm_control.kinematics import Geometry, GeometryError
 from pkm_control.machine import GEOMETRY_PARAMETERS as GEOMETRY_SPECS
 from pkm_control.machine import MACHINE_PARAMETERS, MODE_PARAMETERS as MODE_SPECS
-from pkm_control.machine import Machine, machine_for_geometry, preset_machine
-from pkm_control.params import Kind, ParamSpec, ParameterError, spec_table
+from pkm_control.machine import (JOINT_LIMIT_NAMES, Z_RANGE, Machine, check_axes, has_z,
+                                  machine_for_geometry, preset_machine)
+from pkm_control.params import Kind, ParamSpec, spec_table
 
 __all__ = [
     'STATUS_QOS', 'STREAM_QOS', 'COMMAND_QOS', 'SETPOINT_QOS', 'GEOMETRY_PARAMETERS',
     'MACHINE_TABLE',
     'descriptor', 'declare_spec', 'declare_specs', 'parameter_refusal', 'declare_machine',
-    'declare_joint_names', 'config_file', 'machine_params', 'param_value', 'run_node',
+    'declare_joint_names', 'declare_z_range', 'check_joint_limits', 'config_file',
+    'machine_params', 'param_value', 'run_node',
     'freeze_heap', 'PolledSubscription',
 ]
 
@@ -259,15 +262,38 @@ def declare_machine(node, read_only: bool = True) -> Machine:
 
 
 def declare_joint_names(node) -> list:
-    """Declare ``joint_names`` (two distinct slider names, as in JointState messages).
+    """Declare ``joint_names``: the two sliders, then the Z slide if the machine has one.
+
+    Distinct names as in JointState messages; n = len(joint_names) is the
+    number of joints every joint array carries.
 
     :raises ParameterError: naming the parameter and the bound.
     """
-    spec = MACHINE_TABLE['joint_names']
-    names = list(declare_spec(node, spec))
-    if len(set(names)) != len(names) or not all(names):
-        raise ParameterError(spec.name, f'must be two distinct names, got {names!r}')
+    names = list(declare_spec(node, MACHINE_TABLE['joint_names']))
+    check_axes(names)
     return names
+
+
+def declare_z_range(node, joint_names) -> Optional[tuple]:
+    """Declare ``z_range`` (m); the stroke (z_min, z_max) with the Z slide, else None.
+
+    Declared on every machine (a machine file may set it either way); used
+    only when ``joint_names`` has the Z slide.
+
+    :raises ParameterError: naming z_range when z_min is not below z_max.
+    """
+    z_range = tuple(declare_spec(node, MACHINE_TABLE[Z_RANGE]))
+    check_axes(joint_names, z_range=z_range)
+    return z_range if has_z(joint_names) else None
+
+
+def check_joint_limits(joint_names, values) -> None:
+    """The joint limits in ``values`` (name -> value) have one entry per joint.
+
+    :raises ParameterError: naming the limit and the count.
+    """
+    check_axes(joint_names, {name: values[name] for name in JOINT_LIMIT_NAMES
+                             if name in values})
 
 
 def config_file(name: str) -> str:

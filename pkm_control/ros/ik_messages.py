@@ -33,10 +33,10 @@ __all__ = ['Request', 'target_request', 'jog_request', 'jog_increment_request',
 
 
 class Request(NamedTuple):
-    """A target or path as plain values: (x, y) per pose (m) and each pose's frame_id."""
+    """A target or path as plain values: (x, y, z) per pose (m) and each pose's frame_id."""
 
     kind: str                      # a GuardRequest value
-    points: object                 # a list of (x, y), or an (N, 2) array
+    points: object                 # a list of (x, y, z), or an (N, 3) array
     frames: list
     rejection: Optional[Verdict]   # set when the message itself is refused
     # A jog's velocity (m/s) or displacement (m) (x, y) in frames[0]; None for a target or path.
@@ -65,7 +65,8 @@ def target_request(msg) -> Request:
         return Request(GuardRequest.TOOL_TARGET, [], [], Verdict(
             CommonCode.NON_FINITE, f'target: z = {point.z!r} is not finite',
             request=GuardRequest.TOOL_TARGET, segment=0))
-    return Request(GuardRequest.TOOL_TARGET, [(point.x, point.y)], [msg.header.frame_id], None)
+    return Request(GuardRequest.TOOL_TARGET, [(point.x, point.y, point.z)],
+                   [msg.header.frame_id], None)
 
 
 def _jog(kind: str, values: dict, frame: str, unit: str) -> Request:
@@ -79,8 +80,9 @@ def _jog(kind: str, values: dict, frame: str, unit: str) -> Request:
         if value != 0.0:
             return Request(kind, [], [frame], Verdict(
                 GuardCode.UNSUPPORTED_JOG_AXIS,
-                f'{kind} refused: {name} = {value!r} {unit}: this 2-axis machine jogs x and y '
-                f'only ({", ".join(list(values)[2:])} must be 0)', request=kind))
+                f'{kind} refused: {name} = {value!r} {unit}: the tool jogs x and y only '
+                f'({", ".join(list(values)[2:])} must be 0; the Z slide jogs on jog_joints)',
+                request=kind))
     x, y = list(values.values())[:2]
     return Request(kind, [], [frame], None, (x, y))
 
@@ -134,7 +136,7 @@ def path_request(msg) -> Request:
     points, frames = [], []
     for pose in msg.poses:
         position = pose.pose.position
-        points.append((position.x, position.y))
+        points.append((position.x, position.y, position.z))
         frames.append(pose.header.frame_id or msg.header.frame_id)
     return Request(GuardRequest.TOOL_PATH, points, frames or [msg.header.frame_id], None)
 
@@ -169,7 +171,7 @@ def path_request_from_cdr(data: bytes) -> Request:
 
 
 def _uniform_poses(data):
-    """(header frame_id, points (N, 2), frames) of a CDR Path at a constant stride, or None."""
+    """(header frame_id, points (N, 3), frames) of a CDR Path at a constant stride, or None."""
     if len(data) < _CDR_HEADER + 16 or data[:2] != _CDR_LE:
         return None
 
@@ -188,7 +190,7 @@ def _uniform_poses(data):
     count = u32(offset)
     first = offset + 4
     if count == 0:
-        return header_frame, np.empty((0, 2)), [header_frame]
+        return header_frame, np.empty((0, 3)), [header_frame]
     if first + 12 > body:
         return None
     length = u32(first + 8)
@@ -201,14 +203,14 @@ def _uniform_poses(data):
     if not 0 <= body - end < 8:
         return None
     rest = count - 1
-    points = np.empty((count, 2))
-    points[0] = np.frombuffer(data, '<f8', 2, _CDR_HEADER + first_position)
+    points = np.empty((count, 3))
+    points[0] = np.frombuffer(data, '<f8', 3, _CDR_HEADER + first_position)
     frames = [text(first + 12, length) or header_frame]
     if rest:
         lengths = np.ndarray((rest,), '<u4', data, _CDR_HEADER + first_end + 8, (stride,))
         if (lengths != length).any():
             return None
-        points[1:] = np.ndarray((rest, 2), '<f8', data, _CDR_HEADER + first_end + position,
+        points[1:] = np.ndarray((rest, 3), '<f8', data, _CDR_HEADER + first_end + position,
                                 (stride, 8))
     if length <= 1:
         return header_frame, points, frames * count
@@ -277,6 +279,7 @@ def tool_state_messages(state, stamp, frame_id: str):
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
     msg.point.x, msg.point.y = float(state.point[0]), float(state.point[1])
+    msg.point.z = 0.0 if state.z is None else float(state.z)  # the Z slide (identity)
     metrics = Float64MultiArray()
     metrics.layout.dim = [MultiArrayDimension(label=ToolStateMetrics.LABEL, size=4, stride=4)]
     data = [0.0] * 4

@@ -127,13 +127,15 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pkm_control.contract import (ENDING_STATES, GuardRequest, GuardVerdict, IkDiagnosticsKey,
                                    Service, Topic, TrajectoryKey)
+from pkm_control.machine import describe_z
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
 from pkm_control.planning.jog import JogSettings, covered_renewal, plan_jog
 from pkm_control.planning.joint_jog import plan_joint_jog
 from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
-                                    declare_joint_names, declare_machine, run_node)
+                                    declare_joint_names, declare_machine, declare_z_range,
+                                    run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
                                          jog_increment_request, jog_request,
                                          joint_jog_request,
@@ -232,14 +234,16 @@ def _plan(request, context: PlanContext) -> tuple:
                            request=kind), None
     if request.vector is not None:
         return _plan_jog(request, context)
-    points = np.array(request.points, dtype=float).reshape(-1, 2)
+    points = np.array(request.points, dtype=float)
+    points = points.reshape(-1, points.shape[-1] if points.ndim == 2 else 3)
     verdict = guard.check_input(points, request=kind)
     if verdict is not None:
         return verdict, None
     in_base = np.array([frame == context.base_frame and frame != context.workpiece_frame
                         for frame in frames], dtype=bool)[:len(points)]
     if in_base.any():
-        points[in_base] = machine.work_area.to_workpiece(points[in_base])
+        # {b} and {w} share the z axis: only x, y change frame.
+        points[in_base, :2] = machine.work_area.to_workpiece(points[in_base, :2])
     start, rejection = _measured_start(kind, context)
     if rejection is not None:
         return rejection, None
@@ -285,7 +289,7 @@ def _plan_joint_jog(velocity, context: PlanContext) -> tuple:
 
 
 def _measured_start(kind: str, context: PlanContext) -> tuple:
-    """(start (2,) in {w} (m), None) from the feedback, or (None, the refusal)."""
+    """(start (2,), or (3,) with Z, in {w} (m), None) from the feedback, or (None, the refusal)."""
     feedback = context.feedback
     if feedback is None or feedback[0] > context.feedback_timeout:
         what = ('no joint_states with joints ' + ', '.join(context.joint_names)
@@ -310,19 +314,26 @@ def start_point(guard: Guard, joints, tolerance: float):
     that stopped on the boundary (a work area corner) a hair outside;
     without the snap it could never leave.  A start farther out goes to
     the guard as it is, which rejects it at sample 0 naming the bound.
-    NaN if there is no DK solution.
+    NaN if there is no DK solution.  With the Z slide (joints (3,)) the
+    start is (x, y, z), z snapped into z_range likewise.
     """
     machine = guard.machine
     span = machine.geometry.joint_range
-    joints = np.asarray(joints, dtype=float)
-    if (joints >= -tolerance).all() and (joints <= span + tolerance).all():
-        joints = np.clip(joints, 0.0, span)
-    point = guard.tool_state(joints).point
+    joints = np.array(joints, dtype=float)
+    sliders = joints[:2]
+    if (sliders >= -tolerance).all() and (sliders <= span + tolerance).all():
+        joints[:2] = np.clip(sliders, 0.0, span)
+    z_range = guard.config.z_range
+    if len(joints) == 3 and z_range is not None and \
+            z_range[0] - tolerance <= joints[2] <= z_range[1] + tolerance:
+        joints[2] = min(max(joints[2], z_range[0]), z_range[1])
+    state = guard.tool_state(joints)
+    point = state.point
     area = machine.work_area
     snapped = np.clip(point, 0.0, [area.width, area.height])
     if np.isfinite(point).all() and math.dist(point, snapped) <= tolerance:
         point = snapped
-    return point
+    return point if state.z is None else np.append(point, state.z)
 
 
 class IkNode(Node):
@@ -332,7 +343,8 @@ class IkNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.machine = declare_machine(self, read_only=False)
         self.joint_names = declare_joint_names(self)
-        self.guard = Guard(self.machine, declare_guard(self, self.machine))
+        self.z_range = declare_z_range(self, self.joint_names)
+        self.guard = Guard(self.machine, declare_guard(self, self.machine, self.z_range))
         values = declare_node_parameters(self)
         self.workpiece_frame = values['workpiece_frame']
         self.base_frame = values['base_frame']
@@ -412,7 +424,8 @@ class IkNode(Node):
         self.guard.warm_up()
         warm_up_time = time.perf_counter() - warm_up_began
         log = self.get_logger()
-        log.info(f'machine {self.machine.describe()}')
+        log.info(f'machine {self.machine.describe()}; '
+                 f'{describe_z(self.joint_names, self.z_range)}')
         cfg = self.guard.config
         blending = (f'corners blended within {cfg.blend_tolerance:g} m up to '
                     f'{math.degrees(cfg.blend_max_angle):.4g} deg' if cfg.blend_tolerance > 0.0
@@ -645,13 +658,14 @@ class IkNode(Node):
                                        reason=f'{", ".join(relevant)}: refused because '
                                               f'{self._busy_reason()}')
         try:
-            candidate(self, self.machine, parameters)
+            candidate(self, self.machine, parameters, z_range=self.z_range)
         except ValueError as error:  # ParameterError and GeometryError are ValueErrors
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, parameters):
-        machine, config, values = candidate(self, self.machine, [], rebuild=True)
+        machine, config, values = candidate(self, self.machine, [], rebuild=True,
+                                            z_range=self.z_range)
         self.feedback_timeout = values['feedback_timeout']
         self.start_tolerance = values['start_tolerance']
         self.window_values = {name: values[name] for name in WINDOW_PARAMETERS}

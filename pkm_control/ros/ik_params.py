@@ -68,15 +68,17 @@ GATED_PARAMETERS = frozenset(
     + list(GEOMETRY_PARAMETERS) + list(MODE_PARAMETERS))
 
 
-def declare_guard(node, machine) -> GuardConfig:
+def declare_guard(node, machine, z_range=None) -> GuardConfig:
     """Declare the guard's parameters (lambda bounds from ``machine``); its config.
 
-    :raises ParameterError: naming a parameter out of its bound, or the
-        lambda bounds in the wrong order.
+    :param z_range: The Z slide's stroke (m) on a machine with one, else None
+        (:func:`~pkm_control.ros.common.declare_z_range`).
+    :raises ParameterError: naming a parameter out of its bound, the lambda
+        bounds in the wrong order, or a joint limit without one entry per joint.
     """
     values = declare_specs(node, GUARD_PARAMETERS, {'lambda_min': machine.lambda_min,
                                                     'lambda_max': machine.lambda_max})
-    return GuardConfig(**values)
+    return GuardConfig(**values, z_range=z_range)
 
 
 def declare_node_parameters(node) -> dict:
@@ -92,13 +94,14 @@ class Candidate(NamedTuple):
     values: dict      # IK_NODE_PARAMETERS that may change at run time: name -> value
 
 
-def candidate(node, machine, parameters, rebuild=False) -> Candidate:
+def candidate(node, machine, parameters, rebuild=False, z_range=None) -> Candidate:
     """The machine, guard config and node values after ``parameters`` (rclpy Parameters).
 
     :param machine: The node's current :class:`~pkm_control.machine.Machine`
         (its work area stays: the workpiece does not move).
     :param rebuild: Rebuild the geometry from the parameters even if none
         of them is in ``parameters`` (after a change).
+    :param z_range: The machine's Z stroke (read-only), None without Z.
     :raises ValueError: (ParameterError, GeometryError) naming the
         parameter and the bound.
     """
@@ -107,7 +110,8 @@ def candidate(node, machine, parameters, rebuild=False) -> Candidate:
     def value(name):
         return changed[name] if name in changed else node.get_parameter(name).value
 
-    config = GuardConfig(**{spec.name: value(spec.name) for spec in GUARD_PARAMETERS})
+    config = GuardConfig(**{spec.name: value(spec.name) for spec in GUARD_PARAMETERS},
+                         z_range=z_range)
     values = {spec.name: spec.check(value(spec.name)) for spec in IK_NODE_PARAMETERS
               if spec.runtime}
     geometry_names = [n for n in changed if n in GEOMETRY_PARAMETERS or n in MODE_PARAMETERS]
