@@ -36,12 +36,16 @@ MACHINE = preset_machine('orthoglide')
 AREA = MACHINE.work_area
 CENTRE_W = np.array([AREA.width / 2, AREA.height / 2])
 JOINTS, _ = kin.inverse_kinematics(MACHINE.geometry, AREA.to_base(CENTRE_W))
+# The presets have the Z slide (config/common.yaml): the fake feedback holds it here.
+Z0 = -0.01
+JOINTS3 = np.append(JOINTS, Z0)
 
 
-def ik_of(point_w):
+def ik_of(point_w, z=Z0):
+    """The three joints at ``point_w`` (x, y) in {w} and tool z ``z`` (the Z slide)."""
     joints, status = kin.inverse_kinematics(MACHINE.geometry, AREA.to_base(point_w))
     assert status == kin.PointStatus.OK
-    return joints
+    return np.append(joints, z)
 
 
 class Rig:
@@ -74,7 +78,7 @@ class Rig:
     def _feed(self):
         if self.feeding:
             joints = self.joints
-            msg = JointState(name=['rho2', 'rho1'], position=[joints[1], joints[0]])
+            msg = JointState(name=['rho2', 'z', 'rho1'], position=[joints[1], Z0, joints[0]])
             msg.header.stamp = self.client.node.get_clock().now().to_msg()
             self.joint_pub.publish(msg)
 
@@ -97,18 +101,21 @@ class Rig:
         assert wait_for(lambda: find() is not None, TIMEOUT), self.process.output()
         return find()
 
-    def send_target(self, x, y, frame=''):
+    def send_target(self, x, y, frame='', z=Z0):
         msg = PointStamped()
         msg.header.frame_id = frame
-        msg.point.x, msg.point.y = float(x), float(y)
+        msg.point.x, msg.point.y, msg.point.z = float(x), float(y), float(z)
         self.target_pub.publish(msg)
 
     def send_path(self, points, frame=''):
+        """A Path of (x, y) poses at z = Z0, or of (x, y, z) poses."""
         msg = Path()
         msg.header.frame_id = frame
-        for x, y in points:
+        for point in points:
+            x, y, z = (*point, Z0) if len(point) == 2 else point
             pose = PoseStamped()
-            pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+            position = pose.pose.position
+            position.x, position.y, position.z = float(x), float(y), float(z)
             msg.poses.append(pose)
         self.path_pub.publish(msg)
 
@@ -144,9 +151,12 @@ class Rig:
                 for name, value in zip(names, answer.values)}
 
 
-    def diagnostics_values_after(self, predicate, timeout=TIMEOUT):
-        """Wait for an ik_node /diagnostics satisfying ``predicate``; True if one came."""
-        seen = len(self.diagnostics)
+    def diagnostics_values_after(self, predicate, timeout=TIMEOUT, seen=None):
+        """Wait for an ik_node /diagnostics satisfying ``predicate``; True if one came.
+
+        Among those after the first ``seen`` (default: those received now).
+        """
+        seen = len(self.diagnostics) if seen is None else seen
 
         def newer():
             for array in list(self.diagnostics)[seen:]:
@@ -207,6 +217,7 @@ def test_tool_state_is_the_direct_kinematics_of_joint_states(rig):
     # The fake joints are IK of the centre, so DK must give the centre back.
     assert msg.point.x == pytest.approx(CENTRE_W[0], abs=1e-9)
     assert msg.point.y == pytest.approx(CENTRE_W[1], abs=1e-9)
+    assert msg.point.z == Z0  # the Z slide is the tool z
     ev = kin.evaluate(MACHINE.geometry, AREA.to_base(CENTRE_W)[None, :])
     data = rig.metrics[-1].data
     assert data[0] == pytest.approx(ev.lambda1[0]) and data[1] == pytest.approx(ev.lambda2[0])
@@ -221,15 +232,15 @@ def test_target_lands_where_ik_says_and_busy_until_stopped(rig):
     assert values['verdict'] == 'accepted', msg.message
     assert wait_for(lambda: len(rig.setpoints) == 1, TIMEOUT)
     traj = rig.setpoints[0]
-    assert list(traj.joint_names) == ['rho1', 'rho2']
+    assert list(traj.joint_names) == ['rho1', 'rho2', 'z']
     assert traj.header.stamp.sec == 0 and traj.header.stamp.nanosec == 0
     first, last = traj.points[0], traj.points[-1]
-    assert np.allclose(first.positions, JOINTS, atol=1e-9)
+    assert np.allclose(first.positions, JOINTS3, atol=1e-9)
     assert np.allclose(last.positions, ik_of(target), atol=1e-9)
     assert np.allclose(last.velocities, 0.0, atol=1e-12)
     duration = last.time_from_start.sec + 1e-9 * last.time_from_start.nanosec
     assert duration == pytest.approx(float(values['duration']), abs=1e-6)
-    assert all(len(p.positions) == 2 and len(p.velocities) == 2 for p in traj.points)
+    assert all(len(p.positions) == 3 and len(p.velocities) == 3 for p in traj.points)
     # A second target while the first runs: BUSY, nothing published.
     rig.send_target(*CENTRE_W)
     values, msg = rig.verdict(3)
@@ -239,12 +250,13 @@ def test_target_lands_where_ik_says_and_busy_until_stopped(rig):
     # The trajectory node reports a stop (holding): the motion is over.
     make_idle(rig)
     base_point = AREA.to_base(CENTRE_W + np.array([-0.15, 0.1]))
-    rig.send_target(*base_point, frame='pkm_base')
+    rig.send_target(*base_point, frame='pkm_base', z=Z0 + 0.005)  # {b} and {w} share z
     values, msg = rig.verdict(4)
     assert values['verdict'] == 'accepted', msg.message
     assert wait_for(lambda: len(rig.setpoints) == 2, TIMEOUT)
     joints, _ = kin.inverse_kinematics(MACHINE.geometry, base_point)
-    assert np.allclose(rig.setpoints[1].points[-1].positions, joints, atol=1e-9)
+    assert np.allclose(rig.setpoints[1].points[-1].positions, [*joints, Z0 + 0.005],
+                       atol=1e-9)
 
 
 def _sequence(rig):
@@ -408,7 +420,9 @@ def seconds(duration):
 def the_guard(rig):
     """A Guard in this process with the node's own parameters."""
     names = [spec.name for spec in GUARD_PARAMETERS]
-    return Guard(MACHINE, GuardConfig(**rig.get_parameters(names)))
+    values = rig.get_parameters([*names, 'z_range'])
+    z_range = values.pop('z_range')
+    return Guard(MACHINE, GuardConfig(**values, z_range=z_range))
 
 
 def test_windows_paced_by_trajectory_status_join_into_the_guards_own_plan(rig):
@@ -442,7 +456,9 @@ def test_windows_paced_by_trajectory_status_join_into_the_guards_own_plan(rig):
                         interval=0.1), rig.process.output()
     windows = list(rig.setpoints)[before:]
     assert 2 < len(windows) < count  # the first message holds several windows
-    plan = the_guard(rig).plan(the_guard(rig).tool_state(JOINTS).point, poses)
+    guard = the_guard(rig)
+    plan = guard.plan(guard.tool_state(JOINTS3).point_3d,
+                      np.column_stack([poses, np.full(len(poses), Z0)]))
     assert plan.accepted, plan.reason
     expected = plan.trajectory
     points = [windows[0].points[0]] + [p for w in windows for p in w.points[1:]]
@@ -505,10 +521,13 @@ def spiral(count, chord=1e-3, r0=0.05, pitch=2e-3):
 def test_a_request_while_a_path_is_planned_is_busy_and_the_node_answers(rig):
     make_idle(rig)
     sequence = _sequence(rig)
+    # Counted before the send: publishing 1.4 MB can block until the node
+    # has taken it and announced the plan (which may be over within 1 s).
+    seen = len(rig.diagnostics)
     rig.send_path(spiral(20000))
     # ik_node announces the plan on /diagnostics when it starts it.
     assert rig.diagnostics_values_after(lambda v: v.get('planning') == 'true',
-                                        timeout=60.0), rig.process.output()
+                                        timeout=60.0, seen=seen), rig.process.output()
     rig.send_target(*CENTRE_W + [0.0, 0.01])
     values, msg = rig.verdict(sequence + 2)
     assert values['code'] == 'BUSY' and 'tool_path #' in msg.message, msg.message
@@ -550,8 +569,10 @@ def test_a_serialised_path_reads_as_the_deserialised_one(header, frames):
         msg.poses.append(pose)
     expected, got = path_request(msg), path_request_from_cdr(serialize_message(msg))
     assert got.kind == expected.kind and got.rejection is None
-    assert np.array_equal(np.asarray(got.points, float).reshape(-1, 2),
-                          np.asarray(expected.points, float).reshape(-1, 2), equal_nan=True)
+    # (x, y, z) per pose: z is the tool z (the Z slide).
+    assert np.array_equal(np.asarray(got.points, float).reshape(-1, 3),
+                          np.asarray(expected.points, float).reshape(-1, 3), equal_nan=True)
+    assert (np.asarray(got.points, float).reshape(-1, 3)[:, 2] == 7.0).all()
     assert list(got.frames) == list(expected.frames)
 
 
@@ -571,7 +592,7 @@ def test_an_admitted_motion_nobody_follows_is_answered_no_follower():
         target_pub = node.create_publisher(PointStamped, 'tool_target', 10)
 
         def feed():
-            msg = JointState(name=['rho1', 'rho2'], position=[float(j) for j in JOINTS])
+            msg = JointState(name=['rho1', 'rho2', 'z'], position=[float(j) for j in JOINTS3])
             msg.header.stamp = node.get_clock().now().to_msg()
             joint_pub.publish(msg)
         node.create_timer(0.05, feed)

@@ -106,7 +106,7 @@ def finite_rates(times, values):
     return out
 
 
-def audit(verdict, cfg, polyline, allowed):
+def audit(verdict, cfg, polyline, allowed, feed=None):
     """The played motion against the 3D polyline (within ``allowed``), Z range and limits."""
     assert verdict.accepted, verdict.reason
     traj = verdict.trajectory
@@ -127,7 +127,7 @@ def audit(verdict, cfg, polyline, allowed):
     # divided differences straddling a knot may see its jump, so a loose check.
     assert (jerk <= np.array(cfg.max_joint_jerk) * 1.05).all(), jerk
     speed = np.linalg.norm(np.diff(points, axis=0), axis=1) / np.diff(times)
-    assert speed.max() <= cfg.feed_rate * (1 + 1e-3)
+    assert speed.max() <= (cfg.feed_rate if feed is None else feed) * (1 + 1e-3)
     assert np.allclose(points[0], polyline[0], atol=1e-9)
     assert np.allclose(points[-1], polyline[-1], atol=1e-9)
     return traj, times, joints, points
@@ -245,3 +245,29 @@ def test_machine_without_z():
     # A 2D path on a machine with Z holds the start's z.
     verdict = Guard(MACHINE, config()).plan_target([*MID, -0.01], [0.31, 0.3])
     assert verdict.accepted and (verdict.trajectory.positions[:, 2] == -0.01).all()
+
+
+def test_per_segment_feeds_are_each_segments_speed_limit():
+    cfg = config(blend_tolerance=2e-5, feed_rate=0.2)
+    start = np.array([*MID, -0.002])
+    poses = np.array([[0.36, 0.3, -0.002], [0.42, 0.31, -0.002], [0.42, 0.31, -0.02]])
+    feeds = [0.02, 0.08, 0.01]  # a slow cut, a faster one (a blended corner), a plunge
+    verdict = Guard(MACHINE, cfg).plan_path(start, poses, feeds)
+    polyline = np.vstack([start, poses])
+    traj, times, joints, points = audit(verdict, cfg, polyline,
+                                        cfg.blend_tolerance + cfg.chord_tolerance, feed=0.08)
+    assert verdict.feed_rate_requested == 0.08 and verdict.blended_corners == 1
+    speed = np.linalg.norm(np.diff(points, axis=0), axis=1) / np.diff(times)
+    middle = 0.5 * (points[1:] + points[:-1])
+    # Which programmed segment each played interval lies on: the nearest (3D).
+    near = np.stack([polyline_distance(middle, polyline[k:k + 2]) for k in range(3)])
+    on = near.argmin(axis=0)
+    for k, feed in enumerate(feeds):
+        mine = speed[(on == k) & (near[k] < 1e-4)]
+        assert mine.max() <= feed * (1 + 1e-3)
+        assert mine.max() >= 0.5 * feed  # it does go at about its own feed
+    guard = Guard(MACHINE, cfg)
+    refused = guard.plan_path(start, poses, [0.02, 0.08])
+    assert refused.code == GuardCode.INVALID_FEED_RATE and '2 per-segment' in refused.reason
+    refused = guard.plan_path(start, poses, [0.02, -1.0, 0.01])
+    assert refused.code == GuardCode.INVALID_FEED_RATE and refused.segment == 1

@@ -67,7 +67,8 @@ def check_input(vertices, feed, request=GuardRequest.TOOL_PATH) -> Optional[Verd
 
     :param vertices: The poses (N, 2) in {w} (m), or None when a pose does
         not have two coordinates.
-    :param feed: The requested tool speed (m/s).
+    :param feed: The requested tool speed (m/s), or one per segment (segment
+        k ends at pose k), (N,).
     :param request: 'tool_target' or 'tool_path' (copied into the verdict).
     """
     if vertices is None:
@@ -87,10 +88,30 @@ def check_input(vertices, feed, request=GuardRequest.TOOL_PATH) -> Optional[Verd
         return reject(CommonCode.NON_FINITE, f'{what}: coordinates {vertices[j].tolist()} are '
                       f'not finite', request, feed, segment=j, x=vertices[j, 0],
                       y=vertices[j, 1])
+    if isinstance(feed, (list, tuple, np.ndarray)):
+        return _check_feeds(feed, len(vertices), request)
     if not (isinstance(feed, (int, float)) and not isinstance(feed, bool)
             and math.isfinite(feed) and feed > 0.0):
         return reject(GuardCode.INVALID_FEED_RATE,
                       f'feed_rate must be a finite number > 0 m/s, got {feed!r}', request, feed)
+    return None
+
+
+def _check_feeds(feeds, count, request) -> Optional[Verdict]:
+    """INVALID_FEED_RATE unless ``feeds`` has one finite feed > 0 per segment (pose)."""
+    try:
+        values = np.asarray(feeds, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return reject(GuardCode.INVALID_FEED_RATE, f'feed_rate: per-segment feeds must be '
+                      f'numbers (m/s), got {feeds!r}', request, math.nan)
+    if len(values) != count:
+        return reject(GuardCode.INVALID_FEED_RATE, f'feed_rate: {len(values)} per-segment '
+                      f'feeds for {count} segments (one per pose)', request, math.nan)
+    bad = np.flatnonzero(~(np.isfinite(values) & (values > 0.0)))
+    if len(bad):
+        j = int(bad[0])
+        return reject(GuardCode.INVALID_FEED_RATE, f'feed_rate of segment {j} must be a finite '
+                      f'number > 0 m/s, got {values[j]!r}', request, math.nan, segment=j)
     return None
 
 

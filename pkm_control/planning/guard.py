@@ -48,7 +48,7 @@ from pkm_control.contract import GuardRequest
 from pkm_control.kinematics import JOINT_RANGE_TOLERANCE
 from pkm_control.outcome import CommonCode
 from pkm_control.planning import geometry_kernels
-from pkm_control.planning.blending import blend_polyline
+from pkm_control.planning.blending import BLEND, blend_polyline
 from pkm_control.planning.certify import SAMPLE_CODES, Certifier
 from pkm_control.planning.checks import (MIN_SEGMENT, as_point_list, check_input, check_start,
                                          motion_segments, reject)
@@ -154,7 +154,10 @@ class Guard:
             three joints; without it a z other than 0 is refused
             (Z_NOT_AVAILABLE).
         :param feed_rate: Tool speed (m/s), the 3D speed with Z; None means
-            ``config.feed_rate``.
+            ``config.feed_rate``.  Or one feed per segment (N,) (segment k
+            ends at pose k; a part program's F words): each is its segment's
+            speed limit (a blend's the lower of its two), the verdict's
+            ``feed_rate_requested`` the largest.
         :param request: 'tool_target' or 'tool_path' (copied into the verdict).
         :param timed: False to check only (an admitted verdict then has no
             trajectory).
@@ -168,6 +171,10 @@ class Guard:
         rejected = check_input(vertices, feed, request)
         if rejected is not None:
             return rejected
+        feeds = None
+        if isinstance(feed, (list, tuple, np.ndarray)):
+            feeds = np.asarray(feed, dtype=float).reshape(-1)
+            feed = float(feeds.max())
         start, rejected = check_start(start, feed, request)
         if rejected is not None:
             return rejected
@@ -176,11 +183,12 @@ class Guard:
             rejected = _no_z(start, vertices, request, feed)
             if rejected is not None:
                 return rejected
-            return self._plan_run(start[:2], vertices[:, :2], feed, request, timed, blend)
-        return self._plan_z(start, vertices, feed, request, timed, blend)
+            return self._plan_run(start[:2], vertices[:, :2], feed, request, timed, blend,
+                                  feeds=feeds)
+        return self._plan_z(start, vertices, feed, request, timed, blend, feeds)
 
     # ------------------------------------------------------------ with the Z slide
-    def _plan_z(self, start, vertices, feed, request, timed, blend) -> Verdict:
+    def _plan_z(self, start, vertices, feed, request, timed, blend, feeds=None) -> Verdict:
         """:meth:`plan` on a machine with the Z slide: planar runs and pure Z moves."""
         cfg = self.config
         z_min, z_max = cfg.z_range
@@ -214,6 +222,8 @@ class Guard:
                           f'{start[2]:.6f}) m (within {min_length:.1e} m): nothing to move',
                           request, feed)
         ends = vertices[keep]
+        if feeds is not None:
+            feeds = feeds[keep]
         starts = np.vstack([start[None, :], ends[:-1]])
         xy_length = np.hypot(*(ends[:, :2] - starts[:, :2]).T)
         plunge = xy_length <= min_length
@@ -227,29 +237,33 @@ class Guard:
             else:
                 parts.append(('xy', a, b))
         if len(parts) == 1 and parts[0][0] == 'xy':
-            return self._plan_run(start, ends, feed, request, timed, blend, poses=keep)
-        return self._plan_parts(parts, starts, ends, keep, feed, request, timed, blend)
+            return self._plan_run(start, ends, feed, request, timed, blend, poses=keep,
+                                  feeds=feeds)
+        return self._plan_parts(parts, starts, ends, keep, feed, request, timed, blend, feeds)
 
-    def _plan_parts(self, parts, starts, ends, poses, feed, request, timed, blend) -> Verdict:
+    def _plan_parts(self, parts, starts, ends, poses, feed, request, timed, blend,
+                    feeds=None) -> Verdict:
         """A motion with pure Z moves: each part planned, the verdicts joined."""
         verdicts = []
         offset = 0  # check samples before the part (its sample 0 is the last one before)
         for kind, a, b in parts:
             if kind == 'xy':
                 verdict = self._plan_run(starts[a], ends[a:b], feed, request, timed, blend,
-                                         poses=poses[a:b])
+                                         poses=poses[a:b],
+                                         feeds=None if feeds is None else feeds[a:b])
                 if not verdict.accepted:
                     if verdict.index > 0:
                         verdict = dataclasses.replace(verdict, index=verdict.index + offset)
                     return verdict
                 offset += verdict.check_samples - 1
             else:
-                verdict = self._z_move(starts[a], ends[a], int(poses[a]), feed, request,
+                verdict = self._z_move(starts[a], ends[a], int(poses[a]),
+                                       feed if feeds is None else float(feeds[a]), request,
                                        timed, offset)
                 if not verdict.accepted:
                     return verdict
             verdicts.append(verdict)
-        return _joined(verdicts, request, feed, timed)
+        return _joined(verdicts, request, feed, timed, feeds is not None)
 
     def _z_move(self, start, end, pose, feed, request, timed, index) -> Verdict:
         """A pure Z move start -> end (3,) at rest at both ends (a plunge or a retract)."""
@@ -280,12 +294,14 @@ class Guard:
                        chord_error_max=0.0, trajectory=samples, **common)
 
     # ------------------------------------------------------------ one planar run
-    def _plan_run(self, start, vertices, feed, request, timed, blend, poses=None) -> Verdict:
+    def _plan_run(self, start, vertices, feed, request, timed, blend, poses=None,
+                  feeds=None) -> Verdict:
         """A motion whose every segment has xy length: (N, 2) planar, or (N, 3) with Z.
 
         :param start: (2,) or, with Z, (3,) in {w} (m).
         :param poses: The vertices' pose indices (default 0..N-1): a run of
             a longer motion names its poses as the motion does.
+        :param feeds: Per vertex, its segment's feed (m/s), or None: ``feed`` throughout.
         """
         cfg = self.config
         with_z = cfg.z_range is not None
@@ -305,9 +321,12 @@ class Guard:
             seg_z = np.concatenate([[z_start], seg_z_end[:-1]])
             lengths = np.hypot(*(segments.ends - segments.starts).T)
             zinfo = (seg_z, seg_z_end, segment_slopes(lengths, seg_z_end - seg_z))
+        seg_feeds = None if feeds is None else feeds[segments.poses]
         if poses is not None:
             segments = segments._replace(poses=np.asarray(poses)[segments.poses])
         path, zp = self._executed(segments, zinfo, blend)
+        piece_feed = feed if seg_feeds is None else _piece_feeds(path, segments.poses,
+                                                                 seg_feeds)
         del segments  # what follows needs the path only (memory of a long program)
 
         per_piece = np.maximum(1, np.ceil(path.lengths / cfg.sample_spacing)).astype(np.int64)
@@ -338,11 +357,11 @@ class Guard:
             return Verdict(CommonCode.OK, f'admitted ({total} samples checked, not timed)',
                            request=request, feed_rate_requested=feed, **common)
         try:
-            timed_path = self.timer.time(path, feed, zp)
+            timed_path = self.timer.time(path, piece_feed, zp)
             samples, chord_error = self.setpoints.place(path, timed_path, zp)
         except TimingError as error:
             return reject(error.code, str(error), request, feed, **common)
-        summary = self.timer.summary(path, feed, timed_path, samples)
+        summary = self.timer.summary(path, piece_feed, timed_path, samples)
         return Verdict(CommonCode.OK, summary.message, request=request,
                        feed_rate=summary.feed_used, feed_rate_requested=feed,
                        feed_limited=summary.feed_limited, limiting=summary.limiting,
@@ -406,6 +425,14 @@ class _PosePath:
         self.poses = np.array([pose])
 
 
+def _piece_feeds(path, seg_poses, seg_feeds) -> np.ndarray:
+    """Per piece of ``path``, its segment's feed; a blend's the lower of its two segments'."""
+    k = np.searchsorted(seg_poses, path.poses)
+    after = np.minimum(k + 1, len(seg_feeds) - 1)
+    return np.where(path.kind == BLEND, np.minimum(seg_feeds[k], seg_feeds[after]),
+                    seg_feeds[k])
+
+
 def _no_z(start, vertices, request, feed) -> Optional[Verdict]:
     """Z_NOT_AVAILABLE for a z other than 0 on a machine without the Z slide."""
     if len(start) == 3 and start[2] != 0.0:
@@ -423,7 +450,7 @@ def _no_z(start, vertices, request, feed) -> Optional[Verdict]:
     return None
 
 
-def _joined(verdicts, request, feed, timed) -> Verdict:
+def _joined(verdicts, request, feed, timed, per_segment=False) -> Verdict:
     """One verdict of the parts of a motion, one after the other (all admitted)."""
     def extreme(name, pick):
         values = [getattr(v, name) for v in verdicts if not math.isnan(getattr(v, name))]
@@ -453,7 +480,8 @@ def _joined(verdicts, request, feed, timed) -> Verdict:
     samples = JointSamples(*(np.concatenate(field) for field in zip(*parts)))
     slowest = min(verdicts, key=lambda v: v.feed_rate)
     limited = [v for v in verdicts if v.feed_limited]
-    message = (f'accepted at feed {feed:.6g} m/s' if not limited else
+    what = 'per-segment feeds up to' if per_segment else 'feed'
+    message = (f'accepted at {what} {feed:.6g} m/s' if not limited else
                f'accepted: {limited[0].message.split(", ")[0].replace("accepted: ", "")}')
     message += (f', {common["path_length"]:.6f} m in {samples.times[-1]:.3f} s, '
                 f'{len(samples.times)} setpoints, {moves} Z moves')

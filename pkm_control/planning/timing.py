@@ -406,6 +406,7 @@ class Timer(MachineStep):
     def time(self, path, feed, zp=None) -> TimedPath:
         """Zones and profiles of ``path`` at ``feed`` (m/s) within every limit.
 
+        :param feed: The speed limit (m/s): one, or one per piece (P,).
         :param zp: The Z slide along the path (:class:`~pkm_control.planning.zaxis.ZPath`),
             or None without one: the feed is then the 3D tool speed and the
             pieces start from the time scaling the Z limits need
@@ -466,11 +467,17 @@ class Timer(MachineStep):
         # As with exact stops, the feed used is the requested one over the
         # largest time scaling the joint limits needed (on a blend that also
         # runs slower for its curvature, the speed there is lower still).
+        # With a feed per piece (per-segment feeds), the least of the feeds
+        # over their scalings, on the piece that has it.
         slowed = scale > _SLOWED
-        feed_used = float(feed / scale.max())
+        feeds = np.broadcast_to(np.asarray(feed, dtype=float), scale.shape)
+        per_segment = feeds.min() != feeds.max()
+        used = feeds / scale
+        feed_used = float(used.min())
         peak_speed = float(timed.profiles.speed_range()[1].max())
+        feed = float(feeds[np.argmin(used)]) if per_segment else float(feeds.max())
         if slowed.any():
-            k = int(np.argmax(scale))
+            k = int(np.argmin(used)) if per_segment else int(np.argmax(scale))
             if limit[k] >= Z_LIMIT_BASE:
                 which, joint = int(limit[k]) - Z_LIMIT_BASE, 2
                 axis = 'the Z slide'
@@ -483,6 +490,10 @@ class Timer(MachineStep):
                        f'{feed_used:.6g} m/s on segment {path.poses[k]} (requested '
                        f'{feed:.6g} m/s; {_distinct(path.poses[slowed])} of '
                        f'{_distinct(path.poses)} segments slowed)')
+        elif per_segment:
+            limiting = ''
+            message = (f'accepted at per-segment feeds {feeds.min():.6g} to '
+                       f'{feeds.max():.6g} m/s')
         else:
             limiting = ''
             message = f'accepted at feed {feed:.6g} m/s'
