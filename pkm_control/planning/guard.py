@@ -373,10 +373,11 @@ class Guard:
 
         With Z: a vertex where the slope dz/ds_xy changes is a stop.  A
         sloped blend's 3D deviation bound adds z's to the planar one, which
-        the blending puts at blend_tolerance: when one passes it, the run is
-        blended again in xy within the next of BLEND_SHRINK times the
-        tolerance (its deviation is still checked against blend_tolerance
-        itself), and the sloped blends still beyond it after the last
+        the blending puts at blend_tolerance: a run with a sloped vertex is
+        blended in xy within BLEND_SHRINK[1] times the tolerance (one
+        without, within the tolerance itself); when a sloped blend passes
+        blend_tolerance in 3D, the run is blended again within the next
+        fraction, and the sloped blends still beyond it after the last
         become stops.
         """
         cfg = self.config
@@ -385,18 +386,20 @@ class Guard:
             return blend_polyline(*segments, tolerance, cfg.blend_max_angle), None
         seg_z, seg_z_end, slopes = zinfo
         stops = forced_stops(slopes)
-        for rounds in range(len(BLEND_SHRINK) + 1):
-            shrink = BLEND_SHRINK[min(rounds, len(BLEND_SHRINK) - 1)]
+        # A sloped blend at the full xy tolerance has no room left for z: start lower.
+        shrinks = BLEND_SHRINK[1:] if (slopes[1:][~stops] != 0.0).any() else BLEND_SHRINK
+        for rounds in range(len(shrinks) + 1):
+            shrink = shrinks[min(rounds, len(shrinks) - 1)]
             path = blend_polyline(*segments, tolerance * shrink, cfg.blend_max_angle, stops)
             zp = z_path(path, segments.starts, segments.poses, seg_z, slopes)
-            if not path.blend_count or rounds == len(BLEND_SHRINK):
+            if not path.blend_count or rounds == len(shrinks):
                 break
             blends, deviation = blend_deviations(path, zp, segments.starts, segments.ends,
                                                  seg_z, seg_z_end, segments.poses, tolerance)
             over = deviation > tolerance
             if not over.any():
                 break
-            if rounds == len(BLEND_SHRINK) - 1:
+            if rounds == len(shrinks) - 1:
                 stops[np.searchsorted(segments.poses, path.poses[blends[over]])] = True
         return path, zp
 

@@ -117,6 +117,13 @@ def z_path(path, seg_starts, seg_poses, seg_z, slopes) -> ZPath:
     :param slopes: dz/ds_xy of each segment (n,).
     """
     count = path.count
+    if not np.any(slopes) and np.all(seg_z == seg_z[0]):
+        # One depth throughout (every 2D program): z is that constant exactly.
+        coeffs = np.zeros((count, 6))
+        coeffs[:, 0] = seg_z[0]
+        level = np.full(count, float(seg_z[0]))
+        return ZPath(coeffs, path.lengths.astype(float), np.zeros((count, 3)), level,
+                     level.copy(), True)
     k = np.searchsorted(seg_poses, path.poses)
     z0 = _z_on(seg_starts, seg_z, slopes, k, path.starts)
     blend = path.kind == BLEND
