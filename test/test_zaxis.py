@@ -271,3 +271,52 @@ def test_per_segment_feeds_are_each_segments_speed_limit():
     assert refused.code == GuardCode.INVALID_FEED_RATE and '2 per-segment' in refused.reason
     refused = guard.plan_path(start, poses, [0.02, -1.0, 0.01])
     assert refused.code == GuardCode.INVALID_FEED_RATE and refused.segment == 1
+
+
+def _ik_w(point_w):
+    """Sliders at a {w} point: rho_i = (P - A_i).u_i - w_i sqrt(L^2 - ((P - A_i) x u_i)^2)."""
+    c, s = math.cos(ANGLE), math.sin(ANGLE)
+    rot = np.array([[c, -s], [s, c]])
+    p = np.array(CENTRE) + rot @ (np.asarray(point_w, dtype=float) - [0.3, 0.3])
+    g = GEOMETRY
+    rho = []
+    for a, alpha, w in ((np.zeros(2), g.alpha1, g.working_mode[0]),
+                        (np.array([g.base_length, 0.0]), g.alpha2, g.working_mode[1])):
+        u = np.array([math.cos(alpha), math.sin(alpha)])
+        rel = p - a
+        across = rel[0] * u[1] - rel[1] * u[0]
+        rho.append(rel @ u - w * math.sqrt(g.strut_length ** 2 - across ** 2))
+    rho = np.array(rho)
+    assert np.allclose(to_workpiece(_closed_form_dk(rho[None, :]))[0], point_w, atol=1e-12)
+    return rho
+
+
+def test_jogs_on_a_machine_with_z():
+    from pkm_control.planning.jog import JogSettings, plan_jog
+    from pkm_control.planning.joint_jog import plan_joint_jog
+    cfg = config()
+    guard = Guard(MACHINE, cfg)
+    z = -0.02
+    sliders = _ik_w(MID)
+    joints = np.append(sliders, z)
+    settings = JogSettings(speed_max=0.02, timeout=0.5, increment_feed=0.01)
+    # A tool jog moves x, y and holds z.
+    verdict = plan_jog(guard, np.append(MID, z), joints, np.array([0.01, 0.0]), settings,
+                       'jog')
+    assert verdict.accepted, verdict.reason
+    assert (verdict.trajectory.positions[:, 2] == z).all()
+    assert tool_points(verdict.trajectory.positions)[-1, 0] > MID[0]
+    # A joint jog of the Z slide moves z alone, within its own limits.
+    verdict = plan_joint_jog(guard, joints, [0.0, 0.0, 0.01], 0.5, 0.05)
+    assert verdict.accepted, verdict.reason
+    traj = verdict.trajectory
+    assert traj.positions.shape == (2, 3)
+    assert np.array_equal(traj.positions[-1, :2], sliders)
+    assert traj.positions[-1, 2] == pytest.approx(z + 0.005, abs=1e-15)
+    times, played = play(traj, 200)
+    velocity, acceleration, _ = finite_rates(times, played)
+    assert velocity[2] <= cfg.max_joint_velocity[2] and velocity[2] <= 0.01 * (1 + 1e-9)
+    assert acceleration[2] <= cfg.max_joint_acceleration[2] * (1 + 1e-6)
+    # Out of the stroke: refused naming z_range.
+    verdict = plan_joint_jog(guard, np.append(sliders, 0.099), [0.0, 0.0, 0.01], 0.5, 0.05)
+    assert verdict.code == GuardCode.OUTSIDE_Z_RANGE and 'z_range' in verdict.reason

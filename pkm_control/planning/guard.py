@@ -26,6 +26,13 @@ input.  The Guard coordinates one module per job:
 5. :mod:`~pkm_control.planning.setpoints`: setpoints whose interpolation
    stays within ``chord_tolerance`` of the path and in the joint range.
 
+The Z slide (a machine whose :class:`GuardConfig` has ``z_range``): poses
+are (x, y, z), the planar checks run on the xy projection, z is carried
+along it (:mod:`~pkm_control.planning.zaxis`: linear in the xy arc length
+on lines, a C2 quintic on same-slope blends certified in 3D, a pure Z
+move between stops where a segment has no xy length), the feed is the 3D
+speed and the Z limits join the sliders'; the setpoints carry three joints.
+
 Blending: with ``blend_tolerance`` = 0 (the default) the tool stops
 exactly at every vertex.  With ``blend_tolerance`` > 0 every corner
 turning by at most ``blend_max_angle`` is replaced by a G2 blend curve that

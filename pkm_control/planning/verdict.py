@@ -27,14 +27,15 @@ class JointSamples:
         (as time_from_start carries them), at least
         :data:`~pkm_control.planning.setpoints.MIN_SETPOINT_STEP` apart but
         for stops.
-    :param positions: Slider positions rho (m), (N, 2).
-    :param velocities: Slider velocities (m/s), (N, 2); zero at the start,
+    :param positions: Joint positions (m), (N, n): the sliders rho, then the
+        Z slide (= tool z) on a machine with one (n = 3).
+    :param velocities: Joint velocities (m/s), (N, n); zero at the start,
         at every stop (every corner with exact stops) and at the end.
-    :param accelerations: Slider accelerations (m/s^2), (N, 2), of the planned
+    :param accelerations: Joint accelerations (m/s^2), (N, n), of the planned
         motion (rho'' s_dot^2 + rho' s_ddot), zero at rest; published with
         the positions and velocities: the trajectory node interpolates the
         quintic Hermite of all three (:mod:`pkm_control.interpolation`).
-    :param tool_points: Planned tool points in {w} (m), (N, 2).
+    :param tool_points: Planned tool points in {w} (m), (N, 2), or (N, 3) with z.
     :param segments: Index of the path pose whose vertex (a blend) or incoming
         segment holds each setpoint's tool point, (N,).
     """
