@@ -8,9 +8,9 @@ reliable and best-effort publishers both match) and ``trajectory_status``.
 Points carry z: on a machine with the Z slide (three ``joint_names``) the
 tool z in {w} (the base frame shares it), on one without a z other than 0
 is refused Z_NOT_AVAILABLE.  Every target or path is checked as a whole
-by :class:`pkm_control.planning.Guard` from the current tool position (direct kinematics of the latest
-``joint_states``), one request at a time.  A path message of more than
-``INLINE_REQUEST`` bytes (about 50 poses) is planned on a worker thread
+by :class:`pkm_control.planning.Guard` from the current tool position
+(direct kinematics of the latest ``joint_states``), one request at a time.
+A path message of more than ``INLINE_REQUEST`` bytes (about 50 poses) is planned on a worker thread
 (:class:`~pkm_control.ros.ik_motion.PlanWorker`), so that feedback,
 ``tool_state``, ``/diagnostics`` and the parameter services keep their
 rates while a long path is planned; the result comes back to the executor
@@ -38,8 +38,8 @@ the motion drops the windows not sent.
 
 Monitoring: ``tool_state`` (geometry_msgs/PointStamped, workpiece frame, the
 stamp of the joint_states it comes from; z is the Z slide, 0 without one)
-and ``tool_state/metrics`` (std_msgs/Float64MultiArray, data = [lambda1, lambda2, parallel_distance,
-serial_distance], the labels in layout.dim[0].label), both at most
+and ``tool_state/metrics`` (std_msgs/Float64MultiArray, data = [lambda1,
+lambda2, parallel_distance, serial_distance], the labels in layout.dim[0].label), both at most
 ``tool_state_rate`` and only when new feedback came; ``/diagnostics`` at 1 Hz.
 
 The start is the direct kinematics of the measured joints, snapped onto
