@@ -99,10 +99,11 @@ def test_jog_messages_other_axes_and_non_finite_are_refused_naming_the_field():
     twist.twist.angular.z, twist.twist.linear.y = 0.0, math.nan
     assert jog_request(twist).rejection.code == CommonCode.NON_FINITE
     twist.twist.linear.y = 0.02
-    assert jog_request(twist).vector == (0.01, 0.02)
+    # (x, y, z): z moves the Z slide; the node refuses it on a machine without one.
+    assert jog_request(twist).vector == (0.01, 0.02, 0.0)
     point = PointStamped()
     point.point.z = 0.001
-    assert 'point.z' in jog_increment_request(point).rejection.reason
+    assert jog_increment_request(point).vector == (0.0, 0.0, 0.001)
     from sensor_msgs.msg import JointState
 
     from pkm_control.ros.ik_messages import joint_jog_request

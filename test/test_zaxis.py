@@ -320,3 +320,24 @@ def test_jogs_on_a_machine_with_z():
     # Out of the stroke: refused naming z_range.
     verdict = plan_joint_jog(guard, np.append(sliders, 0.099), [0.0, 0.0, 0.01], 0.5, 0.05)
     assert verdict.code == GuardCode.OUTSIDE_Z_RANGE and 'z_range' in verdict.reason
+
+
+def test_a_z_jog_moves_the_z_slide_and_stops_at_the_stroke():
+    from pkm_control.planning.jog import JogSettings, plan_jog
+    cfg = config()
+    guard = Guard(MACHINE, cfg)
+    settings = JogSettings(speed_max=0.02, timeout=0.5, increment_feed=0.01)
+    sliders = _ik_w(MID)
+    z = 0.095  # 5 mm below z_max: a 10 mm jog upwards is clipped there
+    verdict = plan_jog(guard, np.append(MID, z), np.append(sliders, z),
+                       np.array([0.0, 0.0, 0.02]), settings, 'jog')
+    assert verdict.accepted, verdict.reason
+    assert 'z = 0.1 m' in verdict.reason  # the note names the stroke's end
+    _, times, joints, points = audit(verdict, cfg, np.array([[*MID, z], [*MID, 0.1]]),
+                                     cfg.chord_tolerance * 1.000001, feed=0.02)
+    assert points[-1, 2] == pytest.approx(0.1, abs=1e-12)
+    assert np.abs(joints[:, :2] - sliders).max() <= 1e-12
+    # On the end of the stroke, a jog further out has nothing to move.
+    verdict = plan_jog(guard, np.append(MID, 0.1), np.append(sliders, 0.1),
+                       np.array([0.0, 0.0, 0.02]), settings, 'jog')
+    assert verdict.code == GuardCode.OUTSIDE_Z_RANGE

@@ -45,8 +45,8 @@ class GuardCode(CodeEnum):
     Z_NOT_AVAILABLE = 'Z_NOT_AVAILABLE', ('a z other than 0 asked of a machine without the Z '
                                           'slide (joint_names has two names)')
     UNSUPPORTED_JOG_AXIS = 'UNSUPPORTED_JOG_AXIS', ('a tool jog asks for motion it does not have '
-                                                    '(linear.z or angular not 0: the Z slide '
-                                                    'jogs on jog_joints)')
+                                                    '(angular not 0, or a z without the Z '
+                                                    'slide)')
     JOG_WORSENS = 'JOG_WORSENS', ('a joint jog from a position that violates a bound does not '
                                   'improve that bound (the reason names it)')
     TIMING_FAILED = 'TIMING_FAILED', 'Ruckig or the setpoint refinement failed (reason says how)'

@@ -64,15 +64,21 @@ class JogMove(NamedTuple):
     rejection: Optional[Verdict] = None
 
 
-def _edge_distance(start, direction, width: float, height: float) -> tuple:
-    """(distance along ``direction`` to the edge of [0, width] x [0, height] (m), edge name)."""
+def _edge_distance(start, direction, width: float, height: float, z_range=None) -> tuple:
+    """(distance along ``direction`` to the edge of [0, width] x [0, height] (m), edge name).
+
+    With ``z_range`` (start and direction (3,)) also to the ends of the Z stroke.
+    """
     best, edge = math.inf, ''
-    for axis, size, name in ((0, width, 'x'), (1, height, 'y')):
+    bounds = [(0, 0.0, width, 'x'), (1, 0.0, height, 'y')]
+    if z_range is not None and len(direction) == 3:
+        bounds.append((2, z_range[0], z_range[1], 'z'))
+    for axis, low, high, name in bounds:
         d = direction[axis]
         if d > 0.0:
-            t, where = (size - start[axis]) / d, f'{name} = {size:g} m'
+            t, where = (high - start[axis]) / d, f'{name} = {high:g} m'
         elif d < 0.0:
-            t, where = -start[axis] / d, f'{name} = 0'
+            t, where = (low - start[axis]) / d, f'{name} = {low:g} m' if low else f'{name} = 0'
         else:
             continue
         if t < best:
@@ -81,20 +87,21 @@ def _edge_distance(start, direction, width: float, height: float) -> tuple:
 
 
 def continuous_jog(start, velocity, timeout: float, speed_max: float, work_area,
-                   min_length: float, request: str) -> JogMove:
+                   min_length: float, request: str, z_range=None) -> JogMove:
     """The move of one continuous jog message (see the module docstring).
 
-    :param start: Current tool point (2,) in {w} (m).
-    :param velocity: Jog velocity (2,) in {w} (m/s), finite.
+    :param start: Current tool point (2,) in {w} (m), or (3,) with the Z slide.
+    :param velocity: Jog velocity (2,) in {w} (m/s), finite; (3,) with ``start`` (3,).
     :param timeout: Time (s) the move lasts at its feed: its length is feed * timeout.
-    :param speed_max: Cap of the feed (m/s), > 0.
+    :param speed_max: Cap of the feed (m/s), > 0 (the 3D speed with z).
     :param work_area: The machine's :class:`~pkm_control.kinematics.WorkArea`.
     :param min_length: A move shorter than this (m) has nothing to move.
     :param request: The verdict's ``request`` for a refusal.
+    :param z_range: The Z stroke (m), an edge like the work area's.
     """
     start = np.asarray(start, dtype=float)
     velocity = np.asarray(velocity, dtype=float)
-    speed = float(math.hypot(velocity[0], velocity[1]))
+    speed = float(np.linalg.norm(velocity))
     if speed == 0.0:
         return JogMove(None, 0.0, 'zero velocity: stop')
     feed = min(speed, speed_max)
@@ -102,18 +109,22 @@ def continuous_jog(start, velocity, timeout: float, speed_max: float, work_area,
                                       f'{speed_max:g} m/s']
     direction = velocity / speed
     length = feed * timeout
-    inside = (start >= 0.0).all() and start[0] <= work_area.width and \
+    inside = (start[:2] >= 0.0).all() and start[0] <= work_area.width and \
         start[1] <= work_area.height
+    if z_range is not None and len(start) == 3:
+        inside = inside and z_range[0] <= start[2] <= z_range[1]
     if inside:
         edge_distance, edge = _edge_distance(start, direction, work_area.width,
-                                             work_area.height)
+                                             work_area.height, z_range)
         if edge_distance < min_length:
+            where = ', '.join(f'{c:.6f}' for c in start)
+            along = ', '.join(f'{c:.4f}' for c in direction)
             return JogMove(None, feed, '', Verdict(
+                GuardCode.OUTSIDE_Z_RANGE if edge.startswith('z') else
                 GuardCode.OUTSIDE_WORK_AREA,
-                f'{request} refused: the tool at ({start[0]:.6f}, {start[1]:.6f}) m is on the '
-                f'work area\'s edge {edge} and the jog direction ({direction[0]:.4f}, '
-                f'{direction[1]:.4f}) leaves it: nothing to move', request=request,
-                x=float(start[0]), y=float(start[1])))
+                f'{request} refused: the tool at ({where}) m is on the '
+                f'work area\'s edge {edge} and the jog direction ({along}) leaves it: nothing '
+                f'to move', request=request, x=float(start[0]), y=float(start[1])))
         if edge_distance < length:
             notes.append(f'target clipped at the work area edge {edge}: '
                          f'{edge_distance * 1e3:.3f} of {length * 1e3:.3f} mm')
@@ -137,7 +148,8 @@ def plan_jog(guard, start, joints, vector, settings: JogSettings, request: str) 
     :param joints: The measured joints (2,) or (3,) (m) the start comes from: a stop
         holds them.
     :param vector: The velocity (m/s, ``request`` 'jog') or the displacement
-        (m, 'jog_increment'), (2,) in {w}.
+        (m, 'jog_increment'), (2,) in {w}, or (3,) with z on a machine with the
+        Z slide (its stroke an edge like the work area's).
     :param request: A :class:`~pkm_control.contract.GuardRequest` jog value.
     :return: The guard's :class:`Verdict`, its reason ending with what was
         capped or clipped; for a stop, an admitted verdict whose trajectory
@@ -146,14 +158,16 @@ def plan_jog(guard, start, joints, vector, settings: JogSettings, request: str) 
         (ready for the next command, no ~/reset) once it lands.
     """
     start = np.asarray(start, dtype=float)
-    # Jogs move x and y; on a machine with the Z slide z holds (start (3,)).
-    move = _move(guard, start[:2], vector, settings, request)
+    vector = np.asarray(vector, dtype=float)
+    # A 2D jog on a machine with the Z slide (start (3,)) holds z.
+    planar = len(vector) == 2
+    move = _move(guard, start[:2] if planar else start, vector, settings, request)
     if move.rejection is not None:
         return move.rejection
     if move.target is None:
         return _stop(guard, start, joints, request)
-    verdict = guard.plan(start, [np.append(move.target, start[2:])], move.feed,
-                         request=request)
+    target = np.append(move.target, start[2:]) if planar else move.target
+    verdict = guard.plan(start, [target], move.feed, request=request)
     return _noted(verdict, move.note)
 
 
@@ -161,7 +175,7 @@ def _move(guard, start, vector, settings: JogSettings, request: str) -> JogMove:
     if request == GuardRequest.JOG:
         return continuous_jog(start, vector, settings.timeout, settings.speed_max,
                               guard.work_area, MIN_SEGMENT * guard.geometry.strut_length,
-                              request)
+                              request, guard.config.z_range)
     return increment_jog(start, vector, settings.increment_feed)
 
 

@@ -39,7 +39,8 @@ class Request(NamedTuple):
     points: object                 # a list of (x, y, z), or an (N, 3) array
     frames: list
     rejection: Optional[Verdict]   # set when the message itself is refused
-    # A jog's velocity (m/s) or displacement (m) (x, y) in frames[0]; None for a target or path.
+    # A jog's velocity (m/s) or displacement (m) (x, y, z) in frames[0] (a joint jog's per
+    # joint); None for a target or path.
     vector: Optional[tuple] = None
 
 
@@ -70,25 +71,29 @@ def target_request(msg) -> Request:
 
 
 def _jog(kind: str, values: dict, frame: str, unit: str) -> Request:
-    """A jog's Request from its fields (name -> value): x, y first, then those that must be 0."""
+    """A jog's Request from its fields (name -> value): x, y, z first, then those that must be 0.
+
+    The vector is (x, y, z); whether the machine can move z (the Z slide)
+    is the node's to say (:func:`~pkm_control.ros.ik_node` refuses a z on a
+    machine without it).
+    """
     for name, value in values.items():
         if not math.isfinite(value):
             return Request(kind, [], [frame], Verdict(
                 CommonCode.NON_FINITE, f'{kind} refused: {name} = {value!r} is not finite',
                 request=kind))
-    for name, value in list(values.items())[2:]:
+    for name, value in list(values.items())[3:]:
         if value != 0.0:
             return Request(kind, [], [frame], Verdict(
                 GuardCode.UNSUPPORTED_JOG_AXIS,
-                f'{kind} refused: {name} = {value!r} {unit}: the tool jogs x and y only '
-                f'({", ".join(list(values)[2:])} must be 0; the Z slide jogs on jog_joints)',
-                request=kind))
-    x, y = list(values.values())[:2]
-    return Request(kind, [], [frame], None, (x, y))
+                f'{kind} refused: {name} = {value!r} {unit}: the tool jogs x, y and z only '
+                f'({", ".join(list(values)[3:])} must be 0)', request=kind))
+    x, y, z = list(values.values())[:3]
+    return Request(kind, [], [frame], None, (x, y, z))
 
 
 def jog_request(msg) -> Request:
-    """The :class:`Request` of a ``jog`` (geometry_msgs/TwistStamped): linear x, y in m/s."""
+    """The :class:`Request` of a ``jog`` (geometry_msgs/TwistStamped): linear x, y, z in m/s."""
     linear, angular = msg.twist.linear, msg.twist.angular
     return _jog(GuardRequest.JOG, {
         'twist.linear.x': linear.x, 'twist.linear.y': linear.y, 'twist.linear.z': linear.z,
@@ -97,7 +102,7 @@ def jog_request(msg) -> Request:
 
 
 def jog_increment_request(msg) -> Request:
-    """The :class:`Request` of a ``jog_increment`` (geometry_msgs/PointStamped): dx, dy in m."""
+    """The :class:`Request` of a ``jog_increment`` (geometry_msgs/PointStamped): dx, dy, dz (m)."""
     point = msg.point
     return _jog(GuardRequest.JOG_INCREMENT, {'point.x': point.x, 'point.y': point.y,
                                              'point.z': point.z}, msg.header.frame_id, 'm')

@@ -77,8 +77,8 @@ a path of 10^6 poses does not hold the executor while rclpy would build a
 Python object per pose.
 
 Jogging (:mod:`pkm_control.planning.jog`): ``jog`` (geometry_msgs/TwistStamped,
-linear x, y in m/s in the workpiece or base frame; linear.z and angular must
-be 0, else UNSUPPORTED_JOG_AXIS) and ``jog_increment`` (geometry_msgs/PointStamped,
+linear x, y, z in m/s in the workpiece or base frame; z only with the Z slide;
+angular must be 0, else UNSUPPORTED_JOG_AXIS) and ``jog_increment`` (geometry_msgs/PointStamped,
 a displacement dx, dy in m; z must be 0).  Each jog message is planned
 through the same ``Guard.plan`` as a target and answered on ``guard_status``
 (request ``jog`` or ``jog_increment``): a continuous jog is a straight move
@@ -261,9 +261,16 @@ def _plan_jog(request, context: PlanContext) -> tuple:
     vector = np.array(request.vector, dtype=float)
     if request.kind == GuardRequest.JOG_JOINTS:
         return _plan_joint_jog(vector, context)
+    if context.guard.config.z_range is None:
+        if vector[2] != 0.0:
+            field = 'twist.linear.z' if request.kind == GuardRequest.JOG else 'point.z'
+            return Verdict(GuardCode.UNSUPPORTED_JOG_AXIS, f'{request.kind} refused: {field} '
+                           f'= {vector[2]!r}: this machine has no Z slide (it jogs x and y)',
+                           request=request.kind), None
+        vector = vector[:2]
     if request.frames[0] == context.base_frame != context.workpiece_frame:
-        area = context.guard.work_area  # a direction: rotated, not shifted
-        vector = area.to_workpiece(vector) - area.to_workpiece(np.zeros(2))
+        area = context.guard.work_area  # a direction: rotated, not shifted ({b} shares z)
+        vector[:2] = area.to_workpiece(vector[:2]) - area.to_workpiece(np.zeros(2))
     start, rejection = _measured_start(request.kind, context)
     if rejection is not None:
         return rejection, None
