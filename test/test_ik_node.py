@@ -610,3 +610,39 @@ def test_an_admitted_motion_nobody_follows_is_answered_no_follower():
     finally:
         assert process.stop() == 0, process.output()
         client.close()
+
+
+def test_a_machine_without_z_refuses_a_z_and_publishes_two_joints():
+    # config/orthoglide_2axis.yaml: two joint names, two entries per joint limit.
+    client = RosClient('ik_node_two_axis_client', 'twoaxis')
+    process = NodeProcess('ik_node', ros_args=[*machine_params('orthoglide_2axis'),
+                                               '-r', '__ns:=/twoaxis'], name='ik_node')
+    try:
+        verdicts = client.recorder(DiagnosticStatus, 'guard_status', STATUS_QOS)
+        tool_states = client.recorder(PointStamped, 'tool_state', 10)
+        node = client.node
+        joint_pub = node.create_publisher(JointState, 'joint_states', 10)
+        target_pub = node.create_publisher(PointStamped, 'tool_target', 10)
+
+        def feed():
+            msg = JointState(name=['rho1', 'rho2'], position=[float(j) for j in JOINTS])
+            msg.header.stamp = node.get_clock().now().to_msg()
+            joint_pub.publish(msg)
+        node.create_timer(0.05, feed)
+        assert wait_for(lambda: target_pub.get_subscription_count() > 0 and tool_states,
+                        TIMEOUT), process.output()
+        assert tool_states[-1].point.z == 0.0
+        assert tool_states[-1].point.x == pytest.approx(CENTRE_W[0], abs=1e-9)
+        assert 'no Z slide' in process.output()
+        for z, code in ((0.002, 'Z_NOT_AVAILABLE'), (0.0, 'NO_FOLLOWER')):
+            count = len(verdicts)
+            msg = PointStamped()
+            msg.point.x, msg.point.y, msg.point.z = CENTRE_W[0] + 0.05, CENTRE_W[1], z
+            target_pub.publish(msg)
+            assert wait_for(lambda: len(verdicts) > count, TIMEOUT), process.output()
+            values = {kv.key: kv.value for kv in verdicts[-1].values}
+            assert values['code'] == code, verdicts[-1].message
+        assert 'z = 0.002' in verdicts[-2].message
+    finally:
+        assert process.stop() == 0, process.output()
+        client.close()
