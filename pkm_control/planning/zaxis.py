@@ -46,9 +46,10 @@ SLOPE_TOLERANCE = 1e-9
 # sliders' are JOINT_LIMITS index * 2 + slider, below 6).
 Z_LIMIT_BASE = 6
 # Blend deviation samples: at least this many per blend, and spaced so that
-# the Lipschitz margin between them is at most DEVIATION_STEP of the tolerance.
+# the Lipschitz margin between them is at most DEVIATION_STEP of the tolerance (half
+# of it: the margin is half a spacing), room the xy blend at 95 % of it leaves.
 DEVIATION_SAMPLES = 65
-DEVIATION_STEP = 0.01
+DEVIATION_STEP = 0.04
 DEVIATION_MAX_SAMPLES = 16385
 # Peaks of the rest-to-rest minimum-jerk quintic 10 f^3 - 15 f^4 + 6 f^5 of a
 # move D in time T: |v| 15/8 D/T, |a| 10/sqrt(3) D/T^2, |j| 60 D/T^3.
