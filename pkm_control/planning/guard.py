@@ -150,27 +150,30 @@ class Guard:
         feed = self.config.feed_rate if feed_rate is None else feed_rate
         return check_input(vertices, feed, request)
 
-    def _far_outside(self, vertices, request, feed) -> Optional[Verdict]:
+    def _far_outside(self, vertices, request, feed, poses=None) -> Optional[Verdict]:
         """OUTSIDE_WORK_AREA for the first pose beyond the blend tolerance outside the area.
 
         Asked when a motion is too long to sample, which is usually one to
-        such a pose; None if there is none.  The executed path passes within
+        such a pose; None if there is none.  ``poses`` names the vertices as
+        in :meth:`_plan_run`.  The executed path passes within
         ``blend_tolerance`` of every vertex, so such a pose takes it outside
         the (convex) area, wherever sampling would have found it first.
         """
         w, h = self.work_area.width, self.work_area.height
-        poses = np.asarray(vertices, dtype=float)
-        outside = np.maximum.reduce([-poses[:, 0], poses[:, 0] - w, -poses[:, 1],
-                                     poses[:, 1] - h])
+        points = np.asarray(vertices, dtype=float)
+        names = None if poses is None else np.asarray(poses)
+        outside = np.maximum.reduce([-points[:, 0], points[:, 0] - w, -points[:, 1],
+                                     points[:, 1] - h])
         bad = np.flatnonzero(outside > self.config.blend_tolerance)
         if not len(bad):
             return None
-        j = int(bad[0])
-        x, y = (float(v) for v in poses[j, :2])
+        k = int(bad[0])
+        j = k if names is None else int(names[k])
+        x, y = (float(v) for v in points[k, :2])
         what = 'the target' if request == GuardRequest.TOOL_TARGET else f'pose {j}'
         return reject(GuardCode.OUTSIDE_WORK_AREA,
                       f'{what} ({x:.6g}, {y:.6g}) m is outside the work area [0, {w:.6f}] x '
-                      f'[0, {h:.6f}] m (by {float(outside[j]):.4g} m)', request, feed, segment=j,
+                      f'[0, {h:.6f}] m (by {float(outside[k]):.4g} m)', request, feed, segment=j,
                       x=x, y=y)
 
     def plan(self, start, vertices, feed_rate=None, request=GuardRequest.TOOL_PATH,
@@ -365,7 +368,7 @@ class Guard:
             per_piece_count = np.maximum(1.0, np.ceil(path.lengths / cfg.sample_spacing))
         total_count = 1.0 + float(per_piece_count.sum())
         if not total_count <= cfg.max_samples:
-            far = self._far_outside(vertices, request, feed)
+            far = self._far_outside(vertices, request, feed, poses)
             if far is not None:
                 return far
             return reject(GuardCode.TOO_MANY_SAMPLES,
