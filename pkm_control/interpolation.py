@@ -125,25 +125,23 @@ def hermite_weights(s, h):
 
 
 def hermite_point(s, h, q0, q1, v0, v1):
-    """The cubic Hermite interval at fraction ``s``: one pair of joints, plain floats.
+    """The cubic Hermite interval at fraction ``s``: one configuration, plain floats.
 
-    For one configuration per control cycle (2 joints, as the 2-DOF family
-    has), where numpy scalars cost more than the arithmetic.
+    For one configuration per control cycle (2 or 3 joints), where numpy
+    scalars cost more than the arithmetic.
 
     :param s: Fraction of the interval, in [0, 1).
     :param h: The interval's duration (s), > 0.
-    :param q0: (q1, q2) at the interval's start (m); ``q1`` at its end.
+    :param q0: Joint positions at the interval's start (m); ``q1`` at its end.
     :param v0: Velocities (m/s) at the start; ``v1`` at the end.
     :return: (positions (m), velocities (m/s), accelerations (m/s^2)), each
-        a 2-tuple.
+        a tuple of one value per joint.
     """
     (w0, w1, w2, w3), (d0, d1, d2, d3), (e0, e1, e2, e3) = hermite_weights(s, h)
-    return ((w0 * q0[0] + w1 * v0[0] + w2 * q1[0] + w3 * v1[0],
-             w0 * q0[1] + w1 * v0[1] + w2 * q1[1] + w3 * v1[1]),
-            (d0 * q0[0] + d1 * v0[0] + d2 * q1[0] + d3 * v1[0],
-             d0 * q0[1] + d1 * v0[1] + d2 * q1[1] + d3 * v1[1]),
-            (e0 * q0[0] + e1 * v0[0] + e2 * q1[0] + e3 * v1[0],
-             e0 * q0[1] + e1 * v0[1] + e2 * q1[1] + e3 * v1[1]))
+    joints = tuple(zip(q0, v0, q1, v1))
+    return (tuple(w0 * a + w1 * b + w2 * c + w3 * d for a, b, c, d in joints),
+            tuple(d0 * a + d1 * b + d2 * c + d3 * d for a, b, c, d in joints),
+            tuple(e0 * a + e1 * b + e2 * c + e3 * d for a, b, c, d in joints))
 
 
 # ------------------------------------------------------------------ quintic
@@ -227,23 +225,23 @@ def quintic_evaluate(c, h, f):
 
 
 def quintic_point(s, h, q0, q1, v0, v1, a0, a1):
-    """The quintic Hermite segment at fraction ``s``: one pair of joints, plain floats.
+    """The quintic Hermite segment at fraction ``s``: one configuration, plain floats.
 
     The scalar twin of :func:`quintic_coefficients` and
-    :func:`quintic_evaluate` for one configuration per control cycle (2
-    joints), where numpy scalars cost more than the arithmetic.
+    :func:`quintic_evaluate` for one configuration per control cycle (2 or
+    3 joints), where numpy scalars cost more than the arithmetic.
 
     :param s: Fraction of the segment, in [0, 1].
     :param h: The segment's duration (s), > 0.
-    :param q0: (q1, q2) at the segment's start (m); ``q1`` at its end.
+    :param q0: Joint positions at the segment's start (m); ``q1`` at its end.
     :param v0: Velocities (m/s) at the start; ``v1`` at the end.
     :param a0: Accelerations (m/s^2) at the start; ``a1`` at the end.
     :return: (positions (m), velocities (m/s), accelerations (m/s^2)), each
-        a 2-tuple.
+        a tuple of one value per joint.
     """
     h2 = h * h
     out_p, out_v, out_a = [], [], []
-    for k in (0, 1):
+    for k in range(len(q0)):
         p0, m0, m1 = q0[k], h * v0[k], h * v1[k]
         b0, b1 = h2 * a0[k], h2 * a1[k]
         d = q1[k] - p0
@@ -255,7 +253,7 @@ def quintic_point(s, h, q0, q1, v0, v1, a0, a1):
         out_v.append((m0 + s * (2.0 * c2 + s * (3.0 * c3 + s * (4.0 * c4 + s * 5.0 * c5))))
                      / h)
         out_a.append((2.0 * c2 + s * (6.0 * c3 + s * (12.0 * c4 + s * 20.0 * c5))) / h2)
-    return (out_p[0], out_p[1]), (out_v[0], out_v[1]), (out_a[0], out_a[1])
+    return tuple(out_p), tuple(out_v), tuple(out_a)
 
 
 def derivative_coefficients(c, order=1):

@@ -62,7 +62,7 @@ def brake_extrema(trajectory: Trajectory):
         if brake.duration > 0.0:
             bt, bp, bv, ba, bj = brake.t, brake.p, brake.v, brake.a, brake.j
             lo = hi = bp[0]
-            for i in range(2):
+            for i in range(2):  # Ruckig's brake has two phases
                 lo, hi = _segment_extrema(lo, hi, bt[i], bp[i], bv[i], ba[i], bj[i])
         t, v, a, j = profile.t, profile.v, profile.a, profile.j
         lo, hi = min(lo, p[0]), max(hi, p[0])
@@ -88,12 +88,13 @@ def brake_distance_bound(velocity, acceleration, max_acceleration, max_jerk):
 
 
 def plan_brake(inp: InputParameter) -> None:
-    """Set ``inp`` up for the time-optimal brake to rest, each slider on its own."""
+    """Set ``inp`` up for the time-optimal brake to rest, each joint on its own."""
+    rest = [0.0] * inp.degrees_of_freedom
     inp.control_interface = ControlInterface.Velocity
     inp.synchronization = Synchronization.No
     inp.minimum_duration = None
-    inp.target_velocity = [0.0, 0.0]
-    inp.target_acceleration = [0.0, 0.0]
+    inp.target_velocity = rest
+    inp.target_acceleration = rest
 
 
 def plan_hold(inp: InputParameter) -> bool:
@@ -103,17 +104,18 @@ def plan_hold(inp: InputParameter) -> bool:
     rest gets the round-off a finished profile leaves (~1e-17 in v and a)
     snapped to zero.
     """
+    rest = [0.0] * inp.degrees_of_freedom
     inp.control_interface = ControlInterface.Position
     inp.synchronization = Synchronization.Time
     inp.minimum_duration = None
     inp.target_position = list(inp.current_position)
-    inp.target_velocity = [0.0, 0.0]
-    inp.target_acceleration = [0.0, 0.0]
+    inp.target_velocity = rest
+    inp.target_acceleration = rest
     if any(abs(x) > AT_REST_VELOCITY for x in inp.current_velocity) or \
             any(abs(x) > AT_REST_ACCELERATION for x in inp.current_acceleration):
         return False
-    inp.current_velocity = [0.0, 0.0]
-    inp.current_acceleration = [0.0, 0.0]
+    inp.current_velocity = rest
+    inp.current_acceleration = rest
     return True
 
 
@@ -121,13 +123,15 @@ class BrakeCheck:
     """Whether the jerk-limited brake from a state stops inside the joint range.
 
     Holds the offline brake input and its trajectory, reused every cycle.
+
+    :param joints: Degrees of freedom (2, or 3 with the Z slide).
     """
 
-    def __init__(self):
-        probe = InputParameter(2)
+    def __init__(self, joints: int = 2):
+        probe = InputParameter(joints)
         plan_brake(probe)
         self._probe = probe
-        self._trajectory = Trajectory(2)
+        self._trajectory = Trajectory(joints)
 
     def apply_limits(self, limits) -> None:
         """Brake with these :class:`~pkm_control.runtime.config.JointLimits`."""
@@ -141,35 +145,37 @@ class BrakeCheck:
 
         :param otg: The Ruckig object to calculate the brake with.
         :param config: The :class:`~pkm_control.runtime.config.FollowerConfig`.
-        :param position: (m) per slider; ``velocity`` (m/s), ``acceleration`` (m/s^2).
+        :param position: (m) per joint; ``velocity`` (m/s), ``acceleration`` (m/s^2).
         :param what: The state's name in the reason.
         """
-        span = config.joint_range
+        bounds = config.bounds
         limits = config.limits
-        for j in range(2):
+        for j, (low, high) in enumerate(bounds):
             reach = brake_distance_bound(velocity[j], acceleration[j],
                                          limits.max_acceleration[j], limits.max_jerk[j])
-            if not reach < position[j] < span - reach:
+            if not low + reach < position[j] < high - reach:
                 break
         else:
-            return OK  # far from both ends: no brake can get there
+            return OK  # far from every end: no brake can get there
         probe = self._probe
         probe.current_position = list(position)
         probe.current_velocity = list(velocity)
         probe.current_acceleration = list(acceleration)
         otg.calculate(probe, self._trajectory)
         tol = config.joint_range_tolerance
-        for j, (lo, hi) in enumerate(brake_extrema(self._trajectory)):
-            if lo < -tol or hi > span + tol:
-                value = lo if lo < -tol else hi
+        for j, ((lo, hi), (low, high)) in enumerate(zip(brake_extrema(self._trajectory),
+                                                         bounds)):
+            if lo < low - tol or hi > high + tol:
+                value = lo if lo < low - tol else hi
+                what_range = 'z_range' if j == 2 else 'the joint range'
                 return Outcome(FollowerCode.JOINT_RANGE,
-                               f'{config.joint_names[j]} could not stop inside the joint '
-                               f'range: a brake from {what} reaches {value:.6g} m, '
-                               f'range [0, {span:.6g}] m (tolerance {tol:g} m)')
+                               f'{config.joint_names[j]} could not stop inside {what_range}: '
+                               f'a brake from {what} reaches {value:.6g} m, range '
+                               f'[{low:.6g}, {high:.6g}] m (tolerance {tol:g} m)')
         return OK
 
     def reach(self, otg, position, velocity, acceleration):
-        """Per slider, how far (m) the jerk-limited brake from this state moves."""
+        """Per joint, how far (m) the jerk-limited brake from this state moves."""
         probe = self._probe
         probe.current_position = list(position)
         probe.current_velocity = list(velocity)

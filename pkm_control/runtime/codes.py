@@ -18,8 +18,9 @@ class FollowerCode(CodeEnum):
     """Why the follower refused something, or why it faulted (a fault brakes)."""
 
     # A setpoint trajectory refused (the motion in progress goes on).
-    JOINT_NAMES = 'JOINT_NAMES', ('the joint names are not the two configured sliders '
-                                  '(matched by name, any order)')
+    JOINT_NAMES = 'JOINT_NAMES', ('the joint names are not the configured joints (the '
+                                  'two sliders, and the Z slide if there is one; matched by '
+                                  'name, any order)')
     NO_POINTS = 'NO_POINTS', 'the setpoint has no points: at least the start point is needed'
     FIRST_TIME_NOT_ZERO = 'FIRST_TIME_NOT_ZERO', ("the first point's time_from_start is "
                                                   'negative (0 starts a new motion, > 0 '
@@ -59,14 +60,15 @@ class FollowerCode(CodeEnum):
                                   'goes on when it arrives')
     # Faults (fault_code): a jerk-limited stop, then nothing moves until ~/reset.
     FEEDBACK_TIMEOUT = 'FEEDBACK_TIMEOUT', 'no fresh joint_states for longer than feedback_timeout'
-    FOLLOWING_ERROR = 'FOLLOWING_ERROR', ('a measured slider is further than max_following_error '
+    FOLLOWING_ERROR = 'FOLLOWING_ERROR', ('a measured joint is further than max_following_error '
                                           'from the command at the measurement time')
     JOINT_RANGE = 'JOINT_RANGE', ('the jerk-limited brake from a command (or measured) state '
-                                  'would leave [0, Drho] by more than joint_range_tolerance')
+                                  'would leave [0, Drho] (a slider) or z_range (the Z '
+                                  'slide) by more than joint_range_tolerance')
     RUCKIG_ERROR = 'RUCKIG_ERROR', ('Ruckig failed on a cycle and on its retry without time '
                                     'synchronisation')
-    FEEDBACK_OUT_OF_RANGE = 'FEEDBACK_OUT_OF_RANGE', ('the sliders, when first seen, are '
-                                                      'outside the joint range')
+    FEEDBACK_OUT_OF_RANGE = 'FEEDBACK_OUT_OF_RANGE', ('the joints, when first seen, are '
+                                                      'outside their range')
     SETTLE_TIMEOUT = 'SETTLE_TIMEOUT', ('the sliders were not in position (within '
                                         'in_position_window of the final command, slower than '
                                         'in_position_speed) settle_timeout after the commands '

@@ -17,8 +17,8 @@ from pkm_control.machine import JOINT_LIMIT_PARAMETERS
 from pkm_control.params import Kind, ParameterError, ParamSpec, spec_table
 
 __all__ = ['LIMIT_SPECS', 'OPTION_SPECS', 'RATE_SPECS', 'TRAJECTORY_NODE_SPECS',
-           'TRAJECTORY_NODE_TABLE', 'JOINT_RANGE', 'CONTROL_PERIOD', 'JointLimits',
-           'FollowerConfig']
+           'TRAJECTORY_NODE_TABLE', 'JOINT_RANGE', 'CONTROL_PERIOD', 'Z_RANGE', 'JointLimits',
+           'FollowerConfig', 'joint_bounds', 'DEFAULT_Z_RANGE']
 
 
 # Shared with ik_node (feed limiting) through config/common.yaml's /** section;
@@ -65,6 +65,12 @@ JOINT_RANGE = ParamSpec('joint_range', Kind.FLOAT, None,
                         low=0.0, low_open=True, runtime=False)
 CONTROL_PERIOD = ParamSpec('control_period', Kind.FLOAT, 0.002, 'control cycle', 's', 1e-4, 0.1,
                            runtime=False)
+# The Z slide's stroke [z_min, z_max] (the machine's z_range parameter, issue 12);
+# only used when joint_names has a third name.
+DEFAULT_Z_RANGE = (-0.1, 0.1)
+Z_RANGE = ParamSpec('z_range', Kind.FLOAT_ARRAY, DEFAULT_Z_RANGE,
+                    'the Z slide stroke [z_min, z_max]: the third joint stays in it', 'm',
+                    length=2, runtime=False)
 
 TRAJECTORY_NODE_SPECS = LIMIT_SPECS + RATE_SPECS + OPTION_SPECS
 TRAJECTORY_NODE_TABLE = spec_table(TRAJECTORY_NODE_SPECS)
@@ -73,12 +79,13 @@ _OPTION_DEFAULTS = {spec.name: spec.default for spec in OPTION_SPECS}
 
 @dataclasses.dataclass(frozen=True)
 class JointLimits:
-    """Per-slider kinematic limits (rows ``max_joint_*`` of LIMIT_SPECS).
+    """Per-joint kinematic limits (rows ``max_joint_*`` of LIMIT_SPECS).
 
-    :param max_velocity: (m/s) per slider, > 0.
-    :param max_acceleration: (m/s^2) per slider, > 0.
-    :param max_jerk: (m/s^3) per slider, > 0.
-    :raises ParameterError: naming the parameter and the field.
+    :param max_velocity: (m/s) per joint, > 0.
+    :param max_acceleration: (m/s^2) per joint, > 0.
+    :param max_jerk: (m/s^3) per joint, > 0.
+    :raises ParameterError: naming the parameter and the field; the three
+        have one entry per joint (2 or 3), the same count each.
     """
 
     max_velocity: tuple
@@ -88,11 +95,24 @@ class JointLimits:
     def __post_init__(self):
         """Check every field against its row; store it as a tuple of floats."""
         for field, spec in zip(LIMIT_FIELDS, LIMIT_SPECS):
+            # The count is the machine's (len(joint_names)): checked here
+            # against the first field and by FollowerConfig against the names.
+            spec = dataclasses.replace(spec, length=None)
             value = getattr(self, field)
             why = spec.reason(value)
             if why is not None:
                 raise ParameterError(spec.name, f'({field}) {why}')
             object.__setattr__(self, field, spec.check(value))
+        counts = [len(getattr(self, field)) for field in LIMIT_FIELDS]
+        for count, spec in zip(counts, LIMIT_SPECS):
+            if count not in (2, 3) or count != counts[0]:
+                raise ParameterError(spec.name, f'must have one value per joint (2 or 3, as '
+                                                f'{LIMIT_SPECS[0].name}), got {count}')
+
+    @property
+    def count(self) -> int:
+        """Number of joints the limits are for."""
+        return len(self.max_velocity)
 
     @classmethod
     def from_parameters(cls, values: Mapping) -> JointLimits:
@@ -100,7 +120,7 @@ class JointLimits:
         return cls(*(values[spec.name] for spec in LIMIT_SPECS))
 
     def as_parameters(self) -> dict:
-        """Parameter name -> [slider 1, slider 2]."""
+        """Parameter name -> one value per joint."""
         return {spec.name: list(getattr(self, field))
                 for field, spec in zip(LIMIT_FIELDS, LIMIT_SPECS)}
 
@@ -110,20 +130,23 @@ class FollowerConfig:
     """Everything the follower needs, validated once against the rows above.
 
     :param joint_range: Drho (m): each slider stays in [0, Drho].
-    :param limits: The per-slider :class:`JointLimits`.
+    :param limits: The per-joint :class:`JointLimits` (one entry per name).
     :param control_period: Control cycle (s), in [1e-4, 0.1].
-    :param joint_names: The two slider names, in internal order.
+    :param joint_names: The joint names, in internal order: the two sliders,
+        then the Z slide if there is one (n = 2 or 3 joints).
     :param feed_override: The feed override, in [0, 1.5] (1 plays setpoints as timed).
     :param feedback_timeout: Longest time without fresh feedback (s).
     :param max_following_error: Largest |measured - commanded| per slider (m).
     :param joint_range_tolerance: How far (m) a command may transiently pass
         a range end (tracking round-off); a brake that would go further is a fault.
-    :param in_position_window: (m) one value, or one per slider (stored per slider):
+    :param in_position_window: (m) one value, or one per joint (stored per joint):
         in position when each slider is within it of its final command ...
     :param in_position_speed: (m/s) ... and moves slower than this.
     :param settle_timeout: Longest time (s) from the end of the commands to in position.
     :param geometry: Optional kinematics.Geometry; with it the Cartesian
         deviations caused by the tracking lag are measured.
+    :param z_range: [z_min, z_max] (m), the Z slide's stroke (third joint);
+        unused with two joints.
     :raises ParameterError: naming the parameter and the bound.
     """
 
@@ -139,19 +162,47 @@ class FollowerConfig:
     in_position_speed: float = _OPTION_DEFAULTS['in_position_speed']
     settle_timeout: float = _OPTION_DEFAULTS['settle_timeout']
     geometry: object = None
+    z_range: tuple = DEFAULT_Z_RANGE
 
     def __post_init__(self):
         """Check every field against its row, then the relations between them."""
         names = tuple(self.joint_names)
-        if len(names) != 2 or len(set(names)) != 2 or not all(names):
-            raise ParameterError('joint_names', f'must be two distinct names, got {list(names)!r}')
+        if len(names) not in (2, 3) or len(set(names)) != len(names) or not all(names):
+            raise ParameterError('joint_names', f'must be 2 or 3 distinct names (the sliders, '
+                                                f'then the Z slide), got {list(names)!r}')
         object.__setattr__(self, 'joint_names', names)
-        for spec in (JOINT_RANGE, CONTROL_PERIOD) + OPTION_SPECS:
+        for spec in (JOINT_RANGE, CONTROL_PERIOD, Z_RANGE) + OPTION_SPECS:
             object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
+        if not self.z_range[0] < self.z_range[1]:
+            raise ParameterError('z_range', f'must be [z_min, z_max] with z_min < z_max, got '
+                                            f'{list(self.z_range)!r}')
+        n = len(names)
         window = self.in_position_window
-        if len(window) not in (1, 2):
-            raise ParameterError('in_position_window', f'must have 1 value (both sliders) or 2 '
-                                                       f'(one per slider), got {list(window)!r}')
-        object.__setattr__(self, 'in_position_window', window * (2 // len(window)))
+        if len(window) not in (1, n):
+            raise ParameterError('in_position_window', f'must have 1 value (every joint) or {n} '
+                                                       f'(one per joint), got {list(window)!r}')
+        object.__setattr__(self, 'in_position_window', window * (n // len(window)))
         if not isinstance(self.limits, JointLimits):
             raise ValueError('limits must be a JointLimits')
+        for spec in LIMIT_SPECS:
+            if self.limits.count != n:
+                raise ParameterError(spec.name, f'must have one value per joint ({n}: '
+                                                f'{list(names)}), got {self.limits.count}')
+
+    @property
+    def joint_count(self) -> int:
+        """n, the number of joints (2, or 3 with the Z slide)."""
+        return len(self.joint_names)
+
+    @property
+    def bounds(self) -> tuple:
+        """Per joint (low, high) (m): [0, Drho] for the sliders, z_range for the Z slide."""
+        return joint_bounds(self.joint_range, self.joint_count, self.z_range)
+
+
+def joint_bounds(joint_range: float, count: int, z_range=DEFAULT_Z_RANGE) -> tuple:
+    """Per joint (low, high) (m): [0, ``joint_range``] twice, then ``z_range`` if ``count`` is 3."""
+    bounds = ((0.0, float(joint_range)),) * 2
+    if count == 3:
+        bounds += ((float(z_range[0]), float(z_range[1])),)
+    return bounds

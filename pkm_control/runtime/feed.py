@@ -75,13 +75,13 @@ QUANTITIES = ('velocity', 'acceleration', 'jerk')
 class SegmentPeaks:
     """Per-segment peaks |q'|, |q''|, |q'''| of a setpoint, and their suffix maxima.
 
-    :param peaks: (3, M, 2) array: quantity (velocity m/s, acceleration
+    :param peaks: (3, M, n) array: quantity (velocity m/s, acceleration
         m/s^2, jerk m/s^3), segment, joint; or a callable giving it, called
         when the peaks are first needed (:meth:`resolve`).
     :param times: The knot times (s), M + 1.
-    :param jumps: Optional (M - 1, 2) acceleration jumps at interior knots
+    :param jumps: Optional (M - 1, n) acceleration jumps at interior knots
         (m/s^2) of a C1 (cubic) setpoint; None for a C2 one.
-    :param hull: Optional (3, M, 2) bounds never below the peaks (the
+    :param hull: Optional (3, M, n) bounds never below the peaks (the
         Bernstein hulls: cheaper, looser), for :func:`limit_verdict`.
     """
 
@@ -109,13 +109,13 @@ class SegmentPeaks:
 
     @property
     def peaks(self) -> np.ndarray:
-        """(3, M, 2) peaks (computed on first use)."""
+        """(3, M, n) peaks (computed on first use)."""
         self.resolve()
         return self._peaks
 
     @property
     def suffix(self) -> np.ndarray:
-        """(3, M, 2): suffix[:, i] = the peaks over segments i to the end."""
+        """(3, M, n): suffix[:, i] = the peaks over segments i to the end."""
         self.resolve()
         return self._suffix
 
@@ -125,11 +125,11 @@ class SegmentPeaks:
         return min(max(i, 0), self.peaks.shape[1] - 1)
 
     def rest(self, tau: float):
-        """(3, 2) peaks over the setpoint from ``tau`` (s) to its end."""
+        """(3, n) peaks over the setpoint from ``tau`` (s) to its end."""
         return self.suffix[:, self.segment(tau)]
 
     def window(self, tau: float, end: float):
-        """(3, 2) peaks over the segments that [tau, end] (s) touches."""
+        """(3, n) peaks over the segments that [tau, end] (s) touches."""
         i, k = self.segment(tau), self.segment(end)
         if k <= i:
             return self.peaks[:, i]
@@ -139,7 +139,7 @@ class SegmentPeaks:
 def segment_peaks(setpoint) -> SegmentPeaks:
     """The peaks of ``setpoint`` (a SetpointTrajectory), per segment.
 
-    Uses the setpoint's own ``segment_peaks()`` ((3, M, 2) array) when it has
+    Uses the setpoint's own ``segment_peaks()`` ((3, M, n) array) when it has
     one (the quintic setpoints), computed when first needed, with its
     ``hull_peaks()`` for :func:`limit_verdict`; otherwise the cubic Hermite
     of the knots: |q'| at the ends and the vertex, |q''| at the ends, |q'''|
@@ -152,7 +152,7 @@ def segment_peaks(setpoint) -> SegmentPeaks:
     q = np.asarray(setpoint.positions, dtype=float)
     v = np.asarray(setpoint.velocities, dtype=float)
     if len(t) < 2:
-        return SegmentPeaks(np.zeros((3, 1, 2)), [0.0, 0.0])
+        return SegmentPeaks(np.zeros((3, 1, q.shape[-1])), [0.0, 0.0])
     h = np.diff(t)[:, None]
     m0, m1 = h * v[:-1], h * v[1:]
     a = 2.0 * (q[:-1] - q[1:]) + m0 + m1
@@ -210,12 +210,12 @@ def scale_bounds(limits, peaks, s_hi: float, floor: float = SCALE_BUDGET_FLOOR):
     """(s1, s2): bounds of |s'| (1/s) and |s''| (1/s^2) keeping the joints in their limits.
 
     :param limits: The JointLimits.
-    :param peaks: (3, 2) peaks |q'|, |q''|, |q'''| per joint of the stretch.
+    :param peaks: (3, n) peaks |q'|, |q''|, |q'''| per joint of the stretch.
     :param s_hi: The largest scale the change passes through.
     :param floor: Least share of a limit given to the change (0: none).
     """
     s1 = s2 = MAX_SCALE_RATE
-    for j in range(2):
+    for j in range(len(limits.max_velocity)):
         p1, p2, p3 = peaks[0][j], peaks[1][j], peaks[2][j]
         if p1 <= 0.0:
             continue
@@ -225,7 +225,7 @@ def scale_bounds(limits, peaks, s_hi: float, floor: float = SCALE_BUDGET_FLOOR):
             # s' uses jerk too (3 q'' s s'): leave s'' at least half of what is left.
             budget = min(budget, p1 * (jerk - p3 * s_hi ** 3) / (6.0 * p2 * s_hi))
         s1 = min(s1, max(budget, floor * a) / p1)
-    for j in range(2):
+    for j in range(len(limits.max_velocity)):
         p1, p2, p3 = peaks[0][j], peaks[1][j], peaks[2][j]
         if p1 <= 0.0:
             continue
@@ -236,9 +236,9 @@ def scale_bounds(limits, peaks, s_hi: float, floor: float = SCALE_BUDGET_FLOOR):
 
 
 def scale_cap(limits, peaks) -> float:
-    """Largest scale at which the stretch with these (3, 2) peaks stays within the limits."""
+    """Largest scale at which the stretch with these (3, n) peaks stays within the limits."""
     cap = math.inf
-    for j in range(2):
+    for j in range(len(limits.max_velocity)):
         p1, p2, p3 = peaks[0][j], peaks[1][j], peaks[2][j]
         if p1 > 0.0:
             cap = min(cap, limits.max_velocity[j] / p1)

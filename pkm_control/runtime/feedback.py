@@ -24,12 +24,12 @@ WATCHDOG_MAX_GAP = 0.02
 class FeedbackMonitor:
     """The newest measured state and how old it is.
 
-    :param joint_names: The two slider names, in internal order.
+    :param joint_names: The joint names (2 or 3), in internal order.
     """
 
     def __init__(self, joint_names: Sequence[str]):
         self.joint_names = tuple(joint_names)
-        self.measured = None  # ((m, m), (m/s, m/s)) of the last fresh sample
+        self.measured = None  # (positions (m), velocities (m/s)) per joint, last fresh sample
         self.time = None      # its receipt time (s)
         self.wait = 0.0       # s this process ran since then (the watchdog)
         self.stamp = None     # its measurement time (s), if stamped
@@ -53,9 +53,9 @@ class FeedbackMonitor:
         except ValueError:
             return Outcome(FollowerCode.JOINT_NAMES, f'joint_states must name '
                                                      f'{list(self.joint_names)}, got {names}')
-        pos = (float(positions[index[0]]), float(positions[index[1]]))
-        vel = ((float(velocities[index[0]]), float(velocities[index[1]]))
-               if len(velocities) else (0.0, 0.0))
+        pos = tuple(float(positions[i]) for i in index)
+        vel = (tuple(float(velocities[i]) for i in index) if len(velocities)
+               else (0.0,) * len(index))
         if not all(math.isfinite(x) for x in pos + vel):
             return Outcome(CommonCode.NON_FINITE,
                            f'joint_states has NaN or infinite values {pos} {vel}')
@@ -99,11 +99,15 @@ class FeedbackMonitor:
 
 
 def range_verdict(config, positions) -> Outcome:
-    """OK if measured ``positions`` (m) are inside [0, Drho] give or take the tolerance."""
-    span, tol = config.joint_range, config.joint_range_tolerance
-    for j, value in enumerate(positions):
-        if not -tol <= value <= span + tol:
+    """OK if measured ``positions`` (m) are inside their range give or take the tolerance.
+
+    [0, Drho] for a slider, z_range for the Z slide.
+    """
+    tol = config.joint_range_tolerance
+    for j, (value, (low, high)) in enumerate(zip(positions, config.bounds)):
+        if not low - tol <= value <= high + tol:
+            what = 'z_range' if j == 2 else 'the joint range'
             return Outcome(CommonCode.OUTSIDE_JOINT_RANGE,
                            f'measured {config.joint_names[j]} = {value:.6g} m is outside '
-                           f'the joint range [0, {span:.6g}] m (tolerance {tol:g} m)')
+                           f'{what} [{low:.6g}, {high:.6g}] m (tolerance {tol:g} m)')
     return OK

@@ -1,4 +1,7 @@
-"""Streaming jerk-limited slider motion: the follower's state machine (no ROS).
+"""Streaming jerk-limited joint motion: the follower's state machine (no ROS).
+
+n joints: the two sliders (rho1, rho2) and, on a machine with a Z slide,
+z (n = len(joint_names), 2 or 3); one Ruckig of n DOF plays them together.
 
 Time is passed in explicitly (seconds, any origin, monotonic), so
 everything here is unit-testable without DDS.
@@ -27,8 +30,9 @@ receipt (BEYOND_LIMITS).  It is the state machine; its parts do one job each:
 
 Joint range.  Ruckig 0.19.4 ignores position limits, so they are enforced
 here twice: setpoints are refused when a knot or a Hermite segment leaves
-[0, Drho]; and every new command state must be able to stop inside
-[-tol, Drho + tol] with the jerk-limited brake.  If it could not, the cycle
+[0, Drho] (a slider) or z_range (the Z slide); and every new command state
+must be able to stop inside each range widened by tol with the
+jerk-limited brake.  If it could not, the cycle
 is discarded and the follower brakes from the previous state, which could,
 and faults.
 
@@ -48,7 +52,7 @@ following-error or range checks; once referenced, the command starts again
 from the measured state (as after ~/reset).
 
 Faults: no fresh feedback for longer than ``feedback_timeout``; a
-following error (measured slider position minus the command at the
+following error (measured joint position minus the command at the
 measurement's time) above ``max_following_error``; a Ruckig error; a
 command state that could not stop inside the joint range; a setpoint that
 the per-cycle check finds beyond the limits (BEYOND_LIMITS); feedback
@@ -149,7 +153,11 @@ class TrajectoryFollower:
         return self.stream.mode in (Mode.NONE, Mode.HOLD)
 
     def set_limits(self, limits: JointLimits) -> Outcome:
-        """New per-slider limits; only while the command is at rest."""
+        """New per-joint limits; only while the command is at rest."""
+        if limits.count != self.config.joint_count:
+            return Outcome(Code.OUT_OF_RANGE,
+                           f'max_joint_velocity: must have one value per joint '
+                           f'({self.config.joint_count}), got {limits.count}')
         if not self.at_rest():
             return Outcome(Code.MOVING, f'limits can change only while the sliders are at rest '
                                         f'(state {self.state})')
@@ -347,7 +355,8 @@ class TrajectoryFollower:
         """Unreferenced: the command is the measured position, at rest; nothing is checked."""
         verdict = self.intake.monitor.accept(now, names, positions, velocities, stamp)
         if verdict.ok:
-            self.stream.seed(self.monitor.measured[0], (0.0, 0.0), self.config.limits)
+            self.stream.seed(self.monitor.measured[0], (0.0,) * self.config.joint_count,
+                             self.config.limits)
             self.history.restart(self.clock.cycle + 1)
             self._changed |= not self.intake.seeded
             self.intake.seeded = True

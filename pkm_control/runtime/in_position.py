@@ -48,7 +48,8 @@ class InPosition:
         :param resting: True when the commands have ended: the command holds
             its final position (idle or holding after ~/stop); False while it
             moves, pauses, stops or is in fault (not in position, no timeout).
-        :param measured: ((m, m), (m/s, m/s)): the newest measured state, or None.
+        :param measured: (positions (m), velocities (m/s)) per joint: the newest
+            measured state, or None.
         :param measured_at: Its measurement time (s, follower clock; the
             receipt time for unstamped feedback).
         :param config: The FollowerConfig (``in_position_window``,
@@ -86,7 +87,7 @@ class InPosition:
 
 
 def _worst(command, measured, config) -> Optional[str]:
-    """What keeps the axes out of position (the slider furthest out, by its bound), or None."""
+    """What keeps the axes out of position (the joint furthest out, by its bound), or None."""
     positions, velocities = measured
     worst, excess = None, 1.0
     for j, name in enumerate(config.joint_names):

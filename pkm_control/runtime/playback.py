@@ -122,7 +122,7 @@ class Playback:
         moving_start = any(v0) or any(a0)
         s0 = self.feed.target if not moving_start else max(config.feed_override, 1.0)
         s0 = min(s0, 1.0)
-        target = (p0, (v0[0] * s0, v0[1] * s0), (a0[0] * s0 * s0, a0[1] * s0 * s0))
+        target = (p0, tuple(v * s0 for v in v0), tuple(a * s0 * s0 for a in a0))
         joining = not stream.at(target)
         if joining:
             try:
@@ -163,8 +163,8 @@ class Playback:
         q, dq, ddq = setpoint.sample(feed.tau)
         s, rate = feed.scale, feed.rate
         s2 = s * s
-        return (q, (dq[0] * s, dq[1] * s),
-                (ddq[0] * s2 + dq[0] * rate, ddq[1] * s2 + dq[1] * rate))
+        return (q, tuple(d * s for d in dq),
+                tuple(dd * s2 + d * rate for d, dd in zip(dq, ddq)))
 
     def _late(self, limits) -> bool:
         """True if the open window left is no more than a stop on it needs (plus a margin)."""

@@ -50,11 +50,12 @@ class SetpointTrajectory:
         increasing; first 0 for a new motion, the path time it continues
         from for a continuation window (then the knots before the one
         played may have been dropped, see :meth:`append`).
-    :param positions: Knot positions (m), one (rho1, rho2) per knot.
-    :param velocities: Knot velocities (m/s), one pair per knot.
+    :param positions: Knot positions (m), one row per knot: (rho1, rho2)
+        or (rho1, rho2, z), in the config's joint order.
+    :param velocities: Knot velocities (m/s), one row per knot.
     :param start_time: Follower time (s) of time_from_start 0, or None for
         "on receipt".
-    :param accelerations: Knot accelerations (m/s^2), one pair per knot, or
+    :param accelerations: Knot accelerations (m/s^2), one row per knot, or
         None: then the cubic Hermite of positions and velocities.
 
     Build it with :func:`validate_setpoint`, which checks what this class assumes.
@@ -69,13 +70,15 @@ class SetpointTrajectory:
                               [tuple(row) for row in
                                np.asarray(accelerations, dtype=float).tolist()])
         self.start_time = start_time
+        self.joint_count = len(self.positions[0]) if self.positions else 2
+        self._rest = (0.0,) * self.joint_count
         self._segment = 0
         self._peaks = None
 
     @property
     def is_open(self) -> bool:
         """True if the last knot is moving (velocity or acceleration not 0): a window."""
-        end_acc = self.accelerations[-1] if self.accelerations else (0.0, 0.0)
+        end_acc = self.accelerations[-1] if self.accelerations else self._rest
         return max(map(abs, self.velocities[-1] + end_acc)) > AT_REST_VELOCITY
 
     @property
@@ -92,7 +95,8 @@ class SetpointTrajectory:
         ahead, whatever the motion's length.  The segment peaks follow.
         """
         k = min(max(bisect.bisect_right(self.times, keep_from) - 1, 0), len(self.times) - 1)
-        peaks = self.segment_peaks()[:, k:] if len(self.times) > 1 else np.zeros((3, 0, 2))
+        peaks = (self.segment_peaks()[:, k:] if len(self.times) > 1
+                 else np.zeros((3, 0, self.joint_count)))
         self.times = self.times[k:] + window.times[1:]
         self.positions = self.positions[k:] + window.positions[1:]
         self.velocities = self.velocities[k:] + window.velocities[1:]
@@ -119,16 +123,16 @@ class SetpointTrajectory:
         """The interpolation at time ``t`` (s): quintic Hermite, or cubic without accelerations.
 
         :return: (positions (m), velocities (m/s), accelerations (m/s^2)),
-            each a 2-tuple.  Before the first knot its position, velocity and
+            each a tuple of one value per joint.  Before the first knot its position, velocity and
             acceleration (0 for a cubic); after the end the last knot, at rest.
         """
         times = self.times
         if t < times[0]:
             # Before the start: the start state (a replacement may start moving).
-            start_acc = self.accelerations[0] if self.accelerations else (0.0, 0.0)
+            start_acc = self.accelerations[0] if self.accelerations else self._rest
             return self.positions[0], self.velocities[0], start_acc
         if t >= times[-1]:
-            return self.positions[-1], (0.0, 0.0), (0.0, 0.0)
+            return self.positions[-1], self._rest, self._rest
         i = self._segment
         # Sampling moves forward almost always: try the cached segment first.
         if not (times[i] <= t < times[i + 1]):
@@ -156,7 +160,7 @@ class SetpointTrajectory:
         return self.sample(t)[2]
 
     def coefficients(self) -> np.ndarray:
-        """(6, M, 2) power-basis coefficients of the M segments in their fraction f (m).
+        """(6, M, n) power-basis coefficients of the M segments in their fraction f (m).
 
         :func:`~pkm_control.interpolation.quintic_coefficients`, or
         :func:`~pkm_control.interpolation.cubic_coefficients` (c4 = c5 = 0).
@@ -170,7 +174,7 @@ class SetpointTrajectory:
         return quintic_coefficients(h, q[:-1], q[1:], v[:-1], v[1:], a[:-1], a[1:])
 
     def segment_peaks(self) -> np.ndarray:
-        """Per segment and joint, peak |velocity|, |acceleration|, |jerk|: (3, M, 2).
+        """Per segment and joint, peak |velocity|, |acceleration|, |jerk|: (3, M, n).
 
         Units m/s, m/s^2, m/s^3.
         Bounds never below the true peaks and at most RANGE_SLACK of the
@@ -181,29 +185,29 @@ class SetpointTrajectory:
         """
         if self._peaks is None:
             if len(self.times) < 2:
-                self._peaks = np.zeros((3, 1, 2))
+                self._peaks = np.zeros((3, 1, self.joint_count))
             else:
                 self._peaks = _segment_peaks(self.coefficients(), np.diff(self.times))
         return self._peaks
 
     def hull_peaks(self) -> np.ndarray:
-        """(3, M, 2) bounds never below :meth:`segment_peaks`: the Bernstein hulls, no halving.
+        """(3, M, n) bounds never below :meth:`segment_peaks`: the Bernstein hulls, no halving.
 
         On [0, 1] a polynomial lies within the hull of its Bernstein
         coefficients, so the largest |coefficient| bounds it: a few matrix
         products, for a limit check that the setpoint passes with room.
         """
         if len(self.times) < 2:
-            return np.zeros((3, 1, 2))
+            return np.zeros((3, 1, self.joint_count))
         return _hull_peaks(self.coefficients(), np.diff(self.times))
 
     def peak_rates(self) -> np.ndarray:
-        """(3, 2): the whole setpoint's peak |velocity|, |acceleration|, |jerk| per joint."""
+        """(3, n): the whole setpoint's peak |velocity|, |acceleration|, |jerk| per joint."""
         return self.segment_peaks().max(axis=1)
 
 
 def _hull_peaks(c, h) -> np.ndarray:
-    """(3, M, 2) max |Bernstein coefficient| of each derivative of ``c`` (6, M, 2) over ``h``."""
+    """(3, M, n) max |Bernstein coefficient| of each derivative of ``c`` (6, M, n) over ``h``."""
     h = np.asarray(h, dtype=float)[:, None]
     hulls = []
     for order in (1, 2, 3):
@@ -220,7 +224,7 @@ def _bernstein_matrix(n: int) -> np.ndarray:
 
 
 def _segment_peaks(c, h) -> np.ndarray:
-    """(3, M, 2) peak |v|, |a|, |j| of segments with coefficients ``c`` (6, M, 2) over ``h`` (s).
+    """(3, M, n) peak |v|, |a|, |j| of segments with coefficients ``c`` (6, M, n) over ``h`` (s).
 
     The bounds of :func:`~pkm_control.interpolation.segment_peaks` (each
     derivative's :func:`~pkm_control.interpolation.polynomial_range` with
@@ -266,7 +270,8 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
     """
     names = list(names)
     expected = list(config.joint_names)
-    if len(names) != 2 or len(set(names)) != 2 or set(names) != set(expected):
+    joints = len(expected)
+    if len(names) != joints or len(set(names)) != joints or set(names) != set(expected):
         return None, Outcome(FollowerCode.JOINT_NAMES,
                              f'joint_names must be {expected} (any order), got {names}')
     order = [names.index(name) for name in expected]
@@ -288,12 +293,12 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
     arrays = []
     for field, rows in fields:
         flat = list(itertools.chain.from_iterable(rows))
-        if len(flat) != 2 * n or any(len(row) != 2 for row in rows):
-            i = next(i for i, row in enumerate(rows) if len(row) != 2)
+        if len(flat) != joints * n or any(len(row) != joints for row in rows):
+            i = next(i for i, row in enumerate(rows) if len(row) != joints)
             return None, Outcome(CommonCode.WRONG_LENGTH,
                                  f'points[{i}].{field} has {len(rows[i])} values, needs one '
-                                 f'per joint (2)')
-        arrays.append(np.array(flat, dtype=float).reshape(n, 2)[:, order])
+                                 f'per joint ({joints})')
+        arrays.append(np.array(flat, dtype=float).reshape(n, joints)[:, order])
     t = np.asarray(times, dtype=float)
     p, v = arrays[:2]
     acc = arrays[2] if accelerations is not None else None
@@ -329,24 +334,30 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
 
 
 def _range_verdict(config: FollowerConfig, t, p, v, a=None) -> Outcome:
-    """OK if every knot and the interpolation between them stay in [0, Drho].
+    """OK if every knot and the interpolation between them stay in the joint's range.
 
+    [0, Drho] for a slider, z_range for the Z slide (the reason names z_range).
     The quintic's bounds (never inside its true extrema, at most
     RANGE_SLACK of its scale beyond them) or the cubic's exact extrema.
     """
-    span = config.joint_range
-    tol = SETPOINT_RANGE_TOLERANCE * span
     kind = 'Hermite interpolation' if a is None else 'quintic Hermite interpolation'
     lows, highs, arg_low, arg_high = (hermite_extrema(t, p, v) if a is None
                                       else quintic_extrema(t, p, v, a))
-    for j, name in enumerate(config.joint_names):
-        for value, where, bad in ((lows[j], arg_low[j], lows[j] < -tol),
-                                  (highs[j], arg_high[j], highs[j] > span + tol)):
+    for j, (name, (bottom, top)) in enumerate(zip(config.joint_names, config.bounds)):
+        # The tolerance is relative to the stroke, like kinematics.JOINT_RANGE_TOLERANCE.
+        tol = SETPOINT_RANGE_TOLERANCE * (top - bottom)
+        for value, where, bad in ((lows[j], arg_low[j], lows[j] < bottom - tol),
+                                  (highs[j], arg_high[j], highs[j] > top + tol)):
             if bad:
                 k = int(where)
                 place = (f'points[{k}]' if where == k else
                          f'between points[{k}] and points[{k + 1}] ({kind})')
+                if j == 2:
+                    # The Z slide's stroke: the same code, the reason names z_range.
+                    return Outcome(CommonCode.OUTSIDE_JOINT_RANGE,
+                                   f'{name} = {value:.6g} m {place} is outside z_range '
+                                   f'[{bottom:.6g}, {top:.6g}] m')
                 return Outcome(CommonCode.OUTSIDE_JOINT_RANGE,
                                f'{name} = {value:.6g} m {place} is outside the joint range '
-                               f'[0, {span:.6g}] m')
+                               f'[0, {top:.6g}] m')
     return OK

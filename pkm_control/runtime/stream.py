@@ -87,10 +87,13 @@ class CommandStream:
 
     def __init__(self, config):
         self._dt = config.control_period
-        self._otg = Ruckig(2, self._dt)
-        self._inp = InputParameter(2)
-        self._out = OutputParameter(2)
-        self._brake_check = BrakeCheck()
+        # One Ruckig of n DOF: the sliders and the Z slide are planned and
+        # synchronised together, as the tool point needs them.
+        self._joints = joints = config.joint_count
+        self._otg = Ruckig(joints, self._dt)
+        self._inp = InputParameter(joints)
+        self._out = OutputParameter(joints)
+        self._brake_check = BrakeCheck(joints)
         self.mode = Mode.NONE
         self._join = None          # the join's plan (a Ruckig Trajectory)
         self._join_periods = 0     # its duration in control periods
@@ -118,12 +121,12 @@ class CommandStream:
 
     @property
     def position(self):
-        """The current command's positions (m per slider)."""
+        """The current command's positions (m per joint)."""
         return self._inp.current_position
 
     @property
     def velocity(self):
-        """The current command's velocities (m/s per slider)."""
+        """The current command's velocities (m/s per joint)."""
         return self._inp.current_velocity
 
     def state(self):
@@ -147,7 +150,7 @@ class CommandStream:
         inp.current_position = list(positions)
         inp.current_velocity = [max(-v_max, min(v_max, v))
                                 for v, v_max in zip(velocities, limits.max_velocity)]
-        inp.current_acceleration = [0.0, 0.0]
+        inp.current_acceleration = [0.0] * self._joints
         if any(inp.current_velocity):
             self.enter_brake()
         else:
@@ -160,7 +163,7 @@ class CommandStream:
                                        what)
 
     def brake_reach(self):
-        """Per slider, how far (m) the joint-space brake from the current command moves."""
+        """Per joint, how far (m) the joint-space brake from the current command moves."""
         return self._brake_check.reach(self._otg, *self.state())
 
     def at(self, state, tolerance: float = 1e-9) -> bool:
@@ -198,7 +201,7 @@ class CommandStream:
         inp.target_position = list(target[0])
         inp.target_velocity = list(target[1])
         inp.target_acceleration = list(target[2])
-        trajectory = Trajectory(2)
+        trajectory = Trajectory(self._joints)
         self._join_calculate(trajectory)
         periods = max(1, math.ceil(trajectory.duration / self._dt - 1e-9))
         # A duration stretched to whole periods may fall in a blocked
@@ -258,8 +261,8 @@ class CommandStream:
         break the limits.
         """
         inp = self._inp
-        inp.current_velocity = [0.0, 0.0]
-        inp.current_acceleration = [0.0, 0.0]
+        inp.current_velocity = [0.0] * self._joints
+        inp.current_acceleration = [0.0] * self._joints
         self.enter_hold()
 
     # ----------------------------------------------------------- cycles
@@ -416,11 +419,11 @@ def join_limits(target, limits):
     Ruckig refuses |v| > v_max and a target from which the velocity limit is
     inevitably crossed: |v| + a^2 / (2 j) > v_max.  A setpoint accepted
     within LIMIT_ALLOWANCE may start there; the join may then use as much,
-    and no more.  All raised by JOIN_HEADROOM (m/s, m/s^2, m/s^3 per slider).
+    and no more.  All raised by JOIN_HEADROOM (m/s, m/s^2, m/s^3 per joint).
     """
     grace = 1.0 + JOIN_HEADROOM
     velocity, acceleration = [], []
-    for j in range(2):
+    for j in range(len(limits.max_velocity)):
         v, a = abs(target[1][j]), abs(target[2][j])
         velocity.append(max(limits.max_velocity[j],
                             v + a * a / (2.0 * limits.max_jerk[j])) * grace)

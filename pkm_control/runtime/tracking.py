@@ -4,8 +4,8 @@ No ROS.  :class:`CommandHistory` keeps the recent commands so that a
 measurement is compared with the command at its own stamp;
 :class:`TrackingMetrics` holds the figures ``trajectory_status`` reports:
 
-- following error (m): measured slider position minus the command at the
-  measurement's time, the worse slider;
+- following error (m): measured joint position minus the command at the
+  measurement's time, per joint (``following_errors``) and the worst joint;
 - tracking lag (s): how far the command is behind the playback clock tau
   (the setpoint time whose position best matches the command; 0 in exact
   playback);
@@ -13,6 +13,9 @@ measurement is compared with the command at its own stamp;
   against where the setpoint puts it at the same time;
 - contour error (m, Cartesian): the tool against the matched setpoint
   point, i.e. off the path rather than late on it.
+
+The tool point is the direct kinematics of (rho1, rho2) and, with a Z
+slide, the z joint itself (its kinematics is the identity).
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import math
 from pkm_control.kinematics import direct_kinematics_point
 
 __all__ = ['CommandHistory', 'TrackingMetrics', 'HISTORY_LENGTH', 'STAMP_FUTURE_TOLERANCE',
-           'MATCH_RESOLUTION']
+           'MATCH_RESOLUTION', 'tool_point']
 
 # Command history kept for following-error look-ups (cycles).
 HISTORY_LENGTH = 1024
@@ -51,11 +54,11 @@ class CommandHistory:
         self._first = next_cycle
 
     def append(self, position) -> None:
-        """The command (m per slider) of the next cycle."""
+        """The command (m per joint) of the next cycle."""
         positions = self._positions
         if len(positions) == positions.maxlen:
             self._first += 1
-        positions.append((position[0], position[1]))
+        positions.append(tuple(position))
 
     def at(self, when: float, now: float, clock, velocity):
         """Commanded positions at follower time ``when`` (s), or None if there is none.
@@ -68,7 +71,7 @@ class CommandHistory:
         up to half a period off, i.e. v dt / 2 of false following error.
 
         :param clock: The :class:`~pkm_control.runtime.clock.ControlClock`.
-        :param velocity: The newest command's velocity (m/s per slider).
+        :param velocity: The newest command's velocity (m/s per joint).
         """
         history = self._positions
         if not history:
@@ -90,12 +93,10 @@ class CommandHistory:
             ahead = (index - last) * dt
             if ahead > dt + STAMP_FUTURE_TOLERANCE:
                 return None
-            p0, p1 = history[last]
-            return (p0 + velocity[0] * ahead, p1 + velocity[1] * ahead)
+            return tuple(p + v * ahead for p, v in zip(history[last], velocity))
         i = int(index)
         fraction = index - i
-        (a0, a1), (b0, b1) = history[i], history[i + 1]
-        return (a0 + fraction * (b0 - a0), a1 + fraction * (b1 - a1))
+        return tuple(a + fraction * (b - a) for a, b in zip(history[i], history[i + 1]))
 
 
 class TrackingMetrics:
@@ -107,8 +108,10 @@ class TrackingMetrics:
 
     def __init__(self, geometry=None):
         self.geometry = geometry
-        self.following_error = 0.0        # m
+        self.following_error = 0.0        # m, the worst joint
         self.following_error_max = 0.0
+        self.following_errors = ()        # m, signed, per joint (measured - command)
+        self.following_errors_max = ()    # m, |.| per joint, over the setpoint
         self.tracking_lag = 0.0           # s
         self.tracking_lag_max = 0.0
         self.tracking_deviation = 0.0     # m, Cartesian
@@ -124,6 +127,7 @@ class TrackingMetrics:
         self.progress = 0.0
         self.tracking_lag_max = self.tracking_deviation_max = self.contour_error_max = 0.0
         self.following_error_max = self.following_error
+        self.following_errors_max = tuple(abs(e) for e in self.following_errors)
 
     def finish(self) -> None:
         """The setpoint is done: all of it covered, nothing behind."""
@@ -133,14 +137,20 @@ class TrackingMetrics:
     def follow(self, measured, command, config) -> str:
         """Record the following error of a measurement against the command.
 
-        :param measured: Measured positions (m) per slider.
+        :param measured: Measured positions (m) per joint.
         :param command: Commanded positions (m) at the measurement's time.
         :param config: The FollowerConfig (max_following_error, joint names).
         :return: '' or, when the error exceeds max_following_error, why
-            (the worse slider and its signed error).
+            (the worst joint and its signed error).
         """
-        e0, e1 = measured[0] - command[0], measured[1] - command[1]
-        j, signed = (0, e0) if abs(e0) >= abs(e1) else (1, e1)
+        errors = tuple(m - c for m, c in zip(measured, command))
+        self.following_errors = errors
+        worst = self.following_errors_max
+        self.following_errors_max = (tuple(max(a, abs(e)) for a, e in zip(worst, errors))
+                                     if len(worst) == len(errors)
+                                     else tuple(abs(e) for e in errors))
+        j = max(range(len(errors)), key=lambda k: abs(errors[k]))  # first on ties
+        signed = errors[j]
         self.following_error = abs(signed)
         if self.following_error > self.following_error_max:
             self.following_error_max = self.following_error
@@ -156,7 +166,7 @@ class TrackingMetrics:
         :param setpoint: The :class:`~pkm_control.runtime.setpoint.SetpointTrajectory`.
         :param tau: Setpoint time (s) the command is for (the playback clock,
             which the feed scale advances).
-        :param command: Commanded positions (m) per slider.
+        :param command: Commanded positions (m) per joint.
         :param dt: Control period (s): how far the match may advance per cycle.
         """
         elapsed = min(tau, setpoint.duration)
@@ -169,9 +179,9 @@ class TrackingMetrics:
         low, high = self.progress_time, max(elapsed, 0.0)
         sigma, matched = _match(setpoint, command, min(low + dt, high), low, high)
         if sigma < min(low + 0.5 * dt, high):
-            best = math.hypot(command[0] - matched[0], command[1] - matched[1])
+            best = math.dist(command, matched)
             candidate, position = _match(setpoint, command, high, low, high)
-            distance = math.hypot(command[0] - position[0], command[1] - position[1])
+            distance = math.dist(command, position)
             if distance <= best + MATCH_RESOLUTION:
                 sigma, matched = candidate, position
         self.progress_time = sigma
@@ -184,24 +194,30 @@ class TrackingMetrics:
             self.tracking_deviation = self.contour_error = math.nan
             return
         now_pos, _, _ = setpoint.sample(max(elapsed, 0.0))
-        tool = direct_kinematics_point(geometry, command[0], command[1])
-        reference = direct_kinematics_point(geometry, now_pos[0], now_pos[1])
-        contour = direct_kinematics_point(geometry, matched[0], matched[1])
-        self.tracking_deviation = math.hypot(tool[0] - reference[0], tool[1] - reference[1])
-        self.contour_error = math.hypot(tool[0] - contour[0], tool[1] - contour[1])
+        tool = tool_point(geometry, command)
+        self.tracking_deviation = math.dist(tool, tool_point(geometry, now_pos))
+        self.contour_error = math.dist(tool, tool_point(geometry, matched))
         self.tracking_deviation_max = max(self.tracking_deviation_max, self.tracking_deviation)
         self.contour_error_max = max(self.contour_error_max, self.contour_error)
 
 
+def tool_point(geometry, joints) -> tuple:
+    """The tool point (m) of joint positions: DK of (rho1, rho2), then z (identity) if given.
+
+    (x, y) for two joints, (x, y, z) for three.
+    """
+    x, y = direct_kinematics_point(geometry, joints[0], joints[1])[:2]
+    return (x, y) if len(joints) == 2 else (x, y, joints[2])
+
+
 def _match(setpoint, command, sigma, low, high):
-    """Gauss-Newton for the setpoint time in [low, high] nearest ``command``."""
+    """Gauss-Newton for the setpoint time in [low, high] nearest ``command`` (joint space)."""
     for _ in range(3):
         position, velocity, _ = setpoint.sample(sigma)
-        speed_sq = velocity[0] * velocity[0] + velocity[1] * velocity[1]
+        speed_sq = sum(v * v for v in velocity)
         if speed_sq < 1e-18:
             return sigma, position
-        step = ((command[0] - position[0]) * velocity[0]
-                + (command[1] - position[1]) * velocity[1]) / speed_sq
+        step = sum((c - p) * v for c, p, v in zip(command, position, velocity)) / speed_sq
         previous, sigma = sigma, min(max(sigma + step, low), high)
         if abs(sigma - previous) < 1e-7:  # s: converged (or clamped)
             break
