@@ -112,6 +112,13 @@ class TrajectoryKey:
     # how long that took (s, nan until it has).
     IN_POSITION = 'in_position'
     SETTLE_TIME = 'settle_time'
+    # Per joint, in joint_names order (space-separated, one value per joint):
+    # the names, the signed following error (m) and its largest |.| over
+    # the setpoint, and whether each joint is settled in its window (1 / 0).
+    JOINT_NAMES = 'joint_names'
+    FOLLOWING_ERRORS = 'following_errors'
+    FOLLOWING_ERRORS_MAX = 'following_errors_max'
+    IN_POSITION_JOINTS = 'in_position_joints'
     # Added by trajectory_node: the machine, the loop rate and its timing.
     ARCHITECTURE = 'architecture'
     CONTROL_RATE = 'control_rate'

@@ -615,7 +615,7 @@ def test_faults_validate_and_list_themselves():
     with pytest.raises(SimAxesError):
         Faults(drop_fraction=-0.1)
     with pytest.raises(SimAxesError):
-        Faults(stalled_axis=2)
+        Faults(stalled_axis=3)  # 0, 1 the sliders, 2 the Z slide
     with pytest.raises(SimAxesError):
         Faults(frozen_feedback=1)
     everything = Faults(True, True, 0, 0.1, 0.5)

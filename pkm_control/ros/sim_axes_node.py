@@ -1,7 +1,9 @@
-"""sim_axes_node: simulated slider drives over ROS (a thin adapter over runtime.drives).
+"""sim_axes_node: simulated joint drives over ROS (a thin adapter over runtime.drives).
 
-Subscribes ``joint_commands`` (sensor_msgs/JointState, position and
-velocity per slider, matched by name), integrates the drive model of
+One drive per joint of ``joint_names`` (the two sliders and, with a third
+name, the Z slide: the same model, its end stops at ``z_range``, its own
+home switch at ``z_home_switch_position``).  Subscribes ``joint_commands``
+(sensor_msgs/JointState, position and velocity per joint, matched by name), integrates the drive model of
 :mod:`pkm_control.runtime.drives` with its own fixed step, and publishes
 ``joint_states`` (sensor_msgs/JointState, stamped with the model time of the
 sample) at ``rate``, ``sim_axes_status`` (diagnostic_msgs/DiagnosticStatus,
@@ -39,6 +41,7 @@ from pkm_control import kinematics
 from pkm_control.contract import DriveKey, Topic
 from pkm_control.outcome import format_value
 from pkm_control.params import ParameterError
+from pkm_control.ros.axes import joint_count, z_range, z_start
 from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
                                     declare_joint_names, declare_machine, declare_specs,
                                     descriptor, parameter_refusal, param_value, run_node)
@@ -65,7 +68,9 @@ class SimAxesNode(Node):
         values = declare_specs(self, [spec for spec in DRIVE_PARAMETERS
                                       if spec.name not in CENTRE_DEFAULTED])
         self.rate, self.status_rate = values['rate'], values['status_rate']
-        config = DriveConfig.from_parameters(self.machine.geometry.joint_range, values)
+        config = DriveConfig.from_parameters(self.machine.geometry.joint_range, values,
+                                             joint_count(self.joint_names), z_range(self))
+        self.drives = config
         if config.integration_step > 1.0 / self.rate + 1e-12:
             raise ParameterError('integration_step', f'must be <= 1 / rate = '
                                                      f'{1.0 / self.rate:g} s so that every '
@@ -73,7 +78,8 @@ class SimAxesNode(Node):
                                                      f'{config.integration_step!r}')
         start = self._joint_position('start_position')
         homing = HomingConfig.from_parameters(config.joint_range,
-                                              self._joint_position('home_position'), values)
+                                              self._joint_position('home_position'), values,
+                                              config.z_range)
         self.sim = SimAxes(config, start, joint_names=self.joint_names, homing=homing)
         # Faults given at start-up (YAML or -p) apply from the start.
         self.sim.set_faults(Faults.from_parameters(values, self.joint_names))
@@ -120,7 +126,11 @@ class SimAxesNode(Node):
         self.declare_parameter(spec.name, [], desc)
         # An empty YAML list arrives unset (None).
         value = self.get_parameter(spec.name).value
+        count = self.drives.joint_count
         if value is not None and len(value):
+            if len(value) != count:
+                raise SimAxesError(name, f'must have one value per joint ({count}: '
+                                         f'{list(self.joint_names)}), got {list(value)!r}')
             return list(spec.check(value))
         center = self.machine.work_area.center
         joints, status = kinematics.inverse_kinematics(self.machine.geometry, center)
@@ -128,7 +138,8 @@ class SimAxesNode(Node):
             raise SimAxesError(name, f'must be given: the work area centre {center} '
                                                  f'm has no valid joint position: '
                                                  f'{kinematics.status_reason(status)}')
-        return [float(v) for v in joints]
+        z = [z_start(self.drives.z_range)] if count == 3 else []
+        return [float(v) for v in joints] + z
 
     def _fault_values(self, changes: dict) -> dict:
         """The fault parameters' values, overridden by ``changes`` (name -> value)."""

@@ -1,12 +1,16 @@
-"""trajectory_node: jerk-limited slider commands over ROS (a thin adapter).
+"""trajectory_node: jerk-limited joint commands over ROS (a thin adapter).
+
+n joints from ``joint_names`` (the two sliders and, with a third name, the
+Z slide, kept in the machine's ``z_range``); every message carries n
+values in joint_names order.
 
 Subscribes ``joint_setpoints`` (trajectory_msgs/JointTrajectory: knots with
 positions, velocities and accelerations, matched by joint name; empty
 accelerations in every point mean the cubic Hermite; ``points[0]
 .time_from_start`` 0 starts a new motion, > 0 appends a window to the one
 played: :mod:`pkm_control.runtime.windows`) and ``joint_states``
-(sensor_msgs/JointState, the measured sliders); publishes ``joint_commands``
-(sensor_msgs/JointState: position and velocity per slider, stamped with the
+(sensor_msgs/JointState, the measured joints); publishes ``joint_commands``
+(sensor_msgs/JointState: position and velocity per joint, stamped with the
 time the sample is for, exactly one control period apart) at
 ``control_rate``, ``trajectory_status`` (diagnostic_msgs/DiagnosticStatus,
 on every change and at ``status_rate``) and ``/diagnostics`` at 1 Hz;
@@ -38,6 +42,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pkm_control.contract import Topic
 from pkm_control.contract import TrajectoryKey as Key
+from pkm_control.ros.axes import joint_count, z_range
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
                                     PolledSubscription, declare_joint_names, declare_machine,
                                     declare_specs, parameter_refusal, run_node)
@@ -66,6 +71,7 @@ class TrajectoryNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.machine = declare_machine(self)
         self.joint_names = declare_joint_names(self)
+        joint_count(self.joint_names)
         values = declare_specs(self, TRAJECTORY_NODE_SPECS)
         limits = JointLimits.from_parameters(values)
         self.control_rate = values['control_rate']
@@ -75,7 +81,7 @@ class TrajectoryNode(Node):
         config = FollowerConfig(
             joint_range=self.machine.geometry.joint_range, limits=limits,
             control_period=self.period_ns * 1e-9, joint_names=tuple(self.joint_names),
-            geometry=self.machine.geometry, **options)
+            geometry=self.machine.geometry, z_range=z_range(self), **options)
         self.follower = TrajectoryFollower(config)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -277,7 +283,11 @@ class TrajectoryNode(Node):
         limits = {name: value for name, value in checked.items() if name in LIMIT_PARAMETERS}
         if limits:
             values = dict(self.follower.config.limits.as_parameters(), **limits)
-            verdict = self.follower.set_limits(JointLimits.from_parameters(values))
+            try:  # one value per joint, the same count in the three
+                new_limits = JointLimits.from_parameters(values)
+            except ValueError as error:
+                return SetParametersResult(successful=False, reason=str(error))
+            verdict = self.follower.set_limits(new_limits)
             if not verdict.ok:
                 return SetParametersResult(successful=False,
                                            reason=f'{", ".join(limits)}: {verdict.reason}')

@@ -36,6 +36,9 @@ class InPosition:
 
     def __init__(self):
         self.in_position = False
+        # Per joint, settled in its window (the same test, per joint; all True
+        # is in_position); () until the commands first rest with a measurement.
+        self.joints: Tuple[bool, ...] = ()
         self.settle_time = math.nan  # s from the end of the commands to in position
         self.ended_at: Optional[float] = None  # time of the first command at rest (s)
 
@@ -60,6 +63,7 @@ class InPosition:
         if not resting:
             changed = self.in_position
             self.in_position = False
+            self.joints = ()
             self.ended_at = None
             self.settle_time = math.nan
             return changed, None
@@ -71,6 +75,7 @@ class InPosition:
                                  final.time)
         if self.in_position or measured is None:
             return False, None
+        self.joints = _settled(final.position, measured, config)
         worst = _worst(final.position, measured, config)
         if worst is None:
             self.in_position = True
@@ -84,6 +89,14 @@ class InPosition:
         return False, Outcome(FollowerCode.SETTLE_TIMEOUT,
                               f'{worst} {waited:.3g} s after the commands ended '
                               f'(settle_timeout {config.settle_timeout:g} s)')
+
+
+def _settled(command, measured, config) -> Tuple[bool, ...]:
+    """Per joint: within its in_position_window of ``command`` and slower than in_position_speed."""
+    positions, velocities = measured
+    return tuple(abs(p - c) <= w and abs(v) <= config.in_position_speed
+                 for p, c, v, w in zip(positions, command, velocities,
+                                       config.in_position_window))
 
 
 def _worst(command, measured, config) -> Optional[str]:

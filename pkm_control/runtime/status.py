@@ -43,6 +43,11 @@ def _joined(values) -> str:
     return ' '.join(repr(float(x)) for x in values)
 
 
+def _per_joint(values, follower) -> tuple:
+    """``values``, or zeros (one per joint) before the first measurement."""
+    return tuple(values) or (0.0,) * follower.config.joint_count
+
+
 def trajectory_status(follower, now: float) -> FollowerStatus:
     """The snapshot of a follower (:class:`~pkm_control.runtime.follower.TrajectoryFollower`).
 
@@ -104,6 +109,13 @@ def trajectory_status(follower, now: float) -> FollowerStatus:
         (Key.PAUSE_CODE, FollowerCode.WINDOW_LATE if setpoint and playback.starved else ''),
         (Key.IN_POSITION, bool(follower.settle.in_position)),
         (Key.SETTLE_TIME, float(follower.settle.settle_time)),
+        (Key.JOINT_NAMES, ' '.join(follower.config.joint_names)),
+        (Key.FOLLOWING_ERRORS, _joined(_per_joint(tracking.following_errors, follower))),
+        (Key.FOLLOWING_ERRORS_MAX, _joined(_per_joint(tracking.following_errors_max,
+                                                      follower))),
+        (Key.IN_POSITION_JOINTS, ' '.join(
+            str(int(x)) for x in (follower.settle.joints
+                                  or (False,) * follower.config.joint_count))),
     ]
     return FollowerStatus(level, message, state,
                           [(key, format_value(value)) for key, value in values])

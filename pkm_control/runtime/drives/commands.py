@@ -33,7 +33,7 @@ def match_joint_command(joint_names: Sequence[str], names: Sequence[str],
                         positions: Sequence[float], velocities: Sequence[float]):
     """Pick this machine's joints out of a JointState-like command, by name.
 
-    :param joint_names: The two slider names, in model order.
+    :param joint_names: The joint names (2 or 3), in model order.
     :param names: The message's names.
     :param positions: The message's positions (m), one per name.
     :param velocities: The message's velocities (m/s), one per name, or empty
@@ -58,24 +58,26 @@ def match_joint_command(joint_names: Sequence[str], names: Sequence[str],
         return (Outcome(DriveCode.MISSING_JOINT, f'no command for joint {", ".join(missing)} '
                                                  f'(names {list(names)!r})'), None, None)
     pos = [float(positions[index[name]]) for name in joint_names]
-    vel = [float(velocities[index[name]]) for name in joint_names] if velocities else [0.0, 0.0]
+    vel = ([float(velocities[index[name]]) for name in joint_names] if velocities
+           else [0.0] * len(joint_names))
     return OK, pos, vel
 
 
 class CommandReference:
-    """The latest command of both sliders, its timing, and the counts of what came in.
+    """The latest command of every joint, its timing, and the counts of what came in.
 
-    :param config: The drives' configuration (stroke, timeout, extrapolation).
-    :param start: Start positions (m), inside [0, Drho]: the reference
+    :param config: The drives' configuration (strokes, timeout, extrapolation).
+    :param start: Start positions (m), inside the end stops: the reference
         before the first command.
     """
 
     def __init__(self, config: DriveConfig, start: Sequence[float]):
-        self.joint_range = config.joint_range
+        self.bounds = config.bounds      # per joint, its end stops (m)
+        self.count = len(self.bounds)
         self.timeout = config.command_timeout        # s
         self.extrapolation = config.command_extrapolation  # s
         self.position = list(start)      # clamped commanded positions (m)
-        self.velocity = [0.0, 0.0]       # commanded velocities (m/s)
+        self.velocity = [0.0] * self.count  # commanded velocities (m/s)
         self.command_time = None         # model time (s) the last command took effect
         self.reference_time = None       # model time (s) the last command is for (t_k)
         self.received = 0
@@ -86,8 +88,8 @@ class CommandReference:
 
     def clear_latches(self) -> None:
         """Forget the clamp flags and counts (a fault reset)."""
-        self.clamped = [False, False]    # the latest command was beyond a stop, per slider
-        self.limit_hits = [0, 0]         # commands beyond a stop, per slider
+        self.clamped = [False] * self.count  # the latest command was beyond a stop, per joint
+        self.limit_hits = [0] * self.count   # commands beyond a stop, per joint
 
     def take(self, positions: Sequence[float], velocities: Sequence[float], time: float,
              stamp: Optional[float]) -> Outcome:
@@ -99,9 +101,10 @@ class CommandReference:
             command changes nothing but the rejection count.
         """
         positions, velocities = list(positions), list(velocities)
-        if len(positions) != 2 or len(velocities) != 2:
+        n = self.count
+        if len(positions) != n or len(velocities) != n:
             return self.reject(Outcome(
-                CommonCode.WRONG_LENGTH, f'need 2 positions and 2 velocities, got '
+                CommonCode.WRONG_LENGTH, f'need {n} positions and {n} velocities, got '
                                          f'{len(positions)} and {len(velocities)}'))
         try:
             values = [float(v) for v in positions + velocities]
@@ -111,16 +114,15 @@ class CommandReference:
             return self.reject(Outcome(
                 CommonCode.NON_FINITE, f'command values must be finite, got positions '
                                        f'{positions!r}, velocities {velocities!r}'))
-        drho = self.joint_range
-        for i in range(2):
-            position, velocity = values[i], values[2 + i]
-            beyond = position < -END_STOP_TOLERANCE or position > drho + END_STOP_TOLERANCE
+        for i, (low, high) in enumerate(self.bounds):
+            position, velocity = values[i], values[n + i]
+            beyond = position < low - END_STOP_TOLERANCE or position > high + END_STOP_TOLERANCE
             self.clamped[i] = beyond
             if beyond:
                 self.limit_hits[i] += 1
-            clamped = min(max(position, 0.0), drho)
+            clamped = min(max(position, low), high)
             # Feed-forward into a stop makes no sense: the reference is pinned there.
-            if (clamped == 0.0 and velocity < 0.0) or (clamped == drho and velocity > 0.0):
+            if (clamped == low and velocity < 0.0) or (clamped == high and velocity > 0.0):
                 velocity = 0.0
             self.position[i] = clamped
             self.velocity[i] = velocity
@@ -132,10 +134,10 @@ class CommandReference:
         return OK
 
     def hold(self, positions: Sequence[float]) -> None:
-        """Hold ``positions`` (m, inside [0, Drho]) from now on: where homing left the sliders."""
+        """Hold ``positions`` (m, inside the stops) from now on: where homing left the joints."""
         self.position = [float(v) for v in positions]
-        self.velocity = [0.0, 0.0]
-        self.clamped = [False, False]
+        self.velocity = [0.0] * self.count
+        self.clamped = [False] * self.count
 
     def reject(self, outcome: Outcome) -> Outcome:
         """Count a refused command and remember why; returns ``outcome``."""
@@ -154,21 +156,19 @@ class CommandReference:
             return DriveCommandState.NONE
         return DriveCommandState.STALE if self.is_stale(time) else DriveCommandState.FRESH
 
-    def at(self, time: float) -> Tuple[float, float, float, float]:
-        """The reference at model time ``time`` (s): (r1, r2) in m, then (v1, v2) in m/s.
+    def at(self, time: float) -> Tuple[tuple, tuple]:
+        """The reference at model time ``time`` (s): (positions (m), velocities (m/s)) per joint.
 
-        Extrapolated from the command's time within the horizon and kept on
-        [0, Drho]; the velocities are 0 while the command is stale.
+        Extrapolated from the command's time within the horizon and kept
+        inside the end stops; the velocities are 0 while the command is stale.
         """
         ahead = 0.0
         if self.extrapolation > 0.0 and self.reference_time is not None:
             ahead = min(time - self.reference_time, self.extrapolation)
-        r1, r2 = self.position
-        v1, v2 = self.velocity
+        positions, velocities = tuple(self.position), tuple(self.velocity)
         if ahead > 0.0:
-            drho = self.joint_range
-            r1 = min(max(r1 + v1 * ahead, 0.0), drho)
-            r2 = min(max(r2 + v2 * ahead, 0.0), drho)
+            positions = tuple(min(max(r + v * ahead, low), high) for r, v, (low, high)
+                              in zip(positions, velocities, self.bounds))
         if self.is_stale(time):
-            v1 = v2 = 0.0
-        return r1, r2, v1, v2
+            velocities = (0.0,) * self.count
+        return positions, velocities

@@ -50,7 +50,7 @@ class FeedbackChannel:
         self._resolution = config.encoder_resolution
         self._noise = random.Random(f'{config.random_seed}:noise')
         self._drops = random.Random(f'{config.random_seed}:drops')
-        # (time, x1, x2, v1, v2) per step, as far back as the longest delay.
+        # (time, positions, velocities) per step, as far back as the longest delay.
         self._history = collections.deque(
             maxlen=int(math.ceil(MAX_FEEDBACK_DELAY / self._dt)) + 2)
         self._faults = Faults()
@@ -60,7 +60,7 @@ class FeedbackChannel:
 
     def record(self, time: float, position: Sequence[float], velocity: Sequence[float]) -> None:
         """Append the true state at model time ``time`` (s); one call per step."""
-        self._history.append((time, position[0], position[1], velocity[0], velocity[1]))
+        self._history.append((time, tuple(position), tuple(velocity)))
 
     def restart(self) -> None:
         """Forget the history: after a jump of the model time it has no uniform spacing."""
@@ -98,13 +98,13 @@ class FeedbackChannel:
         return self._history[-1 - back] if back < len(self._history) else self._history[0]
 
     def _measure(self, state, time: float) -> Feedback:
-        _, x1, x2, v1, v2 = state
-        positions = [x1, x2]
+        _, true_positions, velocities = state
+        positions = list(true_positions)
         if self._measured:
             sigma, resolution = self._sigma, self._resolution
-            for i in range(2):
+            for i in range(len(positions)):
                 if sigma > 0.0:
                     positions[i] += self._noise.gauss(0.0, sigma)
                 if resolution > 0.0:
                     positions[i] = math.floor(positions[i] / resolution + 0.5) * resolution
-        return Feedback(time, (positions[0], positions[1]), (v1, v2))
+        return Feedback(time, tuple(positions), velocities)

@@ -1,4 +1,4 @@
-"""Drive-side homing of the simulated sliders: the reference, searched and set (no ROS).
+"""Drive-side homing of the simulated joints: the reference, searched and set (no ROS).
 
 As a CiA 402 servo drive homes in its own homing mode: until referenced,
 the reported position is the true one plus an unknown offset
@@ -19,7 +19,12 @@ commands are ignored (counted).  A homing that cannot finish
 slider; a Ruckig error) ends in FAULT with a reason; :meth:`Homing.reset`
 makes it UNREFERENCED again.
 
-Positions here are true slider positions (m, joint coordinates); times are
+Homing homes every joint at once.  The Z slide (third joint, if there is
+one) searches its own switch at ``z_home_switch_position``, active from it
+to the nearer end of z_range (at and above it near z_max: a Z slide
+homes away from the workpiece), the same way.
+
+Positions here are true joint positions (m, joint coordinates); times are
 the model time (s).
 """
 
@@ -46,10 +51,11 @@ AT_REST_VELOCITY = 1.0e-4
 
 
 class AxisHoming:
-    """One slider's homing profile: the search to the switch edge, then the move home.
+    """One joint's homing profile: the search to the switch edge, then the move home.
 
     :param config: The homing configuration.
-    :param axis: Which slider (0 or 1): picks its home position.
+    :param axis: Which joint (0, 1 the sliders, 2 the Z slide): picks its
+        switch and its home position.
     :param position: True position (m) when homing starts, at rest.
     :param time: Model time (s) homing starts.
     :raises ValueError: when Ruckig cannot plan (reported as a homing fault).
@@ -58,9 +64,10 @@ class AxisHoming:
     def __init__(self, config: HomingConfig, axis: int, position: float, time: float):
         self._config = config
         self._home = config.home_position[axis]
-        self._switch = config.home_switch_position
-        # The switch is active at and below its edge: from on it, search upward.
-        self.direction = 1.0 if position <= self._switch else -1.0
+        self._switch, self._side = config.switch(axis)
+        # The switch is active from its edge towards its end of the stroke
+        # (side): from on it, search away from that end, else towards it.
+        self.direction = -self._side if self._on(position) else self._side
         self.latched = False
         self._plan(time, (position, 0.0, 0.0), ControlInterface.Velocity)
 
@@ -100,11 +107,16 @@ class AxisHoming:
         """True once the slider is latched and its move to home_position has ended."""
         return self.latched and time - self._start >= self._trajectory.duration
 
+    def _on(self, position: float) -> bool:
+        """True if the switch is active at the true ``position`` (m): at or beyond its edge."""
+        return position <= self._switch if self._side < 0.0 else position >= self._switch
+
     def observe(self, position: float, time: float) -> bool:
         """Look at the true position (m) after a step; True when the switch edge trips now."""
         if self.latched:
             return False
-        crossed = position > self._switch if self.direction > 0.0 else position <= self._switch
+        on = self._on(position)
+        crossed = on if self.direction == self._side else not on
         if crossed:
             self._plan(time, self.state(time), ControlInterface.Position)
             self.latched = True
@@ -112,10 +124,10 @@ class AxisHoming:
 
 
 class Homing:
-    """The reference of both sliders: unreferenced, homing, homed or fault (see module doc).
+    """The reference of every joint: unreferenced, homing, homed or fault (see module doc).
 
-    :param config: The homing configuration.
-    :param joint_names: The slider names, for the reasons.
+    :param config: The homing configuration (its home_position has one entry per joint).
+    :param joint_names: The joint names, for the reasons.
     """
 
     def __init__(self, config: HomingConfig, joint_names: Sequence[str] = ('rho1', 'rho2')):
@@ -123,7 +135,8 @@ class Homing:
         self.joint_names = tuple(joint_names)
         homed = config.start_homed
         self.state = State.HOMED if homed else State.UNREFERENCED
-        self.offset = [0.0, 0.0] if homed else list(config.unreferenced_offset)  # m
+        self.offset = ([0.0] * config.joint_count if homed
+                       else list(config.unreferenced_offset))  # m, per joint
         self.reason = ''          # why the last homing failed
         self.commands_ignored = 0
         self._axes: Optional[List[AxisHoming]] = None
@@ -135,12 +148,12 @@ class Homing:
         return self.state is State.HOMING
 
     @property
-    def homed(self) -> Tuple[bool, bool]:
-        """Per slider: its reference is set (reported position = true position)."""
+    def homed(self) -> Tuple[bool, ...]:
+        """Per joint: its reference is set (reported position = true position)."""
         return tuple(offset == 0.0 for offset in self.offset)
 
     def start(self, positions: Sequence[float], time: float,
-              velocities: Sequence[float] = (0.0, 0.0)) -> Outcome:
+              velocities: Sequence[float] = ()) -> Outcome:
         """Start homing from true positions (m) at model time ``time`` (s).
 
         :param velocities: True velocities (m/s): homing starts at rest only.
@@ -154,7 +167,7 @@ class Homing:
             return Outcome(DriveCode.HOMING_FAILED, f'the last homing failed ({self.reason}); '
                                                     f'call ~/reset_faults first')
         if any(abs(v) > AT_REST_VELOCITY for v in velocities):
-            return Outcome(DriveCode.HOMING, f'the sliders move ({list(velocities)!r} m/s): '
+            return Outcome(DriveCode.HOMING, f'the joints move ({list(velocities)!r} m/s): '
                                              f'home them at rest')
         try:
             self._axes = [AxisHoming(self.config, axis, position, time)
@@ -182,24 +195,29 @@ class Homing:
         self.commands_ignored += 1
         return Outcome(DriveCode.HOMING, 'joint command ignored while the drives home')
 
-    def reference(self, time: float) -> Tuple[float, float, float, float]:
-        """The homing reference at model time ``time``: (r1, r2) m, (v1, v2) m/s, in [0, Drho]."""
-        drho = self.config.joint_range
-        (r1, v1, _), (r2, v2, _) = (axis.state(time) for axis in self._axes)
-        if not 0.0 <= r1 <= drho:
-            r1, v1 = min(max(r1, 0.0), drho), 0.0
-        if not 0.0 <= r2 <= drho:
-            r2, v2 = min(max(r2, 0.0), drho), 0.0
-        return r1, r2, v1, v2
+    def reference(self, time: float) -> Tuple[tuple, tuple]:
+        """The homing reference at model time ``time``: (positions (m), velocities (m/s)).
+
+        Per joint, kept inside its stroke (velocity 0 where it is clamped).
+        """
+        positions, velocities = [], []
+        for axis, (low, high) in zip(self._axes, self.config.bounds):
+            r, v, _ = axis.state(time)
+            if not low <= r <= high:
+                r, v = min(max(r, low), high), 0.0
+            positions.append(r)
+            velocities.append(v)
+        return tuple(positions), tuple(velocities)
 
     def observe(self, positions: Sequence[float], time: float) -> bool:
         """After a homing step: latch, finish, or fail; True when homing has just ended."""
-        drho = self.config.joint_range
-        for i, (axis, position) in enumerate(zip(self._axes, positions)):
+        for i, (axis, position, (low, high)) in enumerate(zip(self._axes, positions,
+                                                              self.config.bounds)):
             if axis.observe(position, time):
                 self.offset[i] = 0.0  # the encoder captured at the switch edge
             reference = axis.state(time)[0]
-            if not axis.latched and not END_STOP_TOLERANCE < reference < drho - END_STOP_TOLERANCE:
+            if not axis.latched and not (low + END_STOP_TOLERANCE < reference
+                                         < high - END_STOP_TOLERANCE):
                 self._fail(f'{self.joint_names[i]} found no home switch before the end '
                            f'of the stroke (stalled? true position {position:.6f} m)')
                 return True

@@ -60,18 +60,19 @@ def second_order_transition(natural_frequency: float, damping: float, dt: float)
 
 
 class SliderDrive:
-    """The true state of one slider and its drive, stepped at a fixed step.
+    """The true state of one joint (a slider, or the Z slide) and its drive, stepped at a fixed step.
 
     :param config: The drives' configuration.
-    :param axis: Which slider (0 or 1): picks its saturation limits.
-    :param start: Start position (m), inside [0, Drho].
+    :param axis: Which joint (0, 1 the sliders, 2 the Z slide): picks its
+        saturation limits and its end stops ([0, Drho], or z_range).
+    :param start: Start position (m), inside its end stops.
     """
 
     def __init__(self, config: DriveConfig, axis: int, start: float):
         self.position = start    # m
         self.velocity = 0.0      # m/s
         self._model = config.model
-        self._joint_range = config.joint_range
+        self._low, self._high = config.bounds[axis]
         self._dt = config.integration_step
         self._w, self._zeta = config.bandwidth, config.damping
         self._v_max = config.max_velocity[axis]
@@ -155,18 +156,18 @@ class SliderDrive:
         self.position, self.velocity = x, v
 
     def _end_stop(self) -> None:
-        drho = self._joint_range
+        low, high = self._low, self._high
         x, v = self.position, self.velocity
         hit = False
-        if x < 0.0:
-            x, hit = 0.0, True
+        if x < low:
+            x, hit = low, True
             v = max(v, 0.0)
-        elif x > drho:
-            x, hit = drho, True
+        elif x > high:
+            x, hit = high, True
             v = min(v, 0.0)
         if hit:
             if not self.in_contact:
                 self.end_stop_hits += 1
             self.position, self.velocity = x, v
         self.in_contact = hit
-        self.at_end_stop = x <= END_STOP_TOLERANCE or x >= drho - END_STOP_TOLERANCE
+        self.at_end_stop = x <= low + END_STOP_TOLERANCE or x >= high - END_STOP_TOLERANCE

@@ -1,8 +1,10 @@
-"""Both simulated slider drives: commands in, fixed-step integration, feedback and status out.
+"""The simulated joint drives: commands in, fixed-step integration, feedback and status out.
 
 :class:`SimAxes` is the coordinator: it takes commands into its
 :class:`~pkm_control.runtime.drives.commands.CommandReference`, steps one
-:class:`~pkm_control.runtime.drives.model.SliderDrive` per slider at the
+:class:`~pkm_control.runtime.drives.model.SliderDrive` per joint (the two
+sliders and, on a machine with one, the Z slide: its own drive, the same
+model, its end stops at z_range) at the
 reference of each step, records the true state for its
 :class:`~pkm_control.runtime.drives.feedback.FeedbackChannel`, and reports
 the whole as a status.  The fixed step ``integration_step`` is the model's
@@ -13,7 +15,7 @@ Until referenced (:mod:`~pkm_control.runtime.drives.homing`), feedback and
 commands are in the drives' own, offset, coordinates; :meth:`SimAxes.home`
 searches the home switch and sets the reference.
 
-The ``stalled_axis`` fault blocks one slider mechanically (velocity 0,
+The ``stalled_axis`` fault blocks one joint mechanically (velocity 0,
 position fixed) while its reference moves on, so its following error
 grows; on reset it resumes following.  Every fault clears when reset
 (:meth:`SimAxes.clear_faults`) or set back to its neutral value.
@@ -55,10 +57,10 @@ class Status(NamedTuple):
 
 
 class SimAxes:
-    """Both simulated drives: commands in, fixed-step integration, feedback out.
+    """The simulated drives, one per joint: commands in, fixed-step integration, feedback out.
 
-    :param config: A :class:`DriveConfig`.
-    :param start_position: Initial slider positions (m), inside [0, Drho].
+    :param config: A :class:`DriveConfig` (its joint_count: 2, or 3 with the Z slide).
+    :param start_position: Initial joint positions (m), one per joint, inside their strokes.
     :param start_time: Model time of the initial state (s).
     :param joint_names: Names used in the status keys.
     :param homing: A :class:`HomingConfig`; None: referenced from the start,
@@ -75,22 +77,32 @@ class SimAxes:
         if why is not None:
             raise SimAxesError('start_position', why)
         start = [float(v) for v in start_position]
-        drho = config.joint_range
-        for name, value in zip(self.joint_names, start):
-            if not -END_STOP_TOLERANCE <= value <= drho + END_STOP_TOLERANCE:
-                raise SimAxesError('start_position', f'must be within [0, {drho!r}] m: {name} = '
-                                                     f'{value!r} m is outside the joint range')
-        start = [min(max(v, 0.0), drho) for v in start]
+        bounds = config.bounds
+        if len(start) != len(bounds) or len(self.joint_names) != len(bounds):
+            raise SimAxesError('start_position', f'must have one value per joint '
+                                                 f'({len(bounds)}: {list(self.joint_names)}), '
+                                                 f'got {start!r}')
+        for axis, (name, value, (low, high)) in enumerate(zip(self.joint_names, start, bounds)):
+            if not low - END_STOP_TOLERANCE <= value <= high + END_STOP_TOLERANCE:
+                where = 'z_range' if axis == 2 else 'the joint range'
+                raise SimAxesError('start_position', f'must be within [{low!r}, {high!r}] m: '
+                                                     f'{name} = {value!r} m is outside {where}')
+        start = [min(max(v, low), high) for v, (low, high) in zip(start, bounds)]
         self._dt = config.integration_step
         self._start_time = float(start_time)
         self._steps = 0         # model time = start_time + steps * dt (+ skipped)
         self._skipped = 0.0     # time jumped over by catch-up limits (s)
         self._time_skips = 0
-        self._axes = (SliderDrive(config, 0, start[0]), SliderDrive(config, 1, start[1]))
+        self._axes = tuple(SliderDrive(config, axis, value) for axis, value in enumerate(start))
         self._commands = CommandReference(config, start)
         self._feedback = FeedbackChannel(config)
         self._faults = Faults()
-        self.homing = Homing(homing or HomingConfig(drho, tuple(start)), self.joint_names)
+        homing = homing or HomingConfig(config.joint_range, tuple(start), z_range=config.z_range)
+        if homing.joint_count != len(bounds):
+            raise SimAxesError('home_position', f'must have one value per joint '
+                                                f'({len(bounds)}), got '
+                                                f'{list(homing.home_position)!r}')
+        self.homing = Homing(homing, self.joint_names)
         self._record()
 
     # ----------------------------------------------------------------- state
@@ -100,23 +112,23 @@ class SimAxes:
         return self._start_time + self._steps * self._dt + self._skipped
 
     @property
-    def position(self) -> Tuple[float, float]:
-        """True slider positions (m), before quantisation, noise and faults."""
-        return (self._axes[0].position, self._axes[1].position)
+    def position(self) -> Tuple[float, ...]:
+        """True joint positions (m), before quantisation, noise and faults."""
+        return tuple(axis.position for axis in self._axes)
 
     @property
-    def velocity(self) -> Tuple[float, float]:
-        """True slider velocities (m/s)."""
-        return (self._axes[0].velocity, self._axes[1].velocity)
+    def velocity(self) -> Tuple[float, ...]:
+        """True joint velocities (m/s)."""
+        return tuple(axis.velocity for axis in self._axes)
 
     @property
-    def reference(self) -> Tuple[float, float]:
+    def reference(self) -> Tuple[float, ...]:
         """Commanded positions after the end-stop clamp (m)."""
         return tuple(self._commands.position)
 
     @property
-    def following_error(self) -> Tuple[float, float]:
-        """Reference minus true position, per slider (m)."""
+    def following_error(self) -> Tuple[float, ...]:
+        """Reference minus true position, per joint (m)."""
         return tuple(r - axis.position for r, axis in zip(self._commands.position, self._axes))
 
     @property
@@ -134,15 +146,16 @@ class SimAxes:
         return self._commands.state(self.time)
 
     # -------------------------------------------------------------- commands
-    def set_command(self, positions: Sequence[float], velocities: Sequence[float] = (0.0, 0.0),
+    def set_command(self, positions: Sequence[float], velocities: Optional[Sequence[float]] = None,
                     now: Optional[float] = None, stamp: Optional[float] = None) -> Outcome:
         """Take a new command, effective from model time ``now``.
 
         The model is first integrated up to ``now`` with the previous
         command, so the command takes effect at the step it arrived in.
 
-        :param positions: Commanded slider positions (m), model order.
-        :param velocities: Commanded velocities (m/s) for the feed-forward.
+        :param positions: Commanded joint positions (m), model order.
+        :param velocities: Commanded velocities (m/s) for the feed-forward;
+            None: zeros.
         :param now: Arrival time (s); None means the current model time.
         :param stamp: Model time (s) the command is for, at most ``now``: the
             extrapolation runs from it.  None, in the future, or older than
@@ -154,6 +167,8 @@ class SimAxes:
         """
         if now is not None:
             self.advance(now)
+        if velocities is None:
+            velocities = (0.0,) * len(self._axes)
         verdict = self.homing.take_command()
         if not verdict.ok:
             return verdict
@@ -209,17 +224,14 @@ class SimAxes:
     def _step(self) -> None:
         self._steps += 1
         homing = self.homing.active
-        r1, r2, v1, v2 = (self.homing.reference if homing else self._commands.at)(self.time)
-        first, second = self._axes
+        references, velocities = (self.homing.reference if homing
+                                  else self._commands.at)(self.time)
         stalled = self._faults.stalled_axis
-        if stalled == 0:
-            first.stall()
-        else:
-            first.step(r1, v1)
-        if stalled == 1:
-            second.stall()
-        else:
-            second.step(r2, v2)
+        for i, axis in enumerate(self._axes):
+            if i == stalled:
+                axis.stall()
+            else:
+                axis.step(references[i], velocities[i])
         if homing and self.homing.observe(self.position, self.time):
             self._commands.hold(self.homing.hold_position(self.position))
         self._record()
@@ -257,7 +269,7 @@ class SimAxes:
         """Level, message and snake_case key/values for a DiagnosticStatus.
 
         ERROR while a fault is injected; WARN while the latest command was
-        clamped, a slider is on an end stop, or the commands went stale;
+        clamped, a joint is on an end stop, or the commands went stale;
         OK otherwise.  Keys: :class:`pkm_control.contract.DriveKey`.
         """
         names, commands, f = self.joint_names, self._commands, self._faults
