@@ -15,7 +15,7 @@ import pytest
 from pkm_control.machine import preset_machine, preset_names
 from pkm_control.tools.view import (AdmittedPath, Trail, amplification_badness,
                                     badness_colours, lambda_colours, mechanism, rail_segments,
-                                    tool_path, work_area_outline, workpiece_axes)
+                                    tool_path, work_area_outline, workpiece_axes, z_slide)
 from pkm_control.tools.view.config import MarkerId
 from pkm_control.tools.view.paths import SAMPLES_PER_INTERVAL, decimate, interpolate_knots
 from pkm_control.tools.view.scene import GREY
@@ -85,6 +85,20 @@ def test_sliders_struts_and_tool_match_the_closed_form(name):
     assert single.struts.shape == (2, 2, 2) and single.tool.shape == (2,)
     np.testing.assert_allclose(tool_path(geometry, rho), tool_closed_form(geometry, rho),
                                atol=1e-9)
+
+
+def test_the_z_slide_is_drawn_at_the_tool_point_along_base_z():
+    # The z joint is the tool's z: the carriage at (P, z), the stroke the
+    # vertical line through P over z_range; joints with z draw the same path.
+    machine = preset_machine('orthoglide')
+    rho = joints_in_work_area(machine)
+    tool = tool_closed_form(machine.geometry, rho[:1])[0]
+    stroke, carriage = z_slide(tool, -0.03, (-0.1, 0.1))
+    np.testing.assert_allclose(stroke, [[*tool, -0.1], [*tool, 0.1]], atol=1e-15)
+    np.testing.assert_allclose(carriage, [*tool, -0.03], atol=1e-15)
+    with_z = np.column_stack([rho, np.linspace(-0.05, 0.05, len(rho))])
+    np.testing.assert_allclose(tool_path(machine.geometry, with_z),
+                               tool_closed_form(machine.geometry, rho), atol=1e-9)
 
 
 def test_struts_that_cannot_close_have_no_tool_point():

@@ -7,7 +7,11 @@ the work area and the workpiece frame's axes, the admitted path (the
 direct kinematics of the ``joint_setpoints`` knots, interpolated between
 them as trajectory_node plays them, coloured by lambda) and the executed
 path (the direct kinematics of every ``joint_states`` sample, a bounded
-trail).  The geometry is built by :mod:`pkm_control.tools.view`, whose
+trail).  On a machine with a Z slide (a third name in ``joint_names``) the
+tool is also drawn at its height: a cube at (P, z) on a line along the base
+z axis through P over ``z_range`` (namespace ``z_slide``); the mechanism,
+the tool point P and both paths stay in the plane of the mechanism, z = 0.
+The geometry is built by :mod:`pkm_control.tools.view`, whose
 docstrings give the frames and the colour map; this module only turns it
 into messages.
 
@@ -47,10 +51,11 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pkm_control.contract import Topic
+from pkm_control.ros.axes import joint_count, z_range
 from pkm_control.ros.common import (SETPOINT_QOS, PolledSubscription, declare_joint_names,
                                     declare_machine, declare_spec, declare_specs, run_node)
 from pkm_control.ros.ik_params import IK_NODE_PARAMETERS
-from pkm_control.tools.view import AdmittedPath, Trail, mechanism, tool_path
+from pkm_control.tools.view import AdmittedPath, Trail, mechanism, tool_path, z_slide
 from pkm_control.tools.view.config import VIEW_PARAMETERS, MarkerId
 from pkm_control.tools.view.scene import rail_segments, work_area_outline, workpiece_axes
 
@@ -65,18 +70,23 @@ MARKER_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
 # Marker sizes as fractions of the strut length L (m / m).
 LINE_WIDTH = {MarkerId.RAILS: 0.012, MarkerId.STRUTS: 0.008, MarkerId.WORK_AREA: 0.004,
               MarkerId.WORKPIECE_AXES: 0.006, MarkerId.ADMITTED_PATH: 0.004,
-              MarkerId.EXECUTED_PATH: 0.003}
+              MarkerId.EXECUTED_PATH: 0.003, MarkerId.Z_STROKE: 0.004}
 SLIDER_SIZE = (0.08, 0.04, 0.03)
 TOOL_SIZE = 0.03
 COLOUR = {MarkerId.RAILS: (0.6, 0.6, 0.65, 1.0), MarkerId.SLIDER1: (0.2, 0.4, 1.0, 1.0),
           MarkerId.SLIDER2: (0.2, 0.4, 1.0, 1.0), MarkerId.STRUTS: (0.9, 0.9, 0.9, 1.0),
           MarkerId.TOOL: (1.0, 0.5, 0.0, 1.0), MarkerId.WORK_AREA: (1.0, 1.0, 1.0, 0.8),
-          MarkerId.EXECUTED_PATH: (0.0, 0.9, 1.0, 1.0)}
+          MarkerId.EXECUTED_PATH: (0.0, 0.9, 1.0, 1.0), MarkerId.Z_STROKE: (0.6, 0.6, 0.65, 1.0),
+          MarkerId.Z_TOOL: (1.0, 0.5, 0.0, 1.0)}
 AXIS_COLOURS = ((1.0, 0.0, 0.0, 1.0), (0.0, 1.0, 0.0, 1.0))  # x_w red, y_w green
 
 
 def _points(array) -> list:
-    return [Point(x=x, y=y, z=0.0) for x, y in np.asarray(array, float).reshape(-1, 2).tolist()]
+    """Points of rows (x, y) (on z = 0) or (x, y, z)."""
+    array = np.asarray(array, float)
+    if array.ndim == 2 and array.shape[1] == 3:
+        return [Point(x=x, y=y, z=z) for x, y, z in array.tolist()]
+    return [Point(x=x, y=y, z=0.0) for x, y in array.reshape(-1, 2).tolist()]
 
 
 def _colours(array) -> list:
@@ -90,6 +100,8 @@ class ViewNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.machine = declare_machine(self)
         self.joint_names = declare_joint_names(self)
+        self.has_z = joint_count(self.joint_names) == 3
+        self.z_range = z_range(self)
         base_frame = next(spec for spec in IK_NODE_PARAMETERS if spec.name == 'base_frame')
         self.frame_id = declare_spec(self, base_frame)
         values = declare_specs(self, VIEW_PARAMETERS)
@@ -102,7 +114,7 @@ class ViewNode(Node):
         # A few windows per motion: a callback costs nothing here.
         self.create_subscription(JointTrajectory, Topic.JOINT_SETPOINTS, self._on_setpoints,
                                  SETPOINT_QOS)
-        self._joints = None       # latest measured sliders (2,) (m)
+        self._joints = None       # latest measured joints (n,) (m)
         self._stamp = None        # its header stamp
         self._orders = {}         # tuple of message joint names -> our order
         self._sent = {}           # MarkerId -> version sent (paths)
@@ -153,7 +165,8 @@ class ViewNode(Node):
             values = [getattr(p, field) for p in msg.points]
             if any(len(v) != len(msg.joint_names) for v in values):
                 return None  # absent (or partial): interpolated without them
-            return [[v[i] for i in order] for v in values]
+            # The paths are drawn in the plane of the mechanism: the sliders.
+            return [[v[i] for i in order[:2]] for v in values]
         new_motion = times[0] == 0.0
         try:
             self.path.add_window(times, rows('positions'), rows('velocities'),
@@ -200,7 +213,7 @@ class ViewNode(Node):
                            np.repeat(AXIS_COLOURS, 2, axis=0))]
 
     def _mechanism_markers(self) -> list:
-        scene = mechanism(self.machine.geometry, self._joints)
+        scene = mechanism(self.machine.geometry, self._joints[:2])
         length = self.machine.geometry.strut_length
         markers = []
         for key, slider, angle in zip((MarkerId.SLIDER1, MarkerId.SLIDER2), scene.sliders,
@@ -219,7 +232,24 @@ class ViewNode(Node):
         else:
             struts.action = tool.action = Marker.DELETE
             struts.points = []
-        return markers + [struts, tool]
+        markers += [struts, tool]
+        if self.has_z:
+            markers += self._z_markers(scene.tool, length)
+        return markers
+
+    def _z_markers(self, tool, length: float) -> list:
+        """The Z slide: its stroke through P and the tool at (P, z); DELETE without P."""
+        carriage = self._marker(MarkerId.Z_TOOL, Marker.CUBE)
+        if not np.isfinite(tool).all():
+            stroke = self._marker(MarkerId.Z_STROKE, Marker.LINE_LIST)
+            stroke.action = carriage.action = Marker.DELETE
+            return [stroke, carriage]
+        segment, at = z_slide(tool, self._joints[2], self.z_range)
+        stroke = self._line(MarkerId.Z_STROKE, Marker.LINE_LIST, segment)
+        carriage.pose.position.x, carriage.pose.position.y, carriage.pose.position.z = \
+            at.tolist()
+        carriage.scale.x = carriage.scale.y = carriage.scale.z = TOOL_SIZE * length
+        return [stroke, carriage]
 
     def _path_markers(self, refresh: bool) -> list:
         markers = []

@@ -10,8 +10,9 @@ path; :mod:`pkm_control.ros.view_node` turns both into
 from pkm_control.tools.view.paths import AdmittedPath, Trail
 from pkm_control.tools.view.scene import (Mechanism, amplification_badness, badness_colours,
                                           lambda_colours, mechanism, rail_segments, tool_path,
+                                          z_slide,
                                           work_area_outline, workpiece_axes)
 
-__all__ = ['Mechanism', 'mechanism', 'rail_segments', 'tool_path', 'work_area_outline',
+__all__ = ['Mechanism', 'mechanism', 'rail_segments', 'tool_path', 'z_slide', 'work_area_outline',
            'workpiece_axes', 'amplification_badness', 'badness_colours', 'lambda_colours',
            'AdmittedPath', 'Trail']

@@ -26,9 +26,10 @@ VIEW_TABLE = spec_table(VIEW_PARAMETERS)
 class MarkerId:
     """The view's markers: (namespace, id), stable, so that each message replaces the last.
 
-    Namespaces: ``mechanism`` (rails, sliders, struts, tool), ``work_area``
-    (the rectangle), ``workpiece_frame`` ({w}'s axes drawn in the base
-    frame) and ``paths`` (admitted and executed).
+    Namespaces: ``mechanism`` (rails, sliders, struts, tool), ``z_slide``
+    (a machine with a Z slide: its stroke and the tool at its height),
+    ``work_area`` (the rectangle), ``workpiece_frame`` ({w}'s axes drawn in
+    the base frame) and ``paths`` (admitted and executed).
     """
 
     RAILS = ('mechanism', 0)           # LINE_LIST: [A, A + Drho u1, B, B + Drho u2]
@@ -36,6 +37,10 @@ class MarkerId:
     SLIDER2 = ('mechanism', 2)         # CUBE at D, turned to alpha2
     STRUTS = ('mechanism', 3)          # LINE_LIST: [C, P, D, P]
     TOOL = ('mechanism', 4)            # SPHERE at P
+    # With a Z slide (third joint): the tool at (P, z) on a line along base z
+    # through P over z_range; the mechanism stays drawn in its plane z = 0.
+    Z_STROKE = ('z_slide', 0)          # LINE_LIST: [(P, z_min), (P, z_max)]
+    Z_TOOL = ('z_slide', 1)            # CUBE at (P, z): the Z slide's carriage
     WORK_AREA = ('work_area', 0)       # LINE_STRIP: closed rectangle
     WORKPIECE_AXES = ('workpiece_frame', 0)  # LINE_LIST: x_w (red), y_w (green)
     ADMITTED_PATH = ('paths', 0)       # LINE_STRIP, per-point colours by lambda

@@ -35,7 +35,7 @@ import numpy as np
 from pkm_control.kinematics import (Geometry, WorkArea, direct_kinematics, evaluate,
                                     rail_directions, slider_positions)
 
-__all__ = ['Mechanism', 'rail_segments', 'mechanism', 'tool_path', 'work_area_outline',
+__all__ = ['Mechanism', 'rail_segments', 'mechanism', 'z_slide', 'tool_path', 'work_area_outline',
            'workpiece_axes', 'amplification_badness', 'badness_colours', 'lambda_colours',
            'GREEN', 'YELLOW', 'RED', 'GREY']
 
@@ -93,12 +93,32 @@ def mechanism(geometry: Geometry, joints) -> Mechanism:
     return Mechanism(sliders, tool, struts, angles, status)
 
 
+def z_slide(tool, z: float, z_range) -> tuple:
+    """The Z slide drawn at the tool point: its stroke and the tool at its height (m, {b}).
+
+    The z joint is the tool's z (its kinematics is the identity, base z
+    axis); the mechanism lies in the plane z = 0 (z joint 0).
+
+    :param tool: P = (x, y) (m), the direct kinematics of (rho1, rho2).
+    :param z: The z joint (m).
+    :param z_range: [z_min, z_max] (m), the stroke.
+    :return: (stroke (2, 3): [(P, z_min), (P, z_max)], carriage (3,): (P, z)).
+    """
+    x, y = (float(v) for v in tool[:2])
+    low, high = (float(v) for v in z_range)
+    return np.array([[x, y, low], [x, y, high]]), np.array([x, y, float(z)])
+
+
 def tool_path(geometry: Geometry, joints) -> np.ndarray:
     """Tool points P (N, 2) in the base frame (m) of joint positions (N, 2) (m).
 
-    Rows whose struts cannot close are left out (a polyline has no gap).
+    Joint positions (N, 3) (with z) give the same points: the paths are
+    drawn in the plane of the mechanism.  Rows whose struts cannot close are
+    left out (a polyline has no gap).
     """
-    points, _ = direct_kinematics(geometry, np.asarray(joints, dtype=float).reshape(-1, 2))
+    joints = np.asarray(joints, dtype=float)
+    joints = joints[:, :2] if joints.ndim == 2 else joints.reshape(-1, 2)
+    points, _ = direct_kinematics(geometry, joints)
     return points[np.isfinite(points).all(axis=1)]
 
 
