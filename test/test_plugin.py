@@ -12,6 +12,7 @@ Node-set starts cost a few seconds each on a loaded machine: the sessions
 that only need a live process start sim_axes_node alone.
 """
 
+import math
 import os
 import re
 import signal
@@ -62,6 +63,45 @@ def test_contour_error_is_the_distance_of_the_direct_kinematics_to_the_polyline(
                                atol=1e-12)
     error = contour_error(machine, joints, polyline)
     np.testing.assert_allclose(error, [0, 0, 0, 1e-4, 2e-4, 5e-4], atol=1e-12)
+
+
+def test_the_audit_of_three_joints_takes_z_as_the_tool_z():
+    # (rho1, rho2, z): the tool point is the planar DK plus z; a polyline
+    # with z is judged in space, one without in the plane; three columns of
+    # following error and of rates; a recording of three names.
+    from types import SimpleNamespace
+
+    from pkm_control.tools.testing.recorders import JointRecording
+    polyline = np.array([[0.2, 0.2, 0.0], [0.8, 0.2, 0.05]])
+    on_path = np.array([[0.5, 0.2, 0.025], [0.8, 0.2, 0.05]])
+    off_path = on_path + np.array([[0.0, 0.0, 3e-4], [0.0, 4e-4, 0.0]])
+    points = np.vstack([on_path, off_path])
+    machine, sliders = _orthoglide_joints(points[:, :2])
+    joints = np.column_stack([sliders, points[:, 2]])
+    np.testing.assert_allclose(tool_points(machine, joints), points, atol=1e-12)
+    # The distance to the segment in space: 3e-4 along z has a component
+    # across the (slightly rising) segment of 3e-4 * cos(slope).
+    slope = math.atan2(0.05, 0.6)
+    np.testing.assert_allclose(contour_error(machine, joints, polyline),
+                               [0, 0, 3e-4 * math.cos(slope), 4e-4], atol=1e-12)
+    np.testing.assert_allclose(contour_error(machine, joints, polyline[:, :2]),
+                               [0, 0, 0, 4e-4], atol=1e-12)
+    commands = JointSamples(np.array([0.0, 1.0]), np.array([[0.0, 1.0, 0.0], [1.0, 1.0, 0.1]]),
+                            np.zeros((2, 3)))
+    states = JointSamples(np.array([0.5]), np.array([[0.4, 1.0, 0.06]]), np.zeros((1, 3)))
+    np.testing.assert_allclose(following_error(commands, states), [[-0.1, 0.0, 0.01]],
+                               atol=1e-12)
+    result = audit_motion(machine, polyline, JointSamples(np.arange(4.0), joints,
+                                                          np.zeros((4, 3))))
+    assert len(result.final_position) == 3 and len(result.velocity_max) == 3
+    assert result.final_position_error == pytest.approx(4e-4, abs=1e-12)
+    recording = JointRecording.__new__(JointRecording)
+    recording.joint_names, recording.entries = ('rho1', 'rho2', 'z'), [(0.0, SimpleNamespace(
+        header=SimpleNamespace(stamp=SimpleNamespace(sec=0, nanosec=0)),
+        name=['z', 'rho2', 'rho1'], position=[0.05, 0.6, 0.5], velocity=[]))]
+    samples = recording.samples()
+    np.testing.assert_array_equal(samples.positions, [[0.5, 0.6, 0.05]])
+    assert samples.velocities.shape == (1, 3)
 
 
 def test_following_error_compares_at_the_measurements_stamp():

@@ -110,7 +110,7 @@ class MotionCommands:
     """Targets, paths, stops and faults for a running node set (mixed into NodeSet).
 
     Needs from the host: ``client`` (a RosClient in the set's namespace),
-    ``machine``, ``where()`` and ``check_alive()``.
+    ``machine``, ``joint_names``, ``where()`` and ``check_alive()``.
     """
 
     def __init__(self):
@@ -141,7 +141,7 @@ class MotionCommands:
 
     # ------------------------------------------------------------ where the tool is
     def joint_positions(self, timeout: float = 10.0) -> np.ndarray:
-        """The sliders' positions (2,) (m) from the next ``joint_states`` message."""
+        """The joint positions (n,) (m) from the next ``joint_states`` message."""
         from sensor_msgs.msg import JointState
         got = []
         subscription = self.client.node.create_subscription(
@@ -152,10 +152,10 @@ class MotionCommands:
             self.client.node.destroy_subscription(subscription)
         msg = got[-1]
         index = {name: i for i, name in enumerate(msg.name)}
-        return np.array([msg.position[index[n]] for n in ('rho1', 'rho2')])
+        return np.array([msg.position[index[n]] for n in self.joint_names])
 
     def tool_position(self, timeout: float = 10.0) -> np.ndarray:
-        """The tool point (2,) in {w} (m): direct kinematics of the measured sliders."""
+        """The tool point in {w} (m): DK of the measured sliders, (x, y), and z with a Z slide."""
         from pkm_control.tools.testing.audit import tool_points
         return tool_points(self.machine, self.joint_positions(timeout))[0]
 

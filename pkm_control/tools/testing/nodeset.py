@@ -109,6 +109,7 @@ class NodeSet(MotionCommands):
         self._ready = set()
         self._ready_subscriptions = []
         self._machine = None
+        self._joint_names = None
         super().__init__()
 
     def __repr__(self):
@@ -298,6 +299,16 @@ class NodeSet(MotionCommands):
             self._machine = self._read_machine()
         return self._machine
 
+    @property
+    def joint_names(self) -> tuple:
+        """The nodes' ``joint_names`` (2, or 3 with the Z slide), read once from a node."""
+        if self._joint_names is None:
+            node = next(n for n in ('trajectory_node', 'sim_axes_node', 'ik_node')
+                        if n in self.processes)
+            names = self.client.get_parameters(node, ['joint_names'])['joint_names']
+            self._joint_names = tuple(names)
+        return self._joint_names
+
     def _read_machine(self):
         from pkm_control.kinematics import Geometry
         from pkm_control.machine import PRESETS, machine_for_geometry, preset_machine
@@ -323,5 +334,5 @@ class NodeSet(MotionCommands):
         """
         publisher = {topic: node for topic, node, _ in LINKS}
         streams = {'joint_states': Topic.JOINT_STATES, 'joint_commands': Topic.JOINT_COMMANDS}
-        return Recording(self.client).wait_streaming(
+        return Recording(self.client, self.joint_names).wait_streaming(
             [name for name, topic in streams.items() if publisher[topic] in self.processes])

@@ -50,8 +50,9 @@ class JointSamples(NamedTuple):
 
     ``stamps`` (N,) header stamps (s, ROS time less STAMP_ORIGIN_SEC, exact to
     the nanosecond); ``positions`` and
-    ``velocities`` (N, 2) per slider, in the order of the machine's joint
-    names (m, m/s; NaN where a message carries no velocity).
+    ``velocities`` (N, n) per joint (n = 2 sliders, or 3 with the Z slide),
+    in the order of the machine's joint names (m, m/s; NaN where a message
+    carries no velocity).
     """
 
     stamps: np.ndarray
@@ -89,7 +90,7 @@ class JointRecording(_Recorder):
     :param client: The :class:`~pkm_control.tools.testing.harness.RosClient`.
     :param topic: ``joint_states`` or ``joint_commands`` (relative names resolve
         in the client's namespace).
-    :param joint_names: The two slider names, in the order the arrays use.
+    :param joint_names: The joint names (2 or 3), in the order the arrays use.
     """
 
     def __init__(self, client, topic: str, joint_names=('rho1', 'rho2')):
@@ -106,17 +107,18 @@ class JointRecording(_Recorder):
                 continue
             order = [index[name] for name in self.joint_names]
             velocity = ([msg.velocity[i] for i in order] if len(msg.velocity) == len(msg.name)
-                        else [np.nan, np.nan])
+                        else [np.nan] * len(order))
             rows.append(((msg.header.stamp.sec - STAMP_ORIGIN_SEC)
                          + 1e-9 * msg.header.stamp.nanosec,
                          [msg.position[i] for i in order], velocity))
         if not rows:
-            return JointSamples(np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)))
+            n = len(self.joint_names)
+            return JointSamples(np.zeros(0), np.zeros((0, n)), np.zeros((0, n)))
         stamps, positions, velocities = zip(*rows)
         return JointSamples(np.array(stamps), np.array(positions), np.array(velocities))
 
     def latest(self) -> np.ndarray:
-        """The last positions received (2,) (m).
+        """The last positions received (n,) (m).
 
         :raises AssertionError: if nothing arrived yet on the topic.
         """
