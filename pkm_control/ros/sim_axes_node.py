@@ -3,8 +3,9 @@
 One drive per joint of ``joint_names`` (the two sliders and, with a third
 name, the Z slide: the same model, its end stops at ``z_range``, its own
 home switch at ``z_home_switch_position``).  Subscribes ``joint_commands``
-(sensor_msgs/JointState, position and velocity per joint, matched by name), integrates the drive model of
-:mod:`pkm_control.runtime.drives` with its own fixed step, and publishes
+(sensor_msgs/JointState, position and velocity per joint, matched by
+name), integrates the drive model of :mod:`pkm_control.runtime.drives`
+with its own fixed step, and publishes
 ``joint_states`` (sensor_msgs/JointState, stamped with the model time of the
 sample) at ``rate``, ``sim_axes_status`` (diagnostic_msgs/DiagnosticStatus,
 keys :class:`pkm_control.contract.DriveKey`) on every change and at

@@ -69,7 +69,7 @@ class FollowerCode(CodeEnum):
                                     'synchronisation')
     FEEDBACK_OUT_OF_RANGE = 'FEEDBACK_OUT_OF_RANGE', ('the joints, when first seen, are '
                                                       'outside their range')
-    SETTLE_TIMEOUT = 'SETTLE_TIMEOUT', ('the sliders were not in position (within '
+    SETTLE_TIMEOUT = 'SETTLE_TIMEOUT', ('the joints were not in position (within '
                                         'in_position_window of the final command, slower than '
                                         'in_position_speed) settle_timeout after the commands '
                                         'ended')

@@ -43,16 +43,16 @@ OPTION_SPECS = (
     ParamSpec('feedback_timeout', Kind.FLOAT, 0.1,
               'longest time without fresh joint_states before the fault stop', 's', 0.001, 60.0),
     ParamSpec('max_following_error', Kind.FLOAT, 0.01,
-              'largest |measured - commanded| slider position before the fault stop', 'm',
+              'largest |measured - commanded| joint position before the fault stop', 'm',
               1e-6, 10.0),
     ParamSpec('joint_range_tolerance', Kind.FLOAT, 1e-4,
-              'how far a command may pass an end of [0, Drho]; a brake that would go further '
-              'is a fault', 'm', 0.0, 0.1),
+              'how far a command may pass an end of its range ([0, Drho], z_range for the Z '
+              'slide); a brake that would go further is a fault', 'm', 0.0, 0.1),
     ParamSpec('in_position_window', Kind.FLOAT_ARRAY, (5e-6,),
-              'in position: each slider within this of its final command (one value for both, '
-              'or one per slider)', 'm', 1e-8, 0.01),
+              'in position: each joint within this of its final command (one value for every '
+              'joint, or one per joint)', 'm', 1e-8, 0.01),
     ParamSpec('in_position_speed', Kind.FLOAT, 1e-3,
-              'in position: and each measured slider speed below this (velocity of '
+              'in position: and each measured joint speed below this (velocity of '
               'joint_states; zeros if it has none)', 'm/s', 1e-6, 1.0),
     ParamSpec('settle_timeout', Kind.FLOAT, 1.0,
               'longest time from the end of the commands to in position before the fault '
@@ -201,7 +201,7 @@ class FollowerConfig:
 
 
 def joint_bounds(joint_range: float, count: int, z_range=DEFAULT_Z_RANGE) -> tuple:
-    """Per joint (low, high) (m): [0, ``joint_range``] twice, then ``z_range`` if ``count`` is 3."""
+    """Per joint (low, high) (m): [0, ``joint_range``] twice, then ``z_range`` if ``count`` = 3."""
     bounds = ((0.0, float(joint_range)),) * 2
     if count == 3:
         bounds += ((float(z_range[0]), float(z_range[1])),)

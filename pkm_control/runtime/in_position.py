@@ -92,7 +92,7 @@ class InPosition:
 
 
 def _settled(command, measured, config) -> Tuple[bool, ...]:
-    """Per joint: within its in_position_window of ``command`` and slower than in_position_speed."""
+    """Per joint: within its in_position_window of ``command``, slower than in_position_speed."""
     positions, velocities = measured
     return tuple(abs(p - c) <= w and abs(v) <= config.in_position_speed
                  for p, c, v, w in zip(positions, command, velocities,

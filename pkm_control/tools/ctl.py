@@ -36,6 +36,17 @@ from pkm_control.tools.exits import ExitCode, epilog
 
 __all__ = ['main']
 
+
+def _in_position(trajectory: dict) -> str:
+    """'true', 'false' or '?', then each joint's flag when the status has them (n joints)."""
+    text = trajectory.get(TrajectoryKey.IN_POSITION, '?')
+    names = trajectory.get(TrajectoryKey.JOINT_NAMES, '').split()
+    flags = trajectory.get(TrajectoryKey.IN_POSITION_JOINTS, '').split()
+    if names and len(flags) == len(names):
+        text += ' (' + ', '.join(f'{name} {"yes" if flag == "1" else "no"}'
+                                 for name, flag in zip(names, flags)) + ')'
+    return text
+
 # The services each command calls, and what it says it did.
 TRIGGERS = {
     'hold': Service.TRAJECTORY_HOLD,
@@ -162,7 +173,7 @@ class Operator:
             return ExitCode.TIMEOUT
         rows = [
             ('trajectory', trajectory.get(TrajectoryKey.STATE, 'no status')),
-            ('in position', trajectory.get(TrajectoryKey.IN_POSITION, '?')),
+            ('in position', _in_position(trajectory)),
             ('feed override', trajectory.get(TrajectoryKey.FEED_OVERRIDE, '?')),
             ('last fault', trajectory.get(TrajectoryKey.LAST_FAULT, '') or 'none'),
             ('drives', drives.get(DriveKey.HOMING_STATE, 'no status')),

@@ -416,8 +416,11 @@ class HomingConfig:
         return joint_bounds(self)
 
     def switch(self, axis: int) -> tuple:
-        """(edge (m), side) of joint ``axis``'s home switch: active at and below the edge
-        (side -1, the sliders' switch near rho = 0) or at and above it (side +1)."""
+        """(edge (m), side) of joint ``axis``'s home switch.
+
+        The switch is active at and below the edge (side -1, the sliders'
+        switch near rho = 0) or at and above it (side +1).
+        """
         if axis < 2:
             return self.home_switch_position, -1.0
         edge = self.z_home_switch_position

@@ -60,7 +60,7 @@ def second_order_transition(natural_frequency: float, damping: float, dt: float)
 
 
 class SliderDrive:
-    """The true state of one joint (a slider, or the Z slide) and its drive, stepped at a fixed step.
+    """The true state of one joint (a slider, or the Z slide) and its drive, at a fixed step.
 
     :param config: The drives' configuration.
     :param axis: Which joint (0, 1 the sliders, 2 the Z slide): picks its
