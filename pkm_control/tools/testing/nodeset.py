@@ -146,9 +146,11 @@ class NodeSet(MotionCommands):
             files = copies
         if self.parameters:
             overrides = os.path.join(self.log_dir, 'parameters.yaml')
+            # rcl refuses YAML aliases, which one list given to two nodes would become.
+            dumper = type('NoAliases', (yaml.SafeDumper,), {'ignore_aliases': lambda *_: True})
             with open(overrides, 'w') as handle:
-                yaml.safe_dump({self._node_key(node): {'ros__parameters': values}
-                                for node, values in self.parameters.items()}, handle)
+                yaml.dump({self._node_key(node): {'ros__parameters': values}
+                           for node, values in self.parameters.items()}, handle, Dumper=dumper)
             files.append(overrides)
         return [arg for path in files for arg in ('--params-file', path)]
 
