@@ -1,7 +1,8 @@
 """The runtime with a third joint, the Z slide (issue 12): follower and drives, n = 3.
 
 Library tests, no ROS: 3-joint configurations and setpoints are built here
-directly (the machine parameters may still say two joints).  Expected
+directly; then one node set of trajectory_node and sim_axes_node over DDS
+with three joint names.  Expected
 figures come from closed forms written in this file: the minimum-jerk
 polynomial a C2 setpoint samples, the time-optimal jerk-limited stopping
 distance, the switch edges and strokes the test sets.  Limits are audited
@@ -343,3 +344,57 @@ def test_the_z_drive_has_its_own_end_stops_and_command_length():
     assert sim.set_command((0.4, 0.4, -0.05), (0.0,) * 3, now=sim.time).ok
     sim.advance(sim.time + 0.1)
     assert sim.position[2] == pytest.approx(-0.05, abs=1e-12)
+
+
+# ------------------------------------------------------------- over DDS
+def test_trajectory_and_sim_axes_nodes_play_three_joints(pkm_nodes):
+    # The two runtime nodes with joint_names of three (no ik_node: the
+    # setpoint is made here, its joint order shuffled): the Z drive follows,
+    # the commands keep every joint's limits, the status reports per joint.
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from pkm_control.contract import Topic
+    from pkm_control.tools.testing.audit import derivatives
+
+    names = list(NAMES)
+    limits = {'max_joint_velocity': list(LIMITS.max_velocity),
+              'max_joint_acceleration': list(LIMITS.max_acceleration),
+              'max_joint_jerk': list(LIMITS.max_jerk)}
+    nodes = pkm_nodes('orthoglide', nodes=('trajectory_node', 'sim_axes_node'), drives='ideal',
+                      parameters={'trajectory_node': dict(joint_names=list(names), **limits),
+                                  'sim_axes_node': {'joint_names': list(names),
+                                                    'start_position': [0.5, 0.6, -0.02]}})
+    assert nodes.joint_names == NAMES
+    recording = nodes.record()
+    start = np.array([0.5, 0.6, -0.02])
+    assert np.abs(recording.joint_states.latest() - start).max() <= 1e-6
+    delta, duration = np.array([0.03, -0.02, 0.08]), 1.0
+    knots = np.linspace(0.0, duration, 11)
+    p, v, a = minimum_jerk(start, delta, duration, knots)
+    order = [2, 0, 1]  # sent as (z, rho1, rho2)
+    msg = JointTrajectory(joint_names=[names[i] for i in order])
+    for t, pk, vk, ak in zip(knots, p, v, a):
+        msg.points.append(JointTrajectoryPoint(
+            positions=pk[order].tolist(), velocities=vk[order].tolist(),
+            accelerations=ak[order].tolist(),
+            time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1.0) * 1e9)))))
+    marks = recording.marks()
+    nodes.client.publisher(JointTrajectory, Topic.JOINT_SETPOINTS).publish(msg)
+    status = recording.trajectory_status
+    nodes.wait(lambda: status.last().get(Key.SETPOINTS_ACCEPTED, 0) >= 1
+               and status.last().get(Key.IN_POSITION) is True, 10.0, 'in position')
+    last = status.last()
+    assert last[Key.JOINT_NAMES] == 'rho1 rho2 z'
+    assert last[Key.IN_POSITION_JOINTS] == '1 1 1'
+    end = recording.joint_states.latest()
+    assert np.abs(end - (start + delta)).max() <= 1e-6, end - (start + delta)
+    commands = recording.joint_commands.samples(marks['joint_commands'])
+    assert commands.positions.shape[1] == 3
+    for rates, bound in zip(derivatives(commands.stamps, commands.positions),
+                            (LIMITS.max_velocity, LIMITS.max_acceleration, LIMITS.max_jerk)):
+        assert (np.abs(rates).max(axis=0) <= np.asarray(bound) * (1.0 + 1e-6)).all()
+    # The Z drive reports its own position (a periodic status: the next one).
+    z_key = DriveKey.joint(DriveKey.JOINT_POSITION, 'z')
+    nodes.wait(lambda: abs(recording.sim_axes_status.last().get(z_key, 0.0) - 0.06) <= 1e-6,
+               2.0, 'sim_axes_status z_position at the end')
