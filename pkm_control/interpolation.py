@@ -138,10 +138,13 @@ def hermite_point(s, h, q0, q1, v0, v1):
         a tuple of one value per joint.
     """
     (w0, w1, w2, w3), (d0, d1, d2, d3), (e0, e1, e2, e3) = hermite_weights(s, h)
-    joints = tuple(zip(q0, v0, q1, v1))
-    return (tuple(w0 * a + w1 * b + w2 * c + w3 * d for a, b, c, d in joints),
-            tuple(d0 * a + d1 * b + d2 * c + d3 * d for a, b, c, d in joints),
-            tuple(e0 * a + e1 * b + e2 * c + e3 * d for a, b, c, d in joints))
+    p, v, a = [], [], []
+    for k in range(len(q0)):
+        x0, m0, x1, m1 = q0[k], v0[k], q1[k], v1[k]
+        p.append(w0 * x0 + w1 * m0 + w2 * x1 + w3 * m1)
+        v.append(d0 * x0 + d1 * m0 + d2 * x1 + d3 * m1)
+        a.append(e0 * x0 + e1 * m0 + e2 * x1 + e3 * m1)
+    return tuple(p), tuple(v), tuple(a)
 
 
 # ------------------------------------------------------------------ quintic

@@ -143,15 +143,20 @@ class TrackingMetrics:
         :return: '' or, when the error exceeds max_following_error, why
             (the worst joint and its signed error).
         """
-        errors = tuple(m - c for m, c in zip(measured, command))
-        self.following_errors = errors
-        worst = self.following_errors_max
-        self.following_errors_max = (tuple(max(a, abs(e)) for a, e in zip(worst, errors))
-                                     if len(worst) == len(errors)
-                                     else tuple(abs(e) for e in errors))
-        j = max(range(len(errors)), key=lambda k: abs(errors[k]))  # first on ties
+        # Plain loops: this runs for every feedback sample (1 kHz).
+        errors = [m - c for m, c in zip(measured, command)]
+        peaks = list(self.following_errors_max) or [0.0] * len(errors)
+        j, largest = 0, -1.0
+        for k, error in enumerate(errors):
+            size = abs(error)
+            if size > largest:  # the first joint on ties
+                j, largest = k, size
+            if size > peaks[k]:
+                peaks[k] = size
+        self.following_errors = tuple(errors)
+        self.following_errors_max = tuple(peaks)
         signed = errors[j]
-        self.following_error = abs(signed)
+        self.following_error = largest
         if self.following_error > self.following_error_max:
             self.following_error_max = self.following_error
         limit = config.max_following_error
