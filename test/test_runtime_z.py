@@ -113,6 +113,38 @@ def test_a_c2_three_joint_setpoint_is_played_exactly():
     assert values[Key.IN_POSITION_JOINTS] == '1 1 1'
 
 
+def test_three_joint_windows_play_as_the_whole_setpoint():
+    # The same kind of move in two windows (the first open, ending moving;
+    # its continuation from path time 1 s): the commands are the polynomial.
+    delta, duration = (0.2, -0.15, 0.1), 2.0
+    knots = np.linspace(0.0, duration, 21)
+    p, v, a = minimum_jerk(START, delta, duration, knots)
+    follower = make()
+    assert follower.feedback(0.0, NAMES, START, (0.0,) * 3, stamp=0.0).ok
+    follower.tick(PERIOD)
+
+    def window(k0, k1):
+        return (knots[k0:k1].tolist(), p[k0:k1].tolist(), v[k0:k1].tolist(),
+                a[k0:k1].tolist())
+    times, positions, velocities, accelerations = window(0, 11)
+    verdict = follower.submit(PERIOD, NAMES, times, positions, velocities,
+                              accelerations=accelerations)
+    assert verdict.ok, verdict
+    start = follower.setpoint.start_time
+    sent = []
+
+    def until(f, now, commands):
+        if not sent and now >= start + 0.3:
+            sent.append(f.submit(now, NAMES, *window(10, 21)[:3], accelerations=window(10, 21)[3]))
+        return f.state == 'idle' and commands[-1].time > start + duration
+    commands, _ = run(follower, now=PERIOD, until=until)
+    assert sent and sent[0].ok, sent
+    playing = [c for c in commands if c.time >= start]
+    expected = minimum_jerk(START, delta, duration, [c.time - start for c in playing])[0]
+    assert np.abs(np.array([c.position for c in playing]) - expected).max() <= 1e-9
+    assert_within_limits(commands)
+
+
 def test_following_error_per_joint_and_the_contour_error_includes_z():
     # The axes report z 3 mm off the command (the sliders exact): the
     # following error names z, and the contour error (the tool point is
