@@ -19,7 +19,7 @@ from pkm_control.contract import TrajectoryKey as Key
 from pkm_control.kinematics import Geometry
 from pkm_control.outcome import CommonCode
 from pkm_control.runtime.config import FollowerConfig, JointLimits
-from pkm_control.runtime.drives import DriveConfig, HomingConfig, SimAxes
+from pkm_control.runtime.drives import DriveConfig, HomingConfig, SimAxes, SimAxesError
 from pkm_control.runtime.follower import TrajectoryFollower
 
 GEOMETRY = Geometry(math.pi / 4, 3 * math.pi / 4, 10 / math.sqrt(26) * 1.06, 1.06,
@@ -372,6 +372,8 @@ def test_the_z_drive_has_its_own_end_stops_and_command_length():
     values = dict(sim.status().values)
     assert values[DriveKey.joint(DriveKey.JOINT_COMMAND_CLAMPED, 'z')] == 'true'
     assert values[DriveKey.joint(DriveKey.JOINT_COMMAND_CLAMPED, 'rho1')] == 'false'
+    with pytest.raises(SimAxesError, match='joint_names'):  # two names for three drives
+        SimAxes(sim.config, START_3)
     # A z below 0 is inside its stroke (rho would not be).
     assert sim.set_command((0.4, 0.4, -0.05), (0.0,) * 3, now=sim.time).ok
     sim.advance(sim.time + 0.1)

@@ -78,7 +78,11 @@ class SimAxes:
             raise SimAxesError('start_position', why)
         start = [float(v) for v in start_position]
         bounds = config.bounds
-        if len(start) != len(bounds) or len(self.joint_names) != len(bounds):
+        if len(self.joint_names) != len(bounds):
+            raise SimAxesError('joint_names', f'must name the {len(bounds)} joints of the '
+                                              f'drives (joint_count), got '
+                                              f'{list(self.joint_names)!r}', 'joint_names')
+        if len(start) != len(bounds):
             raise SimAxesError('start_position', f'must have one value per joint '
                                                  f'({len(bounds)}: {list(self.joint_names)}), '
                                                  f'got {start!r}')
