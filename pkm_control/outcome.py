@@ -53,8 +53,9 @@ class CommonCode(CodeEnum):
     WRONG_LENGTH = 'WRONG_LENGTH', ('a list has the wrong number of values (names, positions, '
                                     'velocities, coordinates)')
     OUTSIDE_JOINT_RANGE = 'OUTSIDE_JOINT_RANGE', (
-        'a position needs a slider outside [0, joint_range]: a check sample of the guard, a '
-        'setpoint knot or the interpolation between two, or a measured slider')
+        'a position needs a joint outside its range (a slider outside [0, joint_range], the Z '
+        'slide outside z_range): a check sample of the guard, a setpoint knot or the '
+        'interpolation between two, or a measured joint')
     NOT_HOMED = 'NOT_HOMED', ('the drives are not referenced (sim_axes_status homing_state): '
                               'direct kinematics of their positions means nothing; ik_node '
                               'refuses requests, trajectory_node setpoints (its command tracks '

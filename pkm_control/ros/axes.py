@@ -1,16 +1,16 @@
 """The declared machine's joints for the runtime nodes: their count and the Z stroke.
 
 n = len(joint_names): 2 (the sliders) or 3 (and the Z slide, third).  The
-Z stroke is the machine parameter ``z_range`` when the machine declares it
-(``declare_machine``), else the library default
-(:data:`pkm_control.runtime.config.DEFAULT_Z_RANGE`): read, not declared,
-here, so that one declaration serves every node.
+Z stroke is the machine parameter ``z_range``
+(:func:`pkm_control.ros.common.declare_z_range`, one declaration for every
+node).
 """
 
 from __future__ import annotations
 
 from pkm_control.params import ParameterError
-from pkm_control.runtime.config import DEFAULT_Z_RANGE, Z_RANGE
+from pkm_control.ros.common import declare_z_range
+from pkm_control.runtime.config import DEFAULT_Z_RANGE
 
 __all__ = ['joint_count', 'z_range', 'z_start']
 
@@ -27,20 +27,15 @@ def joint_count(joint_names) -> int:
     return count
 
 
-def z_range(node) -> tuple:
-    """[z_min, z_max] (m): the node's ``z_range`` parameter if declared, else the default.
+def z_range(node, joint_names) -> tuple:
+    """[z_min, z_max] (m): the machine's ``z_range`` parameter, declared here.
+
+    Without the Z slide the stroke is unused (the default is returned).
 
     :raises ParameterError: naming ``z_range`` for a value out of its bound.
     """
-    if not node.has_parameter(Z_RANGE.name):
-        return DEFAULT_Z_RANGE
-    value = node.get_parameter(Z_RANGE.name).value
-    why = Z_RANGE.reason(value)
-    if why is None and not value[0] < value[1]:
-        why = f'must be [z_min, z_max] with z_min < z_max, got {list(value)!r}'
-    if why is not None:
-        raise ParameterError(Z_RANGE.name, why)
-    return tuple(float(x) for x in value)
+    stroke = declare_z_range(node, joint_names)
+    return DEFAULT_Z_RANGE if stroke is None else tuple(float(x) for x in stroke)
 
 
 def z_start(bounds) -> float:

@@ -70,7 +70,8 @@ class SimAxesNode(Node):
                                       if spec.name not in CENTRE_DEFAULTED])
         self.rate, self.status_rate = values['rate'], values['status_rate']
         config = DriveConfig.from_parameters(self.machine.geometry.joint_range, values,
-                                             joint_count(self.joint_names), z_range(self))
+                                             joint_count(self.joint_names),
+                                             z_range(self, self.joint_names))
         self.drives = config
         if config.integration_step > 1.0 / self.rate + 1e-12:
             raise ParameterError('integration_step', f'must be <= 1 / rate = '

@@ -81,7 +81,7 @@ class TrajectoryNode(Node):
         config = FollowerConfig(
             joint_range=self.machine.geometry.joint_range, limits=limits,
             control_period=self.period_ns * 1e-9, joint_names=tuple(self.joint_names),
-            geometry=self.machine.geometry, z_range=z_range(self), **options)
+            geometry=self.machine.geometry, z_range=z_range(self, self.joint_names), **options)
         self.follower = TrajectoryFollower(config)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 

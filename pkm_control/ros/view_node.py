@@ -101,7 +101,7 @@ class ViewNode(Node):
         self.machine = declare_machine(self)
         self.joint_names = declare_joint_names(self)
         self.has_z = joint_count(self.joint_names) == 3
-        self.z_range = z_range(self)
+        self.z_range = z_range(self, self.joint_names)
         base_frame = next(spec for spec in IK_NODE_PARAMETERS if spec.name == 'base_frame')
         self.frame_id = declare_spec(self, base_frame)
         values = declare_specs(self, VIEW_PARAMETERS)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Mapping
 
-from pkm_control.machine import JOINT_LIMIT_PARAMETERS
+from pkm_control.machine import JOINT_LIMIT_PARAMETERS, MACHINE_PARAMETERS
 from pkm_control.params import Kind, ParameterError, ParamSpec, spec_table
 
 __all__ = ['LIMIT_SPECS', 'OPTION_SPECS', 'RATE_SPECS', 'TRAJECTORY_NODE_SPECS',
@@ -65,12 +65,10 @@ JOINT_RANGE = ParamSpec('joint_range', Kind.FLOAT, None,
                         low=0.0, low_open=True, runtime=False)
 CONTROL_PERIOD = ParamSpec('control_period', Kind.FLOAT, 0.002, 'control cycle', 's', 1e-4, 0.1,
                            runtime=False)
-# The Z slide's stroke [z_min, z_max] (the machine's z_range parameter, issue 12);
-# only used when joint_names has a third name.
-DEFAULT_Z_RANGE = (-0.1, 0.1)
-Z_RANGE = ParamSpec('z_range', Kind.FLOAT_ARRAY, DEFAULT_Z_RANGE,
-                    'the Z slide stroke [z_min, z_max]: the third joint stays in it', 'm',
-                    length=2, runtime=False)
+# The Z slide's stroke [z_min, z_max]: the machine's own z_range row; only
+# used when joint_names has a third name.
+Z_RANGE = spec_table(MACHINE_PARAMETERS)['z_range']
+DEFAULT_Z_RANGE = tuple(Z_RANGE.default)
 
 TRAJECTORY_NODE_SPECS = LIMIT_SPECS + RATE_SPECS + OPTION_SPECS
 TRAJECTORY_NODE_TABLE = spec_table(TRAJECTORY_NODE_SPECS)
