@@ -1,6 +1,6 @@
 """sim_axes_node as a separate process over real DDS topics.
 
-One node process (the orthoglide preset's parameter file) serves every test
+One node process (the orthoglide without Z, config/orthoglide_2axis.yaml) serves every test
 in this module, in test order: joint_states at the configured rate from the
 start position, commands followed, end stops reported, faults set through
 parameters at runtime taking effect and clearing.  Waits are on conditions
@@ -28,11 +28,15 @@ from std_srvs.srv import Trigger  # noqa: E402
 from pkm_control import kinematics  # noqa: E402
 from pkm_control.contract import DriveCommandState, DriveKey, Topic  # noqa: E402
 from pkm_control.machine import preset_machine  # noqa: E402
-from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, machine_params  # noqa: E402
+from pkm_control.ros.common import (STATUS_QOS, STREAM_QOS, config_file,  # noqa: E402
+                                    machine_params)
 
 RATE = 1000.0
 ENCODER_RESOLUTION = 1.0e-7
 NAMES = ['rho1', 'rho2']
+# The rig speaks two-joint messages: the orthoglide without its Z slide.
+# Three joints over DDS: test_runtime_z.py and every NodeSet test.
+TWO_AXIS = config_file('orthoglide_2axis.yaml')
 K = DriveKey
 
 
@@ -42,7 +46,7 @@ class Rig:
     def __init__(self):
         self.machine = preset_machine('orthoglide')
         self.node = NodeProcess('sim_axes_node', ros_args=[
-            *machine_params('orthoglide'),
+            *machine_params('orthoglide', TWO_AXIS),
             # Node-prefixed: a plain -p does not override the YAML's node section.
             '-p', f'sim_axes_node:rate:={RATE}',
             '-p', f'sim_axes_node:encoder_resolution:={ENCODER_RESOLUTION}',
@@ -308,7 +312,7 @@ def test_bad_fault_parameters_are_refused_with_the_bound(rig):
 
 def test_bad_start_position_exits_with_a_clear_error():
     node = NodeProcess('sim_axes_node', name='sim_axes_bad_start', ros_args=[
-        *machine_params('orthoglide'), '-p', 'start_position:=[5.0, 0.1]'])
+        *machine_params('orthoglide', TWO_AXIS), '-p', 'start_position:=[5.0, 0.1]'])
     try:
         node.proc.wait(timeout=20.0)
     finally:

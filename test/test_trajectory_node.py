@@ -33,9 +33,13 @@ from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
 from pkm_control.machine import preset_machine  # noqa: E402
-from pkm_control.ros.common import STATUS_QOS, STREAM_QOS, machine_params  # noqa: E402
+from pkm_control.ros.common import (STATUS_QOS, STREAM_QOS, config_file,  # noqa: E402
+                                    machine_params)
 
 NAMES = ['rho1', 'rho2']
+# The rig speaks two-joint messages: the orthoglide without its Z slide.
+# Three joints over DDS: test_runtime_z.py and every NodeSet test.
+TWO_AXIS = config_file('orthoglide_2axis.yaml')
 LIMITS = {'velocity': 0.5, 'acceleration': 2.0, 'jerk': 20.0}  # config/orthoglide.yaml
 PERIOD_NS = 2_000_000      # control_rate 500 Hz
 FEEDBACK_TIMEOUT = 0.5     # s
@@ -49,7 +53,7 @@ class Rig:
     def __init__(self):
         self.drho = preset_machine('orthoglide').geometry.joint_range
         self.node = NodeProcess('trajectory_node', ros_args=[
-            *machine_params('orthoglide'),
+            *machine_params('orthoglide', TWO_AXIS),
             # Node-prefixed: a plain -p does not override the YAML's node section.
             '-p', f'trajectory_node:feedback_timeout:={FEEDBACK_TIMEOUT}'])
         self.client = RosClient('trajectory_test')
