@@ -177,7 +177,9 @@ def test_motion_refused_before_homing_and_allowed_after(pkm_nodes):
     machine = preset_machine('orthoglide')
     centre = np.asarray(machine.work_area.center, dtype=float)
     start, _ = kinematics.inverse_kinematics(machine.geometry, centre)
-    home = [float(start[0]) + 0.002, float(start[1]) - 0.002]
+    # The sliders near the centre's configuration, the Z slide at 0 (its
+    # switch is near the top of the stroke: it homes upward, then comes back).
+    home = [float(start[0]) + 0.002, float(start[1]) - 0.002, 0.0]
     nodes = pkm_nodes('orthoglide', wait=False, parameters={'sim_axes_node': {
         'start_homed': False, 'home_switch_position': float(min(start)) - 0.005,
         'home_position': home, 'homing_velocity': 0.05}})
@@ -194,7 +196,7 @@ def test_motion_refused_before_homing_and_allowed_after(pkm_nodes):
     marks = recording.marks()
     verdict = nodes.send_target(0.5, 0.5)  # the work area's centre, workpiece frame
     assert not verdict.accepted and verdict.code == CommonCode.NOT_HOMED.value, verdict
-    assert 'rho1, rho2 are not homed' in verdict.message and Service.SIM_AXES_HOME in \
+    assert 'rho1, rho2, z are not homed' in verdict.message and Service.SIM_AXES_HOME in \
         verdict.message
     commands = recording.joint_commands.samples(marks['joint_commands']).positions
     assert len(commands) and np.ptp(commands, axis=0).max() <= 2 * RESOLUTION  # nothing moves
@@ -208,7 +210,7 @@ def test_motion_refused_before_homing_and_allowed_after(pkm_nodes):
     # rounded to the quantum (half of one more).
     assert wait_for(lambda: np.abs(recording.joint_states.latest() - home).max()
                     <= 1.5 * RESOLUTION, 5.0), (recording.joint_states.latest(), home)
-    target = nodes.tool_position() + [0.005, 0.003]  # workpiece frame
+    target = nodes.tool_position() + [0.005, 0.003, 0.001]  # workpiece frame, z too
     run = nodes.run_path([target], recording=recording)
     assert run.done, str(run)
     reached = nodes.tool_position()  # the audit's direct kinematics of joint_states

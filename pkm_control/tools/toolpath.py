@@ -108,7 +108,7 @@ class ToolPathError(ProgramError):
 class ToolPath:
     """A polyline tool path in the workpiece frame and where it came from.
 
-    :param points: Vertices (N, 2), workpiece frame {w} (m), N >= 1.
+    :param points: Vertices (N, 2), or (N, 3) with z, workpiece frame {w} (m), N >= 1.
     :param lines: (N,) 1-based source line of each vertex: the line whose
         motion ends there (0 for a ``start`` given by the caller).
     :param feeds: (N - 1,) programmed feed of each segment (m/s); NaN for
@@ -129,7 +129,7 @@ class ToolPath:
     @property
     def segment_lengths(self) -> np.ndarray:
         """(N - 1,) length of each segment (m)."""
-        return np.hypot(*np.diff(self.points, axis=0).T) if len(self.points) > 1 \
+        return np.linalg.norm(np.diff(self.points, axis=0), axis=1) if len(self.points) > 1 \
             else np.zeros(0)
 
     @property

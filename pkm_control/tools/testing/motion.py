@@ -95,7 +95,10 @@ def _state(values: dict):
 
 
 def as_toolpath(path) -> ToolPath:
-    """A ToolPath from a ToolPath, a CSV or G-code file name, or (N, 2) points in {w} (m)."""
+    """A ToolPath from a ToolPath, a CSV or G-code file name, or points in {w} (m).
+
+    Points are (N, 2), z = 0 (the plane of the mechanism), or (N, 3).
+    """
     if isinstance(path, ToolPath):
         return path
     if isinstance(path, (str, bytes)) or hasattr(path, '__fspath__'):
@@ -183,11 +186,12 @@ class MotionCommands:
         return found[0]
 
     def send_target(self, x: float, y: float, frame: str = '',
-                    timeout: float = VERDICT_TIMEOUT) -> Verdict:
+                    timeout: float = VERDICT_TIMEOUT, z: float = 0.0) -> Verdict:
         """Publish a tool target on ``tool_target`` and return the guard's verdict.
 
         :param x: Target x (m) in ``frame``.
         :param y: Target y (m).
+        :param z: Target z (m), the Z slide's (0 on a machine without one).
         :param frame: '' or the ik_node's workpiece_frame for {w}, its base_frame for {b}.
         """
         from geometry_msgs.msg import PointStamped
@@ -195,7 +199,7 @@ class MotionCommands:
         msg = PointStamped()
         msg.header.stamp = self.client.node.get_clock().now().to_msg()
         msg.header.frame_id = frame
-        msg.point.x, msg.point.y = float(x), float(y)
+        msg.point.x, msg.point.y, msg.point.z = float(x), float(y), float(z)
         return self._verdict_after(GuardRequest.TOOL_TARGET, lambda: publisher.publish(msg),
                                    timeout)
 
@@ -228,9 +232,12 @@ class MotionCommands:
         msg = Path()
         msg.header.stamp = self.client.node.get_clock().now().to_msg()
         msg.header.frame_id = frame
-        for x, y in toolpath.points:
+        points = np.asarray(toolpath.points, dtype=float)
+        for x, y, z in np.column_stack([points[:, :2], points[:, 2] if points.shape[1] > 2
+                                        else np.zeros(len(points))]):
             pose = PoseStamped(header=msg.header)
-            pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+            position = pose.pose.position
+            position.x, position.y, position.z = float(x), float(y), float(z)
             pose.pose.orientation.w = 1.0
             msg.poses.append(pose)
         return self._verdict_after(GuardRequest.TOOL_PATH, lambda: publisher.publish(msg),

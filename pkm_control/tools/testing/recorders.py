@@ -22,6 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from pkm_control.contract import Topic, TrajectoryKey
+from pkm_control.machine import MACHINE_PARAMETERS
 from pkm_control.tools.send import status_values
 
 __all__ = ['JointSamples', 'JointRecording', 'STAMP_ORIGIN_SEC', 'StatusRecording',
@@ -30,6 +31,10 @@ __all__ = ['JointSamples', 'JointRecording', 'STAMP_ORIGIN_SEC', 'StatusRecordin
 # Subscriber depth of the recordings: a test process that stalls for a
 # second on a loaded machine still finds every sample of a 1 kHz stream.
 RECORDING_DEPTH = 2000
+# The machine's default joints (the sliders and the Z slide); a node set
+# passes the names its nodes declare.
+DEFAULT_JOINT_NAMES = tuple(next(spec.default for spec in MACHINE_PARAMETERS
+                                 if spec.name == 'joint_names'))
 # Whole seconds of ROS time subtracted from every header stamp (taken once,
 # so all recordings share it): as float64 seconds since the epoch (~1.8e9 s)
 # a stamp keeps only ~2.4e-7 s, which the third divided difference of a
@@ -93,7 +98,7 @@ class JointRecording(_Recorder):
     :param joint_names: The joint names (2 or 3), in the order the arrays use.
     """
 
-    def __init__(self, client, topic: str, joint_names=('rho1', 'rho2')):
+    def __init__(self, client, topic: str, joint_names=DEFAULT_JOINT_NAMES):
         from sensor_msgs.msg import JointState
         super().__init__(client, JointState, topic, _stream_qos())
         self.joint_names = tuple(joint_names)
@@ -158,7 +163,7 @@ class Recording:
     (:class:`StatusRecording`).
     """
 
-    def __init__(self, client, joint_names=('rho1', 'rho2')):
+    def __init__(self, client, joint_names=DEFAULT_JOINT_NAMES):
         self.joint_states = JointRecording(client, Topic.JOINT_STATES, joint_names)
         self.joint_commands = JointRecording(client, Topic.JOINT_COMMANDS, joint_names)
         self.trajectory_status = StatusRecording(client, Topic.TRAJECTORY_STATUS)
