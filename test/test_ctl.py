@@ -31,7 +31,7 @@ def test_an_operator_homes_overrides_holds_and_resets_with_pkm_ctl(pkm_nodes):
     machine = preset_machine('orthoglide')
     start, _ = kinematics.inverse_kinematics(machine.geometry,
                                              np.asarray(machine.work_area.center, dtype=float))
-    home = [float(start[0]) - 0.003, float(start[1]) + 0.002]
+    home = [float(start[0]) - 0.003, float(start[1]) + 0.002, 0.0]  # the Z slide at 0
     nodes = pkm_nodes('orthoglide', wait=False, parameters={'sim_axes_node': {
         'start_homed': False, 'home_switch_position': float(min(start)) - 0.005,
         'home_position': home, 'homing_velocity': 0.05}})
