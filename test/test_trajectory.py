@@ -1370,6 +1370,64 @@ def test_a_late_window_stops_on_the_path_then_goes_on_by_itself():
     assert status_values(follower, axes.now)['path_time'] == ''
 
 
+def test_an_ended_open_motion_stops_on_the_path_and_is_idle_without_reset():
+    """finish (an empty joint_setpoints): a stop along the path, then idle, no ~/reset."""
+    move = wavy_move(4.0)
+    reference = SetpointTrajectory(*move[:3], accelerations=move[3])
+    windows = split(move, 50, 25)
+    axes = Axes(make())
+    follower = axes.follower
+    feeder = Feeder(axes, windows, lead=0.5)
+    feeder.send()
+    feeder.paused = False
+    first = len(axes.commands)
+    feeder.run(until=lambda: feeder.sent == 3)
+    feeder.paused = True
+    assert follower.finish(axes.now).ok and follower.state == 'moving'
+    feeder.run(until=lambda: follower.state == 'idle', limit=5.0)
+    axes.run(0.2)
+    stopped = axes.commands[first:]
+    assert axes.commands[-1].velocity == (0.0, 0.0)
+    assert axes.commands[-1].position == axes.commands[-2].position
+    assert on_the_path(reference, stopped) <= 1e-9
+    finite_difference_audit(stopped)
+    assert status_values(follower, axes.now)['pause_code'] == ''
+    assert follower.setpoints_refused == 0
+    # Idle: a new motion is taken as it is, with no reset, and ends where it should.
+    here = axes.commands[-1].position
+    assert follower.submit(axes.now, NAMES, *smooth_move(here, START, 1.0)).ok
+    axes.run(until=lambda: follower.state == 'idle', limit=5.0)
+    assert axes.commands[-1].position == pytest.approx(START, abs=1e-12)
+
+
+def test_a_motion_stopped_for_a_late_window_ends_at_once_or_is_replaced():
+    move = wavy_move(4.0)
+    for replace in (False, True):
+        axes = Axes(make())
+        follower = axes.follower
+        feeder = Feeder(axes, split(move, 50, 25), lead=0.5)
+        feeder.send()
+        feeder.paused = False
+        feeder.run(until=lambda: feeder.sent == 2)
+        feeder.paused = True  # late: the stop on the path, then paused
+        feeder.run(until=lambda: follower.state == 'paused', limit=5.0)
+        axes.run(0.1)
+        here = axes.commands[-1].position
+        if not replace:
+            verdict = follower.finish(axes.now)
+            assert verdict.ok and follower.state == 'idle', verdict
+            assert status_values(follower, axes.now)['pause_code'] == ''
+            axes.run(0.1)
+            assert axes.commands[-1].position == here
+            assert follower.finish(axes.now).reason == 'nothing to end (state idle)'
+            continue
+        # A new motion replaces the paused one and plays at the override (not at
+        # the late stop's scale 0), to its end.
+        assert follower.submit(axes.now, NAMES, *smooth_move(here, START, 1.0)).ok
+        axes.run(until=lambda: follower.state == 'idle', limit=5.0)
+        assert axes.commands[-1].position == pytest.approx(START, abs=1e-12)
+
+
 def test_hold_resume_and_override_across_window_boundaries():
     move = wavy_move(4.0)
     reference = SetpointTrajectory(*move[:3], accelerations=move[3])

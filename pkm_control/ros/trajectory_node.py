@@ -4,7 +4,8 @@ Subscribes ``joint_setpoints`` (trajectory_msgs/JointTrajectory: knots with
 positions, velocities and accelerations, matched by joint name; empty
 accelerations in every point mean the cubic Hermite; ``points[0]
 .time_from_start`` 0 starts a new motion, > 0 appends a window to the one
-played: :mod:`pkm_control.runtime.windows`) and ``joint_states``
+played: :mod:`pkm_control.runtime.windows`; no points ends the motion
+played: a stop along the path, then idle, no ~/reset) and ``joint_states``
 (sensor_msgs/JointState, the measured sliders); publishes ``joint_commands``
 (sensor_msgs/JointState: position and velocity per slider, stamped with the
 time the sample is for, exactly one control period apart) at
@@ -214,6 +215,12 @@ class TrajectoryNode(Node):
                                f'{"" if verdict.ok else f"; {verdict.code}: {verdict.reason}"}')
 
     def _on_setpoints(self, msg: JointTrajectory) -> None:
+        if not msg.points:
+            # The sender ends the motion it sent (ik_node: a jog no longer
+            # renewed, or a zero jog velocity): stop along the path, then idle.
+            verdict = self.follower.finish(self._now())
+            self.get_logger().info(f'joint_setpoints without points: {verdict.reason}')
+            return
         stamp = msg.header.stamp
         start = None if stamp.sec == 0 and stamp.nanosec == 0 else self._follower_time(stamp)
         points = msg.points

@@ -141,6 +141,8 @@ class ViewNode(Node):
         return True
 
     def _on_setpoints(self, msg: JointTrajectory) -> None:
+        if not msg.points:
+            return  # the end of a motion (a stop along what is drawn): nothing new to draw
         order = self._order(msg.joint_names)
         if order is None or not msg.points or \
                 any(len(p.positions) != len(msg.joint_names) for p in msg.points):

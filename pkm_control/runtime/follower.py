@@ -134,6 +134,7 @@ class TrajectoryFollower:
         self.last_fault = ''
         self.setpoints = SetpointIntake(self)
         self.stop_note = ''   # how the last ~/stop stops, if not along the path
+        self._brake_to_idle = False  # a brake begun by finish() ends idle
         self.last_tick_commands: List[Command] = []
         self._changed = True
         self.not_homed = ''   # why the drives are not referenced; '' when they are
@@ -270,6 +271,34 @@ class TrajectoryFollower:
             return Outcome(OK.code, 'stopping')
         self.set_state(State.HOLDING)
         return Outcome(OK.code, 'holding')
+
+    def finish(self, now: float) -> Outcome:
+        """The sender ends the motion (an empty ``joint_setpoints``): stop, then idle.
+
+        Playing, the scale goes to 0 along the path, as for a late window
+        (jerk-limited), and the motion ends there: idle, setpoints accepted,
+        no :meth:`reset`; already still on the path (a late window's stop,
+        a feed hold), it ends at once.  Joining, the jerk-limited brake
+        stops, then idle.  Anything else (idle, an operator's stop, a
+        fault) is left as it is.  A new motion may replace the one ending.
+        """
+        if self.state not in (State.MOVING, State.PAUSED):
+            return Outcome(OK.code, f'nothing to end (state {self.state})')
+        mode = self.stream.mode
+        if mode is Mode.PLAY and self.playback.setpoint is not None:
+            self.playback.ending = True
+            self.retarget()
+            if self.playback.still():
+                self._end_motion()
+                return Outcome(OK.code, 'ended where it was still on the path: idle')
+            return Outcome(OK.code, 'ending: stopping along the path, then idle')
+        self.playback.clear()
+        if mode in (Mode.JOIN, Mode.BRAKE):
+            self.stream.enter_brake()
+            self._brake_to_idle = True
+            return Outcome(OK.code, 'ending while joining: braking, then idle')
+        self.set_state(State.IDLE)
+        return Outcome(OK.code, 'idle')
 
     def hold(self, now: float) -> Outcome:
         """Feed hold: the scale to 0 along the path, then PAUSED; :meth:`resume` goes on."""
@@ -408,6 +437,8 @@ class TrajectoryFollower:
             # the command must not freeze at speed; the jerk-limited brake stops.
             self._fault(Code.WINDOW_LATE, 'an open window ended at speed before its '
                                           'continuation arrived: braked in joint space')
+        elif event is Event.STILL and self.playback.ending and self.state is not State.STOPPING:
+            self._end_motion()  # the sender ended it (finish): stopped on the path
         elif event is Event.END or self.state is State.STOPPING:
             # At the setpoint's end, or stopped on the path by ~/stop.
             stopping = self.state is State.STOPPING
@@ -418,11 +449,20 @@ class TrajectoryFollower:
             self.set_state(State.PAUSED)
 
     def _on_rest(self) -> None:
-        """A brake came to rest: holding after ~/stop (a fault stays a fault)."""
+        """A brake came to rest: holding after ~/stop, idle after finish (a fault stays)."""
+        finishing, self._brake_to_idle = self._brake_to_idle, False
         if self.state is State.STOPPING:
             self.set_state(State.HOLDING)
+        elif finishing and self.state in (State.MOVING, State.PAUSED):
+            self.set_state(State.IDLE)
         else:
             self._changed = True
+
+    def _end_motion(self) -> None:
+        """The motion ends where the command is: nothing plays, idle."""
+        self.playback.clear()
+        self.stream.enter_hold()
+        self.set_state(State.IDLE)
 
     def _fault(self, code: FollowerCode, reason: str):
         self.fault_code = code

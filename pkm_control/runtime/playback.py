@@ -20,7 +20,7 @@ from typing import Optional
 
 from pkm_control.outcome import OK, Outcome
 from pkm_control.runtime.codes import FollowerCode
-from pkm_control.runtime.feed import FeedScale, SegmentPeaks, segment_peaks
+from pkm_control.runtime.feed import SCALE_SETTLED, FeedScale, SegmentPeaks, segment_peaks
 from pkm_control.runtime.setpoint import SetpointTrajectory
 from pkm_control.runtime.stream import Mode
 
@@ -65,6 +65,7 @@ class Playback:
         self.peaks: Optional[SegmentPeaks] = None
         self.held = False            # ~/hold asks for scale 0
         self.starved = False         # an open window's continuation is late: scale 0
+        self.ending = False          # the sender ended the motion (an empty setpoint): scale 0
         self._late_began = False     # the stop for a late window began this cycle
         self._span, self._span_scale = 0.0, None  # feed.stop_span, and the scale it was for
         self._start_scale = 1.0
@@ -81,14 +82,21 @@ class Playback:
         return self.feed.tau if self.started else self.setpoint.times[0]
 
     def retarget(self, stopping: bool, override: float) -> float:
-        """The scale asked for: 0 on hold, stop or a late window, else ``override``; returned."""
-        self.feed.target = 0.0 if self.held or stopping or self.starved else override
+        """The scale asked for: 0 on hold, stop, a late window or an end, else ``override``."""
+        self.feed.target = (0.0 if self.held or stopping or self.starved or self.ending
+                            else override)
         return self.feed.target
 
     def clear(self) -> None:
         """Nothing plays any more."""
         self.setpoint = None
-        self.starved = False
+        self.starved = self.ending = False
+
+    def still(self) -> bool:
+        """True when the scale has settled at 0 on the path (nothing moves along it)."""
+        feed = self.feed
+        return (self.started and feed.target == 0.0 and abs(feed.scale) <= SCALE_SETTLED
+                and abs(feed.rate) <= SCALE_SETTLED)
 
     def append(self, window: SetpointTrajectory, keep_from: float) -> None:
         """Append a continuation ``window`` (checked by the caller); a late stop ends.
@@ -133,7 +141,7 @@ class Playback:
                                f'{" ".join(str(error).split())[:200]}')
         self.setpoint, self.peaks, self._start_scale = setpoint, peaks, s0
         self.started = False
-        self.starved = False
+        self.starved = self.ending = False
         self._span_scale = None
         if not joining:
             stream.start_playing()

@@ -13,6 +13,10 @@ start.
   NOT_PLAYING when nothing plays) and nothing changes.  It is appended
   continuous in p, v, a; the knots already played are dropped, so memory
   and the cost of an append stay bounded by what is received ahead.
+- No points at all: the sender ends the motion played
+  (:meth:`~pkm_control.runtime.follower.TrajectoryFollower.finish`): a stop
+  along the path as for a late window, then idle, setpoints accepted
+  without ~/reset (the trajectory node calls it before any check).
 
 Either is first checked as any setpoint (:func:`validate_setpoint`, then its
 segment peaks against the limits, :func:`limit_verdict`): within its own
@@ -115,6 +119,10 @@ class SetpointIntake:
         self.setpoints_received += 1
         verdict = self._may_accept()
         if verdict.ok:
+            # A late window's stop or an end belonged to the motion replaced: the
+            # new one starts at the override (a rest start would start at scale 0).
+            follower.playback.starved = follower.playback.ending = False
+            follower._brake_to_idle = False
             follower.retarget()
             verdict = follower.playback.start(setpoint, self._start_time(setpoint, now),
                                               follower.stream, follower.config, peaks)
