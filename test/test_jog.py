@@ -18,8 +18,8 @@ from pkm_control.contract import GuardRequest
 from pkm_control.machine import preset_machine
 from pkm_control.outcome import CommonCode
 from pkm_control.planning import Guard, GuardCode, GuardConfig
-from pkm_control.planning.jog import (RENEW_WHEN_LEFT, JogSettings, continuous_jog,
-                                      covered_renewal, increment_jog, plan_jog)
+from pkm_control.planning.jog import (JOG_WINDOW_SHARE, JogSettings, continuous_jog,
+                                      increment_jog, jog_windows, plan_jog)
 
 MACHINE = preset_machine('orthoglide')
 AREA = MACHINE.work_area
@@ -27,48 +27,55 @@ CENTRE = np.array([AREA.width / 2, AREA.height / 2])
 MIN_LENGTH = 1e-9
 
 
-def test_continuous_jog_moves_speed_times_timeout_along_the_velocity():
-    move = continuous_jog(CENTRE, [0.003, -0.004], 0.25, 0.02, AREA, MIN_LENGTH, 'jog')
-    assert move.rejection is None and move.note == ''
-    assert move.feed == pytest.approx(0.005)
+def _edge_time(start, direction):
+    """Distance (m) from ``start`` along the unit ``direction`` to the edge of the area."""
+    size = np.array([AREA.width, AREA.height])
+    with np.errstate(divide='ignore'):
+        t = np.where(direction > 0, (size - start) / direction,
+                     np.where(direction < 0, -start / direction, np.inf))
+    return t.min()
+
+
+def test_continuous_jog_is_one_move_to_the_edge_along_the_velocity():
+    move = continuous_jog(CENTRE, [0.009, -0.012], 0.02, AREA, MIN_LENGTH, 'jog')
+    assert move.rejection is None and 'edge y = 0' in move.note
+    assert move.feed == pytest.approx(0.015)
     step = move.target - CENTRE
-    assert np.linalg.norm(step) == pytest.approx(0.005 * 0.25)
+    assert np.linalg.norm(step) == pytest.approx(_edge_time(CENTRE, np.array([0.6, -0.8])))
     assert step / np.linalg.norm(step) == pytest.approx([0.6, -0.8])
+    assert move.target[1] == pytest.approx(0.0, abs=1e-12)
+    # A slow jog stops at travel_time of travel if the edge is farther.
+    slow = continuous_jog(CENTRE, [1e-4, 0.0], 0.02, AREA, MIN_LENGTH, 'jog', travel_time=10.0)
+    assert slow.target - CENTRE == pytest.approx([1e-3, 0.0])
+    assert 'planned for 10 s of travel' in slow.note
 
 
 def test_continuous_jog_caps_the_speed_and_says_so():
-    move = continuous_jog(CENTRE, [0.0, 0.05], 0.25, 0.02, AREA, MIN_LENGTH, 'jog')
+    move = continuous_jog(CENTRE, [0.0, 0.05], 0.02, AREA, MIN_LENGTH, 'jog')
     assert move.feed == 0.02
-    assert move.target - CENTRE == pytest.approx([0.0, 0.02 * 0.25])
+    assert move.target - CENTRE == pytest.approx([0.0, AREA.height - CENTRE[1]])
     assert 'capped to jog_speed_max' in move.note
 
 
-def test_continuous_jog_is_clipped_at_the_edge_and_refused_on_it():
-    near = np.array([AREA.width - 0.001, 0.3 * AREA.height])
-    move = continuous_jog(near, [0.02, 0.02], 0.25, 0.02, AREA, MIN_LENGTH, 'jog')
-    assert move.target[0] == pytest.approx(AREA.width, abs=1e-15)
-    assert move.target - near == pytest.approx([0.001, 0.001])
-    assert 'clipped at the work area edge x' in move.note
+def test_continuous_jog_is_refused_on_the_edge_pointing_out():
     on_edge = np.array([AREA.width, 0.3 * AREA.height])
-    refused = continuous_jog(on_edge, [0.01, 0.0], 0.25, 0.02, AREA, MIN_LENGTH, 'jog')
+    refused = continuous_jog(on_edge, [0.01, 0.0], 0.02, AREA, MIN_LENGTH, 'jog')
     assert refused.target is None
     assert refused.rejection.code == GuardCode.OUTSIDE_WORK_AREA
     assert 'edge x' in refused.rejection.reason
     # Along the edge is still a move.
-    along = continuous_jog(on_edge, [0.0, 0.01], 0.25, 0.02, AREA, MIN_LENGTH, 'jog')
-    assert along.rejection is None and along.target[1] > on_edge[1]
+    along = continuous_jog(on_edge, [0.0, 0.01], 0.02, AREA, MIN_LENGTH, 'jog')
+    assert along.rejection is None and along.target[1] == pytest.approx(AREA.height)
 
 
-def test_zero_velocity_is_a_stop_at_rest_at_the_measured_joints():
-    assert continuous_jog(CENTRE, [0.0, 0.0], 0.25, 0.02, AREA, MIN_LENGTH, 'jog').target is None
+def test_zero_velocity_is_a_stop_and_an_increment_goes_through_the_guard():
+    assert continuous_jog(CENTRE, [0.0, 0.0], 0.02, AREA, MIN_LENGTH, 'jog').target is None
     guard = Guard(MACHINE, GuardConfig())
     joints, _ = kin.inverse_kinematics(MACHINE.geometry, AREA.to_base(CENTRE))
     settings = JogSettings(0.02, 0.25, 0.01)
     verdict = plan_jog(guard, CENTRE, joints, [0.0, 0.0], settings, GuardRequest.JOG)
     assert verdict.accepted and 'stop' in verdict.reason
-    trajectory = verdict.trajectory
-    assert np.array_equal(trajectory.positions, [joints, joints])
-    assert not trajectory.velocities.any() and not trajectory.accelerations.any()
+    assert verdict.trajectory is None and verdict.path_length == 0.0
     # A move goes through the guard: an increment off the area is refused there.
     assert increment_jog(CENTRE, [0.001, -0.002], 0.01).target == pytest.approx(
         CENTRE + [0.001, -0.002])
@@ -79,11 +86,61 @@ def test_zero_velocity_is_a_stop_at_rest_at_the_measured_joints():
     assert inside.accepted and inside.feed_rate_requested == 0.01
 
 
-def test_a_renewal_keeps_the_running_move_until_its_end_is_near():
+def _jog_motion(settings):
+    guard = Guard(MACHINE, GuardConfig())
+    joints, _ = kin.inverse_kinematics(MACHINE.geometry, AREA.to_base(CENTRE))
+    verdict = plan_jog(guard, CENTRE, joints, [0.012, -0.009], settings, GuardRequest.JOG)
+    assert verdict.accepted
+    return verdict, jog_windows(guard, verdict.trajectory, settings, 1.0, 5000)
+
+
+def test_a_jog_is_cut_into_short_windows_on_the_same_curve():
+    from pkm_control.runtime.setpoint import SetpointTrajectory
     settings = JogSettings(0.02, 0.25, 0.01)
-    kept = covered_renewal(0.2, settings)
-    assert kept.accepted and 'goes on' in kept.reason
-    assert covered_renewal(RENEW_WHEN_LEFT * 0.25 - 1e-6, settings) is None
+    verdict, windows = _jog_motion(settings)
+    original, refined = verdict.trajectory, windows.samples
+    assert len(refined.times) > 10 * len(original.times)
+    lengths = [windows.end_time(k) - windows.start_time(k) for k in range(len(windows))]
+    assert max(lengths) <= JOG_WINDOW_SHARE * settings.timeout + 1e-9
+    assert windows.end_time(len(windows) - 1) == original.times[-1]
+    # The same polynomials: the refined knots sample the original curve exactly.
+    curve = SetpointTrajectory(original.times, original.positions, original.velocities,
+                               accelerations=original.accelerations)
+    worst = 0.0
+    for t, p, v, a in zip(refined.times, refined.positions, refined.velocities,
+                          refined.accelerations):
+        q, dq, ddq = curve.sample(float(t))
+        worst = max(worst, np.abs(np.subtract(q, p)).max() / 1e-3,
+                    np.abs(np.subtract(dq, v)).max() / 1e-3,
+                    np.abs(np.subtract(ddq, a)).max())
+    assert worst <= 1e-9, worst
+    assert np.allclose(refined.tool_points, AREA.to_workpiece(
+        kin.direct_kinematics(MACHINE.geometry, refined.positions)[0]), atol=1e-12)
+
+
+def test_a_jog_run_releases_only_up_to_its_deadline():
+    from pkm_control.ros.ik_motion import JogRun
+    settings = JogSettings(0.02, 0.25, 0.01)
+    _, windows = _jog_motion(settings)
+    run = JogRun('key', windows, settings.timeout, now=0.0)
+    first = run.release(0.0)
+    assert len(first) == 1 and first[0].times[0] == 0.0
+    assert first[0].times[-1] <= settings.timeout
+    assert first[0].times[-1] > settings.timeout - JOG_WINDOW_SHARE * settings.timeout - 1e-9
+    end = float(first[0].times[-1])
+    assert run.release(0.05) == []  # no status yet: the follower is taken at path time 0
+    # A status of another motion (its end is no window of ours) is no anchor.
+    run.on_status('moving', 0.1, 7.0, 1.0, now=0.1)
+    run.renew(0.1)
+    assert run.release(0.1) == []  # still path time 0 + 0.25 s left: all of it is out
+    # The follower at path time 0.1 s, holding what was sent: 0.25 s more may go out.
+    run.on_status('moving', 0.1, end, 1.0, now=0.1)
+    ahead = run.release(0.1)
+    assert ahead and ahead[0].times[0] == end
+    assert 0.35 - JOG_WINDOW_SHARE * 0.25 - 1e-9 < ahead[0].times[-1] <= 0.35
+    # Later, the estimate moves on at the reported scale.
+    assert run.path_time(0.15) == pytest.approx(0.15)
+    assert not run.expired(0.349) and run.expired(0.35)
 
 
 def test_jog_messages_other_axes_and_non_finite_are_refused_naming_the_field():
@@ -119,92 +176,146 @@ def test_jog_messages_other_axes_and_non_finite_are_refused_naming_the_field():
 
 JOG_VELOCITY = np.array([0.012, -0.009])  # m/s in {w}: 15 mm/s, below jog_speed_max 20 mm/s
 JOG_RATE = 10.0      # Hz, jog messages
-JOG_MESSAGES = 10
-# s: delivery of the last message, ik_node's plan and the trajectory node's join, on a
-# shared 2-core host.
+JOG_MESSAGES = 15    # 1.5 s of renewals
+# s: delivery of the last message's end (ik_node notices the deadline on its
+# 10 ms tick, the trajectory node stops on its next cycle), on a shared 2-core host.
 DELIVERY = 0.3
-SPEED_ALLOWANCE = 1.01
-# m: a replacement is joined by the trajectory node in joint space (from the moving
-# command to the new move's start at rest at the measured point): off the line by
-# some 30 um at 15 mm/s.
-JOIN_ACROSS = 1e-4
+SPEED_BAND = 0.02    # the speed after the ramp stays within 2 % of the jog speed
+BACKWARDS = 1e-6     # m the projection on the jog direction may ever go back
+
+
+def _tool_w(positions):
+    """The test's own direct kinematics: tool points (N, 2) in {w} (m) of sliders (N, 2).
+
+    C = rho1 u1, D = B + rho2 u2, P = M + s h E (D - C) / |D - C| (KINEMATICS.md).
+    """
+    g = MACHINE.geometry
+    rho = np.asarray(positions, dtype=float).reshape(-1, 2)
+    c = rho[:, :1] * [math.cos(g.alpha1), math.sin(g.alpha1)]
+    d = rho[:, 1:] * [math.cos(g.alpha2), math.sin(g.alpha2)] + [g.base_length, 0.0]
+    e = d - c
+    dist = np.hypot(e[:, 0], e[:, 1])
+    scale = g.assembly_mode * np.sqrt(g.strut_length ** 2 - 0.25 * dist ** 2) / dist
+    points = 0.5 * (c + d) + scale[:, None] * np.stack([-e[:, 1], e[:, 0]], axis=1)
+    return AREA.to_workpiece(points)
+
+
+def _stop_time(speed, acceleration, jerk):
+    """Time (s) a jerk-limited stop from ``speed`` takes, at these limits (one slider)."""
+    if speed * jerk <= acceleration ** 2:
+        return 2.0 * math.sqrt(speed / jerk)
+    return speed / acceleration + acceleration / jerk
 
 
 def _jog_verdicts(recording, since, request):
     return [v for v in recording.guard_status.values(since) if v.get('request') == request]
 
 
-def test_a_jog_moves_along_its_direction_and_stops_when_not_renewed(pkm_nodes):
-    from geometry_msgs.msg import PointStamped, TwistStamped
+def _send_jogs(client, jog, velocity, count):
+    """``count`` jog messages at JOG_RATE; the stamp (recorder's seconds) of the last."""
+    from geometry_msgs.msg import TwistStamped
 
-    from pkm_control.tools.testing.audit import tool_points
     from pkm_control.tools.testing.recorders import STAMP_ORIGIN_SEC
+    last = None
+    for k in range(count):
+        msg = TwistStamped()
+        msg.header.stamp = client.node.get_clock().now().to_msg()
+        msg.twist.linear.x, msg.twist.linear.y = map(float, velocity)
+        jog.publish(msg)
+        last = (msg.header.stamp.sec - STAMP_ORIGIN_SEC) + 1e-9 * msg.header.stamp.nanosec
+        if k + 1 < count:
+            time.sleep(1.0 / JOG_RATE)
+    return last
+
+
+def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
+    from geometry_msgs.msg import PointStamped, TwistStamped
     node_set = pkm_nodes('orthoglide')
     client = node_set.client
-    limits = client.get_parameters('ik_node', ['jog_speed_max', 'jog_timeout'])
-    speed_max, timeout = limits['jog_speed_max'], limits['jog_timeout']
+    ik = client.get_parameters('ik_node', ['jog_timeout', 'chord_tolerance'])
+    timeout, chord = ik['jog_timeout'], ik['chord_tolerance']
+    limits = client.get_parameters('trajectory_node', ['max_joint_acceleration',
+                                                       'max_joint_jerk'])
     jog = client.publisher(TwistStamped, 'jog', 10)
     increment = client.publisher(PointStamped, 'jog_increment', 10)
     recording = node_set.record()
     time.sleep(0.3)
     mark = recording.joint_commands.mark()
     since = recording.guard_status.mark()
-    start = tool_points(MACHINE, recording.joint_commands.latest())[0]
+    refused = node_set.trajectory_status.last().get('setpoints_refused')
+    start = _tool_w(recording.joint_commands.latest())[0]
 
-    last_stamp = None
-    for _ in range(JOG_MESSAGES):
-        msg = TwistStamped()
-        msg.header.stamp = client.node.get_clock().now().to_msg()
-        msg.twist.linear.x, msg.twist.linear.y = map(float, JOG_VELOCITY)
-        jog.publish(msg)
-        last_stamp = (msg.header.stamp.sec - STAMP_ORIGIN_SEC) + 1e-9 * msg.header.stamp.nanosec
-        time.sleep(1.0 / JOG_RATE)
+    first_stamp = _send_jogs(client, jog, JOG_VELOCITY, 1)
+    last_stamp = _send_jogs(client, jog, JOG_VELOCITY, JOG_MESSAGES - 1)
     node_set.wait(lambda: len(_jog_verdicts(recording, since, 'jog')) >= JOG_MESSAGES, 10.0,
                   'a guard_status for every jog message')
-    time.sleep(timeout + 0.5)
+    node_set.wait_at_rest(recording.joint_states)
+    time.sleep(0.1)
     verdicts = _jog_verdicts(recording, since, 'jog')
     assert all(v['verdict'] == 'accepted' for v in verdicts), verdicts
-    # The last move published (a renewal may keep the running move instead: no duration).
-    last_duration = [v['duration'] for v in verdicts if math.isfinite(v['duration'])][-1]
+    # One motion planned; every later message only renews it.
+    planned = [v for v in verdicts if math.isfinite(v['path_length'])]
+    assert len(planned) == 1 and planned[0] is verdicts[0], verdicts
+    assert planned[0]['windows'] > 0 and all(v['windows'] == 0 for v in verdicts[1:]), verdicts
 
     commands = recording.joint_commands.samples(mark)
-    points = tool_points(MACHINE, commands.positions)
-    direction = JOG_VELOCITY / np.linalg.norm(JOG_VELOCITY)
-    offsets = points - start
-    along = offsets @ direction
-    across = np.abs(offsets @ [-direction[1], direction[0]])
-    speeds = np.linalg.norm(np.diff(points, axis=0), axis=1) / np.diff(commands.stamps)
+    points = _tool_w(commands.positions)
+    speed = np.linalg.norm(JOG_VELOCITY)
+    direction = JOG_VELOCITY / speed
+    along = (points - start) @ direction
+    across = np.abs((points - start) @ [-direction[1], direction[0]])
+    backwards = np.maximum.accumulate(along) - along
+    dt = np.diff(commands.stamps)
+    speeds = np.linalg.norm(np.diff(points, axis=0), axis=1) / dt
+    joint_speed = np.abs(np.diff(commands.positions, axis=0)).max(axis=1) / dt
+    ramped = int(np.argmax(speeds >= (1.0 - SPEED_BAND) * speed))
+    cruise = slice(ramped, int(np.searchsorted(commands.stamps, last_stamp)))
     moving = np.flatnonzero(np.abs(np.diff(commands.positions, axis=0)).max(axis=1) > 1e-12)
     rest_at = commands.stamps[moving[-1] + 1]
-    text = (f'jog: {len(verdicts)} verdicts, moved {along[-1] * 1e3:.3f} mm along (sent '
-            f'{np.linalg.norm(JOG_VELOCITY) * JOG_MESSAGES / JOG_RATE * 1e3:.1f} mm of '
-            f'velocity x time), {across.max() * 1e6:.3f} um across at most, peak speed '
-            f'{speeds.max() * 1e3:.2f} mm/s (jog_speed_max {speed_max * 1e3:g}), at rest '
-            f'{rest_at - last_stamp:.3f} s after the last message (its move lasts '
-            f'{last_duration:.3f} s, jog_timeout {timeout:g} s)')
+    stop = max(_stop_time(joint_speed[cruise].max(), a, j)
+               for a, j in zip(limits['max_joint_acceleration'], limits['max_joint_jerk']))
+    text = (f'jog renewed {JOG_MESSAGES} times at {JOG_RATE:g} Hz: moved '
+            f'{along[-1] * 1e3:.3f} mm along, {across.max() * 1e6:.3f} um across at most, '
+            f'{backwards.max() * 1e9:.1f} nm backwards at most; speed after the ramp '
+            f'({commands.stamps[ramped] - first_stamp:.3f} s after the first message) '
+            f'{speeds[cruise].min() * 1e3:.3f} (at '
+            f'{commands.stamps[ramped + np.argmin(speeds[cruise])] - first_stamp:.3f} s) to '
+            f'{speeds[cruise].max() * 1e3:.3f} mm/s over '
+            f'{commands.stamps[cruise.stop] - commands.stamps[ramped]:.3f} s (jog '
+            f'{speed * 1e3:g} mm/s); at rest {rest_at - last_stamp:.3f} s after the last '
+            f'message (jog_timeout {timeout:g} s + stop {stop:.3f} s)')
     print('\n' + text)
-    assert speeds.max() <= SPEED_ALLOWANCE * speed_max, text
-    assert across.max() <= JOIN_ACROSS, text
-    assert along[-1] >= 0.5 * np.linalg.norm(JOG_VELOCITY) * JOG_MESSAGES / JOG_RATE, text
-    assert along.min() >= -1e-5, text
-    # The last move ends at rest by itself: jog_timeout plus its stop (the verdict's duration).
-    assert rest_at - last_stamp <= last_duration + DELIVERY, text
+    assert commands.stamps[cruise.stop] - commands.stamps[ramped] >= 1.0, text
+    assert np.abs(speeds[cruise] / speed - 1.0).max() <= SPEED_BAND, text
+    assert backwards.max() <= BACKWARDS, text
+    assert across.max() <= chord + 1e-9, text
+    assert rest_at - last_stamp <= timeout + stop + DELIVERY, text
+    last = node_set.trajectory_status.last()
+    assert last.get('state') == 'idle' and last.get('setpoints_refused') == refused, last
 
-    # Zero velocity stops a running jog at once; the set stays ready (no ~/reset).
-    node_set.wait_at_rest(recording.joint_states)
-    refused = node_set.trajectory_status.last().get('setpoints_refused')
+    # Ready as it is (no ~/reset): a new jog, then zero velocity stops it along its path.
+    here = _tool_w(recording.joint_commands.latest())[0]
+    mark = recording.joint_commands.mark()
     since = recording.guard_status.mark()
-    for velocity in (JOG_VELOCITY, (0.0, 0.0)):
-        msg = TwistStamped()
-        msg.header.stamp = client.node.get_clock().now().to_msg()
-        msg.twist.linear.x, msg.twist.linear.y = map(float, velocity)
-        jog.publish(msg)
-        time.sleep(0.15)
-    node_set.wait(lambda: len(_jog_verdicts(recording, since, 'jog')) >= 2, 10.0,
+    other = np.array([-0.01, 0.004])
+    _send_jogs(client, jog, other, 3)
+    _send_jogs(client, jog, (0.0, 0.0), 1)
+    node_set.wait(lambda: len(_jog_verdicts(recording, since, 'jog')) >= 4, 10.0,
                   'the verdicts of a jog and its stop')
-    stop = _jog_verdicts(recording, since, 'jog')[-1]
-    assert stop['verdict'] == 'accepted' and stop['path_length'] == 0.0, stop
+    verdicts = _jog_verdicts(recording, since, 'jog')
+    assert all(v['verdict'] == 'accepted' for v in verdicts), verdicts
+    assert verdicts[-1]['path_length'] == 0.0, verdicts[-1]
     node_set.wait_at_rest(recording.joint_states)
+    time.sleep(0.1)
+    points = _tool_w(recording.joint_commands.samples(mark).positions)
+    unit = other / np.linalg.norm(other)
+    along = (points - here) @ unit
+    across = np.abs((points - here) @ [-unit[1], unit[0]])
+    print(f'second jog: {along[-1] * 1e3:.3f} mm along, {across.max() * 1e6:.3f} um across, '
+          f'stopped by zero velocity')
+    assert along[-1] >= 0.5 * np.linalg.norm(other) * 2 / JOG_RATE
+    assert (np.maximum.accumulate(along) - along).max() <= BACKWARDS
+    assert across.max() <= chord + 1e-9
     last = node_set.trajectory_status.last()
     assert last.get('state') == 'idle' and last.get('setpoints_refused') == refused, last
 
@@ -225,7 +336,7 @@ def test_a_jog_moves_along_its_direction_and_stops_when_not_renewed(pkm_nodes):
     state, reason = node_set.wait_motion_end(motion, 10.0)
     assert reason == '', reason
     time.sleep(0.1)
-    final = tool_points(MACHINE, recording.joint_commands.samples(mark).positions[-1])[0]
+    final = _tool_w(recording.joint_commands.samples(mark).positions[-1])[0]
     error = np.linalg.norm(final - (here + step))
     print(f'jog_increment {step * 1e3} mm: ends {error * 1e6:.3f} um from start + d')
     assert error <= 1e-6

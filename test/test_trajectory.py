@@ -1371,7 +1371,7 @@ def test_a_late_window_stops_on_the_path_then_goes_on_by_itself():
 
 
 def test_an_ended_open_motion_stops_on_the_path_and_is_idle_without_reset():
-    """finish (an empty joint_setpoints): a stop along the path, then idle, no ~/reset."""
+    """An ended motion (finish: an empty joint_setpoints) stops on the path, then idle."""
     move = wavy_move(4.0)
     reference = SetpointTrajectory(*move[:3], accelerations=move[3])
     windows = split(move, 50, 25)

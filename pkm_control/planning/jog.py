@@ -4,17 +4,18 @@ A jog is a straight move that :meth:`pkm_control.planning.Guard.plan`
 checks and times like any ``tool_target``; this module only says where it
 goes and at which feed.  Everything is in the workpiece frame {w} (m).
 
-- *Continuous* (a velocity, m/s): from the current tool point, a move of
-  length ``|v| * timeout`` in the direction of v at feed ``|v|`` (capped at
-  ``speed_max``), ending at rest.  A renewal before it ends replaces it, so
-  the tool moves while messages come and stops by itself within
-  ``timeout`` plus its stop when they stop (a dead man by construction).
-  A target beyond the work area's edge is pulled back onto the edge along
-  the direction (the move stays admissible; the note says so); a jog that
-  points out of the area from its edge has nothing to move and is refused
-  ``OUTSIDE_WORK_AREA``.  A zero velocity is a stop.  A renewal while more
-  than ``RENEW_WHEN_LEFT * timeout`` of the running move is left keeps it
-  (:func:`covered_renewal`).
+- *Continuous* (a velocity, m/s): ONE certified move from the current tool
+  point along v at feed ``|v|`` (capped at ``speed_max``) to the work
+  area's edge (or JOG_MOTION_TIME of travel, if nearer), ending at rest
+  there.  ik_node releases its windows (:func:`jog_windows`: at most
+  JOG_WINDOW_SHARE of ``timeout`` of path time each) only while messages
+  with the same velocity keep coming, up to ``timeout`` ahead of the last
+  one: a renewal extends that deadline, nothing is planned again.  When
+  messages stop, nothing more is released and the trajectory node stops
+  on the path before the open end of what it holds (WINDOW_LATE), within
+  ``timeout`` plus its stop after the last message (a dead man).  A jog
+  that points out of the area from its edge has nothing to move and is
+  refused ``OUTSIDE_WORK_AREA``.  A zero velocity is a stop.
 - *Incremental* (a displacement, m): the move to start + d at a given feed,
   not clipped: outside the area the guard refuses it as it refuses a target.
 """
@@ -27,30 +28,32 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
+from pkm_control import kinematics
 from pkm_control.contract import GuardRequest
 from pkm_control.outcome import CommonCode
 from pkm_control.planning.checks import MIN_SEGMENT
 from pkm_control.planning.codes import GuardCode
-from pkm_control.planning.setpoints import MIN_SETPOINT_STEP
-from pkm_control.planning.verdict import JointSamples, Verdict
+from pkm_control.planning.verdict import Verdict
+from pkm_control.planning.windows import Windows, cut_windows, refine
 
 __all__ = ['JogSettings', 'JogMove', 'continuous_jog', 'increment_jog', 'plan_jog',
-           'covered_renewal', 'RENEW_WHEN_LEFT']
+           'jog_windows', 'JOG_MOTION_TIME', 'JOG_WINDOW_SHARE']
 
-# A renewal (the same jog velocity again) replaces the running move only when
-# less than this share of jog_timeout is left of it.  Every replacement makes
-# the trajectory node join the new move, which starts at rest at the measured
-# point, from the moving command: a brake (and a step back over the lag of
-# the measurement) at the machine's limits.  Renewing only near the end
-# keeps the cruise in between; the tool still stops within jog_timeout plus
-# its stop after the last message, as the last replacement came no later.
-RENEW_WHEN_LEFT = 0.5
+# s of travel at the jog's feed planned at once at most: the edge of the work
+# area is usually nearer (1 m at 20 mm/s is 50 s); a very slow jog held longer
+# comes to rest at this end and the next message plans a new move from there.
+JOG_MOTION_TIME = 120.0
+# A continuous jog's windows last at most this share of jog_timeout (s of path
+# time): the release runs to the deadline in steps of it, so the path held
+# ahead by the trajectory node stays within jog_timeout of the last message.
+JOG_WINDOW_SHARE = 0.1
+
 
 class JogSettings(NamedTuple):
     """ik_node's jog parameters."""
 
     speed_max: float       # m/s, cap of a continuous jog's feed
-    timeout: float         # s, a continuous jog message moves for this long at its feed
+    timeout: float         # s, a continuous jog runs until this long after its last message
     increment_feed: float  # m/s, feed of an incremental jog
     joint_speed_max: float = math.inf  # m/s, cap of each slider's speed in a joint jog
 
@@ -80,17 +83,18 @@ def _edge_distance(start, direction, width: float, height: float) -> tuple:
     return max(best, 0.0), edge
 
 
-def continuous_jog(start, velocity, timeout: float, speed_max: float, work_area,
-                   min_length: float, request: str) -> JogMove:
-    """The move of one continuous jog message (see the module docstring).
+def continuous_jog(start, velocity, speed_max: float, work_area, min_length: float,
+                   request: str, travel_time: float = JOG_MOTION_TIME) -> JogMove:
+    """The move of a continuous jog (see the module docstring): to the edge along v.
 
     :param start: Current tool point (2,) in {w} (m).
     :param velocity: Jog velocity (2,) in {w} (m/s), finite.
-    :param timeout: Time (s) the move lasts at its feed: its length is feed * timeout.
     :param speed_max: Cap of the feed (m/s), > 0.
     :param work_area: The machine's :class:`~pkm_control.kinematics.WorkArea`.
     :param min_length: A move shorter than this (m) has nothing to move.
     :param request: The verdict's ``request`` for a refusal.
+    :param travel_time: Longest travel (s) at the feed: the move ends at
+        the edge or after feed * travel_time, whichever is nearer.
     """
     start = np.asarray(start, dtype=float)
     velocity = np.asarray(velocity, dtype=float)
@@ -101,7 +105,7 @@ def continuous_jog(start, velocity, timeout: float, speed_max: float, work_area,
     notes = [] if feed == speed else [f'speed {speed:g} m/s capped to jog_speed_max '
                                       f'{speed_max:g} m/s']
     direction = velocity / speed
-    length = feed * timeout
+    length = feed * travel_time
     inside = (start >= 0.0).all() and start[0] <= work_area.width and \
         start[1] <= work_area.height
     if inside:
@@ -114,10 +118,13 @@ def continuous_jog(start, velocity, timeout: float, speed_max: float, work_area,
                 f'work area\'s edge {edge} and the jog direction ({direction[0]:.4f}, '
                 f'{direction[1]:.4f}) leaves it: nothing to move', request=request,
                 x=float(start[0]), y=float(start[1])))
-        if edge_distance < length:
-            notes.append(f'target clipped at the work area edge {edge}: '
-                         f'{edge_distance * 1e3:.3f} of {length * 1e3:.3f} mm')
+        if edge_distance <= length:
+            notes.append(f'planned to the work area edge {edge}, {edge_distance * 1e3:.3f} mm '
+                         f'away; released while renewed')
             length = edge_distance
+        else:
+            notes.append(f'planned for {travel_time:g} s of travel ({length * 1e3:.3f} mm); '
+                         f'released while renewed')
     # A start outside the area goes to the guard as it is: it names the bound at sample 0.
     return JogMove(start + direction * length, feed, '; '.join(notes))
 
@@ -138,10 +145,9 @@ def plan_jog(guard, start, joints, vector, settings: JogSettings, request: str) 
         (m, 'jog_increment'), (2,) in {w}.
     :param request: A :class:`~pkm_control.contract.GuardRequest` jog value.
     :return: The guard's :class:`Verdict`, its reason ending with what was
-        capped or clipped; for a stop, an admitted verdict whose trajectory
-        is two knots at rest at ``joints``: the trajectory node replaces the
-        running jog by it, braking with its jerk-limited join, and is idle
-        (ready for the next command, no ~/reset) once it lands.
+        capped or clipped; for a stop (zero velocity), an admitted verdict
+        with no trajectory and path_length 0: ik_node ends the running jog
+        (the trajectory node stops along the path, then idle, no ~/reset).
     """
     move = _move(guard, start, vector, settings, request)
     if move.rejection is not None:
@@ -154,9 +160,8 @@ def plan_jog(guard, start, joints, vector, settings: JogSettings, request: str) 
 
 def _move(guard, start, vector, settings: JogSettings, request: str) -> JogMove:
     if request == GuardRequest.JOG:
-        return continuous_jog(start, vector, settings.timeout, settings.speed_max,
-                              guard.work_area, MIN_SEGMENT * guard.geometry.strut_length,
-                              request)
+        return continuous_jog(start, vector, settings.speed_max, guard.work_area,
+                              MIN_SEGMENT * guard.geometry.strut_length, request)
     return increment_jog(start, vector, settings.increment_feed)
 
 
@@ -165,32 +170,30 @@ def _noted(verdict: Verdict, note: str) -> Verdict:
 
 
 def _stop(guard, start, joints, request: str) -> Verdict:
-    joints = np.asarray(joints, dtype=float)
-    state = guard.tool_state(joints)
-    rest = np.zeros((2, 2))
-    trajectory = JointSamples(np.array([0.0, MIN_SETPOINT_STEP]), np.array([joints, joints]),
-                              rest, rest.copy(), np.array([start, start], dtype=float),
-                              np.zeros(2, dtype=np.int64))
-    return Verdict(CommonCode.OK, f'{request}: zero velocity: stop at the measured point '
-                   f'({start[0]:.6f}, {start[1]:.6f}) m (the running jog is replaced by rest '
-                   f'there, joined jerk-limited by the trajectory node)', request=request,
-                   x=float(start[0]), y=float(start[1]), lambda_min_seen=state.lambda2,
+    state = guard.tool_state(np.asarray(joints, dtype=float))
+    return Verdict(CommonCode.OK, f'{request}: zero velocity: the running jog stops along its '
+                   f'path (then idle, no ~/reset); measured at ({start[0]:.6f}, '
+                   f'{start[1]:.6f}) m', request=request, x=float(start[0]),
+                   y=float(start[1]), lambda_min_seen=state.lambda2,
                    lambda_max_seen=state.lambda1,
                    parallel_distance_min=state.parallel_distance,
                    serial_distance_min=state.serial_distance, feed_rate=0.0,
-                   feed_rate_requested=0.0, duration=MIN_SETPOINT_STEP, path_length=0.0,
-                   trajectory=trajectory)
+                   feed_rate_requested=0.0, duration=0.0, path_length=0.0)
 
 
-def covered_renewal(left: float, settings: JogSettings) -> Optional[Verdict]:
-    """The answer to a renewal that keeps the running move, or None to replace it.
+def jog_windows(guard, trajectory, settings: JogSettings, window_duration: float,
+                window_max_knots: int) -> Windows:
+    """A continuous jog's motion in windows of <= JOG_WINDOW_SHARE * jog_timeout (s).
 
-    :param left: Planned time (s) left of the running continuous jog move,
-        the renewal having the same velocity and frame.
+    At most ``window_duration`` too.  The guard's knots of a straight line
+    are far apart (a cruise may be one quintic of seconds):
+    :func:`~pkm_control.planning.windows.refine` adds knots on the same
+    polynomials so that the windows can be that short.
     """
-    if left < RENEW_WHEN_LEFT * settings.timeout:
-        return None
-    return Verdict(CommonCode.OK, f'{GuardRequest.JOG}: renewal of the running jog move, '
-                   f'{left:.3f} s of it left (replaced when less than '
-                   f'{RENEW_WHEN_LEFT * settings.timeout:g} s is): it goes on, nothing new '
-                   f'published', request=GuardRequest.JOG)
+    step = min(window_duration, JOG_WINDOW_SHARE * settings.timeout)
+    area, geometry = guard.work_area, guard.geometry
+
+    def to_tool(positions):
+        return area.to_workpiece(kinematics.direct_kinematics(geometry, positions)[0])
+
+    return cut_windows(refine(trajectory, step, to_tool), step, window_max_knots)

@@ -22,9 +22,10 @@ import dataclasses
 
 import numpy as np
 
+from pkm_control.interpolation import quintic_coefficients, quintic_evaluate
 from pkm_control.planning.verdict import JointSamples
 
-__all__ = ['Windows', 'cut_windows', 'MIN_WINDOW_KNOTS']
+__all__ = ['Windows', 'cut_windows', 'refine', 'MIN_WINDOW_KNOTS']
 
 # A window needs two knots; three let a boundary step back over a single
 # rest knot and stay within the knot bound.
@@ -110,3 +111,48 @@ def cut_windows(samples: JointSamples, window_duration: float,
         bounds.append(end)
         start = end
     return Windows(samples, np.asarray(bounds, dtype=np.int64))
+
+
+def refine(samples: JointSamples, max_step: float, to_tool) -> JointSamples:
+    """The same motion with knots at most about ``max_step`` (s) apart, to cut short windows.
+
+    Each knot interval longer than ``max_step`` is split into equal pieces
+    at interior knots carrying the quintic Hermite's own position,
+    velocity and acceleration there.  A quintic is fixed by p, v, a at both
+    ends of an interval, so each piece is the same polynomial: the curve
+    played, and what the guard certified of it, do not change.  The new
+    knots' times are whole nanoseconds (as time_from_start carries them),
+    and the segment is evaluated at exactly that time.
+
+    :param samples: The certified motion (quintic knots).
+    :param max_step: Longest knot interval wanted (s), > 0 (well above
+        the nanosecond rounding).
+    :param to_tool: Tool points (M, 2) in {w} (m) of slider positions (M, 2)
+        (m), for the new knots' ``tool_points``.
+    :return: The refined :class:`JointSamples` (the same object if no
+        interval is longer than ``max_step``).
+    """
+    if not max_step > 0.0:
+        raise ValueError(f'max_step must be > 0 s, got {max_step!r}')
+    times = samples.times
+    dt = np.diff(times)
+    pieces = np.ceil(dt / max_step - 1e-9).astype(np.int64)
+    if not (pieces > 1).any():
+        return samples
+    interval = np.repeat(np.arange(len(dt)), np.maximum(pieces - 1, 0))
+    # k = 1 .. pieces - 1 within each split interval.
+    starts = np.cumsum(np.maximum(pieces - 1, 0)) - np.maximum(pieces - 1, 0)
+    k = np.arange(len(interval)) - starts[interval] + 1
+    t = np.round((times[interval] + dt[interval] * k / pieces[interval]) * 1e9) * 1e-9
+    h = dt[interval][:, None]
+    p, v, a = samples.positions, samples.velocities, samples.accelerations
+    c = quintic_coefficients(h, p[interval], p[interval + 1], v[interval], v[interval + 1],
+                             a[interval], a[interval + 1])
+    q, dq, ddq, _ = quintic_evaluate(c, h, ((t - times[interval]) / dt[interval])[:, None])
+    order = np.argsort(np.concatenate([times, t]), kind='stable')
+
+    def merged(old, new):
+        return np.concatenate([old, new])[order]
+    return JointSamples(merged(times, t), merged(p, q), merged(v, dq), merged(a, ddq),
+                        merged(samples.tool_points, np.asarray(to_tool(q), dtype=float)),
+                        merged(samples.segments, samples.segments[interval + 1]))

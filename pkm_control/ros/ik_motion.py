@@ -11,12 +11,16 @@ or idle after moving, ends it earlier.
 paced by the follower's path time (``trajectory_status`` ``path_time`` and
 ``path_time_end``).
 
+:class:`JogRun`: a continuous jog's windows, released only up to the
+deadline its messages set (the last one's time plus ``jog_timeout``).
+
 :class:`PlanWorker`: one thread that plans one request at a time, off the
 executor thread, and hands each result back through a callback.
 """
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 import queue
@@ -25,7 +29,8 @@ import time
 
 from pkm_control.contract import BUSY_STATES, ENDING_STATES, TrajectoryState
 
-__all__ = ['STATUS_FRESH', 'END_MATCH', 'MotionWatch', 'WindowFeed', 'PlanWorker']
+__all__ = ['STATUS_FRESH', 'END_MATCH', 'MAX_SCALE', 'MotionWatch', 'WindowFeed', 'JogRun',
+           'PlanWorker']
 
 # After the planned end, a motion still counts as running for as long as
 # trajectory_status (fresher than this, s) says moving, paused or stopping.
@@ -34,6 +39,9 @@ STATUS_FRESH = 1.0
 # published: the follower holds all of them.  Knots are >= 0.2 ms apart, so
 # one microsecond tells windows apart and covers the decimal round trip.
 END_MATCH = 1e-6
+# Largest feed scale the trajectory node plays at (feed_override's top): a
+# jog's path time is extrapolated at no more than this.
+MAX_SCALE = 1.5
 
 
 @dataclasses.dataclass
@@ -57,6 +65,15 @@ class MotionWatch:
     def started(self, duration: float) -> None:
         """A motion of ``duration`` (s) was published now."""
         self._motion = _Motion(self._clock() + duration)
+
+    def cut(self) -> None:
+        """The motion was ended before its planned end (a jog no longer renewed).
+
+        It runs on for as long as ``trajectory_status`` says moving, paused
+        or stopping (the stop along the path), as after a planned end.
+        """
+        if self._motion is not None:
+            self._motion.end = min(self._motion.end, self._clock())
 
     def on_state(self, state: str) -> bool:
         """``trajectory_status`` reported ``state`` (a TrajectoryState value).
@@ -166,6 +183,95 @@ class WindowFeed:
         taken = [self._windows.window(k) for k in range(self._next, self._next + count)]
         self._next += count
         return taken
+
+
+class JogRun:
+    """A continuous jog's windows, released while its messages keep coming.
+
+    The whole move (to the work area's edge) is planned once and cut into
+    short windows; a window is handed out only if it ends within the path
+    time the trajectory node will reach by the deadline (the last message's
+    time plus ``timeout``): the follower's path time now, estimated from its
+    latest ``trajectory_status`` for this motion (``path_time`` moved on at
+    its ``feed_scale``, 0 before the first), plus the time left to the
+    deadline.  So at the deadline the follower holds no path beyond where it
+    is then, and with no new window it stops on the path before the open
+    end (WINDOW_LATE): within ``timeout`` plus its stop after the last
+    message, even if nothing more comes from here.  :meth:`renew` moves
+    the deadline on; nothing is planned again.
+
+    :param key: What identifies the jog (frame, vx, vy): a message with the
+        same key renews it.
+    :param windows: The motion's :class:`~pkm_control.planning.windows.Windows`.
+    :param timeout: jog_timeout (s).
+    :param now: Monotonic time (s) of the message that started it.
+    """
+
+    def __init__(self, key, windows, timeout: float, now: float):
+        self.key = key
+        self._windows = windows
+        self.timeout = timeout
+        self.deadline = now + timeout
+        self._next = 0
+        self._ends = [windows.end_time(k) for k in range(len(windows))]
+        self._anchor = None  # (path_time s, feed_scale, when monotonic s) of a status of ours
+
+    @property
+    def pending(self) -> int:
+        """Windows not handed out yet."""
+        return len(self._windows) - self._next
+
+    def renew(self, now: float) -> None:
+        """A message with the same velocity came at ``now``: the deadline moves on."""
+        self.deadline = max(self.deadline, now + self.timeout)
+
+    def expired(self, now: float) -> bool:
+        """True once the deadline has passed (no message within ``timeout``)."""
+        return now >= self.deadline
+
+    def on_status(self, state: str, path_time: float, path_time_end: float, scale: float,
+                  now: float) -> None:
+        """A ``trajectory_status``: kept as the path time's anchor if it is this motion's.
+
+        It is when its ``path_time_end`` is the end of a window handed out
+        (the follower holds this motion up to there).
+        """
+        if not (self._next and math.isfinite(path_time) and math.isfinite(path_time_end)):
+            return
+        k = bisect.bisect_left(self._ends, path_time_end - END_MATCH, 0, self._next)
+        if k < self._next and abs(self._ends[k] - path_time_end) <= END_MATCH:
+            moving = state == TrajectoryState.MOVING and math.isfinite(scale)
+            self._anchor = (path_time, min(max(scale, 0.0), MAX_SCALE) if moving else 0.0,
+                            now)
+
+    def path_time(self, now: float) -> float:
+        """The follower's path time (s) at ``now``, estimated (see the class docstring)."""
+        if self._anchor is None:
+            return 0.0
+        tau, scale, when = self._anchor
+        return tau + max(now - when, 0.0) * scale
+
+    def release(self, now: float) -> list:
+        """The windows to publish now, as one message (a list of 0 or 1 JointSamples).
+
+        The first release always hands out at least the first window (a new
+        motion needs one).
+        """
+        horizon = self.path_time(now) + (self.deadline - now)
+        last = self._next
+        while last < len(self._ends) and self._ends[last] <= horizon:
+            last += 1
+        if self._next == 0:
+            last = max(last, 1)
+        if last == self._next:
+            return []
+        taken = [self._windows.window(self._next, last - 1)]
+        self._next = last
+        return taken
+
+    def drop(self) -> None:
+        """Hand out nothing more."""
+        self._next = len(self._windows)
 
 
 class PlanWorker:

@@ -129,7 +129,7 @@ from pkm_control.contract import (ENDING_STATES, GuardRequest, GuardVerdict, IkD
                                    Service, Topic, TrajectoryKey)
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
-from pkm_control.planning.jog import JogSettings, covered_renewal, plan_jog
+from pkm_control.planning.jog import JogSettings, jog_windows, plan_jog
 from pkm_control.planning.joint_jog import plan_joint_jog
 from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
@@ -139,7 +139,7 @@ from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_messa
                                          joint_jog_request,
                                          path_request_from_cdr, request_stamp, target_request,
                                          tool_state_messages, trajectory_message)
-from pkm_control.ros.ik_motion import MotionWatch, PlanWorker, WindowFeed
+from pkm_control.ros.ik_motion import JogRun, MotionWatch, PlanWorker, WindowFeed
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.drives.homing import not_homed_reason
 from pkm_control.ros.ik_params import (GATED_PARAMETERS, JOG_PARAMETERS, candidate,
@@ -166,6 +166,9 @@ LARGE_REQUEST = 1_000_000  # bytes: a plan of more is announced in the log when 
 INLINE_REQUEST = 4096
 # Requests that replace a running jog instead of being BUSY.
 JOG_REQUESTS = (GuardRequest.JOG, GuardRequest.JOG_INCREMENT, GuardRequest.JOG_JOINTS)
+# s: a continuous jog's windows are released, and its deadline checked, this
+# often (between trajectory_status messages); a tenth of a jog window or so.
+JOG_TICK = 0.01
 
 
 def _now():
@@ -263,8 +266,11 @@ def _plan_jog(request, context: PlanContext) -> tuple:
         return rejection, None
     verdict = plan_jog(context.guard, start, context.feedback[1], vector, context.jog,
                        request.kind)
-    if not verdict.accepted:
-        return verdict, None
+    if not verdict.accepted or verdict.trajectory is None:
+        return verdict, None  # a refusal, or a stop (zero velocity): no windows
+    if request.kind == GuardRequest.JOG:
+        return verdict, jog_windows(context.guard, verdict.trajectory, context.jog,
+                                    context.window_duration, context.window_max_knots)
     return verdict, cut_windows(verdict.trajectory, context.window_duration,
                                 context.window_max_knots)
 
@@ -352,7 +358,7 @@ class IkNode(Node):
         self.feed = None           # WindowFeed of the admitted motion
         self.jogging = False       # the admitted motion is a jog (a jog replaces it)
         self.jog_key = None        # (frame_id, vx, vy) of the jog being answered
-        self.running_jog = None    # (its key, planned end monotonic s) of the running jog move
+        self.jog_run = None        # JogRun of the continuous jog whose windows are released
         self._closing = False
         self._plan_done = self.create_guard_condition(self._on_plan_done)
         self.worker = PlanWorker(self._wake)
@@ -405,6 +411,8 @@ class IkNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.create_timer(1.0 / values['tool_state_rate'], self._publish_tool_state)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+        self._jog_timer = self.create_timer(JOG_TICK, self._jog_tick)
+        self._jog_timer.cancel()  # runs only while a continuous jog's windows are released
 
         # The compiled kernels load now, before the node reports anything,
         # so that the first request does not pay for them.
@@ -472,7 +480,12 @@ class IkNode(Node):
             if self.feed is not None and self.feed.pending:
                 self.get_logger().info(f'trajectory_status {state}: {self.feed.pending} '
                                        f'windows of the motion dropped')
-            self.feed = None
+            self.feed = self.jog_run = None
+        elif self.jog_run is not None:
+            self.jog_run.on_status(state, _float(values.get(TrajectoryKey.PATH_TIME)),
+                                   _float(values.get(TrajectoryKey.PATH_TIME_END)),
+                                   _float(values.get(TrajectoryKey.FEED_SCALE)), _now())
+            self._release_jog()
         elif self.feed is not None and self.feed.pending:
             self._publish_windows(self.feed.on_status(
                 state, _float(values.get(TrajectoryKey.PATH_TIME)),
@@ -503,12 +516,10 @@ class IkNode(Node):
         replaces = kind in JOG_REQUESTS and self.jogging and not self.worker.running
         self.jog_key = (None if kind != GuardRequest.JOG else
                         (msg.header.frame_id, msg.twist.linear.x, msg.twist.linear.y))
-        if replaces and self.busy() and self.running_jog is not None \
-                and self.running_jog[0] == self.jog_key:
-            covered = covered_renewal(self.running_jog[1] - _now(), self.jog)
-            if covered is not None:
-                self._answer(PlanResult(self.sequence, covered, None, 0.0, 0, stamp))
-                return
+        run = self.jog_run
+        if run is not None and self.jog_key == run.key and not run.expired(_now()):
+            self._renew_jog(run, stamp)
+            return
         if self.busy() and not replaces:
             self._answer(PlanResult(self.sequence, Verdict(
                 GuardCode.BUSY, f'{kind} refused: {self._busy_reason()}; nothing was '
@@ -566,17 +577,27 @@ class IkNode(Node):
                               request=verdict.request)
             result = result._replace(verdict=verdict, windows=None)
         if verdict.accepted and result.windows is not None:
-            self.feed = WindowFeed(result.windows, self.window_values['window_lead'])
-            self._publish_windows(self.feed.first())
+            if verdict.request == GuardRequest.JOG:
+                now = _now()
+                self.feed = self.jog_run = JogRun(self.jog_key, result.windows,
+                                                  self.jog.timeout, now)
+                self._publish_windows(self.jog_run.release(now))
+                self._jog_timer.reset()
+            else:
+                self.jog_run = None
+                self.feed = WindowFeed(result.windows, self.window_values['window_lead'])
+                self._publish_windows(self.feed.first())
             self.motion.started(verdict.duration)
             self.jogging = verdict.request in JOG_REQUESTS
-            moves = verdict.request == GuardRequest.JOG and verdict.path_length > 0.0
-            self.running_jog = (self.jog_key, _now() + verdict.duration) if moves else None
             self.counts[GuardVerdict.ACCEPTED] += 1
         elif not verdict.accepted:
             self.counts[GuardVerdict.REJECTED] += 1
         else:
-            self.counts[GuardVerdict.ACCEPTED] += 1  # a jog renewal that keeps the running move
+            # A jog renewal, or a stop (zero velocity): that ends the running jog.
+            self.counts[GuardVerdict.ACCEPTED] += 1
+            if verdict.request == GuardRequest.JOG and verdict.path_length == 0.0 and \
+                    self.jogging and (self.feed is not None or self.motion.busy()):
+                self._end_jog('zero velocity')
         self.last_code = verdict.code.value
         windows = 0 if result.windows is None else len(result.windows)
         self.guard_publisher.publish(guard_status_message(
@@ -591,6 +612,51 @@ class IkNode(Node):
         else:
             log.warning(f'{verdict.request} #{result.sequence} rejected {verdict.code.value}'
                         f'{planned}: {verdict.reason}')
+
+    # ---------------------------------------------------------- continuous jog
+    def _renew_jog(self, run: JogRun, stamp: float) -> None:
+        """The running jog's velocity again: its deadline moves on, nothing is planned."""
+        run.renew(_now())
+        self._answer(PlanResult(self.sequence, Verdict(
+            CommonCode.OK, f'{GuardRequest.JOG}: renewal of the running jog: its windows are '
+            f'released until {self.jog.timeout:g} s (jog_timeout) from now, nothing planned '
+            f'again; {run.pending} windows left', request=GuardRequest.JOG), None, 0.0, 0,
+            stamp))
+        self._release_jog()
+
+    def _release_jog(self) -> None:
+        """Publish the jog's windows its deadline allows; end it once that has passed."""
+        run = self.jog_run
+        if run is None:
+            return
+        now = _now()
+        if run.expired(now):
+            self._end_jog(f'no jog message within jog_timeout {self.jog.timeout:g} s')
+            return
+        self._publish_windows(run.release(now))
+
+    def _jog_tick(self) -> None:
+        if self.jog_run is None:
+            self._jog_timer.cancel()
+            return
+        self._release_jog()
+
+    def _end_jog(self, why: str) -> None:
+        """End the running jog: an empty joint_setpoints (a stop along the path, then idle).
+
+        Not needed when every window was released (the motion ends at rest
+        within the deadline by itself).  Should the message be lost, the
+        follower stops before the open end of what it holds anyway.
+        """
+        run, self.jog_run = self.jog_run, None
+        self._jog_timer.cancel()
+        if run is not None and run.pending == 0:
+            self.feed = None
+            return
+        self.feed = None
+        self.setpoint_publisher.publish(JointTrajectory(joint_names=list(self.joint_names)))
+        self.motion.cut()
+        self.get_logger().info(f'jog ended ({why}): stopping along the path, then idle')
 
     def _follower_matched(self) -> bool:
         """A follower subscribes to joint_setpoints (waiting up to FOLLOWER_MATCH_WAIT s).

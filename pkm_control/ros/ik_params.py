@@ -50,10 +50,10 @@ IK_NODE_PARAMETERS = (
     ParamSpec('jog_speed_max', Kind.FLOAT, 0.02, 'cap of a continuous jog\'s tool speed '
               '(jog: a faster velocity is capped, the verdict says so)', unit='m/s',
               low=1e-6, high=1.0),
-    ParamSpec('jog_timeout', Kind.FLOAT, 0.25, 'dead man: each jog message moves the tool '
-              'for this long at its speed (a straight move of |v| * jog_timeout ending at '
-              'rest); a renewal replaces it once less than half of this is left of it',
-              unit='s', low=0.02, high=5.0),
+    ParamSpec('jog_timeout', Kind.FLOAT, 0.25, 'dead man: a continuous jog runs until this '
+              'long after its last message (no window beyond is released), then stops along '
+              'the path; renew well within it (10 Hz at 0.25 s); also the duration of a '
+              'joint jog message', unit='s', low=0.1, high=5.0),
     ParamSpec('jog_increment_feed', Kind.FLOAT, 0.01, 'tool speed of an incremental jog '
               '(jog_increment)', unit='m/s', low=1e-6, high=1.0),
     ParamSpec('jog_joint_speed_max', Kind.FLOAT, 0.01, 'cap of each slider\'s speed in a '
