@@ -143,6 +143,64 @@ def test_a_jog_run_releases_only_up_to_its_deadline():
     assert not run.expired(0.349) and run.expired(0.35)
 
 
+def test_without_the_end_message_the_late_window_stop_is_the_dead_man():
+    """ik_node's release alone bounds the stop: the follower is never told to end."""
+    from pkm_control.ros.ik_motion import JogRun
+    from pkm_control.runtime.config import FollowerConfig, JointLimits
+    from pkm_control.runtime.follower import TrajectoryFollower
+    period, limits = 0.002, JointLimits((0.5, 0.5), (2.0, 2.0), (20.0, 20.0))
+    settings = JogSettings(0.02, 0.25, 0.01)
+    verdict, windows = _jog_motion(settings)
+    names = ('rho1', 'rho2')
+    follower = TrajectoryFollower(FollowerConfig(
+        joint_range=MACHINE.geometry.joint_range, limits=limits, control_period=period,
+        joint_names=names, geometry=MACHINE.geometry))
+    start = verdict.trajectory.positions[0]
+    assert follower.feedback(0.0, names, start, (0.0, 0.0), stamp=0.0).ok
+    run = JogRun('key', windows, settings.timeout, now=0.0)
+    commands = []
+
+    def send(released):
+        for w in released:
+            assert follower.submit(now, names, w.times, w.positions, w.velocities,
+                                   accelerations=w.accelerations).ok
+
+    now, last_message = 0.0, 1.0
+    send(run.release(now))
+    for cycle in range(1, 1000):
+        now = cycle * period
+        command = follower.tick(now)
+        commands.append(command)
+        follower.feedback(now, names, command.position, command.velocity, stamp=command.time)
+        if cycle % 50 == 0 and now <= last_message + 1e-9:
+            run.renew(now)  # a message every 0.1 s up to last_message
+        if cycle % 5 == 0:  # trajectory_status and ik_node's tick, every 10 ms
+            values = dict(follower.status(now).values)
+            run.on_status(values['state'], float(values['path_time'] or 'nan'),
+                          float(values['path_time_end'] or 'nan'),
+                          float(values['feed_scale']), now)
+            if not run.expired(now):
+                send(run.release(now))
+    values = dict(follower.status(now).values)
+    assert follower.state == 'paused' and values['pause_code'] == 'WINDOW_LATE', values
+    times = np.array([c.time for c in commands])
+    positions = np.array([c.position for c in commands])
+    points = _tool_w(positions)
+    speeds = np.linalg.norm(np.diff(points, axis=0), axis=1) / period
+    moving = np.flatnonzero(np.abs(np.diff(positions, axis=0)).max(axis=1) > 0.0)
+    rest_at = times[moving[-1] + 1]
+    joint_speed = np.abs(np.diff(positions, axis=0)).max() / period
+    stop = _stop_time(joint_speed, 2.0, 20.0)
+    ramped = int(np.argmax(speeds >= (1.0 - SPEED_BAND) * verdict.feed_rate))
+    cruise = speeds[ramped:int(np.searchsorted(times, last_message))]
+    print(f'\nno end message: at rest {rest_at - last_message:.3f} s after the last message '
+          f'(jog_timeout {settings.timeout:g} s + stop {stop:.3f} s); cruise '
+          f'{cruise.min() * 1e3:.3f} to {cruise.max() * 1e3:.3f} mm/s')
+    assert rest_at - last_message <= settings.timeout + stop + 2 * period
+    assert np.abs(cruise / verdict.feed_rate - 1.0).max() <= SPEED_BAND
+    assert len(cruise) * period >= 0.8
+
+
 def test_jog_messages_other_axes_and_non_finite_are_refused_naming_the_field():
     pytest.importorskip('rclpy')
     from geometry_msgs.msg import PointStamped, TwistStamped

@@ -79,14 +79,22 @@ linear x, y in m/s in the workpiece or base frame; linear.z and angular must
 be 0, else UNSUPPORTED_JOG_AXIS) and ``jog_increment`` (geometry_msgs/PointStamped,
 a displacement dx, dy in m; z must be 0).  Each jog message is planned
 through the same ``Guard.plan`` as a target and answered on ``guard_status``
-(request ``jog`` or ``jog_increment``): a continuous jog is a straight move
-from the measured tool point of ``|v| * jog_timeout`` at feed ``|v|`` (capped
-at ``jog_speed_max``, clipped at the work area's edge; the reason says so),
-ending at rest, so the tool stops by itself when messages stop (a dead man);
-a renewal with the same velocity keeps the running move until less than
-half of ``jog_timeout`` is left of it, then replaces it (the trajectory node
-joins the replacement); zero velocity replaces the running jog by rest at
-the measured point (idle after, no ~/reset); an increment moves to the
+(request ``jog`` or ``jog_increment``).  A continuous jog is ONE straight
+move from the measured tool point along v to the work area's edge at feed
+``|v|`` (capped at ``jog_speed_max``; the reason says so), cut into windows
+of at most a tenth of ``jog_timeout`` (:func:`~pkm_control.planning.jog.jog_windows`)
+and released by a :class:`~pkm_control.ros.ik_motion.JogRun`: only up to
+the path time the follower reaches by the deadline, the last message's
+arrival plus ``jog_timeout``, checked on every trajectory_status and every
+JOG_TICK.  A message with the same frame and velocity renews it: the
+deadline moves on, nothing is planned (its guard_status says renewal, no
+windows).  At the deadline an empty ``joint_setpoints`` ends the motion
+(the trajectory node stops along the path, then idle, no ~/reset); had it
+been lost, the follower stops before the open end of what it holds
+(WINDOW_LATE): within ``jog_timeout`` plus the stop after the last message
+either way (a dead man).  Another velocity plans a new move (the trajectory
+node joins it); zero velocity ends the running jog in the same way, stopping
+along its path (idle after, no ~/reset); an increment moves to the
 current point + d at ``jog_increment_feed``.  ``jog_joints``
 (sensor_msgs/JointState, velocity per slider name, m/s, capped at
 ``jog_joint_speed_max``) is the way out of a position that violates a bound
