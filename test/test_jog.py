@@ -237,7 +237,11 @@ JOG_RATE = 10.0      # Hz, jog messages
 JOG_MESSAGES = 15    # 1.5 s of renewals
 # s: delivery of the last message's end (ik_node notices the deadline on its
 # 10 ms tick, the trajectory node stops on its next cycle), on a shared 2-core host.
-DELIVERY = 0.3
+DELIVERY = 0.15
+# s, the node test's jog_timeout: a renewal may come up to some 0.23 s late before
+# the tool slows down (0.08 s at the default 0.25 s, which the unit test above
+# plays on a simulated clock); a loaded 2-core host stalls a process that long.
+NODE_JOG_TIMEOUT = 0.4
 SPEED_BAND = 0.02    # the speed after the ramp stays within 2 % of the jog speed
 BACKWARDS = 1e-6     # m the projection on the jog direction may ever go back
 
@@ -286,9 +290,25 @@ def _send_jogs(client, jog, velocity, count):
     return last
 
 
+def _stamp_now(client):
+    """The client's ROS time now, in the recorder's seconds (as the command stamps)."""
+    from pkm_control.tools.testing.recorders import STAMP_ORIGIN_SEC
+    now = client.node.get_clock().now().to_msg()
+    return (now.sec - STAMP_ORIGIN_SEC) + 1e-9 * now.nanosec
+
+
+def _wait_recorded(node_set, recording, stamp):
+    """Wait until this process has recorded joint_commands up to ``stamp`` and idle."""
+    def recorded():
+        commands = recording.joint_commands.samples(max(len(recording.joint_commands) - 3, 0))
+        return (len(commands) and commands.stamps[-1] >= stamp
+                and node_set.trajectory_status.last().get('state') == 'idle')
+    node_set.wait(recorded, 10.0, 'joint_commands recorded to rest, and idle')
+
+
 def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
     from geometry_msgs.msg import PointStamped, TwistStamped
-    node_set = pkm_nodes('orthoglide')
+    node_set = pkm_nodes('orthoglide', parameters={'ik_node': {'jog_timeout': NODE_JOG_TIMEOUT}})
     client = node_set.client
     ik = client.get_parameters('ik_node', ['jog_timeout', 'chord_tolerance'])
     timeout, chord = ik['jog_timeout'], ik['chord_tolerance']
@@ -307,8 +327,7 @@ def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
     last_stamp = _send_jogs(client, jog, JOG_VELOCITY, JOG_MESSAGES - 1)
     node_set.wait(lambda: len(_jog_verdicts(recording, since, 'jog')) >= JOG_MESSAGES, 10.0,
                   'a guard_status for every jog message')
-    node_set.wait_at_rest(recording.joint_states)
-    time.sleep(0.1)
+    _wait_recorded(node_set, recording, last_stamp + timeout + 1.0)
     verdicts = _jog_verdicts(recording, since, 'jog')
     assert all(v['verdict'] == 'accepted' for v in verdicts), verdicts
     # One motion planned; every later message only renews it.
@@ -357,14 +376,13 @@ def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
     since = recording.guard_status.mark()
     other = np.array([-0.01, 0.004])
     _send_jogs(client, jog, other, 3)
-    _send_jogs(client, jog, (0.0, 0.0), 1)
+    stopped = _send_jogs(client, jog, (0.0, 0.0), 1)
     node_set.wait(lambda: len(_jog_verdicts(recording, since, 'jog')) >= 4, 10.0,
                   'the verdicts of a jog and its stop')
     verdicts = _jog_verdicts(recording, since, 'jog')
     assert all(v['verdict'] == 'accepted' for v in verdicts), verdicts
     assert verdicts[-1]['path_length'] == 0.0, verdicts[-1]
-    node_set.wait_at_rest(recording.joint_states)
-    time.sleep(0.1)
+    _wait_recorded(node_set, recording, stopped + 1.0)
     points = _tool_w(recording.joint_commands.samples(mark).positions)
     unit = other / np.linalg.norm(other)
     along = (points - here) @ unit
@@ -393,7 +411,7 @@ def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
     assert verdict['verdict'] == 'accepted', verdict
     state, reason = node_set.wait_motion_end(motion, 10.0)
     assert reason == '', reason
-    time.sleep(0.1)
+    _wait_recorded(node_set, recording, _stamp_now(client))
     final = _tool_w(recording.joint_commands.samples(mark).positions[-1])[0]
     error = np.linalg.norm(final - (here + step))
     print(f'jog_increment {step * 1e3} mm: ends {error * 1e6:.3f} um from start + d')
