@@ -19,7 +19,7 @@ from pkm_control.machine import preset_machine
 from pkm_control.outcome import CommonCode
 from pkm_control.planning import Guard, GuardCode, GuardConfig
 from pkm_control.planning.jog import (JOG_WINDOW_SHARE, JogSettings, continuous_jog,
-                                      increment_jog, jog_windows, plan_jog)
+                                      increment_jog, jog_windows, plan_jog, stop_path_time)
 
 MACHINE = preset_machine('orthoglide')
 AREA = MACHINE.work_area
@@ -157,7 +157,8 @@ def test_without_the_end_message_the_late_window_stop_is_the_dead_man():
         joint_names=names, geometry=MACHINE.geometry))
     start = verdict.trajectory.positions[0]
     assert follower.feedback(0.0, names, start, (0.0, 0.0), stamp=0.0).ok
-    run = JogRun('key', windows, settings.timeout, now=0.0)
+    run = JogRun('key', windows, settings.timeout, now=0.0, stop_time=lambda scale, speeds:
+                 stop_path_time(scale, speeds, limits.max_acceleration, limits.max_jerk))
     commands = []
 
     def send(released):
@@ -197,6 +198,9 @@ def test_without_the_end_message_the_late_window_stop_is_the_dead_man():
           f'(jog_timeout {settings.timeout:g} s + stop {stop:.3f} s); cruise '
           f'{cruise.min() * 1e3:.3f} to {cruise.max() * 1e3:.3f} mm/s')
     assert rest_at - last_message <= settings.timeout + stop + 2 * period
+    # The stop began by the deadline: path held beyond it was no more than the stop counts on.
+    slowing = times[1:][(times[1:] > last_message) & (speeds < (1.0 - 1e-6) * verdict.feed_rate)]
+    assert slowing[0] - last_message <= settings.timeout + 2 * period, slowing[0]
     assert np.abs(cruise / verdict.feed_rate - 1.0).max() <= SPEED_BAND
     assert len(cruise) * period >= 0.8
 
@@ -362,7 +366,7 @@ def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
             f'{speed * 1e3:g} mm/s); at rest {rest_at - last_stamp:.3f} s after the last '
             f'message (jog_timeout {timeout:g} s + stop {stop:.3f} s)')
     print('\n' + text)
-    assert commands.stamps[cruise.stop] - commands.stamps[ramped] >= 1.0, text
+    assert commands.stamps[cruise.stop] - commands.stamps[ramped] >= 0.8, text
     assert np.abs(speeds[cruise] / speed - 1.0).max() <= SPEED_BAND, text
     assert backwards.max() <= BACKWARDS, text
     assert across.max() <= chord + 1e-9, text

@@ -37,7 +37,7 @@ from pkm_control.planning.verdict import Verdict
 from pkm_control.planning.windows import Windows, cut_windows, refine
 
 __all__ = ['JogSettings', 'JogMove', 'continuous_jog', 'increment_jog', 'plan_jog',
-           'jog_windows', 'JOG_MOTION_TIME', 'JOG_WINDOW_SHARE']
+           'jog_windows', 'stop_path_time', 'JOG_MOTION_TIME', 'JOG_WINDOW_SHARE']
 
 # s of travel at the jog's feed planned at once at most: the edge of the work
 # area is usually nearer (1 m at 20 mm/s is 50 s); a very slow jog held longer
@@ -197,3 +197,37 @@ def jog_windows(guard, trajectory, settings: JogSettings, window_duration: float
         return area.to_workpiece(kinematics.direct_kinematics(geometry, positions)[0])
 
     return cut_windows(refine(trajectory, step, to_tool), step, window_max_knots)
+
+
+def stop_path_time(scale: float, joint_speeds, max_acceleration, max_jerk) -> float:
+    """Path time (s) that the trajectory node's stop along the path counts on at least.
+
+    The trajectory node stops on the path before an open end once what is
+    left of it is no more than its bound on the path time a stop covers
+    (:func:`pkm_control.runtime.feed.stop_span`: peak scale times the time
+    the scale takes to reach 0, plus cycles).  That time is at least a
+    jerk-limited stop's of a point moving at |dq/dtau| * scale under
+    scale-rate bounds a / |dq/dtau| and j / |dq/dtau| per slider (the
+    node's bounds use the limits' budget left, never more, and the peaks of
+    the stretch, at least ``joint_speeds``).  So path released up to this
+    much beyond where the node will be at a deadline still makes it begin
+    its stop by then.  The node's bound adds cycles that this leaves out
+    (2 periods, and LATE_MARGIN_CYCLES before the open end), which cover
+    the change of |dq/dtau| over the stop (far below 1 % on a straight jog).
+
+    :param scale: The feed scale (>= 0) the node plays at.
+    :param joint_speeds: |dq/dtau| per slider (m/s of path time) somewhere
+        on the stretch the stop would cover (e.g. the open end).
+    :param max_acceleration: Per-slider acceleration limits (m/s^2).
+    :param max_jerk: Per-slider jerk limits (m/s^3).
+    """
+    slowest = 0.0
+    for speed, a, j in zip(joint_speeds, max_acceleration, max_jerk):
+        speed = abs(float(speed))
+        if speed <= 0.0 or scale <= 0.0:
+            continue
+        s1, s2 = a / speed, j / speed  # scale rate (1/s) and its rate (1/s^2)
+        slowing = (scale / s1 + s1 / s2 if scale * s2 >= s1 * s1
+                   else 2.0 * math.sqrt(scale / s2))
+        slowest = max(slowest, slowing)
+    return scale * slowest

@@ -194,10 +194,11 @@ class JogRun:
     time plus ``timeout``): the follower's path time now, estimated from its
     latest ``trajectory_status`` for this motion (``path_time`` moved on at
     its ``feed_scale``, 0 before the first), plus the time left to the
-    deadline.  So at the deadline the follower holds no path beyond where it
-    is then, and with no new window it stops on the path before the open
-    end (WINDOW_LATE): within ``timeout`` plus its stop after the last
-    message, even if nothing more comes from here.  :meth:`renew` moves
+    deadline (plus, with ``stop_time``, the least path time the follower's
+    stop counts on).  So by the deadline the follower has begun its stop on
+    the path before the open end (WINDOW_LATE), if no new window came: it
+    is at rest within ``timeout`` plus its stop after the last message,
+    even if nothing more comes from here.  :meth:`renew` moves
     the deadline on; nothing is planned again.
 
     :param key: What identifies the jog (frame, vx, vy): a message with the
@@ -205,15 +206,19 @@ class JogRun:
     :param windows: The motion's :class:`~pkm_control.planning.windows.Windows`.
     :param timeout: jog_timeout (s).
     :param now: Monotonic time (s) of the message that started it.
+    :param stop_time: See :meth:`release`; None: nothing beyond the deadline's path time.
     """
 
-    def __init__(self, key, windows, timeout: float, now: float):
+    def __init__(self, key, windows, timeout: float, now: float, stop_time=None):
         self.key = key
         self._windows = windows
         self.timeout = timeout
         self.deadline = now + timeout
         self._next = 0
         self._ends = [windows.end_time(k) for k in range(len(windows))]
+        samples, bounds = windows.samples, windows.bounds
+        self._end_speeds = [samples.velocities[bounds[k + 1]] for k in range(len(windows))]
+        self._stop_time = stop_time
         self._anchor = None  # (path_time s, feed_scale, when monotonic s) of a status of ours
 
     @property
@@ -255,11 +260,18 @@ class JogRun:
         """The windows to publish now, as one message (a list of 0 or 1 JointSamples).
 
         The first release always hands out at least the first window (a new
-        motion needs one).
+        motion needs one).  With ``stop_time`` (scale, joint speeds (2,)) ->
+        s, a lower bound of the path time the follower's stop counts on
+        (:func:`pkm_control.planning.jog.stop_path_time`), a window may end
+        that much beyond: the follower still begins its stop by the
+        deadline, and holds that much more path against a late message.
         """
         horizon = self.path_time(now) + (self.deadline - now)
+        scale = 1.0 if self._anchor is None else self._anchor[1]
         last = self._next
-        while last < len(self._ends) and self._ends[last] <= horizon:
+        while last < len(self._ends) and self._ends[last] <= horizon + (
+                0.0 if self._stop_time is None
+                else self._stop_time(scale, self._end_speeds[last])):
             last += 1
         if self._next == 0:
             last = max(last, 1)

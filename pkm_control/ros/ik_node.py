@@ -137,7 +137,7 @@ from pkm_control.contract import (ENDING_STATES, GuardRequest, GuardVerdict, IkD
                                    Service, Topic, TrajectoryKey)
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
-from pkm_control.planning.jog import JogSettings, jog_windows, plan_jog
+from pkm_control.planning.jog import JogSettings, jog_windows, plan_jog, stop_path_time
 from pkm_control.planning.joint_jog import plan_joint_jog
 from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
@@ -587,8 +587,12 @@ class IkNode(Node):
         if verdict.accepted and result.windows is not None:
             if verdict.request == GuardRequest.JOG:
                 now = _now()
-                self.feed = self.jog_run = JogRun(self.jog_key, result.windows,
-                                                  self.jog.timeout, now)
+                config = self.guard.config
+                self.feed = self.jog_run = JogRun(
+                    self.jog_key, result.windows, self.jog.timeout, now,
+                    lambda scale, speeds: stop_path_time(scale, speeds,
+                                                         config.max_joint_acceleration,
+                                                         config.max_joint_jerk))
                 self._publish_windows(self.jog_run.release(now))
                 self._jog_timer.reset()
             else:
