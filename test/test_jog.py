@@ -143,6 +143,9 @@ def test_a_jog_run_releases_only_up_to_its_deadline():
     assert not run.expired(0.349) and run.expired(0.35)
 
 
+LATE = 0.08  # s, one renewal this late: the path held ahead still covers it
+
+
 def test_without_the_end_message_the_late_window_stop_is_the_dead_man():
     """ik_node's release alone bounds the stop: the follower is never told to end."""
     from pkm_control.ros.ik_motion import JogRun
@@ -166,15 +169,18 @@ def test_without_the_end_message_the_late_window_stop_is_the_dead_man():
             assert follower.submit(now, names, w.times, w.positions, w.velocities,
                                    accelerations=w.accelerations).ok
 
+    # Messages every 0.1 s up to last_message, one of them LATE s late (0.58 s for 0.5 s).
     now, last_message = 0.0, 1.0
+    renewals = {round(t / period) for t in (0.1, 0.2, 0.3, 0.4, 0.5 + LATE, 0.6, 0.7, 0.8,
+                                            0.9, 1.0)}
     send(run.release(now))
     for cycle in range(1, 1000):
         now = cycle * period
         command = follower.tick(now)
         commands.append(command)
         follower.feedback(now, names, command.position, command.velocity, stamp=command.time)
-        if cycle % 50 == 0 and now <= last_message + 1e-9:
-            run.renew(now)  # a message every 0.1 s up to last_message
+        if cycle in renewals:
+            run.renew(now)
         if cycle % 5 == 0:  # trajectory_status and ik_node's tick, every 10 ms
             values = dict(follower.status(now).values)
             run.on_status(values['state'], float(values['path_time'] or 'nan'),
