@@ -609,7 +609,7 @@ class IkNode(Node):
             self.counts[GuardVerdict.ACCEPTED] += 1
             if verdict.request == GuardRequest.JOG and verdict.path_length == 0.0 and \
                     self.jogging and (self.feed is not None or self.motion.busy()):
-                self._end_jog('zero velocity')
+                self._end_jog('zero velocity', always=True)
         self.last_code = verdict.code.value
         windows = 0 if result.windows is None else len(result.windows)
         self.guard_publisher.publish(guard_status_message(
@@ -653,19 +653,20 @@ class IkNode(Node):
             return
         self._release_jog()
 
-    def _end_jog(self, why: str) -> None:
-        """End the running jog: an empty joint_setpoints (a stop along the path, then idle).
+    def _end_jog(self, why: str, always: bool = False) -> None:
+        """End the running motion: an empty joint_setpoints (a stop along the path, then idle).
 
-        Not needed when every window was released (the motion ends at rest
-        within the deadline by itself).  Should the message be lost, the
-        follower stops before the open end of what it holds anyway.
+        At a jog's deadline, not needed when every window was released (the
+        last ends at rest within the deadline's path time: the motion ends
+        by itself); ``always`` (zero velocity) sends it anyway.  Should the
+        message be lost, the follower stops before the open end of what it
+        holds all the same.
         """
         run, self.jog_run = self.jog_run, None
         self._jog_timer.cancel()
-        if run is not None and run.pending == 0:
-            self.feed = None
-            return
         self.feed = None
+        if not always and run is not None and run.pending == 0:
+            return
         self.setpoint_publisher.publish(JointTrajectory(joint_names=list(self.joint_names)))
         self.motion.cut()
         self.get_logger().info(f'jog ended ({why}): stopping along the path, then idle')
