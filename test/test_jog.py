@@ -25,6 +25,12 @@ MACHINE = preset_machine('orthoglide')
 AREA = MACHINE.work_area
 CENTRE = np.array([AREA.width / 2, AREA.height / 2])
 MIN_LENGTH = 1e-9
+# The default machine has the Z slide (config/common.yaml): its stroke and the
+# per-joint limits (rho1, rho2, z).
+Z_RANGE = (-0.1, 0.1)
+LIMITS_3 = dict(max_joint_velocity=(0.5, 0.5, 0.25), max_joint_acceleration=(2.0, 2.0, 2.0),
+                max_joint_jerk=(20.0, 20.0, 20.0))
+Z0 = 0.01  # m, the z the unit tests' jogs start at
 
 
 def _edge_time(start, direction):
@@ -48,6 +54,14 @@ def test_continuous_jog_is_one_move_to_the_edge_along_the_velocity():
     slow = continuous_jog(CENTRE, [1e-4, 0.0], 0.02, AREA, MIN_LENGTH, 'jog', travel_time=10.0)
     assert slow.target - CENTRE == pytest.approx([1e-3, 0.0])
     assert 'planned for 10 s of travel' in slow.note
+    # With the Z slide, the Z stroke is an edge like the work area's.
+    up = continuous_jog(np.append(CENTRE, 0.09), [0.0, 0.0, 0.01], 0.02, AREA, MIN_LENGTH,
+                        'jog', z_range=Z_RANGE)
+    assert up.rejection is None and 'edge z = 0.1 m' in up.note
+    assert up.target == pytest.approx([*CENTRE, 0.1], abs=1e-12)
+    out = continuous_jog(np.append(CENTRE, 0.1), [0.001, 0.0, 0.01], 0.02, AREA, MIN_LENGTH,
+                         'jog', z_range=Z_RANGE)
+    assert out.target is None and out.rejection.code == GuardCode.OUTSIDE_Z_RANGE
 
 
 def test_continuous_jog_caps_the_speed_and_says_so():
@@ -86,11 +100,16 @@ def test_zero_velocity_is_a_stop_and_an_increment_goes_through_the_guard():
     assert inside.accepted and inside.feed_rate_requested == 0.01
 
 
+# m/s in {w}: 15 mm/s with a z component, on the 3-axis default (z held by neither edge).
+UNIT_VELOCITY = np.array([0.012, -0.0084, 0.0045])
+
+
 def _jog_motion(settings):
-    guard = Guard(MACHINE, GuardConfig())
-    joints, _ = kin.inverse_kinematics(MACHINE.geometry, AREA.to_base(CENTRE))
-    verdict = plan_jog(guard, CENTRE, joints, [0.012, -0.009], settings, GuardRequest.JOG)
-    assert verdict.accepted
+    guard = Guard(MACHINE, GuardConfig(z_range=Z_RANGE, **LIMITS_3))
+    sliders, _ = kin.inverse_kinematics(MACHINE.geometry, AREA.to_base(CENTRE))
+    start, joints = np.append(CENTRE, Z0), np.append(sliders, Z0)
+    verdict = plan_jog(guard, start, joints, UNIT_VELOCITY, settings, GuardRequest.JOG)
+    assert verdict.accepted, verdict.reason
     return verdict, jog_windows(guard, verdict.trajectory, settings, 1.0, 5000)
 
 
@@ -114,8 +133,14 @@ def test_a_jog_is_cut_into_short_windows_on_the_same_curve():
                     np.abs(np.subtract(dq, v)).max() / 1e-3,
                     np.abs(np.subtract(ddq, a)).max())
     assert worst <= 1e-9, worst
-    assert np.allclose(refined.tool_points, AREA.to_workpiece(
-        kin.direct_kinematics(MACHINE.geometry, refined.positions)[0]), atol=1e-12)
+    assert refined.positions.shape[1] == 3
+    assert np.allclose(refined.tool_points, _tool_w(refined.positions), atol=1e-12)
+    # Straight along v in space, z included, from (centre, Z0).
+    offsets = _tool_w(refined.positions) - np.append(CENTRE, Z0)
+    unit = UNIT_VELOCITY / np.linalg.norm(UNIT_VELOCITY)
+    across = np.linalg.norm(offsets - np.outer(offsets @ unit, unit), axis=1)
+    assert across.max() <= GuardConfig().chord_tolerance + 1e-9
+    assert (offsets @ unit)[-1] > 0.1
 
 
 def test_a_jog_run_releases_only_up_to_its_deadline():
@@ -151,15 +176,17 @@ def test_without_the_end_message_the_late_window_stop_is_the_dead_man():
     from pkm_control.ros.ik_motion import JogRun
     from pkm_control.runtime.config import FollowerConfig, JointLimits
     from pkm_control.runtime.follower import TrajectoryFollower
-    period, limits = 0.002, JointLimits((0.5, 0.5), (2.0, 2.0), (20.0, 20.0))
+    period = 0.002
+    limits = JointLimits(LIMITS_3['max_joint_velocity'], LIMITS_3['max_joint_acceleration'],
+                         LIMITS_3['max_joint_jerk'])
     settings = JogSettings(0.02, 0.25, 0.01)
     verdict, windows = _jog_motion(settings)
-    names = ('rho1', 'rho2')
+    names = ('rho1', 'rho2', 'z')
     follower = TrajectoryFollower(FollowerConfig(
         joint_range=MACHINE.geometry.joint_range, limits=limits, control_period=period,
-        joint_names=names, geometry=MACHINE.geometry))
+        joint_names=names, geometry=MACHINE.geometry, z_range=Z_RANGE))
     start = verdict.trajectory.positions[0]
-    assert follower.feedback(0.0, names, start, (0.0, 0.0), stamp=0.0).ok
+    assert follower.feedback(0.0, names, start, (0.0, 0.0, 0.0), stamp=0.0).ok
     run = JogRun('key', windows, settings.timeout, now=0.0, stop_time=lambda scale, speeds:
                  stop_path_time(scale, speeds, limits.max_acceleration, limits.max_jerk))
     commands = []
@@ -196,8 +223,9 @@ def test_without_the_end_message_the_late_window_stop_is_the_dead_man():
     speeds = np.linalg.norm(np.diff(points, axis=0), axis=1) / period
     moving = np.flatnonzero(np.abs(np.diff(positions, axis=0)).max(axis=1) > 0.0)
     rest_at = times[moving[-1] + 1]
-    joint_speed = np.abs(np.diff(positions, axis=0)).max() / period
-    stop = _stop_time(joint_speed, 2.0, 20.0)
+    joint_speeds = np.abs(np.diff(positions, axis=0)).max(axis=0) / period
+    stop = max(_stop_time(v, a, j) for v, a, j in zip(joint_speeds, limits.max_acceleration,
+                                                       limits.max_jerk))
     ramped = int(np.argmax(speeds >= (1.0 - SPEED_BAND) * verdict.feed_rate))
     cruise = speeds[ramped:int(np.searchsorted(times, last_message))]
     print(f'\nno end message: at rest {rest_at - last_message:.3f} s after the last message '
@@ -224,10 +252,11 @@ def test_jog_messages_other_axes_and_non_finite_are_refused_naming_the_field():
     twist.twist.angular.z, twist.twist.linear.y = 0.0, math.nan
     assert jog_request(twist).rejection.code == CommonCode.NON_FINITE
     twist.twist.linear.y = 0.02
-    assert jog_request(twist).vector == (0.01, 0.02)
+    # (x, y, z): z moves the Z slide; the node refuses it on a machine without one.
+    assert jog_request(twist).vector == (0.01, 0.02, 0.0)
     point = PointStamped()
     point.point.z = 0.001
-    assert 'point.z' in jog_increment_request(point).rejection.reason
+    assert jog_increment_request(point).vector == (0.0, 0.0, 0.001)
     from sensor_msgs.msg import JointState
 
     from pkm_control.ros.ik_messages import joint_jog_request
@@ -242,7 +271,8 @@ def test_jog_messages_other_axes_and_non_finite_are_refused_naming_the_field():
 
 # ---------------------------------------------------------------- over real topics
 
-JOG_VELOCITY = np.array([0.012, -0.009])  # m/s in {w}: 15 mm/s, below jog_speed_max 20 mm/s
+# m/s in {w} (x, y, z): 15 mm/s, below jog_speed_max 20 mm/s; z moves the Z slide.
+JOG_VELOCITY = np.array([0.012, -0.0084, 0.0045])
 JOG_RATE = 10.0      # Hz, jog messages
 JOG_MESSAGES = 15    # 1.5 s of renewals
 # s: delivery of the last message's end (ik_node notices the deadline on its
@@ -257,19 +287,22 @@ BACKWARDS = 1e-6     # m the projection on the jog direction may ever go back
 
 
 def _tool_w(positions):
-    """The test's own direct kinematics: tool points (N, 2) in {w} (m) of sliders (N, 2).
+    """The test's own direct kinematics: tool points in {w} (m) of joints (N, n) (m).
 
-    C = rho1 u1, D = B + rho2 u2, P = M + s h E (D - C) / |D - C| (KINEMATICS.md).
+    C = rho1 u1, D = B + rho2 u2, P = M + s h E (D - C) / |D - C| (KINEMATICS.md);
+    with the Z slide (n = 3) the tool point is (P, z): (N, 3), else (N, 2).
     """
     g = MACHINE.geometry
-    rho = np.asarray(positions, dtype=float).reshape(-1, 2)
+    joints = np.atleast_2d(np.asarray(positions, dtype=float))
+    rho = joints[:, :2]
     c = rho[:, :1] * [math.cos(g.alpha1), math.sin(g.alpha1)]
     d = rho[:, 1:] * [math.cos(g.alpha2), math.sin(g.alpha2)] + [g.base_length, 0.0]
     e = d - c
     dist = np.hypot(e[:, 0], e[:, 1])
     scale = g.assembly_mode * np.sqrt(g.strut_length ** 2 - 0.25 * dist ** 2) / dist
     points = 0.5 * (c + d) + scale[:, None] * np.stack([-e[:, 1], e[:, 0]], axis=1)
-    return AREA.to_workpiece(points)
+    planar = AREA.to_workpiece(points)
+    return np.column_stack([planar, joints[:, 2:]]) if joints.shape[1] > 2 else planar
 
 
 def _stop_time(speed, acceleration, jerk):
@@ -292,7 +325,8 @@ def _send_jogs(client, jog, velocity, count):
     for k in range(count):
         msg = TwistStamped()
         msg.header.stamp = client.node.get_clock().now().to_msg()
-        msg.twist.linear.x, msg.twist.linear.y = map(float, velocity)
+        msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = (
+            float(c) for c in np.append(velocity, [0.0] * (3 - len(velocity))))
         jog.publish(msg)
         last = (msg.header.stamp.sec - STAMP_ORIGIN_SEC) + 1e-9 * msg.header.stamp.nanosec
         if k + 1 < count:
@@ -350,7 +384,7 @@ def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
     speed = np.linalg.norm(JOG_VELOCITY)
     direction = JOG_VELOCITY / speed
     along = (points - start) @ direction
-    across = np.abs((points - start) @ [-direction[1], direction[0]])
+    across = np.linalg.norm(points - start - np.outer(along, direction), axis=1)
     backwards = np.maximum.accumulate(along) - along
     dt = np.diff(commands.stamps)
     speeds = np.linalg.norm(np.diff(points, axis=0), axis=1) / dt
@@ -362,7 +396,8 @@ def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
     stop = max(_stop_time(joint_speed[cruise].max(), a, j)
                for a, j in zip(limits['max_joint_acceleration'], limits['max_joint_jerk']))
     text = (f'jog renewed {JOG_MESSAGES} times at {JOG_RATE:g} Hz: moved '
-            f'{along[-1] * 1e3:.3f} mm along, {across.max() * 1e6:.3f} um across at most, '
+            f'{along[-1] * 1e3:.3f} mm along (z {start[2] * 1e3:.3f} -> '
+            f'{points[-1, 2] * 1e3:.3f} mm), {across.max() * 1e6:.3f} um across at most, '
             f'{backwards.max() * 1e9:.1f} nm backwards at most; speed after the ramp '
             f'({commands.stamps[ramped] - first_stamp:.3f} s after the first message) '
             f'{speeds[cruise].min() * 1e3:.3f} (at '
@@ -376,6 +411,7 @@ def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
     assert np.abs(speeds[cruise] / speed - 1.0).max() <= SPEED_BAND, text
     assert backwards.max() <= BACKWARDS, text
     assert across.max() <= chord + 1e-9, text
+    assert points[-1, 2] - start[2] >= 0.5 * JOG_VELOCITY[2] * JOG_MESSAGES / JOG_RATE, text
     assert rest_at - last_stamp <= timeout + stop + DELIVERY, text
     last = node_set.trajectory_status.last()
     assert last.get('state') == 'idle' and last.get('setpoints_refused') == refused, last
@@ -384,7 +420,7 @@ def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
     here = _tool_w(recording.joint_commands.latest())[0]
     mark = recording.joint_commands.mark()
     since = recording.guard_status.mark()
-    other = np.array([-0.01, 0.004])
+    other = np.array([-0.01, 0.004])  # x, y only: z is held
     _send_jogs(client, jog, other, 3)
     stopped = _send_jogs(client, jog, (0.0, 0.0), 1)
     node_set.wait(lambda: len(_jog_verdicts(recording, since, 'jog')) >= 4, 10.0,
@@ -394,9 +430,9 @@ def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
     assert verdicts[-1]['path_length'] == 0.0, verdicts[-1]
     _wait_recorded(node_set, recording, stopped + 1.0)
     points = _tool_w(recording.joint_commands.samples(mark).positions)
-    unit = other / np.linalg.norm(other)
+    unit = np.append(other, 0.0) / np.linalg.norm(other)
     along = (points - here) @ unit
-    across = np.abs((points - here) @ [-unit[1], unit[0]])
+    across = np.linalg.norm(points - here - np.outer(along, unit), axis=1)
     print(f'second jog: {along[-1] * 1e3:.3f} mm along, {across.max() * 1e6:.3f} um across, '
           f'stopped by zero velocity')
     assert along[-1] >= 0.5 * np.linalg.norm(other) * 2 / JOG_RATE
@@ -407,12 +443,12 @@ def test_a_renewed_jog_runs_smoothly_and_stops_when_not_renewed(pkm_nodes):
 
     # The node set takes the next command as it is: an incremental jog ends at start + d.
     here = node_set.tool_position()
-    step = np.array([-0.004, 0.003])
+    step = np.array([-0.004, 0.003, -0.002])  # dz moves the Z slide
     mark = recording.joint_commands.mark()
     motion = node_set.trajectory_status.mark()
     msg = PointStamped()
     msg.header.stamp = client.node.get_clock().now().to_msg()
-    msg.point.x, msg.point.y = map(float, step)
+    msg.point.x, msg.point.y, msg.point.z = map(float, step)
     since = recording.guard_status.mark()
     increment.publish(msg)
     node_set.wait(lambda: _jog_verdicts(recording, since, 'jog_increment'), 10.0,
@@ -468,7 +504,7 @@ def test_out_of_the_work_area_a_tool_jog_is_refused_and_a_joint_jog_leads_back(p
     from pkm_control.tools.testing.audit import tool_points
     q0 = _joints_of(OUTSIDE_W)
     node_set = pkm_nodes('orthoglide', parameters={
-        'sim_axes_node': {'start_position': [float(q) for q in q0]}})
+        'sim_axes_node': {'start_position': [float(q) for q in q0] + [0.0]}})  # z = 0
     client = node_set.client
     jog = client.publisher(TwistStamped, 'jog', 10)
     joint_jog = client.publisher(JointState, 'jog_joints', 10)

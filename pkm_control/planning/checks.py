@@ -26,18 +26,21 @@ MIN_SEGMENT = 1e-9
 
 
 def as_point_list(values) -> Optional[np.ndarray]:
-    """(N, 2) float array, or None when a point does not have two coordinates."""
+    """(N, 2) or (N, 3) float array (x, y[, z]), or None when a point has neither.
+
+    Every point has the same number of coordinates.
+    """
     if values is None:
         return None
     if isinstance(values, np.ndarray) and values.dtype.kind in 'fiu':
         array = values.astype(float)
-        return array if array.ndim == 2 and array.shape[1] == 2 else (
+        return array if array.ndim == 2 and array.shape[1] in (2, 3) else (
             np.empty((0, 2)) if array.size == 0 else None)
     try:
         array = np.array([[float(c) for c in point] for point in values], dtype=float)
     except (TypeError, ValueError):
         return None
-    if array.ndim != 2 or array.shape[1] != 2:
+    if array.ndim != 2 or array.shape[1] not in (2, 3):
         if array.size == 0:
             return np.empty((0, 2))
         return None
@@ -64,17 +67,19 @@ def check_input(vertices, feed, request=GuardRequest.TOOL_PATH) -> Optional[Verd
 
     :param vertices: The poses (N, 2) in {w} (m), or None when a pose does
         not have two coordinates.
-    :param feed: The requested tool speed (m/s).
+    :param feed: The requested tool speed (m/s), or one per segment (segment
+        k ends at pose k), (N,).
     :param request: 'tool_target' or 'tool_path' (copied into the verdict).
     """
     if vertices is None:
         return reject(GuardCode.MISSING_COORDINATE, 'poses: every pose must have two '
-                      'coordinates (x, y)', request, feed)
+                      'coordinates (x, y) or three (x, y, z)', request, feed)
     vertices = np.asarray(vertices, dtype=float)
     if vertices.size == 0:
         return reject(GuardCode.EMPTY_PATH, 'poses: the path has no poses', request, feed)
-    if vertices.ndim != 2 or vertices.shape[1] != 2:
-        return reject(GuardCode.MISSING_COORDINATE, f'poses: expected (x, y) per pose, got an '
+    if vertices.ndim != 2 or vertices.shape[1] not in (2, 3):
+        return reject(GuardCode.MISSING_COORDINATE, f'poses: expected (x, y) or (x, y, z) per '
+                      f'pose, got an '
                       f'array of shape {vertices.shape}', request, feed)
     bad = np.flatnonzero(~np.isfinite(vertices).all(axis=1))
     if len(bad):
@@ -83,6 +88,8 @@ def check_input(vertices, feed, request=GuardRequest.TOOL_PATH) -> Optional[Verd
         return reject(CommonCode.NON_FINITE, f'{what}: coordinates {vertices[j].tolist()} are '
                       f'not finite', request, feed, segment=j, x=vertices[j, 0],
                       y=vertices[j, 1])
+    if isinstance(feed, (list, tuple, np.ndarray)):
+        return _check_feeds(feed, len(vertices), request)
     if not (isinstance(feed, (int, float)) and not isinstance(feed, bool)
             and math.isfinite(feed) and feed > 0.0):
         return reject(GuardCode.INVALID_FEED_RATE,
@@ -90,15 +97,36 @@ def check_input(vertices, feed, request=GuardRequest.TOOL_PATH) -> Optional[Verd
     return None
 
 
+def _check_feeds(feeds, count, request) -> Optional[Verdict]:
+    """INVALID_FEED_RATE unless ``feeds`` has one finite feed > 0 per segment (pose)."""
+    try:
+        values = np.asarray(feeds, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return reject(GuardCode.INVALID_FEED_RATE, f'feed_rate: per-segment feeds must be '
+                      f'numbers (m/s), got {feeds!r}', request, math.nan)
+    if len(values) != count:
+        return reject(GuardCode.INVALID_FEED_RATE, f'feed_rate: {len(values)} per-segment '
+                      f'feeds for {count} segments (one per pose)', request, math.nan)
+    bad = np.flatnonzero(~(np.isfinite(values) & (values > 0.0)))
+    if len(bad):
+        j = int(bad[0])
+        return reject(GuardCode.INVALID_FEED_RATE, f'feed_rate of segment {j} must be a finite '
+                      f'number > 0 m/s, got {values[j]!r}', request, math.nan, segment=j)
+    return None
+
+
 def check_start(start, feed, request):
-    """The start (2,) in {w} (m) as an array, or a rejection (MISSING_COORDINATE, NON_FINITE).
+    """The start (2,) or (3,) in {w} (m) as an array, or a rejection.
+
+    MISSING_COORDINATE or NON_FINITE.
 
     :return: (start, None) or (None, Verdict).
     """
     start_arr = as_point_list([start]) if start is not None else None
     if start_arr is None:
         return None, reject(GuardCode.MISSING_COORDINATE, 'start: the current tool position '
-                            'must have two coordinates (x, y)', request, feed)
+                            'must have two coordinates (x, y) or three (x, y, z)', request,
+                            feed)
     if not np.isfinite(start_arr).all():
         return None, reject(CommonCode.NON_FINITE, f'start: the current tool position '
                             f'{start_arr[0].tolist()} is not finite', request, feed, index=0)

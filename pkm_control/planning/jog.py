@@ -4,9 +4,10 @@ A jog is a straight move that :meth:`pkm_control.planning.Guard.plan`
 checks and times like any ``tool_target``; this module only says where it
 goes and at which feed.  Everything is in the workpiece frame {w} (m).
 
-- *Continuous* (a velocity, m/s): ONE certified move from the current tool
-  point along v at feed ``|v|`` (capped at ``speed_max``) to the work
-  area's edge (or JOG_MOTION_TIME of travel, if nearer), ending at rest
+- *Continuous* (a velocity, m/s; (3,) with z on a machine with the Z
+  slide): ONE certified move from the current tool point along v at feed
+  ``|v|`` (capped at ``speed_max``) to the work area's edge or the end of
+  the Z stroke (or JOG_MOTION_TIME of travel, if nearer), ending at rest
   there.  ik_node releases its windows (:func:`jog_windows`: at most
   JOG_WINDOW_SHARE of ``timeout`` of path time each) only while messages
   with the same velocity keep coming, up to ``timeout`` ahead of the last
@@ -15,7 +16,8 @@ goes and at which feed.  Everything is in the workpiece frame {w} (m).
   on the path before the open end of what it holds (WINDOW_LATE), within
   ``timeout`` plus its stop after the last message (a dead man).  A jog
   that points out of the area from its edge has nothing to move and is
-  refused ``OUTSIDE_WORK_AREA``.  A zero velocity is a stop.
+  refused ``OUTSIDE_WORK_AREA`` (``OUTSIDE_Z_RANGE`` at the Z stroke's
+  end).  A zero velocity is a stop.
 - *Incremental* (a displacement, m): the move to start + d at a given feed,
   not clipped: outside the area the guard refuses it as it refuses a target.
 """
@@ -67,15 +69,21 @@ class JogMove(NamedTuple):
     rejection: Optional[Verdict] = None
 
 
-def _edge_distance(start, direction, width: float, height: float) -> tuple:
-    """(distance along ``direction`` to the edge of [0, width] x [0, height] (m), edge name)."""
+def _edge_distance(start, direction, width: float, height: float, z_range=None) -> tuple:
+    """(distance along ``direction`` to the edge of [0, width] x [0, height] (m), edge name).
+
+    With ``z_range`` (start and direction (3,)) also to the ends of the Z stroke.
+    """
     best, edge = math.inf, ''
-    for axis, size, name in ((0, width, 'x'), (1, height, 'y')):
+    bounds = [(0, 0.0, width, 'x'), (1, 0.0, height, 'y')]
+    if z_range is not None and len(direction) == 3:
+        bounds.append((2, z_range[0], z_range[1], 'z'))
+    for axis, low, high, name in bounds:
         d = direction[axis]
         if d > 0.0:
-            t, where = (size - start[axis]) / d, f'{name} = {size:g} m'
+            t, where = (high - start[axis]) / d, f'{name} = {high:g} m'
         elif d < 0.0:
-            t, where = -start[axis] / d, f'{name} = 0'
+            t, where = (low - start[axis]) / d, f'{name} = {low:g} m' if low else f'{name} = 0'
         else:
             continue
         if t < best:
@@ -84,21 +92,23 @@ def _edge_distance(start, direction, width: float, height: float) -> tuple:
 
 
 def continuous_jog(start, velocity, speed_max: float, work_area, min_length: float,
-                   request: str, travel_time: float = JOG_MOTION_TIME) -> JogMove:
+                   request: str, travel_time: float = JOG_MOTION_TIME,
+                   z_range=None) -> JogMove:
     """The move of a continuous jog (see the module docstring): to the edge along v.
 
-    :param start: Current tool point (2,) in {w} (m).
-    :param velocity: Jog velocity (2,) in {w} (m/s), finite.
-    :param speed_max: Cap of the feed (m/s), > 0.
+    :param start: Current tool point (2,) in {w} (m), or (3,) with the Z slide.
+    :param velocity: Jog velocity (2,) in {w} (m/s), finite; (3,) with ``start`` (3,).
+    :param speed_max: Cap of the feed (m/s), > 0 (the 3D speed with z).
     :param work_area: The machine's :class:`~pkm_control.kinematics.WorkArea`.
     :param min_length: A move shorter than this (m) has nothing to move.
     :param request: The verdict's ``request`` for a refusal.
     :param travel_time: Longest travel (s) at the feed: the move ends at
         the edge or after feed * travel_time, whichever is nearer.
+    :param z_range: The Z stroke (m), an edge like the work area's.
     """
     start = np.asarray(start, dtype=float)
     velocity = np.asarray(velocity, dtype=float)
-    speed = float(math.hypot(velocity[0], velocity[1]))
+    speed = float(np.linalg.norm(velocity))
     if speed == 0.0:
         return JogMove(None, 0.0, 'zero velocity: stop')
     feed = min(speed, speed_max)
@@ -106,18 +116,22 @@ def continuous_jog(start, velocity, speed_max: float, work_area, min_length: flo
                                       f'{speed_max:g} m/s']
     direction = velocity / speed
     length = feed * travel_time
-    inside = (start >= 0.0).all() and start[0] <= work_area.width and \
+    inside = (start[:2] >= 0.0).all() and start[0] <= work_area.width and \
         start[1] <= work_area.height
+    if z_range is not None and len(start) == 3:
+        inside = inside and z_range[0] <= start[2] <= z_range[1]
     if inside:
         edge_distance, edge = _edge_distance(start, direction, work_area.width,
-                                             work_area.height)
+                                             work_area.height, z_range)
         if edge_distance < min_length:
+            where = ', '.join(f'{c:.6f}' for c in start)
+            along = ', '.join(f'{c:.4f}' for c in direction)
             return JogMove(None, feed, '', Verdict(
+                GuardCode.OUTSIDE_Z_RANGE if edge.startswith('z') else
                 GuardCode.OUTSIDE_WORK_AREA,
-                f'{request} refused: the tool at ({start[0]:.6f}, {start[1]:.6f}) m is on the '
-                f'work area\'s edge {edge} and the jog direction ({direction[0]:.4f}, '
-                f'{direction[1]:.4f}) leaves it: nothing to move', request=request,
-                x=float(start[0]), y=float(start[1])))
+                f'{request} refused: the tool at ({where}) m is on the '
+                f'work area\'s edge {edge} and the jog direction ({along}) leaves it: nothing '
+                f'to move', request=request, x=float(start[0]), y=float(start[1])))
         if edge_distance <= length:
             notes.append(f'planned to the work area edge {edge}, {edge_distance * 1e3:.3f} mm '
                          f'away; released while renewed')
@@ -139,29 +153,38 @@ def plan_jog(guard, start, joints, vector, settings: JogSettings, request: str) 
     """Check and time one jog through ``guard.plan``; the verdict.
 
     :param guard: The :class:`~pkm_control.planning.Guard`.
-    :param start: Current tool point (2,) in {w} (m), from the measured sliders.
-    :param joints: The measured sliders (2,) (m) the start comes from: a stop holds them.
+    :param start: Current tool point (2,) in {w} (m), from the measured sliders; (3,)
+        with the Z slide, whose z the jog holds.
+    :param joints: The measured joints (2,) or (3,) (m) the start comes from: a stop
+        holds them.
     :param vector: The velocity (m/s, ``request`` 'jog') or the displacement
-        (m, 'jog_increment'), (2,) in {w}.
+        (m, 'jog_increment'), (2,) in {w}, or (3,) with z on a machine with the
+        Z slide (its stroke an edge like the work area's).
     :param request: A :class:`~pkm_control.contract.GuardRequest` jog value.
     :return: The guard's :class:`Verdict`, its reason ending with what was
         capped or clipped; for a stop (zero velocity), an admitted verdict
         with no trajectory and path_length 0: ik_node ends the running jog
         (the trajectory node stops along the path, then idle, no ~/reset).
     """
-    move = _move(guard, start, vector, settings, request)
+    start = np.asarray(start, dtype=float)
+    vector = np.asarray(vector, dtype=float)
+    # A 2D jog on a machine with the Z slide (start (3,)) holds z.
+    planar = len(vector) == 2
+    move = _move(guard, start[:2] if planar else start, vector, settings, request)
     if move.rejection is not None:
         return move.rejection
     if move.target is None:
         return _stop(guard, start, joints, request)
-    verdict = guard.plan(start, [move.target], move.feed, request=request)
+    target = np.append(move.target, start[2:]) if planar else move.target
+    verdict = guard.plan(start, [target], move.feed, request=request)
     return _noted(verdict, move.note)
 
 
 def _move(guard, start, vector, settings: JogSettings, request: str) -> JogMove:
     if request == GuardRequest.JOG:
         return continuous_jog(start, vector, settings.speed_max, guard.work_area,
-                              MIN_SEGMENT * guard.geometry.strut_length, request)
+                              MIN_SEGMENT * guard.geometry.strut_length, request,
+                              z_range=guard.config.z_range)
     return increment_jog(start, vector, settings.increment_feed)
 
 
@@ -194,7 +217,9 @@ def jog_windows(guard, trajectory, settings: JogSettings, window_duration: float
     area, geometry = guard.work_area, guard.geometry
 
     def to_tool(positions):
-        return area.to_workpiece(kinematics.direct_kinematics(geometry, positions)[0])
+        # The planar DK of the two sliders; the Z slide's position is the tool z.
+        planar = area.to_workpiece(kinematics.direct_kinematics(geometry, positions[:, :2])[0])
+        return np.column_stack([planar, positions[:, 2:]]) if positions.shape[1] > 2 else planar
 
     return cut_windows(refine(trajectory, step, to_tool), step, window_max_knots)
 
@@ -207,7 +232,7 @@ def stop_path_time(scale: float, joint_speeds, max_acceleration, max_jerk) -> fl
     (:func:`pkm_control.runtime.feed.stop_span`: peak scale times the time
     the scale takes to reach 0, plus cycles).  That time is at least a
     jerk-limited stop's of a point moving at |dq/dtau| * scale under
-    scale-rate bounds a / |dq/dtau| and j / |dq/dtau| per slider (the
+    scale-rate bounds a / |dq/dtau| and j / |dq/dtau| per joint (the
     node's bounds use the limits' budget left, never more, and the peaks of
     the stretch, at least ``joint_speeds``).  So path released up to this
     much beyond where the node will be at a deadline still makes it begin
@@ -216,10 +241,10 @@ def stop_path_time(scale: float, joint_speeds, max_acceleration, max_jerk) -> fl
     the change of |dq/dtau| over the stop (far below 1 % on a straight jog).
 
     :param scale: The feed scale (>= 0) the node plays at.
-    :param joint_speeds: |dq/dtau| per slider (m/s of path time) somewhere
+    :param joint_speeds: |dq/dtau| per joint (m/s of path time) somewhere
         on the stretch the stop would cover (e.g. the open end).
-    :param max_acceleration: Per-slider acceleration limits (m/s^2).
-    :param max_jerk: Per-slider jerk limits (m/s^3).
+    :param max_acceleration: Per-joint acceleration limits (m/s^2).
+    :param max_jerk: Per-joint jerk limits (m/s^3).
     """
     slowest = 0.0
     for speed, a, j in zip(joint_speeds, max_acceleration, max_jerk):

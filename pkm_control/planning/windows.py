@@ -127,8 +127,8 @@ def refine(samples: JointSamples, max_step: float, to_tool) -> JointSamples:
     :param samples: The certified motion (quintic knots).
     :param max_step: Longest knot interval wanted (s), > 0 (well above
         the nanosecond rounding).
-    :param to_tool: Tool points (M, 2) in {w} (m) of slider positions (M, 2)
-        (m), for the new knots' ``tool_points``.
+    :param to_tool: Tool points in {w} (m), (M, 2) or (M, 3) with the Z
+        slide, of joint positions (M, n) (m), for the new knots' ``tool_points``.
     :return: The refined :class:`JointSamples` (the same object if no
         interval is longer than ``max_step``).
     """

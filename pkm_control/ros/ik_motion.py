@@ -201,7 +201,7 @@ class JogRun:
     even if nothing more comes from here.  :meth:`renew` moves
     the deadline on; nothing is planned again.
 
-    :param key: What identifies the jog (frame, vx, vy): a message with the
+    :param key: What identifies the jog (frame, vx, vy, vz): a message with the
         same key renews it.
     :param windows: The motion's :class:`~pkm_control.planning.windows.Windows`.
     :param timeout: jog_timeout (s).
@@ -260,7 +260,7 @@ class JogRun:
         """The windows to publish now, as one message (a list of 0 or 1 JointSamples).
 
         The first release always hands out at least the first window (a new
-        motion needs one).  With ``stop_time`` (scale, joint speeds (2,)) ->
+        motion needs one).  With ``stop_time`` (scale, joint speeds (n,)) ->
         s, a lower bound of the path time the follower's stop counts on
         (:func:`pkm_control.planning.jog.stop_path_time`), a window may end
         that much beyond: the follower still begins its stop by the
