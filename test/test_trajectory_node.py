@@ -498,3 +498,38 @@ def test_windows_paced_by_path_time_and_a_late_one_stops_on_the_path(rig):
     off = max(float(np.linalg.norm(path - point, axis=1).min()) for point in q)
     resolution = 0.5 * float(np.linalg.norm(velocities, axis=1).max()) * (grid[1] - grid[0])
     assert off <= resolution + 1e-9, (off, resolution)
+
+
+def test_an_empty_setpoint_ends_the_motion_on_its_path_then_idle(rig):
+    """The end message (ik_node's, of a jog): a stop along the path, idle, no ~/reset."""
+    here = np.array(rig.last_command().position)
+    delta = np.where(here < 0.5, 0.2, -0.2)
+    times, positions, velocities, accelerations = curved_move(here, delta, 3.0)
+    refused = rig.status()[2]['setpoints_refused']
+    first = rig.command_count()
+    rig.send(times, positions, velocities, accelerations=accelerations)
+    assert rig.wait_status(lambda level, message, values: values['state'] == 'moving'
+                           and values['path_time'] and float(values['path_time']) > 1.0, 5.0)
+    # No joint names either: the end is taken before any check of the message.
+    rig.setpoints.publish(JointTrajectory())
+    assert rig.wait_state('idle', 5.0), rig.status()
+    ended = tuple(rig.settled_command().position)
+    values = rig.status()[2]
+    assert values['setpoints_refused'] == refused and values['pause_code'] == '', values
+    # Stopped well before the end, on the planned path, within the limits.
+    assert np.linalg.norm(np.subtract(ended, positions[-1])) > 0.01, ended
+    commands = rig.commands_since(first)
+    assert_stream_within_limits(commands, 'a motion ended by an empty setpoint')
+    grid = np.linspace(0.0, times[-1], 30001)
+    path = quintic_hermite(times, positions, velocities, accelerations, grid)
+    off = max(float(np.linalg.norm(path - c.position, axis=1).min()) for c in commands)
+    resolution = 0.5 * float(np.linalg.norm(velocities, axis=1).max()) * (grid[1] - grid[0])
+    assert off <= resolution + 1e-9, (off, resolution)
+    # Idle, the end message changes nothing; the next motion needs no ~/reset.
+    rig.setpoints.publish(JointTrajectory(joint_names=NAMES))
+    time.sleep(0.1)
+    assert rig.state() == 'idle' and tuple(rig.last_command().position) == ended
+    back = curved_move(ended, np.asarray(here) - ended, 1.0, samples=21)
+    rig.send(*back[:3], accelerations=back[3])
+    assert rig.wait_state('moving', 5.0) and rig.wait_state('idle', 10.0), rig.status()
+    assert rig.status()[2]['setpoints_refused'] == refused
