@@ -297,9 +297,11 @@ def test_a_tool_target_ends_in_position_within_the_window_of_the_final_command(p
     # The node's moment of in position: the first command at rest (its
     # stamp) plus settle_time, which is the stamp of the sample it judged.
     claim = commands.stamps[moving[-1] + 1] + values[Key.SETTLE_TIME]
+    # 50 measurements after that moment (a loaded host delays this recorder).
+    cell.wait(lambda: (recording.joint_states.samples().stamps >= claim - 1e-6).sum() > 50,
+              10.0, '50 joint_states after the moment of in position')
     states = recording.joint_states.samples()
     after = states.stamps >= claim - 1e-6
-    assert after.sum() > 50
     error = np.abs(states.positions[after] - final).max(axis=1)
     assert error.max() <= WINDOW, f'{error.max() * 1e6:.2f} um from the final command'
 

@@ -91,9 +91,25 @@ def to_workpiece(work_area, points_b) -> np.ndarray:
     return (np.asarray(points_b, dtype=float) - origin) @ rotation
 
 
-def tool_points(machine, rho) -> np.ndarray:
-    """Tool points (N, 2) in {w} (m) of slider positions (N, 2) (m), by the audit's DK."""
-    return to_workpiece(machine.work_area, direct_kinematics(machine.geometry, rho))
+def tool_points(machine, joints) -> np.ndarray:
+    """Tool points in {w} (m) of joint positions (N, n) (m), by the audit's DK.
+
+    (N, 2) from the sliders; with the Z slide (n = 3), z appended: (N, 3).
+    """
+    joints = np.atleast_2d(np.asarray(joints, dtype=float))
+    xy = to_workpiece(machine.work_area, direct_kinematics(machine.geometry, joints[:, :2]))
+    return np.column_stack([xy, joints[:, 2]]) if joints.shape[1] > 2 else xy
+
+
+# The programs of this module are planar at z = 0 (the mechanism's plane):
+# on a machine with the Z slide, a command's distance to the program
+# counts its z as well.
+PROGRAM_Z = 0.0
+
+
+def _with_z(distance, tool) -> np.ndarray:
+    """``distance`` (N,) in the plane, made the distance in space for points with z."""
+    return distance if tool.shape[1] == 2 else np.hypot(distance, tool[:, 2] - PROGRAM_Z)
 
 
 class Reference:
@@ -263,7 +279,7 @@ class Audit:
         self.samples = len(commands)
         tool = tool_points(machine, commands.positions)
         self.tool = tool
-        distance = reference.distance(tool)
+        distance = _with_z(reference.distance(tool[:, :2]), tool)
         self.distance = distance
         worst = int(np.nanargmax(distance)) if len(distance) else 0
         self.path_error = float(np.nanmax(distance)) if len(distance) else math.nan
@@ -271,16 +287,19 @@ class Audit:
         self.worst_time = (float(commands.stamps[worst] - commands.stamps[0])
                            if len(tool) else math.nan)
         self.corner_error = max(
-            (float(np.nanmin(np.hypot(*(tool - stop).T))) for stop in reference.stops),
+            (float(np.nanmin(_with_z(np.hypot(*(tool[:, :2] - stop).T), tool)))
+             for stop in reference.stops),
             default=0.0)
         rates = joint_rates(commands.stamps, commands.positions)
         self.velocity, self.acceleration, self.jerk = (
-            np.abs(r).max(axis=0) if len(r) else np.zeros(2) for r in rates)
+            np.abs(r).max(axis=0) if len(r) else np.zeros(commands.positions.shape[1])
+            for r in rates)
         self.ratios = {
             'velocity': self.velocity / config['max_joint_velocity'],
             'acceleration': self.acceleration / config['max_joint_acceleration'],
             'jerk': self.jerk / config['max_joint_jerk']}
-        self.final_error = float(np.hypot(*(tool[-1] - reference.end)))
+        self.final_error = float(_with_z(np.hypot(*(tool[-1:, :2] - reference.end).T),
+                                         tool[-1:])[0])
         self.bound = config['chord_tolerance'] + PATH_ALLOWANCE
 
     def describe(self) -> str:
@@ -459,7 +478,7 @@ def test_hold_resume_and_feed_override_stay_on_the_path(pkm_node_set):
     reference = Reference(polyline[0], polyline[1:], config['blend_tolerance'],
                           config['blend_max_angle'], node_set.machine.geometry.strut_length)
     audit = Audit(node_set.machine, reference, commands, config)
-    held_at = [float(reference.distance(tool_points(node_set.machine, h[None]))[0])
+    held_at = [float(reference.distance(tool_points(node_set.machine, h[None])[:, :2])[0])
                for h in (held, held_blend)]
     print(f'\nheld {held_at[0] * 1e6:.3f} um and {held_at[1] * 1e6:.3f} um from the path'
           f'\n{audit.describe()}')
@@ -502,7 +521,9 @@ def test_setpoints_beyond_the_limits_are_refused_and_a_replacement_is_joined(pkm
     from pkm_control.runtime.codes import FollowerCode
     node_set = pkm_node_set
     config = settings(node_set)
-    names = ('rho1', 'rho2')
+    names = tuple(node_set.joint_names)
+    # The sliders move, a Z slide (when there is one) stays.
+    sliders = np.array([1.0, 1.0] + [0.0] * (len(names) - 2))
     publisher = node_set.client.publisher(JointTrajectory, 'joint_setpoints', SETPOINT_QOS)
     recording = node_set.record()
     time.sleep(0.3)
@@ -513,7 +534,7 @@ def test_setpoints_beyond_the_limits_are_refused_and_a_replacement_is_joined(pkm
     status = node_set.trajectory_status
     refused_before = status.last().get('setpoints_refused', 0)
     mark = recording.joint_commands.mark()
-    publisher.publish(_quintic_setpoint(names, rho0, rho0 + 0.1, 0.1))
+    publisher.publish(_quintic_setpoint(names, rho0, rho0 + 0.1 * sliders, 0.1))
     node_set.wait(lambda: (status.last().get('setpoints_refused', 0) or 0) > refused_before,
                   5.0, 'the setpoint beyond the limits to be refused')
     time.sleep(0.5)
@@ -530,11 +551,11 @@ def test_setpoints_beyond_the_limits_are_refused_and_a_replacement_is_joined(pkm
     # where the command is to -30 mm of the start, in 1 s.
     mark = recording.joint_commands.mark()
     since = status.mark()
-    publisher.publish(_quintic_setpoint(names, rho0, rho0 + 0.04, 1.0))
+    publisher.publish(_quintic_setpoint(names, rho0, rho0 + 0.04 * sliders, 1.0))
     node_set.wait(lambda: 'moving' in status.states(since), 5.0, 'setpoint A to move')
     time.sleep(0.4)
     here = recording.joint_commands.latest()
-    target_b = rho0 - 0.03
+    target_b = rho0 - 0.03 * sliders
     publisher.publish(_quintic_setpoint(names, here, target_b, 1.0))
     state, reason = node_set.wait_motion_end(since, 20.0)
     time.sleep(0.2)
@@ -544,7 +565,8 @@ def test_setpoints_beyond_the_limits_are_refused_and_a_replacement_is_joined(pkm
     limits = [config['max_joint_velocity'], config['max_joint_acceleration'],
               config['max_joint_jerk']]
     final = commands.positions[-1]
-    text = (f'replacement: ended {state} {reason!r}; final {final} (A ends {rho0 + 0.04}, '
+    text = (f'replacement: ended {state} {reason!r}; final {final} '
+            f'(A ends {rho0 + 0.04 * sliders}, '
             f'B ends {target_b}); peaks v {peaks[0]}, a {peaks[1]}, j {peaks[2]}; '
             f'last_refusal {status.last().get("last_refusal")!r}')
     print(text)
@@ -552,7 +574,7 @@ def test_setpoints_beyond_the_limits_are_refused_and_a_replacement_is_joined(pkm
         assert np.all(peak <= LIMIT_ALLOWANCE * limit), text
     # Joined (ends on B) or refused with a code (A runs to its end): either
     # way the stream ends at rest on one of the two.
-    ends = [np.abs(final - target).max() for target in (target_b, rho0 + 0.04)]
+    ends = [np.abs(final - target).max() for target in (target_b, rho0 + 0.04 * sliders)]
     assert min(ends) <= 1e-9, text
     if ends[1] <= 1e-9:
         assert status.last().get('setpoints_refused', 0) > refused_first, text

@@ -304,8 +304,10 @@ def test_view_node_draws_the_measured_mechanism_and_the_paths(pkm_nodes):
     assert {m.header.frame_id for m in everything} == {'pkm_base'}
     # DELETEALL only in the node's first message (which may go before this client matched).
     assert all(m.action != Marker.DELETEALL for m in everything[1:])
-    assert {m.ns for m in everything if m.action != Marker.DELETEALL} == {
-        'mechanism', 'work_area', 'workpiece_frame', 'paths'}
+    expected = {'mechanism', 'work_area', 'workpiece_frame', 'paths'}
+    if len(nodes.joint_names) == 3:
+        expected.add('z_slide')  # the Z slide of the 3-axis preset
+    assert {m.ns for m in everything if m.action != Marker.DELETEALL} == expected
     checked = 0
     for array in list(arrays):
         for struts in _markers(array, MarkerId.STRUTS):

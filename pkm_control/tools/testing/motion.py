@@ -295,7 +295,9 @@ class MotionCommands:
         toolpath = as_toolpath(path)
         start = self.tool_position()
         points = np.asarray(toolpath.points, dtype=float)
-        polyline = points if math.hypot(*(start - points[0])) <= SAME_POINT \
+        if len(start) > points.shape[1]:  # 2-D points on a machine with Z: z = 0, as sent
+            points = np.column_stack([points, np.zeros(len(points))])
+        polyline = points if np.linalg.norm(start - points[0]) <= SAME_POINT \
             else np.vstack([start, points])
         marks = recording.marks() if recording is not None else None
         since = self.trajectory_status.mark()
