@@ -339,6 +339,9 @@ def contour_error_max_of_status(recording, since: int) -> float:
 def reference_of(node_set, run, config) -> Reference:
     """The reference of a Run: its start, its program's poses, ik_node's blend settings."""
     polyline = np.asarray(run.polyline)
+    if polyline.shape[1] > 2:  # planar programs: z is PROGRAM_Z throughout, the start's too
+        assert np.abs(polyline[:, 2] - PROGRAM_Z).max() <= 1e-9, polyline[:, 2]
+        polyline = polyline[:, :2]
     return Reference(polyline[0], polyline[1:], config['blend_tolerance'],
                      config['blend_max_angle'], node_set.machine.geometry.strut_length)
 
@@ -461,8 +464,8 @@ def test_hold_resume_and_feed_override_stay_on_the_path(pkm_node_set):
     # r = 80 mm) is blended; away from its start point (260, 315) mm.
     centre, radius = np.array([0.18, 0.315]), 0.08
     _watch_until(node_set, recording,
-                 lambda p: abs(math.hypot(*(p - centre)) - radius) < 2e-5
-                 and math.hypot(*(p - [0.26, 0.315])) > 0.05, 60.0,
+                 lambda p: abs(math.hypot(*(p[:2] - centre)) - radius) < 2e-5
+                 and math.hypot(*(p[:2] - [0.26, 0.315])) > 0.05, 60.0,
                  'the tool on the boss circle')
     held_blend = _hold_and_resume(node_set, recording)
     # Feed override stepped on the pocket.

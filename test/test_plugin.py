@@ -395,7 +395,7 @@ def test_two_node_sets_in_two_namespaces_do_not_hear_each_other(pkm_nodes):
     run = cell1.run_path([(0.45, 0.5), (0.55, 0.5)], feed=0.1, recording=recording1)
     assert run.done, run
     end = cell1.tool_position()
-    assert np.hypot(*(end - (0.55, 0.5))) < 1e-6, end
+    assert np.hypot(*(end[:2] - (0.55, 0.5))) < 1e-6, end  # (z stays at 0)
     # cell2 saw no verdict, no command, and did not move.
     time.sleep(0.3)
     assert len(cell2.guard_status) == verdicts2, cell2.guard_status.values()

@@ -315,7 +315,7 @@ def test_view_node_draws_the_measured_mechanism_and_the_paths(pkm_nodes):
             key = round(((stamp.sec - STAMP_ORIGIN_SEC) + 1e-9 * stamp.nanosec) * 1e9)
             if key not in by_stamp:
                 continue  # a sample from before the recording matched
-            rho = np.asarray(by_stamp[key])[None, :]
+            rho = np.asarray(by_stamp[key])[None, :2]  # the sliders (z: the Z slide's)
             c, d = sliders_closed_form(geometry, rho)
             p = tool_closed_form(geometry, rho)[0]
             ends = np.array([[q.x, q.y, q.z] for q in struts.points])
@@ -330,7 +330,7 @@ def test_view_node_draws_the_measured_mechanism_and_the_paths(pkm_nodes):
     final = recording.joint_states.latest()
     last_struts = [m for a in list(arrays) for m in _markers(a, MarkerId.STRUTS)][-1]
     tip = np.array([last_struts.points[1].x, last_struts.points[1].y])
-    np.testing.assert_allclose(tip, tool_closed_form(geometry, final[None, :])[0], atol=1e-6)
+    np.testing.assert_allclose(tip, tool_closed_form(geometry, final[None, :2])[0], atol=1e-6)
     # The admitted path ends at the target; its colours are lambda's.
     admitted = [m for a in list(arrays) for m in _markers(a, MarkerId.ADMITTED_PATH)
                 if m.action == Marker.ADD][-1]
