@@ -151,3 +151,14 @@ def test_stop_span_bounds_every_stop_along_the_path(jerk_use):
     assert checked >= 10
     if jerk_use == 0.5:  # with jerk to spare, a bound, not a vacuous one
         assert tightest < 4.0, tightest
+
+
+def test_stop_span_of_a_scale_a_hair_below_zero_is_finite():
+    # The scale's 1-DOF Ruckig can end a stop at -1e-15; the bound took the
+    # square root of a negative peak and killed trajectory_node ('math
+    # domain error') on a loaded host, where late windows stop often.
+    from pkm_control.runtime.feed import stop_span
+    peaks = segment_peaks(make_setpoint(0.9))
+    for scale in (-1e-15, 0.0):
+        span = stop_span(LIMITS, peaks, 0.5, scale, 0.0, PERIOD)
+        assert math.isfinite(span) and span >= 0.0

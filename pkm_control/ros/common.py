@@ -12,6 +12,7 @@ import math
 import os
 import sys
 import time
+import traceback
 from typing import Optional
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
@@ -364,7 +365,8 @@ def run_node(node_class, node_name: str, args=None) -> int:
     loop to stop (within SPIN_TIMEOUT); the node is destroyed and the context
     shut down after it, and a second SIGINT interrupts at once.  A bad
     parameter or geometry (ValueError, ParameterException) ends the node with
-    a one-line error naming it and code 1.
+    a one-line error naming it and code 1; the same error raised while the
+    node runs is printed with its traceback first.
     """
     import signal
     import threading
@@ -386,16 +388,20 @@ def run_node(node_class, node_name: str, args=None) -> int:
         signal.signal(signal.SIGTERM, request_stop)
     node = None
     code = 0
+    spinning = False
     try:
         node = node_class()
         freeze_heap()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        spinning = True
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=SPIN_TIMEOUT)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as error:
+        if spinning:  # not a bad parameter: a fault of the node's own, with its traceback
+            traceback.print_exc(file=sys.stderr)
         print(f'{node_name}: error: {error}', file=sys.stderr)
         code = 1
     finally:

@@ -444,7 +444,9 @@ def stop_span(limits, peaks: SegmentPeaks, tau: float, scale: float, rate: float
     s1, s2 = scale_bounds(limits, rest, scale)
     if in_force is not None:
         s1, s2 = min(s1, in_force[0]), min(s2, in_force[1])
-    peak = scale + max(rate, 0.0) ** 2 / (2.0 * s2)
+    # The 1-DOF Ruckig that drives the scale to 0 may end a hair below it
+    # (-1e-15): a negative peak would take the square root below apart.
+    peak = max(scale, 0.0) + max(rate, 0.0) ** 2 / (2.0 * s2)
     # The deceleration from (peak, 0): trapezoidal if s' reaches s1, else triangular.
     slowing = peak / s1 + s1 / s2 if peak * s2 >= s1 * s1 else 2.0 * math.sqrt(peak / s2)
     span = peak * (abs(rate) / s2 + slowing + 2.0 * period)
