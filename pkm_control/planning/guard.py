@@ -527,7 +527,7 @@ def _joined(verdicts, request, feed, timed, per_segment=False) -> Verdict:
     limited = [v for v in verdicts if v.feed_limited]
     what = 'per-segment feeds up to' if per_segment else 'feed'
     message = (f'accepted at {what} {feed:.6g} m/s' if not limited else
-               f'accepted: {limited[0].message.split(", ")[0].replace("accepted: ", "")}')
+               f'accepted: {limited[0].reason.split(", ")[0].replace("accepted: ", "")}')
     message += (f', {common["path_length"]:.6f} m in {samples.times[-1]:.3f} s, '
                 f'{len(samples.times)} setpoints, {moves} Z moves')
     return Verdict(CommonCode.OK, message, feed_rate=slowest.feed_rate,
