@@ -14,7 +14,7 @@ import enum
 
 __all__ = ['Topic', 'TrajectoryState', 'ENDING_STATES', 'BUSY_STATES', 'TrajectoryKey',
            'GuardKey', 'GuardVerdict', 'GuardRequest', 'ToolStateMetrics', 'DriveKey',
-           'DriveCommandState', 'DriveHomingState', 'Service', 'IkDiagnosticsKey']
+           'DriveCommandState', 'DriveHomingState', 'Service', 'IkDiagnosticsKey', 'ProgramKey']
 
 
 class Topic:
@@ -25,6 +25,8 @@ class Topic:
     JOG = 'jog'                        # geometry_msgs/TwistStamped: continuous tool jog
     JOG_INCREMENT = 'jog_increment'    # geometry_msgs/PointStamped: relative tool move
     JOG_JOINTS = 'jog_joints'          # sensor_msgs/JointState: slider velocities, the way out
+    TOOL_PROGRAM = 'tool_program'      # std_msgs/String: a part program's text (G-code)
+    PROGRAM_STATUS = 'program_status'  # diagnostic_msgs/DiagnosticStatus: the program's run
     JOINT_STATES = 'joint_states'
     JOINT_SETPOINTS = 'joint_setpoints'
     JOINT_COMMANDS = 'joint_commands'
@@ -46,6 +48,9 @@ class Service:
     TRAJECTORY_RESUME = 'trajectory_node/resume'  # std_srvs/Trigger: go on after a hold
     IK_SET_PARAMETERS = 'ik_node/set_parameters'  # rcl_interfaces/SetParameters
     SIM_AXES_HOME = 'sim_axes_node/home'         # std_srvs/Trigger: start homing the drives
+    # std_srvs/Trigger: go on after M0 / M1 / a tool change; after a stop or a
+    # fault (trajectory_node/reset first) re-plan from the line where it stopped.
+    RESUME_PROGRAM = 'ik_node/resume_program'
 
 
 class TrajectoryState(str, enum.Enum):
@@ -176,6 +181,7 @@ class GuardRequest:
     JOG = 'jog'
     JOG_INCREMENT = 'jog_increment'
     JOG_JOINTS = 'jog_joints'
+    TOOL_PROGRAM = 'tool_program'
     # ik_node's check of the whole work area at start-up and before a
     # geometry change (logged, never published).
     WORK_AREA = 'work_area'
@@ -269,6 +275,27 @@ class IkDiagnosticsKey:
     # The homing gate: why requests are refused NOT_HOMED, 'none' when homed,
     # 'no drive status' before (or without) any sim_axes_status.
     NOT_HOMED = 'not_homed'
+
+
+class ProgramKey:
+    """Keys of ik_node's ``program_status`` (one per change of state or line)."""
+
+    STATE = 'state'                # pkm_control.planning.program_run.ProgramState value
+    PROGRAM_ID = 'program_id'      # first 16 hex digits of the text's SHA-256 (match a send)
+    CODE = 'code'                  # OK, or the refusal's code
+    LINE = 'line'                  # file line being run (or refused, or where it stopped)
+    START_LINE = 'start_line'      # the line the run started from (1: the whole program)
+    STEP = 'step'                  # the current step (0-based) of ``steps``
+    STEPS = 'steps'
+    SPINDLE = 'spindle'            # signed S (rev/min), 0 stopped
+    COOLANT = 'coolant'            # bit mask: 1 mist (M7), 2 flood (M8)
+    TOOL = 'tool'                  # tool in the spindle
+    PAUSE_REASON = 'pause_reason'  # why paused or stopped, '' otherwise
+    DURATION = 'duration'          # planned s, motions and dwells
+    DWELL_TIME = 'dwell_time'      # planned s of the dwells
+    FEED_TIMES = 'feed_times'      # planned s per feed: 'rapid=1.2 F600=3.4' (F in units/min)
+    Z_MOVES = 'z_moves'            # number of pure Z moves
+    Z_TRAVEL = 'z_travel'          # m of Z travel in them
 
 
 class DriveHomingState(str, enum.Enum):

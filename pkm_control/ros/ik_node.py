@@ -111,30 +111,35 @@ config/orthoglide.yaml``.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import sys
 import time
 from typing import NamedTuple, Optional
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, TwistStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pkm_control.contract import (ENDING_STATES, GuardRequest, GuardVerdict, IkDiagnosticsKey,
-                                   Service, Topic, TrajectoryKey)
+                                   ProgramKey, Service, Topic, TrajectoryKey, TrajectoryState)
 from pkm_control.machine import describe_z
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
 from pkm_control.planning.jog import JogSettings, covered_renewal, plan_jog
 from pkm_control.planning.joint_jog import plan_joint_jog
+from pkm_control.planning.program_run import (ProgramPlan, ProgramRun, ProgramState,
+                                              StepKind, plan_program)
 from pkm_control.planning.windows import Windows, cut_windows
+from pkm_control.program import ProgramError, interpret
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
                                     declare_joint_names, declare_machine, declare_z_range,
                                     run_node)
@@ -146,8 +151,8 @@ from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_messa
 from pkm_control.ros.ik_motion import MotionWatch, PlanWorker, WindowFeed
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.drives.homing import not_homed_reason
-from pkm_control.ros.ik_params import (GATED_PARAMETERS, JOG_PARAMETERS, candidate,
-                                       declare_guard, declare_node_parameters)
+from pkm_control.ros.ik_params import (GATED_PARAMETERS, JOG_PARAMETERS, PROGRAM_PARAMETERS,
+                                       candidate, declare_guard, declare_node_parameters)
 
 NODE_NAME = 'ik_node'
 DIAGNOSTICS_PERIOD = 1.0  # s
@@ -170,6 +175,12 @@ LARGE_REQUEST = 1_000_000  # bytes: a plan of more is announced in the log when 
 INLINE_REQUEST = 4096
 # Requests that replace a running jog instead of being BUSY.
 JOG_REQUESTS = (GuardRequest.JOG, GuardRequest.JOG_INCREMENT, GuardRequest.JOG_JOINTS)
+# s between program ticks: a dwell ends within this, the status follows the line.
+PROGRAM_TICK = 0.05
+# s between two program_status messages when nothing changed.
+PROGRAM_STATUS_PERIOD = 1.0
+# The name a program's messages give its text (the sender knows its file).
+PROGRAM_SOURCE = 'tool_program'
 
 
 def _now():
@@ -197,6 +208,38 @@ class PlanContext(NamedTuple):
     window_duration: float     # s
     window_max_knots: int
     jog: Optional[JogSettings] = None
+
+
+class ProgramResult(NamedTuple):
+    """A finished program plan, handed back to the executor thread."""
+
+    sequence: int
+    verdict: Verdict
+    plan: Optional[ProgramPlan]
+    line: int                   # the refused line (0 if none or accepted)
+    plan_time: float            # s
+
+
+def plan_program_request(text: str, context: PlanContext, settings: dict,
+                         start_line: int) -> tuple:
+    """Interpret and certify a program from the measured start: (verdict, plan or None, line)."""
+    kind = GuardRequest.TOOL_PROGRAM
+    offsets = {k: tuple(settings[f'work_offset_g{k}']) for k in range(54, 60)}
+    lengths = {h + 1: float(v) for h, v in enumerate(settings['tool_lengths'])}
+    try:
+        program = interpret(text, PROGRAM_SOURCE, work_offsets=offsets, tool_lengths=lengths,
+                            start_line=start_line, block_delete=settings['block_delete'])
+    except ProgramError as error:
+        return Verdict(error.code, str(error), request=kind), None, error.line or 0
+    start, rejection = _measured_start(kind, context)
+    if rejection is not None:
+        return rejection, None, 0
+    plan, verdict = plan_program(context.guard, program, start, settings['rapid_rate'],
+                                 settings['optional_stop'])
+    line = 0
+    if plan is None and 0 <= verdict.segment < len(program):
+        line = int(program.line[verdict.segment])
+    return verdict, plan, line
 
 
 class PlanResult(NamedTuple):
@@ -361,6 +404,7 @@ class IkNode(Node):
         self.start_tolerance = values['start_tolerance']
         self.window_values = {name: values[name] for name in WINDOW_PARAMETERS}
         self.jog = JogSettings(*(values[name] for name in JOG_PARAMETERS))
+        self.program_values = {name: values[name] for name in PROGRAM_PARAMETERS}
 
         self.sequence = 0
         self.counts = {GuardVerdict.ACCEPTED: 0, GuardVerdict.REJECTED: 0}
@@ -374,6 +418,12 @@ class IkNode(Node):
         self.jogging = False       # the admitted motion is a jog (a jog replaces it)
         self.jog_key = None        # (frame_id, vx, vy) of the jog being answered
         self.running_jog = None    # (its key, planned end monotonic s) of the running jog move
+        self.program = None        # ProgramRun of the program being run
+        self.program_text = ''     # its text (a resume re-plans from it)
+        self.program_id = ''
+        self.program_start_line = 1
+        self.program_rejection = None  # (code, reason, line) of the last refused program
+        self.program_sent = (None, -math.inf)  # (the status values sent, when)
         self._closing = False
         self._plan_done = self.create_guard_condition(self._on_plan_done)
         self.worker = PlanWorker(self._wake)
@@ -388,6 +438,11 @@ class IkNode(Node):
                                                        Topic.TOOL_STATE_METRICS, STREAM_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, Topic.DIAGNOSTICS,
                                                            10)
+        self.program_publisher = self.create_publisher(DiagnosticStatus, Topic.PROGRAM_STATUS,
+                                                       STATUS_QOS)
+        self.create_subscription(String, Topic.TOOL_PROGRAM, self._on_program, REQUEST_QOS)
+        self.create_service(Trigger, '~/resume_program', self._on_resume_program)
+        self.create_timer(PROGRAM_TICK, self._program_tick)
         self.create_subscription(
             PointStamped, Topic.TOOL_TARGET,
             lambda msg: self._request(GuardRequest.TOOL_TARGET, target_request, msg),
@@ -490,6 +545,14 @@ class IkNode(Node):
     def _on_trajectory_status(self, msg):
         values = {kv.key: kv.value for kv in msg.values}
         state = values.get(TrajectoryKey.STATE, '')
+        run = self.program
+        if run is not None and run.state == ProgramState.RUNNING:
+            run.on_path_time(_float(values.get(TrajectoryKey.PATH_TIME)))
+            if state in ENDING_STATES:
+                line = run.stopped()
+                self.get_logger().warning(f'program stopped at line {line} (trajectory_status '
+                                          f'{state}): {Service.RESUME_PROGRAM} re-plans from '
+                                          f'it')
         if self.motion.on_state(state) or state in ENDING_STATES:
             if self.feed is not None and self.feed.pending:
                 self.get_logger().info(f'trajectory_status {state}: {self.feed.pending} '
@@ -502,11 +565,20 @@ class IkNode(Node):
                 values.get(TrajectoryKey.PAUSE_CODE) == FollowerCode.WINDOW_LATE.value))
 
     def busy(self) -> bool:
-        """A request is being planned, or a motion published here runs (module docstring)."""
+        """A request is being planned, a motion published here runs, or a program."""
+        return (self._motion_busy() or (self.program is not None and self.program.active
+                                        and self.program.state != ProgramState.STOPPED))
+
+    def _motion_busy(self) -> bool:
         return (self.worker.running or (self.feed is not None and self.feed.pending > 0)
                 or self.motion.busy())
 
     def _busy_reason(self) -> str:
+        run = self.program
+        if not self._motion_busy() and run is not None and run.active:
+            return (f'a program is {run.state.value} at line {run.line}'
+                    + (f' ({run.step.reason}; {Service.RESUME_PROGRAM} goes on)'
+                       if run.state == ProgramState.PAUSED else ''))
         if self.worker.running:
             sequence, kind = self.planning
             return f'{kind} #{sequence} is being planned; wait for its guard_status'
@@ -574,7 +646,10 @@ class IkNode(Node):
         result = self.worker.result()
         if result is not None:
             self.planning = None
-            self._answer(result)
+            if isinstance(result, ProgramResult):
+                self._answer_program(result)
+            else:
+                self._answer(result)
 
     def _answer(self, result: PlanResult):
         verdict = result.verdict
@@ -613,6 +688,186 @@ class IkNode(Node):
         else:
             log.warning(f'{verdict.request} #{result.sequence} rejected {verdict.code.value}'
                         f'{planned}: {verdict.reason}')
+
+    # ------------------------------------------------------------ programs
+    def _on_program(self, msg):
+        """A part program arrived (std_msgs/String): certify it whole on the worker, then run."""
+        self.sequence += 1
+        text = msg.data
+        program_id = hashlib.sha256(text.encode('utf-8')).hexdigest()[:16]
+        kind = GuardRequest.TOOL_PROGRAM
+        refusal = None
+        if self.busy():
+            refusal = Verdict(GuardCode.BUSY, f'{kind} refused: {self._busy_reason()}; '
+                              f'nothing was published', request=kind)
+        elif self.not_homed:
+            refusal = Verdict(CommonCode.NOT_HOMED, f'{kind} refused: {self.not_homed}; call '
+                              f'{Service.SIM_AXES_HOME}', request=kind)
+        if refusal is not None:
+            self._answer(PlanResult(self.sequence, refusal, None, 0.0, 0))
+            # The refusal for the sender, then the running program's status again.
+            self._publish_program_status(rejected=(refusal.code.value, refusal.reason, 0),
+                                         program_id=program_id)
+            self._publish_program_status(force=True)
+            return
+        self.program, self.program_text, self.program_id = None, text, program_id
+        self.program_start_line = int(self.program_values['program_start_line'])
+        self._plan_program(self.program_start_line)
+
+    def _plan_program(self, start_line: int):
+        """Interpret and certify the program text from ``start_line`` on the worker."""
+        self._take_feedback()
+        feedback = None if self.feedback is None else (_now() - self.feedback[0],
+                                                       self.feedback[1])
+        context = PlanContext(self.guard, self.workpiece_frame, self.base_frame,
+                              self.joint_names, feedback, self.feedback_timeout,
+                              self.start_tolerance, self.window_values['window_duration'],
+                              self.window_values['window_max_knots'], self.jog)
+        sequence, text, settings = self.sequence, self.program_text, dict(self.program_values)
+
+        def job():
+            began = time.perf_counter()
+            verdict, plan, line = plan_program_request(text, context, settings, start_line)
+            return ProgramResult(sequence, verdict, plan, line, time.perf_counter() - began)
+        self.planning = (sequence, GuardRequest.TOOL_PROGRAM)
+        self.program_rejection = None
+        self.worker.submit(job)
+        self._publish_diagnostics()
+
+    def _answer_program(self, result: ProgramResult):
+        verdict = result.verdict
+        if verdict.accepted and not self._follower_matched():
+            verdict = Verdict(GuardCode.NO_FOLLOWER, f'{verdict.request} admitted, but no node '
+                              f'subscribes to {Topic.JOINT_SETPOINTS}: nothing was published',
+                              request=verdict.request)
+        self.counts[GuardVerdict.ACCEPTED if verdict.accepted else GuardVerdict.REJECTED] += 1
+        self.last_code = verdict.code.value
+        self.guard_publisher.publish(guard_status_message(
+            NODE_NAME, verdict, result.sequence, result.plan_time, 0))
+        log = self.get_logger()
+        if not verdict.accepted:
+            log.warning(f'tool_program #{result.sequence} rejected {verdict.code.value} '
+                        f'(planned in {result.plan_time:.3f} s): {verdict.reason}')
+            self.program = None
+            self.program_rejection = (verdict.code.value, verdict.reason, result.line)
+            self._publish_program_status(force=True)
+            return
+        log.info(f'tool_program #{result.sequence} accepted (planned in '
+                 f'{result.plan_time:.3f} s): {verdict.reason}')
+        self.program = ProgramRun(result.plan)
+        self._program_advance()
+
+    def _program_advance(self):
+        """Start the program's next step (a motion is published, a dwell or pause waits)."""
+        run = self.program
+        step = run.advance(_now())
+        if step is not None and step.kind == StepKind.MOTION:
+            windows = cut_windows(step.verdict.trajectory, self.window_values['window_duration'],
+                                  self.window_values['window_max_knots'])
+            self.feed = WindowFeed(windows, self.window_values['window_lead'])
+            self.jogging = False
+            self.running_jog = None
+            self._publish_windows(self.feed.first())
+            self.motion.started(step.verdict.duration)
+        elif step is not None and step.kind == StepKind.PAUSE:
+            self.get_logger().info(f'program paused: {step.reason}; {Service.RESUME_PROGRAM} '
+                                   f'goes on')
+        elif run.state == ProgramState.DONE:
+            self.get_logger().info(f'program done at line {run.line}')
+        self._publish_program_status(force=True)
+
+    def _program_tick(self):
+        """Dwells end, a motion's end starts the next step, the status follows the line."""
+        run = self.program
+        if run is None:
+            return
+        if run.dwell_over(_now()):
+            self._program_advance()
+        elif run.state == ProgramState.RUNNING and not self._motion_busy() \
+                and self.motion.state == TrajectoryState.IDLE:
+            self._program_advance()
+        self._publish_program_status()
+
+    def _on_resume_program(self, request, response):
+        """~/resume_program: go on after a pause; after a stop re-plan from its line."""
+        run = self.program
+        if run is not None and run.state == ProgramState.PAUSED:
+            response.success, response.message = True, f'resumed after {run.step.reason}'
+            self._program_advance()
+            return response
+        if run is not None and run.state == ProgramState.STOPPED:
+            if self.motion.state in ENDING_STATES or self._motion_busy():
+                response.success = False
+                response.message = (f'the program stopped at line {run.stopped_line}; the '
+                                    f'trajectory node is {self.motion.state or "unknown"}: '
+                                    f'call {Service.TRAJECTORY_RESET} first')
+                return response
+            line = run.stopped_line
+            self.sequence += 1
+            self.program_start_line = line
+            self.program = None
+            self._plan_program(line)
+            response.success = True
+            response.message = (f're-planning from line {line}; the verdict comes on '
+                                f'{Topic.GUARD_STATUS} and {Topic.PROGRAM_STATUS}')
+            return response
+        response.success = False
+        response.message = ('no program is paused or stopped (program_status '
+                            f'{run.state.value if run is not None else "idle"})')
+        return response
+
+    def _publish_program_status(self, force=False, rejected=None, program_id=None):
+        run = self.program
+        rejection = rejected or self.program_rejection
+        if run is not None:
+            plan = run.plan
+            state = run.run_state
+            step = run.step
+            reason = ''
+            if run.state == ProgramState.PAUSED and step is not None:
+                reason = step.reason
+            elif run.state == ProgramState.STOPPED:
+                reason = (f'stopped at line {run.stopped_line}; {Service.TRAJECTORY_RESET}, then '
+                          f'{Service.RESUME_PROGRAM} re-plans from it')
+            values = {
+                ProgramKey.STATE: run.state.value, ProgramKey.CODE: 'OK',
+                ProgramKey.LINE: str(run.line),
+                ProgramKey.STEP: str(min(run.index, len(plan.steps))),
+                ProgramKey.STEPS: str(len(plan.steps)),
+                ProgramKey.SPINDLE: format_value(float(state.spindle)),
+                ProgramKey.COOLANT: str(state.coolant), ProgramKey.TOOL: str(state.tool),
+                ProgramKey.PAUSE_REASON: reason,
+                ProgramKey.DURATION: format_value(float(plan.verdict.duration)),
+                ProgramKey.DWELL_TIME: format_value(float(plan.dwell_time)),
+                ProgramKey.FEED_TIMES: ' '.join(f'{k}={v:.3f}'
+                                                for k, v in plan.feed_times.items()),
+                ProgramKey.Z_MOVES: str(len(plan.z_moves)),
+                ProgramKey.Z_TRAVEL: format_value(float(sum(abs(b - a)
+                                                            for _, a, b in plan.z_moves))),
+            }
+            message = plan.verdict.reason
+        elif rejection is not None:
+            code, message, line = rejection
+            values = {ProgramKey.STATE: ProgramState.REJECTED.value, ProgramKey.CODE: code,
+                      ProgramKey.LINE: str(line)}
+        else:
+            values = {ProgramKey.STATE: ProgramState.IDLE.value}
+            message = ''
+        values[ProgramKey.PROGRAM_ID] = program_id or self.program_id
+        values[ProgramKey.START_LINE] = str(self.program_start_line)
+        sent, when = self.program_sent
+        if not force and rejected is None and values == sent \
+                and _now() - when < PROGRAM_STATUS_PERIOD:
+            return
+        self.program_sent = (values, _now()) if rejected is None else self.program_sent
+        status = DiagnosticStatus()
+        status.name = f'{NODE_NAME} program'
+        status.level = (DiagnosticStatus.ERROR if values[ProgramKey.STATE] in
+                        (ProgramState.REJECTED.value, ProgramState.STOPPED.value)
+                        else DiagnosticStatus.OK)
+        status.message = message
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        self.program_publisher.publish(status)
 
     def _follower_matched(self) -> bool:
         """A follower subscribes to joint_setpoints (waiting up to FOLLOWER_MATCH_WAIT s).
@@ -679,6 +934,7 @@ class IkNode(Node):
         self.start_tolerance = values['start_tolerance']
         self.window_values = {name: values[name] for name in WINDOW_PARAMETERS}
         self.jog = JogSettings(*(values[name] for name in JOG_PARAMETERS))
+        self.program_values = {name: values[name] for name in PROGRAM_PARAMETERS}
         changed_machine = machine != self.machine
         if changed_machine or config != self.guard.config:
             self.machine = machine

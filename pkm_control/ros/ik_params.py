@@ -23,7 +23,8 @@ from pkm_control.planning import GUARD_PARAMETERS, Guard, GuardConfig
 from pkm_control.planning.windows import MIN_WINDOW_KNOTS
 from pkm_control.ros.common import GEOMETRY_PARAMETERS, declare_specs
 
-__all__ = ['IK_NODE_PARAMETERS', 'JOG_PARAMETERS', 'MODE_PARAMETERS', 'GATED_PARAMETERS',
+__all__ = ['IK_NODE_PARAMETERS', 'JOG_PARAMETERS', 'PROGRAM_PARAMETERS', 'MODE_PARAMETERS',
+           'GATED_PARAMETERS',
            'declare_guard', 'declare_node_parameters', 'Candidate', 'candidate']
 
 IK_NODE_PARAMETERS = (
@@ -58,7 +59,25 @@ IK_NODE_PARAMETERS = (
               '(jog_increment)', unit='m/s', low=1e-6, high=1.0),
     ParamSpec('jog_joint_speed_max', Kind.FLOAT, 0.01, 'cap of each slider\'s speed in a '
               'joint jog (jog_joints)', unit='m/s', low=1e-6, high=1.0),
+    # Part programs (tool_program): pkm_control.planning.program_run.
+    ParamSpec('rapid_rate', Kind.FLOAT, 0.2, 'tool speed of a program\'s G0 rapids (lowered '
+              'by the joint limits as every feed)', unit='m/s', low=0.0, high=10.0,
+              low_open=True),
+    *(ParamSpec(f'work_offset_g{k}', Kind.FLOAT_ARRAY, [0.0, 0.0, 0.0],
+                f'work offset G{k}: (x, y, z) of the program zero in the workpiece frame',
+                unit='m', length=3) for k in range(54, 60)),
+    ParamSpec('tool_lengths', Kind.FLOAT_ARRAY, [0.0], 'tool length of G43 H1, H2, ... '
+              '(entry k is H k+1; unset ones 0), added to the programmed z', unit='m',
+              ),
+    ParamSpec('optional_stop', Kind.BOOL, False, 'M1 pauses the program like M0 (else it is '
+              'skipped)'),
+    ParamSpec('block_delete', Kind.BOOL, False, 'lines that start with / are skipped'),
+    ParamSpec('program_start_line', Kind.INT, 1, 'run the next tool_program from this file '
+              'line (1 = the whole program), the modal state of the lines before restored',
+              low=1, high=2_000_000_000),
 )
+PROGRAM_PARAMETERS = ('rapid_rate', *(f'work_offset_g{k}' for k in range(54, 60)),
+                      'tool_lengths', 'optional_stop', 'block_delete', 'program_start_line')
 JOG_PARAMETERS = ('jog_speed_max', 'jog_timeout', 'jog_increment_feed', 'jog_joint_speed_max')
 MODE_PARAMETERS = ('working_mode', 'assembly_mode')
 # Parameters whose change is refused while a motion runs.

@@ -103,6 +103,7 @@ TABLES = {
     'keys:guard_status': lambda: _key_list(contract.GuardKey),
     'keys:sim_axes_status': lambda: _key_list(contract.DriveKey),
     'keys:ik_diagnostics': lambda: _key_list(contract.IkDiagnosticsKey),
+    'keys:program_status': lambda: _key_list(contract.ProgramKey),
 }
 
 
