@@ -36,6 +36,9 @@ class InPosition:
 
     def __init__(self):
         self.in_position = False
+        # Per joint, settled in its window (the same test, per joint; all True
+        # is in_position); () until the commands first rest with a measurement.
+        self.joints: Tuple[bool, ...] = ()
         self.settle_time = math.nan  # s from the end of the commands to in position
         self.ended_at: Optional[float] = None  # time of the first command at rest (s)
 
@@ -48,7 +51,8 @@ class InPosition:
         :param resting: True when the commands have ended: the command holds
             its final position (idle or holding after ~/stop); False while it
             moves, pauses, stops or is in fault (not in position, no timeout).
-        :param measured: ((m, m), (m/s, m/s)): the newest measured state, or None.
+        :param measured: (positions (m), velocities (m/s)) per joint: the newest
+            measured state, or None.
         :param measured_at: Its measurement time (s, follower clock; the
             receipt time for unstamped feedback).
         :param config: The FollowerConfig (``in_position_window``,
@@ -59,6 +63,7 @@ class InPosition:
         if not resting:
             changed = self.in_position
             self.in_position = False
+            self.joints = ()
             self.ended_at = None
             self.settle_time = math.nan
             return changed, None
@@ -70,6 +75,7 @@ class InPosition:
                                  final.time)
         if self.in_position or measured is None:
             return False, None
+        self.joints = _settled(final.position, measured, config)
         worst = _worst(final.position, measured, config)
         if worst is None:
             self.in_position = True
@@ -85,8 +91,16 @@ class InPosition:
                               f'(settle_timeout {config.settle_timeout:g} s)')
 
 
+def _settled(command, measured, config) -> Tuple[bool, ...]:
+    """Per joint: within its in_position_window of ``command``, slower than in_position_speed."""
+    positions, velocities = measured
+    return tuple(abs(p - c) <= w and abs(v) <= config.in_position_speed
+                 for p, c, v, w in zip(positions, command, velocities,
+                                       config.in_position_window))
+
+
 def _worst(command, measured, config) -> Optional[str]:
-    """What keeps the axes out of position (the slider furthest out, by its bound), or None."""
+    """What keeps the axes out of position (the joint furthest out, by its bound), or None."""
     positions, velocities = measured
     worst, excess = None, 1.0
     for j, name in enumerate(config.joint_names):
