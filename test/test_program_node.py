@@ -1,0 +1,169 @@
+"""A part program end to end on the simulated 3-axis machine (tool_program, program_status).
+
+One node set (orthoglide with the Z slide, ideal drives): a program with a
+refused word is refused with its line and word and nothing moves; then
+the corpus file ``linuxcnc_sample.ngc`` runs from a line (the modal state
+of the lines before restored: tool, spindle, coolant, arc-centre mode) to
+its end, resumed through ``ik_node/resume_program`` at the tool change and
+the M0.  Everything is audited from the recorded ``joint_commands`` with
+the closed-form direct kinematics written here: the arc after the start
+line at its F on the circle the restored G91.1 gives, the rapid at the rapid
+rate, the z rests at the programmed depths, the dwell as long as
+programmed, the M0 holding until resumed, the end at the M2's position.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pkm_control.tools.testing import wait_for
+
+rclpy = pytest.importorskip('rclpy')
+from std_msgs.msg import String  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from pkm_control.contract import ProgramKey, Service, Topic  # noqa: E402
+from pkm_control.tools.testing.recorders import StatusRecording  # noqa: E402
+
+SAMPLE = Path(__file__).resolve().parent.parent / 'examples' / 'programs' / 'linuxcnc_sample.ngc'
+RAPID = 0.15      # m/s, the rapid_rate set here
+TIMEOUT = 60.0    # s per wait, generous: the machine is shared
+HOLD = 1.0        # s the test waits at the M0 before resuming
+REST = 1e-7       # m: joint_commands this close count as one position (at rest)
+
+
+def _dk(machine, joints):
+    """Tool points (x, y, z) in {w} of joints (N, 3): circle intersection, {b} -> {w}, z = z."""
+    g, area = machine.geometry, machine.work_area
+    c = joints[:, :1] * [math.cos(g.alpha1), math.sin(g.alpha1)]
+    d = [g.base_length, 0.0] + joints[:, 1:2] * [math.cos(g.alpha2), math.sin(g.alpha2)]
+    cd = d - c
+    dist = np.linalg.norm(cd, axis=1)
+    height = np.sqrt(g.strut_length ** 2 - dist ** 2 / 4)
+    normal = np.column_stack([-cd[:, 1], cd[:, 0]]) / dist[:, None]
+    p_b = (c + d) / 2 + g.assembly_mode * height[:, None] * normal
+    ca, sa = math.cos(area.angle), math.sin(area.angle)
+    rot = np.array([[ca, -sa], [sa, ca]])
+    origin = np.array(area.center) - rot @ [area.width / 2, area.height / 2]
+    return np.column_stack([(p_b - origin) @ rot, joints[:, 2]])
+
+
+def _line_of(text, pattern):
+    return next(k + 1 for k, line in enumerate(text.splitlines()) if re.search(pattern, line))
+
+
+def _rests(stamps, points):
+    """[(start s, end s, point)] of the runs of equal commands (at rest)."""
+    still = np.linalg.norm(np.diff(points, axis=0), axis=1) <= REST
+    runs, k = [], 0
+    while k < len(still):
+        if still[k]:
+            j = k
+            while j < len(still) and still[j]:
+                j += 1
+            runs.append((stamps[k], stamps[j], points[k]))
+            k = j
+        k += 1
+    return runs
+
+
+def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
+    text = SAMPLE.read_text()
+    start_line = _line_of(text, r'^G1 Z-4 F150')
+    nodes = pkm_nodes('orthoglide', drives='ideal', parameters={'ik_node': {
+        'rapid_rate': RAPID, 'program_start_line': start_line, 'optional_stop': False}})
+    client = nodes.client
+    machine = nodes.machine
+    recording = nodes.record()
+    program = StatusRecording(client, Topic.PROGRAM_STATUS)
+    publish = client.publisher(String, Topic.TOOL_PROGRAM, 10)
+
+    def status_after(mark, predicate, what):
+        found = []
+
+        def seen():
+            found[:] = [v for v in program.values(mark) if predicate(v)]
+            return bool(found)
+        assert wait_for(seen, TIMEOUT), (what, program.values(mark)[-3:], nodes.output(20))
+        return found[0]
+
+    # A refused word: its line and the word, nothing published.
+    mark, setpoints = program.mark(), recording.joint_commands.mark()
+    publish.publish(String(data='G21 G90\nG0 X200 Y200\nG18 G2 X300 Y200 R50\nM30\n'))
+    refused = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'rejected', 'refusal')
+    assert refused[ProgramKey.LINE] == 3 and refused[ProgramKey.CODE] == 'PLANE'
+    verdicts = [v for v in recording.guard_status.values() if v.get('request') == 'tool_program']
+    assert verdicts and verdicts[-1]['verdict'] == 'rejected'
+    assert 'tool_program:3:' in program.messages(mark)[-1].message
+    assert '[G18]' in program.messages(mark)[-1].message
+    before = recording.joint_commands.samples(setpoints).positions
+    assert np.ptp(before, axis=0).max() <= REST
+
+    # The corpus file from a line: the restored tool change pauses first.
+    begin = recording.joint_commands.mark()
+    mark = program.mark()
+    publish.publish(String(data=text))
+    paused = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'paused', 'tool change')
+    assert paused[ProgramKey.TOOL] == int(re.search(r'\bT(\d+) M6', text).group(1))
+    assert 'tool change' in paused[ProgramKey.PAUSE_REASON]
+    assert client.call(Trigger, Service.RESUME_PROGRAM).success
+    running = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'running', 'running')
+    spindle = float(re.search(r'\bS(\d+) M3', text).group(1))
+    assert (running[ProgramKey.SPINDLE], running[ProgramKey.COOLANT]) == (spindle, 1)
+    m0 = _line_of(text, r'^M0')
+    held = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'paused'
+                        and v.get(ProgramKey.LINE) == m0, 'M0')
+    assert 'M0' in held[ProgramKey.PAUSE_REASON]
+    time.sleep(HOLD)
+    assert client.call(Trigger, Service.RESUME_PROGRAM).success
+    done = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'done', 'done')
+    assert done[ProgramKey.LINE] == _line_of(text, r'^M2')
+    lines_seen = {v.get(ProgramKey.LINE) for v in program.values(mark)}
+    arc_line = start_line + 1
+    assert arc_line in lines_seen
+    time.sleep(0.3)  # the last commands in
+
+    samples = recording.joint_commands.samples(begin)
+    stamps, p = samples.stamps, _dk(machine, samples.positions)
+    speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(stamps)
+    mid = 0.5 * (p[1:] + p[:-1])
+    # The arc after the start line (G3 ... I J with the restored G91.1):
+    # on the circle about its start + (I, J), at its F.
+    x0, y0, i, j = (float(v) * 1e-3 for v in re.search(
+        r'X([\d.]+) Y([\d.]+) I(-?[\d.]+) J(-?[\d.]+)', text.splitlines()[arc_line - 1]).groups())
+    depth = float(re.search(r'Z(-?[\d.]+)', text.splitlines()[start_line - 1]).group(1)) * 1e-3
+    feed = float(re.search(r'F(\d+)', text.splitlines()[arc_line - 1]).group(1)) / 60000
+    radius = math.hypot(i, j)
+    on_arc = (np.abs(np.hypot(mid[:, 0] - (x0 + i), mid[:, 1] - (y0 + j)) - radius) < 5e-5) \
+        & (np.abs(mid[:, 2] - depth) < 1e-6) & (speed > 1e-4)
+    assert on_arc.sum() > 100
+    assert speed[on_arc].max() <= feed * 1.01
+    assert np.median(speed[on_arc]) >= 0.97 * feed
+    # The rapid to X200 Y200 at the clearance height: at the rapid rate.
+    clear = float(re.search(r'G0 Z(-?[\d.]+)', text.splitlines()[m0 - 2]).group(1)) * 1e-3
+    rapid = (np.abs(mid[:, 2] - clear) < 1e-6) & (speed > 1e-4)
+    assert rapid.sum() > 50
+    assert 0.97 * RAPID <= speed[rapid].max() <= RAPID * 1.01
+    rests = _rests(stamps, p)
+    # The dwell at the arc's end, at depth, as long as programmed.
+    dwell = float(re.search(r'G4 P([\d.]+)', text).group(1))
+    at_depth = [r for r in rests if abs(r[2][2] - depth) < 1e-6
+                and math.dist(r[2][:2], (x0, y0)) < 1e-5]
+    assert at_depth, rests
+    length = max(b - a for a, b, _ in at_depth)
+    assert dwell - 0.01 <= length <= dwell + 0.5
+    # The M0 at the clearance height held until resumed.
+    at_clear = [b - a for a, b, q in rests if abs(q[2] - clear) < 1e-6
+                and math.dist(q[:2], (x0, y0)) < 1e-5]
+    assert at_clear and max(at_clear) >= HOLD
+    # The end: where the block before M2 goes, nothing after.
+    end = re.search(r'G0 X([\d.]+) Y([\d.]+)', text.splitlines()[m0]).groups()
+    np.testing.assert_allclose(p[-1], [float(end[0]) * 1e-3, float(end[1]) * 1e-3, clear],
+                               atol=1e-6)
+    assert speed[-20:].max() <= 1e-9
