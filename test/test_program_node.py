@@ -14,8 +14,12 @@ programmed, the M0 holding until resumed, the end at the M2's position.
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import re
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -31,7 +35,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 from pkm_control.contract import ProgramKey, Service, Topic  # noqa: E402
 from pkm_control.tools.testing.recorders import StatusRecording  # noqa: E402
 
-SAMPLE = Path(__file__).resolve().parent.parent / 'examples' / 'programs' / 'linuxcnc_sample.ngc'
+REPO = Path(__file__).resolve().parent.parent
+SAMPLE = REPO / 'examples' / 'programs' / 'linuxcnc_sample.ngc'
 RAPID = 0.15      # m/s, the rapid_rate set here
 TIMEOUT = 60.0    # s per wait, generous: the machine is shared
 HOLD = 1.0        # s the test waits at the M0 before resuming
@@ -74,15 +79,15 @@ def _rests(stamps, points):
 
 
 def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
-    text = SAMPLE.read_text()
-    start_line = _line_of(text, r'^G1 Z-4 F150')
     nodes = pkm_nodes('orthoglide', drives='ideal', parameters={'ik_node': {
-        'rapid_rate': RAPID, 'program_start_line': start_line, 'optional_stop': False}})
+        'rapid_rate': RAPID}})
     client = nodes.client
     machine = nodes.machine
     recording = nodes.record()
     program = StatusRecording(client, Topic.PROGRAM_STATUS)
     publish = client.publisher(String, Topic.TOOL_PROGRAM, 10)
+    text = SAMPLE.read_text()
+    start_line = _line_of(text, r'^G1 Z-4 F150')
 
     def status_after(mark, predicate, what):
         found = []
@@ -105,28 +110,52 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
     before = recording.joint_commands.samples(setpoints).positions
     assert np.ptp(before, axis=0).max() <= REST
 
-    # The corpus file from a line: the restored tool change pauses first.
+    # The corpus file from a line through pkm-send (tool_program, program_start_line
+    # set by --start-line): the restored tool change pauses first.
     begin = recording.joint_commands.mark()
     mark = program.mark()
-    publish.publish(String(data=text))
-    paused = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'paused', 'tool change')
-    assert paused[ProgramKey.TOOL] == int(re.search(r'\bT(\d+) M6', text).group(1))
-    assert 'tool change' in paused[ProgramKey.PAUSE_REASON]
-    assert client.call(Trigger, Service.RESUME_PROGRAM).success
-    running = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'running', 'running')
-    spindle = float(re.search(r'\bS(\d+) M3', text).group(1))
-    assert (running[ProgramKey.SPINDLE], running[ProgramKey.COOLANT]) == (spindle, 1)
-    m0 = _line_of(text, r'^M0')
-    held = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'paused'
-                        and v.get(ProgramKey.LINE) == m0, 'M0')
-    assert 'M0' in held[ProgramKey.PAUSE_REASON]
-    time.sleep(HOLD)
-    assert client.call(Trigger, Service.RESUME_PROGRAM).success
+    sender = subprocess.Popen(
+        [sys.executable, '-m', 'pkm_control.tools.send', str(SAMPLE), '--start-line',
+         str(start_line), '--no-optional-stop', '--json', '--quiet'], stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, cwd=REPO, env=dict(
+            os.environ, PYTHONUNBUFFERED='1',
+            PYTHONPATH=str(REPO) + os.pathsep + os.environ.get('PYTHONPATH', '')))
+    try:
+        paused = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'paused',
+                              'tool change')
+        assert paused[ProgramKey.TOOL] == int(re.search(r'\bT(\d+) M6', text).group(1))
+        assert 'tool change' in paused[ProgramKey.PAUSE_REASON]
+        assert paused[ProgramKey.START_LINE] == start_line
+        assert client.call(Trigger, Service.RESUME_PROGRAM).success
+        running = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'running', 'running')
+        spindle = float(re.search(r'\bS(\d+) M3', text).group(1))
+        assert (running[ProgramKey.SPINDLE], running[ProgramKey.COOLANT]) == (spindle, 1)
+        m0 = _line_of(text, r'^M0')
+        held = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'paused'
+                            and v.get(ProgramKey.LINE) == m0, 'M0')
+        assert 'M0' in held[ProgramKey.PAUSE_REASON]
+        time.sleep(HOLD)
+        assert client.call(Trigger, Service.RESUME_PROGRAM).success
+        out, err = sender.communicate(timeout=TIMEOUT)
+    finally:
+        if sender.poll() is None:
+            sender.kill()
+            sender.communicate()
+    assert sender.returncode == 0, err
+    result = json.loads(out)
     done = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'done', 'done')
     assert done[ProgramKey.LINE] == _line_of(text, r'^M2')
     lines_seen = {v.get(ProgramKey.LINE) for v in program.values(mark)}
     arc_line = start_line + 1
     assert arc_line in lines_seen
+    # The sender's summary: the feeds after the start line, the Z moves, both pauses.
+    summary = result['summary']
+    assert set(summary['feed_times']) == {'rapid', 'F150', 'F800'}
+    assert summary['pauses'] == 2 and summary['pause_time'] >= HOLD
+    z_words = [k for k in range(start_line, len(text.splitlines()) + 1)
+               if re.fullmatch(r'G[01] Z-?[\d.]+( F\d+)?', text.splitlines()[k - 1].split('(')[0]
+                               .strip())]
+    assert summary['z_moves'] == len(z_words)
     time.sleep(0.3)  # the last commands in
 
     samples = recording.joint_commands.samples(begin)

@@ -19,8 +19,8 @@ from pkm_control.tools.send.codes import Failure, FileFailure, SendCode
 from pkm_control.tools.send.progress import Output
 from pkm_control.tools.send.report import RunReport, format_summary
 from pkm_control.tools.send.session import DEFAULT_MOTION_TIMEOUT, run_ros
-from pkm_control.tools.toolpath import (DEFAULT_CHORD_TOLERANCE, ToolPathError, path_feed,
-                                        read_toolpath)
+from pkm_control.tools.toolpath import (DEFAULT_CHORD_TOLERANCE, GCODE_EXTENSIONS,
+                                        ToolPathCode, ToolPathError, path_feed, read_toolpath)
 
 __all__ = ['SEND_EXIT_CODES', 'build_parser', 'main']
 
@@ -67,6 +67,19 @@ def build_parser() -> argparse.ArgumentParser:
                         help='no progress bar and no information lines on stderr')
     parser.add_argument('--json', action='store_true',
                         help='print the result and summary as one JSON object on stdout')
+    parser.add_argument('--as-path', action='store_true',
+                        help='send a G-code file as a 2D tool path (tool_path, one feed, the '
+                        'subset of README "Sending tool paths") instead of as a part program '
+                        'on tool_program')
+    parser.add_argument('--start-line', type=int, default=1, metavar='N',
+                        help='part program: run from file line N, the modal state of the '
+                        'lines before restored (sets ik_node program_start_line; default 1)')
+    parser.add_argument('--optional-stop', action=argparse.BooleanOptionalAction,
+                        default=None, help='part program: M1 pauses (sets ik_node '
+                        'optional_stop; default: as the node has it)')
+    parser.add_argument('--auto-resume', type=float, metavar='S',
+                        help='part program: resume a pause (M0, M1, tool change) by itself '
+                        'after S seconds instead of waiting for pkm-ctl resume')
     parser.add_argument('--plot', metavar='PNG', help='write commanded vs executed path and '
                         'contour error to this PNG (needs matplotlib)')
     parser.add_argument('--record', metavar='MCAP', help='record the run to an MCAP file '
@@ -84,6 +97,11 @@ def _check_args(parser: argparse.ArgumentParser, args) -> None:
         value = getattr(args, name)
         if value is not None and not (math.isfinite(value) and value > 0.0):
             parser.error(f'--{name.replace("_", "-")} must be > 0 s, got {value}')
+    if args.start_line < 1:
+        parser.error(f'--start-line must be >= 1, got {args.start_line}')
+    if args.auto_resume is not None and not (math.isfinite(args.auto_resume)
+                                             and args.auto_resume >= 0.0):
+        parser.error(f'--auto-resume must be >= 0 s, got {args.auto_resume}')
     for option, modules, why in EXTRAS:
         if getattr(args, option) and any(importlib.util.find_spec(m) is None
                                          for m in modules):
@@ -114,6 +132,8 @@ def main(args=None) -> int:
     _check_args(parser, options)
     out = Output(options.quiet, options.json)
     report = RunReport(options.file)
+    if _is_program(options):
+        return _send_program(options, out, report, ros_args)
     try:
         path = read_toolpath(options.file, options.format, options.chord_tolerance)
     except ToolPathError as exc:
@@ -131,11 +151,38 @@ def main(args=None) -> int:
     return _finish(out, report)
 
 
+def _is_program(options) -> bool:
+    """A G-code file goes to the controller's interpreter unless --as-path says otherwise."""
+    if options.as_path or options.format == 'csv':
+        return False
+    return options.format == 'gcode' or options.file.lower().endswith(GCODE_EXTENSIONS)
+
+
+def _send_program(options, out: Output, report: RunReport, ros_args) -> int:
+    """Send the file as a part program (tool_program) and follow it."""
+    from pkm_control.tools.send.program import run_program
+    try:
+        with open(options.file, encoding='utf-8') as handle:
+            text = handle.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        out.error(f'{options.file}: {exc}')
+        report.failure = FileFailure(ToolPathCode.FILE_ERROR.value, str(exc), ExitCode.USAGE)
+        return _finish(out, report)
+    try:
+        run_program(text, options.file, options, out, report, ros_args)
+    except KeyboardInterrupt:
+        report.failure = report.failure or Failure.of(SendCode.INTERRUPTED, 'interrupted')
+    return _finish(out, report)
+
+
 def _finish(out: Output, report: RunReport) -> int:
     """Print the result (JSON or the summary) and give the exit code."""
     out.finish_bar()
     if out.as_json:
         print(json.dumps(report.document(), sort_keys=True), flush=True)
     elif report.summary is not None:
-        print(format_summary(report.summary), flush=True)
+        from pkm_control.tools.send.program import ProgramSummary, format_program_summary
+        print(format_program_summary(report.summary) if isinstance(report.summary,
+                                                                    ProgramSummary)
+              else format_summary(report.summary), flush=True)
     return int(report.exit_code)

@@ -130,6 +130,7 @@ class Link:
         self.verdicts = []          # GuardMessage
         self.trajectory = []        # TrajectoryMessage
         self.tool_points = []       # ToolPoint
+        self.tool_z = []            # tool_state z (m), one per ToolPoint
         self.lambdas = []           # LambdaSample
         self.guard_subscription = self.node.create_subscription(
             DiagnosticStatus, Topic.GUARD_STATUS, self._on_guard, STATUS_QOS)
@@ -156,6 +157,7 @@ class Link:
 
     def _on_tool_state(self, msg):
         self.tool_points.append(ToolPoint(time.monotonic(), (msg.point.x, msg.point.y)))
+        self.tool_z.append(msg.point.z)
 
     def _on_metrics(self, msg):
         if len(msg.data) > ToolStateMetrics.LAMBDA2:
