@@ -247,6 +247,11 @@ def fake(ros):
 
 
 def pkm_send(*args, timeout=60.0):
+    # The fake IK node here answers tool_path: G-code files go as 2D tool
+    # paths (--as-path); the part-program mode (tool_program) is tested over
+    # the node set in test_program_node.py.
+    if any(str(a).endswith('.nc') for a in args):
+        args = (*args, '--as-path')
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
     proc = subprocess.run([sys.executable, '-m', 'pkm_control.tools.send', *args], env=env,
@@ -482,8 +487,8 @@ def test_ctrl_c_during_the_motion_calls_stop_and_exits_130(tmp_path, fake, inher
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
     launcher = [sys.executable] + (['-c', IGNORING_SIGINT] if inherited == 'ignored' else [])
-    proc = subprocess.Popen([*launcher, '-m', 'pkm_control.tools.send', program, '--namespace',
-                             node.get_namespace()], env=env, cwd=REPO, text=True,
+    proc = subprocess.Popen([*launcher, '-m', 'pkm_control.tools.send', program, '--as-path',
+                             '--namespace', node.get_namespace()], env=env, cwd=REPO, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         for line in proc.stderr:
@@ -507,8 +512,9 @@ def test_a_stop_by_someone_else_mid_path_exits_4(tmp_path, fake):
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     env['PYTHONPATH'] = REPO + os.pathsep + env.get('PYTHONPATH', '')
     proc = subprocess.Popen([sys.executable, '-m', 'pkm_control.tools.send', program,
-                             '--namespace', node.get_namespace(), '--json'], env=env, cwd=REPO,
-                            text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                             '--as-path', '--namespace', node.get_namespace(), '--json'],
+                            env=env, cwd=REPO, text=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 20.0
         while node.step < 50 and time.monotonic() < deadline:

@@ -14,6 +14,7 @@ import json
 import math
 import sys
 
+from pkm_control.program import ProgramError, interpret
 from pkm_control.tools.exits import ExitCode, epilog
 from pkm_control.tools.send.codes import Failure, FileFailure, SendCode
 from pkm_control.tools.send.progress import Output
@@ -167,6 +168,16 @@ def _send_program(options, out: Output, report: RunReport, ros_args) -> int:
     except (OSError, UnicodeDecodeError) as exc:
         out.error(f'{options.file}: {exc}')
         report.failure = FileFailure(ToolPathCode.FILE_ERROR.value, str(exc), ExitCode.USAGE)
+        return _finish(out, report)
+    # The words are checked here first, so that a file error exits 2 before
+    # ROS starts, as a tool path's does; the controller interprets the
+    # program again with its own tables (work offsets, tool lengths).
+    try:
+        interpret(text, options.file, start_line=options.start_line)
+    except ProgramError as exc:
+        out.error(str(exc))
+        report.failure = FileFailure(exc.code.value, exc.reason, ExitCode.USAGE, exc.line,
+                                     exc.word)
         return _finish(out, report)
     try:
         run_program(text, options.file, options, out, report, ros_args)
