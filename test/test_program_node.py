@@ -14,6 +14,7 @@ programmed, the M0 holding until resumed, the end at the M2's position.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -89,11 +90,16 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
     text = SAMPLE.read_text()
     start_line = _line_of(text, r'^G1 Z-4 F150')
 
-    def status_after(mark, predicate, what):
+    def status_after(mark, predicate, what, text_of=None):
+        # program_status repeats the last state every second: one of this
+        # text's (its SHA-256, computed here), when a text is given.
+        ident = (None if text_of is None else
+                 hashlib.sha256(text_of.encode('utf-8')).hexdigest()[:16])
         found = []
 
         def seen():
-            found[:] = [v for v in program.values(mark) if predicate(v)]
+            found[:] = [v for v in program.values(mark) if predicate(v)
+                        and (ident is None or str(v.get(ProgramKey.PROGRAM_ID)) == ident)]
             return bool(found)
         assert wait_for(seen, TIMEOUT), (what, program.values(mark)[-3:], nodes.output(20))
         return found[0]
@@ -110,6 +116,28 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
     before = recording.joint_commands.samples(setpoints).positions
     assert np.ptp(before, axis=0).max() <= REST
 
+    # Stopped mid-cut, reset, resumed: re-planned from the line where it stopped.
+    mark, begin_stop = program.mark(), recording.joint_commands.mark()
+    far = 0.56
+    publish.publish(String(data=f'G21 G90\nG0 X500 Y500 Z0\nG1 X{far * 1e3:g} F900\n'
+                                'G1 X500\nM30\n'))
+    status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'running'
+                 and v.get(ProgramKey.LINE) == 3, 'running line 3')
+    time.sleep(0.5)
+    assert nodes.stop_motion().success
+    stopped = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'stopped', 'stopped')
+    assert stopped[ProgramKey.LINE] == 3
+    assert wait_for(lambda: recording.trajectory_status.last().get('state') == 'holding',
+                    TIMEOUT)
+    assert nodes.reset().success
+    assert wait_for(lambda: recording.trajectory_status.last().get('state') == 'idle', TIMEOUT)
+    assert client.call(Trigger, Service.RESUME_PROGRAM).success
+    status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'done', 'done after the resume')
+    time.sleep(0.3)
+    resumed = _dk(machine, recording.joint_commands.samples(begin_stop).positions)
+    assert resumed[:, 0].max() == pytest.approx(far, abs=1e-6)  # the stopped line, run again
+    np.testing.assert_allclose(resumed[-1], [0.5, 0.5, 0.0], atol=1e-6)
+
     # The corpus file from a line through pkm-send (tool_program, program_start_line
     # set by --start-line): the restored tool change pauses first.
     begin = recording.joint_commands.mark()
@@ -122,17 +150,18 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
             PYTHONPATH=str(REPO) + os.pathsep + os.environ.get('PYTHONPATH', '')))
     try:
         paused = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'paused',
-                              'tool change')
+                              'tool change', text)
         assert paused[ProgramKey.TOOL] == int(re.search(r'\bT(\d+) M6', text).group(1))
         assert 'tool change' in paused[ProgramKey.PAUSE_REASON]
         assert paused[ProgramKey.START_LINE] == start_line
         assert client.call(Trigger, Service.RESUME_PROGRAM).success
-        running = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'running', 'running')
+        running = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'running',
+                               'running', text)
         spindle = float(re.search(r'\bS(\d+) M3', text).group(1))
         assert (running[ProgramKey.SPINDLE], running[ProgramKey.COOLANT]) == (spindle, 1)
         m0 = _line_of(text, r'^M0')
         held = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'paused'
-                            and v.get(ProgramKey.LINE) == m0, 'M0')
+                            and v.get(ProgramKey.LINE) == m0, 'M0', text)
         assert 'M0' in held[ProgramKey.PAUSE_REASON]
         time.sleep(HOLD)
         assert client.call(Trigger, Service.RESUME_PROGRAM).success
@@ -143,9 +172,10 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
             sender.communicate()
     assert sender.returncode == 0, err
     result = json.loads(out)
-    done = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'done', 'done')
+    done = status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'done', 'done', text)
     assert done[ProgramKey.LINE] == _line_of(text, r'^M2')
-    lines_seen = {v.get(ProgramKey.LINE) for v in program.values(mark)}
+    lines_seen = {v.get(ProgramKey.LINE) for v in program.values(mark)
+                  if v.get(ProgramKey.STATE) == 'running'}
     arc_line = start_line + 1
     assert arc_line in lines_seen
     # The sender's summary: the feeds after the start line, the Z moves, both pauses.

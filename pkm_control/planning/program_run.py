@@ -386,7 +386,9 @@ class ProgramRun:
     def on_path_time(self, path_time: float) -> int:
         """The follower's path time (s) of the running motion: the line run (kept)."""
         step = self.step
-        if self.state == ProgramState.RUNNING and step is not None:
+        # No path time (nothing plays: a status between two motions, or
+        # after a stop) keeps the line last run.
+        if self.state == ProgramState.RUNNING and step is not None and math.isfinite(path_time):
             self.line = step.line_at(self.plan.program, path_time)
         return self.line
 

@@ -603,6 +603,11 @@ class IkNode(Node):
             if covered is not None:
                 self._answer(PlanResult(self.sequence, covered, None, 0.0, 0, stamp))
                 return
+        if self.program is not None and self.program.state == ProgramState.STOPPED \
+                and not self._motion_busy():
+            # Another request: the stopped program is given up (no resume).
+            self.program = None
+            self._publish_program_status(force=True)
         if self.busy() and not replaces:
             self._answer(PlanResult(self.sequence, Verdict(
                 GuardCode.BUSY, f'{kind} refused: {self._busy_reason()}; nothing was '

@@ -6,7 +6,9 @@ parameter of a node, callable from any ROS client too):
 
     pkm-ctl status                 # trajectory, drives, last verdict, in position
     pkm-ctl home                   # sim_axes_node/home, then wait until homed
-    pkm-ctl hold | resume          # feed hold on the path, and go on
+    pkm-ctl hold | resume          # feed hold on the path, and go on (resume also goes on
+                                   # with a program paused at M0 / M1 / a tool change, or
+                                   # re-plans a stopped one from its line: resume_program)
     pkm-ctl override 50            # feed override in % (0 to 150), at run time
     pkm-ctl stop | reset           # stop along the path (then holding); leave holding / fault
 
@@ -29,8 +31,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
-from pkm_control.contract import (DriveHomingState, DriveKey, GuardKey, Service, Topic,
-                                  TrajectoryKey)
+from pkm_control.contract import (DriveHomingState, DriveKey, GuardKey, ProgramKey, Service,
+                                  Topic, TrajectoryKey)
 from pkm_control.ros.common import STATUS_QOS
 from pkm_control.tools.exits import ExitCode, epilog
 
@@ -58,11 +60,15 @@ OVERRIDE_PARAMETER = 'feed_override'          # trajectory_node, a fraction in [
 OVERRIDE_SERVICE = 'trajectory_node/set_parameters'
 OVERRIDE_MAX_PERCENT = 150.0
 STATUS_WAIT = 2.0  # s: a matched transient-local status arrives within this
+DISCOVERY_WAIT = 0.5  # s: a publisher not discovered by then is taken to be absent
 SERVICE_TIMEOUT = 10.0  # s
 HOME_TIMEOUT = 120.0    # s: the search at homing_velocity can take a while
 CTL_EXITS = (ExitCode.DONE, ExitCode.USAGE, ExitCode.REJECTED, ExitCode.FAULT,
              ExitCode.TIMEOUT, ExitCode.INTERRUPTED)
-STATUS_TOPICS = (Topic.TRAJECTORY_STATUS, Topic.SIM_AXES_STATUS, Topic.GUARD_STATUS)
+STATUS_TOPICS = (Topic.TRAJECTORY_STATUS, Topic.SIM_AXES_STATUS, Topic.GUARD_STATUS,
+                 Topic.PROGRAM_STATUS)
+# program_status states in which resume goes on with the program (ik_node/resume_program).
+PROGRAM_RESUMABLE = ('paused', 'stopped')
 
 
 class Operator:
@@ -113,7 +119,12 @@ class Operator:
             self.node.destroy_client(client)
 
     def trigger(self, command: str) -> ExitCode:
-        response = self.call(Trigger, TRIGGERS[command], Trigger.Request())
+        service = TRIGGERS[command]
+        if command == 'resume' and self._program_state() in PROGRAM_RESUMABLE:
+            # A program paused at M0 / M1 / a tool change, or stopped: the
+            # IK node goes on with it (a feed hold is the trajectory node's).
+            service = Service.RESUME_PROGRAM
+        response = self.call(Trigger, service, Trigger.Request())
         if response is None:
             return ExitCode.TIMEOUT
         print(f'{command}: {"done" if response.success else "refused"}: {response.message}')
@@ -177,6 +188,10 @@ class Operator:
             ('feed override', trajectory.get(TrajectoryKey.FEED_OVERRIDE, '?')),
             ('last fault', trajectory.get(TrajectoryKey.LAST_FAULT, '') or 'none'),
             ('drives', drives.get(DriveKey.HOMING_STATE, 'no status')),
+            ('program', ' '.join(v for v in (
+                self._values(Topic.PROGRAM_STATUS).get(ProgramKey.STATE, 'none'),
+                'line ' + self._values(Topic.PROGRAM_STATUS).get(ProgramKey.LINE, '?'),
+                self._values(Topic.PROGRAM_STATUS).get(ProgramKey.PAUSE_REASON, '')) if v)),
             ('last verdict', ' '.join(v for v in (verdict.get(GuardKey.VERDICT, 'none'),
                                                    verdict.get(GuardKey.CODE, '')) if v)),
         ]
@@ -185,6 +200,17 @@ class Operator:
         if self.statuses[Topic.GUARD_STATUS] is not None:
             print(f'{"":>14}  {self.statuses[Topic.GUARD_STATUS].message}')
         return ExitCode.DONE
+
+    def _program_state(self) -> str:
+        """program_status state ('' without one), once a published one has arrived."""
+        # Discovery of this new process takes a moment: a publisher not seen
+        # after DISCOVERY_WAIT is taken to be absent (a node set without programs).
+        began = time.monotonic()
+        self.spin_until(lambda: self.statuses[Topic.PROGRAM_STATUS] is not None
+                        or (time.monotonic() - began > DISCOVERY_WAIT
+                            and self.node.count_publishers(Topic.PROGRAM_STATUS) == 0),
+                        STATUS_WAIT)
+        return self._values(Topic.PROGRAM_STATUS).get(ProgramKey.STATE, '')
 
     def _values(self, topic: str) -> dict:
         msg = self.statuses[topic]
