@@ -125,9 +125,12 @@ BRINGUP_MACHINES = [machine if machine == 'orthoglide' or _ALL_MACHINES else
 
 @pytest.mark.parametrize('machine', BRINGUP_MACHINES)
 def test_demo_program_runs_to_completion_within_bounds(machine):
+    # As a 2D tool path (--as-path): the summary with the contour error is
+    # the path mode's; the part-program mode is test_program_node's.
     code = subprocess.run(
         [sys.executable, '-m', 'pkm_control.tools.bringup', '--architecture', machine,
-         '--run', DEMO, '--ready-timeout', str(READY_TIMEOUT), '--send-args', '--json --quiet'],
+         '--run', DEMO, '--ready-timeout', str(READY_TIMEOUT), '--send-args',
+         '--json --quiet --as-path'],
         capture_output=True, text=True, env=env(), cwd=REPO, timeout=600)
     assert code.returncode == 0, code.stderr[-4000:]
     result = json.loads(code.stdout)
