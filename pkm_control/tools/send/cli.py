@@ -134,6 +134,10 @@ def main(args=None) -> int:
     out = Output(options.quiet, options.json)
     report = RunReport(options.file)
     if _is_program(options):
+        for given, name in ((options.plot, '--plot'), (options.feed, '--feed')):
+            if given is not None:
+                parser.error(f'{name} is for tool paths (a part program has its own F '
+                             f'words and the rapid rate): add --as-path')
         return _send_program(options, out, report, ros_args)
     try:
         path = read_toolpath(options.file, options.format, options.chord_tolerance)
