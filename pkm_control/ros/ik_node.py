@@ -79,16 +79,25 @@ Python object per pose.
 Jogging (:mod:`pkm_control.planning.jog`): ``jog`` (geometry_msgs/TwistStamped,
 linear x, y, z in m/s in the workpiece or base frame; z only with the Z slide;
 angular must be 0, else UNSUPPORTED_JOG_AXIS) and ``jog_increment`` (geometry_msgs/PointStamped,
-a displacement dx, dy in m; z must be 0).  Each jog message is planned
+a displacement dx, dy, dz in m; dz only with the Z slide).  Each jog message is planned
 through the same ``Guard.plan`` as a target and answered on ``guard_status``
-(request ``jog`` or ``jog_increment``): a continuous jog is a straight move
-from the measured tool point of ``|v| * jog_timeout`` at feed ``|v|`` (capped
-at ``jog_speed_max``, clipped at the work area's edge; the reason says so),
-ending at rest, so the tool stops by itself when messages stop (a dead man);
-a renewal with the same velocity keeps the running move until less than
-half of ``jog_timeout`` is left of it, then replaces it (the trajectory node
-joins the replacement); zero velocity replaces the running jog by rest at
-the measured point (idle after, no ~/reset); an increment moves to the
+(request ``jog`` or ``jog_increment``).  A continuous jog is ONE straight
+move from the measured tool point along v to the work area's edge (or the
+end of the Z stroke, ``z_range``) at feed ``|v|`` (capped at
+``jog_speed_max``; the reason says so), cut into windows of at most a tenth
+of ``jog_timeout`` (:func:`~pkm_control.planning.jog.jog_windows`)
+and released by a :class:`~pkm_control.ros.ik_motion.JogRun`: only up to
+the path time the follower reaches by the deadline, the last message's
+arrival plus ``jog_timeout``, checked on every trajectory_status and every
+JOG_TICK.  A message with the same frame and velocity renews it: the
+deadline moves on, nothing is planned (its guard_status says renewal, no
+windows).  At the deadline an empty ``joint_setpoints`` ends the motion
+(the trajectory node stops along the path, then idle, no ~/reset); had it
+been lost, the follower stops before the open end of what it holds
+(WINDOW_LATE): within ``jog_timeout`` plus the stop after the last message
+either way (a dead man).  Another velocity plans a new move (the trajectory
+node joins it); zero velocity ends the running jog in the same way, stopping
+along its path (idle after, no ~/reset); an increment moves to the
 current point + d at ``jog_increment_feed``.  ``jog_joints``
 (sensor_msgs/JointState, velocity per slider name, m/s, capped at
 ``jog_joint_speed_max``) is the way out of a position that violates a bound
@@ -134,7 +143,7 @@ from pkm_control.contract import (ENDING_STATES, GuardRequest, GuardVerdict, IkD
 from pkm_control.machine import describe_z
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
-from pkm_control.planning.jog import JogSettings, covered_renewal, plan_jog
+from pkm_control.planning.jog import JogSettings, jog_windows, plan_jog, stop_path_time
 from pkm_control.planning.joint_jog import plan_joint_jog
 from pkm_control.planning.program_run import (ProgramPlan, ProgramRun, ProgramState,
                                               StepKind, plan_program)
@@ -148,7 +157,7 @@ from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_messa
                                          joint_jog_request,
                                          path_request_from_cdr, request_stamp, target_request,
                                          tool_state_messages, trajectory_message)
-from pkm_control.ros.ik_motion import MotionWatch, PlanWorker, WindowFeed
+from pkm_control.ros.ik_motion import JogRun, MotionWatch, PlanWorker, WindowFeed
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.drives.homing import not_homed_reason
 from pkm_control.ros.ik_params import (GATED_PARAMETERS, JOG_PARAMETERS, PROGRAM_PARAMETERS,
@@ -181,6 +190,9 @@ PROGRAM_TICK = 0.05
 PROGRAM_STATUS_PERIOD = 1.0
 # The name a program's messages give its text (the sender knows its file).
 PROGRAM_SOURCE = 'tool_program'
+# s: a continuous jog's windows are released, and its deadline checked, this
+# often (between trajectory_status messages); a tenth of a jog window or so.
+JOG_TICK = 0.01
 
 
 def _now():
@@ -319,8 +331,11 @@ def _plan_jog(request, context: PlanContext) -> tuple:
         return rejection, None
     verdict = plan_jog(context.guard, start, context.feedback[1], vector, context.jog,
                        request.kind)
-    if not verdict.accepted:
-        return verdict, None
+    if not verdict.accepted or verdict.trajectory is None:
+        return verdict, None  # a refusal, or a stop (zero velocity): no windows
+    if request.kind == GuardRequest.JOG:
+        return verdict, jog_windows(context.guard, verdict.trajectory, context.jog,
+                                    context.window_duration, context.window_max_knots)
     return verdict, cut_windows(verdict.trajectory, context.window_duration,
                                 context.window_max_knots)
 
@@ -416,8 +431,8 @@ class IkNode(Node):
         self.planning = None       # (sequence, kind) of the request being planned
         self.feed = None           # WindowFeed of the admitted motion
         self.jogging = False       # the admitted motion is a jog (a jog replaces it)
-        self.jog_key = None        # (frame_id, vx, vy) of the jog being answered
-        self.running_jog = None    # (its key, planned end monotonic s) of the running jog move
+        self.jog_key = None        # (frame_id, vx, vy, vz) of the jog being answered
+        self.jog_run = None        # JogRun of the continuous jog whose windows are released
         self.program = None        # ProgramRun of the program being run
         self.program_text = ''     # its text (a resume re-plans from it)
         self.program_id = ''
@@ -481,6 +496,8 @@ class IkNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.create_timer(1.0 / values['tool_state_rate'], self._publish_tool_state)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+        self._jog_timer = self.create_timer(JOG_TICK, self._jog_tick)
+        self._jog_timer.cancel()  # runs only while a continuous jog's windows are released
 
         # The compiled kernels load now, before the node reports anything,
         # so that the first request does not pay for them.
@@ -557,7 +574,12 @@ class IkNode(Node):
             if self.feed is not None and self.feed.pending:
                 self.get_logger().info(f'trajectory_status {state}: {self.feed.pending} '
                                        f'windows of the motion dropped')
-            self.feed = None
+            self.feed = self.jog_run = None
+        elif self.jog_run is not None:
+            self.jog_run.on_status(state, _float(values.get(TrajectoryKey.PATH_TIME)),
+                                   _float(values.get(TrajectoryKey.PATH_TIME_END)),
+                                   _float(values.get(TrajectoryKey.FEED_SCALE)), _now())
+            self._release_jog()
         elif self.feed is not None and self.feed.pending:
             self._publish_windows(self.feed.on_status(
                 state, _float(values.get(TrajectoryKey.PATH_TIME)),
@@ -595,14 +617,13 @@ class IkNode(Node):
         # A jog replaces a running jog (the trajectory node joins it): BUSY
         # only while something else runs or is being planned.
         replaces = kind in JOG_REQUESTS and self.jogging and not self.worker.running
-        self.jog_key = (None if kind != GuardRequest.JOG else
-                        (msg.header.frame_id, msg.twist.linear.x, msg.twist.linear.y))
-        if replaces and self.busy() and self.running_jog is not None \
-                and self.running_jog[0] == self.jog_key:
-            covered = covered_renewal(self.running_jog[1] - _now(), self.jog)
-            if covered is not None:
-                self._answer(PlanResult(self.sequence, covered, None, 0.0, 0, stamp))
-                return
+        linear = msg.twist.linear if kind == GuardRequest.JOG else None
+        self.jog_key = (None if linear is None else
+                        (msg.header.frame_id, linear.x, linear.y, linear.z))
+        run = self.jog_run
+        if run is not None and self.jog_key == run.key and not run.expired(_now()):
+            self._renew_jog(run, stamp)
+            return
         if self.program is not None and self.program.state == ProgramState.STOPPED \
                 and not self._motion_busy():
             # Another request: the stopped program is given up (no resume).
@@ -668,17 +689,31 @@ class IkNode(Node):
                               request=verdict.request)
             result = result._replace(verdict=verdict, windows=None)
         if verdict.accepted and result.windows is not None:
-            self.feed = WindowFeed(result.windows, self.window_values['window_lead'])
-            self._publish_windows(self.feed.first())
+            if verdict.request == GuardRequest.JOG:
+                now = _now()
+                config = self.guard.config
+                self.feed = self.jog_run = JogRun(
+                    self.jog_key, result.windows, self.jog.timeout, now,
+                    lambda scale, speeds: stop_path_time(scale, speeds,
+                                                         config.max_joint_acceleration,
+                                                         config.max_joint_jerk))
+                self._publish_windows(self.jog_run.release(now))
+                self._jog_timer.reset()
+            else:
+                self.jog_run = None
+                self.feed = WindowFeed(result.windows, self.window_values['window_lead'])
+                self._publish_windows(self.feed.first())
             self.motion.started(verdict.duration)
             self.jogging = verdict.request in JOG_REQUESTS
-            moves = verdict.request == GuardRequest.JOG and verdict.path_length > 0.0
-            self.running_jog = (self.jog_key, _now() + verdict.duration) if moves else None
             self.counts[GuardVerdict.ACCEPTED] += 1
         elif not verdict.accepted:
             self.counts[GuardVerdict.REJECTED] += 1
         else:
-            self.counts[GuardVerdict.ACCEPTED] += 1  # a jog renewal that keeps the running move
+            # A jog renewal, or a stop (zero velocity): that ends the running jog.
+            self.counts[GuardVerdict.ACCEPTED] += 1
+            if verdict.request == GuardRequest.JOG and verdict.path_length == 0.0 and \
+                    self.jogging and (self.feed is not None or self.motion.busy()):
+                self._end_jog('zero velocity', always=True)
         self.last_code = verdict.code.value
         windows = 0 if result.windows is None else len(result.windows)
         self.guard_publisher.publish(guard_status_message(
@@ -771,7 +806,6 @@ class IkNode(Node):
                                   self.window_values['window_max_knots'])
             self.feed = WindowFeed(windows, self.window_values['window_lead'])
             self.jogging = False
-            self.running_jog = None
             self._publish_windows(self.feed.first())
             self.motion.started(step.verdict.duration)
         elif step is not None and step.kind == StepKind.PAUSE:
@@ -873,6 +907,52 @@ class IkNode(Node):
         status.message = message
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self.program_publisher.publish(status)
+
+    # ---------------------------------------------------------- continuous jog
+    def _renew_jog(self, run: JogRun, stamp: float) -> None:
+        """The running jog's velocity again: its deadline moves on, nothing is planned."""
+        run.renew(_now())
+        self._answer(PlanResult(self.sequence, Verdict(
+            CommonCode.OK, f'{GuardRequest.JOG}: renewal of the running jog: its windows are '
+            f'released until {self.jog.timeout:g} s (jog_timeout) from now, nothing planned '
+            f'again; {run.pending} windows left', request=GuardRequest.JOG), None, 0.0, 0,
+            stamp))
+        self._release_jog()
+
+    def _release_jog(self) -> None:
+        """Publish the jog's windows its deadline allows; end it once that has passed."""
+        run = self.jog_run
+        if run is None:
+            return
+        now = _now()
+        if run.expired(now):
+            self._end_jog(f'no jog message within jog_timeout {self.jog.timeout:g} s')
+            return
+        self._publish_windows(run.release(now))
+
+    def _jog_tick(self) -> None:
+        if self.jog_run is None:
+            self._jog_timer.cancel()
+            return
+        self._release_jog()
+
+    def _end_jog(self, why: str, always: bool = False) -> None:
+        """End the running motion: an empty joint_setpoints (a stop along the path, then idle).
+
+        At a jog's deadline, not needed when every window was released (the
+        last ends at rest within the deadline's path time: the motion ends
+        by itself); ``always`` (zero velocity) sends it anyway.  Should the
+        message be lost, the follower stops before the open end of what it
+        holds all the same.
+        """
+        run, self.jog_run = self.jog_run, None
+        self._jog_timer.cancel()
+        self.feed = None
+        if not always and run is not None and run.pending == 0:
+            return
+        self.setpoint_publisher.publish(JointTrajectory(joint_names=list(self.joint_names)))
+        self.motion.cut()
+        self.get_logger().info(f'jog ended ({why}): stopping along the path, then idle')
 
     def _follower_matched(self) -> bool:
         """A follower subscribes to joint_setpoints (waiting up to FOLLOWER_MATCH_WAIT s).

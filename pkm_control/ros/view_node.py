@@ -101,7 +101,7 @@ class ViewNode(Node):
         self.machine = declare_machine(self)
         self.joint_names = declare_joint_names(self)
         self.has_z = joint_count(self.joint_names) == 3
-        self.z_range = z_range(self)
+        self.z_range = z_range(self, self.joint_names)
         base_frame = next(spec for spec in IK_NODE_PARAMETERS if spec.name == 'base_frame')
         self.frame_id = declare_spec(self, base_frame)
         values = declare_specs(self, VIEW_PARAMETERS)
@@ -153,6 +153,8 @@ class ViewNode(Node):
         return True
 
     def _on_setpoints(self, msg: JointTrajectory) -> None:
+        if not msg.points:
+            return  # the end of a motion (a stop along what is drawn): nothing new to draw
         order = self._order(msg.joint_names)
         if order is None or not msg.points or \
                 any(len(p.positions) != len(msg.joint_names) for p in msg.points):
