@@ -107,6 +107,20 @@ violates and keeps the others (else JOG_WORSENS or the bound's code), one
 minimum-jerk quintic.  A jog replaces a running jog, and is BUSY while
 anything else runs.
 
+Part programs (:mod:`pkm_control.planning.program_run`): ``tool_program``
+(std_msgs/String, the G-code text) is interpreted with the program
+parameters (``work_offset_g54`` .. ``g59``, ``tool_lengths``,
+``block_delete``, from ``program_start_line``) and certified whole from
+the measured start on the worker thread (one ``guard_status``, request
+``tool_program``); then its motions run one after the other as above,
+with dwells, pauses (M0, M1 with ``optional_stop``, a tool change) that
+wait for ``~/resume_program`` (std_srvs/Trigger) and the end at M2 / M30.
+``program_status`` (diagnostic_msgs/DiagnosticStatus, keys
+:class:`pkm_control.contract.ProgramKey`) says the state, the line (from
+``trajectory_status`` ``path_time``), spindle, coolant and tool.  A stop
+or a fault leaves the program ``stopped``; after ``trajectory_node/reset``,
+``~/resume_program`` re-plans it from the line where it stopped.
+
 Shutdown: SIGINT and SIGTERM end the node with exit code 0 (see ``main``).
 
 The node's helpers: :mod:`~pkm_control.ros.ik_params` (the parameters,

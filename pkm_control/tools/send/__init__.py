@@ -31,6 +31,7 @@ The exit status is a :class:`pkm_control.tools.exits.ExitCode`, the
 
 Modules: :mod:`~.cli` (command line, the printed result),
 :mod:`~.session` (the rclpy node and the run up to the verdict),
+:mod:`~.program` (a part program on ``tool_program``, followed on ``program_status``),
 :mod:`~.follow` (the motion to its end), :mod:`~.services` (feed, reset,
 stop), :mod:`~.report` (record, summary, JSON result, plot; no ROS),
 :mod:`~.progress` (stderr), :mod:`~.record` (``--record`` to MCAP),
