@@ -104,6 +104,14 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
         assert wait_for(seen, TIMEOUT), (what, program.values(mark)[-3:], nodes.output(20))
         return found[0]
 
+    def at_rest(begin):
+        # The recording may lag the status on a loaded machine: the last
+        # commands in, standing still.
+        def still():
+            positions = recording.joint_commands.samples(begin).positions
+            return len(positions) > 50 and np.ptp(positions[-50:], axis=0).max() <= REST
+        assert wait_for(still, TIMEOUT)
+
     # A refused word: its line and the word, nothing published.
     mark, setpoints = program.mark(), recording.joint_commands.mark()
     publish.publish(String(data='G21 G90\nG0 X200 Y200\nG18 G2 X300 Y200 R50\nM30\n'))
@@ -133,7 +141,7 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
     assert wait_for(lambda: recording.trajectory_status.last().get('state') == 'idle', TIMEOUT)
     assert client.call(Trigger, Service.RESUME_PROGRAM).success
     status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'done', 'done after the resume')
-    time.sleep(0.3)
+    at_rest(begin_stop)
     resumed = _dk(machine, recording.joint_commands.samples(begin_stop).positions)
     assert resumed[:, 0].max() == pytest.approx(far, abs=1e-6)  # the stopped line, run again
     np.testing.assert_allclose(resumed[-1], [0.5, 0.5, 0.0], atol=1e-6)
@@ -186,7 +194,7 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
                if re.fullmatch(r'G[01] Z-?[\d.]+( F\d+)?', text.splitlines()[k - 1].split('(')[0]
                                .strip())]
     assert summary['z_moves'] == len(z_words)
-    time.sleep(0.3)  # the last commands in
+    at_rest(begin)
 
     samples = recording.joint_commands.samples(begin)
     stamps, p = samples.stamps, _dk(machine, samples.positions)

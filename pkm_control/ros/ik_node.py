@@ -472,6 +472,7 @@ class IkNode(Node):
         self.create_subscription(String, Topic.TOOL_PROGRAM, self._on_program, REQUEST_QOS)
         self.create_service(Trigger, '~/resume_program', self._on_resume_program)
         self.create_timer(PROGRAM_TICK, self._program_tick)
+        self._publish_program_status(force=True)  # idle: transient local, a client sees it
         self.create_subscription(
             PointStamped, Topic.TOOL_TARGET,
             lambda msg: self._request(GuardRequest.TOOL_TARGET, target_request, msg),

@@ -190,7 +190,8 @@ class Operator:
             ('drives', drives.get(DriveKey.HOMING_STATE, 'no status')),
             ('program', ' '.join(v for v in (
                 self._values(Topic.PROGRAM_STATUS).get(ProgramKey.STATE, 'none'),
-                'line ' + self._values(Topic.PROGRAM_STATUS).get(ProgramKey.LINE, '?'),
+                ('line ' + self._values(Topic.PROGRAM_STATUS)[ProgramKey.LINE]
+                 if ProgramKey.LINE in self._values(Topic.PROGRAM_STATUS) else ''),
                 self._values(Topic.PROGRAM_STATUS).get(ProgramKey.PAUSE_REASON, '')) if v)),
             ('last verdict', ' '.join(v for v in (verdict.get(GuardKey.VERDICT, 'none'),
                                                    verdict.get(GuardKey.CODE, '')) if v)),
