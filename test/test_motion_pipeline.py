@@ -423,7 +423,11 @@ def _hold_and_resume(node_set, recording):
     since = node_set.trajectory_status.mark()
     _trigger(node_set, 'hold')
     _wait_state(node_set, since, 'paused')
-    time.sleep(0.05)
+
+    def recorded_at_rest():  # this process's recorder has caught up with the pause
+        latest = recording.joint_commands.samples(max(len(recording.joint_commands) - 5, 0))
+        return len(latest) == 5 and np.ptp(latest.positions, axis=0).max() <= 1e-12
+    node_set.wait(recorded_at_rest, 10.0, 'the recorded commands at rest')
     mark = recording.joint_commands.mark()
     time.sleep(REST_WINDOW)
     still = recording.joint_commands.samples(mark)
@@ -477,7 +481,7 @@ def test_hold_resume_and_feed_override_stay_on_the_path(pkm_node_set):
     state, reason = node_set.wait_motion_end(since, 2.0 * planned + 30.0)
     assert state.value == 'idle', reason
     commands = recording.joint_commands.samples(marks['joint_commands'])
-    polyline = np.vstack([start, toolpath.points])
+    polyline = np.vstack([start[:2], toolpath.points[:, :2]])  # planar, z = PROGRAM_Z
     reference = Reference(polyline[0], polyline[1:], config['blend_tolerance'],
                           config['blend_max_angle'], node_set.machine.geometry.strut_length)
     audit = Audit(node_set.machine, reference, commands, config)
