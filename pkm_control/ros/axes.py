@@ -1,4 +1,4 @@
-"""The declared machine's joints for the runtime nodes: their count and the Z stroke.
+"""The declared machine's Z stroke for the runtime nodes.
 
 n = len(joint_names): 2 (the sliders) or 3 (and the Z slide, third).  The
 Z stroke is the machine parameter ``z_range``
@@ -8,23 +8,10 @@ node).
 
 from __future__ import annotations
 
-from pkm_control.params import ParameterError
 from pkm_control.ros.common import declare_z_range
 from pkm_control.runtime.config import DEFAULT_Z_RANGE
 
-__all__ = ['joint_count', 'z_range', 'z_start']
-
-
-def joint_count(joint_names) -> int:
-    """n, the number of joints named; 2 or 3.
-
-    :raises ParameterError: naming ``joint_names`` otherwise.
-    """
-    count = len(joint_names)
-    if count not in (2, 3):
-        raise ParameterError('joint_names', f'must have 2 or 3 names (the sliders, then the Z '
-                                            f'slide), got {list(joint_names)!r}')
-    return count
+__all__ = ['z_range', 'z_start']
 
 
 def z_range(node, joint_names) -> tuple:

@@ -654,13 +654,7 @@ class IkNode(Node):
                 CommonCode.NOT_HOMED, f'{kind} refused: {self.not_homed}; call '
                 f'{Service.SIM_AXES_HOME}', request=kind), None, 0.0, 0, stamp))
             return
-        self._take_feedback()
-        feedback = None if self.feedback is None else (_now() - self.feedback[0],
-                                                       self.feedback[1])
-        context = PlanContext(self.guard, self.workpiece_frame, self.base_frame,
-                              self.joint_names, feedback, self.feedback_timeout,
-                              self.start_tolerance, self.window_values['window_duration'],
-                              self.window_values['window_max_knots'], self.jog)
+        context = self._plan_context()
         sequence = self.sequence
 
         def job():
@@ -769,15 +763,19 @@ class IkNode(Node):
         self.program_start_line = int(self.program_values['program_start_line'])
         self._plan_program(self.program_start_line)
 
-    def _plan_program(self, start_line: int):
-        """Interpret and certify the program text from ``start_line`` on the worker."""
+    def _plan_context(self) -> PlanContext:
+        """What the worker needs to plan a request: the guard, frames, the latest feedback."""
         self._take_feedback()
         feedback = None if self.feedback is None else (_now() - self.feedback[0],
                                                        self.feedback[1])
-        context = PlanContext(self.guard, self.workpiece_frame, self.base_frame,
-                              self.joint_names, feedback, self.feedback_timeout,
-                              self.start_tolerance, self.window_values['window_duration'],
-                              self.window_values['window_max_knots'], self.jog)
+        return PlanContext(self.guard, self.workpiece_frame, self.base_frame,
+                           self.joint_names, feedback, self.feedback_timeout,
+                           self.start_tolerance, self.window_values['window_duration'],
+                           self.window_values['window_max_knots'], self.jog)
+
+    def _plan_program(self, start_line: int):
+        """Interpret and certify the program text from ``start_line`` on the worker."""
+        context = self._plan_context()
         sequence, text, settings = self.sequence, self.program_text, dict(self.program_values)
 
         def job():

@@ -42,7 +42,8 @@ from pkm_control import kinematics
 from pkm_control.contract import DriveKey, Topic
 from pkm_control.outcome import format_value
 from pkm_control.params import ParameterError
-from pkm_control.ros.axes import joint_count, z_range, z_start
+from pkm_control.machine import axis_count
+from pkm_control.ros.axes import z_range, z_start
 from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
                                     declare_joint_names, declare_machine, declare_specs,
                                     descriptor, parameter_refusal, param_value, run_node)
@@ -70,7 +71,7 @@ class SimAxesNode(Node):
                                       if spec.name not in CENTRE_DEFAULTED])
         self.rate, self.status_rate = values['rate'], values['status_rate']
         config = DriveConfig.from_parameters(self.machine.geometry.joint_range, values,
-                                             joint_count(self.joint_names),
+                                             axis_count(self.joint_names),
                                              z_range(self, self.joint_names))
         self.drives = config
         if config.integration_step > 1.0 / self.rate + 1e-12:

@@ -43,7 +43,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from pkm_control.contract import Topic
 from pkm_control.contract import TrajectoryKey as Key
-from pkm_control.ros.axes import joint_count, z_range
+from pkm_control.ros.axes import z_range
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
                                     PolledSubscription, declare_joint_names, declare_machine,
                                     declare_specs, parameter_refusal, run_node)
@@ -71,8 +71,7 @@ class TrajectoryNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.machine = declare_machine(self)
-        self.joint_names = declare_joint_names(self)
-        joint_count(self.joint_names)
+        self.joint_names = declare_joint_names(self)  # 2 or 3, checked there
         values = declare_specs(self, TRAJECTORY_NODE_SPECS)
         limits = JointLimits.from_parameters(values)
         self.control_rate = values['control_rate']

@@ -51,7 +51,8 @@ from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from pkm_control.contract import Topic
-from pkm_control.ros.axes import joint_count, z_range
+from pkm_control.machine import has_z
+from pkm_control.ros.axes import z_range
 from pkm_control.ros.common import (SETPOINT_QOS, PolledSubscription, declare_joint_names,
                                     declare_machine, declare_spec, declare_specs, run_node)
 from pkm_control.ros.ik_params import IK_NODE_PARAMETERS
@@ -100,7 +101,7 @@ class ViewNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.machine = declare_machine(self)
         self.joint_names = declare_joint_names(self)
-        self.has_z = joint_count(self.joint_names) == 3
+        self.has_z = has_z(self.joint_names)
         self.z_range = z_range(self, self.joint_names)
         base_frame = next(spec for spec in IK_NODE_PARAMETERS if spec.name == 'base_frame')
         self.frame_id = declare_spec(self, base_frame)
