@@ -188,8 +188,11 @@ FEEDBACK_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
 REQUEST_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 WINDOW_PARAMETERS = ('window_duration', 'window_lead', 'window_max_knots')
-# s an admitted motion waits for a joint_setpoints subscriber before NO_FOLLOWER.
-FOLLOWER_MATCH_WAIT = 1.0
+# s an admitted motion waits for a joint_setpoints subscriber before NO_FOLLOWER:
+# only a request at start-up waits (once matched, the count is cached), and a
+# loaded 2-core host has been seen to take more than 1 s to show the
+# trajectory node in this node's graph.
+FOLLOWER_MATCH_WAIT = 3.0
 LARGE_REQUEST = 1_000_000  # bytes: a plan of more is announced in the log when it starts
 # A target, or a path message of at most this many bytes (about 50 poses),
 # is planned on the executor thread: it plans in a few ms, less than the

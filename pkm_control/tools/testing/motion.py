@@ -25,6 +25,7 @@ from pkm_control.contract import (GuardKey, GuardRequest, GuardVerdict, Service,
                                   TrajectoryKey, TrajectoryState)
 from pkm_control.tools.send import status_values
 from pkm_control.tools.testing.harness import WaitTimeout, wait_for
+from pkm_control.tools.testing.recorders import ros_stamp_now
 from pkm_control.tools.toolpath import ToolPath, path_feed, read_toolpath
 
 __all__ = ['Verdict', 'Run', 'MotionCommands']
@@ -311,8 +312,10 @@ class MotionCommands:
         began = time.monotonic()
         state, reason = self.wait_motion_end(since, timeout)
         duration = time.monotonic() - began
-        if recording is not None and state is TrajectoryState.IDLE:
-            self.wait_at_rest(recording.joint_states)
+        if recording is not None:
+            recording.wait_caught_up(ros_stamp_now(self.client))
+            if state is TrajectoryState.IDLE:
+                self.wait_at_rest(recording.joint_states)
         return Run(verdict, state, reason, polyline, start, duration, marks)
 
     def wait_at_rest(self, joint_states, band: float = AT_REST_BAND,

@@ -26,7 +26,7 @@ from pkm_control.machine import MACHINE_PARAMETERS
 from pkm_control.tools.send import status_values
 
 __all__ = ['JointSamples', 'JointRecording', 'STAMP_ORIGIN_SEC', 'StatusRecording',
-           'Recording']
+           'Recording', 'ros_stamp_now']
 
 # Subscriber depth of the recordings: a test process that stalls for a
 # second on a loaded machine still finds every sample of a 1 kHz stream.
@@ -42,6 +42,12 @@ DEFAULT_JOINT_NAMES = tuple(next(spec.default for spec in MACHINE_PARAMETERS
 # that the stream does not have.  Relative to this origin a stamp keeps its
 # nanoseconds exactly.
 STAMP_ORIGIN_SEC = int(time.time())
+
+
+def ros_stamp_now(client) -> float:
+    """The client's ROS time now, less STAMP_ORIGIN_SEC (s), as recorded stamps are."""
+    sec, nanosec = client.node.get_clock().now().seconds_nanoseconds()
+    return (sec - STAMP_ORIGIN_SEC) + 1e-9 * nanosec
 
 
 def _stream_qos():
@@ -122,6 +128,18 @@ class JointRecording(_Recorder):
         stamps, positions, velocities = zip(*rows)
         return JointSamples(np.array(stamps), np.array(positions), np.array(velocities))
 
+    def caught_up(self, stamp: float) -> bool:
+        """Whether a message stamped at or after ``stamp`` has arrived.
+
+        The joint streams are published every cycle, in order, so once one
+        stamped after a moment arrives, everything before it has (a loaded
+        test process delivers its subscriptions late, not out of order).
+
+        :param stamp: ROS time less STAMP_ORIGIN_SEC (s), as :meth:`samples`.
+        """
+        last = self.samples(max(len(self) - 1, 0))
+        return bool(len(last)) and float(last.stamps[-1]) >= stamp
+
     def latest(self) -> np.ndarray:
         """The last positions received (n,) (m).
 
@@ -188,6 +206,22 @@ class Recording:
             raise AssertionError(f'no message on {", ".join(silent)} within {timeout:g} s '
                                  f'of starting the recording')
         return self
+
+    def wait_caught_up(self, stamp: float, timeout: float = 10.0) -> None:
+        """Block until both joint streams carry a message stamped at or after ``stamp``.
+
+        A status seen now says what the nodes did up to now; this process's
+        recorders may still be behind it on a loaded host.
+
+        :param stamp: ROS time less STAMP_ORIGIN_SEC (s) (see :func:`ros_stamp_now`).
+        :raises AssertionError: naming the streams still behind after ``timeout`` s.
+        """
+        from pkm_control.tools.testing.harness import wait_for
+        streams = (self.joint_states, self.joint_commands)
+        if not wait_for(lambda: all(s.caught_up(stamp) for s in streams), timeout):
+            behind = [s.topic for s in streams if not s.caught_up(stamp)]
+            raise AssertionError(f'{", ".join(behind)}: nothing stamped after the end of the '
+                                 f'motion within {timeout:g} s (the recording is behind)')
 
     def marks(self) -> dict:
         """Attribute name -> current count, to look later at what came after this moment."""
