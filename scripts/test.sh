@@ -7,4 +7,4 @@ cd "$(dirname "$0")/.."
 bash scripts/setup_venv.sh
 source scripts/ros_env.sh
 echo "ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_LOG_DIR=$ROS_LOG_DIR"
-exec .venv/bin/python -m pytest test -q -p no:cacheprovider "$@"
+exec .venv/bin/python -m pytest test -q -p no:cacheprovider --durations=30 "$@"
