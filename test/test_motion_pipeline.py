@@ -519,7 +519,8 @@ def _quintic_setpoint(names, start, end, duration, stamp_zero=True, knots=50):
     return msg
 
 
-@pytest.mark.pkm_machine('orthoglide')
+# Setpoints made here, not by the set's ik_node: the trajectory node follows any publisher.
+@pytest.mark.pkm_machine('orthoglide', parameters={'trajectory_node': {'setpoint_source': '*'}})
 def test_setpoints_beyond_the_limits_are_refused_and_a_replacement_is_joined(pkm_node_set):
     from trajectory_msgs.msg import JointTrajectory
 

@@ -396,7 +396,8 @@ def test_trajectory_and_sim_axes_nodes_play_three_joints(pkm_nodes):
               'max_joint_acceleration': list(LIMITS.max_acceleration),
               'max_joint_jerk': list(LIMITS.max_jerk)}
     nodes = pkm_nodes('orthoglide', nodes=('trajectory_node', 'sim_axes_node'), drives='ideal',
-                      parameters={'trajectory_node': dict(joint_names=list(names), **limits),
+                      parameters={'trajectory_node': dict(joint_names=list(names),
+                                                         setpoint_source='*', **limits),
                                   'sim_axes_node': {'joint_names': list(names),
                                                     'start_position': [0.5, 0.6, -0.02]}})
     assert nodes.joint_names == NAMES

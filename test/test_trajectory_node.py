@@ -45,6 +45,7 @@ PERIOD_NS = 2_000_000      # control_rate 500 Hz
 FEEDBACK_TIMEOUT = 0.5     # s
 LIMIT_TOLERANCE = 1e-6     # relative, round-off only (see test_trajectory.py)
 START = (0.5, 0.6)
+CLIENT = 'trajectory_test'  # the rig's node: the trajectory node's setpoint_source
 
 
 class Rig:
@@ -55,8 +56,10 @@ class Rig:
         self.node = NodeProcess('trajectory_node', ros_args=[
             *machine_params('orthoglide', TWO_AXIS),
             # Node-prefixed: a plain -p does not override the YAML's node section.
-            '-p', f'trajectory_node:feedback_timeout:={FEEDBACK_TIMEOUT}'])
-        self.client = RosClient('trajectory_test')
+            '-p', f'trajectory_node:feedback_timeout:={FEEDBACK_TIMEOUT}',
+            # The test client plays the IK node the trajectory node is paired with.
+            '-p', f'trajectory_node:setpoint_source:={CLIENT}'])
+        self.client = RosClient(CLIENT)
         node = self.client.node
         self.lock = threading.Lock()
         self.commands = []
@@ -533,3 +536,49 @@ def test_an_empty_setpoint_ends_the_motion_on_its_path_then_idle(rig):
     rig.send(*back[:3], accelerations=back[3])
     assert rig.wait_state('moving', 5.0) and rig.wait_state('idle', 10.0), rig.status()
     assert rig.status()[2]['setpoints_refused'] == refused
+
+
+def test_setpoints_from_a_node_other_than_its_pair_are_refused_and_nothing_moves(rig):
+    # Pairing (ros/pairing.py): while a node other than setpoint_source (the
+    # rig's client) publishes joint_setpoints, every setpoint is refused
+    # UNPAIRED_SOURCE naming it, and the commands (the axes' joint_states,
+    # echoed) do not move; once it is gone the pair's setpoints play again.
+    here = tuple(rig.last_command().position)
+    there = (0.5 * (here[0] + 0.6), 0.5 * (here[1] + 0.6))
+    stranger = RosClient('setpoint_stranger')
+    try:
+        publisher = stranger.node.create_publisher(JointTrajectory, 'joint_setpoints', 10)
+        assert wait_for(lambda: publisher.get_subscription_count() > 0, 10.0)
+        first = rig.command_count()
+        count = len(rig.statuses)
+        t, p, v = smooth_move(here, there, 2.0)
+        msg = JointTrajectory(joint_names=NAMES)
+        for tk, pk, vk in zip(t, p, v):
+            msg.points.append(JointTrajectoryPoint(
+                positions=[float(x) for x in pk], velocities=[float(x) for x in vk],
+                time_from_start=Duration(sec=int(tk), nanosec=int(round(tk % 1.0 * 1e9)))))
+        publisher.publish(msg)
+        assert rig.wait_event('UNPAIRED_SOURCE', count), rig.status()
+        refusal = rig.status()[2]['last_refusal']
+        assert refusal.startswith('UNPAIRED_SOURCE') and '/setpoint_stranger' in refusal, refusal
+        # The pair's own setpoint too: the two cannot be told apart.
+        count = len(rig.statuses)
+        rig.send(t, p, v)
+        assert rig.wait_event('UNPAIRED_SOURCE', count), rig.status()
+        time.sleep(0.3)
+        assert rig.state() == 'idle'
+        moved = [c.position for c in rig.commands_since(first)]
+        assert len(moved) > 10 and np.abs(np.subtract(moved, here)).max() <= 1e-12
+    finally:
+        stranger.close()
+    # Gone from the graph (discovery takes a moment): the pair's setpoint plays.
+    accepted = int(rig.status()[2]['setpoints_accepted'])
+
+    def played():
+        if int(rig.status()[2]['setpoints_accepted']) > accepted:
+            return True
+        rig.send(t, p, v)
+        return False
+    assert wait_for(played, 10.0, interval=0.5), rig.status()
+    assert rig.wait_state('idle', 10.0), rig.status()
+    assert tuple(rig.settled_command().position) == pytest.approx(there, abs=1e-9)

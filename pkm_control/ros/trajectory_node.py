@@ -9,7 +9,9 @@ positions, velocities and accelerations, matched by joint name; empty
 accelerations in every point mean the cubic Hermite; ``points[0]
 .time_from_start`` 0 starts a new motion, > 0 appends a window to the one
 played: :mod:`pkm_control.runtime.windows`; no points ends the motion
-played: a stop along the path, then idle, no ~/reset) and ``joint_states``
+played: a stop along the path, then idle, no ~/reset; followed only while
+the paired ``setpoint_source`` is its only publisher,
+:mod:`pkm_control.ros.pairing`) and ``joint_states``
 (sensor_msgs/JointState, the measured joints); publishes ``joint_commands``
 (sensor_msgs/JointState: position and velocity per joint, stamped with the
 time the sample is for, exactly one control period apart) at
@@ -47,6 +49,7 @@ from pkm_control.ros.axes import z_range
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
                                     PolledSubscription, declare_joint_names, declare_machine,
                                     declare_specs, parameter_refusal, run_node)
+from pkm_control.ros.pairing import SetpointSource
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import (LIMIT_SPECS, OPTION_SPECS, TRAJECTORY_NODE_SPECS,
                                         TRAJECTORY_NODE_TABLE, FollowerConfig, JointLimits)
@@ -98,6 +101,9 @@ class TrajectoryNode(Node):
                                                            10)
         self.create_subscription(JointTrajectory, Topic.JOINT_SETPOINTS, self._on_setpoints,
                                  SETPOINT_QOS)
+        # Setpoints only from the IK node this one is paired with (ros/pairing.py).
+        self.setpoint_source = SetpointSource(self, Topic.JOINT_SETPOINTS,
+                                              values['setpoint_source'])
         # Read at the start of each control tick, which is when the follower
         # uses it: a callback per sample would wake the executor twice per cycle.
         self.joint_states = PolledSubscription(self, JointState, Topic.JOINT_STATES,
@@ -129,6 +135,7 @@ class TrajectoryNode(Node):
         self._timing = []
         self.create_timer(self.period_ns * 1e-9, self._tick)
         self.get_logger().info(f'machine {self.machine.describe()}')
+        self.get_logger().info(f'setpoints: {self.setpoint_source.describe()}')
         self.get_logger().info(
             f'joints {self.joint_names}, joint_commands at {self.control_rate:g} Hz, '
             f'limits v {list(limits.max_velocity)} m/s, a {list(limits.max_acceleration)} '
@@ -220,6 +227,13 @@ class TrajectoryNode(Node):
                                f'{"" if verdict.ok else f"; {verdict.code}: {verdict.reason}"}')
 
     def _on_setpoints(self, msg: JointTrajectory) -> None:
+        unpaired = self.setpoint_source.refusal()
+        if unpaired is not None:  # not even an empty one: it would end the motion
+            verdict = self.follower.refuse_setpoint(FollowerCode.UNPAIRED_SOURCE, unpaired)
+            text = f'joint_setpoints refused: {verdict.code}: {verdict.reason}'
+            self.get_logger().warn(text, throttle_duration_sec=1.0)
+            self._publish_status(level=1, message=text)  # WARN
+            return
         if not msg.points:
             # The sender ends the motion it sent (ik_node: a jog no longer
             # renewed, or a zero jog velocity): stop along the path, then idle.

@@ -42,6 +42,10 @@ class FollowerCode(CodeEnum):
                                       'refused on receipt (the reason names the joint, the '
                                       'quantity, the value and the limit); found by the '
                                       "per-cycle check during playback, a fault")
+    UNPAIRED_SOURCE = 'UNPAIRED_SOURCE', ('joint_setpoints published by a node other than '
+                                          'setpoint_source (the IK node the trajectory node '
+                                          'is paired with): while one does, every setpoint '
+                                          'is refused (the reason names it) and nothing moves')
     # A request refused.
     FAULT = 'FAULT', 'in fault: nothing moves until ~/reset, once the cause is gone'
     STOPPED = 'STOPPED', 'stopping or holding after ~/stop: setpoints refused until ~/reset'

@@ -16,7 +16,8 @@ from typing import Mapping
 from pkm_control.machine import JOINT_LIMIT_PARAMETERS, MACHINE_PARAMETERS
 from pkm_control.params import Kind, ParameterError, ParamSpec, spec_table
 
-__all__ = ['LIMIT_SPECS', 'OPTION_SPECS', 'RATE_SPECS', 'TRAJECTORY_NODE_SPECS',
+__all__ = ['LIMIT_SPECS', 'OPTION_SPECS', 'RATE_SPECS', 'PAIRING_SPECS', 'ANY_SOURCE',
+           'TRAJECTORY_NODE_SPECS',
            'TRAJECTORY_NODE_TABLE', 'JOINT_RANGE', 'CONTROL_PERIOD', 'Z_RANGE', 'JointLimits',
            'FollowerConfig', 'joint_bounds', 'DEFAULT_Z_RANGE']
 
@@ -33,6 +34,18 @@ RATE_SPECS = (
               'Hz', 10.0, 2000.0, runtime=False),
     ParamSpec('status_rate', Kind.FLOAT, 10.0, 'periodic trajectory_status rate', 'Hz', 0.1,
               100.0, runtime=False),
+)
+
+# Whose joint_setpoints the node follows (pkm_control.ros.pairing): read-only,
+# a pairing that changed while moving would be no pairing.
+ANY_SOURCE = '*'
+PAIRING_SPECS = (
+    ParamSpec('setpoint_source', Kind.STRING, 'ik_node',
+              'the node whose joint_setpoints are followed (a name in this node\'s namespace, '
+              'or /namespace/name): while another node publishes joint_setpoints every '
+              f'setpoint is refused (UNPAIRED_SOURCE); {ANY_SOURCE!r} follows any publisher '
+              '(a test rig, an own planner: nothing then checks who sent the setpoints)',
+              runtime=False),
 )
 
 # Settings that may change at run time (TrajectoryFollower.set_options).
@@ -70,7 +83,7 @@ CONTROL_PERIOD = ParamSpec('control_period', Kind.FLOAT, 0.002, 'control cycle',
 Z_RANGE = spec_table(MACHINE_PARAMETERS)['z_range']
 DEFAULT_Z_RANGE = tuple(Z_RANGE.default)
 
-TRAJECTORY_NODE_SPECS = LIMIT_SPECS + RATE_SPECS + OPTION_SPECS
+TRAJECTORY_NODE_SPECS = LIMIT_SPECS + RATE_SPECS + PAIRING_SPECS + OPTION_SPECS
 TRAJECTORY_NODE_TABLE = spec_table(TRAJECTORY_NODE_SPECS)
 _OPTION_DEFAULTS = {spec.name: spec.default for spec in OPTION_SPECS}
 

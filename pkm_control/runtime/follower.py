@@ -212,6 +212,16 @@ class TrajectoryFollower:
         return self.setpoints.submit(now, names, times, positions, velocities, start_time,
                                      accelerations)
 
+    def refuse_setpoint(self, code, reason: str) -> Outcome:
+        """Count a setpoint refused before its content is looked at (who sent it).
+
+        The motion in progress goes on as for any refused setpoint.
+        """
+        verdict = Outcome(code, reason)
+        self.setpoints.setpoints_received += 1
+        self.setpoints.refuse(verdict)
+        return verdict
+
     def set_referenced(self, now: float, not_homed: str = '') -> Outcome:
         """The drives' reference: ``not_homed`` says why they are not referenced, '' if they are.
 

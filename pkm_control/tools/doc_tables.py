@@ -29,7 +29,7 @@ from pkm_control.program import ProgramCode
 from pkm_control.ros.common import config_file
 from pkm_control.ros.ik_params import IK_NODE_PARAMETERS
 from pkm_control.runtime.codes import FollowerCode
-from pkm_control.runtime.config import OPTION_SPECS, RATE_SPECS
+from pkm_control.runtime.config import OPTION_SPECS, PAIRING_SPECS, RATE_SPECS
 from pkm_control.runtime.drives import DRIVE_PARAMETERS, DriveCode
 from pkm_control.tools.exits import ExitCode
 from pkm_control.tools.send.codes import SendCode
@@ -86,7 +86,7 @@ TABLES = {
     'params:ik_node': lambda: markdown_table(
         [s for s in GUARD_PARAMETERS if s.name not in _SHARED] + list(IK_NODE_PARAMETERS),
         _start_values('ik_node')),
-    'params:trajectory_node': lambda: markdown_table(RATE_SPECS + OPTION_SPECS,
+    'params:trajectory_node': lambda: markdown_table(RATE_SPECS + PAIRING_SPECS + OPTION_SPECS,
                                                      _start_values('trajectory_node')),
     'params:sim_axes_node': lambda: markdown_table(DRIVE_PARAMETERS,
                                                    _start_values('sim_axes_node')),
