@@ -157,8 +157,8 @@ def main():
     size = args.segments + 1
     cell = NodeSet('orthoglide', parameters={'ik_node': {
         'feed_rate': args.feed,
-        'max_samples': args.max_samples or min(50_000_000, 20 * size + 1000),
-        'max_setpoints': min(10_000_000, 10 * size + 1000),
+        'max_samples': args.max_samples or min(10_000_000, 20 * size + 1000),
+        'max_setpoints': min(2_000_000, 10 * size + 1000),
         'window_duration': args.window_duration, 'window_lead': args.window_lead,
         'window_max_knots': args.window_max_knots}}).start()
     try:

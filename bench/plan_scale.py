@@ -143,7 +143,7 @@ def run_path(guard, clock, label, points):
 def check_rate(machine, points, spacing):
     """Certifier.check alone at ``sample_spacing`` ``spacing`` (m): samples per second."""
     guard = Guard(machine, GuardConfig(**LAMBDA, blend_tolerance=BLEND, sample_spacing=spacing,
-                                       max_samples=50_000_000, max_setpoints=10_000_000))
+                                       max_samples=10_000_000, max_setpoints=2_000_000))
     segments = guard_module.motion_segments(points[0], points[1:],
                                             1e-9 * machine.geometry.strut_length)
     path = guard_module.blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
@@ -189,7 +189,7 @@ def main():
     args = parser.parse_args()
     machine = preset_machine(args.machine)
     guard = Guard(machine, GuardConfig(**LAMBDA, blend_tolerance=BLEND,
-                                       max_samples=50_000_000, max_setpoints=10_000_000))
+                                       max_samples=10_000_000, max_setpoints=2_000_000))
     start = time.perf_counter()
     guard.warm_up()
     print(f'{args.machine}: Guard.warm_up (loads or compiles the geometry kernels once per '

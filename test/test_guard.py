@@ -179,6 +179,55 @@ def test_too_many_samples():
     assert verdict.code == GuardCode.TOO_MANY_SAMPLES and 'max_setpoints 10' in verdict.reason
 
 
+def test_the_certification_refinement_counts_against_max_samples():
+    # 1 cm along biglide2's ridge rho1 = rho2, where lambda1 = 3 exactly,
+    # with lambda_max 1e-5 above it: every sample is admissible and clear of
+    # the bound by too little for 1 mm intervals, so the certification cuts
+    # them by 8 per round (10^5 samples for 1 cm; a minute for 0.1 m before
+    # the budget).  Those samples count against max_samples with the grid's.
+    machine = preset_machine('biglide2')
+    ends = kin.direct_kinematics(machine.geometry, np.array([[0.2, 0.2], [0.21, 0.21]]))[0]
+    start, end = machine.work_area.to_workpiece(ends)
+    config = GuardConfig(lambda_min=0.333, lambda_max=3.0 + 1e-5)
+    admitted = Guard(machine, config).plan_path(start, [end])
+    assert admitted.accepted, admitted.reason
+    grid = admitted.check_samples
+    assert grid <= 20  # 1 cm at 1 mm: the refinement is what costs
+    verdict = Guard(machine, config.replace(max_samples=1000)).plan_path(start, [end])
+    assert verdict.code == GuardCode.TOO_MANY_SAMPLES, verdict.reason
+    assert 'max_samples 1000' in verdict.reason
+    assert 'between the samples' in verdict.reason
+    # Refused at the start of the stretch it could not afford, the first sample.
+    assert verdict.index == 0 and (verdict.x, verdict.y) == pytest.approx(tuple(start))
+
+
+@pytest.mark.parametrize('limits, words', [
+    (dict(max_setpoints=100), ['max_setpoints 100', '201 setpoints']),
+    (dict(max_samples=5000), ['max_samples 5000', '200 exact stops', '32 check samples'])])
+def test_the_timing_work_is_refused_before_it_is_done(monkeypatch, limits, words):
+    # 200 exact-stop segments (90 deg zigzag, 1.4 mm): each piece ends on a
+    # setpoint (201 > max_setpoints 100), and each stop's profile counts as
+    # 32 check samples (6400 > max_samples 5000, the grid's 283 alone pass):
+    # refused without a Ruckig profile being made.
+    def no_timing(*args, **kwargs):
+        raise AssertionError('timed')
+    monkeypatch.setattr(timing_module.Timer, 'time', no_timing)
+    poses = [[0.2 + 1e-3 * k, 0.3 + 1e-3 * (k % 2)] for k in range(1, 201)]
+    verdict = Guard(ORTHO, GuardConfig(**limits)).plan_path([0.2, 0.3], poses)
+    assert verdict.code == GuardCode.TOO_MANY_SAMPLES, verdict.reason
+    assert all(word in verdict.reason for word in words), verdict.reason
+    assert verdict.check_samples < 5000 and verdict.exact_stops == 200
+
+
+@pytest.mark.parametrize('name, value', [('max_samples', 10_000_001),
+                                         ('max_setpoints', 2_000_001)])
+def test_the_work_bounds_are_capped_by_the_config(name, value):
+    # The caps bound one check's work whatever the parameters (README).
+    with pytest.raises(ValueError, match=name):
+        GuardConfig(**{name: value})
+    assert getattr(GuardConfig(**{name: value - 1}), name) == value - 1
+
+
 @pytest.mark.parametrize('target', [(1e300, 1e300), (1e308, -1e308), (-1e12, 0.5)])
 def test_a_huge_target_is_refused_outside_the_work_area_not_crashed(target):
     # (1e300, 1e300) used to overflow the sample count's cast to int64
@@ -496,6 +545,39 @@ def test_interpolated_setpoints_stay_within_the_chord_tolerance():
         polyline = np.vstack([start, poses])
         assert distance_to_polyline(tool_w, polyline).max() <= tolerance
         assert verdict.chord_error_max <= tolerance
+
+
+@pytest.mark.parametrize('name', ['orthoglide', 'biglide1'])
+@pytest.mark.parametrize('tolerance', [1e-6, 1e-2])
+def test_the_executed_motion_along_the_edges_stays_in_the_work_area(name, tolerance):
+    # The guard certifies the planned path in the work area; the trajectory
+    # node plays the setpoints' quintic, which may leave that path by up to
+    # chord_tolerance (0.83 mm at 1e-2 along an edge, before the placement
+    # held it to the area).  Each side's middle, along the side then inward:
+    # refused with a code, or the quintic, evaluated densely with the
+    # closed form written here, stays inside (the area's own 1e-9 m).
+    machine = preset_machine(name)
+    w, h = machine.work_area.width, machine.work_area.height
+    sides = [([0.2 * w, 0.0], [[0.8 * w, 0.0], [0.5 * w, 0.3 * h]]),
+             ([w, 0.2 * h], [[w, 0.8 * h], [0.7 * w, 0.5 * h]]),
+             ([0.8 * w, h], [[0.2 * w, h], [0.5 * w, 0.7 * h]]),
+             ([0.0, 0.8 * h], [[0.0, 0.2 * h], [0.3 * w, 0.5 * h]])]
+    config = GuardConfig(chord_tolerance=tolerance, feed_rate=0.3, lambda_min=0.333,
+                         lambda_max=3.003)
+    admitted = 0
+    for start, poses in sides:
+        verdict = Guard(machine, config).plan_path(np.array(start), np.array(poses))
+        if not verdict.accepted:
+            assert verdict.code in GuardCode and verdict.reason, verdict
+            continue
+        admitted += 1
+        tool_w = machine.work_area.to_workpiece(
+            closed_form_dk(machine.geometry, quintic(verdict.trajectory, per_interval=400)))
+        beyond = np.max([-tool_w[:, 0], tool_w[:, 0] - w, -tool_w[:, 1], tool_w[:, 1] - h])
+        assert beyond <= 1e-9, (name, tolerance, start, beyond)
+        # Still within the chord tolerance of the polyline (what it was for).
+        assert distance_to_polyline(tool_w, np.vstack([start, poses])).max() <= tolerance
+    assert admitted >= 2, 'the audit looked at too few admitted paths'
 
 
 @pytest.mark.parametrize('limit_name, limits', [

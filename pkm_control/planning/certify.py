@@ -73,7 +73,7 @@ from pkm_control.outcome import CommonCode
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.config import MachineStep
 from pkm_control.planning.measures import Column, evaluate_measures
-from pkm_control.planning.offences import OffenceWriter
+from pkm_control.planning.offences import Offence, OffenceWriter
 
 __all__ = ['REFINE_FACTOR', 'REFINE_DEPTH', 'SAMPLE_CODES', 'CERT_CODES', 'Certifier']
 
@@ -260,6 +260,7 @@ class Certifier(MachineStep):
             geom.joint_range, kin.JOINT_RANGE_TOLERANCE * geom.strut_length, cfg.serial_margin,
             cfg.parallel_margin, 1.0 / cfg.lambda_max, 1.0 / cfg.lambda_min)
         a = a[~certified[a]]
+        evaluated = len(u)  # samples looked at: the grid, then the refinement's
         ints = _Intervals(u[a], u[a + 1], seg[a + 1], a + 1, m[a], m[a + 1])
         for depth in range(REFINE_DEPTH + 1 if len(a) else 0):
             half = 0.5 * (ints.u_b - ints.u_a)
@@ -299,8 +300,34 @@ class Certifier(MachineStep):
             ints = ints.select(~hopeless & (ints.u_a < limit))
             if not len(ints.u_a):
                 break
+            # The refinement's samples count against max_samples with the
+            # grid's: a path that runs along a bound, just clear of it,
+            # would otherwise multiply its intervals by 8 per round (a
+            # minute for 0.1 m along biglide2's lambda ridge).
+            more = len(ints.u_a) * (REFINE_FACTOR - 1)
+            if evaluated + more > cfg.max_samples:
+                best = self._over_budget(ints, evaluated, more, u, path)
+                break
+            evaluated += more
             ints, limit, best = self._refine(ints, limit, best, path)
         return (best[1] if best else None), m
+
+    def _over_budget(self, ints, evaluated, more, u, path):
+        """(u, TOO_MANY_SAMPLES Offence) where the refinement would pass max_samples."""
+        j = int(np.argmin(ints.u_a))
+        index = int(ints.end[j]) - 1
+        point = path.points_at(ints.u_a[j:j + 1], ints.piece[j:j + 1])[0]
+        stretch = float(ints.u_b.max() - ints.u_a.min())
+        where = self.offences.where(index, int(ints.piece[j]), point, path)
+        spacing = float((ints.u_b[j] - ints.u_a[j]) / REFINE_FACTOR)
+        return (float(ints.u_a[j]), Offence(
+            GuardCode.TOO_MANY_SAMPLES,
+            f'near {where}: certifying the bounds between the samples needs more than '
+            f'max_samples {self.config.max_samples} samples in all ({evaluated} so far, '
+            f'{more} more to sample {len(ints.u_a)} intervals at {spacing:.2e} m, over '
+            f'{stretch:.4g} m of path): the motion runs close to a bound without crossing '
+            f'it; keep it farther from the bound or raise max_samples', index,
+            int(ints.piece[j]), point))
 
     def _refine(self, ints, limit, best, path):
         """Cut each interval into REFINE_FACTOR pieces and check the new samples.

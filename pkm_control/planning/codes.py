@@ -24,8 +24,11 @@ class GuardCode(CodeEnum):
     EMPTY_PATH = 'EMPTY_PATH', 'the path has no poses'
     DEGENERATE_PATH = 'DEGENERATE_PATH', 'the motion has no length: every pose is at the start'
     INVALID_FEED_RATE = 'INVALID_FEED_RATE', 'the feed rate is not a finite number > 0'
-    TOO_MANY_SAMPLES = 'TOO_MANY_SAMPLES', ('the check needs more than max_samples samples, or '
-                                            'the trajectory more than max_setpoints setpoints')
+    TOO_MANY_SAMPLES = 'TOO_MANY_SAMPLES', ('the check needs more than max_samples samples '
+                                            '(its grid and the certification\'s refinement '
+                                            'near a bound together), or the trajectory more '
+                                            'than max_setpoints setpoints (or 4 times as many '
+                                            'interval checks to place them)')
     OUTSIDE_WORK_AREA = 'OUTSIDE_WORK_AREA', ('a sample lies outside the work area [0, width] x '
                                               '[0, height]')
     NO_IK_SOLUTION = 'NO_IK_SOLUTION', 'a sample is farther than the strut length from a rail'

@@ -52,10 +52,15 @@ GUARD_PARAMETERS = (
               high=1000.0),
     _positive('max_tool_jerk', 5.0, 'm/s^3', 'tool jerk limit along the path', high=1e6),
     *JOINT_LIMIT_PARAMETERS,   # shared with the follower (machine.py)
-    ParamSpec('max_samples', Kind.INT, 500_000, 'most check samples one motion may need',
-              low=2, high=50_000_000),
-    ParamSpec('max_setpoints', Kind.INT, 50_000, 'most setpoints one trajectory may have',
-              low=2, high=10_000_000),
+    # The highs bound one check's work (a few seconds each, README): the
+    # certification looks at most max_samples samples (grid and refinement),
+    # the timing and the setpoint placement scale with max_setpoints.
+    ParamSpec('max_samples', Kind.INT, 500_000, 'most samples the check of one motion may look '
+              'at: its grid (path length / sample_spacing) and the certification\'s '
+              'refinement between them together', low=2, high=10_000_000),
+    ParamSpec('max_setpoints', Kind.INT, 50_000, 'most setpoints one trajectory may have (and '
+              'at most 4 times as many interval checks while placing them)', low=2,
+              high=2_000_000),
     ParamSpec('blend_tolerance', Kind.FLOAT, 0.0, 'largest distance of a corner blend from its '
               'corner and from the path (like G64 P); 0 stops exactly at every vertex',
               unit='m', low=0.0, high=1.0),

@@ -69,8 +69,11 @@ from pkm_control.planning.verdict import JointSamples, Verdict
 from pkm_control.planning.zaxis import (blend_deviations, forced_stops, segment_slopes, z_move,
                                         z_path)
 
-__all__ = ['Guard', 'BLEND_SHRINK']
+__all__ = ['Guard', 'BLEND_SHRINK', 'STOP_SAMPLES']
 
+# What timing one stretch between exact stops costs, in check samples
+# (counted against max_samples before the timing runs).
+STOP_SAMPLES = 32
 # The xy blend tolerance, as fractions of blend_tolerance, tried in turn on
 # a run whose sloped blends pass blend_tolerance in 3D (Guard._executed).
 BLEND_SHRINK = (1.0, 0.95, 0.8)
@@ -398,6 +401,23 @@ class Guard:
         if not timed:
             return Verdict(CommonCode.OK, f'admitted ({total} samples checked, not timed)',
                            request=request, feed_rate_requested=feed, **common)
+        # The timing's work, refused before it is done: a jerk-limited
+        # profile and its phase grid per stretch between exact stops cost
+        # about as much as STOP_SAMPLES check samples (~40 us on a loaded
+        # core: 10^5 exact stops took 7 s), counted with the grid against
+        # max_samples; and every piece ends on a setpoint.
+        stop_work = total + STOP_SAMPLES * path.stop_count
+        if stop_work > cfg.max_samples:
+            return reject(GuardCode.TOO_MANY_SAMPLES,
+                          f'timing the motion\'s {path.stop_count} exact stops counts as '
+                          f'{STOP_SAMPLES} check samples each: {stop_work} with its {total} '
+                          f'check samples, more than max_samples {cfg.max_samples}', request,
+                          feed, **common)
+        if path.count + 1 > cfg.max_setpoints:
+            return reject(GuardCode.TOO_MANY_SAMPLES,
+                          f'the trajectory needs at least {path.count + 1} setpoints (one at '
+                          f'the end of each of its {path.count} pieces), more than '
+                          f'max_setpoints {cfg.max_setpoints}', request, feed, **common)
         try:
             timed_path = self.timer.time(path, piece_feed, zp)
             samples, chord_error = self.setpoints.place(path, timed_path, zp)

@@ -717,8 +717,8 @@ def _hull(c, order, dt, bernstein, d):
 @njit(**_JIT)
 def chord_check(times, joints, vel, acc, t_offsets, fractions, pr, z_offsets, z_first,
                 z_last, kind, offsets, starts, ends, tangents, lengths, corners, coeffs, tables,
-                mach, legs, bernstein, span, range_tol, rate_limits, glx, glw, error, outside,
-                fast):
+                mach, legs, bernstein, span, range_tol, rate_limits, glx, glw, area, error,
+                outside, fast, beyond):
     """Per interval between knots k and k + 1, the checks of SetpointPlacer._chord_errors.
 
     The quintic Hermite segment of (``joints``, ``vel``, ``acc``) (N, 2)
@@ -732,7 +732,10 @@ def chord_check(times, joints, vel, acc, t_offsets, fractions, pr, z_offsets, z_
     joint's quintic does not clear [-range_tol, span + range_tol] (m);
     ``fast``: that of its velocity, acceleration or jerk does not clear
     ``rate_limits`` (3, 2) (m/s^k, their round-off allowance included).
-    Into ``error``, ``outside``, ``fast`` (N - 1,).
+    ``beyond``: the largest distance (m) by which the interpolated tool point
+    at the ``fractions`` lies outside the work area [0, area[0]] x [0,
+    area[1]] of {w} (``mach``'s frame; negative: inside by that much; inf
+    where not finite).  Into ``error``, ``outside``, ``fast``, ``beyond`` (N - 1,).
     """
     zones = len(t_offsets) - 1
     c = np.empty((2, 6))
@@ -758,6 +761,7 @@ def chord_check(times, joints, vel, acc, t_offsets, fractions, pr, z_offsets, z_
             c[i, 4] = -15.0 * dq + 8.0 * m0 + 7.0 * m1 + 1.5 * b0 - b1
             c[i, 5] = 6.0 * dq - 3.0 * m0 - 3.0 * m1 - 0.5 * b0 + 0.5 * b1
         worst = -math.inf
+        far = -math.inf
         for f in fractions:
             q0 = c[0, 0] + f * (c[0, 1] + f * (c[0, 2] + f * (c[0, 3] + f * (
                 c[0, 4] + f * c[0, 5]))))
@@ -787,15 +791,28 @@ def chord_check(times, joints, vel, acc, t_offsets, fractions, pr, z_offsets, z_
             dist = math.hypot(ex, ey)
             half_sq = strut * strut - 0.25 * dist * dist
             err = math.inf
+            past = math.inf
             if half_sq >= 0.0 and dist > 0.0:
                 scale = legs[6] * math.sqrt(half_sq) / dist
-                gx = bx - (0.5 * (cx + dx) - scale * ey)
-                gy = by - (0.5 * (cy + dy) + scale * ex)
+                tx = 0.5 * (cx + dx) - scale * ey
+                ty = 0.5 * (cy + dy) + scale * ex
+                gx = bx - tx
+                gy = by - ty
                 err = math.sqrt(gx * gx + gy * gy)
                 if not math.isfinite(err):
                     err = math.inf
+                # The interpolated tool point in {w}: R^T (t - o).
+                ux = tx - mach[4]
+                uy = ty - mach[5]
+                wx = mach[0] * ux + mach[2] * uy
+                wy = mach[1] * ux + mach[3] * uy
+                past = max(-wx, wx - area[0], -wy, wy - area[1])
+                if not math.isfinite(past):
+                    past = math.inf
             worst = max(worst, err)
+            far = max(far, past)
         error[m] = worst
+        beyond[m] = far
         out = False
         over = False
         for i in range(2):

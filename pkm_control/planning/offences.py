@@ -33,6 +33,10 @@ class Offence(NamedTuple):
 class OffenceWriter(MachineStep):
     """Offences with their reasons, for one machine and guard config."""
 
+    def where(self, index, piece, point, path) -> str:
+        """Sample ``index`` (0: the start) on ``piece``'s segment at ``point`` ({w}), in words."""
+        return self._where(index, piece, point, path)
+
     def _where(self, index, piece, point, path):
         if index == 0:
             return (f'sample 0, the start of the motion (current tool position '

@@ -8,6 +8,9 @@ Hermite interpolation of (position, velocity, acceleration) between them
 mapped through the direct kinematics, stays within ``chord_tolerance`` of
 the planned tool point (sampled at ``CHORD_FRACTIONS`` of every interval,
 within ``CHORD_MARGIN`` of the tolerance),
+the interpolated tool point stays in the work area (:data:`AREA_TOLERANCE`,
+:data:`AREA_SLACK`: the guard certified the planned path in it, and a path
+along an edge would otherwise be executed up to ``chord_tolerance`` outside),
 the interpolated sliders stay in [0, joint_range] (bounds of each quintic
 that are never below its extrema, as the trajectory node checks them), and
 the quintic's own peak velocity, acceleration and jerk stay within the
@@ -34,7 +37,8 @@ from pkm_control.planning.profiles import TimingError
 from pkm_control.planning.timing import JOINT_LIMITS, JointRates, TimedPath
 from pkm_control.planning.verdict import JointSamples
 
-__all__ = ['CHORD_ROUNDS', 'CHORD_FRACTIONS', 'CHORD_MARGIN', 'MIN_SETPOINT_STEP', 'TIME_QUANTUM',
+__all__ = ['CHORD_ROUNDS', 'CHORD_FRACTIONS', 'CHORD_MARGIN', 'AREA_TOLERANCE', 'AREA_SLACK',
+           'MIN_SETPOINT_STEP', 'PLACEMENT_WORK', 'TIME_QUANTUM',
            'ChordCheck', 'SetpointPlacer']
 
 # Setpoints closer in time than this (s) are merged, but for the stops: the
@@ -54,6 +58,21 @@ CHORD_ROUNDS = 12
 # samples (a lobe half a period wide overshoots its samples by about 5 %).
 CHORD_FRACTIONS = np.arange(1, 10) / 10.0
 CHORD_MARGIN = 0.9
+# The work area holds the executed motion, not only the planned path: at
+# every CHORD_FRACTIONS sample the interpolated tool point must lie in it
+# (within AREA_TOLERANCE, the planned path's own tolerance,
+# WorkArea.contains) by AREA_SLACK times the interval's chord error: the
+# room the chord target leaves for a peak between two samples (1 /
+# CHORD_MARGIN - 1), which the error's outward part may also use.  An
+# interval along an edge is cut until its error is that small (quintic:
+# ~dt^6, a few times as many knots there).
+AREA_TOLERANCE = 1e-9
+AREA_SLACK = 1.0 / CHORD_MARGIN - 1.0
+# The placement's work: every round checks every interval, so the intervals
+# checked over all rounds are bounded by PLACEMENT_WORK times max_setpoints
+# (a motion whose knots do not converge would otherwise cost CHORD_ROUNDS
+# full passes: 36 s for 10^5 exact stops).
+PLACEMENT_WORK = 4
 # Most pieces a failing interval is cut into in one round.
 MAX_PIECES = 64
 # The quintic's peak joint rates may pass the limits by this round-off only.
@@ -94,6 +113,7 @@ class ChordCheck(NamedTuple):
     outside: np.ndarray  # the interpolated sliders leave the joint range
     fast: np.ndarray     # the interpolation's peak joint rates pass the joint limits
     rates: JointRates    # the timed motion at the setpoints
+    beyond: np.ndarray   # how far (m) the interpolated tool point leaves the work area
 
 
 class SetpointPlacer(MachineStep):
@@ -138,10 +158,21 @@ class SetpointPlacer(MachineStep):
             fixed = np.concatenate([fixed, np.zeros(len(inner), dtype=bool)])
         times = np.round(times / TIME_QUANTUM) * TIME_QUANTUM
         times, fixed = _merge(times, fixed)
-        for _ in range(CHORD_ROUNDS):
+        checked = 0  # intervals checked so far, over the rounds
+        for rounds in range(1, CHORD_ROUNDS + 1):
+            checked += len(times) - 1
+            if checked > PLACEMENT_WORK * cfg.max_setpoints:
+                raise TimingError(GuardCode.TOO_MANY_SAMPLES,
+                                  f'placing the setpoints needs more than {PLACEMENT_WORK} x '
+                                  f'max_setpoints {cfg.max_setpoints} interval checks ('
+                                  f'{len(times)} setpoints in this round, chord_tolerance '
+                                  f'{tol} m)')
             check = self._chord_errors(path, timed, packed, offsets, times, fixed)
             err = check.error
-            bad = (err > CHORD_MARGIN * tol) | check.outside | check.fast
+            # The tool point leaves the work area, or may between the samples.
+            area_excess = check.beyond + AREA_SLACK * err
+            off_area = ~(area_excess <= AREA_TOLERANCE)
+            bad = (err > CHORD_MARGIN * tol) | check.outside | check.fast | off_area
             if zp is not None:
                 z_knots, z_err, z_out, z_fast = self._z_check(path, timed, offsets, times,
                                                               fixed, zp)
@@ -155,12 +186,16 @@ class SetpointPlacer(MachineStep):
             span = times[i + 1] - times[i]
             with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
                 pieces = np.ceil(1.2 * (err[bad] / (CHORD_MARGIN * tol)) ** (1.0 / 6.0))
+                # Off the area: the error must shrink by about the excess.
+                ratio = np.where(off_area[bad], (area_excess[bad] + AREA_TOLERANCE)
+                                 / AREA_TOLERANCE, 1.0)
+                pieces = np.fmax(pieces, np.ceil(1.2 * ratio ** (1.0 / 6.0)))
             pieces = np.clip(np.nan_to_num(pieces, nan=2.0, posinf=MAX_PIECES), 2, MAX_PIECES)
             pieces = np.minimum(pieces, np.floor(span / MIN_SETPOINT_STEP)).astype(np.int64)
             cut = pieces >= 2
             i, span, pieces = i[cut], span[cut], pieces[cut]
             if not len(i):
-                continue
+                break  # nothing left to cut: another round would check the same setpoints
             parent = np.repeat(np.arange(len(i)), pieces - 1)
             step = (np.arange(len(parent))
                     - np.repeat(np.cumsum(pieces - 1) - (pieces - 1), pieces - 1) + 1)
@@ -173,11 +208,21 @@ class SetpointPlacer(MachineStep):
                                   f'the trajectory needs more than max_setpoints '
                                   f'{cfg.max_setpoints} setpoints for chord_tolerance '
                                   f'{tol} m')
-        else:
+        if bad.any():
+            if off_area.any() and not (bad & ~off_area).any():
+                k = int(np.argmax(np.where(off_area, area_excess, -np.inf)))
+                raise TimingError(GuardCode.OUTSIDE_WORK_AREA,
+                                  f'the interpolation between the setpoints at {times[k]:.6f} s '
+                                  f'and {times[k + 1]:.6f} s leaves the work area by up to '
+                                  f'{max(float(check.beyond[k]), 0.0):.3e} m (plus '
+                                  f'{AREA_SLACK:.2f} of its chord error '
+                                  f'{float(check.error[k]):.3e} m between samples) in '
+                                  f'{rounds} rounds: a path this near the edge needs a '
+                                  f'smaller chord_tolerance ({tol} m)')
             raise TimingError(GuardCode.TIMING_FAILED,
                               f'setpoints did not reach chord_tolerance {tol} m (worst '
                               f'{float(err.max()):.3e} m) or keep their interpolation in the '
-                              f'joint range and limits in {CHORD_ROUNDS} rounds')
+                              f'joint range and limits in {rounds} rounds')
         chord_error = float(err.max()) if len(err) else 0.0
         if len(times) > cfg.max_setpoints:
             raise TimingError(GuardCode.TOO_MANY_SAMPLES,
@@ -312,12 +357,14 @@ class SetpointPlacer(MachineStep):
         err = np.empty(len(first))
         outside = np.empty(len(first), dtype=bool)
         fast = np.empty(len(first), dtype=bool)
+        beyond = np.empty(len(first))
+        area = np.array([self.work_area.width, self.work_area.height], dtype=float)
         kernels.chord_check(
             times, rho, vel, acc, offsets, CHORD_FRACTIONS, packed,
             *self._zone_arrays(timed.zones), *self._path_arrays(path), self._mach,
             legs.astype(float), _BERNSTEIN, float(span), float(range_tol),
-            limits * (1.0 + RATE_ROUNDOFF), kernels.GL_X, kernels.GL_W, err,
-            outside, fast)
+            limits * (1.0 + RATE_ROUNDOFF), kernels.GL_X, kernels.GL_W, area, err,
+            outside, fast, beyond)
         with np.errstate(invalid='ignore'):
             near = np.flatnonzero(outside)
             if len(near):
@@ -333,7 +380,7 @@ class SetpointPlacer(MachineStep):
                 peaks = segment_peaks(c, dt)
                 fast[near] = ~(peaks <= limits[:, None, :] * (1.0 + RATE_ROUNDOFF)).all(
                     axis=(0, 2))
-        return ChordCheck(first, err, outside, fast, rates)
+        return ChordCheck(first, err, outside, fast, rates, beyond)
 
 
 def _bernstein_matrices():
