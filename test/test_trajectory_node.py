@@ -543,7 +543,10 @@ def test_setpoints_from_a_node_other_than_its_pair_are_refused_and_nothing_moves
     # rig's client) publishes joint_setpoints, every setpoint is refused
     # UNPAIRED_SOURCE naming it, and the commands (the axes' joint_states,
     # echoed) do not move; once it is gone the pair's setpoints play again.
-    here = tuple(rig.last_command().position)
+    if rig.state() != 'idle':  # what a test before left (this one starts at rest)
+        rig.trigger(rig.reset_client)
+        assert rig.wait_state('idle'), rig.status()
+    here = tuple(rig.settled_command().position)
     there = (0.5 * (here[0] + 0.6), 0.5 * (here[1] + 0.6))
     stranger = RosClient('setpoint_stranger')
     try:

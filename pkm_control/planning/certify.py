@@ -55,7 +55,11 @@ certified, a sample really violates a bound, or it cannot be certified
 (an end closer to a bound than the chord tolerance alone allows), which
 rejects it too: the guard never admits what it could not prove.  The
 lambda bounds therefore need a little headroom where a design puts lambda
-exactly on them (the YAML start values: 0.1 %).
+exactly on them (the YAML start values: 0.1 %).  The refinement's samples
+count against ``max_samples`` with the grid's: a path that runs along a
+bound just clear of it would multiply its intervals by REFINE_FACTOR per
+round with nothing to stop it; past the budget it is refused
+TOO_MANY_SAMPLES where the refinement could not go on.
 """
 
 from __future__ import annotations
