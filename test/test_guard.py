@@ -219,6 +219,42 @@ def test_the_timing_work_is_refused_before_it_is_done(monkeypatch, limits, words
     assert verdict.check_samples < 5000 and verdict.exact_stops == 200
 
 
+def test_the_setpoint_placement_work_is_bounded(monkeypatch):
+    # A blended circle at chord_tolerance 1e-9 takes three placement rounds
+    # (counted here on the placer's own calls).  Its setpoints fit
+    # max_setpoints; the intervals checked over the rounds count against
+    # PLACEMENT_WORK x max_setpoints, and a round that can cut nothing ends
+    # the placement instead of repeating the same check.
+    from pkm_control.planning import setpoints as setpoints_module
+    placer = setpoints_module.SetpointPlacer
+    rounds = []
+    original = placer._chord_errors
+
+    def counted(self, path, timed, packed, offsets, times, fixed):
+        rounds.append(len(times) - 1)
+        return original(self, path, timed, packed, offsets, times, fixed)
+    monkeypatch.setattr(placer, '_chord_errors', counted)
+    theta = np.linspace(0.0, 2.0 * math.pi, 60)
+    circle = np.column_stack([0.3 + 0.12 * np.cos(theta), 0.3 + 0.12 * np.sin(theta)])
+    config = GuardConfig(chord_tolerance=1e-9, blend_tolerance=1e-4, feed_rate=0.2)
+    verdict = Guard(ORTHO, config).plan_path([0.42, 0.3], circle)
+    assert verdict.accepted, verdict.reason
+    knots = len(verdict.trajectory.times)
+    assert len(rounds) >= 2 and sum(rounds) > knots, rounds
+    config = config.replace(max_setpoints=knots)
+    assert Guard(ORTHO, config).plan_path([0.42, 0.3], circle).accepted
+    monkeypatch.setattr(setpoints_module, 'PLACEMENT_WORK', 1)
+    verdict = Guard(ORTHO, config).plan_path([0.42, 0.3], circle)
+    assert verdict.code == GuardCode.TOO_MANY_SAMPLES, verdict.reason
+    assert f'max_setpoints {knots}' in verdict.reason and 'interval checks' in verdict.reason
+    # Nothing can be cut (every interval shorter than twice the step): one round.
+    monkeypatch.setattr(setpoints_module, 'MIN_SETPOINT_STEP', 1e3)
+    rounds.clear()
+    verdict = Guard(ORTHO, config.replace(max_setpoints=50_000)).plan_path([0.42, 0.3], circle)
+    assert verdict.code == GuardCode.TIMING_FAILED and 'in 1 rounds' in verdict.reason, verdict
+    assert len(rounds) == 1
+
+
 @pytest.mark.parametrize('name, value', [('max_samples', 10_000_001),
                                          ('max_setpoints', 2_000_001)])
 def test_the_work_bounds_are_capped_by_the_config(name, value):
