@@ -616,6 +616,22 @@ def test_the_executed_motion_along_the_edges_stays_in_the_work_area(name, tolera
     assert admitted >= 2, 'the audit looked at too few admitted paths'
 
 
+def test_an_edge_path_whose_interpolation_cannot_be_held_inside_is_refused(monkeypatch):
+    # With no setpoint allowed closer than 1000 s, nothing can be cut: the
+    # quintic along the edge at chord_tolerance 1e-2 leaves the work area
+    # (0.8 mm in the audit above, before the placement held it), so the
+    # motion is refused OUTSIDE_WORK_AREA, the reason saying where and why.
+    from pkm_control.planning import setpoints as setpoints_module
+    monkeypatch.setattr(setpoints_module, 'MIN_SETPOINT_STEP', 1e3)
+    machine = preset_machine('orthoglide')
+    w, h = machine.work_area.width, machine.work_area.height
+    config = GuardConfig(chord_tolerance=1e-2, feed_rate=0.3)
+    verdict = Guard(machine, config).plan_path([0.2 * w, 0.0], [[0.8 * w, 0.0]])
+    assert verdict.code == GuardCode.OUTSIDE_WORK_AREA, verdict.reason
+    assert 'interpolation between the setpoints' in verdict.reason
+    assert 'leaves the work area' in verdict.reason, verdict.reason
+
+
 @pytest.mark.parametrize('limit_name, limits', [
     ('max_joint_velocity', dict(max_joint_velocity=(0.02, 0.5))),
     ('max_joint_acceleration', dict(max_joint_acceleration=(0.05, 0.05))),

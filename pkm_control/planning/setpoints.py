@@ -168,6 +168,7 @@ class SetpointPlacer(MachineStep):
                                   f'{len(times)} setpoints in this round, chord_tolerance '
                                   f'{tol} m)')
             check = self._chord_errors(path, timed, packed, offsets, times, fixed)
+            checked_times = times  # the setpoints of this check (a cut below replaces times)
             err = check.error
             # The tool point leaves the work area, or may between the samples.
             area_excess = check.beyond + AREA_SLACK * err
@@ -211,14 +212,15 @@ class SetpointPlacer(MachineStep):
         if bad.any():
             if off_area.any() and not (bad & ~off_area).any():
                 k = int(np.argmax(np.where(off_area, area_excess, -np.inf)))
+                at = checked_times - checked_times[0]
                 raise TimingError(GuardCode.OUTSIDE_WORK_AREA,
-                                  f'the interpolation between the setpoints at {times[k]:.6f} s '
-                                  f'and {times[k + 1]:.6f} s leaves the work area by up to '
+                                  f'the interpolation between the setpoints at {at[k]:.6f} s '
+                                  f'and {at[k + 1]:.6f} s leaves the work area by up to '
                                   f'{max(float(check.beyond[k]), 0.0):.3e} m (plus '
                                   f'{AREA_SLACK:.2f} of its chord error '
                                   f'{float(check.error[k]):.3e} m between samples) in '
-                                  f'{rounds} rounds: a path this near the edge needs a '
-                                  f'smaller chord_tolerance ({tol} m)')
+                                  f'{rounds} rounds: keep the path farther from the edge than '
+                                  f'chord_tolerance {tol} m, or lower it')
             raise TimingError(GuardCode.TIMING_FAILED,
                               f'setpoints did not reach chord_tolerance {tol} m (worst '
                               f'{float(err.max()):.3e} m) or keep their interpolation in the '
