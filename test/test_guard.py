@@ -624,7 +624,7 @@ def test_an_edge_path_whose_interpolation_cannot_be_held_inside_is_refused(monke
     from pkm_control.planning import setpoints as setpoints_module
     monkeypatch.setattr(setpoints_module, 'MIN_SETPOINT_STEP', 1e3)
     machine = preset_machine('orthoglide')
-    w, h = machine.work_area.width, machine.work_area.height
+    w = machine.work_area.width
     config = GuardConfig(chord_tolerance=1e-2, feed_rate=0.3)
     verdict = Guard(machine, config).plan_path([0.2 * w, 0.0], [[0.8 * w, 0.0]])
     assert verdict.code == GuardCode.OUTSIDE_WORK_AREA, verdict.reason
