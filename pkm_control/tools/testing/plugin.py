@@ -3,7 +3,8 @@
 Installed with the package (entry point ``pytest11``: ``pkm_control``), so
 any ``pytest`` run in the environment has it; ``-p no:pkm_control`` turns it
 off.  Before any test module imports rclpy it gives the run a ROS domain of
-its own (``ROS_DOMAIN_ID`` 1..100, unless the caller set one), keeps DDS
+its own (``ROS_DOMAIN_ID`` 1..100 that no other run on the host holds, unless
+the caller set one: :func:`claim_ros_domain`), keeps DDS
 discovery on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and a
 fresh ``ROS_LOG_DIR``.
 
@@ -51,13 +52,41 @@ def pytest_addoption(parser):
                     help='seconds a node set may take to start (default 60)')
 
 
+# Held for the life of the process: the lock on the claimed domain.
+_DOMAIN_LOCK = []
+
+
+def claim_ros_domain(low: int = 1, high: int = 100) -> int:
+    """A ROS domain id no other run on this host holds, held until this process ends.
+
+    Random ids alone collide: five test runs at once share one of 100
+    domains about one time in ten, and then hear each other's nodes.  Each
+    claimed id is an exclusive ``flock`` on a file in the temporary folder,
+    as ``scripts/ros_env.sh`` takes for the shell it configures; the lock
+    goes with the process (and its children) however it ends.  Fast DDS
+    derives ports from the id; 1..100 stays clear of the default domain 0
+    and of the ephemeral port range.
+    """
+    import fcntl
+    ids = list(range(low, high + 1))
+    random.SystemRandom().shuffle(ids)
+    for domain in ids:
+        lock = open(os.path.join(tempfile.gettempdir(), f'pkm_control_domain_{domain}.lock'), 'w')
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        _DOMAIN_LOCK.append(lock)
+        return domain
+    return ids[0]  # every id held: share one rather than refuse to run
+
+
 def isolate_ros_environment() -> None:
     """Own ROS domain, discovery on localhost, fresh log folder; a caller's choice is kept."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if not os.environ.get('ROS_DOMAIN_ID'):
-        # Fast DDS derives ports from the domain id; 1..100 stays clear of
-        # the default domain 0 and of the ephemeral port range.
-        os.environ['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 100))
+        os.environ['ROS_DOMAIN_ID'] = str(claim_ros_domain())
     if not os.environ.get('ROS_LOG_DIR'):
         os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='pkm_control_ros_log_')
 
