@@ -502,6 +502,7 @@ def test_out_of_the_work_area_a_tool_jog_is_refused_and_a_joint_jog_leads_back(p
     from sensor_msgs.msg import JointState
 
     from pkm_control.tools.testing.audit import tool_points
+    from pkm_control.tools.testing.recorders import ros_stamp_now
     q0 = _joints_of(OUTSIDE_W)
     node_set = pkm_nodes('orthoglide', parameters={
         'sim_axes_node': {'start_position': [float(q) for q in q0] + [0.0]}})  # z = 0
@@ -537,7 +538,7 @@ def test_out_of_the_work_area_a_tool_jog_is_refused_and_a_joint_jog_leads_back(p
     assert better['verdict'] == 'accepted', better
     state, reason = node_set.wait_motion_end(motion, 10.0)
     assert reason == '', reason
-    time.sleep(0.1)
+    recording.wait_caught_up(ros_stamp_now(client))  # a loaded host delivers it late
     final = tool_points(MACHINE, recording.joint_commands.samples(mark).positions[-1])[0]
     print(f'\njoint jog out: tool x {OUTSIDE_W[0]:.6f} -> {final[0]:.6f} m (edge {AREA.width})')
     assert final[0] - AREA.width < 0.01 - 1e-3
