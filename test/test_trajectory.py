@@ -1535,3 +1535,43 @@ def test_the_command_history_has_nothing_for_a_stamp_this_loop_stalled_past():
     assert history.at(newest - 0.001, newest, clock, velocity) == pytest.approx((0.85, -0.85))
     assert history.at(newest + 0.001, newest, clock, velocity) == pytest.approx((0.95, -0.95))
     assert history.at(newest + 0.010, newest + 0.010, clock, velocity) is None
+
+
+def test_a_new_motion_runs_its_first_cycle_ahead_on_the_grid():
+    # A node that has a motion accepted between two ticks runs the next
+    # cycle at once (ahead): the command is for that cycle's own time (on
+    # the grid, at most a period after now), it moves, the regular tick
+    # then finds that cycle done, and the stream is the setpoint sampled at
+    # each cycle's time as without it, within the limits.
+    axes = Axes(make())
+    axes.run(0.02)
+    follower = axes.follower
+    last = axes.commands[-1]
+    now = axes.now + 0.3 * PERIOD  # the setpoints arrive between two ticks
+    # The smoothstep's own accelerations (a quintic from rest: no join needed).
+    times, positions, velocities = smooth_move(START, (0.52, 0.6), 0.5)
+    s = times / 0.5
+    accelerations = np.outer(60 * s * (1 - s) * (1 - 2 * s) / 0.5 ** 2, (0.02, 0.0))
+    assert follower.submit(now, NAMES, times, positions, velocities,
+                           accelerations=accelerations).ok
+    start = follower.setpoint.start_time
+    assert follower.tick(now) is None  # not due yet on the regular grid
+    first = follower.tick(now, ahead=True)
+    assert first is not None and first.cycle == last.cycle + 1
+    assert first.time == pytest.approx(last.time + PERIOD, abs=1e-12)
+    assert now < first.time <= now + PERIOD
+    assert max(abs(a - b) for a, b in zip(first.position, last.position)) > 1e-9
+    assert follower.tick(now, ahead=True) is None  # never more than one cycle ahead
+    axes.echo(follower, now, first)
+    axes.commands.append(first)
+    assert axes.step() is None  # the regular tick: that cycle is done
+    axes.run(until=lambda: follower.state == 'idle', limit=2.0)
+    commands = axes.commands[axes.commands.index(last):]
+    assert [c.cycle for c in commands] == list(range(last.cycle, commands[-1].cycle + 1))
+    assert_within_limits(commands, what='ahead')
+    reference = SetpointTrajectory(times, positions, velocities,
+                                   accelerations=accelerations)  # independent copy
+    played = [c for c in commands[1:] if c.time - start <= times[-1]]
+    worst = max(max(abs(c.position[j] - reference.sample(c.time - start)[0][j])
+                    for j in range(2)) for c in played)
+    assert worst <= 1e-9, worst

@@ -165,12 +165,12 @@ class TrajectoryNode(Node):
         self._control()
         self._tick_times.append(time.thread_time_ns() - cpu)
 
-    def _control(self) -> None:
+    def _control(self, ahead: bool = False) -> None:
         now_ns = self._elapsed_ns()
         now = now_ns * 1e-9
         for msg, age in self.joint_states.take_all():
             self._on_joint_states(msg, now - age)
-        command = self.follower.tick(now)
+        command = self.follower.tick(now, ahead)
         late = (self.follower.last_tick_cycles - 1) * self.period_ns
         if command is not None and late > LATE_WARNING_NS:
             self.get_logger().warn(
@@ -236,8 +236,8 @@ class TrajectoryNode(Node):
         verdict = self.follower.submit(self._now(), list(msg.joint_names), times, positions,
                                        velocities, start, accelerations=accelerations)
         if verdict.ok:
-            # The next tick publishes the commands first, then trajectory_status
-            # (the state changed) and this line: neither delays the motion.
+            # The commands go out first, then trajectory_status (the state
+            # changed) and this line: neither delays the motion.
             if times[0] > 0.0:
                 self._after_accept = (self.get_logger().debug,
                                       f'appended {len(points)} setpoints, path time '
@@ -246,6 +246,12 @@ class TrajectoryNode(Node):
                 self._after_accept = (self.get_logger().info,
                                       f'following {len(points)} setpoints over '
                                       f'{times[-1]:.3f} s')
+                # A new motion's first command goes out now, not at the next
+                # tick (up to a period later): the next cycle is computed
+                # ahead of its time and stamped on the grid as ever (the
+                # simulated axes apply a command stamped ahead when they read
+                # it: at most a period early, as the tick's own half period).
+                self._control(ahead=True)
         else:
             text = f'joint_setpoints refused: {verdict.code}: {verdict.reason}'
             self.get_logger().warn(text)

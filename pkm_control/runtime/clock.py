@@ -4,7 +4,10 @@ Cycle k's command is for follower time ``origin + k * period``.  A caller
 that ticks late by whole periods gets the missed cycles computed too, so
 that the stream stays true to its stamps (a late sample is a lost sample);
 only a stall longer than MAX_CATCH_UP_TIME is skipped: the clock is
-re-anchored by the rest of the gap.
+re-anchored by the rest of the gap.  A cycle is due half a period before
+its time; asked ``ahead`` (a motion just accepted, whose first command
+should not wait for the next tick), the next cycle is due a whole period
+before it, so its command goes out at once, still stamped on the grid.
 """
 
 from __future__ import annotations
@@ -39,17 +42,21 @@ class ControlClock:
         """Follower time (s) the command of ``cycle`` is for."""
         return self.origin + cycle * self.period
 
-    def due(self, now: float):
+    def due(self, now: float, ahead: bool = False):
         """The cycles to compute at ``now`` (s), and the time skipped (s).
 
         The first call anchors the clock so that the next cycle is due now.
+        With ``ahead`` a cycle whose time is at most one period after
+        ``now`` is due too (at most one cycle ahead of a regular tick: the
+        one after it is then more than a period away).
         :return: (cycles, skipped): cycles 0 when none is due yet; skipped
             > 0 when a stall beyond MAX_CATCH_UP_TIME was left out, by which
             the clock moved on (the caller pauses the setpoint as much).
         """
         if self.origin is None:
             self.origin = now - self.period * (self.cycle + 1)
-        cycles = int(math.floor((now - self.origin) / self.period + 0.5)) - self.cycle
+        lead = 1.0 if ahead else 0.5  # periods before its time that a cycle is due
+        cycles = int(math.floor((now - self.origin) / self.period + lead)) - self.cycle
         if cycles <= 0:
             return 0, 0.0
         limit = max(1, int(round(MAX_CATCH_UP_TIME / self.period)))

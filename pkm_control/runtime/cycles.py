@@ -56,9 +56,13 @@ class ControlLoop:
         self.history, self.tracking = history, tracking
         self._on_fault, self._on_event, self._on_rest = on_fault, on_event, on_rest
 
-    def due(self, now: float) -> int:
-        """How many cycles are due by ``now`` (s); a skipped stretch delays the setpoint."""
-        cycles, skipped = self.clock.due(now)
+    def due(self, now: float, ahead: bool = False) -> int:
+        """How many cycles are due by ``now`` (s); a skipped stretch delays the setpoint.
+
+        ``ahead``: the next cycle is due up to a period before its time
+        (:meth:`~pkm_control.runtime.clock.ControlClock.due`).
+        """
+        cycles, skipped = self.clock.due(now, ahead)
         if cycles > 0 and skipped:
             # A very long stall of the caller: the setpoint's clock pauses
             # too, so the stall delays the motion rather than making it lag;

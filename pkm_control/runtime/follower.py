@@ -400,7 +400,7 @@ class TrajectoryFollower:
         return self.monitor.fresh(now, self.config.feedback_timeout)
 
     # ----------------------------------------------------------- control
-    def tick(self, now: float) -> Optional[Command]:
+    def tick(self, now: float, ahead: bool = False) -> Optional[Command]:
         """Run the control cycles due by ``now``; the newest command, or None.
 
         Normally one cycle per call.  If the caller was late by whole
@@ -410,12 +410,18 @@ class TrajectoryFollower:
         every cycle's command; beyond MAX_CATCH_UP_TIME the rest of the gap
         is skipped and the setpoint paused by as much.  None before the first
         feedback, or when no cycle is due yet.
+
+        ``ahead``: also run the next cycle if its time is at most a period
+        after ``now`` (a caller that has just had a motion accepted sends
+        its first command without waiting for the next tick; the command is
+        still for its own cycle's time, and the regular tick after it finds
+        that cycle done).
         """
         self.last_tick_commands = []
         previous_tick, self._last_tick = self._last_tick, now
         if not self.intake.seeded:
             return None
-        cycles = self.loop.due(now)
+        cycles = self.loop.due(now, ahead)
         if cycles <= 0:
             return None
         if self.monitor.timed_out(previous_tick, now, self.config.feedback_timeout) and \
