@@ -1167,3 +1167,23 @@ def test_the_biglide1_demo_setpoints_sampled_every_cycle_keep_the_joint_limits()
                                        config.max_joint_jerk), start=1):
             rate = np.abs(np.diff(q, order, axis=0)).max(axis=0) / period ** order
             assert (rate <= 1.01 * np.asarray(limit)).all(), (phase, order, rate)
+
+
+def test_tool_point_is_the_direct_kinematics_in_the_workpiece_frame():
+    # The start of every request: the closed form of direct kinematics (the
+    # plain-float one) taken to {w} by the work area's own rotation here,
+    # z the Z slide's; no point where the struts cannot close.
+    machine = preset_machine('orthoglide')
+    guard = Guard(machine, GuardConfig(z_range=(-0.1, 0.1)))
+    area = machine.work_area
+    c, s = math.cos(area.angle), math.sin(area.angle)
+    span = machine.geometry.joint_range
+    for rho1, rho2 in [(0.3 * span, 0.6 * span), (0.9 * span, 0.2 * span), (0.5, 0.5)]:
+        xb, yb = kin.direct_kinematics_point(machine.geometry, rho1, rho2)
+        dx, dy = xb - area.origin[0], yb - area.origin[1]
+        expected = (dx * c + dy * s, -dx * s + dy * c)
+        assert guard.tool_point([rho1, rho2]) == pytest.approx(expected, abs=1e-12)
+        assert guard.tool_point([rho1, rho2, 0.04]) == pytest.approx((*expected, 0.04),
+                                                                     abs=1e-12)
+    far = machine.geometry.base_length + 4.0 * machine.geometry.strut_length
+    assert np.isnan(guard.tool_point([-far, far])).all()

@@ -61,7 +61,8 @@ from pkm_control.planning.checks import (MIN_SEGMENT, as_point_list, check_input
                                          motion_segments, reject)
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.config import GuardConfig
-from pkm_control.planning.measures import Column, ToolState, seen_measures, tool_state
+from pkm_control.planning.measures import (Column, ToolState, seen_measures, tool_point,
+                                           tool_state)
 from pkm_control.planning.profiles import TimingError
 from pkm_control.planning.setpoints import TIME_QUANTUM, SetpointPlacer
 from pkm_control.planning.timing import Timer
@@ -114,6 +115,10 @@ class Guard:
     def tool_state(self, joints) -> ToolState:
         """Direct kinematics of slider positions ``joints`` (2,) (m) and the measures there."""
         return tool_state(self.geometry, self.work_area, joints)
+
+    def tool_point(self, joints) -> np.ndarray:
+        """The tool point (x, y[, z]) in {w} (m) at ``joints``: :meth:`tool_state`, no measures."""
+        return tool_point(self.geometry, self.work_area, joints)
 
     def plan_target(self, start, target, feed_rate: Optional[float] = None) -> Verdict:
         """Check and time the straight move from ``start`` to ``target`` ({w}, m)."""

@@ -104,6 +104,23 @@ class ToolState:
         return self.point if self.z is None else np.append(self.point, self.z)
 
 
+def tool_point(geometry, work_area, joints) -> np.ndarray:
+    """:attr:`ToolState.point_3d` at ``joints`` (2,) or (3,) (m), without the measures.
+
+    The same direct kinematics and status rule as :func:`tool_state` (NaN
+    x, y where it has no point), for a caller that needs the point alone:
+    a motion's start, on the path of every request (the measures there
+    cost more than the point).
+    """
+    joints = np.asarray(joints, dtype=float).reshape(-1)
+    point_b, status = kin.direct_kinematics(geometry, joints[:2])
+    if status not in (PointStatus.OK, PointStatus.OUTSIDE_JOINT_RANGE):
+        point = np.full(2, math.nan)
+    else:
+        point = work_area.to_workpiece(point_b)
+    return np.append(point, joints[2]) if len(joints) == 3 else point
+
+
 def tool_state(geometry, work_area, joints) -> ToolState:
     """The :class:`ToolState` at joint positions ``joints`` (2,) or, with Z, (3,) (m)."""
     joints = np.asarray(joints, dtype=float).reshape(-1)

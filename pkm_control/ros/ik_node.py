@@ -411,13 +411,12 @@ def start_point(guard: Guard, joints, tolerance: float):
     if len(joints) == 3 and z_range is not None and \
             z_range[0] - tolerance <= joints[2] <= z_range[1] + tolerance:
         joints[2] = min(max(joints[2], z_range[0]), z_range[1])
-    state = guard.tool_state(joints)
-    point = state.point
+    point = guard.tool_point(joints)  # the point alone: its measures are the guard's to check
     area = machine.work_area
-    snapped = np.clip(point, 0.0, [area.width, area.height])
-    if np.isfinite(point).all() and math.dist(point, snapped) <= tolerance:
-        point = snapped
-    return point if state.z is None else np.append(point, state.z)
+    snapped = np.clip(point[:2], 0.0, [area.width, area.height])
+    if np.isfinite(point[:2]).all() and math.dist(point[:2], snapped) <= tolerance:
+        point[:2] = snapped
+    return point
 
 
 class IkNode(Node):
