@@ -1575,3 +1575,20 @@ def test_a_new_motion_runs_its_first_cycle_ahead_on_the_grid():
     worst = max(max(abs(c.position[j] - reference.sample(c.time - start)[0][j])
                     for j in range(2)) for c in played)
     assert worst <= 1e-9, worst
+
+
+@pytest.mark.parametrize('period', [0.002, 0.001, 0.01])
+def test_a_cycle_runs_ahead_by_at_most_a_period_and_max_ahead(period):
+    # Regularly a cycle is due half a period before its time; ahead, also
+    # when its time is less than min(period, MAX_AHEAD) away, never more.
+    from pkm_control.runtime.clock import MAX_AHEAD, ControlClock
+    clock = ControlClock(period)
+    assert clock.due(0.0) == (1, 0.0)  # anchored: cycle 1 is for now
+    clock.cycle = 1
+    lead = min(period, MAX_AHEAD)
+    for before in (0.999 * period, 0.51 * period, 1.001 * lead, 0.999 * lead, 0.0):
+        now = clock.time_of(2) - before
+        regular = clock.due(now)[0]
+        assert regular == (1 if before <= 0.5 * period else 0)
+        ahead = 1 if before < lead or regular else 0  # less than a period, MAX_AHEAD
+        assert clock.due(now, ahead=True)[0] == ahead, before

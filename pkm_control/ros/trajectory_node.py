@@ -250,7 +250,7 @@ class TrajectoryNode(Node):
                 # tick (up to a period later): the next cycle is computed
                 # ahead of its time and stamped on the grid as ever (the
                 # simulated axes apply a command stamped ahead when they read
-                # it: at most a period early, as the tick's own half period).
+                # it: at most runtime.clock.MAX_AHEAD early, 2 ms).
                 self._control(ahead=True)
         else:
             text = f'joint_setpoints refused: {verdict.code}: {verdict.reason}'

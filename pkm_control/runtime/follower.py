@@ -411,11 +411,12 @@ class TrajectoryFollower:
         is skipped and the setpoint paused by as much.  None before the first
         feedback, or when no cycle is due yet.
 
-        ``ahead``: also run the next cycle if its time is at most a period
-        after ``now`` (a caller that has just had a motion accepted sends
-        its first command without waiting for the next tick; the command is
+        ``ahead``: also run the next cycle if its time is less than a
+        period (and :data:`~pkm_control.runtime.clock.MAX_AHEAD`) after
+        ``now``: a caller that has just had a motion accepted sends its
+        first command without waiting for the next tick; the command is
         still for its own cycle's time, and the regular tick after it finds
-        that cycle done).
+        that cycle done.
         """
         self.last_tick_commands = []
         previous_tick, self._last_tick = self._last_tick, now
