@@ -107,18 +107,24 @@ class ToolState:
 def tool_point(geometry, work_area, joints) -> np.ndarray:
     """:attr:`ToolState.point_3d` at ``joints`` (2,) or (3,) (m), without the measures.
 
-    The same direct kinematics and status rule as :func:`tool_state` (NaN
-    x, y where it has no point), for a caller that needs the point alone:
-    a motion's start, on the path of every request (the measures there
-    cost more than the point).
+    The same closed form as :func:`tool_state` in plain floats
+    (:func:`~pkm_control.kinematics.direct_kinematics_point`; equal up to
+    round-off, 1e-15 m) and the same rule: NaN x, y where the struts cannot
+    close or a joint is not finite; a point outside the joint range is
+    still its point.  For a caller that needs the point alone: a motion's
+    start, on the path of every request, where numpy on one point costs
+    some 0.2 ms and the measures more.
     """
-    joints = np.asarray(joints, dtype=float).reshape(-1)
-    point_b, status = kin.direct_kinematics(geometry, joints[:2])
-    if status not in (PointStatus.OK, PointStatus.OUTSIDE_JOINT_RANGE):
-        point = np.full(2, math.nan)
+    joints = [float(q) for q in np.asarray(joints, dtype=float).reshape(-1)]
+    xb, yb = kin.direct_kinematics_point(geometry, joints[0], joints[1])
+    if math.isfinite(xb) and math.isfinite(yb):
+        # work_area.to_workpiece, on one point.
+        c, s = math.cos(work_area.angle), math.sin(work_area.angle)
+        x, y = xb - work_area.origin[0], yb - work_area.origin[1]
+        point = [x * c + y * s, -x * s + y * c]
     else:
-        point = work_area.to_workpiece(point_b)
-    return np.append(point, joints[2]) if len(joints) == 3 else point
+        point = [math.nan, math.nan]
+    return np.array(point + joints[2:3])
 
 
 def tool_state(geometry, work_area, joints) -> ToolState:
