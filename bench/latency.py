@@ -18,7 +18,8 @@ plugin's :class:`~pkm_control.tools.testing.NodeSet`, then:
    that window sent -> the first moving command sent (trajectory_node's
    part: the hop, the join, the wait for the control cycle), publish ->
    ``guard_status`` sent (published after the window); the first target's
-   figure on its own (ik_node's first request);
+   figure on its own (ik_node's first request); and when that command was
+   sent from its own stamp (a new motion's first cycle runs ahead of it);
 2. publishes a spiral of ``--chords`` chords of about 1 mm on ``tool_path``
    and, from the publish until its verdict, measures the ``tool_state`` rate
    (messages per second and the longest gap) and ``ik_node/get_parameters``
@@ -139,6 +140,11 @@ LATENCIES = ('sent by trajectory_node (source timestamp)',
 SPLIT = ('ik_node (publish -> joint_setpoints sent)',
          'trajectory_node (joint_setpoints sent -> first moving command sent)',
          'publish -> guard_status sent')
+# When the first moving command was sent, from its own stamp (negative: before
+# the cycle it is for, as a new motion's first cycle runs on the setpoints'
+# arrival; a regular tick sends a cycle from half a period before its stamp).
+LEAD = 'first moving command sent - its stamp'
+
 
 
 def target_latency(cell, stream, count, step):
@@ -151,7 +157,7 @@ def target_latency(cell, stream, count, step):
     client = cell.client
     setpoints = Arrivals(client, JointTrajectory, Topic.JOINT_SETPOINTS, SETPOINT_QOS)
     verdicts = Arrivals(client, DiagnosticStatus, Topic.GUARD_STATUS, STATUS_QOS)
-    latencies = {label: [] for label in LATENCIES + SPLIT}
+    latencies = {label: [] for label in LATENCIES + SPLIT + (LEAD,)}
     missed_codes = []
     publisher = client.publisher(PointStamped, Topic.TOOL_TARGET, 10)
     area = cell.machine.work_area
@@ -177,6 +183,7 @@ def target_latency(cell, stream, count, step):
         (seen, stamp, sent, received), _ = found[-1]
         for label, ns in zip(LATENCIES, (sent, received, seen, stamp)):
             latencies[label].append(1e-9 * (ns - published))
+        latencies[LEAD].append(1e-9 * (sent - stamp))
         window = setpoints.first_after(published)
         wait_for(lambda: verdicts.first_after(published) is not None, 1.0, 0.0005)
         answered = verdicts.first_after(published)
@@ -278,6 +285,10 @@ def main():
         print('  split, by the source timestamps:')
         for label in SPLIT:
             print('    ' + summary(label, latencies[label]))
+        lead = sorted(1e3 * v for v in latencies[LEAD])
+        if lead:
+            print(f'  {LEAD}: min {lead[0]:.2f} ms, p50 {percentile(lead, 0.5):.2f} ms, '
+                  f'max {lead[-1]:.2f} ms')
         if args.chords <= 0:
             return
         verdict, verdict_after, window, gaps, round_trips = large_path(cell, args.chords)
