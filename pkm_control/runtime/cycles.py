@@ -59,8 +59,8 @@ class ControlLoop:
     def due(self, now: float, ahead: bool = False) -> int:
         """How many cycles are due by ``now`` (s); a skipped stretch delays the setpoint.
 
-        ``ahead``: the next cycle is due up to a period before its time
-        (:meth:`~pkm_control.runtime.clock.ControlClock.due`).
+        ``ahead``: the next cycle is due up to a period (at most MAX_AHEAD)
+        before its time (:meth:`~pkm_control.runtime.clock.ControlClock.due`).
         """
         cycles, skipped = self.clock.due(now, ahead)
         if cycles > 0 and skipped:
