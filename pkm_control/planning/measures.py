@@ -104,6 +104,29 @@ class ToolState:
         return self.point if self.z is None else np.append(self.point, self.z)
 
 
+def tool_point(geometry, work_area, joints) -> np.ndarray:
+    """:attr:`ToolState.point_3d` at ``joints`` (2,) or (3,) (m), without the measures.
+
+    The same closed form as :func:`tool_state` in plain floats
+    (:func:`~pkm_control.kinematics.direct_kinematics_point`; equal up to
+    round-off, 1e-15 m) and the same rule: NaN x, y where the struts cannot
+    close or a joint is not finite; a point outside the joint range is
+    still its point.  For a caller that needs the point alone: a motion's
+    start, on the path of every request, where numpy on one point costs
+    some 0.2 ms and the measures more.
+    """
+    joints = [float(q) for q in np.asarray(joints, dtype=float).reshape(-1)]
+    xb, yb = kin.direct_kinematics_point(geometry, joints[0], joints[1])
+    if math.isfinite(xb) and math.isfinite(yb):
+        # work_area.to_workpiece, on one point.
+        c, s = math.cos(work_area.angle), math.sin(work_area.angle)
+        x, y = xb - work_area.origin[0], yb - work_area.origin[1]
+        point = [x * c + y * s, -x * s + y * c]
+    else:
+        point = [math.nan, math.nan]
+    return np.array(point + joints[2:3])
+
+
 def tool_state(geometry, work_area, joints) -> ToolState:
     """The :class:`ToolState` at joint positions ``joints`` (2,) or, with Z, (3,) (m)."""
     joints = np.asarray(joints, dtype=float).reshape(-1)
