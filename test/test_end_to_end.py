@@ -311,19 +311,96 @@ def test_a_node_process_stalled_mid_path_costs_no_fault(pkm_nodes, stalled, stal
         assert_stops_cleanly(cell)
 
 
-def test_bringup_reports_a_node_that_dies_and_stops_the_others():
-    bringup = Bringup('--architecture', 'biglide2')
+MAX_JOINT_VELOCITY = 0.5      # m/s, max_joint_velocity of the sliders in config/
+RUNAWAY_SLACK = 1.2            # measured speed above the limit by this: running away
+
+
+def _joint_arrays(messages):
+    """(stamps, positions of rho1 and rho2) of recorded JointState messages."""
+    stamps, positions = [], []
+    for msg in messages:
+        index = {name: i for i, name in enumerate(msg.name)}
+        stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+        positions.append([msg.position[index['rho1']], msg.position[index['rho2']]])
+    return np.array(stamps), np.array(positions)
+
+
+def _peak_speed(messages) -> float:
+    """Largest slider speed (m/s) by finite differences of the measured positions."""
+    stamps, positions = _joint_arrays(messages)
+    keep = np.concatenate([[True], np.diff(stamps) > 0])
+    stamps, positions = stamps[keep], positions[keep]
+    return float((np.abs(np.diff(positions, axis=0)) / np.diff(stamps)[:, None]).max())
+
+
+def _ready_pid(text, name, other_than=None):
+    pids = [int(pid) for pid in re.findall(rf'ready: {name} \(pid (\d+)', text)]
+    pids = [pid for pid in pids if pid != other_than]
+    return pids[-1] if pids else None
+
+
+def test_bringup_restarts_a_dead_ik_node_and_stops_the_set_when_the_trajectory_node_dies(
+        tmp_path):
+    """pkm-bringup's death policy (pkm_control/tools/supervision.py), the axes audited."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from sensor_msgs.msg import JointState
+
+    from pkm_control.tools.testing import RosClient
+    bringup = Bringup('--architecture', 'orthoglide')
+    client = None
     try:
         bringup.wait_ready()
-        pid = int(re.search(r'ready: sim_axes_node \(pid (\d+)', bringup.text()).group(1))
-        os.kill(pid, signal.SIGKILL)
+        client = RosClient('bringup_audit')
+        states = client.recorder(JointState, 'joint_states', deep_qos(20000))
+        statuses = client.recorder(DiagnosticStatus, 'trajectory_status', status_qos())
+        assert wait_for(lambda: len(states) > 10, 20.0)
+        # The square at 0.1 m/s: some 13 s, windows beyond ik_node's 5 s lead.
+        sender = start_send(SQUARE, '--feed', '0.1', '--connect-timeout', '30')
+        assert wait_for(lambda: any(values(s).get('state') == 'moving' for s in list(statuses)),
+                        60.0), bringup.text()
+        time.sleep(0.5)
+        ik_pid = _ready_pid(bringup.text(), 'ik_node')
+        os.kill(ik_pid, signal.SIGKILL)
+        sender.kill()  # nobody else commands: what follows is the policy's doing
+        sender.wait()
+        # Restarted: a new ik_node talks, the set runs on.
+        assert wait_for(lambda: _ready_pid(bringup.text(), 'ik_node', ik_pid) is not None,
+                        READY_TIMEOUT, interval=0.1), bringup.text()
+        assert 'ik_node killed by SIGKILL; restarting it' in bringup.text()
+        # Without ik_node the trajectory node plays what it holds, then stops on
+        # the path where the next window is missing; the sliders come to rest.
+        assert wait_for(lambda: any(values(s).get('state') == 'paused'
+                                    and values(s).get('pause_code') == 'WINDOW_LATE'
+                                    for s in list(statuses)), 30.0), \
+            [values(s).get('state') for s in list(statuses)[-5:]]
+        assert wait_for(lambda: np.ptp(_joint_arrays(list(states)[-100:])[1], axis=0).max()
+                        < 1e-6, 10.0)
+        assert _peak_speed(list(states)) < MAX_JOINT_VELOCITY * RUNAWAY_SLACK
+        assert bringup.proc.poll() is None, bringup.text()
+        # The restarted ik_node runs the next path from where the tool stands.
+        short = tmp_path / 'short.csv'
+        short.write_text('x, y\n0.30, 0.25\n0.40, 0.25\n')
+        sender = start_send(str(short), '--feed', '0.1', '--connect-timeout', '30')
+        assert wait_for(lambda: values(statuses[-1]).get('state') == 'moving'
+                        or sender.poll() is not None, 60.0), bringup.text()
+        # The trajectory node killed mid-motion: the drives hold their last
+        # command, and pkm-bringup stops the others.
+        before = len(states)
+        speed_at_kill = _peak_speed(list(states)[-20:])
+        os.kill(_ready_pid(bringup.text(), 'trajectory_node'), signal.SIGKILL)
         bringup.proc.wait(30)
+        sender.kill()
         text = bringup.text()
         assert bringup.proc.returncode == 1, text
-        assert 'sim_axes_node killed by SIGKILL' in text
+        assert 'trajectory_node killed by SIGKILL; stopping the others' in text
         assert 'all nodes stopped' in text
+        after = list(states)[before:]
+        assert len(after) > 10
+        assert _peak_speed(after) <= max(speed_at_kill, 1e-3) * RUNAWAY_SLACK
     finally:
         bringup.stop()
+        if client is not None:
+            client.close()
 
 
 def test_a_hundred_targets_back_to_back_are_each_answered(pkm_nodes):

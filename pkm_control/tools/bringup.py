@@ -11,7 +11,10 @@ code when the path is done.  With ``--view`` it starts ``view_node`` too (the
 live view on ``markers``: ``rviz2 -d config/pkm_view.rviz``).  With
 ``--home`` it homes the drives (``sim_axes_node/home``) once the nodes are
 ready, and waits until every joint is homed (or reports why homing failed)
-before ``--run`` or supervising.  While the drives are not homed, ik_node
+before ``--run`` or supervising.  When a node dies once the set is ready,
+:mod:`pkm_control.tools.supervision` decides: ik_node and view_node are
+restarted (at most three times a minute), the death of trajectory_node or
+sim_axes_node stops the others.  While the drives are not homed, ik_node
 publishes no ``tool_state``; its ``/diagnostics`` then says it is ready.
 
     pkm-bringup --architecture orthoglide
@@ -45,6 +48,7 @@ from pkm_control.contract import DriveHomingState, DriveKey, Service, Topic
 from pkm_control.machine import preset_names
 from pkm_control.ros.common import STATUS_QOS, machine_params
 from pkm_control.tools.exits import ExitCode, epilog
+from pkm_control.tools.supervision import DeathAction, RestartBudget
 
 # Start order: the axes first, so that the others find feedback at once.
 NODES = (
@@ -71,11 +75,13 @@ BRINGUP_EXIT_CODES = (ExitCode.DONE, ExitCode.NODE_DIED, ExitCode.USAGE, ExitCod
 class NodeProcess:
     """One node in its own process, its output kept and its warnings echoed."""
 
-    def __init__(self, name, module, ros_args, log_dir, echo):
+    def __init__(self, name, module, ros_args, log_dir, echo, log_mode='w'):
         self.name = name
+        self.module, self.ros_args, self.log_dir = module, list(ros_args), log_dir
         self.log_path = os.path.join(log_dir, f'{name}.log')
         self.tail = collections.deque(maxlen=20)
         self._echo = echo
+        self._log_mode = log_mode
         cmd = [sys.executable, '-m', module, '--ros-args', *ros_args]
         env = dict(os.environ, PYTHONUNBUFFERED='1')
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -86,7 +92,7 @@ class NodeProcess:
 
     def _read(self):
         in_traceback = False
-        with open(self.log_path, 'w') as log:
+        with open(self.log_path, self._log_mode) as log:
             for line in self.proc.stdout:
                 log.write(line)
                 log.flush()
@@ -95,6 +101,11 @@ class NodeProcess:
                 in_traceback = in_traceback or line.startswith('Traceback')
                 if in_traceback or any(marker in line for marker in SEVERE_MARKERS):
                     self._echo(f'[{self.name}] {line}')
+
+    def restarted(self) -> 'NodeProcess':
+        """The same node started again with the same arguments, its log appended to."""
+        return NodeProcess(self.name, self.module, self.ros_args, self.log_dir, self._echo,
+                           log_mode='a')
 
     @property
     def returncode(self):
@@ -177,6 +188,7 @@ class Supervisor:
         self.log_dir = args.log_dir or os.path.join(base, f'pkm_bringup_{os.getpid()}')
         os.makedirs(self.log_dir, exist_ok=True)
         self.nodes = []
+        self.budget = RestartBudget()
         self._print_lock = threading.Lock()
         self._stopping = False
 
@@ -210,17 +222,36 @@ class Supervisor:
                 return node
         return None
 
-    def report_death(self, node) -> None:
-        """Say which node died and how, with the last lines it wrote."""
-        self.say(f'[bringup] {node.name} {node.describe_exit()}; shutting the others down')
+    def report_death(self, node, what: str = 'shutting the others down') -> None:
+        """Say which node died and how, what follows, and the last lines it wrote."""
+        self.say(f'[bringup] {node.name} {node.describe_exit()}; {what}')
         for line in list(node.tail)[-8:]:
             self.say(f'[bringup]   {node.name}: {line}')
 
-    def wait_ready(self) -> bool:
-        """True once every started node has published its ready topic."""
+    def handle_death(self, node) -> bool:
+        """Apply the death policy to ``node``, which has exited; True if the set runs on.
+
+        Restarted, the node must talk again within ``--ready-timeout``: one that
+        cannot start again stops the set.
+        """
+        action, what = self.budget.decide(node.name, time.monotonic())
+        self.report_death(node, what)
+        if action is not DeathAction.RESTART or self._stopping:
+            return False
+        fresh = node.restarted()
+        self.nodes[self.nodes.index(node)] = fresh
+        self.say(f'[bringup] restarted {fresh.name} (pid {fresh.proc.pid})')
+        return self.wait_ready([fresh])
+
+    def wait_ready(self, nodes=None) -> bool:
+        """True once every node of ``nodes`` (default: all started) has published its ready topic.
+
+        A death of any node meanwhile ends the wait (False): a set that cannot
+        start is not supervised.
+        """
         rclpy.init(args=['--ros-args', *namespace_arg(self.args.namespace)])
         watcher = Node('pkm_bringup_watch')
-        pending = {n.name: n for n in self.nodes}
+        pending = {n.name: n for n in (self.nodes if nodes is None else nodes)}
         started = time.monotonic()
         subscriptions = []
 
@@ -256,7 +287,8 @@ class Supervisor:
                 rclpy.spin_once(watcher, timeout_sec=0.1)
                 dead = self.dead_node()
                 if dead is not None:
-                    self.report_death(dead)
+                    self.report_death(dead, 'before the set was ready: shutting the others '
+                                      'down')
                     return False
             if pending:
                 if not self._stopping:
@@ -331,8 +363,7 @@ class Supervisor:
                 sender.wait()
                 break
             dead = self.dead_node()
-            if dead is not None:
-                self.report_death(dead)
+            if dead is not None and not self.handle_death(dead):
                 sender.send_signal(signal.SIGINT)
                 sender.wait()
                 return ExitCode.NODE_DIED
@@ -340,12 +371,11 @@ class Supervisor:
         return sender.returncode
 
     def supervise(self) -> int:
-        """Watch the nodes until Ctrl-C / SIGTERM (DONE) or one dies (NODE_DIED)."""
+        """Watch the nodes until Ctrl-C / SIGTERM (DONE) or one dies unrestarted (NODE_DIED)."""
         self.say('[bringup] all nodes ready; Ctrl-C stops them')
         while not self._stopping:
             dead = self.dead_node()
-            if dead is not None:
-                self.report_death(dead)
+            if dead is not None and not self.handle_death(dead):
                 return ExitCode.NODE_DIED
             time.sleep(0.1)
         return ExitCode.DONE

@@ -26,7 +26,9 @@ class ExitCode(enum.IntEnum):
 
     DONE = 0, 'done', ('pkm-send: the path ran to its end; pkm-bringup: stopped cleanly, '
                        'or its --run path is done')
-    NODE_DIED = 1, 'node_died', 'pkm-bringup: a node died; the others were shut down'
+    NODE_DIED = 1, 'node_died', ('pkm-bringup: trajectory_node or sim_axes_node died, or a '
+                                 'node did not start again (too many restarts, not ready); '
+                                 'the others were shut down')
     USAGE = 2, 'error', 'usage or file error (the line and word are named); nothing was sent'
     REJECTED = 3, 'rejected', ('the guard rejected the path, or the IK node refused the feed; '
                                'pkm-ctl: the node refused the command (its reason is printed)')
