@@ -5,7 +5,9 @@ while a motion it published runs: until its planned end, and for as long
 after as ``trajectory_status`` says moving, paused (a feed hold, a late
 window) or stopping (:data:`pkm_control.contract.BUSY_STATES`); a state that
 ends a motion (holding, fault: :data:`~pkm_control.contract.ENDING_STATES`),
-or idle after moving, ends it earlier.
+or idle after moving, ends it earlier.  A motion it did not publish (that
+of an ik_node before a restart) keeps it BUSY too while the follower says
+moving or stopping (:data:`FOREIGN_BUSY_STATES`).
 
 :class:`WindowFeed`: the windows of the admitted motion still to publish,
 paced by the follower's path time (``trajectory_status`` ``path_time`` and
@@ -29,8 +31,8 @@ import time
 
 from pkm_control.contract import BUSY_STATES, ENDING_STATES, TrajectoryState
 
-__all__ = ['STATUS_FRESH', 'END_MATCH', 'MAX_SCALE', 'MotionWatch', 'WindowFeed', 'JogRun',
-           'PlanWorker']
+__all__ = ['STATUS_FRESH', 'FOREIGN_BUSY_STATES', 'END_MATCH', 'MAX_SCALE', 'MotionWatch',
+           'WindowFeed', 'JogRun', 'PlanWorker']
 
 # After the planned end, a motion still counts as running for as long as
 # trajectory_status (fresher than this, s) says moving, paused or stopping.
@@ -39,6 +41,13 @@ STATUS_FRESH = 1.0
 # published: the follower holds all of them.  Knots are >= 0.2 ms apart, so
 # one microsecond tells windows apart and covers the decimal round trip.
 END_MATCH = 1e-6
+# A motion this node did not publish (an ik_node's before a restart,
+# setpoints from elsewhere) that the follower reports in one of these states
+# (fresher than STATUS_FRESH) makes a request BUSY: planned from where the
+# tool is now, the follower would join it from where the tool has moved on
+# meanwhile, a join no guard certified.  Paused is not: the tool stands
+# where the new plan starts.
+FOREIGN_BUSY_STATES = frozenset({TrajectoryState.MOVING, TrajectoryState.STOPPING})
 # Largest feed scale the trajectory node plays at (feed_override's top): a
 # jog's path time is extrapolated at no more than this.
 MAX_SCALE = 1.5
@@ -94,18 +103,25 @@ class MotionWatch:
 
     def busy(self) -> bool:
         """True while the motion runs (see the module docstring)."""
-        if self._motion is None:
-            return False
         now = self._clock()
+        if self._motion is None:
+            return self._foreign_busy(now)
         if now < self._motion.end:
             return True
         if self.state in BUSY_STATES and now - self.state_received < STATUS_FRESH:
             return True
         self._motion = None
-        return False
+        return self._foreign_busy(now)
+
+    def _foreign_busy(self, now: float) -> bool:
+        return self.state in FOREIGN_BUSY_STATES and now - self.state_received < STATUS_FRESH
 
     def reason(self) -> str:
         """Why a request is refused while busy, in words."""
+        if self._motion is None:
+            return (f'the trajectory node is {self.state} with a motion this node did not '
+                    f'publish (one of an ik_node before a restart, or setpoints from '
+                    f'elsewhere); wait for it or stop it')
         remaining = max(0.0, self._motion.end - self._clock()) if self._motion else 0.0
         return (f'a motion is running (planned end in {remaining:.3f} s, trajectory_status '
                 f'{self.state or "unknown"}); wait for it or stop it')
