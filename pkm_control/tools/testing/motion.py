@@ -121,6 +121,10 @@ class MotionCommands:
         self.trajectory_status = None
         self.guard_status = None
         self._publishers = {}
+        # guard_status index where the running ik_node's verdicts begin: a
+        # restarted ik_node counts its sequence from 1 again, so the
+        # sequences of the one before must not hide its answers.
+        self.verdict_epoch = 0
 
     def _start_commands(self) -> None:
         from pkm_control.tools.testing.recorders import StatusRecording
@@ -166,7 +170,8 @@ class MotionCommands:
     # ------------------------------------------------------------ requests
     def _verdict_after(self, request: str, publish, timeout: float) -> Verdict:
         start = self.guard_status.mark()
-        baseline = max((v.get(GuardKey.SEQUENCE, 0) for v in self.guard_status.values()
+        baseline = max((v.get(GuardKey.SEQUENCE, 0)
+                        for v in self.guard_status.values(self.verdict_epoch)
                         if isinstance(v.get(GuardKey.SEQUENCE), int)), default=0)
         publish()
         found = []

@@ -269,6 +269,41 @@ class NodeSet(MotionCommands):
             self.client = None
         return codes
 
+    def restart(self, name: str, timeout: float = READY_TIMEOUT, **parameters) -> NodeProcess:
+        """Start node ``name`` again (stopped first if it still runs); returns once it talks.
+
+        :param parameters: ``-p`` values for this start only, e.g.
+            ``start_position=[...]`` for a simulator restarted where the
+            mechanism stood (a real machine does not move when its drive
+            process dies).
+        :raises NodeDied: if it (or another node) ends before it talks.
+        :raises WaitTimeout: if it is silent after ``timeout`` s.
+        """
+        old = self.processes[name]
+        if old.alive():
+            old.stop(STOP_TIMEOUT)
+        module = dict(NODES)[name]
+        args = self.ros_args(name) + [arg for key, value in parameters.items()
+                                      for arg in ('-p', f'{key}:={_ros_value(value)}')]
+        heard = []
+        topic, msg_type, qos = READY_TOPIC[name]
+        subscription = self.client.node.create_subscription(
+            msg_type, topic, heard.append, qos)
+        if name == 'ik_node':
+            self.verdict_epoch = self.guard_status.mark()
+        try:
+            self.processes[name] = NodeProcess(module, args, name=name, log_dir=self.log_dir)
+            deadline = time.monotonic() + timeout
+            while not heard:
+                self.check_alive()
+                if time.monotonic() > deadline:
+                    raise WaitTimeout(f'{self.where()}{name} restarted but silent on '
+                                      f'{self.client.resolve(topic)} after {timeout:g} s')
+                time.sleep(0.05)
+        finally:
+            self.client.node.destroy_subscription(subscription)
+        return self.processes[name]
+
     # ------------------------------------------------------------ inspection
     def process(self, name: str) -> NodeProcess:
         """The process of node ``name`` (its pid, output, stop and kill)."""
