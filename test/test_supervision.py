@@ -1,0 +1,124 @@
+"""pkm-bringup's death policy and what a restarted ik_node must not do (no ROS).
+
+The policy (:mod:`pkm_control.tools.supervision`): ik_node and view_node are
+restarted, at most MAX_RESTARTS times within RESTART_WINDOW; the death of
+trajectory_node or sim_axes_node stops the set.  test_end_to_end runs it
+through pkm-bringup with the axes audited.  A restarted ik_node does not
+know the motion its predecessor published: :class:`MotionWatch` keeps it
+BUSY while the follower says that motion is moving or stopping.  The test
+harness's verdict matching survives the restart (its sequence starts at 1
+again).
+"""
+
+from types import SimpleNamespace
+
+from pkm_control.ros.ik_motion import STATUS_FRESH, MotionWatch
+from pkm_control.tools.supervision import DEATH_POLICY, DeathAction, RestartBudget
+
+
+def test_the_commanders_are_restarted_the_drive_side_stops_the_set():
+    budget = RestartBudget(max_restarts=3, window=60.0)
+    for name in ('ik_node', 'view_node'):
+        action, reason = budget.decide(name, 0.0)
+        assert action is DeathAction.RESTART and 'restarting' in reason
+    for name in ('trajectory_node', 'sim_axes_node', 'a_node_nobody_named'):
+        action, reason = budget.decide(name, 0.0)
+        assert action is DeathAction.STOP_SET and 'stopping the others' in reason
+    assert set(DEATH_POLICY) == {'ik_node', 'view_node', 'trajectory_node', 'sim_axes_node'}
+
+
+def test_a_crash_loop_stops_the_set_and_old_deaths_are_forgotten():
+    budget = RestartBudget(max_restarts=3, window=60.0)
+    actions = [budget.decide('ik_node', t)[0] for t in (0.0, 1.0, 2.0)]
+    assert actions == [DeathAction.RESTART] * 3
+    action, reason = budget.decide('ik_node', 3.0)
+    assert action is DeathAction.STOP_SET and '4 times within 60 s' in reason
+    # Another node has its own count; a death a window later starts afresh.
+    assert budget.decide('view_node', 3.0)[0] is DeathAction.RESTART
+    later = RestartBudget(max_restarts=3, window=60.0)
+    for t in (0.0, 1.0, 2.0):
+        later.decide('ik_node', t)
+    assert later.decide('ik_node', 62.5)[0] is DeathAction.RESTART
+
+
+class _Clock:
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_a_motion_this_ik_node_did_not_publish_keeps_it_busy_while_it_moves():
+    clock = _Clock()
+    watch = MotionWatch(clock)
+    assert not watch.busy()
+    # The follower plays what an ik_node before a restart published.
+    for state in ('moving', 'stopping'):
+        watch.on_state(state)
+        assert watch.busy(), state
+        assert 'did not publish' in watch.reason()
+    # At rest on the path (a late window, a hold) or ended: a new plan starts there.
+    for state in ('paused', 'idle', 'holding', 'fault'):
+        watch.on_state(state)
+        assert not watch.busy(), state
+    # A status that stopped coming says nothing.
+    watch.on_state('moving')
+    clock.now += STATUS_FRESH + 0.1
+    assert not watch.busy()
+
+
+def test_its_own_motion_is_still_busy_until_its_planned_end():
+    clock = _Clock()
+    watch = MotionWatch(clock)
+    watch.started(2.0)
+    watch.on_state('idle')  # not yet moving: the planned end counts
+    assert watch.busy() and 'planned end' in watch.reason()
+    watch.on_state('moving')
+    watch.on_state('idle')  # idle after moving ends it
+    assert not watch.busy()
+
+
+class _Statuses:
+    """A StatusRecording's interface over a list of guard_status values."""
+
+    def __init__(self):
+        self.items = []
+
+    def mark(self):
+        return len(self.items)
+
+    def values(self, start=0):
+        return self.items[start:]
+
+    def messages(self, start=0):
+        return [SimpleNamespace(values=[SimpleNamespace(key=k, value=str(v))
+                                        for k, v in item.items()], message='')
+                for item in self.items[start:]]
+
+    def last(self):
+        return self.items[-1] if self.items else {}
+
+
+def test_the_harness_hears_a_restarted_ik_node_whose_sequence_starts_again():
+    from pkm_control.tools.testing.motion import MotionCommands
+
+    class Host(MotionCommands):
+        def check_alive(self):
+            pass
+
+        def where(self):
+            return ''
+    host = Host()
+    host.guard_status = _Statuses()
+    host.client = SimpleNamespace(resolve=lambda name: '/' + name)
+    # The ik_node before the restart answered up to sequence 5.
+    host.guard_status.items = [{'request': 'tool_target', 'sequence': s, 'verdict': 'accepted',
+                                'code': 'OK'} for s in range(1, 6)]
+    host.verdict_epoch = host.guard_status.mark()  # what NodeSet.restart('ik_node') does
+
+    def answer():  # the restarted node's first verdict: sequence 1
+        host.guard_status.items.append({'request': 'tool_target', 'sequence': 1,
+                                        'verdict': 'rejected', 'code': 'BUSY'})
+    verdict = host._verdict_after('tool_target', answer, timeout=2.0)
+    assert not verdict.accepted and verdict.code == 'BUSY'
