@@ -13,6 +13,7 @@ the bound valid), with the same round-off tolerance as the library tests.
 """
 
 import math
+import re
 import threading
 import time
 
@@ -395,6 +396,9 @@ def test_watchdog_fault_when_feedback_stops_then_reset(rig):
     level, message, values = rig.status()
     assert level == 2 and values['fault_code'] == 'FEEDBACK_TIMEOUT', message
     assert values['last_fault'].startswith('FEEDBACK_TIMEOUT')
+    # Logged once as it happens, where an operator (and pkm-bringup) looks.
+    assert wait_for(lambda: re.search(r'\[ERROR\].*fault: FEEDBACK_TIMEOUT',
+                                      rig.node.output()), 5.0), rig.node.output()
     # Jerk-limited stop, then the command holds (the node keeps publishing).
     assert wait_for(lambda: rig.last_command().velocity[0] == 0.0
                     and rig.last_command().velocity[1] == 0.0, 5.0)

@@ -115,6 +115,7 @@ class TrajectoryNode(Node):
         # follower's deferred work done, once the next commands are out.
         self._after_accept = None
         self._ruckig_recoveries_logged = 0
+        self._fault_logged = ''  # the fault code last logged ('' outside a fault)
         # One timer: every executor wake-up rebuilds the wait set from all
         # entities, so fewer timers cost less at 1 kHz.
         self._status_period_ns = int(round(1e9 / self.status_rate))
@@ -181,6 +182,13 @@ class TrajectoryNode(Node):
             self.get_logger().info(f'Ruckig update retried without time synchronisation: '
                                    f'{self.follower.last_ruckig_error}',
                                    throttle_duration_sec=5.0)
+        if self.follower.fault_code != self._fault_logged:
+            # Logged once as it happens: trajectory_status carries it too, but the
+            # log (and pkm-bringup, which echoes errors) is where an operator looks.
+            self._fault_logged = self.follower.fault_code
+            if self._fault_logged:
+                self.get_logger().error(f'fault: {self.follower.last_fault}; braking, '
+                                        f'~/reset once the cause is gone')
         # Every cycle's command goes out, a late tick's catch-up included:
         # the drives apply each at its stamp (cyclic synchronous position).
         msg = self._command_msg
