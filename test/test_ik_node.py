@@ -119,11 +119,12 @@ class Rig:
             msg.poses.append(pose)
         self.path_pub.publish(msg)
 
-    def trajectory_status(self, state, path_time=None, path_time_end=None):
+    def trajectory_status(self, state, path_time=None, path_time_end=None, **extra):
         values = [KeyValue(key='state', value=state)]
         if path_time is not None:
             values += [KeyValue(key='path_time', value=repr(path_time)),
                        KeyValue(key='path_time_end', value=repr(path_time_end))]
+        values += [KeyValue(key=key, value=str(value)) for key, value in extra.items()]
         self.status_pub.publish(DiagnosticStatus(name='trajectory_node', values=values))
 
     def call(self, client, request):
@@ -262,6 +263,32 @@ def test_target_lands_where_ik_says_and_busy_until_stopped(rig):
 def _sequence(rig):
     return max(int({kv.key: kv.value for kv in m.values}.get('sequence', 0))
                for m in list(rig.verdicts))
+
+
+def test_a_motion_the_follower_refuses_ends_and_the_next_request_is_taken(rig):
+    # Found by bench/load_campaign.py: the trajectory node refused a program's
+    # first message (WINDOW_TOO_SHORT) and stayed idle; ik_node kept its
+    # windows pending and answered BUSY to everything for good.
+    rig.feeding = True
+    make_idle(rig)
+    rig.trajectory_status('idle', setpoints_refused=4)
+    assert wait_for(lambda: rig.set_parameter('feed_rate', 0.02).successful, TIMEOUT)
+    sequence = _sequence(rig) if list(rig.verdicts) else 0
+    count = len(rig.setpoints)
+    rig.send_target(*CENTRE_W + np.array([0.2, -0.1]))  # 0.22 m at 0.02 m/s: some 11 s
+    values, msg = rig.verdict(sequence + 1)
+    assert values['verdict'] == 'accepted', msg.message
+    assert wait_for(lambda: len(rig.setpoints) > count, TIMEOUT)
+    # The follower says it refused it and stays idle.
+    rig.trajectory_status('idle', setpoints_refused=5,
+                          last_refusal='WINDOW_TOO_SHORT: ends moving too soon')
+    assert wait_for(lambda: rig.set_parameter('feed_rate', 0.05).successful, 5.0), \
+        rig.process.output()
+    assert 'joint_setpoints refused: WINDOW_TOO_SHORT' in rig.process.output()
+    rig.send_target(*CENTRE_W + [0.0, 0.01])
+    values, msg = rig.verdict(sequence + 2)
+    assert values['verdict'] == 'accepted', msg.message
+    make_idle(rig)
 
 
 def test_guard_status_echoes_the_requests_stamp(rig):

@@ -28,6 +28,7 @@ import math
 import queue
 import threading
 import time
+from typing import Optional
 
 from pkm_control.contract import BUSY_STATES, ENDING_STATES, TrajectoryState
 
@@ -57,6 +58,7 @@ MAX_SCALE = 1.5
 class _Motion:
     end: float                 # planned end (monotonic s)
     seen_moving: bool = False  # trajectory_status said moving, paused or stopping since
+    refused_before: Optional[int] = None  # the follower's setpoints_refused when published
 
 
 class MotionWatch:
@@ -70,10 +72,13 @@ class MotionWatch:
         self._motion = None
         self.state = ''                 # the latest trajectory_status state ('' if none)
         self.state_received = -math.inf  # when it came (monotonic s)
+        self.refused_count = None        # the latest setpoints_refused (None if unknown)
+        self.refused = False             # the last motion ended because it was refused
 
     def started(self, duration: float) -> None:
         """A motion of ``duration`` (s) was published now."""
-        self._motion = _Motion(self._clock() + duration)
+        self._motion = _Motion(self._clock() + duration, refused_before=self.refused_count)
+        self.refused = False
 
     def cut(self) -> None:
         """The motion was ended before its planned end (a jog no longer renewed).
@@ -84,15 +89,27 @@ class MotionWatch:
         if self._motion is not None:
             self._motion.end = min(self._motion.end, self._clock())
 
-    def on_state(self, state: str) -> bool:
+    def on_state(self, state: str, refused: Optional[int] = None) -> bool:
         """``trajectory_status`` reported ``state`` (a TrajectoryState value).
 
-        :return: True if this state ended the motion (a stop, a fault, or
-            idle after moving).
+        :param refused: Its ``setpoints_refused`` count, if it has one.
+        :return: True if this state ended the motion (a stop, a fault, idle
+            after moving, or idle with a refusal counted since the motion was
+            published: the follower refused it, ``refused`` is then True;
+            without this a refused first message, WINDOW_TOO_SHORT, left the
+            windows pending and every request BUSY for good).
         """
         self.state, self.state_received = state, self._clock()
+        if refused is not None:
+            self.refused_count = refused
         if self._motion is None:
             return False
+        before = self._motion.refused_before
+        if state == TrajectoryState.IDLE and refused is not None and before is not None \
+                and refused > before and not self._motion.seen_moving:
+            self._motion = None
+            self.refused = True
+            return True
         if state in BUSY_STATES:
             self._motion.seen_moving = True
         elif state in ENDING_STATES or (state == TrajectoryState.IDLE

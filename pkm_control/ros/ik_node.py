@@ -216,6 +216,14 @@ def _now():
     return time.monotonic()
 
 
+def _count(text):
+    """A status value as an int; None if missing or not a number."""
+    try:
+        return int(text)
+    except (TypeError, ValueError):
+        return None
+
+
 def _float(text) -> float:
     """A status value as a float; NaN if missing or not a number."""
     try:
@@ -581,14 +589,19 @@ class IkNode(Node):
         values = {kv.key: kv.value for kv in msg.values}
         state = values.get(TrajectoryKey.STATE, '')
         run = self.program
+        ended = self.motion.on_state(state, _count(values.get(TrajectoryKey.SETPOINTS_REFUSED)))
+        refusal = (f'joint_setpoints refused: {values.get(TrajectoryKey.LAST_REFUSAL, "")}'
+                   if ended and self.motion.refused else '')
         if run is not None and run.state == ProgramState.RUNNING:
             run.on_path_time(_float(values.get(TrajectoryKey.PATH_TIME)))
-            if state in ENDING_STATES:
+            if state in ENDING_STATES or refusal:
                 line = run.stopped()
-                self.get_logger().warning(f'program stopped at line {line} (trajectory_status '
-                                          f'{state}): {Service.RESUME_PROGRAM} re-plans from '
-                                          f'it')
-        if self.motion.on_state(state) or state in ENDING_STATES:
+                self.get_logger().warning(f'program stopped at line {line} '
+                                          f'({refusal or "trajectory_status " + state}): '
+                                          f'{Service.RESUME_PROGRAM} re-plans from it')
+        if ended or state in ENDING_STATES:
+            if refusal:
+                self.get_logger().warning(f'{refusal}: the motion is dropped')
             if self.feed is not None and self.feed.pending:
                 self.get_logger().info(f'trajectory_status {state}: {self.feed.pending} '
                                        f'windows of the motion dropped')
