@@ -186,9 +186,38 @@ def run_program(cell, text=PROGRAM, timeout=60.0) -> str:
         cell.client.node.destroy_publisher(publisher)
 
 
+def prepare(cell) -> str:
+    """A clean start for the next case, whatever the last one left: '' or why not."""
+    cell.reset_faults()
+    if cell.trajectory_status.last().get(TrajectoryKey.STATE) in ('holding', 'fault'):
+        return reset_trajectory(cell)
+    return ''
+
+
+def reset_trajectory(cell) -> str:
+    """~/reset (retried while the feedback is not fresh yet), then idle: '' or why not."""
+    answer = None
+    for _ in range(20):
+        answer = cell.reset()
+        if answer.success:
+            break
+        time.sleep(0.25)
+    if not answer.success:
+        return f'~/reset refused: {answer.message}'
+    if not wait_for(lambda: cell.trajectory_status.last().get(TrajectoryKey.STATE)
+                    == 'idle', 10.0, 0.05):
+        last = cell.trajectory_status.last()
+        return (f'not idle after ~/reset ({last.get(TrajectoryKey.STATE)}: '
+                f'{last.get(TrajectoryKey.LAST_FAULT, "")})')
+    return ''
+
+
 def run_case(cell, case, limits_) -> tuple:
     """(handled: str '' or why not, recovered: str '' or why not, what happened)."""
     vmax, amax, jmax = limits_
+    unclean = prepare(cell)
+    if unclean:
+        return f'no clean start: {unclean}', 'not tried', ''
     recording = cell.record()
     since = recording.trajectory_status.mark()
     verdict = cell.send_path(SQUARE, feed=FEED)
@@ -278,19 +307,9 @@ def recover(cell, case, recording) -> str:
         state = cell.trajectory_status.last().get(TrajectoryKey.STATE)
         if state in ('holding', 'fault'):
             # The feedback needs a moment to be fresh again; a reset too soon is refused.
-            answer = None
-            for _ in range(20):
-                answer = cell.reset()
-                if answer.success:
-                    break
-                time.sleep(0.25)
-            if not answer.success:
-                return f'~/reset refused: {answer.message}'
-            if not wait_for(lambda: cell.trajectory_status.last().get(TrajectoryKey.STATE)
-                            == 'idle', 10.0, 0.05):
-                last = cell.trajectory_status.last()
-                return (f'not idle after ~/reset ({last.get(TrajectoryKey.STATE)}: '
-                        f'{last.get(TrajectoryKey.LAST_FAULT, "")})')
+            unreset = reset_trajectory(cell)
+            if unreset:
+                return unreset
         return run_program(cell)
     except AssertionError as error:
         return f'{type(error).__name__}: {str(error).splitlines()[0]}'

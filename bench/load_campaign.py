@@ -152,6 +152,7 @@ def part_stream(args) -> bool:
         publisher = cell.client.publisher(PointStamped, Topic.TOOL_TARGET, deep)
         time.sleep(0.5)  # the transient-local history first
         before = len(verdicts)
+        mark = cell.trajectory_status.mark()
         rng = np.random.default_rng(5)
         targets = rng.uniform([0.2, 0.15], [0.5, 0.45], size=(int(args.rate * args.seconds), 2))
         period = 1.0 / args.rate
@@ -182,10 +183,16 @@ def part_stream(args) -> bool:
                      if isinstance(v.get(GuardKey.SEQUENCE), int)]
         taken = (max(sequences) - min(sequences) + 1) if sequences else 0
         end = memory(cell)
+        faults = {v.get(TrajectoryKey.LAST_FAULT) for v in cell.trajectory_status.values(mark)
+                  if v.get(TrajectoryKey.STATE) == 'fault'}
         ok = len(values) == sent and not cell.dead()
+        answering = time.monotonic() - began
         print(f'  sent {sent} in {elapsed:.1f} s ({sent / elapsed:.0f} Hz); answered '
-              f'{len(values)} ({", ".join(f"{c} {n}" for c, n in sorted(codes.items()))}); '
-              f'sequences span {taken}; nodes alive: {not cell.dead()}')
+              f'{len(values)} within {answering:.0f} s of the first '
+              f'({", ".join(f"{c} {n}" for c, n in sorted(codes.items()))}); ik_node took '
+              f'{taken} (its sequences); nodes alive: {not cell.dead()}')
+        if faults:
+            print(f'  trajectory faults meanwhile: {sorted(faults)}')
         print_memory('stream', start, end)
     finally:
         cell.stop()
