@@ -77,7 +77,7 @@ def print_memory(label, start, end):
 
 
 def run_program(cell, path) -> tuple:
-    """Run one part program to its end; (state, seconds, pauses resumed)."""
+    """Run one part program to its end; (state, seconds, pauses resumed, why it stopped)."""
     from diagnostic_msgs.msg import DiagnosticStatus
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
@@ -92,7 +92,7 @@ def run_program(cell, path) -> tuple:
     publisher = cell.client.publisher(String, Topic.TOOL_PROGRAM)
     began = time.monotonic()
     publisher.publish(String(data=text))
-    resumed, state = 0, None
+    resumed, state, why = 0, None, ''
     last_pause = None
     try:
         while time.monotonic() - began < PROGRAM_TIMEOUT:
@@ -103,6 +103,9 @@ def run_program(cell, path) -> tuple:
                 continue
             state = mine[-1].get(ProgramKey.STATE)
             if state in ('done', 'rejected', 'stopped'):
+                if state != 'done':
+                    fault = cell.trajectory_status.last().get(TrajectoryKey.LAST_FAULT, '')
+                    why = f'{mine[-1].get(ProgramKey.PAUSE_REASON, "")} {fault}'.strip()
                 break
             if state == 'paused' and last_pause != len(mine):
                 last_pause = len(mine)
@@ -110,7 +113,7 @@ def run_program(cell, path) -> tuple:
                 resumed += bool(answer.success)
     finally:
         cell.client.node.destroy_publisher(publisher)
-    return state, time.monotonic() - began, resumed
+    return state, time.monotonic() - began, resumed, why
 
 
 def part_programs(args) -> bool:
@@ -120,17 +123,22 @@ def part_programs(args) -> bool:
     try:
         cell.wait_ready()
         start = memory(cell)
-        done = 0
+        done = resets = 0
         for k in range(args.programs):
             path = PROGRAMS[k % len(PROGRAMS)]
-            state, seconds, resumed = run_program(cell, path)
+            if cell.trajectory_status.last().get(TrajectoryKey.STATE) in ('fault', 'holding'):
+                # One program's fault is reported with it; the next starts clean.
+                resets += bool(cell.reset().success)
+                wait_for(lambda: cell.trajectory_status.last().get(TrajectoryKey.STATE)
+                         == 'idle', 10.0, 0.05)
+            state, seconds, resumed, why = run_program(cell, path)
             done += state == 'done'
             print(f'  {k + 1:2d} {os.path.basename(path):26s} {state} in {seconds:6.1f} s '
-                  f'({resumed} pauses resumed)', flush=True)
+                  f'({resumed} pauses resumed){": " + why if why else ""}', flush=True)
         end = memory(cell)
         ok = done == args.programs and not cell.dead()
-        print(f'  programs: {args.programs} run, {done} done; nodes alive: '
-              f'{not cell.dead()}')
+        print(f'  programs: {args.programs} run, {done} done, {resets} resets after a '
+              f'fault; nodes alive: {not cell.dead()}')
         print_memory('programs', start, end)
     finally:
         cell.stop()
