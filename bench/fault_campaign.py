@@ -29,14 +29,15 @@ import argparse
 import hashlib
 import itertools
 import os
-import random
 import sys
 import time
 from dataclasses import dataclass, field
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
-os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(101, 200)))
+if not os.environ.get('ROS_DOMAIN_ID'):  # one no other run on the host holds
+    from pkm_control.tools.testing.plugin import claim_ros_domain  # noqa: E402
+    os.environ['ROS_DOMAIN_ID'] = str(claim_ros_domain(101, 200))
 
 from pkm_control.tools.testing.plugin import isolate_ros_environment  # noqa: E402
 

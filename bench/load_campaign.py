@@ -31,14 +31,15 @@ import glob
 import hashlib
 import itertools
 import os
-import random
 import sys
 import threading
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
-os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(101, 200)))
+if not os.environ.get('ROS_DOMAIN_ID'):  # one no other run on the host holds
+    from pkm_control.tools.testing.plugin import claim_ros_domain  # noqa: E402
+    os.environ['ROS_DOMAIN_ID'] = str(claim_ros_domain(101, 200))
 
 from pkm_control.tools.testing.plugin import isolate_ros_environment  # noqa: E402
 

@@ -26,7 +26,6 @@ The machine is shared: figures vary with the load (printed with them).
 import argparse
 import math
 import os
-import random
 import statistics
 import sys
 import threading
@@ -35,7 +34,9 @@ import time
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(101, 200)))
+if not os.environ.get('ROS_DOMAIN_ID'):  # one no other run on the host holds
+    from pkm_control.tools.testing.plugin import claim_ros_domain  # noqa: E402
+    os.environ['ROS_DOMAIN_ID'] = str(claim_ros_domain(101, 200))
 if not os.environ.get('ROS_LOG_DIR'):
     import tempfile
     os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='pkm_bench_ros_log_')
