@@ -178,6 +178,13 @@ class GuardKey:
     # The request's header.stamp (s), so that a sender tells its answer from
     # a verdict of the transient-local history that reached it late.
     REQUEST_STAMP = 'request_stamp'
+    # Added by ik_node: its answers so far, this one included (every request
+    # received is answered once: accepted + rejected = sequence; busy counts
+    # the BUSY rejections).  A sender that sent more than ``sequence`` lost
+    # requests before the node (its own publisher's history: see README).
+    ACCEPTED_COUNT = 'accepted_count'
+    REJECTED_COUNT = 'rejected_count'
+    BUSY_COUNT = 'busy_count'
 
 
 class GuardRequest:

@@ -63,6 +63,13 @@ class CommonCode(CodeEnum):
     NO_FEEDBACK = 'NO_FEEDBACK', (
         'no recent joint_states with every joint name (or their direct kinematics failed): '
         'the start state is unknown')
+    TOO_LARGE = 'TOO_LARGE', (
+        'a request is larger than its documented maximum (path poses, program bytes or lines, '
+        'setpoint knots or duration; the reason names the field, the size and the bound): '
+        'refused before it is read, in a time that does not grow with it')
+    INTERNAL_ERROR = 'INTERNAL_ERROR', (
+        'a message or parameter raised an unexpected error in the node (a bug: the reason '
+        'names the exception); it was refused and the node goes on')
 
 
 class Outcome(NamedTuple):

@@ -28,7 +28,7 @@ from pkm_control.planning import GuardCode, Verdict
 
 __all__ = ['Request', 'target_request', 'jog_request', 'jog_increment_request',
            'joint_jog_request', 'path_request',
-           'path_request_from_cdr', 'trajectory_message',
+           'path_request_from_cdr', 'path_pose_count', 'trajectory_message',
            'guard_status_message', 'tool_state_messages', 'diagnostics_message']
 
 
@@ -175,6 +175,22 @@ def path_request_from_cdr(data: bytes) -> Request:
     return Request(GuardRequest.TOOL_PATH, points, frames, None)
 
 
+def path_pose_count(data) -> Optional[int]:
+    """The pose count of a serialised ``tool_path`` (nav_msgs/Path, CDR), read from its header.
+
+    A few bytes are read, whatever the size: the count follows the stamp and
+    the header's frame_id.  None if the bytes are not a little-endian CDR
+    Path that long (the full reader then says what is wrong).
+    """
+    if len(data) < _CDR_HEADER + 16 or bytes(data[:2]) != _CDR_LE:
+        return None
+    frame_length = struct.unpack_from('<I', data, _CDR_HEADER + 8)[0]
+    offset = _align(12 + frame_length, 4)
+    if _CDR_HEADER + offset + 4 > len(data):
+        return None
+    return struct.unpack_from('<I', data, _CDR_HEADER + offset)[0]
+
+
 def _uniform_poses(data):
     """(header frame_id, points (N, 3), frames) of a CDR Path at a constant stride, or None."""
     if len(data) < _CDR_HEADER + 16 or data[:2] != _CDR_LE:
@@ -253,7 +269,8 @@ def trajectory_message(joint_names, samples) -> JointTrajectory:
 
 
 def guard_status_message(name: str, verdict: Verdict, sequence: int, plan_time: float,
-                         windows: int, stamp: float = 0.0) -> DiagnosticStatus:
+                         windows: int, stamp: float = 0.0,
+                         counts: Optional[dict] = None) -> DiagnosticStatus:
     """The ``guard_status`` answering request number ``sequence``.
 
     Level OK when admitted at the requested feed, WARN when the joint
@@ -261,7 +278,7 @@ def guard_status_message(name: str, verdict: Verdict, sequence: int, plan_time: 
     ``sequence``, ``plan_time`` (s, wall time of the plan; 0 for BUSY) and
     ``windows`` (how many windows the admitted motion is published in) and
     ``request_stamp`` (the request's header.stamp, s: a sender knows its
-    answer by it).
+    answer by it); with ``counts`` (GuardKey count key -> int) those too.
     """
     status = DiagnosticStatus()
     status.name = name
@@ -274,6 +291,8 @@ def guard_status_message(name: str, verdict: Verdict, sequence: int, plan_time: 
     values[GuardKey.PLAN_TIME] = format_value(float(plan_time))
     values[GuardKey.WINDOWS] = str(windows)
     values[GuardKey.REQUEST_STAMP] = format_value(float(stamp))
+    for key, count in (counts or {}).items():
+        values[key] = str(int(count))
     status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
     return status
 

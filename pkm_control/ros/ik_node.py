@@ -152,7 +152,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from pkm_control.contract import (ENDING_STATES, GuardRequest, GuardVerdict, IkDiagnosticsKey,
+from pkm_control.contract import (ENDING_STATES, GuardKey, GuardRequest, GuardVerdict, IkDiagnosticsKey,
                                    ProgramKey, Service, Topic, TrajectoryKey, TrajectoryState)
 from pkm_control.machine import describe_z
 from pkm_control.outcome import CommonCode, format_value
@@ -174,6 +174,8 @@ from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_messa
 from pkm_control.ros.ik_motion import JogRun, MotionWatch, PlanWorker, WindowFeed
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.drives.homing import not_homed_reason
+from pkm_control.ros.ik_limits import (LIMIT_PARAMETERS, internal_error, path_refusal,
+                                       program_refusal)
 from pkm_control.ros.ik_params import (GATED_PARAMETERS, JOG_PARAMETERS, PROGRAM_PARAMETERS,
                                        candidate, declare_guard, declare_node_parameters)
 
@@ -183,10 +185,24 @@ DIAGNOSTICS_PERIOD = 1.0  # s
 FEEDBACK_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
                           durability=DurabilityPolicy.VOLATILE,
                           history=HistoryPolicy.KEEP_LAST)
-# Every request must get its answer: a queue deep enough for a burst of
-# targets sent back to back while one is being checked.
+# Every request must get its answer: KEEP_ALL, so that this node's reader
+# never drops a request it has received (KEEP_LAST 1000 dropped the oldest
+# of a burst of 2000 targets while the executor answered them: 763
+# answered).  A reliable sender with KEEP_ALL (this profile) is then held
+# back by DDS flow control instead of losing requests; one with KEEP_LAST
+# can still overwrite requests in its own history before they leave, which
+# no receiver can see: guard_status counts (sequence, accepted_count,
+# rejected_count) tell it.
 REQUEST_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
+                         durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_ALL)
+# guard_status: as STATUS_QOS, but a history deep enough that every answer to
+# a burst of requests reaches a reader that keeps up with the node's rate
+# on average (depth 10 lost 96 of 1500 answers to NaN targets sent back to
+# back).  A late joiner gets up to this many past answers: a sender tells
+# its own by request_stamp.
+GUARD_STATUS_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                              history=HistoryPolicy.KEEP_LAST)
 WINDOW_PARAMETERS = ('window_duration', 'window_lead', 'window_max_knots')
 # s an admitted motion waits for a joint_setpoints subscriber before NO_FOLLOWER:
 # only a request at start-up waits (once matched, the count is cached), and a
@@ -437,9 +453,11 @@ class IkNode(Node):
         self.window_values = {name: values[name] for name in WINDOW_PARAMETERS}
         self.jog = JogSettings(*(values[name] for name in JOG_PARAMETERS))
         self.program_values = {name: values[name] for name in PROGRAM_PARAMETERS}
+        self.limit_values = {name: values[name] for name in LIMIT_PARAMETERS}
 
         self.sequence = 0
         self.counts = {GuardVerdict.ACCEPTED: 0, GuardVerdict.REJECTED: 0}
+        self.busy_count = 0
         self.last_code = ''
         self.feedback = None       # (receipt monotonic time, joints (2,), header stamp)
         self.feedback_new = False
@@ -464,7 +482,7 @@ class IkNode(Node):
         self.setpoint_publisher = self.create_publisher(JointTrajectory, Topic.JOINT_SETPOINTS,
                                                         SETPOINT_QOS)
         self.guard_publisher = self.create_publisher(DiagnosticStatus, Topic.GUARD_STATUS,
-                                                     STATUS_QOS)
+                                                     GUARD_STATUS_QOS)
         self.tool_publisher = self.create_publisher(PointStamped, Topic.TOOL_STATE, STREAM_QOS)
         self.metrics_publisher = self.create_publisher(Float64MultiArray,
                                                        Topic.TOOL_STATE_METRICS, STREAM_QOS)
@@ -629,9 +647,33 @@ class IkNode(Node):
 
     # ------------------------------------------------------------ requests
     def _request(self, kind, convert, msg):
+        """A request arrived: handle it; an unexpected error is answered, never fatal."""
+        sequence = self.sequence
+        try:
+            self._take_request(kind, convert, msg)
+        except Exception as error:  # noqa: BLE001 - one bad message must not end the node
+            self._refuse_internal(kind, error, sequence, msg)
+
+    def _refuse_internal(self, kind, error, sequence, msg=None):
+        """Answer INTERNAL_ERROR for a request whose handling raised ``error``."""
+        if self.sequence == sequence:
+            self.sequence += 1  # it failed before it was counted
+        try:
+            stamp = request_stamp(msg) if msg is not None else 0.0
+        except Exception:  # noqa: BLE001 - the stamp is only echoed
+            stamp = 0.0
+        verdict = internal_error(kind, error, self.get_logger())
+        self._answer(PlanResult(self.sequence, verdict, None, 0.0, 0, stamp))
+
+    def _take_request(self, kind, convert, msg):
         """A target or path arrived: answer BUSY at once, or plan it on the worker."""
         self.sequence += 1
         stamp = request_stamp(msg)
+        too_large = path_refusal(kind, msg, self.limit_values['max_path_poses'])
+        if too_large is not None:
+            # Before BUSY: the sender learns the bound, which waiting would not fix.
+            self._answer(PlanResult(self.sequence, too_large, None, 0.0, 0, stamp))
+            return
         # A jog replaces a running jog (the trajectory node joins it): BUSY
         # only while something else runs or is being planned.
         replaces = kind in JOG_REQUESTS and self.jogging and not self.worker.running
@@ -662,7 +704,10 @@ class IkNode(Node):
 
         def job():
             began = time.perf_counter()
-            verdict, windows, poses = plan_request(convert, msg, context)
+            try:
+                verdict, windows, poses = plan_request(convert, msg, context)
+            except Exception as error:  # noqa: BLE001 - answered, the node goes on
+                verdict, windows, poses = internal_error(kind, error, self.get_logger()), None, 0
             return PlanResult(sequence, verdict, windows, time.perf_counter() - began, poses,
                               stamp)
         if not isinstance(msg, bytes) or len(msg) <= INLINE_REQUEST:
@@ -681,7 +726,15 @@ class IkNode(Node):
             self._plan_done.trigger()
 
     def _on_plan_done(self):
-        result = self.worker.result()
+        try:
+            result = self.worker.result()
+        except Exception as error:  # noqa: BLE001 - a job's bug: answered, not fatal
+            kind = self.planning[1] if self.planning else GuardRequest.TOOL_PATH
+            self.planning = None
+            self._answer(PlanResult(self.sequence, internal_error(kind, error,
+                                                                  self.get_logger()),
+                                    None, 0.0, 0))
+            return
         if result is not None:
             self.planning = None
             if isinstance(result, ProgramResult):
@@ -727,9 +780,14 @@ class IkNode(Node):
                     self.jogging and (self.feed is not None or self.motion.busy()):
                 self._end_jog('zero velocity', always=True)
         self.last_code = verdict.code.value
+        self.busy_count += verdict.code == GuardCode.BUSY
         windows = 0 if result.windows is None else len(result.windows)
+        counts = {GuardKey.ACCEPTED_COUNT: self.counts[GuardVerdict.ACCEPTED],
+                  GuardKey.REJECTED_COUNT: self.counts[GuardVerdict.REJECTED],
+                  GuardKey.BUSY_COUNT: self.busy_count}
         self.guard_publisher.publish(guard_status_message(
-            NODE_NAME, verdict, result.sequence, result.plan_time, windows, result.stamp))
+            NODE_NAME, verdict, result.sequence, result.plan_time, windows, result.stamp,
+            counts))
         log = self.get_logger()
         planned = ('' if verdict.code == GuardCode.BUSY else
                    f' (planned in {result.plan_time:.3f} s, {result.poses} poses'
@@ -743,16 +801,26 @@ class IkNode(Node):
 
     # ------------------------------------------------------------ programs
     def _on_program(self, msg):
+        """A part program arrived: handle it; an unexpected error is answered, never fatal."""
+        sequence = self.sequence
+        try:
+            self._take_program(msg)
+        except Exception as error:  # noqa: BLE001 - one bad message must not end the node
+            self._refuse_internal(GuardRequest.TOOL_PROGRAM, error, sequence)
+
+    def _take_program(self, msg):
         """A part program arrived (std_msgs/String): certify it whole on the worker, then run."""
         self.sequence += 1
         text = msg.data
-        program_id = hashlib.sha256(text.encode('utf-8')).hexdigest()[:16]
+        program_id = hashlib.sha256(text.encode('utf-8', 'surrogatepass')).hexdigest()[:16]
         kind = GuardRequest.TOOL_PROGRAM
-        refusal = None
-        if self.busy():
+        refusal = program_refusal(kind, text, self.limit_values['max_program_bytes'],
+                                  self.limit_values['max_program_lines'])
+        # TOO_LARGE before BUSY: the sender learns the bound, which waiting would not fix.
+        if refusal is None and self.busy():
             refusal = Verdict(GuardCode.BUSY, f'{kind} refused: {self._busy_reason()}; '
                               f'nothing was published', request=kind)
-        elif self.not_homed:
+        elif refusal is None and self.not_homed:
             refusal = Verdict(CommonCode.NOT_HOMED, f'{kind} refused: {self.not_homed}; call '
                               f'{Service.SIM_AXES_HOME}', request=kind)
         if refusal is not None:
@@ -783,7 +851,11 @@ class IkNode(Node):
 
         def job():
             began = time.perf_counter()
-            verdict, plan, line = plan_program_request(text, context, settings, start_line)
+            try:
+                verdict, plan, line = plan_program_request(text, context, settings, start_line)
+            except Exception as error:  # noqa: BLE001 - answered, the node goes on
+                verdict, plan, line = internal_error(GuardRequest.TOOL_PROGRAM, error,
+                                                     self.get_logger()), None, 0
             return ProgramResult(sequence, verdict, plan, line, time.perf_counter() - began)
         self.planning = (sequence, GuardRequest.TOOL_PROGRAM)
         self.program_rejection = None
@@ -1026,6 +1098,13 @@ class IkNode(Node):
             candidate(self, self.machine, parameters, z_range=self.z_range)
         except ValueError as error:  # ParameterError and GeometryError are ValueErrors
             return SetParametersResult(successful=False, reason=str(error))
+        except ArithmeticError as error:  # a value that overflows the kernels (1e300 m)
+            names = ', '.join(p.name for p in parameters)
+            return SetParametersResult(successful=False, reason=f'{names}: the value does not '
+                                       f'fit the computation ({type(error).__name__}: {error})')
+        except Exception as error:  # noqa: BLE001 - a bad value must not end the node
+            verdict = internal_error('set_parameters', error, self.get_logger())
+            return SetParametersResult(successful=False, reason=verdict.reason)
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, parameters):
@@ -1036,6 +1115,7 @@ class IkNode(Node):
         self.window_values = {name: values[name] for name in WINDOW_PARAMETERS}
         self.jog = JogSettings(*(values[name] for name in JOG_PARAMETERS))
         self.program_values = {name: values[name] for name in PROGRAM_PARAMETERS}
+        self.limit_values = {name: values[name] for name in LIMIT_PARAMETERS}
         changed_machine = machine != self.machine
         if changed_machine or config != self.guard.config:
             self.machine = machine

@@ -23,6 +23,8 @@ from pkm_control.planning import GUARD_PARAMETERS, Guard, GuardConfig
 from pkm_control.planning.windows import MIN_WINDOW_KNOTS
 from pkm_control.ros.common import GEOMETRY_PARAMETERS, declare_specs
 
+from pkm_control.ros.ik_limits import LIMIT_SPECS  # noqa: E402 - after the module's imports
+
 __all__ = ['IK_NODE_PARAMETERS', 'JOG_PARAMETERS', 'PROGRAM_PARAMETERS', 'MODE_PARAMETERS',
            'GATED_PARAMETERS',
            'declare_guard', 'declare_node_parameters', 'Candidate', 'candidate']
@@ -75,6 +77,8 @@ IK_NODE_PARAMETERS = (
     ParamSpec('program_start_line', Kind.INT, 1, 'run the next tool_program from this file '
               'line (1 = the whole program), the modal state of the lines before restored',
               low=1, high=2_000_000_000),
+    # Request size limits (pkm_control.ros.ik_limits): refused TOO_LARGE, unread.
+    *LIMIT_SPECS,
 )
 PROGRAM_PARAMETERS = ('rapid_rate', *(f'work_offset_g{k}' for k in range(54, 60)),
                       'tool_lengths', 'optional_stop', 'block_delete', 'program_start_line')

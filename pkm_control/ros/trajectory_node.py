@@ -37,6 +37,7 @@ from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -44,6 +45,7 @@ from trajectory_msgs.msg import JointTrajectory
 from pkm_control.contract import Topic
 from pkm_control.contract import TrajectoryKey as Key
 from pkm_control.ros.axes import z_range
+from pkm_control.ros.setpoint_intake import internal_refusal, oversize
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
                                     PolledSubscription, declare_joint_names, declare_machine,
                                     declare_specs, parameter_refusal, run_node)
@@ -96,8 +98,9 @@ class TrajectoryNode(Node):
                                                       STATUS_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, Topic.DIAGNOSTICS,
                                                            10)
-        self.create_subscription(JointTrajectory, Topic.JOINT_SETPOINTS, self._on_setpoints,
-                                 SETPOINT_QOS)
+        # Taken serialised: the size is checked before rclpy reads it (setpoint_intake).
+        self.create_subscription(JointTrajectory, Topic.JOINT_SETPOINTS,
+                                 self._on_setpoint_data, SETPOINT_QOS, raw=True)
         # Read at the start of each control tick, which is when the follower
         # uses it: a callback per sample would wake the executor twice per cycle.
         self.joint_states = PolledSubscription(self, JointState, Topic.JOINT_STATES,
@@ -218,6 +221,20 @@ class TrajectoryNode(Node):
         verdict = self.follower.set_referenced(self._now(), reason)
         self.get_logger().info(f'drives {"not referenced: " + reason if reason else "homed"}'
                                f'{"" if verdict.ok else f"; {verdict.code}: {verdict.reason}"}')
+
+    def _on_setpoint_data(self, data: bytes) -> None:
+        """A serialised setpoint: refused unread if too large; never fatal to the node."""
+        try:
+            verdict = oversize(data, self.follower.config.max_setpoint_knots)
+            if verdict is None:
+                self._on_setpoints(deserialize_message(data, JointTrajectory))
+                return
+        except Exception as error:  # noqa: BLE001 - one bad message must not end the node
+            verdict = internal_refusal(error, self.get_logger())
+        self.follower.refuse_setpoint(verdict)
+        text = f'joint_setpoints refused: {verdict.code}: {verdict.reason}'
+        self.get_logger().warn(text)
+        self._publish_status(level=1, message=text)  # WARN
 
     def _on_setpoints(self, msg: JointTrajectory) -> None:
         if not msg.points:

@@ -57,6 +57,15 @@ OPTION_SPECS = (
     ParamSpec('settle_timeout', Kind.FLOAT, 1.0,
               'longest time from the end of the commands to in position before the fault '
               'stop (SETTLE_TIMEOUT)', 's', 0.01, 60.0),
+    # Request size limits: a larger setpoint is refused TOO_LARGE (the node
+    # reads the knot count from the serialised message, before rclpy builds
+    # an object per knot; keep it >= ik_node's window_max_knots).
+    ParamSpec('max_setpoint_knots', Kind.INT, 20_000,
+              'most knots in one joint_setpoints message; more are refused TOO_LARGE unread',
+              '', 2, 10_000_000),
+    ParamSpec('max_setpoint_duration', Kind.FLOAT, 86_400.0,
+              'latest time_from_start of a joint_setpoints knot (path time of a motion in '
+              'windows); later is refused TOO_LARGE', 's', 1.0, 1e7),
 )
 
 # Library-only rows: the stroke comes from the machine, the period from control_rate.
@@ -141,6 +150,8 @@ class FollowerConfig:
         in position when each slider is within it of its final command ...
     :param in_position_speed: (m/s) ... and moves slower than this.
     :param settle_timeout: Longest time (s) from the end of the commands to in position.
+    :param max_setpoint_knots: Most knots in one setpoint message (TOO_LARGE beyond).
+    :param max_setpoint_duration: Latest knot time (s) of a setpoint (TOO_LARGE beyond).
     :param geometry: Optional kinematics.Geometry; with it the Cartesian
         deviations caused by the tracking lag are measured.
     :param z_range: [z_min, z_max] (m), the Z slide's stroke (third joint);
@@ -159,6 +170,8 @@ class FollowerConfig:
     in_position_window: tuple = _OPTION_DEFAULTS['in_position_window']
     in_position_speed: float = _OPTION_DEFAULTS['in_position_speed']
     settle_timeout: float = _OPTION_DEFAULTS['settle_timeout']
+    max_setpoint_knots: int = _OPTION_DEFAULTS['max_setpoint_knots']
+    max_setpoint_duration: float = _OPTION_DEFAULTS['max_setpoint_duration']
     geometry: object = None
     z_range: tuple = DEFAULT_Z_RANGE
 

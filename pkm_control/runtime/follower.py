@@ -212,6 +212,12 @@ class TrajectoryFollower:
         return self.setpoints.submit(now, names, times, positions, velocities, start_time,
                                      accelerations)
 
+    def refuse_setpoint(self, verdict: Outcome) -> Outcome:
+        """Count a setpoint refused before it was read (TOO_LARGE from its serialised size)."""
+        self.setpoints.setpoints_received += 1
+        self.setpoints.refuse(verdict)
+        return verdict
+
     def set_referenced(self, now: float, not_homed: str = '') -> Outcome:
         """The drives' reference: ``not_homed`` says why they are not referenced, '' if they are.
 

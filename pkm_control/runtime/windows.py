@@ -74,6 +74,22 @@ def continuation_verdict(config, received, window: SetpointTrajectory) -> Outcom
     return OK
 
 
+def size_verdict(config, knots: int, last_time: float) -> Outcome:
+    """TOO_LARGE if a setpoint has more knots or a later last knot than the config allows.
+
+    Checked before anything else (and, by the node, on the serialised message
+    before it is read), so that an oversized message costs no more than this.
+    """
+    if knots > config.max_setpoint_knots:
+        return Outcome(CommonCode.TOO_LARGE, f'points: {knots} knots is more than '
+                                             f'max_setpoint_knots {config.max_setpoint_knots}')
+    if last_time > config.max_setpoint_duration:
+        return Outcome(CommonCode.TOO_LARGE, f'points[-1].time_from_start: {last_time:g} s is '
+                                             f'later than max_setpoint_duration '
+                                             f'{config.max_setpoint_duration:g} s')
+    return OK
+
+
 class SetpointIntake:
     """The follower's setpoints: checked, then started or appended (see module doc).
 
@@ -90,6 +106,11 @@ class SetpointIntake:
                accelerations=None) -> Outcome:
         """Check a setpoint message's content and start or append it (see module doc)."""
         config = self.follower.config
+        too_large = size_verdict(config, len(times), times[-1] if len(times) else 0.0)
+        if not too_large.ok:
+            self.setpoints_received += 1
+            self.refuse(too_large)
+            return too_large
         setpoint, verdict = validate_setpoint(config, names, times, positions, velocities,
                                               start_time, accelerations=accelerations)
         peaks = None

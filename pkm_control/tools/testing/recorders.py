@@ -153,11 +153,12 @@ class JointRecording(_Recorder):
 class StatusRecording(_Recorder):
     """A recording of a diagnostic_msgs/DiagnosticStatus topic (transient local, as published)."""
 
-    def __init__(self, client, topic: str):
+    def __init__(self, client, topic: str, qos=None):
         from diagnostic_msgs.msg import DiagnosticStatus
 
         from pkm_control.ros.common import STATUS_QOS
-        super().__init__(client, DiagnosticStatus, topic, STATUS_QOS)
+        # qos: a deeper history, to hear every answer of a burst (STATUS_QOS keeps 10).
+        super().__init__(client, DiagnosticStatus, topic, qos or STATUS_QOS)
 
     def values(self, start: int = 0) -> list:
         """Each status's values as a dict (numbers and booleans parsed), from ``start`` on."""

@@ -1,0 +1,406 @@
+"""Run hostile-input cases against a running node set and judge each from outside.
+
+A :class:`Case` says what to send (a message on an input topic, serialised
+bytes, or a parameter change) and what counts as handled:
+
+* ``expect='reject'``: the node that takes the input answers with a
+  refusal that has a code and a reason: a ``guard_status`` (request kind,
+  a ``sequence`` above every one seen before, verdict rejected, a code
+  other than OK, a message) for ik_node's inputs; ``trajectory_status``
+  ``setpoints_refused`` counting it with ``last_refusal`` 'CODE: reason' for
+  ``joint_setpoints``; an unsuccessful SetParameters result with a reason
+  for a parameter.  The sliders must not move: ``joint_states`` before and
+  after agree within the encoder noise measured at the start.
+* ``expect='answer'``: any answer with a code (the input may be admissible,
+  e.g. a target exactly on the work-area edge); an admitted motion is
+  followed to its end (trajectory_status idle) and must end inside the work
+  area, by this module's own direct kinematics.
+
+After every case each node process must be alive and answer a parameter get
+round trip.  Nothing here reads a node's own opinion of whether it is healthy.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable, NamedTuple, Optional
+
+import numpy as np
+
+from pkm_control.contract import GuardKey, GuardVerdict, Topic, TrajectoryKey, TrajectoryState
+from pkm_control.tools.campaign import messages
+from pkm_control.tools.send import status_values
+
+__all__ = ['Case', 'Outcome', 'Campaign', 'GroupCount']
+
+ANSWER_TIMEOUT = 20.0    # s from the publish to the answer (a loaded 2-core host)
+ALIVE_TIMEOUT = 10.0     # s for a parameter get round trip
+MOTION_TIMEOUT = 60.0    # s an admitted case's motion may take
+BUSY_TIMEOUT = 60.0      # s a case is sent again while answered BUSY
+SETTLE_TIME = 0.3        # s after the answer before joint_states is read again
+NOISE_FLOOR = 1e-7       # m: the band is at least this (encoder quantisation 0.1 um)
+AREA_TOLERANCE = 1e-6    # m an admitted motion may end outside the area (chord, snap)
+
+
+class Case(NamedTuple):
+    """One hostile input.
+
+    ``kind``: 'tool_target', 'tool_path', 'jog', 'jog_increment', 'jog_joints',
+    'tool_program' (guard_status answers), 'joint_setpoints'
+    (trajectory_status) or 'parameter'; ``build``: called with the
+    :class:`Campaign`, returns the message (or bytes), or for 'parameter'
+    (node name, {name: value}).
+    """
+
+    group: str
+    name: str
+    kind: str
+    build: Callable
+    expect: str = 'reject'
+    # For a parameter case: a motion to start first (the change must be refused
+    # while it runs): a callable(campaign) that starts it and returns when moving.
+    before: Optional[Callable] = None
+
+
+class Outcome(NamedTuple):
+    """What one case gave: handled or not, why, and the answer's code."""
+
+    case: Case
+    handled: bool
+    alive: bool
+    code: str
+    detail: str
+
+
+class GroupCount(NamedTuple):
+    """Cases of one group: tried, handled (answered as expected), nodes alive after."""
+
+    tried: int
+    handled: int
+    alive: int
+
+
+TOPIC_TYPES = {}
+
+
+def _types():
+    if not TOPIC_TYPES:
+        from geometry_msgs.msg import PointStamped, TwistStamped
+        from nav_msgs.msg import Path
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+        from trajectory_msgs.msg import JointTrajectory
+        TOPIC_TYPES.update({
+            'tool_target': (PointStamped, Topic.TOOL_TARGET),
+            'tool_path': (Path, Topic.TOOL_PATH),
+            'jog': (TwistStamped, Topic.JOG),
+            'jog_increment': (PointStamped, Topic.JOG_INCREMENT),
+            'jog_joints': (JointState, Topic.JOG_JOINTS),
+            'tool_program': (String, Topic.TOOL_PROGRAM),
+            'joint_setpoints': (JointTrajectory, Topic.JOINT_SETPOINTS)})
+    return TOPIC_TYPES
+
+
+class Campaign:
+    """Cases against one ready :class:`~pkm_control.tools.testing.nodeset.NodeSet`."""
+
+    def __init__(self, nodes, log=None):
+        from pkm_control.ros.common import SETPOINT_QOS
+        from pkm_control.ros.ik_node import REQUEST_QOS
+        self.nodes = nodes
+        self.client = nodes.client
+        self.machine = nodes.machine
+        self.joint_names = nodes.joint_names
+        self.log = log or (lambda text: None)
+        self.recording = nodes.record()
+        self.outcomes = []
+        self._publishers = {}
+        self._qos = {'joint_setpoints': SETPOINT_QOS}
+        self._request_qos = REQUEST_QOS
+        self.band = self._noise_band()
+        # Every answer of a burst: a reader as deep as ik_node's guard_status history.
+        from pkm_control.ros.ik_node import GUARD_STATUS_QOS
+        from pkm_control.tools.testing.recorders import StatusRecording
+        self.answers = StatusRecording(self.client, Topic.GUARD_STATUS, GUARD_STATUS_QOS)
+
+    # ------------------------------------------------------------ observations
+    def joints(self) -> np.ndarray:
+        """The latest measured joints (n,) (m)."""
+        return np.asarray(self.recording.joint_states.latest(), dtype=float)
+
+    def _noise_band(self, window: float = 0.5) -> float:
+        start = len(self.recording.joint_states)
+        time.sleep(window)
+        samples = self.recording.joint_states.samples(start)
+        spread = float(np.ptp(samples.positions, axis=0).max()) if len(samples) > 1 else 0.0
+        return max(4.0 * spread, NOISE_FLOOR)
+
+    def tool_point(self) -> np.ndarray:
+        """The measured tool point in {w} (m), (x, y) and z with a Z slide: own DK."""
+        from pkm_control.tools.testing.audit import tool_points
+        return tool_points(self.machine, self.joints())[0]
+
+    def publisher(self, kind: str):
+        """The client's publisher of an input (made once, matched before it is returned)."""
+        if kind not in self._publishers:
+            msg_type, topic = _types()[kind]
+            qos = self._qos.get(kind, self._request_qos)
+            self._publishers[kind] = self.client.publisher(msg_type, topic, qos)
+        return self._publishers[kind]
+
+    def alive(self) -> tuple:
+        """(every node alive and answering a parameter get, what is wrong)."""
+        dead = self.nodes.dead()
+        if dead:
+            return False, f'{", ".join(dead)} ended'
+        for name in self.nodes.processes:
+            try:
+                self.client.get_parameters(name, ['use_sim_time'], timeout=ALIVE_TIMEOUT)
+            except AssertionError as error:  # WaitTimeout
+                return False, f'{name} did not answer a parameter get: {error}'
+        return True, ''
+
+    # ------------------------------------------------------------ answers
+    def _guard_baseline(self):
+        values = self.answers.values()
+        return (self.answers.mark(),
+                max((v.get(GuardKey.SEQUENCE, 0) for v in values
+                     if isinstance(v.get(GuardKey.SEQUENCE), int)), default=0))
+
+    def _guard_answer(self, kind, mark, baseline, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for msg in self.answers.messages(mark):
+                values = status_values(msg)
+                sequence = values.get(GuardKey.SEQUENCE)
+                if values.get(GuardKey.REQUEST) == kind and isinstance(sequence, int) \
+                        and sequence > baseline:
+                    return values, msg.message
+            if self.nodes.dead():
+                return None, 'a node ended'
+            time.sleep(0.01)
+        return None, f'no guard_status for the {kind} within {timeout:g} s'
+
+    def _trajectory_counts(self):
+        last = self.nodes.trajectory_status.last() or {}
+        return tuple(int(last.get(key, 0) or 0) for key in (
+            TrajectoryKey.SETPOINTS_RECEIVED, TrajectoryKey.SETPOINTS_ACCEPTED,
+            TrajectoryKey.SETPOINTS_REFUSED))
+
+    def _setpoint_answer(self, before, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            last = self.nodes.trajectory_status.last() or {}
+            received = int(last.get(TrajectoryKey.SETPOINTS_RECEIVED, 0) or 0)
+            if received > before[0]:
+                return last
+            if self.nodes.dead():
+                return None
+            time.sleep(0.01)
+        return None
+
+    def wait_idle(self, timeout: float = MOTION_TIMEOUT) -> str:
+        """Wait until trajectory_status is idle (after an admitted case); its last state."""
+        deadline = time.monotonic() + timeout
+        time.sleep(0.1)
+        state = ''
+        while time.monotonic() < deadline:
+            state = str((self.nodes.trajectory_status.last() or {}).get(TrajectoryKey.STATE))
+            if state in (TrajectoryState.IDLE, TrajectoryState.HOLDING, TrajectoryState.FAULT) \
+                    and not self._guard_busy():
+                return state
+            time.sleep(0.05)
+        return state
+
+    def _guard_busy(self) -> bool:
+        # ik_node is free once trajectory_status is idle; nothing else to read from outside.
+        return False
+
+    def recover(self) -> None:
+        """Leave holding or fault (after a case that stopped the follower)."""
+        state = str((self.nodes.trajectory_status.last() or {}).get(TrajectoryKey.STATE))
+        if state in (TrajectoryState.HOLDING, TrajectoryState.FAULT):
+            self.nodes.reset()
+
+    # ------------------------------------------------------------ one case
+    def run(self, case: Case) -> Outcome:
+        """Send one case, judge it, and keep its :class:`Outcome`."""
+        try:
+            handled, code, detail = self._run(case)
+        except Exception as error:  # noqa: BLE001 - a campaign reports, it does not stop
+            handled, code, detail = False, '', f'the campaign failed on it: {error!r}'
+        alive, why = self.alive()
+        if not alive:
+            detail = f'{detail}; {why}' if detail else why
+        outcome = Outcome(case, handled and alive, alive, code, detail)
+        self.outcomes.append(outcome)
+        self.log(f'{"ok  " if outcome.handled else "FAIL"} {case.group}/{case.name}: '
+                 f'{code or "-"} {detail[:160]}')
+        return outcome
+
+    def _run(self, case: Case) -> tuple:
+        if case.before is not None:
+            case.before(self)
+        before = self.joints()
+        if case.kind == 'parameter':
+            handled, code, detail = self._parameter(case)
+            moved = case.before is not None
+        elif case.kind == 'joint_setpoints':
+            handled, code, detail, moved = self._setpoints(case)
+        elif case.kind == 'burst':
+            handled, code, detail, moved = self._burst(case)
+        else:
+            handled, code, detail, moved = self._request(case)
+        if case.before is not None:
+            self.wait_idle()
+            self.recover()
+            return handled, code, detail
+        if not moved:
+            time.sleep(SETTLE_TIME)
+            shift = float(np.abs(self.joints() - before).max())
+            if shift > self.band:
+                return False, code, (f'{detail}; the sliders moved {shift:.3g} m (noise band '
+                                     f'{self.band:.3g} m)')
+        return handled, code, detail
+
+    def _judge(self, case, accepted, code, reason) -> tuple:
+        """(handled, moved, detail) of an answer with its code and reason."""
+        if not code or not reason:
+            return False, accepted, f'an answer without a code or a reason ({code!r}, {reason!r})'
+        if case.expect == 'reject':
+            if accepted or code == 'OK':
+                return False, accepted, f'admitted, a rejection was expected: {reason}'
+            return True, False, reason
+        if accepted:
+            state = self.wait_idle()
+            point = self.tool_point()
+            area = self.machine.work_area
+            outside = max(-point[0], point[0] - area.width, -point[1], point[1] - area.height)
+            self.recover()
+            if outside > AREA_TOLERANCE:
+                return False, True, (f'admitted, ended outside the work area by {outside:.3g} m '
+                                     f'({state}): {reason}')
+            return True, True, f'admitted, ended {state} in the area: {reason}'
+        return True, False, reason
+
+    def _request(self, case: Case) -> tuple:
+        message = case.build(self)
+        deadline = time.monotonic() + BUSY_TIMEOUT
+        while True:
+            mark, baseline = self._guard_baseline()
+            self.publisher(case.kind).publish(message)
+            values, reason = self._guard_answer(case.kind, mark, baseline, ANSWER_TIMEOUT)
+            if values is None:
+                return False, '', reason, False
+            code = str(values.get(GuardKey.CODE, ''))
+            # BUSY answers the case (a previous one still plans or moves), but
+            # says nothing of how this input is handled: send it again.
+            if code != 'BUSY' or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+        accepted = values.get(GuardKey.VERDICT) == GuardVerdict.ACCEPTED
+        handled, moved, detail = self._judge(case, accepted, code, reason)
+        return handled, code, detail, moved
+
+    def _setpoints(self, case: Case) -> tuple:
+        message = case.build(self)
+        counts = self._trajectory_counts()
+        self.publisher(case.kind).publish(message)
+        last = self._setpoint_answer(counts, ANSWER_TIMEOUT)
+        if last is None:
+            return False, '', f'trajectory_status did not count the setpoint within ' \
+                f'{ANSWER_TIMEOUT:g} s', False
+        refused = int(last.get(TrajectoryKey.SETPOINTS_REFUSED, 0) or 0) > counts[2]
+        refusal = str(last.get(TrajectoryKey.LAST_REFUSAL, ''))
+        code, _, reason = refusal.partition(': ')
+        if not refused:
+            code, reason = 'OK', 'accepted'
+        handled, moved, detail = self._judge(case, not refused, code, reason)
+        return handled, code, detail, moved
+
+    def _burst(self, case: Case) -> tuple:
+        """Targets outside the area back to back: one answer each, with a code and a reason."""
+        from pkm_control.contract import GuardRequest
+        count = case.build(self)
+        mark, baseline = self._guard_baseline()
+        publisher = self.publisher('tool_target')
+        y, z = 0.5, 0.0
+        for _ in range(count):
+            # NaN: refused by the input check, so the node answers as fast as it can.
+            publisher.publish(messages.target(math.nan, y, z))
+        seen = {}
+        last_news, heard = time.monotonic(), 0
+        # Until every answer is in, or none came for ANSWER_TIMEOUT (a slow host
+        # answers slowly, but steadily).
+        while len(seen) < count and time.monotonic() - last_news < ANSWER_TIMEOUT:
+            if len(seen) > heard:
+                last_news, heard = time.monotonic(), len(seen)
+            fresh = self.answers.messages(mark)
+            mark += len(fresh)
+            for msg in fresh:
+                values = status_values(msg)
+                sequence = values.get(GuardKey.SEQUENCE)
+                if values.get(GuardKey.REQUEST) == GuardRequest.TOOL_TARGET and \
+                        isinstance(sequence, int) and sequence > baseline:
+                    seen[sequence] = (str(values.get(GuardKey.CODE, '')), msg.message)
+            time.sleep(0.05)
+        codes = sorted({code for code, _ in seen.values()})
+        bad = [s for s, (code, reason) in seen.items() if not code or code == 'OK' or not reason]
+        handled = len(seen) == count and not bad
+        top = max(seen, default=baseline) - baseline
+        return handled, ','.join(codes), (f'{len(seen)} of {count} answered on guard_status, '
+                                          f'the last answer\'s sequence counts {top} received '
+                                          f'(codes {", ".join(codes) or "none"}); '
+                                          f'{len(bad)} without a rejection code'), False
+
+    def _parameter(self, case: Case) -> tuple:
+        node, values = case.build(self)
+        try:
+            kept = self.client.get_parameters(node, list(values), timeout=ANSWER_TIMEOUT)
+        except AssertionError as error:
+            return False, '', f'no answer to a parameter get: {error}'
+        try:
+            results = self.client.set_parameters(node, timeout=ANSWER_TIMEOUT, **values)
+            changed = {name: kept[name] for (name, _), r in zip(values.items(), results)
+                       if r.successful and kept[name] is not None}
+            if changed:  # the next cases run on the node's own settings
+                self.wait_idle()
+                self.client.set_parameters(node, timeout=ANSWER_TIMEOUT, **changed)
+        except AssertionError as error:
+            return False, '', f'no answer: {error}'
+        except Exception as error:  # noqa: BLE001 - a value rclpy cannot even send
+            return True, 'CLIENT_REFUSED', f'rclpy refuses to send it: {error}'
+        bad = [r for r in results if r.successful]
+        if bad and case.expect == 'reject':
+            return False, 'OK', f'{node} accepted {values}'
+        reasons = '; '.join(r.reason for r in results if not r.successful)
+        if not bad and not reasons:
+            return False, '', f'{node} refused {values} without a reason'
+        return True, 'REFUSED' if not bad else 'OK', reasons or 'accepted'
+
+    # ------------------------------------------------------------ summary
+    def counts(self) -> dict:
+        """Each group's :class:`GroupCount`, in the order the groups ran."""
+        table = {}
+        for outcome in self.outcomes:
+            tried, handled, alive = table.get(outcome.case.group, (0, 0, 0))
+            table[outcome.case.group] = GroupCount(tried + 1, handled + outcome.handled,
+                                                   alive + outcome.alive)
+        return table
+
+    def failures(self) -> list:
+        """The outcomes not handled."""
+        return [o for o in self.outcomes if not o.handled]
+
+    def report(self) -> str:
+        """One line per group: tried / handled / nodes alive; then every failure."""
+        lines = [f'{"group":<18} {"tried":>6} {"handled":>8} {"alive":>6}']
+        total = [0, 0, 0]
+        for group, count in self.counts().items():
+            lines.append(f'{group:<18} {count.tried:>6} {count.handled:>8} {count.alive:>6}')
+            total = [a + b for a, b in zip(total, count)]
+        lines.append(f'{"total":<18} {total[0]:>6} {total[1]:>8} {total[2]:>6}')
+        for outcome in self.failures():
+            lines.append(f'FAILED {outcome.case.group}/{outcome.case.name}: {outcome.detail}')
+        return '\n'.join(lines)
