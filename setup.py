@@ -60,6 +60,7 @@ setup(
             'view_node = pkm_control.ros.view_node:main',
             'pkm-bringup = pkm_control.tools.bringup:main',
             'pkm-ctl = pkm_control.tools.ctl:main',
+            'pkm-campaign = pkm_control.tools.campaign.cli:main',
         ],
         # The pytest plugin for integration tests on the simulated axes.
         'pytest11': [

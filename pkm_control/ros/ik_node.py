@@ -152,8 +152,9 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from pkm_control.contract import (ENDING_STATES, GuardKey, GuardRequest, GuardVerdict, IkDiagnosticsKey,
-                                   ProgramKey, Service, Topic, TrajectoryKey, TrajectoryState)
+from pkm_control.contract import (ENDING_STATES, GuardKey, GuardRequest, GuardVerdict,
+                                   IkDiagnosticsKey, ProgramKey, Service, Topic, TrajectoryKey,
+                                   TrajectoryState)
 from pkm_control.machine import describe_z
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame

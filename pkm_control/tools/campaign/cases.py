@@ -289,7 +289,11 @@ def _jog_cases():
 
 
 def _burst_cases(count=1500):
-    """``count`` NaN targets back to back (more than the old queue depth, 1000); each must be answered (judged in the runner)."""
+    """``count`` NaN targets back to back (more than the old queue depth, 1000).
+
+    Each must be answered (the runner's burst judge): none lost on the way in
+    or on guard_status.
+    """
     return [Case('rate', f'{count} targets back to back', 'burst', lambda c: count)]
 
 

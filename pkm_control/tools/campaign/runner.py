@@ -274,6 +274,10 @@ class Campaign:
             return True, False, reason
         if accepted:
             state = self.wait_idle()
+            if state == TrajectoryState.FAULT:
+                last = self.nodes.trajectory_status.last() or {}
+                state = (f'fault {last.get(TrajectoryKey.FAULT_CODE, "")}: '
+                         f'{last.get(TrajectoryKey.LAST_FAULT, "")}')
             point = self.tool_point()
             area = self.machine.work_area
             outside = max(-point[0], point[0] - area.width, -point[1], point[1] - area.height)
