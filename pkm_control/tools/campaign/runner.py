@@ -28,7 +28,8 @@ from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
-from pkm_control.contract import GuardKey, GuardVerdict, Topic, TrajectoryKey, TrajectoryState
+from pkm_control.contract import (BUSY_STATES, GuardKey, GuardVerdict, Topic, TrajectoryKey,
+                                  TrajectoryState)
 from pkm_control.tools.campaign import messages
 from pkm_control.tools.send import status_values
 
@@ -40,7 +41,8 @@ MOTION_TIMEOUT = 60.0    # s an admitted case's motion may take
 BUSY_TIMEOUT = 60.0      # s a case is sent again while answered BUSY
 SETTLE_TIME = 0.3        # s after the answer before joint_states is read again
 NOISE_FLOOR = 1e-7       # m: the band is at least this (encoder quantisation 0.1 um)
-AREA_TOLERANCE = 1e-6    # m an admitted motion may end outside the area (chord, snap)
+AREA_TOLERANCE = 1e-6    # m the last command may end outside the area (chord_tolerance)
+ENDED_STATES = (TrajectoryState.IDLE, TrajectoryState.HOLDING, TrajectoryState.FAULT)
 
 
 class Case(NamedTuple):
@@ -200,22 +202,31 @@ class Campaign:
             time.sleep(0.01)
         return None
 
-    def wait_idle(self, timeout: float = MOTION_TIMEOUT) -> str:
-        """Wait until trajectory_status is idle (after an admitted case); its last state."""
-        deadline = time.monotonic() + timeout
-        time.sleep(0.1)
-        state = ''
+    def wait_idle(self, mark: int = None, duration: float = 0.0,
+                  timeout: float = MOTION_TIMEOUT) -> str:
+        """Wait for the end of an admitted motion; the trajectory state it ended in.
+
+        :param mark: trajectory_status index before the input was sent: the
+            motion must be seen running after it (a loaded host reports
+            'moving' late, and the 'idle' before it is not the end), unless
+            ``duration`` + 2 s pass without (a motion too short to be seen).
+        :param duration: The planned duration (s), from the verdict.
+        """
+        status = self.nodes.trajectory_status
+        mark = len(status) if mark is None else mark
+        began = time.monotonic()
+        deadline = began + timeout
+        seen = False
         while time.monotonic() < deadline:
-            state = str((self.nodes.trajectory_status.last() or {}).get(TrajectoryKey.STATE))
-            if state in (TrajectoryState.IDLE, TrajectoryState.HOLDING, TrajectoryState.FAULT) \
-                    and not self._guard_busy():
+            states = [str(v.get(TrajectoryKey.STATE)) for v in status.values(mark)]
+            seen = seen or any(state in BUSY_STATES for state in states)
+            state = states[-1] if states else str((status.last() or {}).get(
+                TrajectoryKey.STATE))
+            waited = time.monotonic() - began
+            if (seen or waited > duration + 2.0) and state in ENDED_STATES:
                 return state
             time.sleep(0.05)
         return state
-
-    def _guard_busy(self) -> bool:
-        # ik_node is free once trajectory_status is idle; nothing else to read from outside.
-        return False
 
     def recover(self) -> None:
         """Leave holding or fault (after a case that stopped the follower)."""
@@ -253,7 +264,7 @@ class Campaign:
         else:
             handled, code, detail, moved = self._request(case)
         if case.before is not None:
-            self.wait_idle()
+            self.wait_idle(duration=5.0)
             self.recover()
             return handled, code, detail
         if not moved:
@@ -264,7 +275,7 @@ class Campaign:
                                      f'{self.band:.3g} m)')
         return handled, code, detail
 
-    def _judge(self, case, accepted, code, reason) -> tuple:
+    def _judge(self, case, accepted, code, reason, mark=None, duration=0.0) -> tuple:
         """(handled, moved, detail) of an answer with its code and reason."""
         if not code or not reason:
             return False, accepted, f'an answer without a code or a reason ({code!r}, {reason!r})'
@@ -273,18 +284,20 @@ class Campaign:
                 return False, accepted, f'admitted, a rejection was expected: {reason}'
             return True, False, reason
         if accepted:
-            state = self.wait_idle()
+            state = self.wait_idle(mark, duration)
             if state == TrajectoryState.FAULT:
                 last = self.nodes.trajectory_status.last() or {}
-                state = (f'fault {last.get(TrajectoryKey.FAULT_CODE, "")}: '
-                         f'{last.get(TrajectoryKey.LAST_FAULT, "")}')
-            point = self.tool_point()
+                state = f'fault ({last.get(TrajectoryKey.LAST_FAULT, "")})'
+            # What was executed: the last command (the measured point lags it
+            # by the drives' in-position window), by this module's own DK.
+            from pkm_control.tools.testing.audit import tool_points
+            point = tool_points(self.machine, self.recording.joint_commands.latest())[0]
             area = self.machine.work_area
             outside = max(-point[0], point[0] - area.width, -point[1], point[1] - area.height)
             self.recover()
             if outside > AREA_TOLERANCE:
-                return False, True, (f'admitted, ended outside the work area by {outside:.3g} m '
-                                     f'({state}): {reason}')
+                return False, True, (f'admitted, the last command is outside the work area by '
+                                     f'{outside:.3g} m ({state}): {reason}')
             return True, True, f'admitted, ended {state} in the area: {reason}'
         return True, False, reason
 
@@ -292,6 +305,7 @@ class Campaign:
         message = case.build(self)
         deadline = time.monotonic() + BUSY_TIMEOUT
         while True:
+            status_mark = len(self.nodes.trajectory_status)
             mark, baseline = self._guard_baseline()
             self.publisher(case.kind).publish(message)
             values, reason = self._guard_answer(case.kind, mark, baseline, ANSWER_TIMEOUT)
@@ -304,12 +318,16 @@ class Campaign:
                 break
             time.sleep(0.2)
         accepted = values.get(GuardKey.VERDICT) == GuardVerdict.ACCEPTED
-        handled, moved, detail = self._judge(case, accepted, code, reason)
+        duration = values.get(GuardKey.DURATION)
+        handled, moved, detail = self._judge(
+            case, accepted, code, reason, status_mark,
+            duration if isinstance(duration, float) and duration == duration else 0.0)
         return handled, code, detail, moved
 
     def _setpoints(self, case: Case) -> tuple:
         message = case.build(self)
         counts = self._trajectory_counts()
+        status_mark = len(self.nodes.trajectory_status)
         self.publisher(case.kind).publish(message)
         last = self._setpoint_answer(counts, ANSWER_TIMEOUT)
         if last is None:
@@ -320,7 +338,9 @@ class Campaign:
         code, _, reason = refusal.partition(': ')
         if not refused:
             code, reason = 'OK', 'accepted'
-        handled, moved, detail = self._judge(case, not refused, code, reason)
+        handled, moved, detail = self._judge(case, not refused, code, reason, status_mark,
+                                             float(last.get(TrajectoryKey.TRAJECTORY_DURATION,
+                                                            0.0) or 0.0))
         return handled, code, detail, moved
 
     def _burst(self, case: Case) -> tuple:
@@ -369,7 +389,7 @@ class Campaign:
             changed = {name: kept[name] for (name, _), r in zip(values.items(), results)
                        if r.successful and kept[name] is not None}
             if changed:  # the next cases run on the node's own settings
-                self.wait_idle()
+                self.wait_idle(duration=5.0)
                 self.client.set_parameters(node, timeout=ANSWER_TIMEOUT, **changed)
         except AssertionError as error:
             return False, '', f'no answer: {error}'
