@@ -27,9 +27,9 @@ workload of issue 11, as in ``bench/plan_scale.py``), and:
         [--feed 0.1] [--window-duration 1.0] [--window-lead 5.0] [--window-max-knots 5000]
         [--max-samples N]
 
-The guard's max_samples and max_setpoints are raised for the run so that the
-path is not refused for its size.  Prints figures, asserts nothing.  The
-machine is shared: figures vary with the load (printed with them).
+The guard's max_samples and max_setpoints, and ik_node's max_path_poses, are
+raised for the run so that the path is not refused for its size.  Prints
+figures, asserts nothing.  The machine is shared: figures vary with the load (printed with them).
 """
 
 import argparse
@@ -159,6 +159,7 @@ def main():
         'feed_rate': args.feed,
         'max_samples': args.max_samples or min(50_000_000, 20 * size + 1000),
         'max_setpoints': min(10_000_000, 10 * size + 1000),
+        'max_path_poses': min(10_000_000, size),
         'window_duration': args.window_duration, 'window_lead': args.window_lead,
         'window_max_knots': args.window_max_knots}}).start()
     try:

@@ -9,7 +9,9 @@ positions, velocities and accelerations, matched by joint name; empty
 accelerations in every point mean the cubic Hermite; ``points[0]
 .time_from_start`` 0 starts a new motion, > 0 appends a window to the one
 played: :mod:`pkm_control.runtime.windows`; no points ends the motion
-played: a stop along the path, then idle, no ~/reset) and ``joint_states``
+played: a stop along the path, then idle, no ~/reset; taken serialised, more
+than ``max_setpoint_knots`` refused TOO_LARGE unread:
+:mod:`~pkm_control.ros.setpoint_intake`) and ``joint_states``
 (sensor_msgs/JointState, the measured joints); publishes ``joint_commands``
 (sensor_msgs/JointState: position and velocity per joint, stamped with the
 time the sample is for, exactly one control period apart) at

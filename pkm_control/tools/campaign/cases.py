@@ -236,11 +236,11 @@ def _parameter_cases():
         return Case('parameters', name, 'parameter', lambda c: (node, values))
 
     def start_motion(c):
-        """A 20 mm move along y from here, admitted, then running."""
+        """A 100 mm move along y from here (2 s at the default feed), admitted, then running."""
         from pkm_control.tools.campaign.runner import ANSWER_TIMEOUT
         x, y, z = _here(c)
         area = c.machine.work_area
-        dy = 0.02 if y + 0.02 < area.height else -0.02
+        dy = 0.1 if y + 0.1 < area.height else -0.1
         mark, baseline = c._guard_baseline()
         c.publisher('tool_target').publish(m.target(x, y + dy, z))
         values, reason = c._guard_answer('tool_target', mark, baseline, ANSWER_TIMEOUT)

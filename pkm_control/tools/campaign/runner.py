@@ -117,6 +117,7 @@ class Campaign:
         self.log = log or (lambda text: None)
         self.recording = nodes.record()
         self.outcomes = []
+        self._start_outside = 0.0  # m outside the area the command was before the case
         self._publishers = {}
         self._qos = {'joint_setpoints': SETPOINT_QOS}
         self._request_qos = REQUEST_QOS
@@ -251,9 +252,10 @@ class Campaign:
         return outcome
 
     def _run(self, case: Case) -> tuple:
-        if case.before is not None:
+        if case.before is not None and case.kind != 'parameter':
             case.before(self)
         before = self.joints()
+        self._start_outside = self._outside(self.recording.joint_commands.latest())
         if case.kind == 'parameter':
             handled, code, detail = self._parameter(case)
             moved = case.before is not None
@@ -288,18 +290,36 @@ class Campaign:
             if state == TrajectoryState.FAULT:
                 last = self.nodes.trajectory_status.last() or {}
                 state = f'fault ({last.get(TrajectoryKey.LAST_FAULT, "")})'
-            # What was executed: the last command (the measured point lags it
-            # by the drives' in-position window), by this module's own DK.
-            from pkm_control.tools.testing.audit import tool_points
-            point = tool_points(self.machine, self.recording.joint_commands.latest())[0]
-            area = self.machine.work_area
-            outside = max(-point[0], point[0] - area.width, -point[1], point[1] - area.height)
+                self._commands_at_rest()  # a fault brakes on: judge where it ends
+            outside = self._outside(self.recording.joint_commands.latest())
             self.recover()
-            if outside > AREA_TOLERANCE:
+            # An admitted motion must not take the tool further out than it
+            # started (a start a hair outside is snapped: start_tolerance).
+            if outside > max(self._start_outside, 0.0) + AREA_TOLERANCE:
                 return False, True, (f'admitted, the last command is outside the work area by '
-                                     f'{outside:.3g} m ({state}): {reason}')
+                                     f'{outside:.3g} m (it started '
+                                     f'{max(self._start_outside, 0.0):.3g} m out; {state}): '
+                                     f'{reason}')
             return True, True, f'admitted, ended {state} in the area: {reason}'
         return True, False, reason
+
+    def _outside(self, joints) -> float:
+        """How far (m) the tool point of ``joints`` is outside the work area (< 0 inside)."""
+        from pkm_control.tools.testing.audit import tool_points
+        point = tool_points(self.machine, joints)[0]
+        area = self.machine.work_area
+        return float(max(-point[0], point[0] - area.width, -point[1], point[1] - area.height))
+
+    def _commands_at_rest(self, timeout: float = 10.0, window: float = 0.2) -> None:
+        commands = self.recording.joint_commands
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            samples = commands.samples(max(len(commands) - 500, 0))
+            if len(samples) > 1 and samples.stamps[-1] - samples.stamps[0] >= window:
+                recent = samples.positions[samples.stamps >= samples.stamps[-1] - window]
+                if float(np.ptp(recent, axis=0).max()) == 0.0:
+                    return
+            time.sleep(0.05)
 
     def _request(self, case: Case) -> tuple:
         message = case.build(self)
@@ -384,6 +404,8 @@ class Campaign:
             kept = self.client.get_parameters(node, list(values), timeout=ANSWER_TIMEOUT)
         except AssertionError as error:
             return False, '', f'no answer to a parameter get: {error}'
+        if case.before is not None:
+            case.before(self)  # after the get: the change must come while it runs
         try:
             results = self.client.set_parameters(node, timeout=ANSWER_TIMEOUT, **values)
             changed = {name: kept[name] for (name, _), r in zip(values.items(), results)
