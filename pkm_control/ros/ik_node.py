@@ -187,9 +187,9 @@ FEEDBACK_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
                           durability=DurabilityPolicy.VOLATILE,
                           history=HistoryPolicy.KEEP_LAST)
 # Every request must get its answer: KEEP_ALL, so that this node's reader
-# never drops a request it has received (KEEP_LAST 1000 dropped the oldest
-# of a burst of 2000 targets while the executor answered them: 763
-# answered).  A reliable sender with KEEP_ALL (this profile) is then held
+# never drops a request it has received (KEEP_LAST 1000 drops the oldest
+# once 1000 wait unread, and a loaded host answers only 30-50 requests a
+# second: a burst reaches that).  A reliable sender with KEEP_ALL (this profile) is then held
 # back by DDS flow control instead of losing requests; one with KEEP_LAST
 # can still overwrite requests in its own history before they leave, which
 # no receiver can see: guard_status counts (sequence, accepted_count,

@@ -22,8 +22,7 @@ from pkm_control.params import Kind, ParamSpec
 from pkm_control.planning import GUARD_PARAMETERS, Guard, GuardConfig
 from pkm_control.planning.windows import MIN_WINDOW_KNOTS
 from pkm_control.ros.common import GEOMETRY_PARAMETERS, declare_specs
-
-from pkm_control.ros.ik_limits import LIMIT_SPECS  # noqa: E402 - after the module's imports
+from pkm_control.ros.ik_limits import LIMIT_SPECS
 
 __all__ = ['IK_NODE_PARAMETERS', 'JOG_PARAMETERS', 'PROGRAM_PARAMETERS', 'MODE_PARAMETERS',
            'GATED_PARAMETERS',

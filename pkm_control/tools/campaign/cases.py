@@ -11,6 +11,7 @@ negative-zero offset) may be admitted: then the motion must end in the area.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -247,6 +248,13 @@ def _parameter_cases():
         if values is None or values.get('verdict') != 'accepted':
             raise AssertionError(f'the motion to change parameters in was not admitted: '
                                  f'{reason}')
+        status = c.nodes.trajectory_status
+        deadline = time.monotonic() + ANSWER_TIMEOUT
+        while str((status.last() or {}).get('state')) != 'moving':
+            if time.monotonic() > deadline:
+                raise AssertionError('the admitted motion to change parameters in did not '
+                                     'start (trajectory_status never moving)')
+            time.sleep(0.02)
     out = [q('feed_rate a string', 'ik_node', feed_rate='fast'),
            q('feed_rate negative', 'ik_node', feed_rate=-1.0),
            q('feed_rate nan', 'ik_node', feed_rate=NAN),

@@ -117,6 +117,7 @@ class Campaign:
         self.log = log or (lambda text: None)
         self.recording = nodes.record()
         self.outcomes = []
+        self.resets = 0  # trajectory_node resets out of holding or fault
         self._start_outside = 0.0  # m outside the area the command was before the case
         self._publishers = {}
         self._qos = {'joint_setpoints': SETPOINT_QOS}
@@ -230,10 +231,16 @@ class Campaign:
         return state
 
     def recover(self) -> None:
-        """Leave holding or fault (after a case that stopped the follower)."""
+        """Leave holding or fault (after a case that stopped the follower); counted."""
         state = str((self.nodes.trajectory_status.last() or {}).get(TrajectoryKey.STATE))
         if state in (TrajectoryState.HOLDING, TrajectoryState.FAULT):
+            self.resets += 1
             self.nodes.reset()
+            deadline = time.monotonic() + ANSWER_TIMEOUT
+            while time.monotonic() < deadline and str((self.nodes.trajectory_status.last()
+                                                       or {}).get(TrajectoryKey.STATE)) \
+                    in (TrajectoryState.HOLDING, TrajectoryState.FAULT):
+                time.sleep(0.05)
 
     # ------------------------------------------------------------ one case
     def run(self, case: Case) -> Outcome:
@@ -252,6 +259,9 @@ class Campaign:
         return outcome
 
     def _run(self, case: Case) -> tuple:
+        # A fault left by the host's load (FEEDBACK_TIMEOUT when the drives
+        # are starved) would refuse what the case needs; each case starts clear.
+        self.recover()
         if case.before is not None and case.kind != 'parameter':
             case.before(self)
         before = self.joints()
@@ -447,6 +457,7 @@ class Campaign:
             lines.append(f'{group:<18} {count.tried:>6} {count.handled:>8} {count.alive:>6}')
             total = [a + b for a, b in zip(total, count)]
         lines.append(f'{"total":<18} {total[0]:>6} {total[1]:>8} {total[2]:>6}')
+        lines.append(f'trajectory_node reset out of holding or fault {self.resets} times')
         for outcome in self.failures():
             lines.append(f'FAILED {outcome.case.group}/{outcome.case.name}: {outcome.detail}')
         return '\n'.join(lines)
