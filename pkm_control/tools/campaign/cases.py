@@ -241,6 +241,8 @@ def _parameter_cases():
         from pkm_control.tools.campaign.runner import ANSWER_TIMEOUT
         x, y, z = _here(c)
         area = c.machine.work_area
+        # Off the edge: a start a hair outside is snapped, a target there is not.
+        x = min(max(x, 1e-3), area.width - 1e-3)
         dy = 0.1 if y + 0.1 < area.height else -0.1
         mark, baseline = c._guard_baseline()
         c.publisher('tool_target').publish(m.target(x, y + dy, z))
