@@ -43,6 +43,13 @@ def main(argv=None) -> int:
     if args.fuzz < 0:
         print('pkm-campaign: error: --fuzz must be >= 0', file=sys.stderr)
         return 2
+    if args.fuzz:
+        try:
+            import hypothesis  # noqa: F401 - only checked here, used by the fuzz group
+        except ImportError:
+            print('pkm-campaign: error: --fuzz needs hypothesis (pip install hypothesis, or '
+                  "pip install -e '.[test]'); --fuzz 0 runs without it", file=sys.stderr)
+            return 2
     from pkm_control.tools.testing.plugin import isolate_ros_environment
     isolate_ros_environment()
     from pkm_control.tools.campaign.cases import cases
