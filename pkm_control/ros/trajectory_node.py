@@ -9,9 +9,11 @@ positions, velocities and accelerations, matched by joint name; empty
 accelerations in every point mean the cubic Hermite; ``points[0]
 .time_from_start`` 0 starts a new motion, > 0 appends a window to the one
 played: :mod:`pkm_control.runtime.windows`; no points ends the motion
-played: a stop along the path, then idle, no ~/reset; followed only while
-the paired ``setpoint_source`` is its only publisher,
-:mod:`pkm_control.ros.pairing`) and ``joint_states``
+played: a stop along the path, then idle, no ~/reset; taken serialised, more
+than ``max_setpoint_knots`` refused TOO_LARGE unread:
+:mod:`~pkm_control.ros.setpoint_intake`; followed only while the paired
+``setpoint_source`` is its only publisher, :mod:`pkm_control.ros.pairing`)
+and ``joint_states``
 (sensor_msgs/JointState, the measured joints); publishes ``joint_commands``
 (sensor_msgs/JointState: position and velocity per joint, stamped with the
 time the sample is for, exactly one control period apart) at
@@ -39,13 +41,16 @@ from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pkm_control.contract import Topic
 from pkm_control.contract import TrajectoryKey as Key
+from pkm_control.outcome import Outcome
 from pkm_control.ros.axes import z_range
+from pkm_control.ros.setpoint_intake import internal_refusal, oversize
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
                                     PolledSubscription, declare_joint_names, declare_machine,
                                     declare_specs, parameter_refusal, run_node)
@@ -99,8 +104,9 @@ class TrajectoryNode(Node):
                                                       STATUS_QOS)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, Topic.DIAGNOSTICS,
                                                            10)
-        self.create_subscription(JointTrajectory, Topic.JOINT_SETPOINTS, self._on_setpoints,
-                                 SETPOINT_QOS)
+        # Taken serialised: the size is checked before rclpy reads it (setpoint_intake).
+        self.create_subscription(JointTrajectory, Topic.JOINT_SETPOINTS,
+                                 self._on_setpoint_data, SETPOINT_QOS, raw=True)
         # Setpoints only from the IK node this one is paired with (ros/pairing.py).
         self.setpoint_source = SetpointSource(self, Topic.JOINT_SETPOINTS,
                                               values['setpoint_source'])
@@ -234,10 +240,25 @@ class TrajectoryNode(Node):
         self.get_logger().info(f'drives {"not referenced: " + reason if reason else "homed"}'
                                f'{"" if verdict.ok else f"; {verdict.code}: {verdict.reason}"}')
 
+    def _on_setpoint_data(self, data: bytes) -> None:
+        """A serialised setpoint: refused unread if too large; never fatal to the node."""
+        try:
+            verdict = oversize(data, self.follower.config.max_setpoint_knots)
+            if verdict is None:
+                self._on_setpoints(deserialize_message(data, JointTrajectory))
+                return
+        except Exception as error:  # noqa: BLE001 - one bad message must not end the node
+            verdict = internal_refusal(error, self.get_logger())
+        self.follower.refuse_setpoint(verdict)
+        text = f'joint_setpoints refused: {verdict.code}: {verdict.reason}'
+        self.get_logger().warn(text)
+        self._publish_status(level=1, message=text)  # WARN
+
     def _on_setpoints(self, msg: JointTrajectory) -> None:
         unpaired = self.setpoint_source.refusal()
         if unpaired is not None:  # not even an empty one: it would end the motion
-            verdict = self.follower.refuse_setpoint(FollowerCode.UNPAIRED_SOURCE, unpaired)
+            verdict = self.follower.refuse_setpoint(
+                Outcome(FollowerCode.UNPAIRED_SOURCE, unpaired))
             text = f'joint_setpoints refused: {verdict.code}: {verdict.reason}'
             self.get_logger().warn(text, throttle_duration_sec=1.0)
             self._publish_status(level=1, message=text)  # WARN

@@ -212,12 +212,12 @@ class TrajectoryFollower:
         return self.setpoints.submit(now, names, times, positions, velocities, start_time,
                                      accelerations)
 
-    def refuse_setpoint(self, code, reason: str) -> Outcome:
-        """Count a setpoint refused before its content is looked at (who sent it).
+    def refuse_setpoint(self, verdict: Outcome) -> Outcome:
+        """Count a setpoint refused before its content is looked at.
 
-        The motion in progress goes on as for any refused setpoint.
+        TOO_LARGE from its serialised size, UNPAIRED_SOURCE from who may have
+        sent it; the motion in progress goes on as for any refused setpoint.
         """
-        verdict = Outcome(code, reason)
         self.setpoints.setpoints_received += 1
         self.setpoints.refuse(verdict)
         return verdict
