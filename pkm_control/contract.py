@@ -113,6 +113,10 @@ class TrajectoryKey:
     PATH_TIME = 'path_time'
     PATH_TIME_END = 'path_time_end'
     PAUSE_CODE = 'pause_code'
+    # ROS time (integer ns) of the command that ended the last motion at its
+    # end (the first one at rest there; '' before any): ik_node times a
+    # program's dwell from it, so the rest lasts G4 P, not P plus the hops.
+    MOTION_END_STAMP = 'motion_end_stamp'
     # The commands ended and every slider settled in its window (bool), and
     # how long that took (s, nan until it has).
     IN_POSITION = 'in_position'

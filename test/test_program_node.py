@@ -79,6 +79,17 @@ def _rests(stamps, points):
     return runs
 
 
+def _within_cycles(stamps, first, last, seconds, period):
+    """The rest recorded at samples first..last lasts ``seconds`` within two cycles.
+
+    Exact when the samples next to it are the cycles next to it; a loaded
+    test process may lose samples, then the rest is known between the two.
+    """
+    rest = stamps[last] - stamps[first]
+    wide = stamps[min(last + 1, len(stamps) - 1)] - stamps[max(first - 1, 0)] - 2 * period
+    assert rest - 2 * period <= seconds <= wide + 2 * period, (rest, wide, seconds)
+
+
 def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
     nodes = pkm_nodes('orthoglide', drives='ideal', parameters={'ik_node': {
         'rapid_rate': RAPID}})
@@ -123,6 +134,20 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
     assert '[G18]' in program.messages(mark)[-1].message
     before = recording.joint_commands.samples(setpoints).positions
     assert np.ptp(before, axis=0).max() <= REST
+
+    # Two dwells in a row between two motions: one rest of their sum, timed
+    # from the follower's end stamp (within two control cycles).
+    mark, begin_dwell = program.mark(), recording.joint_commands.mark()
+    publish.publish(String(data='G21 G90\nG0 X500 Y500 Z0\nG1 X505 F600\nG4 P0.3\nG4 P0.2\n'
+                                'G1 X500\nM30\n'))
+    status_after(mark, lambda v: v.get(ProgramKey.STATE) == 'done', 'dwells done')
+    at_rest(begin_dwell)
+    samples = recording.joint_commands.samples(begin_dwell)
+    period = float(np.median(np.diff(samples.stamps)))
+    at = np.linalg.norm(_dk(machine, samples.positions) - [0.505, 0.5, 0.0], axis=1) <= 1e-9
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], at.astype(int), [0]])))
+    assert len(edges) == 2  # one visit
+    _within_cycles(samples.stamps, edges[0], edges[1] - 1, 0.5, period)
 
     # Stopped mid-cut, reset, resumed: re-planned from the line where it stopped.
     mark, begin_stop = program.mark(), recording.joint_commands.mark()
@@ -218,13 +243,15 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
     assert rapid.sum() > 50
     assert 0.97 * RAPID <= speed[rapid].max() <= RAPID * 1.01
     rests = _rests(stamps, p)
-    # The dwell at the arc's end, at depth, as long as programmed.
+    # The dwell at the arc's end, at depth, between two motions (the M1 is
+    # off): as long as programmed within two control cycles, from the stamps
+    # of the commands exactly at the arc's end.
     dwell = float(re.search(r'G4 P([\d.]+)', text).group(1))
-    at_depth = [r for r in rests if abs(r[2][2] - depth) < 1e-6
-                and math.dist(r[2][:2], (x0, y0)) < 1e-5]
-    assert at_depth, rests
-    length = max(b - a for a, b, _ in at_depth)
-    assert dwell - 0.01 <= length <= dwell + 0.5
+    period = float(np.median(np.diff(stamps)))
+    at = np.linalg.norm(p - [x0, y0, depth], axis=1) <= 1e-9
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], at.astype(int), [0]])))
+    first, end = max(zip(edges[::2], edges[1::2]), key=lambda r: r[1] - r[0])
+    _within_cycles(stamps, first, end - 1, dwell, period)
     # The M0 at the clearance height held until resumed.
     at_clear = [b - a for a, b, q in rests if abs(q[2] - clear) < 1e-6
                 and math.dist(q[:2], (x0, y0)) < 1e-5]

@@ -15,7 +15,7 @@ import pytest
 
 from pkm_control.machine import preset_machine
 from pkm_control.planning import Guard, GuardCode, GuardConfig
-from pkm_control.planning.program_run import (ProgramRun, ProgramState, StepKind,
+from pkm_control.planning.program_run import (ProgramRun, ProgramState, StepKind, dwell_rest_from,
                                               plan_program)
 from pkm_control.program import interpret
 
@@ -197,3 +197,32 @@ def test_the_run_goes_through_its_steps():
     again.advance(now)
     assert again.state == ProgramState.RUNNING
     assert again.stopped() == again.line and again.state == ProgramState.STOPPED
+
+
+def test_a_dwell_counts_from_the_rest_before_it():
+    text = SAMPLE.read_text()
+    program = interpret(text, SAMPLE.name, start_line=_lines_with(text, r'G1 Z-4 F150')[0])
+    plan, _ = plan_program(_guard(), program, START, RAPID, optional_stop=False)
+    dwell = float(re.search(r'G4 P([\d.]+)', text).group(1))
+    run = ProgramRun(plan)
+    while run.next_step is not None and run.next_step.kind != StepKind.DWELL:
+        run.advance(100.0)
+    motion = run.step
+    assert motion.kind == StepKind.MOTION and run.next_step.kind == StepKind.DWELL
+    # The follower ended the motion at 100.2 (its stamp), seen at 100.25:
+    # the dwell ends P after 100.2; a stale stamp (before the motion was
+    # sent at 100.0) or none counts from now; a dwell after a dwell from its end.
+    rest = dwell_rest_from(motion, 100.2, 100.0, None, 100.25)
+    assert rest == 100.2
+    assert dwell_rest_from(motion, 99.9, 100.0, None, 100.25) == 100.25
+    assert dwell_rest_from(motion, None, 100.0, None, 100.25) == 100.25
+    step = run.advance(100.25, rest_from=rest)
+    assert step.kind == StepKind.DWELL and step.seconds == dwell
+    assert not run.dwell_over(100.2 + dwell - 1e-6) and run.dwell_over(100.2 + dwell)
+    assert dwell_rest_from(step, None, 0.0, 100.2 + dwell, 100.3 + dwell) == 100.2 + dwell
+    # The motion after the dwell sent early (stamped for the dwell's end):
+    # a stop while it waits stops the program at the dwell's line.
+    assert run.next_step.kind == StepKind.MOTION
+    run.prestarted = True
+    assert run.moving
+    assert run.stopped() == step.line and not run.moving

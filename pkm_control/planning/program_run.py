@@ -45,7 +45,7 @@ from pkm_control.planning.verdict import Verdict
 from pkm_control.program.model import EventKind, Program
 
 __all__ = ['StepKind', 'ProgramState', 'RunState', 'Step', 'ProgramPlan', 'plan_program',
-           'fill_start', 'ProgramRun', 'feed_label']
+           'fill_start', 'ProgramRun', 'feed_label', 'dwell_rest_from']
 
 # A z this close to 0 (m) counts as "no Z" on a machine without the Z slide.
 Z_ZERO = 1e-12
@@ -327,6 +327,22 @@ def plan_program(guard, program: Program, start, rapid_rate: float,
                        dwell_time), summary
 
 
+def dwell_rest_from(previous: Optional[Step], motion_end, motion_sent, dwell_end, now):
+    """When the machine came to rest before the step after ``previous`` (one clock, any unit).
+
+    A dwell counts from there: from the follower's stamp of the end of the
+    motion before it (``motion_end``, if it is that motion's: not before
+    ``motion_sent``, when it was sent), from the end of the dwell before it
+    (``dwell_end``), else from ``now`` (after a pause, at the start).
+    """
+    kind = None if previous is None else previous.kind
+    if kind == StepKind.MOTION and motion_end is not None and motion_end >= motion_sent:
+        return min(motion_end, now)
+    if kind == StepKind.DWELL and dwell_end is not None:
+        return min(dwell_end, now)
+    return now
+
+
 class ProgramRun:
     """The run of a certified program, step by step (ik_node drives it).
 
@@ -343,6 +359,9 @@ class ProgramRun:
         self.line = plan.program.start_line
         self.dwell_end = math.nan  # clock time (s) the running dwell ends
         self.stopped_line = 0
+        # The motion after the running dwell is already with the follower,
+        # stamped to start at the dwell's end: advance() must not send it again.
+        self.prestarted = False
 
     @property
     def step(self) -> Optional[Step]:
@@ -359,8 +378,21 @@ class ProgramRun:
         steps = self.plan.steps
         return steps[-1].state if self.index >= len(steps) and steps else RunState()
 
-    def advance(self, now: float) -> Optional[Step]:
-        """Go to the next step (at clock time ``now``, s); the new step or None when done."""
+    @property
+    def next_step(self) -> Optional[Step]:
+        """The step after the current one (None at the end)."""
+        steps = self.plan.steps
+        return steps[self.index + 1] if -1 <= self.index < len(steps) - 1 else None
+
+    def advance(self, now: float, rest_from: Optional[float] = None) -> Optional[Step]:
+        """Go to the next step (at clock time ``now``, s); the new step or None when done.
+
+        :param rest_from: Clock time (s) the machine came to rest before a
+            dwell (the end of the motion before it, the end of the dwell
+            before it): the dwell ends its G4 P after that, not after ``now``
+            (which comes later by the messages' hops and the driver's tick).
+        """
+        self.prestarted = False
         self.index += 1
         step = self.step
         if step is None:
@@ -371,7 +403,7 @@ class ProgramRun:
             self.state = ProgramState.RUNNING
         elif step.kind == StepKind.DWELL:
             self.state = ProgramState.DWELL
-            self.dwell_end = now + step.seconds
+            self.dwell_end = (now if rest_from is None else rest_from) + step.seconds
         elif step.kind == StepKind.PAUSE:
             self.state = ProgramState.PAUSED
         else:
@@ -392,8 +424,15 @@ class ProgramRun:
             self.line = step.line_at(self.plan.program, path_time)
         return self.line
 
+    @property
+    def moving(self) -> bool:
+        """A motion of the program is with the follower (running, or prestarted in a dwell)."""
+        return self.state == ProgramState.RUNNING or (
+            self.state == ProgramState.DWELL and self.prestarted)
+
     def stopped(self) -> int:
         """The running motion was ended by a stop or a fault: the line to resume from."""
+        self.prestarted = False
         self.state = ProgramState.STOPPED
         self.stopped_line = self.line
         return self.line

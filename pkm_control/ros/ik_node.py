@@ -147,6 +147,7 @@ from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -160,7 +161,7 @@ from pkm_control.planning import Guard, GuardCode, Verdict, resolve_frame
 from pkm_control.planning.jog import JogSettings, jog_windows, plan_jog, stop_path_time
 from pkm_control.planning.joint_jog import plan_joint_jog
 from pkm_control.planning.program_run import (ProgramPlan, ProgramRun, ProgramState,
-                                              StepKind, plan_program)
+                                              StepKind, dwell_rest_from, plan_program)
 from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.program import ProgramError, interpret
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
@@ -456,6 +457,11 @@ class IkNode(Node):
         self.program_start_line = 1
         self.program_rejection = None  # (code, reason, line) of the last refused program
         self.program_sent = (None, -math.inf)  # (the status values sent, when)
+        # ROS time (ns) the follower ended its last motion (trajectory_status
+        # motion_end_stamp), and when the program's last motion was sent.
+        self.motion_end_ns = None
+        self.program_motion_sent_ns = 0
+        self.program_rest_from_ns = None  # ROS time (ns) the program's last dwell ends
         self._closing = False
         self._plan_done = self.create_guard_condition(self._on_plan_done)
         self.worker = PlanWorker(self._wake)
@@ -580,8 +586,10 @@ class IkNode(Node):
     def _on_trajectory_status(self, msg):
         values = {kv.key: kv.value for kv in msg.values}
         state = values.get(TrajectoryKey.STATE, '')
+        end_stamp = values.get(TrajectoryKey.MOTION_END_STAMP, '')
+        self.motion_end_ns = int(end_stamp) if end_stamp.isdigit() else None
         run = self.program
-        if run is not None and run.state == ProgramState.RUNNING:
+        if run is not None and run.moving:
             run.on_path_time(_float(values.get(TrajectoryKey.PATH_TIME)))
             if state in ENDING_STATES:
                 line = run.stopped()
@@ -603,6 +611,9 @@ class IkNode(Node):
                 state, _float(values.get(TrajectoryKey.PATH_TIME)),
                 _float(values.get(TrajectoryKey.PATH_TIME_END)),
                 values.get(TrajectoryKey.PAUSE_CODE) == FollowerCode.WINDOW_LATE.value))
+        if run is not None and run.state == ProgramState.RUNNING:
+            # The motion's end starts the next step now, not at the next tick.
+            self._program_poll()
 
     def busy(self) -> bool:
         """A request is being planned, a motion published here runs, or a program."""
@@ -816,14 +827,21 @@ class IkNode(Node):
     def _program_advance(self):
         """Start the program's next step (a motion is published, a dwell or pause waits)."""
         run = self.program
-        step = run.advance(_now())
-        if step is not None and step.kind == StepKind.MOTION:
-            windows = cut_windows(step.verdict.trajectory, self.window_values['window_duration'],
-                                  self.window_values['window_max_knots'])
-            self.feed = WindowFeed(windows, self.window_values['window_lead'])
-            self.jogging = False
-            self._publish_windows(self.feed.first())
-            self.motion.started(step.verdict.duration)
+        previous, prestarted = run.step, run.prestarted
+        now_ns = self.get_clock().now().nanoseconds
+        rest_ns = dwell_rest_from(previous, self.motion_end_ns, self.program_motion_sent_ns,
+                                  self.program_rest_from_ns, now_ns)
+        step = run.advance(now_ns * 1e-9, rest_from=rest_ns * 1e-9)
+        if step is not None and step.kind == StepKind.DWELL:
+            self.program_rest_from_ns = rest_ns + int(round(step.seconds * 1e9))
+            after = run.next_step
+            if after is not None and after.kind == StepKind.MOTION:
+                # Sent now, stamped to start at the dwell's end: the follower
+                # rests exactly G4 P from the motion end it stamped.
+                self._program_motion(after, self.program_rest_from_ns, now_ns)
+                run.prestarted = True
+        elif step is not None and step.kind == StepKind.MOTION and not prestarted:
+            self._program_motion(step, None, now_ns)
         elif step is not None and step.kind == StepKind.PAUSE:
             self.get_logger().info(f'program paused: {step.reason}; {Service.RESUME_PROGRAM} '
                                    f'goes on')
@@ -831,16 +849,36 @@ class IkNode(Node):
             self.get_logger().info(f'program done at line {run.line}')
         self._publish_program_status(force=True)
 
-    def _program_tick(self):
-        """Dwells end, a motion's end starts the next step, the status follows the line."""
+    def _program_motion(self, step, start_ns, now_ns):
+        """Publish a program motion's first windows (stamped ``start_ns``, or at once)."""
+        windows = cut_windows(step.verdict.trajectory, self.window_values['window_duration'],
+                              self.window_values['window_max_knots'])
+        self.feed = WindowFeed(windows, self.window_values['window_lead'])
+        self.jogging = False
+        first = self.feed.first()
+        delay = 0.0 if start_ns is None else max(start_ns - now_ns, 0) * 1e-9
+        for k, window in enumerate(first):
+            msg = trajectory_message(self.joint_names, window)
+            if k == 0 and start_ns is not None:
+                msg.header.stamp = Time(nanoseconds=start_ns).to_msg()
+            self.setpoint_publisher.publish(msg)
+        self.program_motion_sent_ns = now_ns
+        self.motion.started(delay + step.verdict.duration)
+
+    def _program_poll(self):
+        """Dwells end, a motion's end starts the next step."""
         run = self.program
-        if run is None:
-            return
-        if run.dwell_over(_now()):
+        if run.dwell_over(self.get_clock().now().nanoseconds * 1e-9):
             self._program_advance()
         elif run.state == ProgramState.RUNNING and not self._motion_busy() \
                 and self.motion.state == TrajectoryState.IDLE:
             self._program_advance()
+
+    def _program_tick(self):
+        """Dwells end, a motion's end starts the next step, the status follows the line."""
+        if self.program is None:
+            return
+        self._program_poll()
         self._publish_program_status()
 
     def _on_resume_program(self, request, response):

@@ -307,9 +307,14 @@ class TrajectoryNode(Node):
         msg.message = status.message if message is None else message
         values = [(Key.ARCHITECTURE, self.machine.name),
                   (Key.CONTROL_RATE, repr(float(self.control_rate)))] + status.values \
-            + self._timing
+            + [(Key.MOTION_END_STAMP, self._motion_end_stamp())] + self._timing
         msg.values = [KeyValue(key=key, value=value) for key, value in values]
         return msg
+
+    def _motion_end_stamp(self) -> str:
+        # The ROS time of the follower's motion end, as its command was stamped.
+        end = self.follower.motion_end_time
+        return '' if end != end else str(self._t0_ns + int(round(end * 1e9)))
 
     def _timing_values(self):
         """measured_rate (Hz), timer period and tick CPU time (s) p50/p99/max."""

@@ -63,6 +63,7 @@ position ``settle_timeout`` after the commands ended (SETTLE_TIMEOUT).
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import List, Optional
 
 from pkm_control.contract import TrajectoryState
@@ -138,6 +139,9 @@ class TrajectoryFollower:
         self.last_fault = ''
         self.setpoints = SetpointIntake(self)
         self.stop_note = ''   # how the last ~/stop stops, if not along the path
+        # Follower time (s) of the command that ended the last motion at its
+        # end (NaN before any): trajectory_status motion_end_stamp.
+        self.motion_end_time = math.nan
         self._brake_to_idle = False  # a brake begun by finish() ends idle
         self.last_tick_commands: List[Command] = []
         self._changed = True
@@ -451,6 +455,9 @@ class TrajectoryFollower:
         elif event is Event.END or self.state is State.STOPPING:
             # At the setpoint's end, or stopped on the path by ~/stop.
             stopping = self.state is State.STOPPING
+            if not stopping:
+                # This cycle (clock.cycle + 1, not yet counted) is the first at the end.
+                self.motion_end_time = self.clock.time_of(self.clock.cycle + 1)
             self.playback.clear()
             self.stream.enter_hold()
             self.set_state(State.HOLDING if stopping else State.IDLE)
