@@ -24,7 +24,7 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa:
 from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
 from rclpy.parameter import parameter_value_to_python  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64MultiArray  # noqa: E402
+from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from pkm_control.ros.common import STATUS_QOS, machine_params  # noqa: E402
@@ -643,6 +643,22 @@ def test_a_machine_without_z_refuses_a_z_and_publishes_two_joints():
             values = {kv.key: kv.value for kv in verdicts[-1].values}
             assert values['code'] == code, verdicts[-1].message
         assert 'z = 0.002' in verdicts[-2].message
+        # A program that moves z: refused with the line of its first Z move,
+        # on guard_status (in the reason) and program_status (its line key).
+        programs = client.recorder(DiagnosticStatus, 'program_status', STATUS_QOS)
+        count = len(verdicts)
+        x, y = CENTRE_W * 1e3
+        node.create_publisher(String, 'tool_program', 10).publish(String(
+            data=f'G21 G90\nG0 X{x:.3f} Y{y:.3f}\nG1 X{x + 5:.3f} F600\nG1 Z-2 F300\nM30\n'))
+        assert wait_for(lambda: len(verdicts) > count and any(
+            {kv.key: kv.value for kv in m.values}.get('state') == 'rejected'
+            for m in programs), TIMEOUT), process.output()
+        values = {kv.key: kv.value for kv in verdicts[-1].values}
+        assert (values['request'], values['code']) == ('tool_program', 'Z_NOT_AVAILABLE')
+        assert verdicts[-1].message.startswith('tool_program:4: ')
+        rejected = [{kv.key: kv.value for kv in m.values} for m in programs][-1]
+        assert (rejected['state'], rejected['code'], rejected['line']) == (
+            'rejected', 'Z_NOT_AVAILABLE', '4')
     finally:
         assert process.stop() == 0, process.output()
         client.close()

@@ -217,7 +217,7 @@ def plan_program(guard, program: Program, start, rapid_rate: float,
             line = int(program.line[k])
             return None, _refusal(program, Verdict(
                 GuardCode.Z_NOT_AVAILABLE, f'this machine has no Z slide, the program moves '
-                f'z to {points[k + 1, 2]:.6g} m', request=request, segment=k + 1), line)
+                f'z to {points[k + 1, 2]:.6g} m', request=request, segment=k), line)
     feeds = np.where(program.rapid, rapid_rate, program.feed)
     start = np.asarray(start, dtype=float)
     start3 = np.array([start[0], start[1], float(start[2]) if has_z and len(start) > 2
