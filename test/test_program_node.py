@@ -34,7 +34,7 @@ from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from pkm_control.contract import ProgramKey, Service, Topic  # noqa: E402
-from pkm_control.tools.testing.recorders import StatusRecording  # noqa: E402
+from pkm_control.tools.testing.recorders import StatusRecording, ros_stamp_now  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 SAMPLE = REPO / 'examples' / 'programs' / 'linuxcnc_sample.ngc'
@@ -116,8 +116,10 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
         return found[0]
 
     def at_rest(begin):
-        # The recording may lag the status on a loaded machine: the last
-        # commands in, standing still.
+        # The recording may lag the status on a loaded machine: everything
+        # stamped until now in, the last commands standing still.
+        recording.wait_caught_up(ros_stamp_now(client), TIMEOUT)
+
         def still():
             positions = recording.joint_commands.samples(begin).positions
             return len(positions) > 50 and np.ptp(positions[-50:], axis=0).max() <= REST
