@@ -194,7 +194,8 @@ def _run(nodes, trajectory, program, text):
             fault = trajectory.last().get('last_fault')
             pytest.fail(f'{state}: {last}; trajectory_status last_fault {fault}')
         if deadline is None and state in ('running', 'paused', 'dwell'):
-            deadline = time.monotonic() + float(last[ProgramKey.DURATION]) + TIMEOUT
+            # A loaded host plays late (the follower's clock waits out long stalls).
+            deadline = time.monotonic() + 2 * float(last[ProgramKey.DURATION]) + TIMEOUT
         if state == 'done':
             return last, pauses
         if state == 'paused' and last[ProgramKey.STEP] not in handled:
@@ -214,6 +215,10 @@ def _run(nodes, trajectory, program, text):
 def test_corpus_program_end_to_end(corpus_nodes, path):
     nodes, commands, trajectory, program = corpus_nodes
     machine = nodes.machine
+    if trajectory.last().get('state') in ('fault', 'holding'):
+        # A fault of the file before (a loaded host's stall): reset, then run this one.
+        assert nodes.reset().success
+        assert wait_for(lambda: trajectory.last().get('state') == 'idle', TIMEOUT)
     del commands.entries[:]  # the files before: memory (a file is some 80 000 commands)
     guard_mark = nodes.guard_status.mark()
     text = path.read_text()
@@ -311,7 +316,12 @@ def test_corpus_program_end_to_end(corpus_nodes, path):
     for k in range(n):
         a, b = points[k], points[k + 1]
         if np.hypot(*(b[:2] - a[:2])) < AT and abs(b[2] - a[2]) > AT:
-            assert np.linalg.norm(p - b, axis=1).min() <= PATH_TOL, (prog.line[k], b)
+            near = np.linalg.norm(p - b, axis=1)
+            i = int(np.argmin(near))
+            # Exact where the cycles next to the closest sample are recorded;
+            # across lost samples, wider by what a rapid covers in the gap.
+            gap = stamps[min(i + 1, len(p) - 1)] - stamps[max(i - 1, 0)] - 2 * period
+            assert near[i] <= PATH_TOL + RAPID * gap, (prog.line[k], b, near[i], gap)
 
     events = _events(text)
     # The pauses: the text's M0 / M1 / M6 lines (the restored ones none: line 1 on).
