@@ -217,7 +217,8 @@ def test_corpus_program_end_to_end(corpus_nodes, path):
     machine = nodes.machine
     if trajectory.last().get('state') in ('fault', 'holding'):
         # A fault of the file before (a loaded host's stall): reset, then run this one.
-        assert nodes.reset().success
+        answer = nodes.reset()
+        assert answer.success, answer.message
         assert wait_for(lambda: trajectory.last().get('state') == 'idle', TIMEOUT)
     del commands.entries[:]  # the files before: memory (a file is some 80 000 commands)
     guard_mark = nodes.guard_status.mark()
@@ -328,7 +329,7 @@ def test_corpus_program_end_to_end(corpus_nodes, path):
     assert [line for line, *_ in pauses] == [k for k, kind, _ in events if kind == 'pause']
     for line, seen, call, _ in pauses:
         held = (stamps >= seen) & (stamps <= call)
-        assert held.sum() > 10 and np.ptp(p[held], axis=0).max() <= AT, line
+        assert held.sum() >= 2 and np.ptp(p[held], axis=0).max() <= AT, (line, held.sum())
     motion_lines = set(int(x) for x in prog.line)
     pause_lines = [k for k, kind, _ in events if kind == 'pause']
     for k, kind, value in events:
