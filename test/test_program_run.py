@@ -223,6 +223,7 @@ def test_a_dwell_counts_from_the_rest_before_it():
     # The motion after the dwell sent early (stamped for the dwell's end):
     # a stop while it waits stops the program at the dwell's line.
     assert run.next_step.kind == StepKind.MOTION
+    assert run.motion_after_dwells() == (run.next_step, dwell)
     run.prestarted = True
     assert run.moving
     assert run.stopped() == step.line and not run.moving

@@ -384,6 +384,18 @@ class ProgramRun:
         steps = self.plan.steps
         return steps[self.index + 1] if -1 <= self.index < len(steps) - 1 else None
 
+    def motion_after_dwells(self):
+        """(the motion after the running dwell and any dwells right after it, their seconds).
+
+        (None, seconds) when no motion follows them (a pause, the end).
+        """
+        steps, k, seconds = self.plan.steps, self.index, 0.0
+        while 0 <= k < len(steps) and steps[k].kind == StepKind.DWELL:
+            seconds += steps[k].seconds
+            k += 1
+        after = steps[k] if 0 <= k < len(steps) else None
+        return (after if after is not None and after.kind == StepKind.MOTION else None), seconds
+
     def advance(self, now: float, rest_from: Optional[float] = None) -> Optional[Step]:
         """Go to the next step (at clock time ``now``, s); the new step or None when done.
 

@@ -834,11 +834,14 @@ class IkNode(Node):
         step = run.advance(now_ns * 1e-9, rest_from=rest_ns * 1e-9)
         if step is not None and step.kind == StepKind.DWELL:
             self.program_rest_from_ns = rest_ns + int(round(step.seconds * 1e9))
-            after = run.next_step
-            if after is not None and after.kind == StepKind.MOTION:
-                # Sent now, stamped to start at the dwell's end: the follower
-                # rests exactly G4 P from the motion end it stamped.
-                self._program_motion(after, self.program_rest_from_ns, now_ns)
+            after, rest = run.motion_after_dwells()
+            if prestarted:
+                run.prestarted = True  # a dwell after a dwell: the motion is out already
+            elif after is not None:
+                # Sent now, stamped to start at the end of the dwells (this one
+                # and any right after it): the follower rests exactly their G4 P
+                # from the motion end it stamped.
+                self._program_motion(after, rest_ns + int(round(rest * 1e9)), now_ns)
                 run.prestarted = True
         elif step is not None and step.kind == StepKind.MOTION and not prestarted:
             self._program_motion(step, None, now_ns)
