@@ -112,7 +112,8 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
             found[:] = [v for v in program.values(mark) if predicate(v)
                         and (ident is None or str(v.get(ProgramKey.PROGRAM_ID)) == ident)]
             return bool(found)
-        assert wait_for(seen, TIMEOUT), (what, program.values(mark)[-3:], nodes.output(20))
+        assert wait_for(seen, TIMEOUT), (what, program.values(mark)[-3:],
+                                         recording.trajectory_status.last().get('last_fault'))
         return found[0]
 
     def at_rest(begin):
