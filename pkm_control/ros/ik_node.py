@@ -115,6 +115,10 @@ the measured start on the worker thread (one ``guard_status``, request
 ``tool_program``); then its motions run one after the other as above,
 with dwells, pauses (M0, M1 with ``optional_stop``, a tool change) that
 wait for ``~/resume_program`` (std_srvs/Trigger) and the end at M2 / M30.
+A dwell counts from ``trajectory_status`` ``motion_end_stamp`` (the end of
+the motion before it), and the motion after it is sent when it begins,
+its first window stamped to start when the dwell ends: the rest in
+``joint_commands`` is G4 P, whatever the hops take (when they take less).
 ``program_status`` (diagnostic_msgs/DiagnosticStatus, keys
 :class:`pkm_control.contract.ProgramKey`) says the state, the line (from
 ``trajectory_status`` ``path_time``), spindle, coolant and tool.  A stop
