@@ -650,9 +650,10 @@ def test_a_machine_without_z_refuses_a_z_and_publishes_two_joints():
         x, y = CENTRE_W * 1e3
         node.create_publisher(String, 'tool_program', 10).publish(String(
             data=f'G21 G90\nG0 X{x:.3f} Y{y:.3f}\nG1 X{x + 5:.3f} F600\nG1 Z-2 F300\nM30\n'))
-        assert wait_for(lambda: len(verdicts) > count and any(
-            {kv.key: kv.value for kv in m.values}.get('state') == 'rejected'
-            for m in programs), TIMEOUT), process.output()
+        assert wait_for(lambda: len(verdicts) > count, TIMEOUT), process.output()
+        assert wait_for(lambda: any({kv.key: kv.value for kv in m.values}.get('state')
+                                    == 'rejected' for m in programs), TIMEOUT), \
+            ([m.values for m in programs], process.output())
         values = {kv.key: kv.value for kv in verdicts[-1].values}
         assert (values['request'], values['code']) == ('tool_program', 'Z_NOT_AVAILABLE')
         assert verdicts[-1].message.startswith('tool_program:4: ')
