@@ -31,6 +31,10 @@ import time
 from typing import Optional
 
 from pkm_control.contract import BUSY_STATES, ENDING_STATES, TrajectoryState
+from pkm_control.runtime.config import TRAJECTORY_NODE_SPECS, JointLimits
+from pkm_control.runtime.feed import segment_peaks
+from pkm_control.runtime.setpoint import SetpointTrajectory
+from pkm_control.runtime.windows import stop_along_needs
 
 __all__ = ['STATUS_FRESH', 'FOREIGN_BUSY_STATES', 'END_MATCH', 'MAX_SCALE', 'MotionWatch',
            'WindowFeed', 'JogRun', 'PlanWorker']
@@ -144,6 +148,30 @@ class MotionWatch:
                 f'{self.state or "unknown"}); wait for it or stop it')
 
 
+def stop_rule(max_velocity, max_acceleration, max_jerk):
+    """The trajectory node's test of an open first message, as a predicate on JointSamples.
+
+    True if the samples last longer than a stop along them needs
+    (:func:`pkm_control.runtime.windows.stop_along_needs`) at the slowest
+    control rate and the highest feed override the trajectory node accepts:
+    its own are not known here, and a longer first message costs nothing
+    but its size.
+
+    :param max_velocity: Per joint (m/s), and the accelerations (m/s^2) and jerks (m/s^3).
+    """
+    specs = {spec.name: spec for spec in TRAJECTORY_NODE_SPECS}
+    period = 1.0 / specs['control_rate'].low
+    scale = specs['feed_override'].high
+    limits = JointLimits(tuple(max_velocity), tuple(max_acceleration), tuple(max_jerk))
+
+    def long_enough(samples) -> bool:
+        setpoint = SetpointTrajectory(samples.times, samples.positions, samples.velocities,
+                                      None, samples.accelerations)
+        needed = stop_along_needs(setpoint, segment_peaks(setpoint), limits, period, scale)
+        return float(samples.times[-1] - samples.times[0]) > needed
+    return long_enough
+
+
 class WindowFeed:
     """The windows of one admitted motion, handed out as the follower needs them.
 
@@ -158,9 +186,10 @@ class WindowFeed:
     :param lead: Path time (s) the follower should hold ahead of its path time.
     """
 
-    def __init__(self, windows, lead: float):
+    def __init__(self, windows, lead: float, long_enough=None):
         self._windows = windows
         self._lead = lead
+        self._long_enough = long_enough
         self._next = 0
 
     @property
@@ -186,6 +215,11 @@ class WindowFeed:
         while last + 1 < len(windows) and \
                 windows.end_time(last) < self._lead + windows.end_time(0):
             last += 1
+        # An open first message shorter than a stop along it is refused
+        # (WINDOW_TOO_SHORT); it grows, doubling, until it is not or closes.
+        while last + 1 < len(windows) and self._long_enough is not None \
+                and not self._long_enough(windows.window(0, last)):
+            last = min(2 * last + 1, len(windows) - 1)
         taken = [windows.window(0, last)]
         self._next = last + 1
         return taken

@@ -177,7 +177,7 @@ from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_messa
                                          joint_jog_request,
                                          path_request_from_cdr, request_stamp, target_request,
                                          tool_state_messages, trajectory_message)
-from pkm_control.ros.ik_motion import JogRun, MotionWatch, PlanWorker, WindowFeed
+from pkm_control.ros.ik_motion import JogRun, MotionWatch, PlanWorker, WindowFeed, stop_rule
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.drives.homing import not_homed_reason
 from pkm_control.ros.ik_limits import (LIMIT_PARAMETERS, internal_error, path_refusal,
@@ -794,7 +794,7 @@ class IkNode(Node):
                 self._jog_timer.reset()
             else:
                 self.jog_run = None
-                self.feed = WindowFeed(result.windows, self.window_values['window_lead'])
+                self.feed = self._window_feed(result.windows)
                 self._publish_windows(self.feed.first())
             self.motion.started(verdict.duration)
             self.jogging = verdict.request in JOG_REQUESTS
@@ -941,11 +941,18 @@ class IkNode(Node):
             self.get_logger().info(f'program done at line {run.line}')
         self._publish_program_status(force=True)
 
+    def _window_feed(self, windows) -> WindowFeed:
+        """The windows' feed, its first message long enough for the trajectory node to take."""
+        config = self.guard.config
+        return WindowFeed(windows, self.window_values['window_lead'],
+                          stop_rule(config.max_joint_velocity, config.max_joint_acceleration,
+                                    config.max_joint_jerk))
+
     def _program_motion(self, step, start_ns, now_ns):
         """Publish a program motion's first windows (stamped ``start_ns``, or at once)."""
         windows = cut_windows(step.verdict.trajectory, self.window_values['window_duration'],
                               self.window_values['window_max_knots'])
-        self.feed = WindowFeed(windows, self.window_values['window_lead'])
+        self.feed = self._window_feed(windows)
         self.jogging = False
         first = self.feed.first()
         delay = 0.0 if start_ns is None else max(start_ns - now_ns, 0) * 1e-9

@@ -37,7 +37,7 @@ from pkm_control.runtime.feed import FeedScale, limit_verdict, segment_peaks
 from pkm_control.runtime.playback import LATE_MARGIN_CYCLES
 from pkm_control.runtime.setpoint import SetpointTrajectory, validate_setpoint
 
-__all__ = ['SetpointIntake', 'continuation_verdict', 'CONTINUITY_TOLERANCE']
+__all__ = ['SetpointIntake', 'continuation_verdict', 'CONTINUITY_TOLERANCE', 'stop_along_needs']
 
 # A continuation starts where what was received ends within this (s; m, m/s, m/s^2).
 CONTINUITY_TOLERANCE = 1e-9
@@ -88,6 +88,25 @@ def size_verdict(config, knots: int, last_time: float) -> Outcome:
                                              f'later than max_setpoint_duration '
                                              f'{config.max_setpoint_duration:g} s')
     return OK
+
+
+def stop_along_needs(setpoint: SetpointTrajectory, peaks, limits, period: float,
+                     scale: float) -> float:
+    """Path time (s) an open new motion must last for a stop along it (WINDOW_TOO_SHORT).
+
+    The bound :meth:`SetpointIntake.submit` holds a new motion's first
+    message to, so that whoever sends one (ik_node's first message) can
+    make it long enough by the same rule.
+
+    :param setpoint: The message as a :class:`SetpointTrajectory`.
+    :param peaks: Its :func:`~pkm_control.runtime.feed.segment_peaks`.
+    :param limits: The follower's :class:`~pkm_control.runtime.config.JointLimits`.
+    :param period: The control period (s).
+    :param scale: The feed scale the motion starts at (the override, 1 if moving).
+    """
+    feed = FeedScale(period)  # the clock it would start with
+    feed.start(setpoint.times[0], scale)
+    return feed.stop_span(limits, peaks) + LATE_MARGIN_CYCLES * period * scale
 
 
 class SetpointIntake:
@@ -185,10 +204,7 @@ class SetpointIntake:
         config = self.follower.config
         moving = any(setpoint.velocities[0]) or any(setpoint.accelerations[0])
         scale = max(config.feed_override, 1.0 if moving else 0.0)
-        period = config.control_period
-        feed = FeedScale(period)  # the clock it would start with
-        feed.start(setpoint.times[0], scale)
-        needed = feed.stop_span(config.limits, peaks) + LATE_MARGIN_CYCLES * period * scale
+        needed = stop_along_needs(setpoint, peaks, config.limits, config.control_period, scale)
         if setpoint.duration - setpoint.times[0] <= needed:
             return Outcome(Code.WINDOW_TOO_SHORT,
                            f'ends moving after {setpoint.duration:.6g} s of path time; a stop '
