@@ -1335,12 +1335,13 @@ def test_open_windows_that_cannot_be_stopped_along_are_refused():
     assert follower.state == 'idle'
 
 
-@pytest.mark.parametrize('settings', [{}, {'control_period': 0.1, 'feed_override': 1.5}])
+@pytest.mark.parametrize('settings', [{}, {'feed_override': 1.5},
+                                      {'control_period': 0.1, 'feed_override': 1.5}])
 def test_ik_nodes_first_message_grows_until_the_follower_can_stop_along_it(settings):
     # ik_node sends the windows through window_lead as one first message; an
     # open one shorter than a stop along it is refused WINDOW_TOO_SHORT (a
     # part program's first motion after a tool change was).  stop_rule grows
-    # it by the follower's own bound, at the follower's worst settings.
+    # it by the follower's own bound, at the follower's control rate and override.
     from pkm_control.planning.verdict import JointSamples
     from pkm_control.planning.windows import cut_windows
     from pkm_control.ros.ik_motion import WindowFeed, stop_rule
@@ -1350,7 +1351,8 @@ def test_ik_nodes_first_message_grows_until_the_follower_can_stop_along_it(setti
     windows = cut_windows(samples, 0.06, 5000)
     for rule, code in ((None, 'WINDOW_TOO_SHORT'),
                        (stop_rule(LIMITS.max_velocity, LIMITS.max_acceleration,
-                                  LIMITS.max_jerk), 'OK')):
+                                  LIMITS.max_jerk, 1.0 / settings.get('control_period', PERIOD),
+                                  settings.get('feed_override', 1.0)), 'OK')):
         follower = Axes(make(**settings)).follower
         first = WindowFeed(windows, lead=0.0, long_enough=rule).first()[0]
         verdict = follower.submit(0.0, NAMES, first.times, first.positions, first.velocities,

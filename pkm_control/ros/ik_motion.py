@@ -148,28 +148,33 @@ class MotionWatch:
                 f'{self.state or "unknown"}); wait for it or stop it')
 
 
-def stop_rule(max_velocity, max_acceleration, max_jerk):
+def stop_rule(max_velocity, max_acceleration, max_jerk, control_rate: float,
+              feed_override: float):
     """The trajectory node's test of an open first message, as a predicate on JointSamples.
 
     True if the samples last longer than a stop along them needs
-    (:func:`pkm_control.runtime.windows.stop_along_needs`) at the slowest
-    control rate and the highest feed override the trajectory node accepts:
-    its own are not known here, and a longer first message costs nothing
-    but its size.
+    (:func:`pkm_control.runtime.windows.stop_along_needs`) at the scale the
+    trajectory node would start them at, from its ``control_rate`` (Hz)
+    and ``feed_override`` as its latest ``trajectory_status`` reports them.
 
     :param max_velocity: Per joint (m/s), and the accelerations (m/s^2) and jerks (m/s^3).
     """
-    specs = {spec.name: spec for spec in TRAJECTORY_NODE_SPECS}
-    period = 1.0 / specs['control_rate'].low
-    scale = specs['feed_override'].high
+    period = 1.0 / control_rate
     limits = JointLimits(tuple(max_velocity), tuple(max_acceleration), tuple(max_jerk))
 
     def long_enough(samples) -> bool:
+        moving = bool(samples.velocities[0].any() or samples.accelerations[0].any())
+        scale = max(feed_override, 1.0 if moving else 0.0)
         setpoint = SetpointTrajectory(samples.times, samples.positions, samples.velocities,
                                       None, samples.accelerations)
         needed = stop_along_needs(setpoint, segment_peaks(setpoint), limits, period, scale)
         return float(samples.times[-1] - samples.times[0]) > needed
     return long_enough
+
+
+# What stop_rule assumes of a trajectory node not heard from yet: its defaults.
+FOLLOWER_DEFAULTS = {spec.name: spec.default for spec in TRAJECTORY_NODE_SPECS
+                     if spec.name in ('control_rate', 'feed_override')}
 
 
 class WindowFeed:

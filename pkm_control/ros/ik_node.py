@@ -177,7 +177,8 @@ from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_messa
                                          joint_jog_request,
                                          path_request_from_cdr, request_stamp, target_request,
                                          tool_state_messages, trajectory_message)
-from pkm_control.ros.ik_motion import JogRun, MotionWatch, PlanWorker, WindowFeed, stop_rule
+from pkm_control.ros.ik_motion import (FOLLOWER_DEFAULTS, JogRun, MotionWatch, PlanWorker,
+                                       WindowFeed, stop_rule)
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.drives.homing import not_homed_reason
 from pkm_control.ros.ik_limits import (LIMIT_PARAMETERS, internal_error, path_refusal,
@@ -478,6 +479,9 @@ class IkNode(Node):
         self.work_area_verdict = None
         self.planning = None       # (sequence, kind) of the request being planned
         self.feed = None           # WindowFeed of the admitted motion
+        # The trajectory node's control_rate and feed_override, from its status
+        # (TrajectoryKey.CONTROL_RATE, FEED_OVERRIDE: the parameters' names).
+        self.follower_settings = dict(FOLLOWER_DEFAULTS)
         self.jogging = False       # the admitted motion is a jog (a jog replaces it)
         self.jog_key = None        # (frame_id, vx, vy, vz) of the jog being answered
         self.jog_run = None        # JogRun of the continuous jog whose windows are released
@@ -618,6 +622,10 @@ class IkNode(Node):
         state = values.get(TrajectoryKey.STATE, '')
         end_stamp = values.get(TrajectoryKey.MOTION_END_STAMP, '')
         self.motion_end_ns = int(end_stamp) if end_stamp.isdigit() else None
+        for key in FOLLOWER_DEFAULTS:  # the first message is judged by these (stop_rule)
+            value = _float(values.get(key))
+            if math.isfinite(value) and value >= 0.0 and (value > 0.0 or key != 'control_rate'):
+                self.follower_settings[key] = value
         run = self.program
         ended = self.motion.on_state(state, _count(values.get(TrajectoryKey.SETPOINTS_REFUSED)))
         refusal = (f'joint_setpoints refused: {values.get(TrajectoryKey.LAST_REFUSAL, "")}'
@@ -946,7 +954,7 @@ class IkNode(Node):
         config = self.guard.config
         return WindowFeed(windows, self.window_values['window_lead'],
                           stop_rule(config.max_joint_velocity, config.max_joint_acceleration,
-                                    config.max_joint_jerk))
+                                    config.max_joint_jerk, **self.follower_settings))
 
     def _program_motion(self, step, start_ns, now_ns):
         """Publish a program motion's first windows (stamped ``start_ns``, or at once)."""
