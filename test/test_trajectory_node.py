@@ -564,10 +564,19 @@ def test_setpoints_from_a_node_other_than_its_pair_are_refused_and_nothing_moves
             msg.points.append(JointTrajectoryPoint(
                 positions=[float(x) for x in pk], velocities=[float(x) for x in vk],
                 time_from_start=Duration(sec=int(tk), nanosec=int(round(tk % 1.0 * 1e9)))))
-        publisher.publish(msg)
-        assert rig.wait_event('UNPAIRED_SOURCE', count), rig.status()
-        refusal = rig.status()[2]['last_refusal']
-        assert refusal.startswith('UNPAIRED_SOURCE') and '/setpoint_stranger' in refusal, refusal
+        # Discovery brings the endpoint before its node's name: until the
+        # name arrives the refusal names an unknown node; then the stranger.
+        deadline = time.monotonic() + 10.0
+        while True:
+            publisher.publish(msg)
+            assert rig.wait_event('UNPAIRED_SOURCE', count), rig.status()
+            count = len(rig.statuses)
+            refusal = rig.status()[2]['last_refusal']
+            assert refusal.startswith('UNPAIRED_SOURCE'), refusal
+            if '/setpoint_stranger' in refusal or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+        assert '/setpoint_stranger' in refusal, refusal
         # The pair's own setpoint too: the two cannot be told apart.
         count = len(rig.statuses)
         rig.send(t, p, v)
