@@ -39,6 +39,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEMO = os.path.join(REPO, 'examples', 'demo_part.nc')
 MACHINES = ('orthoglide', 'biglide1', 'biglide2')
 SLOW_FEED = 0.05               # m/s
+SQUARE_FEED = 0.1              # m/s
 # A 0.6 m square in the orthoglide's 1 x 1 m work area, closed: 90 deg
 # corners turn more than blend_max_angle, so each one is an exact stop.
 SQUARE = np.array([[0.2, 0.2], [0.8, 0.2], [0.8, 0.8], [0.2, 0.8], [0.2, 0.2]])
@@ -386,7 +387,9 @@ def test_demo_at_a_slow_feed_plays_the_programmed_path(pkm_node_set):
 
 @pytest.mark.pkm_machine('orthoglide')
 def test_square_stops_exactly_at_each_corner(pkm_node_set):
-    _, audit, _, _ = run_and_audit(pkm_node_set, SQUARE, SLOW_FEED)
+    # At SQUARE_FEED: the corners are exact stops at any feed, and at the
+    # issue's 0.05 m/s the square alone took a minute of CI's fifteen.
+    _, audit, _, _ = run_and_audit(pkm_node_set, SQUARE, SQUARE_FEED)
     audit.assert_within_bounds(exact_stops=True)
 
 
