@@ -14,8 +14,12 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   # uv resolves and unpacks in parallel: on a fresh 2-core machine it installs
   # the ROS wheels in about a third of pip's time (34 s against 101 s,
   # measured with empty caches).  pip stays the fallback.
-  if .venv/bin/python -m pip install --quiet uv 2>/dev/null; then
-    .venv/bin/python -m uv pip install --quiet --python .venv/bin/python -e '.[test,plot,record]'
+  # uv reads no pip.conf: the platform's certificate store instead (a host
+  # behind a TLS proxy has its CA there, as pip has it from its config).
+  if .venv/bin/python -m pip install --quiet uv 2>/dev/null &&
+     UV_SYSTEM_CERTS=1 UV_NATIVE_TLS=1 .venv/bin/python -m uv pip install --quiet \
+       --python .venv/bin/python -e '.[test,plot,record]'; then
+    :
   else
     .venv/bin/python -m pip install --quiet --upgrade pip
     .venv/bin/python -m pip install --quiet -e '.[test,plot,record]'
