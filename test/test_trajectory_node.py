@@ -509,14 +509,18 @@ def test_windows_paced_by_path_time_and_a_late_one_stops_on_the_path(rig):
 
 def test_an_empty_setpoint_ends_the_motion_on_its_path_then_idle(rig):
     """The end message (ik_node's, of a jog): a stop along the path, idle, no ~/reset."""
-    here = np.array(rig.last_command().position)
+    if rig.state() != 'idle':  # what a test before left (this one starts at rest)
+        rig.trigger(rig.reset_client)
+        assert rig.wait_state('idle'), rig.status()
+    here = np.array(rig.settled_command().position)
     delta = np.where(here < 0.5, 0.2, -0.2)
     times, positions, velocities, accelerations = curved_move(here, delta, 3.0)
     refused = rig.status()[2]['setpoints_refused']
     first = rig.command_count()
     rig.send(times, positions, velocities, accelerations=accelerations)
     assert rig.wait_status(lambda level, message, values: values['state'] == 'moving'
-                           and values['path_time'] and float(values['path_time']) > 1.0, 5.0)
+                           and values['path_time'] and float(values['path_time']) > 1.0, 5.0), \
+        f'{rig.status()}\n{rig.node.output()[-3000:]}'
     # No joint names either: the end is taken before any check of the message.
     rig.setpoints.publish(JointTrajectory())
     assert rig.wait_state('idle', 5.0), rig.status()
