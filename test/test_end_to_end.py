@@ -348,6 +348,9 @@ def _ready_pid(text, name, other_than=None):
     return pids[-1] if pids else None
 
 
+# With PKM_SLOW_TESTS=1: in one fresh-clone CI run the trajectory node was in
+# fault throughout the wait after ik_node's restart (open, not understood).
+@STALLS
 def test_bringup_restarts_a_dead_ik_node_and_stops_the_set_when_the_trajectory_node_dies(
         tmp_path):
     """pkm-bringup's death policy (pkm_control/tools/supervision.py), the axes audited."""
