@@ -51,6 +51,8 @@ from pkm_control.contract import ProgramKey, Service, Topic  # noqa: E402
 from pkm_control.tools.testing.plugin import NodeSetFactory  # noqa: E402
 from pkm_control.tools.testing.recorders import (  # noqa: E402
     RECORDING_DEPTH, STAMP_ORIGIN_SEC, StatusRecording, ros_stamp_now)
+# The test's own closed-form direct kinematics, one copy for both program tests.
+from test_program_node import _dk  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 CORPUS = sorted((REPO / 'examples' / 'programs').iterdir())
@@ -67,22 +69,6 @@ LONG_RAPID = 3e-2  # m: a rapid this long reaches rapid_rate
 RECORDING_QOS = QoSProfile(depth=RECORDING_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 slow = pytest.mark.skipif(not os.environ.get('PKM_SLOW_TESTS'),
                           reason='slow (12 min); set PKM_SLOW_TESTS=1 to run it')
-
-
-def _dk(machine, joints):
-    """Tool points (x, y, z) in {w} of joints (N, 3): circle intersection, {b} -> {w}, z = z."""
-    g, area = machine.geometry, machine.work_area
-    c = joints[:, :1] * [math.cos(g.alpha1), math.sin(g.alpha1)]
-    d = [g.base_length, 0.0] + joints[:, 1:2] * [math.cos(g.alpha2), math.sin(g.alpha2)]
-    cd = d - c
-    dist = np.linalg.norm(cd, axis=1)
-    height = np.sqrt(g.strut_length ** 2 - dist ** 2 / 4)
-    normal = np.column_stack([-cd[:, 1], cd[:, 0]]) / dist[:, None]
-    p_b = (c + d) / 2 + g.assembly_mode * height[:, None] * normal
-    ca, sa = math.cos(area.angle), math.sin(area.angle)
-    rot = np.array([[ca, -sa], [sa, ca]])
-    origin = np.array(area.center) - rot @ [area.width / 2, area.height / 2]
-    return np.column_stack([(p_b - origin) @ rot, joints[:, 2]])
 
 
 def _code(line: str) -> str:
