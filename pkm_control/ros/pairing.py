@@ -15,8 +15,15 @@ node's as well, since the two cannot be told apart: the motion in progress
 goes on until its windows run out (then it stops on its path, as for a late
 window) and nothing new starts.  That fails safe: a stray planner, a test
 tool or a second IK node left publishing stops new motion and says who it
-is, instead of being chased.  A graph without any publisher (the sender's
-endpoint not yet discovered) refuses too.
+is, instead of being chased.
+
+Discovery is not instant: a publisher's endpoint can be in the graph before
+its node's name is (rmw reports ``_NODE_NAME_UNKNOWN_`` until the node's
+discovery information arrives), or not yet in it at all when its first
+message is.  Those answers are *pending*, not refusals: the trajectory node
+holds such setpoints, in order, and asks again each control cycle for up to
+:data:`PAIRING_GRACE` before it refuses them (a fresh pair's first motion,
+refused for a name not yet resolved, was a stop at start-up).
 
 ``setpoint_source`` ``'*'`` follows any publisher (a test rig driving the
 node directly, an own planner): nothing then checks who sent the setpoints.
@@ -24,11 +31,33 @@ node directly, an own planner): nothing then checks who sent the setpoints.
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import NamedTuple, Optional
 
 from pkm_control.runtime.config import ANY_SOURCE
 
-__all__ = ['SetpointSource', 'full_node_name']
+__all__ = ['MAX_PENDING_SETPOINTS', 'PAIRING_GRACE', 'Pairing', 'SetpointSource', 'full_node_name']
+
+#: How long (s) a setpoint waits for the graph to name its publisher (one
+#: participant can be discovered up to 3 s after the others: DDS announcements).
+PAIRING_GRACE = 4.0
+
+#: How many such setpoints are held at most (the next ones are refused).
+MAX_PENDING_SETPOINTS = 64
+
+#: What rmw reports for a node whose discovery information has not arrived.
+UNKNOWN_NAME = '_NODE_NAME_UNKNOWN_'
+
+
+class Pairing(NamedTuple):
+    """Whether a setpoint received now is followed.
+
+    ``reason`` is None when it is; otherwise why not, and ``pending`` says
+    whether the graph may still change the answer (unresolved names, no
+    publisher yet) or a named stranger publishes (a refusal).
+    """
+
+    reason: Optional[str] = None
+    pending: bool = False
 
 
 def full_node_name(namespace: str, name: str) -> str:
@@ -59,18 +88,28 @@ class SetpointSource:
             return f'{self.topic} followed from any publisher (setpoint_source {ANY_SOURCE!r})'
         return f'{self.topic} followed only while {self.source} is its only publisher'
 
+    def check(self) -> Pairing:
+        """Whether a setpoint received now is followed (see :class:`Pairing`)."""
+        if self.any:
+            return Pairing()
+        publishers = self.node.get_publishers_info_by_topic(self.topic)
+        names = {full_node_name(p.node_namespace, p.node_name) for p in publishers
+                 if p.node_name != UNKNOWN_NAME}
+        others = sorted(names - {self.source})
+        if others:
+            return Pairing(f'{self.topic} is published by {", ".join(others)}, not only by the '
+                           f'paired {self.source} (setpoint_source): a setpoint cannot be traced '
+                           f'to its publisher, so none is followed until the others stop '
+                           f'publishing')
+        if not publishers:
+            return Pairing(f'no publisher of {self.topic} is known (the paired {self.source} '
+                           f'is not in the graph): not followed', pending=True)
+        if any(p.node_name == UNKNOWN_NAME for p in publishers):
+            return Pairing(f'a publisher of {self.topic} has no name in the graph (its node is '
+                           f'not discovered yet): not followed until it is {self.source}',
+                           pending=True)
+        return Pairing()
+
     def refusal(self) -> Optional[str]:
         """Why a setpoint received now is not followed, or None (it is)."""
-        if self.any:
-            return None
-        publishers = self.node.get_publishers_info_by_topic(self.topic)
-        others = sorted({full_node_name(p.node_namespace, p.node_name) for p in publishers}
-                        - {self.source})
-        if others:
-            return (f'{self.topic} is published by {", ".join(others)}, not only by the paired '
-                    f'{self.source} (setpoint_source): a setpoint cannot be traced to its '
-                    f'publisher, so none is followed until the others stop publishing')
-        if not publishers:
-            return (f'no publisher of {self.topic} is known yet (the paired {self.source} '
-                    f'is not in the graph): not followed')
-        return None
+        return self.check().reason

@@ -54,7 +54,7 @@ from pkm_control.ros.setpoint_intake import internal_refusal, oversize
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
                                     PolledSubscription, declare_joint_names, declare_machine,
                                     declare_specs, parameter_refusal, run_node)
-from pkm_control.ros.pairing import SetpointSource
+from pkm_control.ros.pairing import MAX_PENDING_SETPOINTS, PAIRING_GRACE, SetpointSource
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import (LIMIT_SPECS, OPTION_SPECS, TRAJECTORY_NODE_SPECS,
                                         TRAJECTORY_NODE_TABLE, FollowerConfig, JointLimits)
@@ -110,6 +110,10 @@ class TrajectoryNode(Node):
         # Setpoints only from the IK node this one is paired with (ros/pairing.py).
         self.setpoint_source = SetpointSource(self, Topic.JOINT_SETPOINTS,
                                               values['setpoint_source'])
+        # Setpoints whose publisher the graph does not name yet, in arrival
+        # order, and when the first of them came (ros/pairing.py).
+        self._unpaired = collections.deque()
+        self._unpaired_since = 0.0
         # Read at the start of each control tick, which is when the follower
         # uses it: a callback per sample would wake the executor twice per cycle.
         self.joint_states = PolledSubscription(self, JointState, Topic.JOINT_STATES,
@@ -184,6 +188,8 @@ class TrajectoryNode(Node):
         now = now_ns * 1e-9
         for msg, age in self.joint_states.take_all():
             self._on_joint_states(msg, now - age)
+        if self._unpaired:
+            self._pair_pending()
         command = self.follower.tick(now, ahead)
         late = (self.follower.last_tick_cycles - 1) * self.period_ns
         if command is not None and late > LATE_WARNING_NS:
@@ -255,14 +261,42 @@ class TrajectoryNode(Node):
         self._publish_status(level=1, message=text)  # WARN
 
     def _on_setpoints(self, msg: JointTrajectory) -> None:
-        unpaired = self.setpoint_source.refusal()
-        if unpaired is not None:  # not even an empty one: it would end the motion
-            verdict = self.follower.refuse_setpoint(
-                Outcome(FollowerCode.UNPAIRED_SOURCE, unpaired))
-            text = f'joint_setpoints refused: {verdict.code}: {verdict.reason}'
-            self.get_logger().warn(text, throttle_duration_sec=1.0)
-            self._publish_status(level=1, message=text)  # WARN
+        if not self._unpaired:
+            pairing = self.setpoint_source.check()
+            if pairing.reason is None:
+                self._follow(msg)
+                return
+            if not pairing.pending:
+                self._refuse_unpaired(pairing.reason)
+                return
+            self._unpaired_since = self._now()
+        elif len(self._unpaired) >= MAX_PENDING_SETPOINTS:
+            self._refuse_unpaired(f'{MAX_PENDING_SETPOINTS} setpoints already wait for the graph '
+                                  f'to name their publisher (max {MAX_PENDING_SETPOINTS})')
             return
+        self._unpaired.append(msg)  # behind those already waiting: order is kept
+
+    def _pair_pending(self) -> None:
+        """Follow, refuse or keep holding the setpoints the graph could not yet name."""
+        pairing = self.setpoint_source.check()
+        if pairing.pending and self._now() - self._unpaired_since < PAIRING_GRACE:
+            return
+        held, self._unpaired = list(self._unpaired), collections.deque()
+        for msg in held:
+            if pairing.reason is None:
+                self._follow(msg)
+            else:
+                self._refuse_unpaired(f'{pairing.reason} (after {PAIRING_GRACE:g} s)'
+                                      if pairing.pending else pairing.reason)
+
+    def _refuse_unpaired(self, reason: str) -> None:
+        # Not even an empty setpoint is followed: it would end the motion.
+        verdict = self.follower.refuse_setpoint(Outcome(FollowerCode.UNPAIRED_SOURCE, reason))
+        text = f'joint_setpoints refused: {verdict.code}: {verdict.reason}'
+        self.get_logger().warn(text, throttle_duration_sec=1.0)
+        self._publish_status(level=1, message=text)  # WARN
+
+    def _follow(self, msg: JointTrajectory) -> None:
         if not msg.points:
             # The sender ends the motion it sent (ik_node: a jog no longer
             # renewed, or a zero jog velocity): stop along the path, then idle.
