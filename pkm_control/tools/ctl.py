@@ -59,8 +59,8 @@ TRIGGERS = {
 OVERRIDE_PARAMETER = 'feed_override'          # trajectory_node, a fraction in [0, 1.5]
 OVERRIDE_SERVICE = 'trajectory_node/set_parameters'
 OVERRIDE_MAX_PERCENT = 150.0
-STATUS_WAIT = 2.0  # s: a matched transient-local status arrives within this
-DISCOVERY_WAIT = 0.5  # s: a publisher not discovered by then is taken to be absent
+STATUS_WAIT = 4.0  # s: every node's status arrives within this (discovery included)
+LATCH_WAIT = 0.3  # s: a discovered publisher's latched (transient local) status arrives by then
 SERVICE_TIMEOUT = 10.0  # s
 HOME_TIMEOUT = 120.0    # s: the search at homing_velocity can take a while
 CTL_EXITS = (ExitCode.DONE, ExitCode.USAGE, ExitCode.REJECTED, ExitCode.FAULT,
@@ -168,13 +168,27 @@ class Operator:
         return ExitCode.DONE
 
     def status(self) -> ExitCode:
-        # Discovery of this new process takes a moment; then each status
-        # with a publisher arrives (transient local), and one without
-        # (no verdict yet, no simulated drives) is not waited for.
+        # Discovery of this new process takes a moment, and one participant
+        # can come seconds after the others (measured: up to 3 s, DDS's
+        # periodic announcement, when the first ones were missed).  A topic
+        # is settled once its status arrived, or LATCH_WAIT after its
+        # publisher was discovered (it has published nothing: no verdict
+        # yet); one without any publisher is waited for up to STATUS_WAIT
+        # (then "no status": no simulated drives).  Earlier, a topic without
+        # a publisher yet counted as absent at once: the drives' status was
+        # reported missing while sim_axes_node ran.
         self.spin_until(lambda: self.statuses[Topic.TRAJECTORY_STATUS] is not None,
                         self.timeout)
-        self.spin_until(lambda: all(msg is not None or self.node.count_publishers(topic) == 0
-                                    for topic, msg in self.statuses.items()), STATUS_WAIT)
+        discovered = {}
+
+        def settled(topic, msg):
+            if msg is not None:
+                return True
+            if topic not in discovered and self.node.count_publishers(topic):
+                discovered[topic] = time.monotonic()
+            return topic in discovered and time.monotonic() - discovered[topic] >= LATCH_WAIT
+        self.spin_until(lambda: all([settled(topic, msg) for topic, msg in self.statuses.items()]),
+                        STATUS_WAIT)
         trajectory = self._values(Topic.TRAJECTORY_STATUS)
         drives = self._values(Topic.SIM_AXES_STATUS)
         verdict = self._values(Topic.GUARD_STATUS)
@@ -204,13 +218,9 @@ class Operator:
 
     def _program_state(self) -> str:
         """program_status state ('' without one), once a published one has arrived."""
-        # Discovery of this new process takes a moment: a publisher not seen
-        # after DISCOVERY_WAIT is taken to be absent (a node set without programs).
-        began = time.monotonic()
-        self.spin_until(lambda: self.statuses[Topic.PROGRAM_STATUS] is not None
-                        or (time.monotonic() - began > DISCOVERY_WAIT
-                            and self.node.count_publishers(Topic.PROGRAM_STATUS) == 0),
-                        STATUS_WAIT)
+        # Waited for whole (discovery can take seconds, see status()): one
+        # taken as absent after 0.5 s could send a resume to the wrong node.
+        self.spin_until(lambda: self.statuses[Topic.PROGRAM_STATUS] is not None, STATUS_WAIT)
         return self._values(Topic.PROGRAM_STATUS).get(ProgramKey.STATE, '')
 
     def _values(self, topic: str) -> dict:
