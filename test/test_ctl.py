@@ -36,6 +36,11 @@ def test_an_operator_homes_overrides_holds_and_resets_with_pkm_ctl(pkm_nodes):
         'start_homed': False, 'home_switch_position': float(min(start)) - 0.005,
         'home_position': home, 'homing_velocity': 0.05}})
     recording = nodes.record()
+    # The set is up (not yet homed, so not waited for by the factory): the
+    # drives publish their status; a status asked for before that says
+    # "no status", as it should.
+    nodes.wait(lambda: recording.sim_axes_status.last() and recording.trajectory_status.last(),
+               15.0, 'sim_axes_status and trajectory_status')
 
     status = pkm_ctl('status')
     assert status.returncode == 0, status.stderr

@@ -190,11 +190,14 @@ def test_commands_are_followed_with_consistent_states(rig):
     # Consistency while it moved: position differences over stamp differences
     # match the reported velocities (encoder quantum / dt of slack).
     rig.send(start)
-    moving_from, t0 = rig.state_count(), time.monotonic()
+    moving_from = rig.state_count()
     rig.stream(start, 0.4, period=0.001)  # commands at up to 1 kHz, as a trajectory node
     moving = rig.states_since(moving_from)
-    # Commands arriving between ticks do not cost joint_states messages.
-    assert len(moving) / (time.monotonic() - t0) >= 0.5 * RATE
+    # Commands arriving between ticks do not cost joint_states messages: the
+    # rate by the messages' own stamps (this process may read them late).
+    span = ((moving[-1].header.stamp.sec - moving[0].header.stamp.sec)
+            + 1e-9 * (moving[-1].header.stamp.nanosec - moving[0].header.stamp.nanosec))
+    assert span > 0.1 and (len(moving) - 1) / span >= 0.8 * RATE, (len(moving), span)
     speeds = []
     for a, b in zip(moving, moving[1:]):
         dt = (b.header.stamp.sec - a.header.stamp.sec) + 1e-9 * (b.header.stamp.nanosec

@@ -141,6 +141,11 @@ class MotionCommands:
             raise WaitTimeout(f'{self.where()}timed out after {timeout:g} s waiting for {what} '
                               f'(trajectory state last seen: '
                               f'{last.get(TrajectoryKey.STATE, "none")})')
+        # What the nodes reported up to now, the recordings made here may not
+        # have received yet (a loaded test process reads its subscriptions
+        # late): let the live streams catch up with this moment.
+        for recording in getattr(self, 'recordings', ()):
+            recording.catch_up()
 
     def _publisher(self, msg_type, topic: str):
         if topic not in self._publishers:

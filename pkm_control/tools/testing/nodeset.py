@@ -105,6 +105,7 @@ class NodeSet(MotionCommands):
             prefix=f'pkm_nodes_{_safe(self.namespace)}_', dir=base)
         self.params_args = self._parameter_files(machine_params(machine, self.params_file))
         self.processes = {}
+        self.recordings = []  # made by record(): caught up after each wait()
         self.client = None
         self._ready = set()
         self._ready_subscriptions = []
@@ -371,5 +372,7 @@ class NodeSet(MotionCommands):
         """
         publisher = {topic: node for topic, node, _ in LINKS}
         streams = {'joint_states': Topic.JOINT_STATES, 'joint_commands': Topic.JOINT_COMMANDS}
-        return Recording(self.client, self.joint_names).wait_streaming(
+        recording = Recording(self.client, self.joint_names).wait_streaming(
             [name for name, topic in streams.items() if publisher[topic] in self.processes])
+        self.recordings.append(recording)  # caught up after each wait()
+        return recording

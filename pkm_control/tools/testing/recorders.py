@@ -31,6 +31,10 @@ __all__ = ['JointSamples', 'JointRecording', 'STAMP_ORIGIN_SEC', 'StatusRecordin
 # Subscriber depth of the recordings: a test process that stalls for a
 # second on a loaded machine still finds every sample of a 1 kHz stream.
 RECORDING_DEPTH = 2000
+#: A joint stream heard within this (s) is live: a wait catches it up.
+LIVE_WITHIN = 0.5
+#: How long (s) a wait gives the live streams to catch up with its end.
+CATCH_UP_WAIT = 3.0
 # The machine's default joints (the sliders and the Z slide); a node set
 # passes the names its nodes declare.
 DEFAULT_JOINT_NAMES = tuple(next(spec.default for spec in MACHINE_PARAMETERS
@@ -140,6 +144,11 @@ class JointRecording(_Recorder):
         last = self.samples(max(len(self) - 1, 0))
         return bool(len(last)) and float(last.stamps[-1]) >= stamp
 
+    def live(self, within: float = None) -> bool:
+        """Whether a message arrived within the last ``within`` s (default LIVE_WITHIN)."""
+        within = LIVE_WITHIN if within is None else within
+        return bool(self.entries) and time.monotonic() - self.entries[-1][0] < within
+
     def latest(self) -> np.ndarray:
         """The last positions received (n,) (m).
 
@@ -183,6 +192,7 @@ class Recording:
     """
 
     def __init__(self, client, joint_names=DEFAULT_JOINT_NAMES):
+        self.client = client
         self.joint_states = JointRecording(client, Topic.JOINT_STATES, joint_names)
         self.joint_commands = JointRecording(client, Topic.JOINT_COMMANDS, joint_names)
         self.trajectory_status = StatusRecording(client, Topic.TRAJECTORY_STATUS)
@@ -223,6 +233,18 @@ class Recording:
             behind = [s.topic for s in streams if not s.caught_up(stamp)]
             raise AssertionError(f'{", ".join(behind)}: nothing stamped after the end of the '
                                  f'motion within {timeout:g} s (the recording is behind)')
+
+    def catch_up(self, timeout: float = CATCH_UP_WAIT) -> bool:
+        """Wait (at most ``timeout`` s) until each live joint stream carries a sample from now on.
+
+        A stream silent for :data:`LIVE_WITHIN` (a stopped or frozen node) is
+        not waited for.  Returns whether the live ones caught up; it does not
+        raise: the caller's own assertions say what is missing.
+        """
+        from pkm_control.tools.testing.harness import wait_for
+        stamp = ros_stamp_now(self.client)
+        streams = [s for s in (self.joint_states, self.joint_commands) if s.live()]
+        return wait_for(lambda: all(s.caught_up(stamp) for s in streams), timeout)
 
     def marks(self) -> dict:
         """Attribute name -> current count, to look later at what came after this moment."""
