@@ -225,7 +225,7 @@ def test_stop_mid_path_comes_to_rest_within_limits_and_a_new_program_runs(pkm_no
         assert np.abs(acceleration).max() <= 2.0 * 1.05  # max_joint_acceleration, config/
 
         # The stop holds until reset, as an operator's stop should.
-        code, result, stderr = send(SQUARE, '--feed', '0.1', '--reset')
+        code, result, stderr = send(SQUARE, '--feed', '0.25', '--reset')
         assert code == 0, stderr
         assert result['summary']['final_position_error'] < FINAL_POSITION_BOUND
     finally:

@@ -2,8 +2,9 @@
 
 The kinematics core, design, planning and runtime are plain numpy (and
 Ruckig) so that they can be used, tested and benchmarked without a ROS
-installation.  Each module is imported in a fresh interpreter in which the
-ROS Python packages cannot be imported at all.
+installation.  Every core module is imported, one after the other, in one
+fresh interpreter in which the ROS Python packages cannot be imported at
+all (one interpreter, not one each: the same finding in a second, not 20).
 """
 
 import ast
@@ -32,8 +33,15 @@ class _NoRos(importlib.abc.MetaPathFinder):
             raise ImportError(f'{{name}} is not available (the test hides ROS)')
         return None
 sys.meta_path.insert(0, _NoRos())
-import importlib
-importlib.import_module(sys.argv[1])
+import importlib, traceback
+failed = []
+for module in sys.argv[1:]:
+    try:
+        importlib.import_module(module)
+    except Exception:
+        failed.append(module + ': ' + traceback.format_exc(limit=-2))
+print('\\n'.join(failed), file=sys.stderr)
+sys.exit(1 if failed else 0)
 '''
 
 
@@ -53,9 +61,9 @@ def test_the_layers_exist():
         assert f'pkm_control.{package}' in names
 
 
-@pytest.mark.parametrize('module', CORE_MODULES)
-def test_module_imports_without_ros(module):
-    proc = subprocess.run([sys.executable, '-c', BLOCKER, module], capture_output=True,
+def test_core_modules_import_without_ros():
+    assert len(CORE_MODULES) > 20, CORE_MODULES
+    proc = subprocess.run([sys.executable, '-c', BLOCKER, *CORE_MODULES], capture_output=True,
                           text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
 

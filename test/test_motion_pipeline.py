@@ -39,7 +39,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEMO = os.path.join(REPO, 'examples', 'demo_part.nc')
 MACHINES = ('orthoglide', 'biglide1', 'biglide2')
 SLOW_FEED = 0.05               # m/s
-SQUARE_FEED = 0.1              # m/s
+SQUARE_FEED = 0.25             # m/s (the guard slows it where the joint limits ask)
 # A 0.6 m square in the orthoglide's 1 x 1 m work area, closed: 90 deg
 # corners turn more than blend_max_angle, so each one is an exact stop.
 SQUARE = np.array([[0.2, 0.2], [0.8, 0.2], [0.8, 0.8], [0.2, 0.8], [0.2, 0.2]])
@@ -367,7 +367,11 @@ def run_and_audit(node_set, path, feed):
 
 # ---------------------------------------------------------------- the tests
 
-@pytest.mark.parametrize('pkm_node_set', MACHINES, indirect=True)
+# The orthoglide's demo at its feed is test_hold_resume_and_feed_override_stay_on_the_path:
+# the same run under the same audit, with holds and override steps in it
+# (one 40 s demo per machine in CI, not two).
+@pytest.mark.parametrize('pkm_node_set', [m for m in MACHINES if m != 'orthoglide'],
+                         indirect=True)
 def test_demo_at_its_feed_plays_the_programmed_path(pkm_node_set):
     from pkm_control.tools.toolpath import path_feed, read_toolpath
     feed = path_feed(read_toolpath(DEMO)).feed_rate
@@ -388,7 +392,8 @@ def test_demo_at_a_slow_feed_plays_the_programmed_path(pkm_node_set):
 @pytest.mark.pkm_machine('orthoglide')
 def test_square_stops_exactly_at_each_corner(pkm_node_set):
     # At SQUARE_FEED: the corners are exact stops at any feed, and at the
-    # issue's 0.05 m/s the square alone took a minute of CI's fifteen.
+    # issue's 0.05 m/s the square alone took a minute of CI's fifteen
+    # (PKM_SLOW_TESTS=1 runs the demo at 0.05 m/s).
     _, audit, _, _ = run_and_audit(pkm_node_set, SQUARE, SQUARE_FEED)
     audit.assert_within_bounds(exact_stops=True)
 
@@ -490,10 +495,12 @@ def test_hold_resume_and_feed_override_stay_on_the_path(pkm_node_set):
     audit = Audit(node_set.machine, reference, commands, config)
     held_at = [float(reference.distance(tool_points(node_set.machine, h[None])[:, :2])[0])
                for h in (held, held_blend)]
+    status = contour_error_max_of_status(recording, marks['trajectory_status'])
     print(f'\nheld {held_at[0] * 1e6:.3f} um and {held_at[1] * 1e6:.3f} um from the path'
-          f'\n{audit.describe()}')
+          f'\nstatus contour_error_max {status * 1e6:.3f} um\n{audit.describe()}')
     audit.assert_within_bounds()
     assert max(held_at) <= audit.bound
+    assert status <= STATUS_CONTOUR_BOUND, f'status contour_error_max {status * 1e6:.3f} um'
 
 
 # ---------------------------------------------------------------- setpoints from outside
