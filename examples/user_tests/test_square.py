@@ -19,7 +19,7 @@ from pkm_control.tools.testing import audit_motion
 
 # A 200 mm square in the workpiece frame (m), closed, and its feed (m/s).
 SQUARE = [(0.4, 0.4), (0.6, 0.4), (0.6, 0.6), (0.4, 0.6), (0.4, 0.4)]
-FEED = 0.1
+FEED = 0.2
 
 # The part's tolerances (m).  Contour error: distance of the measured tool
 # point (direct kinematics of joint_states) to the programmed polyline.
