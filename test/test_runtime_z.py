@@ -433,3 +433,43 @@ def test_trajectory_and_sim_axes_nodes_play_three_joints(pkm_nodes):
     z_key = DriveKey.joint(DriveKey.JOINT_POSITION, 'z')
     nodes.wait(lambda: abs(recording.sim_axes_status.last().get(z_key, 0.0) - 0.06) <= 1e-6,
                2.0, 'sim_axes_status z_position at the end')
+
+
+def test_a_motion_whose_first_cycle_is_a_hair_into_its_jerk_ramp_is_not_beyond_the_limits():
+    # Found in a node test: a program's motion faulted BEYOND_LIMITS at its
+    # first cycle, which came 0.32 ms of path time into a rest-to-rest
+    # setpoint (1e-11 m, 1e-7 m/s from rest): this Ruckig build's time
+    # synchronisation planned 2.38 ms for a step each joint makes in one
+    # period.  The numbers are the fault's own (trajectory_node's log).
+    limits = JointLimits((0.5, 0.5, 0.25), (2.0, 2.0, 2.0), (20.0, 20.0, 20.0))
+    start = np.array([0.5037517912203957, 0.5037517912204084, 0.0])
+    tau = 3.2117633176497834e-4  # path time of the first cycle (s)
+    at_tau = np.array([0.5037517912284986, 0.5037517911956396, -1.0253757973039997e-12])
+    duration, knots = 1.0, 200
+    # Smoothstep 10-15-6 starts as 10 (t/T)^3: its delta from the first sample.
+    delta = (at_tau - start) * duration ** 3 / (10.0 * tau ** 3)
+    s = np.linspace(0.0, 1.0, knots + 1)[:, None]
+    positions = start + delta * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+    velocities = delta * (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / duration
+    accelerations = delta * (60 * s - 180 * s ** 2 + 120 * s ** 3) / duration ** 2
+    follower = make(limits=limits)
+    now = 1.0
+    assert follower.feedback(now, NAMES, list(start), [0.0] * 3, stamp=now).ok
+    follower.tick(now)
+    # Stamped (ik_node stamps a motion's start: after a dwell, P later) to
+    # start tau before the next cycle of the grid.
+    verdict = follower.submit(now, NAMES, list(s[:, 0] * duration), positions.tolist(),
+                              velocities.tolist(), start_time=now + PERIOD - tau,
+                              accelerations=accelerations.tolist())
+    assert verdict.ok, verdict
+    follower.complete()
+    commands = []
+    t = now
+    while t < now + duration + 0.5:
+        t += PERIOD
+        command = follower.tick(t)
+        assert not follower.fault_code, follower.last_fault
+        if command is not None:
+            commands.append(command)
+            follower.feedback(t, NAMES, command.position, command.velocity, stamp=command.time)
+    assert np.allclose(commands[-1].position, start + delta, atol=1e-9)

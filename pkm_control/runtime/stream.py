@@ -28,8 +28,10 @@ Normally one Ruckig update per control cycle (:meth:`CommandStream.step`);
 a second one only when the first was discarded (a command state whose brake
 would leave the joint range: brake instead) or raised (this build's time
 synchronisation fails now and then near rest: retried once without it; a
-second failure brakes, and a failing brake freezes the command).  Both are
-faults, returned to the follower as an Outcome.
+second failure brakes, and a failing brake freezes the command), or when
+the limit check's time-synchronised plan came out longer than the period
+(asked again per joint, see :meth:`CommandStream._check`).  Faults are
+returned to the follower as an Outcome.
 """
 
 from __future__ import annotations
@@ -102,6 +104,7 @@ class CommandStream:
         self._reference = None     # the PLAY cycle's reference state
         self.ruckig_errors = 0
         self.ruckig_recoveries = 0
+        self.check_resyncs = 0     # limit checks passed only per joint (see _check)
         self.last_ruckig_error = ''
         self.apply_limits(config.limits)
 
@@ -392,9 +395,24 @@ class CommandStream:
         out = self._out
         dt = self._dt
         if out.trajectory.duration > dt * (1.0 + CHECK_DURATION_SLACK):
-            return self._beyond(config, reference, f'the limits need '
-                                                   f'{out.trajectory.duration:.6g} s to reach '
-                                                   f'it, not one period ({dt:g} s)')
+            # This build's time synchronisation finds no one-period profile
+            # for some feasible tiny targets (measured: from rest to a
+            # setpoint 0.32 ms into its jerk ramp, 1e-11 m and 1e-7 m/s away,
+            # it plans 2.38 ms; a new motion faulted BEYOND_LIMITS at its
+            # first cycle).  The limits are per joint, so each joint on its
+            # own reaching the reference in one period is the same test:
+            # asked again without synchronisation.
+            duration = out.trajectory.duration
+            inp.synchronization = Synchronization.No
+            try:
+                self._retried_update()
+            finally:
+                inp.synchronization = Synchronization.Time
+            if out.trajectory.duration > dt * (1.0 + CHECK_DURATION_SLACK):
+                return self._beyond(config, reference, f'the limits need '
+                                                       f'{duration:.6g} s to reach it, not one '
+                                                       f'period ({dt:g} s)')
+            self.check_resyncs += 1
         for now, want, scale in ((out.new_position, reference[0], 1.0),
                                  (out.new_velocity, reference[1], dt),
                                  (out.new_acceleration, reference[2], dt * dt)):
