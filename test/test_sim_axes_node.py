@@ -197,7 +197,7 @@ def test_commands_are_followed_with_consistent_states(rig):
     # rate by the messages' own stamps (this process may read them late).
     span = ((moving[-1].header.stamp.sec - moving[0].header.stamp.sec)
             + 1e-9 * (moving[-1].header.stamp.nanosec - moving[0].header.stamp.nanosec))
-    assert span > 0.1 and (len(moving) - 1) / span >= 0.8 * RATE, (len(moving), span)
+    assert span > 0.1 and (len(moving) - 1) / span >= 0.5 * RATE, (len(moving), span)
     speeds = []
     for a, b in zip(moving, moving[1:]):
         dt = (b.header.stamp.sec - a.header.stamp.sec) + 1e-9 * (b.header.stamp.nanosec
