@@ -278,10 +278,12 @@ JOG_MESSAGES = 15    # 1.5 s of renewals
 # s: delivery of the last message's end (ik_node notices the deadline on its
 # 10 ms tick, the trajectory node stops on its next cycle), on a shared 2-core host.
 DELIVERY = 0.15
-# s, the node test's jog_timeout: a renewal may come up to some 0.23 s late before
+# s, the node test's jog_timeout: a renewal may come up to some 0.43 s late before
 # the tool slows down (0.08 s at the default 0.25 s, which the unit test above
-# plays on a simulated clock); a loaded 2-core host stalls a process that long.
-NODE_JOG_TIMEOUT = 0.4
+# plays on a simulated clock); a loaded 2-core host stalls a process that long,
+# and at 0.4 s one renewal of this test's sender came too late (a second jog
+# planned after the first had stopped, as a dead-man jog should).
+NODE_JOG_TIMEOUT = 0.6
 SPEED_BAND = 0.02    # the speed after the ramp stays within 2 % of the jog speed
 BACKWARDS = 1e-6     # m the projection on the jog direction may ever go back
 
