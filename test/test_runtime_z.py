@@ -473,3 +473,65 @@ def test_a_motion_whose_first_cycle_is_a_hair_into_its_jerk_ramp_is_not_beyond_t
             commands.append(command)
             follower.feedback(t, NAMES, command.position, command.velocity, stamp=command.time)
     assert np.allclose(commands[-1].position, start + delta, atol=1e-9)
+
+
+def test_the_last_cycle_of_a_motion_a_hair_from_its_end_is_not_beyond_the_limits():
+    # Found in the node test above: the last cycle of a minimum-jerk move
+    # came 59 us of path time before its end at rest (3e-9 m/s, 1e-13 m
+    # from it) and Ruckig planned 2.57 ms for that step: BEYOND_LIMITS.
+    # Every phase of the control grid against the move, 40 of them.
+    start, delta, duration = np.array(START), np.array([0.03, -0.02, 0.08]), 1.0
+    knots = np.linspace(0.0, duration, 11)
+    p, v, a = minimum_jerk(start, delta, duration, knots)
+    for k in range(40):
+        follower = make()
+        now = 1.0
+        assert follower.feedback(now, NAMES, list(start), [0.0] * 3, stamp=now).ok
+        follower.tick(now)
+        assert follower.submit(now, NAMES, knots.tolist(), p.tolist(), v.tolist(),
+                               start_time=now + PERIOD * (1.0 + k / 40.0),
+                               accelerations=a.tolist()).ok
+        follower.complete()
+        t, commands = now, []
+        while t < now + duration + 0.1:
+            t += PERIOD
+            command = follower.tick(t)
+            assert not follower.fault_code, (k, follower.last_fault)
+            commands.append(command)
+            follower.feedback(t, NAMES, command.position, command.velocity, stamp=command.time)
+        assert np.abs(np.array(commands[-1].position) - (start + delta)).max() <= 1e-12
+        assert_within_limits(commands)
+
+
+def test_the_quintic_step_joins_the_two_states_and_its_bound_refuses_a_step_beyond():
+    from pkm_control.runtime.stream import quintic_step_within
+    rng = np.random.default_rng(7)
+    dt = PERIOD
+    limits = (list(LIMITS.max_velocity), list(LIMITS.max_acceleration), list(LIMITS.max_jerk))
+    # A reference one period along a feasible jerk: inside.
+    state = ([0.5, 0.6, 0.0], [0.1, -0.1, 0.05], [0.5, -0.3, 0.2])
+    j = np.array([5.0, -4.0, 3.0])
+    p0, v0, a0 = (np.array(x) for x in state)
+    ahead = (p0 + v0 * dt + a0 * dt ** 2 / 2 + j * dt ** 3 / 6, v0 + a0 * dt + j * dt ** 2 / 2,
+             a0 + j * dt)
+    assert quintic_step_within(state, ahead, dt, limits)
+    # 10 times the jerk limit of rho2 for one period: refused.
+    j_far = np.array([0.0, -10.0 * LIMITS.max_jerk[1], 0.0])
+    far = (p0 + v0 * dt + a0 * dt ** 2 / 2 + j_far * dt ** 3 / 6,
+           v0 + a0 * dt + j_far * dt ** 2 / 2, a0 + j_far * dt)
+    assert not quintic_step_within(state, far, dt, limits)
+    # The bound is a bound: dense samples of a random step's quintic (its
+    # coefficients solved here as a linear system) never exceed it.
+    for _ in range(20):
+        s0, s1 = rng.normal(size=(2, 3)) * [1e-3, 1e-2, 1.0]
+        t = np.array([[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, 0, 2, 0, 0, 0],
+                      [1, dt, dt ** 2, dt ** 3, dt ** 4, dt ** 5],
+                      [0, 1, 2 * dt, 3 * dt ** 2, 4 * dt ** 3, 5 * dt ** 4],
+                      [0, 0, 2, 6 * dt, 12 * dt ** 2, 20 * dt ** 3]])
+        c = np.linalg.solve(t, [0.0, s0[1], s0[2], s1[0], s1[1], s1[2]])
+        u = np.linspace(0.0, dt, 201)
+        jerk = np.abs(6 * c[3] + 24 * c[4] * u + 60 * c[5] * u ** 2).max()
+        for scale in (0.99, 1.01):
+            ok = quintic_step_within(([0.0], [s0[1]], [s0[2]]), ([s1[0]], [s1[1]], [s1[2]]), dt,
+                                     ([1e9], [1e9], [jerk * scale]))
+            assert ok is False or scale > 1.0

@@ -48,7 +48,8 @@ from pkm_control.runtime.brake import BrakeCheck, plan_brake, plan_hold
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.feed import LIMIT_ALLOWANCE
 
-__all__ = ['Mode', 'CommandStream', 'join_limits', 'reachable_target', 'TARGET_MARGIN',
+__all__ = ['Mode', 'CommandStream', 'join_limits', 'quintic_step_within',
+           'reachable_target', 'TARGET_MARGIN',
            'CHECK_TOLERANCE']
 
 # Ruckig's targets are kept this fraction inside the velocity and
@@ -104,7 +105,7 @@ class CommandStream:
         self._reference = None     # the PLAY cycle's reference state
         self.ruckig_errors = 0
         self.ruckig_recoveries = 0
-        self.check_resyncs = 0     # limit checks passed only per joint (see _check)
+        self.check_rescues = 0     # limit checks Ruckig's plan alone failed (see _check)
         self.last_ruckig_error = ''
         self.apply_limits(config.limits)
 
@@ -395,14 +396,19 @@ class CommandStream:
         out = self._out
         dt = self._dt
         if out.trajectory.duration > dt * (1.0 + CHECK_DURATION_SLACK):
-            # This build's time synchronisation finds no one-period profile
-            # for some feasible tiny targets (measured: from rest to a
-            # setpoint 0.32 ms into its jerk ramp, 1e-11 m and 1e-7 m/s away,
-            # it plans 2.38 ms; a new motion faulted BEYOND_LIMITS at its
-            # first cycle).  The limits are per joint, so each joint on its
-            # own reaching the reference in one period is the same test:
-            # asked again without synchronisation.
+            # This build finds no one-period profile for some feasible tiny
+            # steps (measured: from rest to a setpoint 0.32 ms into its jerk
+            # ramp, 1e-11 m and 1e-7 m/s away, it plans 2.38 ms; the last
+            # cycle of a motion, 59 us of path time from its end at rest,
+            # 2.57 ms): both faulted BEYOND_LIMITS.  The step is feasible if
+            # the quintic joining the two states in one period keeps the
+            # limits (a sufficient condition, bounded from its coefficients),
+            # or if each joint on its own reaches it in one period (the
+            # limits are per joint): asked in that order.
             duration = out.trajectory.duration
+            if quintic_step_within(self.state(), reference, dt, self._check_limits):
+                self.check_rescues += 1
+                return None
             inp.synchronization = Synchronization.No
             try:
                 self._retried_update()
@@ -412,7 +418,7 @@ class CommandStream:
                 return self._beyond(config, reference, f'the limits need '
                                                        f'{duration:.6g} s to reach it, not one '
                                                        f'period ({dt:g} s)')
-            self.check_resyncs += 1
+            self.check_rescues += 1
         for now, want, scale in ((out.new_position, reference[0], 1.0),
                                  (out.new_velocity, reference[1], dt),
                                  (out.new_acceleration, reference[2], dt * dt)):
@@ -429,6 +435,37 @@ class CommandStream:
                        f'from the command {list(inp.current_position)} m, '
                        f'{list(inp.current_velocity)} m/s to {list(reference[0])} m, '
                        f'{list(reference[1])} m/s one period on: {why}')
+
+
+def quintic_step_within(state, reference, dt: float, limits) -> bool:
+    """Whether the quintic joining ``state`` to ``reference`` in ``dt`` keeps ``limits``.
+
+    Per joint, the quintic in time with the two states' position, velocity
+    and acceleration at its ends; its |velocity|, |acceleration| and |jerk|
+    over [0, dt] are bounded by the sums of its coefficients' magnitudes
+    (triangle inequality), so True means feasible, never the reverse.
+
+    :param state: (positions (m), velocities (m/s), accelerations (m/s^2)) now.
+    :param reference: The same one period on.
+    :param dt: The period (s).
+    :param limits: (max velocities, max accelerations, max jerks) per joint.
+    """
+    for j in range(len(state[0])):
+        p0, v0, a0 = state[0][j], state[1][j], state[2][j]
+        p1, v1, a1 = reference[0][j], reference[1][j], reference[2][j]
+        h, t = p1 - p0, dt
+        c3 = (20.0 * h - (8.0 * v1 + 12.0 * v0) * t - (3.0 * a0 - a1) * t * t) / (2.0 * t ** 3)
+        c4 = (-30.0 * h + (14.0 * v1 + 16.0 * v0) * t + (3.0 * a0 - 2.0 * a1) * t * t) \
+            / (2.0 * t ** 4)
+        c5 = (12.0 * h - 6.0 * (v1 + v0) * t + (a1 - a0) * t * t) / (2.0 * t ** 5)
+        c3, c4, c5 = abs(c3), abs(c4), abs(c5)
+        velocity = abs(v0) + abs(a0) * t + 3.0 * c3 * t * t + 4.0 * c4 * t ** 3 + 5.0 * c5 * t ** 4
+        acceleration = abs(a0) + 6.0 * c3 * t + 12.0 * c4 * t * t + 20.0 * c5 * t ** 3
+        jerk = 6.0 * c3 + 24.0 * c4 * t + 60.0 * c5 * t * t
+        if not (velocity <= limits[0][j] and acceleration <= limits[1][j]
+                and jerk <= limits[2][j]):
+            return False
+    return True
 
 
 def join_limits(target, limits):
