@@ -467,8 +467,9 @@ def test_windows_paced_by_path_time_and_a_late_one_stops_on_the_path(rig):
                 accelerations[i:j + 1]) for i, j in zip(bounds, bounds[1:])]
     first = rig.command_count()
     rig.send(*windows[0][:3], accelerations=windows[0][3])
+    # (It failed once in CI without a word: say what the node reported.)
     assert rig.wait_status(lambda level, message, values: values.get('path_time_end') == '1.0',
-                           5.0)
+                           5.0), (rig.status(), rig.node.output()[-3000:])
     sent, late_seen, lead = 1, False, 1.0
     deadline = time.monotonic() + 30.0
     while time.monotonic() < deadline and rig.state() != 'idle':
@@ -602,3 +603,35 @@ def test_setpoints_from_a_node_other_than_its_pair_are_refused_and_nothing_moves
     assert wait_for(played, 10.0, interval=0.5), rig.status()
     assert rig.wait_state('idle', 10.0), rig.status()
     assert tuple(rig.settled_command().position) == pytest.approx(there, abs=1e-9)
+
+
+def test_a_publisher_the_graph_does_not_name_yet_is_pending_not_refused():
+    # No ROS: the graph as rmw reports it while discovery is under way.
+    from types import SimpleNamespace
+
+    from pkm_control.ros.pairing import SetpointSource
+
+    class Graph:
+        publishers = []
+
+        def resolve_topic_name(self, topic):
+            return '/' + topic
+
+        def get_namespace(self):
+            return '/'
+
+        def get_publishers_info_by_topic(self, topic):
+            return [SimpleNamespace(node_name=n, node_namespace='/') for n in self.publishers]
+
+    graph = Graph()
+    source = SetpointSource(graph, 'joint_setpoints', 'ik_node')
+    for publishers, reason, pending in (([], True, True),
+                                        (['_NODE_NAME_UNKNOWN_'], True, True),
+                                        (['ik_node'], False, False),
+                                        (['ik_node', '_NODE_NAME_UNKNOWN_'], True, True),
+                                        (['ik_node', 'stranger'], True, False),
+                                        (['stranger', '_NODE_NAME_UNKNOWN_'], True, False)):
+        graph.publishers = publishers
+        pairing = source.check()
+        assert (pairing.reason is not None, pairing.pending) == (reason, pending), publishers
+    assert '/stranger' in source.check().reason

@@ -180,6 +180,10 @@ class TrajectoryNode(Node):
         if self._last_tick_ns is not None:
             self._tick_periods.append(started - self._last_tick_ns)
         self._last_tick_ns = started
+        if self._unpaired:
+            # Before the cycle, not inside it: following one starts a new
+            # motion with a cycle of its own (as a setpoint's callback does).
+            self._pair_pending()
         self._control()
         self._tick_times.append(time.thread_time_ns() - cpu)
 
@@ -188,8 +192,6 @@ class TrajectoryNode(Node):
         now = now_ns * 1e-9
         for msg, age in self.joint_states.take_all():
             self._on_joint_states(msg, now - age)
-        if self._unpaired:
-            self._pair_pending()
         command = self.follower.tick(now, ahead)
         late = (self.follower.last_tick_cycles - 1) * self.period_ns
         if command is not None and late > LATE_WARNING_NS:
