@@ -40,6 +40,7 @@ ALIVE_TIMEOUT = 10.0     # s for a parameter get round trip
 MOTION_TIMEOUT = 60.0    # s an admitted case's motion may take
 BUSY_TIMEOUT = 60.0      # s a case is sent again while answered BUSY
 SETTLE_TIME = 0.3        # s after the answer before joint_states is read again
+PUBLISHER_GONE = 0.3     # s for the graph to drop a destroyed publisher
 NOISE_FLOOR = 1e-7       # m: the band is at least this (encoder quantisation 0.1 um)
 AREA_TOLERANCE = 1e-6    # m the last command may end outside the area (chord_tolerance)
 ENDED_STATES = (TrajectoryState.IDLE, TrajectoryState.HOLDING, TrajectoryState.FAULT)
@@ -152,6 +153,12 @@ class Campaign:
             qos = self._qos.get(kind, self._request_qos)
             self._publishers[kind] = self.client.publisher(msg_type, topic, qos)
         return self._publishers[kind]
+
+    def drop_publisher(self, kind: str) -> None:
+        """Destroy the client's publisher of an input (made again when next needed)."""
+        publisher = self._publishers.pop(kind, None)
+        if publisher is not None:
+            self.client.node.destroy_publisher(publisher)
 
     def alive(self) -> tuple:
         """(every node alive and answering a parameter get, what is wrong)."""
@@ -360,6 +367,11 @@ class Campaign:
         status_mark = len(self.nodes.trajectory_status)
         self.publisher(case.kind).publish(message)
         last = self._setpoint_answer(counts, ANSWER_TIMEOUT)
+        # Gone once answered: while this client publishes joint_setpoints the
+        # paired trajectory node refuses ik_node's setpoints too
+        # (UNPAIRED_SOURCE), and a later case's motion would never start.
+        self.drop_publisher(case.kind)
+        time.sleep(PUBLISHER_GONE)
         if last is None:
             return False, '', f'trajectory_status did not count the setpoint within ' \
                 f'{ANSWER_TIMEOUT:g} s', False
