@@ -111,6 +111,18 @@ def peak_memory_mb(pid):
     return math.nan
 
 
+def first_verdict(cell, baseline: int, timeout: float):
+    """(receipt time (monotonic s), values) of the first guard_status after ``baseline``, or None.
+
+    Prints why there is none when it does not come within ``timeout`` s.
+    """
+    wait_for(lambda: len(cell.guard_status.entries) > baseline, timeout, 0.001)
+    if len(cell.guard_status.entries) <= baseline:
+        print(f'  no verdict within {timeout:g} s')
+        return None
+    return cell.guard_status.entries[baseline][0], cell.guard_status.values(baseline)[0]
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--segments', type=int, default=1_000_000)
@@ -196,14 +208,12 @@ def main():
         time.sleep(0.5)
         published = time.monotonic()
         publisher.publish(data)  # already serialised: no conversion in this process
-        wait_for(lambda: len(cell.guard_status.entries) > baseline, args.timeout, 0.001)
+        answer = first_verdict(cell, baseline, args.timeout)
         done.set()
         poller.join(65.0)
-        if len(cell.guard_status.entries) <= baseline:
-            print(f'  no verdict within {args.timeout:g} s')
+        if answer is None:
             return
-        verdict_at = cell.guard_status.entries[baseline][0]
-        verdict = cell.guard_status.values(baseline)[0]
+        verdict_at, verdict = answer
         plan = float(verdict.get(GuardKey.PLAN_TIME, math.nan))
         plan_start = verdict_at - plan
         print(f'  verdict {verdict.get(GuardKey.VERDICT)} {verdict.get(GuardKey.CODE)}: '

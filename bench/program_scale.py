@@ -25,14 +25,15 @@ Prints figures, asserts nothing; the machine is shared (the load is printed).
 import argparse
 import math
 import os
-import random
 import sys
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 # A domain away from the test runs' 1..100, set before rclpy is loaded.
-os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(101, 200)))
+if not os.environ.get('ROS_DOMAIN_ID'):  # one no other run on the host holds
+    from pkm_control.tools.testing.plugin import claim_ros_domain  # noqa: E402
+    os.environ['ROS_DOMAIN_ID'] = str(claim_ros_domain(101, 200))
 
 from pkm_control.tools.testing.plugin import isolate_ros_environment  # noqa: E402
 
@@ -48,6 +49,7 @@ from pkm_control.program import interpret  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from plan_scale import spiral  # noqa: E402  (the same workload as the planning bench)
+from ik_responsive import first_verdict, peak_memory_mb  # noqa: E402
 
 MOVED = 1e-9  # m: a command this far from the previous one moves
 DEPTH = -1.0  # mm
@@ -59,17 +61,6 @@ def program_text(machine, lines: int, chord: float, feed: float) -> str:
             f'G1 Z{DEPTH:g} F300\nF{feed:g}\n')
     body = '\n'.join(f'G1 X{x:.4f} Y{y:.4f}' for x, y in points[1:])
     return head + body + '\nG0 Z5\nM30\n'
-
-
-def peak_memory_mb(pid):
-    try:
-        with open(f'/proc/{pid}/status') as handle:
-            for line in handle:
-                if line.startswith('VmHWM:'):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return math.nan
 
 
 def in_process(machine, text, sizes):
@@ -149,12 +140,10 @@ def main():
         mark = len(commands)
         published = time.monotonic()
         publisher.publish(message)
-        wait_for(lambda: len(cell.guard_status.entries) > baseline, args.timeout, 0.001)
-        if len(cell.guard_status.entries) <= baseline:
-            print(f'  no verdict within {args.timeout:g} s')
+        answer = first_verdict(cell, baseline, args.timeout)
+        if answer is None:
             return
-        verdict_at = cell.guard_status.entries[baseline][0]
-        verdict = cell.guard_status.values(baseline)[0]
+        verdict_at, verdict = answer
         plan = float(verdict.get(GuardKey.PLAN_TIME, math.nan))
         took = verdict_at - published
         print(f'  over DDS: verdict {verdict.get(GuardKey.VERDICT)} '
