@@ -105,7 +105,6 @@ class CommandStream:
         self._reference = None     # the PLAY cycle's reference state
         self.ruckig_errors = 0
         self.ruckig_recoveries = 0
-        self.check_rescues = 0     # limit checks Ruckig's plan alone failed (see _check)
         self.last_ruckig_error = ''
         self.apply_limits(config.limits)
 
@@ -407,7 +406,6 @@ class CommandStream:
             # limits are per joint): asked in that order.
             duration = out.trajectory.duration
             if quintic_step_within(self.state(), reference, dt, self._check_limits):
-                self.check_rescues += 1
                 return None
             inp.synchronization = Synchronization.No
             try:
@@ -418,7 +416,6 @@ class CommandStream:
                 return self._beyond(config, reference, f'the limits need '
                                                        f'{duration:.6g} s to reach it, not one '
                                                        f'period ({dt:g} s)')
-            self.check_rescues += 1
         for now, want, scale in ((out.new_position, reference[0], 1.0),
                                  (out.new_velocity, reference[1], dt),
                                  (out.new_acceleration, reference[2], dt * dt)):
