@@ -535,3 +535,30 @@ def test_the_quintic_step_joins_the_two_states_and_its_bound_refuses_a_step_beyo
             ok = quintic_step_within(([0.0], [s0[1]], [s0[2]]), ([s1[0]], [s1[1]], [s1[2]]), dt,
                                      ([1e9], [1e9], [jerk * scale]))
             assert ok is False or scale > 1.0
+
+
+def test_a_check_plan_a_hair_longer_than_the_period_passes_and_a_longer_one_does_not():
+    # Seen in the biglide2 demo (its feed limited by a slider's jerk): the
+    # limit check's plan came out 2.000003 ms for a 2 ms step mid-motion and
+    # the motion faulted BEYOND_LIMITS.  Here slider 1 at a steady 0.3 m/s is
+    # asked for 1e-5 of a period's travel more than the period gives (6 nm):
+    # 20 m/s^3 makes ~5 nm in 2 ms, so Ruckig plans 1.6e-6 of a period longer
+    # and lands 1e-9 m from the reference.  Asked for 2e-4 more (120 nm, a
+    # plan 1.9e-4 longer), the step is beyond the limits.
+    from pkm_control.runtime.codes import FollowerCode
+    from pkm_control.runtime.stream import CommandStream
+    config = FollowerConfig(joint_range=DRHO, limits=LIMITS, control_period=PERIOD,
+                            joint_names=NAMES, geometry=GEOMETRY, z_range=Z_RANGE)
+    p0, v0 = np.array([0.5, 0.6, 0.0]), np.array([0.3, 0.1, 0.0])
+
+    def step_with(extra):
+        ahead = p0 + v0 * PERIOD
+        ahead[0] += v0[0] * PERIOD * extra
+        stream = CommandStream(config)
+        stream.seed(list(p0), list(v0), LIMITS)
+        stream.start_playing()
+        return stream.step((tuple(ahead), tuple(v0), (0.0, 0.0, 0.0)), config)[1]
+
+    assert step_with(1e-5) is None
+    fault = step_with(2e-4)
+    assert fault is not None and fault.code is FollowerCode.BEYOND_LIMITS, fault

@@ -60,8 +60,15 @@ TARGET_MARGIN = 1e-3
 # m/s^2 scaled by the period) the limit check accepts: feasible references
 # are reproduced to ~1e-10 m, 3.5 % too much jerk is ~3e-8 m off.
 CHECK_TOLERANCE = 1e-8
-# A check plan longer than the period by this fraction is beyond the limits.
-CHECK_DURATION_SLACK = 1e-6
+# A check plan longer than the period by this fraction is beyond the limits
+# (unless the quintic bound or each joint alone says otherwise).  Within it,
+# Ruckig's state one period on must still land on the reference: its
+# numerics now and then give a plan a hair long for a step that uses a limit
+# (seen: 2.000003 ms for 2 ms mid-motion, the biglide2 demo's feed limited by
+# a slider's jerk, with 1e-6 here: BEYOND_LIMITS).  Made in one period, a
+# step of a plan 1e-4 longer needs ~3e-4 more jerk (time scaling by 1 + e
+# scales jerk by (1 + e)^3): noise next to LIMIT_ALLOWANCE.
+CHECK_DURATION_SLACK = 1e-4
 # The join's limits are raised by this fraction above what its target uses,
 # so that a target at a limit is a hair inside (see reachable_target).
 JOIN_HEADROOM = 1e-9
