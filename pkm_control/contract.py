@@ -293,6 +293,9 @@ class IkDiagnosticsKey:
     # The homing gate: why requests are refused NOT_HOMED, 'none' when homed,
     # 'no drive status' before (or without) any sim_axes_status.
     NOT_HOMED = 'not_homed'
+    # Subscriptions DDS has matched to joint_setpoints (the trajectory node,
+    # a view node, a recorder): who receives the next motion.
+    SETPOINT_SUBSCRIBERS = 'setpoint_subscribers'
 
 
 class ProgramKey:

@@ -92,6 +92,18 @@ def send(path, *options, timeout=300):
     return done.returncode, result, done.stderr
 
 
+def sender_output(sender) -> str:
+    """What a pkm-send process said (stopped first if it still runs), for a failure."""
+    if sender.poll() is None:
+        sender.terminate()
+    try:
+        out, err = sender.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        sender.kill()
+        out, err = sender.communicate()
+    return f'pkm-send exit {sender.returncode}, stdout {out!r}, stderr {err!r}'
+
+
 def start_send(path, *options):
     return subprocess.Popen([sys.executable, '-m', 'pkm_control.tools.send', path, '--json',
                              '--quiet', *options], stdout=subprocess.PIPE,
@@ -245,9 +257,13 @@ def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(p
         assert wait_for(lambda: any(values(s).get('state') == 'idle' for s in list(statuses)),
                         READY_TIMEOUT)
         sender = start_send(DEMO, '--connect-timeout', '30')
-        assert wait_for(lambda: any(values(s).get('state') == 'moving'
-                                    and float(values(s).get('progress', 0)) > 0.02
-                                    for s in list(statuses)), 60.0), sender.stderr
+        moving = wait_for(lambda: sender.poll() is not None
+                          or any(values(s).get('state') == 'moving'
+                                 and float(values(s).get('progress', 0)) > 0.02
+                                 for s in list(statuses)), 60.0)
+        assert moving and sender.poll() is None, (
+            f'the demo did not start moving: {sender_output(sender)}; trajectory_status '
+            f'{[values(s) for s in list(statuses)[-3:]]}')
         sim.kill()
         killed = time.monotonic()
         assert wait_for(lambda: values(statuses[-1]).get('state') == 'fault', 10.0)

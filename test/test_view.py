@@ -271,7 +271,9 @@ def test_view_node_draws_the_measured_mechanism_and_the_paths(pkm_nodes):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from visualization_msgs.msg import Marker, MarkerArray
 
-    from pkm_control.contract import Topic
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from pkm_control.contract import IkDiagnosticsKey, Topic
     from pkm_control.tools.testing.harness import NodeProcess
     from pkm_control.tools.testing.recorders import STAMP_ORIGIN_SEC
 
@@ -282,7 +284,15 @@ def test_view_node_draws_the_measured_mechanism_and_the_paths(pkm_nodes):
         arrays = nodes.client.recorder(MarkerArray, Topic.MARKERS,
                                        QoSProfile(depth=100,
                                                   reliability=ReliabilityPolicy.RELIABLE))
+        ik_talks = nodes.client.recorder(DiagnosticArray, Topic.DIAGNOSTICS, 10)
         nodes.wait_ready()
+
+        def view_matched():  # the admitted path reaches the view only once DDS matched it
+            counts = [kv.value for m in list(ik_talks)[::-1] for s in m.status
+                      if s.name == 'ik_node' for kv in s.values
+                      if kv.key == IkDiagnosticsKey.SETPOINT_SUBSCRIBERS]
+            return bool(counts) and int(counts[0]) >= 2  # trajectory_node and view_node
+        nodes.wait(view_matched, 10.0, "ik_node's joint_setpoints matched to view_node")
         recording = nodes.record()
         machine, geometry = nodes.machine, nodes.machine.geometry
         since = nodes.trajectory_status.mark()

@@ -1237,6 +1237,8 @@ class IkNode(Node):
                 0 if self.feed is None else self.feed.pending),
             IkDiagnosticsKey.NOT_HOMED: ('no drive status' if self.not_homed is None
                                          else self.not_homed or 'none'),
+            IkDiagnosticsKey.SETPOINT_SUBSCRIBERS: str(
+                self.setpoint_publisher.get_subscription_count()),
         }
         self.diagnostics_publisher.publish(diagnostics_message(
             NODE_NAME, self.machine.name, problems, values, self.get_clock().now().to_msg()))
