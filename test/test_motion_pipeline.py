@@ -367,15 +367,31 @@ def run_and_audit(node_set, path, feed):
 
 # ---------------------------------------------------------------- the tests
 
+def demo_contour_and_boss(folder) -> str:
+    """The demo's lines up to the boss circle (N120), the pocket left out: a file in ``folder``."""
+    lines = open(DEMO).read().splitlines()
+    last = next(k for k, line in enumerate(lines) if line.startswith('N120 '))
+    path = os.path.join(folder, 'demo_contour_and_boss.nc')
+    with open(path, 'w') as handle:
+        handle.write('\n'.join(lines[:last + 1] + ['%']) + '\n')
+    return path
+
+
 # The orthoglide's demo at its feed is test_hold_resume_and_feed_override_stay_on_the_path:
 # the same run under the same audit, with holds and override steps in it
-# (one 40 s demo per machine in CI, not two).
+# (one 40 s demo per machine in CI, not two).  biglide2 runs the whole demo
+# (its feed limited by a slider's jerk on 8 segments), biglide1 its contour
+# and boss (arcs in both forms, blended chords, rapids; the test takes 32 s
+# instead of 43 s of CI's 15 minutes): the whole demo with PKM_SLOW_TESTS=1.
 @pytest.mark.parametrize('pkm_node_set', [m for m in MACHINES if m != 'orthoglide'],
                          indirect=True)
-def test_demo_at_its_feed_plays_the_programmed_path(pkm_node_set):
+def test_demo_at_its_feed_plays_the_programmed_path(pkm_node_set, tmp_path):
     from pkm_control.tools.toolpath import path_feed, read_toolpath
-    feed = path_feed(read_toolpath(DEMO)).feed_rate
-    _, audit, status, _ = run_and_audit(pkm_node_set, DEMO, feed)
+    program = DEMO
+    if pkm_node_set.machine_name == 'biglide1' and not os.environ.get('PKM_SLOW_TESTS'):
+        program = demo_contour_and_boss(str(tmp_path))
+    feed = path_feed(read_toolpath(program)).feed_rate
+    _, audit, status, _ = run_and_audit(pkm_node_set, program, feed)
     audit.assert_within_bounds()
     assert status <= STATUS_CONTOUR_BOUND, f'status contour_error_max {status * 1e6:.3f} um'
 
