@@ -1,4 +1,4 @@
-"""pkm-bringup's death policy and what a restarted ik_node must not do (no ROS).
+"""pkm-bringup's death policy, what a restarted ik_node must not do, and a node's stop.
 
 The policy (:mod:`pkm_control.tools.supervision`): ik_node and view_node are
 restarted, at most MAX_RESTARTS times within RESTART_WINDOW; the death of
@@ -7,7 +7,8 @@ through pkm-bringup with the axes audited.  A restarted ik_node does not
 know the motion its predecessor published: :class:`MotionWatch` keeps it
 BUSY while the follower says that motion is moving or stopping.  The test
 harness's verdict matching survives the restart (its sequence starts at 1
-again).
+again).  No ROS traffic; one child process runs a node (run_node) whose
+clean shutdown hangs: it must exit STOP_GRACE after SIGTERM all the same.
 """
 
 from types import SimpleNamespace
@@ -122,3 +123,50 @@ def test_the_harness_hears_a_restarted_ik_node_whose_sequence_starts_again():
                                         'verdict': 'rejected', 'code': 'BUSY'})
     verdict = host._verdict_after('tool_target', answer, timeout=2.0)
     assert not verdict.accepted and verdict.code == 'BUSY'
+
+
+STUCK_NODE = '''
+import sys, time
+from rclpy.node import Node
+from pkm_control.ros.common import run_node
+
+class StuckNode(Node):
+    def __init__(self):
+        super().__init__('stuck_node')
+        self.create_timer(0.05, lambda: None)
+        print('spinning', flush=True)
+
+    def destroy_node(self):
+        time.sleep(60.0)  # a clean shutdown that never ends
+
+sys.exit(run_node(StuckNode, 'stuck_node'))
+'''
+
+
+def test_a_node_whose_shutdown_hangs_exits_within_its_grace_after_sigterm(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from pkm_control.ros.common import EXIT_STUCK, STOP_GRACE
+    script = tmp_path / 'stuck_node.py'
+    script.write_text(STUCK_NODE)
+    # Discovery off the network: this child needs no peer.
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    child = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        assert child.stdout.readline().strip() == 'spinning'
+        child.send_signal(signal.SIGTERM)
+        sent = time.monotonic()
+        _, err = child.communicate(timeout=STOP_GRACE + 10.0)
+        took = time.monotonic() - sent
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+    assert child.returncode == EXIT_STUCK, err
+    assert f'did not stop within {STOP_GRACE:g} s' in err
+    assert STOP_GRACE - 0.5 <= took, took  # it waited for the clean shutdown first

@@ -339,6 +339,12 @@ def machine_params(architecture: str = 'orthoglide', params_file: str = None) ->
 
 
 SPIN_TIMEOUT = 0.1
+# A node asked to stop (SIGINT, SIGTERM) that has not exited this long (s)
+# after exits hard: a clean shutdown stuck in DDS must not leave a node
+# running (seen once: a node set's sim_axes_node alive 15 s after the
+# SIGTERM its killed parent's death sent it).
+STOP_GRACE = 5.0
+EXIT_STUCK = 3  # the exit code of that hard exit
 
 
 def freeze_heap() -> None:
@@ -363,7 +369,8 @@ def run_node(node_class, node_name: str, args=None) -> int:
     KeyboardInterrupt from the signal is no better: it can land inside
     rclpy's C++ message conversion.  So SIGINT and SIGTERM only ask the spin
     loop to stop (within SPIN_TIMEOUT); the node is destroyed and the context
-    shut down after it, and a second SIGINT interrupts at once.  A bad
+    shut down after it, and a second SIGINT interrupts at once.  A shutdown
+    not done STOP_GRACE s after the signal ends the process (code EXIT_STUCK).  A bad
     parameter or geometry (ValueError, ParameterException) ends the node with
     a one-line error naming it and code 1; the same error raised while the
     node runs is printed with its traceback first.
@@ -378,8 +385,17 @@ def run_node(node_class, node_name: str, args=None) -> int:
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
+    stop_done = threading.Event()  # set once the node and the context are shut down
+
+    def exit_if_stuck():
+        if not stop_done.wait(STOP_GRACE):
+            print(f'{node_name}: did not stop within {STOP_GRACE:g} s of the signal; '
+                  f'exiting without a clean shutdown', file=sys.stderr, flush=True)
+            os._exit(EXIT_STUCK)
 
     def request_stop(signum, frame):
+        if not stop.is_set():
+            threading.Thread(target=exit_if_stuck, name='stop-grace', daemon=True).start()
         stop.set()
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
@@ -408,6 +424,7 @@ def run_node(node_class, node_name: str, args=None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        stop_done.set()
         # Frozen objects are never collected; hand them back so that the
         # interpreter frees them at exit (nanobind reports leaks otherwise).
         gc.unfreeze()
