@@ -639,6 +639,62 @@ def test_an_admitted_motion_nobody_follows_is_answered_no_follower():
         client.close()
 
 
+def test_a_motion_the_follower_never_takes_is_dropped_after_the_delivery_timeout():
+    # This client stands for a trajectory node whose joint_setpoints
+    # subscription DDS had not matched (a restarted one): it subscribes and
+    # publishes trajectory_status, idle, but never takes the motion.  ik_node
+    # answers BUSY while the motion may still be taken, then drops it (never
+    # sending it again: it would join from wherever the tool is by then) and
+    # takes the next request.
+    from pkm_control.ros.ik_motion import DELIVERY_TIMEOUT
+    client = RosClient('ik_node_deaf_client', 'deaf')
+    process = NodeProcess('ik_node', ros_args=[*machine_params('orthoglide'),
+                                               '-r', '__ns:=/deaf'], name='ik_node')
+    try:
+        verdicts = client.recorder(DiagnosticStatus, 'guard_status', STATUS_QOS)
+        setpoints = client.recorder(JointTrajectory, 'joint_setpoints', 10)
+        node = client.node
+        joint_pub = node.create_publisher(JointState, 'joint_states', 10)
+        status_pub = node.create_publisher(DiagnosticStatus, 'trajectory_status', STATUS_QOS)
+        target_pub = node.create_publisher(PointStamped, 'tool_target', 10)
+
+        def feed():
+            msg = JointState(name=['rho1', 'rho2', 'z'], position=[float(j) for j in JOINTS3])
+            msg.header.stamp = node.get_clock().now().to_msg()
+            joint_pub.publish(msg)
+            status_pub.publish(DiagnosticStatus(name='trajectory_node', values=[
+                KeyValue(key='state', value='idle')]))
+        node.create_timer(0.05, feed)
+        assert wait_for(lambda: target_pub.get_subscription_count() > 0, TIMEOUT), \
+            process.output()
+        time.sleep(0.5)  # feedback and status in
+
+        def send(x, y):
+            count = len(verdicts)
+            msg = PointStamped()
+            msg.point.x, msg.point.y = x, y
+            target_pub.publish(msg)
+            assert wait_for(lambda: len(verdicts) > count, TIMEOUT), process.output()
+            return {kv.key: kv.value for kv in verdicts[-1].values}
+        values = send(0.55, 0.5)
+        assert values['verdict'] == 'accepted', values
+        sent = time.monotonic()
+        assert wait_for(lambda: len(setpoints) == 1, TIMEOUT)
+        # A 0.05 m move at 0.05 m/s ends in ~1.3 s; seen idle, not taken, it still runs.
+        time.sleep(2.0)
+        assert send(0.5, 0.5)['code'] == 'BUSY'
+        assert wait_for(lambda: 'did not take the motion' in process.output(),
+                        DELIVERY_TIMEOUT + TIMEOUT), process.output()
+        assert time.monotonic() - sent > DELIVERY_TIMEOUT - 0.5
+        assert 'nothing moved; send it again' in process.output()
+        values = send(0.5, 0.5)
+        assert values['verdict'] == 'accepted', values
+        assert len(setpoints) == 2  # the lost motion was not published again
+    finally:
+        assert process.stop() == 0, process.output()
+        client.close()
+
+
 def test_a_machine_without_z_refuses_a_z_and_publishes_two_joints():
     # config/orthoglide_2axis.yaml: two joint names, two entries per joint limit.
     client = RosClient('ik_node_two_axis_client', 'twoaxis')

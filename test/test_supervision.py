@@ -11,7 +11,10 @@ again).  No ROS traffic; one child process runs a node (run_node) whose
 clean shutdown hangs: it must exit STOP_GRACE after SIGTERM all the same.
 """
 
+import math
 from types import SimpleNamespace
+
+import pytest
 
 from pkm_control.ros.ik_motion import STATUS_FRESH, MotionWatch
 from pkm_control.tools.supervision import DEATH_POLICY, DeathAction, RestartBudget
@@ -78,6 +81,43 @@ def test_its_own_motion_is_still_busy_until_its_planned_end():
     watch.on_state('moving')
     watch.on_state('idle')  # idle after moving ends it
     assert not watch.busy()
+
+
+def test_a_first_message_the_follower_never_takes_counts_as_lost_after_the_timeout():
+    from pkm_control.ros.ik_motion import DELIVERY_TIMEOUT
+    clock = _Clock()
+    watch = MotionWatch(clock)
+    watch.started(1.0, first_end=0.75)  # a 1 s motion, its first message ending at 0.75 s
+    t = 0.0
+    while t < DELIVERY_TIMEOUT - 0.1:  # a restarted follower, idle at 10 Hz, never holds it
+        watch.on_state('idle', 0, path_time_end=math.nan)
+        assert watch.busy() and not watch.lost(), t  # busy past its planned end: not seen taken
+        clock.now += 0.1
+        t += 0.1
+    clock.now += 0.2
+    watch.on_state('idle', 0)
+    assert watch.lost()
+    watch.give_up()
+    assert not watch.busy() and not watch.lost()
+
+
+@pytest.mark.parametrize('state, path_time_end', [('moving', 0.75), ('idle', 0.75)],
+                         ids=['moving', 'held'])
+def test_a_first_message_seen_taken_is_never_lost(state, path_time_end):
+    from pkm_control.ros.ik_motion import DELIVERY_TIMEOUT
+    clock = _Clock()
+    watch = MotionWatch(clock)
+    watch.started(1.0, first_end=0.75)
+    watch.on_state(state, 0, path_time_end=path_time_end)  # held: waiting for its start stamp
+    clock.now += 2 * DELIVERY_TIMEOUT
+    watch.on_state('idle', 0)
+    assert not watch.lost()
+    # A silent follower says nothing either way: no loss, and not busy after the planned end.
+    other = MotionWatch(clock)
+    other.started(1.0, first_end=0.75)
+    other.on_state('idle', 0)
+    clock.now += 2 * DELIVERY_TIMEOUT
+    assert not other.lost() and not other.busy()
 
 
 class _Statuses:

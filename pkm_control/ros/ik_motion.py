@@ -36,7 +36,8 @@ from pkm_control.runtime.feed import segment_peaks
 from pkm_control.runtime.setpoint import SetpointTrajectory
 from pkm_control.runtime.windows import stop_along_needs
 
-__all__ = ['STATUS_FRESH', 'FOREIGN_BUSY_STATES', 'END_MATCH', 'MAX_SCALE', 'MotionWatch',
+__all__ = ['STATUS_FRESH', 'FOREIGN_BUSY_STATES', 'END_MATCH', 'MAX_SCALE', 'DELIVERY_TIMEOUT',
+           'MotionWatch',
            'WindowFeed', 'JogRun', 'PlanWorker']
 
 # After the planned end, a motion still counts as running for as long as
@@ -58,11 +59,25 @@ FOREIGN_BUSY_STATES = frozenset({TrajectoryState.MOVING, TrajectoryState.STOPPIN
 MAX_SCALE = 1.5
 
 
+# A motion's first message the follower has not taken (trajectory_status
+# neither busy nor holding it: path_time_end) this long (s) after it was
+# published, while its statuses say idle, was lost: DDS had not matched the
+# trajectory node's subscription yet (a restarted node; a killed one stays
+# matched until its lease runs out).  Longer than the trajectory node's
+# PAIRING_GRACE (4 s), for which it may hold a message from a publisher the
+# graph does not name yet.  Never sent again blindly: played late, or twice,
+# it would join from wherever the tool is then, a move nobody certified.
+DELIVERY_TIMEOUT = 6.0
+
+
 @dataclasses.dataclass
 class _Motion:
     end: float                 # planned end (monotonic s)
     seen_moving: bool = False  # trajectory_status said moving, paused or stopping since
     refused_before: Optional[int] = None  # the follower's setpoints_refused when published
+    first_end: float = math.nan  # path time (s) where its first message ends
+    sent: float = 0.0          # when the first message was published (monotonic s)
+    taken: bool = False        # a status showed the follower busy with it or holding it
 
 
 class MotionWatch:
@@ -79,10 +94,33 @@ class MotionWatch:
         self.refused_count = None        # the latest setpoints_refused (None if unknown)
         self.refused = False             # the last motion ended because it was refused
 
-    def started(self, duration: float) -> None:
-        """A motion of ``duration`` (s) was published now."""
-        self._motion = _Motion(self._clock() + duration, refused_before=self.refused_count)
+    def started(self, duration: float, first_end: float = math.nan) -> None:
+        """A motion of ``duration`` (s) was published now.
+
+        :param first_end: Path time (s) where its first message ends (NaN:
+            not watched for delivery, a jog's renewals are its own check).
+        """
+        now = self._clock()
+        self._motion = _Motion(now + duration, refused_before=self.refused_count,
+                               first_end=first_end, sent=now)
         self.refused = False
+
+    def lost(self) -> bool:
+        """True once the first message counts as lost (see DELIVERY_TIMEOUT).
+
+        The latest trajectory_status, fresh, says idle, and no status since
+        the first message was published showed the follower busy with it or
+        holding it, DELIVERY_TIMEOUT s on.
+        """
+        motion, now = self._motion, self._clock()
+        return not (motion is None or motion.taken or math.isnan(motion.first_end)
+                    or self.state != TrajectoryState.IDLE
+                    or now - self.state_received >= STATUS_FRESH
+                    or now - motion.sent < DELIVERY_TIMEOUT)
+
+    def give_up(self) -> None:
+        """The motion never reached the follower (:meth:`lost`): it no longer runs."""
+        self._motion = None
 
     def cut(self) -> None:
         """The motion was ended before its planned end (a jog no longer renewed).
@@ -93,10 +131,13 @@ class MotionWatch:
         if self._motion is not None:
             self._motion.end = min(self._motion.end, self._clock())
 
-    def on_state(self, state: str, refused: Optional[int] = None) -> bool:
+    def on_state(self, state: str, refused: Optional[int] = None,
+                 path_time_end: float = math.nan) -> bool:
         """``trajectory_status`` reported ``state`` (a TrajectoryState value).
 
         :param refused: Its ``setpoints_refused`` count, if it has one.
+        :param path_time_end: Its ``path_time_end`` (s; NaN when it holds
+            no setpoint): the end of the first message means it holds it.
         :return: True if this state ended the motion (a stop, a fault, idle
             after moving, or idle with a refusal counted since the motion was
             published: the follower refused it, ``refused`` is then True;
@@ -108,6 +149,8 @@ class MotionWatch:
             self.refused_count = refused
         if self._motion is None:
             return False
+        if state in BUSY_STATES or abs(path_time_end - self._motion.first_end) <= END_MATCH:
+            self._motion.taken = True
         before = self._motion.refused_before
         if state == TrajectoryState.IDLE and refused is not None and before is not None \
                 and refused > before and not self._motion.seen_moving:
@@ -131,6 +174,9 @@ class MotionWatch:
             return True
         if self.state in BUSY_STATES and now - self.state_received < STATUS_FRESH:
             return True
+        if not self._motion.taken and not math.isnan(self._motion.first_end) \
+                and now - self.state_received < STATUS_FRESH:
+            return True  # a follower talks but was not seen taking it: lost() will tell
         self._motion = None
         return self._foreign_busy(now)
 

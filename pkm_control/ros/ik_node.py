@@ -177,8 +177,8 @@ from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_messa
                                          joint_jog_request,
                                          path_request_from_cdr, request_stamp, target_request,
                                          tool_state_messages, trajectory_message)
-from pkm_control.ros.ik_motion import (FOLLOWER_DEFAULTS, JogRun, MotionWatch, PlanWorker,
-                                       WindowFeed, stop_rule)
+from pkm_control.ros.ik_motion import (DELIVERY_TIMEOUT, FOLLOWER_DEFAULTS, JogRun, MotionWatch,
+                                       PlanWorker, WindowFeed, stop_rule)
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.drives.homing import not_homed_reason
 from pkm_control.ros.ik_limits import (LIMIT_PARAMETERS, internal_error, path_refusal,
@@ -495,6 +495,7 @@ class IkNode(Node):
         # motion_end_stamp), and when the program's last motion was sent.
         self.motion_end_ns = None
         self.program_motion_sent_ns = 0
+        self.program_replanned_lines = set()  # lines re-planned after a lost motion (once each)
         self.program_rest_from_ns = None  # ROS time (ns) the program's last dwell ends
         self._closing = False
         self._plan_done = self.create_guard_condition(self._on_plan_done)
@@ -627,9 +628,13 @@ class IkNode(Node):
             if math.isfinite(value) and value >= 0.0 and (value > 0.0 or key != 'control_rate'):
                 self.follower_settings[key] = value
         run = self.program
-        ended = self.motion.on_state(state, _count(values.get(TrajectoryKey.SETPOINTS_REFUSED)))
+        ended = self.motion.on_state(state, _count(values.get(TrajectoryKey.SETPOINTS_REFUSED)),
+                                     _float(values.get(TrajectoryKey.PATH_TIME_END)))
         refusal = (f'joint_setpoints refused: {values.get(TrajectoryKey.LAST_REFUSAL, "")}'
                    if ended and self.motion.refused else '')
+        if self.motion.lost():
+            self._motion_lost()
+            return
         if run is not None and run.moving:
             run.on_path_time(_float(values.get(TrajectoryKey.PATH_TIME)))
             if state in ENDING_STATES or refusal:
@@ -657,6 +662,36 @@ class IkNode(Node):
         if run is not None and run.state == ProgramState.RUNNING:
             # The motion's end starts the next step now, not at the next tick.
             self._program_poll()
+
+    def _motion_lost(self) -> None:
+        """The motion's first message never reached the follower: drop it; a program re-plans.
+
+        A program stops at its line and, once per line, re-plans from it
+        as ``~/resume_program`` would (certified again from where the tool
+        stands); a second loss at that line leaves it stopped.
+        """
+        log = self.get_logger()
+        why = (f'the trajectory node did not take the motion\'s first message within '
+               f'{DELIVERY_TIMEOUT:g} s (trajectory_status idle: DDS had not matched its '
+               f'subscription, as after its restart)')
+        self.motion.give_up()
+        self.feed = self.jog_run = None
+        run = self.program
+        if run is None or not run.moving:
+            log.error(f'{why}: the motion is dropped, nothing moved; send it again')
+            return
+        line = run.stopped()
+        if line in self.program_replanned_lines:
+            log.error(f'{why}: program stopped at line {line} (lost there before); '
+                      f'{Service.RESUME_PROGRAM} re-plans from it')
+            self._publish_program_status(force=True)
+            return
+        self.program_replanned_lines.add(line)
+        log.warning(f'{why}: program stopped at line {line}, re-planned from it')
+        self.sequence += 1
+        self.program_start_line = line
+        self.program = None
+        self._plan_program(line)
 
     def busy(self) -> bool:
         """A request is being planned, a motion published here runs, or a program."""
@@ -804,7 +839,8 @@ class IkNode(Node):
                 self.jog_run = None
                 self.feed = self._window_feed(result.windows)
                 self._publish_windows(self.feed.first())
-            self.motion.started(verdict.duration)
+            self.motion.started(verdict.duration,
+                                math.nan if self.jog_run is not None else self.feed.handed_end)
             self.jogging = verdict.request in JOG_REQUESTS
             self.counts[GuardVerdict.ACCEPTED] += 1
         elif not verdict.accepted:
@@ -867,6 +903,7 @@ class IkNode(Node):
             self._publish_program_status(force=True)
             return
         self.program, self.program_text, self.program_id = None, text, program_id
+        self.program_replanned_lines = set()
         self.program_start_line = int(self.program_values['program_start_line'])
         self._plan_program(self.program_start_line)
 
@@ -970,7 +1007,7 @@ class IkNode(Node):
                 msg.header.stamp = Time(nanoseconds=start_ns).to_msg()
             self.setpoint_publisher.publish(msg)
         self.program_motion_sent_ns = now_ns
-        self.motion.started(delay + step.verdict.duration)
+        self.motion.started(delay + step.verdict.duration, self.feed.handed_end)
 
     def _program_poll(self):
         """Dwells end, a motion's end starts the next step."""
