@@ -256,6 +256,9 @@ def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(p
         commands = client.recorder(JointState, 'joint_commands', deep_qos(20000))
         assert wait_for(lambda: any(values(s).get('state') == 'idle' for s in list(statuses)),
                         READY_TIMEOUT)
+        # ik_node talks (tool_state) once joint_states reach it: before, the
+        # program would be refused NO_FEEDBACK (seen once).
+        cell.wait_ready(READY_TIMEOUT)
         sender = start_send(DEMO, '--connect-timeout', '30')
         moving = wait_for(lambda: sender.poll() is not None
                           or any(values(s).get('state') == 'moving'
