@@ -215,16 +215,32 @@ def reset_trajectory(cell) -> str:
 
 def run_case(cell, case, limits_) -> tuple:
     """(handled: str '' or why not, recovered: str '' or why not, what happened)."""
-    vmax, amax, jmax = limits_
     unclean = prepare(cell)
     if unclean:
         return f'no clean start: {unclean}', 'not tried', ''
+    # A recording per case, closed after it: kept, each one's joint streams
+    # slowed this client until statuses came seconds late (the later cases
+    # then judged a motion that had ended as ended by the fault).
     recording = cell.record()
+    try:
+        return _run_case(cell, case, limits_, recording)
+    finally:
+        cell.stop_recording(recording)
+
+
+def _run_case(cell, case, limits_, recording) -> tuple:
+    vmax, amax, jmax = limits_
+    # trajectory_status is transient local: a new recording first gets the
+    # last statuses (the recovery program's end, moving), which would pass
+    # for this case's motion.  This one's counts setpoints_received past them.
+    time.sleep(0.5)
     since = recording.trajectory_status.mark()
+    received = int(float(cell.trajectory_status.last().get(TrajectoryKey.SETPOINTS_RECEIVED, 0)))
     verdict = cell.send_path(SQUARE, feed=FEED)
     if not verdict.accepted:
         return f'path rejected: {verdict.code}', 'not tried', ''
     moving = lambda: any(v.get(TrajectoryKey.STATE) == 'moving'  # noqa: E731
+                         and int(float(v.get(TrajectoryKey.SETPOINTS_RECEIVED, 0))) > received
                          for v in recording.trajectory_status.values(since))
     if not wait_for(moving, 10.0, 0.02):
         last = recording.trajectory_status.values(since)[-1:] or [{}]

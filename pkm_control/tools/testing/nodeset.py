@@ -16,7 +16,7 @@ import re
 import tempfile
 import time
 
-from pkm_control.contract import Topic
+from pkm_control.contract import Topic, TrajectoryKey
 from pkm_control.tools.bringup import NODES, READY_TOPIC, namespace_arg
 from pkm_control.tools.testing.harness import NodeProcess, RosClient, WaitTimeout
 from pkm_control.tools.testing.motion import MotionCommands
@@ -186,7 +186,23 @@ class NodeSet(MotionCommands):
         for name in self.node_names:
             topic, msg_type, qos = READY_TOPIC[name]
             self._ready_subscriptions.append(self.client.node.create_subscription(
-                msg_type, topic, lambda _msg, name=name: self._ready.add(name), qos))
+                msg_type, topic,
+                lambda msg, name=name: self._says_ready(name, msg) and self._ready.add(name),
+                qos))
+
+    def _says_ready(self, name: str, msg) -> bool:
+        """Whether ``msg``, on node ``name``'s ready topic, says it is ready.
+
+        Talking is enough, but for the trajectory node of a set that runs the
+        simulated axes: it must hear them too (``feedback_ok``).  DDS can
+        match its joint_states subscription seconds after it starts talking
+        (seen after a restart), and a motion sent before is refused
+        NO_FEEDBACK.  ik_node's ready topic, tool_state, needs feedback already.
+        """
+        if name != 'trajectory_node' or 'sim_axes_node' not in self.node_names:
+            return True
+        return any(kv.key == TrajectoryKey.FEEDBACK_OK and kv.value == 'true'
+                   for kv in msg.values)
 
     def dead(self) -> list:
         """Names of the nodes whose process has ended."""
@@ -211,7 +227,7 @@ class NodeSet(MotionCommands):
         return f'{self.namespace}: ' if self.namespace else ''
 
     def wait_ready(self, timeout: float = READY_TIMEOUT) -> 'NodeSet':
-        """Block until every node has published its ready topic.
+        """Block until every node has published its ready topic (see :meth:`_says_ready`).
 
         :raises NodeDied: if a node ends first.
         :raises WaitTimeout: naming the nodes still silent after ``timeout`` s.
@@ -224,7 +240,8 @@ class NodeSet(MotionCommands):
                 silent = [n for n in self.node_names if n not in self._ready]
                 raise WaitTimeout(
                     f'timed out after {timeout:g} s waiting for {", ".join(silent)} to talk '
-                    f'({", ".join(self.client.resolve(READY_TOPIC[n][0]) for n in silent)}); '
+                    f'({", ".join(self.client.resolve(READY_TOPIC[n][0]) for n in silent)}; '
+                    f'the trajectory node with feedback_ok); '
                     f'logs in {self.log_dir}')
             time.sleep(0.05)
         for subscription in self._ready_subscriptions:
@@ -271,7 +288,10 @@ class NodeSet(MotionCommands):
         return codes
 
     def restart(self, name: str, timeout: float = READY_TIMEOUT, **parameters) -> NodeProcess:
-        """Start node ``name`` again (stopped first if it still runs); returns once it talks.
+        """Start node ``name`` again (stopped first if it still runs); returns once it is ready.
+
+        Ready as :meth:`wait_ready` says: it talks (and the trajectory node
+        hears the simulated axes).
 
         :param parameters: ``-p`` values for this start only, e.g.
             ``start_position=[...]`` for a simulator restarted where the
@@ -289,7 +309,7 @@ class NodeSet(MotionCommands):
         heard = []
         topic, msg_type, qos = READY_TOPIC[name]
         subscription = self.client.node.create_subscription(
-            msg_type, topic, heard.append, qos)
+            msg_type, topic, lambda msg: self._says_ready(name, msg) and heard.append(msg), qos)
         if name == 'ik_node':
             self.verdict_epoch = self.guard_status.mark()
         try:
@@ -376,3 +396,9 @@ class NodeSet(MotionCommands):
             [name for name, topic in streams.items() if publisher[topic] in self.processes])
         self.recordings.append(recording)  # caught up after each wait()
         return recording
+
+    def stop_recording(self, recording: Recording) -> None:
+        """Close a recording made by :meth:`record` (its samples stay readable)."""
+        recording.close()
+        if recording in self.recordings:
+            self.recordings.remove(recording)

@@ -84,8 +84,15 @@ class _Recorder:
     def __init__(self, client, msg_type, topic: str, qos):
         self.topic = client.resolve(topic)
         self.entries = []  # (monotonic receipt time, message)
-        client.node.create_subscription(
+        self._node = client.node
+        self._subscription = client.node.create_subscription(
             msg_type, topic, lambda msg: self.entries.append((time.monotonic(), msg)), qos)
+
+    def close(self) -> None:
+        """Stop recording (what was recorded stays): a recorder nobody reads costs the client."""
+        if self._subscription is not None:
+            self._node.destroy_subscription(self._subscription)
+            self._subscription = None
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -183,6 +190,11 @@ class StatusRecording(_Recorder):
         return [v.get(TrajectoryKey.STATE) for v in self.values(start)]
 
 
+# The recorders of a Recording, by attribute name.
+RECORDED = ('joint_states', 'joint_commands', 'trajectory_status', 'guard_status',
+            'sim_axes_status')
+
+
 class Recording:
     """The node set's streams and statuses, recorded from the moment it was made.
 
@@ -248,6 +260,15 @@ class Recording:
 
     def marks(self) -> dict:
         """Attribute name -> current count, to look later at what came after this moment."""
-        return {name: getattr(self, name).mark()
-                for name in ('joint_states', 'joint_commands', 'trajectory_status',
-                             'guard_status', 'sim_axes_status')}
+        return {name: getattr(self, name).mark() for name in RECORDED}
+
+    def close(self) -> None:
+        """Stop every recorder (what was recorded stays readable).
+
+        Each recording takes both joint streams at the control rate: a
+        script that makes one per run and keeps them all (as the fault
+        campaign did) slows its client until the statuses it waits for
+        arrive seconds late.
+        """
+        for name in RECORDED:
+            getattr(self, name).close()
