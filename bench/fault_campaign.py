@@ -12,7 +12,9 @@ a second into the motion, and judges from outside:
   every recorded ``joint_commands`` sample from the injection on keeps the
   joint limits (velocity, acceleration and jerk by finite differences of
   the commands, +2 %); the measured sliders (``joint_states``) stop and
-  stay still, never faster than the velocity limit +20 %.
+  stay still, never faster than the velocity limit +20 % (but for the first
+  50 ms of the delayed feedback, whose onset steps the reported positions
+  back by the delay's travel: a jump of the report, not of a slider).
 * **recovered**: the fault cleared (``sim_axes_node/reset_faults``) or the
   killed node restarted (the simulator where the mechanism stood), then
   ``trajectory_node/reset`` when holding or in fault, then a new part
@@ -71,7 +73,9 @@ class Case:
     ``faults``: sim_axes_node fault parameters; ``kill``: a node to SIGKILL;
     ``ends``: accepted (state, code) ends, code '' for a path done;
     ``feedback``: False if no joint_states come while the fault lasts (the
-    rest is then judged on the commands, and on the sliders once it is cleared).
+    rest is then judged on the commands, and on the sliders once it is cleared);
+    ``speed_after``: s of joint_states after the injection left out of the
+    measured-speed check, where the fault itself steps what is reported.
     """
 
     name: str
@@ -79,6 +83,7 @@ class Case:
     kill: str = ''
     ends: tuple = ()
     feedback: bool = True
+    speed_after: float = 0.0
 
 
 CASES = (
@@ -86,8 +91,11 @@ CASES = (
          ends=(('fault', 'FOLLOWING_ERROR'),)),
     Case('dropped feedback', {'fault_feedback_dropped': True},
          ends=(('fault', 'FEEDBACK_TIMEOUT'),), feedback=False),
+    # The delay's onset steps the reported positions 0.2 s of travel back
+    # within one sample (the values get old, their time does not:
+    # runtime/drives/feedback.py): a jump of the report, not of a slider.
     Case('delayed feedback 0.2 s', {'fault_feedback_delay': 0.2},
-         ends=(('fault', 'FOLLOWING_ERROR'), ('idle', ''))),
+         ends=(('fault', 'FOLLOWING_ERROR'), ('idle', '')), speed_after=0.05),
     Case('lossy feedback 50 %', {'fault_drop_fraction': 0.5}, ends=(('idle', ''),)),
     Case('lossy feedback 99.9 %', {'fault_drop_fraction': 0.999},
          ends=(('fault', 'FEEDBACK_TIMEOUT'),), feedback=False),
@@ -285,8 +293,10 @@ def _run_case(cell, case, limits_, recording) -> tuple:
     if excess:
         problems.append(f'commands beyond the limits: {excess}')
     measured = recording.joint_states.samples(marks['joint_states'])
-    if len(measured) > 2:
-        speed = np.abs(derivatives(measured.stamps, measured.positions)[0]).max(axis=0)
+    judged = measured.stamps >= measured.stamps[0] + case.speed_after if len(measured) else []
+    if np.count_nonzero(judged) > 2:
+        speed = np.abs(derivatives(measured.stamps[judged],
+                                   measured.positions[judged])[0]).max(axis=0)
         if np.any(speed > vmax * SPEED_SLACK):
             problems.append(f'measured speed {np.round(speed, 4).tolist()} m/s')
     what += f' after {elapsed:.2f} s; {len(commands)} commands audited'
