@@ -66,6 +66,8 @@ AT = 1e-9         # m: a command this close to a point is at it
 MOVING = 1e-6     # m/s: a sample pair slower than this is at rest
 LONG_CUT = 5e-3   # m: a cutting block this long reaches its F (0.5 mm to reach 2400 mm/min)
 LONG_RAPID = 3e-2  # m: a rapid this long reaches rapid_rate
+AFTER_DONE = 0.1  # s recorded after the program's done
+UNRECORDED = 0.1  # a block whose time the recording misses more of than this is not judged
 RECORDING_QOS = QoSProfile(depth=RECORDING_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 slow = pytest.mark.skipif(not os.environ.get('PKM_SLOW_TESTS'),
                           reason='slow (12 min); set PKM_SLOW_TESTS=1 to run it')
@@ -213,7 +215,9 @@ def test_corpus_program_end_to_end(corpus_nodes, path):
     assert wait_for(lambda: len(commands) > 0, TIMEOUT)
     start = _dk(machine, commands.samples(len(commands) - 1)[1])[-1]
     done, pauses = _run(nodes, trajectory, program, text)
-    now = ros_stamp_now(nodes.client)
+    # Done comes as the last command arrives at rest: the recording runs on
+    # for AFTER_DONE, so that its end shows the rest (checked below).
+    now = ros_stamp_now(nodes.client) + AFTER_DONE
     assert wait_for(lambda: commands.caught_up(now), TIMEOUT)
     verdicts = [v for v in nodes.guard_status.values(guard_mark)
                 if v.get('request') == 'tool_program']
@@ -289,9 +293,14 @@ def test_corpus_program_end_to_end(corpus_nodes, path):
         feed = RAPID if rapid else modes[line][0] / 60000.0
         if length < (LONG_RAPID if rapid else LONG_CUT):
             continue
-        # Its peak is judged where the recording holds the block (nine in
-        # ten of its cycles): a lost stretch may be where it runs at F.
-        if len(times) < 0.9 * (max(times, default=0) - min(times, default=0)) / period:
+        # Its peak is judged where the recording holds the block (a gap over
+        # UNRECORDED of its time may be where it runs at F).  Not by its
+        # samples on a segment: an arc's samples in the blends of its chords
+        # are on none.
+        first, last = min(times, default=0.0), max(times, default=0.0)
+        inside = (stamps[:-1] >= first) & (stamps[1:] <= last)
+        missed = float(np.diff(stamps)[inside & ~whole].sum())
+        if not times or missed > UNRECORDED * (last - first):
             unknown += 1
             continue
         checked += 1
