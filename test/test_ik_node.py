@@ -603,26 +603,39 @@ def test_a_serialised_path_reads_as_the_deserialised_one(header, frames):
     assert list(got.frames) == list(expected.frames)
 
 
+def _lone_ik_node(namespace: str, machine: str = 'orthoglide'):
+    """An ik_node in a namespace of its own, and this test's client there: (client, process)."""
+    client = RosClient(f'ik_node_{namespace}_client', namespace)
+    process = NodeProcess('ik_node', ros_args=[*machine_params(machine),
+                                               '-r', f'__ns:=/{namespace}'], name='ik_node')
+    return client, process
+
+
+def _feed_joints(node, names, joints, also=None):
+    """From ``node``, joint_states of ``joints`` every 0.05 s (and ``also()`` with each)."""
+    joint_pub = node.create_publisher(JointState, 'joint_states', 10)
+
+    def feed():
+        msg = JointState(name=list(names), position=[float(j) for j in joints])
+        msg.header.stamp = node.get_clock().now().to_msg()
+        joint_pub.publish(msg)
+        if also is not None:
+            also()
+    node.create_timer(0.05, feed)
+
+
 def test_an_admitted_motion_nobody_follows_is_answered_no_follower():
     # An ik_node in a namespace of its own: joint_states from this test, and
     # no trajectory node: only this client listens to joint_setpoints, as
     # view_node does, and it publishes no trajectory_status.  Publishing the
     # motion would lose it and call it accepted; the answer says so.
-    client = RosClient('ik_node_lonely_client', 'lonely')
-    process = NodeProcess('ik_node', ros_args=[*machine_params('orthoglide'),
-                                               '-r', '__ns:=/lonely'], name='ik_node')
+    client, process = _lone_ik_node('lonely')
     try:
         verdicts = client.recorder(DiagnosticStatus, 'guard_status', STATUS_QOS)
         setpoints = client.recorder(JointTrajectory, 'joint_setpoints', 10)
         node = client.node
-        joint_pub = node.create_publisher(JointState, 'joint_states', 10)
         target_pub = node.create_publisher(PointStamped, 'tool_target', 10)
-
-        def feed():
-            msg = JointState(name=['rho1', 'rho2', 'z'], position=[float(j) for j in JOINTS3])
-            msg.header.stamp = node.get_clock().now().to_msg()
-            joint_pub.publish(msg)
-        node.create_timer(0.05, feed)
+        _feed_joints(node, ['rho1', 'rho2', 'z'], JOINTS3)
         assert wait_for(lambda: target_pub.get_subscription_count() > 0, TIMEOUT), \
             process.output()
         time.sleep(0.5)  # feedback in
@@ -647,24 +660,16 @@ def test_a_motion_the_follower_never_takes_is_dropped_after_the_delivery_timeout
     # sending it again: it would join from wherever the tool is by then) and
     # takes the next request.
     from pkm_control.ros.ik_motion import DELIVERY_TIMEOUT
-    client = RosClient('ik_node_deaf_client', 'deaf')
-    process = NodeProcess('ik_node', ros_args=[*machine_params('orthoglide'),
-                                               '-r', '__ns:=/deaf'], name='ik_node')
+    client, process = _lone_ik_node('deaf')
     try:
         verdicts = client.recorder(DiagnosticStatus, 'guard_status', STATUS_QOS)
         setpoints = client.recorder(JointTrajectory, 'joint_setpoints', 10)
         node = client.node
-        joint_pub = node.create_publisher(JointState, 'joint_states', 10)
         status_pub = node.create_publisher(DiagnosticStatus, 'trajectory_status', STATUS_QOS)
         target_pub = node.create_publisher(PointStamped, 'tool_target', 10)
-
-        def feed():
-            msg = JointState(name=['rho1', 'rho2', 'z'], position=[float(j) for j in JOINTS3])
-            msg.header.stamp = node.get_clock().now().to_msg()
-            joint_pub.publish(msg)
-            status_pub.publish(DiagnosticStatus(name='trajectory_node', values=[
-                KeyValue(key='state', value='idle')]))
-        node.create_timer(0.05, feed)
+        _feed_joints(node, ['rho1', 'rho2', 'z'], JOINTS3,
+                     lambda: status_pub.publish(DiagnosticStatus(
+                         name='trajectory_node', values=[KeyValue(key='state', value='idle')])))
         assert wait_for(lambda: target_pub.get_subscription_count() > 0, TIMEOUT), \
             process.output()
         time.sleep(0.5)  # feedback and status in
@@ -697,21 +702,13 @@ def test_a_motion_the_follower_never_takes_is_dropped_after_the_delivery_timeout
 
 def test_a_machine_without_z_refuses_a_z_and_publishes_two_joints():
     # config/orthoglide_2axis.yaml: two joint names, two entries per joint limit.
-    client = RosClient('ik_node_two_axis_client', 'twoaxis')
-    process = NodeProcess('ik_node', ros_args=[*machine_params('orthoglide_2axis'),
-                                               '-r', '__ns:=/twoaxis'], name='ik_node')
+    client, process = _lone_ik_node('twoaxis', 'orthoglide_2axis')
     try:
         verdicts = client.recorder(DiagnosticStatus, 'guard_status', STATUS_QOS)
         tool_states = client.recorder(PointStamped, 'tool_state', 10)
         node = client.node
-        joint_pub = node.create_publisher(JointState, 'joint_states', 10)
         target_pub = node.create_publisher(PointStamped, 'tool_target', 10)
-
-        def feed():
-            msg = JointState(name=['rho1', 'rho2'], position=[float(j) for j in JOINTS])
-            msg.header.stamp = node.get_clock().now().to_msg()
-            joint_pub.publish(msg)
-        node.create_timer(0.05, feed)
+        _feed_joints(node, ['rho1', 'rho2'], JOINTS)
         assert wait_for(lambda: target_pub.get_subscription_count() > 0 and tool_states,
                         TIMEOUT), process.output()
         assert tool_states[-1].point.z == 0.0

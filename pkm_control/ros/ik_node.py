@@ -688,10 +688,7 @@ class IkNode(Node):
             return
         self.program_replanned_lines.add(line)
         log.warning(f'{why}: program stopped at line {line}, re-planned from it')
-        self.sequence += 1
-        self.program_start_line = line
-        self.program = None
-        self._plan_program(line)
+        self._replan_program(line)
 
     def busy(self) -> bool:
         """A request is being planned, a motion published here runs, or a program."""
@@ -1040,10 +1037,7 @@ class IkNode(Node):
                                     f'call {Service.TRAJECTORY_RESET} first')
                 return response
             line = run.stopped_line
-            self.sequence += 1
-            self.program_start_line = line
-            self.program = None
-            self._plan_program(line)
+            self._replan_program(line)
             response.success = True
             response.message = (f're-planning from line {line}; the verdict comes on '
                                 f'{Topic.GUARD_STATUS} and {Topic.PROGRAM_STATUS}')
@@ -1052,6 +1046,13 @@ class IkNode(Node):
         response.message = ('no program is paused or stopped (program_status '
                             f'{run.state.value if run is not None else "idle"})')
         return response
+
+    def _replan_program(self, line: int) -> None:
+        """Certify the program again from ``line`` (where it stopped), from where the tool is."""
+        self.sequence += 1
+        self.program_start_line = line
+        self.program = None
+        self._plan_program(line)
 
     def _publish_program_status(self, force=False, rejected=None, program_id=None):
         run = self.program
