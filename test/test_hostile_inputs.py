@@ -98,6 +98,28 @@ def test_a_request_error_is_answered_not_raised():
                         ('tool_program', 'negative dimensions are not allowed', 4)]
 
 
+def test_a_run_of_refusals_is_logged_once_then_counted():
+    from pkm_control.ros.refusal_log import SUMMARY_PERIOD, RefusalLog
+    log = RefusalLog()
+    assert log.refused('BUSY', 1, 'one', 0.0) == ['one']
+    assert log.refused('BUSY', 2, 'two', 0.1) == []
+    assert log.refused('BUSY', 3, 'three', 0.2) == []
+    assert log.tick(0.5) == []
+    # A summary once a second while the run goes on: the count and the numbers.
+    lines = log.tick(SUMMARY_PERIOD + 0.01)
+    assert len(lines) == 1 and '2 more requests (#2..#3) answered BUSY' in lines[0]
+    assert lines[0].endswith('the last: three')
+    assert log.tick(SUMMARY_PERIOD + 0.02) == []
+    # Another code ends the run: what was not told yet, then the new line.
+    assert log.refused('BUSY', 4, 'four', 1.2) == []
+    lines = log.refused('NOT_FINITE', 5, 'five', 1.3)
+    assert len(lines) == 2 and '1 more request (#4) answered BUSY' in lines[0]
+    assert lines[1] == 'five'
+    # An accepted answer ends the run too; nothing owed, nothing said.
+    assert log.other(1.4) == []
+    assert log.refused('NOT_FINITE', 6, 'six', 1.5) == ['six']
+
+
 def test_independent_points_are_where_the_conventions_say():
     """The campaign's own bound points: a serial singularity and lambda at rho = (0, 0)."""
     from pkm_control import kinematics

@@ -6,6 +6,7 @@ node's status, and checks what comes back against the kinematics core.
 """
 
 import math
+import re
 import time
 
 import numpy as np
@@ -647,6 +648,50 @@ def test_an_admitted_motion_nobody_follows_is_answered_no_follower():
         assert values['verdict'] == 'rejected' and values['code'] == 'NO_FOLLOWER', values
         assert 'joint_setpoints' in verdicts[-1].message
         assert setpoints == []
+    finally:
+        assert process.stop() == 0, process.output()
+        client.close()
+
+
+def test_a_burst_of_refused_targets_is_answered_in_order_and_logged_in_summary():
+    # 1500 bad targets back to back on a reliable KEEP_ALL publisher (DDS
+    # flow control holds it back, nothing is lost on either side): each is
+    # answered once, in order, and the log holds the first refusal whole and
+    # the rest counted in summaries, not 1500 warnings (logging each was a
+    # third of an answer's cost, and what kept 1 kHz streams from being met).
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from pkm_control.ros.ik_node import GUARD_STATUS_QOS
+    burst = 1500
+    client, process = _lone_ik_node('burst')
+    try:
+        verdicts = client.recorder(DiagnosticStatus, 'guard_status', GUARD_STATUS_QOS)
+        node = client.node
+        target_pub = client.publisher(PointStamped, 'tool_target', QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL))
+        _feed_joints(node, ['rho1', 'rho2', 'z'], JOINTS3)
+        time.sleep(0.5)  # feedback in
+        for k in range(burst):
+            msg = PointStamped()
+            msg.point.x, msg.point.y = math.nan, 0.5 + 1e-6 * k
+            target_pub.publish(msg)
+        assert wait_for(lambda: len(verdicts) >= burst, 4 * TIMEOUT), \
+            (len(verdicts), process.output())
+        answers = [{kv.key: kv.value for kv in msg.values} for msg in verdicts]
+        assert [int(a['sequence']) for a in answers] == list(range(1, burst + 1))
+        codes = {a['code'] for a in answers}
+        assert len(codes) == 1 and 'BUSY' not in codes and 'OK' not in codes, codes
+        code = codes.pop()
+        # The summaries follow within a diagnostics period; together with the
+        # first line they tell every request.
+        pattern = re.compile(rf'(\d+) more requests? \(#(\d+)(?:\.\.#(\d+))?\) answered {code}')
+
+        def told():
+            return sum(int(found[0]) for found in pattern.findall(process.output()))
+        assert wait_for(lambda: told() == burst - 1, TIMEOUT), (told(), process.output())
+        output = process.output()
+        assert output.count(f'rejected {code}') < 20, output[-3000:]
+        assert f'tool_target #1 rejected {code}' in output
     finally:
         assert process.stop() == 0, process.output()
         client.close()

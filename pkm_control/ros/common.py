@@ -135,6 +135,52 @@ class PolledSubscription:
         while (each := self.take()) is not None:
             taken.append(each)
         return taken
+DRAIN_BUDGET = 0.01  # s a burst of requests may hold the executor before its timers run
+
+
+class DrainingSubscription:
+    """A request subscription that answers a burst in one wake-up of the executor.
+
+    rclpy's executor rebuilds its wait set in Python for each message it
+    hands out, which at 1 kHz of requests cost as much as answering them
+    (py-spy).  After the message the executor took, this takes the ones
+    waiting behind it on the same subscription, oldest first, for up to
+    ``budget`` seconds; then the executor runs its timers and other
+    subscriptions, and comes back for the rest.  Every message is still
+    handed to ``callback`` once, in arrival order.
+
+    :param node: The rclpy node that owns the subscription.
+    :param msg_type: The message class.
+    :param topic: The topic name.
+    :param callback: Called with each message (serialised bytes if ``raw``).
+    :param qos: Its QoS profile.
+    :param raw: Take the serialised message, as ``create_subscription(raw=True)``.
+    :param budget: Seconds of draining per wake-up (the first message is always handled).
+    """
+
+    def __init__(self, node, msg_type, topic: str, callback, qos: QoSProfile,
+                 raw: bool = False, budget: float = DRAIN_BUDGET):
+        self.callback = callback
+        self.budget = budget
+        self.subscription = node.create_subscription(msg_type, topic, self._on_message, qos,
+                                                     raw=raw)
+
+    def _on_message(self, msg):
+        self.callback(msg)
+        subscription = self.subscription
+        deadline = time.monotonic() + self.budget
+        while time.monotonic() < deadline:
+            try:
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type,
+                                                             subscription.raw)
+            except InvalidHandle:  # destroyed with its node
+                return
+            if taken is None:
+                return
+            self.callback(taken[0])
+
+
 # name -> (Geometry field, unit, description), derived from the machine's rows.
 GEOMETRY_PARAMETERS = {spec.name: (spec.name, spec.unit, spec.description)
                        for spec in GEOMETRY_SPECS}

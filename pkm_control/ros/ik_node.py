@@ -169,9 +169,9 @@ from pkm_control.planning.program_run import (ProgramPlan, ProgramRun, ProgramSt
                                               StepKind, dwell_rest_from, plan_program)
 from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.program import ProgramError, interpret
-from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
-                                    declare_joint_names, declare_machine, declare_z_range,
-                                    run_node)
+from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, DrainingSubscription,
+                                    PolledSubscription, declare_joint_names, declare_machine,
+                                    declare_z_range, run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
                                          jog_increment_request, jog_request,
                                          joint_jog_request,
@@ -185,6 +185,7 @@ from pkm_control.ros.ik_limits import (LIMIT_PARAMETERS, internal_error, path_re
                                        program_refusal)
 from pkm_control.ros.ik_params import (GATED_PARAMETERS, JOG_PARAMETERS, PROGRAM_PARAMETERS,
                                        candidate, declare_guard, declare_node_parameters)
+from pkm_control.ros.refusal_log import RefusalLog
 
 NODE_NAME = 'ik_node'
 DIAGNOSTICS_PERIOD = 1.0  # s
@@ -472,6 +473,7 @@ class IkNode(Node):
         self.sequence = 0
         self.counts = {GuardVerdict.ACCEPTED: 0, GuardVerdict.REJECTED: 0}
         self.busy_count = 0
+        self.refusal_log = RefusalLog()
         self.last_code = ''
         self.feedback = None       # (receipt monotonic time, joints (2,), header stamp)
         self.feedback_new = False
@@ -513,30 +515,30 @@ class IkNode(Node):
                                                            10)
         self.program_publisher = self.create_publisher(DiagnosticStatus, Topic.PROGRAM_STATUS,
                                                        STATUS_QOS)
-        self.create_subscription(String, Topic.TOOL_PROGRAM, self._on_program, REQUEST_QOS)
+        DrainingSubscription(self, String, Topic.TOOL_PROGRAM, self._on_program, REQUEST_QOS)
         self.create_service(Trigger, '~/resume_program', self._on_resume_program)
         self.create_timer(PROGRAM_TICK, self._program_tick)
         self._publish_program_status(force=True)  # idle: transient local, a client sees it
-        self.create_subscription(
-            PointStamped, Topic.TOOL_TARGET,
+        DrainingSubscription(
+            self, PointStamped, Topic.TOOL_TARGET,
             lambda msg: self._request(GuardRequest.TOOL_TARGET, target_request, msg),
             REQUEST_QOS)
         # Taken serialised: rclpy would make a Python object per pose on the
         # executor thread (15 s for 10^6 poses); the worker reads the
         # positions from the CDR bytes instead.
-        self.create_subscription(
-            Path, Topic.TOOL_PATH,
+        DrainingSubscription(
+            self, Path, Topic.TOOL_PATH,
             lambda data: self._request(GuardRequest.TOOL_PATH, path_request_from_cdr, data),
             REQUEST_QOS, raw=True)
-        self.create_subscription(
-            TwistStamped, Topic.JOG,
+        DrainingSubscription(
+            self, TwistStamped, Topic.JOG,
             lambda msg: self._request(GuardRequest.JOG, jog_request, msg), REQUEST_QOS)
-        self.create_subscription(
-            PointStamped, Topic.JOG_INCREMENT,
+        DrainingSubscription(
+            self, PointStamped, Topic.JOG_INCREMENT,
             lambda msg: self._request(GuardRequest.JOG_INCREMENT, jog_increment_request, msg),
             REQUEST_QOS)
-        self.create_subscription(
-            JointState, Topic.JOG_JOINTS,
+        DrainingSubscription(
+            self, JointState, Topic.JOG_JOINTS,
             lambda msg: self._request(GuardRequest.JOG_JOINTS,
                                       lambda m: joint_jog_request(m, self.joint_names), msg),
             REQUEST_QOS)
@@ -861,12 +863,18 @@ class IkNode(Node):
         planned = ('' if verdict.code == GuardCode.BUSY else
                    f' (planned in {result.plan_time:.3f} s, {result.poses} poses'
                    + (f', {windows} windows' if windows else '') + ')')
+        now = time.monotonic()
         if verdict.accepted:
+            for line in self.refusal_log.other(now):
+                log.warning(line)
             log.info(f'{verdict.request} #{result.sequence} accepted{planned}: '
                      f'{verdict.reason}')
-        else:
-            log.warning(f'{verdict.request} #{result.sequence} rejected {verdict.code.value}'
-                        f'{planned}: {verdict.reason}')
+            return
+        for line in self.refusal_log.refused(
+                verdict.code.value, result.sequence,
+                f'{verdict.request} #{result.sequence} rejected {verdict.code.value}{planned}: '
+                f'{verdict.reason}', now):
+            log.warning(line)
 
     # ------------------------------------------------------------ programs
     def _on_program(self, msg):
@@ -1252,6 +1260,8 @@ class IkNode(Node):
 
     # ---------------------------------------------------------- diagnostics
     def _publish_diagnostics(self):
+        for line in self.refusal_log.tick(time.monotonic()):
+            self.get_logger().warning(line)
         admissible = self.work_area_verdict is not None and self.work_area_verdict.accepted
         problems = []
         if self._fresh_feedback() is None:
