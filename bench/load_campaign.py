@@ -151,13 +151,20 @@ def part_stream(args) -> bool:
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import PointStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import deserialize_message
     deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     cell = NodeSet('orthoglide').start()
     try:
         cell.wait_ready()
         start = memory(cell)
-        verdicts = cell.client.recorder(DiagnosticStatus, Topic.GUARD_STATUS, QoSProfile(
-            depth=100000, reliability=ReliabilityPolicy.RELIABLE))
+        # Kept serialised, read after the stream: this process publishes at
+        # the stream's rate too, and building each answer's Python message as
+        # it comes made this reader, not ik_node, fall past guard_status'
+        # history (2000 answers) on a busy host.
+        verdicts = []
+        cell.client.node.create_subscription(
+            DiagnosticStatus, Topic.GUARD_STATUS, verdicts.append,
+            QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
         publisher = cell.client.publisher(PointStamped, Topic.TOOL_TARGET, deep)
         time.sleep(0.5)  # the transient-local history first
         before = len(verdicts)
@@ -179,11 +186,11 @@ def part_stream(args) -> bool:
             sent += 1
         elapsed = time.monotonic() - began
 
-        def answered():
-            return sum(1 for m in verdicts[before:]
-                       if status_values(m).get(GuardKey.REQUEST) == 'tool_target')
-        wait_for(lambda: answered() >= sent, 60.0, 0.2)
-        values = [status_values(m) for m in verdicts[before:]]
+        # Nothing but this stream is requested meanwhile: every answer is one of its own.
+        wait_for(lambda: len(verdicts) - before >= sent, 60.0, 0.05)
+        answering = time.monotonic() - began
+        values = [status_values(deserialize_message(m, DiagnosticStatus))
+                  for m in verdicts[before:]]
         values = [v for v in values if v.get(GuardKey.REQUEST) == 'tool_target']
         codes = {}
         for v in values:
@@ -195,7 +202,6 @@ def part_stream(args) -> bool:
         faults = {v.get(TrajectoryKey.LAST_FAULT) for v in cell.trajectory_status.values(mark)
                   if v.get(TrajectoryKey.STATE) == 'fault'}
         ok = len(values) == sent and not cell.dead()
-        answering = time.monotonic() - began
         print(f'  sent {sent} in {elapsed:.1f} s ({sent / elapsed:.0f} Hz); answered '
               f'{len(values)} within {answering:.0f} s of the first '
               f'({", ".join(f"{c} {n}" for c, n in sorted(codes.items()))}); ik_node took '
