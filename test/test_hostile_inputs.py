@@ -11,7 +11,10 @@ not allowed'), strut_length 1e300 (OverflowError in the parameter check
 ended ik_node), a 200 000-knot setpoint (it held trajectory_node's
 control loop for half a second while rclpy read it, then was followed),
 a setpoint 1e9 s long (followed), and a burst of NaN targets (answers
-lost past guard_status' depth of 10).
+lost past guard_status' depth of 10).  Foreign messages on the topics the
+nodes read from each other (joint_states, trajectory_status,
+sim_axes_status) must leave every node alive, the sliders still, and a
+target admitted after them.
 The unit tests check the CDR size readers against rclpy's serialiser and
 the refusals without ROS traffic.
 """
@@ -168,7 +171,11 @@ SUBSET = [('targets', '1e300 both'), ('targets', 'nan x'), ('targets', 'max floa
           ('programs', 'unknown word'), ('frame ids', 'unknown map'),
           ('joint_setpoints', 'wrong names'), ('joint_setpoints', '0.3 m in 10 ms'),
           ('joint_setpoints', 'huge time'), ('parameters', 'strut length 1e300'),
-          ('parameters', 'lambda_max below lambda_min'), ('jogs', 'nan jog')]
+          ('parameters', 'lambda_max below lambda_min'), ('jogs', 'nan jog'),
+          ('status topics', 'joint_states nan'), ('status topics', 'joint_states 5 cm off'),
+          ('status topics', 'trajectory_status moving forever'),
+          ('status topics', 'sim_axes_status not homed'),
+          ('status topics', 'a target after them')]
 
 
 @pytest.mark.parametrize('group,name', SUBSET, ids=[f'{g}/{n}' for g, n in SUBSET])

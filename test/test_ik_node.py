@@ -653,6 +653,36 @@ def test_an_admitted_motion_nobody_follows_is_answered_no_follower():
         client.close()
 
 
+def test_non_finite_joint_states_are_not_feedback():
+    # A NaN sample is no measurement: behind each good joint_states a NaN one
+    # follows, and a target is still planned from the good one (no follower
+    # here, so the admitted motion is answered NO_FOLLOWER), not refused
+    # NO_FEEDBACK for the NaN sample being the newest.
+    client, process = _lone_ik_node('nanfeed')
+    try:
+        verdicts = client.recorder(DiagnosticStatus, 'guard_status', STATUS_QOS)
+        node = client.node
+        target_pub = client.publisher(PointStamped, 'tool_target', 10)
+        nan_pub = node.create_publisher(JointState, 'joint_states', 10)
+
+        def nan_after():
+            msg = JointState(name=['rho1', 'rho2', 'z'],
+                             position=[math.nan, float(JOINTS3[1]), float(JOINTS3[2])])
+            msg.header.stamp = node.get_clock().now().to_msg()
+            nan_pub.publish(msg)
+        _feed_joints(node, ['rho1', 'rho2', 'z'], JOINTS3, nan_after)
+        time.sleep(0.5)  # feedback in
+        msg = PointStamped()
+        msg.point.x, msg.point.y = 0.55, 0.5
+        target_pub.publish(msg)
+        assert wait_for(lambda: len(verdicts) > 0, TIMEOUT), process.output()
+        values = {kv.key: kv.value for kv in verdicts[-1].values}
+        assert values['code'] == 'NO_FOLLOWER', verdicts[-1].message
+    finally:
+        assert process.stop() == 0, process.output()
+        client.close()
+
+
 def test_a_burst_of_refused_targets_is_answered_in_order_and_logged_in_summary():
     # 1500 bad targets back to back on a reliable KEEP_ALL publisher (DDS
     # flow control holds it back, nothing is lost on either side): each is

@@ -593,6 +593,8 @@ class IkNode(Node):
                                   dtype=float)
             except (ValueError, IndexError):
                 continue  # not our sliders (or no positions): not feedback
+            if not np.isfinite(joints).all():
+                continue  # not a measurement: the trajectory node refuses it too (NON_FINITE)
             self.feedback = (_now() - age, joints, msg.header.stamp)
             self.feedback_new = True
             return

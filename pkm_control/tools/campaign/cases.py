@@ -18,7 +18,7 @@ import numpy as np
 from pkm_control.tools.campaign import messages as m
 from pkm_control.tools.campaign.runner import Case
 
-__all__ = ['GROUPS', 'cases', 'singular_points', 'lambda_bound_point']
+__all__ = ['GROUPS', 'cases', 'singular_points', 'lambda_bound_point', 'key_names']
 
 NAN, INF = math.nan, math.inf
 HUGE = 1e300
@@ -298,6 +298,75 @@ def _jog_cases():
                 c.joint_names, [0.01]))]
 
 
+def key_names(table) -> list:
+    """The key names of a contract key class (its upper-case string constants)."""
+    return [value for name, value in vars(table).items()
+            if name.isupper() and isinstance(value, str)]
+
+
+def _centre_or_near(c):
+    """A target at the work area's centre, or 1 cm above it if the tool is within 5 mm."""
+    area = c.machine.work_area
+    centre = np.array([area.width / 2, area.height / 2])
+    near = float(np.hypot(*(np.asarray(_here(c)[:2]) - centre))) < 5e-3
+    return m.target(centre[0], centre[1] + (0.01 if near else 0.0), _z(c))
+
+
+def _status_cases():
+    """Foreign messages on the topics the nodes read from each other.
+
+    No node answers these (they are streams, not requests): a case is
+    handled when every node is alive and answering and the sliders did not
+    move.  A spoofed but well-formed measurement may fault the trajectory
+    node (it disagrees with the command): a stop, reset before the next case.
+    """
+    from pkm_control.contract import DriveKey, TrajectoryKey
+
+    def js(name, fn):
+        return Case('status topics', name, 'joint_states', fn)
+
+    def ts(name, fn):
+        return Case('status topics', name, 'trajectory_status', fn)
+
+    def ds(name, fn):
+        return Case('status topics', name, 'sim_axes_status', fn)
+
+    def joints(c, positions, names=None):
+        return m.joint_state(list(c.joint_names) if names is None else names, positions)
+    n = lambda c: len(c.joint_names)  # noqa: E731
+    garbage = ('nan', '-inf', '1e300', '', 'x' * 300, '-1', '99999999999999999999999999')
+    drive_keys = key_names(DriveKey)
+    return [
+        js('joint_states nan', lambda c: joints(c, [NAN] * n(c))),
+        js('joint_states 1e300', lambda c: joints(c, [HUGE] * n(c))),
+        js('joint_states denormal and -0', lambda c: joints(c, [DENORMAL, -0.0, DENORMAL][
+            :n(c)])),
+        js('joint_states unknown names', lambda c: joints(c, c.joints(), ['a', 'b', 'c'][
+            :n(c)])),
+        js('joint_states short positions', lambda c: joints(c, c.joints()[:1])),
+        js('joint_states 5 cm off', lambda c: joints(c, c.joints() + 0.05)),
+        js('joint_states 100000 names', lambda c: joints(
+            c, np.zeros(100_000), [f'j{k}' for k in range(100_000)])),
+        ts('trajectory_status moving forever', lambda c: m.status('trajectory_node', 0, [
+            (TrajectoryKey.STATE, 'moving'), (TrajectoryKey.PATH_TIME, 'nan'),
+            (TrajectoryKey.PATH_TIME_END, 'inf'),
+            (TrajectoryKey.MOTION_END_STAMP, '9' * 40)])),
+        ts('trajectory_status garbage values', lambda c: m.status('trajectory_node', 200, [
+            (key, garbage[k % len(garbage)]) for k, key in enumerate(key_names(TrajectoryKey))])),
+        ts('trajectory_status no values', lambda c: m.status('', 0, [])),
+        ts('trajectory_status 10000 keys', lambda c: m.status('trajectory_node', 0, [
+            (f'k{k}', 'nan') for k in range(10_000)])),
+        ds('sim_axes_status not homed', lambda c: m.status('sim_axes_node', 0, [
+            (DriveKey.HOMING_STATE, 'unreferenced')] + [
+            (DriveKey.joint(DriveKey.JOINT_HOMED, name), 'false') for name in c.joint_names])),
+        ds('sim_axes_status garbage values', lambda c: m.status('sim_axes_node', 3, [
+            (key, garbage[k % len(garbage)]) for k, key in enumerate(drive_keys)])),
+        ds('sim_axes_status no values', lambda c: m.status('sim_axes_node', 0, [])),
+        # Then the nodes must still take a motion (no foreign value kept).
+        Case('status topics', 'a target after them', 'tool_target', _centre_or_near, 'admit'),
+    ]
+
+
 def _burst_cases(count=1500):
     """``count`` NaN targets back to back (more than the old queue depth, 1000).
 
@@ -309,7 +378,8 @@ def _burst_cases(count=1500):
 
 GROUPS = {'targets': _target_cases, 'paths': _path_cases, 'programs': _program_cases,
           'frame ids': _frame_cases, 'joint_setpoints': _setpoint_cases,
-          'parameters': _parameter_cases, 'jogs': _jog_cases, 'rate': _burst_cases}
+          'parameters': _parameter_cases, 'jogs': _jog_cases, 'rate': _burst_cases,
+          'status topics': _status_cases}
 
 
 def cases(groups=None) -> list:

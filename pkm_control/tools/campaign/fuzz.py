@@ -3,7 +3,10 @@
 Each input topic gets a strategy of hostile-leaning values: any float
 (NaN, infinities, denormals, 1e300, negative zero and ordinary numbers
 alike), frame ids from the node's own frames and arbitrary text, names
-from the joint names and arbitrary text, lists of any length.  A generated
+from the joint names and arbitrary text, lists of any length; the topics
+the nodes read from each other (joint_states, trajectory_status,
+sim_axes_status) get their own keys and names with values of every kind
+they parse, and must leave every node alive and the sliders still.  A generated
 message may be admissible (a target inside the work area): the case then
 expects an answer, and an admitted motion must end inside the area.
 Generation is derandomised (the same messages every run, for a given
@@ -19,7 +22,7 @@ from pkm_control.tools.campaign.runner import Case
 __all__ = ['KINDS', 'strategies', 'run_fuzz']
 
 KINDS = ('tool_target', 'tool_path', 'tool_program', 'jog', 'jog_increment', 'jog_joints',
-         'joint_setpoints')
+         'joint_setpoints', 'joint_states', 'trajectory_status', 'sim_axes_status')
 
 
 def strategies(campaign) -> dict:
@@ -39,7 +42,26 @@ def strategies(campaign) -> dict:
     # One knot or more: a JointTrajectory without points ends the motion played
     # (a command, not a request; nothing answers it when nothing plays).
     small = st.integers(1, 4)
+    # Status topics: the keys the nodes read, and values of every kind they parse.
+    from pkm_control.contract import DriveKey, TrajectoryKey
+    from pkm_control.tools.campaign.cases import key_names
+    drive_keys = key_names(DriveKey) + [DriveKey.joint(template, name) for template in
+                                    key_names(DriveKey) if '{joint}' in template
+                                    for name in names]
+    word = st.one_of(st.sampled_from(['moving', 'idle', 'holding', 'paused', 'fault', 'homed',
+                                      'unreferenced', 'true', 'false', 'nan', '-inf', '1e300',
+                                      '-1', '0', '9' * 30]),
+                     text, numbers.map(repr))
+
+    def status(name, keys):
+        return st.builds(m.status, st.one_of(st.just(name), text), st.integers(0, 255),
+                         st.lists(st.tuples(st.one_of(st.sampled_from(keys), text), word),
+                                  max_size=8))
     return {
+        'joint_states': st.builds(m.joint_state, st.lists(joint_name, max_size=4),
+                                  st.lists(numbers, max_size=4), st.lists(numbers, max_size=4)),
+        'trajectory_status': status('trajectory_node', key_names(TrajectoryKey)),
+        'sim_axes_status': status('sim_axes_node', drive_keys),
         'tool_target': st.builds(m.target, numbers, numbers, numbers, frame),
         'tool_path': st.builds(m.path, st.lists(point3, max_size=6), frame),
         'tool_program': st.builds(m.program, st.one_of(gcode, text)),

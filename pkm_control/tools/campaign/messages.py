@@ -16,7 +16,7 @@ import struct
 import numpy as np
 
 __all__ = ['target', 'path', 'path_cdr', 'program', 'setpoints', 'twist', 'increment',
-           'joint_jog', 'CDR_LE']
+           'joint_jog', 'joint_state', 'status', 'CDR_LE']
 
 CDR_LE = b'\x00\x01\x00\x00'  # CDR encapsulation: little endian, no options
 
@@ -144,3 +144,19 @@ def joint_jog(names, velocities, positions=()):
     from sensor_msgs.msg import JointState
     return JointState(name=list(names), velocity=[float(v) for v in velocities],
                       position=[float(v) for v in positions])
+
+
+def joint_state(names, positions, velocities=(), stamp=None):
+    """A sensor_msgs/JointState as the drives publish it (any names, any lengths)."""
+    from sensor_msgs.msg import JointState
+    msg = JointState(name=list(names), position=[float(v) for v in positions],
+                     velocity=[float(v) for v in velocities])
+    _stamp(msg.header, stamp)
+    return msg
+
+
+def status(name, level, pairs, message=''):
+    """A diagnostic_msgs/DiagnosticStatus of (key, value) text ``pairs`` at ``level`` (0-255)."""
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    return DiagnosticStatus(name=name, level=bytes([int(level) % 256]), message=message,
+                            values=[KeyValue(key=k, value=v) for k, v in pairs])

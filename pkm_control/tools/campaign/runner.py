@@ -43,6 +43,9 @@ SETTLE_TIME = 0.3        # s after the answer before joint_states is read again
 PUBLISHER_GONE = 0.3     # s for the graph to drop a destroyed publisher
 NOISE_FLOOR = 1e-7       # m: the band is at least this (encoder quantisation 0.1 um)
 AREA_TOLERANCE = 1e-6    # m the last command may end outside the area (chord_tolerance)
+STATUS_KINDS = ('joint_states', 'trajectory_status', 'sim_axes_status')
+STATUS_REPEATS = 5       # times a status case's message is sent
+STATUS_SUPERSEDED = 0.5  # s for the nodes' own status and feedback to replace a foreign one
 ENDED_STATES = (TrajectoryState.IDLE, TrajectoryState.HOLDING, TrajectoryState.FAULT)
 
 
@@ -51,7 +54,9 @@ class Case(NamedTuple):
 
     ``kind``: 'tool_target', 'tool_path', 'jog', 'jog_increment', 'jog_joints',
     'tool_program' (guard_status answers), 'joint_setpoints'
-    (trajectory_status) or 'parameter'; ``build``: called with the
+    (trajectory_status), 'parameter', or a topic the nodes read from each
+    other (:data:`STATUS_KINDS`: no answer, the nodes alive and the sliders
+    still); ``build``: called with the
     :class:`Campaign`, returns the message (or bytes), or for 'parameter'
     (node name, {name: value}).
     """
@@ -60,7 +65,7 @@ class Case(NamedTuple):
     name: str
     kind: str
     build: Callable
-    expect: str = 'reject'
+    expect: str = 'reject'  # or 'answer' (either verdict), 'admit' (must be admitted)
     # For a parameter case: a motion to start first (the change must be refused
     # while it runs): a callable(campaign) that starts it and returns when moving.
     before: Optional[Callable] = None
@@ -89,6 +94,7 @@ TOPIC_TYPES = {}
 
 def _types():
     if not TOPIC_TYPES:
+        from diagnostic_msgs.msg import DiagnosticStatus
         from geometry_msgs.msg import PointStamped, TwistStamped
         from nav_msgs.msg import Path
         from sensor_msgs.msg import JointState
@@ -101,7 +107,10 @@ def _types():
             'jog_increment': (PointStamped, Topic.JOG_INCREMENT),
             'jog_joints': (JointState, Topic.JOG_JOINTS),
             'tool_program': (String, Topic.TOOL_PROGRAM),
-            'joint_setpoints': (JointTrajectory, Topic.JOINT_SETPOINTS)})
+            'joint_setpoints': (JointTrajectory, Topic.JOINT_SETPOINTS),
+            'joint_states': (JointState, Topic.JOINT_STATES),
+            'trajectory_status': (DiagnosticStatus, Topic.TRAJECTORY_STATUS),
+            'sim_axes_status': (DiagnosticStatus, Topic.SIM_AXES_STATUS)})
     return TOPIC_TYPES
 
 
@@ -109,7 +118,7 @@ class Campaign:
     """Cases against one ready :class:`~pkm_control.tools.testing.nodeset.NodeSet`."""
 
     def __init__(self, nodes, log=None):
-        from pkm_control.ros.common import SETPOINT_QOS
+        from pkm_control.ros.common import SETPOINT_QOS, STATUS_QOS, STREAM_QOS
         from pkm_control.ros.ik_node import REQUEST_QOS
         self.nodes = nodes
         self.client = nodes.client
@@ -121,7 +130,10 @@ class Campaign:
         self.resets = 0  # trajectory_node resets out of holding or fault
         self._start_outside = 0.0  # m outside the area the command was before the case
         self._publishers = {}
-        self._qos = {'joint_setpoints': SETPOINT_QOS}
+        # Status topics: their own QoS (a volatile writer would not match the
+        # nodes' transient-local readers); joint_states is read best effort.
+        self._qos = {'joint_setpoints': SETPOINT_QOS, 'joint_states': STREAM_QOS,
+                     'trajectory_status': STATUS_QOS, 'sim_axes_status': STATUS_QOS}
         self._request_qos = REQUEST_QOS
         self.band = self._noise_band()
         # Every answer of a burst: a reader as deep as ik_node's guard_status history.
@@ -278,6 +290,8 @@ class Campaign:
             moved = case.before is not None
         elif case.kind == 'joint_setpoints':
             handled, code, detail, moved = self._setpoints(case)
+        elif case.kind in STATUS_KINDS:
+            handled, code, detail, moved = self._status(case)
         elif case.kind == 'burst':
             handled, code, detail, moved = self._burst(case)
         else:
@@ -302,6 +316,8 @@ class Campaign:
             if accepted or code == 'OK':
                 return False, accepted, f'admitted, a rejection was expected: {reason}'
             return True, False, reason
+        if case.expect == 'admit' and not accepted:
+            return False, False, f'rejected {code}, an admission was expected: {reason}'
         if accepted:
             state = self.wait_idle(mark, duration)
             if state == TrajectoryState.FAULT:
@@ -384,6 +400,29 @@ class Campaign:
                                              float(last.get(TrajectoryKey.TRAJECTORY_DURATION,
                                                             0.0) or 0.0))
         return handled, code, detail, moved
+
+    def _status(self, case: Case) -> tuple:
+        """A foreign message on a topic the nodes read from each other; no answer is due.
+
+        Sent ``STATUS_REPEATS`` times, then its publisher destroyed (its
+        transient-local history with it) and the nodes' own next messages
+        awaited; the judge is the caller's: every node alive, the sliders
+        still.  The code says where the trajectory node ended.
+        """
+        message = case.build(self)
+        publisher = self.publisher(case.kind)
+        for _ in range(STATUS_REPEATS):
+            publisher.publish(message)
+            time.sleep(0.01)
+        self.drop_publisher(case.kind)
+        time.sleep(PUBLISHER_GONE + STATUS_SUPERSEDED)
+        last = self.nodes.trajectory_status.last() or {}
+        state = str(last.get(TrajectoryKey.STATE, ''))
+        fault = (str(last.get(TrajectoryKey.LAST_FAULT, '')) if state == TrajectoryState.FAULT
+                 else '')
+        code = f'{state} ({fault.partition(":")[0]})' if fault else state
+        return True, code, f'sent {STATUS_REPEATS} times; the trajectory node {code}' + (
+            f': {fault}' if fault else ''), False
 
     def _burst(self, case: Case) -> tuple:
         """Targets outside the area back to back: one answer each, with a code and a reason."""
