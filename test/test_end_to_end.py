@@ -293,12 +293,12 @@ def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(p
 # silence of the controller is a real fault).  A stall of the whole machine
 # (both processes at once, as a loaded virtual machine does now and then,
 # ~0.33 s seen here) costs no gap at all: the commands wait in the queue.
-# Run with PKM_SLOW_TESTS=1: the stall of both processes faulted
-# FOLLOWING_ERROR by one stall's travel (0.097 m after 0.3 s) in one of four
-# runs on a quiet host, an open bug of the catch-up after a stall (README),
-# and CI's 15 minutes cannot hold a test that fails by chance.
+# Run with PKM_SLOW_TESTS=1 (some 55 s, which CI's 15 minutes do not hold).
+# The stall of both faulted FOLLOWING_ERROR by one stall's travel in about a
+# third of the runs until a sample's receipt time stopped mixing a clock
+# read before the take with an age read at it (README, trajectory node).
 STALLS = pytest.mark.skipif(not os.environ.get('PKM_SLOW_TESTS'),
-                            reason='slow and intermittent (open); set PKM_SLOW_TESTS=1 to run it')
+                            reason='slow (about a minute); set PKM_SLOW_TESTS=1 to run it')
 
 
 @STALLS

@@ -225,7 +225,7 @@ def test_the_client_keeps_spinning_past_an_entity_destroyed_under_it():
 def test_a_polled_subscription_waits_for_its_node_to_take_it():
     # The nodes read their 500 Hz streams at their own tick: the executor
     # must never run the subscription, and a take returns what came, oldest
-    # first, with an age from the middleware's receipt stamp.
+    # first, with the receipt time from the middleware's receipt stamp.
     from std_msgs.msg import String
 
     from pkm_control.ros.common import STREAM_QOS, PolledSubscription
@@ -238,8 +238,11 @@ def test_a_polled_subscription_waits_for_its_node_to_take_it():
         time.sleep(0.3)  # the client spins meanwhile: nothing may run the callback
         client.check_spinning()
         taken = polled.take_all()
+        now_ns = time.monotonic_ns()
         assert [msg.data for msg, _ in taken] == ['0', '1', '2']
-        assert all(0.25 < age < 5.0 for _, age in taken), taken
+        # Received (monotonic clock) before the sleep, not at the take.
+        assert all(0.25 < (now_ns - received_ns) * 1e-9 < 5.0 for _, received_ns in taken), \
+            (now_ns, taken)
         assert polled.take() is None
     finally:
         client.close()

@@ -116,25 +116,35 @@ class PolledSubscription:
             return None
 
     def take(self):
-        """The oldest message not taken yet and its age (s), or None if there is none.
+        """The oldest message not taken yet and when it was received, or None if there is none.
 
-        The age is measured from the middleware's receipt stamp (system
-        clock), floored at 0; 0 if the middleware gave none.
+        The receipt time is in nanoseconds on ``time.monotonic_ns()``'s clock,
+        from the middleware's receipt stamp (system clock) converted at the
+        take, both clocks read together: an age handed back instead, and
+        subtracted from a clock the caller read before the take, put a
+        sample received just before a stall of this process (SIGSTOP, a
+        starved VM) a whole stall too early, and the trajectory node then
+        compared it with a command 0.3 s older (a false FOLLOWING_ERROR).
+        Floored at no later than the take; the take itself if the
+        middleware gave no stamp.
         """
         taken = self.take_with_info()
         if taken is None:
             return None
         msg, info = taken
         received_ns = info.get('received_timestamp', 0) if isinstance(info, dict) else 0
-        age = max(time.time_ns() - received_ns, 0) * 1e-9 if received_ns > 0 else 0.0
-        return msg, age
+        monotonic_ns, system_ns = time.monotonic_ns(), time.time_ns()
+        age_ns = max(system_ns - received_ns, 0) if received_ns > 0 else 0
+        return msg, monotonic_ns - age_ns
 
     def take_all(self) -> list:
-        """Every message waiting, oldest first, each as (message, age s)."""
+        """Every message waiting, oldest first, each as (message, receipt time ns)."""
         taken = []
         while (each := self.take()) is not None:
             taken.append(each)
         return taken
+
+
 DRAIN_BUDGET = 0.01  # s a burst of requests may hold the executor before its timers run
 
 

@@ -586,7 +586,7 @@ class IkNode(Node):
     # ------------------------------------------------------------ feedback
     def _take_feedback(self):
         """Keep the newest joint_states waiting, if one names our sliders."""
-        for msg, age in reversed(self.joint_states.take_all()):
+        for msg, received_ns in reversed(self.joint_states.take_all()):
             names = list(msg.name)
             try:
                 joints = np.array([msg.position[names.index(n)] for n in self.joint_names],
@@ -595,7 +595,7 @@ class IkNode(Node):
                 continue  # not our sliders (or no positions): not feedback
             if not np.isfinite(joints).all():
                 continue  # not a measurement: the trajectory node refuses it too (NON_FINITE)
-            self.feedback = (_now() - age, joints, msg.header.stamp)
+            self.feedback = (received_ns * 1e-9, joints, msg.header.stamp)  # _now()'s clock
             self.feedback_new = True
             return
 

@@ -219,8 +219,8 @@ class SimAxesNode(Node):
                                    throttle_duration_sec=1.0)
 
     def _tick(self) -> None:
-        for msg, age in self.commands.take_all():
-            self._on_command(msg, self._model_now() - age)
+        for msg, received_ns in self.commands.take_all():
+            self._on_command(msg, (received_ns - self._t0_monotonic_ns) * 1e-9)
         horizon, late = self.pacer.tick(self._model_now(), self.sim.config.command_timeout)
         if late:
             self.get_logger().warn(f'tick {late * 1e3:.1f} ms late: commands queued '

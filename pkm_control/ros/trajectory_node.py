@@ -188,10 +188,11 @@ class TrajectoryNode(Node):
         self._tick_times.append(time.thread_time_ns() - cpu)
 
     def _control(self, ahead: bool = False) -> None:
+        for msg, received_ns in self.joint_states.take_all():
+            self._on_joint_states(msg, (received_ns - self._t0_monotonic_ns) * 1e-9)
+        # Read after the take: the cycles run up to a time no earlier than the feedback.
         now_ns = self._elapsed_ns()
         now = now_ns * 1e-9
-        for msg, age in self.joint_states.take_all():
-            self._on_joint_states(msg, now - age)
         command = self.follower.tick(now, ahead)
         late = (self.follower.last_tick_cycles - 1) * self.period_ns
         if command is not None and late > LATE_WARNING_NS:

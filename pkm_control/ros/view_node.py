@@ -138,7 +138,7 @@ class ViewNode(Node):
 
     def _take_feedback(self) -> bool:
         rows = []
-        for msg, _age in self.joint_states.take_all():
+        for msg, _received in self.joint_states.take_all():
             order = self._order(msg.name)
             if order is None or len(msg.position) != len(msg.name):
                 self.get_logger().warn(f'joint_states without {self.joint_names} ignored',
