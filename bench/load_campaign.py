@@ -18,7 +18,9 @@ Three parts, each on node sets of the test plugin's
    (direct kinematics of its joint_states) stays on its own square.
 
 The resident memory (VmRSS) of every node is read when each set is ready
-and when its part ends.
+and when its part ends.  Several parts run each in a process of its own
+(this script with ``--part``), so that one part's recordings do not slow
+the next part's readers.
 
     .venv/bin/python bench/load_campaign.py [--programs 10] [--seconds 60] [--rate 1000]
 
@@ -31,6 +33,7 @@ import glob
 import hashlib
 import itertools
 import os
+import subprocess
 import sys
 import threading
 import time
@@ -307,9 +310,21 @@ def main():
     parts = {'programs': part_programs, 'stream': part_stream, 'namespaces': part_namespaces}
     results = {}
     began = time.monotonic()
-    for name, part in parts.items():
-        if not args.part or name in args.part:
-            results[name] = part(args)
+    if len(args.part or parts) == 1:
+        name = (args.part or list(parts))[0]
+        results[name] = parts[name](args)
+    else:
+        # Each part in a process of its own: run after the programs part in
+        # one process (which had recorded some 20 minutes of 500 Hz streams),
+        # the stream's guard_status reader here fell more than guard_status'
+        # history of 2000 answers behind (6312 answers lost to it, while
+        # ik_node took all 60 000); in a fresh process it kept up, twice.
+        for name in parts:
+            if not args.part or name in args.part:
+                command = [sys.executable, os.path.abspath(__file__), '--part', name,
+                           '--programs', str(args.programs), '--seconds', str(args.seconds),
+                           '--rate', str(args.rate)]
+                results[name] = subprocess.run(command, env=os.environ).returncode == 0
     verdicts = ', '.join(f'{name} {"ok" if ok else "FAILED"}' for name, ok in results.items())
     print(f'load campaign: {verdicts} in {time.monotonic() - began:.0f} s; '
           f'load {os.getloadavg()[0]:.1f}')
