@@ -253,6 +253,9 @@ def test_the_setpoint_placement_work_is_bounded(monkeypatch):
     verdict = Guard(ORTHO, config.replace(max_setpoints=50_000)).plan_path([0.42, 0.3], circle)
     assert verdict.code == GuardCode.TIMING_FAILED and 'in 1 rounds' in verdict.reason, verdict
     assert len(rounds) == 1
+    # The refusal says where (a pose of the path, and the interval's time) and why.
+    assert 'over the chord target' in verdict.reason and 'the worst between' in verdict.reason
+    assert 0 <= verdict.segment < len(circle), verdict.segment
 
 
 @pytest.mark.parametrize('name, value', [('max_samples', 10_000_001),

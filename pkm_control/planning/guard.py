@@ -427,7 +427,8 @@ class Guard:
             timed_path = self.timer.time(path, piece_feed, zp)
             samples, chord_error = self.setpoints.place(path, timed_path, zp)
         except TimingError as error:
-            return reject(error.code, str(error), request, feed, **common)
+            where = {} if error.segment < 0 else {'segment': error.segment}
+            return reject(error.code, str(error), request, feed, **{**common, **where})
         summary = self.timer.summary(path, piece_feed, timed_path, samples)
         return Verdict(CommonCode.OK, summary.message, request=request,
                        feed_rate=summary.feed_used, feed_rate_requested=feed,

@@ -50,11 +50,16 @@ TIME_NEWTON = 4
 
 
 class TimingError(Exception):
-    """The timing failed: ``code`` (a GuardCode) and the reason, for the Verdict."""
+    """The timing failed: ``code`` (a GuardCode) and the reason, for the Verdict.
 
-    def __init__(self, code: GuardCode, reason: str):
+    ``segment``: the path pose whose incoming segment holds the failure
+    (the Verdict's ``segment``), -1 if the failure has no one place.
+    """
+
+    def __init__(self, code: GuardCode, reason: str, segment: int = -1):
         super().__init__(reason)
         self.code = code
+        self.segment = int(segment)
 
 
 def reach(speed, length, acceleration, jerk) -> float:

@@ -221,10 +221,22 @@ class SetpointPlacer(MachineStep):
                                   f'{float(check.error[k]):.3e} m between samples) in '
                                   f'{rounds} rounds: keep the path farther from the edge than '
                                   f'chord_tolerance {tol} m, or lower it')
+            # Where and why: the worst failing interval, and how many fail for each cause.
+            k = int(np.argmax(np.where(bad, np.nan_to_num(err, nan=np.inf), -np.inf)))
+            at = checked_times - checked_times[0]
+            causes = [f'{int(n)} {what}' for n, what in (
+                (np.count_nonzero(err > CHORD_MARGIN * tol), 'over the chord target'),
+                (np.count_nonzero(check.outside), 'out of the joint range'),
+                (np.count_nonzero(check.fast), 'beyond the joint limits'),
+                (np.count_nonzero(off_area), 'off the work area')) if n]
             raise TimingError(GuardCode.TIMING_FAILED,
                               f'setpoints did not reach chord_tolerance {tol} m (worst '
                               f'{float(err.max()):.3e} m) or keep their interpolation in the '
-                              f'joint range and limits in {rounds} rounds')
+                              f'joint range and limits in {rounds} rounds: of '
+                              f'{len(err)} intervals {", ".join(causes)}; the worst between '
+                              f'{at[k]:.6f} s and {at[k + 1]:.6f} s '
+                              f'({at[k + 1] - at[k]:.3e} s, error {float(err[k]):.3e} m)',
+                              segment=int(path.poses[check.rates.pieces[k + 1]]))
         chord_error = float(err.max()) if len(err) else 0.0
         if len(times) > cfg.max_setpoints:
             raise TimingError(GuardCode.TOO_MANY_SAMPLES,
