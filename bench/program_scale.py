@@ -2,8 +2,9 @@
 
 Generates a program of ``--lines`` G1 lines (an Archimedean spiral of chords
 of about ``--chord`` m in the orthoglide work area, at one depth, F
-``--feed`` mm/min, after a G0 to its start and a plunge; the workload of
-``bench/plan_scale.py`` as G-code) and:
+``--feed`` mm/min, blended (``G64``, as CAM posts write: a program starts in
+G61, exact stop at every vertex), after a G0 to its start and a plunge; the
+workload of ``bench/plan_scale.py`` as G-code) and:
 
 1. in this process (no ROS), times ``interpret`` (parse), ``plan_program``
    with ``timed=False`` (certify: every segment checked, no trajectory) and
@@ -57,7 +58,7 @@ DEPTH = -1.0  # mm
 
 def program_text(machine, lines: int, chord: float, feed: float) -> str:
     points = spiral(machine, lines, chord) * 1e3  # {w}, mm
-    head = (f'G17 G21 G90 G94\nG0 X{points[0, 0]:.4f} Y{points[0, 1]:.4f} Z5\n'
+    head = (f'G17 G21 G90 G94 G64\nG0 X{points[0, 0]:.4f} Y{points[0, 1]:.4f} Z5\n'
             f'G1 Z{DEPTH:g} F300\nF{feed:g}\n')
     body = '\n'.join(f'G1 X{x:.4f} Y{y:.4f}' for x, y in points[1:])
     return head + body + '\nG0 Z5\nM30\n'
@@ -65,7 +66,9 @@ def program_text(machine, lines: int, chord: float, feed: float) -> str:
 
 def in_process(machine, text, sizes):
     """Parse, certify and the whole verdict timed here (no ROS)."""
-    guard = Guard(machine, GuardConfig(z_range=(-0.1, 0.1), **sizes))
+    # As the node runs it (config/common.yaml): lambda bounds, corners blended within 20 um.
+    guard = Guard(machine, GuardConfig(z_range=(-0.1, 0.1), lambda_min=0.333, lambda_max=3.003,
+                                       blend_tolerance=2e-5, **sizes))
     interpret('G21 G1 X1 Y1 F100\nG2 X2 Y1 R1\nM30\n')  # load the numba lexer
     t0 = time.perf_counter()
     program = interpret(text, 'bench')
@@ -108,8 +111,9 @@ def main():
     print(f'{args.lines} G1 lines ({len(text) / 1e6:.1f} MB), chords ~{args.chord * 1e3:g} mm, '
           f'F{args.feed:g}; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}')
     size = args.lines + 10
-    sizes = {'max_samples': min(50_000_000, 20 * size + 1000),
-             'max_setpoints': min(10_000_000, 10 * size + 1000)}
+    # Raised for the size, within the config's caps (10^7 samples, 2 x 10^6 setpoints).
+    sizes = {'max_samples': min(10_000_000, 20 * size + 1000),
+             'max_setpoints': min(2_000_000, 10 * size + 1000)}
     in_process(machine, text, sizes)
     if args.skip_node:
         return
