@@ -190,6 +190,33 @@ def _motion_guard(guard, blends):
     return guard, True
 
 
+def _add_feed_times(feed_times: dict, program, trajectory, a: int, b: int,
+                    approach: bool) -> None:
+    """Add a motion's time (s) per feed label to ``feed_times``, grouped with numpy.
+
+    The motion covers program segments ``a`` .. ``b - 1`` (with ``approach``
+    one more before them, at the rapid rate).  One pass per label, not per
+    segment: a loop over 10^6 segments each summing its own intervals
+    would be quadratic.
+    """
+    seg = np.minimum(a - int(approach) + trajectory.segments[1:], b - 1)
+    dt = np.diff(trajectory.times)
+    segments, inverse = np.unique(seg, return_inverse=True)
+    per_segment = np.bincount(inverse.ravel(), weights=dt, minlength=len(segments))
+    inside = np.clip(segments, 0, None)
+    # Segments alike in (feed, rapid) share a label; the approach is 'rapid'.
+    keys = np.column_stack([np.where(segments < a, -2.0, np.nan_to_num(program.feed[inside],
+                                                                       nan=-1.0)),
+                            program.rapid[inside].astype(float)])
+    labels, which = np.unique(keys, axis=0, return_inverse=True)
+    totals = np.bincount(which.ravel(), weights=per_segment, minlength=len(labels))
+    for (feed, rapid), total in zip(labels.tolist(), totals.tolist()):
+        label = ('rapid' if feed == -2.0 else
+                 feed_label(math.nan if feed == -1.0 else feed, bool(rapid),
+                            program.start_state.unit))
+        feed_times[label] = feed_times.get(label, 0.0) + total
+
+
 def plan_program(guard, program: Program, start, rapid_rate: float,
                  optional_stop: bool = False, timed: bool = True):
     """Certify a whole program from the measured ``start``: (ProgramPlan or None, verdict).
@@ -283,14 +310,7 @@ def plan_program(guard, program: Program, start, rapid_rate: float,
         steps.append(Step(StepKind.MOTION, int(program.line[a]), state, first=a, last=b,
                           verdict=verdict, approach=approach))
         if timed:
-            t = verdict.trajectory
-            seg = np.minimum(a - int(approach) + t.segments[1:], b - 1)
-            dt = np.diff(t.times)
-            for k in np.unique(seg):
-                label = ('rapid' if k < a else  # the approach
-                         feed_label(float(program.feed[k]), bool(program.rapid[k]),
-                                    program.start_state.unit))
-                feed_times[label] = feed_times.get(label, 0.0) + float(dt[seg == k].sum())
+            _add_feed_times(feed_times, program, verdict.trajectory, a, b, approach)
     if not verdicts:
         return None, Verdict(GuardCode.DEGENERATE_PATH, f'{program.source}: the program '
                              f'moves nothing from the measured start', request=request)
