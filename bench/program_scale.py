@@ -94,6 +94,9 @@ def in_process(machine, text, sizes):
                     'times', 'positions', 'velocities', 'accelerations', 'segments'))
         print(f'  the timed plan holds {knots:,} setpoints up front: {nbytes / 2**20:.0f} MiB '
               f'of arrays; {verdict.duration / 3600:.2f} h of motion')
+    import resource
+    print(f'  this process\'s peak resident memory: '
+          f'{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB')
     return verdict
 
 
