@@ -625,6 +625,16 @@ def _feed_joints(node, names, joints, also=None):
     node.create_timer(0.05, feed)
 
 
+def _answer_to_target(target_pub, verdicts, process, x=0.55, y=0.5):
+    """Publish a target at (x, y) in {w} and wait for its guard_status: (values, message)."""
+    count = len(verdicts)
+    msg = PointStamped()
+    msg.point.x, msg.point.y = x, y
+    target_pub.publish(msg)
+    assert wait_for(lambda: len(verdicts) > count, TIMEOUT), process.output()
+    return {kv.key: kv.value for kv in verdicts[-1].values}, verdicts[-1].message
+
+
 def test_an_admitted_motion_nobody_follows_is_answered_no_follower():
     # An ik_node in a namespace of its own: joint_states from this test, and
     # no trajectory node: only this client listens to joint_setpoints, as
@@ -640,13 +650,9 @@ def test_an_admitted_motion_nobody_follows_is_answered_no_follower():
         assert wait_for(lambda: target_pub.get_subscription_count() > 0, TIMEOUT), \
             process.output()
         time.sleep(0.5)  # feedback in
-        msg = PointStamped()
-        msg.point.x, msg.point.y = 0.55, 0.5
-        target_pub.publish(msg)
-        assert wait_for(lambda: len(verdicts) > 0, TIMEOUT), process.output()
-        values = {kv.key: kv.value for kv in verdicts[-1].values}
+        values, message = _answer_to_target(target_pub, verdicts, process)
         assert values['verdict'] == 'rejected' and values['code'] == 'NO_FOLLOWER', values
-        assert 'joint_setpoints' in verdicts[-1].message
+        assert 'joint_setpoints' in message
         assert setpoints == []
     finally:
         assert process.stop() == 0, process.output()
@@ -672,12 +678,8 @@ def test_non_finite_joint_states_are_not_feedback():
             nan_pub.publish(msg)
         _feed_joints(node, ['rho1', 'rho2', 'z'], JOINTS3, nan_after)
         time.sleep(0.5)  # feedback in
-        msg = PointStamped()
-        msg.point.x, msg.point.y = 0.55, 0.5
-        target_pub.publish(msg)
-        assert wait_for(lambda: len(verdicts) > 0, TIMEOUT), process.output()
-        values = {kv.key: kv.value for kv in verdicts[-1].values}
-        assert values['code'] == 'NO_FOLLOWER', verdicts[-1].message
+        values, message = _answer_to_target(target_pub, verdicts, process)
+        assert values['code'] == 'NO_FOLLOWER', message
     finally:
         assert process.stop() == 0, process.output()
         client.close()
@@ -750,12 +752,7 @@ def test_a_motion_the_follower_never_takes_is_dropped_after_the_delivery_timeout
         time.sleep(0.5)  # feedback and status in
 
         def send(x, y):
-            count = len(verdicts)
-            msg = PointStamped()
-            msg.point.x, msg.point.y = x, y
-            target_pub.publish(msg)
-            assert wait_for(lambda: len(verdicts) > count, TIMEOUT), process.output()
-            return {kv.key: kv.value for kv in verdicts[-1].values}
+            return _answer_to_target(target_pub, verdicts, process, x, y)[0]
         values = send(0.55, 0.5)
         assert values['verdict'] == 'accepted', values
         sent = time.monotonic()
