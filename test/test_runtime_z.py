@@ -562,3 +562,6 @@ def test_a_check_plan_a_hair_longer_than_the_period_passes_and_a_longer_one_does
     assert step_with(1e-5) is None
     fault = step_with(2e-4)
     assert fault is not None and fault.code is FollowerCode.BEYOND_LIMITS, fault
+    # The reason carries the whole state of both ends (accelerations too): a
+    # fault seen in a node can be replayed from its log.
+    assert fault.reason.count('m/s^2') == 2, fault.reason

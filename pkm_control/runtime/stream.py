@@ -437,8 +437,10 @@ class CommandStream:
         return Outcome(FollowerCode.BEYOND_LIMITS,
                        f'the setpoint leaves the joint limits (+{100 * LIMIT_ALLOWANCE:g} %) '
                        f'from the command {list(inp.current_position)} m, '
-                       f'{list(inp.current_velocity)} m/s to {list(reference[0])} m, '
-                       f'{list(reference[1])} m/s one period on: {why}')
+                       f'{list(inp.current_velocity)} m/s, '
+                       f'{list(inp.current_acceleration)} m/s^2 to {list(reference[0])} m, '
+                       f'{list(reference[1])} m/s, {list(reference[2])} m/s^2 one period on '
+                       f'(the whole state: a fault can be replayed from it): {why}')
 
 
 def quintic_step_within(state, reference, dt: float, limits) -> bool:
