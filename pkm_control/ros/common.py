@@ -78,6 +78,20 @@ def _not_called(_msg) -> None:
     raise AssertionError('a polled subscription is never run by the executor')
 
 
+def take_message(subscription):
+    """(message, rmw's info dict) of the oldest message waiting on ``subscription``, or None.
+
+    Through the subscription handle, as rclpy's executor itself takes
+    (``Executor._take_subscription``): rclpy has no public take.  None too
+    once the subscription is destroyed with its node.
+    """
+    try:
+        with subscription.handle:
+            return subscription.handle.take_message(subscription.msg_type, subscription.raw)
+    except InvalidHandle:
+        return None
+
+
 class PolledSubscription:
     """A subscription the node reads when it needs to, not on every arrival.
 
@@ -108,12 +122,7 @@ class PolledSubscription:
         The info holds ``source_timestamp`` and ``received_timestamp``
         (system clock ns, as rmw gives them; 0 where it gives none).
         """
-        subscription = self.subscription
-        try:
-            with subscription.handle:
-                return subscription.handle.take_message(subscription.msg_type, subscription.raw)
-        except InvalidHandle:  # destroyed with its node
-            return None
+        return take_message(self.subscription)
 
     def take(self):
         """The oldest message not taken yet and when it was received, or None if there is none.
@@ -177,15 +186,9 @@ class DrainingSubscription:
 
     def _on_message(self, msg):
         self.callback(msg)
-        subscription = self.subscription
         deadline = time.monotonic() + self.budget
         while time.monotonic() < deadline:
-            try:
-                with subscription.handle:
-                    taken = subscription.handle.take_message(subscription.msg_type,
-                                                             subscription.raw)
-            except InvalidHandle:  # destroyed with its node
-                return
+            taken = take_message(self.subscription)
             if taken is None:
                 return
             self.callback(taken[0])
