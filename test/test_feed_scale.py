@@ -115,6 +115,38 @@ def test_hold_from_the_capped_override_then_resume(setpoint):
               f'override 1.5, hold at cycle 200, resume {delay} cycles later')
 
 
+def test_a_hold_again_soon_after_a_resume_never_reverses_or_overshoots_the_scale():
+    """Hold, resume, hold again within tens of cycles, anywhere on a setpoint at 90 % of J.
+
+    The bounds of the second change are those of a window moved on; where a
+    stretch at the limits enters it they are floored, far below the s'
+    reached.  Braking s' with them ran s to -199 (the path played backwards,
+    11x the jerk limit) or past the last goal; a late window's stop and the
+    window arriving flip the target so, on a loaded host.
+    """
+    setpoint = make_setpoint(0.9)
+    peaks = segment_peaks(setpoint)
+    for hold in range(100, 700, 37):
+        for resume, again in ((2, 3), (10, 15), (30, 30), (60, 8)):
+            events = {hold: 0.0, hold + resume: 1.0, hold + resume + again: 0.0,
+                      hold + resume + again + 100: 1.0}
+            feed = FeedScale(PERIOD)
+            feed.start(0.0, 1.0)
+            positions, lowest, highest = [setpoint.position(0.0)], 1.0, 1.0
+            for k in range(1, 20000):
+                if k in events:
+                    feed.target = events[k]
+                feed.advance(LIMITS, peaks)
+                lowest, highest = min(lowest, feed.scale), max(highest, feed.scale)
+                positions.append(setpoint.position(feed.tau))
+                if feed.tau >= setpoint.duration:
+                    break
+            what = f'hold at cycle {hold}, resume {resume} later, hold {again} after'
+            assert feed.tau >= setpoint.duration, f'{what}: did not end (s {feed.scale})'
+            assert -1e-9 <= lowest and highest <= 1.0 + 1e-9, (what, lowest, highest)
+            check(np.array(positions), what)
+
+
 @pytest.mark.parametrize('jerk_use', [0.5, 0.9])
 def test_stop_span_bounds_every_stop_along_the_path(jerk_use):
     """FeedScale.stop_span is never below the path time a stop begun then covers.

@@ -57,6 +57,12 @@ LIMIT_ALLOWANCE = 0.01
 # Least share of a limit given to changing the scale where the setpoint
 # already uses the limit fully (so that a hold always makes progress).
 SCALE_BUDGET_FLOOR = 1e-3
+# A change of s reversed while s' is large brakes s' with this much more
+# s'' than it needs to stay inside [0, the last goal] (Ruckig's rounding).
+BRAKE_FLOOR_SLACK = 1e-6
+# ... once what it needs exceeds the bound by this fraction (below it, s
+# passes its bound by at most this share of what is left: nothing).
+BRAKE_FLOOR_TRIGGER = 1e-3
 # Bounds of s' (1/s) and s'' (1/s^2) where no joint moves.
 MAX_SCALE_RATE = 1e3
 # A change of s that would find no budget where it starts (the setpoint
@@ -273,6 +279,9 @@ class FeedScale:
         # to: its window never shrinks while s changes (see _horizon).
         self._reach = None
         self._s_hi = 0.0       # the s_hi the bounds in force were computed for
+        # The last goal at or above s: a reversal (s' > 0, target below s)
+        # turns s back before it, never above it (see _brake_floor).
+        self._ceiling = 1.0
 
     @property
     def period(self) -> float:
@@ -301,6 +310,7 @@ class FeedScale:
         inp.current_velocity = [scale]
         inp.current_acceleration = [0.0]
         self._reach = None
+        self._ceiling = scale
 
     def settled(self) -> bool:
         """True when s is at its goal and not changing."""
@@ -318,6 +328,8 @@ class FeedScale:
             reach = self._horizon(limits, peaks, tau, max(s, target))
             target = max(1.0, min(target, scale_cap(limits, peaks.window(tau, reach))))
         self.goal = target
+        if target >= s:
+            self._ceiling = target
         if self.settled() and s == target:
             inp.current_position = [tau + s * self._dt]
             self._reach = None
@@ -327,7 +339,7 @@ class FeedScale:
             inp.current_position = [tau + s * self._dt]
             inp.current_acceleration = [0.0]
             return
-        s1, s2 = self.change_bounds(limits, peaks, tau, s_hi)
+        s1, s2 = self._brake_floor(*self.change_bounds(limits, peaks, tau, s_hi))
         self.bounds = (s1, s2)
         inp.max_acceleration = [s1]
         inp.max_jerk = [s2]
@@ -351,6 +363,28 @@ class FeedScale:
         self._reach = self._horizon(limits, peaks, tau, s_hi)
         self._s_hi = s_hi
         return scale_bounds(limits, peaks.window(tau, self._reach), s_hi)
+
+    def _brake_floor(self, s1: float, s2: float):
+        """(s1, s2) raised to what brings the current s' to 0 with s inside [0, ceiling].
+
+        Braking s' with s'' at most s2 moves s on by s'^2 / (2 s2) first.
+        Bounds that shrank while s' was large (a stretch using a limit fully
+        entering the window: floored bounds) would carry s past the last
+        goal, or below 0 (the path played backwards; seen: a hold, a resume
+        and a hold again within 60 ms on a setpoint at 90 % of its limits
+        ran s down to -199).  Either breaks the limits far more than the
+        s'' needed to stop the change in time.
+        """
+        s, rate = self.scale, self.rate
+        if abs(rate) <= SCALE_SETTLED:
+            return s1, s2
+        room = s if rate < 0.0 else self._ceiling - s
+        need = rate * rate / (2.0 * max(room, SCALE_SETTLED))
+        if need <= s2 * (1.0 + BRAKE_FLOOR_TRIGGER):
+            # A profile braking with s2 already (a stop's own end) needs
+            # just s2: left alone, to Ruckig's rounding.
+            return s1, s2
+        return max(s1, abs(rate)), need * (1.0 + BRAKE_FLOOR_SLACK)
 
     def _must_wait(self, limits, peaks, tau: float, s_hi: float) -> bool:
         """True if the segment at ``tau`` leaves no budget and one within BUDGET_WAIT does."""
@@ -387,7 +421,7 @@ class FeedScale:
         for name in ('current_position', 'current_velocity', 'current_acceleration'):
             setattr(other._inp, name, list(getattr(self._inp, name)))
         other.target, other.goal, other.bounds = self.target, self.goal, self.bounds
-        other._reach, other._s_hi = self._reach, self._s_hi
+        other._reach, other._s_hi, other._ceiling = self._reach, self._s_hi, self._ceiling
         return other
 
     def _horizon(self, limits, peaks, tau: float, s_hi: float) -> float:
