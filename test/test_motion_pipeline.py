@@ -379,16 +379,16 @@ def demo_contour_and_boss(folder) -> str:
 
 # The orthoglide's demo at its feed is test_hold_resume_and_feed_override_stay_on_the_path:
 # the same run under the same audit, with holds and override steps in it
-# (one 40 s demo per machine in CI, not two).  biglide2 runs the whole demo
-# (its feed limited by a slider's jerk on 8 segments), biglide1 its contour
-# and boss (arcs in both forms, blended chords, rapids; the test takes 32 s
-# instead of 43 s of CI's 15 minutes): the whole demo with PKM_SLOW_TESTS=1.
+# (one 40 s demo per machine in CI, not two).  The biglides run the demo's
+# contour and boss (arcs in both forms, blended chords, rapids; on biglide2
+# the feed is limited by a slider's jerk there too: 23 s of motion instead
+# of 40 s of CI's 15 minutes): the whole demo with PKM_SLOW_TESTS=1.
 @pytest.mark.parametrize('pkm_node_set', [m for m in MACHINES if m != 'orthoglide'],
                          indirect=True)
 def test_demo_at_its_feed_plays_the_programmed_path(pkm_node_set, tmp_path):
     from pkm_control.tools.toolpath import path_feed, read_toolpath
     program = DEMO
-    if pkm_node_set.machine_name == 'biglide1' and not os.environ.get('PKM_SLOW_TESTS'):
+    if not os.environ.get('PKM_SLOW_TESTS'):
         program = demo_contour_and_boss(str(tmp_path))
     feed = path_feed(read_toolpath(program)).feed_rate
     _, audit, status, _ = run_and_audit(pkm_node_set, program, feed)
