@@ -147,6 +147,36 @@ def test_a_hold_again_soon_after_a_resume_never_reverses_or_overshoots_the_scale
             check(np.array(positions), what)
 
 
+def test_override_steps_that_turn_a_change_back_stay_within_the_limits_and_end():
+    """An override step, the opposite one 8 or 25 cycles later, then 100 %: anywhere on the path.
+
+    Before: the scale went below 0 (the path played backwards) when bounds
+    shrank mid-change; and a guard against that which took the lowered
+    goal as its ceiling (150 % capped, then 100 % while still rising)
+    braked s' at once: 10x the jerk limit.
+    """
+    setpoint = make_setpoint(0.7)
+    peaks = segment_peaks(setpoint)
+    for start in range(20, 800, 23):
+        for first, second in ((0.5, 1.5), (0.0, 1.5), (1.5, 1.0)):
+            for delay in (8, 25):
+                events = {start: first, start + delay: second, start + delay + 60: 1.0}
+                what = f'override {first} at cycle {start}, {second} {delay} cycles later'
+                feed = FeedScale(PERIOD)
+                feed.start(0.0, 1.0)
+                positions, lowest = [setpoint.position(0.0)], 1.0
+                for k in range(1, 20000):
+                    if k in events:
+                        feed.target = events[k]
+                    feed.advance(LIMITS, peaks)
+                    lowest = min(lowest, feed.scale)
+                    positions.append(setpoint.position(feed.tau))
+                    if feed.tau >= setpoint.duration:
+                        break
+                assert feed.tau >= setpoint.duration and lowest >= -1e-9, (what, lowest)
+                check(np.array(positions), what)
+
+
 @pytest.mark.parametrize('jerk_use', [0.5, 0.9])
 def test_stop_span_bounds_every_stop_along_the_path(jerk_use):
     """FeedScale.stop_span is never below the path time a stop begun then covers.

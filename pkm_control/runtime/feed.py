@@ -279,8 +279,8 @@ class FeedScale:
         # to: its window never shrinks while s changes (see _horizon).
         self._reach = None
         self._s_hi = 0.0       # the s_hi the bounds in force were computed for
-        # The last goal at or above s: a reversal (s' > 0, target below s)
-        # turns s back before it, never above it (see _brake_floor).
+        # The highest goal of the change of s in progress: a reversal (s' > 0,
+        # target below s) turns s back before it, never above (_brake_floor).
         self._ceiling = 1.0
 
     @property
@@ -328,8 +328,10 @@ class FeedScale:
             reach = self._horizon(limits, peaks, tau, max(s, target))
             target = max(1.0, min(target, scale_cap(limits, peaks.window(tau, reach))))
         self.goal = target
-        if target >= s:
-            self._ceiling = target
+        if abs(self.rate) <= SCALE_SETTLED:
+            self._ceiling = max(s, target)  # a change begins: its own goal
+        elif target > self._ceiling:
+            self._ceiling = target  # never lowered while s changes
         if self.settled() and s == target:
             inp.current_position = [tau + s * self._dt]
             self._reach = None
