@@ -6,7 +6,9 @@ together are the samples exactly, neighbours share their boundary knot, no
 boundary but the end is at rest, and each window respects its duration and
 knot bounds (or says why not: a rest knot pushed the boundary on).  And
 ik_node's pacing of them (:class:`pkm_control.ros.ik_motion.WindowFeed`,
-plain Python) against fake path times.
+plain Python) against fake path times.  And a late window played on guard
+setpoints with knots at rest (runtime.playback): it pauses on them, not
+along a rapid that uses a limit fully.
 """
 
 import numpy as np
@@ -171,3 +173,91 @@ def test_window_feed_sends_the_next_window_to_a_follower_that_waits_for_it():
     assert feed.on_status('paused', 0.0, end) == []
     late = feed.on_status('paused', 0.0, end, late=True)
     assert len(late) == 1 and late[0].times[0] == end
+
+
+def test_a_late_window_pauses_on_the_knot_at_rest_before_a_stretch_at_the_limits():
+    """A cut, then a rapid Z move that uses the Z slide's jerk fully (no budget to slow there).
+
+    The windows come only once playback waits for them.  It must not stop
+    along the path for a window while a knot at rest lies ahead (a late
+    window's stop, reckoned over the rapid, looked 5 to 13 s long: the
+    freecad program on a loaded host stopped and started dozens of times,
+    and the scale's reversals there ended in BEYOND_LIMITS); it pauses on
+    that knot exactly, goes on at once when the window comes, and every
+    step passes the command stream's limit check.
+    """
+    from pkm_control.planning.program_run import StepKind, plan_program
+    from pkm_control.program import interpret
+    from pkm_control.runtime.config import FollowerConfig, JointLimits
+    from pkm_control.runtime.playback import Playback
+    from pkm_control.runtime.setpoint import SetpointTrajectory
+    from pkm_control.runtime.stream import CommandStream
+
+    guard = Guard(MACHINE, GuardConfig(z_range=(-0.1, 0.1), lambda_min=0.333, lambda_max=3.003))
+    text = 'G21 G90\nG1 X520 Y500 Z0 F1200\nG0 Z15\nG1 X540 F1200\nG0 Z-2\nG1 X560\nM30\n'
+    start = np.array([0.5, 0.5, 0.0])
+    plan, verdict = plan_program(guard, interpret(text, 'rest'), start, 0.2)
+    assert verdict.accepted, verdict.reason
+    samples = next(s for s in plan.steps if s.kind == StepKind.MOTION).verdict.trajectory
+    rests = [samples.times[i] for i in range(1, len(samples.times) - 1) if at_rest(samples, i)]
+    assert len(rests) >= 3
+    windows = cut_windows(samples, 0.05, 5000)
+    assert len(windows) > 10
+
+    def setpoint(k):
+        w = windows.window(k)
+        return SetpointTrajectory(w.times, w.positions, w.velocities,
+                                  accelerations=w.accelerations)
+
+    period, lead = 0.002, 0.12
+    limits = JointLimits((0.5, 0.5, 0.25), (2.0, 2.0, 2.0), (20.0, 20.0, 20.0))
+    config = FollowerConfig(joint_range=MACHINE.geometry.joint_range, limits=limits,
+                            control_period=period, joint_names=('rho1', 'rho2', 'z'),
+                            z_range=(-0.1, 0.1))
+    playback, stream = Playback(period), CommandStream(config)
+    first = setpoint(0)
+    stream.seed(list(first.positions[0]), [0.0] * 3, limits)
+    stream.start_playing()
+    playback.retarget(False, 1.0)
+
+    class Joined:
+        def at(self, target):
+            return True
+
+        def start_playing(self):
+            pass
+
+    assert playback.start(first, 0.0, Joined(), config).ok
+    sent, t, pauses, positions, stops = 1, 0.0, [], [], 0
+    while sent < len(windows) or playback.path_time < samples.times[-1]:
+        assert t < 60.0, 'the motion did not end'
+        # The sender keeps a short lead (enough for a stop along the cuts,
+        # not along the rapids) and answers a wait at once.
+        left = playback.setpoint.duration - playback.path_time
+        if sent < len(windows) and (playback.still() or left < lead):
+            if playback.resting:
+                pauses.append(playback.path_time)
+            playback.append(setpoint(sent), playback.path_time)
+            playback.retarget(False, 1.0)
+            sent += 1
+        t += period
+        was_starved = playback.starved
+        ahead = playback.setpoint.last_rest(playback.path_time) if playback.started else None
+        reference = playback.reference(t, limits)
+        if playback.starved and not was_starved:
+            stops += 1
+            # With a knot at rest ahead, late only on it, never along the path.
+            assert playback.resting or ahead is None, \
+                f'a stop along the path at {playback.path_time} s, a knot at rest at {ahead} s'
+            if playback.resting:
+                assert reference[1] == (0.0,) * 3 and reference[2] == (0.0,) * 3
+        assert 0.0 <= playback.scale <= 1.0
+        result, fault = stream.step(reference, config)
+        assert fault is None, fault.reason
+        stream.commit()
+        positions.append(stream.position)
+    # It paused, only on knots at rest, and each time went on at once.
+    assert pauses and all(min(abs(p - r) for r in rests) < 1e-12 for p in pauses), pauses
+    assert stops > len(pauses)  # and late along the path where no knot at rest was ahead
+    steps = np.diff(np.array(positions), n=3, axis=0) / period ** 3
+    assert np.abs(steps).max(axis=0).max() <= 20.0 * 1.01

@@ -11,6 +11,15 @@ follower keeps the state machine: it turns those events into states.
 The commanded joint state at setpoint time tau and scale s (q', q'' by tau):
 
     position q(tau),   velocity q' s,   acceleration q'' s^2 + q' s'
+
+A late window (an open setpoint whose continuation has not come): while a
+knot at rest lies ahead before the open end (an exact stop: v = a = 0 for
+every joint), playback goes on and, if the continuation is still missing
+when it gets there, pauses exactly on it (scale 0 at once: at rest the state
+is the same for every s, and it goes on at once too).  Only past the last
+such knot is a stop along the path begun in time (its bound,
+FeedScale.stop_span, counts the stretches it may cover; over a rapid that
+uses a limit fully the scale has no budget to change and the bound is long).
 """
 
 from __future__ import annotations
@@ -70,6 +79,7 @@ class Playback:
         self._span, self._span_scale = 0.0, None  # feed.stop_span, and the scale it was for
         self._start_scale = 1.0
         self.started = False         # the feed clock runs (tau, s) for the setpoint played
+        self.resting = False         # paused for a late window at a knot at rest (see reference)
 
     @property
     def scale(self) -> float:
@@ -90,7 +100,7 @@ class Playback:
     def clear(self) -> None:
         """Nothing plays any more."""
         self.setpoint = None
-        self.starved = self.ending = False
+        self.starved = self.ending = self.resting = False
 
     def still(self) -> bool:
         """True when the scale has settled at 0 on the path (nothing moves along it)."""
@@ -141,7 +151,7 @@ class Playback:
                                f'{" ".join(str(error).split())[:200]}')
         self.setpoint, self.peaks, self._start_scale = setpoint, peaks, s0
         self.started = False
-        self.starved = self.ending = False
+        self.starved = self.ending = self.resting = False
         self._span_scale = None
         if not joining:
             stream.start_playing()
@@ -163,16 +173,40 @@ class Playback:
             feed.start(max(t - setpoint.start_time, 0.0), self._start_scale)
             self.started = True
         else:
-            if setpoint.is_open and not self.starved and feed.target > 0.0 and \
-                    self._late(limits):
-                self.starved = self._late_began = True
-                feed.target = 0.0
+            if self.resting and feed.target > 0.0:
+                # The continuation came: on from the knot at rest at once
+                # (at rest the scale may jump; ramping it up there would
+                # take the bounds of the stretch ahead, floored where it
+                # uses a limit fully: a rapid would crawl).
+                feed.start(feed.tau, min(feed.target, 1.0))
+                self.resting = False
+            rest = None
+            if setpoint.is_open and not self.starved and feed.target > 0.0:
+                # Before the last knot at rest ahead, a late window needs no
+                # stop along the path: playback can pause at that knot.
+                rest = setpoint.last_rest(feed.tau)
+                if rest is None and self._late(limits):
+                    self.starved = self._late_began = True
+                    feed.target = 0.0
             feed.advance(limits, self.peaks)
+            if rest is not None and feed.tau >= rest and self._late_from(rest, limits):
+                # Paused exactly on the knot (the step onto it: the
+                # setpoint's approach, then standing still within the period).
+                feed.start(rest, 0.0)
+                feed.target = 0.0
+                self.starved = self._late_began = self.resting = True
         q, dq, ddq = setpoint.sample(feed.tau)
         s, rate = feed.scale, feed.rate
         s2 = s * s
         return (q, tuple(d * s for d in dq),
                 tuple(dd * s2 + d * rate for d, dd in zip(dq, ddq)))
+
+    def _late_from(self, rest: float, limits) -> bool:
+        """True if, played on at the current scale from the knot at rest ``rest`` (s), late."""
+        feed = self.feed.clone()
+        feed.start(rest, self.feed.scale)
+        margin = LATE_MARGIN_CYCLES * feed.period * feed.scale
+        return self.setpoint.duration - rest <= feed.stop_span(limits, self.peaks) + margin
 
     def _late(self, limits) -> bool:
         """True if the open window left is no more than a stop on it needs (plus a margin)."""

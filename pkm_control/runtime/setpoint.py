@@ -74,6 +74,23 @@ class SetpointTrajectory:
         self._rest = (0.0,) * self.joint_count
         self._segment = 0
         self._peaks = None
+        self._rest_times = None  # knot times at rest, found when first asked
+
+    def last_rest(self, t: float):
+        """Time (s) of the last knot after ``t`` and before the end at rest (v = a = 0), or None.
+
+        Where the setpoint itself is at rest (an exact stop), playback may
+        pause for free: every joint's velocity and acceleration are 0 there
+        whatever the feed scale.
+        """
+        if self._rest_times is None:
+            rest = AT_REST_VELOCITY
+            acc = self.accelerations if self.accelerations else [self._rest] * len(self.times)
+            self._rest_times = [self.times[k] for k in range(len(self.times) - 1)
+                                if max(map(abs, self.velocities[k] + acc[k])) <= rest]
+        if self._rest_times and self._rest_times[-1] > t:
+            return self._rest_times[-1]
+        return None
 
     @property
     def is_open(self) -> bool:
@@ -103,6 +120,7 @@ class SetpointTrajectory:
         self.accelerations = self.accelerations[k:] + window.accelerations[1:]
         self._peaks = np.concatenate([peaks, window.segment_peaks()], axis=1)
         self._segment = 0
+        self._rest_times = None
 
     @property
     def quintic(self) -> bool:

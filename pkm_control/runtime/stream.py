@@ -48,7 +48,7 @@ from pkm_control.runtime.brake import BrakeCheck, plan_brake, plan_hold
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.feed import LIMIT_ALLOWANCE
 
-__all__ = ['Mode', 'CommandStream', 'join_limits', 'quintic_step_within',
+__all__ = ['Mode', 'CommandStream', 'join_limits', 'quintic_step_within', 'rest_step_within',
            'reachable_target', 'TARGET_MARGIN',
            'CHECK_TOLERANCE']
 
@@ -398,9 +398,14 @@ class CommandStream:
         inp.minimum_duration = self._dt
         # A Ruckig error (failing again without synchronisation) is not a
         # verdict on the setpoint: it propagates to step() as RUCKIG_ERROR.
+        dt = self._dt
+        if rest_step_within(self.state(), reference, dt, self._check_limits):
+            # A step onto a knot at rest (the playback paused there: a late
+            # window) from late in the approach: Ruckig, asked for exactly one
+            # period, now and then plans it longer.
+            return None
         self._retried_update()
         out = self._out
-        dt = self._dt
         if out.trajectory.duration > dt * (1.0 + CHECK_DURATION_SLACK):
             # This build finds no one-period profile for some feasible tiny
             # steps (measured: from rest to a setpoint 0.32 ms into its jerk
@@ -470,6 +475,45 @@ def quintic_step_within(state, reference, dt: float, limits) -> bool:
         jerk = 6.0 * c3 + 24.0 * c4 * t + 60.0 * c5 * t * t
         if not (velocity <= limits[0][j] and acceleration <= limits[1][j]
                 and jerk <= limits[2][j]):
+            return False
+    return True
+
+
+def rest_step_within(state, reference, dt: float, limits) -> bool:
+    """Whether ``reference`` is a state at rest that ``state`` reaches within ``dt`` and stays.
+
+    Per joint: already there at rest; or one phase of constant jerk
+    j = -a0^2 / (2 v0) bringing velocity and acceleration to 0 together
+    after delta = 2 v0 / a0 <= ``dt`` (the end of a jerk-limited approach to
+    rest, the setpoint's own last phase), |j| within the jerk limit, landing
+    within CHECK_TOLERANCE of the reference position; then standing still
+    for the rest of the period.  Velocity and acceleration only shrink on
+    the way.  A sufficient condition: True means feasible.
+
+    :param state: (positions (m), velocities (m/s), accelerations (m/s^2)) now.
+    :param reference: The same one period on; False unless every velocity
+        and acceleration is 0.
+    :param dt: The period (s).
+    :param limits: (max velocities, max accelerations, max jerks) per joint.
+    """
+    if any(reference[1]) or any(reference[2]):
+        return False
+    for j in range(len(state[0])):
+        p0, v0, a0, p1 = state[0][j], state[1][j], state[2][j], reference[0][j]
+        if v0 == 0.0 and a0 == 0.0:
+            if abs(p1 - p0) > CHECK_TOLERANCE:
+                return False
+            continue
+        if v0 == 0.0 or a0 == 0.0 or (v0 > 0.0) == (a0 > 0.0):
+            return False  # not decelerating towards rest
+        delta = -2.0 * v0 / a0
+        jerk = a0 * a0 / (2.0 * abs(v0))
+        if not (delta <= dt and jerk <= limits[2][j] and abs(v0) <= limits[0][j]
+                and abs(a0) <= limits[1][j]):
+            return False
+        signed = jerk if a0 < 0.0 else -jerk
+        landing = p0 + v0 * delta + a0 * delta * delta / 2.0 + signed * delta ** 3 / 6.0
+        if abs(landing - p1) > CHECK_TOLERANCE:
             return False
     return True
 
