@@ -175,6 +175,61 @@ def test_window_feed_sends_the_next_window_to_a_follower_that_waits_for_it():
     assert len(late) == 1 and late[0].times[0] == end
 
 
+def cut_and_rapids():
+    """Guard setpoints of cuts and rapid Z moves (the Z slide's jerk used fully), rests between."""
+    from pkm_control.planning.program_run import StepKind, plan_program
+    from pkm_control.program import interpret
+    guard = Guard(MACHINE, GuardConfig(z_range=(-0.1, 0.1), lambda_min=0.333, lambda_max=3.003))
+    text = 'G21 G90\nG1 X520 Y500 Z0 F1200\nG0 Z15\nG1 X540 F1200\nG0 Z-2\nG1 X560\nM30\n'
+    start = np.array([0.5, 0.5, 0.0])
+    plan, verdict = plan_program(guard, interpret(text, 'rest'), start, 0.2)
+    assert verdict.accepted, verdict.reason
+    return next(s for s in plan.steps if s.kind == StepKind.MOTION).verdict.trajectory
+
+
+def three_joint_follower():
+    from pkm_control.runtime.config import FollowerConfig, JointLimits
+    from pkm_control.runtime.follower import TrajectoryFollower
+    limits = JointLimits((0.5, 0.5, 0.25), (2.0, 2.0, 2.0), (20.0, 20.0, 20.0))
+    return TrajectoryFollower(FollowerConfig(
+        joint_range=MACHINE.geometry.joint_range, limits=limits, control_period=0.002,
+        joint_names=('rho1', 'rho2', 'z'), z_range=(-0.1, 0.1)))
+
+
+def test_an_open_first_message_with_a_knot_at_rest_after_its_start_is_long_enough():
+    """Playback can pause on that knot: no stop along the rapid after it is needed.
+
+    (The freecad program's first motion after its tool change was refused
+    WINDOW_TOO_SHORT: 19 s of path time against a 30 s bound for a stop
+    along its rapids.)
+    """
+    from pkm_control.runtime.feed import segment_peaks
+    from pkm_control.runtime.setpoint import SetpointTrajectory
+    from pkm_control.runtime.windows import stop_along_needs
+    samples = cut_and_rapids()
+    first_rest = next(i for i in range(1, len(samples.times)) if at_rest(samples, i))
+    follower = three_joint_follower()
+    limits = follower.config.limits
+
+    def message(end):  # knots 0 .. end, open (the knot after a rest moves)
+        assert not at_rest(samples, end)
+        return SetpointTrajectory(samples.times[:end + 1], samples.positions[:end + 1],
+                                  samples.velocities[:end + 1],
+                                  accelerations=samples.accelerations[:end + 1])
+
+    cut = message(first_rest - 1)  # the first cut, open, no knot at rest after its start
+    assert stop_along_needs(cut, segment_peaks(cut), limits, 0.002, 1.0) > 0.0
+    moving = next(i for i in range(first_rest, len(samples.times)) if not at_rest(samples, i))
+    short = message(moving)  # just past the knot at rest, into the rapid
+    assert stop_along_needs(short, segment_peaks(short), limits, 0.002, 1.0) == 0.0
+    names = ('rho1', 'rho2', 'z')
+    follower.feedback(0.0, names, short.positions[0], (0.0,) * 3)
+    follower.tick(0.0)
+    verdict = follower.submit(0.0, names, short.times, short.positions,
+                              short.velocities, accelerations=short.accelerations)
+    assert verdict.ok, verdict
+
+
 def test_a_late_window_pauses_on_the_knot_at_rest_before_a_stretch_at_the_limits():
     """A cut, then a rapid Z move that uses the Z slide's jerk fully (no budget to slow there).
 
@@ -186,19 +241,12 @@ def test_a_late_window_pauses_on_the_knot_at_rest_before_a_stretch_at_the_limits
     that knot exactly, goes on at once when the window comes, and every
     step passes the command stream's limit check.
     """
-    from pkm_control.planning.program_run import StepKind, plan_program
-    from pkm_control.program import interpret
     from pkm_control.runtime.config import FollowerConfig, JointLimits
     from pkm_control.runtime.playback import Playback
     from pkm_control.runtime.setpoint import SetpointTrajectory
     from pkm_control.runtime.stream import CommandStream
 
-    guard = Guard(MACHINE, GuardConfig(z_range=(-0.1, 0.1), lambda_min=0.333, lambda_max=3.003))
-    text = 'G21 G90\nG1 X520 Y500 Z0 F1200\nG0 Z15\nG1 X540 F1200\nG0 Z-2\nG1 X560\nM30\n'
-    start = np.array([0.5, 0.5, 0.0])
-    plan, verdict = plan_program(guard, interpret(text, 'rest'), start, 0.2)
-    assert verdict.accepted, verdict.reason
-    samples = next(s for s in plan.steps if s.kind == StepKind.MOTION).verdict.trajectory
+    samples = cut_and_rapids()
     rests = [samples.times[i] for i in range(1, len(samples.times) - 1) if at_rest(samples, i)]
     assert len(rests) >= 3
     windows = cut_windows(samples, 0.05, 5000)

@@ -25,7 +25,8 @@ ending at rest (velocities and accelerations 0) ends the motion; one ending
 moving is OPEN: a continuation must follow.  Playback stops on the path
 before an open end when the continuation is late (WINDOW_LATE, see
 :mod:`~pkm_control.runtime.playback`), so a new open motion too short to
-stop along within, at the scale it runs at, is refused (WINDOW_TOO_SHORT).
+stop along within, at the scale it runs at, and with no knot at rest after
+its start to pause on, is refused (WINDOW_TOO_SHORT).
 """
 
 from __future__ import annotations
@@ -103,7 +104,11 @@ def stop_along_needs(setpoint: SetpointTrajectory, peaks, limits, period: float,
     :param limits: The follower's :class:`~pkm_control.runtime.config.JointLimits`.
     :param period: The control period (s).
     :param scale: The feed scale the motion starts at (the override, 1 if moving).
+    :return: 0 when a knot at rest follows its start: playback can pause on
+        that knot whatever comes after it (see Playback.reference).
     """
+    if setpoint.last_rest(setpoint.times[0]) is not None:
+        return 0.0
     feed = FeedScale(period)  # the clock it would start with
     feed.start(setpoint.times[0], scale)
     return feed.stop_span(limits, peaks) + LATE_MARGIN_CYCLES * period * scale
