@@ -136,12 +136,18 @@ BRINGUP_MACHINES = [machine if machine == 'orthoglide' or _ALL_MACHINES else
 
 
 @pytest.mark.parametrize('machine', BRINGUP_MACHINES)
-def test_demo_program_runs_to_completion_within_bounds(machine):
+def test_demo_program_runs_to_completion_within_bounds(machine, tmp_path):
     # As a 2D tool path (--as-path): the summary with the contour error is
-    # the path mode's; the part-program mode is test_program_node's.
+    # the path mode's; the part-program mode is test_program_node's.  The
+    # demo's contour and boss (arcs in both forms, blended chords, rapids)
+    # in CI: the whole demo on the orthoglide is test_motion_pipeline's hold
+    # and override test, audited command by command; here the whole demo
+    # with PKM_SLOW_TESTS=1.
+    from pkm_control.tools.testing.motion import program_up_to
+    program = DEMO if _ALL_MACHINES else program_up_to(DEMO, 'N120 ', str(tmp_path))
     code = subprocess.run(
         [sys.executable, '-m', 'pkm_control.tools.bringup', '--architecture', machine,
-         '--run', DEMO, '--ready-timeout', str(READY_TIMEOUT), '--send-args',
+         '--run', program, '--ready-timeout', str(READY_TIMEOUT), '--send-args',
          '--json --quiet --as-path'],
         capture_output=True, text=True, env=env(), cwd=REPO, timeout=600)
     assert code.returncode == 0, code.stderr[-4000:]
@@ -153,8 +159,8 @@ def test_demo_program_runs_to_completion_within_bounds(machine):
     assert LAMBDA_BOUNDS[0] <= summary['lambda_min'] <= summary['lambda_max'] <= LAMBDA_BOUNDS[1]
     assert summary['final_position_error'] < FINAL_POSITION_BOUND
     assert summary['at_rest'] is True
-    # The tool was tracked along the whole path, the pocket's retraced
-    # last pass included.
+    # The tool was tracked along the whole path (with PKM_SLOW_TESTS=1 the
+    # pocket's retraced last pass included).
     total = summary['path_length'] + summary['approach_length']
     assert summary['distance_done'] == pytest.approx(total, abs=1e-4)
     # Every node came up and went down cleanly.

@@ -369,12 +369,8 @@ def run_and_audit(node_set, path, feed):
 
 def demo_contour_and_boss(folder) -> str:
     """The demo's lines up to the boss circle (N120), the pocket left out: a file in ``folder``."""
-    lines = open(DEMO).read().splitlines()
-    last = next(k for k, line in enumerate(lines) if line.startswith('N120 '))
-    path = os.path.join(folder, 'demo_contour_and_boss.nc')
-    with open(path, 'w') as handle:
-        handle.write('\n'.join(lines[:last + 1] + ['%']) + '\n')
-    return path
+    from pkm_control.tools.testing.motion import program_up_to
+    return program_up_to(DEMO, 'N120 ', folder)
 
 
 # The orthoglide's demo at its feed is test_hold_resume_and_feed_override_stay_on_the_path:

@@ -16,6 +16,7 @@ Points are in the workpiece frame {w} (m) unless a frame is named.
 from __future__ import annotations
 
 import math
+import os
 import time
 from typing import NamedTuple, Optional
 
@@ -28,7 +29,7 @@ from pkm_control.tools.testing.harness import WaitTimeout, wait_for
 from pkm_control.tools.testing.recorders import ros_stamp_now
 from pkm_control.tools.toolpath import ToolPath, path_feed, read_toolpath
 
-__all__ = ['Verdict', 'Run', 'MotionCommands']
+__all__ = ['Verdict', 'Run', 'MotionCommands', 'program_up_to']
 
 VERDICT_TIMEOUT = 20.0         # s from publishing to the guard's answer
 DEFAULT_MOTION_TIMEOUT = 600.0  # s when the verdict gives no planned duration
@@ -93,6 +94,21 @@ def _state(values: dict):
         return TrajectoryState(values.get(TrajectoryKey.STATE))
     except ValueError:
         return None
+
+
+def program_up_to(program: str, block: str, folder: str) -> str:
+    """A copy of ``program`` up to and with its first line starting with ``block``, then ``%``.
+
+    For a test that needs only the first part of a long program (the
+    demo's contour and boss, ``block='N120 '``).  :return: The copy's path in ``folder``.
+    """
+    lines = open(program).read().splitlines()
+    last = next(k for k, line in enumerate(lines) if line.startswith(block))
+    name = f'{os.path.splitext(os.path.basename(program))[0]}_to_{block.strip()}.nc'
+    path = os.path.join(folder, name)
+    with open(path, 'w') as handle:
+        handle.write('\n'.join(lines[:last + 1] + ['%']) + '\n')
+    return path
 
 
 def as_toolpath(path) -> ToolPath:
