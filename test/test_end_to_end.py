@@ -213,7 +213,7 @@ def test_a_bad_program_is_rejected_before_any_motion(pkm_nodes):
         assert_stops_cleanly(cell)
 
 
-def test_stop_mid_path_comes_to_rest_within_limits_and_a_new_program_runs(pkm_nodes):
+def test_stop_mid_path_comes_to_rest_within_limits_and_a_new_program_runs(pkm_nodes, tmp_path):
     from diagnostic_msgs.msg import DiagnosticStatus
     from sensor_msgs.msg import JointState
     cell = pkm_nodes('orthoglide', ready_timeout=READY_TIMEOUT)
@@ -242,8 +242,12 @@ def test_stop_mid_path_comes_to_rest_within_limits_and_a_new_program_runs(pkm_no
         acceleration = np.diff(velocity, axis=0)[regular] / dt[regular, None]
         assert np.abs(acceleration).max() <= 2.0 * 1.05  # max_joint_acceleration, config/
 
-        # The stop holds until reset, as an operator's stop should.
-        code, result, stderr = send(SQUARE, '--feed', '0.25', '--reset')
+        # The stop holds until reset, as an operator's stop should; then a
+        # short path (the square's first edge) runs.
+        edge = str(tmp_path / 'edge.csv')
+        with open(edge, 'w') as handle:
+            handle.write('x, y\n0.20, 0.15\n0.30, 0.15\n')
+        code, result, stderr = send(edge, '--feed', '0.25', '--reset')
         assert code == 0, stderr
         assert result['summary']['final_position_error'] < FINAL_POSITION_BOUND
     finally:

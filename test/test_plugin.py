@@ -297,7 +297,10 @@ def test_the_run_gets_its_own_domain_and_log_folder_and_keeps_a_callers_domain(p
 def test_the_example_runs_green_and_a_broken_tolerance_fails_readably(pytester):
     example = open(EXAMPLE).read()
     broken = example.replace('CONTOUR_TOLERANCE = 0.5e-3', 'CONTOUR_TOLERANCE = 1e-9')
-    assert broken != example
+    # A 40 mm square: a broken tolerance fails as well on it, sooner.
+    broken = re.sub(r'^SQUARE = .*$', 'SQUARE = [(0.4, 0.4), (0.44, 0.4), (0.44, 0.44), '
+                    '(0.4, 0.44), (0.4, 0.4)]', broken, count=1, flags=re.M)
+    assert broken != example and '(0.44, 0.4)' in broken
     pytester.makepyfile(test_square=example, test_broken_square=broken)
     result = pytester.runpytest_subprocess('-p', 'no:cacheprovider', timeout=SESSION_TIMEOUT)
     result.assert_outcomes(passed=1, failed=1)
