@@ -309,3 +309,51 @@ def test_a_late_window_pauses_on_the_knot_at_rest_before_a_stretch_at_the_limits
     assert stops > len(pauses)  # and late along the path where no knot at rest was ahead
     steps = np.diff(np.array(positions), n=3, axis=0) / period ** 3
     assert np.abs(steps).max(axis=0).max() <= 20.0 * 1.01
+
+
+def test_a_hold_in_a_rapid_ends_on_the_next_knot_at_rest_at_the_latest():
+    """A hold anywhere on cuts and Z rapids: still within a second, every step within the limits.
+
+    In a rapid that uses the Z slide's jerk fully the scale has no budget to
+    slow down (floored bounds): a hold there crept on for up to 34 s (17 s
+    of path) on the freecad program.  It now ends on the next knot at rest
+    at the latest, and the resume goes on from there.
+    """
+    from pkm_control.runtime.feed import segment_peaks
+    from pkm_control.runtime.playback import Playback
+    from pkm_control.runtime.setpoint import SetpointTrajectory
+    from pkm_control.runtime.stream import CommandStream
+
+    samples = cut_and_rapids()
+    follower = three_joint_follower()
+    config, limits, period = follower.config, follower.config.limits, 0.002
+    slowest = 0.0
+    for hold_at in np.linspace(0.05, samples.times[-1] - 0.05, 41):
+        setpoint = SetpointTrajectory(samples.times, samples.positions, samples.velocities,
+                                      accelerations=samples.accelerations)
+        playback, stream = Playback(period), CommandStream(config)
+        playback.retarget(False, 1.0)
+        playback.setpoint, playback.peaks = setpoint, segment_peaks(setpoint)
+        playback.feed.start(float(hold_at), 1.0)
+        playback.started = True
+        q, dq, ddq = setpoint.sample(float(hold_at))
+        stream.seed(list(q), list(dq), limits)
+        stream._inp.current_acceleration = list(ddq)
+        stream.start_playing()
+        playback.held = True
+        playback.retarget(False, 1.0)
+        t, held_for = 0.0, None
+        while playback.path_time < samples.times[-1]:
+            assert t < 30.0, f'hold at {hold_at:.3f} s: the motion did not end'
+            if held_for is None and playback.still():
+                held_for = t
+                playback.held = False  # resume
+                playback.retarget(False, 1.0)
+            t += period
+            reference = playback.reference(t, limits)
+            result, fault = stream.step(reference, config)
+            assert fault is None, (hold_at, fault.reason)
+            stream.commit()
+        # Still before the end, or at the end itself (at rest) within a second.
+        slowest = max(slowest, t if held_for is None else held_for)
+    assert slowest < 1.0, slowest

@@ -20,6 +20,9 @@ is the same for every s, and it goes on at once too).  Only past the last
 such knot is a stop along the path begun in time (its bound,
 FeedScale.stop_span, counts the stretches it may cover; over a rapid that
 uses a limit fully the scale has no budget to change and the bound is long).
+For the same reason any slow-down to 0 (a hold, a stop, a late window, an
+end) ends on the next knot at rest at the latest, instead of creeping on
+along a rapid with floored bounds.
 """
 
 from __future__ import annotations
@@ -180,7 +183,7 @@ class Playback:
                 # uses a limit fully: a rapid would crawl).
                 feed.start(feed.tau, min(feed.target, 1.0))
                 self.resting = False
-            rest = None
+            rest, stop_at = None, None
             if setpoint.is_open and not self.starved and feed.target > 0.0:
                 # Before the last knot at rest ahead, a late window needs no
                 # stop along the path: playback can pause at that knot.
@@ -188,6 +191,12 @@ class Playback:
                 if rest is None and self._late(limits):
                     self.starved = self._late_began = True
                     feed.target = 0.0
+            elif feed.target == 0.0 and feed.scale > 0.0:
+                # A hold, stop or late window slowing down: it ends on the
+                # next knot at rest at the latest.  Over a rapid that uses a
+                # limit fully the scale has no budget to slow down and would
+                # creep on for seconds (seen: 34 s, 17 s of path).
+                stop_at = setpoint.next_rest(feed.tau)
             feed.advance(limits, self.peaks)
             if rest is not None and feed.tau >= rest and self._late_from(rest, limits):
                 # Paused exactly on the knot (the step onto it: the
@@ -195,6 +204,9 @@ class Playback:
                 feed.start(rest, 0.0)
                 feed.target = 0.0
                 self.starved = self._late_began = self.resting = True
+            elif stop_at is not None and feed.tau >= stop_at:
+                feed.start(stop_at, 0.0)
+                self.resting = True
         q, dq, ddq = setpoint.sample(feed.tau)
         s, rate = feed.scale, feed.rate
         s2 = s * s

@@ -83,14 +83,23 @@ class SetpointTrajectory:
         pause for free: every joint's velocity and acceleration are 0 there
         whatever the feed scale.
         """
+        rests = self._rests()
+        return rests[-1] if rests and rests[-1] > t else None
+
+    def next_rest(self, t: float):
+        """Time (s) of the first knot after ``t`` and before the end at rest, or None."""
+        rests = self._rests()
+        k = bisect.bisect_right(rests, t)
+        return rests[k] if k < len(rests) else None
+
+    def _rests(self) -> list:
+        """The times (s) of the knots at rest but the last, ascending."""
         if self._rest_times is None:
             rest = AT_REST_VELOCITY
             acc = self.accelerations if self.accelerations else [self._rest] * len(self.times)
             self._rest_times = [self.times[k] for k in range(len(self.times) - 1)
                                 if max(map(abs, self.velocities[k] + acc[k])) <= rest]
-        if self._rest_times and self._rest_times[-1] > t:
-            return self._rest_times[-1]
-        return None
+        return self._rest_times
 
     @property
     def is_open(self) -> bool:
