@@ -1618,3 +1618,28 @@ def test_a_cycle_runs_ahead_by_at_most_a_period_and_max_ahead(period):
         assert regular == (1 if before <= 0.5 * period else 0)
         ahead = 1 if before < lead or regular else 0  # less than a period, MAX_AHEAD
         assert clock.due(now, ahead=True)[0] == ahead, before
+
+
+@pytest.mark.parametrize('early', [0.0, 0.3, 0.5, 0.9])
+def test_a_motion_from_rest_at_the_jerk_limit_received_after_a_cycle_computed_ahead(early):
+    # A cycle is computed up to half a period before its time (a tick with
+    # `ahead` up to a period): a motion received then started its clock at
+    # the receipt, so its first cycle came more than one period into it; from
+    # rest into a phase at full jerk that is more jerk than the limits allow
+    # (fusion360_linuxcnc.ngc's G53 G0 Z0 after the motion cut at its M9:
+    # BEYOND_LIMITS, 2.29 ms of path in a 2 ms period).  The first cycle
+    # plays at most one period of it.
+    axes = Axes(make())
+    axes.run(0.1)
+    follower = axes.follower
+    newest = follower.clock.time_of(follower.clock.cycle)
+    received = newest - early * PERIOD  # the newest command was computed before its time
+    times, positions, velocities, accelerations = limit_move(START, (1.1, 0.6))
+    verdict = follower.submit(received, NAMES, times, positions, velocities,
+                              accelerations=accelerations)
+    assert verdict.ok, verdict
+    first = len(axes.commands)
+    axes.run(until=lambda: follower.state in ('idle', 'fault') and len(axes.commands) > first
+             + 10, limit=10.0)
+    assert follower.state == 'idle', follower.last_fault
+    assert_within_limits(axes.commands[first - 1:], what='start from rest at full jerk')

@@ -172,8 +172,14 @@ class Playback:
             if t < setpoint.start_time and not any(setpoint.sample(0.0)[1]):
                 return setpoint.sample(0.0)  # waiting at rest for its start time
             # Playback's first cycle: tau on the setpoint's clock (a start
-            # between cycles gives a fraction of a period).
-            feed.start(max(t - setpoint.start_time, 0.0), self._start_scale)
+            # between cycles gives a fraction of a period), never more than
+            # one period at the starting scale from the start state: a
+            # setpoint received after the newest cycle was computed (a cycle
+            # runs up to half a period, a tick with `ahead` up to one, before
+            # its time) would otherwise start up to 2 periods in, more jerk
+            # than the limits allow from rest into a phase at full jerk.
+            feed.start(min(max(t - setpoint.start_time, 0.0), feed.period * self._start_scale),
+                       self._start_scale)
             self.started = True
         else:
             if self.resting and feed.target > 0.0:
