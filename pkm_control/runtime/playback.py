@@ -82,7 +82,7 @@ class Playback:
         self._span, self._span_scale = 0.0, None  # feed.stop_span, and the scale it was for
         self._start_scale = 1.0
         self.started = False         # the feed clock runs (tau, s) for the setpoint played
-        self.resting = False         # paused for a late window at a knot at rest (see reference)
+        self.resting = False         # paused on a knot at rest (a late window, a hold: reference)
 
     @property
     def scale(self) -> float:
@@ -204,14 +204,16 @@ class Playback:
                 # creep on for seconds (seen: 34 s, 17 s of path).
                 stop_at = setpoint.next_rest(feed.tau)
             feed.advance(limits, self.peaks)
+            pause = None
             if rest is not None and feed.tau >= rest and self._late_from(rest, limits):
+                pause, feed.target = rest, 0.0
+                self.starved = self._late_began = True
+            elif stop_at is not None and feed.tau >= stop_at:
+                pause = stop_at
+            if pause is not None:
                 # Paused exactly on the knot (the step onto it: the
                 # setpoint's approach, then standing still within the period).
-                feed.start(rest, 0.0)
-                feed.target = 0.0
-                self.starved = self._late_began = self.resting = True
-            elif stop_at is not None and feed.tau >= stop_at:
-                feed.start(stop_at, 0.0)
+                feed.start(pause, 0.0)
                 self.resting = True
         q, dq, ddq = setpoint.sample(feed.tau)
         s, rate = feed.scale, feed.rate

@@ -396,14 +396,14 @@ class CommandStream:
         inp.target_velocity = list(reference[1])
         inp.target_acceleration = list(reference[2])
         inp.minimum_duration = self._dt
-        # A Ruckig error (failing again without synchronisation) is not a
-        # verdict on the setpoint: it propagates to step() as RUCKIG_ERROR.
         dt = self._dt
         if rest_step_within(self.state(), reference, dt, self._check_limits):
             # A step onto a knot at rest (the playback paused there: a late
-            # window) from late in the approach: Ruckig, asked for exactly one
-            # period, now and then plans it longer.
+            # window, a hold) from late in the approach: Ruckig, asked for
+            # exactly one period, now and then plans it longer.
             return None
+        # A Ruckig error (failing again without synchronisation) is not a
+        # verdict on the setpoint: it propagates to step() as RUCKIG_ERROR.
         self._retried_update()
         out = self._out
         if out.trajectory.duration > dt * (1.0 + CHECK_DURATION_SLACK):
