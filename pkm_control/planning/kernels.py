@@ -31,9 +31,9 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ['GL_X', 'GL_W', 'pack_machine', 'pack_profiles', 'zone_bounds', 'piece_scales',
-           'phase_grid', 'blend_factors', 'blend_grid', 'times_at', 'knot_states',
-           'chord_check']
+__all__ = ['GL_X', 'GL_W', 'pack_machine', 'pack_profiles', 'zone_bounds', 'knot_passes',
+           'piece_scales', 'phase_grid', 'blend_factors', 'blend_grid', 'times_at',
+           'knot_states', 'chord_check']
 
 # Division by zero and sqrt of a negative give inf and NaN, as in numpy.
 _JIT = dict(cache=True, nogil=True, error_model='numpy')
@@ -625,6 +625,44 @@ def zone_bounds(stop, caps, lengths, tiny, tolerance, first, last):
         zones += 1
         p += 1
     return zones
+
+
+@njit(**_INLINE)
+def _reach(v, length, a, j):
+    """profiles.reach: the largest speed whose jerk-limited change from ``v`` fits ``length``."""
+    if not length > 0.0:
+        return v
+    x = (length / j) ** (1.0 / 3.0)
+    if v > 0.0:
+        x = min(x, length / (2.0 * v))
+    for _ in range(60):
+        step = (j * x ** 3 + 2.0 * v * x - length) / (3.0 * j * x * x + 2.0 * v)
+        x -= step
+        if step <= 1e-15 * x:
+            break
+    dv = j * x * x
+    if dv > a * a / j:
+        b = v / a + a / (2.0 * j)
+        c = v * a / j - length
+        dv = a * (-b + math.sqrt(b * b - 2.0 * c / a))
+    return v + dv
+
+
+@njit(**_JIT)
+def knot_passes(knots, start_stop, end_stop, room, acc, jerk):
+    """profiles.plan_zones' forward and backward passes over the knot speeds, in place.
+
+    ``knots`` (Z + 1,) the caps at the knots (0 at stops); per zone whether
+    it starts or ends at a stop, the length it may use (m) and its path
+    acceleration (m/s^2) and jerk (m/s^3) limits.
+    """
+    count = len(room)
+    for z in range(count):
+        if not end_stop[z]:  # a knot at a stop stays at 0
+            knots[z + 1] = min(knots[z + 1], _reach(knots[z], room[z], acc[z], jerk[z]))
+    for z in range(count - 1, -1, -1):
+        if not start_stop[z]:
+            knots[z] = min(knots[z], _reach(knots[z + 1], room[z], acc[z], jerk[z]))
 
 
 @njit(**_JIT)

@@ -153,10 +153,7 @@ def plan_zones(path, caps, accelerations, jerks, tiny) -> Zones:
     knots = np.zeros(len(first) + 1)
     knots[1:-1] = np.where(end_stop[:-1], 0.0, np.minimum(z_caps[:-1], z_caps[1:]))
     room = np.where(lengths < TINY_ZONE, 0.0, lengths * (1.0 - PASS_SLACK))
-    for z in np.flatnonzero(~end_stop):  # a knot at a stop stays at 0
-        knots[z + 1] = min(knots[z + 1], reach(knots[z], room[z], z_acc[z], z_jerk[z]))
-    for z in np.flatnonzero(~start_stop)[::-1]:
-        knots[z] = min(knots[z], reach(knots[z + 1], room[z], z_acc[z], z_jerk[z]))
+    kernels.knot_passes(knots, start_stop, end_stop, room, z_acc, z_jerk)  # :func:`reach`'s
     return Zones(first=first, last=last, zone_of=zone_of, offsets=path.offsets[first],
                  lengths=lengths, caps=z_caps, accelerations=z_acc, jerks=z_jerk,
                  v_start=knots[:-1].copy(), v_end=knots[1:].copy(),
@@ -199,14 +196,20 @@ class PathProfiles:
         phase = np.minimum((times[:, None] >= edges[:, 1:PHASES]).sum(axis=1), PHASES - 1)
         return times - edges[np.arange(len(zone)), phase], phase
 
-    def grid(self, spacing):
+    def grid(self, spacing, zones=None):
         """Dense (zone, phase, time into phase) over every non-empty phase.
 
         Both ends of a phase are included (so each phase's own jerk is
         checked at its ends), at least PHASE_POINTS per phase and at most
         ``spacing`` (m) of travel apart.
+
+        :param zones: The zones (indices, increasing) to grid; None: all.
         """
-        k, p = np.nonzero(self.durations > 0.0)
+        if zones is None:
+            k, p = np.nonzero(self.durations > 0.0)
+        else:
+            k, p = np.nonzero(self.durations[zones] > 0.0)
+            k = zones[k]
         tau = self.durations[k, p]
         travel = np.abs(self._pos(k, p, tau) - self.pos[k, p])
         n = np.maximum(PHASE_POINTS, np.ceil(travel / spacing).astype(np.int64) + 1)

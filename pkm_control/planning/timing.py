@@ -23,6 +23,7 @@ Ruckig profile.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
@@ -303,6 +304,38 @@ def _distinct(poses) -> int:
     return int(np.count_nonzero(poses[1:] != poses[:-1])) + 1 if len(poses) else 0
 
 
+@dataclasses.dataclass
+class _GridWork:
+    """What the rounds of :meth:`Timer.time` carry from one to the next.
+
+    ``colmax`` (P, 6): per piece, the largest joint rates over their limits
+    on its grid (JOINT_LIMITS index * 2 + joint); ``redo`` (Z,): the zones
+    whose pieces are evaluated this round (None: all); ``split_rows``: the
+    room the blends' first refinement round needed last time; ``first``:
+    this is the first round; ``unrefined``: it left pieces that need
+    slowing without the blends' refinement (the next round does all).
+    """
+
+    colmax: np.ndarray
+    redo: np.ndarray | None = None
+    split_rows: int = 0
+    first: bool = True
+    unrefined: bool = False
+
+
+def _same_zones(before: Zones, zones: Zones) -> np.ndarray:
+    """Per zone of ``zones``: whether ``before`` had it (same pieces, same profile inputs).
+
+    Ruckig is deterministic, so such a zone has the same profile, and its
+    pieces the same rates, as in the round before.
+    """
+    k = np.minimum(np.searchsorted(before.first, zones.first), len(before.first) - 1)
+    same = before.first[k] == zones.first
+    for name in ('last', 'lengths', 'caps', 'accelerations', 'jerks', 'v_start', 'v_end'):
+        same &= getattr(before, name)[k] == getattr(zones, name)
+    return same
+
+
 class TimedPath(NamedTuple):
     """The outcome of :meth:`Timer.time`: zones, their profiles and the slowing."""
 
@@ -337,20 +370,28 @@ class Timer(MachineStep):
         return joint_rates(self.geometry, self.work_area, path, zones, prof, zone, times,
                            phase, at)
 
-    def _piece_ratios(self, path, zones, prof, limits, factors):
+    def _piece_ratios(self, path, zones, prof, limits, factors, grid: _GridWork):
         """Per piece, the worst joint-limit ratio on the verification grid, and which.
 
         The ratio is a time-scaling factor (|v|/v_max, sqrt(|a|/a_max),
         cbrt(|j|/j_max)); which is JOINT_LIMITS index * 2 + joint.  The grid
         is every profile phase's (:meth:`PathProfiles.grid`) and, on blends,
         :func:`blend_grid_rates`' (the kernels evaluate all but its
-        refinement).
+        refinement).  A piece's rates depend on its zone alone (its pieces
+        and profile), so only the zones ``grid.redo`` names are evaluated;
+        the other pieces keep their row of ``grid.colmax``.
 
         :param factors: :func:`~pkm_control.planning.kernels.blend_factors`'
             (blends, factors, speeds) of the path.
         """
-        zone, phase, tau = prof.grid(self.config.sample_spacing)
-        colmax = np.zeros((path.count, 6))
+        redo = grid.redo
+        zone, phase, tau = prof.grid(self.config.sample_spacing,
+                                     None if redo is None else np.flatnonzero(redo))
+        colmax = grid.colmax
+        if redo is None:
+            colmax[:] = 0.0
+        else:
+            colmax[redo[zones.zone_of]] = 0.0
         mach = self._mach
         pr = kernels.pack_profiles(prof)
         geometry = (path.offsets, path.starts, path.ends)
@@ -359,10 +400,13 @@ class Timer(MachineStep):
             path.tangents, path.lengths, path.corners, path.coeffs, path.tables, mach, limits,
             kernels.GL_X, kernels.GL_W, colmax)
         blends, blend_factors, speeds = factors
+        if redo is not None:
+            mine = redo[zones.zone_of[blends]]
+            blends, blend_factors, speeds = blends[mine], blend_factors[mine], speeds[mine]
         extra = None
         if bad < 0 and len(blends):
             on_phases = _piece_scales(colmax)[0]
-            split = np.empty((1024 + len(blends) // 16, 33))
+            split = np.empty((max(grid.split_rows, 1024 + len(blends) // 16), 33))
             while True:
                 bad, cells = kernels.blend_grid(
                     blends, zones.zone_of, zones.offsets, pr, *geometry,
@@ -370,13 +414,24 @@ class Timer(MachineStep):
                     GRID_CHANGE, blend_factors, speeds, on_phases, colmax, split)
                 if cells <= len(split):
                     break
-                # Rare: many cells to split; again with room for all (the
-                # maxima into colmax come out the same).
+                # Many cells to split: again with room for all (the maxima
+                # into colmax come out the same), and that room kept for
+                # the next round.
                 split = np.empty((cells, 33))
+                grid.split_rows = cells
             if bad < 0 and cells:
                 ratio = _piece_scales(colmax)[0]
-                extra = blend_grid_rates(self.geometry, self.work_area, path, zones, prof,
-                                         limits, ratio, split[:cells])
+                split = split[:cells]
+                if grid.first:
+                    # The first round's timing is a guess: where it already
+                    # needs slowing, the refinement is left for the round
+                    # after, which evaluates every piece again.
+                    need = ratio[split[:, 0].astype(np.int64)] * (1.0 + LIMIT_MARGIN) > _SLOWED
+                    grid.unrefined = bool(need.any())
+                    split = split[~need]
+                if len(split):
+                    extra = blend_grid_rates(self.geometry, self.work_area, path, zones,
+                                             prof, limits, ratio, split)
         if bad >= 0:
             raise TimingError(GuardCode.TIMING_FAILED,
                               f'joint rates on segment {path.poses[bad]} are not finite')
@@ -432,11 +487,17 @@ class Timer(MachineStep):
         tiny = MIN_SEGMENT * self.geometry.strut_length
         factors = self._blend_factors(path, limits)
         memo = {}  # the zones' profiles so far: most zones come back unchanged
+        grid = _GridWork(np.zeros((path.count, 6)))
+        zones = None
         for rounds in range(TIMING_ROUNDS + 1):
+            before = zones
             zones = plan_zones(path, caps / scale, cfg.max_tool_acceleration / scale ** 2,
                                cfg.max_tool_jerk / scale ** 3, tiny)
             prof = self.profile_maker.profiles(zones, memo)
-            ratio, worst = self._piece_ratios(path, zones, prof, limits, factors)
+            grid.first = before is None
+            grid.redo = None if grid.first or grid.unrefined else ~_same_zones(before, zones)
+            ratio, worst = self._piece_ratios(path, zones, prof, limits, factors, grid)
+            grid.unrefined = grid.unrefined and grid.first
             factor = ratio * (1.0 + LIMIT_MARGIN)
             over = factor > _SLOWED
             if not over.any():

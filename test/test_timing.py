@@ -1,0 +1,115 @@
+"""The timing's rounds: what they reuse between rounds changes nothing, and the result holds.
+
+The workload is a CAM-like one: a spiral of 0.1 mm chords whose vertices
+are rounded to 0.1 um (four decimals in mm, as posts write them), blended
+within 20 um.  The rounding makes the blends' curvature jitter, so the
+sliders' jerk limits slow most of the pieces, each by its own factor, and
+the timing takes several rounds: the case in which the rounds reuse zones
+timed before, and the first round's guess is refined only where it matters.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from pkm_control.machine import preset_machine
+from pkm_control.planning import Guard, GuardConfig
+from pkm_control.planning import kernels
+from pkm_control.planning import timing as timing_module
+from pkm_control.planning.blending import blend_polyline
+from pkm_control.planning.guard import motion_segments
+from pkm_control.planning.profiles import reach
+
+FEED = 0.1  # m/s
+BLEND = 2e-5  # m
+
+
+def rounded_spiral(machine, chords=600, chord=1e-4):
+    """An Archimedean spiral around the work area's centre, vertices rounded to 0.1 um."""
+    w, h = machine.work_area.width, machine.work_area.height
+    radius, pitch = 0.05, 2e-3
+    theta, points = 0.0, []
+    for _ in range(chords + 1):
+        r = radius + pitch * theta / (2 * math.pi)
+        points.append((w / 2 + r * math.cos(theta), h / 2 + r * math.sin(theta)))
+        theta += chord / r
+    return np.round(np.array(points), 7)
+
+
+@pytest.fixture(scope='module')
+def timed():
+    machine = preset_machine('orthoglide')
+    guard = Guard(machine, GuardConfig(blend_tolerance=BLEND))
+    points = rounded_spiral(machine)
+    segments = motion_segments(points[0], points[1:], 1e-9 * machine.geometry.strut_length)
+    path = blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
+    return guard, path, guard.timer.time(path, FEED)
+
+
+def test_the_workload_needs_several_rounds_of_slowing(timed):
+    guard, path, result = timed
+    slowed = result.scale > 1.0 + 1e-9
+    # Most pieces slowed, by factors that differ: one zone each, rounds to settle.
+    assert slowed.mean() > 0.5
+    assert len(np.unique(np.round(result.scale[slowed], 6))) > 50
+    assert len(result.zones.first) > 100
+
+
+def test_reusing_unchanged_zones_gives_what_evaluating_every_zone_gives(timed, monkeypatch):
+    guard, path, result = timed
+    monkeypatch.setattr(timing_module, '_same_zones',
+                        lambda before, zones: np.zeros(len(zones.first), dtype=bool))
+    again = guard.timer.time(path, FEED)
+    for name in ('caps', 'scale', 'limit'):
+        assert np.array_equal(getattr(again, name), getattr(result, name)), name
+    for name in ('first', 'last', 'v_start', 'v_end'):
+        assert np.array_equal(getattr(again.zones, name), getattr(result.zones, name)), name
+    assert np.array_equal(again.profiles.durations, result.profiles.durations)
+
+
+def test_joint_rates_on_a_grid_ten_times_finer_stay_within_the_limits(timed):
+    """The numpy reference of the joint rates (not the kernels the timer uses), densely."""
+    guard, path, result = timed
+    cfg = guard.config
+    prof, zones = result.profiles, result.zones
+    edges = prof.edges
+    zone = np.repeat(np.arange(len(edges)), 200)
+    times = (np.tile(np.linspace(0.0, 1.0, 200), len(edges)) * edges[zone, -1])
+    rates = guard.timer.joint_rates(path, zones, prof, zone, times)
+    ratio = max(float((np.abs(rates.velocities) / cfg.max_joint_velocity[:2]).max()),
+                float((np.abs(rates.accelerations) / cfg.max_joint_acceleration[:2]).max()),
+                float((np.abs(rates.jerks) / cfg.max_joint_jerk[:2]).max()))
+    # The jerk limits are what slowed the path: it runs close to them, not over.
+    assert 0.9 < ratio <= 1.0 + 1e-9
+
+
+def test_the_compiled_knot_passes_are_the_reference_passes():
+    rng = np.random.default_rng(7)
+    count = 400
+    room = rng.uniform(0.0, 2e-3, count)
+    room[rng.random(count) < 0.05] = 0.0
+    acc = rng.uniform(0.5, 5.0, count)
+    jerk = rng.uniform(10.0, 500.0, count)
+    end_stop = rng.random(count) < 0.1
+    end_stop[-1] = True
+    start_stop = np.concatenate([[True], end_stop[:-1]])
+    knots = np.zeros(count + 1)
+    knots[1:-1] = np.where(end_stop[:-1], 0.0, rng.uniform(0.0, 0.2, count - 1))
+    expected = knots.copy()
+    for z in np.flatnonzero(~end_stop):
+        expected[z + 1] = min(expected[z + 1], reach(expected[z], room[z], acc[z], jerk[z]))
+    for z in np.flatnonzero(~start_stop)[::-1]:
+        expected[z] = min(expected[z], reach(expected[z + 1], room[z], acc[z], jerk[z]))
+    kernels.knot_passes(knots, start_stop, end_stop, room, acc, jerk)
+    np.testing.assert_allclose(knots, expected, rtol=1e-12, atol=0.0)
+    assert (knots[1:-1] < expected.max()).any() and (knots > 0).any()
+
+
+def test_plan_zones_knots_allow_each_zone_its_speed_change(timed):
+    """Each zone's end speed is reachable from its start within its length (reach)."""
+    guard, path, result = timed
+    z = result.zones
+    for k in range(len(z.first)):
+        low, high = sorted((z.v_start[k], z.v_end[k]))
+        assert reach(low, z.lengths[k], z.accelerations[k], z.jerks[k]) >= high * (1 - 1e-9)
