@@ -19,7 +19,7 @@ from pkm_control.planning import kernels
 from pkm_control.planning import timing as timing_module
 from pkm_control.planning.blending import blend_polyline
 from pkm_control.planning.guard import motion_segments
-from pkm_control.planning.profiles import reach
+from pkm_control.planning.profiles import plan_zones, reach, zone_matches
 
 FEED = 0.1  # m/s
 BLEND = 2e-5  # m
@@ -113,3 +113,32 @@ def test_plan_zones_knots_allow_each_zone_its_speed_change(timed):
     for k in range(len(z.first)):
         low, high = sorted((z.v_start[k], z.v_end[k]))
         assert reach(low, z.lengths[k], z.accelerations[k], z.jerks[k]) >= high * (1 - 1e-9)
+
+
+def test_refining_in_small_batches_gives_what_one_batch_gives(timed, monkeypatch):
+    guard, path, result = timed
+    monkeypatch.setattr(timing_module, 'REFINE_BATCH', 7)
+    again = guard.timer.time(path, FEED)
+    assert np.array_equal(again.scale, result.scale)
+    assert np.array_equal(again.profiles.durations, result.profiles.durations)
+
+
+def test_profiles_kept_from_the_round_before_are_the_profiles_timed_afresh(timed):
+    guard, path, result = timed
+    cfg = guard.config
+    tiny = 1e-9 * guard.geometry.strut_length
+    # The round before: the last third of the path slower (its zones and the
+    # knots before it change, the rest do not).
+    caps = result.caps / result.scale
+    acc = cfg.max_tool_acceleration / result.scale ** 2
+    jerk = cfg.max_tool_jerk / result.scale ** 3
+    zones = plan_zones(path, caps, acc, jerk, tiny)
+    slower = caps.copy()
+    slower[-len(caps) // 3:] *= 0.8
+    before = plan_zones(path, slower, acc, jerk, tiny)
+    maker = guard.timer.profile_maker
+    kept = maker.profiles(zones, (before, maker.profiles(before)))
+    fresh = maker.profiles(zones)
+    for name in ('durations', 'jerks', 'acc', 'vel', 'pos'):
+        assert np.array_equal(getattr(kept, name), getattr(fresh, name)), name
+    assert 0 < zone_matches(before, zones)[1].mean() < 1  # some kept, some timed again

@@ -327,10 +327,13 @@ def _path_at(piece, local, kind, starts, ends, tangents, lengths, corners, coeff
 
 
 @njit(**_JIT)
-def phase_grid(zone, phase, tau, pr, z_offsets, z_first, z_last,
+def phase_grid(zone, phase, count, pr, z_offsets, z_first, z_last,
                kind, offsets, starts, ends, tangents, lengths, corners, coeffs, tables, mach,
                limits, glx, glw, colmax):
     """Joint rates on the profile phases' grid (PathProfiles.grid), into ``colmax``.
+
+    ``zone``, ``phase``, ``count``: PathProfiles.grid_counts, each phase's
+    points spread here as PathProfiles.grid spreads them.
 
     :return: The first piece (in grid order) whose rates are not finite, or -1.
     """
@@ -339,25 +342,27 @@ def phase_grid(zone, phase, tau, pr, z_offsets, z_first, z_last,
     signed = np.empty(6)
     found = 0
     bad = -1
-    for n in range(len(zone)):
-        z, p, t = zone[n], phase[n], tau[n]
+    for m in range(len(zone)):
+        z, p, n = zone[m], phase[m], count[m]
         j = pr[z, 3, p]
         a = pr[z, 2, p]
         v = pr[z, 1, p]
-        s = pr[z, 0, p] + v * t + 0.5 * a * t ** 2 + j * t ** 3 / 6.0
-        s = min(max(s, 0.0), pr[z, 4, PHASES])
-        sd = v + a * t + 0.5 * j * t ** 2
-        sdd = a + j * t
-        found = _walk(offsets, z_offsets[z] + s, found)
-        piece = min(max(found, z_first[z]), z_last[z])
-        px, py, tx, ty, kappa, kappa_s = _path_at(
-            piece, z_offsets[z] + s - offsets[piece], kind, starts, ends, tangents, lengths,
-            corners, coeffs, tables, glx, glw)
-        _derivatives(mach, px, py, tx, ty, kappa, kappa_s, d)
-        if not _rates(d, sd, sdd, j, limits, r, signed) and bad < 0:
-            bad = piece
-        for c in range(6):
-            colmax[piece, c] = max(colmax[piece, c], r[c])
+        for i in range(n):
+            t = pr[z, 4, p] * i / (n - 1)
+            s = pr[z, 0, p] + v * t + 0.5 * a * t ** 2 + j * t ** 3 / 6.0
+            s = min(max(s, 0.0), pr[z, 4, PHASES])
+            sd = v + a * t + 0.5 * j * t ** 2
+            sdd = a + j * t
+            found = _walk(offsets, z_offsets[z] + s, found)
+            piece = min(max(found, z_first[z]), z_last[z])
+            px, py, tx, ty, kappa, kappa_s = _path_at(
+                piece, z_offsets[z] + s - offsets[piece], kind, starts, ends, tangents,
+                lengths, corners, coeffs, tables, glx, glw)
+            _derivatives(mach, px, py, tx, ty, kappa, kappa_s, d)
+            if not _rates(d, sd, sdd, j, limits, r, signed) and bad < 0:
+                bad = piece
+            for c in range(6):
+                colmax[piece, c] = max(colmax[piece, c], r[c])
     return bad
 
 

@@ -24,8 +24,8 @@ import numpy as np
 from pkm_control.planning import kernels
 from pkm_control.planning.codes import GuardCode
 
-__all__ = ['ZONE_TOLERANCE', 'PHASES', 'TimingError', 'Zones', 'reach', 'plan_zones',
-           'PathProfiles', 'ProfileMaker']
+__all__ = ['ZONE_TOLERANCE', 'PHASES', 'PROFILE_INPUTS', 'TimingError', 'Zones', 'reach',
+           'plan_zones', 'zone_matches', 'PathProfiles', 'ProfileMaker']
 
 # Consecutive pieces whose speed caps agree within this fraction share one
 # zone (one profile at the lowest cap): fewer knots at zero acceleration.
@@ -160,6 +160,22 @@ def plan_zones(path, caps, accelerations, jerks, tiny) -> Zones:
                  start_stop=start_stop, end_stop=end_stop, spans=spans)
 
 
+# What a zone's profile depends on (Zones fields).
+PROFILE_INPUTS = ('lengths', 'caps', 'accelerations', 'jerks', 'v_start', 'v_end')
+
+
+def zone_matches(before: Zones, zones: Zones, fields=PROFILE_INPUTS):
+    """Per zone of ``zones``, the zone of ``before`` on its first piece, and whether they agree.
+
+    :return: (index into ``before``, whether ``fields`` agree exactly), (Z,) each.
+    """
+    at = np.minimum(np.searchsorted(before.first, zones.first), len(before.first) - 1)
+    same = before.first[at] == zones.first
+    for name in fields:
+        same &= getattr(before, name)[at] == getattr(zones, name)
+    return at, same
+
+
 @dataclasses.dataclass(frozen=True)
 class PathProfiles:
     """Jerk-limited profiles of the path coordinate s (m), one per zone (K of them).
@@ -201,9 +217,21 @@ class PathProfiles:
 
         Both ends of a phase are included (so each phase's own jerk is
         checked at its ends), at least PHASE_POINTS per phase and at most
-        ``spacing`` (m) of travel apart.
+        ``spacing`` (m) of travel apart: :meth:`grid_counts`' points, phase
+        k of count n at its duration times i / (n - 1), i = 0..n-1.
 
         :param zones: The zones (indices, increasing) to grid; None: all.
+        """
+        k, p, n = self.grid_counts(spacing, zones)
+        group = np.repeat(np.arange(len(n)), n)
+        index = np.arange(len(group)) - np.repeat(np.cumsum(n) - n, n)
+        return k[group], p[group], self.durations[k, p][group] * index / (n[group] - 1)
+
+    def grid_counts(self, spacing, zones=None):
+        """The grid of :meth:`grid` as (zone, phase, point count) per non-empty phase.
+
+        What the kernels take (``kernels.phase_grid`` spreads the points
+        itself): a few numbers per phase instead of some 40 per zone.
         """
         if zones is None:
             k, p = np.nonzero(self.durations > 0.0)
@@ -212,10 +240,7 @@ class PathProfiles:
             k = zones[k]
         tau = self.durations[k, p]
         travel = np.abs(self._pos(k, p, tau) - self.pos[k, p])
-        n = np.maximum(PHASE_POINTS, np.ceil(travel / spacing).astype(np.int64) + 1)
-        group = np.repeat(np.arange(len(n)), n)
-        index = np.arange(len(group)) - np.repeat(np.cumsum(n) - n, n)
-        return k[group], p[group], tau[group] * index / (n[group] - 1)
+        return k, p, np.maximum(PHASE_POINTS, np.ceil(travel / spacing).astype(np.int64) + 1)
 
     def _pos(self, k, p, tau):
         return (self.pos[k, p] + self.vel[k, p] * tau + 0.5 * self.acc[k, p] * tau ** 2
@@ -289,19 +314,19 @@ class ProfileMaker:
         self._input = ruckig.InputParameter(1)
         self._trajectory = ruckig.Trajectory(1)
 
-    def profiles(self, zones: Zones, memo=None) -> PathProfiles:
+    def profiles(self, zones: Zones, before=None) -> PathProfiles:
         """One jerk-limited profile per zone (Ruckig ``calculate``).
 
         From its start to its end speed, both at zero path acceleration,
-        within its limits.
+        within its limits.  Ruckig is deterministic, so a zone with the
+        inputs of one timed before gets its profile without a call.
 
-        :param memo: A dict of the profiles timed so far by their zones'
-            inputs (kept by the caller across calls): Ruckig is deterministic,
-            so a zone timed before gets the same profile without a call.
+        :param before: The (Zones, PathProfiles) of the round before, or
+            None: a zone that starts on the same piece with the same inputs
+            (:data:`PROFILE_INPUTS`) keeps the profile it had there.
 
         :raises TimingError: TIMING_FAILED when Ruckig cannot time a zone.
         """
-        memo = {} if memo is None else memo
         rk = self._ruckig
         inp = self._input
         inp.current_position = [0.0]
@@ -309,7 +334,16 @@ class ProfileMaker:
         inp.target_acceleration = [0.0]
         count = len(zones.lengths)
         durations, jerks, acc, vel, pos = (np.zeros((count, PHASES)) for _ in range(5))
-        for k in range(count):
+        todo = range(count)
+        if before is not None:
+            old_zones, old = before
+            at, same = zone_matches(old_zones, zones, PROFILE_INPUTS)
+            for mine, theirs in zip((durations, jerks, acc, vel, pos),
+                                    (old.durations, old.jerks, old.acc, old.vel, old.pos)):
+                mine[same] = theirs[at[same]]
+            todo = np.flatnonzero(~same)
+        memo = {}  # zones of this call by their inputs: their profile's row
+        for k in todo:
             length = float(zones.lengths[k])
             if length < TINY_ZONE and zones.v_start[k] > 0.0:
                 durations[k, 3] = length / zones.v_start[k]  # the passes made v_end = v_start
@@ -321,7 +355,9 @@ class ProfileMaker:
             key = (length, float(zones.v_start[k]), float(zones.v_end[k]), velocity,
                    acceleration, jerk)
             if key in memo:
-                durations[k], jerks[k], acc[k], vel[k], pos[k] = memo[key]
+                row = memo[key]
+                for field in (durations, jerks, acc, vel, pos):
+                    field[k] = field[row]
                 continue
             inp.current_velocity = [float(zones.v_start[k])]
             inp.target_velocity = [float(zones.v_end[k])]
@@ -354,7 +390,7 @@ class ProfileMaker:
             acc[k] = profile.a[:PHASES]
             vel[k] = profile.v[:PHASES]
             pos[k] = profile.p[:PHASES]
-            memo[key] = (durations[k], jerks[k], acc[k], vel[k], pos[k])
+            memo[key] = k
         prof = PathProfiles(durations, jerks, acc, vel, pos,
                             np.asarray(zones.lengths, dtype=float))
         low = prof.speed_range()[0]

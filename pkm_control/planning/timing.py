@@ -34,8 +34,8 @@ from pkm_control.planning.checks import MIN_SEGMENT
 from pkm_control.planning import geometry_kernels, kernels
 from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.config import MachineStep
-from pkm_control.planning.profiles import PathProfiles, ProfileMaker, TimingError, Zones, \
-    plan_zones
+from pkm_control.planning.profiles import PROFILE_INPUTS, PathProfiles, ProfileMaker, \
+    TimingError, Zones, plan_zones, zone_matches
 from pkm_control.planning.zaxis import Z_LIMIT_BASE, z_caps_and_scales
 
 __all__ = ['LIMIT_MARGIN', 'TIMING_ROUNDS', 'KAPPA_MARGIN', 'JOINT_LIMITS', 'PieceGeometry',
@@ -62,6 +62,8 @@ _SLOWED = 1.0 + 1e-9  # a time scaling above this slows
 GRID_CHANGE = LIMIT_MARGIN
 GRID_SPLIT = 8
 GRID_ROUNDS = 8
+# Cells of the blends' refinement evaluated at once (about 10 kB each).
+REFINE_BATCH = 20000
 
 
 class PieceGeometry(NamedTuple):
@@ -259,6 +261,22 @@ def blend_grid_rates(geometry, work_area, path, zones, prof, limits, ratio, spli
         the added points.
     """
     ratio = ratio.copy()
+    # In batches of cells, each piece's cells in one batch: a piece's grid
+    # depends on its own cells and ratio only, so the points come out the
+    # same, and the refinement's memory stays that of a batch.
+    pieces = split[:, 0]
+    cuts = np.flatnonzero(pieces[1:] != pieces[:-1]) + 1
+    bounds = [0]
+    for cut in cuts[np.diff(np.concatenate([[0], cuts]) // REFINE_BATCH) > 0]:
+        bounds.append(int(cut))
+    bounds.append(len(split))
+    found = [_refine(geometry, work_area, path, zones, prof, limits, ratio, split[a:b])
+             for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    return tuple(np.concatenate([part[k] for part in found]) for k in range(4))
+
+
+def _refine(geometry, work_area, path, zones, prof, limits, ratio, split):
+    """:func:`blend_grid_rates` on the cells ``split`` (all of their pieces' cells)."""
     piece = split[:, 0].astype(np.int64)
     a, b = (_kernel_points(piece, (split[:, 1] + e) / ARC_CELLS, split[:, 3 + 15 * e:], limits)
             for e in range(2))
@@ -271,7 +289,7 @@ def blend_grid_rates(geometry, work_area, path, zones, prof, limits, ratio, spli
         step = np.arange(len(cell)) - np.repeat(np.cumsum(count - 1) - (count - 1), count - 1)
         new = _grid_points(geometry, work_area, path, zones, prof, limits, a.piece[cell],
                            a.u[cell] + (b.u - a.u)[cell] * (step + 1) / count[cell])
-        found.append(new)
+        found.append((new.vel, new.acc, new.jerk, new.piece))
         if rounds == GRID_ROUNDS - 1:
             break
         # The cells' ends in order: a_i, its new points, b_i, indices into (a, new, b).
@@ -295,8 +313,7 @@ def blend_grid_rates(geometry, work_area, path, zones, prof, limits, ratio, spli
         if not len(split):
             break
         a, b, largest = a.take(split), b.take(split), largest[split]
-    return (np.concatenate([p.vel for p in found]), np.concatenate([p.acc for p in found]),
-            np.concatenate([p.jerk for p in found]), np.concatenate([p.piece for p in found]))
+    return tuple(np.concatenate([part[k] for part in found]) for k in range(4))
 
 
 def _distinct(poses) -> int:
@@ -329,11 +346,7 @@ def _same_zones(before: Zones, zones: Zones) -> np.ndarray:
     Ruckig is deterministic, so such a zone has the same profile, and its
     pieces the same rates, as in the round before.
     """
-    k = np.minimum(np.searchsorted(before.first, zones.first), len(before.first) - 1)
-    same = before.first[k] == zones.first
-    for name in ('last', 'lengths', 'caps', 'accelerations', 'jerks', 'v_start', 'v_end'):
-        same &= getattr(before, name)[k] == getattr(zones, name)
-    return same
+    return zone_matches(before, zones, ('last',) + PROFILE_INPUTS)[1]
 
 
 class TimedPath(NamedTuple):
@@ -385,8 +398,8 @@ class Timer(MachineStep):
             (blends, factors, speeds) of the path.
         """
         redo = grid.redo
-        zone, phase, tau = prof.grid(self.config.sample_spacing,
-                                     None if redo is None else np.flatnonzero(redo))
+        zone, phase, count = prof.grid_counts(self.config.sample_spacing,
+                                              None if redo is None else np.flatnonzero(redo))
         colmax = grid.colmax
         if redo is None:
             colmax[:] = 0.0
@@ -396,7 +409,7 @@ class Timer(MachineStep):
         pr = kernels.pack_profiles(prof)
         geometry = (path.offsets, path.starts, path.ends)
         bad = kernels.phase_grid(
-            zone, phase, tau, pr, zones.offsets, zones.first, zones.last, path.kind, *geometry,
+            zone, phase, count, pr, zones.offsets, zones.first, zones.last, path.kind, *geometry,
             path.tangents, path.lengths, path.corners, path.coeffs, path.tables, mach, limits,
             kernels.GL_X, kernels.GL_W, colmax)
         blends, blend_factors, speeds = factors
@@ -486,14 +499,14 @@ class Timer(MachineStep):
         spans = np.concatenate([[0], np.cumsum(path.stop[:-1])])
         tiny = MIN_SEGMENT * self.geometry.strut_length
         factors = self._blend_factors(path, limits)
-        memo = {}  # the zones' profiles so far: most zones come back unchanged
         grid = _GridWork(np.zeros((path.count, 6)))
-        zones = None
+        zones = prof = None
         for rounds in range(TIMING_ROUNDS + 1):
             before = zones
             zones = plan_zones(path, caps / scale, cfg.max_tool_acceleration / scale ** 2,
                                cfg.max_tool_jerk / scale ** 3, tiny)
-            prof = self.profile_maker.profiles(zones, memo)
+            # Most zones come back unchanged: they keep their profile.
+            prof = self.profile_maker.profiles(zones, None if before is None else (before, prof))
             grid.first = before is None
             grid.redo = None if grid.first or grid.unrefined else ~_same_zones(before, zones)
             ratio, worst = self._piece_ratios(path, zones, prof, limits, factors, grid)
