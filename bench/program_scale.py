@@ -18,7 +18,7 @@ workload of ``bench/plan_scale.py`` as G-code) and:
    before the program and after its verdict; then stops the motion.
 
     .venv/bin/python bench/program_scale.py [--lines 1000000] [--chord 1e-4]
-        [--feed 6000] [--skip-node]
+        [--feed 6000] [--skip-node | --skip-in-process]
 
 Prints figures, asserts nothing; the machine is shared (the load is printed).
 """
@@ -64,6 +64,10 @@ def program_text(machine, lines: int, chord: float, feed: float) -> str:
     return head + body + '\nG0 Z5\nM30\n'
 
 
+def n_lines(text: str) -> int:
+    return text.count('\n') + (not text.endswith('\n'))
+
+
 def in_process(machine, text, sizes):
     """Parse, certify and the whole verdict timed here (no ROS)."""
     # As the node runs it (config/common.yaml): lambda bounds, corners blended within 20 um.
@@ -106,6 +110,7 @@ def main():
     parser.add_argument('--chord', type=float, default=1e-4, help='m')
     parser.add_argument('--feed', type=float, default=6000.0, help='mm/min')
     parser.add_argument('--skip-node', action='store_true', help='only the in-process part')
+    parser.add_argument('--skip-in-process', action='store_true', help='only the node part')
     parser.add_argument('--timeout', type=float, default=1800.0, help='s to wait for the verdict')
     args = parser.parse_args()
 
@@ -117,7 +122,8 @@ def main():
     # Raised for the size, within the config's caps (10^7 samples, 2 x 10^6 setpoints).
     sizes = {'max_samples': min(10_000_000, 20 * size + 1000),
              'max_setpoints': min(2_000_000, 10 * size + 1000)}
-    in_process(machine, text, sizes)
+    if not args.skip_in_process:
+        in_process(machine, text, sizes)
     if args.skip_node:
         return
 
@@ -128,7 +134,10 @@ def main():
     from pkm_control.ros.common import COMMAND_QOS
     from pkm_control.tools.testing import NodeSet, wait_for
 
-    cell = NodeSet('orthoglide', parameters={'ik_node': sizes}).start()
+    # The program's own size limits raised for it, within their ranges.
+    limits = {'max_program_bytes': min(100_000_000, len(text.encode()) + 1000),
+              'max_program_lines': min(10_000_000, n_lines(text) + 100)}
+    cell = NodeSet('orthoglide', parameters={'ik_node': {**sizes, **limits}}).start()
     try:
         cell.wait_ready()
         client = cell.client
