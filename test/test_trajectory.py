@@ -23,6 +23,7 @@ from ruckig import ControlInterface, InputParameter, Ruckig, RuckigError, Synchr
 from pkm_control.kinematics import Geometry, direct_kinematics, direct_kinematics_point
 from pkm_control.runtime.brake import brake_distance_bound, brake_extrema
 from pkm_control.runtime.config import FollowerConfig, JointLimits
+from pkm_control.runtime.feed import SCALE_BUDGET_FLOOR
 from pkm_control.runtime.follower import TrajectoryFollower
 from pkm_control.runtime.setpoint import SetpointTrajectory, validate_setpoint
 from pkm_control.runtime.stream import reachable_target
@@ -412,6 +413,32 @@ def test_stop_where_the_path_leaves_no_budget_brakes_in_joint_space():
     assert 'joint-space brake' in axes.follower.status(axes.now).message
     assert axes.follower.reset(axes.now).ok
     assert 'joint-space brake' not in axes.follower.status(axes.now).message
+
+
+def test_stop_before_a_knot_at_rest_ends_there_on_the_path_not_with_the_brake():
+    # Two moves that use every limit, rest to rest, in one setpoint: stopped
+    # in the first one's braking, the scale has no budget (floored), but the
+    # stop along the path ends on the knot at rest between them at the
+    # latest, within the brake's reach: no joint-space brake (which chose the
+    # brake before, looking ahead past that knot into the second move).
+    middle, end = (0.9, 0.2), (0.3, 0.6)
+    first, second = limit_move(START, middle), limit_move(middle, end)
+    times = np.concatenate([first[0], first[0][-1] + second[0][1:]])
+    knots = [np.concatenate([a, b[1:]]) for a, b in zip(first[1:], second[1:])]
+    floored = JointLimits(*(tuple(x * (1.0 + SCALE_BUDGET_FLOOR) for x in bound) for bound in
+                            (LIMITS.max_velocity, LIMITS.max_acceleration, LIMITS.max_jerk)))
+    for stop_at in (first[0][-1] - 0.55, first[0][-1] - 0.1):
+        axes = Axes(make())
+        assert axes.follower.submit(axes.now, NAMES, times, *knots[:2],
+                                    accelerations=knots[2]).ok
+        axes.run(stop_at)
+        verdict = axes.follower.stop(axes.now)
+        assert verdict.ok and 'joint-space brake' not in verdict.reason, verdict.reason
+        axes.run(until=lambda: axes.follower.state == 'holding', limit=2.0)
+        assert axes.commands[-1].position == pytest.approx(middle, abs=1e-9)
+        # Slowing where the move uses the jerk fully passes it by at most the
+        # budget floor (README, feed hold on the path).
+        assert_within_limits(axes.commands, floored, what='stop onto the knot at rest')
 
 
 def test_submit_takes_accelerations():

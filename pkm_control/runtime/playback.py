@@ -278,7 +278,8 @@ class Playback:
         floored (SCALE_BUDGET_FLOOR) and the stop would run on.  An
         operator's stop must stop: beyond STOP_REACH_FACTOR times the
         jerk-limited brake's distance, that brake (which may leave the path)
-        stops instead.
+        stops instead.  The stop along the path ends on the next knot at
+        rest at the latest (:meth:`reference`), and so does the look-ahead.
 
         :param config: The FollowerConfig (limits, control period).
         :param brake_reach: Callable giving the jerk-limited brake's distance (m) per slider.
@@ -289,15 +290,17 @@ class Playback:
         feed = self.feed.clone()  # the stop played ahead on a copy of the clock
         feed.target = 0.0
         here = setpoint.position(feed.tau)
+        stop_at = setpoint.next_rest(feed.tau)
+        end = setpoint.duration if stop_at is None else stop_at
         try:
             farthest = STOP_REACH_FACTOR * max(brake_reach()) + STOP_REACH_SLACK
             for _ in range(round(STOP_LOOK_AHEAD / config.control_period)):
                 feed.advance(config.limits, self.peaks)
-                there = setpoint.position(min(feed.tau, setpoint.duration))
+                there = setpoint.position(min(feed.tau, end))
                 along = max(abs(x - y) for x, y in zip(here, there))
                 if along > farthest:
                     break
-                if feed.tau >= setpoint.duration or feed.settled():
+                if feed.tau >= end or feed.settled():
                     return ''
         except (RuntimeError, ValueError):
             return ''  # no look-ahead: the stop along the path is safe, if slow
