@@ -198,8 +198,12 @@ def test_motion_refused_before_homing_and_allowed_after(pkm_nodes):
     assert not verdict.accepted and verdict.code == CommonCode.NOT_HOMED.value, verdict
     assert 'rho1, rho2, z are not homed' in verdict.message and Service.SIM_AXES_HOME in \
         verdict.message
-    commands = recording.joint_commands.samples(marks['joint_commands']).positions
-    assert len(commands) and np.ptp(commands, axis=0).max() <= 2 * RESOLUTION  # nothing moves
+    # Nothing moves: the commands from before the request to 0.1 s of them
+    # after (a host stall once left none between the mark and the verdict).
+    def commands():
+        return recording.joint_commands.samples(marks['joint_commands']).positions
+    assert wait_for(lambda: len(commands()) >= 50, 10.0), len(commands())
+    assert np.ptp(commands(), axis=0).max() <= 2 * RESOLUTION
 
     answer = client.call(Trigger, Service.SIM_AXES_HOME)
     assert answer.success, answer.message

@@ -492,7 +492,8 @@ def test_windows_paced_by_path_time_and_a_late_one_stops_on_the_path(rig):
             assert rig.wait_status(lambda level, message, v: v['path_time_end'] == end, 5.0)
             sent += 1
         time.sleep(0.005)
-    assert late_seen and sent == len(windows), (late_seen, sent)
+    assert late_seen and sent == len(windows), (late_seen, sent, rig.status(),
+                                                 rig.node.output()[-3000:])
     assert rig.wait_state('idle', 10.0)
     values = rig.status()[2]
     assert values['path_time'] == values['path_time_end'] == '' and values['pause_code'] == ''
