@@ -272,6 +272,24 @@ def result_of(proc):
 
 # ---------------------------------------------------------------- no DDS
 
+def test_an_interrupt_that_pybind11_turned_into_a_runtime_error_is_still_the_interrupt():
+    # Ctrl-C while rclpy's C++ converts a message comes out as that call's
+    # RuntimeError: after the signal it is the interrupt, before it a bug.
+    from pkm_control.tools.send.session import Interrupt
+    previous = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        Interrupt.install()
+        mangled = RuntimeError("Unable to convert call argument '0' to Python object")
+        assert not Interrupt.caused(mangled)
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+        assert Interrupt.caused(mangled) and Interrupt.caused(KeyboardInterrupt())
+        assert not Interrupt.caused(ValueError())
+    finally:
+        signal.signal(signal.SIGINT, previous[0])
+        signal.signal(signal.SIGTERM, previous[1])
+
+
 def test_rest_start_needs_enough_points_over_the_window_within_the_band():
     times = [0.01 * k for k in range(20)]
     decaying = [(1e-4 * math.exp(-k / 3.0), 0.0) for k in range(20)]

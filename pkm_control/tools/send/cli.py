@@ -19,7 +19,7 @@ from pkm_control.tools.exits import ExitCode, epilog
 from pkm_control.tools.send.codes import Failure, FileFailure, SendCode
 from pkm_control.tools.send.progress import Output
 from pkm_control.tools.send.report import RunReport, format_summary
-from pkm_control.tools.send.session import DEFAULT_MOTION_TIMEOUT, run_ros
+from pkm_control.tools.send.session import DEFAULT_MOTION_TIMEOUT, Interrupt, run_ros
 from pkm_control.tools.toolpath import (DEFAULT_CHORD_TOLERANCE, GCODE_EXTENSIONS,
                                         ToolPathCode, ToolPathError, path_feed, read_toolpath)
 
@@ -151,7 +151,9 @@ def main(args=None) -> int:
                 else ', no feed programmed: the IK node\'s feed_rate applies'))
     try:
         run_ros(path, feed, options, out, report, ros_args)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, RuntimeError) as exc:
+        if not Interrupt.caused(exc):
+            raise
         report.failure = report.failure or Failure.of(SendCode.INTERRUPTED, 'interrupted')
     return _finish(out, report)
 
@@ -185,7 +187,9 @@ def _send_program(options, out: Output, report: RunReport, ros_args) -> int:
         return _finish(out, report)
     try:
         run_program(text, options.file, options, out, report, ros_args)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, RuntimeError) as exc:
+        if not Interrupt.caused(exc):
+            raise
         report.failure = report.failure or Failure.of(SendCode.INTERRUPTED, 'interrupted')
     return _finish(out, report)
 

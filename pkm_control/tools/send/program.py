@@ -276,16 +276,13 @@ class ProgramSender:
 
 def run_program(text: str, source: str, options, out, report, ros_args) -> None:
     """One program run in its own rclpy context (as :func:`~.session.run_ros`)."""
-    import signal
-
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
     from pkm_control.tools.send.services import NodeServices
-    from pkm_control.tools.send.session import _raise_interrupt
+    from pkm_control.tools.send.session import Interrupt
     rclpy.init(args=['pkm-send', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    Interrupt.install()
     link = None
     try:
         link = Link(options.namespace, options.record)
@@ -294,7 +291,9 @@ def run_program(text: str, source: str, options, out, report, ros_args) -> None:
             report.failure = sender.run(time.monotonic() + options.connect_timeout)
             if report.failure is not None:
                 out.error(report.failure.reason)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, RuntimeError) as exc:
+            if not Interrupt.caused(exc):
+                raise
             out.finish_bar()
             out.error('interrupted')
             NodeServices(link, out).stop_motion()

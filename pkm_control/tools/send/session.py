@@ -417,8 +417,34 @@ class Sender:
                           f'{self.options.record}')
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
+class Interrupt:
+    """The operator's interrupt (Ctrl-C, SIGTERM): raised as KeyboardInterrupt, and remembered.
+
+    Raised while rclpy's C++ converts a message (a subscription's take
+    calls back into Python), pybind11 turns it into that call's
+    RuntimeError ("Unable to convert call argument ..."): seen once in CI,
+    pkm-send then exited 1 instead of stopping the motion and exiting 130.
+    """
+
+    seen = False
+
+    @classmethod
+    def install(cls) -> None:
+        """Handle SIGINT and SIGTERM so, explicitly (see :func:`run_ros`)."""
+        cls.seen = False
+        signal.signal(signal.SIGINT, cls._raise)
+        signal.signal(signal.SIGTERM, cls._raise)
+
+    @classmethod
+    def _raise(cls, signum, frame):
+        cls.seen = True
+        raise KeyboardInterrupt
+
+    @classmethod
+    def caused(cls, exc: BaseException) -> bool:
+        """Whether ``exc`` is the interrupt, as raised or as pybind11 passed it on."""
+        return isinstance(exc, KeyboardInterrupt) or (isinstance(exc, RuntimeError)
+                                                       and cls.seen)
 
 
 def run_ros(path: ToolPath, feed: Optional[float], options, out: Output, report: RunReport,
@@ -435,15 +461,16 @@ def run_ros(path: ToolPath, feed: Optional[float], options, out: Output, report:
     # runners) inherits SIG_IGN, and Python then leaves Ctrl-C ignored.
     # Here Ctrl-C is the operator's stop, and pkm-bringup stops its
     # sender with SIGINT too: it must never be ignored.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    Interrupt.install()
     link = None
     try:
         link = Link(options.namespace, options.record)
         sender = Sender(link, path, options, out, report)
         try:
             report.failure = sender.run(feed)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, RuntimeError) as exc:
+            if not Interrupt.caused(exc):
+                raise
             out.finish_bar()
             out.error('interrupted')
             if sender.accepted:
