@@ -275,7 +275,7 @@ def result_of(proc):
 def test_an_interrupt_that_pybind11_turned_into_a_runtime_error_is_still_the_interrupt():
     # Ctrl-C while rclpy's C++ converts a message comes out as that call's
     # RuntimeError: after the signal it is the interrupt, before it a bug.
-    from pkm_control.tools.send.session import Interrupt
+    from pkm_control.tools.exits import Interrupt
     previous = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
     try:
         Interrupt.install()

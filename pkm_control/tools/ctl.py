@@ -34,7 +34,7 @@ from std_srvs.srv import Trigger
 from pkm_control.contract import (DriveHomingState, DriveKey, GuardKey, ProgramKey, Service,
                                   Topic, TrajectoryKey)
 from pkm_control.ros.common import STATUS_QOS
-from pkm_control.tools.exits import ExitCode, epilog
+from pkm_control.tools.exits import ExitCode, Interrupt, epilog
 
 __all__ = ['main']
 
@@ -252,6 +252,7 @@ def main(argv=None) -> int:
     timeout = args.timeout if args.timeout is not None else (
         HOME_TIMEOUT if args.command == 'home' else SERVICE_TIMEOUT)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    Interrupt.install()
     operator = None
     try:
         operator = Operator(args.namespace, timeout)
@@ -263,7 +264,9 @@ def main(argv=None) -> int:
             code = operator.override(args.percent)
         else:
             code = operator.trigger(args.command)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, RuntimeError) as exc:
+        if not Interrupt.caused(exc):
+            raise
         return ExitCode.INTERRUPTED
     finally:
         if operator is not None:

@@ -4,13 +4,15 @@
 so both tools share one number space: each status is an :class:`ExitCode`
 with the word pkm-send's JSON result gives (``"result": "rejected"``) and a
 description, from which the ``--help`` epilogs and README's table come.
+:class:`Interrupt` is how the tools take Ctrl-C (INTERRUPTED).
 """
 
 from __future__ import annotations
 
 import enum
+import signal
 
-__all__ = ['ExitCode', 'epilog']
+__all__ = ['ExitCode', 'Interrupt', 'epilog']
 
 
 class ExitCode(enum.IntEnum):
@@ -46,3 +48,38 @@ class ExitCode(enum.IntEnum):
 def epilog(codes) -> str:
     """The ``--help`` epilog listing ``codes``: 'exit codes: 0 done, 2 error, ...'."""
     return 'exit codes: ' + ', '.join(f'{int(code)} {code.result}' for code in codes)
+
+
+class Interrupt:
+    """The operator's interrupt (Ctrl-C, SIGTERM): raised as KeyboardInterrupt, and remembered.
+
+    Raised while rclpy's C++ converts a message (a subscription's take
+    calls back into Python), pybind11 turns it into that call's
+    RuntimeError ("Unable to convert call argument ..."): seen once in CI,
+    pkm-send then exited 1 instead of stopping the motion and exiting 130.
+    """
+
+    seen = False
+
+    @classmethod
+    def install(cls) -> None:
+        """Handle SIGINT and SIGTERM so, explicitly.
+
+        Not Python's default: a process started with SIGINT ignored (a
+        background job of a non-interactive shell, some CI runners)
+        inherits SIG_IGN, and Python then leaves Ctrl-C ignored.
+        """
+        cls.seen = False
+        signal.signal(signal.SIGINT, cls._raise)
+        signal.signal(signal.SIGTERM, cls._raise)
+
+    @classmethod
+    def _raise(cls, signum, frame):
+        cls.seen = True
+        raise KeyboardInterrupt
+
+    @classmethod
+    def caused(cls, exc: BaseException) -> bool:
+        """Whether ``exc`` is the interrupt, as raised or as pybind11 passed it on."""
+        return isinstance(exc, KeyboardInterrupt) or (isinstance(exc, RuntimeError)
+                                                       and cls.seen)

@@ -15,11 +15,11 @@ import math
 import sys
 
 from pkm_control.program import ProgramError, interpret
-from pkm_control.tools.exits import ExitCode, epilog
+from pkm_control.tools.exits import ExitCode, Interrupt, epilog
 from pkm_control.tools.send.codes import Failure, FileFailure, SendCode
 from pkm_control.tools.send.progress import Output
 from pkm_control.tools.send.report import RunReport, format_summary
-from pkm_control.tools.send.session import DEFAULT_MOTION_TIMEOUT, Interrupt, run_ros
+from pkm_control.tools.send.session import DEFAULT_MOTION_TIMEOUT, run_ros
 from pkm_control.tools.toolpath import (DEFAULT_CHORD_TOLERANCE, GCODE_EXTENSIONS,
                                         ToolPathCode, ToolPathError, path_feed, read_toolpath)
 

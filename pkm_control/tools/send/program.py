@@ -280,7 +280,7 @@ def run_program(text: str, source: str, options, out, report, ros_args) -> None:
     from rclpy.signals import SignalHandlerOptions
 
     from pkm_control.tools.send.services import NodeServices
-    from pkm_control.tools.send.session import Interrupt
+    from pkm_control.tools.exits import Interrupt
     rclpy.init(args=['pkm-send', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     Interrupt.install()
     link = None

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import time
 from typing import NamedTuple, Optional
 
@@ -39,7 +38,7 @@ from trajectory_msgs.msg import JointTrajectory
 from pkm_control.contract import (ENDING_STATES, GuardKey, GuardRequest, GuardVerdict, Service,
                                   Topic, ToolStateMetrics, TrajectoryKey, TrajectoryState)
 from pkm_control.ros.common import STATUS_QOS
-from pkm_control.tools.exits import ExitCode
+from pkm_control.tools.exits import ExitCode, Interrupt
 from pkm_control.tools.send.codes import Failure, Rejection, SendCode
 from pkm_control.tools.send.follow import MotionWatch
 from pkm_control.tools.send.progress import Output
@@ -417,36 +416,6 @@ class Sender:
                           f'{self.options.record}')
 
 
-class Interrupt:
-    """The operator's interrupt (Ctrl-C, SIGTERM): raised as KeyboardInterrupt, and remembered.
-
-    Raised while rclpy's C++ converts a message (a subscription's take
-    calls back into Python), pybind11 turns it into that call's
-    RuntimeError ("Unable to convert call argument ..."): seen once in CI,
-    pkm-send then exited 1 instead of stopping the motion and exiting 130.
-    """
-
-    seen = False
-
-    @classmethod
-    def install(cls) -> None:
-        """Handle SIGINT and SIGTERM so, explicitly (see :func:`run_ros`)."""
-        cls.seen = False
-        signal.signal(signal.SIGINT, cls._raise)
-        signal.signal(signal.SIGTERM, cls._raise)
-
-    @classmethod
-    def _raise(cls, signum, frame):
-        cls.seen = True
-        raise KeyboardInterrupt
-
-    @classmethod
-    def caused(cls, exc: BaseException) -> bool:
-        """Whether ``exc`` is the interrupt, as raised or as pybind11 passed it on."""
-        return isinstance(exc, KeyboardInterrupt) or (isinstance(exc, RuntimeError)
-                                                       and cls.seen)
-
-
 def run_ros(path: ToolPath, feed: Optional[float], options, out: Output, report: RunReport,
             ros_args) -> None:
     """One run in its own rclpy context; the outcome is in ``report``.
@@ -456,11 +425,8 @@ def run_ros(path: ToolPath, feed: Optional[float], options, out: Output, report:
     # No rclpy signal handler: Ctrl-C must leave the context alive so that
     # the stop request can still go out.
     rclpy.init(args=['pkm-send', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    # Explicitly, not Python's default: a process started with SIGINT
-    # ignored (a background job of a non-interactive shell, some CI
-    # runners) inherits SIG_IGN, and Python then leaves Ctrl-C ignored.
-    # Here Ctrl-C is the operator's stop, and pkm-bringup stops its
-    # sender with SIGINT too: it must never be ignored.
+    # Ctrl-C is the operator's stop, and pkm-bringup stops its sender with
+    # SIGINT too: it must never be ignored (Interrupt.install).
     Interrupt.install()
     link = None
     try:
