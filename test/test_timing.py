@@ -142,3 +142,15 @@ def test_profiles_kept_from_the_round_before_are_the_profiles_timed_afresh(timed
     for name in ('durations', 'jerks', 'acc', 'vel', 'pos'):
         assert np.array_equal(getattr(kept, name), getattr(fresh, name)), name
     assert 0 < zone_matches(before, zones)[1].mean() < 1  # some kept, some timed again
+
+
+def test_reach_is_the_speed_whose_jerk_limited_change_takes_exactly_the_length():
+    # Its definition, in closed form: the change dv takes dv / a + a / j
+    # (2 sqrt(dv / j) below dv = a^2 / j) at the mean speed.
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        v, length = rng.uniform(0.0, 0.3), rng.uniform(1e-6, 0.05)
+        a, j = rng.uniform(0.2, 5.0), rng.uniform(2.0, 500.0)
+        dv = reach(v, length, a, j) - v
+        duration = dv / a + a / j if dv > a * a / j else 2.0 * math.sqrt(dv / j)
+        assert (v + dv / 2.0) * duration == pytest.approx(length, rel=1e-9)

@@ -31,8 +31,8 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ['GL_X', 'GL_W', 'pack_machine', 'pack_profiles', 'zone_bounds', 'knot_passes',
-           'piece_scales', 'phase_grid', 'blend_factors', 'blend_grid', 'times_at',
+__all__ = ['GL_X', 'GL_W', 'pack_machine', 'pack_profiles', 'zone_bounds', 'reach',
+           'knot_passes', 'piece_scales', 'phase_grid', 'blend_factors', 'blend_grid', 'times_at',
            'knot_states', 'chord_check']
 
 # Division by zero and sqrt of a negative give inf and NaN, as in numpy.
@@ -633,10 +633,12 @@ def zone_bounds(stop, caps, lengths, tiny, tolerance, first, last):
 
 
 @njit(**_INLINE)
-def _reach(v, length, a, j):
-    """profiles.reach: the largest speed whose jerk-limited change from ``v`` fits ``length``."""
+def reach(v, length, a, j):
+    """profiles.reach (see there): the largest speed whose change from ``v`` fits ``length``."""
     if not length > 0.0:
         return v
+    # Below a^2 / j: (2 v + dv) sqrt(dv / j) = length, i.e. j x^3 + 2 v x = length
+    # with x = sqrt(dv / j); Newton from an upper bound of the root (convex).
     x = (length / j) ** (1.0 / 3.0)
     if v > 0.0:
         x = min(x, length / (2.0 * v))
@@ -647,6 +649,7 @@ def _reach(v, length, a, j):
             break
     dv = j * x * x
     if dv > a * a / j:
+        # (v + dv / 2)(dv / a + a / j) = length: dv^2 / (2a) + B dv + C = 0.
         b = v / a + a / (2.0 * j)
         c = v * a / j - length
         dv = a * (-b + math.sqrt(b * b - 2.0 * c / a))
@@ -664,10 +667,10 @@ def knot_passes(knots, start_stop, end_stop, room, acc, jerk):
     count = len(room)
     for z in range(count):
         if not end_stop[z]:  # a knot at a stop stays at 0
-            knots[z + 1] = min(knots[z + 1], _reach(knots[z], room[z], acc[z], jerk[z]))
+            knots[z + 1] = min(knots[z + 1], reach(knots[z], room[z], acc[z], jerk[z]))
     for z in range(count - 1, -1, -1):
         if not start_stop[z]:
-            knots[z] = min(knots[z], _reach(knots[z + 1], room[z], acc[z], jerk[z]))
+            knots[z] = min(knots[z], reach(knots[z + 1], room[z], acc[z], jerk[z]))
 
 
 @njit(**_JIT)

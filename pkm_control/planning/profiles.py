@@ -17,7 +17,6 @@ exact stops every zone is a segment and its profile a rest-to-rest one.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
@@ -70,26 +69,8 @@ def reach(speed, length, acceleration, jerk) -> float:
     speed from which ``speed`` can be reached.  The change takes |dv| / a +
     a / j (2 sqrt(|dv| / j) below dv = a^2 / j) at the mean speed (v0 + v1) / 2.
     """
-    v, a, j = float(speed), float(acceleration), float(jerk)
-    if not length > 0.0:
-        return v
-    # Below a^2 / j: (2 v + dv) sqrt(dv / j) = length, i.e. j x^3 + 2 v x = length
-    # with x = sqrt(dv / j); Newton from an upper bound of the root (convex).
-    x = (length / j) ** (1.0 / 3.0)
-    if v > 0.0:
-        x = min(x, length / (2.0 * v))
-    for _ in range(60):
-        step = (j * x ** 3 + 2.0 * v * x - length) / (3.0 * j * x * x + 2.0 * v)
-        x -= step
-        if step <= 1e-15 * x:
-            break
-    dv = j * x * x
-    if dv > a * a / j:
-        # (v + dv / 2)(dv / a + a / j) = length: dv^2 / (2a) + B dv + C = 0.
-        b = v / a + a / (2.0 * j)
-        c = v * a / j - length
-        dv = a * (-b + math.sqrt(b * b - 2.0 * c / a))
-    return v + dv
+    return float(kernels.reach(float(speed), float(length), float(acceleration),
+                               float(jerk)))
 
 
 @dataclasses.dataclass
@@ -153,7 +134,7 @@ def plan_zones(path, caps, accelerations, jerks, tiny) -> Zones:
     knots = np.zeros(len(first) + 1)
     knots[1:-1] = np.where(end_stop[:-1], 0.0, np.minimum(z_caps[:-1], z_caps[1:]))
     room = np.where(lengths < TINY_ZONE, 0.0, lengths * (1.0 - PASS_SLACK))
-    kernels.knot_passes(knots, start_stop, end_stop, room, z_acc, z_jerk)  # :func:`reach`'s
+    kernels.knot_passes(knots, start_stop, end_stop, room, z_acc, z_jerk)  # with reach
     return Zones(first=first, last=last, zone_of=zone_of, offsets=path.offsets[first],
                  lengths=lengths, caps=z_caps, accelerations=z_acc, jerks=z_jerk,
                  v_start=knots[:-1].copy(), v_end=knots[1:].copy(),

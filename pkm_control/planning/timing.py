@@ -265,13 +265,11 @@ def blend_grid_rates(geometry, work_area, path, zones, prof, limits, ratio, spli
     # depends on its own cells and ratio only, so the points come out the
     # same, and the refinement's memory stays that of a batch.
     pieces = split[:, 0]
-    cuts = np.flatnonzero(pieces[1:] != pieces[:-1]) + 1
-    bounds = [0]
-    for cut in cuts[np.diff(np.concatenate([[0], cuts]) // REFINE_BATCH) > 0]:
-        bounds.append(int(cut))
-    bounds.append(len(split))
+    cuts = np.flatnonzero(pieces[1:] != pieces[:-1]) + 1  # where a piece's cells begin
+    starts = cuts[np.diff(np.concatenate([[0], cuts]) // REFINE_BATCH) > 0]
+    bounds = [0, *starts.tolist(), len(split)]
     found = [_refine(geometry, work_area, path, zones, prof, limits, ratio, split[a:b])
-             for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+             for a, b in zip(bounds[:-1], bounds[1:])]
     return tuple(np.concatenate([part[k] for part in found]) for k in range(4))
 
 
@@ -509,8 +507,8 @@ class Timer(MachineStep):
             prof = self.profile_maker.profiles(zones, None if before is None else (before, prof))
             grid.first = before is None
             grid.redo = None if grid.first or grid.unrefined else ~_same_zones(before, zones)
+            grid.unrefined = False  # the first round's shortcut may set it
             ratio, worst = self._piece_ratios(path, zones, prof, limits, factors, grid)
-            grid.unrefined = grid.unrefined and grid.first
             factor = ratio * (1.0 + LIMIT_MARGIN)
             over = factor > _SLOWED
             if not over.any():
