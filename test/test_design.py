@@ -8,13 +8,14 @@ verification.
 
 import json
 import math
+import pickle
 
 import numpy as np
 import pytest
 
 from pkm_control import kinematics as kin
 from pkm_control import design
-from pkm_control.design import PRESETS, cli as design_cli
+from pkm_control.design import PRESETS, cli as design_cli, sizing
 
 PAPER_TABLE1 = {  # L0/L, Drho/L, S/L^2
     'biglide1': (1.946, 0.547, 0.107),
@@ -306,6 +307,41 @@ def test_bad_inputs_are_design_errors():
 def test_results_are_cached_and_hashable():
     assert preset('biglide2') is preset('biglide2')
     hash(preset('biglide2').geometry)
+
+
+def _fresh_unit_design(args):
+    sizing._unit_design.cache_clear()
+    return sizing._unit_design(*args)
+
+
+def test_the_disk_cache_gives_what_computing_gives_and_only_for_the_same_code(
+        tmp_path, monkeypatch):
+    args = (math.pi / 4, 3 * math.pi / 4, 1 / 3, 3.0, (1, 1), 1, 'rectangle')
+    monkeypatch.setenv(sizing.CACHE_DIR_VARIABLE, '')  # off: computed
+    computed = _fresh_unit_design(args)
+    monkeypatch.setenv(sizing.CACHE_DIR_VARIABLE, str(tmp_path))
+    calls = []
+    compute = sizing._compute_unit_design
+    monkeypatch.setattr(sizing, '_compute_unit_design',
+                        lambda *a: calls.append(a) or compute(*a))
+    assert _fresh_unit_design(args) == computed and len(calls) == 1  # computed, stored
+    files = list(tmp_path.glob('unit_design_*.pickle'))
+    assert len(files) == 1
+    assert _fresh_unit_design(args) == computed and len(calls) == 1  # read back
+    # Another version of the design code: its own file, computed again.
+    monkeypatch.setattr(sizing, '_source_digest', lambda: 'another version')
+    assert _fresh_unit_design(args) == computed and len(calls) == 2
+    monkeypatch.undo()
+    monkeypatch.setenv(sizing.CACHE_DIR_VARIABLE, str(tmp_path))
+    monkeypatch.setattr(sizing, '_compute_unit_design',
+                        lambda *a: calls.append(a) or compute(*a))
+    # A damaged file, or one holding another key, is computed again and replaced.
+    files[0].write_bytes(b'not a pickle')
+    assert _fresh_unit_design(args) == computed and len(calls) == 3
+    files[0].write_bytes(pickle.dumps((('other', 'key'), computed)))
+    assert _fresh_unit_design(args) == computed and len(calls) == 4
+    assert _fresh_unit_design(args) == computed and len(calls) == 4
+    sizing._unit_design.cache_clear()
 
 
 # ---------------------------------------------------------------- command line

@@ -10,7 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import math
+import os
+import pickle
+import tempfile
+from pathlib import Path
 from typing import NamedTuple
 
 from pkm_control.design.bounds import DesignError, check_bounds
@@ -19,7 +24,16 @@ from pkm_control.design.synthesis import Binding, Synthesis, synthesize
 from pkm_control.design.workspace import Envelope, envelope, singularity_margins
 from pkm_control.kinematics import Geometry, GeometryError, WorkArea
 
-__all__ = ['DesignResult', 'design_for_area']
+__all__ = ['DesignResult', 'design_for_area', 'CACHE_DIR_VARIABLE', 'cache_dir']
+
+# Synthesising a design takes about a second of CPU, and every node of a
+# node set starts from one (each process anew): the L = 1 design is kept on
+# disk, keyed by its arguments and by the source of the code that computes
+# it, so that a change of either computes it again.  This variable names
+# the folder; set to '' it turns the disk cache off.
+CACHE_DIR_VARIABLE = 'PKM_CONTROL_CACHE_DIR'
+# The modules whose source the cached designs depend on.
+_DESIGN_SOURCES = ('design', 'kinematics.py')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,9 +113,73 @@ class _UnitDesign(NamedTuple):
     serial_distance_min: float
 
 
+def cache_dir():
+    """The folder of the disk cache (a Path), or None when it is off (CACHE_DIR_VARIABLE)."""
+    folder = os.environ.get(CACHE_DIR_VARIABLE)
+    if folder is None:
+        base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'),
+                                                                 '.cache')
+        folder = os.path.join(base, 'pkm_control')
+    return Path(folder) if folder else None
+
+
+@functools.lru_cache(maxsize=1)
+def _source_digest() -> str:
+    """SHA-256 of the design code's source (the files of _DESIGN_SOURCES)."""
+    package = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for name in _DESIGN_SOURCES:
+        path = package / name
+        for source in sorted(path.glob('*.py')) if path.is_dir() else [path]:
+            digest.update(source.name.encode())
+            digest.update(source.read_bytes())
+    return digest.hexdigest()
+
+
+def _cache_file(key: tuple):
+    folder = cache_dir()
+    if folder is None:
+        return None
+    name = hashlib.sha256(repr((key, _source_digest())).encode()).hexdigest()[:32]
+    return folder / f'unit_design_{name}.pickle'
+
+
+def _load(path, key):
+    try:
+        with open(path, 'rb') as handle:
+            stored_key, value = pickle.load(handle)
+    except Exception:  # absent, unreadable or from another version: computed again
+        return None
+    return value if stored_key == (key, _source_digest()) and isinstance(
+        value, _UnitDesign) else None
+
+
+def _store(path, key, value) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # Written aside and renamed: nodes starting together never read half a file.
+        with tempfile.NamedTemporaryFile(dir=path.parent, delete=False) as handle:
+            pickle.dump(((key, _source_digest()), value), handle)
+        os.replace(handle.name, path)
+    except OSError:
+        pass  # a read-only home: computed each time, as without the cache
+
+
 @functools.lru_cache(maxsize=256)
 def _unit_design(alpha1, alpha2, lambda_min, lambda_max, working_mode, assembly_mode, shape):
-    """The design at L = 1, independent of the target area."""
+    """The design at L = 1, independent of the target area (from the disk cache if there)."""
+    key = (alpha1, alpha2, lambda_min, lambda_max, working_mode, assembly_mode, shape)
+    path = _cache_file(key)
+    found = None if path is None else _load(path, key)
+    if found is None:
+        found = _compute_unit_design(*key)
+        if path is not None:
+            _store(path, key, found)
+    return found
+
+
+def _compute_unit_design(alpha1, alpha2, lambda_min, lambda_max, working_mode, assembly_mode,
+                         shape):
     synthesis = synthesize(alpha1, alpha2, lambda_min, lambda_max, working_mode,
                            assembly_mode, 1.0, shape)
     unit = synthesis.geometry
