@@ -278,6 +278,9 @@ class Audit:
 
     def __init__(self, machine, reference: Reference, commands, config: dict):
         self.samples = len(commands)
+        # A recording that lost samples (a stalled test process) shows a gap
+        # here: what the stream did there is not audited, say so.
+        self.largest_gap = float(np.diff(commands.stamps).max()) if len(commands) > 1 else 0.0
         tool = tool_points(machine, commands.positions)
         self.tool = tool
         distance = _with_z(reference.distance(tool[:, :2]), tool)
@@ -308,7 +311,8 @@ class Audit:
         def pair(values):
             return ', '.join(f'{v:.4g}' for v in values)
         r = self.ratios
-        return (f'command audit over {self.samples} joint_commands samples:\n'
+        return (f'command audit over {self.samples} joint_commands samples (largest gap '
+                f'{self.largest_gap * 1e3:.1f} ms):\n'
                 f'  path error max   {self.path_error * 1e6:.3f} um (bound '
                 f'{self.bound * 1e6:.3f} um) at ({self.worst_point[0]:.6f}, '
                 f'{self.worst_point[1]:.6f}) m, {self.worst_time:.3f} s in\n'
