@@ -9,12 +9,13 @@ PACKAGE = 'pkm_control'
 
 
 def data_files():
-    """The ament index marker, package.xml, config (with the RViz one), launch, examples."""
+    """The ament index marker, package.xml, config (RViz, Fast DDS files too), launch, examples."""
     files = [
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config',
-         sorted(glob.glob('config/*.yaml')) + sorted(glob.glob('config/*.rviz'))),
+         sorted(glob.glob('config/*.yaml')) + sorted(glob.glob('config/*.rviz'))
+         + sorted(glob.glob('config/*.xml'))),
     ]
     for folder in ('launch', 'examples'):
         paths = sorted(p for p in glob.glob(f'{folder}/*') if os.path.isfile(p))

@@ -18,6 +18,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
+import sys
 
 from pkm_control.design import PRESETS, preset_design, work_area
 from pkm_control.kinematics import Geometry, GeometryError, WorkArea
@@ -26,7 +28,7 @@ from pkm_control.params import Kind, ParameterError, ParamSpec
 __all__ = ['PRESETS', 'Machine', 'preset_names', 'preset_machine', 'machine_for_geometry',
            'GEOMETRY_PARAMETERS', 'MODE_PARAMETERS', 'MACHINE_PARAMETERS',
            'JOINT_LIMIT_PARAMETERS', 'Z_RANGE', 'axis_count', 'has_z', 'check_axes',
-           'describe_z']
+           'describe_z', 'config_file']
 
 # The machine as every node declares it.  The geometry's bounds (alpha in
 # [-pi, pi], lengths > 0, ...) are Geometry's own checks, which name the
@@ -187,3 +189,20 @@ def machine_for_geometry(geometry: Geometry, lambda_min: float = 1.0 / 3.0,
     """
     area = work_area(geometry, lambda_min=lambda_min, lambda_max=lambda_max)
     return Machine(name, geometry, area, lambda_min, lambda_max)
+
+
+def config_file(name: str) -> str:
+    """Path of ``config/<name>`` whether installed (share/) or run from the source tree."""
+    # pkm_control/machine.py -> the folder that holds the package.
+    here = os.path.dirname(os.path.abspath(__file__))
+    # The source tree (editable installs), pip's data_files under the
+    # environment's prefix, then the ament prefixes (colcon / a ROS install:
+    # where ament_index_python looks, without importing it in the core).
+    prefixes = [sys.prefix] + [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(
+        os.pathsep) if p]
+    candidates = [os.path.join(os.path.dirname(here), 'config', name)] + [
+        os.path.join(prefix, 'share', 'pkm_control', 'config', name) for prefix in prefixes]
+    for path in candidates:
+        if os.path.isfile(path):
+            return path
+    raise FileNotFoundError(f'config file {name} not found in {candidates}')

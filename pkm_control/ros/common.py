@@ -23,8 +23,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from pkm_control.kinematics import Geometry, GeometryError
 from pkm_control.machine import GEOMETRY_PARAMETERS as GEOMETRY_SPECS
 from pkm_control.machine import MACHINE_PARAMETERS, MODE_PARAMETERS as MODE_SPECS
-from pkm_control.machine import (JOINT_LIMIT_NAMES, Z_RANGE, Machine, check_axes, has_z,
-                                  machine_for_geometry, preset_machine)
+from pkm_control.machine import (JOINT_LIMIT_NAMES, Z_RANGE, Machine, check_axes, config_file,
+                                 has_z, machine_for_geometry, preset_machine)
 from pkm_control.params import Kind, ParamSpec, spec_table
 
 __all__ = [
@@ -354,26 +354,6 @@ def check_joint_limits(joint_names, values) -> None:
     """
     check_axes(joint_names, {name: values[name] for name in JOINT_LIMIT_NAMES
                              if name in values})
-
-
-def config_file(name: str) -> str:
-    """Path of ``config/<name>`` whether installed (share/) or run from the source tree."""
-    # pkm_control/ros/common.py -> the folder that holds the package.
-    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    # The source tree (editable installs), pip's data_files under the
-    # environment's prefix, then the ament index (colcon / a ROS install).
-    candidates = [os.path.join(os.path.dirname(here), 'config', name),
-                  os.path.join(sys.prefix, 'share', 'pkm_control', 'config', name)]
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        candidates.append(os.path.join(get_package_share_directory('pkm_control'),
-                                       'config', name))
-    except Exception:  # noqa: BLE001 - not installed as an ament package
-        pass
-    for path in candidates:
-        if os.path.isfile(path):
-            return path
-    raise FileNotFoundError(f'config file {name} not found in {candidates}')
 
 
 # Longest wait of the spin loop: how soon a stop request is seen (s).

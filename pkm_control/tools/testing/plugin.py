@@ -5,7 +5,8 @@ any ``pytest`` run in the environment has it; ``-p no:pkm_control`` turns it
 off.  Before any test module imports rclpy it gives the run a ROS domain of
 its own (``ROS_DOMAIN_ID`` 1..100 that no other run on the host holds, unless
 the caller set one: :func:`claim_ros_domain`), keeps DDS
-discovery on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and a
+discovery on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``), quick
+to find processes started together (``config/fastdds_discovery.xml``), and a
 fresh ``ROS_LOG_DIR``.
 
 Fixtures:
@@ -32,9 +33,13 @@ import tempfile
 
 import pytest
 
+from pkm_control.machine import config_file
 from pkm_control.tools.testing.harness import stop_live_processes
 
 DEFAULT_MACHINE = 'orthoglide'
+# Fast DDS's profile variable, and the project's discovery profile in config/.
+DISCOVERY_PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+DISCOVERY_PROFILE = 'fastdds_discovery.xml'
 REPORT_LINES = 200  # lines of each node's output attached to a failed test's report
 _NODE_SETS = pytest.StashKey[list]()
 
@@ -83,8 +88,17 @@ def claim_ros_domain(low: int = 1, high: int = 100) -> int:
 
 
 def isolate_ros_environment() -> None:
-    """Own ROS domain, discovery on localhost, fresh log folder; a caller's choice is kept."""
+    """Own ROS domain, discovery on localhost, fresh log folder; a caller's choice is kept.
+
+    Fast DDS gets the project's discovery profile (config/fastdds_discovery.xml:
+    a node set is heard in about 2 s instead of 4) unless one is named.
+    """
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if not os.environ.get(DISCOVERY_PROFILE_VARIABLE):
+        try:
+            os.environ[DISCOVERY_PROFILE_VARIABLE] = config_file(DISCOVERY_PROFILE)
+        except FileNotFoundError:
+            pass  # an install without it: Fast DDS's defaults, slower to discover
     if not os.environ.get('ROS_DOMAIN_ID'):
         os.environ['ROS_DOMAIN_ID'] = str(claim_ros_domain())
     if not os.environ.get('ROS_LOG_DIR'):
