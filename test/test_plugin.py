@@ -71,7 +71,7 @@ def test_the_audit_of_three_joints_takes_z_as_the_tool_z():
     # following error and of rates; a recording of three names.
     from types import SimpleNamespace
 
-    from pkm_control.tools.testing.recorders import JointRecording
+    from pkm_control.tools.testing.recorders import STAMP_ORIGIN_SEC, JointRecording
     polyline = np.array([[0.2, 0.2, 0.0], [0.8, 0.2, 0.05]])
     on_path = np.array([[0.5, 0.2, 0.025], [0.8, 0.2, 0.05]])
     off_path = on_path + np.array([[0.0, 0.0, 3e-4], [0.0, 4e-4, 0.0]])
@@ -95,13 +95,23 @@ def test_the_audit_of_three_joints_takes_z_as_the_tool_z():
                                                           np.zeros((4, 3))))
     assert len(result.final_position) == 3 and len(result.velocity_max) == 3
     assert result.final_position_error == pytest.approx(4e-4, abs=1e-12)
-    recording = JointRecording.__new__(JointRecording)
-    recording.joint_names, recording.entries = ('rho1', 'rho2', 'z'), [(0.0, SimpleNamespace(
-        header=SimpleNamespace(stamp=SimpleNamespace(sec=0, nanosec=0)),
-        name=['z', 'rho2', 'rho1'], position=[0.05, 0.6, 0.5], velocity=[]))]
+    recording = JointRecording(None, 'joint_commands', ('rho1', 'rho2', 'z'))
+    recording.add(SimpleNamespace(
+        header=SimpleNamespace(stamp=SimpleNamespace(sec=STAMP_ORIGIN_SEC, nanosec=5)),
+        name=['z', 'rho2', 'rho1'], position=[0.05, 0.6, 0.5], velocity=[]))
+    # Without every joint: a row of its own (marks count messages), not a sample.
+    recording.add(SimpleNamespace(header=None, name=['rho1'], position=[0.1], velocity=[]))
+    recording.add(SimpleNamespace(
+        header=SimpleNamespace(stamp=SimpleNamespace(sec=STAMP_ORIGIN_SEC + 1, nanosec=0)),
+        name=['rho1', 'rho2', 'z'], position=[0.1, 0.2, 0.3], velocity=[1.0, 2.0, 3.0]))
+    assert len(recording) == 3
     samples = recording.samples()
-    np.testing.assert_array_equal(samples.positions, [[0.5, 0.6, 0.05]])
-    assert samples.velocities.shape == (1, 3)
+    np.testing.assert_array_equal(samples.positions, [[0.5, 0.6, 0.05], [0.1, 0.2, 0.3]])
+    np.testing.assert_array_equal(samples.stamps, [5e-9, 1.0])
+    assert np.isnan(samples.velocities[0]).all()
+    np.testing.assert_array_equal(samples.velocities[1], [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(recording.samples(1).positions, [[0.1, 0.2, 0.3]])
+    assert len(recording.samples(3)) == 0
 
 
 def test_following_error_compares_at_the_measurements_stamp():
@@ -137,17 +147,15 @@ def test_recorded_stamps_keep_their_nanoseconds_for_the_jerk():
     from pkm_control.tools.testing.recorders import JointRecording
     period_ns, jerk = 2_000_000, 10.0
     origin_ns = (int(time.time()) + 60) * 1_000_000_000 + 123_456_789
-    recording = JointRecording.__new__(JointRecording)
-    recording.joint_names = ('rho1', 'rho2')
-    recording.entries = []
+    recording = JointRecording(None, 'joint_commands', ('rho1', 'rho2'))
     for k in range(2000):
         t = k * period_ns * 1e-9
         stamp_ns = origin_ns + k * period_ns
         stamp = SimpleNamespace(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
         q = 0.3 + 0.47 * t + jerk * t ** 3 / 6.0
-        recording.entries.append((0.0, SimpleNamespace(
+        recording.add(SimpleNamespace(
             header=SimpleNamespace(stamp=stamp), name=['rho2', 'rho1'],
-            position=[0.5 - q, q], velocity=[])))
+            position=[0.5 - q, q], velocity=[]))
     samples = recording.samples()
     assert np.isnan(samples.velocities).all()
     rates = derivatives(samples.stamps, samples.positions)

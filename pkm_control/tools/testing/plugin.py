@@ -22,11 +22,14 @@ Fixtures:
 * ``pkm_client``: a RosClient in the root namespace, for faking peers.
 
 When a test fails, the output of its nodes is attached to the report, one
-section per node.
+section per node.  Before each test the objects alive are frozen out of the
+garbage collector's reach (:func:`pytest_runtest_setup`), so that its pauses
+stay short while node sets run.
 """
 
 from __future__ import annotations
 
+import gc
 import os
 import random
 import tempfile
@@ -116,6 +119,19 @@ def pytest_configure(config):
 
 def _machines(config) -> list:
     return config.getoption('--pkm-machine', default=None) or [DEFAULT_MACHINE]
+
+
+def pytest_runtest_setup(item):
+    """Before each test: what earlier tests left goes out of the collector's reach.
+
+    A full collection scans every tracked object; with the recordings and
+    node-set clients of earlier tests alive that took up to 0.75 s, during
+    which this process's recorders and echoes fell silent (commands lost,
+    a trajectory node's feedback timed out).  Frozen objects are still
+    freed by reference counting; only cycles among them stay.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def pytest_generate_tests(metafunc):

@@ -16,7 +16,9 @@ on a snapshot and may be called while the recording goes on.
 
 from __future__ import annotations
 
+import math
 import time
+from array import array
 from typing import NamedTuple
 
 import numpy as np
@@ -86,7 +88,11 @@ class _Recorder:
         self.entries = []  # (monotonic receipt time, message)
         self._node = client.node
         self._subscription = client.node.create_subscription(
-            msg_type, topic, lambda msg: self.entries.append((time.monotonic(), msg)), qos)
+            msg_type, topic, lambda msg: self.add(msg, time.monotonic()), qos)
+
+    def add(self, msg, received: float = 0.0) -> None:
+        """Record ``msg``, received at ``received`` (monotonic s)."""
+        self.entries.append((received, msg))
 
     def close(self) -> None:
         """Stop recording (what was recorded stays): a recorder nobody reads costs the client."""
@@ -103,41 +109,85 @@ class _Recorder:
 
     def mark(self) -> int:
         """The current count: pass it as ``start`` to look only at what comes later."""
-        return len(self.entries)
+        return len(self)
 
 
 class JointRecording(_Recorder):
-    """A recording of a sensor_msgs/JointState topic.
+    """A recording of a sensor_msgs/JointState topic, kept as numbers.
 
-    :param client: The :class:`~pkm_control.tools.testing.harness.RosClient`.
+    Each message becomes a row of flat arrays as it arrives (its stamp, the
+    positions and velocities of ``joint_names``), not a message object:
+    a motion's streams are tens of thousands of messages, five Python
+    objects each, which the test process's garbage collector scanned for
+    up to 0.75 s at a time (its recorders and echoes stalled meanwhile).
+    A message without every joint keeps its row index (marks count
+    messages) and is left out of :meth:`samples`.
+
+    :param client: The :class:`~pkm_control.tools.testing.harness.RosClient`,
+        or None for a recording fed by :meth:`add` alone (no subscription).
     :param topic: ``joint_states`` or ``joint_commands`` (relative names resolve
         in the client's namespace).
     :param joint_names: The joint names (2 or 3), in the order the arrays use.
     """
 
     def __init__(self, client, topic: str, joint_names=DEFAULT_JOINT_NAMES):
+        self.joint_names = tuple(joint_names)
+        n = len(self.joint_names)
+        self._received, self._stamps = array('d'), array('d')
+        self._positions, self._velocities = array('d'), array('d')
+        self._valid = array('b')
+        self._nan_row = [math.nan] * n
+        if client is None:
+            self.topic, self._node, self._subscription = topic, None, None
+            return
         from sensor_msgs.msg import JointState
         super().__init__(client, JointState, topic, _stream_qos())
-        self.joint_names = tuple(joint_names)
+
+    def add(self, msg, received: float = 0.0) -> None:
+        """Record ``msg`` (a JointState), received at ``received`` (monotonic s)."""
+        names = msg.name
+        try:
+            order = [names.index(name) for name in self.joint_names]
+        except ValueError:
+            order = None
+        # The spin thread appends while the test thread reads: the receipt
+        # time goes last, so that len(self._received) rows are complete in
+        # every array.
+        if order is None:
+            self._stamps.append(math.nan)
+            self._positions.extend(self._nan_row)
+            self._velocities.extend(self._nan_row)
+            self._valid.append(0)
+        else:
+            stamp = msg.header.stamp
+            self._stamps.append((stamp.sec - STAMP_ORIGIN_SEC) + 1e-9 * stamp.nanosec)
+            position, velocity = msg.position, msg.velocity
+            self._positions.extend([position[i] for i in order])
+            self._velocities.extend([velocity[i] for i in order]
+                                    if len(velocity) == len(names) else self._nan_row)
+            self._valid.append(1)
+        self._received.append(received)
+
+    def __len__(self) -> int:
+        return len(self._received)
+
+    def messages(self, start: int = 0) -> list:
+        """Not kept (see the class): :meth:`samples` has what they carried."""
+        raise TypeError('a JointRecording keeps numbers, not messages: use samples()')
 
     def samples(self, start: int = 0) -> JointSamples:
         """The messages from index ``start`` on as arrays (see :class:`JointSamples`)."""
-        rows = []
-        for msg in self.messages(start):
-            index = {name: i for i, name in enumerate(msg.name)}
-            if not all(name in index for name in self.joint_names):
-                continue
-            order = [index[name] for name in self.joint_names]
-            velocity = ([msg.velocity[i] for i in order] if len(msg.velocity) == len(msg.name)
-                        else [np.nan] * len(order))
-            rows.append(((msg.header.stamp.sec - STAMP_ORIGIN_SEC)
-                         + 1e-9 * msg.header.stamp.nanosec,
-                         [msg.position[i] for i in order], velocity))
-        if not rows:
-            n = len(self.joint_names)
-            return JointSamples(np.zeros(0), np.zeros((0, n)), np.zeros((0, n)))
-        stamps, positions, velocities = zip(*rows)
-        return JointSamples(np.array(stamps), np.array(positions), np.array(velocities))
+        n = len(self.joint_names)
+        count = len(self._received)
+        start = min(max(start, 0), count)
+        # Slices of the arrays are copies: a buffer exported from the
+        # recorder's own arrays would make the spin thread's next append fail.
+        valid = np.frombuffer(self._valid[start:count], dtype=np.int8).astype(bool)
+        stamps = np.frombuffer(self._stamps[start:count], dtype=float)
+        positions = np.frombuffer(self._positions[start * n:count * n], dtype=float)
+        velocities = np.frombuffer(self._velocities[start * n:count * n], dtype=float)
+        return JointSamples(stamps[valid], positions.reshape(-1, n)[valid],
+                            velocities.reshape(-1, n)[valid])
 
     def caught_up(self, stamp: float) -> bool:
         """Whether a message stamped at or after ``stamp`` has arrived.
@@ -154,7 +204,7 @@ class JointRecording(_Recorder):
     def live(self, within: float = None) -> bool:
         """Whether a message arrived within the last ``within`` s (default LIVE_WITHIN)."""
         within = LIVE_WITHIN if within is None else within
-        return bool(self.entries) and time.monotonic() - self.entries[-1][0] < within
+        return bool(len(self)) and time.monotonic() - self._received[len(self) - 1] < within
 
     def latest(self) -> np.ndarray:
         """The last positions received (n,) (m).
