@@ -333,12 +333,9 @@ def test_a_hold_in_a_rapid_ends_on_the_next_knot_at_rest_at_the_latest():
                                       accelerations=samples.accelerations)
         playback, stream = Playback(period), CommandStream(config)
         playback.retarget(False, 1.0)
-        playback.setpoint, playback.peaks = setpoint, segment_peaks(setpoint)
-        playback.feed.start(float(hold_at), 1.0)
-        playback.started = True
+        playback.start_mid_path(setpoint, float(hold_at), 1.0, segment_peaks(setpoint))
         q, dq, ddq = setpoint.sample(float(hold_at))
-        stream.seed(list(q), list(dq), limits)
-        stream._inp.current_acceleration = list(ddq)
+        stream.seed(q, dq, limits, accelerations=ddq)
         stream.start_playing()
         playback.held = True
         playback.retarget(False, 1.0)

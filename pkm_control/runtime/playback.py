@@ -160,6 +160,24 @@ class Playback:
             stream.start_playing()
         return OK
 
+    def start_mid_path(self, setpoint: SetpointTrajectory, path_time: float,
+                       scale: float = 1.0, peaks: Optional[SegmentPeaks] = None) -> None:
+        """Play ``setpoint`` on from ``path_time`` (s) at ``scale``, the command already there.
+
+        No join: the stream must hold the setpoint's state at that time
+        (:meth:`CommandStream.seed <pkm_control.runtime.stream.CommandStream.seed>`
+        with its accelerations, then ``start_playing``), as a simulation or
+        a test that begins in the middle of a motion has it.  The scale's
+        target is set with :meth:`retarget`, as for :meth:`start`.
+        """
+        self.setpoint = setpoint
+        self.peaks = segment_peaks(setpoint) if peaks is None else peaks
+        self.feed.start(float(path_time), float(scale))
+        self._start_scale = float(scale)
+        self.started = True
+        self.starved = self.ending = self.resting = False
+        self._span_scale = None
+
     def delay(self, seconds: float) -> None:
         """Shift a setpoint not yet started by ``seconds`` (a long stall of the caller)."""
         if self.setpoint is not None and not self.started:

@@ -154,13 +154,19 @@ class CommandStream:
         out = self._out
         return out.new_position, out.new_velocity, out.new_acceleration
 
-    def seed(self, positions, velocities, limits) -> None:
-        """Start from a measured state (m, m/s; velocity clipped to the limit); brake if moving."""
+    def seed(self, positions, velocities, limits, accelerations=None) -> None:
+        """Start from a measured state (m, m/s; velocity clipped to the limit); brake if moving.
+
+        :param accelerations: The state's accelerations (m/s^2); None: 0, as
+            measured feedback has none.  Given, the command starts mid-motion
+            (a simulation or a test joining a setpoint at a path time).
+        """
         inp = self._inp
         inp.current_position = list(positions)
         inp.current_velocity = [max(-v_max, min(v_max, v))
                                 for v, v_max in zip(velocities, limits.max_velocity)]
-        inp.current_acceleration = [0.0] * self._joints
+        inp.current_acceleration = ([0.0] * self._joints if accelerations is None
+                                    else [float(a) for a in accelerations])
         if any(inp.current_velocity):
             self.enter_brake()
         else:
