@@ -161,7 +161,7 @@ def _store(path, key, value) -> None:
         with tempfile.NamedTemporaryFile(dir=path.parent, delete=False) as handle:
             pickle.dump(((key, _source_digest()), value), handle)
         os.replace(handle.name, path)
-    except OSError:
+    except (OSError, pickle.PicklingError):
         pass  # a read-only home: computed each time, as without the cache
 
 
