@@ -152,10 +152,7 @@ class Playback:
                 return Outcome(FollowerCode.RUCKIG_ERROR,
                                f'no join to the setpoint\'s start: '
                                f'{" ".join(str(error).split())[:200]}')
-        self.setpoint, self.peaks, self._start_scale = setpoint, peaks, s0
-        self.started = False
-        self.starved = self.ending = self.resting = False
-        self._span_scale = None
+        self._play(setpoint, peaks, s0, started=False)
         if not joining:
             stream.start_playing()
         return OK
@@ -170,11 +167,14 @@ class Playback:
         a test that begins in the middle of a motion has it.  The scale's
         target is set with :meth:`retarget`, as for :meth:`start`.
         """
-        self.setpoint = setpoint
-        self.peaks = segment_peaks(setpoint) if peaks is None else peaks
         self.feed.start(float(path_time), float(scale))
-        self._start_scale = float(scale)
-        self.started = True
+        self._play(setpoint, segment_peaks(setpoint) if peaks is None else peaks, float(scale),
+                   started=True)
+
+    def _play(self, setpoint, peaks, start_scale: float, started: bool) -> None:
+        """``setpoint`` is the one played now, nothing pending from the one before."""
+        self.setpoint, self.peaks, self._start_scale = setpoint, peaks, start_scale
+        self.started = started
         self.starved = self.ending = self.resting = False
         self._span_scale = None
 

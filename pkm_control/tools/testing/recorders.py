@@ -81,31 +81,30 @@ class JointSamples(NamedTuple):
 
 
 class _Recorder:
-    """Messages of one topic, each with its receipt time (monotonic s)."""
+    """One topic recorded from the client's spin thread (:meth:`add` per message).
+
+    ``client`` None: a recording fed by :meth:`add` alone (no subscription).
+    """
 
     def __init__(self, client, msg_type, topic: str, qos):
+        self._node = None if client is None else client.node
+        self._subscription = None
+        if client is None:
+            self.topic = topic
+            return
         self.topic = client.resolve(topic)
-        self.entries = []  # (monotonic receipt time, message)
-        self._node = client.node
         self._subscription = client.node.create_subscription(
             msg_type, topic, lambda msg: self.add(msg, time.monotonic()), qos)
 
     def add(self, msg, received: float = 0.0) -> None:
         """Record ``msg``, received at ``received`` (monotonic s)."""
-        self.entries.append((received, msg))
+        raise NotImplementedError
 
     def close(self) -> None:
         """Stop recording (what was recorded stays): a recorder nobody reads costs the client."""
         if self._subscription is not None:
             self._node.destroy_subscription(self._subscription)
             self._subscription = None
-
-    def __len__(self) -> int:
-        return len(self.entries)
-
-    def messages(self, start: int = 0) -> list:
-        """The messages received so far, from index ``start`` on."""
-        return [msg for _, msg in self.entries[start:]]
 
     def mark(self) -> int:
         """The current count: pass it as ``start`` to look only at what comes later."""
@@ -138,7 +137,7 @@ class JointRecording(_Recorder):
         self._valid = array('b')
         self._nan_row = [math.nan] * n
         if client is None:
-            self.topic, self._node, self._subscription = topic, None, None
+            super().__init__(None, None, topic, None)
             return
         from sensor_msgs.msg import JointState
         super().__init__(client, JointState, topic, _stream_qos())
@@ -170,10 +169,6 @@ class JointRecording(_Recorder):
 
     def __len__(self) -> int:
         return len(self._received)
-
-    def messages(self, start: int = 0) -> list:
-        """Not kept (see the class): :meth:`samples` has what they carried."""
-        raise TypeError('a JointRecording keeps numbers, not messages: use samples()')
 
     def samples(self, start: int = 0) -> JointSamples:
         """The messages from index ``start`` on as arrays (see :class:`JointSamples`)."""
@@ -223,8 +218,20 @@ class StatusRecording(_Recorder):
         from diagnostic_msgs.msg import DiagnosticStatus
 
         from pkm_control.ros.common import STATUS_QOS
+        self.entries = []  # (monotonic receipt time, message)
         # qos: a deeper history, to hear every answer of a burst (STATUS_QOS keeps 10).
         super().__init__(client, DiagnosticStatus, topic, qos or STATUS_QOS)
+
+    def add(self, msg, received: float = 0.0) -> None:
+        """Record ``msg``, received at ``received`` (monotonic s)."""
+        self.entries.append((received, msg))
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def messages(self, start: int = 0) -> list:
+        """The messages received so far, from index ``start`` on."""
+        return [msg for _, msg in self.entries[start:]]
 
     def values(self, start: int = 0) -> list:
         """Each status's values as a dict (numbers and booleans parsed), from ``start`` on."""
