@@ -125,7 +125,7 @@ def pytest_runtest_setup(item):
     """Before each test: what earlier tests left goes out of the collector's reach.
 
     A full collection scans every tracked object; with the recordings and
-    node-set clients of earlier tests alive that took up to 0.75 s, during
+    node-set clients of earlier tests alive that took up to 1 s (bench/gc_pauses.py), during
     which this process's recorders and echoes fell silent (commands lost,
     a trajectory node's feedback timed out).  Frozen objects are still
     freed by reference counting; only cycles among them stay.

@@ -118,7 +118,7 @@ class JointRecording(_Recorder):
     positions and velocities of ``joint_names``), not a message object:
     a motion's streams are tens of thousands of messages, five Python
     objects each, which the test process's garbage collector scanned for
-    up to 0.75 s at a time (its recorders and echoes stalled meanwhile).
+    up to 1 s at a time (bench/gc_pauses.py) (its recorders and echoes stalled meanwhile).
     A message without every joint keeps its row index (marks count
     messages) and is left out of :meth:`samples`.
 
