@@ -19,7 +19,9 @@ from pkm_control.planning import kernels
 from pkm_control.planning import timing as timing_module
 from pkm_control.planning.blending import blend_polyline
 from pkm_control.planning.guard import motion_segments
-from pkm_control.planning.profiles import plan_zones, reach, zone_matches
+from pkm_control.planning.profiles import (RETRY_SPEED_ALLOWANCE, PathProfiles, ProfileMaker,
+                                           Zones, plan_zones, reach, zone_matches)
+from pkm_control.planning.timing import StartSpeedError
 
 FEED = 0.1  # m/s
 BLEND = 2e-5  # m
@@ -154,3 +156,82 @@ def test_reach_is_the_speed_whose_jerk_limited_change_takes_exactly_the_length()
         dv = reach(v, length, a, j) - v
         duration = dv / a + a / j if dv > a * a / j else 2.0 * math.sqrt(dv / j)
         assert (v + dv / 2.0) * duration == pytest.approx(length, rel=1e-9)
+
+
+def test_pieces_held_below_their_cap_are_slowed_without_slowing_the_whole_motion(monkeypatch):
+    # A blend piece whose own cap is high but whose neighbours' knots hold
+    # it slower is not slowed by a lower cap until the cap is below its
+    # speed: the rounds used to shrink such a cap a few percent a round, run
+    # out, and slow the whole motion as one (here by 1.3 %).  Its speed is
+    # now capped at what its zone reached, over the factor.
+    machine = preset_machine('orthoglide')
+    guard = Guard(machine, GuardConfig(blend_tolerance=BLEND))
+    points = rounded_spiral(machine)
+    segments = motion_segments(points[0], points[1:], 1e-9 * machine.geometry.strut_length)
+    path = blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
+
+    def slowed(self, scale):
+        raise AssertionError(f'the motion was slowed as a whole by {np.max(scale):.4f}')
+    monkeypatch.setattr(PathProfiles, 'slowed', slowed)
+    result = guard.timer.time(path, FEED)
+    assert (result.scale > 1.0).any()
+    held = np.isfinite(result.held)
+    assert held.any()
+    # A held piece runs within its held cap: at most the speed its zone reached.
+    top = result.profiles.speed_range()[1][result.zones.zone_of]
+    assert (top[held] <= result.held[held] * (1.0 + 1e-9)).all()
+
+
+def test_a_zone_that_ends_at_its_speed_cap_is_timed():
+    # bench/program_scale.py at 20 000 lines was refused, TIMING_FAILED: Ruckig
+    # failed on this 0.1 mm zone, whose end speed is its cap (the Ruckig
+    # notes: a target exactly at the velocity limit can fail).  The retries
+    # now raise the cap by RETRY_SPEED_ALLOWANCE.
+    v0, v1, length = 0.02680569778614334, 0.026806074247668232, 0.00010600077762483716
+    acc, jerk = 0.035928277235747014, 0.0963096067172243
+    one = np.array
+    zones = Zones(first=one([0]), last=one([0]), zone_of=one([0]), offsets=one([0.0]),
+                  lengths=one([length]), caps=one([v1]), accelerations=one([acc]),
+                  jerks=one([jerk]), v_start=one([v0]), v_end=one([v1]),
+                  start_stop=one([False]), end_stop=one([False]), spans=one([0]))
+    prof = ProfileMaker().profiles(zones)
+    s, sd, sdd, _ = prof.state(np.array([0, 0]), np.array([0.0, prof.durations.sum()]))
+    assert s[1] == pytest.approx(length, rel=1e-9)
+    assert sd == pytest.approx([v0, v1], rel=1e-12)
+    assert np.abs(sdd).max() < 1e-9
+    assert prof.speed_range()[1][0] <= v1 * (1.0 + RETRY_SPEED_ALLOWANCE)
+
+
+def test_plan_zones_starts_a_continued_motion_at_its_speed():
+    machine = preset_machine('orthoglide')
+    guard = Guard(machine, GuardConfig(blend_tolerance=BLEND))
+    points = rounded_spiral(machine, 200)
+    segments = motion_segments(points[0], points[1:], 1e-9 * machine.geometry.strut_length)
+    path = blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
+    cfg = guard.config
+    caps = np.full(path.count, 0.05)
+    acc = np.full(path.count, cfg.max_tool_acceleration)
+    jerk = np.full(path.count, cfg.max_tool_jerk)
+    zones = plan_zones(path, caps, acc, jerk, 1e-9, start_speed=0.04)
+    assert zones.v_start[0] == 0.04 and not zones.start_stop[0]
+    # Above the first zone's cap: kept at the cap (the caller sees it lowered).
+    assert plan_zones(path, caps, acc, jerk, 1e-9, start_speed=0.07).v_start[0] == 0.05
+    # A zone ends where a break says, at speed.
+    breaks = np.zeros(path.count, dtype=bool)
+    breaks[50] = True
+    broken = plan_zones(path, caps, acc, jerk, 1e-9, breaks=breaks)
+    k = int(np.flatnonzero(broken.last == 50)[0])
+    assert not broken.end_stop[k] and broken.v_end[k] > 0.0
+    assert broken.first[k + 1] == 51
+
+
+def test_a_continued_motion_the_path_cannot_keep_is_refused_with_its_speed():
+    machine = preset_machine('orthoglide')
+    guard = Guard(machine, GuardConfig(blend_tolerance=BLEND))
+    points = rounded_spiral(machine, 200)
+    segments = motion_segments(points[0], points[1:], 1e-9 * machine.geometry.strut_length)
+    path = blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
+    with pytest.raises(StartSpeedError, match='cannot continue at 0.2 m/s'):
+        guard.timer.time(path, FEED, start_speed=0.2)  # above the feed
+    kept = guard.timer.time(path, FEED, start_speed=0.01)
+    assert kept.zones.v_start[0] == pytest.approx(0.01, rel=1e-12)

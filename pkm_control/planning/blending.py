@@ -254,6 +254,28 @@ class BlendedPath:
         """The executed path's length (m)."""
         return float(self.lengths.sum())
 
+    def pieces(self, first: int, stop: int, end_at_rest: bool = False) -> 'BlendedPath':
+        """Pieces ``first`` .. ``stop - 1`` as a path of their own (views, no copies but ``stop``).
+
+        Path coordinates start at 0 on the first of them; pose indices stay
+        the whole path's.  ``end_at_rest`` makes the last piece end at a
+        stop (a stretch timed ahead: :mod:`~pkm_control.planning.stretches`).
+        """
+        at_rest = self.stop[first:stop].copy()
+        if end_at_rest:
+            at_rest[-1] = True
+        kind = self.kind[first:stop]
+        return BlendedPath(
+            kind=kind, poses=self.poses[first:stop], starts=self.starts[first:stop],
+            ends=self.ends[first:stop], tangents=self.tangents[first:stop],
+            lengths=self.lengths[first:stop],
+            offsets=self.offsets[first:stop] - self.offsets[first], stop=at_rest,
+            corners=self.corners[first:stop], coeffs=self.coeffs[first:stop],
+            tables=self.tables[first:stop], deviations=self.deviations[first:stop],
+            kappa_max=self.kappa_max[first:stop], kappa_bound=self.kappa_bound[first:stop],
+            blend_count=int(np.count_nonzero(kind == BLEND)),
+            stop_count=int(np.count_nonzero(at_rest)))
+
     # -------------------------------------------------------------- geometry
     def _parameter(self, piece, local):
         """Bezier parameter u of arc length ``local`` (m) on blend pieces.

@@ -35,6 +35,12 @@ PASS_SLACK = 1e-6
 # Factors on a zone's acceleration and jerk limits tried in turn when Ruckig
 # fails (the passes leave PASS_SLACK for them).
 RUCKIG_RETRIES = (1.0, 1.0 - 1e-9, 1.0 - 1e-8, 1.0 - 1e-7)
+# On a retry the speed cap is raised by this fraction: Ruckig can fail on a
+# start or end speed exactly at the cap (a 0.1 mm zone from 0.0268057 to its
+# cap 0.0268061 m/s, bench/program_scale.py at 20 000 lines; a hair above
+# the cap times it).  Far below every margin on the cap; the joint rates
+# are verified on the profile as it comes out.
+RETRY_SPEED_ALLOWANCE = 1e-9
 # Zones shorter than this (m) are crossed at constant speed: Ruckig cannot
 # time such a sliver between two different speeds reliably.
 TINY_ZONE = 1e-6
@@ -99,19 +105,21 @@ class Zones:
     spans: np.ndarray
 
 
-def _zone_bounds(path, caps, tiny):
+def _zone_bounds(path, caps, tiny, breaks=None):
     """First and last piece of each zone: pieces joined while their caps agree."""
     count = path.count
-    if path.stop.all():  # exact stops: one zone per piece
+    ends = path.stop if breaks is None else path.stop | breaks
+    if ends.all():  # exact stops: one zone per piece
         return np.arange(count), np.arange(count)
     first = np.empty(count, dtype=np.int64)
     last = np.empty(count, dtype=np.int64)
-    zones = kernels.zone_bounds(path.stop, np.asarray(caps, dtype=float), path.lengths,
+    zones = kernels.zone_bounds(ends, np.asarray(caps, dtype=float), path.lengths,
                                 float(tiny), ZONE_TOLERANCE, first, last)
     return first[:zones], last[:zones]
 
 
-def plan_zones(path, caps, accelerations, jerks, tiny) -> Zones:
+def plan_zones(path, caps, accelerations, jerks, tiny, start_speed: float = 0.0,
+               breaks=None) -> Zones:
     """The zones of ``path`` and their knot speeds (forward and backward passes).
 
     :param path: The executed path (:class:`~pkm_control.planning.blending.BlendedPath`).
@@ -120,19 +128,27 @@ def plan_zones(path, caps, accelerations, jerks, tiny) -> Zones:
     :param jerks: Per piece, the path jerk limit (m/s^3).
     :param tiny: Pieces shorter than this (m) join a zone whose cap they do
         not lower.
+    :param start_speed: The tool speed (m/s) at the path's start, at zero
+        path acceleration: 0 starts at rest; more continues a motion
+        (:mod:`~pkm_control.planning.stretches`).  The first zone's cap and
+        the passes may lower the first knot below it: the caller checks
+        ``v_start[0]``.
+    :param breaks: Per piece, whether a zone must end with it (a knot at
+        zero path acceleration, not a stop), or None.
     """
-    first, last = _zone_bounds(path, caps, tiny)
+    first, last = _zone_bounds(path, caps, tiny, breaks)
     zone_of = np.repeat(np.arange(len(first)), last - first + 1)
     z_caps = np.minimum.reduceat(caps, first)
     z_acc = np.minimum.reduceat(accelerations, first)
     z_jerk = np.minimum.reduceat(jerks, first)
     lengths = np.add.reduceat(path.lengths, first)
     end_stop = path.stop[last]
-    start_stop = np.concatenate([[True], end_stop[:-1]])
+    start_stop = np.concatenate([[not start_speed > 0.0], end_stop[:-1]])
     spans = np.concatenate([[0], np.cumsum(end_stop[:-1])])
     # Knot speeds: at most the lower of the two caps, 0 at stops.
     knots = np.zeros(len(first) + 1)
     knots[1:-1] = np.where(end_stop[:-1], 0.0, np.minimum(z_caps[:-1], z_caps[1:]))
+    knots[0] = min(max(float(start_speed), 0.0), z_caps[0])
     room = np.where(lengths < TINY_ZONE, 0.0, lengths * (1.0 - PASS_SLACK))
     kernels.knot_passes(knots, start_stop, end_stop, room, z_acc, z_jerk)  # with reach
     return Zones(first=first, last=last, zone_of=zone_of, offsets=path.offsets[first],
@@ -343,12 +359,12 @@ class ProfileMaker:
             inp.current_velocity = [float(zones.v_start[k])]
             inp.target_velocity = [float(zones.v_end[k])]
             inp.target_position = [length]
-            inp.max_velocity = [velocity]
             for attempt, shrink in enumerate(RUCKIG_RETRIES):
                 # A time-scaled zone keeps a^3 / j^2 (what decides whether a
                 # rest-to-rest profile reaches a_max), so a segment that sits
                 # on that case boundary stays there, where Ruckig can fail by
                 # an ulp; slightly lower a and j (within PASS_SLACK) move it off.
+                inp.max_velocity = [velocity * (1.0 + RETRY_SPEED_ALLOWANCE * bool(attempt))]
                 inp.max_acceleration = [acceleration * shrink]
                 inp.max_jerk = [jerk * shrink]
                 try:

@@ -149,6 +149,9 @@ class SetpointPlacer(MachineStep):
         fixed = np.zeros(times.shape, dtype=bool).reshape(count, -1)
         fixed[:, 0] = zones.start_stop
         fixed[:, -1] = zones.end_stop
+        # The motion's ends stay knots, also where it does not rest there (a
+        # stretch's ends: the next one starts on that knot).
+        fixed[0, 0] = fixed[-1, -1] = True
         fixed = fixed.ravel()
         inner = np.flatnonzero(np.arange(path.count) > zones.first[zones.zone_of])
         if len(inner):
@@ -269,8 +272,9 @@ class SetpointPlacer(MachineStep):
             return (z, zero, zero.copy()), np.zeros(count), np.zeros(count, bool), \
                 np.zeros(count, bool)
         z, zv, za = self._z_at(path, timed, offsets, times, fixed, zp)
-        zv[fixed] = 0.0
-        za[fixed] = 0.0
+        rest = _at_rest(timed, fixed)
+        zv[rest] = 0.0
+        za[rest] = 0.0
         dt = times[1:] - times[:-1]
         c = quintic_coefficients(dt, z[:-1], z[1:], zv[:-1], zv[1:], za[:-1], za[1:])
         inner = times[:-1, None] + dt[:, None] * CHORD_FRACTIONS[None, :]
@@ -334,8 +338,9 @@ class SetpointPlacer(MachineStep):
             zone, local, packed, *self._zone_arrays(timed.zones),
             *self._path_arrays(path), self._mach, kernels.GL_X, kernels.GL_W,
             *rates)
-        rates.velocities[fixed] = 0.0
-        rates.accelerations[fixed] = 0.0
+        rest = _at_rest(timed, fixed)
+        rates.velocities[rest] = 0.0
+        rates.accelerations[rest] = 0.0
         return rates
 
     @staticmethod
@@ -395,6 +400,18 @@ class SetpointPlacer(MachineStep):
                 fast[near] = ~(peaks <= limits[:, None, :] * (1.0 + RATE_ROUNDOFF)).all(
                     axis=(0, 2))
         return ChordCheck(first, err, outside, fast, rates, beyond)
+
+
+def _at_rest(timed: TimedPath, fixed):
+    """Which of the ``fixed`` knots (sorted by time) are at rest: all but a moving start or end.
+
+    A stretch (:mod:`~pkm_control.planning.stretches`) may start and end
+    moving; its end knots are fixed, so that they stay, but not at rest.
+    """
+    rest = fixed.copy()
+    rest[0] &= bool(timed.zones.start_stop[0])
+    rest[-1] &= bool(timed.zones.end_stop[-1])
+    return rest
 
 
 def _bernstein_matrices():

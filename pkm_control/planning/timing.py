@@ -40,7 +40,8 @@ from pkm_control.planning.zaxis import Z_LIMIT_BASE, z_caps_and_scales
 
 __all__ = ['LIMIT_MARGIN', 'TIMING_ROUNDS', 'KAPPA_MARGIN', 'JOINT_LIMITS', 'PieceGeometry',
            'JointRates', 'GRID_CHANGE', 'zone_geometry', 'path_derivatives_at', 'joint_rates',
-           'time_scale', 'blend_grid_rates', 'TimedPath', 'TimingSummary', 'Timer']
+           'time_scale', 'blend_grid_rates', 'TimedPath', 'TimingSummary', 'Timer',
+           'START_SPEED_SLACK', 'StartSpeedError']
 
 # Joint-rate limits are verified on grid points; the feed is scaled to leave
 # this relative margin for the rates between them (they change by far less
@@ -64,6 +65,20 @@ GRID_SPLIT = 8
 GRID_ROUNDS = 8
 # Cells of the blends' refinement evaluated at once (about 10 kB each).
 REFINE_BATCH = 20000
+
+
+# A start speed is kept when the first knot's comes out within this fraction
+# of it (round-off of the passes).
+START_SPEED_SLACK = 1e-12
+
+
+class StartSpeedError(TimingError):
+    """A path cannot be timed from the speed it is to start at (a stretch's join)."""
+
+    def __init__(self, start_speed: float, why: str):
+        super().__init__(GuardCode.TIMING_FAILED,
+                         f'cannot continue at {start_speed:.6g} m/s: {why}')
+        self.start_speed = float(start_speed)
 
 
 class PieceGeometry(NamedTuple):
@@ -356,6 +371,8 @@ class TimedPath(NamedTuple):
     scale: np.ndarray   # per piece, the time scaling the joint limits needed (>= 1)
     limit: np.ndarray   # per piece, which limit decided it (JOINT_LIMITS index * 2 + slider,
     #                     Z_LIMIT_BASE + JOINT_LIMITS index for the Z slide)
+    held: np.ndarray    # per piece, a speed cap (m/s) for pieces the knots around them held
+    #                     below their cap when they needed slowing (inf elsewhere)
 
 
 class TimingSummary(NamedTuple):
@@ -469,7 +486,8 @@ class Timer(MachineStep):
                                   factors, speeds)
         return blends, factors, speeds
 
-    def time(self, path, feed, zp=None) -> TimedPath:
+    def time(self, path, feed, zp=None, start_speed: float = 0.0, breaks=None,
+             slowing=None) -> TimedPath:
         """Zones and profiles of ``path`` at ``feed`` (m/s) within every limit.
 
         :param feed: The speed limit (m/s): one, or one per piece (P,).
@@ -478,7 +496,18 @@ class Timer(MachineStep):
             pieces start from the time scaling the Z limits need
             (:func:`~pkm_control.planning.zaxis.z_caps_and_scales`); the
             sliders' rates are checked as without Z.
-        :raises TimingError: TIMING_FAILED when Ruckig or the joint rates fail.
+        :param start_speed: The tool speed at the start (m/s, at zero path
+            acceleration); 0 starts at rest, more continues a motion
+            (:mod:`~pkm_control.planning.stretches`).
+        :param breaks: Per piece, whether a zone ends with it
+            (:func:`~pkm_control.planning.profiles.plan_zones`), or None.
+        :param slowing: (scale, limit, held) per piece that an earlier timing of
+            these pieces needed (:class:`TimedPath`'s), to start the rounds
+            from; or None.  The rounds only ever slow further, and every
+            piece is verified on the final profiles either way.
+        :raises TimingError: TIMING_FAILED when Ruckig or the joint rates
+            fail; :class:`StartSpeedError` when the path cannot be timed from
+            ``start_speed``.
         """
         cfg = self.config
         # (limit, slider): the planar kernels check the two sliders.
@@ -494,6 +523,12 @@ class Timer(MachineStep):
             caps, z_scale, z_which = z_caps_and_scales(zp, caps, feed, cfg)
             scale = z_scale
             limit = np.where(z_which >= 0, Z_LIMIT_BASE + z_which, 0).astype(np.int64)
+        held = np.full(path.count, np.inf)  # speed caps of held pieces (m/s)
+        if slowing is not None:
+            more = slowing[0] > scale
+            scale = np.where(more, slowing[0], scale)
+            limit = np.where(more, slowing[1], limit)
+            held = np.array(slowing[2], dtype=float)
         spans = np.concatenate([[0], np.cumsum(path.stop[:-1])])
         tiny = MIN_SEGMENT * self.geometry.strut_length
         factors = self._blend_factors(path, limits)
@@ -501,8 +536,9 @@ class Timer(MachineStep):
         zones = prof = None
         for rounds in range(TIMING_ROUNDS + 1):
             before = zones
-            zones = plan_zones(path, caps / scale, cfg.max_tool_acceleration / scale ** 2,
-                               cfg.max_tool_jerk / scale ** 3, tiny)
+            zones = plan_zones(path, np.minimum(caps / scale, held),
+                               cfg.max_tool_acceleration / scale ** 2,
+                               cfg.max_tool_jerk / scale ** 3, tiny, start_speed, breaks)
             # Most zones come back unchanged: they keep their profile.
             prof = self.profile_maker.profiles(zones, None if before is None else (before, prof))
             grid.first = before is None
@@ -518,6 +554,9 @@ class Timer(MachineStep):
                 # The exact fallback: slow each offending motion between stops as a whole.
                 span_factor = np.ones(int(spans[-1]) + 1)
                 np.maximum.at(span_factor, spans[over], factor[over])
+                if start_speed > 0.0 and span_factor[0] > 1.0:
+                    raise StartSpeedError(start_speed, 'the joint limits slow the motion '
+                                          'from its start as a whole')
                 prof = prof.slowed(span_factor[zones.spans])
                 for span in np.flatnonzero(span_factor > 1.0):
                     # Pieces slowed only with their span: by its worst limit.
@@ -527,7 +566,17 @@ class Timer(MachineStep):
                 scale *= span_factor[spans]
                 break
             scale[over] *= factor[over]
-        return TimedPath(zones, prof, caps, scale, limit)
+            # A piece that its neighbours' knots hold below its cap is slowed
+            # by a lower cap only once the cap is below its speed: its speed
+            # is capped at the one its zone reached over the factor too
+            # (else such a piece took many rounds, and then its whole
+            # motion was slowed as one).
+            peak = prof.speed_range()[1][zones.zone_of[over]]
+            held[over] = np.minimum(held[over], peak / factor[over])
+        if start_speed > 0.0 and not zones.v_start[0] >= start_speed * (1.0 - START_SPEED_SLACK):
+            raise StartSpeedError(start_speed, f'the pieces ahead allow '
+                                  f'{zones.v_start[0]:.6g} m/s there')
+        return TimedPath(zones, prof, caps, scale, limit, held)
 
     def summary(self, path, feed, timed: TimedPath, samples) -> TimingSummary:
         """The feed used, what limited it and the Verdict's message.

@@ -76,6 +76,12 @@ class ZPath(NamedTuple):
     high: np.ndarray
     constant: bool
 
+    def pieces(self, first: int, stop: int) -> 'ZPath':
+        """The z of pieces ``first`` .. ``stop - 1`` (:meth:`BlendedPath.pieces`' path)."""
+        return ZPath(self.coeffs[first:stop], self.lengths[first:stop],
+                     self.bounds[first:stop], self.low[first:stop], self.high[first:stop],
+                     self.constant)
+
     def at(self, piece, sigma):
         """(z, z', z'') at xy arc length ``sigma`` (m) from the start of pieces ``piece``."""
         c = self.coeffs[piece]
