@@ -414,6 +414,36 @@ def test_square_stops_exactly_at_each_corner(pkm_node_set):
     audit.assert_within_bounds(exact_stops=True)
 
 
+# A circle of 400 chords (0.8 mm) blended at every vertex: some 800 pieces,
+# timed in stretches of 48 pieces (ik_node's stretch_pieces, lowered) ahead
+# of the motion, about 17 of them, each continuing at speed.
+STRETCH_PIECES = 48
+CIRCLE_CHORDS = 400
+
+
+@pytest.mark.pkm_machine('orthoglide',
+                         parameters={'ik_node': {'stretch_pieces': STRETCH_PIECES}})
+def test_a_path_timed_in_stretches_ahead_of_the_motion_plays_as_one_motion(pkm_node_set):
+    from pkm_control.contract import GuardKey
+    from pkm_control.runtime.codes import FollowerCode
+    node_set = pkm_node_set
+    area = node_set.machine.work_area
+    theta = np.linspace(0.0, 2.0 * math.pi, CIRCLE_CHORDS + 1)
+    circle = np.column_stack([0.5 * area.width + 0.05 * np.cos(theta),
+                              0.5 * area.height + 0.05 * np.sin(theta)])
+    run, audit, status, recording = run_and_audit(node_set, circle, 0.1)
+    reason = run.verdict.message
+    assert 'timed in stretches' in reason and math.isnan(run.verdict.values[GuardKey.DURATION])
+    audit.assert_within_bounds(exact_stops=False)
+    # One motion: the follower never stopped on the path for want of a window.
+    codes = {v.get('pause_code') for v in
+             recording.trajectory_status.values(run.marks['trajectory_status'])}
+    assert FollowerCode.WINDOW_LATE.value not in codes, codes
+    # More than the first chunk's windows came (the windows are what moved it).
+    sent = recording.joint_commands.samples(run.marks['joint_commands'])
+    assert sent.stamps[-1] - sent.stamps[0] > 2.0
+
+
 def _watch_until(node_set, recording, predicate, timeout, what):
     """Poll the latest command's tool point until ``predicate(point)``; the point."""
     found = []

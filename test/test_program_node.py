@@ -264,3 +264,56 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
     np.testing.assert_allclose(p[-1], [float(end[0]) * 1e-3, float(end[1]) * 1e-3, clear],
                                atol=1e-6)
     assert speed[-20:].max() <= 1e-9
+
+
+# Two motions of 75 blended chords each (a half circle of radius 50 mm at
+# F3000, with their plunges and retracts), a dwell between them; ik_node's
+# stretch_pieces lowered so that each is timed in some six stretches ahead of
+# it (the verdict holds only the first of them).
+STRETCH_PIECES = 24
+CHORDS = 75
+FEED = 0.05  # m/s (F3000)
+
+
+def _half_circle(start_angle):
+    angles = start_angle + np.linspace(0.0, math.pi, CHORDS + 1)[1:]
+    return [f'G1 X{500 + 50 * math.cos(a):.4f} Y{500 + 50 * math.sin(a):.4f}' for a in angles]
+
+
+def test_a_program_timed_in_stretches_ahead_of_its_motions_runs_to_its_end(pkm_nodes):
+    nodes = pkm_nodes('orthoglide', drives='ideal', parameters={'ik_node': {
+        'rapid_rate': RAPID, 'stretch_pieces': STRETCH_PIECES}})
+    client = nodes.client
+    recording = nodes.record()
+    program = StatusRecording(client, Topic.PROGRAM_STATUS)
+    publish = client.publisher(String, Topic.TOOL_PROGRAM, 10)
+    lines = (['G21 G90 G64 P0.02', 'G0 X550 Y500 Z2', 'G1 Z-1 F300', 'F3000']
+             + _half_circle(0.0) + ['G0 Z2', 'G4 P0.3', 'G1 Z-1 F300', 'F3000']
+             + _half_circle(math.pi) + ['G0 Z2', 'M30'])
+    text = '\n'.join(lines) + '\n'
+    last_cut = [k + 1 for k, line in enumerate(lines) if line.startswith('G1 X')]
+    first_end, second_end = last_cut[CHORDS - 1], last_cut[-1]
+    mark, begin = program.mark(), recording.joint_commands.mark()
+    time.sleep(0.3)
+    publish.publish(String(data=text))
+    assert wait_for(lambda: any(v.get(ProgramKey.STATE) == 'done'
+                                for v in program.values(mark)), TIMEOUT), \
+        program.values(mark)[-3:]
+    done = next(v for v in program.values(mark) if v.get(ProgramKey.STATE) == 'done')
+    verdict = [m for m in recording.guard_status.messages()
+               if any(kv.key == 'request' and kv.value == 'tool_program' for kv in m.values)][-1]
+    assert 'timed in stretches ahead of them' in verdict.message, verdict.message
+    # The line shown follows both motions past their first chunk, to their last cut.
+    running = [v[ProgramKey.LINE] for v in program.values(mark)
+               if v.get(ProgramKey.STATE) == 'running']
+    assert max(v for v in running if v <= first_end) >= first_end - 3, running
+    assert max(running) >= second_end - 3, running
+    # The per-feed times hold every chunk: at least the cuts' length at F,
+    # at most half as long again (their speed changes at the plunges).
+    cut_length = 2 * CHORDS * 2 * 0.05 * math.sin(math.pi / (2 * CHORDS))
+    feed_times = dict(item.split('=') for item in done[ProgramKey.FEED_TIMES].split())
+    assert cut_length / FEED <= float(feed_times['F3000']) <= 1.5 * cut_length / FEED, feed_times
+    # The machine went all the way: at rest above the end of the second cut.
+    recording.wait_caught_up(ros_stamp_now(client), TIMEOUT)
+    end = _dk(nodes.machine, recording.joint_commands.samples(begin).positions[-1:])[0]
+    np.testing.assert_allclose(end, [0.55, 0.5, 0.002], atol=1e-6)

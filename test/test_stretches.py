@@ -165,3 +165,39 @@ def test_a_stretch_that_cannot_go_on_at_speed_stops_at_the_end_of_the_look_ahead
     assert np.array_equal(parts[1].samples.accelerations[-1], [0.0, 0.0])
     assert calls[2] == 0.0 and calls[1] > 0.0
     audit(machine, guard, points, parts)
+
+
+def test_a_streamed_plan_with_z_moves_comes_in_chunks_that_make_one_motion():
+    # A plunge, a blended run of 1200 rounded chords, a retract: Guard.plan
+    # with stream=True certifies it whole and hands out the first chunk; the
+    # chunks share their boundary knots and end moving, but for the last.
+    machine = preset_machine('orthoglide')
+    guard = Guard(machine, GuardConfig(blend_tolerance=BLEND, z_range=(-0.05, 0.05),
+                                       stretch_pieces=200))
+    xy = rounded_spiral(machine, 1200)
+    poses = np.vstack([[*xy[0], -0.001], np.column_stack([xy[1:], np.full(1200, -0.001)]),
+                       [*xy[-1], 0.002]])
+    start = [*xy[0], 0.002]
+    verdict = guard.plan(start, poses, feed_rate=FEED, stream=True)
+    assert verdict.accepted and verdict.stream is not None, verdict.reason
+    assert 'timed in stretches' in verdict.reason and math.isnan(verdict.duration)
+    chunks = [verdict.trajectory]
+    while not verdict.stream.done:
+        chunks.append(verdict.stream.next_chunk())
+    assert verdict.stream.next_chunk() is None and len(chunks) >= 4
+    for before, after in zip(chunks[:-1], chunks[1:]):
+        assert np.abs(before.velocities[-1]).max() > 0.0  # windows never end at rest inside
+        for name in ('times', 'positions', 'velocities', 'accelerations', 'tool_points'):
+            assert np.array_equal(getattr(before, name)[-1], getattr(after, name)[0]), name
+        assert (np.diff(after.times) > 0).all()
+    assert verdict.stream.setpoints == sum(len(c.times) for c in chunks) - (len(chunks) - 1)
+    # The same motion as the plan timed whole: the same start, end and z moves.
+    whole = guard.plan(start, poses, feed_rate=FEED)
+    assert whole.stream is None and math.isfinite(whole.duration)
+    last = chunks[-1]
+    np.testing.assert_array_equal(last.positions[-1], whole.trajectory.positions[-1])
+    np.testing.assert_array_equal(chunks[0].positions[0], whole.trajectory.positions[0])
+    assert last.times[-1] <= whole.duration * 1.01
+    # A motion of at most 3 x stretch_pieces pieces is timed whole.
+    short = guard.plan(start, poses[:20], feed_rate=FEED, stream=True)
+    assert short.accepted and short.stream is None and math.isfinite(short.duration)

@@ -354,3 +354,32 @@ def test_a_hold_in_a_rapid_ends_on_the_next_knot_at_rest_at_the_latest():
         # Still before the end, or at the end itself (at rest) within a second.
         slowest = max(slowest, t if held_for is None else held_for)
     assert slowest < 1.0, slowest
+
+
+def test_window_feed_hands_out_the_windows_of_chunks_appended_while_it_runs():
+    # A motion timed ahead in stretches: the windows of each new chunk join
+    # the feed and are handed out as the follower's path time asks.
+    samples = hand_samples(np.ones(601, dtype=bool))  # 6 s, moving but at its ends
+
+    def part(first, last):  # knots first..last - 1; chunks share their boundary knot
+        return JointSamples(*(getattr(samples, name)[first:last] for name in (
+            'times', 'positions', 'velocities', 'accelerations', 'tool_points', 'segments')))
+    first = cut_windows(part(0, 200), 0.5, 1000)
+    rest = cut_windows(part(199, 601), 0.5, 1000)
+    feed = WindowFeed(first, lead=1.0)
+    taken = feed.first()
+    handed = feed.handed_end
+    assert len(taken) == 1 and handed >= 1.0
+    while feed.pending:
+        out = feed.on_status('moving', feed.handed_end - 0.5, feed.handed_end)
+        assert out
+    assert feed.handed_end == pytest.approx(samples.times[199])
+    assert feed.on_status('moving', feed.handed_end, feed.handed_end) == []
+    feed.extend(rest)
+    assert feed.pending == len(rest)
+    out = feed.on_status('moving', feed.handed_end - 0.1, feed.handed_end)
+    # The first appended window starts on the knot the handed-out ones ended on.
+    assert out and out[0].times[0] == pytest.approx(samples.times[199])
+    while feed.pending:
+        feed.on_status('moving', feed.handed_end - 0.1, feed.handed_end)
+    assert feed.handed_end == samples.times[-1]

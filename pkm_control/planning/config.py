@@ -61,6 +61,11 @@ GUARD_PARAMETERS = (
     ParamSpec('max_setpoints', Kind.INT, 50_000, 'most setpoints one trajectory may have (and '
               'at most 4 times as many interval checks while placing them)', low=2,
               high=2_000_000),
+    ParamSpec('stretch_pieces', Kind.INT, 4096, 'a motion of more than 3 times this many '
+              'pieces (segments and blends) is certified whole, then timed a stretch of this '
+              'many pieces at a time ahead of the motion (ik_node; each stretch placed within '
+              'max_setpoints); 0 times every motion whole before it starts', low=0,
+              high=1_000_000),
     ParamSpec('blend_tolerance', Kind.FLOAT, 0.0, 'largest distance of a corner blend from its '
               'corner and from the path (like G64 P); 0 stops exactly at every vertex',
               unit='m', low=0.0, high=1.0),
@@ -106,6 +111,7 @@ class GuardConfig:
     max_joint_jerk: Optional[tuple] = None
     max_samples: int = _default('max_samples')
     max_setpoints: int = _default('max_setpoints')
+    stretch_pieces: int = _default('stretch_pieces')
     blend_tolerance: float = _default('blend_tolerance')
     blend_max_angle: float = _default('blend_max_angle')
     z_range: Optional[tuple] = None

@@ -65,6 +65,7 @@ from pkm_control.planning.measures import (Column, ToolState, seen_measures, too
                                            tool_state)
 from pkm_control.planning.profiles import TimingError
 from pkm_control.planning.setpoints import TIME_QUANTUM, SetpointPlacer
+from pkm_control.planning.stretches import MotionStream, Stretches
 from pkm_control.planning.timing import Timer
 from pkm_control.planning.verdict import JointSamples, Verdict
 from pkm_control.planning.zaxis import (blend_deviations, forced_stops, segment_slopes, z_move,
@@ -75,6 +76,9 @@ __all__ = ['Guard', 'BLEND_SHRINK', 'STOP_SAMPLES']
 # What timing one stretch between exact stops costs, in check samples
 # (counted against max_samples before the timing runs).
 STOP_SAMPLES = 32
+# With stream=True a run of more than this many times config.stretch_pieces
+# pieces is timed in stretches (shorter ones are timed whole: a stretch or two).
+STREAM_FACTOR = 3
 # The xy blend tolerance, as fractions of blend_tolerance, tried in turn on
 # a run whose sloped blends pass blend_tolerance in 3D (Guard._executed).
 BLEND_SHRINK = (1.0, 0.95, 0.8)
@@ -185,7 +189,7 @@ class Guard:
                       x=x, y=y)
 
     def plan(self, start, vertices, feed_rate=None, request=GuardRequest.TOOL_PATH,
-             timed: bool = True, blend: bool = True) -> Verdict:
+             timed: bool = True, blend: bool = True, stream: bool = False) -> Verdict:
         """Check the motion as a whole; time it if it is admitted.
 
         :param start: The current tool point (2,) or (3,) (x, y[, z]) in {w} (m).
@@ -204,6 +208,12 @@ class Guard:
             trajectory).
         :param blend: False to check the polyline itself (exact stops)
             whatever ``config.blend_tolerance`` says.
+        :param stream: True to take a long motion in chunks: a run of more
+            than 3 x ``config.stretch_pieces`` pieces is certified whole and
+            timed a stretch at a time (:mod:`~pkm_control.planning.stretches`);
+            ``verdict.trajectory`` is then the first chunk and
+            ``verdict.stream`` gives the rest, and the duration, feed and
+            peak speed are left unknown (NaN) until it is timed.
         :return: A :class:`Verdict`; ``verdict.trajectory`` when admitted.
         """
         cfg = self.config
@@ -225,11 +235,12 @@ class Guard:
             if rejected is not None:
                 return rejected
             return self._plan_run(start[:2], vertices[:, :2], feed, request, timed, blend,
-                                  feeds=feeds)
-        return self._plan_z(start, vertices, feed, request, timed, blend, feeds)
+                                  feeds=feeds, stream=stream)
+        return self._plan_z(start, vertices, feed, request, timed, blend, feeds, stream)
 
     # ------------------------------------------------------------ with the Z slide
-    def _plan_z(self, start, vertices, feed, request, timed, blend, feeds=None) -> Verdict:
+    def _plan_z(self, start, vertices, feed, request, timed, blend, feeds=None,
+                stream=False) -> Verdict:
         """:meth:`plan` on a machine with the Z slide: planar runs and pure Z moves."""
         cfg = self.config
         z_min, z_max = cfg.z_range
@@ -279,11 +290,12 @@ class Guard:
                 parts.append(('xy', a, b))
         if len(parts) == 1 and parts[0][0] == 'xy':
             return self._plan_run(start, ends, feed, request, timed, blend, poses=keep,
-                                  feeds=feeds)
-        return self._plan_parts(parts, starts, ends, keep, feed, request, timed, blend, feeds)
+                                  feeds=feeds, stream=stream)
+        return self._plan_parts(parts, starts, ends, keep, feed, request, timed, blend, feeds,
+                                stream)
 
     def _plan_parts(self, parts, starts, ends, poses, feed, request, timed, blend,
-                    feeds=None) -> Verdict:
+                    feeds=None, stream=False) -> Verdict:
         """A motion with pure Z moves: each part planned, the verdicts joined."""
         verdicts = []
         offset = 0  # check samples before the part (its sample 0 is the last one before)
@@ -291,7 +303,8 @@ class Guard:
             if kind == 'xy':
                 verdict = self._plan_run(starts[a], ends[a:b], feed, request, timed, blend,
                                          poses=poses[a:b],
-                                         feeds=None if feeds is None else feeds[a:b])
+                                         feeds=None if feeds is None else feeds[a:b],
+                                         stream=stream)
                 if not verdict.accepted:
                     if verdict.index > 0:
                         verdict = dataclasses.replace(verdict, index=verdict.index + offset)
@@ -336,7 +349,7 @@ class Guard:
 
     # ------------------------------------------------------------ one planar run
     def _plan_run(self, start, vertices, feed, request, timed, blend, poses=None,
-                  feeds=None) -> Verdict:
+                  feeds=None, stream=False) -> Verdict:
         """A motion whose every segment has xy length: (N, 2) planar, or (N, 3) with Z.
 
         :param start: (2,) or, with Z, (3,) in {w} (m).
@@ -418,6 +431,9 @@ class Guard:
                           f'{STOP_SAMPLES} check samples each: {stop_work} with its {total} '
                           f'check samples, more than max_samples {cfg.max_samples}', request,
                           feed, **common)
+        stretch = cfg.stretch_pieces
+        if stream and stretch and path.count > STREAM_FACTOR * stretch:
+            return self._streamed(path, piece_feed, zp, request, feed, common)
         if path.count + 1 > cfg.max_setpoints:
             return reject(GuardCode.TOO_MANY_SAMPLES,
                           f'the trajectory needs at least {path.count + 1} setpoints (one at '
@@ -435,6 +451,23 @@ class Guard:
                        feed_limited=summary.feed_limited, limiting=summary.limiting,
                        peak_speed=summary.peak_speed, duration=float(samples.times[-1]),
                        chord_error_max=chord_error, trajectory=samples, **common)
+
+    def _streamed(self, path, piece_feed, zp, request, feed, common) -> Verdict:
+        """A certified run timed in stretches: the verdict with its first chunk and the rest."""
+        stretch = self.config.stretch_pieces
+        stream = MotionStream([Stretches(self.timer, self.setpoints, path, piece_feed, zp,
+                                         stretch, max(1, stretch // 4))])
+        try:
+            first = stream.next_chunk()
+        except TimingError as error:
+            where = {} if error.segment < 0 else {'segment': error.segment}
+            return reject(error.code, str(error), request, feed, **{**common, **where})
+        message = (f'accepted: certified whole, timed in stretches of {stretch} pieces ahead '
+                   f'of the motion: {path.total_length:.6f} m in {path.count} pieces, the first '
+                   f'{first.times[-1]:.3f} s timed ({len(first.times)} setpoints)')
+        return Verdict(CommonCode.OK, message, request=request, feed_rate_requested=feed,
+                       chord_error_max=stream.chord_error_max, trajectory=first,
+                       stream=None if stream.done else stream, **common)
 
     def _executed(self, segments, zinfo, blend):
         """The executed path of a run and z along it (None without the Z slide).
@@ -540,6 +573,8 @@ def _joined(verdicts, request, feed, timed, per_segment=False) -> Verdict:
     if not timed:
         return Verdict(CommonCode.OK, f'admitted ({common["check_samples"]} samples checked, '
                        f'{moves} Z moves, not timed)', **common)
+    if any(v.stream is not None for v in verdicts):
+        return _joined_stream(verdicts, common, moves)
     parts = []
     offset = 0.0
     for k, v in enumerate(verdicts):
@@ -561,3 +596,22 @@ def _joined(verdicts, request, feed, timed, per_segment=False) -> Verdict:
                    peak_speed=max(v.peak_speed for v in verdicts), duration=float(offset),
                    chord_error_max=max(v.chord_error_max for v in verdicts),
                    trajectory=samples, **common)
+
+
+def _joined_stream(verdicts, common, moves) -> Verdict:
+    """:func:`_joined` of parts one of which is timed in stretches: a stream of them all."""
+    sources = []
+    for v in verdicts:
+        if v.stream is not None:
+            v.stream.replay(v.trajectory)  # its first chunk, in its own time
+            sources.append(v.stream)
+        else:
+            sources.append(v.trajectory)
+    stream = MotionStream(sources, max(v.chord_error_max for v in verdicts))
+    first = stream.next_chunk()
+    streamed = next(v for v in verdicts if v.stream is not None)
+    message = (f'{streamed.reason.split(" ahead of the motion")[0]} ahead of the motion: '
+               f'{common["path_length"]:.6f} m with {moves} Z moves, the first '
+               f'{first.times[-1]:.3f} s timed ({len(first.times)} setpoints)')
+    return Verdict(CommonCode.OK, message, chord_error_max=stream.chord_error_max,
+                   trajectory=first, stream=None if stream.done else stream, **common)

@@ -30,6 +30,7 @@ holds the spindle, coolant and tool at the program's point in time.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import enum
 import math
@@ -110,17 +111,40 @@ class Step:
     tool: int = 0
     approach: bool = False
 
-    def line_at(self, program: Program, path_time: float) -> int:
-        """The file line run at ``path_time`` (s) of this motion."""
+    def line_at(self, program: Program, path_time: float, timeline=None) -> int:
+        """The file line run at ``path_time`` (s) of this motion.
+
+        :param timeline: The :class:`Timeline` of a motion timed in
+            stretches (its verdict's trajectory is only the first chunk).
+        """
         if self.kind != StepKind.MOTION or self.verdict is None:
             return self.line
-        t = self.verdict.trajectory
         if not math.isfinite(path_time):
             return self.line
-        i = int(np.searchsorted(t.times, path_time, side='right')) - 1
-        i = min(max(i, 0), len(t.times) - 1)
-        segment = self.first - int(self.approach) + int(t.segments[i])
+        seg = (timeline or Timeline(self.verdict.trajectory)).segment_at(path_time)
+        segment = self.first - int(self.approach) + seg
         return int(program.line[max(segment, self.first)])
+
+
+class Timeline:
+    """Times and segments of a motion's setpoints, chunk by chunk (16 bytes a knot)."""
+
+    def __init__(self, first):
+        self._ends, self._times, self._segments = [], [], []
+        self.add(first)
+
+    def add(self, chunk) -> None:
+        """Append a chunk (JointSamples; its first knot is the last one before)."""
+        self._times.append(np.asarray(chunk.times))
+        self._segments.append(np.asarray(chunk.segments))
+        self._ends.append(float(chunk.times[-1]))
+
+    def segment_at(self, path_time: float) -> int:
+        """The motion's pose index of the setpoint at or before ``path_time`` (s)."""
+        k = min(bisect.bisect_left(self._ends, path_time), len(self._ends) - 1)
+        times = self._times[k]
+        i = min(max(int(np.searchsorted(times, path_time, side='right')) - 1, 0), len(times) - 1)
+        return int(self._segments[k][i])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -218,7 +242,7 @@ def _add_feed_times(feed_times: dict, program, trajectory, a: int, b: int,
 
 
 def plan_program(guard, program: Program, start, rapid_rate: float,
-                 optional_stop: bool = False, timed: bool = True):
+                 optional_stop: bool = False, timed: bool = True, stream: bool = False):
     """Certify a whole program from the measured ``start``: (ProgramPlan or None, verdict).
 
     :param guard: The :class:`~pkm_control.planning.Guard` of the machine.
@@ -227,6 +251,10 @@ def plan_program(guard, program: Program, start, rapid_rate: float,
     :param rapid_rate: Tool speed of G0 (m/s), lowered by the joint limits.
     :param optional_stop: M1 pauses (else it is skipped).
     :param timed: False checks only (no trajectories: a plan to look at).
+    :param stream: True times a long motion in stretches ahead of it
+        (``Guard.plan``'s ``stream``): its step's verdict then holds the
+        first chunk and the stream, the plan's duration is NaN and its
+        per-feed times grow with :meth:`ProgramRun.add_chunk`.
     :return: The plan and its verdict; (None, the refusal) if any motion
         is refused (its reason starts with ``file:line:``).
     """
@@ -298,7 +326,7 @@ def plan_program(guard, program: Program, start, rapid_rate: float,
             seg_feeds = np.concatenate([[rapid_rate], seg_feeds])
         motion_guard, blend = _motion_guard(guard, program.blend[a + 1:b])
         verdict = motion_guard.plan(first_point, vertices, feed_rate=seg_feeds,
-                                    request=request, timed=timed, blend=blend)
+                                    request=request, timed=timed, blend=blend, stream=stream)
         if verdict.code == GuardCode.DEGENERATE_PATH:
             continue  # every point is where the one before ended (G53 G0 Z0 at z 0): no motion
         if not verdict.accepted:
@@ -319,6 +347,7 @@ def plan_program(guard, program: Program, start, rapid_rate: float,
     z_moves = tuple((int(program.line[k]), float(points[k, 2]), float(points[k + 1, 2]))
                     for k in np.flatnonzero(xy_same & z_moved))
     duration = float(sum(v.duration for v in verdicts)) + dwell_time if timed else math.nan
+    streamed = sum(v.stream is not None for v in verdicts)
     limited = [v for v in verdicts if v.feed_limited]
     motions = len(verdicts)
     summary = dataclasses.replace(
@@ -340,7 +369,8 @@ def plan_program(guard, program: Program, start, rapid_rate: float,
         reason=(f'{program.source}: accepted: {n} segments in {motions} motions, '
                 f'{len(z_moves)} Z moves, {sum(s.kind == StepKind.PAUSE for s in steps)} '
                 f'pauses, dwells {dwell_time:.3f} s'
-                + (f', {duration:.3f} s' if timed else '')
+                + (f', {streamed} motions timed in stretches ahead of them' if streamed
+                   else f', {duration:.3f} s' if timed else '')
                 + (f'; {limited[0].reason.split(", ")[0].replace("accepted: ", "")}'
                    if limited else '')))
     return ProgramPlan(program, points, tuple(steps), summary, feed_times, z_moves,
@@ -382,6 +412,19 @@ class ProgramRun:
         # The motion after the running dwell is already with the follower,
         # stamped to start at the dwell's end: advance() must not send it again.
         self.prestarted = False
+        self._timelines = {}  # id(step) -> Timeline of a motion timed in stretches
+
+    def add_chunk(self, step: Step, chunk) -> None:
+        """A next chunk of ``step``'s motion was timed (its verdict has a stream).
+
+        The line shown while it runs and the plan's per-feed times follow it.
+        """
+        timeline = self._timelines.get(id(step))
+        if timeline is None:
+            timeline = self._timelines[id(step)] = Timeline(step.verdict.trajectory)
+        timeline.add(chunk)
+        _add_feed_times(self.plan.feed_times, self.plan.program, chunk, step.first, step.last,
+                        step.approach)
 
     @property
     def step(self) -> Optional[Step]:
@@ -453,7 +496,8 @@ class ProgramRun:
         # No path time (nothing plays: a status between two motions, or
         # after a stop) keeps the line last run.
         if self.state == ProgramState.RUNNING and step is not None and math.isfinite(path_time):
-            self.line = step.line_at(self.plan.program, path_time)
+            self.line = step.line_at(self.plan.program, path_time,
+                                     self._timelines.get(id(step)))
         return self.line
 
     @property

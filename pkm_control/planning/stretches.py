@@ -41,7 +41,7 @@ from pkm_control.planning.timing import StartSpeedError, TimedPath
 from pkm_control.planning.verdict import JointSamples
 
 __all__ = ['STRETCH_PIECES', 'TAIL_PIECES', 'TAIL_BRAKES', 'JOIN_TOLERANCE', 'Stretch',
-           'braking_distance', 'timed_part', 'Stretches']
+           'braking_distance', 'timed_part', 'Stretches', 'MotionStream']
 
 # Pieces committed per stretch (a G64 program line is two: its chord and a
 # blend): some 0.3 s of timing on a loaded core for the bench program.
@@ -252,3 +252,126 @@ class Stretches:
 
 
 _KNOT_FIELDS = ('times', 'positions', 'velocities', 'accelerations', 'tool_points', 'segments')
+
+
+def _moving(samples: JointSamples) -> bool:
+    """Whether the motion moves at its last knot (a window may end there: windows.py)."""
+    return bool(np.any(samples.velocities[-1] != 0.0) or np.any(samples.accelerations[-1] != 0.0))
+
+
+class MotionStream:
+    """The setpoints of a certified motion, in chunks, as its stretches are timed.
+
+    A motion of parts one after the other (``sources``, each starting at rest
+    where the one before ends, or continuing it): an admitted part's
+    :class:`~pkm_control.planning.verdict.JointSamples`, or a
+    :class:`Stretches` (or another MotionStream) that times its part a
+    stretch at a time.  :meth:`next_chunk` gives the next chunk in the
+    motion's path time (s from its start): its first knot is the last knot
+    of the chunk before (the first chunk's the motion's start), and it never
+    ends at rest before the motion's end, so that it can be cut into windows
+    (:func:`~pkm_control.planning.windows.cut_windows`) that the follower
+    appends to the running motion.
+
+    ``duration`` (s) is the path time covered so far, ``setpoints`` the
+    knots handed out, ``chord_error_max`` (m) the largest chord error of
+    the stretches, ``rests`` the stretches that ended at rest for want of a
+    join (:class:`Stretches`).
+    """
+
+    def __init__(self, sources, chord_error: float = 0.0):
+        self._sources = list(sources)
+        self._offset = 0.0       # path time (s) where the current source started
+        self._last = None        # the last knot handed out, as a one-knot JointSamples
+        self.duration = 0.0
+        self.setpoints = 0
+        self.chord_error_max = float(chord_error)
+        self._rests = 0
+        self._replay = None
+
+    @property
+    def done(self) -> bool:
+        """Every chunk has been handed out."""
+        return not self._sources and self._replay is None
+
+    def replay(self, chunk: JointSamples) -> None:
+        """Hand ``chunk``, the one :meth:`next_chunk` gave last, out again first.
+
+        A stream that is a part of a longer motion (its first chunk already
+        taken for the part's verdict) is then a source like any other.
+        """
+        self._replay = chunk
+
+    @property
+    def rests(self) -> int:
+        """Stretches of this motion that ended at rest for want of a join, so far."""
+        return self._rests + sum(s.rests for s in self._sources
+                                 if not isinstance(s, JointSamples))
+
+    def next_chunk(self) -> Optional[JointSamples]:
+        """The next chunk (see the class docstring), or None when the motion is done.
+
+        :raises TimingError: as the stretches raise it; what was handed out
+            before stands (stopping on it is the caller's).
+        """
+        if self._replay is not None:
+            chunk, self._replay = self._replay, None
+            return chunk
+        pieces = []
+        while self._sources:
+            raw = self._pull()
+            if raw is None:
+                continue
+            pieces.append(raw if not pieces and self._last is None else _tail(raw))
+            if _moving(raw) and self._sources:
+                break
+        if not pieces:
+            return None
+        body = pieces if self._last is None else [self._last] + pieces
+        chunk = JointSamples(*(np.concatenate([getattr(p, name) for p in body])
+                               for name in _KNOT_FIELDS))
+        self._last = _knot(chunk, -1)
+        self.duration = float(chunk.times[-1])
+        self.setpoints += len(chunk.times) - (len(body) > len(pieces))
+        return chunk
+
+    def _pull(self) -> Optional[JointSamples]:
+        """The current source's next piece in motion time, or None if it had no more."""
+        source = self._sources[0]
+        if isinstance(source, JointSamples):
+            raw, finished = source, True
+        elif isinstance(source, MotionStream):
+            raw = source.next_chunk()
+            finished = source.done
+        else:
+            stretch = next(source, None)
+            raw = None if stretch is None else stretch.samples
+            if stretch is not None:
+                self.chord_error_max = max(self.chord_error_max, stretch.chord_error)
+            finished = source.done
+        if finished:
+            self._sources.pop(0)
+            if not isinstance(source, JointSamples):
+                self._rests += source.rests
+                self.chord_error_max = max(self.chord_error_max,
+                                           getattr(source, 'chord_error_max', 0.0))
+        if raw is None:
+            self._offset = self.duration
+            return None
+        moved = dataclasses.replace(raw, times=np.round((self._offset + raw.times)
+                                                        / TIME_QUANTUM) * TIME_QUANTUM)
+        self.duration = float(moved.times[-1])
+        if finished:
+            self._offset = self.duration
+        return moved
+
+
+def _knot(samples: JointSamples, k: int) -> JointSamples:
+    """Knot ``k`` of ``samples`` as a one-knot JointSamples (copies)."""
+    end = None if k == -1 else k + 1
+    return JointSamples(*(getattr(samples, name)[k:end].copy() for name in _KNOT_FIELDS))
+
+
+def _tail(samples: JointSamples) -> JointSamples:
+    """All knots but the first (it is the last knot handed out before)."""
+    return JointSamples(*(getattr(samples, name)[1:] for name in _KNOT_FIELDS))

@@ -94,6 +94,9 @@ class Verdict:
     blended_corners: int = 0
     exact_stops: int = 0
     trajectory: Optional[JointSamples] = None
+    # The rest of a motion timed in stretches ahead of it (planning.stretches.MotionStream):
+    # ``trajectory`` is then its first chunk; None when ``trajectory`` is all of it.
+    stream: Optional[object] = None
 
     @property
     def accepted(self) -> bool:

@@ -28,18 +28,25 @@ import math
 import queue
 import threading
 import time
-from typing import Optional
+from typing import NamedTuple, Optional
+
+import numpy as np
 
 from pkm_control.contract import BUSY_STATES, ENDING_STATES, TrajectoryState
+from pkm_control.planning.profiles import TimingError
 from pkm_control.runtime.config import TRAJECTORY_NODE_SPECS, JointLimits
 from pkm_control.runtime.feed import segment_peaks
 from pkm_control.runtime.setpoint import SetpointTrajectory
 from pkm_control.runtime.windows import stop_along_needs
 
 __all__ = ['STATUS_FRESH', 'FOREIGN_BUSY_STATES', 'END_MATCH', 'MAX_SCALE', 'DELIVERY_TIMEOUT',
-           'MotionWatch',
-           'WindowFeed', 'JogRun', 'PlanWorker']
+           'TIMED_AHEAD', 'MotionWatch', 'WindowFeed', 'ChunkResult', 'TimingAhead', 'JogRun',
+           'PlanWorker']
 
+# Path time (s) of a motion timed in stretches that ik_node keeps timed
+# ahead of the follower's path time (a chunk is some 4096 pieces: seconds to
+# tens of seconds of motion, timed in a fraction of a second).
+TIMED_AHEAD = 20.0
 # After the planned end, a motion still counts as running for as long as
 # trajectory_status (fresher than this, s) says moving, paused or stopping.
 STATUS_FRESH = 1.0
@@ -104,6 +111,11 @@ class MotionWatch:
         self._motion = _Motion(now + duration, refused_before=self.refused_count,
                                first_end=first_end, sent=now)
         self.refused = False
+
+    def extend(self, duration: float) -> None:
+        """The running motion is now planned to last ``duration`` (s) from its publication."""
+        if self._motion is not None:
+            self._motion.end = self._motion.sent + duration
 
     def lost(self) -> bool:
         """True once the first message counts as lost (see DELIVERY_TIMEOUT).
@@ -231,27 +243,34 @@ class WindowFeed:
     ``lead``).  Then each status whose ``path_time_end`` is the end of what
     was handed out (the follower holds all of it) and leaves less than
     ``lead`` of path time to play gives windows until ``lead`` is covered
-    again or none is left.
+    again or none is left.  A motion timed ahead in stretches
+    (:class:`~pkm_control.planning.stretches.MotionStream`) gets the windows
+    of each new chunk with :meth:`extend`.
 
     :param windows: A :class:`~pkm_control.planning.windows.Windows`.
     :param lead: Path time (s) the follower should hold ahead of its path time.
     """
 
     def __init__(self, windows, lead: float, long_enough=None):
-        self._windows = windows
         self._lead = lead
         self._long_enough = long_enough
-        self._next = 0
+        self._pending = []          # windows (JointSamples) not handed out, in order
+        self._handed_end = math.nan  # path time (s) where the handed-out windows end
+        self.extend(windows)
+
+    def extend(self, windows) -> None:
+        """Append the windows (:class:`~pkm_control.planning.windows.Windows`) of a next chunk."""
+        self._pending.extend(windows.window(k) for k in range(len(windows)))
 
     @property
     def pending(self) -> int:
         """Windows not handed out yet."""
-        return len(self._windows) - self._next
+        return len(self._pending)
 
     @property
     def handed_end(self) -> float:
         """Path time (s) where the windows handed out so far end (NaN if none)."""
-        return self._windows.end_time(self._next - 1) if self._next else math.nan
+        return self._handed_end
 
     def first(self) -> list:
         """What to publish with the verdict: one message (JointSamples), the lead and a window.
@@ -261,18 +280,19 @@ class WindowFeed:
         along, WINDOW_TOO_SHORT), and where the setpoint uses a joint limit
         fully that stop takes seconds of path time.
         """
-        windows = self._windows
+        windows = self._pending
         last = 0
         while last + 1 < len(windows) and \
-                windows.end_time(last) < self._lead + windows.end_time(0):
+                _end(windows[last]) < self._lead + _end(windows[0]):
             last += 1
         # An open first message shorter than a stop along it is refused
         # (WINDOW_TOO_SHORT); it grows, doubling, until it is not or closes.
         while last + 1 < len(windows) and self._long_enough is not None \
-                and not self._long_enough(windows.window(0, last)):
+                and not self._long_enough(_joined(windows[:last + 1])):
             last = min(2 * last + 1, len(windows) - 1)
-        taken = [windows.window(0, last)]
-        self._next = last + 1
+        taken = [_joined(windows[:last + 1])]
+        del windows[:last + 1]
+        self._handed_end = _end(taken[0])
         return taken
 
     def on_status(self, state: str, path_time: float, path_time_end: float,
@@ -284,23 +304,92 @@ class WindowFeed:
         lead says, since its stop bound may exceed ``lead`` and it would
         otherwise wait for a window that is held back for it.
         """
-        if (not self.pending or self._next == 0 or state not in BUSY_STATES
+        if (not self.pending or math.isnan(self._handed_end) or state not in BUSY_STATES
                 or not abs(path_time_end - self.handed_end) <= END_MATCH):
             return []
+        windows = self._pending
         count = 1 if late else 0
-        while (self._next + count < len(self._windows)
-               and self._windows.end_time(self._next + count - 1) - path_time < self._lead):
+        while count < len(windows) and (self._handed_end if count == 0 else
+                                        _end(windows[count - 1])) - path_time < self._lead:
             count += 1
         return self._take(count)
 
     def drop(self) -> None:
         """Hand out nothing more (the motion was stopped or replaced)."""
-        self._next = len(self._windows)
+        self._pending.clear()
 
     def _take(self, count):
-        taken = [self._windows.window(k) for k in range(self._next, self._next + count)]
-        self._next += count
+        taken = self._pending[:count]
+        del self._pending[:count]
+        if taken:
+            self._handed_end = _end(taken[-1])
         return taken
+
+
+def _end(window) -> float:
+    return float(window.times[-1])
+
+
+def _joined(windows):
+    """Consecutive windows as one (each starts on the knot the one before ends on)."""
+    if len(windows) == 1:
+        return windows[0]
+    names = ('times', 'positions', 'velocities', 'accelerations', 'tool_points', 'segments')
+    return type(windows[0])(*(np.concatenate([getattr(windows[0], n)]
+                                             + [getattr(w, n)[1:] for w in windows[1:]])
+                              for n in names))
+
+
+class ChunkResult(NamedTuple):
+    """A chunk of a motion timed ahead (:class:`TimingAhead`), back on the executor thread."""
+
+    ahead: 'TimingAhead'
+    chunk: Optional[object]   # JointSamples, None when the motion was timed to its end
+    error: Optional[Exception]  # the TimingError that ended the timing, if one did
+    seconds: float            # wall time of the job (s)
+
+
+class TimingAhead:
+    """The rest of a motion timed in stretches: a chunk at a time, ahead of the follower.
+
+    ik_node runs :meth:`job` on its worker whenever :meth:`due`; each chunk's
+    windows are appended to the motion's :class:`WindowFeed`.  If the
+    timing falls behind, the follower runs out of windows and stops on the
+    path (``pause_code`` WINDOW_LATE) until the next one comes; if it fails
+    (a TimingError), what was timed is all that runs.
+
+    :param stream: The verdict's :class:`~pkm_control.planning.stretches.MotionStream`.
+    :param step: The program step whose motion it is, or None.
+    :param ahead: Path time (s) to keep timed ahead of the follower's.
+    """
+
+    def __init__(self, stream, step=None, ahead: float = None):
+        self.stream = stream
+        self.step = step
+        self.ahead = TIMED_AHEAD if ahead is None else ahead
+        self.path_time = 0.0   # the follower's latest path time (s)
+        self.chunks = 1        # the verdict's first one
+        self.seconds = 0.0     # wall time spent timing (s)
+
+    def due(self) -> bool:
+        """Another chunk is to be timed now."""
+        return not self.stream.done and self.stream.duration - self.path_time < self.ahead
+
+    def job(self):
+        """A job for the worker: time the next chunk, return a :class:`ChunkResult`."""
+        def run():
+            began = time.perf_counter()
+            try:
+                chunk, error = self.stream.next_chunk(), None
+            except TimingError as failure:
+                chunk, error = None, failure
+            return ChunkResult(self, chunk, error, time.perf_counter() - began)
+        return run
+
+    def took(self, result: ChunkResult) -> None:
+        """Count a finished job."""
+        self.chunks += result.chunk is not None
+        self.seconds += result.seconds
 
 
 class JogRun:

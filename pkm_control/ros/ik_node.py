@@ -177,8 +177,9 @@ from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_messa
                                          joint_jog_request,
                                          path_request_from_cdr, request_stamp, target_request,
                                          tool_state_messages, trajectory_message)
-from pkm_control.ros.ik_motion import (DELIVERY_TIMEOUT, FOLLOWER_DEFAULTS, JogRun, MotionWatch,
-                                       PlanWorker, WindowFeed, stop_rule)
+from pkm_control.ros.ik_motion import (DELIVERY_TIMEOUT, FOLLOWER_DEFAULTS, ChunkResult, JogRun,
+                                       MotionWatch, PlanWorker, TimingAhead, WindowFeed,
+                                       stop_rule)
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.drives.homing import not_homed_reason
 from pkm_control.ros.ik_limits import (LIMIT_PARAMETERS, internal_error, path_refusal,
@@ -296,7 +297,7 @@ def plan_program_request(text: str, context: PlanContext, settings: dict,
     if rejection is not None:
         return rejection, None, 0
     plan, verdict = plan_program(context.guard, program, start, settings['rapid_rate'],
-                                 settings['optional_stop'])
+                                 settings['optional_stop'], stream=True)
     line = 0
     if plan is None and 0 <= verdict.segment < len(program):
         line = int(program.line[verdict.segment])
@@ -353,7 +354,7 @@ def _plan(request, context: PlanContext) -> tuple:
     start, rejection = _measured_start(kind, context)
     if rejection is not None:
         return rejection, None
-    verdict = guard.plan(start, points, request=kind)
+    verdict = guard.plan(start, points, request=kind, stream=True)
     if not verdict.accepted:
         return verdict, None
     return verdict, cut_windows(verdict.trajectory, context.window_duration,
@@ -481,6 +482,8 @@ class IkNode(Node):
         self.work_area_verdict = None
         self.planning = None       # (sequence, kind) of the request being planned
         self.feed = None           # WindowFeed of the admitted motion
+        self.ahead = None          # TimingAhead of its rest, if it is timed in stretches
+        self.deferred_job = None   # a plan submitted while a chunk was being timed
         # The trajectory node's control_rate and feed_override, from its status
         # (TrajectoryKey.CONTROL_RATE, FEED_OVERRIDE: the parameters' names).
         self.follower_settings = dict(FOLLOWER_DEFAULTS)
@@ -652,17 +655,21 @@ class IkNode(Node):
             if self.feed is not None and self.feed.pending:
                 self.get_logger().info(f'trajectory_status {state}: {self.feed.pending} '
                                        f'windows of the motion dropped')
-            self.feed = self.jog_run = None
+            self.feed = self.jog_run = self.ahead = None
         elif self.jog_run is not None:
             self.jog_run.on_status(state, _float(values.get(TrajectoryKey.PATH_TIME)),
                                    _float(values.get(TrajectoryKey.PATH_TIME_END)),
                                    _float(values.get(TrajectoryKey.FEED_SCALE)), _now())
             self._release_jog()
-        elif self.feed is not None and self.feed.pending:
-            self._publish_windows(self.feed.on_status(
-                state, _float(values.get(TrajectoryKey.PATH_TIME)),
-                _float(values.get(TrajectoryKey.PATH_TIME_END)),
-                values.get(TrajectoryKey.PAUSE_CODE) == FollowerCode.WINDOW_LATE.value))
+        else:
+            path_time = _float(values.get(TrajectoryKey.PATH_TIME))
+            if self.ahead is not None and math.isfinite(path_time):
+                self.ahead.path_time = path_time
+                self._time_ahead()
+            if self.feed is not None and self.feed.pending:
+                self._publish_windows(self.feed.on_status(
+                    state, path_time, _float(values.get(TrajectoryKey.PATH_TIME_END)),
+                    values.get(TrajectoryKey.PAUSE_CODE) == FollowerCode.WINDOW_LATE.value))
         if run is not None and run.state == ProgramState.RUNNING:
             # The motion's end starts the next step now, not at the next tick.
             self._program_poll()
@@ -679,7 +686,7 @@ class IkNode(Node):
                f'{DELIVERY_TIMEOUT:g} s (trajectory_status idle: DDS had not matched its '
                f'subscription, as after its restart)')
         self.motion.give_up()
-        self.feed = self.jog_run = None
+        self.feed = self.jog_run = self.ahead = None
         run = self.program
         if run is None or not run.moving:
             log.error(f'{why}: the motion is dropped, nothing moved; send it again')
@@ -709,7 +716,7 @@ class IkNode(Node):
             return (f'a program is {run.state.value} at line {run.line}'
                     + (f' ({run.step.reason}; {Service.RESUME_PROGRAM} goes on)'
                        if run.state == ProgramState.PAUSED else ''))
-        if self.worker.running:
+        if self.worker.running and self.planning is not None:
             sequence, kind = self.planning
             return f'{kind} #{sequence} is being planned; wait for its guard_status'
         if self.feed is not None and self.feed.pending:
@@ -807,12 +814,18 @@ class IkNode(Node):
                                                                   self.get_logger()),
                                     None, 0.0, 0))
             return
-        if result is not None:
+        if isinstance(result, ChunkResult):
+            self._on_chunk(result)
+        elif result is not None:
             self.planning = None
             if isinstance(result, ProgramResult):
                 self._answer_program(result)
             else:
                 self._answer(result)
+        if self.deferred_job is not None and not self.worker.running:
+            job, self.deferred_job = self.deferred_job, None
+            self.worker.submit(job)
+        self._time_ahead()
 
     def _answer(self, result: PlanResult):
         verdict = result.verdict
@@ -840,8 +853,9 @@ class IkNode(Node):
                 self.jog_run = None
                 self.feed = self._window_feed(result.windows)
                 self._publish_windows(self.feed.first())
-            self.motion.started(verdict.duration,
+            self.motion.started(self._known_duration(verdict),
                                 math.nan if self.jog_run is not None else self.feed.handed_end)
+            self._start_ahead(verdict)
             self.jogging = verdict.request in JOG_REQUESTS
             self.counts[GuardVerdict.ACCEPTED] += 1
         elif not verdict.accepted:
@@ -939,7 +953,10 @@ class IkNode(Node):
             return ProgramResult(sequence, verdict, plan, line, time.perf_counter() - began)
         self.planning = (sequence, GuardRequest.TOOL_PROGRAM)
         self.program_rejection = None
-        self.worker.submit(job)
+        if self.worker.running:  # a chunk of the motion before is being timed
+            self.deferred_job = job
+        else:
+            self.worker.submit(job)
         self._publish_diagnostics()
 
     def _answer_program(self, result: ProgramResult):
@@ -1000,6 +1017,51 @@ class IkNode(Node):
                           stop_rule(config.max_joint_velocity, config.max_joint_acceleration,
                                     config.max_joint_jerk, **self.follower_settings))
 
+    @staticmethod
+    def _known_duration(verdict) -> float:
+        """A motion's planned duration (s): of its first chunk if it is timed ahead."""
+        return verdict.duration if verdict.stream is None else float(verdict.trajectory.times[-1])
+
+    def _start_ahead(self, verdict, step=None) -> None:
+        """A motion timed in stretches was published: time its rest ahead of the follower."""
+        self.ahead = None if verdict.stream is None else TimingAhead(verdict.stream, step)
+        self._time_ahead()
+
+    def _time_ahead(self) -> None:
+        """Time the next chunk of the running motion on the worker, if it is due."""
+        ahead = self.ahead
+        if ahead is not None and not self.worker.running and ahead.due():
+            self.worker.submit(ahead.job())
+
+    def _on_chunk(self, result: ChunkResult) -> None:
+        """A chunk of the running motion was timed: its windows join the feed."""
+        ahead = result.ahead
+        ahead.took(result)
+        if ahead is not self.ahead or self.feed is None:
+            return  # the motion ended or was replaced meanwhile
+        log = self.get_logger()
+        stream = ahead.stream
+        if result.error is not None:
+            log.error(f'timing the motion ahead failed at path time {stream.duration:.3f} s '
+                      f'({result.error.code.value}: {result.error}): it stops on the path at the '
+                      f'end of what was timed (trajectory_status pause_code '
+                      f'{FollowerCode.WINDOW_LATE.value})')
+            self.ahead = None
+            return
+        if result.chunk is not None:
+            self.feed.extend(cut_windows(result.chunk, self.window_values['window_duration'],
+                                         self.window_values['window_max_knots']))
+            self.motion.extend(stream.duration)
+            if ahead.step is not None and self.program is not None:
+                self.program.add_chunk(ahead.step, result.chunk)
+        if stream.done:
+            log.info(f'motion timed to its end ahead of it: {stream.duration:.3f} s, '
+                     f'{stream.setpoints} setpoints in {ahead.chunks} chunks, timed in '
+                     f'{ahead.seconds:.3f} s on the worker, chord error max '
+                     f'{stream.chord_error_max:.3g} m, {stream.rests} stops for want of a '
+                     f'join')
+            self.ahead = None
+
     def _program_motion(self, step, start_ns, now_ns):
         """Publish a program motion's first windows (stamped ``start_ns``, or at once)."""
         windows = cut_windows(step.verdict.trajectory, self.window_values['window_duration'],
@@ -1014,7 +1076,8 @@ class IkNode(Node):
                 msg.header.stamp = Time(nanoseconds=start_ns).to_msg()
             self.setpoint_publisher.publish(msg)
         self.program_motion_sent_ns = now_ns
-        self.motion.started(delay + step.verdict.duration, self.feed.handed_end)
+        self.motion.started(delay + self._known_duration(step.verdict), self.feed.handed_end)
+        self._start_ahead(step.verdict, step)
 
     def _program_poll(self):
         """Dwells end, a motion's end starts the next step."""
