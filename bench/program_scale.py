@@ -1,4 +1,4 @@
-"""A 10^6-line part program: parse, certify, verdict, first motion, ik_node's memory.
+"""A 10^6-line part program: parse, certify, first motion, timing ahead, memory.
 
 Generates a program of ``--lines`` G1 lines (an Archimedean spiral of chords
 of about ``--chord`` m in the orthoglide work area, at one depth, F
@@ -7,18 +7,25 @@ G61, exact stop at every vertex), after a G0 to its start and a plunge; the
 workload of ``bench/plan_scale.py`` as G-code) and:
 
 1. in this process (no ROS), times ``interpret`` (parse), ``plan_program``
-   with ``timed=False`` (certify: every segment checked, no trajectory) and
-   ``plan_program`` (the whole verdict: certify, time, setpoints), and the
-   bytes of the setpoints a timed plan holds up front;
+   with ``timed=False`` (certify: every segment checked, no trajectory),
+   ``plan_program`` as ik_node runs it (``stream=True``: certified whole,
+   the first chunk timed: what the verdict waits for), then the rest of the
+   motion timed chunk by chunk as ik_node does ahead of the follower (wall
+   time against the motion's own duration, stops for want of a join), and
+   this process's peak resident memory; with ``--whole`` also the verdict
+   timed whole before anything moves (``stream=False``: minutes);
 2. starts the orthoglide node set (the test plugin's NodeSet; ik_node's
-   ``max_samples`` / ``max_setpoints`` raised for the size), publishes the
-   text on ``tool_program`` (std_msgs/String) and prints publish -> verdict
-   (``guard_status``, with ik_node's ``plan_time``), verdict -> the first
-   moving ``joint_commands`` and ik_node's peak resident memory (VmHWM)
-   before the program and after its verdict; then stops the motion.
+   ``max_samples`` and program size limits raised for the size, its
+   ``max_setpoints`` left at its default: a stretch is placed within it),
+   publishes the text on ``tool_program`` (std_msgs/String) and prints
+   publish -> verdict (``guard_status``, with ik_node's ``plan_time``),
+   verdict -> the first moving ``joint_commands``, whether the motion runs
+   on past its first chunk for ``--watch`` s without a late window
+   (``pause_code`` WINDOW_LATE), and ik_node's peak resident memory (VmHWM)
+   before the program and after the watch; then stops the motion.
 
     .venv/bin/python bench/program_scale.py [--lines 1000000] [--chord 1e-4]
-        [--feed 6000] [--skip-node | --skip-in-process]
+        [--feed 6000] [--watch 40] [--whole] [--skip-node | --skip-in-process]
 
 Prints figures, asserts nothing; the machine is shared (the load is printed).
 """
@@ -42,11 +49,12 @@ isolate_ros_environment()
 
 import numpy as np  # noqa: E402
 
-from pkm_control.contract import GuardKey, Topic  # noqa: E402
+from pkm_control.contract import GuardKey, Topic, TrajectoryKey  # noqa: E402
 from pkm_control.machine import preset_machine  # noqa: E402
 from pkm_control.planning import Guard, GuardConfig  # noqa: E402
 from pkm_control.planning.program_run import plan_program  # noqa: E402
 from pkm_control.program import interpret  # noqa: E402
+from pkm_control.runtime.codes import FollowerCode  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from plan_scale import spiral  # noqa: E402  (the same workload as the planning bench)
@@ -68,8 +76,9 @@ def n_lines(text: str) -> int:
     return text.count('\n') + (not text.endswith('\n'))
 
 
-def in_process(machine, text, sizes):
-    """Parse, certify and the whole verdict timed here (no ROS)."""
+def in_process(machine, text, sizes, whole: bool):
+    """Parse, certify, the streamed verdict and the timing ahead, timed here (no ROS)."""
+    import resource
     # As the node runs it (config/common.yaml): lambda bounds, corners blended within 20 um.
     guard = Guard(machine, GuardConfig(z_range=(-0.1, 0.1), lambda_min=0.333, lambda_max=3.003,
                                        blend_tolerance=2e-5, **sizes))
@@ -82,25 +91,46 @@ def in_process(machine, text, sizes):
     _, checked = plan_program(guard, program, start, 0.15, timed=False)
     certify = time.perf_counter() - t0
     t0 = time.perf_counter()
-    plan, verdict = plan_program(guard, program, start, 0.15)
-    whole = time.perf_counter() - t0
+    plan, verdict = plan_program(guard, program, start, 0.15, stream=True)
+    streamed = time.perf_counter() - t0
     n = text.count('\n')
     print(f'  in this process: parse {parse:.2f} s ({n / parse:,.0f} lines/s), certify '
-          f'(untimed) {certify:.2f} s [{checked.code}], whole verdict (certify, time, '
-          f'setpoints) {whole:.2f} s [{verdict.code}]')
+          f'(untimed) {certify:.2f} s [{checked.code}], verdict as ik_node gives it (certify, '
+          f'time the first chunk) {streamed:.2f} s [{verdict.code}]')
     if plan is not None:
-        nbytes = knots = 0
-        for step in plan.steps:
-            t = getattr(step.verdict, 'trajectory', None)
-            if t is not None:
-                knots += len(t.times)
-                nbytes += sum(getattr(t, name).nbytes for name in (
-                    'times', 'positions', 'velocities', 'accelerations', 'segments'))
-        print(f'  the timed plan holds {knots:,} setpoints up front: {nbytes / 2**20:.0f} MiB '
-              f'of arrays; {verdict.duration / 3600:.2f} h of motion')
-    import resource
+        motions = [s.verdict for s in plan.steps if s.verdict is not None]
+        first = sum(float(v.trajectory.times[-1]) for v in motions)
+        print(f'  the verdict holds {sum(len(v.trajectory.times) for v in motions):,} setpoints '
+              f'({first:.1f} s of motion); {sum(v.stream is not None for v in motions)} of its '
+              f'{len(motions)} motions timed ahead in chunks')
+        t0 = time.perf_counter()
+        chunks = setpoints = rests = 0
+        duration = 0.0
+        for v in motions:
+            stream = v.stream
+            while stream is not None and not stream.done:
+                if stream.next_chunk() is not None:
+                    chunks += 1
+            if stream is not None:
+                setpoints += stream.setpoints
+                rests += stream.rests
+                duration += stream.duration
+            else:
+                setpoints += len(v.trajectory.times)
+                duration += float(v.trajectory.times[-1])
+        ahead = time.perf_counter() - t0
+        print(f'  then timed ahead: {chunks} chunks in {ahead:.1f} s for {duration / 3600:.2f} h '
+              f'of motion ({duration / max(ahead, 1e-9):.0f} s of motion per s of timing), '
+              f'{setpoints:,} setpoints, {rests} stops for want of a join')
     print(f'  this process\'s peak resident memory: '
           f'{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB')
+    if whole:
+        t0 = time.perf_counter()
+        _, timed = plan_program(guard.__class__(machine, guard.config.replace(
+            max_setpoints=min(2_000_000, 10 * n + 1000))), program, start, 0.15)
+        print(f'  timed whole before moving (stream=False): {time.perf_counter() - t0:.1f} s '
+              f'[{timed.code}], {timed.duration / 3600:.2f} h of motion; peak resident memory '
+              f'{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB')
     return verdict
 
 
@@ -112,6 +142,10 @@ def main():
     parser.add_argument('--skip-node', action='store_true', help='only the in-process part')
     parser.add_argument('--skip-in-process', action='store_true', help='only the node part')
     parser.add_argument('--timeout', type=float, default=1800.0, help='s to wait for the verdict')
+    parser.add_argument('--watch', type=float, default=40.0,
+                        help='s of motion to watch after the first moving command')
+    parser.add_argument('--whole', action='store_true',
+                        help='also time the whole verdict before motion, in this process')
     args = parser.parse_args()
 
     machine = preset_machine('orthoglide')
@@ -119,11 +153,11 @@ def main():
     print(f'{args.lines} G1 lines ({len(text) / 1e6:.1f} MB), chords ~{args.chord * 1e3:g} mm, '
           f'F{args.feed:g}; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}')
     size = args.lines + 10
-    # Raised for the size, within the config's caps (10^7 samples, 2 x 10^6 setpoints).
-    sizes = {'max_samples': min(10_000_000, 20 * size + 1000),
-             'max_setpoints': min(2_000_000, 10 * size + 1000)}
+    # The check's work raised for the size, within its cap (10^7 samples);
+    # max_setpoints stays at its default: each stretch is placed within it.
+    sizes = {'max_samples': min(10_000_000, 20 * size + 1000)}
     if not args.skip_in_process:
-        in_process(machine, text, sizes)
+        in_process(machine, text, sizes, args.whole)
     if args.skip_node:
         return
 
@@ -164,7 +198,8 @@ def main():
         took = verdict_at - published
         print(f'  over DDS: verdict {verdict.get(GuardKey.VERDICT)} '
               f'{verdict.get(GuardKey.CODE)} {took:.2f} s after the publish: receive '
-              f'{took - plan:.2f} s, ik_node plan_time (parse + whole verdict) {plan:.2f} s')
+              f'{took - plan:.2f} s, ik_node plan_time (parse, certify, first chunk) '
+              f'{plan:.2f} s')
         moved = []
 
         def first_move():
@@ -177,8 +212,19 @@ def main():
         if verdict.get(GuardKey.VERDICT) == 'accepted' and wait_for(first_move, 30.0, 0.001):
             print(f'  verdict -> first moving joint_commands {1e3 * (moved[0] - verdict_at):.0f} '
                   f'ms (publish -> moving {moved[0] - published:.2f} s)')
+            status_mark = cell.trajectory_status.mark()
+            time.sleep(args.watch)
+            tail = commands[-50:]
+            still = max(abs(x - y) for x, y in zip(tail[0][1], tail[-1][1])) <= MOVED
+            late = sum(v.get(TrajectoryKey.PAUSE_CODE) == FollowerCode.WINDOW_LATE.value
+                       for v in cell.trajectory_status.values(status_mark))
+            first_chunk = float(verdict.get(GuardKey.PLAN_TIME, math.nan))
+            print(f'  after {args.watch:g} s of motion: {"at rest" if still else "moving"}, '
+                  f'{late} trajectory_status with pause_code {FollowerCode.WINDOW_LATE.value} '
+                  f'(the verdict held {verdict.get(GuardKey.SETPOINTS)} setpoints; '
+                  f'plan_time {first_chunk:.2f} s)')
         print(f'  ik_node peak resident memory (VmHWM) {idle:.0f} MB before the program, '
-              f'{peak_memory_mb(pid):.0f} MB after its verdict')
+              f'{peak_memory_mb(pid):.0f} MB after the verdict and the watch')
         try:
             cell.stop_motion()
         except AssertionError:
