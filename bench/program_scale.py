@@ -216,13 +216,14 @@ def main():
             time.sleep(args.watch)
             tail = commands[-50:]
             still = max(abs(x - y) for x, y in zip(tail[0][1], tail[-1][1])) <= MOVED
-            late = sum(v.get(TrajectoryKey.PAUSE_CODE) == FollowerCode.WINDOW_LATE.value
-                       for v in cell.trajectory_status.values(status_mark))
-            first_chunk = float(verdict.get(GuardKey.PLAN_TIME, math.nan))
+            late = [v for v in cell.trajectory_status.values(status_mark)
+                    if v.get(TrajectoryKey.PAUSE_CODE) == FollowerCode.WINDOW_LATE.value]
+            where = ''.join(f'; at path time {v.get(TrajectoryKey.PATH_TIME)} s, its windows '
+                            f'ending at {v.get(TrajectoryKey.PATH_TIME_END)} s'
+                            for v in late[:3])
             print(f'  after {args.watch:g} s of motion: {"at rest" if still else "moving"}, '
-                  f'{late} trajectory_status with pause_code {FollowerCode.WINDOW_LATE.value} '
-                  f'(the verdict held {verdict.get(GuardKey.SETPOINTS)} setpoints; '
-                  f'plan_time {first_chunk:.2f} s)')
+                  f'{len(late)} trajectory_status with pause_code '
+                  f'{FollowerCode.WINDOW_LATE.value}{where}')
         print(f'  ik_node peak resident memory (VmHWM) {idle:.0f} MB before the program, '
               f'{peak_memory_mb(pid):.0f} MB after the verdict and the watch')
         try:

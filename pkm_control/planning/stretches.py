@@ -51,8 +51,14 @@ STRETCH_PIECES = 4096
 TAIL_PIECES = 1024
 TAIL_BRAKES = 2.0
 # Where two parts meet, the knot each computed for itself agrees within
-# this (relative to the larger of 1 and its size; the rest is round-off).
-JOIN_TOLERANCE = 1e-9
+# these (time s, positions m, velocities m/s, accelerations m/s^2, tool
+# points m); the later part then starts on the earlier one's knot.  The
+# accelerations differ most: rho'' v^2 + rho' s_ddot with s_ddot the
+# profiles' zero end and start acceleration up to Ruckig's round-off (6e-9
+# m/s^2 seen on bench/program_scale.py); in the first interval's quintic
+# such a difference moves the tool by about da h^2 / 10, 1e-14 m at h = 4 ms.
+JOIN_TOLERANCE = {'times': 0.0, 'positions': 1e-9, 'velocities': 1e-7,
+                  'accelerations': 1e-5, 'tool_points': 1e-9}
 
 
 def braking_distance(speed: float, acceleration: float, jerk: float) -> float:
@@ -240,9 +246,8 @@ class Stretches:
         for name, value in zip(_KNOT_FIELDS, self._knot):
             mine = getattr(samples, name)[0]
             if name != 'segments':
-                scale = max(1.0, float(np.max(np.abs(value))))
                 gap = float(np.max(np.abs(mine - value)))
-                if not gap <= JOIN_TOLERANCE * scale:
+                if not gap <= JOIN_TOLERANCE[name]:
                     raise TimingError(GuardCode.TIMING_FAILED, f'stretch join: the knot\'s '
                                       f'{name} differ by {gap:.3e}')
         arrays = {name: getattr(samples, name).copy() for name in _KNOT_FIELDS}

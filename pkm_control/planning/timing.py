@@ -622,7 +622,7 @@ class Timer(MachineStep):
                     f'{len(samples.times)} setpoints')
         if path.blend_count:
             blend = path.kind == BLEND
-            corner_speeds = (timed.caps / scale)[blend]
+            corner_speeds = np.minimum(timed.caps / scale, timed.held)[blend]
             slowest = int(np.flatnonzero(blend)[np.argmin(corner_speeds)])
             message += (f', {path.blend_count} corners blended within '
                         f'{cfg.blend_tolerance:g} m (slowest {corner_speeds.min():.3g} m/s at '
