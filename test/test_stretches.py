@@ -17,6 +17,7 @@ from pkm_control.planning import Guard, GuardConfig
 from pkm_control.planning.blending import blend_polyline
 from pkm_control.planning.guard import motion_segments
 from pkm_control.planning.stretches import Stretches, braking_distance
+from pkm_control.planning.profiles import TimingError
 from pkm_control.planning.timing import StartSpeedError
 from pkm_control.tools.toolpath import distance_to_polyline
 
@@ -201,3 +202,22 @@ def test_a_streamed_plan_with_z_moves_comes_in_chunks_that_make_one_motion():
     # A motion of at most 3 x stretch_pieces pieces is timed whole.
     short = guard.plan(start, poses[:20], feed_rate=FEED, stream=True)
     assert short.accepted and short.stream is None and math.isfinite(short.duration)
+
+
+def test_parts_that_meet_on_knots_equal_up_to_round_off_are_joined(workload):
+    # bench/program_scale.py: at one zone knot the two parts' accelerations
+    # differed by 6e-9 m/s^2 (the profiles' zero end acceleration, up to
+    # Ruckig's round-off); a real mismatch is refused.
+    machine, guard, points, path = workload
+    stretches = Stretches(guard.timer, guard.setpoints, path, FEED, stretch_pieces=STRETCH,
+                          tail_pieces=TAIL)
+    first = next(stretches)
+    knot = stretches._knot  # the knot the second part starts on
+    second = next(stretches)
+    assert np.array_equal(first.samples.accelerations[-1], second.samples.accelerations[0])
+    stretches._knot = (knot[0], knot[1], knot[2], knot[3] + 6e-9, knot[4], knot[5])
+    joined = stretches._joined(second.samples)
+    np.testing.assert_array_equal(joined.accelerations[0], knot[3] + 6e-9)
+    stretches._knot = (knot[0], knot[1] + 1e-3, *knot[2:])
+    with pytest.raises(TimingError, match="stretch join: the knot's positions differ"):
+        stretches._joined(second.samples)
