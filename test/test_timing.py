@@ -235,3 +235,30 @@ def test_a_continued_motion_the_path_cannot_keep_is_refused_with_its_speed():
         guard.timer.time(path, FEED, start_speed=0.2)  # above the feed
     kept = guard.timer.time(path, FEED, start_speed=0.01)
     assert kept.zones.v_start[0] == pytest.approx(0.01, rel=1e-12)
+
+
+def test_micrometre_pieces_whose_held_caps_split_their_zone_are_still_admitted():
+    # Found by test_guard's property test: 27 collinear pieces of 1.45 um on a
+    # biglide2 with slow joints.  With the held pieces' caps the rounds split
+    # the one zone into 15 whose short phases the quintic between two knots
+    # 0.2 ms apart (MIN_SETPOINT_STEP) followed beyond the joint jerk limit:
+    # TIMING_FAILED.  The guard now times such a path again without them.
+    from pkm_control.kinematics import Geometry, WorkArea
+    from pkm_control.machine import Machine
+    geometry = Geometry(alpha1=math.pi / 2, alpha2=math.pi / 2, base_length=0.4588314677411235,
+                        strut_length=1.0, joint_range=0.52924, working_mode=(1, 1),
+                        assembly_mode=1)
+    machine = Machine(name='biglide2-test', geometry=geometry,
+                      work_area=WorkArea(center=(0.2, 1.2), angle=0.0, width=3.0, height=3.0),
+                      lambda_min=1 / 3, lambda_max=3.0)
+    config = GuardConfig(lambda_min=1 / 3, lambda_max=3.01, feed_rate=0.01,
+                         max_joint_velocity=(0.015, 0.015), max_joint_acceleration=(0.06, 0.06),
+                         max_joint_jerk=(0.6, 0.6), blend_tolerance=2e-05)
+    start = np.array([1.52941573, 1.29979053])
+    x = start[0] - 1.4484e-6 * np.arange(1, 28)
+    poses = np.column_stack([x, np.full(27, start[1])])
+    verdict = Guard(machine, config).plan_path(start, poses)
+    assert verdict.accepted, verdict.reason
+    jerk = np.abs(np.diff(verdict.trajectory.accelerations, axis=0)) / \
+        np.diff(verdict.trajectory.times)[:, None]
+    assert (jerk <= 0.6 * 1.01).all()

@@ -441,7 +441,13 @@ class Guard:
                           f'max_setpoints {cfg.max_setpoints}', request, feed, **common)
         try:
             timed_path = self.timer.time(path, piece_feed, zp)
-            samples, chord_error = self.setpoints.place(path, timed_path, zp)
+            try:
+                samples, chord_error = self.setpoints.place(path, timed_path, zp)
+            except TimingError:
+                if not np.isfinite(timed_path.held).any():
+                    raise
+                timed_path = self.timer.time(path, piece_feed, zp, hold=False)
+                samples, chord_error = self.setpoints.place(path, timed_path, zp)
         except TimingError as error:
             where = {} if error.segment < 0 else {'segment': error.segment}
             return reject(error.code, str(error), request, feed, **{**common, **where})

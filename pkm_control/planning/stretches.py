@@ -120,11 +120,12 @@ def timed_part(timed: TimedPath, first_zone: int, stop_zone: int) -> tuple:
 
 
 class _Held(NamedTuple):
-    """A timed part not committed yet (a stretch's tail), pieces ``first`` .. ``stop - 1``."""
+    """A timed part not committed yet (pieces ``first`` .. ``stop - 1``), placed or not."""
 
     timed: TimedPath
     first: int
     stop: int
+    placed: Optional[tuple] = None  # (JointSamples from 0 s, chord error)
 
 
 class Stretches:
@@ -193,8 +194,13 @@ class Stretches:
             return count, count  # the rest fits in the look-ahead: time it to the end
         return c, e
 
-    def _time_stretch(self) -> _Held:
-        """Time the next stretch; keep its tail; return its part to commit."""
+    def _time_stretch(self, hold: bool = True) -> _Held:
+        """Time the next stretch; keep its tail; return its part to commit, placed.
+
+        As the guard does for a whole path, a part whose setpoints cannot
+        be placed is timed again without the held pieces' caps
+        (:meth:`~pkm_control.planning.timing.Timer.time`'s ``hold``).
+        """
         a = self._next
         c, e = self._bounds(a)
         path = self._path.pieces(a, e, end_at_rest=True)
@@ -211,7 +217,7 @@ class Stretches:
                        np.concatenate([limit[:n], np.zeros(e - a - n, dtype=np.int64)]),
                        np.concatenate([held[:n], np.full(e - a - n, np.inf)]))
         timed = self._timer.time(path, self._feed[a:e], zp, start_speed=self._speed,
-                                 breaks=breaks, slowing=slowing)
+                                 breaks=breaks, slowing=slowing, hold=hold)
         zones = len(timed.zones.lengths)
         committed = int(timed.zones.zone_of[c - a - 1]) + 1
         _, _, part = timed_part(timed, 0, committed)
@@ -221,13 +227,23 @@ class Stretches:
             self._slowing = (timed.scale[c - a:], timed.limit[c - a:], timed.held[c - a:])
         else:
             self._held, self._slowing = None, None
-        return _Held(part, a, c)
+        held = _Held(part, a, c)
+        try:
+            return held._replace(placed=self._place(held))
+        except TimingError:
+            if not hold or not np.isfinite(timed.held).any():
+                raise
+            return self._time_stretch(hold=False)
 
-    def _commit(self, held: _Held) -> Stretch:
-        """Place a part's setpoints and hand it on."""
+    def _place(self, held: _Held) -> tuple:
+        """(setpoints from 0 s, chord error) of a timed part."""
         path = self._path.pieces(held.first, held.stop, end_at_rest=held.timed.zones.end_stop[-1])
         zp = None if self._zp is None else self._zp.pieces(held.first, held.stop)
-        samples, chord_error = self._placer.place(path, held.timed, zp)
+        return self._placer.place(path, held.timed, zp)
+
+    def _commit(self, held: _Held) -> Stretch:
+        """Hand a part on (its setpoints placed now if they were not)."""
+        samples, chord_error = held.placed or self._place(held)
         times = np.round((self._time + samples.times) / TIME_QUANTUM) * TIME_QUANTUM
         samples = dataclasses.replace(samples, times=times)
         if self._knot is not None:

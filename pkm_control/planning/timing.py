@@ -67,6 +67,9 @@ GRID_ROUNDS = 8
 REFINE_BATCH = 20000
 
 
+# A piece counts as held below its cap when its zone's top speed is below
+# the cap by more than this fraction.
+HELD_MARGIN = 1e-6
 # A start speed is kept when the first knot's comes out within this fraction
 # of it (round-off of the passes).
 START_SPEED_SLACK = 1e-12
@@ -487,7 +490,7 @@ class Timer(MachineStep):
         return blends, factors, speeds
 
     def time(self, path, feed, zp=None, start_speed: float = 0.0, breaks=None,
-             slowing=None) -> TimedPath:
+             slowing=None, hold: bool = True) -> TimedPath:
         """Zones and profiles of ``path`` at ``feed`` (m/s) within every limit.
 
         :param feed: The speed limit (m/s): one, or one per piece (P,).
@@ -505,6 +508,13 @@ class Timer(MachineStep):
             these pieces needed (:class:`TimedPath`'s), to start the rounds
             from; or None.  The rounds only ever slow further, and every
             piece is verified on the final profiles either way.
+        :param hold: Cap the speed of pieces held below their cap (see the
+            rounds); False slows by the time scaling alone, as the rounds
+            did before that cap: what the guard falls back to when the
+            setpoints of a timing with it cannot be placed (on micrometre
+            pieces the caps split zones, whose short phases the quintic
+            between two knots 0.2 ms apart did not follow within the
+            jerk limit; test_guard's property test).
         :raises TimingError: TIMING_FAILED when Ruckig or the joint rates
             fail; :class:`StartSpeedError` when the path cannot be timed from
             ``start_speed``.
@@ -565,14 +575,19 @@ class Timer(MachineStep):
                     limit[members & (scale <= _SLOWED)] = limit[worst_piece]
                 scale *= span_factor[spans]
                 break
-            scale[over] *= factor[over]
             # A piece that its neighbours' knots hold below its cap is slowed
             # by a lower cap only once the cap is below its speed: its speed
             # is capped at the one its zone reached over the factor too
             # (else such a piece took many rounds, and then its whole
-            # motion was slowed as one).
-            peak = prof.speed_range()[1][zones.zone_of[over]]
-            held[over] = np.minimum(held[over], peak / factor[over])
+            # motion was slowed as one).  Only such a piece: one that runs
+            # at its cap is slowed by the scaling alone, as before.
+            if hold:
+                k = np.flatnonzero(over)
+                peak = prof.speed_range()[1][zones.zone_of[k]]
+                below = peak < caps[k] / scale[k] * (1.0 - HELD_MARGIN)
+                k, peak = k[below], peak[below]
+                held[k] = np.minimum(held[k], peak / factor[k])
+            scale[over] *= factor[over]
         if start_speed > 0.0 and not zones.v_start[0] >= start_speed * (1.0 - START_SPEED_SLACK):
             raise StartSpeedError(start_speed, f'the pieces ahead allow '
                                   f'{zones.v_start[0]:.6g} m/s there')

@@ -70,9 +70,12 @@ def format_program_summary(s: ProgramSummary) -> str:
     """The summary lines pkm-send prints for a program."""
     feeds = ', '.join(f'{k} {v:.2f} s' for k, v in s.feed_times.items()) or 'none'
     x, y, z = (tuple(s.final_position) + (math.nan,) * 3)[:3]
+    # A program with a motion timed ahead in stretches has no planned total.
+    planned = (f'planned {s.planned_duration:.2f} s of motion and dwells'
+               if math.isfinite(s.planned_duration) else 'motion timed ahead as it ran')
     return '\n'.join([
-        f'time            {s.time:.2f} s (planned {s.planned_duration:.2f} s of motion and '
-        f'dwells, {s.pause_time:.2f} s in {s.pauses} pauses)',
+        f'time            {s.time:.2f} s ({planned}, {s.pause_time:.2f} s in {s.pauses} '
+        f'pauses)',
         f'per feed        {feeds}',
         f'dwells          {s.dwell_time:.2f} s',
         f'Z moves         {s.z_moves} ({1e3 * s.z_travel:.1f} mm of Z)',
