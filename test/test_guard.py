@@ -247,12 +247,15 @@ def test_the_setpoint_placement_work_is_bounded(monkeypatch):
     verdict = Guard(ORTHO, config).plan_path([0.42, 0.3], circle)
     assert verdict.code == GuardCode.TOO_MANY_SAMPLES, verdict.reason
     assert f'max_setpoints {knots}' in verdict.reason and 'interval checks' in verdict.reason
-    # Nothing can be cut (every interval shorter than twice the step): one round.
+    # Nothing can be cut (every interval shorter than twice the step): one
+    # round per try.  The placement tries twice (the second keeping the
+    # phase edges where the jerk jumps), and the guard times the path once
+    # more without the held pieces' caps if it had any: each try one round.
     monkeypatch.setattr(setpoints_module, 'MIN_SETPOINT_STEP', 1e3)
     rounds.clear()
     verdict = Guard(ORTHO, config.replace(max_setpoints=50_000)).plan_path([0.42, 0.3], circle)
     assert verdict.code == GuardCode.TIMING_FAILED and 'in 1 rounds' in verdict.reason, verdict
-    assert len(rounds) == 1
+    assert len(rounds) in (2, 4), rounds
     # The refusal says where (a pose of the path, and the interval's time) and why.
     assert 'over the chord target' in verdict.reason and 'the worst between' in verdict.reason
     assert 0 <= verdict.segment < len(circle), verdict.segment
@@ -1324,3 +1327,69 @@ def test_tool_point_is_the_direct_kinematics_in_the_workpiece_frame():
                                                                      abs=1e-12)
     far = machine.geometry.base_length + 4.0 * machine.geometry.strut_length
     assert np.isnan(guard.tool_point([-far, far])).all()
+
+
+# Found by a search of test_guard's arcs: 36 chords of 26 um on an arc, slow
+# joints.  Merging knots closer than MIN_SETPOINT_STEP left an interval across
+# a jump of the profile's jerk that the quintic did not follow within the
+# joint jerk limit and that was too short to cut (test_guard's property test
+# met such a case on micrometre chords): TIMING_FAILED.
+JERK_EDGE_START = (0.31229722248038444, 0.505282100858733)
+JERK_EDGE_POSES = [
+    (0.3123230407757652, 0.5052875903346422),
+    (0.3123488600079249, 0.5052930719053579),
+    (0.31237468017505093, 0.5052985455707223),
+    (0.3124005012753308, 0.5053040113305776),
+    (0.3124263233069521, 0.5053094691847666),
+    (0.312452146268102, 0.5053149191331325),
+    (0.31247797015696815, 0.5053203611755186),
+    (0.31250379497173775, 0.5053257953117688),
+    (0.31252962071059825, 0.5053312215417274),
+    (0.31255544737173696, 0.5053366398652389),
+    (0.3125812749533411, 0.5053420502821482),
+    (0.31260710345359805, 0.5053474527923008),
+    (0.31263293287069494, 0.5053528473955421),
+    (0.31265876320281905, 0.5053582340917183),
+    (0.3126845944481576, 0.5053636128806759),
+    (0.31271042660489773, 0.5053689837622616),
+    (0.3127362596712266, 0.5053743467363226),
+    (0.31276209364533125, 0.5053797018027065),
+    (0.3127879285253989, 0.505385048961261),
+    (0.3128137643096165, 0.5053903882118346),
+    (0.31283960099617114, 0.5053957195542759),
+    (0.31286543858324983, 0.5054010429884337),
+    (0.3128912770690395, 0.5054063585141576),
+    (0.31291711645172726, 0.5054116661312972),
+    (0.31294295672949995, 0.5054169658397027),
+    (0.31296879790054455, 0.5054222576392247),
+    (0.3129946399630478, 0.5054275415297139),
+    (0.3130204829151968, 0.5054328175110215),
+    (0.3130463267551782, 0.5054380855829992),
+    (0.3130721714811789, 0.5054433457454989),
+    (0.3130980170913856, 0.505448597998373),
+    (0.3131238635839852, 0.5054538423414742),
+    (0.31314971095716443, 0.5054590787746555),
+    (0.3131755592091099, 0.5054643072977703),
+    (0.3132014083380084, 0.5054695279106725),
+    (0.31322725834204657, 0.5054747406132163),
+]
+
+
+def test_an_interval_across_a_jerk_jump_too_short_to_cut_gets_its_phase_edge_as_a_knot(
+        monkeypatch):
+    from pkm_control.planning import setpoints as setpoints_module
+    config = GuardConfig(feed_rate=0.01, max_tool_acceleration=2.0, max_tool_jerk=20.0,
+                         max_joint_velocity=(0.1, 0.1), max_joint_acceleration=(0.4, 0.4),
+                         max_joint_jerk=(4.0, 4.0), blend_tolerance=2e-05)
+    verdict = Guard(ORTHO, config).plan_path(JERK_EDGE_START, JERK_EDGE_POSES)
+    assert verdict.accepted, verdict.reason
+    t = verdict.trajectory
+    jerk = np.abs(np.diff(t.accelerations, axis=0)) / np.diff(t.times)[:, None]
+    assert (jerk <= 4.0 * 1.01).all(), jerk.max()
+    # The first try alone (knots merged as before) refuses it.
+    placer = setpoints_module.SetpointPlacer
+    monkeypatch.setattr(placer, 'place', lambda self, path, timed, zp=None:
+                        self._place(path, timed, zp, False))
+    refused = Guard(ORTHO, config).plan_path(JERK_EDGE_START, JERK_EDGE_POSES)
+    assert refused.code == GuardCode.TIMING_FAILED and 'beyond the joint limits' in \
+        refused.reason, refused.reason

@@ -79,29 +79,33 @@ MAX_PIECES = 64
 RATE_ROUNDOFF = 1e-9
 
 
-def _merge(times, fixed):
+def _merge(times, fixed, kept=None):
     """Knots sorted by time, those within MIN_SETPOINT_STEP of a neighbour merged.
 
     ``fixed`` knots (the start, the stops, the end) stay; of a run of
     others closer than the step the first stays, and one closer than the
-    step to the fixed knot after it goes.
+    step to the fixed knot after it goes.  ``kept`` knots (or None) stay
+    too, without being fixed (:meth:`SetpointPlacer.place`'s second try).
     """
     order = np.argsort(times, kind='stable')
     times, fixed = times[order], fixed[order]
-    # Repeats of a fixed knot: keep one, fixed.
+    kept = np.zeros(len(times), dtype=bool) if kept is None else kept[order]
+    # Repeats of a fixed (kept) knot: keep one, fixed (kept).
     same = np.concatenate([[False], times[1:] <= times[:-1]])
     fixed = fixed | np.concatenate([fixed[1:] & same[1:], [False]])
-    keep = ~same
-    times, fixed = times[keep], fixed[keep]
+    kept = kept | np.concatenate([kept[1:] & same[1:], [False]])
+    first = ~same
+    times, fixed, kept = times[first], fixed[first], kept[first]
     for _ in range(2):
+        strong = fixed | kept
         gap_before = np.concatenate([[np.inf], np.diff(times)])
         gap_after = np.concatenate([np.diff(times), [np.inf]])
-        next_fixed = np.concatenate([fixed[1:], [False]])
-        drop = ~fixed & ((gap_before < MIN_SETPOINT_STEP)
-                         | (next_fixed & (gap_after < MIN_SETPOINT_STEP)))
+        next_strong = np.concatenate([strong[1:], [False]])
+        drop = ~strong & ((gap_before < MIN_SETPOINT_STEP)
+                          | (next_strong & (gap_after < MIN_SETPOINT_STEP)))
         if not drop.any():
             break
-        times, fixed = times[~drop], fixed[~drop]
+        times, fixed, kept = times[~drop], fixed[~drop], kept[~drop]
     return times, fixed
 
 
@@ -127,6 +131,12 @@ class SetpointPlacer(MachineStep):
     def place(self, path, timed: TimedPath, zp=None):
         """The setpoints of a timed path, refined (see the module docstring).
 
+        Knots closer than MIN_SETPOINT_STEP are merged; where that leaves an
+        interval across a jump of the profile's jerk that the quintic
+        cannot follow within the joint limits and that is too short to cut
+        (micrometre pieces: test_guard's property test), a second try keeps
+        every such phase edge as a knot.
+
         With the Z slide (``zp`` a :class:`~pkm_control.planning.zaxis.ZPath`)
         the setpoints carry z as the third joint, and its quintic between
         the knots is held to the same rules (:meth:`_z_check`): the chord
@@ -138,6 +148,18 @@ class SetpointPlacer(MachineStep):
         :raises TimingError: TOO_MANY_SAMPLES beyond max_setpoints, or
             TIMING_FAILED when CHORD_ROUNDS do not reach the tolerance.
         """
+        try:
+            return self._place(path, timed, zp, False)
+        except TimingError as error:
+            if error.code != GuardCode.TIMING_FAILED:
+                raise
+            try:
+                return self._place(path, timed, zp, True)
+            except TimingError:
+                raise error from None
+
+    def _place(self, path, timed: TimedPath, zp, jerk_edges: bool):
+        """:meth:`place` once; ``jerk_edges`` keeps the phase edges where the jerk jumps."""
         cfg = self.config
         tol = cfg.chord_tolerance
         zones, prof = timed.zones, timed.profiles
@@ -159,8 +181,13 @@ class SetpointPlacer(MachineStep):
             times = np.concatenate([times, offsets[z] + kernels.times_at(
                 z, path.offsets[inner] - zones.offsets[z], packed)])
             fixed = np.concatenate([fixed, np.zeros(len(inner), dtype=bool)])
+        kept = None
+        if jerk_edges:
+            jumps = np.zeros((count, prof.durations.shape[1] + 1), dtype=bool)
+            jumps[:, 1:-1] = prof.jerks[:, 1:] != prof.jerks[:, :-1]
+            kept = np.concatenate([jumps.ravel(), np.zeros(len(times) - jumps.size, bool)])
         times = np.round(times / TIME_QUANTUM) * TIME_QUANTUM
-        times, fixed = _merge(times, fixed)
+        times, fixed = _merge(times, fixed, kept)
         checked = 0  # intervals checked so far, over the rounds
         for rounds in range(1, CHORD_ROUNDS + 1):
             checked += len(times) - 1

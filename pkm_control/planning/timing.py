@@ -538,7 +538,8 @@ class Timer(MachineStep):
             more = slowing[0] > scale
             scale = np.where(more, slowing[0], scale)
             limit = np.where(more, slowing[1], limit)
-            held = np.array(slowing[2], dtype=float)
+            if hold:
+                held = np.array(slowing[2], dtype=float)
         spans = np.concatenate([[0], np.cumsum(path.stop[:-1])])
         tiny = MIN_SEGMENT * self.geometry.strut_length
         factors = self._blend_factors(path, limits)
