@@ -267,12 +267,12 @@ def test_a_program_runs_from_a_line_through_its_pauses_to_its_end(pkm_nodes):
 
 
 # Two motions of 75 blended chords each (a half circle of radius 50 mm at
-# F3000, with their plunges and retracts), a dwell between them; ik_node's
+# F6000, with their plunges and retracts), a dwell between them; ik_node's
 # stretch_pieces lowered so that each is timed in some six stretches ahead of
 # it (the verdict holds only the first of them).
 STRETCH_PIECES = 24
 CHORDS = 75
-FEED = 0.05  # m/s (F3000)
+FEED = 0.1  # m/s (F6000)
 
 
 def _half_circle(start_angle):
@@ -287,9 +287,9 @@ def test_a_program_timed_in_stretches_ahead_of_its_motions_runs_to_its_end(pkm_n
     recording = nodes.record()
     program = StatusRecording(client, Topic.PROGRAM_STATUS)
     publish = client.publisher(String, Topic.TOOL_PROGRAM, 10)
-    lines = (['G21 G90 G64 P0.02', 'G0 X550 Y500 Z2', 'G1 Z-1 F300', 'F3000']
-             + _half_circle(0.0) + ['G0 Z2', 'G4 P0.3', 'G1 Z-1 F300', 'F3000']
-             + _half_circle(math.pi) + ['G0 Z2', 'M30'])
+    lines = (['G21 G90 G64 P0.02', 'G0 X550 Y500 Z0.5', 'G1 Z-0.5 F300', 'F6000']
+             + _half_circle(0.0) + ['G0 Z0.5', 'G4 P0.3', 'G1 Z-0.5 F300', 'F6000']
+             + _half_circle(math.pi) + ['G0 Z0.5', 'M30'])
     text = '\n'.join(lines) + '\n'
     last_cut = [k + 1 for k, line in enumerate(lines) if line.startswith('G1 X')]
     first_end, second_end = last_cut[CHORDS - 1], last_cut[-1]
@@ -312,8 +312,8 @@ def test_a_program_timed_in_stretches_ahead_of_its_motions_runs_to_its_end(pkm_n
     # at most half as long again (their speed changes at the plunges).
     cut_length = 2 * CHORDS * 2 * 0.05 * math.sin(math.pi / (2 * CHORDS))
     feed_times = dict(item.split('=') for item in done[ProgramKey.FEED_TIMES].split())
-    assert cut_length / FEED <= float(feed_times['F3000']) <= 1.5 * cut_length / FEED, feed_times
+    assert cut_length / FEED <= float(feed_times['F6000']) <= 1.5 * cut_length / FEED, feed_times
     # The machine went all the way: at rest above the end of the second cut.
     recording.wait_caught_up(ros_stamp_now(client), TIMEOUT)
     end = _dk(nodes.machine, recording.joint_commands.samples(begin).positions[-1:])[0]
-    np.testing.assert_allclose(end, [0.55, 0.5, 0.002], atol=1e-6)
+    np.testing.assert_allclose(end, [0.55, 0.5, 0.0005], atol=1e-6)
