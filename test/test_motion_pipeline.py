@@ -421,8 +421,7 @@ STRETCH_PIECES = 48
 CIRCLE_CHORDS = 400
 
 
-@pytest.mark.pkm_machine('orthoglide',
-                         parameters={'ik_node': {'stretch_pieces': STRETCH_PIECES}})
+@pytest.mark.pkm_machine('orthoglide')
 def test_a_path_timed_in_stretches_ahead_of_the_motion_plays_as_one_motion(pkm_node_set):
     from pkm_control.contract import GuardKey
     from pkm_control.runtime.codes import FollowerCode
@@ -431,7 +430,15 @@ def test_a_path_timed_in_stretches_ahead_of_the_motion_plays_as_one_motion(pkm_n
     theta = np.linspace(0.0, 2.0 * math.pi, CIRCLE_CHORDS + 1)
     circle = np.column_stack([0.5 * area.width + 0.05 * np.cos(theta),
                               0.5 * area.height + 0.05 * np.sin(theta)])
-    run, audit, status, recording = run_and_audit(node_set, circle, 0.1)
+    # On the module's orthoglide node set (no node set of its own to start),
+    # its default given back after.
+    default = node_set.client.get_parameters('ik_node', ['stretch_pieces'])['stretch_pieces']
+    assert all(r.successful for r in node_set.client.set_parameters(
+        'ik_node', stretch_pieces=STRETCH_PIECES))
+    try:
+        run, audit, status, recording = run_and_audit(node_set, circle, 0.1)
+    finally:
+        node_set.client.set_parameters('ik_node', stretch_pieces=default)
     reason = run.verdict.message
     assert 'timed in stretches' in reason and math.isnan(run.verdict.values[GuardKey.DURATION])
     audit.assert_within_bounds(exact_stops=False)

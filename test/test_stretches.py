@@ -19,7 +19,6 @@ from pkm_control.planning.guard import motion_segments
 from pkm_control.planning.stretches import Stretches, braking_distance
 from pkm_control.planning.profiles import TimingError
 from pkm_control.planning.timing import StartSpeedError
-from pkm_control.tools.toolpath import distance_to_polyline
 
 from test_timing import BLEND, FEED, rounded_spiral
 
@@ -106,7 +105,15 @@ def audit(machine, guard, points, parts):
     c, h = quintic(times, p, v, a)
     rho = evaluate(c, h, 0).reshape(-1, 2)
     tool = machine.work_area.to_workpiece(direct_kinematics(machine.geometry, rho))
-    distance, _ = distance_to_polyline(tool, points)
+    # The distance to the polyline's segments near each interval's (its
+    # knots' pose index, +-3: a wrong index only makes the distance larger).
+    segments = np.concatenate([parts[0].samples.segments]
+                              + [q.samples.segments[1:] for q in parts[1:]])[:-1]
+    near = np.clip(np.repeat(segments, len(U))[:, None] + np.arange(-3, 4), 0,
+                   len(points) - 2)
+    a0, ab = points[near], points[near + 1] - points[near]
+    along = np.clip(((tool[:, None, :] - a0) * ab).sum(axis=2) / (ab * ab).sum(axis=2), 0, 1)
+    distance = np.linalg.norm(tool[:, None, :] - a0 - along[..., None] * ab, axis=2).min(axis=1)
     # The blends leave the polyline by up to BLEND; the setpoints the blended
     # path by up to chord_tolerance.
     assert distance.max() <= BLEND + cfg.chord_tolerance + 1e-9, distance.max()
