@@ -11,7 +11,7 @@ rest is timed while it runs.
 A stretch times pieces ``a .. e - 1`` from the speed the motion has at
 piece ``a`` (0 at the start), as if the tool stopped at the end of piece
 ``e - 1``: the *tail*, pieces ``c .. e - 1`` beyond the stretch's
-``stretch_pieces``, is a look-ahead at least ``tail_brakes`` braking
+``stretch_pieces``, is a look-ahead at least ``TAIL_BRAKES`` braking
 distances long, so that the stop it ends in does not reach back to ``c``.
 A zone ends at ``c`` (a knot at zero path acceleration), and only pieces
 ``a .. c - 1`` are committed: placed as setpoints and handed on.  The next
@@ -158,7 +158,7 @@ class Stretches:
         self._next = 0            # first piece of the next stretch
         self._speed = 0.0         # the tool speed there (m/s)
         self._time = 0.0          # its path time (s)
-        self._slowing = None      # (scale, limit) of the pieces ahead from the stretch before
+        self._slowing = None      # (scale, limit, held) of the pieces ahead, the last stretch's
         self._held: Optional[_Held] = None
         self._knot = None         # the last committed knot (time, positions, vel, acc, point, seg)
         self.rests = 0            # stretches that ended at rest before the path's end
