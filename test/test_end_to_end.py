@@ -125,13 +125,15 @@ def deep_qos(depth=1000):
 
 
 # pkm-bringup --run on the orthoglide; on the two biglides only with
-# PKM_SLOW_TESTS=1: test_motion_pipeline runs the demo on all three over the
-# node set and audits every command, so that CI pays for the demo once per
-# machine, not twice.
+# PKM_SLOW_TESTS=1: test_motion_pipeline runs the demo over the node set and
+# audits every command (in CI on the orthoglide and the biglide2, with
+# PKM_SLOW_TESTS=1 on the biglide1 too), so that CI pays for the demo once
+# per machine at most.
 _ALL_MACHINES = bool(os.environ.get('PKM_SLOW_TESTS'))
 BRINGUP_MACHINES = [machine if machine == 'orthoglide' or _ALL_MACHINES else
                     pytest.param(machine, marks=pytest.mark.skip(
-                        reason='covered by test_motion_pipeline; PKM_SLOW_TESTS=1 runs it'))
+                        reason='the demo is test_motion_pipeline\'s in CI; PKM_SLOW_TESTS=1 '
+                               'runs it here'))
                     for machine in MACHINES]
 
 

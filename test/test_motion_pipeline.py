@@ -383,8 +383,15 @@ def demo_contour_and_boss(folder) -> str:
 # contour and boss (arcs in both forms, blended chords, rapids; on biglide2
 # the feed is limited by a slider's jerk there too: 23 s of motion instead
 # of 40 s of CI's 15 minutes): the whole demo with PKM_SLOW_TESTS=1.
-@pytest.mark.parametrize('pkm_node_set', [m for m in MACHINES if m != 'orthoglide'],
-                         indirect=True)
+# In CI the biglide2 only (its feed limited by a slider's jerk, the harder
+# of the two; biglide1 is the same family with other data, and its 25 s
+# moved out of CI's 15 minutes when the timing in stretches added its tests):
+# both with PKM_SLOW_TESTS=1.
+DEMO_MACHINES = [m for m in MACHINES if m != 'orthoglide'
+                 and (m == 'biglide2' or os.environ.get('PKM_SLOW_TESTS'))]
+
+
+@pytest.mark.parametrize('pkm_node_set', DEMO_MACHINES, indirect=True)
 def test_demo_at_its_feed_plays_the_programmed_path(pkm_node_set, tmp_path):
     from pkm_control.tools.toolpath import path_feed, read_toolpath
     program = DEMO
