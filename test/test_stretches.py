@@ -14,13 +14,11 @@ import pytest
 
 from pkm_control.machine import preset_machine
 from pkm_control.planning import Guard, GuardConfig
-from pkm_control.planning.blending import blend_polyline
-from pkm_control.planning.guard import motion_segments
 from pkm_control.planning.stretches import Stretches, braking_distance
 from pkm_control.planning.profiles import TimingError
 from pkm_control.planning.timing import StartSpeedError
 
-from test_timing import BLEND, FEED, rounded_spiral
+from test_timing import BLEND, FEED, blended_spiral, rounded_spiral
 
 CHORDS = 1500
 STRETCH = 300   # pieces: about five stretches
@@ -71,12 +69,8 @@ def evaluate(c, h, order):
 
 @pytest.fixture(scope='module')
 def workload():
-    machine = preset_machine('orthoglide')
-    guard = Guard(machine, GuardConfig(blend_tolerance=BLEND))
-    points = rounded_spiral(machine, CHORDS)
-    segments = motion_segments(points[0], points[1:], 1e-9 * machine.geometry.strut_length)
-    path = blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
-    return machine, guard, points, path
+    guard, points, path = blended_spiral(CHORDS)
+    return guard.machine, guard, points, path
 
 
 def stretched(guard, path, **kwargs):

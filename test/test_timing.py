@@ -39,13 +39,18 @@ def rounded_spiral(machine, chords=600, chord=1e-4):
     return np.round(np.array(points), 7)
 
 
-@pytest.fixture(scope='module')
-def timed():
+def blended_spiral(chords=600):
+    """(orthoglide guard, the rounded spiral's points, its path blended within BLEND)."""
     machine = preset_machine('orthoglide')
     guard = Guard(machine, GuardConfig(blend_tolerance=BLEND))
-    points = rounded_spiral(machine)
+    points = rounded_spiral(machine, chords)
     segments = motion_segments(points[0], points[1:], 1e-9 * machine.geometry.strut_length)
-    path = blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
+    return guard, points, blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
+
+
+@pytest.fixture(scope='module')
+def timed():
+    guard, _, path = blended_spiral()
     return guard, path, guard.timer.time(path, FEED)
 
 
@@ -164,11 +169,7 @@ def test_pieces_held_below_their_cap_are_slowed_without_slowing_the_whole_motion
     # speed: the rounds used to shrink such a cap a few percent a round, run
     # out, and slow the whole motion as one (here by 1.3 %).  Its speed is
     # now capped at what its zone reached, over the factor.
-    machine = preset_machine('orthoglide')
-    guard = Guard(machine, GuardConfig(blend_tolerance=BLEND))
-    points = rounded_spiral(machine)
-    segments = motion_segments(points[0], points[1:], 1e-9 * machine.geometry.strut_length)
-    path = blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
+    guard, _, path = blended_spiral()
 
     def slowed(self, scale):
         raise AssertionError(f'the motion was slowed as a whole by {np.max(scale):.4f}')
@@ -203,11 +204,7 @@ def test_a_zone_that_ends_at_its_speed_cap_is_timed():
 
 
 def test_plan_zones_starts_a_continued_motion_at_its_speed():
-    machine = preset_machine('orthoglide')
-    guard = Guard(machine, GuardConfig(blend_tolerance=BLEND))
-    points = rounded_spiral(machine, 200)
-    segments = motion_segments(points[0], points[1:], 1e-9 * machine.geometry.strut_length)
-    path = blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
+    guard, _, path = blended_spiral(200)
     cfg = guard.config
     caps = np.full(path.count, 0.05)
     acc = np.full(path.count, cfg.max_tool_acceleration)
@@ -226,11 +223,7 @@ def test_plan_zones_starts_a_continued_motion_at_its_speed():
 
 
 def test_a_continued_motion_the_path_cannot_keep_is_refused_with_its_speed():
-    machine = preset_machine('orthoglide')
-    guard = Guard(machine, GuardConfig(blend_tolerance=BLEND))
-    points = rounded_spiral(machine, 200)
-    segments = motion_segments(points[0], points[1:], 1e-9 * machine.geometry.strut_length)
-    path = blend_polyline(*segments, BLEND, guard.config.blend_max_angle)
+    guard, _, path = blended_spiral(200)
     with pytest.raises(StartSpeedError, match='cannot continue at 0.2 m/s'):
         guard.timer.time(path, FEED, start_speed=0.2)  # above the feed
     kept = guard.timer.time(path, FEED, start_speed=0.01)

@@ -317,7 +317,8 @@ class Guard:
                 if not verdict.accepted:
                     return verdict
             verdicts.append(verdict)
-        return _joined(verdicts, request, feed, timed, feeds is not None)
+        return _joined(verdicts, request, feed, timed, feeds is not None,
+                       self.config.stretch_pieces)
 
     def _z_move(self, start, end, pose, feed, request, timed, index) -> Verdict:
         """A pure Z move start -> end (3,) at rest at both ends (a plunge or a retract)."""
@@ -440,17 +441,15 @@ class Guard:
                           f'the end of each of its {path.count} pieces), more than '
                           f'max_setpoints {cfg.max_setpoints}', request, feed, **common)
         try:
-            timed_path = self.timer.time(path, piece_feed, zp)
-            try:
-                samples, chord_error = self.setpoints.place(path, timed_path, zp)
-            except TimingError:
-                if not np.isfinite(timed_path.held).any():
-                    raise
-                timed_path = self.timer.time(path, piece_feed, zp, hold=False)
-                samples, chord_error = self.setpoints.place(path, timed_path, zp)
+            # The whole run as one stretch (it ends at rest): timed, placed,
+            # and timed again without the held pieces' caps where their
+            # setpoints cannot be placed.
+            whole = next(Stretches(self.timer, self.setpoints, path, piece_feed, zp,
+                                   stretch_pieces=path.count))
         except TimingError as error:
             where = {} if error.segment < 0 else {'segment': error.segment}
             return reject(error.code, str(error), request, feed, **{**common, **where})
+        timed_path, samples, chord_error = whole.timed, whole.samples, whole.chord_error
         summary = self.timer.summary(path, piece_feed, timed_path, samples)
         return Verdict(CommonCode.OK, summary.message, request=request,
                        feed_rate=summary.feed_used, feed_rate_requested=feed,
@@ -468,9 +467,8 @@ class Guard:
         except TimingError as error:
             where = {} if error.segment < 0 else {'segment': error.segment}
             return reject(error.code, str(error), request, feed, **{**common, **where})
-        message = (f'accepted: certified whole, timed in stretches of {stretch} pieces ahead '
-                   f'of the motion: {path.total_length:.6f} m in {path.count} pieces, the first '
-                   f'{first.times[-1]:.3f} s timed ({len(first.times)} setpoints)')
+        message = _stream_reason(stretch, f'{path.total_length:.6f} m in {path.count} pieces',
+                                 first)
         return Verdict(CommonCode.OK, message, request=request, feed_rate_requested=feed,
                        chord_error_max=stream.chord_error_max, trajectory=first,
                        stream=None if stream.done else stream, **common)
@@ -560,7 +558,7 @@ def _no_z(start, vertices, request, feed) -> Optional[Verdict]:
     return None
 
 
-def _joined(verdicts, request, feed, timed, per_segment=False) -> Verdict:
+def _joined(verdicts, request, feed, timed, per_segment=False, stretch_pieces=0) -> Verdict:
     """One verdict of the parts of a motion, one after the other (all admitted)."""
     def extreme(name, pick):
         values = [getattr(v, name) for v in verdicts if not math.isnan(getattr(v, name))]
@@ -580,7 +578,7 @@ def _joined(verdicts, request, feed, timed, per_segment=False) -> Verdict:
         return Verdict(CommonCode.OK, f'admitted ({common["check_samples"]} samples checked, '
                        f'{moves} Z moves, not timed)', **common)
     if any(v.stream is not None for v in verdicts):
-        return _joined_stream(verdicts, common, moves)
+        return _joined_stream(verdicts, common, moves, stretch_pieces)
     parts = []
     offset = 0.0
     for k, v in enumerate(verdicts):
@@ -604,7 +602,14 @@ def _joined(verdicts, request, feed, timed, per_segment=False) -> Verdict:
                    trajectory=samples, **common)
 
 
-def _joined_stream(verdicts, common, moves) -> Verdict:
+def _stream_reason(stretch_pieces: int, what: str, first: JointSamples) -> str:
+    """The reason of a motion admitted with its first chunk (``what``: its length and parts)."""
+    return (f'accepted: certified whole, timed in stretches of {stretch_pieces} pieces ahead '
+            f'of the motion: {what}, the first {first.times[-1]:.3f} s timed '
+            f'({len(first.times)} setpoints)')
+
+
+def _joined_stream(verdicts, common, moves, stretch_pieces) -> Verdict:
     """:func:`_joined` of parts one of which is timed in stretches: a stream of them all."""
     sources = []
     for v in verdicts:
@@ -615,9 +620,7 @@ def _joined_stream(verdicts, common, moves) -> Verdict:
             sources.append(v.trajectory)
     stream = MotionStream(sources, max(v.chord_error_max for v in verdicts))
     first = stream.next_chunk()
-    streamed = next(v for v in verdicts if v.stream is not None)
-    message = (f'{streamed.reason.split(" ahead of the motion")[0]} ahead of the motion: '
-               f'{common["path_length"]:.6f} m with {moves} Z moves, the first '
-               f'{first.times[-1]:.3f} s timed ({len(first.times)} setpoints)')
+    message = _stream_reason(stretch_pieces, f'{common["path_length"]:.6f} m with {moves} Z '
+                             f'moves', first)
     return Verdict(CommonCode.OK, message, chord_error_max=stream.chord_error_max,
                    trajectory=first, stream=None if stream.done else stream, **common)

@@ -38,7 +38,7 @@ from pkm_control.planning.codes import GuardCode
 from pkm_control.planning.profiles import TimingError, Zones
 from pkm_control.planning.setpoints import TIME_QUANTUM
 from pkm_control.planning.timing import StartSpeedError, TimedPath
-from pkm_control.planning.verdict import JointSamples
+from pkm_control.planning.verdict import SAMPLE_FIELDS, JointSamples, join_samples
 
 __all__ = ['STRETCH_PIECES', 'TAIL_PIECES', 'TAIL_BRAKES', 'JOIN_TOLERANCE', 'Stretch',
            'braking_distance', 'timed_part', 'Stretches', 'MotionStream']
@@ -178,8 +178,7 @@ class Stretches:
             held = self._held
             self._held, self._slowing = None, None
             self.rests += 1
-        stretch = self._commit(held)
-        return stretch
+        return self._commit(held)
 
     # ------------------------------------------------------------------ stretches
     def _bounds(self, a: int) -> tuple:
@@ -253,26 +252,23 @@ class Stretches:
         self._next = held.stop
         self._speed = 0.0 if rest else float(held.timed.zones.v_end[-1])
         self._time = float(times[-1])
-        self._knot = tuple(getattr(samples, name)[-1].copy() for name in _KNOT_FIELDS)
+        self._knot = tuple(getattr(samples, name)[-1].copy() for name in SAMPLE_FIELDS)
         self.done = last
         return Stretch(samples, held.timed, held.first, held.stop, chord_error, rest, last)
 
     def _joined(self, samples: JointSamples) -> JointSamples:
         """``samples`` with their first knot the last committed one (equal up to round-off)."""
-        for name, value in zip(_KNOT_FIELDS, self._knot):
+        for name, value in zip(SAMPLE_FIELDS, self._knot):
             mine = getattr(samples, name)[0]
             if name != 'segments':
                 gap = float(np.max(np.abs(mine - value)))
                 if not gap <= JOIN_TOLERANCE[name]:
                     raise TimingError(GuardCode.TIMING_FAILED, f'stretch join: the knot\'s '
                                       f'{name} differ by {gap:.3e}')
-        arrays = {name: getattr(samples, name).copy() for name in _KNOT_FIELDS}
-        for name, value in zip(_KNOT_FIELDS, self._knot):
+        arrays = {name: getattr(samples, name).copy() for name in SAMPLE_FIELDS}
+        for name, value in zip(SAMPLE_FIELDS, self._knot):
             arrays[name][0] = value
         return dataclasses.replace(samples, **arrays)
-
-
-_KNOT_FIELDS = ('times', 'positions', 'velocities', 'accelerations', 'tool_points', 'segments')
 
 
 def _moving(samples: JointSamples) -> bool:
@@ -338,22 +334,24 @@ class MotionStream:
         if self._replay is not None:
             chunk, self._replay = self._replay, None
             return chunk
-        pieces = []
+        # Each piece starts on the knot the one before ends on (a later
+        # chunk's first, the last one handed out).
+        pieces = [] if self._last is None else [self._last]
+        pulled = False
         while self._sources:
             raw = self._pull()
             if raw is None:
                 continue
-            pieces.append(raw if not pieces and self._last is None else _tail(raw))
+            pieces.append(raw)
+            pulled = True
             if _moving(raw) and self._sources:
                 break
-        if not pieces:
+        if not pulled:
             return None
-        body = pieces if self._last is None else [self._last] + pieces
-        chunk = JointSamples(*(np.concatenate([getattr(p, name) for p in body])
-                               for name in _KNOT_FIELDS))
-        self._last = _knot(chunk, -1)
+        chunk = join_samples(pieces)
+        self.setpoints += len(chunk.times) - (self._last is not None)
+        self._last = _last_knot(chunk)
         self.duration = float(chunk.times[-1])
-        self.setpoints += len(chunk.times) - (len(body) > len(pieces))
         return chunk
 
     def _pull(self) -> Optional[JointSamples]:
@@ -387,12 +385,6 @@ class MotionStream:
         return moved
 
 
-def _knot(samples: JointSamples, k: int) -> JointSamples:
-    """Knot ``k`` of ``samples`` as a one-knot JointSamples (copies)."""
-    end = None if k == -1 else k + 1
-    return JointSamples(*(getattr(samples, name)[k:end].copy() for name in _KNOT_FIELDS))
-
-
-def _tail(samples: JointSamples) -> JointSamples:
-    """All knots but the first (it is the last knot handed out before)."""
-    return JointSamples(*(getattr(samples, name)[1:] for name in _KNOT_FIELDS))
+def _last_knot(samples: JointSamples) -> JointSamples:
+    """The last knot of ``samples`` as a one-knot JointSamples (copies)."""
+    return JointSamples(*(getattr(samples, name)[-1:].copy() for name in SAMPLE_FIELDS))

@@ -16,7 +16,7 @@ import numpy as np
 from pkm_control.contract import GuardKey, GuardRequest, GuardVerdict
 from pkm_control.outcome import CodeEnum, CommonCode, format_value
 
-__all__ = ['JointSamples', 'Verdict']
+__all__ = ['JointSamples', 'SAMPLE_FIELDS', 'join_samples', 'Verdict']
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +46,23 @@ class JointSamples:
     accelerations: np.ndarray
     tool_points: np.ndarray
     segments: np.ndarray
+
+
+# The per-knot arrays of JointSamples, in their order.
+SAMPLE_FIELDS = tuple(field.name for field in dataclasses.fields(JointSamples))
+
+
+def join_samples(parts) -> JointSamples:
+    """Consecutive parts (JointSamples) as one: each starts on the knot the one before ends on.
+
+    The first part is kept whole; of each later one its first knot (that
+    shared knot) is left out.
+    """
+    if len(parts) == 1:
+        return parts[0]
+    return JointSamples(*(np.concatenate([getattr(parts[0], name)]
+                                         + [getattr(p, name)[1:] for p in parts[1:]])
+                          for name in SAMPLE_FIELDS))
 
 
 @dataclasses.dataclass(frozen=True)

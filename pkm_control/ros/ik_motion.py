@@ -30,10 +30,9 @@ import threading
 import time
 from typing import NamedTuple, Optional
 
-import numpy as np
-
 from pkm_control.contract import BUSY_STATES, ENDING_STATES, TrajectoryState
 from pkm_control.planning.profiles import TimingError
+from pkm_control.planning.verdict import join_samples
 from pkm_control.runtime.config import TRAJECTORY_NODE_SPECS, JointLimits
 from pkm_control.runtime.feed import segment_peaks
 from pkm_control.runtime.setpoint import SetpointTrajectory
@@ -288,9 +287,9 @@ class WindowFeed:
         # An open first message shorter than a stop along it is refused
         # (WINDOW_TOO_SHORT); it grows, doubling, until it is not or closes.
         while last + 1 < len(windows) and self._long_enough is not None \
-                and not self._long_enough(_joined(windows[:last + 1])):
+                and not self._long_enough(join_samples(windows[:last + 1])):
             last = min(2 * last + 1, len(windows) - 1)
-        taken = [_joined(windows[:last + 1])]
+        taken = [join_samples(windows[:last + 1])]
         del windows[:last + 1]
         self._handed_end = _end(taken[0])
         return taken
@@ -328,16 +327,6 @@ class WindowFeed:
 
 def _end(window) -> float:
     return float(window.times[-1])
-
-
-def _joined(windows):
-    """Consecutive windows as one (each starts on the knot the one before ends on)."""
-    if len(windows) == 1:
-        return windows[0]
-    names = ('times', 'positions', 'velocities', 'accelerations', 'tool_points', 'segments')
-    return type(windows[0])(*(np.concatenate([getattr(windows[0], n)]
-                                             + [getattr(w, n)[1:] for w in windows[1:]])
-                              for n in names))
 
 
 class ChunkResult(NamedTuple):
