@@ -33,7 +33,7 @@ __all__ = [
     'descriptor', 'declare_spec', 'declare_specs', 'parameter_refusal', 'declare_machine',
     'declare_joint_names', 'declare_z_range', 'check_joint_limits', 'config_file',
     'machine_params', 'param_value', 'run_node',
-    'freeze_heap', 'PolledSubscription',
+    'freeze_heap', 'PolledSubscription', 'log_line',
 ]
 
 # Verdicts and states: every message matters and late joiners get the last.
@@ -152,6 +152,41 @@ class PolledSubscription:
         while (each := self.take()) is not None:
             taken.append(each)
         return taken
+
+
+def _rcutils_log():
+    """The call to rcutils that rclpy's logger ends in, or None where this rclpy has none."""
+    try:
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+        return rclpy_implementation.rclpy_logging_rcutils_log
+    except (ImportError, AttributeError):
+        return None
+
+
+_RCUTILS_LOG = _rcutils_log()
+
+
+def log_line(logger, severity, text: str) -> None:
+    """Log ``text`` at ``severity`` (rclpy LoggingSeverity) as ``logger`` would, unfiltered.
+
+    rclpy's logger looks for its caller on every call, for its ``once`` and
+    ``throttle`` filters: ``inspect.getframeinfo`` on each frame up from
+    the logger, each a walk over the bytecode positions of its function.
+    In ik_node's request handler that was 0.3-0.6 ms a line (cProfile,
+    py-spy), on the two cores where the trajectory node joins the setpoints
+    just sent.  A line that uses no filter goes to rcutils here with its
+    caller's function, file and line read from the caller's frame: the call
+    rclpy's logger ends in, and so the same output and ``/rosout``.  The
+    logger's own path where this rclpy lacks that call.
+    """
+    if not logger.is_enabled_for(severity):
+        return
+    if _RCUTILS_LOG is None:
+        logger.log(text, severity)
+        return
+    frame = sys._getframe(1)
+    code = frame.f_code
+    _RCUTILS_LOG(severity, logger.name, text, code.co_name, code.co_filename, frame.f_lineno)
 
 
 DRAIN_BUDGET = 0.01  # s a burst of requests may hold the executor before its timers run

@@ -149,6 +149,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, TwistStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
@@ -171,7 +172,7 @@ from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.program import ProgramError, interpret
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, DrainingSubscription,
                                     PolledSubscription, declare_joint_names, declare_machine,
-                                    declare_z_range, run_node)
+                                    declare_z_range, log_line, run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
                                          jog_increment_request, jog_request,
                                          joint_jog_request,
@@ -875,6 +876,8 @@ class IkNode(Node):
         self.guard_publisher.publish(guard_status_message(
             NODE_NAME, verdict, result.sequence, result.plan_time, windows, result.stamp,
             counts))
+        # One line per request: log_line, since rclpy's logger would spend
+        # more finding this caller than the plan took.
         log = self.get_logger()
         planned = ('' if verdict.code == GuardCode.BUSY else
                    f' (planned in {result.plan_time:.3f} s, {result.poses} poses'
@@ -882,15 +885,15 @@ class IkNode(Node):
         now = time.monotonic()
         if verdict.accepted:
             for line in self.refusal_log.other(now):
-                log.warning(line)
-            log.info(f'{verdict.request} #{result.sequence} accepted{planned}: '
-                     f'{verdict.reason}')
+                log_line(log, LoggingSeverity.WARN, line)
+            log_line(log, LoggingSeverity.INFO, f'{verdict.request} #{result.sequence} '
+                     f'accepted{planned}: {verdict.reason}')
             return
         for line in self.refusal_log.refused(
                 verdict.code.value, result.sequence,
                 f'{verdict.request} #{result.sequence} rejected {verdict.code.value}{planned}: '
                 f'{verdict.reason}', now):
-            log.warning(line)
+            log_line(log, LoggingSeverity.WARN, line)
 
     # ------------------------------------------------------------ programs
     def _on_program(self, msg):

@@ -40,6 +40,7 @@ import time
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -53,7 +54,7 @@ from pkm_control.ros.axes import z_range
 from pkm_control.ros.setpoint_intake import internal_refusal, oversize
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
                                     PolledSubscription, declare_joint_names, declare_machine,
-                                    declare_specs, parameter_refusal, run_node)
+                                    declare_specs, log_line, parameter_refusal, run_node)
 from pkm_control.ros.pairing import MAX_PENDING_SETPOINTS, PAIRING_GRACE, SetpointSource
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import (LIMIT_SPECS, OPTION_SPECS, TRAJECTORY_NODE_SPECS,
@@ -127,7 +128,7 @@ class TrajectoryNode(Node):
         self.create_service(Trigger, '~/resume', self._on_resume)
         self._command_msg = JointState(name=list(self.joint_names))
         self._last_state = None
-        # After an accepted setpoint: (logger method, text), emitted, and the
+        # After an accepted setpoint: (severity, text), logged, and the
         # follower's deferred work done, once the next commands are out.
         self._after_accept = None
         self._ruckig_recoveries_logged = 0
@@ -222,8 +223,9 @@ class TrajectoryNode(Node):
         if self.follower.take_changed() or now_ns >= self._next_status_ns:
             self._publish_status(now_ns=now_ns)
         if self._after_accept is not None:
-            log, self._after_accept = self._after_accept, None
-            log[0](log[1])
+            (severity, text), self._after_accept = self._after_accept, None
+            # log_line: rclpy's logger would take longer to find this caller.
+            log_line(self.get_logger(), severity, text)
             self.follower.complete()
         if now_ns >= self._next_diagnostics_ns:
             self._next_diagnostics_ns = now_ns + int(DIAGNOSTICS_PERIOD * 1e9)
@@ -319,11 +321,11 @@ class TrajectoryNode(Node):
             # The commands go out first, then trajectory_status (the state
             # changed) and this line: neither delays the motion.
             if times[0] > 0.0:
-                self._after_accept = (self.get_logger().debug,
+                self._after_accept = (LoggingSeverity.DEBUG,
                                       f'appended {len(points)} setpoints, path time '
                                       f'{times[0]:.3f} to {times[-1]:.3f} s')
             else:
-                self._after_accept = (self.get_logger().info,
+                self._after_accept = (LoggingSeverity.INFO,
                                       f'following {len(points)} setpoints over '
                                       f'{times[-1]:.3f} s')
                 # A new motion's first command goes out now, not at the next
