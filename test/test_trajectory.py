@@ -298,6 +298,42 @@ def test_bad_setpoints_are_refused_with_a_reason(change, code, words):
         assert word in verdict.reason, (word, verdict.reason)
 
 
+def _quintic_values(h, q0, q1, v0, v1, a0, a1, f):
+    """The quintic Hermite of one segment at fractions f, solved here from its end conditions."""
+    # In the fraction f (0..1): p(f) = sum c_k f^k with p, p', p'' at both ends given.
+    rows = [[f0 ** k if d == 0 else (k * f0 ** (k - 1) if d == 1 and k else
+                                     (k * (k - 1) * f0 ** (k - 2) if d == 2 and k > 1 else 0.0))
+             for k in range(6)] for f0 in (0.0, 1.0) for d in (0, 1, 2)]
+    ends = [q0, v0 * h, a0 * h * h, q1, v1 * h, a1 * h * h]
+    c = np.linalg.solve(np.array(rows), np.array(ends))
+    return sum(c[k] * f ** k for k in range(6))
+
+
+def test_quintic_range_check_matches_a_dense_audit():
+    # Random two-knot quintics near the top of the stroke: refused exactly when
+    # the test's own quintic, sampled densely, leaves the range (up to a band
+    # of 1e-9 m either side, which the sampling and the bounds' slack need).
+    rng = np.random.default_rng(7)
+    f = np.linspace(0.0, 1.0, 4001)
+    refused = accepted = 0
+    for _ in range(300):
+        h = float(rng.uniform(0.01, 0.5))
+        q0, q1 = DRHO - rng.uniform(0.0, 2e-3, 2)
+        v0, v1 = rng.uniform(-0.05, 0.05, 2)
+        a0, a1 = rng.uniform(-2.0, 2.0, 2)
+        peak = _quintic_values(h, q0, q1, v0, v1, a0, a1, f).max()
+        setpoint, verdict = validate_setpoint(
+            CONFIG, ('rho1', 'rho2'), [0.0, h], [(0.5, q0), (0.5, q1)],
+            [(0.0, v0), (0.0, v1)], accelerations=[(0.0, a0), (0.0, a1)])
+        if peak > DRHO + 1e-9:
+            assert verdict.code == 'OUTSIDE_JOINT_RANGE', (h, q0, q1, v0, v1, a0, a1, peak)
+            refused += 1
+        elif peak < DRHO - 1e-9:
+            assert verdict.ok, (verdict, h, q0, q1, v0, v1, a0, a1, peak)
+            accepted += 1
+    assert refused > 50 and accepted > 50  # both sides of the bound were tried
+
+
 def test_a_good_setpoint_is_accepted_in_any_name_order():
     setpoint, verdict = validate_setpoint(CONFIG, ('rho2', 'rho1'), [0.0, 1.0],
                                           [(0.6, 0.5), (0.6, 0.7)], [(0, 0), (0, 0)])

@@ -360,13 +360,38 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
     return SetpointTrajectory(t, p, v, start_time, acc), OK
 
 
+def _hull_in_range(config: FollowerConfig, t, p, v, a) -> bool:
+    """True if the Bernstein hull of every quintic segment lies in its joint's range.
+
+    On [0, 1] a polynomial lies within the hull of its Bernstein
+    coefficients, so a hull inside the range (with the tolerance) proves the
+    interpolation is: one matrix product, where the subdivided bounds of
+    :func:`~pkm_control.interpolation.quintic_extrema` take a few halvings
+    per segment, before the first command of a new motion.  Those are left
+    for a setpoint whose hull reaches a bound; they decide it, and the
+    refusal names the value and where it lies.
+    """
+    if len(t) < 2:
+        return False
+    c = quintic_coefficients(np.diff(t)[:, None], p[:-1], p[1:], v[:-1], v[1:], a[:-1], a[1:])
+    hull = np.tensordot(_bernstein_matrix(len(c) - 1), c, 1)  # (6, M, n)
+    bounds = np.asarray(config.bounds, dtype=float)
+    tol = SETPOINT_RANGE_TOLERANCE * (bounds[:, 1] - bounds[:, 0])
+    return bool((hull.min(axis=(0, 1)) >= bounds[:, 0] - tol).all()
+                and (hull.max(axis=(0, 1)) <= bounds[:, 1] + tol).all())
+
+
 def _range_verdict(config: FollowerConfig, t, p, v, a=None) -> Outcome:
     """OK if every knot and the interpolation between them stay in the joint's range.
 
     [0, Drho] for a slider, z_range for the Z slide (the reason names z_range).
-    The quintic's bounds (never inside its true extrema, at most
-    RANGE_SLACK of its scale beyond them) or the cubic's exact extrema.
+    The quintic: OK if its Bernstein hulls lie in the range
+    (:func:`_hull_in_range`), else its bounds decide (never inside its true
+    extrema, at most RANGE_SLACK of its scale beyond them); the cubic: its
+    exact extrema.
     """
+    if a is not None and _hull_in_range(config, t, p, v, a):
+        return OK
     kind = 'Hermite interpolation' if a is None else 'quintic Hermite interpolation'
     lows, highs, arg_low, arg_high = (hermite_extrema(t, p, v) if a is None
                                       else quintic_extrema(t, p, v, a))
