@@ -233,6 +233,9 @@ def test_target_lands_where_ik_says_and_busy_until_stopped(rig):
     values, msg = rig.verdict(2)
     assert values['verdict'] == 'accepted', msg.message
     assert wait_for(lambda: len(rig.setpoints) == 1, TIMEOUT)
+    # Its log line (ros.common.log_line) as rclpy's logger would print it.
+    assert wait_for(lambda: f'[ik_node]: tool_target #2 accepted (planned in' in
+                    rig.process.output(), TIMEOUT), rig.process.output()
     traj = rig.setpoints[0]
     assert list(traj.joint_names) == ['rho1', 'rho2', 'z']
     assert traj.header.stamp.sec == 0 and traj.header.stamp.nanosec == 0
