@@ -110,11 +110,13 @@ class PolledSubscription:
     :param msg_type: The message class.
     :param topic: The topic name (relative names resolve in the node's namespace).
     :param qos: Its QoS profile; ``depth`` bounds what waits between two takes.
+    :param raw: Take the serialised messages (bytes), for a reader that
+        needs one of those waiting and deserialises only that one.
     """
 
-    def __init__(self, node, msg_type, topic: str, qos: QoSProfile):
+    def __init__(self, node, msg_type, topic: str, qos: QoSProfile, raw: bool = False):
         self.subscription = node.create_subscription(msg_type, topic, _not_called, qos,
-                                                     callback_group=_NeverRun())
+                                                     callback_group=_NeverRun(), raw=raw)
 
     def take_with_info(self):
         """The oldest message not taken yet and rmw's message info (a dict), or None.

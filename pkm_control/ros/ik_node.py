@@ -152,6 +152,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -547,9 +548,11 @@ class IkNode(Node):
                                       lambda m: joint_jog_request(m, self.joint_names), msg),
             REQUEST_QOS)
         # Read at each tool_state tick and at each request: nothing needs
-        # the 500 Hz stream in between.
+        # the 500 Hz stream in between.  Taken serialised: only the newest
+        # that names the sliders is read (a deserialisation costs as much as
+        # five takes).
         self.joint_states = PolledSubscription(self, JointState, Topic.JOINT_STATES,
-                                               FEEDBACK_QOS)
+                                               FEEDBACK_QOS, raw=True)
         self.create_subscription(DiagnosticStatus, Topic.TRAJECTORY_STATUS,
                                  self._on_trajectory_status, STATUS_QOS)
         # The homing gate: None while no sim_axes_status came (drives without
@@ -590,7 +593,8 @@ class IkNode(Node):
     # ------------------------------------------------------------ feedback
     def _take_feedback(self):
         """Keep the newest joint_states waiting, if one names our sliders."""
-        for msg, received_ns in reversed(self.joint_states.take_all()):
+        for data, received_ns in reversed(self.joint_states.take_all()):
+            msg = deserialize_message(data, JointState)
             names = list(msg.name)
             try:
                 joints = np.array([msg.position[names.index(n)] for n in self.joint_names],
