@@ -17,7 +17,9 @@ from typing import Optional
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.callback_groups import CallbackGroup
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from pkm_control.kinematics import Geometry, GeometryError
@@ -33,7 +35,7 @@ __all__ = [
     'descriptor', 'declare_spec', 'declare_specs', 'parameter_refusal', 'declare_machine',
     'declare_joint_names', 'declare_z_range', 'check_joint_limits', 'config_file',
     'machine_params', 'param_value', 'run_node',
-    'freeze_heap', 'PolledSubscription', 'log_line',
+    'freeze_heap', 'PolledSubscription', 'log_line', 'NodeWithoutEventHandlers',
 ]
 
 # Verdicts and states: every message matters and late joiners get the last.
@@ -59,6 +61,33 @@ SETPOINT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_LAST)
 
 MACHINE_TABLE = spec_table(MACHINE_PARAMETERS)
+
+
+class NodeWithoutEventHandlers(Node):
+    """An rclpy Node whose publishers and subscriptions get no default QoS event handlers.
+
+    rclpy gives each publisher and subscription two (incompatible QoS,
+    incompatible type: each logs a warning), as waitables: the executor
+    adds every one to its wait set at each wake-up and, after the wait,
+    looks through them before it runs what woke it.  ik_node has 32 of
+    them, and they doubled the cost of a wake-up: ``spin_once`` with nothing
+    to do took 403 us with them and 194 us without (this host, loaded).
+    The warnings still come from the other end of a mismatch, since rclpy
+    and rclcpp give their endpoints these defaults too.  Callbacks passed
+    explicitly are kept.
+    """
+
+    def create_publisher(self, *args, event_callbacks=None, **kwargs):
+        """:meth:`rclpy.node.Node.create_publisher`, without the default event handlers."""
+        if event_callbacks is None:
+            event_callbacks = PublisherEventCallbacks(use_default_callbacks=False)
+        return super().create_publisher(*args, event_callbacks=event_callbacks, **kwargs)
+
+    def create_subscription(self, *args, event_callbacks=None, **kwargs):
+        """:meth:`rclpy.node.Node.create_subscription`, without the default event handlers."""
+        if event_callbacks is None:
+            event_callbacks = SubscriptionEventCallbacks(use_default_callbacks=False)
+        return super().create_subscription(*args, event_callbacks=event_callbacks, **kwargs)
 
 
 class _NeverRun(CallbackGroup):

@@ -150,7 +150,6 @@ from geometry_msgs.msg import PointStamped, TwistStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.time import Time
@@ -172,8 +171,9 @@ from pkm_control.planning.program_run import (ProgramPlan, ProgramRun, ProgramSt
 from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.program import ProgramError, interpret
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, DrainingSubscription,
-                                    PolledSubscription, declare_joint_names, declare_machine,
-                                    declare_z_range, log_line, run_node)
+                                    NodeWithoutEventHandlers, PolledSubscription,
+                                    declare_joint_names, declare_machine, declare_z_range,
+                                    log_line, run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
                                          jog_increment_request, jog_request,
                                          joint_jog_request,
@@ -454,7 +454,7 @@ def start_point(guard: Guard, joints, tolerance: float):
     return point
 
 
-class IkNode(Node):
+class IkNode(NodeWithoutEventHandlers):
     """The guard as a ROS node; see the module docstring."""
 
     def __init__(self, **kwargs):

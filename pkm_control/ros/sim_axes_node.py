@@ -33,7 +33,6 @@ import time
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -44,9 +43,10 @@ from pkm_control.outcome import format_value
 from pkm_control.params import ParameterError
 from pkm_control.machine import axis_count
 from pkm_control.ros.axes import z_range, z_start
-from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, PolledSubscription,
-                                    declare_joint_names, declare_machine, declare_specs,
-                                    descriptor, parameter_refusal, param_value, run_node)
+from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, NodeWithoutEventHandlers,
+                                    PolledSubscription, declare_joint_names, declare_machine,
+                                    declare_specs, descriptor, param_value, parameter_refusal,
+                                    run_node)
 from pkm_control.runtime.drives import (DRIVE_PARAMETERS, FAULT_PARAMETERS, PARAMETERS,
                                         CommandPacer, DriveCode, DriveConfig, Faults,
                                         HomingConfig, SimAxes, SimAxesError, match_joint_command)
@@ -59,7 +59,7 @@ FAULT_NAMES = frozenset(spec.name for spec in FAULT_PARAMETERS)
 CENTRE_DEFAULTED = ('start_position', 'home_position')
 
 
-class SimAxesNode(Node):
+class SimAxesNode(NodeWithoutEventHandlers):
     """The simulated drives as a ROS node; see the module docstring."""
 
     def __init__(self, **kwargs):

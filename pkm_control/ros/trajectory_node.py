@@ -41,7 +41,6 @@ from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
-from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -53,8 +52,9 @@ from pkm_control.outcome import Outcome
 from pkm_control.ros.axes import z_range
 from pkm_control.ros.setpoint_intake import internal_refusal, oversize
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
-                                    PolledSubscription, declare_joint_names, declare_machine,
-                                    declare_specs, log_line, parameter_refusal, run_node)
+                                    NodeWithoutEventHandlers, PolledSubscription,
+                                    declare_joint_names, declare_machine, declare_specs, log_line,
+                                    parameter_refusal, run_node)
 from pkm_control.ros.pairing import MAX_PENDING_SETPOINTS, PAIRING_GRACE, SetpointSource
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import (LIMIT_SPECS, OPTION_SPECS, TRAJECTORY_NODE_SPECS,
@@ -74,7 +74,7 @@ TIMING_KEYS = ((Key.PERIOD_P50, Key.PERIOD_P99, Key.PERIOD_MAX),
                (Key.TICK_TIME_P50, Key.TICK_TIME_P99, Key.TICK_TIME_MAX))
 
 
-class TrajectoryNode(Node):
+class TrajectoryNode(NodeWithoutEventHandlers):
     """The trajectory follower as a ROS node; see the module docstring."""
 
     def __init__(self, **kwargs):

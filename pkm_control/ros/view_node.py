@@ -43,7 +43,6 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import Point
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
@@ -53,8 +52,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 from pkm_control.contract import Topic
 from pkm_control.machine import has_z
 from pkm_control.ros.axes import z_range
-from pkm_control.ros.common import (SETPOINT_QOS, PolledSubscription, declare_joint_names,
-                                    declare_machine, declare_spec, declare_specs, run_node)
+from pkm_control.ros.common import (SETPOINT_QOS, NodeWithoutEventHandlers, PolledSubscription,
+                                    declare_joint_names, declare_machine, declare_spec,
+                                    declare_specs, run_node)
 from pkm_control.ros.ik_params import IK_NODE_PARAMETERS
 from pkm_control.tools.view import AdmittedPath, Trail, mechanism, tool_path, z_slide
 from pkm_control.tools.view.config import VIEW_PARAMETERS, MarkerId
@@ -94,7 +94,7 @@ def _colours(array) -> list:
     return [ColorRGBA(r=r, g=g, b=b, a=a) for r, g, b, a in np.asarray(array).tolist()]
 
 
-class ViewNode(Node):
+class ViewNode(NodeWithoutEventHandlers):
     """The live view as a ROS node; see the module docstring."""
 
     def __init__(self, **kwargs):
