@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import functools
 import math
 import queue
 import threading
@@ -205,6 +206,12 @@ class MotionWatch:
                 f'{self.state or "unknown"}); wait for it or stop it')
 
 
+@functools.lru_cache(maxsize=4)
+def _joint_limits(max_velocity: tuple, max_acceleration: tuple, max_jerk: tuple) -> JointLimits:
+    # Built once per set of limits, not per motion: JointLimits checks each field.
+    return JointLimits(max_velocity, max_acceleration, max_jerk)
+
+
 def stop_rule(max_velocity, max_acceleration, max_jerk, control_rate: float,
               feed_override: float):
     """The trajectory node's test of an open first message, as a predicate on JointSamples.
@@ -217,7 +224,7 @@ def stop_rule(max_velocity, max_acceleration, max_jerk, control_rate: float,
     :param max_velocity: Per joint (m/s), and the accelerations (m/s^2) and jerks (m/s^3).
     """
     period = 1.0 / control_rate
-    limits = JointLimits(tuple(max_velocity), tuple(max_acceleration), tuple(max_jerk))
+    limits = _joint_limits(tuple(max_velocity), tuple(max_acceleration), tuple(max_jerk))
 
     def long_enough(samples) -> bool:
         moving = bool(samples.velocities[0].any() or samples.accelerations[0].any())
