@@ -234,7 +234,7 @@ def test_target_lands_where_ik_says_and_busy_until_stopped(rig):
     assert values['verdict'] == 'accepted', msg.message
     assert wait_for(lambda: len(rig.setpoints) == 1, TIMEOUT)
     # Its log line (ros.common.log_line) as rclpy's logger would print it.
-    assert wait_for(lambda: f'[ik_node]: tool_target #2 accepted (planned in' in
+    assert wait_for(lambda: '[ik_node]: tool_target #2 accepted (planned in' in
                     rig.process.output(), TIMEOUT), rig.process.output()
     traj = rig.setpoints[0]
     assert list(traj.joint_names) == ['rho1', 'rho2', 'z']
@@ -818,3 +818,26 @@ def test_a_machine_without_z_refuses_a_z_and_publishes_two_joints():
     finally:
         assert process.stop() == 0, process.output()
         client.close()
+
+
+def test_the_nodes_endpoints_have_no_default_event_handlers():
+    # Each would be a waitable in every executor wake-up (ros.common); a
+    # callback passed explicitly is still made into one.
+    import rclpy.context
+    from rclpy.event_handler import SubscriptionEventCallbacks
+
+    from pkm_control.ros.common import NodeWithoutEventHandlers
+    context = rclpy.context.Context()
+    context.init()
+    try:
+        node = NodeWithoutEventHandlers('no_event_handlers', context=context)
+        node.create_publisher(String, 'some_topic', 1)
+        node.create_subscription(String, 'some_topic', lambda _m: None, 1)
+        assert list(node.waitables) == []
+        node.create_subscription(String, 'some_topic', lambda _m: None, 1,
+                                 event_callbacks=SubscriptionEventCallbacks(
+                                     incompatible_qos=lambda _e: None))
+        assert list(node.waitables)  # (with rclpy's defaults for the rest: it was asked)
+        node.destroy_node()
+    finally:
+        context.try_shutdown()
