@@ -1,0 +1,157 @@
+"""Fixed costs of the nodes' plumbing, in one process: an executor wake-up, a log line, a take.
+
+What each node pays around its own work, whatever the request:
+
+1. ``SingleThreadedExecutor.spin_once(timeout_sec=0)`` on ik_node and on the
+   trajectory node with nothing to do (the wait set built, waited on, looked
+   through): as shipped (``ros.common.NodeWithoutEventHandlers``), and with
+   rclpy's default QoS event handlers on every publisher and subscription;
+2. one log line from five frames down (as in a request handler): rclpy's
+   ``logger.info`` against ``ros.common.log_line``;
+3. five ``joint_states`` waiting, taken as messages, against taken
+   serialised with only the newest deserialised (ik_node's feedback).
+
+    .venv/bin/python bench/node_overhead.py [--repeat 300]
+
+Prints p50 per call, asserts nothing.  The machine is shared: figures vary
+with the load.
+"""
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+if not os.environ.get('ROS_DOMAIN_ID'):  # one no other run on the host holds
+    from pkm_control.tools.testing.plugin import claim_ros_domain  # noqa: E402
+    os.environ['ROS_DOMAIN_ID'] = str(claim_ros_domain(101, 200))
+
+from pkm_control.tools.testing.plugin import isolate_ros_environment  # noqa: E402
+
+isolate_ros_environment()
+
+
+def p50_us(func, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        began = time.perf_counter()
+        func()
+        times.append(time.perf_counter() - began)
+    return 1e6 * statistics.median(times)
+
+
+def with_default_event_handlers(node_class):
+    """``node_class`` with rclpy's own create_publisher / create_subscription."""
+    from rclpy.node import Node
+
+    class Defaults(node_class):
+        create_publisher = Node.create_publisher
+        create_subscription = Node.create_subscription
+    Defaults.__name__ = node_class.__name__
+    return Defaults
+
+
+def wake_ups(repeat: int) -> None:
+    from rclpy.executors import SingleThreadedExecutor
+
+    from pkm_control.ros.ik_node import IkNode
+    from pkm_control.ros.trajectory_node import TrajectoryNode
+    print('spin_once(timeout_sec=0), nothing to do:')
+    for node_class in (IkNode, TrajectoryNode):
+        for label, cls in (('as shipped', node_class),
+                           ("with rclpy's default event handlers",
+                            with_default_event_handlers(node_class))):
+            node = cls()
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            waitables = len(list(node.waitables))
+            cost = p50_us(lambda: executor.spin_once(timeout_sec=0.0), repeat)
+            print(f'  {node_class.__name__} {label} ({waitables} waitables): {cost:.0f} us')
+            executor.remove_node(node)
+            executor.shutdown()
+            node.destroy_node()
+
+
+def log_lines(repeat: int) -> None:
+    from rclpy.logging import LoggingSeverity
+    from rclpy.node import Node
+
+    from pkm_control.ros.common import log_line
+    node = Node('bench_log_line')
+    logger = node.get_logger()
+    logger.set_level(LoggingSeverity.INFO)
+
+    def down(depth, func):
+        return func() if depth == 0 else down(depth - 1, func)
+    text = 'tool_target #1 accepted (planned in 0.001 s, 1 poses, 1 windows): a line'
+    # The lines go to the console: stderr is sent away while they are timed.
+    saved = os.dup(2)
+    with open(os.devnull, 'w') as null:
+        os.dup2(null.fileno(), 2)
+        try:
+            rclpy_cost = p50_us(lambda: down(5, lambda: logger.info(text)), repeat)
+            ours = p50_us(lambda: down(5, lambda: log_line(logger, LoggingSeverity.INFO, text)),
+                          repeat)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+    print(f'one log line, five frames down: logger.info {rclpy_cost:.0f} us, log_line '
+          f'{ours:.0f} us')
+    node.destroy_node()
+
+
+def feedback_takes(repeat: int) -> None:
+    from rclpy.node import Node
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    from pkm_control.ros.common import STREAM_QOS, PolledSubscription
+    from pkm_control.ros.ik_node import FEEDBACK_QOS
+    node = Node('bench_feedback_take')
+    publisher = node.create_publisher(JointState, 'bench_joint_states', STREAM_QOS)
+    as_messages = PolledSubscription(node, JointState, 'bench_joint_states', FEEDBACK_QOS)
+    serialised = PolledSubscription(node, JointState, 'bench_joint_states', FEEDBACK_QOS,
+                                    raw=True)
+    time.sleep(0.5)  # matched
+    msg = JointState(name=['rho1', 'rho2', 'z'], position=[0.5, 0.5, 0.0],
+                     velocity=[0.0, 0.0, 0.0])
+    message_costs, raw_costs = [], []
+    for _ in range(repeat):
+        for _ in range(FEEDBACK_QOS.depth):
+            publisher.publish(msg)
+        time.sleep(0.002)
+        began = time.perf_counter()
+        as_messages.take_all()
+        message_costs.append(time.perf_counter() - began)
+        began = time.perf_counter()
+        taken = serialised.take_all()
+        deserialize_message(taken[-1][0], JointState)
+        raw_costs.append(time.perf_counter() - began)
+    print(f'{FEEDBACK_QOS.depth} joint_states waiting: taken as messages '
+          f'{1e6 * statistics.median(message_costs):.0f} us, serialised with the newest read '
+          f'{1e6 * statistics.median(raw_costs):.0f} us')
+    node.destroy_node()
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--repeat', type=int, default=300)
+    args = parser.parse_args()
+    import rclpy
+    config = os.path.join(REPO, 'config')
+    rclpy.init(args=['--ros-args', '--params-file', os.path.join(config, 'common.yaml'),
+                     '--params-file', os.path.join(config, 'orthoglide.yaml')])
+    try:
+        print(f'{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}')
+        wake_ups(args.repeat)
+        log_lines(args.repeat)
+        feedback_takes(args.repeat)
+    finally:
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
