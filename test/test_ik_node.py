@@ -841,3 +841,63 @@ def test_the_nodes_endpoints_have_no_default_event_handlers():
         node.destroy_node()
     finally:
         context.try_shutdown()
+
+
+def test_a_motion_whose_rest_cannot_be_timed_ends_where_the_follower_stopped():
+    # ik_node in this process (no follower: its trajectory_status is made up
+    # here): a path timed in stretches, whose next chunk's timing fails.
+    # What was timed is handed out; once the follower stands at its end,
+    # paused for want of a window, ik_node ends the motion there (an empty
+    # joint_setpoints) instead of leaving it paused and every request BUSY.
+    import rclpy.context
+    from nav_msgs.msg import Path as PathMsg
+
+    from pkm_control.contract import GuardRequest, TrajectoryKey
+    from pkm_control.machine import config_file
+    from pkm_control.planning.codes import GuardCode
+    from pkm_control.planning.profiles import TimingError
+    from pkm_control.ros.ik_messages import path_request as to_request
+    from pkm_control.ros.ik_motion import ChunkResult
+    from pkm_control.ros.ik_node import IkNode, _now
+    context = rclpy.context.Context()
+    context.init(args=['--ros-args', '--params-file', config_file('common.yaml'), '--params-file',
+                       config_file('orthoglide.yaml'), '-p', 'stretch_pieces:=16'])
+    node = IkNode(context=context)
+    try:
+        published = []
+        node.setpoint_publisher.publish = published.append
+        node._follower_matched = lambda: True
+        node.not_homed = ''
+        node.feedback = (_now(), JOINTS3.copy(), None)
+        path = PathMsg()
+        for k in range(101):  # a circle of radius 50 mm from the start, 100 chords
+            pose = PoseStamped()
+            angle = 2.0 * math.pi * k / 100
+            pose.pose.position.x = float(CENTRE_W[0] + 0.05 * (1.0 - math.cos(angle)))
+            pose.pose.position.y = float(CENTRE_W[1] + 0.05 * math.sin(angle))
+            pose.pose.position.z = Z0
+            path.poses.append(pose)
+        node._request(GuardRequest.TOOL_PATH, to_request, path)
+        assert node.ahead is not None and node.feed is not None, node.last_code
+        first = len(published)
+        assert first >= 1 and len(published[0].points) > 1
+        node._on_chunk(ChunkResult(node.ahead, None,
+                                   TimingError(GuardCode.TIMING_FAILED, 'made to fail'), 0.0))
+        assert node.ahead is None and 'made to fail' in node.feed.closed
+
+        def status(end):
+            msg = DiagnosticStatus()
+            values = {TrajectoryKey.STATE: 'paused', TrajectoryKey.PAUSE_CODE: 'WINDOW_LATE',
+                      TrajectoryKey.PATH_TIME: repr(end), TrajectoryKey.PATH_TIME_END: repr(end)}
+            msg.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+            node._on_trajectory_status(msg)
+        while node.feed is not None and node.feed.pending:
+            status(node.feed.handed_end)  # each a window more (the follower waits)
+        assert all(len(m.points) > 1 for m in published[first:])
+        assert node.feed is not None  # handed out, not yet ended
+        status(node.feed.handed_end)
+        assert node.feed is None
+        assert len(published[-1].points) == 0  # the motion ends where it stands
+    finally:
+        node.destroy_node()
+        context.try_shutdown()

@@ -226,4 +226,6 @@ def test_a_dwell_counts_from_the_rest_before_it():
     assert run.motion_after_dwells() == (run.next_step, dwell)
     run.prestarted = True
     assert run.moving
-    assert run.stopped() == step.line and not run.moving
+    assert run.stopped() == step.line and not run.moving and run.stop_reason == ''
+    # A stop that ik_node made (the rest of a motion could not be timed) says why.
+    assert run.stopped('timing failed') == step.line and run.stop_reason == 'timing failed'

@@ -162,6 +162,27 @@ def test_window_feed_hands_out_the_first_windows_then_paces_by_path_time():
     assert len(one.first()) == 1 and one.pending == 0
 
 
+def test_a_closed_feed_ends_the_motion_only_where_the_follower_stopped_at_its_last_window():
+    # The rest of a motion could not be timed: what was timed is handed out
+    # as ever, and the motion ends once the follower stands at the end of the
+    # last window, paused for want of the next (WINDOW_LATE).
+    windows = cut_windows(guard_samples(), 0.2, 5000)
+    feed = WindowFeed(windows, lead=0.1)
+    feed.first()
+    end = feed.handed_end
+    assert not feed.stalled('paused', end, late=True)  # not closed: a window may come
+    feed.close('timing failed')
+    assert feed.closed == 'timing failed'
+    assert not feed.stalled('paused', end, late=True)  # windows still to hand out
+    while feed.pending:
+        feed.on_status('paused', feed.handed_end, feed.handed_end, late=True)
+    end = feed.handed_end
+    assert not feed.stalled('moving', end, late=False)   # still playing up to it
+    assert not feed.stalled('paused', end, late=False)   # a feed hold, not the end
+    assert not feed.stalled('paused', end - 0.1, late=True)  # not all of it received
+    assert feed.stalled('paused', end, late=True)
+
+
 def test_window_feed_sends_the_next_window_to_a_follower_that_waits_for_it():
     # The follower's stop bound may exceed the lead: paused for want of a
     # window (WINDOW_LATE) with more than the lead still received, it must

@@ -409,6 +409,7 @@ class ProgramRun:
         self.line = plan.program.start_line
         self.dwell_end = math.nan  # clock time (s) the running dwell ends
         self.stopped_line = 0
+        self.stop_reason = ''  # why the motion was ended, if not by the operator or a fault
         # The motion after the running dwell is already with the follower,
         # stamped to start at the dwell's end: advance() must not send it again.
         self.prestarted = False
@@ -506,11 +507,15 @@ class ProgramRun:
         return self.state == ProgramState.RUNNING or (
             self.state == ProgramState.DWELL and self.prestarted)
 
-    def stopped(self) -> int:
-        """The running motion was ended by a stop or a fault: the line to resume from."""
+    def stopped(self, reason: str = '') -> int:
+        """The running motion was ended by a stop or a fault (why, if not the operator's).
+
+        :return: The line to resume from.
+        """
         self.prestarted = False
         self.state = ProgramState.STOPPED
         self.stopped_line = self.line
+        self.stop_reason = reason
         return self.line
 
     @property

@@ -251,7 +251,9 @@ class WindowFeed:
     ``lead`` of path time to play gives windows until ``lead`` is covered
     again or none is left.  A motion timed ahead in stretches
     (:class:`~pkm_control.planning.stretches.MotionStream`) gets the windows
-    of each new chunk with :meth:`extend`.
+    of each new chunk with :meth:`extend`; if the rest cannot be timed,
+    :meth:`close` says so, and the motion ends where the follower has
+    :meth:`stalled`.
 
     :param windows: A :class:`~pkm_control.planning.windows.Windows`.
     :param lead: Path time (s) the follower should hold ahead of its path time.
@@ -260,6 +262,7 @@ class WindowFeed:
     def __init__(self, windows, lead: float, long_enough=None):
         self._lead = lead
         self._long_enough = long_enough
+        self.closed = ''            # why no window follows those pending ('' while some may)
         self._pending = []          # windows (JointSamples) not handed out, in order
         self._handed_end = math.nan  # path time (s) where the handed-out windows end
         self.extend(windows)
@@ -323,6 +326,21 @@ class WindowFeed:
     def drop(self) -> None:
         """Hand out nothing more (the motion was stopped or replaced)."""
         self._pending.clear()
+
+    def close(self, reason: str) -> None:
+        """No window will follow those pending: the rest of the motion cannot be timed (why)."""
+        self.closed = reason
+
+    def stalled(self, state: str, path_time_end: float, late: bool) -> bool:
+        """True once a closed feed's follower has stopped at the end of its last window.
+
+        It stands still on the path, paused for want of a window
+        (``late``: ``pause_code`` WINDOW_LATE) that will not come: the
+        motion ends there.
+        """
+        return (bool(self.closed) and not self._pending and late
+                and state == TrajectoryState.PAUSED
+                and abs(path_time_end - self._handed_end) <= END_MATCH)
 
     def _take(self, count):
         taken = self._pending[:count]

@@ -671,13 +671,37 @@ class IkNode(NodeWithoutEventHandlers):
             if self.ahead is not None and math.isfinite(path_time):
                 self.ahead.path_time = path_time
                 self._time_ahead()
+            path_time_end = _float(values.get(TrajectoryKey.PATH_TIME_END))
+            late = values.get(TrajectoryKey.PAUSE_CODE) == FollowerCode.WINDOW_LATE.value
             if self.feed is not None and self.feed.pending:
-                self._publish_windows(self.feed.on_status(
-                    state, path_time, _float(values.get(TrajectoryKey.PATH_TIME_END)),
-                    values.get(TrajectoryKey.PAUSE_CODE) == FollowerCode.WINDOW_LATE.value))
+                self._publish_windows(self.feed.on_status(state, path_time, path_time_end,
+                                                          late))
+            if self.feed is not None and self.feed.stalled(state, path_time_end, late):
+                self._end_stalled_motion()
         if run is not None and run.state == ProgramState.RUNNING:
             # The motion's end starts the next step now, not at the next tick.
             self._program_poll()
+
+    def _end_stalled_motion(self) -> None:
+        """The follower stands at the end of all that could be timed: the motion ends there.
+
+        An empty ``joint_setpoints``: the follower, still on the path, goes
+        idle at once (``TrajectoryFollower.finish``).  A program stops at
+        the line reached; ``~/resume_program`` re-plans from it, from where
+        the tool stands.
+        """
+        why, self.feed = self.feed.closed, None
+        self.setpoint_publisher.publish(JointTrajectory(joint_names=list(self.joint_names)))
+        self.motion.cut()
+        log = self.get_logger()
+        run = self.program
+        if run is None or not run.moving:
+            log.error(f'{why}: the motion ended on the path where what was timed ends')
+            return
+        line = run.stopped(why)
+        log.error(f'{why}: program stopped at line {line}; {Service.RESUME_PROGRAM} re-plans '
+                  f'from it')
+        self._publish_program_status(force=True)
 
     def _motion_lost(self) -> None:
         """The motion's first message never reached the follower: drop it; a program re-plans.
@@ -1049,11 +1073,13 @@ class IkNode(NodeWithoutEventHandlers):
         log = self.get_logger()
         stream = ahead.stream
         if result.error is not None:
-            log.error(f'timing the motion ahead failed at path time {stream.duration:.3f} s '
-                      f'({result.error.code.value}: {result.error}): it stops on the path at the '
-                      f'end of what was timed (trajectory_status pause_code '
-                      f'{FollowerCode.WINDOW_LATE.value})')
+            why = (f'timing the motion ahead failed at path time {stream.duration:.3f} s '
+                   f'({result.error.code.value}: {result.error})')
+            log.error(f'{why}: it stops on the path at the end of what was timed '
+                      f'(trajectory_status pause_code {FollowerCode.WINDOW_LATE.value}) and '
+                      f'ends there')
             self.ahead = None
+            self.feed.close(why)
             return
         if result.chunk is not None:
             self.feed.extend(cut_windows(result.chunk, self.window_values['window_duration'],
@@ -1145,8 +1171,9 @@ class IkNode(NodeWithoutEventHandlers):
             if run.state == ProgramState.PAUSED and step is not None:
                 reason = step.reason
             elif run.state == ProgramState.STOPPED:
-                reason = (f'stopped at line {run.stopped_line}; {Service.TRAJECTORY_RESET}, then '
-                          f'{Service.RESUME_PROGRAM} re-plans from it')
+                why = f' ({run.stop_reason})' if run.stop_reason else ''
+                reason = (f'stopped at line {run.stopped_line}{why}; {Service.TRAJECTORY_RESET}, '
+                          f'then {Service.RESUME_PROGRAM} re-plans from it')
             values = {
                 ProgramKey.STATE: run.state.value, ProgramKey.CODE: 'OK',
                 ProgramKey.LINE: str(run.line),
