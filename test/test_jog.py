@@ -544,3 +544,21 @@ def test_out_of_the_work_area_a_tool_jog_is_refused_and_a_joint_jog_leads_back(p
     final = tool_points(MACHINE, recording.joint_commands.samples(mark).positions[-1])[0]
     print(f'\njoint jog out: tool x {OUTSIDE_W[0]:.6f} -> {final[0]:.6f} m (edge {AREA.width})')
     assert final[0] - AREA.width < 0.01 - 1e-3
+
+
+def test_a_jog_to_the_edge_ends_on_it_not_an_ulp_beyond():
+    # Random starts inside the box (work area x Z stroke) and directions: the
+    # move to the edge ends on the box, never outside it by round-off (before
+    # the clip, about one in twenty did, and the guard refused the jog).
+    rng = np.random.default_rng(3)
+    low = np.array([0.0, 0.0, Z_RANGE[0]])
+    high = np.array([AREA.width, AREA.height, Z_RANGE[1]])
+    for _ in range(2000):
+        start = rng.uniform(low, high)
+        velocity = rng.normal(size=3) * 0.01
+        move = continuous_jog(start, velocity, 0.02, AREA, 1e-9, GuardRequest.JOG,
+                              travel_time=1e6, z_range=Z_RANGE)
+        assert move.rejection is None, move.rejection
+        target = move.target
+        assert (target >= low).all() and (target <= high).all(), (start, velocity, target)
+        assert min(np.abs(target - low).min(), np.abs(target - high).min()) <= 1e-12

@@ -139,6 +139,16 @@ def continuous_jog(start, velocity, speed_max: float, work_area, min_length: flo
         else:
             notes.append(f'planned for {travel_time:g} s of travel ({length * 1e3:.3f} mm); '
                          f'released while renewed')
+        # A move to the edge ends on it: the round-off of start + direction *
+        # length must not put it an ulp beyond, where the guard refuses it
+        # (OUTSIDE_Z_RANGE for a jog to z_max, in one run of the suite and
+        # not in the next: the last bits need not come out the same).
+        low, high = [0.0, 0.0], [work_area.width, work_area.height]
+        if z_range is not None and len(start) == 3:
+            low.append(z_range[0])
+            high.append(z_range[1])
+        target = np.clip(start + direction * length, low, high)
+        return JogMove(target, feed, '; '.join(notes))
     # A start outside the area goes to the guard as it is: it names the bound at sample 0.
     return JogMove(start + direction * length, feed, '; '.join(notes))
 
