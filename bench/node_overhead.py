@@ -9,7 +9,11 @@ What each node pays around its own work, whatever the request:
 2. one log line from five frames down (as in a request handler): rclpy's
    ``logger.info`` against ``ros.common.log_line``;
 3. five ``joint_states`` waiting, taken as messages, against taken
-   serialised with only the newest deserialised (ik_node's feedback).
+   serialised with only the newest deserialised (ik_node's feedback);
+4. ik_node's answer to a ``tool_target`` 5 mm from the work area's centre
+   (back and forth, the orthoglide with its Z slide, feedback made up, no
+   follower: a publish reaches nobody): from the request to the setpoints'
+   publish, the guard's plan within it, and the whole answer.
 
     .venv/bin/python bench/node_overhead.py [--repeat 300]
 
@@ -136,6 +140,56 @@ def feedback_takes(repeat: int) -> None:
     node.destroy_node()
 
 
+def target_request(repeat: int) -> None:
+    import numpy as np
+    from geometry_msgs.msg import PointStamped
+
+    from pkm_control import kinematics as kin
+    from pkm_control.contract import GuardRequest
+    from pkm_control.ros import ik_node as module
+    node = module.IkNode()
+    node._follower_matched = lambda: True  # no follower in this process
+    node.not_homed = ''
+    area = node.guard.machine.work_area
+    centre = np.array([area.width / 2, area.height / 2])
+    sliders, _ = kin.inverse_kinematics(node.guard.machine.geometry, area.to_base(centre))
+    joints = np.append(sliders, 0.0)
+    published, plans = [], []
+    publish = node._publish_windows
+
+    def publish_windows(windows):
+        publish(windows)
+        published.append(time.perf_counter())
+    node._publish_windows = publish_windows
+    plan = node.guard.plan
+
+    def timed_plan(*args, **kwargs):
+        began = time.perf_counter()
+        verdict = plan(*args, **kwargs)
+        plans.append(time.perf_counter() - began)
+        return verdict
+    node.guard.plan = timed_plan
+    msg = PointStamped()
+    to_publish, whole = [], []
+    for k in range(repeat + 50):  # the first 50 not counted
+        node.feedback = (module._now(), joints.copy(), None)
+        node.feed, node.motion, node.jogging = None, module.MotionWatch(module._now), False
+        msg.point.x, msg.point.y = float(centre[0] + (0.0025 if k % 2 else -0.0025)), \
+            float(centre[1])
+        began = time.perf_counter()
+        node._request(GuardRequest.TOOL_TARGET, module.target_request, msg)
+        if k >= 50:
+            to_publish.append(published[-1] - began)
+            whole.append(time.perf_counter() - began)
+
+    def p50(values):
+        return 1e6 * statistics.median(values)
+    print(f'ik_node, a 5 mm tool_target: to the setpoints\' publish {p50(to_publish):.0f} us, '
+          f'of which the guard\'s plan {p50(plans[50:]):.0f} us; the whole answer '
+          f'{p50(whole):.0f} us')
+    node.destroy_node()
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--repeat', type=int, default=300)
@@ -149,6 +203,7 @@ def main():
         wake_ups(args.repeat)
         log_lines(args.repeat)
         feedback_takes(args.repeat)
+        target_request(args.repeat)
     finally:
         rclpy.try_shutdown()
 

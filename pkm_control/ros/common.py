@@ -71,7 +71,7 @@ class NodeWithoutEventHandlers(Node):
     adds every one to its wait set at each wake-up and, after the wait,
     looks through them before it runs what woke it.  ik_node has 32 of
     them, and they doubled the cost of a wake-up (``bench/node_overhead.py``:
-    ``spin_once`` with nothing to do 242-391 us with them, 132-195 us
+    ``spin_once`` with nothing to do 193-391 us with them, 111-195 us
     without).
     The warnings still come from the other end of a mismatch, since rclpy
     and rclcpp give their endpoints these defaults too.  Callbacks passed
@@ -205,9 +205,9 @@ def log_line(logger, severity, text: str) -> None:
     ``throttle`` filters: ``inspect.getframeinfo`` on each frame up from
     the logger, each a walk over the bytecode positions of its function.
     In ik_node's request handler that was 0.3-0.6 ms a line (cProfile,
-    py-spy; ``bench/node_overhead.py``: 0.2-0.3 ms five frames down, 5-7 us
-    here), on the two cores where the trajectory node joins the setpoints
-    just sent.  A line that uses no filter goes to rcutils here with its
+    py-spy; ``bench/node_overhead.py``: 0.15-0.3 ms five frames down, 3-7
+    us here), on the two cores where the trajectory node joins the
+    setpoints just sent.  A line that uses no filter goes to rcutils here with its
     caller's function, file and line read from the caller's frame: the call
     rclpy's logger ends in, and so the same output and ``/rosout``.  The
     logger's own path where this rclpy lacks that call.
