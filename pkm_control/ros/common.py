@@ -72,10 +72,9 @@ class NodeWithoutEventHandlers(Node):
     looks through them before it runs what woke it.  ik_node has 32 of
     them, and they doubled the cost of a wake-up (``bench/node_overhead.py``:
     ``spin_once`` with nothing to do 193-391 us with them, 111-195 us
-    without).
-    The warnings still come from the other end of a mismatch, since rclpy
-    and rclcpp give their endpoints these defaults too.  Callbacks passed
-    explicitly are kept.
+    without).  The warnings still come from the other end of a mismatch,
+    since rclpy and rclcpp give their endpoints these defaults too.
+    Callbacks passed explicitly are kept.
     """
 
     def create_publisher(self, *args, event_callbacks=None, **kwargs):
@@ -207,10 +206,10 @@ def log_line(logger, severity, text: str) -> None:
     In ik_node's request handler that was 0.3-0.6 ms a line (cProfile,
     py-spy; ``bench/node_overhead.py``: 0.15-0.3 ms five frames down, 3-7
     us here), on the two cores where the trajectory node joins the
-    setpoints just sent.  A line that uses no filter goes to rcutils here with its
-    caller's function, file and line read from the caller's frame: the call
-    rclpy's logger ends in, and so the same output and ``/rosout``.  The
-    logger's own path where this rclpy lacks that call.
+    setpoints just sent.  A line that uses no filter goes to rcutils here,
+    with the caller's function, file and line read from its frame: the
+    call rclpy's logger ends in, and so the same output and ``/rosout``.
+    The logger's own path where this rclpy lacks that call.
     """
     if not logger.is_enabled_for(severity):
         return
