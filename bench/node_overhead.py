@@ -38,13 +38,19 @@ from pkm_control.tools.testing.plugin import isolate_ros_environment  # noqa: E4
 isolate_ros_environment()
 
 
+def median_us(seconds) -> float:
+    """The median of durations in s, in us."""
+    return 1e6 * statistics.median(seconds)
+
+
 def p50_us(func, repeat: int) -> float:
+    """The median time of ``repeat`` calls of ``func`` (us)."""
     times = []
     for _ in range(repeat):
         began = time.perf_counter()
         func()
         times.append(time.perf_counter() - began)
-    return 1e6 * statistics.median(times)
+    return median_us(times)
 
 
 def with_default_event_handlers(node_class):
@@ -135,8 +141,8 @@ def feedback_takes(repeat: int) -> None:
         deserialize_message(taken[-1][0], JointState)
         raw_costs.append(time.perf_counter() - began)
     print(f'{FEEDBACK_QOS.depth} joint_states waiting: taken as messages '
-          f'{1e6 * statistics.median(message_costs):.0f} us, serialised with the newest read '
-          f'{1e6 * statistics.median(raw_costs):.0f} us')
+          f'{median_us(message_costs):.0f} us, serialised with the newest read '
+          f'{median_us(raw_costs):.0f} us')
     node.destroy_node()
 
 
@@ -181,12 +187,9 @@ def target_request(repeat: int) -> None:
         if k >= 50:
             to_publish.append(published[-1] - began)
             whole.append(time.perf_counter() - began)
-
-    def p50(values):
-        return 1e6 * statistics.median(values)
-    print(f'ik_node, a 5 mm tool_target: to the setpoints\' publish {p50(to_publish):.0f} us, '
-          f'of which the guard\'s plan {p50(plans[50:]):.0f} us; the whole answer '
-          f'{p50(whole):.0f} us')
+    print(f'ik_node, a 5 mm tool_target: to the setpoints\' publish {median_us(to_publish):.0f} '
+          f'us, of which the guard\'s plan {median_us(plans[50:]):.0f} us; the whole answer '
+          f'{median_us(whole):.0f} us')
     node.destroy_node()
 
 

@@ -850,13 +850,11 @@ def test_a_motion_whose_rest_cannot_be_timed_ends_where_the_follower_stopped():
     # paused for want of a window, ik_node ends the motion there (an empty
     # joint_setpoints) instead of leaving it paused and every request BUSY.
     import rclpy.context
-    from nav_msgs.msg import Path as PathMsg
 
     from pkm_control.contract import GuardRequest, TrajectoryKey
     from pkm_control.machine import config_file
     from pkm_control.planning.codes import GuardCode
     from pkm_control.planning.profiles import TimingError
-    from pkm_control.ros.ik_messages import path_request as to_request
     from pkm_control.ros.ik_motion import ChunkResult
     from pkm_control.ros.ik_node import IkNode, _now
     context = rclpy.context.Context()
@@ -869,7 +867,7 @@ def test_a_motion_whose_rest_cannot_be_timed_ends_where_the_follower_stopped():
         node._follower_matched = lambda: True
         node.not_homed = ''
         node.feedback = (_now(), JOINTS3.copy(), None)
-        path = PathMsg()
+        path = Path()
         for k in range(101):  # a circle of radius 50 mm from the start, 100 chords
             pose = PoseStamped()
             angle = 2.0 * math.pi * k / 100
@@ -877,7 +875,7 @@ def test_a_motion_whose_rest_cannot_be_timed_ends_where_the_follower_stopped():
             pose.pose.position.y = float(CENTRE_W[1] + 0.05 * math.sin(angle))
             pose.pose.position.z = Z0
             path.poses.append(pose)
-        node._request(GuardRequest.TOOL_PATH, to_request, path)
+        node._request(GuardRequest.TOOL_PATH, path_request, path)
         assert node.ahead is not None and node.feed is not None, node.last_code
         first = len(published)
         assert first >= 1 and len(published[0].points) > 1
