@@ -4,7 +4,7 @@ What each node pays around its own work, whatever the request:
 
 1. ``SingleThreadedExecutor.spin_once(timeout_sec=0)`` on ik_node and on the
    trajectory node with nothing to do (the wait set built, waited on, looked
-   through): as shipped (``ros.common.NodeWithoutEventHandlers``), and with
+   through): as shipped (``ros.common.LeanNode``), and with
    rclpy's default QoS event handlers on every publisher and subscription;
 2. one log line from five frames down (as in a request handler): rclpy's
    ``logger.info`` against ``ros.common.log_line``;

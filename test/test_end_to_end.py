@@ -472,3 +472,35 @@ def test_a_hundred_targets_back_to_back_are_each_answered(pkm_nodes):
         assert any(a['verdict'] == 'accepted' for a in answers)
     finally:
         assert_stops_cleanly(cell)
+
+
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_the_nodes_run_a_path_planned_on_the_worker_on_either_executor(pkm_nodes, monkeypatch,
+                                                                       tmp_path, executor):
+    # run_node spins on rclpy's EventsExecutor unless PKM_CONTROL_EXECUTOR
+    # says 'single' (ros.common.make_executor).  A path larger than
+    # ik_node's INLINE_REQUEST is planned on its worker thread and handed
+    # back as a task: on either executor it is answered and run to its end.
+    from nav_msgs.msg import Path
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
+
+    from pkm_control.ros.ik_node import INLINE_REQUEST
+    monkeypatch.setenv('PKM_CONTROL_EXECUTOR', executor)
+    angles = np.linspace(0.0, 2.0 * np.pi, 200)
+    points = np.c_[0.5 + 0.03 * np.cos(angles), 0.5 + 0.03 * np.sin(angles)]
+    path = Path(poses=[PoseStamped() for _ in points])
+    for pose, (x, y) in zip(path.poses, points):
+        pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+    assert len(serialize_message(path)) > INLINE_REQUEST
+    circle = str(tmp_path / 'circle.csv')
+    np.savetxt(circle, points, delimiter=', ', header='x, y', comments='')
+    cell = pkm_nodes('orthoglide', ready_timeout=READY_TIMEOUT)
+    try:
+        for name, process in cell.processes.items():
+            assert f'spinning on the {executor} executor' in process.output(), name
+        code, result, stderr = send(circle, '--feed', '0.25')
+        assert code == 0, stderr
+        assert result['summary']['final_position_error'] < FINAL_POSITION_BOUND
+    finally:
+        assert_stops_cleanly(cell)

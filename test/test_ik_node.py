@@ -826,11 +826,11 @@ def test_the_nodes_endpoints_have_no_default_event_handlers():
     import rclpy.context
     from rclpy.event_handler import SubscriptionEventCallbacks
 
-    from pkm_control.ros.common import NodeWithoutEventHandlers
+    from pkm_control.ros.common import LeanNode
     context = rclpy.context.Context()
     context.init()
     try:
-        node = NodeWithoutEventHandlers('no_event_handlers', context=context)
+        node = LeanNode('no_event_handlers', context=context)
         node.create_publisher(String, 'some_topic', 1)
         node.create_subscription(String, 'some_topic', lambda _m: None, 1)
         assert list(node.waitables) == []

@@ -420,3 +420,67 @@ def test_two_node_sets_in_two_namespaces_do_not_hear_each_other(pkm_nodes):
     assert cell2.trajectory_status.last()['state'] == 'idle'
     assert cell1.stop() == {'ik_node': 0, 'trajectory_node': 0, 'sim_axes_node': 0}
     assert cell2.stop() == {'ik_node': 0, 'trajectory_node': 0, 'sim_axes_node': 0}
+
+
+def test_on_the_events_executor_a_lean_node_runs_its_callbacks_and_tasks_but_not_its_polled_ones():
+    # rclpy's EventsExecutor ignores callback groups: LeanNode keeps its
+    # polled subscriptions out of the list the executor reads, and a task
+    # made on another thread (ik_node's worker hands back so) runs on the
+    # spinning thread.
+    import threading
+
+    import rclpy.context
+    from rclpy.experimental import EventsExecutor
+    from std_msgs.msg import String
+
+    from pkm_control.ros.common import STREAM_QOS, LeanNode, PolledSubscription
+    context = rclpy.context.Context()
+    context.init()
+    executor = EventsExecutor(context=context)
+    try:
+        node = LeanNode('pkm_test_lean', context=context)
+        polled = PolledSubscription(node, String, 'pkm_test_lean_polled', STREAM_QOS)
+        called = []
+        node.create_subscription(String, 'pkm_test_lean_called',
+                                 lambda msg: called.append(msg.data), STREAM_QOS)
+        assert [s.topic_name for s in node.subscriptions] == ['/pkm_test_lean_called']
+        executor.add_node(node)
+        for topic in ('pkm_test_lean_polled', 'pkm_test_lean_called'):
+            node.create_publisher(String, topic, STREAM_QOS).publish(String(data=topic))
+        ran_on = []
+        threading.Thread(target=lambda: executor.create_task(
+            lambda: ran_on.append(threading.current_thread()))).start()
+        deadline = time.monotonic() + 5.0
+        while (not called or not ran_on) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert called == ['pkm_test_lean_called']
+        assert ran_on == [threading.current_thread()]
+        assert [msg.data for msg, _ in polled.take_all()] == ['pkm_test_lean_polled']
+        node.destroy_node()
+    finally:
+        executor.shutdown()
+        context.try_shutdown()
+
+
+def test_the_executor_is_chosen_by_the_environment_and_a_bad_name_is_refused(monkeypatch):
+    import rclpy.context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from pkm_control.ros.common import EXECUTOR_ENV, make_executor
+    context = rclpy.context.Context()
+    context.init()
+    try:
+        monkeypatch.setenv(EXECUTOR_ENV, 'single')
+        executor, kind = make_executor(context=context)
+        assert kind == 'single' and isinstance(executor, SingleThreadedExecutor)
+        executor.shutdown()
+        monkeypatch.delenv(EXECUTOR_ENV)
+        executor, kind = make_executor(context=context)
+        assert kind == 'events' and type(executor).__name__ == 'EventsExecutor'
+        executor.shutdown()
+        monkeypatch.setenv(EXECUTOR_ENV, 'multi')
+        with pytest.raises(ValueError, match="PKM_CONTROL_EXECUTOR='multi': must be one of "
+                                             "events, single"):
+            make_executor(context=context)
+    finally:
+        context.try_shutdown()

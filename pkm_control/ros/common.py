@@ -34,8 +34,8 @@ __all__ = [
     'MACHINE_TABLE',
     'descriptor', 'declare_spec', 'declare_specs', 'parameter_refusal', 'declare_machine',
     'declare_joint_names', 'declare_z_range', 'check_joint_limits', 'config_file',
-    'machine_params', 'param_value', 'run_node',
-    'freeze_heap', 'PolledSubscription', 'log_line', 'NodeWithoutEventHandlers',
+    'machine_params', 'param_value', 'run_node', 'make_executor',
+    'freeze_heap', 'PolledSubscription', 'log_line', 'LeanNode',
 ]
 
 # Verdicts and states: every message matters and late joiners get the last.
@@ -63,18 +63,23 @@ SETPOINT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 MACHINE_TABLE = spec_table(MACHINE_PARAMETERS)
 
 
-class NodeWithoutEventHandlers(Node):
-    """An rclpy Node whose publishers and subscriptions get no default QoS event handlers.
+class LeanNode(Node):
+    """An rclpy Node that offers its executor only what the executor runs.
 
-    rclpy gives each publisher and subscription two (incompatible QoS,
-    incompatible type: each logs a warning), as waitables: the executor
-    adds every one to its wait set at each wake-up and, after the wait,
-    looks through them before it runs what woke it.  ik_node has 32 of
-    them, and they doubled the cost of a wake-up (``bench/node_overhead.py``:
-    ``spin_once`` with nothing to do 193-391 us with them, 111-195 us
-    without).  The warnings still come from the other end of a mismatch,
-    since rclpy and rclcpp give their endpoints these defaults too.
-    Callbacks passed explicitly are kept.
+    - Its publishers and subscriptions get no default QoS event handlers.
+      rclpy gives each two (incompatible QoS, incompatible type: each logs
+      a warning), as waitables: the SingleThreadedExecutor adds every one
+      to its wait set at each wake-up and, after the wait, looks through
+      them before it runs what woke it.  ik_node has 32 of them, and they
+      doubled the cost of a wake-up (``bench/node_overhead.py``:
+      ``spin_once`` with nothing to do 193-391 us with them, 111-195 us
+      without).  The warnings still come from the other end of a mismatch,
+      since rclpy and rclcpp give their endpoints these defaults too.
+      Callbacks passed explicitly are kept.
+    - Its :class:`PolledSubscription` s are left out of :attr:`subscriptions`,
+      the list every executor reads (rclpy's EventsExecutor ignores
+      callback groups, so the group that never runs is not enough there).
+      :meth:`destroy_node` still destroys them.
     """
 
     def create_publisher(self, *args, event_callbacks=None, **kwargs):
@@ -88,6 +93,12 @@ class NodeWithoutEventHandlers(Node):
         if event_callbacks is None:
             event_callbacks = SubscriptionEventCallbacks(use_default_callbacks=False)
         return super().create_subscription(*args, event_callbacks=event_callbacks, **kwargs)
+
+    @property
+    def subscriptions(self):
+        """The subscriptions an executor runs: all but the polled ones."""
+        return (each for each in super().subscriptions
+                if not isinstance(each.callback_group, _NeverRun))
 
 
 class _NeverRun(CallbackGroup):
@@ -451,6 +462,46 @@ SPIN_TIMEOUT = 0.1
 # SIGTERM its killed parent's death sent it).
 STOP_GRACE = 5.0
 EXIT_STUCK = 3  # the exit code of that hard exit
+# Names the executor run_node spins a node on: 'events' (the default) or
+# 'single'; a diagnostic switch, for comparing the two (bench/latency.py).
+EXECUTOR_ENV = 'PKM_CONTROL_EXECUTOR'
+EXECUTORS = ('events', 'single')
+
+
+def make_executor(kind: Optional[str] = None, context=None):
+    """The executor a node of this package spins on, and its name.
+
+    ``'events'``: rclpy's EventsExecutor (``rclpy.experimental`` of this
+    rclpy).  It waits and takes in C++ and calls the Python callback,
+    where the SingleThreadedExecutor rebuilds its wait set in Python at
+    every wake-up (``bench/node_overhead.py``: 150-370 us of Python each).
+    At 500 wake-ups a second that was about a fifth of a core per node,
+    and a request waited behind it.  It has no guard conditions (a worker
+    thread hands back through ``executor.create_task``, which both
+    executors take from any thread), and it ignores callback groups
+    (:class:`LeanNode` hides its polled subscriptions).  Its ``spin()``
+    does not return after a shutdown; run_node spins it once at a time,
+    as it spins the other.  ``'single'``: rclpy's SingleThreadedExecutor;
+    also what an rclpy without the EventsExecutor gets.
+
+    :param kind: ``'events'`` or ``'single'``; default: the environment's
+        ``PKM_CONTROL_EXECUTOR``, else ``'events'``.
+    :param context: The rclpy context (default: rclpy's default context).
+    :raises ValueError: naming the variable and the values it takes.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    kind = kind or os.environ.get(EXECUTOR_ENV) or EXECUTORS[0]
+    if kind not in EXECUTORS:
+        raise ValueError(f'{EXECUTOR_ENV}={kind!r}: must be one of {", ".join(EXECUTORS)}')
+    if kind == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            kind = 'single'
+        else:
+            return EventsExecutor(context=context), kind
+    return SingleThreadedExecutor(context=context), kind
 
 
 def freeze_heap() -> None:
@@ -467,7 +518,7 @@ def freeze_heap() -> None:
 
 
 def run_node(node_class, node_name: str, args=None) -> int:
-    """Spin one node on a SingleThreadedExecutor until SIGINT/SIGTERM; exit code.
+    """Spin one node on :func:`make_executor`'s executor until SIGINT/SIGTERM; exit code.
 
     No rclpy signal handler: it shuts the context down from the signal, so a
     callback already running (a timer's publish) or the executor's next wait
@@ -486,7 +537,7 @@ def run_node(node_class, node_name: str, args=None) -> int:
 
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -509,12 +560,14 @@ def run_node(node_class, node_name: str, args=None) -> int:
         signal.signal(signal.SIGINT, request_stop)
         signal.signal(signal.SIGTERM, request_stop)
     node = None
+    executor = None
     code = 0
     spinning = False
     try:
         node = node_class()
+        executor, kind = make_executor()
+        node.get_logger().info(f'spinning on the {kind} executor')
         freeze_heap()
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
         spinning = True
         while not stop.is_set() and rclpy.ok():
@@ -527,6 +580,8 @@ def run_node(node_class, node_name: str, args=None) -> int:
         print(f'{node_name}: error: {error}', file=sys.stderr)
         code = 1
     finally:
+        if executor is not None:
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -511,8 +511,8 @@ class PlanWorker:
     """One daemon thread running one job at a time; results through ``done``.
 
     :param done: Called on the worker thread after each job, with no
-        argument; it wakes the executor (an rclpy guard condition's
-        ``trigger``), which then takes the result with :meth:`result`.
+        argument; it wakes the executor (ik_node hands it a task), which
+        then takes the result with :meth:`result`.
     """
 
     def __init__(self, done):

@@ -14,7 +14,7 @@ A path message of more than ``INLINE_REQUEST`` bytes (about 50 poses) is planned
 (:class:`~pkm_control.ros.ik_motion.PlanWorker`), so that feedback,
 ``tool_state``, ``/diagnostics`` and the parameter services keep their
 rates while a long path is planned; the result comes back to the executor
-thread through a guard condition and is published from there.  A target or
+thread as a task (``executor.create_task``) and is published from there.  A target or
 a smaller path plans in a few ms, less than the hand-off costs: it is
 planned in the subscription's callback.  The windows go out first, then
 ``guard_status``, then the log line.  Exactly one ``guard_status``
@@ -171,7 +171,7 @@ from pkm_control.planning.program_run import (ProgramPlan, ProgramRun, ProgramSt
 from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.program import ProgramError, interpret
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, DrainingSubscription,
-                                    NodeWithoutEventHandlers, PolledSubscription,
+                                    LeanNode, PolledSubscription,
                                     declare_joint_names, declare_machine, declare_z_range,
                                     log_line, run_node)
 from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_message,
@@ -454,7 +454,7 @@ def start_point(guard: Guard, joints, tolerance: float):
     return point
 
 
-class IkNode(NodeWithoutEventHandlers):
+class IkNode(LeanNode):
     """The guard as a ROS node; see the module docstring."""
 
     def __init__(self, **kwargs):
@@ -505,7 +505,6 @@ class IkNode(NodeWithoutEventHandlers):
         self.program_replanned_lines = set()  # lines re-planned after a lost motion (once each)
         self.program_rest_from_ns = None  # ROS time (ns) the program's last dwell ends
         self._closing = False
-        self._plan_done = self.create_guard_condition(self._on_plan_done)
         self.worker = PlanWorker(self._wake)
 
         self._follower_count = 0  # joint_setpoints subscribers when a follower was last seen
@@ -829,9 +828,11 @@ class IkNode(NodeWithoutEventHandlers):
         self._publish_diagnostics()
 
     def _wake(self):
-        # On the worker thread: the guard condition wakes the executor.
-        if not self._closing:
-            self._plan_done.trigger()
+        # On the worker thread.  A task, not a guard condition: rclpy's
+        # EventsExecutor has none, and both executors take tasks from any thread.
+        executor = self.executor
+        if not self._closing and executor is not None:
+            executor.create_task(self._on_plan_done)
 
     def _on_plan_done(self):
         try:

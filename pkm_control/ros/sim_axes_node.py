@@ -43,7 +43,7 @@ from pkm_control.outcome import format_value
 from pkm_control.params import ParameterError
 from pkm_control.machine import axis_count
 from pkm_control.ros.axes import z_range, z_start
-from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, NodeWithoutEventHandlers,
+from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, LeanNode,
                                     PolledSubscription, declare_joint_names, declare_machine,
                                     declare_specs, descriptor, param_value, parameter_refusal,
                                     run_node)
@@ -59,7 +59,7 @@ FAULT_NAMES = frozenset(spec.name for spec in FAULT_PARAMETERS)
 CENTRE_DEFAULTED = ('start_position', 'home_position')
 
 
-class SimAxesNode(NodeWithoutEventHandlers):
+class SimAxesNode(LeanNode):
     """The simulated drives as a ROS node; see the module docstring."""
 
     def __init__(self, **kwargs):

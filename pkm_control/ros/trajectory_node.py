@@ -52,7 +52,7 @@ from pkm_control.outcome import Outcome
 from pkm_control.ros.axes import z_range
 from pkm_control.ros.setpoint_intake import internal_refusal, oversize
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
-                                    NodeWithoutEventHandlers, PolledSubscription,
+                                    LeanNode, PolledSubscription,
                                     declare_joint_names, declare_machine, declare_specs, log_line,
                                     parameter_refusal, run_node)
 from pkm_control.ros.pairing import MAX_PENDING_SETPOINTS, PAIRING_GRACE, SetpointSource
@@ -74,7 +74,7 @@ TIMING_KEYS = ((Key.PERIOD_P50, Key.PERIOD_P99, Key.PERIOD_MAX),
                (Key.TICK_TIME_P50, Key.TICK_TIME_P99, Key.TICK_TIME_MAX))
 
 
-class TrajectoryNode(NodeWithoutEventHandlers):
+class TrajectoryNode(LeanNode):
     """The trajectory follower as a ROS node; see the module docstring."""
 
     def __init__(self, **kwargs):

@@ -52,7 +52,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from pkm_control.contract import Topic
 from pkm_control.machine import has_z
 from pkm_control.ros.axes import z_range
-from pkm_control.ros.common import (SETPOINT_QOS, NodeWithoutEventHandlers, PolledSubscription,
+from pkm_control.ros.common import (SETPOINT_QOS, LeanNode, PolledSubscription,
                                     declare_joint_names, declare_machine, declare_spec,
                                     declare_specs, run_node)
 from pkm_control.ros.ik_params import IK_NODE_PARAMETERS
@@ -94,7 +94,7 @@ def _colours(array) -> list:
     return [ColorRGBA(r=r, g=g, b=b, a=a) for r, g, b, a in np.asarray(array).tolist()]
 
 
-class ViewNode(NodeWithoutEventHandlers):
+class ViewNode(LeanNode):
     """The live view as a ROS node; see the module docstring."""
 
     def __init__(self, **kwargs):
