@@ -27,6 +27,7 @@ plugin's :class:`~pkm_control.tools.testing.NodeSet`, then:
 
     .venv/bin/python bench/latency.py [--targets 50] [--step 0.005] [--chords 20000]
     .venv/bin/python bench/latency.py --chords 0   # the targets only
+    .venv/bin/python bench/latency.py --executor single  # rclpy's SingleThreadedExecutor
 
 Prints figures, asserts nothing.  The machine is shared: figures vary with
 the load.
@@ -53,6 +54,7 @@ isolate_ros_environment()
 import numpy as np  # noqa: E402
 
 from pkm_control.contract import Topic  # noqa: E402
+from pkm_control.ros.common import EXECUTOR_ENV, EXECUTORS  # noqa: E402
 from pkm_control.tools.testing import NodeSet, wait_for  # noqa: E402
 
 MOVED = 1e-9          # m: a command this far from the previous one moves
@@ -264,14 +266,18 @@ def main():
     parser.add_argument('--step', type=float, default=0.005, help='m between the two targets')
     parser.add_argument('--chords', type=int, default=20000)
     parser.add_argument('--machine', default='orthoglide')
+    parser.add_argument('--executor', choices=EXECUTORS,
+                        default=os.environ.get(EXECUTOR_ENV) or EXECUTORS[0],
+                        help='what the nodes spin on (ros.common.make_executor)')
     args = parser.parse_args()
+    os.environ[EXECUTOR_ENV] = args.executor  # the node processes inherit it
     cell = NodeSet(args.machine).start()
     try:
         cell.wait_ready()
         stream = Stream(cell.client)
         wait_for(lambda: len(stream.poll().entries) > 50, 10.0)
-        print(f'{args.machine} node set, {os.cpu_count()} cores, load average '
-              f'{os.getloadavg()[0]:.2f}')
+        print(f'{args.machine} node set on the {args.executor} executor, {os.cpu_count()} '
+              f'cores, load average {os.getloadavg()[0]:.2f}')
         latencies, missed_codes = target_latency(cell, stream, args.targets, args.step)
         missed = len(missed_codes)
         print(f'tool_target published -> first moving joint_commands sample '

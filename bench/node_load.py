@@ -8,7 +8,7 @@ rest the nodes still run their loops: the simulated axes publish
 joint_states at the machine file's rate, the trajectory node commands at
 its control rate, ik_node publishes tool_state.
 
-    .venv/bin/python bench/node_load.py [--seconds 10] [--machine orthoglide]
+    .venv/bin/python bench/node_load.py [--seconds 10] [--machine orthoglide] [--executor single]
 
 Prints figures, asserts nothing.  The machine is shared: figures vary with
 the load (printed with them).
@@ -30,6 +30,7 @@ from pkm_control.tools.testing.plugin import isolate_ros_environment  # noqa: E4
 isolate_ros_environment()
 
 from pkm_control.machine import preset_names  # noqa: E402
+from pkm_control.ros.common import EXECUTOR_ENV, EXECUTORS  # noqa: E402
 from pkm_control.tools.testing import NodeSet  # noqa: E402
 
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
@@ -47,7 +48,11 @@ def main():
     parser.add_argument('--seconds', type=float, default=10.0)
     parser.add_argument('--settle', type=float, default=2.0)
     parser.add_argument('--machine', default='orthoglide', choices=preset_names())
+    parser.add_argument('--executor', choices=EXECUTORS,
+                        default=os.environ.get(EXECUTOR_ENV) or EXECUTORS[0],
+                        help='what the nodes spin on (ros.common.make_executor)')
     args = parser.parse_args()
+    os.environ[EXECUTOR_ENV] = args.executor  # the node processes inherit it
     cell = NodeSet(args.machine).start()
     try:
         cell.wait_ready()
@@ -59,7 +64,8 @@ def main():
         elapsed = time.monotonic() - start
         shares = {name: (cpu_seconds(pid) - began[name]) / elapsed
                   for name, pid in pids.items()}
-        print(f'{args.machine} node set at rest, {elapsed:.1f} s, {os.cpu_count()} cores, '
+        print(f'{args.machine} node set at rest on the {args.executor} executor, '
+              f'{elapsed:.1f} s, {os.cpu_count()} cores, '
               f'load average {os.getloadavg()[0]:.2f}:')
         for name, share in shares.items():
             print(f'  {name}: {100 * share:.1f} % of a core')
