@@ -8,6 +8,7 @@ curve, so the curve's evaluation and its exact extrema live here, once.
 
 from __future__ import annotations
 
+import functools
 from math import comb
 
 import numpy as np
@@ -165,7 +166,8 @@ def hermite_point(s, h, q0, q1, v0, v1):
 RANGE_DEPTH = 48
 RANGE_SLACK = 1e-12
 
-__all__ += ['RANGE_DEPTH', 'RANGE_SLACK', 'quintic_coefficients', 'quintic_evaluate',
+__all__ += ['RANGE_DEPTH', 'RANGE_SLACK', 'bernstein_matrix', 'bernstein_coefficients',
+            'quintic_coefficients', 'quintic_evaluate',
             'quintic_point', 'polynomial_range', 'quintic_extrema_pairs', 'quintic_extrema',
             'derivative_coefficients', 'segment_peaks', 'cubic_coefficients']
 
@@ -272,12 +274,17 @@ def derivative_coefficients(c, order=1):
     return c
 
 
-def _bernstein(c):
-    """Bernstein coefficients over [0, 1] of power-basis coefficients (n + 1, M)."""
-    n = len(c) - 1
-    matrix = np.array([[comb(i, k) / comb(n, k) if k <= i else 0.0 for k in range(n + 1)]
-                       for i in range(n + 1)])
-    return matrix @ c
+@functools.lru_cache(maxsize=None)
+def bernstein_matrix(n: int) -> np.ndarray:
+    """(n + 1, n + 1): power-basis coefficients to Bernstein coefficients over [0, 1]."""
+    return np.array([[comb(i, k) / comb(n, k) if k <= i else 0.0 for k in range(n + 1)]
+                     for i in range(n + 1)])
+
+
+def bernstein_coefficients(c):
+    """Bernstein coefficients over [0, 1] of power-basis coefficients (n + 1, ...)."""
+    c = np.asarray(c, dtype=float)
+    return np.tensordot(bernstein_matrix(len(c) - 1), c, 1)
 
 
 def _upper(b, slack):
@@ -344,7 +351,7 @@ def polynomial_range(c, slack=None):
         max over [0, 1], and the fraction where the best value found lies.
     """
     c = np.asarray(c, dtype=float)
-    b = _bernstein(c)
+    b = bernstein_coefficients(c)
     if slack is None:
         slack = RANGE_SLACK * np.abs(b).max(axis=0)
     slack = np.broadcast_to(np.asarray(slack, dtype=float), b.shape[1:]).copy()

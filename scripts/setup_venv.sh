@@ -26,7 +26,7 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   fi
   echo "$want" > "$stamp"
 fi
-# The guard's (and the G-code lexer's) numba kernels compile on first use
+# The guard's (the G-code lexer's, the setpoint peaks') numba kernels compile on first use
 # and are cached next to their modules: compile them here once, so that no
 # node or test pays for it (a few tenths of a second when the cache is already there).
 .venv/bin/python -c "
@@ -35,4 +35,6 @@ from pkm_control.planning import Guard, GuardConfig
 Guard(preset_machine('orthoglide'), GuardConfig()).warm_up()
 from pkm_control.program import interpret
 interpret('G1 X1 F1\n')  # the G-code lexer's kernel
+from pkm_control.runtime import kernels
+kernels.warm_up()  # the trajectory node's setpoint peaks
 "

@@ -113,6 +113,31 @@ def test_polynomial_range_on_a_double_extremum_at_the_bound():
     assert min(abs(at_low[0] - 0.5), abs(at_low[0] - 1 / 3)) < 1e-5 and at_high[0] == 1.0
 
 
+def test_the_compiled_polynomial_range_gives_the_numpy_versions_bounds():
+    # runtime.kernels runs the same halvings in the same order: equal
+    # results, on random polynomials (interior extrema, most of them), on
+    # ones whose hull passes at once (monotone), on the double extremum
+    # above, with a slack of their own and with the default.
+    from pkm_control.runtime import kernels
+    rng = np.random.default_rng(7)
+    cases = [rng.normal(size=(degree + 1, 400)) * rng.uniform(0.01, 100.0, 400)
+             for degree in (2, 3, 4, 5)]
+    cases.append(np.cumsum(rng.uniform(0.0, 1.0, (6, 50)), axis=0))  # increasing coefficients
+    cases.append(Polynomial.fromroots([0.5, 0.5, 1 / 3, 1 / 3]).coef[:, None])
+    for c in cases:
+        for slack in (None, 1e-9 * np.abs(c).max(axis=0)):
+            expected = polynomial_range(c, slack)
+            got = kernels.polynomial_range(c, slack)
+            for name, e, g in zip(('low', 'high', 'at_low', 'at_high'), expected, got):
+                assert np.array_equal(e, g), (name, c.shape, np.abs(e - g).max())
+    # And the bounds hold: dense samples never beyond them.
+    c = cases[3]
+    f = np.linspace(0.0, 1.0, 2001)
+    values = np.polynomial.polynomial.polyval(f, c)  # (M, 2001)
+    low, high, _, _ = kernels.polynomial_range(c)
+    assert (values.min(axis=1) >= low).all() and (values.max(axis=1) <= high).all()
+
+
 def c2_spline():
     """Knots of a smooth motion: p = sin(3 t) + t^2 / 5 per joint, phase-shifted."""
     t = np.concatenate([[0.0], np.cumsum(RNG.uniform(0.02, 0.2, 30))])

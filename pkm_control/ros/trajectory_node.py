@@ -56,6 +56,7 @@ from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREA
                                     declare_joint_names, declare_machine, declare_specs, log_line,
                                     parameter_refusal, run_node)
 from pkm_control.ros.pairing import MAX_PENDING_SETPOINTS, PAIRING_GRACE, SetpointSource
+from pkm_control.runtime import kernels
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import (LIMIT_SPECS, OPTION_SPECS, TRAJECTORY_NODE_SPECS,
                                         TRAJECTORY_NODE_TABLE, FollowerConfig, JointLimits)
@@ -92,6 +93,7 @@ class TrajectoryNode(LeanNode):
             control_period=self.period_ns * 1e-9, joint_names=tuple(self.joint_names),
             geometry=self.machine.geometry, z_range=z_range(self, self.joint_names), **options)
         self.follower = TrajectoryFollower(config)
+        kernel_time = kernels.warm_up()
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         # Control runs on the monotonic clock, so that a step of the system
@@ -153,7 +155,7 @@ class TrajectoryNode(LeanNode):
             f'limits v {list(limits.max_velocity)} m/s, a {list(limits.max_acceleration)} '
             f'm/s^2, j {list(limits.max_jerk)} m/s^3, feed_override {options["feed_override"]:g}, '
             f'feedback_timeout {options["feedback_timeout"]:g} s, max_following_error '
-            f'{options["max_following_error"]:g} m')
+            f'{options["max_following_error"]:g} m; kernel loaded in {kernel_time:.3f} s')
         self._publish_status()
 
     # ----------------------------------------------------------- time

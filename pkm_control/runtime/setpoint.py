@@ -16,20 +16,19 @@ and a reason naming the point.
 from __future__ import annotations
 
 import bisect
-import functools
 import itertools
 import math
 from typing import Sequence
 
 import numpy as np
 
-from pkm_control.interpolation import (RANGE_SLACK, cubic_coefficients,
+from pkm_control.interpolation import (RANGE_SLACK, bernstein_matrix, cubic_coefficients,
                                        derivative_coefficients, hermite_extrema, hermite_point,
-                                       polynomial_range, quintic_coefficients, quintic_extrema,
-                                       quintic_point)
+                                       quintic_coefficients, quintic_extrema, quintic_point)
 from pkm_control.outcome import OK, CommonCode, Outcome
 from pkm_control.runtime.codes import FollowerCode
 from pkm_control.runtime.config import FollowerConfig
+from pkm_control.runtime.kernels import polynomial_range
 
 __all__ = ['SetpointTrajectory', 'validate_setpoint', 'SETPOINT_RANGE_TOLERANCE',
            'AT_REST_VELOCITY', 'START_TIME_TOLERANCE']
@@ -239,15 +238,8 @@ def _hull_peaks(c, h) -> np.ndarray:
     hulls = []
     for order in (1, 2, 3):
         d = derivative_coefficients(c, order) / h ** order
-        hulls.append(np.abs(np.tensordot(_bernstein_matrix(len(d) - 1), d, 1)).max(axis=0))
+        hulls.append(np.abs(np.tensordot(bernstein_matrix(len(d) - 1), d, 1)).max(axis=0))
     return np.stack(hulls)
-
-
-@functools.lru_cache(maxsize=None)
-def _bernstein_matrix(n: int) -> np.ndarray:
-    """(n + 1, n + 1): power-basis coefficients to Bernstein coefficients over [0, 1]."""
-    return np.array([[math.comb(i, k) / math.comb(n, k) if k <= i else 0.0
-                      for k in range(n + 1)] for i in range(n + 1)])
 
 
 def _segment_peaks(c, h) -> np.ndarray:
@@ -257,8 +249,9 @@ def _segment_peaks(c, h) -> np.ndarray:
     derivative's :func:`~pkm_control.interpolation.polynomial_range` with
     RANGE_SLACK of its own scale), found in one subdivision for the three
     derivatives instead of one each: the lower degrees are padded with zero
-    coefficients (the same polynomials), so the Bernstein halvings, whose
-    fixed cost per step dominates a window of a few knots, run once.
+    coefficients (the same polynomials), so the halvings run once over
+    all of them; compiled (:mod:`~pkm_control.runtime.kernels`), since
+    they run in the control loop's thread.
     """
     h = np.asarray(h, dtype=float)[:, None]
     degree = len(c) - 1
@@ -374,7 +367,7 @@ def _hull_in_range(config: FollowerConfig, t, p, v, a) -> bool:
     if len(t) < 2:
         return False
     c = quintic_coefficients(np.diff(t)[:, None], p[:-1], p[1:], v[:-1], v[1:], a[:-1], a[1:])
-    hull = np.tensordot(_bernstein_matrix(len(c) - 1), c, 1)  # (6, M, n)
+    hull = np.tensordot(bernstein_matrix(len(c) - 1), c, 1)  # (6, M, n)
     bounds = np.asarray(config.bounds, dtype=float)
     tol = SETPOINT_RANGE_TOLERANCE * (bounds[:, 1] - bounds[:, 0])
     return bool((hull.min(axis=(0, 1)) >= bounds[:, 0] - tol).all()
