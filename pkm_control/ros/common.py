@@ -580,10 +580,12 @@ def run_node(node_class, node_name: str, args=None) -> int:
         print(f'{node_name}: error: {error}', file=sys.stderr)
         code = 1
     finally:
-        if executor is not None:
-            executor.shutdown()
+        # The node first: once it is destroyed its worker hands nothing
+        # back, and a task given to a SingleThreadedExecutor shut down raises.
         if node is not None:
             node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
         rclpy.try_shutdown()
         stop_done.set()
         # Frozen objects are never collected; hand them back so that the
