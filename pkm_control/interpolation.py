@@ -349,6 +349,9 @@ def polynomial_range(c, slack=None):
         (M,) or a float; default RANGE_SLACK times the largest |coefficient|.
     :return: (low, high, at_low, at_high), each (M,): low <= min and high >=
         max over [0, 1], and the fraction where the best value found lies.
+
+    The reference of :func:`pkm_control.runtime.kernels.polynomial_range`,
+    which computes the same bounds compiled, one polynomial at a time.
     """
     c = np.asarray(c, dtype=float)
     b = bernstein_coefficients(c)

@@ -76,8 +76,8 @@ class LeanNode(Node):
       without).  The warnings still come from the other end of a mismatch,
       since rclpy and rclcpp give their endpoints these defaults too.
       Callbacks passed explicitly are kept.
-    - Its :class:`PolledSubscription` s are left out of :attr:`subscriptions`,
-      the list every executor reads (rclpy's EventsExecutor ignores
+    - Its polled subscriptions (:class:`PolledSubscription`) are left out of
+      :attr:`subscriptions`, the list every executor reads (rclpy's EventsExecutor ignores
       callback groups, so the group that never runs is not enough there).
       :meth:`destroy_node` still destroys them.
     """
@@ -140,7 +140,8 @@ class PolledSubscription:
     that a node only reads at its own control tick, or when a request
     comes, would wake it 500 times a second for nothing: a third of a core
     per node on this machine.  The subscription sits in a callback group
-    that never executes, which keeps it out of the executor's wait set; the
+    that never executes, which keeps it out of the SingleThreadedExecutor's
+    wait set (and a :class:`LeanNode` keeps it out of the EventsExecutor's); the
     middleware keeps its last ``qos.depth`` messages until :meth:`take`.
 
     Taking goes through the subscription handle, as rclpy's executor itself
@@ -474,9 +475,9 @@ def make_executor(kind: Optional[str] = None, context=None):
     ``'events'``: rclpy's EventsExecutor (``rclpy.experimental`` of this
     rclpy).  It waits and takes in C++ and calls the Python callback,
     where the SingleThreadedExecutor rebuilds its wait set in Python at
-    every wake-up (``bench/node_overhead.py``: 150-370 us of Python each).
-    At 500 wake-ups a second that was about a fifth of a core per node,
-    and a request waited behind it.  It has no guard conditions (a worker
+    every wake-up (``bench/node_overhead.py``: 150-370 us of Python each,
+    at 500 wake-ups a second; ``bench/node_load.py``: the node set at rest
+    80-88 % of a core on it, 55-61 % on this one).  It has no guard conditions (a worker
     thread hands back through ``executor.create_task``, which both
     executors take from any thread), and it ignores callback groups
     (:class:`LeanNode` hides its polled subscriptions).  Its ``spin()``
