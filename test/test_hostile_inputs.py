@@ -65,6 +65,47 @@ def test_knot_count_matches_rclpy(names, count):
     assert knot_count(data[:len(data) // 2]) in (None, count)  # truncated: never an error
 
 
+def test_the_setpoint_reader_gives_what_rclpy_deserialises():
+    # trajectory_node reads joint_setpoints as numpy views of the CDR bytes
+    # (ros/setpoint_intake.read_setpoint); where it reads a message, it must
+    # give exactly what rclpy's deserialisation gives, and where the layout
+    # is not one it reads (points of different lengths) say None, never raise.
+    from builtin_interfaces.msg import Duration, Time
+    from rclpy.serialization import deserialize_message, serialize_message
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from pkm_control.ros.setpoint_intake import read_setpoint, setpoint_from_message
+    rng = np.random.default_rng(5)
+    read = 0
+    for _ in range(600):
+        joints, count = int(rng.integers(1, 5)), int(rng.integers(0, 12))
+        uniform, quintic = rng.random() < 0.7, rng.random() < 0.6
+        efforts = int(rng.integers(0, 3)) if rng.random() < 0.3 else 0  # (uniform ones)
+        msg = JointTrajectory(joint_names=[f'j{k}' * int(rng.integers(1, 4))
+                                           for k in range(joints)])
+        msg.header.frame_id = 'f' * int(rng.integers(0, 6))
+        msg.header.stamp = Time(sec=int(rng.integers(-5, 1000)),
+                                nanosec=int(rng.integers(0, 10 ** 9)))
+        for _ in range(count):
+            n = joints if uniform else int(rng.integers(0, 4))
+            msg.points.append(JointTrajectoryPoint(
+                positions=rng.normal(size=n).tolist(), velocities=rng.normal(size=n).tolist(),
+                accelerations=rng.normal(size=n).tolist() if quintic else [],
+                effort=rng.normal(size=efforts if uniform else int(rng.integers(0, 2))).tolist(),
+                time_from_start=Duration(sec=int(rng.integers(-3, 100)),
+                                         nanosec=int(rng.integers(0, 10 ** 9)))))
+        data = serialize_message(msg)
+        got = read_setpoint(data)
+        if uniform:
+            assert got is not None, msg
+        if got is not None:
+            read += 1
+            assert got == setpoint_from_message(deserialize_message(data, JointTrajectory))
+        for cut in (len(data) // 3, len(data) - 9):
+            read_setpoint(data[:max(cut, 0)])  # truncated: None or values, never an error
+    assert read > 400
+
+
 def test_program_refusal_bounds():
     from pkm_control.ros.ik_limits import program_refusal
     assert program_refusal('tool_program', 'G1 X1\n' * 10, 60, 10) is None

@@ -14,11 +14,14 @@ from __future__ import annotations
 
 import struct
 import traceback
-from typing import Optional
+from typing import NamedTuple, Optional
+
+import numpy as np
 
 from pkm_control.outcome import CommonCode, Outcome
 
-__all__ = ['knot_count', 'oversize', 'internal_refusal']
+__all__ = ['knot_count', 'oversize', 'internal_refusal', 'Setpoint', 'read_setpoint',
+           'setpoint_from_message']
 
 _CDR_HEADER = 4
 _CDR_LE = b'\x00\x01'
@@ -55,6 +58,152 @@ def knot_count(data) -> Optional[int]:
         return u32(offset)
     except IndexError:
         return None
+
+
+class Setpoint(NamedTuple):
+    """A joint_setpoints message as the follower takes it (lists, as rclpy's message gives).
+
+    ``stamp_ns`` the header stamp (0: none); ``times`` each point's
+    time_from_start (s); ``positions``, ``velocities``, ``accelerations``
+    one list per point (accelerations empty for the cubic).
+    """
+
+    stamp_ns: int
+    joint_names: list
+    times: list
+    positions: list
+    velocities: list
+    accelerations: list
+
+
+# A point: positions, velocities, accelerations, effort (each a uint32
+# count, then its float64s 8-aligned), then time_from_start (int32, uint32).
+_SEQUENCES = 4
+
+
+def _point_layout(data, offset: int, body: int):
+    """A point's layout from ``offset``: its fields, time and end offsets.
+
+    The fields: (length, offset of the length, offset of the float64s) of
+    its four sequences.
+    """
+    fields = []
+    for _ in range(_SEQUENCES):
+        offset = _align(offset, 4)
+        if offset + 4 > body:
+            raise IndexError(offset)
+        count = struct.unpack_from('<I', data, _CDR_HEADER + offset)[0]
+        values = _align(offset + 4, 8) if count else offset + 4
+        fields.append((count, offset, values))
+        offset = values + 8 * count
+        if offset > body:
+            raise IndexError(offset)
+    time_at = _align(offset, 4)
+    if time_at + 8 > body:
+        raise IndexError(time_at)
+    return fields, time_at, time_at + 8
+
+
+def read_setpoint(data) -> Optional[Setpoint]:
+    """The :class:`Setpoint` of a serialised trajectory_msgs/JointTrajectory, or None.
+
+    rclpy would make a Python object per point (31 ms for 5000 points
+    here, on the control loop's thread).  A point's layout depends only on
+    its sequences' lengths and on where it starts modulo 8: after the
+    first one or two, points of equal lengths repeat at one stride (or
+    every two points), and their values are read as numpy views.  None for
+    anything else (points of different lengths, bytes too short for what
+    they say): the caller then deserialises with rclpy, whose errors name
+    what is wrong.
+    """
+    if len(data) < _CDR_HEADER + 16 or bytes(data[:2]) != _CDR_LE:
+        return None
+    body = len(data) - _CDR_HEADER
+
+    def u32(offset):
+        if offset + 4 > body:
+            raise IndexError(offset)
+        return struct.unpack_from('<I', data, _CDR_HEADER + offset)[0]
+    try:
+        sec, nanosec = struct.unpack_from('<iI', data, _CDR_HEADER)
+        offset = _align(12 + u32(8), 4)          # after the stamp and the frame_id
+        count = u32(offset)
+        offset += 4
+        if count > body // 5:                     # each name takes 5 bytes or more
+            return None
+        names = []
+        for _ in range(count):
+            length = u32(offset)
+            if length == 0 or offset + 4 + length > body:
+                return None
+            start = _CDR_HEADER + offset + 4
+            names.append(bytes(data[start:start + length - 1]).decode('utf-8'))
+            offset = _align(offset + 4 + length, 4)
+        points = u32(offset)
+        offset += 4
+        stamp_ns = sec * 1_000_000_000 + nanosec
+        if points == 0:
+            return Setpoint(stamp_ns, names, [], [], [], [])
+        if points > body // 24:                   # each point takes 24 bytes or more
+            return None
+        # A point's layout follows from where it starts modulo 8: the first
+        # points alone until one takes a multiple of 8 bytes, the rest then at
+        # that stride (or, if none of the first three does, every two points).
+        layouts = [(offset, *_point_layout(data, offset, body))]
+        while len(layouts) < min(points, 3):
+            layouts.append((layouts[-1][3], *_point_layout(data, layouts[-1][3], body)))
+        lengths = [n for n, _, _ in layouts[0][1]]
+        if any([n for n, _, _ in layout[1]] != lengths for layout in layouts):
+            return None
+        sizes = [layout[3] - layout[0] for layout in layouts]
+        stable = next((k for k, size in enumerate(sizes) if size % 8 == 0), None)
+        if stable is None and points > 3:
+            step = sizes[1] + sizes[2]
+            if step % 8:
+                return None
+            groups = [(0, layouts[0], 1, 1, 8), (1, layouts[1], 2, points // 2, step),
+                      (2, layouts[2], 2, (points - 1) // 2, step)]
+            rest = points - 1
+            end = layouts[1][0] + step * (rest // 2) + sizes[1] * (rest % 2)
+        elif stable is None:  # every point walked
+            groups = [(k, layout, 1, 1, 8) for k, layout in enumerate(layouts)]
+            end = layouts[-1][3]
+        else:  # (first point, layout, period, rows, step)
+            groups = [(k, layouts[k], 1, 1, 8) for k in range(stable)]
+            groups.append((stable, layouts[stable], 1, points - stable, sizes[stable]))
+            end = layouts[stable][0] + sizes[stable] * (points - stable)
+        # Not more: rmw sizes the buffer by its estimate, which counts the
+        # largest alignment padding for every sequence (4 bytes a point more here).
+        if end > body:
+            return None
+        values = [np.empty((points, n)) for n in lengths[:3]]
+        times = np.empty(points)
+        for first, (_, fields, time_at, _), period, rows, step in groups:
+            which = slice(first, None, period)
+            for k, (n, count_at, at) in enumerate(fields):
+                # Every point's lengths as the first's (those walked above are).
+                if rows > 1 and (np.ndarray((rows,), '<u4', data, _CDR_HEADER + count_at,
+                                            (step,)) != lengths[k]).any():
+                    return None
+                if k < 3 and n:
+                    values[k][which] = np.ndarray((rows, n), '<f8', data, _CDR_HEADER + at,
+                                                  (step, 8))
+            sec_ns = np.ndarray((rows, 2), '<u4', data, _CDR_HEADER + time_at, (step, 4))
+            times[which] = sec_ns[:, 0].view('<i4') + 1e-9 * sec_ns[:, 1]
+    except (IndexError, UnicodeDecodeError, struct.error):
+        return None
+    positions, velocities, accelerations = (v.tolist() for v in values)
+    return Setpoint(stamp_ns, names, times.tolist(), positions, velocities, accelerations)
+
+
+def setpoint_from_message(msg) -> Setpoint:
+    """The :class:`Setpoint` of a deserialised trajectory_msgs/JointTrajectory."""
+    stamp = msg.header.stamp
+    points = msg.points
+    return Setpoint(stamp.sec * 1_000_000_000 + stamp.nanosec, list(msg.joint_names),
+                    [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points],
+                    [list(p.positions) for p in points], [list(p.velocities) for p in points],
+                    [list(p.accelerations) for p in points])
 
 
 def oversize(data, max_knots: int) -> Optional[Outcome]:

@@ -50,7 +50,8 @@ from pkm_control.contract import Topic
 from pkm_control.contract import TrajectoryKey as Key
 from pkm_control.outcome import Outcome
 from pkm_control.ros.axes import z_range
-from pkm_control.ros.setpoint_intake import internal_refusal, oversize
+from pkm_control.ros.setpoint_intake import (Setpoint, internal_refusal, oversize,
+                                             read_setpoint, setpoint_from_message)
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
                                     LeanNode, PolledSubscription,
                                     declare_joint_names, declare_machine, declare_specs, log_line,
@@ -258,7 +259,10 @@ class TrajectoryNode(LeanNode):
         try:
             verdict = oversize(data, self.follower.config.max_setpoint_knots)
             if verdict is None:
-                self._on_setpoints(deserialize_message(data, JointTrajectory))
+                setpoint = read_setpoint(data)  # numpy views, no object per point
+                if setpoint is None:  # another layout: rclpy reads it (or says what is wrong)
+                    setpoint = setpoint_from_message(deserialize_message(data, JointTrajectory))
+                self._on_setpoints(setpoint)
                 return
         except Exception as error:  # noqa: BLE001 - one bad message must not end the node
             verdict = internal_refusal(error, self.get_logger())
@@ -267,7 +271,7 @@ class TrajectoryNode(LeanNode):
         self.get_logger().warn(text)
         self._publish_status(level=1, message=text)  # WARN
 
-    def _on_setpoints(self, msg: JointTrajectory) -> None:
+    def _on_setpoints(self, msg: Setpoint) -> None:
         if not self._unpaired:
             pairing = self.setpoint_source.check()
             if pairing.reason is None:
@@ -303,32 +307,27 @@ class TrajectoryNode(LeanNode):
         self.get_logger().warn(text, throttle_duration_sec=1.0)
         self._publish_status(level=1, message=text)  # WARN
 
-    def _follow(self, msg: JointTrajectory) -> None:
-        if not msg.points:
+    def _follow(self, msg: Setpoint) -> None:
+        if not msg.times:
             # The sender ends the motion it sent (ik_node: a jog no longer
             # renewed, or a zero jog velocity): stop along the path, then idle.
             verdict = self.follower.finish(self._now())
             self.get_logger().info(f'joint_setpoints without points: {verdict.reason}')
             return
-        stamp = msg.header.stamp
-        start = None if stamp.sec == 0 and stamp.nanosec == 0 else self._follower_time(stamp)
-        points = msg.points
-        times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points]
-        positions = [p.positions for p in points]
-        velocities = [p.velocities for p in points]
-        accelerations = [p.accelerations for p in points]
-        verdict = self.follower.submit(self._now(), list(msg.joint_names), times, positions,
-                                       velocities, start, accelerations=accelerations)
+        start = None if msg.stamp_ns == 0 else (msg.stamp_ns - self._t0_ns) * 1e-9
+        times = msg.times
+        verdict = self.follower.submit(self._now(), msg.joint_names, times, msg.positions,
+                                       msg.velocities, start, accelerations=msg.accelerations)
         if verdict.ok:
             # The commands go out first, then trajectory_status (the state
             # changed) and this line: neither delays the motion.
             if times[0] > 0.0:
                 self._after_accept = (LoggingSeverity.DEBUG,
-                                      f'appended {len(points)} setpoints, path time '
+                                      f'appended {len(times)} setpoints, path time '
                                       f'{times[0]:.3f} to {times[-1]:.3f} s')
             else:
                 self._after_accept = (LoggingSeverity.INFO,
-                                      f'following {len(points)} setpoints over '
+                                      f'following {len(times)} setpoints over '
                                       f'{times[-1]:.3f} s')
                 # A new motion's first command goes out now, not at the next
                 # tick (up to a period later): the next cycle is computed
