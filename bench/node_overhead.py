@@ -10,7 +10,10 @@ What each node pays around its own work, whatever the request:
    ``logger.info`` against ``ros.common.log_line``;
 3. five ``joint_states`` waiting, taken as messages, against taken
    serialised with only the newest deserialised (ik_node's feedback);
-4. ik_node's answer to a ``tool_target`` 5 mm from the work area's centre
+4. a ``joint_setpoints`` of 4, 500 and 5000 knots read into the lists the
+   follower takes: rclpy's deserialisation, against the trajectory node's
+   ``ros.setpoint_intake.read_setpoint`` (numpy views of the CDR bytes);
+5. ik_node's answer to a ``tool_target`` 5 mm from the work area's centre
    (back and forth, the orthoglide with its Z slide, feedback made up, no
    follower: a publish reaches nobody): from the request to the setpoints'
    publish, the guard's plan within it, and the whole answer.
@@ -146,6 +149,29 @@ def feedback_takes(repeat: int) -> None:
     node.destroy_node()
 
 
+def setpoint_reads(repeat: int) -> None:
+    from builtin_interfaces.msg import Duration
+    from rclpy.serialization import deserialize_message, serialize_message
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from pkm_control.ros.setpoint_intake import read_setpoint, setpoint_from_message
+    figures = []
+    for knots in (4, 500, 5000):
+        msg = JointTrajectory(joint_names=['rho1', 'rho2', 'z'])
+        msg.points = [JointTrajectoryPoint(
+            positions=[0.5 + 1e-4 * k, 0.5, 0.0], velocities=[0.01, 0.0, 0.0],
+            accelerations=[0.0, 0.0, 0.0], time_from_start=Duration(nanosec=2_000_000 * k))
+            for k in range(knots)]
+        data = serialize_message(msg)
+        count = max(5, repeat // max(1, knots // 50))
+        def by_rclpy():
+            return setpoint_from_message(deserialize_message(data, JointTrajectory))
+        rclpy_us = p50_us(by_rclpy, count)
+        figures.append(f'{knots} knots: rclpy {rclpy_us:.0f} us, read_setpoint '
+                       f'{p50_us(lambda: read_setpoint(data), count):.0f} us')
+    print(f'a joint_setpoints read into the follower\'s lists: {"; ".join(figures)}')
+
+
 def target_request(repeat: int) -> None:
     import numpy as np
     from geometry_msgs.msg import PointStamped
@@ -206,6 +232,7 @@ def main():
         wake_ups(args.repeat)
         log_lines(args.repeat)
         feedback_takes(args.repeat)
+        setpoint_reads(args.repeat)
         target_request(args.repeat)
     finally:
         rclpy.try_shutdown()
