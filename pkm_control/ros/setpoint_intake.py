@@ -110,8 +110,8 @@ def read_setpoint(data) -> Optional[Setpoint]:
     rclpy would make a Python object per point (31 ms for 5000 points
     here, on the control loop's thread).  A point's layout depends only on
     its sequences' lengths and on where it starts modulo 8: after the
-    first one or two, points of equal lengths repeat at one stride (or
-    every two points), and their values are read as numpy views.  None for
+    first one or two, points of equal lengths repeat at one stride, and
+    their values are read as numpy views.  None for
     anything else (points of different lengths, bytes too short for what
     they say): the caller then deserialises with rclpy, whose errors name
     what is wrong.
@@ -147,8 +147,8 @@ def read_setpoint(data) -> Optional[Setpoint]:
         if points > body // 24:                   # each point takes 24 bytes or more
             return None
         # A point's layout follows from where it starts modulo 8: the first
-        # points alone until one takes a multiple of 8 bytes, the rest then at
-        # that stride (or, if none of the first three does, every two points).
+        # points alone until one takes a multiple of 8 bytes (the second or
+        # the third, for points of equal lengths), the rest at that stride.
         layouts = [(offset, *_point_layout(data, offset, body))]
         while len(layouts) < min(points, 3):
             layouts.append((layouts[-1][3], *_point_layout(data, layouts[-1][3], body)))
@@ -157,29 +157,22 @@ def read_setpoint(data) -> Optional[Setpoint]:
             return None
         sizes = [layout[3] - layout[0] for layout in layouts]
         stable = next((k for k, size in enumerate(sizes) if size % 8 == 0), None)
-        if stable is None and points > 3:
-            step = sizes[1] + sizes[2]
-            if step % 8:
-                return None
-            groups = [(0, layouts[0], 1, 1, 8), (1, layouts[1], 2, points // 2, step),
-                      (2, layouts[2], 2, (points - 1) // 2, step)]
-            rest = points - 1
-            end = layouts[1][0] + step * (rest // 2) + sizes[1] * (rest % 2)
-        elif stable is None:  # every point walked
-            groups = [(k, layout, 1, 1, 8) for k, layout in enumerate(layouts)]
-            end = layouts[-1][3]
-        else:  # (first point, layout, period, rows, step)
-            groups = [(k, layouts[k], 1, 1, 8) for k in range(stable)]
-            groups.append((stable, layouts[stable], 1, points - stable, sizes[stable]))
-            end = layouts[stable][0] + sizes[stable] * (points - stable)
+        if stable is None and points > len(layouts):
+            return None  # no stride found: rclpy reads it
+        if stable is None:  # every point walked
+            stable = len(layouts) - 1
+        # (first point, layout, rows, step)
+        groups = [(k, layouts[k], 1, 8) for k in range(stable)]
+        groups.append((stable, layouts[stable], points - stable, sizes[stable]))
+        end = layouts[stable][0] + sizes[stable] * (points - stable)
         # Not more: rmw sizes the buffer by its estimate, which counts the
         # largest alignment padding for every sequence (4 bytes a point more here).
         if end > body:
             return None
         values = [np.empty((points, n)) for n in lengths[:3]]
         times = np.empty(points)
-        for first, (_, fields, time_at, _), period, rows, step in groups:
-            which = slice(first, None, period)
+        for first, (_, fields, time_at, _), rows, step in groups:
+            which = slice(first, first + rows)
             for k, (n, count_at, at) in enumerate(fields):
                 # Every point's lengths as the first's (those walked above are).
                 if rows > 1 and (np.ndarray((rows,), '<u4', data, _CDR_HEADER + count_at,
