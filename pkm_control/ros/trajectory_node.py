@@ -10,7 +10,8 @@ accelerations in every point mean the cubic Hermite; ``points[0]
 .time_from_start`` 0 starts a new motion, > 0 appends a window to the one
 played: :mod:`pkm_control.runtime.windows`; no points ends the motion
 played: a stop along the path, then idle, no ~/reset; taken serialised, more
-than ``max_setpoint_knots`` refused TOO_LARGE unread:
+than ``max_setpoint_knots`` refused TOO_LARGE unread, the others read as
+numpy views of the bytes:
 :mod:`~pkm_control.ros.setpoint_intake`; followed only while the paired
 ``setpoint_source`` is its only publisher, :mod:`pkm_control.ros.pairing`)
 and ``joint_states``
