@@ -167,6 +167,7 @@ RANGE_DEPTH = 48
 RANGE_SLACK = 1e-12
 
 __all__ += ['RANGE_DEPTH', 'RANGE_SLACK', 'bernstein_matrix', 'bernstein_coefficients',
+            'range_inputs',
             'quintic_coefficients', 'quintic_evaluate',
             'quintic_point', 'polynomial_range', 'quintic_extrema_pairs', 'quintic_extrema',
             'derivative_coefficients', 'segment_peaks', 'cubic_coefficients']
@@ -287,6 +288,18 @@ def bernstein_coefficients(c):
     return np.tensordot(bernstein_matrix(len(c) - 1), c, 1)
 
 
+def range_inputs(c, slack=None):
+    """(Bernstein coefficients (n + 1, M), slack (M,)) of :func:`polynomial_range`'s input.
+
+    The default slack is RANGE_SLACK times each polynomial's largest
+    |Bernstein coefficient|; both arrays are contiguous and writable.
+    """
+    b = np.ascontiguousarray(bernstein_coefficients(c))
+    if slack is None:
+        slack = RANGE_SLACK * np.abs(b).max(axis=0)
+    return b, np.broadcast_to(np.asarray(slack, dtype=float), b.shape[1:]).copy()
+
+
 def _upper(b, slack):
     """Upper bound of each Bernstein polynomial (n + 1, M) over [0, 1], and where.
 
@@ -353,11 +366,7 @@ def polynomial_range(c, slack=None):
     The reference of :func:`pkm_control.runtime.kernels.polynomial_range`,
     which computes the same bounds compiled, one polynomial at a time.
     """
-    c = np.asarray(c, dtype=float)
-    b = bernstein_coefficients(c)
-    if slack is None:
-        slack = RANGE_SLACK * np.abs(b).max(axis=0)
-    slack = np.broadcast_to(np.asarray(slack, dtype=float), b.shape[1:]).copy()
+    b, slack = range_inputs(c, slack)
     high, at_high = _upper(b, slack)
     neg_low, at_low = _upper(-b, slack)
     return -neg_low, high, at_low, at_high

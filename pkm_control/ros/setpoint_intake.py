@@ -33,33 +33,48 @@ def _align(offset: int, size: int) -> int:
     return -(-offset // size) * size
 
 
-def knot_count(data) -> Optional[int]:
-    """The number of points of a serialised trajectory_msgs/JointTrajectory, or None.
+def _u32(data, offset: int) -> int:
+    """The uint32 at ``offset`` of the body (after the encapsulation); IndexError past its end."""
+    if offset + 4 > len(data) - _CDR_HEADER:
+        raise IndexError(offset)
+    return struct.unpack_from('<I', data, _CDR_HEADER + offset)[0]
+
+
+def _walk_to_points(data):
+    """The header of a serialised JointTrajectory: (joint name spans, point count, offset).
 
     Layout after the 4-byte encapsulation: header (stamp 2 x 4 bytes,
     frame_id string), joint_names (count, then strings, each 4-aligned),
-    then the points' count.  None if the bytes are not a little-endian CDR
-    JointTrajectory that long.
+    then the points' count; the spans are (offset, length) of each name's
+    CDR string, the offset that of the first point.  None if the bytes are
+    not a little-endian CDR JointTrajectory; IndexError if they end early.
     """
     if len(data) < _CDR_HEADER + 16 or bytes(data[:2]) != _CDR_LE:
         return None
-    body = len(data) - _CDR_HEADER
+    offset = _align(12 + _u32(data, 8), 4)      # after the stamp and the frame_id
+    names = _u32(data, offset)
+    offset += 4
+    if names > (len(data) - _CDR_HEADER) // 5:  # each name takes 5 bytes or more
+        return None
+    spans = []
+    for _ in range(names):
+        length = _u32(data, offset)
+        spans.append((offset + 4, length))
+        offset = _align(offset + 4 + length, 4)
+    return spans, _u32(data, offset), offset + 4
 
-    def u32(offset):
-        if offset + 4 > body:
-            raise IndexError(offset)
-        return struct.unpack_from('<I', data, _CDR_HEADER + offset)[0]
+
+def knot_count(data) -> Optional[int]:
+    """The number of points of a serialised trajectory_msgs/JointTrajectory, or None.
+
+    A walk over the header and the joint names (:func:`_walk_to_points`).
+    None if the bytes are not a little-endian CDR JointTrajectory that long.
+    """
     try:
-        offset = _align(12 + u32(8), 4)          # after the stamp and the frame_id
-        names = u32(offset)
-        offset += 4
-        if names > body // 5:                     # each name takes 5 bytes or more
-            return None
-        for _ in range(names):
-            offset = _align(offset + 4 + u32(offset), 4)
-        return u32(offset)
+        walked = _walk_to_points(data)
     except IndexError:
         return None
+    return None if walked is None else walked[1]
 
 
 class Setpoint(NamedTuple):
@@ -92,9 +107,7 @@ def _point_layout(data, offset: int, body: int):
     fields = []
     for _ in range(_SEQUENCES):
         offset = _align(offset, 4)
-        if offset + 4 > body:
-            raise IndexError(offset)
-        count = struct.unpack_from('<I', data, _CDR_HEADER + offset)[0]
+        count = _u32(data, offset)
         values = _align(offset + 4, 8) if count else offset + 4
         fields.append((count, offset, values))
         offset = values + 8 * count
@@ -118,31 +131,19 @@ def read_setpoint(data) -> Optional[Setpoint]:
     they say): the caller then deserialises with rclpy, whose errors name
     what is wrong.
     """
-    if len(data) < _CDR_HEADER + 16 or bytes(data[:2]) != _CDR_LE:
-        return None
     body = len(data) - _CDR_HEADER
-
-    def u32(offset):
-        if offset + 4 > body:
-            raise IndexError(offset)
-        return struct.unpack_from('<I', data, _CDR_HEADER + offset)[0]
     try:
-        sec, nanosec = struct.unpack_from('<iI', data, _CDR_HEADER)
-        offset = _align(12 + u32(8), 4)          # after the stamp and the frame_id
-        count = u32(offset)
-        offset += 4
-        if count > body // 5:                     # each name takes 5 bytes or more
+        walked = _walk_to_points(data)
+        if walked is None:
             return None
+        spans, points, offset = walked
         names = []
-        for _ in range(count):
-            length = u32(offset)
-            if length == 0 or offset + 4 + length > body:
+        for at, length in spans:
+            if length == 0 or at + length > body:
                 return None
-            start = _CDR_HEADER + offset + 4
+            start = _CDR_HEADER + at
             names.append(bytes(data[start:start + length - 1]).decode('utf-8'))
-            offset = _align(offset + 4 + length, 4)
-        points = u32(offset)
-        offset += 4
+        sec, nanosec = struct.unpack_from('<iI', data, _CDR_HEADER)
         stamp_ns = sec * 1_000_000_000 + nanosec
         if points == 0:
             return Setpoint(stamp_ns, names, [], [], [], [])

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from pkm_control.interpolation import RANGE_DEPTH, RANGE_SLACK, bernstein_coefficients
+from pkm_control.interpolation import RANGE_DEPTH, range_inputs
 
 __all__ = ['polynomial_range', 'upper_bounds', 'warm_up']
 
@@ -134,12 +134,9 @@ def polynomial_range(c, slack=None):
         default RANGE_SLACK times the largest |Bernstein coefficient|.
     :return: (low, high, at_low, at_high), each (M,).
     """
-    b = bernstein_coefficients(np.asarray(c, dtype=float))
-    if slack is None:
-        slack = RANGE_SLACK * np.abs(b).max(axis=0)
-    slack = np.ascontiguousarray(np.broadcast_to(np.asarray(slack, dtype=float), b.shape[1:]))
-    high, at_high = upper_bounds(np.ascontiguousarray(b), slack, RANGE_DEPTH)
-    neg_low, at_low = upper_bounds(np.ascontiguousarray(-b), slack, RANGE_DEPTH)
+    b, slack = range_inputs(c, slack)
+    high, at_high = upper_bounds(b, slack, RANGE_DEPTH)
+    neg_low, at_low = upper_bounds(-b, slack, RANGE_DEPTH)
     return -neg_low, high, at_low, at_high
 
 

@@ -22,7 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
-from pkm_control.interpolation import (RANGE_SLACK, bernstein_matrix, cubic_coefficients,
+from pkm_control.interpolation import (RANGE_SLACK, bernstein_coefficients, cubic_coefficients,
                                        derivative_coefficients, hermite_extrema, hermite_point,
                                        quintic_coefficients, quintic_extrema, quintic_point)
 from pkm_control.outcome import OK, CommonCode, Outcome
@@ -238,7 +238,7 @@ def _hull_peaks(c, h) -> np.ndarray:
     hulls = []
     for order in (1, 2, 3):
         d = derivative_coefficients(c, order) / h ** order
-        hulls.append(np.abs(np.tensordot(bernstein_matrix(len(d) - 1), d, 1)).max(axis=0))
+        hulls.append(np.abs(bernstein_coefficients(d)).max(axis=0))
     return np.stack(hulls)
 
 
@@ -367,7 +367,7 @@ def _hull_in_range(config: FollowerConfig, t, p, v, a) -> bool:
     if len(t) < 2:
         return False
     c = quintic_coefficients(np.diff(t)[:, None], p[:-1], p[1:], v[:-1], v[1:], a[:-1], a[1:])
-    hull = np.tensordot(bernstein_matrix(len(c) - 1), c, 1)  # (6, M, n)
+    hull = bernstein_coefficients(c)  # (6, M, n)
     bounds = np.asarray(config.bounds, dtype=float)
     tol = SETPOINT_RANGE_TOLERANCE * (bounds[:, 1] - bounds[:, 0])
     return bool((hull.min(axis=(0, 1)) >= bounds[:, 0] - tol).all()
