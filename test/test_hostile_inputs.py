@@ -78,7 +78,8 @@ def test_the_setpoint_reader_gives_what_rclpy_deserialises():
     rng = np.random.default_rng(5)
     read = 0
     for _ in range(600):
-        joints, count = int(rng.integers(1, 5)), int(rng.integers(0, 12))
+        # Up to 40 points: both of the reader's paths (SMALL_POINTS 16).
+        joints, count = int(rng.integers(1, 5)), int(rng.integers(0, 40))
         uniform, quintic = rng.random() < 0.7, rng.random() < 0.6
         efforts = int(rng.integers(0, 3)) if rng.random() < 0.3 else 0  # (uniform ones)
         msg = JointTrajectory(joint_names=[f'j{k}' * int(rng.integers(1, 4))

@@ -21,23 +21,10 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from pkm_control.outcome import CommonCode, Outcome
+from pkm_control.ros.cdr import CDR_LE, HEADER_BYTES, align, point_layout, read_u32
 
 __all__ = ['knot_count', 'oversize', 'internal_refusal', 'Setpoint', 'read_setpoint',
            'setpoint_from_message']
-
-_CDR_HEADER = 4
-_CDR_LE = b'\x00\x01'
-
-
-def _align(offset: int, size: int) -> int:
-    return -(-offset // size) * size
-
-
-def _u32(data, offset: int) -> int:
-    """The uint32 at ``offset`` of the body (after the encapsulation); IndexError past its end."""
-    if offset + 4 > len(data) - _CDR_HEADER:
-        raise IndexError(offset)
-    return struct.unpack_from('<I', data, _CDR_HEADER + offset)[0]
 
 
 def _walk_to_points(data):
@@ -49,19 +36,19 @@ def _walk_to_points(data):
     CDR string, the offset that of the first point.  None if the bytes are
     not a little-endian CDR JointTrajectory; IndexError if they end early.
     """
-    if len(data) < _CDR_HEADER + 16 or bytes(data[:2]) != _CDR_LE:
+    if len(data) < HEADER_BYTES + 16 or bytes(data[:2]) != CDR_LE:
         return None
-    offset = _align(12 + _u32(data, 8), 4)      # after the stamp and the frame_id
-    names = _u32(data, offset)
+    offset = align(12 + read_u32(data, 8), 4)      # after the stamp and the frame_id
+    names = read_u32(data, offset)
     offset += 4
-    if names > (len(data) - _CDR_HEADER) // 5:  # each name takes 5 bytes or more
+    if names > (len(data) - HEADER_BYTES) // 5:  # each name takes 5 bytes or more
         return None
     spans = []
     for _ in range(names):
-        length = _u32(data, offset)
+        length = read_u32(data, offset)
         spans.append((offset + 4, length))
-        offset = _align(offset + 4 + length, 4)
-    return spans, _u32(data, offset), offset + 4
+        offset = align(offset + 4 + length, 4)
+    return spans, read_u32(data, offset), offset + 4
 
 
 def knot_count(data) -> Optional[int]:
@@ -94,29 +81,26 @@ class Setpoint(NamedTuple):
 
 
 # A point: positions, velocities, accelerations, effort (each a uint32
-# count, then its float64s 8-aligned), then time_from_start (int32, uint32).
+# count, then its float64s 8-aligned), then time_from_start (int32, uint32);
+# where each lies is ros/cdr.point_layout's, the writer's too.
 _SEQUENCES = 4
 
+#: Up to this many points a setpoint is unpacked point by point (a tool
+#: target's few knots: struct is quicker than numpy views there).
+SMALL_POINTS = 16
 
-def _point_layout(data, offset: int, body: int):
-    """A point's layout from ``offset``: its fields, time and end offsets.
 
-    The fields: (length, offset of the length, offset of the float64s) of
-    its four sequences.
-    """
-    fields = []
+def _point_counts(data, offset: int, body: int) -> tuple:
+    """The four sequence lengths of the point that starts at ``offset``."""
+    counts = []
     for _ in range(_SEQUENCES):
-        offset = _align(offset, 4)
-        count = _u32(data, offset)
-        values = _align(offset + 4, 8) if count else offset + 4
-        fields.append((count, offset, values))
-        offset = values + 8 * count
+        offset = align(offset, 4)
+        count = read_u32(data, offset)
+        counts.append(count)
+        offset = (align(offset + 4, 8) if count else offset + 4) + 8 * count
         if offset > body:
             raise IndexError(offset)
-    time_at = _align(offset, 4)
-    if time_at + 8 > body:
-        raise IndexError(time_at)
-    return fields, time_at, time_at + 8
+    return tuple(counts)
 
 
 def read_setpoint(data) -> Optional[Setpoint]:
@@ -124,14 +108,15 @@ def read_setpoint(data) -> Optional[Setpoint]:
 
     rclpy would make a Python object per point (31 ms for 5000 points
     here, on the control loop's thread).  A point's layout depends only on
-    its sequences' lengths and on where it starts modulo 8: after the
-    first one or two, points of equal lengths repeat at one stride, and
-    their values are read as numpy views.  None for
-    anything else (points of different lengths, bytes too short for what
-    they say): the caller then deserialises with rclpy, whose errors name
-    what is wrong.
+    its sequences' lengths and on where it starts modulo 8: points of the
+    first one's lengths all lie as the second one does, one stride apart
+    (:func:`pkm_control.ros.cdr.point_layout`).  Up to
+    :data:`SMALL_POINTS` points are unpacked one by one, more are read as
+    numpy views.  None for anything else (points of different lengths,
+    bytes too short for what they say): the caller then deserialises with
+    rclpy, whose errors name what is wrong.
     """
-    body = len(data) - _CDR_HEADER
+    body = len(data) - HEADER_BYTES
     try:
         walked = _walk_to_points(data)
         if walked is None:
@@ -141,55 +126,64 @@ def read_setpoint(data) -> Optional[Setpoint]:
         for at, length in spans:
             if length == 0 or at + length > body:
                 return None
-            start = _CDR_HEADER + at
+            start = HEADER_BYTES + at
             names.append(bytes(data[start:start + length - 1]).decode('utf-8'))
-        sec, nanosec = struct.unpack_from('<iI', data, _CDR_HEADER)
+        sec, nanosec = struct.unpack_from('<iI', data, HEADER_BYTES)
         stamp_ns = sec * 1_000_000_000 + nanosec
         if points == 0:
             return Setpoint(stamp_ns, names, [], [], [], [])
         if points > body // 24:                   # each point takes 24 bytes or more
             return None
-        # A point's layout follows from where it starts modulo 8: the first
-        # points alone until one takes a multiple of 8 bytes (the second or
-        # the third, for points of equal lengths), the rest at that stride.
-        layouts = [(offset, *_point_layout(data, offset, body))]
-        while len(layouts) < min(points, 3):
-            layouts.append((layouts[-1][3], *_point_layout(data, layouts[-1][3], body)))
-        lengths = [n for n, _, _ in layouts[0][1]]
-        if any([n for n, _, _ in layout[1]] != lengths for layout in layouts):
-            return None
-        sizes = [layout[3] - layout[0] for layout in layouts]
-        stable = next((k for k, size in enumerate(sizes) if size % 8 == 0), None)
-        if stable is None and points > len(layouts):
-            return None  # no stride found: rclpy reads it
-        if stable is None:  # every point walked
-            stable = len(layouts) - 1
-        # (first point, layout, rows, step)
-        groups = [(k, layouts[k], 1, 8) for k in range(stable)]
-        groups.append((stable, layouts[stable], points - stable, sizes[stable]))
-        end = layouts[stable][0] + sizes[stable] * (points - stable)
+        counts = _point_counts(data, offset, body)
+        first = point_layout(offset, counts)
+        rest = point_layout(first.end, counts)
         # Not more: rmw sizes the buffer by its estimate, which counts the
         # largest alignment padding for every sequence (4 bytes a point more here).
-        if end > body:
+        if first.end + (points - 1) * rest.size > body:
             return None
-        values = [np.empty((points, n)) for n in lengths[:3]]
+        if points <= SMALL_POINTS:
+            return _unpacked(data, stamp_ns, names, points, counts, first, rest)
+        values = [np.empty((points, n)) for n in counts[:3]]
         times = np.empty(points)
-        for first, (_, fields, time_at, _), rows, step in groups:
-            which = slice(first, first + rows)
-            for k, (n, count_at, at) in enumerate(fields):
-                # Every point's lengths as the first's (those walked above are).
-                if rows > 1 and (np.ndarray((rows,), '<u4', data, _CDR_HEADER + count_at,
-                                            (step,)) != lengths[k]).any():
+        for layout, which in ((first, slice(0, 1)), (rest, slice(1, points))):
+            rows, step = len(range(points)[which]), rest.size
+            if rows == 0:
+                continue
+            for k, (count_at, at) in enumerate(layout.fields):
+                # Every point's lengths as the first's (walked above).
+                if (np.ndarray((rows,), '<u4', data, HEADER_BYTES + count_at,
+                               (step,)) != counts[k]).any():
                     return None
-                if k < 3 and n:
-                    values[k][which] = np.ndarray((rows, n), '<f8', data, _CDR_HEADER + at,
-                                                  (step, 8))
-            sec_ns = np.ndarray((rows, 2), '<u4', data, _CDR_HEADER + time_at, (step, 4))
+                if k < 3 and counts[k]:
+                    values[k][which] = np.ndarray((rows, counts[k]), '<f8', data,
+                                                  HEADER_BYTES + at, (step, 8))
+            sec_ns = np.ndarray((rows, 2), '<u4', data, HEADER_BYTES + layout.time_at, (step, 4))
             times[which] = sec_ns[:, 0].view('<i4') + 1e-9 * sec_ns[:, 1]
     except (IndexError, UnicodeDecodeError, struct.error):
         return None
     positions, velocities, accelerations = (v.tolist() for v in values)
     return Setpoint(stamp_ns, names, times.tolist(), positions, velocities, accelerations)
+
+
+def _unpacked(data, stamp_ns, names, points, counts, first, rest) -> Optional[Setpoint]:
+    """read_setpoint's few points, each unpacked whole; None if one's lengths differ."""
+    # Where each count, each sequence and the time fall in a point's unpacked values.
+    starts = [0]
+    for count in counts:
+        starts.append(starts[-1] + 1 + count)
+    count_at = starts[:-1]
+    times, columns = [], ([], [], [])
+    for k in range(points):
+        layout = first if k == 0 else rest
+        start = first.start if k == 0 else rest.start + (k - 1) * rest.size
+        values = layout.packer.unpack_from(data, HEADER_BYTES + start)
+        if any(values[at] != count for at, count in zip(count_at, counts)):
+            return None
+        for column, at, count in zip(columns, count_at, counts):
+            column.append(list(values[at + 1:at + 1 + count]))
+        sec, nanosec = values[-2], values[-1]
+        times.append(sec + 1e-9 * nanosec)
+    return Setpoint(stamp_ns, names, times, *columns)
 
 
 def setpoint_from_message(msg) -> Setpoint:
