@@ -24,6 +24,7 @@ from nav_msgs.msg import Path  # noqa: E402
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
 from rclpy.parameter import parameter_value_to_python  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray, String  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
@@ -863,7 +864,9 @@ def test_a_motion_whose_rest_cannot_be_timed_ends_where_the_follower_stopped():
     node = IkNode(context=context)
     try:
         published = []
-        node.setpoint_publisher.publish = published.append
+        # Published as CDR bytes: read back as the trajectory node's rclpy would.
+        node.setpoint_publisher.publish = \
+            lambda data: published.append(deserialize_message(data, JointTrajectory))
         node._follower_matched = lambda: True
         node.not_homed = ''
         node.feedback = (_now(), JOINTS3.copy(), None)

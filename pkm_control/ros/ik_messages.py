@@ -16,19 +16,18 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pkm_control.contract import GuardKey, GuardRequest, ToolStateMetrics
 from pkm_control.outcome import CommonCode, format_value
 from pkm_control.planning import GuardCode, Verdict
+from pkm_control.ros.cdr import CDR_LE, HEADER_BYTES, align
 
 __all__ = ['Request', 'target_request', 'jog_request', 'jog_increment_request',
            'joint_jog_request', 'path_request',
-           'path_request_from_cdr', 'path_pose_count', 'trajectory_message',
+           'path_request_from_cdr', 'path_pose_count',
            'guard_status_message', 'tool_state_messages', 'diagnostics_message']
 
 
@@ -51,9 +50,9 @@ def request_stamp(msg) -> float:
     (int32 sec, uint32 nanosec) comes first in both tool_target and tool_path.
     """
     if isinstance(msg, (bytes, bytearray, memoryview)):
-        if len(msg) < _CDR_HEADER + 8:
+        if len(msg) < HEADER_BYTES + 8:
             return 0.0
-        sec, nanosec = struct.unpack_from('<iI', msg, _CDR_HEADER)
+        sec, nanosec = struct.unpack_from('<iI', msg, HEADER_BYTES)
     else:
         sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
     return sec + nanosec * 1e-9
@@ -147,14 +146,8 @@ def path_request(msg) -> Request:
 
 
 # A serialised nav_msgs/Path: CDR little endian after a 4-byte encapsulation
-# header; offsets and alignment below are relative to the body after it.
-_CDR_LE = b'\x00\x01'
-_CDR_HEADER = 4
+# header; offsets and alignment below are relative to the body after it (ros/cdr.py).
 _POSE_BYTES = 7 * 8   # position (3) and orientation (4) float64
-
-
-def _align(offset, size):
-    return -(-offset // size) * size
 
 
 def path_request_from_cdr(data: bytes) -> Request:
@@ -182,30 +175,30 @@ def path_pose_count(data) -> Optional[int]:
     the header's frame_id.  None if the bytes are not a little-endian CDR
     Path that long (the full reader then says what is wrong).
     """
-    if len(data) < _CDR_HEADER + 16 or bytes(data[:2]) != _CDR_LE:
+    if len(data) < HEADER_BYTES + 16 or bytes(data[:2]) != CDR_LE:
         return None
-    frame_length = struct.unpack_from('<I', data, _CDR_HEADER + 8)[0]
-    offset = _align(12 + frame_length, 4)
-    if _CDR_HEADER + offset + 4 > len(data):
+    frame_length = struct.unpack_from('<I', data, HEADER_BYTES + 8)[0]
+    offset = align(12 + frame_length, 4)
+    if HEADER_BYTES + offset + 4 > len(data):
         return None
-    return struct.unpack_from('<I', data, _CDR_HEADER + offset)[0]
+    return struct.unpack_from('<I', data, HEADER_BYTES + offset)[0]
 
 
 def _uniform_poses(data):
     """(header frame_id, points (N, 3), frames) of a CDR Path at a constant stride, or None."""
-    if len(data) < _CDR_HEADER + 16 or data[:2] != _CDR_LE:
+    if len(data) < HEADER_BYTES + 16 or data[:2] != CDR_LE:
         return None
 
     def u32(offset):
-        return struct.unpack_from('<I', data, _CDR_HEADER + offset)[0]
+        return struct.unpack_from('<I', data, HEADER_BYTES + offset)[0]
 
     def text(offset, length):  # a CDR string's characters without its terminating 0
-        start = _CDR_HEADER + offset
+        start = HEADER_BYTES + offset
         return data[start:start + max(length - 1, 0)].decode('utf-8', 'replace')
-    body = len(data) - _CDR_HEADER
+    body = len(data) - HEADER_BYTES
     frame_length = u32(8)                  # after the stamp (sec, nanosec)
     header_frame = text(12, frame_length)
-    offset = _align(12 + frame_length, 4)
+    offset = align(12 + frame_length, 4)
     if offset + 4 > body:
         return None
     count = u32(offset)
@@ -215,57 +208,33 @@ def _uniform_poses(data):
     if first + 12 > body:
         return None
     length = u32(first + 8)
-    first_position = _align(first + 12 + length, 8)
+    first_position = align(first + 12 + length, 8)
     first_end = first_position + _POSE_BYTES
     # From the second pose on, every pose starts 8-aligned: one stride.
-    position = _align(12 + length, 8)
+    position = align(12 + length, 8)
     stride = position + _POSE_BYTES
     end = first_end + stride * (count - 1)
     if not 0 <= body - end < 8:
         return None
     rest = count - 1
     points = np.empty((count, 3))
-    points[0] = np.frombuffer(data, '<f8', 3, _CDR_HEADER + first_position)
+    points[0] = np.frombuffer(data, '<f8', 3, HEADER_BYTES + first_position)
     frames = [text(first + 12, length) or header_frame]
     if rest:
-        lengths = np.ndarray((rest,), '<u4', data, _CDR_HEADER + first_end + 8, (stride,))
+        lengths = np.ndarray((rest,), '<u4', data, HEADER_BYTES + first_end + 8, (stride,))
         if (lengths != length).any():
             return None
-        points[1:] = np.ndarray((rest, 3), '<f8', data, _CDR_HEADER + first_end + position,
+        points[1:] = np.ndarray((rest, 3), '<f8', data, HEADER_BYTES + first_end + position,
                                 (stride, 8))
     if length <= 1:
         return header_frame, points, frames * count
     if rest:
         characters = np.ndarray((rest, length - 1), np.uint8, data,
-                                _CDR_HEADER + first_end + 12, (stride, 1))
+                                HEADER_BYTES + first_end + 12, (stride, 1))
         names, which = np.unique(characters, axis=0, return_inverse=True)
         names = [row.tobytes().decode('utf-8', 'replace') for row in names]
         frames += [names[k] for k in which.reshape(-1).tolist()]
     return header_frame, points, frames
-
-
-def trajectory_message(joint_names, samples) -> JointTrajectory:
-    """``joint_setpoints`` of an admitted motion or one of its windows (JointSamples).
-
-    Stamp zero; ``time_from_start`` the motion's path time (0 at the first
-    window's start, a continuation's start otherwise); positions (m), velocities (m/s) and
-    accelerations (m/s^2) in every point: the trajectory node interpolates
-    the quintic Hermite of the three, the curve the guard checked.  The
-    setpoints' times are whole nanoseconds already
-    (:data:`~pkm_control.planning.setpoints.TIME_QUANTUM`).
-    """
-    msg = JointTrajectory()
-    msg.joint_names = list(joint_names)
-    points = []
-    for t, q, v, a in zip(samples.times.tolist(), samples.positions.tolist(),
-                          samples.velocities.tolist(), samples.accelerations.tolist()):
-        sec = int(math.floor(t))
-        point = JointTrajectoryPoint(positions=q, velocities=v, accelerations=a)
-        point.time_from_start = Duration(sec=sec, nanosec=min(int(round((t - sec) * 1e9)),
-                                                              999_999_999))
-        points.append(point)
-    msg.points = points
-    return msg
 
 
 def guard_status_message(name: str, verdict: Verdict, sequence: int, plan_time: float,

@@ -145,14 +145,13 @@ import time
 from typing import NamedTuple, Optional
 
 import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, TwistStamped
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
-from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -170,6 +169,7 @@ from pkm_control.planning.program_run import (ProgramPlan, ProgramRun, ProgramSt
                                               StepKind, dwell_rest_from, plan_program)
 from pkm_control.planning.windows import Windows, cut_windows
 from pkm_control.program import ProgramError, interpret
+from pkm_control.ros.cdr import JointStateReader, JointTrajectoryWriter
 from pkm_control.ros.common import (SETPOINT_QOS, STATUS_QOS, STREAM_QOS, DrainingSubscription,
                                     LeanNode, PolledSubscription,
                                     declare_joint_names, declare_machine, declare_z_range,
@@ -178,7 +178,7 @@ from pkm_control.ros.ik_messages import (diagnostics_message, guard_status_messa
                                          jog_increment_request, jog_request,
                                          joint_jog_request,
                                          path_request_from_cdr, request_stamp, target_request,
-                                         tool_state_messages, trajectory_message)
+                                         tool_state_messages)
 from pkm_control.ros.ik_motion import (DELIVERY_TIMEOUT, FOLLOWER_DEFAULTS, ChunkResult, JogRun,
                                        MotionWatch, PlanWorker, TimingAhead, WindowFeed,
                                        stop_rule)
@@ -510,6 +510,8 @@ class IkNode(LeanNode):
         self._follower_count = 0  # joint_setpoints subscribers when a follower was last seen
         self.setpoint_publisher = self.create_publisher(JointTrajectory, Topic.JOINT_SETPOINTS,
                                                         SETPOINT_QOS)
+        # Published as CDR bytes: no message object per knot (ros/cdr.py).
+        self.setpoint_writer = JointTrajectoryWriter(self.joint_names)
         self.guard_publisher = self.create_publisher(DiagnosticStatus, Topic.GUARD_STATUS,
                                                      GUARD_STATUS_QOS)
         self.tool_publisher = self.create_publisher(PointStamped, Topic.TOOL_STATE, STREAM_QOS)
@@ -552,6 +554,7 @@ class IkNode(LeanNode):
         # five takes).
         self.joint_states = PolledSubscription(self, JointState, Topic.JOINT_STATES,
                                                FEEDBACK_QOS, raw=True)
+        self._state_reader = JointStateReader()  # the newest read from its bytes
         self.create_subscription(DiagnosticStatus, Topic.TRAJECTORY_STATUS,
                                  self._on_trajectory_status, STATUS_QOS)
         # The homing gate: None while no sim_axes_status came (drives without
@@ -593,8 +596,8 @@ class IkNode(LeanNode):
     def _take_feedback(self):
         """Keep the newest joint_states waiting, if one names our sliders."""
         for data, received_ns in reversed(self.joint_states.take_all()):
-            msg = deserialize_message(data, JointState)
-            names = list(msg.name)
+            msg = self._state_reader.read(data)
+            names = msg.name
             try:
                 joints = np.array([msg.position[names.index(n)] for n in self.joint_names],
                                   dtype=float)
@@ -602,7 +605,9 @@ class IkNode(LeanNode):
                 continue  # not our sliders (or no positions): not feedback
             if not np.isfinite(joints).all():
                 continue  # not a measurement: the trajectory node refuses it too (NON_FINITE)
-            self.feedback = (received_ns * 1e-9, joints, msg.header.stamp)  # _now()'s clock
+            stamp = TimeMsg(sec=msg.stamp_ns // 1_000_000_000,
+                            nanosec=msg.stamp_ns % 1_000_000_000)
+            self.feedback = (received_ns * 1e-9, joints, stamp)  # _now()'s clock
             self.feedback_new = True
             return
 
@@ -690,7 +695,7 @@ class IkNode(LeanNode):
         the tool stands.
         """
         why, self.feed = self.feed.closed, None
-        self.setpoint_publisher.publish(JointTrajectory(joint_names=list(self.joint_names)))
+        self._publish_motion_end()
         self.motion.cut()
         log = self.get_logger()
         run = self.program
@@ -1105,10 +1110,8 @@ class IkNode(LeanNode):
         first = self.feed.first()
         delay = 0.0 if start_ns is None else max(start_ns - now_ns, 0) * 1e-9
         for k, window in enumerate(first):
-            msg = trajectory_message(self.joint_names, window)
-            if k == 0 and start_ns is not None:
-                msg.header.stamp = Time(nanoseconds=start_ns).to_msg()
-            self.setpoint_publisher.publish(msg)
+            stamp_ns = start_ns if k == 0 and start_ns is not None else 0
+            self.setpoint_publisher.publish(self._setpoint_bytes(window, stamp_ns))
         self.program_motion_sent_ns = now_ns
         self.motion.started(delay + self._known_duration(step.verdict), self.feed.handed_end)
         self._start_ahead(step.verdict, step)
@@ -1257,7 +1260,7 @@ class IkNode(LeanNode):
         self.feed = None
         if not always and run is not None and run.pending == 0:
             return
-        self.setpoint_publisher.publish(JointTrajectory(joint_names=list(self.joint_names)))
+        self._publish_motion_end()
         self.motion.cut()
         self.get_logger().info(f'jog ended ({why}): stopping along the path, then idle')
 
@@ -1294,7 +1297,25 @@ class IkNode(LeanNode):
 
     def _publish_windows(self, windows):
         for window in windows:
-            self.setpoint_publisher.publish(trajectory_message(self.joint_names, window))
+            self.setpoint_publisher.publish(self._setpoint_bytes(window))
+
+    def _publish_motion_end(self):
+        """An empty ``joint_setpoints``: the follower stops along the path, then idles."""
+        self.setpoint_publisher.publish(self.setpoint_writer.serialise((), (), (), ()))
+
+    def _setpoint_bytes(self, samples, stamp_ns: int = 0) -> bytes:
+        """``joint_setpoints`` of a window (JointSamples), serialised (ros/cdr.py).
+
+        Stamp ``stamp_ns`` (0: none); ``time_from_start`` the motion's path
+        time (0 at the first window's start, a continuation's start
+        otherwise); positions (m), velocities (m/s) and accelerations
+        (m/s^2) in every point: the trajectory node interpolates the quintic
+        Hermite of the three, the curve the guard checked.  The times are
+        whole nanoseconds already (:data:`~pkm_control.planning.setpoints.TIME_QUANTUM`).
+        """
+        return self.setpoint_writer.serialise(samples.times, samples.positions,
+                                              samples.velocities, samples.accelerations,
+                                              stamp_ns)
 
     def _windows_text(self):
         values = self.window_values

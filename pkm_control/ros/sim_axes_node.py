@@ -30,7 +30,6 @@ from __future__ import annotations
 import sys
 import time
 
-from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.parameter import Parameter
@@ -43,6 +42,7 @@ from pkm_control.outcome import format_value
 from pkm_control.params import ParameterError
 from pkm_control.machine import axis_count
 from pkm_control.ros.axes import z_range, z_start
+from pkm_control.ros.cdr import JointStateReader, JointStateValues, JointStateWriter
 from pkm_control.ros.common import (COMMAND_QOS, STATUS_QOS, STREAM_QOS, LeanNode,
                                     PolledSubscription, declare_joint_names, declare_machine,
                                     declare_specs, descriptor, param_value, parameter_refusal,
@@ -100,10 +100,13 @@ class SimAxesNode(LeanNode):
         # Read at each tick, oldest first (each command applies at its
         # stamp): a callback per command would wake the executor twice per
         # cycle.  COMMAND_QOS keeps enough of them between two ticks.
-        self.commands = PolledSubscription(self, JointState, Topic.JOINT_COMMANDS, COMMAND_QOS)
+        self.commands = PolledSubscription(self, JointState, Topic.JOINT_COMMANDS, COMMAND_QOS,
+                                           raw=True)
+        self._command_reader = JointStateReader()  # the bytes read, no message object
         self.create_service(Trigger, '~/reset_faults', self._on_reset_faults)
         self.create_service(Trigger, '~/home', self._on_home)
-        self._state_msg = JointState(name=list(self.joint_names))
+        # joint_states as CDR bytes: no conversion of a message each step (ros/cdr.py).
+        self._state_writer = JointStateWriter(self.joint_names)
         self._signature = None
         self._published_time = -1.0
         self._rate_window = (time.monotonic(), 0)
@@ -195,13 +198,12 @@ class SimAxesNode(LeanNode):
     def _model_now(self) -> float:
         return (time.monotonic_ns() - self._t0_monotonic_ns) * 1e-9
 
-    def _on_command(self, msg: JointState, received: float) -> None:
+    def _on_command(self, msg: JointStateValues, received: float) -> None:
         result, positions, velocities = match_joint_command(
             self.joint_names, msg.name, msg.position, msg.velocity)
         if result.ok:
             # A stamped command takes effect at its stamp (runtime.drives.pacing).
-            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            stamp = None if stamp_ns == 0 else (stamp_ns - self._t0_stamp_ns) * 1e-9
+            stamp = None if msg.stamp_ns == 0 else (msg.stamp_ns - self._t0_stamp_ns) * 1e-9
             due, stamp, lead = self.pacer.command_times(
                 stamp, received, self.sim.time, self.sim.config.command_timeout)
             if lead > CLOCK_TOLERANCE:
@@ -219,8 +221,9 @@ class SimAxesNode(LeanNode):
                                    throttle_duration_sec=1.0)
 
     def _tick(self) -> None:
-        for msg, received_ns in self.commands.take_all():
-            self._on_command(msg, (received_ns - self._t0_monotonic_ns) * 1e-9)
+        for data, received_ns in self.commands.take_all():
+            self._on_command(self._command_reader.read(data),
+                             (received_ns - self._t0_monotonic_ns) * 1e-9)
         horizon, late = self.pacer.tick(self._model_now(), self.sim.config.command_timeout)
         if late:
             self.get_logger().warn(f'tick {late * 1e3:.1f} ms late: commands queued '
@@ -235,11 +238,8 @@ class SimAxesNode(LeanNode):
         self._published_time = self.sim.time
         sample = self.sim.feedback()
         if sample is not None:
-            msg = self._state_msg
-            msg.header.stamp = self._stamp(sample.time)
-            msg.position = list(sample.position)
-            msg.velocity = list(sample.velocity)
-            self.state_publisher.publish(msg)
+            self.state_publisher.publish(self._state_writer.serialise(
+                self._stamp_ns(sample.time), sample.position, sample.velocity))
         now = time.monotonic()
         if now >= self._next_diagnostics:
             self._next_diagnostics = max(self._next_diagnostics + DIAGNOSTICS_PERIOD, now)
@@ -253,9 +253,8 @@ class SimAxesNode(LeanNode):
         self._signature = self.sim.status_signature()
         self.status_publisher.publish(self._status_message())
 
-    def _stamp(self, model_time: float):
-        stamp_ns = self._t0_stamp_ns + int(round(model_time * 1e9))
-        return TimeMsg(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+    def _stamp_ns(self, model_time: float) -> int:
+        return self._t0_stamp_ns + int(round(model_time * 1e9))
 
     def _status_message(self) -> DiagnosticStatus:
         status = self.sim.status()

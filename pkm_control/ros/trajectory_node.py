@@ -38,7 +38,6 @@ import collections
 import sys
 import time
 
-from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
@@ -51,6 +50,7 @@ from pkm_control.contract import Topic
 from pkm_control.contract import TrajectoryKey as Key
 from pkm_control.outcome import Outcome
 from pkm_control.ros.axes import z_range
+from pkm_control.ros.cdr import JointStateReader, JointStateValues, JointStateWriter
 from pkm_control.ros.setpoint_intake import (Setpoint, internal_refusal, oversize,
                                              read_setpoint, setpoint_from_message)
 from pkm_control.ros.common import (COMMAND_QOS, SETPOINT_QOS, STATUS_QOS, STREAM_QOS,
@@ -122,7 +122,8 @@ class TrajectoryNode(LeanNode):
         # Read at the start of each control tick, which is when the follower
         # uses it: a callback per sample would wake the executor twice per cycle.
         self.joint_states = PolledSubscription(self, JointState, Topic.JOINT_STATES,
-                                               STREAM_QOS)
+                                               STREAM_QOS, raw=True)
+        self._state_reader = JointStateReader()  # the bytes read, no message object
         # The drives' reference (about 10 Hz): a callback is cheap at that rate.
         self.create_subscription(DiagnosticStatus, Topic.SIM_AXES_STATUS, self._on_drive_status,
                                  STATUS_QOS)
@@ -130,7 +131,8 @@ class TrajectoryNode(LeanNode):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/hold', self._on_hold)
         self.create_service(Trigger, '~/resume', self._on_resume)
-        self._command_msg = JointState(name=list(self.joint_names))
+        # joint_commands as CDR bytes: no conversion of a message each cycle (ros/cdr.py).
+        self._command_writer = JointStateWriter(self.joint_names)
         self._last_state = None
         # After an accepted setpoint: (severity, text), logged, and the
         # follower's deferred work done, once the next commands are out.
@@ -168,15 +170,11 @@ class TrajectoryNode(LeanNode):
         """Follower time: seconds since this node started, monotonic."""
         return self._elapsed_ns() * 1e-9
 
-    def _follower_time(self, stamp) -> float:
-        return (stamp.sec * 1_000_000_000 + stamp.nanosec - self._t0_ns) * 1e-9
-
-    def _command_stamp(self, cycle: int) -> TimeMsg:
+    def _command_stamp_ns(self, cycle: int) -> int:
         # Integer arithmetic: successive stamps are exactly one period apart,
         # so the stream differentiates cleanly by its stamps.
         origin_ns = self._t0_ns + int(round(self.follower.origin * 1e9))
-        stamp_ns = origin_ns + cycle * self.period_ns
-        return TimeMsg(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+        return origin_ns + cycle * self.period_ns
 
     # ----------------------------------------------------------- streams
     def _tick(self) -> None:
@@ -193,8 +191,9 @@ class TrajectoryNode(LeanNode):
         self._tick_times.append(time.thread_time_ns() - cpu)
 
     def _control(self, ahead: bool = False) -> None:
-        for msg, received_ns in self.joint_states.take_all():
-            self._on_joint_states(msg, (received_ns - self._t0_monotonic_ns) * 1e-9)
+        for data, received_ns in self.joint_states.take_all():
+            self._on_joint_states(self._state_reader.read(data),
+                                  (received_ns - self._t0_monotonic_ns) * 1e-9)
         # Read after the take: the cycles run up to a time no earlier than the feedback.
         now_ns = self._elapsed_ns()
         now = now_ns * 1e-9
@@ -218,12 +217,10 @@ class TrajectoryNode(LeanNode):
                                         f'~/reset once the cause is gone')
         # Every cycle's command goes out, a late tick's catch-up included:
         # the drives apply each at its stamp (cyclic synchronous position).
-        msg = self._command_msg
+        writer = self._command_writer
         for each in self.follower.last_tick_commands:
-            msg.header.stamp = self._command_stamp(each.cycle)
-            msg.position = list(each.position)
-            msg.velocity = list(each.velocity)
-            self.command_publisher.publish(msg)
+            self.command_publisher.publish(writer.serialise(
+                self._command_stamp_ns(each.cycle), each.position, each.velocity))
         if self.follower.take_changed() or now_ns >= self._next_status_ns:
             self._publish_status(now_ns=now_ns)
         if self._after_accept is not None:
@@ -238,9 +235,8 @@ class TrajectoryNode(LeanNode):
             array.header.stamp = self.get_clock().now().to_msg()
             self.diagnostics_publisher.publish(array)
 
-    def _on_joint_states(self, msg: JointState, received: float) -> None:
-        stamp = msg.header.stamp
-        measured = None if stamp.sec == 0 and stamp.nanosec == 0 else self._follower_time(stamp)
+    def _on_joint_states(self, msg: JointStateValues, received: float) -> None:
+        measured = None if msg.stamp_ns == 0 else (msg.stamp_ns - self._t0_ns) * 1e-9
         verdict = self.follower.feedback(received, msg.name, msg.position, msg.velocity,
                                          stamp=measured)
         if not verdict.ok and verdict.code != FollowerCode.STALE:
