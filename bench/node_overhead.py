@@ -9,14 +9,21 @@ What each node pays around its own work, whatever the request:
 2. one log line from five frames down (as in a request handler): rclpy's
    ``logger.info`` against ``ros.common.log_line``;
 3. five ``joint_states`` waiting, taken as messages, against taken
-   serialised with only the newest deserialised (ik_node's feedback);
+   serialised with only the newest read (ros.cdr.JointStateReader: ik_node's feedback);
 4. a ``joint_setpoints`` of 4, 500 and 5000 knots read into the lists the
    follower takes: rclpy's deserialisation, against the trajectory node's
    ``ros.setpoint_intake.read_setpoint`` (numpy views of the CDR bytes);
-5. ik_node's answer to a ``tool_target`` 5 mm from the work area's centre
+5. a ``joint_commands`` and a ``joint_setpoints`` of 4, 500 and 5000 knots
+   made into the bytes a publish sends: built as rclpy messages and
+   serialised by rclpy (the work ``publish(msg)`` does), against the
+   nodes' writers (``ros.cdr``: ``JointStateWriter``,
+   ``JointTrajectoryWriter``);
+6. ik_node's answer to a ``tool_target`` 5 mm from the work area's centre
    (back and forth, the orthoglide with its Z slide, feedback made up, no
    follower: a publish reaches nobody): from the request to the setpoints'
-   publish, the guard's plan within it, and the whole answer.
+   publish, the guard's plan within it, and the whole answer; back to
+   back, then each after the process slept :data:`ASLEEP` (the caches
+   then hold other work, as in a node that waits for its next request).
 
     .venv/bin/python bench/node_overhead.py [--repeat 300]
 
@@ -118,11 +125,12 @@ def log_lines(repeat: int) -> None:
 
 def feedback_takes(repeat: int) -> None:
     from rclpy.node import Node
-    from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
+    from pkm_control.ros.cdr import JointStateReader
     from pkm_control.ros.common import STREAM_QOS, PolledSubscription
     from pkm_control.ros.ik_node import FEEDBACK_QOS
+    reader = JointStateReader()
     node = Node('bench_feedback_take')
     publisher = node.create_publisher(JointState, 'bench_joint_states', STREAM_QOS)
     as_messages = PolledSubscription(node, JointState, 'bench_joint_states', FEEDBACK_QOS)
@@ -141,10 +149,11 @@ def feedback_takes(repeat: int) -> None:
         message_costs.append(time.perf_counter() - began)
         began = time.perf_counter()
         taken = serialised.take_all()
-        deserialize_message(taken[-1][0], JointState)
+        reader.read(taken[-1][0])
         raw_costs.append(time.perf_counter() - began)
     print(f'{FEEDBACK_QOS.depth} joint_states waiting: taken as messages '
-          f'{median_us(message_costs):.0f} us, serialised with the newest read '
+          f'{median_us(message_costs):.0f} us, serialised with the newest read by '
+          f'JointStateReader '
           f'{median_us(raw_costs):.0f} us')
     node.destroy_node()
 
@@ -170,6 +179,61 @@ def setpoint_reads(repeat: int) -> None:
         figures.append(f'{knots} knots: rclpy {rclpy_us:.0f} us, read_setpoint '
                        f'{p50_us(lambda: read_setpoint(data), count):.0f} us')
     print(f'a joint_setpoints read into the follower\'s lists: {"; ".join(figures)}')
+
+
+def message_writes(repeat: int) -> None:
+    import math
+
+    import numpy as np
+    from builtin_interfaces.msg import Duration, Time
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    from pkm_control.ros.cdr import JointStateWriter, JointTrajectoryWriter
+    names = ['rho1', 'rho2', 'z']
+    msg = JointState(name=names)
+    position, velocity = (0.5, 0.5, 0.0), (0.01, 0.0, 0.0)
+
+    def command_by_rclpy():
+        msg.header.stamp = Time(sec=1, nanosec=2_000_000)
+        msg.position, msg.velocity = list(position), list(velocity)
+        return serialize_message(msg)
+    writer = JointStateWriter(names)
+    print(f'a joint_commands made into bytes: rclpy {p50_us(command_by_rclpy, repeat):.0f} us, '
+          f'JointStateWriter '
+          f'{p50_us(lambda: writer.serialise(1_002_000_000, position, velocity), repeat):.1f} us')
+    figures = []
+    trajectory_writer = JointTrajectoryWriter(names)
+    for knots in (4, 500, 5000):
+        times = 2e-3 * np.arange(knots)
+        positions = np.column_stack([0.5 + 1e-4 * np.arange(knots), np.full(knots, 0.5),
+                                     np.zeros(knots)])
+        velocities, accelerations = np.full((knots, 3), 0.01), np.zeros((knots, 3))
+
+        def by_rclpy():  # what ik_node did: a message of point objects, then rclpy's CDR
+            setpoints = JointTrajectory(joint_names=names)
+            points = []
+            for t, q, v, a in zip(times.tolist(), positions.tolist(), velocities.tolist(),
+                                  accelerations.tolist()):
+                sec = math.floor(t)
+                points.append(JointTrajectoryPoint(
+                    positions=q, velocities=v, accelerations=a, time_from_start=Duration(
+                        sec=sec, nanosec=min(round((t - sec) * 1e9), 999_999_999))))
+            setpoints.points = points
+            return serialize_message(setpoints)
+        count = max(5, repeat // max(1, knots // 50))
+        rclpy_us = p50_us(by_rclpy, count)
+        ours_us = p50_us(lambda: trajectory_writer.serialise(times, positions, velocities,
+                                                             accelerations), count)
+        figures.append(f'{knots} knots: rclpy {rclpy_us:.0f} us, JointTrajectoryWriter '
+                       f'{ours_us:.0f} us')
+    print(f'a joint_setpoints made into bytes: {"; ".join(figures)}')
+
+
+#: How long (s) the process sleeps before each timed answer in the second
+#: run: a request after the motion before it, as in ``bench/latency.py``.
+ASLEEP = 0.05
 
 
 def target_request(repeat: int) -> None:
@@ -202,20 +266,26 @@ def target_request(repeat: int) -> None:
         return verdict
     node.guard.plan = timed_plan
     msg = PointStamped()
-    to_publish, whole = [], []
-    for k in range(repeat + 50):  # the first 50 not counted
-        node.feedback = (module._now(), joints.copy(), None)
-        node.feed, node.motion, node.jogging = None, module.MotionWatch(module._now), False
-        msg.point.x, msg.point.y = float(centre[0] + (0.0025 if k % 2 else -0.0025)), \
-            float(centre[1])
-        began = time.perf_counter()
-        node._request(GuardRequest.TOOL_TARGET, module.target_request, msg)
-        if k >= 50:
-            to_publish.append(published[-1] - began)
-            whole.append(time.perf_counter() - began)
-    print(f'ik_node, a 5 mm tool_target: to the setpoints\' publish {median_us(to_publish):.0f} '
-          f'us, of which the guard\'s plan {median_us(plans[50:]):.0f} us; the whole answer '
-          f'{median_us(whole):.0f} us')
+
+    def answers(count, asleep):
+        to_publish, whole, planned = [], [], len(plans)
+        for k in range(count + 50):  # the first 50 not counted
+            node.feedback = (module._now(), joints.copy(), None)
+            node.feed, node.motion, node.jogging = None, module.MotionWatch(module._now), False
+            msg.point.x, msg.point.y = float(centre[0] + (0.0025 if k % 2 else -0.0025)), \
+                float(centre[1])
+            if k >= 50 and asleep:
+                time.sleep(asleep)
+            began = time.perf_counter()
+            node._request(GuardRequest.TOOL_TARGET, module.target_request, msg)
+            if k >= 50:
+                to_publish.append(published[-1] - began)
+                whole.append(time.perf_counter() - began)
+        return (f'to the setpoints\' publish {median_us(to_publish):.0f} us, of which the '
+                f'guard\'s plan {median_us(plans[planned + 50:]):.0f} us; the whole answer '
+                f'{median_us(whole):.0f} us')
+    print(f'ik_node, a 5 mm tool_target: back to back: {answers(repeat, 0.0)}')
+    print(f'  each after {1e3 * ASLEEP:.0f} ms asleep: {answers(max(20, repeat // 4), ASLEEP)}')
     node.destroy_node()
 
 
@@ -233,6 +303,7 @@ def main():
         log_lines(args.repeat)
         feedback_takes(args.repeat)
         setpoint_reads(args.repeat)
+        message_writes(args.repeat)
         target_request(args.repeat)
     finally:
         rclpy.try_shutdown()
