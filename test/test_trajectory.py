@@ -342,6 +342,27 @@ def test_a_good_setpoint_is_accepted_in_any_name_order():
     assert setpoint.positions[1] == (0.7, 0.6)
 
 
+def test_the_coefficients_follow_the_knots_through_an_append():
+    # validate_setpoint hands the coefficients of its range check on (one
+    # computation per setpoint); after an append they are those of the knots held.
+    def fresh(setpoint):
+        return SetpointTrajectory(setpoint.times, setpoint.positions, setpoint.velocities,
+                                  accelerations=setpoint.accelerations).coefficients()
+    names = ('rho2', 'rho1')  # reordered into the internal order first
+    setpoint, verdict = validate_setpoint(
+        CONFIG, names, [0.0, 0.1, 0.2], [(0.6, 0.5), (0.6, 0.51), (0.6, 0.52)],
+        [(0.0, 0.0), (0.0, 0.1), (0.0, 0.1)], accelerations=[(0.0, 0.0), (0.0, 1.0), (0.0, 0.0)])
+    assert verdict.ok, verdict
+    assert np.array_equal(setpoint.coefficients(), fresh(setpoint))
+    window, verdict = validate_setpoint(
+        CONFIG, names, [0.2, 0.3], [(0.6, 0.52), (0.6, 0.53)], [(0.0, 0.1), (0.0, 0.0)],
+        accelerations=[(0.0, 0.0), (0.0, 0.0)])
+    assert verdict.ok and window.continuation, verdict
+    setpoint.append(window, keep_from=0.15)
+    assert len(setpoint.times) == 3
+    assert np.array_equal(setpoint.coefficients(), fresh(setpoint))
+
+
 def test_quintic_setpoints_are_range_checked_on_the_quintic():
     # Knots inside, at rest at both ends, but an acceleration of 40 m/s^2
     # at the start over 1 s: the quintic overshoots the range end by far,

@@ -56,11 +56,14 @@ class SetpointTrajectory:
         "on receipt".
     :param accelerations: Knot accelerations (m/s^2), one row per knot, or
         None: then the cubic Hermite of positions and velocities.
+    :param coefficients: The segments' :meth:`coefficients`, if the caller
+        has computed them from these knots (:func:`validate_setpoint` has).
 
     Build it with :func:`validate_setpoint`, which checks what this class assumes.
     """
 
-    def __init__(self, times, positions, velocities, start_time=None, accelerations=None):
+    def __init__(self, times, positions, velocities, start_time=None, accelerations=None,
+                 coefficients=None):
         # Plain floats: sampling runs per control cycle, numpy scalars are slow.
         self.times = np.asarray(times, dtype=float).tolist()
         self.positions = [tuple(row) for row in np.asarray(positions, dtype=float).tolist()]
@@ -73,6 +76,7 @@ class SetpointTrajectory:
         self._rest = (0.0,) * self.joint_count
         self._segment = 0
         self._peaks = None
+        self._coefficients = coefficients
         self._rest_times = None  # knot times at rest, found when first asked
 
     def last_rest(self, t: float):
@@ -127,6 +131,7 @@ class SetpointTrajectory:
         self.velocities = self.velocities[k:] + window.velocities[1:]
         self.accelerations = self.accelerations[k:] + window.accelerations[1:]
         self._peaks = np.concatenate([peaks, window.segment_peaks()], axis=1)
+        self._coefficients = None
         self._segment = 0
         self._rest_times = None
 
@@ -189,8 +194,14 @@ class SetpointTrajectory:
         """(6, M, n) power-basis coefficients of the M segments in their fraction f (m).
 
         :func:`~pkm_control.interpolation.quintic_coefficients`, or
-        :func:`~pkm_control.interpolation.cubic_coefficients` (c4 = c5 = 0).
+        :func:`~pkm_control.interpolation.cubic_coefficients` (c4 = c5 = 0);
+        computed once (the range check, the hulls and the peaks all take them).
         """
+        if self._coefficients is None:
+            self._coefficients = self._compute_coefficients()
+        return self._coefficients
+
+    def _compute_coefficients(self) -> np.ndarray:
         t = np.asarray(self.times)
         q, v = np.asarray(self.positions), np.asarray(self.velocities)
         h = np.diff(t)[:, None]
@@ -342,7 +353,9 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
         return None, Outcome(FollowerCode.TIME_NOT_INCREASING,
                              f'points[{i}].time_from_start {t[i]!r} s is not after '
                              f'points[{i - 1}] ({t[i - 1]!r} s): times must increase strictly')
-    verdict = _range_verdict(config, t, p, v, acc)
+    coefficients = None if acc is None or n < 2 else quintic_coefficients(
+        steps[:, None], p[:-1], p[1:], v[:-1], v[1:], acc[:-1], acc[1:])
+    verdict = _range_verdict(config, t, p, v, acc, coefficients)
     if not verdict.ok:
         return None, verdict
     if acc is None and np.abs(v[-1]).max() > AT_REST_VELOCITY:
@@ -350,10 +363,10 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
                              f'points[{n - 1}].velocities must be 0: a setpoint without '
                              f'accelerations ends at rest (only a quintic window may end '
                              f'moving), got {v[-1].tolist()} m/s')
-    return SetpointTrajectory(t, p, v, start_time, acc), OK
+    return SetpointTrajectory(t, p, v, start_time, acc, coefficients), OK
 
 
-def _hull_in_range(config: FollowerConfig, t, p, v, a) -> bool:
+def _hull_in_range(config: FollowerConfig, coefficients) -> bool:
     """True if the Bernstein hull of every quintic segment lies in its joint's range.
 
     On [0, 1] a polynomial lies within the hull of its Bernstein
@@ -364,26 +377,25 @@ def _hull_in_range(config: FollowerConfig, t, p, v, a) -> bool:
     for a setpoint whose hull reaches a bound; they decide it, and the
     refusal names the value and where it lies.
     """
-    if len(t) < 2:
+    if coefficients is None:
         return False
-    c = quintic_coefficients(np.diff(t)[:, None], p[:-1], p[1:], v[:-1], v[1:], a[:-1], a[1:])
-    hull = bernstein_coefficients(c)  # (6, M, n)
+    hull = bernstein_coefficients(coefficients)  # (6, M, n)
     bounds = np.asarray(config.bounds, dtype=float)
     tol = SETPOINT_RANGE_TOLERANCE * (bounds[:, 1] - bounds[:, 0])
     return bool((hull.min(axis=(0, 1)) >= bounds[:, 0] - tol).all()
                 and (hull.max(axis=(0, 1)) <= bounds[:, 1] + tol).all())
 
 
-def _range_verdict(config: FollowerConfig, t, p, v, a=None) -> Outcome:
+def _range_verdict(config: FollowerConfig, t, p, v, a=None, coefficients=None) -> Outcome:
     """OK if every knot and the interpolation between them stay in the joint's range.
 
     [0, Drho] for a slider, z_range for the Z slide (the reason names z_range).
     The quintic: OK if its Bernstein hulls lie in the range
-    (:func:`_hull_in_range`), else its bounds decide (never inside its true
+    (:func:`_hull_in_range` of its ``coefficients``), else its bounds decide (never inside its true
     extrema, at most RANGE_SLACK of its scale beyond them); the cubic: its
     exact extrema.
     """
-    if a is not None and _hull_in_range(config, t, p, v, a):
+    if a is not None and _hull_in_range(config, coefficients):
         return OK
     kind = 'Hermite interpolation' if a is None else 'quintic Hermite interpolation'
     lows, highs, arg_low, arg_high = (hermite_extrema(t, p, v) if a is None
