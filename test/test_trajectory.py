@@ -342,6 +342,33 @@ def test_a_good_setpoint_is_accepted_in_any_name_order():
     assert setpoint.positions[1] == (0.7, 0.6)
 
 
+def test_hull_peaks_bound_the_quintic_rates_sampled_densely():
+    # The Bernstein hulls the limit check passes a setpoint on must never be
+    # below the true peak |v|, |a|, |j| of a segment: audited against the
+    # test's own quintic (solved from the end conditions), sampled densely.
+    rng = np.random.default_rng(3)
+    f = np.linspace(0.0, 1.0, 2001)
+    for _ in range(40):
+        knots = int(rng.integers(2, 6))
+        times = np.cumsum(np.r_[0.0, rng.uniform(0.005, 0.2, knots - 1)])
+        q, v, a = (rng.normal(scale=s, size=(knots, 2)) for s in (0.01, 0.1, 1.0))
+        setpoint = SetpointTrajectory(times, q, v, accelerations=a)
+        hulls = setpoint.hull_peaks()
+        for m in range(knots - 1):
+            h = times[m + 1] - times[m]
+            for j in range(2):
+                rows = [[f0 ** k if d == 0 else (k * f0 ** (k - 1) if d == 1 and k else
+                                                 (k * (k - 1) * f0 ** (k - 2) if d == 2 and k > 1
+                                                  else 0.0)) for k in range(6)]
+                        for f0 in (0.0, 1.0) for d in (0, 1, 2)]
+                ends = [q[m, j], v[m, j] * h, a[m, j] * h * h,
+                        q[m + 1, j], v[m + 1, j] * h, a[m + 1, j] * h * h]
+                power = np.polynomial.Polynomial(np.linalg.solve(np.array(rows), ends))
+                for order in (1, 2, 3):
+                    peak = np.abs(power.deriv(order)(f)).max() / h ** order
+                    assert hulls[order - 1, m, j] >= peak * (1 - 1e-9), (order, m, j)
+
+
 def test_the_coefficients_follow_the_knots_through_an_append():
     # validate_setpoint hands the coefficients of its range check on (one
     # computation per setpoint); after an append they are those of the knots held.

@@ -16,6 +16,7 @@ and a reason naming the point.
 from __future__ import annotations
 
 import bisect
+import functools
 import itertools
 import math
 from typing import Sequence
@@ -246,11 +247,27 @@ class SetpointTrajectory:
 def _hull_peaks(c, h) -> np.ndarray:
     """(3, M, n) max |Bernstein coefficient| of each derivative of ``c`` (6, M, n) over ``h``."""
     h = np.asarray(h, dtype=float)[:, None]
-    hulls = []
+    rows = _derivative_hulls(len(c) - 1)
+    b = np.abs(np.tensordot(rows, c, 1))  # the three derivatives' coefficients at once
+    hulls, start = [], 0
     for order in (1, 2, 3):
-        d = derivative_coefficients(c, order) / h ** order
-        hulls.append(np.abs(bernstein_coefficients(d)).max(axis=0))
+        end = start + len(c) - order
+        hulls.append(b[start:end].max(axis=0) / h ** order)
+        start = end
     return np.stack(hulls)
+
+
+@functools.lru_cache(maxsize=None)
+def _derivative_hulls(degree: int) -> np.ndarray:
+    """(rows, degree + 1): power-basis coefficients to the derivatives' Bernstein ones.
+
+    The 1st, 2nd and 3rd derivatives stacked (the 1st's degree rows, then
+    the 2nd's, the 3rd's), each in the fraction f: divide by h^order for the
+    time derivative.
+    """
+    identity = np.eye(degree + 1)
+    return np.concatenate([bernstein_coefficients(derivative_coefficients(identity, order))
+                           for order in (1, 2, 3)])
 
 
 def _segment_peaks(c, h) -> np.ndarray:
