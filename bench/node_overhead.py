@@ -23,7 +23,12 @@ What each node pays around its own work, whatever the request:
    follower: a publish reaches nobody): from the request to the setpoints'
    publish, the guard's plan within it, and the whole answer; back to
    back, then each after the process slept :data:`ASLEEP` (the caches
-   then hold other work, as in a node that waits for its next request).
+   then hold other work, as in a node that waits for its next request);
+7. the trajectory node's answer to that target's ``joint_setpoints``
+   (``setpoint_source`` any, the follower at rest and fed): from the
+   callback to the first command's publish, and the whole callback; back
+   to back, then each after :data:`ASLEEP` of control ticks (as in the
+   node, whose loop runs while it waits for a motion).
 
     .venv/bin/python bench/node_overhead.py [--repeat 300]
 
@@ -250,8 +255,9 @@ def target_request(repeat: int) -> None:
     centre = np.array([area.width / 2, area.height / 2])
     sliders, _ = kin.inverse_kinematics(node.guard.machine.geometry, area.to_base(centre))
     joints = np.append(sliders, 0.0)
-    published, plans = [], []
+    published, plans, setpoints = [], [], []
     publish = node._publish_windows
+    node.setpoint_publisher.publish = setpoints.append  # no follower here: kept for the next
 
     def publish_windows(windows):
         publish(windows)
@@ -287,6 +293,59 @@ def target_request(repeat: int) -> None:
     print(f'ik_node, a 5 mm tool_target: back to back: {answers(repeat, 0.0)}')
     print(f'  each after {1e3 * ASLEEP:.0f} ms asleep: {answers(max(20, repeat // 4), ASLEEP)}')
     node.destroy_node()
+    return joints, setpoints[-2:]
+
+
+def setpoint_answer(repeat: int, joints, setpoints) -> None:
+    import numpy as np
+    from rclpy.parameter import Parameter
+
+    from pkm_control.ros.cdr import JointStateReader, JointStateWriter
+    from pkm_control.ros.trajectory_node import TrajectoryNode
+    from pkm_control.runtime.follower import TrajectoryFollower
+    # Any publisher: ik_node's setpoints come from this process, not over DDS.
+    node = TrajectoryNode(parameter_overrides=[Parameter('setpoint_source', value='*')])
+    state = JointStateReader().read(JointStateWriter(node.joint_names).serialise(
+        1, joints.tolist(), [0.0] * len(joints)))
+    sent = []
+    publish = node.command_publisher.publish
+
+    def publish_command(data):
+        sent.append(time.perf_counter())
+        publish(data)
+    node.command_publisher.publish = publish_command
+
+    rng = np.random.default_rng(1)
+
+    def answers(count, ticking):
+        to_command, whole = [], []
+        for k in range(count + 30):  # the first 30 not counted
+            node.follower = TrajectoryFollower(node.follower.config)  # at rest, fed
+            node._on_joint_states(state, node._now())
+            node.follower.set_referenced(node._now(), '')
+            node._control()
+            period = node.period_ns * 1e-9
+            end = time.perf_counter() + (ticking if k >= 30 else 0.0)
+            while time.perf_counter() < end:  # the control loop's ticks meanwhile
+                time.sleep(period)
+                node._control()
+            if ticking:  # the setpoint comes between two ticks
+                time.sleep(period * float(rng.uniform(0.1, 0.9)))
+            before, began = len(sent), time.perf_counter()
+            node._on_setpoint_data(setpoints[k % 2])
+            done = time.perf_counter()
+            while len(sent) == before:  # its first command left for the next tick
+                time.sleep(period / 10)
+                node._control()
+            if k >= 30:
+                to_command.append(sent[before] - began)
+                whole.append(done - began)
+        return (f'to the first command\'s publish {median_us(to_command):.0f} us; the whole '
+                f'callback {median_us(whole):.0f} us')
+    print(f'trajectory_node, that target\'s joint_setpoints: back to back: {answers(repeat, 0.0)}')
+    print(f'  each after {1e3 * ASLEEP:.0f} ms of control ticks: '
+          f'{answers(max(20, repeat // 4), ASLEEP)}')
+    node.destroy_node()
 
 
 def main():
@@ -304,7 +363,7 @@ def main():
         feedback_takes(args.repeat)
         setpoint_reads(args.repeat)
         message_writes(args.repeat)
-        target_request(args.repeat)
+        setpoint_answer(args.repeat, *target_request(args.repeat))
     finally:
         rclpy.try_shutdown()
 
