@@ -6,10 +6,11 @@ takes the message serialised, reads the knot count from the CDR bytes
 (:func:`knot_count`: a walk over the header and the joint names, a few
 hundred bytes whatever the size) and refuses TOO_LARGE beyond
 ``max_setpoint_knots`` before reading it.  Within the bound it reads the
-knots as numpy views of the bytes (:func:`read_setpoint`), with rclpy's
-deserialisation only for a layout the views do not cover.  Any error while a setpoint
-is handled is refused INTERNAL_ERROR (:func:`internal_refusal`) instead of
-ending the node: the motion in progress goes on.
+knots from the bytes (:func:`read_setpoint`: a few unpacked with struct,
+more as numpy views), with rclpy's deserialisation only for a layout it
+does not cover.  Any error while a setpoint is handled is refused
+INTERNAL_ERROR (:func:`internal_refusal`) instead of ending the node: the
+motion in progress goes on.
 """
 
 from __future__ import annotations

@@ -9,8 +9,10 @@ with its own fixed step, and publishes
 ``joint_states`` (sensor_msgs/JointState, stamped with the model time of the
 sample) at ``rate``, ``sim_axes_status`` (diagnostic_msgs/DiagnosticStatus,
 keys :class:`pkm_control.contract.DriveKey`) on every change and at
-``status_rate``, and ``/diagnostics`` at 1 Hz.  The parameters are the rows
-of :data:`pkm_control.runtime.drives.DRIVE_PARAMETERS`.
+``status_rate``, and ``/diagnostics`` at 1 Hz.  The commands are read and
+the joint states written as CDR bytes (:mod:`pkm_control.ros.cdr`), no
+message object per cycle.  The parameters are the rows of
+:data:`pkm_control.runtime.drives.DRIVE_PARAMETERS`.
 
 Faults are injected at runtime through the ``fault_*`` parameters; the
 ``~/reset_faults`` service (std_srvs/Trigger) sets them all back to neutral

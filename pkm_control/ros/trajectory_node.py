@@ -10,14 +10,15 @@ accelerations in every point mean the cubic Hermite; ``points[0]
 .time_from_start`` 0 starts a new motion, > 0 appends a window to the one
 played: :mod:`pkm_control.runtime.windows`; no points ends the motion
 played: a stop along the path, then idle, no ~/reset; taken serialised, more
-than ``max_setpoint_knots`` refused TOO_LARGE unread, the others read as
-numpy views of the bytes:
-:mod:`~pkm_control.ros.setpoint_intake`; followed only while the paired
+than ``max_setpoint_knots`` refused TOO_LARGE unread, the others read from
+the bytes: :mod:`~pkm_control.ros.setpoint_intake`; followed only while the paired
 ``setpoint_source`` is its only publisher, :mod:`pkm_control.ros.pairing`)
 and ``joint_states``
-(sensor_msgs/JointState, the measured joints); publishes ``joint_commands``
+(sensor_msgs/JointState, the measured joints, read from their bytes:
+:mod:`~pkm_control.ros.cdr`); publishes ``joint_commands``
 (sensor_msgs/JointState: position and velocity per joint, stamped with the
-time the sample is for, exactly one control period apart) at
+time the sample is for, exactly one control period apart, written as
+bytes) at
 ``control_rate``, ``trajectory_status`` (diagnostic_msgs/DiagnosticStatus,
 on every change and at ``status_rate``) and ``/diagnostics`` at 1 Hz;
 services ``~/stop`` (stop along the path, then holding), ``~/reset``,
@@ -256,7 +257,7 @@ class TrajectoryNode(LeanNode):
         try:
             verdict = oversize(data, self.follower.config.max_setpoint_knots)
             if verdict is None:
-                setpoint = read_setpoint(data)  # numpy views, no object per point
+                setpoint = read_setpoint(data)  # from the bytes, no object per point
                 if setpoint is None:  # another layout: rclpy reads it (or says what is wrong)
                     setpoint = setpoint_from_message(deserialize_message(data, JointTrajectory))
                 self._on_setpoints(setpoint)
