@@ -265,6 +265,14 @@ def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(p
                            for name in ('sim_axes_node', 'trajectory_node', 'ik_node'))
     try:
         statuses = client.recorder(DiagnosticStatus, 'trajectory_status', status_qos())
+        # When the trajectory node sent each status (the system clock, rmw's
+        # source timestamp): this process, recording every command, may take
+        # them late on a loaded host, the node's own timing is the question.
+        sent_ns = []
+        client.node.create_subscription(
+            DiagnosticStatus, 'trajectory_status',
+            lambda msg, info: sent_ns.append((values(msg).get('state'),
+                                              info['source_timestamp'])), status_qos())
         commands = client.recorder(JointState, 'joint_commands', deep_qos(20000))
         assert wait_for(lambda: any(values(s).get('state') == 'idle' for s in list(statuses)),
                         READY_TIMEOUT)
@@ -280,10 +288,12 @@ def test_axes_killed_mid_path_fault_the_trajectory_node_which_stops_commanding(p
             f'the demo did not start moving: {sender_output(sender)}; trajectory_status '
             f'{[values(s) for s in list(statuses)[-3:]]}')
         sim.kill()
-        killed = time.monotonic()
+        killed_ns = time.time_ns()
         assert wait_for(lambda: values(statuses[-1]).get('state') == 'fault', 10.0)
-        # Seen within the feedback timeout plus DDS and load slack.
-        assert time.monotonic() - killed < FEEDBACK_TIMEOUT + 2.0
+        # Sent within the feedback timeout plus load slack.
+        assert wait_for(lambda: any(state == 'fault' for state, _ in list(sent_ns)), 10.0)
+        fault_ns = next(stamp for state, stamp in list(sent_ns) if state == 'fault')
+        assert (fault_ns - killed_ns) * 1e-9 < FEEDBACK_TIMEOUT + 2.0
         assert 'FEEDBACK_TIMEOUT' in values(statuses[-1]).get('last_fault', '') + \
             statuses[-1].message
         out, err = sender.communicate(timeout=60)
