@@ -36,15 +36,19 @@ import numpy as np
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
-__all__ = ['CDR_LE', 'HEADER_BYTES', 'align', 'read_u32', 'JointStateValues', 'JointStateReader',
-           'joint_state_values', 'JointStateWriter', 'PointLayout', 'point_layout',
-           'JointTrajectoryWriter']
+__all__ = ['CDR_LE', 'HEADER_BYTES', 'SMALL_POINTS', 'align', 'read_u32', 'JointStateValues',
+           'JointStateReader', 'joint_state_values', 'JointStateWriter', 'PointLayout',
+           'point_layout', 'JointTrajectoryWriter']
 
 #: The encapsulation of little-endian CDR (the first two of its four bytes).
 CDR_LE = b'\x00\x01'
 
 #: Bytes before the body: the encapsulation, from which nothing is aligned.
 HEADER_BYTES = 4
+
+#: Up to this many points a JointTrajectory is packed and unpacked point by
+#: point with struct (a tool target's few knots), more as strided numpy views.
+SMALL_POINTS = 16
 
 _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
@@ -280,7 +284,7 @@ class JointTrajectoryWriter:
     """
 
     #: Up to this many points a message is packed point by point.
-    SMALL_POINTS = 16
+    SMALL_POINTS = SMALL_POINTS
 
     def __init__(self, joint_names, frame_id: str = ''):
         self.joint_names = list(joint_names)

@@ -22,7 +22,8 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from pkm_control.outcome import CommonCode, Outcome
-from pkm_control.ros.cdr import CDR_LE, HEADER_BYTES, align, point_layout, read_u32
+from pkm_control.ros.cdr import (CDR_LE, HEADER_BYTES, SMALL_POINTS, align, point_layout,
+                                 read_u32)
 
 __all__ = ['knot_count', 'oversize', 'internal_refusal', 'Setpoint', 'read_setpoint',
            'setpoint_from_message']
@@ -86,10 +87,6 @@ class Setpoint(NamedTuple):
 # where each lies is ros/cdr.point_layout's, the writer's too.
 _SEQUENCES = 4
 
-#: Up to this many points a setpoint is unpacked point by point (a tool
-#: target's few knots: struct is quicker than numpy views there).
-SMALL_POINTS = 16
-
 
 def _point_counts(data, offset: int, body: int) -> tuple:
     """The four sequence lengths of the point that starts at ``offset``."""
@@ -112,7 +109,7 @@ def read_setpoint(data) -> Optional[Setpoint]:
     its sequences' lengths and on where it starts modulo 8: points of the
     first one's lengths all lie as the second one does, one stride apart
     (:func:`pkm_control.ros.cdr.point_layout`).  Up to
-    :data:`SMALL_POINTS` points are unpacked one by one, more are read as
+    :data:`~pkm_control.ros.cdr.SMALL_POINTS` points are unpacked one by one, more are read as
     numpy views.  None for anything else (points of different lengths,
     bytes too short for what they say): the caller then deserialises with
     rclpy, whose errors name what is wrong.

@@ -199,17 +199,11 @@ class SetpointTrajectory:
         computed once (the range check, the hulls and the peaks all take them).
         """
         if self._coefficients is None:
-            self._coefficients = self._compute_coefficients()
+            a = None if self.accelerations is None else np.asarray(self.accelerations)
+            self._coefficients = _coefficients(np.asarray(self.times),
+                                               np.asarray(self.positions),
+                                               np.asarray(self.velocities), a)
         return self._coefficients
-
-    def _compute_coefficients(self) -> np.ndarray:
-        t = np.asarray(self.times)
-        q, v = np.asarray(self.positions), np.asarray(self.velocities)
-        h = np.diff(t)[:, None]
-        if self.accelerations is None:
-            return cubic_coefficients(h, q[:-1], q[1:], v[:-1], v[1:])
-        a = np.asarray(self.accelerations)
-        return quintic_coefficients(h, q[:-1], q[1:], v[:-1], v[1:], a[:-1], a[1:])
 
     def segment_peaks(self) -> np.ndarray:
         """Per segment and joint, peak |velocity|, |acceleration|, |jerk|: (3, M, n).
@@ -242,6 +236,14 @@ class SetpointTrajectory:
     def peak_rates(self) -> np.ndarray:
         """(3, n): the whole setpoint's peak |velocity|, |acceleration|, |jerk| per joint."""
         return self.segment_peaks().max(axis=1)
+
+
+def _coefficients(t, q, v, a=None) -> np.ndarray:
+    """(6, M, n) coefficients of the segments of knots ``t`` (N,), ``q``, ``v``, ``a`` (N, n)."""
+    h = np.diff(t)[:, None]
+    if a is None:
+        return cubic_coefficients(h, q[:-1], q[1:], v[:-1], v[1:])
+    return quintic_coefficients(h, q[:-1], q[1:], v[:-1], v[1:], a[:-1], a[1:])
 
 
 def _hull_peaks(c, h) -> np.ndarray:
@@ -370,8 +372,7 @@ def validate_setpoint(config: FollowerConfig, names: Sequence[str], times: Seque
         return None, Outcome(FollowerCode.TIME_NOT_INCREASING,
                              f'points[{i}].time_from_start {t[i]!r} s is not after '
                              f'points[{i - 1}] ({t[i - 1]!r} s): times must increase strictly')
-    coefficients = None if acc is None or n < 2 else quintic_coefficients(
-        steps[:, None], p[:-1], p[1:], v[:-1], v[1:], acc[:-1], acc[1:])
+    coefficients = None if acc is None or n < 2 else _coefficients(t, p, v, acc)
     verdict = _range_verdict(config, t, p, v, acc, coefficients)
     if not verdict.ok:
         return None, verdict
