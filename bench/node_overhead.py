@@ -28,7 +28,12 @@ What each node pays around its own work, whatever the request:
    (``setpoint_source`` any, the follower at rest and fed): from the
    callback to the first command's publish, and the whole callback; back
    to back, then each after :data:`ASLEEP` of control ticks (as in the
-   node, whose loop runs while it waits for a motion).
+   node, whose loop runs while it waits for a motion);
+8. the trajectory node's pairing check of a setpoint (``ros.pairing``:
+   the ROS graph's publishers of ``joint_setpoints``, here one node named
+   ik_node in this process), back to back and each after :data:`ASLEEP`
+   asleep: the real node makes it for every setpoint it receives, a part
+   the bench above leaves out (``setpoint_source`` any).
 
     .venv/bin/python bench/node_overhead.py [--repeat 300]
 
@@ -348,6 +353,40 @@ def setpoint_answer(repeat: int, joints, setpoints) -> None:
     node.destroy_node()
 
 
+def pairing_checks(repeat: int) -> None:
+    import rclpy
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pkm_control.contract import Topic
+    from pkm_control.ros.common import SETPOINT_QOS
+    from pkm_control.ros.pairing import SetpointSource
+    source_node = rclpy.create_node('ik_node')
+    node = rclpy.create_node('trajectory_node')
+    try:
+        source_node.create_publisher(JointTrajectory, Topic.JOINT_SETPOINTS, SETPOINT_QOS)
+        source = SetpointSource(node, Topic.JOINT_SETPOINTS, 'ik_node')
+        deadline = time.monotonic() + 5.0
+        while source.check().reason is not None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        pairing = source.check()
+        if pairing.reason is not None:
+            print(f'pairing check: not paired after 5 s ({pairing.reason})')
+            return
+
+        def asleep():
+            time.sleep(ASLEEP)
+            began = time.perf_counter()
+            source.check()
+            return time.perf_counter() - began
+        cold = [asleep() for _ in range(max(20, repeat // 10))]
+        print(f'the pairing check of a setpoint (ros.pairing): back to back '
+              f'{p50_us(source.check, repeat):.0f} us; each after {1e3 * ASLEEP:.0f} ms asleep '
+              f'{median_us(cold):.0f} us')
+    finally:
+        node.destroy_node()
+        source_node.destroy_node()
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--repeat', type=int, default=300)
@@ -364,6 +403,7 @@ def main():
         setpoint_reads(args.repeat)
         message_writes(args.repeat)
         setpoint_answer(args.repeat, *target_request(args.repeat))
+        pairing_checks(args.repeat)
     finally:
         rclpy.try_shutdown()
 
