@@ -524,6 +524,20 @@ def test_ctrl_c_during_the_motion_calls_stop_and_exits_130(tmp_path, fake, inher
     assert len(node.stops) == 1 and 'stop' in err
 
 
+def test_a_program_progress_line_counts_the_program_time_without_the_pauses():
+    from pkm_control.contract import ProgramKey
+    from pkm_control.tools.send.program import program_progress
+    values = {ProgramKey.STATE: 'running', ProgramKey.LINE: 72, ProgramKey.TOOL: 2,
+              ProgramKey.SPINDLE: 15000.0, ProgramKey.COOLANT: 2}
+    line = program_progress(values, 80.0, 2.5, 89.6)
+    assert line == ('running line 72  77.5 of 89.6 s planned + 2.5 s paused  tool T2  '
+                    'spindle 15000.0  coolant 2')
+    assert 'paused' not in program_progress(values, 80.0, 0.0, 89.6)
+    # Timed ahead as it runs: no planned total, and no 'nan' shown for it.
+    streamed = program_progress(values, 80.0, 0.0, math.nan)
+    assert '80.0 s (timed ahead as it runs)' in streamed and 'nan' not in streamed
+
+
 def test_a_stop_by_someone_else_mid_path_exits_4(tmp_path, fake):
     node = fake('accept', spacing=0.0005)
     program = write(tmp_path, 'square.nc', GCODE)

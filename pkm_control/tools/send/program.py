@@ -33,8 +33,8 @@ from pkm_control.tools.send.codes import Failure, Rejection, SendCode, SourceLoc
 from pkm_control.tools.send.report import status_values
 from pkm_control.tools.send.session import Link
 
-__all__ = ['ProgramSummary', 'format_program_summary', 'program_id', 'ProgramSender',
-           'run_program']
+__all__ = ['ProgramSummary', 'format_program_summary', 'program_progress', 'program_id',
+           'ProgramSender', 'run_program']
 
 # The name ik_node gives the program text in its messages (it has no file).
 PROGRAM_SOURCE = 'tool_program'
@@ -64,6 +64,26 @@ class ProgramSummary:
     lines_seen: int             # distinct lines reported while running
     last_line: int
     final_position: tuple       # tool_state (x, y, z) at the end, m
+
+
+def program_progress(values: dict, elapsed: float, paused: float, planned: float) -> str:
+    """The progress line of a program run (stderr, every PROGRESS_PERIOD).
+
+    :param values: The newest program_status values (ProgramKey).
+    :param elapsed: s since the verdict, pauses included.
+    :param paused: s of it spent paused (M0, M1, tool changes), the pause
+        under way included: the program's own time is the rest, the figure
+        that meets the planned duration at the end.
+    :param planned: The certified duration of motions and dwells (s); NaN
+        for a program whose motion is timed ahead as it runs.
+    """
+    run = elapsed - paused
+    of = (f'{run:.1f} of {planned:.1f} s planned' if math.isfinite(planned) else
+          f'{run:.1f} s (timed ahead as it runs)')
+    waited = f' + {paused:.1f} s paused' if paused > 0.0 else ''
+    return (f'{values.get(ProgramKey.STATE)} line {values.get(ProgramKey.LINE)}  {of}{waited}  '
+            f'tool T{values.get(ProgramKey.TOOL)}  spindle {values.get(ProgramKey.SPINDLE)}  '
+            f'coolant {values.get(ProgramKey.COOLANT)}')
 
 
 def format_program_summary(s: ProgramSummary) -> str:
@@ -178,7 +198,6 @@ class ProgramSender:
         link.spin_until(lambda: time.monotonic() >= settle, HISTORY_SETTLE + 0.1)
         seen = len(self.statuses)
         self.publisher.publish(String(data=self.text))
-        sent = time.monotonic()
         out.info(f'sent {self.source} ({len(self.text.splitlines())} lines, program '
                  f'{self.id}) on {link.namespace}/{Topic.TOOL_PROGRAM}, from line '
                  f'{self.options.start_line}; waiting for the verdict')
@@ -190,7 +209,7 @@ class ProgramSender:
         if values.get(ProgramKey.STATE) == 'rejected':
             return self._rejected(values, message)
         out.info(self._named(message))
-        return self._follow(seen, sent)
+        return self._follow(seen, time.monotonic())
 
     def _rejected(self, values, message) -> Rejection:
         line = values.get(ProgramKey.LINE)
@@ -204,7 +223,7 @@ class ProgramSender:
             self.out.error(f'  {self.source}:{line}: {text}')
         return Rejection(code, reason, ExitCode.REJECTED, SourceLocation(line, None, text))
 
-    def _follow(self, seen: int, sent: float) -> Optional[Failure]:
+    def _follow(self, seen: int, verdict_at: float) -> Optional[Failure]:
         link, out, options = self.link, self.out, self.options
         limit = options.timeout if options.timeout is not None else math.inf
         first = self.statuses[seen][1]
@@ -253,20 +272,17 @@ class ProgramSender:
                 return Failure.of(code, f'the program {state} at line '
                                   f'{values.get(ProgramKey.LINE)}: '
                                   f'{values.get(ProgramKey.PAUSE_REASON, "")}')
-            if now - sent > limit:
+            if now - verdict_at > limit:
                 return Failure.of(SendCode.MOTION_TIMEOUT, f'the program did not end within '
                                   f'{limit:.1f} s')
             if now - printed >= PROGRESS_PERIOD:
                 printed = now
-                out.info(f'{state} line {values.get(ProgramKey.LINE)}  '
-                         f'{now - sent:.1f} s of {planned:.1f} s planned  tool '
-                         f'T{values.get(ProgramKey.TOOL)}  spindle '
-                         f'{values.get(ProgramKey.SPINDLE)}  coolant '
-                         f'{values.get(ProgramKey.COOLANT)}')
+                waiting = 0.0 if paused_at is None else now - paused_at
+                out.info(program_progress(values, now - verdict_at, pause_time + waiting, planned))
         point = link.tool_points[-1].point if link.tool_points else (math.nan, math.nan)
         z = link.tool_z[-1] if link.tool_z else math.nan
         self.report.summary = ProgramSummary(
-            time=time.monotonic() - sent, planned_duration=planned,
+            time=time.monotonic() - verdict_at, planned_duration=planned,
             feed_times=_feed_times(values.get(ProgramKey.FEED_TIMES)),
             dwell_time=float(values.get(ProgramKey.DWELL_TIME) or 0.0), pauses=pauses,
             pause_time=pause_time, z_moves=int(values.get(ProgramKey.Z_MOVES) or 0),
