@@ -8,7 +8,8 @@ know the motion its predecessor published: :class:`MotionWatch` keeps it
 BUSY while the follower says that motion is moving or stopping.  The test
 harness's verdict matching survives the restart (its sequence starts at 1
 again).  No ROS traffic; one child process runs a node (run_node) whose
-clean shutdown hangs: it must exit STOP_GRACE after SIGTERM all the same.
+clean shutdown hangs: it must exit STOP_GRACE after SIGTERM all the same;
+another ends its own process once shut down, its output flushed.
 """
 
 import math
@@ -210,3 +211,51 @@ def test_a_node_whose_shutdown_hangs_exits_within_its_grace_after_sigterm(tmp_pa
     assert child.returncode == EXIT_STUCK, err
     assert f'did not stop within {STOP_GRACE:g} s' in err
     assert STOP_GRACE - 0.5 <= took, took  # it waited for the clean shutdown first
+
+
+ENDING_NODE = '''
+import ctypes, sys
+from rclpy.node import Node
+from pkm_control.ros.common import run_node
+
+class EndingNode(Node):
+    def __init__(self):
+        super().__init__('ending_node')
+        print('spinning', flush=True)
+
+    def destroy_node(self):
+        # Output still buffered when the process ends: Python's (a pipe is
+        # fully buffered) and C's (rcutils writes the console through stdio).
+        sys.stdout.write('python: no newline, not flushed')
+        ctypes.CDLL(None).printf(b'; C: no newline, not flushed')
+        super().destroy_node()
+
+run_node(EndingNode, 'ending_node')
+print('not reached: run_node ends the process', flush=True)
+'''
+
+
+def test_a_node_ends_its_process_with_its_code_and_its_output_flushed(tmp_path):
+    # run_node ends a node's process itself once the node is destroyed and the
+    # context shut down (ros.common.end_process: no interpreter finalization).
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    script = tmp_path / 'ending_node.py'
+    script.write_text(ENDING_NODE)
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env.pop('PYTHONUNBUFFERED', None)  # it unbuffers C's stdio as well as Python's
+    child = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        assert child.stdout.readline().strip() == 'spinning'
+        child.send_signal(signal.SIGINT)
+        out, err = child.communicate(timeout=20.0)
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+    assert child.returncode == 0, err
+    assert out == 'python: no newline, not flushed; C: no newline, not flushed', (out, err)

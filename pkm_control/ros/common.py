@@ -34,7 +34,7 @@ __all__ = [
     'MACHINE_TABLE',
     'descriptor', 'declare_spec', 'declare_specs', 'parameter_refusal', 'declare_machine',
     'declare_joint_names', 'declare_z_range', 'check_joint_limits', 'config_file',
-    'machine_params', 'param_value', 'run_node', 'make_executor',
+    'machine_params', 'param_value', 'run_node', 'end_process', 'make_executor',
     'freeze_heap', 'PolledSubscription', 'log_line', 'LeanNode',
 ]
 
@@ -518,7 +518,31 @@ def freeze_heap() -> None:
     gc.freeze()
 
 
-def run_node(node_class, node_name: str, args=None) -> int:
+def end_process(code: int) -> None:
+    """End this process now with ``code``, its output flushed, without Python's finalization.
+
+    A node's process has nothing left to do once :func:`run_node` has
+    destroyed the node and shut the context down: its endpoints and its
+    participant have left the graph by then.  The interpreter's
+    finalization that a normal exit runs next takes 0.4-0.6 s in ik_node
+    and the trajectory node (tearing down numba's compiled code and
+    rclpy's modules), with the CPU busy and nothing gained, every time a
+    node set stops.  Python's and C's buffered output is flushed first.
+    """
+    import ctypes
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # closed, or its reader gone
+            pass
+    try:
+        ctypes.CDLL(None).fflush(None)  # C stdio: rcutils' console output
+    except (OSError, AttributeError):
+        pass
+    os._exit(code)
+
+
+def run_node(node_class, node_name: str, args=None, exit_process: bool = True) -> int:
     """Spin one node on :func:`make_executor`'s executor until SIGINT/SIGTERM; exit code.
 
     No rclpy signal handler: it shuts the context down from the signal, so a
@@ -531,7 +555,9 @@ def run_node(node_class, node_name: str, args=None) -> int:
     not done STOP_GRACE s after the signal ends the process (code EXIT_STUCK).  A bad
     parameter or geometry (ValueError, ParameterException) ends the node with
     a one-line error naming it and code 1; the same error raised while the
-    node runs is printed with its traceback first.
+    node runs is printed with its traceback first.  With ``exit_process``
+    (a node's own process: its ``main``) the process then ends with that
+    code (:func:`end_process`); otherwise the code is returned.
     """
     import signal
     import threading
@@ -592,4 +618,6 @@ def run_node(node_class, node_name: str, args=None) -> int:
         # Frozen objects are never collected; hand them back so that the
         # interpreter frees them at exit (nanobind reports leaks otherwise).
         gc.unfreeze()
+    if exit_process:
+        end_process(code)
     return code
