@@ -538,6 +538,24 @@ def test_a_program_progress_line_counts_the_program_time_without_the_pauses():
     assert '80.0 s (timed ahead as it runs)' in streamed and 'nan' not in streamed
 
 
+def test_the_share_shown_is_of_the_verdicts_duration_never_of_one_window():
+    from pkm_control.contract import TrajectoryKey
+    from pkm_control.tools.send.progress import progress_line
+    from pkm_control.tools.send.report import RunRecord
+    record = RunRecord([(0.0, 0.0), (1.0, 0.0)])
+    record.planned_duration = 10.0
+    # The follower is 90 % through the window it holds, 2.5 s into 10 s.
+    record.add_trajectory_status({TrajectoryKey.STATE: 'moving', TrajectoryKey.PATH_TIME: 2.5,
+                                  TrajectoryKey.PROGRESS: 0.9})
+    assert record.progress == 0.25 and progress_line(record).endswith('moving 25%')
+    # Timed ahead as it runs: the verdict has no duration, and no share is shown.
+    streamed = RunRecord([(0.0, 0.0), (1.0, 0.0)])
+    streamed.planned_duration = math.nan
+    streamed.add_trajectory_status({TrajectoryKey.STATE: 'moving', TrajectoryKey.PATH_TIME: 2.5,
+                                    TrajectoryKey.PROGRESS: 0.9})
+    assert streamed.progress is None and progress_line(streamed).endswith('moving')
+
+
 def test_a_stop_by_someone_else_mid_path_exits_4(tmp_path, fake):
     node = fake('accept', spacing=0.0005)
     program = write(tmp_path, 'square.nc', GCODE)

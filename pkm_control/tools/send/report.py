@@ -150,15 +150,13 @@ class RunRecord:
     def add_trajectory_status(self, values: dict) -> None:
         """Record a trajectory_status (its :func:`status_values`)."""
         self.state = values.get(TrajectoryKey.STATE, self.state)
-        # The follower's own progress is the share of what it has received,
-        # one window of the motion; the share of the verdict's duration is
-        # the share of the program.
+        # The share of the verdict's duration is the share of the motion.
+        # The follower's own progress is not: it is the share of what it has
+        # received, one window of it.  A motion timed ahead as it runs has
+        # no duration in its verdict, and no share is shown (the distance is).
         path_time = values.get(TrajectoryKey.PATH_TIME)
-        progress = values.get(TrajectoryKey.PROGRESS)
         if _is_number(path_time) and self.planned_duration > 0.0:
             self.progress = min(float(path_time) / self.planned_duration, 1.0)
-        elif _is_number(progress):
-            self.progress = float(progress)
         # following_error_max is the trajectory node's running maximum since
         # this trajectory started: it holds the peaks between two messages.
         for key in (TrajectoryKey.FOLLOWING_ERROR, TrajectoryKey.FOLLOWING_ERROR_MAX):
