@@ -113,6 +113,10 @@ class TrajectoryKey:
     PATH_TIME = 'path_time'
     PATH_TIME_END = 'path_time_end'
     PAUSE_CODE = 'pause_code'
+    # Path time (s) up to which an open setpoint must be received for playback
+    # not to stop on its own (Playback.needed_end; nan when it ends at rest):
+    # ik_node sends the next window before path_time_end falls short of it.
+    PATH_TIME_NEEDED = 'path_time_needed'
     # ROS time (integer ns) of the command that ended the last motion at its
     # end (the first one at rest there; '' before any): ik_node times a
     # program's dwell from it, so the rest lasts G4 P, not P plus the hops.

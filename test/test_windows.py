@@ -332,6 +332,128 @@ def test_a_late_window_pauses_on_the_knot_at_rest_before_a_stretch_at_the_limits
     assert np.abs(steps).max(axis=0).max() <= 20.0 * 1.01
 
 
+def test_a_sender_told_what_playback_needs_sends_in_time_and_playback_never_waits():
+    """The same cut and rapids, paced by ik_node's WindowFeed with a lead too short for them.
+
+    trajectory_status (every 0.1 s) carries ``path_time_needed``
+    (Playback.needed_end): how far the setpoint must be received for
+    playback not to stop on its own, at a knot at rest or along the path.
+    Told it, the feed sends each window before it is needed: playback never
+    pauses, and ends at the end of the motion.  Told nothing (needed NaN),
+    the same feed lets it wait at least once (the lead alone is too short).
+    """
+    import math
+
+    from pkm_control.runtime.config import FollowerConfig, JointLimits
+    from pkm_control.runtime.playback import Playback
+    from pkm_control.runtime.setpoint import SetpointTrajectory
+    from pkm_control.runtime.stream import CommandStream
+
+    samples = cut_and_rapids()
+    period, lead, status_period = 0.002, 0.12, 0.1
+    limits = JointLimits((0.5, 0.5, 0.25), (2.0, 2.0, 2.0), (20.0, 20.0, 20.0))
+    config = FollowerConfig(joint_range=MACHINE.geometry.joint_range, limits=limits,
+                            control_period=period, joint_names=('rho1', 'rho2', 'z'),
+                            z_range=(-0.1, 0.1))
+
+    def as_setpoint(w):
+        return SetpointTrajectory(w.times, w.positions, w.velocities,
+                                  accelerations=w.accelerations)
+
+    class Joined:
+        def at(self, target):
+            return True
+
+        def start_playing(self):
+            pass
+
+    def play(told: bool):
+        feed = WindowFeed(cut_windows(samples, 0.05, 5000), lead=lead)
+        first = as_setpoint(feed.first()[0])
+        playback, stream = Playback(period), CommandStream(config)
+        stream.seed(list(first.positions[0]), [0.0] * 3, limits)
+        stream.start_playing()
+        playback.retarget(False, 1.0)
+        assert playback.start(first, 0.0, Joined(), config).ok
+        t, next_status, waits = 0.0, 0.0, 0
+        while playback.path_time < samples.times[-1]:
+            assert t < 60.0, 'the motion did not end'
+            if t >= next_status:
+                next_status += status_period
+                needed = playback.needed_end(limits) if told else math.nan
+                for window in feed.on_status('moving', playback.path_time,
+                                             playback.setpoint.duration, playback.starved,
+                                             needed):
+                    playback.append(as_setpoint(window), playback.path_time)
+                    playback.retarget(False, 1.0)
+            t += period
+            was_starved = playback.starved
+            reference = playback.reference(t, limits)
+            waits += playback.starved and not was_starved
+            result, fault = stream.step(reference, config)
+            assert fault is None, fault.reason
+            stream.commit()
+        return waits, feed.pending
+
+    assert play(told=True) == (0, 0)
+    waits, _ = play(told=False)
+    assert waits > 0
+
+
+def test_the_need_at_a_knot_at_rest_is_where_playback_would_pause_on_it():
+    """Playback.needed_end with a knot at rest ahead: received past it, no pause on that knot.
+
+    The cut and rapids received up to a moving knot K (open there), played
+    at scale 1 from the start: playback pauses on the last knot at rest
+    before K exactly when what is received ends no later than the need it
+    reported at the start.  Both outcomes occur over the K tried.
+    """
+    from pkm_control.runtime.config import FollowerConfig, JointLimits
+    from pkm_control.runtime.playback import Playback
+    from pkm_control.runtime.setpoint import SetpointTrajectory
+    from pkm_control.runtime.stream import CommandStream
+
+    samples = cut_and_rapids()
+    period = 0.002
+    limits = JointLimits((0.5, 0.5, 0.25), (2.0, 2.0, 2.0), (20.0, 20.0, 20.0))
+    config = FollowerConfig(joint_range=MACHINE.geometry.joint_range, limits=limits,
+                            control_period=period, joint_names=('rho1', 'rho2', 'z'),
+                            z_range=(-0.1, 0.1))
+    moving = [k for k in range(1, len(samples.times) - 1) if not at_rest(samples, k)
+              and any(at_rest(samples, i) for i in range(1, k))]
+
+    class Joined:
+        def at(self, target):
+            return True
+
+        def start_playing(self):
+            pass
+
+    outcomes = set()
+    for k in moving:
+        rest = max(i for i in range(1, k) if at_rest(samples, i))  # the last one before K
+        setpoint = SetpointTrajectory(samples.times[:k + 1], samples.positions[:k + 1],
+                                      samples.velocities[:k + 1],
+                                      accelerations=samples.accelerations[:k + 1])
+        playback, stream = Playback(period), CommandStream(config)
+        stream.seed(list(setpoint.positions[0]), [0.0] * 3, limits)
+        stream.start_playing()
+        playback.retarget(False, 1.0)
+        assert playback.start(setpoint, 0.0, Joined(), config).ok
+        t = period
+        playback.reference(t, limits)
+        needed = playback.needed_end(limits)
+        assert needed > samples.times[rest]
+        while playback.path_time < samples.times[rest] and not playback.starved:
+            t += period
+            playback.reference(t, limits)
+        paused = playback.starved and playback.resting
+        assert paused == (samples.times[k] <= needed), (k, samples.times[k], needed)
+        assert not playback.starved or paused  # never a stop along the path before it
+        outcomes.add(paused)
+    assert outcomes == {True, False}
+
+
 def test_a_hold_in_a_rapid_ends_on_the_next_knot_at_rest_at_the_latest():
     """A hold anywhere on cuts and Z rapids: still within a second, every step within the limits.
 

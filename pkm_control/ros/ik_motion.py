@@ -64,6 +64,11 @@ FOREIGN_BUSY_STATES = frozenset({TrajectoryState.MOVING, TrajectoryState.STOPPIN
 # Largest feed scale the trajectory node plays at (feed_override's top): a
 # jog's path time is extrapolated at no more than this.
 MAX_SCALE = 1.5
+# Path time (s) by which the windows handed out should pass the follower's
+# path_time_needed: that need grows with its path time (at most MAX_SCALE
+# s per second) and trajectory_status comes every 0.1 s at its default
+# status_rate, so a window sent this much ahead arrives before it is needed.
+NEED_AHEAD = 0.5
 
 
 # A motion's first message the follower has not taken (trajectory_status
@@ -305,21 +310,28 @@ class WindowFeed:
         return taken
 
     def on_status(self, state: str, path_time: float, path_time_end: float,
-                  late: bool = False) -> list:
+                  late: bool = False, needed: float = math.nan) -> list:
         """The windows to publish after a ``trajectory_status`` (path times in s).
 
-        ``late``: the follower stops on the path for want of a window
+        ``needed``: ``path_time_needed``, the path time up to which the
+        follower must hold the motion not to stop on its own (NaN: it does
+        not say); windows are handed out until it is passed by NEED_AHEAD
+        as well as ``lead`` covered, since the follower's stop bound may
+        exceed ``lead`` (where the stretch ahead uses a limit fully, the
+        feed scale has little budget to slow down with).  ``late``: the
+        follower stops on the path for want of a window all the same
         (``pause_code`` WINDOW_LATE); it gets the next one whatever the
-        lead says, since its stop bound may exceed ``lead`` and it would
-        otherwise wait for a window that is held back for it.
+        lead says.
         """
         if (not self.pending or math.isnan(self._handed_end) or state not in BUSY_STATES
                 or not abs(path_time_end - self.handed_end) <= END_MATCH):
             return []
         windows = self._pending
         count = 1 if late else 0
-        while count < len(windows) and (self._handed_end if count == 0 else
-                                        _end(windows[count - 1])) - path_time < self._lead:
+        while count < len(windows):
+            end = self._handed_end if count == 0 else _end(windows[count - 1])
+            if end - path_time >= self._lead and not end < needed + NEED_AHEAD:  # NaN: none
+                break
             count += 1
         return self._take(count)
 

@@ -32,8 +32,10 @@ slices of the certified setpoints of about ``window_duration`` s and at most
 time 0: a new motion) with the verdict, and the second with it if the first
 is shorter than ``window_lead``; then, whenever ``trajectory_status``
 reports that the follower holds every window sent (``path_time_end``) and
-less than ``window_lead`` of path time is left ahead of ``path_time``, the
-next ones until ``window_lead`` is covered.  A stop, a fault or the end of
+less than ``window_lead`` of path time is left ahead of ``path_time``, or
+less than ``ik_motion.NEED_AHEAD`` past ``path_time_needed`` (how far the
+follower must hold the motion not to stop on its own), the next ones until
+both are covered.  A stop, a fault or the end of
 the motion drops the windows not sent.
 
 Monitoring: ``tool_state`` (geometry_msgs/PointStamped, workpiece frame, the
@@ -678,8 +680,9 @@ class IkNode(LeanNode):
             path_time_end = _float(values.get(TrajectoryKey.PATH_TIME_END))
             late = values.get(TrajectoryKey.PAUSE_CODE) == FollowerCode.WINDOW_LATE.value
             if self.feed is not None and self.feed.pending:
+                needed = _float(values.get(TrajectoryKey.PATH_TIME_NEEDED))
                 self._publish_windows(self.feed.on_status(state, path_time, path_time_end,
-                                                          late))
+                                                          late, needed))
             if self.feed is not None and self.feed.stalled(state, path_time_end, late):
                 self._end_stalled_motion()
         if run is not None and run.state == ProgramState.RUNNING:

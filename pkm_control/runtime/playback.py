@@ -28,6 +28,7 @@ along a rapid with floored bounds.
 from __future__ import annotations
 
 import enum
+import math
 from typing import Optional
 
 from pkm_control.outcome import OK, Outcome
@@ -80,6 +81,7 @@ class Playback:
         self.ending = False          # the sender ended the motion (an empty setpoint): scale 0
         self._late_began = False     # the stop for a late window began this cycle
         self._span, self._span_scale = 0.0, None  # feed.stop_span, and the scale it was for
+        self._needed_key, self._needed = None, math.nan  # needed_end at a knot at rest, cached
         self._start_scale = 1.0
         self.started = False         # the feed clock runs (tau, s) for the setpoint played
         self.resting = False         # paused on a knot at rest (a late window, a hold: reference)
@@ -241,10 +243,41 @@ class Playback:
 
     def _late_from(self, rest: float, limits) -> bool:
         """True if, played on at the current scale from the knot at rest ``rest`` (s), late."""
+        return self.setpoint.duration - rest <= self._span_from(rest, self.feed.scale, limits)
+
+    def _span_from(self, rest: float, scale: float, limits) -> float:
+        """Path time (s) to be received past the knot at rest ``rest`` to play on from it.
+
+        At ``scale``: the bound of a stop along the path from there, plus
+        the margin of LATE_MARGIN_CYCLES.
+        """
         feed = self.feed.clone()
-        feed.start(rest, self.feed.scale)
-        margin = LATE_MARGIN_CYCLES * feed.period * feed.scale
-        return self.setpoint.duration - rest <= feed.stop_span(limits, self.peaks) + margin
+        feed.start(rest, scale)
+        return feed.stop_span(limits, self.peaks) + LATE_MARGIN_CYCLES * feed.period * scale
+
+    def needed_end(self, limits) -> float:
+        """Path time (s) up to which an open setpoint must be received to play on; NaN if closed.
+
+        What a sender of windows needs to know to send the next one in time
+        (``trajectory_status`` ``path_time_needed``): with a knot at rest
+        ahead, playback pauses on it unless what is received beyond it
+        covers a stop along the path from it (at the scale asked for, or
+        the current one if higher), and that stop can take longer than the
+        sender's lead where the stretch after it uses a limit fully; past
+        the last such knot it stops on the path once what is left is the
+        stop's bound last computed (:meth:`_late`).
+        """
+        setpoint, feed = self.setpoint, self.feed
+        if setpoint is None or not setpoint.is_open:
+            return math.nan
+        scale = max(feed.scale, feed.target)
+        rest = setpoint.last_rest(feed.tau)
+        if rest is None:
+            return feed.tau + self._span + LATE_MARGIN_CYCLES * feed.period * scale
+        key = (rest, setpoint.duration, scale)
+        if key != self._needed_key:  # computed again on an append or a new scale
+            self._needed_key, self._needed = key, rest + self._span_from(rest, scale, limits)
+        return self._needed
 
     def _late(self, limits) -> bool:
         """True if the open window left is no more than a stop on it needs (plus a margin)."""

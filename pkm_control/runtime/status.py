@@ -107,6 +107,8 @@ def trajectory_status(follower, now: float) -> FollowerStatus:
         (Key.PATH_TIME, float(playback.path_time) if setpoint else ''),
         (Key.PATH_TIME_END, float(setpoint.duration) if setpoint else ''),
         (Key.PAUSE_CODE, FollowerCode.WINDOW_LATE if setpoint and playback.starved else ''),
+        (Key.PATH_TIME_NEEDED,
+         float(playback.needed_end(follower.config.limits)) if setpoint else ''),
         (Key.IN_POSITION, bool(follower.settle.in_position)),
         (Key.SETTLE_TIME, float(follower.settle.settle_time)),
         (Key.JOINT_NAMES, ' '.join(follower.config.joint_names)),
