@@ -272,6 +272,33 @@ def result_of(proc):
 
 # ---------------------------------------------------------------- no DDS
 
+@pytest.mark.filterwarnings('ignore::pytest.PytestUnraisableExceptionWarning')
+def test_an_interrupt_swallowed_where_it_was_raised_is_raised_again_once():
+    # A KeyboardInterrupt raised in a finaliser only prints "Exception
+    # ignored": pkm-send's wait loops raise it again (Interrupt.raise_if_lost)
+    # so that Ctrl-C still stops the motion, and only until it is handled.
+    from pkm_control.tools.exits import Interrupt
+
+    class Finaliser:
+        def __del__(self):
+            signal.raise_signal(signal.SIGINT)  # the handler raises here, inside __del__
+
+    previous = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        Interrupt.install()
+        Interrupt.raise_if_lost()  # no signal: nothing
+        Finaliser()  # pytest reports the swallowed exception as a warning (ignored)
+        with pytest.raises(KeyboardInterrupt) as raised:
+            Interrupt.raise_if_lost()
+        assert Interrupt.caused(raised.value)
+        Interrupt.raise_if_lost()  # handled: not again
+        Interrupt.install()  # a new run starts clean
+        Interrupt.raise_if_lost()
+    finally:
+        signal.signal(signal.SIGINT, previous[0])
+        signal.signal(signal.SIGTERM, previous[1])
+
+
 def test_an_interrupt_that_pybind11_turned_into_a_runtime_error_is_still_the_interrupt():
     # Ctrl-C while rclpy's C++ converts a message comes out as that call's
     # RuntimeError: after the signal it is the interrupt, before it a bug.

@@ -60,6 +60,7 @@ class Interrupt:
     """
 
     seen = False
+    handled = False
 
     @classmethod
     def install(cls) -> None:
@@ -69,7 +70,7 @@ class Interrupt:
         background job of a non-interactive shell, some CI runners)
         inherits SIG_IGN, and Python then leaves Ctrl-C ignored.
         """
-        cls.seen = False
+        cls.seen = cls.handled = False
         signal.signal(signal.SIGINT, cls._raise)
         signal.signal(signal.SIGTERM, cls._raise)
 
@@ -80,6 +81,23 @@ class Interrupt:
 
     @classmethod
     def caused(cls, exc: BaseException) -> bool:
-        """Whether ``exc`` is the interrupt, as raised or as pybind11 passed it on."""
-        return isinstance(exc, KeyboardInterrupt) or (isinstance(exc, RuntimeError)
-                                                       and cls.seen)
+        """Whether ``exc`` is the interrupt, as raised or as pybind11 passed it on.
+
+        True marks the interrupt handled (:meth:`raise_if_lost`).
+        """
+        caused = isinstance(exc, KeyboardInterrupt) or (isinstance(exc, RuntimeError)
+                                                         and cls.seen)
+        cls.handled = cls.handled or caused
+        return caused
+
+    @classmethod
+    def raise_if_lost(cls) -> None:
+        """Raise the interrupt again if it came but never reached a handler.
+
+        Raised where Python swallows an exception (a finaliser, a callback
+        that only prints "Exception ignored"), Ctrl-C would leave the motion
+        running: once in CI pkm-send ran a path to its end after the signal.
+        pkm-send's wait loops call this every turn.
+        """
+        if cls.seen and not cls.handled:
+            raise KeyboardInterrupt

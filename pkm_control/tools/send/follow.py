@@ -20,6 +20,7 @@ import time
 from typing import Optional
 
 from pkm_control.contract import GuardKey, GuardVerdict, TrajectoryKey, TrajectoryState
+from pkm_control.tools.exits import Interrupt
 from pkm_control.tools.send.codes import Failure, SendCode
 from pkm_control.tools.send.report import (AT_REST_BAND, AT_REST_TIMEOUT, AT_REST_WINDOW,
                                            RunRecord, rest_start)
@@ -78,6 +79,7 @@ class MotionWatch:
         done, failure = False, None
         while not done and failure is None:
             link.executor.spin_once(timeout_sec=SPIN_PERIOD)
+            Interrupt.raise_if_lost()
             self._take_streams(record)
             done, failure = self._take_statuses(record)
             # A later accepted request replaced our path, whatever our status said.

@@ -28,7 +28,7 @@ from std_srvs.srv import Trigger
 
 from pkm_control.contract import ProgramKey, Service, Topic, TrajectoryKey
 from pkm_control.ros.common import STATUS_QOS
-from pkm_control.tools.exits import ExitCode
+from pkm_control.tools.exits import ExitCode, Interrupt
 from pkm_control.tools.send.codes import Failure, Rejection, SendCode, SourceLocation
 from pkm_control.tools.send.report import status_values
 from pkm_control.tools.send.session import Link
@@ -237,6 +237,7 @@ class ProgramSender:
         values = first
         while True:
             link.spin_until(lambda: len(self.statuses) > index, PROGRESS_PERIOD / 5)
+            Interrupt.raise_if_lost()
             for _, values, message in self.statuses[index:]:
                 state = values.get(ProgramKey.STATE)
                 line = values.get(ProgramKey.LINE)
@@ -299,7 +300,6 @@ def run_program(text: str, source: str, options, out, report, ros_args) -> None:
     from rclpy.signals import SignalHandlerOptions
 
     from pkm_control.tools.send.services import NodeServices
-    from pkm_control.tools.exits import Interrupt
     rclpy.init(args=['pkm-send', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     Interrupt.install()
     link = None
