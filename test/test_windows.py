@@ -400,6 +400,29 @@ def test_a_sender_told_what_playback_needs_sends_in_time_and_playback_never_wait
     assert waits > 0
 
 
+def test_a_need_far_ahead_is_met_a_few_windows_per_status_never_in_one_burst():
+    # The setpoints' QoS keeps the last SETPOINT_QOS.depth messages: 30 s of
+    # windows asked for at once overwrote one before it was delivered, and
+    # the follower, refusing every later one, stopped for good.
+    from pkm_control.ros.common import SETPOINT_QOS
+    from pkm_control.ros.ik_motion import MAX_WINDOWS_AT_ONCE
+    assert MAX_WINDOWS_AT_ONCE < SETPOINT_QOS.depth
+    windows = cut_windows(guard_samples(), 0.05, 5000)
+    feed = WindowFeed(windows, lead=0.1)
+    feed.first()
+    total, given = feed.pending, 0
+    assert total > 3 * MAX_WINDOWS_AT_ONCE
+    needed = 1e9  # the whole motion, at once
+    while feed.pending:
+        held = feed.handed_end  # the follower holds all handed out (path_time_end)
+        batch = feed.on_status('moving', 0.0, held, needed=needed)
+        assert 1 <= len(batch) <= MAX_WINDOWS_AT_ONCE and batch[0].times[0] == held
+        # A status before the follower holds the batch brings nothing more.
+        assert feed.on_status('moving', 0.0, held, needed=needed) == []
+        given += len(batch)
+    assert given == total
+
+
 def test_the_need_at_a_knot_at_rest_is_where_playback_would_pause_on_it():
     """Playback.needed_end with a knot at rest ahead: received past it, no pause on that knot.
 

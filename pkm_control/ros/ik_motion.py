@@ -34,6 +34,7 @@ from typing import NamedTuple, Optional
 from pkm_control.contract import BUSY_STATES, ENDING_STATES, TrajectoryState
 from pkm_control.planning.profiles import TimingError
 from pkm_control.planning.verdict import join_samples
+from pkm_control.ros.common import SETPOINT_QOS
 from pkm_control.runtime.config import TRAJECTORY_NODE_SPECS, JointLimits
 from pkm_control.runtime.feed import segment_peaks
 from pkm_control.runtime.setpoint import SetpointTrajectory
@@ -69,6 +70,13 @@ MAX_SCALE = 1.5
 # s per second) and trajectory_status comes every 0.1 s at its default
 # status_rate, so a window sent this much ahead arrives before it is needed.
 NEED_AHEAD = 0.5
+# Windows handed out after one trajectory_status at most.  The setpoints'
+# publisher and the trajectory node's queue keep the last SETPOINT_QOS.depth
+# messages: a burst of more overwrites one not yet delivered, the follower
+# refuses every later one (CONTINUATION_MISMATCH) and stops where what it
+# holds ends, for good (seen when path_time_needed asked for 30 s of windows
+# at once).  The next status, once the follower holds these, brings more.
+MAX_WINDOWS_AT_ONCE = SETPOINT_QOS.depth // 2
 
 
 # A motion's first message the follower has not taken (trajectory_status
@@ -321,14 +329,14 @@ class WindowFeed:
         feed scale has little budget to slow down with).  ``late``: the
         follower stops on the path for want of a window all the same
         (``pause_code`` WINDOW_LATE); it gets the next one whatever the
-        lead says.
+        lead says.  At most MAX_WINDOWS_AT_ONCE at a time.
         """
         if (not self.pending or math.isnan(self._handed_end) or state not in BUSY_STATES
                 or not abs(path_time_end - self.handed_end) <= END_MATCH):
             return []
         windows = self._pending
         count = 1 if late else 0
-        while count < len(windows):
+        while count < min(len(windows), MAX_WINDOWS_AT_ONCE):
             end = self._handed_end if count == 0 else _end(windows[count - 1])
             if end - path_time >= self._lead and not end < needed + NEED_AHEAD:  # NaN: none
                 break
