@@ -89,19 +89,6 @@ def relay_node(role: str):
     return Relay
 
 
-def percentile(values, q):
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
-
-
-def summary(label, values_ns):
-    ms = [1e-6 * v for v in values_ns]
-    if not ms:
-        return f'{label}: no samples'
-    return (f'{label}: p50 {percentile(ms, 0.5):.2f} ms, p99 {percentile(ms, 0.99):.2f} ms, '
-            f'max {max(ms):.2f} ms ({len(ms)} samples)')
-
-
 def measure(count: int, gap: float) -> dict:
     """Source timestamps (system ns) per message: published, first relay sent, second sent."""
     import rclpy
@@ -167,6 +154,11 @@ def main():
         sys.exit(run_node(relay_node(args.relay), f'relay_{args.relay}'))
     from pkm_control.ros.common import EXECUTOR_ENV, EXECUTORS
     from pkm_control.tools.testing import NodeSet
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from latency import summary  # the same percentiles and line as latency.py's
+
+    def spans(starts, ends):
+        return [1e-9 * (b - a) for a, b in zip(starts, ends)]
     cell = None if args.no_node_set else NodeSet('orthoglide').start()
     relays = []
     try:
@@ -180,12 +172,9 @@ def main():
               f'{beside}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; '
               f'a message each {args.gap:g} s:')
         pub, first, second = stamps['published'], stamps['first'], stamps['second']
-        print('  ' + summary('publish -> the first relay sent',
-                             [b - a for a, b in zip(pub, first)]))
-        print('  ' + summary('the first sent -> the second sent',
-                             [b - a for a, b in zip(first, second)]))
-        print('  ' + summary('publish -> the second sent (the floor)',
-                             [b - a for a, b in zip(pub, second)]))
+        print('  ' + summary('publish -> the first relay sent', spans(pub, first)))
+        print('  ' + summary('the first sent -> the second sent', spans(first, second)))
+        print('  ' + summary('publish -> the second sent (the floor)', spans(pub, second)))
     finally:
         for relay in relays:
             relay.send_signal(2)  # SIGINT: run_node stops and shuts down cleanly

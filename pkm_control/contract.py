@@ -70,6 +70,11 @@ class TrajectoryState(str, enum.Enum):
         return format(self.value, spec)
 
 
+# Messages of joint_setpoints the publisher and the trajectory node's queue
+# keep (ros.common.SETPOINT_QOS, KEEP_LAST): ik_node never sends more windows
+# at once than half of it (ros.ik_motion.MAX_WINDOWS_AT_ONCE).
+SETPOINT_DEPTH = 10
+
 # States that end a running motion at once (the sender gives up, ik_node is free).
 ENDING_STATES = frozenset({TrajectoryState.HOLDING, TrajectoryState.FAULT})
 # States in which a new motion must not be sent.

@@ -13,7 +13,7 @@ import os
 import sys
 import time
 import traceback
-from typing import Optional
+from typing import NoReturn, Optional
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.callback_groups import CallbackGroup
@@ -22,6 +22,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from pkm_control.contract import SETPOINT_DEPTH
 from pkm_control.kinematics import Geometry, GeometryError
 from pkm_control.machine import GEOMETRY_PARAMETERS as GEOMETRY_SPECS
 from pkm_control.machine import MACHINE_PARAMETERS, MODE_PARAMETERS as MODE_SPECS
@@ -56,7 +57,7 @@ COMMAND_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,
 # Setpoints (ik_node -> trajectory_node): every message counts and none is
 # replayed to a late joiner (an old trajectory must never start when the
 # trajectory node restarts).
-SETPOINT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+SETPOINT_QOS = QoSProfile(depth=SETPOINT_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE,
                           history=HistoryPolicy.KEEP_LAST)
 
@@ -518,7 +519,7 @@ def freeze_heap() -> None:
     gc.freeze()
 
 
-def end_process(code: int) -> None:
+def end_process(code: int) -> NoReturn:
     """End this process now with ``code``, its output flushed, without Python's finalization.
 
     A node's process has nothing left to do once :func:`run_node` has
@@ -542,8 +543,8 @@ def end_process(code: int) -> None:
     os._exit(code)
 
 
-def run_node(node_class, node_name: str, args=None, exit_process: bool = True) -> int:
-    """Spin one node on :func:`make_executor`'s executor until SIGINT/SIGTERM; exit code.
+def run_node(node_class, node_name: str, args=None) -> NoReturn:
+    """Spin one node on :func:`make_executor`'s executor until SIGINT/SIGTERM; end the process.
 
     No rclpy signal handler: it shuts the context down from the signal, so a
     callback already running (a timer's publish) or the executor's next wait
@@ -555,9 +556,8 @@ def run_node(node_class, node_name: str, args=None, exit_process: bool = True) -
     not done STOP_GRACE s after the signal ends the process (code EXIT_STUCK).  A bad
     parameter or geometry (ValueError, ParameterException) ends the node with
     a one-line error naming it and code 1; the same error raised while the
-    node runs is printed with its traceback first.  With ``exit_process``
-    (a node's own process: its ``main``) the process then ends with that
-    code (:func:`end_process`); otherwise the code is returned.
+    node runs is printed with its traceback first.  The process then ends
+    with the exit code (:func:`end_process`).
     """
     import signal
     import threading
@@ -618,6 +618,4 @@ def run_node(node_class, node_name: str, args=None, exit_process: bool = True) -
         # Frozen objects are never collected; hand them back so that the
         # interpreter frees them at exit (nanobind reports leaks otherwise).
         gc.unfreeze()
-    if exit_process:
-        end_process(code)
-    return code
+    end_process(code)

@@ -31,10 +31,9 @@ import threading
 import time
 from typing import NamedTuple, Optional
 
-from pkm_control.contract import BUSY_STATES, ENDING_STATES, TrajectoryState
+from pkm_control.contract import BUSY_STATES, ENDING_STATES, SETPOINT_DEPTH, TrajectoryState
 from pkm_control.planning.profiles import TimingError
 from pkm_control.planning.verdict import join_samples
-from pkm_control.ros.common import SETPOINT_QOS
 from pkm_control.runtime.config import TRAJECTORY_NODE_SPECS, JointLimits
 from pkm_control.runtime.feed import segment_peaks
 from pkm_control.runtime.setpoint import SetpointTrajectory
@@ -71,12 +70,12 @@ MAX_SCALE = 1.5
 # status_rate, so a window sent this much ahead arrives before it is needed.
 NEED_AHEAD = 0.5
 # Windows handed out after one trajectory_status at most.  The setpoints'
-# publisher and the trajectory node's queue keep the last SETPOINT_QOS.depth
+# publisher and the trajectory node's queue keep the last SETPOINT_DEPTH
 # messages: a burst of more overwrites one not yet delivered, the follower
 # refuses every later one (CONTINUATION_MISMATCH) and stops where what it
 # holds ends, for good (seen when path_time_needed asked for 30 s of windows
 # at once).  The next status, once the follower holds these, brings more.
-MAX_WINDOWS_AT_ONCE = SETPOINT_QOS.depth // 2
+MAX_WINDOWS_AT_ONCE = SETPOINT_DEPTH // 2
 
 
 # A motion's first message the follower has not taken (trajectory_status
